@@ -1,0 +1,39 @@
+"""cacc_mpc: connected adaptive cruise control on one shared plant and scenario harness.
+
+Data flows one way: scenario → :func:`simulate` (plant, sensors, channel, controllers) →
+:class:`Result` → :mod:`cacc_mpc.metrics`, plots, studies.
+"""
+
+from . import controllers, metrics, scenarios
+from .channel import ChannelConfig, V2VMessage
+from .errors import CaccError, ConfigError, ConfigTypeError, SimulationError
+from .plant import LagPlantConfig
+from .result import Result
+from .road import FrictionPatch, RoadFriction
+from .scenario import LeaderSpec, Scenario, VehicleSpec
+from .sensors import GripEstimatorConfig, RadarConfig
+from .simulation import simulate
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "CaccError",
+    "ChannelConfig",
+    "ConfigError",
+    "ConfigTypeError",
+    "FrictionPatch",
+    "GripEstimatorConfig",
+    "LagPlantConfig",
+    "LeaderSpec",
+    "RadarConfig",
+    "Result",
+    "RoadFriction",
+    "Scenario",
+    "SimulationError",
+    "V2VMessage",
+    "VehicleSpec",
+    "controllers",
+    "metrics",
+    "scenarios",
+    "simulate",
+]

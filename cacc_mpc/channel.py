@@ -1,0 +1,216 @@
+"""The V2V channel: periodic broadcasts, 5G latency and packet loss, per link.
+
+Each vehicle broadcasts its state every ``broadcast_period_s`` (10 Hz CAM/BSM by default);
+every receiver gets each message after its own random latency, or not at all.
+
+Latency (paper, section "IPG CarMaker/Simulink Implementation"): mean, minimum, maximum and
+standard deviation are given (values confidential); we draw a normal distribution truncated
+to [min, max]. Defaults (SPEC §2): mean 20 ms, std 5 ms, min 5 ms, max 60 ms.
+
+Packet loss, three models (``loss_model``):
+
+- ``"delay"`` — the paper's: a uniform draw N > 1 − PL adds ``loss_delay_s`` on top of the
+  latency (the message arrives late, as if the next repetition got through).
+- ``"bernoulli"`` — each message is dropped independently with probability PL.
+- ``"gilbert_elliott"`` — bursty loss: a two-state Markov chain per link, every message sent
+  in the Bad state is lost and none in the Good state (Gilbert's model). The chain is
+  parametrised by the stationary loss rate PL and the mean burst length L (in messages):
+  p(Bad→Good) = 1/L, p(Good→Bad) = PL·p(Bad→Good)/(1 − PL).
+- ``"none"`` — latency only.
+
+Every message carries its sender and send time, so a receiver knows its age.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+from scipy.stats import truncnorm
+
+from .errors import ConfigError, check_nonnegative, check_positive, check_range
+
+LOSS_MODELS = ("none", "delay", "bernoulli", "gilbert_elliott")
+
+
+class V2VMessage(NamedTuple):
+    """One broadcast: the sender's state at ``send_time_s``.
+
+    Positions are of the front bumper [m]. ``plan_accel_mps2`` is an optional planned
+    acceleration trajectory (an MPC's), sampled every ``plan_dt_s`` starting at
+    ``send_time_s``; a receiver shifts it by the message age to use it as a preview.
+    """
+
+    sender: int
+    send_time_s: float
+    position_m: float
+    speed_mps: float
+    accel_mps2: float
+    accel_cmd_mps2: float
+    """The sender's desired acceleration (its controller's output) at send time."""
+    length_m: float
+    plan_accel_mps2: tuple[float, ...] | None = None
+    plan_dt_s: float = math.nan
+
+
+@dataclass(frozen=True)
+class ChannelConfig:
+    """Settings of one V2V link (every link of a scenario uses them, with its own draws)."""
+
+    enabled: bool = True
+    """False: no V2V at all (the paper's configuration A, radar only)."""
+    broadcast_period_s: float = 0.1
+    """CAM/BSM period [s] (10 Hz, ETSI EN 302 637-2 high-rate CAM / SAE J2735 BSM)."""
+    random_phase: bool = True
+    """Each sender starts broadcasting at a random multiple of the plant step within one
+    period, as unsynchronised transmitters do; False: all send at t = 0, P, 2P, …"""
+    latency_mean_s: float = 0.020
+    latency_std_s: float = 0.005
+    latency_min_s: float = 0.005
+    latency_max_s: float = 0.060
+    loss_model: str = "delay"
+    loss_probability: float = 0.01
+    """PL: the probability that a message is lost (stationary rate for Gilbert–Elliott)."""
+    loss_delay_s: float | None = None
+    """Extra delay of a lost message in the ``"delay"`` model [s]; None: one broadcast period."""
+    burst_mean_length: float = 2.0
+    """Gilbert–Elliott mean burst length L in messages (≥ 1)."""
+
+    def __post_init__(self) -> None:
+        check_positive("ChannelConfig.broadcast_period_s", self.broadcast_period_s)
+        check_nonnegative("ChannelConfig.latency_mean_s", self.latency_mean_s)
+        check_nonnegative("ChannelConfig.latency_std_s", self.latency_std_s)
+        lo = check_nonnegative("ChannelConfig.latency_min_s", self.latency_min_s)
+        hi = check_nonnegative("ChannelConfig.latency_max_s", self.latency_max_s)
+        if hi < lo:
+            raise ConfigError(
+                f"ChannelConfig.latency_max_s must be >= latency_min_s={lo}, got {self.latency_max_s!r}"
+            )
+        if not lo <= self.latency_mean_s <= hi:
+            raise ConfigError(
+                f"ChannelConfig.latency_mean_s must lie in [latency_min_s, latency_max_s] = "
+                f"[{lo}, {hi}], got {self.latency_mean_s!r}"
+            )
+        if self.loss_model not in LOSS_MODELS:
+            raise ConfigError(f"ChannelConfig.loss_model must be one of {LOSS_MODELS}, got {self.loss_model!r}")
+        check_range("ChannelConfig.loss_probability", self.loss_probability, 0.0, 1.0, high_open=True)
+        if self.loss_delay_s is not None:
+            check_nonnegative("ChannelConfig.loss_delay_s", self.loss_delay_s)
+        if check_positive("ChannelConfig.burst_mean_length", self.burst_mean_length) < 1.0:
+            raise ConfigError(f"ChannelConfig.burst_mean_length must be >= 1, got {self.burst_mean_length!r}")
+
+    @property
+    def effective_loss_delay_s(self) -> float:
+        """The extra delay of a lost message in the ``"delay"`` model [s]."""
+        return self.broadcast_period_s if self.loss_delay_s is None else self.loss_delay_s
+
+    def draw_latencies_s(self, count: int, rng: np.random.Generator) -> np.ndarray:
+        """``count`` latencies [s] from the normal distribution truncated to [min, max]."""
+        if self.latency_std_s == 0.0 or self.latency_min_s == self.latency_max_s:
+            return np.full(count, self.latency_mean_s)
+        a = (self.latency_min_s - self.latency_mean_s) / self.latency_std_s
+        b = (self.latency_max_s - self.latency_mean_s) / self.latency_std_s
+        return truncnorm.rvs(
+            a, b, loc=self.latency_mean_s, scale=self.latency_std_s, size=count, random_state=rng
+        )
+
+    def draw_losses(self, count: int, rng: np.random.Generator) -> np.ndarray:
+        """``count`` booleans, True where the message is lost (for any loss model but none)."""
+        pl = self.loss_probability
+        if self.loss_model == "none" or pl == 0.0:
+            return np.zeros(count, dtype=bool)
+        if self.loss_model in ("delay", "bernoulli"):
+            # The paper: a uniform draw N is compared with 1 − PL; N > 1 − PL means loss.
+            return rng.uniform(size=count) > 1.0 - pl
+        # Gilbert–Elliott: every message sent in the Bad state is lost.
+        p_bg = 1.0 / self.burst_mean_length
+        p_gb = pl * p_bg / (1.0 - pl)
+        if p_gb > 1.0:
+            raise ConfigError(
+                f"ChannelConfig: loss_probability={pl} with burst_mean_length="
+                f"{self.burst_mean_length} needs p(Good→Bad) = {p_gb:.3g} > 1; "
+                "use longer bursts or a lower loss rate"
+            )
+        u = rng.uniform(size=count)
+        lost = np.empty(count, dtype=bool)
+        bad = rng.uniform() < pl  # start in the stationary distribution
+        for k in range(count):
+            lost[k] = bad
+            bad = (u[k] >= p_bg) if bad else (u[k] < p_gb)
+        return lost
+
+    def arrival_times_s(self, send_times_s: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """Arrival time of each message [s]; ``inf`` where the message is lost for good."""
+        count = len(send_times_s)
+        arrival = send_times_s + self.draw_latencies_s(count, rng)
+        lost = self.draw_losses(count, rng)
+        if self.loss_model == "delay":
+            arrival[lost] += self.effective_loss_delay_s
+        else:
+            arrival[lost] = np.inf
+        return arrival
+
+
+class DeliverySchedule:
+    """Which message reaches which receiver at which plant step, drawn once before a run.
+
+    Senders broadcast at plant steps ``phase + k·period_steps``. For every link
+    (sender → receiver) the arrival step of each broadcast is drawn from the channel model.
+    The simulation loop then only walks a sorted array of (arrival step, link, broadcast).
+    """
+
+    def __init__(
+        self,
+        config: ChannelConfig,
+        links: list[tuple[int, int]],
+        n_vehicles: int,
+        n_steps: int,
+        step_s: float,
+        rng: np.random.Generator,
+    ) -> None:
+        ratio = config.broadcast_period_s / step_s
+        period_steps = round(ratio)
+        if period_steps < 1 or abs(ratio - period_steps) > 1e-9 * max(ratio, 1.0):
+            raise ConfigError(
+                f"ChannelConfig.broadcast_period_s={config.broadcast_period_s} must be a whole "
+                f"multiple of the plant step {step_s} s"
+            )
+        self.period_steps = period_steps
+        if config.random_phase:
+            self.phase_steps = rng.integers(0, period_steps, size=n_vehicles)
+        else:
+            self.phase_steps = np.zeros(n_vehicles, dtype=int)
+        self.links = links
+        arrival_steps: list[np.ndarray] = []
+        link_ids: list[np.ndarray] = []
+        bcast_ids: list[np.ndarray] = []
+        for link_id, (sender, _receiver) in enumerate(links):
+            send_steps = np.arange(self.phase_steps[sender], n_steps, period_steps)
+            arrival_s = config.arrival_times_s(send_steps * step_s, rng)
+            ok = np.isfinite(arrival_s)
+            # delivered at the first plant step at or after the arrival time, and at the
+            # earliest one step after sending (the loop delivers before it broadcasts)
+            steps = np.ceil(arrival_s[ok] / step_s - 1e-9).astype(np.int64)
+            steps = np.maximum(steps, send_steps[ok] + 1)
+            keep = steps < n_steps
+            arrival_steps.append(steps[keep])
+            link_ids.append(np.full(int(keep.sum()), link_id, dtype=np.int64))
+            bcast_ids.append(np.flatnonzero(ok)[keep])
+        if arrival_steps:
+            steps_all = np.concatenate(arrival_steps)
+            order = np.argsort(steps_all, kind="stable")
+            self.arrival_step = steps_all[order].tolist()
+            self.link = np.concatenate(link_ids)[order].tolist()
+            self.broadcast = np.concatenate(bcast_ids)[order].tolist()
+        else:
+            self.arrival_step, self.link, self.broadcast = [], [], []
+
+    def is_broadcast_step(self, sender: int, step: int) -> bool:
+        """True when ``sender`` broadcasts at plant step ``step``."""
+        return step >= self.phase_steps[sender] and (step - self.phase_steps[sender]) % self.period_steps == 0
+
+    def broadcast_index(self, sender: int, step: int) -> int:
+        """Index k of the broadcast that ``sender`` makes at ``step``."""
+        return int((step - self.phase_steps[sender]) // self.period_steps)

@@ -1,0 +1,37 @@
+"""Longitudinal controllers: one config dataclass and one ``step`` verb each.
+
+Registered names: ``"ctg"`` (Ioannou & Chien CTG law), ``"ploeg"`` (Ploeg 2011 CACC),
+``"acc"`` (the paper's commercial ACC), ``"cacc"`` (the paper's CACC with Add-Ons).
+"""
+
+from .base import (
+    Command,
+    Controller,
+    ControllerConfig,
+    ControllerContext,
+    Mode,
+    Observation,
+    SolverStatus,
+    available_controllers,
+    controller_config,
+    register,
+)
+from .ctg import CTGConfig, CTGController
+from .ploeg import PloegCACC, PloegConfig
+
+__all__ = [
+    "CTGConfig",
+    "CTGController",
+    "Command",
+    "Controller",
+    "ControllerConfig",
+    "ControllerContext",
+    "Mode",
+    "Observation",
+    "PloegCACC",
+    "PloegConfig",
+    "SolverStatus",
+    "available_controllers",
+    "controller_config",
+    "register",
+]

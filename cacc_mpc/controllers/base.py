@@ -1,0 +1,193 @@
+"""The controller protocol: one observation in, one command out.
+
+Every longitudinal controller of cacc_mpc (the paper's ACC and CACC, the literature CACC,
+the MPC) is described by a frozen, picklable *config* dataclass and turned into a stateful
+controller object by ``config.build(context)`` once per vehicle and run. The simulation
+then calls one verb, ``controller.step(observation) -> Command``, every
+``config.sample_period_s`` seconds and holds the command (zero-order hold) in between.
+
+The :class:`Observation` is one mutable object per vehicle that the simulation loop
+overwrites in place before each call (allocation-free hot loop): a controller must copy
+whatever it wants to keep, never keep a reference to the observation itself.
+"""
+
+from __future__ import annotations
+
+import abc
+import math
+from dataclasses import dataclass, fields, replace
+from enum import IntEnum
+from typing import TYPE_CHECKING, Any, ClassVar, NamedTuple, Protocol
+
+from ..errors import ConfigError, check_positive, reject_unknown_keys
+
+if TYPE_CHECKING:
+    from ..channel import V2VMessage
+
+NAN = math.nan
+
+
+class Mode(IntEnum):
+    """Operating mode recorded every step (``Result.mode`` holds these integer codes)."""
+
+    IMPOSED = 0
+    """Leader on its imposed motion (no controller)."""
+    SPEED = 1
+    """Speed (cruise) control, eq. FCA_CClaw."""
+    LINEAR = 2
+    """Linear transitional manoeuvre on the switching line, eq. FCA_line."""
+    PARABOLIC = 3
+    """Parabolic transitional manoeuvre, eq. FCA_ctrl_parab."""
+    SPACING = 4
+    """Spacing (gap) control: Winner (eq_winner), CTG (controller_CTH) or Ploeg."""
+    SPACING_DEGRADED = 5
+    """A connected law running without fresh V2V data (its documented fallback)."""
+    MPC = 6
+    """Model predictive control."""
+
+
+class SolverStatus(IntEnum):
+    """Status of the computation behind a command (``Result.solver_status``)."""
+
+    NONE = 0
+    """Closed-form law, nothing solved."""
+    OPTIMAL = 1
+    FALLBACK = 2
+    """The solver failed or was infeasible; the controller's fallback command was used."""
+
+
+class Command(NamedTuple):
+    """What a controller returns: the desired acceleration plus diagnostics."""
+
+    accel_mps2: float
+    """Desired acceleration a_des [m/s²] for the lower level (plant)."""
+    mode: int = Mode.SPACING
+    """Operating mode, a :class:`Mode` code."""
+    status: int = SolverStatus.NONE
+    """:class:`SolverStatus` code."""
+    solve_time_s: float = NAN
+    """Wall time of the optimisation [s]; NaN for closed-form laws."""
+    iterations: int = 0
+    """Solver iterations; 0 for closed-form laws."""
+    plan_accel_mps2: tuple[float, ...] | None = None
+    """Planned acceleration trajectory to broadcast (MPC), sampled every ``sample_period_s``
+    from the time of this command; ``None`` for laws without a plan."""
+
+
+@dataclass(slots=True)
+class Observation:
+    """What a controller sees at one sample instant (overwritten in place by the loop).
+
+    Positions are of the front bumper along the road [m]; ``range_m`` is the bumper-to-bumper
+    gap R = x_prec − L_prec − x_ego measured by the radar, ``range_rate_mps`` is
+    Ṙ = v_prec − v_ego. Both are NaN when the radar has no target (none ahead, beyond range,
+    or a dropout).
+    """
+
+    time_s: float = 0.0
+    position_m: float = 0.0
+    speed_mps: float = 0.0
+    accel_mps2: float = 0.0
+    range_m: float = NAN
+    range_rate_mps: float = NAN
+    target_id: int = -1
+    """Index of the radar target vehicle, −1 when there is none."""
+    preceding_msg: V2VMessage | None = None
+    """Newest V2V message received from the vehicle directly ahead (None before the first)."""
+    leading_msg: V2VMessage | None = None
+    """Newest V2V message received from the vehicle two ahead (two-predecessor topology)."""
+    mu_estimate: float = 0.8
+    """Grip estimate μ̂ from the tyre sensor (Cyber Tyre)."""
+    set_speed_mps: float = 0.0
+    """Driver set speed v_user [m/s]."""
+
+    def message_age_s(self, msg: V2VMessage | None) -> float:
+        """Age of ``msg`` at this instant [s] (inf when there is no message)."""
+        return math.inf if msg is None else self.time_s - msg.send_time_s
+
+
+class ControllerContext(NamedTuple):
+    """Facts about the vehicle a controller is built for."""
+
+    vehicle_index: int
+    length_m: float
+    lag_s: float
+    """Nominal lower-level lag τ of the vehicle [s] (what a model-based law may assume)."""
+    plant_step_s: float
+
+
+class Controller(Protocol):
+    """A stateful controller for one vehicle."""
+
+    sample_period_s: float
+
+    def reset(self) -> None:
+        """Forget all internal state (integrators, modes, warm starts)."""
+
+    def step(self, observation: Observation) -> Command:
+        """Compute the command for this sample instant."""
+        ...
+
+
+@dataclass(frozen=True)
+class ControllerConfig(abc.ABC):
+    """Base of the frozen controller settings; subclasses add their own fields.
+
+    Every config has ``time_gap_s`` (the spacing policy's h) and ``sample_period_s``.
+    """
+
+    name: ClassVar[str] = ""
+    time_gap_s: float = 1.1
+    sample_period_s: float = 0.01
+
+    def __post_init__(self) -> None:
+        check_positive(f"{type(self).__name__}.time_gap_s", self.time_gap_s)
+        check_positive(f"{type(self).__name__}.sample_period_s", self.sample_period_s)
+
+    @abc.abstractmethod
+    def build(self, context: ControllerContext) -> Controller:
+        """Create the controller object for one vehicle."""
+
+    def replace(self, **changes: Any) -> ControllerConfig:
+        """A copy with ``changes`` applied (unknown field names are rejected)."""
+        reject_unknown_keys(type(self).__name__, changes, {f.name for f in fields(self)})
+        return replace(self, **changes)
+
+
+_REGISTRY: dict[str, type[ControllerConfig]] = {}
+
+
+def register(config_cls: type[ControllerConfig]) -> type[ControllerConfig]:
+    """Class decorator: make ``config_cls`` available under ``config_cls.name``."""
+    if not config_cls.name:
+        raise ConfigError(f"{config_cls.__name__}.name must be a non-empty string")
+    _REGISTRY[config_cls.name] = config_cls
+    return config_cls
+
+
+def available_controllers() -> list[str]:
+    """Names accepted by :func:`controller_config` and the scenario factories."""
+    return sorted(_REGISTRY)
+
+
+def controller_config(name: str | ControllerConfig, **overrides: Any) -> ControllerConfig:
+    """The config of the controller registered as ``name`` with ``overrides`` applied.
+
+    ``name`` may also be a config object, which is returned with the overrides applied.
+    ``time_gap_s=None`` in the overrides means "that controller's default".
+    """
+    overrides = {k: v for k, v in overrides.items() if not (k == "time_gap_s" and v is None)}
+    if isinstance(name, ControllerConfig):
+        return name.replace(**overrides) if overrides else name
+    if not isinstance(name, str) or name not in _REGISTRY:
+        raise ConfigError(
+            f"controller must be one of {available_controllers()} or a ControllerConfig, got {name!r}"
+        )
+    cls = _REGISTRY[name]
+    reject_unknown_keys(cls.__name__, overrides, {f.name for f in fields(cls)})
+    return cls(**overrides)
+
+
+def clip(value: float, low: float, high: float) -> float:
+    """``value`` limited to [low, high] (plain floats, faster than numpy for scalars)."""
+    return low if value < low else high if value > high else value

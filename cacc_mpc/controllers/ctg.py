@@ -1,0 +1,89 @@
+"""Linear constant-time-gap (CTG) law of Ioannou & Chien, as quoted by the paper.
+
+Spacing error (eq. ``spacing_err_CTH`` with the spacing policy of eq. ``interv_spac_CTH``):
+
+.. math::
+    e = \\varepsilon + d_{min} + h\\,v, \\qquad \\varepsilon = x_i - x_{i-1} + l_{i-1} = -R
+
+Control law (eq. ``controller_CTH``):
+
+.. math::
+    a_{des} = -\\frac{1}{h}\\left(\\dot\\varepsilon + \\lambda\\, e\\right)
+            = \\frac{\\dot R - \\lambda\\,(d_{min} + h v - R)}{h}
+
+with R the bumper gap (``range_m``), Ṙ its rate (``range_rate_mps``), h ``time_gap_s``,
+λ ``gain_lambda_1ps`` and d_min ``standstill_gap_m``. With a first-order lower level of lag
+τ it is string stable iff h ≥ 2τ (eq. ``condition_CTH``; Rajamani 2012, §7.5).
+
+Without a radar target the law falls back to a proportional speed controller towards the
+set speed (``speed_gain_1ps``), so that the harness can run approach phases.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from ..errors import check_positive
+from .base import Command, ControllerConfig, ControllerContext, Mode, Observation, clip, register
+
+
+@register
+@dataclass(frozen=True)
+class CTGConfig(ControllerConfig):
+    """Settings of the linear CTG law (registered as ``"ctg"``)."""
+
+    name = "ctg"
+    time_gap_s: float = 1.1
+    """h [s]; default as the paper's commercial ACC (string stable for τ = 0.5 s)."""
+    gain_lambda_1ps: float = 0.1
+    """λ [1/s] of eq. controller_CTH (issue #2 default)."""
+    standstill_gap_m: float = 2.0
+    """d_min [m] (paper, after Rajamani 2006)."""
+    speed_gain_1ps: float = 0.3
+    """Gain [1/s] of the speed controller used when there is no radar target."""
+    accel_min_mps2: float = -5.0
+    accel_max_mps2: float = 2.0
+    """Command limits [m/s²], the paper's a_min^des and a_max^des."""
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        check_positive("CTGConfig.gain_lambda_1ps", self.gain_lambda_1ps)
+        check_positive("CTGConfig.standstill_gap_m", self.standstill_gap_m)
+        check_positive("CTGConfig.speed_gain_1ps", self.speed_gain_1ps)
+
+    def build(self, context: ControllerContext) -> CTGController:
+        return CTGController(self)
+
+
+def ctg_accel_mps2(
+    range_m: float, range_rate_mps: float, speed_mps: float, time_gap_s: float, gain_lambda_1ps: float,
+    standstill_gap_m: float,
+) -> float:
+    """Unclipped a_des of eq. controller_CTH [m/s²]."""
+    spacing_error_m = standstill_gap_m + time_gap_s * speed_mps - range_m
+    return (range_rate_mps - gain_lambda_1ps * spacing_error_m) / time_gap_s
+
+
+class CTGController:
+    """Stateless CTG controller (see module docstring)."""
+
+    def __init__(self, config: CTGConfig) -> None:
+        self.config = config
+        self.sample_period_s = config.sample_period_s
+
+    def reset(self) -> None:
+        """Nothing to forget: the law is static."""
+
+    def step(self, observation: Observation) -> Command:
+        c = self.config
+        r = observation.range_m
+        if r == r:  # a radar target (not NaN)
+            a = ctg_accel_mps2(
+                r, observation.range_rate_mps, observation.speed_mps, c.time_gap_s, c.gain_lambda_1ps,
+                c.standstill_gap_m,
+            )
+            mode = Mode.SPACING
+        else:
+            a = c.speed_gain_1ps * (observation.set_speed_mps - observation.speed_mps)
+            mode = Mode.SPEED
+        return Command(clip(a, c.accel_min_mps2, c.accel_max_mps2), mode)

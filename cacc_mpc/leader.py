@@ -1,0 +1,147 @@
+"""Imposed motion of the leading vehicle.
+
+A leader follows its profile exactly (no plant, no controller). Each profile gives speed and
+acceleration as functions of time; the simulation integrates the position once before the
+run (trapezoidal rule on the plant grid, exact for piecewise-linear speed).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import ConfigError, check_finite, check_nonnegative, check_positive
+
+
+@dataclass(frozen=True)
+class ConstantSpeed:
+    """v(t) = ``speed_mps``."""
+
+    speed_mps: float
+
+    def __post_init__(self) -> None:
+        check_nonnegative("ConstantSpeed.speed_mps", self.speed_mps)
+
+    @property
+    def initial_speed_mps(self) -> float:
+        return self.speed_mps
+
+    def speed_accel(self, time_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Speed [m/s] and acceleration [m/s²] at ``time_s``."""
+        return np.full(np.shape(time_s), float(self.speed_mps)), np.zeros(np.shape(time_s))
+
+
+@dataclass(frozen=True)
+class SpeedChange:
+    """From ``start_time_s`` on, change speed to ``target_speed_mps`` at ``accel_mps2``
+    (a magnitude; the sign follows from the direction), then hold it."""
+
+    start_time_s: float
+    target_speed_mps: float
+    accel_mps2: float
+
+    def __post_init__(self) -> None:
+        check_nonnegative("SpeedChange.start_time_s", self.start_time_s)
+        check_nonnegative("SpeedChange.target_speed_mps", self.target_speed_mps)
+        check_positive("SpeedChange.accel_mps2", self.accel_mps2)
+
+
+@dataclass(frozen=True)
+class PiecewiseSpeed:
+    """Constant speed with ramps: ``initial_speed_mps``, then each :class:`SpeedChange` in turn.
+
+    A change must start after the previous ramp has ended. The paper's hard braking is
+    ``PiecewiseSpeed(25.0, (SpeedChange(150.0, 30/3.6, 4.5),))``.
+    """
+
+    initial_speed_mps: float
+    changes: tuple[SpeedChange, ...] = ()
+
+    def __post_init__(self) -> None:
+        check_nonnegative("PiecewiseSpeed.initial_speed_mps", self.initial_speed_mps)
+        object.__setattr__(self, "changes", tuple(self.changes))
+        self._breakpoints()  # validates the order of the changes
+
+    def _breakpoints(self) -> tuple[list[float], list[float]]:
+        times = [0.0]
+        speeds = [float(self.initial_speed_mps)]
+        for k, ch in enumerate(self.changes):
+            if not isinstance(ch, SpeedChange):
+                raise ConfigError(f"PiecewiseSpeed.changes[{k}] must be a SpeedChange, got {ch!r}")
+            if ch.start_time_s < times[-1]:
+                raise ConfigError(
+                    f"PiecewiseSpeed.changes[{k}].start_time_s={ch.start_time_s} starts before the "
+                    f"previous ramp ends at {times[-1]:.3f} s"
+                )
+            duration = abs(ch.target_speed_mps - speeds[-1]) / ch.accel_mps2
+            times += [float(ch.start_time_s), float(ch.start_time_s) + duration]
+            speeds += [speeds[-1], float(ch.target_speed_mps)]
+        return times, speeds
+
+    def speed_accel(self, time_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Speed [m/s] and acceleration [m/s²] at ``time_s``."""
+        times, speeds = self._breakpoints()
+        t = np.asarray(time_s, dtype=float)
+        speed = np.interp(t, times, speeds)
+        accel = np.zeros_like(t)
+        for k in range(1, len(times) - 1, 2):
+            t0, t1 = times[k], times[k + 1]
+            if t1 > t0:
+                accel[(t >= t0) & (t < t1)] = (speeds[k + 1] - speeds[k]) / (t1 - t0)
+        return speed, accel
+
+
+@dataclass(frozen=True)
+class SineSpeed:
+    """v = mean + A·sin(2π(t − t₀)/T) for t ≥ t₀, v = mean before (continuous speed).
+
+    The paper's oscillatory scenarios: mean 80 km/h, A = 4 km/h, T = 40 s or 20 s.
+    """
+
+    mean_speed_mps: float
+    amplitude_mps: float
+    period_s: float
+    start_time_s: float = 0.0
+
+    def __post_init__(self) -> None:
+        check_nonnegative("SineSpeed.mean_speed_mps", self.mean_speed_mps)
+        check_nonnegative("SineSpeed.amplitude_mps", self.amplitude_mps)
+        check_positive("SineSpeed.period_s", self.period_s)
+        check_nonnegative("SineSpeed.start_time_s", self.start_time_s)
+        if self.amplitude_mps > self.mean_speed_mps:
+            raise ConfigError(
+                f"SineSpeed.amplitude_mps={self.amplitude_mps} exceeds mean_speed_mps="
+                f"{self.mean_speed_mps}: the leader would have to reverse"
+            )
+
+    @property
+    def initial_speed_mps(self) -> float:
+        return self.mean_speed_mps
+
+    def speed_accel(self, time_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Speed [m/s] and acceleration [m/s²] at ``time_s``."""
+        t = np.asarray(time_s, dtype=float)
+        omega = 2.0 * math.pi / self.period_s
+        phase = omega * (t - self.start_time_s)
+        on = t >= self.start_time_s
+        speed = self.mean_speed_mps + np.where(on, self.amplitude_mps * np.sin(phase), 0.0)
+        accel = np.where(on, self.amplitude_mps * omega * np.cos(phase), 0.0)
+        return speed, accel
+
+
+LeaderProfile = ConstantSpeed | PiecewiseSpeed | SineSpeed
+
+
+def leader_trajectory(
+    profile: LeaderProfile, initial_position_m: float, time_s: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Position [m], speed [m/s] and acceleration [m/s²] of the leader on the grid ``time_s``."""
+    check_finite("initial_position_m", initial_position_m)
+    speed, accel = profile.speed_accel(time_s)
+    position = np.empty_like(speed)
+    position[0] = initial_position_m
+    np.cumsum(0.5 * (speed[1:] + speed[:-1]) * np.diff(time_s), out=position[1:])
+    position[1:] += initial_position_m
+    return position, speed, accel

@@ -1,0 +1,134 @@
+"""Metrics of a :class:`~cacc_mpc.result.Result`: comfort, safety, string stability, capacity.
+
+All windows are ``(start_s, end_s)`` inclusive, None for the whole run; a window outside the
+run raises :class:`~cacc_mpc.errors.ConfigError`. Samples after a collision are NaN and are
+left out.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pandas as pd
+
+from .errors import ConfigError, check_nonnegative, check_positive
+from .result import Result
+from .scenario import VEHICLE_LENGTH_M
+
+Window = tuple[float, float] | None
+
+
+def rms(values: np.ndarray) -> float:
+    """Root mean square of the finite samples, sqrt(mean(x²)); NaN when there are none."""
+    x = np.asarray(values, dtype=float)
+    x = x[np.isfinite(x)]
+    return float(np.sqrt(np.mean(x * x))) if x.size else math.nan
+
+
+def jerk_mps3(result: Result) -> np.ndarray:
+    """Jerk da/dt by forward differences [m/s³], shape (vehicles, steps − 1)."""
+    return np.diff(result.accel_mps2, axis=1) / result.step_s
+
+
+def spacing_error_m(result: Result) -> np.ndarray:
+    """gap − (d_min + h·v) of each follower with its controller's h and d_min [m]; NaN for the
+    leader (and for laws without a standstill gap)."""
+    h = np.asarray(result.metadata.get("time_gap_s", [math.nan] * result.n_vehicles), dtype=float)
+    d0 = np.asarray(result.metadata.get("standstill_gap_m", [math.nan] * result.n_vehicles), dtype=float)
+    return result.gap_m - (d0[:, None] + h[:, None] * result.speed_mps)
+
+
+def _nanmin(x: np.ndarray) -> float:
+    x = x[np.isfinite(x)]
+    return float(x.min()) if x.size else math.nan
+
+
+def _nanmax(x: np.ndarray) -> float:
+    x = x[np.isfinite(x)]
+    return float(x.max()) if x.size else math.nan
+
+
+def summarize(result: Result, window_s: Window = None) -> pd.DataFrame:
+    """One row per vehicle (leader first) with comfort and safety figures in ``window_s``.
+
+    Columns: ``vehicle, controller, rms_accel_mps2, rms_jerk_mps3, max_decel_mps2`` (the
+    largest deceleration as a positive number), ``max_accel_mps2, min_gap_m,
+    max_ttc_inv_1ps`` (closing only: the largest (v − v_ahead)/gap), ``min_spacing_error_m,
+    final_spacing_error_m, collided``.
+    """
+    mask = result.window_mask(window_s)
+    jerk = jerk_mps3(result)
+    jmask = mask[1:] & mask[:-1]
+    err = spacing_error_m(result)
+    collided = {c.follower for c in result.collisions}
+    rows = []
+    for i in range(result.n_vehicles):
+        a = result.accel_mps2[i, mask]
+        e = err[i, mask]
+        finite_e = e[np.isfinite(e)]
+        rows.append(
+            {
+                "vehicle": i,
+                "controller": result.controller_names[i],
+                "rms_accel_mps2": rms(a),
+                "rms_jerk_mps3": rms(jerk[i, jmask]),
+                "max_decel_mps2": max(0.0, -_nanmin(a)) if np.isfinite(a).any() else math.nan,
+                "max_accel_mps2": _nanmax(a),
+                "min_gap_m": _nanmin(result.gap_m[i, mask]),
+                "max_ttc_inv_1ps": _nanmax(result.ttc_inv_1ps[i, mask]),
+                "min_spacing_error_m": _nanmin(e),
+                "final_spacing_error_m": float(finite_e[-1]) if finite_e.size else math.nan,
+                "collided": i in collided,
+            }
+        )
+    return pd.DataFrame(rows)
+
+
+def _norm(x: np.ndarray, norm: str, step_s: float) -> float:
+    x = x[np.isfinite(x)]
+    if norm == "l2":
+        return float(np.sqrt(np.sum(x * x) * step_s))
+    return float(np.max(np.abs(x))) if x.size else math.nan
+
+
+def string_gain(result: Result, signal: str = "accel", norm: str = "l2", window_s: Window = None) -> np.ndarray:
+    """Each follower's norm of ``signal`` divided by its predecessor's (one ratio per follower).
+
+    ``signal``: ``"accel"`` (acceleration) or ``"speed"`` (speed deviation from the speed at
+    the window's first sample). ``norm``: ``"l2"`` (sqrt(∫x² dt)) or ``"linf"`` (max |x|).
+    A ratio > 1 means the disturbance grows along the string (string instability).
+    """
+    if signal not in ("accel", "speed"):
+        raise ConfigError(f"signal must be 'accel' or 'speed', got {signal!r}")
+    if norm not in ("l2", "linf"):
+        raise ConfigError(f"norm must be 'l2' or 'linf', got {norm!r}")
+    mask = result.window_mask(window_s)
+    if signal == "accel":
+        x = result.accel_mps2[:, mask]
+    else:
+        x = result.speed_mps[:, mask]
+        x = x - x[:, :1]
+    norms = np.array([_norm(row, norm, result.step_s) for row in x])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return norms[1:] / norms[:-1]
+
+
+def traffic_flow_capacity(
+    speed_mps: float | np.ndarray,
+    time_gap_s: float,
+    standstill_gap_m: float = 2.0,
+    car_length_m: float = VEHICLE_LENGTH_M,
+) -> float | np.ndarray:
+    """TFC = 3600·v/(L_v + L_c) [vehicles/lane/h] (paper, eq. lane_capac2).
+
+    L_v = d_min + h·v is the spacing of the constant-time-gap policy, L_c the car length.
+    """
+    check_nonnegative("time_gap_s", time_gap_s)
+    check_nonnegative("standstill_gap_m", standstill_gap_m)
+    check_positive("car_length_m", car_length_m)
+    v = np.asarray(speed_mps, dtype=float)
+    if np.any(v < 0) or not np.all(np.isfinite(v)):
+        raise ConfigError(f"speed_mps must be finite and >= 0, got {speed_mps!r}")
+    tfc = 3600.0 * v / (standstill_gap_m + time_gap_s * v + car_length_m)
+    return float(tfc) if tfc.ndim == 0 else tfc

@@ -1,0 +1,90 @@
+"""The first-order lag plant: the lower level as a lag from desired to actual acceleration.
+
+.. math::
+    \\dot a = \\frac{a_{des} - a}{\\tau}, \\qquad \\dot v = a, \\qquad \\dot x = v
+
+Discretised exactly for a command held over one step Δt (zero-order hold), with
+E = e^{−Δt/τ}:
+
+.. math::
+    a_{k+1} &= u + (a_k - u)E \\\\
+    v_{k+1} &= v_k + u\\,Δt + (a_k - u)\\,τ(1 - E) \\\\
+    x_{k+1} &= x_k + v_k Δt + u\\,Δt^2/2 + (a_k - u)\\,τ\\,(Δt - τ(1 - E))
+
+The input u is a_des limited by the actuators and by the tyre: u ∈ [max(a_act,min, −μg),
+min(a_act,max, μg)] with μ the friction of the road under the vehicle, so μ is physical,
+not only a controller input (the friction circle with no lateral force, drag neglected).
+The state a is also clipped to ±μg, for a μ that drops under a moving vehicle.
+A vehicle stops, it never reverses: when the speed would turn negative it is set to zero,
+the position advances to the stopping point and a braking acceleration is released.
+τ = 0.5 s is the paper's and Rajamani's typical lower-level lag (SPEC §2).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .constants import GRAVITY_MPS2
+from .errors import ConfigError, check_positive
+
+
+@dataclass(frozen=True)
+class LagPlantConfig:
+    """Settings of the first-order lag plant of one vehicle."""
+
+    lag_s: float = 0.5
+    """Lower-level time constant τ [s] (paper: "typically around 0.5 s")."""
+    accel_max_mps2: float = 3.0
+    """Drivetrain limit [m/s²]: a 2012 VW Beetle 2.5 l does 0–100 km/h in about 9 s (≈3 m/s²)."""
+    accel_min_mps2: float = -10.0
+    """Brake-system limit [m/s²]; on real roads the tyre limit −μg binds first."""
+
+    def __post_init__(self) -> None:
+        check_positive("LagPlantConfig.lag_s", self.lag_s)
+        check_positive("LagPlantConfig.accel_max_mps2", self.accel_max_mps2)
+        if not (math.isfinite(self.accel_min_mps2) and self.accel_min_mps2 < 0.0):
+            raise ConfigError(f"LagPlantConfig.accel_min_mps2 must be finite and < 0, got {self.accel_min_mps2!r}")
+
+    kind = "lag"
+
+
+class LagPlantBank:
+    """Integrates many lag-plant vehicles at once (vectorised over vehicles)."""
+
+    def __init__(self, configs: list[LagPlantConfig], step_s: float) -> None:
+        lag = np.array([c.lag_s for c in configs])
+        decay = np.exp(-step_s / lag)
+        self.step_s = step_s
+        self._decay = decay
+        self._c_speed = lag * (1.0 - decay)
+        self._c_pos = lag * (step_s - lag * (1.0 - decay))
+        self._act_max = np.array([c.accel_max_mps2 for c in configs])
+        self._act_min = np.array([c.accel_min_mps2 for c in configs])
+
+    def step(
+        self, position_m: np.ndarray, speed_mps: np.ndarray, accel_mps2: np.ndarray, accel_cmd_mps2: np.ndarray,
+        mu: np.ndarray,
+    ) -> None:
+        """Advance the states one step in place under the held commands and road μ."""
+        dt = self.step_s
+        tyre = mu * GRAVITY_MPS2
+        u = np.minimum(np.maximum(accel_cmd_mps2, np.maximum(self._act_min, -tyre)), np.minimum(self._act_max, tyre))
+        da = accel_mps2 - u
+        new_speed = speed_mps + u * dt + da * self._c_speed
+        displacement = speed_mps * dt + (0.5 * dt * dt) * u + da * self._c_pos
+        np.clip(u + da * self._decay, -tyre, tyre, out=accel_mps2)
+        stopped = new_speed < 0.0
+        if stopped.any():
+            # Stop within the step: the speed falls linearly to zero at the fraction
+            # v0/(v0 − v1) of the step, the vehicle covers v0²/(v0 − v1)·Δt/2 and stays;
+            # a braking acceleration is released (brakes hold a standing car).
+            v0 = speed_mps[stopped]
+            v1 = new_speed[stopped]
+            displacement[stopped] = 0.5 * dt * v0 * v0 / (v0 - v1)
+            new_speed[stopped] = 0.0
+            accel_mps2[stopped] = np.maximum(accel_mps2[stopped], 0.0)
+        position_m += displacement
+        speed_mps[:] = new_speed

@@ -1,0 +1,132 @@
+"""Scenarios: plain, validated, picklable descriptions of one run.
+
+A :class:`Scenario` is a tree of frozen dataclasses (cheap to create, safe to send to worker
+processes): an imposed-motion leader (row 0 of every result), the followers in order with
+their plant and controller settings and initial conditions, the road friction, the V2V
+channel, the sensors, the duration, the plant step and the random seed. All validation
+happens here, when the scenario is built, before any simulation step runs.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields, replace
+from typing import Any
+
+from .channel import ChannelConfig
+from .controllers.base import ControllerConfig
+from .errors import ConfigError, ConfigTypeError, check_finite, check_nonnegative, check_positive, reject_unknown_keys
+from .leader import ConstantSpeed, LeaderProfile, PiecewiseSpeed, SineSpeed
+from .plant import LagPlantConfig
+from .road import RoadFriction
+from .sensors import GripEstimatorConfig, RadarConfig
+
+VEHICLE_LENGTH_M = 4.1
+"""Car length [m]: a 2012 VW New Beetle is 4.28 m long; SPEC §2 takes 4.1 m."""
+
+PlantConfig = LagPlantConfig
+
+
+@dataclass(frozen=True)
+class LeaderSpec:
+    """The leading vehicle: it follows ``profile`` exactly."""
+
+    profile: LeaderProfile
+    initial_position_m: float = 0.0
+    """Front-bumper position at t = 0 [m]."""
+    length_m: float = VEHICLE_LENGTH_M
+    visible_from_s: float = 0.0
+    """Before this time the leader is not in the lane (no radar echo, no V2V): a cut-in."""
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.profile, ConstantSpeed | PiecewiseSpeed | SineSpeed):
+            raise ConfigTypeError(f"LeaderSpec.profile must be a leader profile, got {self.profile!r}")
+        check_finite("LeaderSpec.initial_position_m", self.initial_position_m)
+        check_positive("LeaderSpec.length_m", self.length_m)
+        check_nonnegative("LeaderSpec.visible_from_s", self.visible_from_s)
+
+
+@dataclass(frozen=True)
+class VehicleSpec:
+    """A controlled follower."""
+
+    controller: ControllerConfig
+    initial_gap_m: float
+    """Bumper-to-bumper gap to the vehicle ahead at t = 0 [m]."""
+    initial_speed_mps: float
+    set_speed_mps: float
+    """Driver set speed v_user [m/s]."""
+    plant: PlantConfig = field(default_factory=LagPlantConfig)
+    length_m: float = VEHICLE_LENGTH_M
+    initial_accel_mps2: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.controller, ControllerConfig):
+            raise ConfigTypeError(f"VehicleSpec.controller must be a ControllerConfig, got {self.controller!r}")
+        if not isinstance(self.plant, LagPlantConfig):
+            raise ConfigTypeError(f"VehicleSpec.plant must be a plant config, got {self.plant!r}")
+        check_positive("VehicleSpec.initial_gap_m", self.initial_gap_m)
+        check_nonnegative("VehicleSpec.initial_speed_mps", self.initial_speed_mps)
+        check_nonnegative("VehicleSpec.set_speed_mps", self.set_speed_mps)
+        check_positive("VehicleSpec.length_m", self.length_m)
+        check_finite("VehicleSpec.initial_accel_mps2", self.initial_accel_mps2)
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One run: leader, followers, road, channel, sensors, timing and seed."""
+
+    name: str
+    leader: LeaderSpec
+    followers: tuple[VehicleSpec, ...]
+    duration_s: float
+    step_s: float = 0.01
+    """Plant integration step [s] (SPEC §2)."""
+    road: RoadFriction = field(default_factory=RoadFriction)
+    channel: ChannelConfig = field(default_factory=ChannelConfig)
+    radar: RadarConfig = field(default_factory=RadarConfig)
+    grip: GripEstimatorConfig = field(default_factory=GripEstimatorConfig)
+    seed: int = 0
+    """Seed of every random draw of the run (channel, radar): same seed, same run."""
+    description: str = ""
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "followers", tuple(self.followers))
+        if not self.followers:
+            raise ConfigError("Scenario.followers must hold at least one vehicle, got none")
+        for k, f in enumerate(self.followers):
+            if not isinstance(f, VehicleSpec):
+                raise ConfigTypeError(f"Scenario.followers[{k}] must be a VehicleSpec, got {f!r}")
+        if not isinstance(self.leader, LeaderSpec):
+            raise ConfigTypeError(f"Scenario.leader must be a LeaderSpec, got {self.leader!r}")
+        dt = check_positive("Scenario.step_s", self.step_s)
+        duration = check_positive("Scenario.duration_s", self.duration_s)
+        if duration < dt:
+            raise ConfigError(f"Scenario.duration_s={duration} is shorter than step_s={dt}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise ConfigError(f"Scenario.seed must be a non-negative int, got {self.seed!r}")
+        for k, f in enumerate(self.followers):
+            _check_multiple(f"Scenario.followers[{k}].controller.sample_period_s", f.controller.sample_period_s, dt)
+        if self.channel.enabled:
+            _check_multiple("Scenario.channel.broadcast_period_s", self.channel.broadcast_period_s, dt)
+
+    @property
+    def n_vehicles(self) -> int:
+        """Leader plus followers."""
+        return 1 + len(self.followers)
+
+    @property
+    def n_steps(self) -> int:
+        """Number of recorded samples, t = 0 included."""
+        return int(round(self.duration_s / self.step_s)) + 1
+
+    def replace(self, **changes: Any) -> Scenario:
+        """A copy with ``changes`` applied (unknown field names are rejected)."""
+        reject_unknown_keys("Scenario", changes, {f.name for f in fields(self)})
+        return replace(self, **changes)
+
+
+def _check_multiple(field_name: str, period_s: float, step_s: float) -> None:
+    ratio = period_s / step_s
+    if round(ratio) < 1 or not math.isclose(ratio, round(ratio), rel_tol=1e-9, abs_tol=1e-9):
+        raise ConfigError(f"{field_name}={period_s} must be a whole multiple of the plant step {step_s} s")

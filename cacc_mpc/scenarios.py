@@ -1,0 +1,234 @@
+"""Scenario factories: the paper's runs and a few more.
+
+- :func:`paper_braking` — "Vehicle approaching and sudden braking" (3 vehicles, 140 m
+  spacing, leader 90 km/h, v_user 100 km/h, leader brakes 90 → 30 km/h at −4.5 m/s² at
+  t = 150 s; μ = 0.8 dry or 0.5 wet).
+- :func:`paper_oscillation` — "Oscillatory movement of the leading vehicle" (8 vehicles,
+  leader 80 ± 4 km/h sine, T = 40 s or 20 s, μ = 0.8; RMS window [130, 210] s).
+- :func:`cut_in`, :func:`stop_and_go`, :func:`wet_patch` — further standard tests.
+
+Every factory takes ``controller`` (a registered name or a config object), ``time_gap_s``
+(None: that controller's default), ``plant="lag"`` and any :class:`Scenario` field as a
+keyword (``seed=3``, ``channel=ChannelConfig(...)``, ``duration_s=...``).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from .constants import kmh_to_mps
+from .controllers.base import ControllerConfig, controller_config
+from .errors import ConfigError, check_mu, check_positive, reject_unknown_keys
+from .leader import ConstantSpeed, PiecewiseSpeed, SineSpeed, SpeedChange
+from .plant import LagPlantConfig
+from .road import MU_DRY, FrictionPatch, RoadFriction
+from .scenario import LeaderSpec, Scenario, VehicleSpec
+
+PAPER_SET_SPEED_MPS = kmh_to_mps(100.0)
+"""v_user = 100 km/h (paper, braking scenario; also used for the oscillation runs)."""
+OSCILLATION_WINDOW_S = (130.0, 210.0)
+"""The paper's plot and RMS window of the oscillatory runs [s]."""
+BRAKING_START_S = 150.0
+"""The leader's braking instant in :func:`paper_braking` [s]."""
+
+_SCENARIO_FIELDS = {
+    "name", "leader", "followers", "duration_s", "step_s", "road", "channel", "radar", "grip", "seed", "description",
+}
+
+
+def _plant(plant: str | LagPlantConfig) -> LagPlantConfig:
+    if isinstance(plant, LagPlantConfig):
+        return plant
+    if plant == "lag":
+        return LagPlantConfig()
+    raise ConfigError(f"plant must be 'lag' or a LagPlantConfig, got {plant!r}")
+
+
+def _scenario(name: str, leader: LeaderSpec, followers: list[VehicleSpec], defaults: dict[str, Any],
+              overrides: dict[str, Any]) -> Scenario:
+    reject_unknown_keys(f"{name}()", overrides, (_SCENARIO_FIELDS - {"leader", "followers"}) | {"mu"})
+    fields = {**defaults, **overrides}
+    mu = fields.pop("mu", None)
+    if mu is not None:  # a uniform road of this μ (the CLI's --mu)
+        fields["road"] = RoadFriction(mu=check_mu("mu", mu))
+    return Scenario(name=fields.pop("name", name), leader=leader, followers=tuple(followers), **fields)
+
+
+def _controller(controller: str | ControllerConfig, time_gap_s: float | None) -> ControllerConfig:
+    if time_gap_s is not None:
+        check_positive("time_gap_s", time_gap_s)
+    return controller_config(controller, time_gap_s=time_gap_s)
+
+
+def equilibrium_gap_m(config: ControllerConfig, speed_mps: float) -> float:
+    """Steady-following bumper gap of a constant-time-gap law: d_min + h·v [m]."""
+    standstill = getattr(config, "standstill_gap_m", 2.0)
+    return float(standstill + config.time_gap_s * speed_mps)
+
+
+def paper_braking(
+    mu: float = MU_DRY,
+    controller: str | ControllerConfig = "acc",
+    time_gap_s: float | None = None,
+    *,
+    plant: str | LagPlantConfig = "lag",
+    **scenario_fields: Any,
+) -> Scenario:
+    """The paper's approach and hard-braking run (section "Vehicle Approaching and Sudden
+    Braking Manoeuvre").
+
+    Leader at 90 km/h, Preceding and Ego (same controller) start 140 m behind each other at
+    v_user = 100 km/h and approach; at t = 150 s the leader brakes to 30 km/h at −4.5 m/s²
+    and holds 30 km/h. Runs 200 s. Road μ = ``mu`` everywhere (0.8 dry, 0.5 wet).
+    """
+    check_mu("mu", mu)
+    config = _controller(controller, time_gap_s)
+    leader = LeaderSpec(
+        PiecewiseSpeed(kmh_to_mps(90.0), (SpeedChange(BRAKING_START_S, kmh_to_mps(30.0), 4.5),)),
+        initial_position_m=2 * 140.0 + 2 * 4.1,
+    )
+    followers = [
+        VehicleSpec(config, 140.0, PAPER_SET_SPEED_MPS, PAPER_SET_SPEED_MPS, plant=_plant(plant)) for _ in range(2)
+    ]
+    return _scenario(
+        "paper_braking", leader, followers, {"duration_s": 200.0, "road": RoadFriction(mu=mu),
+                                             "description": f"approach and hard braking, mu={mu}"},
+        scenario_fields,
+    )
+
+
+def paper_oscillation(
+    period_s: float = 40.0,
+    controller: str | ControllerConfig = "acc",
+    time_gap_s: float | None = None,
+    n_vehicles: int = 8,
+    *,
+    plant: str | LagPlantConfig = "lag",
+    amplitude_mps: float = kmh_to_mps(4.0),
+    **scenario_fields: Any,
+) -> Scenario:
+    """The paper's oscillatory runs ("Oscillatory 1": T = 40 s, "Oscillatory 2": T = 20 s).
+
+    ``n_vehicles`` cars in all (the paper: 8), leader included. The followers start in
+    steady following at their controller's equilibrium gap at 80 km/h; the leader holds
+    80 km/h until t = 130 s, then drives v = 80 + 4·sin(2π(t − 130 s)/T) km/h, so that the
+    paper's window [130, 210] s starts with the oscillation. Runs 300 s; μ = 0.8.
+    """
+    check_positive("period_s", period_s)
+    if isinstance(n_vehicles, bool) or not isinstance(n_vehicles, int) or n_vehicles < 2:
+        raise ConfigError(f"n_vehicles must be an int >= 2 (leader plus at least one follower), got {n_vehicles!r}")
+    config = _controller(controller, time_gap_s)
+    speed = kmh_to_mps(80.0)
+    leader = LeaderSpec(SineSpeed(speed, amplitude_mps, period_s, OSCILLATION_WINDOW_S[0]))
+    gap = equilibrium_gap_m(config, speed)
+    followers = [VehicleSpec(config, gap, speed, PAPER_SET_SPEED_MPS, plant=_plant(plant)) for _ in range(n_vehicles - 1)]
+    return _scenario(
+        "paper_oscillation", leader, followers,
+        {"duration_s": 300.0, "road": RoadFriction(mu=MU_DRY), "description": f"oscillation T={period_s} s"},
+        scenario_fields,
+    )
+
+
+def cut_in(
+    controller: str | ControllerConfig = "acc",
+    time_gap_s: float | None = None,
+    *,
+    deficit_m: float = 15.0,
+    cut_in_speed_mps: float = kmh_to_mps(80.0),
+    cut_in_time_s: float = 10.0,
+    n_vehicles: int = 3,
+    plant: str | LagPlantConfig = "lag",
+    **scenario_fields: Any,
+) -> Scenario:
+    """A slower car cuts in ``deficit_m`` inside the first follower's desired distance.
+
+    The followers drive at v_user = 100 km/h, the first in speed control with nothing ahead,
+    the others in steady following. At ``cut_in_time_s`` the leader (the cutting-in car)
+    appears in the lane at the gap d_min + h·v − ``deficit_m`` driving ``cut_in_speed_mps``.
+    Runs 90 s.
+    """
+    check_positive("deficit_m", deficit_m)
+    check_positive("cut_in_time_s", cut_in_time_s)
+    config = _controller(controller, time_gap_s)
+    v0 = PAPER_SET_SPEED_MPS
+    gap_at_cut = equilibrium_gap_m(config, v0) - deficit_m
+    if gap_at_cut <= 0.0:
+        raise ConfigError(f"deficit_m={deficit_m} leaves no gap at the cut-in (desired gap {gap_at_cut + deficit_m:.1f} m)")
+    # leader position at t = 0 such that its gap to follower 1 at the cut-in is gap_at_cut
+    initial_gap = gap_at_cut + (v0 - cut_in_speed_mps) * cut_in_time_s
+    leader = LeaderSpec(ConstantSpeed(cut_in_speed_mps), visible_from_s=cut_in_time_s)
+    followers = [VehicleSpec(config, initial_gap, v0, v0, plant=_plant(plant))]
+    followers += [
+        VehicleSpec(config, equilibrium_gap_m(config, v0), v0, v0, plant=_plant(plant)) for _ in range(n_vehicles - 2)
+    ]
+    return _scenario("cut_in", leader, followers, {"duration_s": 90.0, "description": f"cut-in {deficit_m} m inside"},
+                     scenario_fields)
+
+
+def stop_and_go(
+    controller: str | ControllerConfig = "acc",
+    time_gap_s: float | None = None,
+    *,
+    n_vehicles: int = 5,
+    plant: str | LagPlantConfig = "lag",
+    **scenario_fields: Any,
+) -> Scenario:
+    """Urban stop and go: the leader drives 50 km/h, brakes at 2 m/s² to a stop at t = 20 s,
+    stands still, pulls away at 1.5 m/s² at t = 50 s back to 50 km/h. Followers start in
+    steady following; v_user = 60 km/h. Runs 120 s."""
+    config = _controller(controller, time_gap_s)
+    v0 = kmh_to_mps(50.0)
+    leader = LeaderSpec(PiecewiseSpeed(v0, (SpeedChange(20.0, 0.0, 2.0), SpeedChange(50.0, v0, 1.5))))
+    gap = equilibrium_gap_m(config, v0)
+    followers = [VehicleSpec(config, gap, v0, kmh_to_mps(60.0), plant=_plant(plant)) for _ in range(n_vehicles - 1)]
+    return _scenario("stop_and_go", leader, followers, {"duration_s": 120.0, "description": "stop and go"},
+                     scenario_fields)
+
+
+def wet_patch(
+    controller: str | ControllerConfig = "acc",
+    time_gap_s: float | None = None,
+    *,
+    patch_mu: float = 0.3,
+    patch_start_m: float = 1500.0,
+    patch_length_m: float = 600.0,
+    n_vehicles: int = 3,
+    plant: str | LagPlantConfig = "lag",
+    **scenario_fields: Any,
+) -> Scenario:
+    """μ drops to ``patch_mu`` on a road section while the leader brakes.
+
+    Steady following at 90 km/h on dry road (μ = 0.8); the leader reaches the patch at
+    t = 60 s and brakes there from 90 to 40 km/h at 0.9·μ_patch·g (what its tyres allow).
+    Runs 120 s.
+    """
+    check_mu("patch_mu", patch_mu)
+    config = _controller(controller, time_gap_s)
+    v0 = kmh_to_mps(90.0)
+    brake_time_s = 60.0
+    leader = LeaderSpec(
+        PiecewiseSpeed(v0, (SpeedChange(brake_time_s, kmh_to_mps(40.0), 0.9 * patch_mu * 9.81),)),
+        initial_position_m=patch_start_m - v0 * brake_time_s,
+    )
+    gap = equilibrium_gap_m(config, v0)
+    followers = [VehicleSpec(config, gap, v0, PAPER_SET_SPEED_MPS, plant=_plant(plant)) for _ in range(n_vehicles - 1)]
+    road = RoadFriction(mu=MU_DRY, patches=(FrictionPatch(patch_start_m, patch_start_m + patch_length_m, patch_mu),))
+    return _scenario("wet_patch", leader, followers,
+                     {"duration_s": 120.0, "road": road, "description": f"wet patch mu={patch_mu}"}, scenario_fields)
+
+
+SCENARIOS = {
+    "paper_braking": paper_braking,
+    "paper_oscillation": paper_oscillation,
+    "cut_in": cut_in,
+    "stop_and_go": stop_and_go,
+    "wet_patch": wet_patch,
+}
+"""Factories by name (the CLI's SCENARIO argument)."""
+
+
+def make_scenario(name: str, **kwargs: Any) -> Scenario:
+    """The scenario of factory ``name`` with ``kwargs`` passed on."""
+    if name not in SCENARIOS:
+        raise ConfigError(f"scenario must be one of {sorted(SCENARIOS)}, got {name!r}")
+    return SCENARIOS[name](**kwargs)
