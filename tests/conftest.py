@@ -1,0 +1,7 @@
+"""Shared helpers of the test suite."""
+
+from __future__ import annotations
+
+import matplotlib
+
+matplotlib.use("Agg")

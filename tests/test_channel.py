@@ -1,0 +1,114 @@
+"""The V2V channel: latency distribution, loss models and message ages."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.stats import norm
+
+import cacc_mpc
+from cacc_mpc.channel import ChannelConfig, DeliverySchedule
+from cacc_mpc.errors import ConfigError
+from cacc_mpc.scenarios import paper_oscillation
+
+N = 200_000
+
+
+def test_truncated_normal_latency_statistics():
+    cfg = ChannelConfig()
+    lat = cfg.draw_latencies_s(N, np.random.default_rng(1))
+    # Truncation at a = (5−20)/5 = −3 and b = (60−20)/5 = 8 shifts the mean by
+    # σ(φ(a) − φ(b))/(Φ(b) − Φ(a)) = 5 ms · 0.004432/0.998650 = 0.0222 ms.
+    shift = 0.005 * (norm.pdf(-3) - norm.pdf(8)) / (norm.cdf(8) - norm.cdf(-3))
+    assert shift == pytest.approx(2.219e-5, rel=1e-3)
+    se = 0.005 / math.sqrt(N)
+    assert lat.mean() == pytest.approx(0.020 + shift, abs=4 * se)
+    assert lat.std() == pytest.approx(0.005, rel=0.01)
+    assert lat.min() >= 0.005 and lat.max() <= 0.060
+
+
+def test_bernoulli_loss_rate():
+    cfg = ChannelConfig(loss_model="bernoulli", loss_probability=0.05)
+    lost = cfg.draw_losses(N, np.random.default_rng(2))
+    assert lost.mean() == pytest.approx(0.05, abs=4 * math.sqrt(0.05 * 0.95 / N))
+
+
+def _burst_lengths(lost: np.ndarray) -> np.ndarray:
+    edges = np.diff(np.concatenate([[0], lost.astype(int), [0]]))
+    return np.flatnonzero(edges == -1) - np.flatnonzero(edges == 1)
+
+
+def test_gilbert_elliott_rate_and_burst_length():
+    # Stationary loss PL = 0.05 with mean burst L = 4 messages: p(B→G) = 0.25,
+    # p(G→B) = 0.05·0.25/0.95 = 0.01316; burst lengths are geometric with mean 4.
+    cfg = ChannelConfig(loss_model="gilbert_elliott", loss_probability=0.05, burst_mean_length=4.0)
+    lost = cfg.draw_losses(N, np.random.default_rng(3))
+    bursts = _burst_lengths(lost)
+    assert lost.mean() == pytest.approx(0.05, rel=0.08)
+    assert bursts.mean() == pytest.approx(4.0, rel=0.05)
+    # Bernoulli at the same rate has mean burst 1/(1 − PL) = 1.053
+    bern = ChannelConfig(loss_model="bernoulli", loss_probability=0.05).draw_losses(N, np.random.default_rng(3))
+    assert _burst_lengths(bern).mean() == pytest.approx(1 / 0.95, rel=0.03)
+
+
+def test_paper_loss_adds_one_period_of_delay():
+    cfg = ChannelConfig(loss_model="delay", loss_probability=0.1, latency_std_s=0.0)
+    send = np.arange(N) * 0.1
+    delay = cfg.arrival_times_s(send, np.random.default_rng(4)) - send
+    late = delay > 0.05
+    assert late.mean() == pytest.approx(0.1, abs=4 * math.sqrt(0.09 / N))
+    assert delay[late] == pytest.approx(np.full(late.sum(), 0.120))
+    assert delay[~late] == pytest.approx(np.full((~late).sum(), 0.020))
+
+
+def test_bernoulli_drop_never_arrives():
+    cfg = ChannelConfig(loss_model="bernoulli", loss_probability=0.2)
+    arrival = cfg.arrival_times_s(np.zeros(N), np.random.default_rng(5))
+    assert np.isinf(arrival).mean() == pytest.approx(0.2, abs=0.005)
+
+
+def test_schedule_rejects_period_not_multiple_of_step():
+    with pytest.raises(ConfigError, match="broadcast_period_s"):
+        DeliverySchedule(ChannelConfig(broadcast_period_s=0.105), [(0, 1)], 2, 100, 0.01, np.random.default_rng())
+
+
+@pytest.mark.parametrize(
+    ("field", "value"),
+    [("latency_max_s", 0.001), ("loss_probability", 1.0), ("loss_model", "gilbert"), ("latency_mean_s", 0.1),
+     ("burst_mean_length", 0.5), ("broadcast_period_s", 0.0)],
+)
+def test_bad_channel_settings_name_the_field(field, value):
+    with pytest.raises(ConfigError, match=field):
+        ChannelConfig(**{field: value})
+
+
+def test_message_ages_in_simulation():
+    # Fixed 20 ms latency, no loss, 10 Hz: a message is delivered at the first plant step
+    # after send + 20 ms and replaced 100 ms later, so the age the receiver sees runs
+    # 0.02, 0.03, ..., 0.11 s: mean 0.065 s, min 0.02 s, max 0.11 s.
+    ch = ChannelConfig(latency_std_s=0.0, loss_model="none")
+    result = cacc_mpc.simulate(paper_oscillation(controller="ploeg", n_vehicles=3, duration_s=20.0, channel=ch))
+    age = result.msg_age_s[1:, 50:]
+    assert np.nanmin(age) == pytest.approx(0.02, abs=1e-9)
+    assert np.nanmax(age) == pytest.approx(0.11, abs=1e-9)
+    assert np.nanmean(age) == pytest.approx(0.065, abs=1e-3)
+    assert np.isnan(result.msg_age_s[0]).all()
+
+
+def test_no_channel_means_no_messages():
+    result = cacc_mpc.simulate(
+        paper_oscillation(controller="ploeg", n_vehicles=3, duration_s=5.0, channel=ChannelConfig(enabled=False))
+    )
+    assert np.isnan(result.msg_age_s).all()
+    assert (result.mode[1:] == cacc_mpc.controllers.Mode.SPACING_DEGRADED).all()
+
+
+def test_same_seed_same_run_bit_for_bit():
+    ch = ChannelConfig(loss_model="gilbert_elliott", loss_probability=0.2, burst_mean_length=3.0)
+    make = lambda seed: paper_oscillation(controller="ploeg", n_vehicles=4, duration_s=30.0, channel=ch, seed=seed)  # noqa: E731
+    a, b, c = (cacc_mpc.simulate(make(s)) for s in (7, 7, 8))
+    np.testing.assert_array_equal(a.msg_age_s, b.msg_age_s)
+    np.testing.assert_array_equal(a.position_m, b.position_m)
+    assert not np.array_equal(np.nan_to_num(a.msg_age_s), np.nan_to_num(c.msg_age_s))

@@ -1,0 +1,65 @@
+"""The lag plant against the closed-form step response and the tyre limit."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from cacc_mpc.constants import GRAVITY_MPS2
+from cacc_mpc.errors import ConfigError
+from cacc_mpc.plant import LagPlantBank, LagPlantConfig
+
+
+def _run(plant: LagPlantConfig, cmd: float, mu: float, steps: int, v0: float = 20.0, dt: float = 0.01):
+    bank = LagPlantBank([plant], dt)
+    x, v, a = np.zeros(1), np.array([v0]), np.zeros(1)
+    hist = []
+    for _ in range(steps):
+        bank.step(x, v, a, np.array([cmd]), np.array([mu]))
+        hist.append((x[0], v[0], a[0]))
+    return np.array(hist)
+
+
+def test_step_response_matches_closed_form():
+    # u = 1 m/s² from rest acceleration, τ = 0.5 s: after t = τ = 0.5 s (50 steps)
+    # a = 1 − e^{-1} = 0.632121, v = 20 + (0.5 − 0.5(1 − e^{-1})) = 20.183940,
+    # x = 20·0.5 + 0.5²/2 − 0.5·(0.5 − 0.5(1 − e^{-1})) = 10.033030 m.
+    hist = _run(LagPlantConfig(lag_s=0.5), 1.0, 0.8, 50)
+    x, v, a = hist[-1]
+    assert a == pytest.approx(1.0 - math.exp(-1.0), abs=1e-12)
+    assert v == pytest.approx(20.0 + 0.5 * math.exp(-1.0), abs=1e-12)
+    assert x == pytest.approx(10.0 + 0.125 - 0.5 * 0.5 * math.exp(-1.0), abs=1e-12)
+
+
+def test_tyre_limit_saturates_braking():
+    # μ = 0.3: the tyre gives at most 0.3·9.81 = 2.943 m/s² whatever is commanded.
+    # The lag then tracks the saturated input: a(4 s) = −2.943·(1 − e^{−8}).
+    hist = _run(LagPlantConfig(), -8.0, 0.3, 400)
+    assert hist[-1, 2] == pytest.approx(-0.3 * GRAVITY_MPS2 * (1 - math.exp(-8.0)), abs=1e-9)
+    assert hist[:, 2].min() >= -0.3 * GRAVITY_MPS2 - 1e-12
+
+
+def test_actuator_limit_below_tyre_limit():
+    hist = _run(LagPlantConfig(accel_max_mps2=1.5), 5.0, 0.8, 500)
+    assert hist[-1, 2] == pytest.approx(1.5 * (1 - math.exp(-10.0)), abs=1e-9)
+
+
+def test_vehicle_stops_and_does_not_reverse():
+    # From 10 m/s at the full tyre limit of μ = 0.5 (4.905 m/s²) the stopping distance is
+    # v²/(2a) = 10.194 m plus the lag's build-up ≈ v·τ − a·τ²/2... bounded by v·τ = 5 m.
+    hist = _run(LagPlantConfig(), -9.0, 0.5, 1000, v0=10.0)
+    assert hist[:, 1].min() == 0.0
+    assert (np.diff(hist[:, 0]) >= 0).all()
+    stop = 100.0 / (2 * 0.5 * GRAVITY_MPS2)
+    assert stop < hist[-1, 0] < stop + 5.0
+    assert hist[-1, 2] == 0.0
+
+
+@pytest.mark.parametrize(
+    ("field", "value"), [("lag_s", 0.0), ("lag_s", -0.5), ("accel_max_mps2", 0.0), ("accel_min_mps2", 1.0)]
+)
+def test_bad_plant_settings_name_the_field(field, value):
+    with pytest.raises(ConfigError, match=field):
+        LagPlantConfig(**{field: value})

@@ -1,0 +1,124 @@
+"""Scenario validation, factories and pickling."""
+
+from __future__ import annotations
+
+import math
+import pickle
+
+import numpy as np
+import pytest
+
+import cacc_mpc
+from cacc_mpc import scenarios
+from cacc_mpc.controllers import CTGConfig
+from cacc_mpc.errors import ConfigError
+from cacc_mpc.leader import ConstantSpeed, PiecewiseSpeed, SineSpeed, SpeedChange, leader_trajectory
+from cacc_mpc.scenario import LeaderSpec, Scenario, VehicleSpec
+
+
+def _follower(**kw):
+    base = {"controller": CTGConfig(), "initial_gap_m": 30.0, "initial_speed_mps": 20.0, "set_speed_mps": 25.0}
+    return VehicleSpec(**{**base, **kw})
+
+
+@pytest.mark.parametrize("h", [0.0, -1.0, math.nan])
+def test_bad_time_gap_is_rejected_with_field(h):
+    with pytest.raises(ConfigError, match="time_gap_s"):
+        scenarios.paper_oscillation(controller="ctg", time_gap_s=h)
+
+
+@pytest.mark.parametrize("mu", [0.0, -0.1, 1.6, math.nan])
+def test_bad_mu_is_rejected(mu):
+    with pytest.raises(ConfigError, match="mu"):
+        scenarios.paper_braking(mu=mu, controller="ctg")
+
+
+@pytest.mark.parametrize("speed", [math.nan, -1.0])
+def test_bad_initial_speed(speed):
+    with pytest.raises(ConfigError, match="initial_speed_mps"):
+        _follower(initial_speed_mps=speed)
+
+
+def test_no_followers():
+    with pytest.raises(ConfigError, match="followers"):
+        Scenario("x", LeaderSpec(ConstantSpeed(20.0)), (), duration_s=10.0)
+
+
+def test_unknown_controller_and_scenario():
+    with pytest.raises(ConfigError, match="'mpc_typo'"):
+        scenarios.paper_oscillation(controller="mpc_typo")
+    with pytest.raises(ConfigError, match="'nowhere'"):
+        scenarios.make_scenario("nowhere")
+
+
+@pytest.mark.parametrize("step", [0.0, -0.01])
+def test_non_positive_step(step):
+    with pytest.raises(ConfigError, match="step_s"):
+        scenarios.paper_oscillation(controller="ctg", step_s=step)
+
+
+def test_unknown_scenario_field_is_rejected():
+    with pytest.raises(ConfigError, match="durration_s"):
+        scenarios.paper_oscillation(controller="ctg", durration_s=10.0)
+
+
+def test_sample_period_must_be_multiple_of_step():
+    with pytest.raises(ConfigError, match="sample_period_s"):
+        Scenario("x", LeaderSpec(ConstantSpeed(20.0)), (_follower(controller=CTGConfig(sample_period_s=0.015)),), 10.0)
+
+
+def test_bad_seed():
+    with pytest.raises(ConfigError, match="seed"):
+        scenarios.paper_oscillation(controller="ctg", seed=-1)
+
+
+def test_scenarios_pickle_and_compare_equal():
+    for name, factory in scenarios.SCENARIOS.items():
+        sc = factory(controller="ctg")
+        assert pickle.loads(pickle.dumps(sc)) == sc, name
+
+
+def test_paper_oscillation_layout():
+    sc = scenarios.paper_oscillation(period_s=20.0, controller="ctg", time_gap_s=1.2)
+    assert sc.n_vehicles == 8 and sc.duration_s == 300.0
+    v = 80 / 3.6
+    # steady following at the CTG equilibrium: d_min + h·v = 2 + 1.2·22.222 = 28.667 m
+    assert all(f.initial_gap_m == pytest.approx(2 + 1.2 * v) for f in sc.followers)
+    speed, _ = sc.leader.profile.speed_accel(np.array([0.0, 130.0, 135.0, 140.0]))
+    # 135 s is a quarter period after 130 s: 80 + 4 km/h
+    assert speed == pytest.approx([v, v, v + 4 / 3.6, v])
+
+
+def test_paper_braking_layout():
+    sc = scenarios.paper_braking(mu=0.5, controller="ctg")
+    assert sc.road.mu == 0.5 and len(sc.followers) == 2
+    assert all(f.initial_gap_m == 140.0 for f in sc.followers)
+    speed, accel = sc.leader.profile.speed_accel(np.array([149.0, 151.0, 160.0]))
+    # brake at −4.5 m/s² from 25 m/s at 150 s: 1 s later 20.5 m/s; 30 km/h reached at 153.70 s
+    assert speed == pytest.approx([25.0, 20.5, 30 / 3.6])
+    assert accel == pytest.approx([0.0, -4.5, 0.0])
+
+
+def test_leader_follows_profile_exactly():
+    # 25 m/s, brake to 5 m/s at 4 m/s² from t = 10 s: 5 s ramp, distance 75 m, then 5 m/s.
+    profile = PiecewiseSpeed(25.0, (SpeedChange(10.0, 5.0, 4.0),))
+    t = np.arange(0, 2001) * 0.01
+    x, v, a = leader_trajectory(profile, 100.0, t)
+    assert x[1000] == pytest.approx(100.0 + 250.0, abs=1e-9)
+    assert x[1500] == pytest.approx(350.0 + 75.0, abs=1e-9)
+    assert x[2000] == pytest.approx(425.0 + 25.0, abs=1e-9)
+    result = cacc_mpc.simulate(
+        Scenario("exact", LeaderSpec(profile, 100.0), (_follower(initial_gap_m=60.0),), duration_s=20.0)
+    )
+    np.testing.assert_array_equal(result.position_m[0], x)
+    np.testing.assert_array_equal(result.speed_mps[0], v)
+
+
+def test_overlapping_speed_changes_rejected():
+    with pytest.raises(ConfigError, match="changes"):
+        PiecewiseSpeed(25.0, (SpeedChange(10.0, 5.0, 1.0), SpeedChange(12.0, 20.0, 1.0)))
+
+
+def test_sine_cannot_reverse():
+    with pytest.raises(ConfigError, match="amplitude_mps"):
+        SineSpeed(2.0, 3.0, 10.0)

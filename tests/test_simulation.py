@@ -1,0 +1,149 @@
+"""The simulation loop with the CTG law: physics, tick order, collisions, results."""
+
+from __future__ import annotations
+
+import io
+import math
+import pickle
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+
+import cacc_mpc
+from cacc_mpc import metrics, scenarios
+from cacc_mpc.controllers import Command, ControllerConfig, CTGConfig, Mode, Observation
+from cacc_mpc.controllers.ctg import ctg_accel_mps2
+from cacc_mpc.leader import ConstantSpeed, PiecewiseSpeed, SpeedChange
+from cacc_mpc.result import Result
+from cacc_mpc.scenario import LeaderSpec, Scenario, VehicleSpec
+
+
+def test_ctg_law_hand_numbers():
+    # gap 30 m, Ṙ = −1 m/s, v = 20 m/s, h = 1.2 s, λ = 0.1, d_min = 2:
+    # e = 2 + 24 − 30 = −4 m; a = (Ṙ − λe)/h = (−1 + 0.4)/1.2 = −0.5 m/s²
+    assert ctg_accel_mps2(30.0, -1.0, 20.0, 1.2, 0.1, 2.0) == pytest.approx(-0.5)
+    ctrl = CTGConfig(time_gap_s=1.2).build(None)  # type: ignore[arg-type]
+    cmd = ctrl.step(Observation(speed_mps=20.0, range_m=30.0, range_rate_mps=-1.0))
+    assert cmd.accel_mps2 == pytest.approx(-0.5) and cmd.mode == Mode.SPACING
+    # clipped at a_min = −5: gap 5 m at 30 m/s closing at 5 m/s
+    assert ctrl.step(Observation(speed_mps=30.0, range_m=5.0, range_rate_mps=-5.0)).accel_mps2 == -5.0
+    # no target: speed control 0.3·(25 − 20) = 1.5 m/s²
+    cmd = ctrl.step(Observation(speed_mps=20.0, set_speed_mps=25.0))
+    assert cmd.accel_mps2 == pytest.approx(1.5) and cmd.mode == Mode.SPEED
+
+
+def test_steady_following_stays_at_equilibrium():
+    result = cacc_mpc.simulate(scenarios.paper_oscillation(controller="ctg", time_gap_s=1.2, duration_s=100.0))
+    v = 80 / 3.6
+    np.testing.assert_allclose(result.gap_m[1:], 2 + 1.2 * v, atol=1e-9)
+    np.testing.assert_allclose(result.speed_mps, v, atol=1e-12)
+
+
+@pytest.mark.parametrize(("h", "stable"), [(1.2, True), (0.8, False)])
+def test_ctg_string_stability_condition_shows_in_simulation(h, stable):
+    # eq. condition_CTH: h ≥ 2τ = 1 s. With λ = 0.1, h = 0.8 s amplifies only on the band
+    # ω ∈ (0.17, 1.17) rad/s (roots of h²τ²w² + (h² − 2hτ − 2λh²τ)w + λ²h² = 0, w = ω²),
+    # so the 20 s period (0.314 rad/s) shows it while the 40 s period (0.157 rad/s) does not.
+    result = cacc_mpc.simulate(scenarios.paper_oscillation(period_s=20.0, controller="ctg", time_gap_s=h))
+    gains = metrics.string_gain(result, window_s=(130.0, 300.0))
+    assert gains.shape == (7,)
+    if stable:
+        assert (gains < 1.0).all()
+    else:
+        assert (gains > 1.0).all()
+
+
+@dataclass(frozen=True)
+class ConstantCommand(ControllerConfig):
+    """Test controller: a fixed command (no registry entry)."""
+
+    name = "constant"
+    accel_mps2: float = 0.0
+
+    def build(self, context):
+        return _Constant(self)
+
+
+class _Constant:
+    def __init__(self, config):
+        self.config = config
+        self.sample_period_s = config.sample_period_s
+        self.calls = 0
+
+    def reset(self):
+        self.calls = 0
+
+    def step(self, observation: Observation) -> Command:
+        self.calls += 1
+        return Command(self.config.accel_mps2 + 0.01 * self.calls, Mode.SPACING)
+
+
+def test_collision_is_recorded_at_the_right_time():
+    # Follower at a constant 25 m/s, gap 20 m; the leader brakes from 25 m/s to 0 at 5 m/s²
+    # from t = 1 s: the gap closes by 2.5·t'², zero at t' = sqrt(20/2.5) = 2.828 s, t = 3.828 s.
+    leader = LeaderSpec(PiecewiseSpeed(25.0, (SpeedChange(1.0, 0.0, 5.0),)))
+    follower = VehicleSpec(ConstantCommand(accel_mps2=0.0, sample_period_s=1000.0), 20.0, 25.0, 25.0)
+    result = cacc_mpc.simulate(Scenario("crash", leader, (follower,), duration_s=10.0))
+    assert result.collided
+    (c,) = result.collisions
+    assert (c.follower, c.leader_index) == (1, 0)
+    assert 1.0 + math.sqrt(8.0) <= c.time_s < 1.0 + math.sqrt(8.0) + 0.011
+    assert np.isnan(result.speed_mps[1, -1])  # the run stopped there
+    table = metrics.summarize(result)
+    assert table["collided"].tolist() == [False, True]
+
+
+def test_zero_order_hold_and_sample_period():
+    # A 0.1 s controller is called at t = 0, 0.1, 0.2 ... and its command held in between.
+    follower = VehicleSpec(ConstantCommand(accel_mps2=0.0, sample_period_s=0.1), 50.0, 20.0, 20.0)
+    result = cacc_mpc.simulate(Scenario("zoh", LeaderSpec(ConstantSpeed(20.0)), (follower,), duration_s=1.0))
+    cmd = result.accel_cmd_mps2[1]
+    assert cmd[:10] == pytest.approx([0.01] * 10)
+    assert cmd[10:20] == pytest.approx([0.02] * 10)
+    assert cmd[100] == pytest.approx(0.11)
+
+
+def test_cut_in_leader_invisible_before_it_cuts_in():
+    result = cacc_mpc.simulate(scenarios.cut_in(controller="ctg", duration_s=20.0))
+    before = result.time_s < 10.0
+    assert np.isnan(result.gap_m[1, before]).all()
+    assert (result.mode[1, before] == Mode.SPEED).all()
+    assert (result.mode[1, ~before] == Mode.SPACING).all()
+    # at the cut-in the gap is d_min + h·v − 15 m = 2 + 1.1·27.78 − 15 = 17.56 m
+    k = int(np.argmax(~before))
+    assert result.gap_m[1, k] == pytest.approx(2 + 1.1 * 100 / 3.6 - 15.0, abs=0.05)
+
+
+def test_wet_patch_limits_braking_to_the_tyre():
+    result = cacc_mpc.simulate(scenarios.wet_patch(controller="ctg", time_gap_s=1.5))
+    on_patch = result.mu[1:] < 0.5
+    assert on_patch.any()
+    assert result.accel_mps2[1:][on_patch].min() >= -0.3 * 9.81 - 1e-9
+    assert result.mu_estimate[1:][on_patch] == pytest.approx(0.3)
+
+
+def test_result_roundtrip_dataframe_and_pickle(tmp_path):
+    result = cacc_mpc.simulate(scenarios.paper_braking(controller="ctg", duration_s=5.0))
+    frame = result.to_dataframe()
+    assert len(frame) == 3 * 501
+    assert {"vehicle", "time_s", "gap_m", "mode_name", "msg_age_s"} <= set(frame.columns)
+    back = Result.load(result.save(tmp_path / "r.npz"))
+    np.testing.assert_array_equal(back.position_m, result.position_m)
+    np.testing.assert_array_equal(back.mode, result.mode)
+    assert back.controller_names == ("imposed", "ctg", "ctg")
+    assert pickle.loads(pickle.dumps(result)).scenario_name == "paper_braking"
+    assert result.to_csv(tmp_path / "r.csv").stat().st_size > 0
+    with pytest.raises(KeyError, match="gap"):
+        result["gapp"]
+
+
+def test_progress_bar_writes_to_stream():
+    stream = io.StringIO()
+    cacc_mpc.simulate(scenarios.paper_braking(controller="ctg", duration_s=2.0), progress=stream)
+    assert "paper_braking" in stream.getvalue() and "#" in stream.getvalue()
+
+
+def test_simulate_rejects_non_scenario():
+    with pytest.raises(TypeError, match="Scenario"):
+        cacc_mpc.simulate({"name": "x"})  # type: ignore[arg-type]
