@@ -85,9 +85,7 @@ class ChannelConfig:
         lo = check_nonnegative("ChannelConfig.latency_min_s", self.latency_min_s)
         hi = check_nonnegative("ChannelConfig.latency_max_s", self.latency_max_s)
         if hi < lo:
-            raise ConfigError(
-                f"ChannelConfig.latency_max_s must be >= latency_min_s={lo}, got {self.latency_max_s!r}"
-            )
+            raise ConfigError(f"ChannelConfig.latency_max_s must be >= latency_min_s={lo}, got {self.latency_max_s!r}")
         if not lo <= self.latency_mean_s <= hi:
             raise ConfigError(
                 f"ChannelConfig.latency_mean_s must lie in [latency_min_s, latency_max_s] = "
@@ -112,9 +110,7 @@ class ChannelConfig:
             return np.full(count, self.latency_mean_s)
         a = (self.latency_min_s - self.latency_mean_s) / self.latency_std_s
         b = (self.latency_max_s - self.latency_mean_s) / self.latency_std_s
-        return truncnorm.rvs(
-            a, b, loc=self.latency_mean_s, scale=self.latency_std_s, size=count, random_state=rng
-        )
+        return truncnorm.rvs(a, b, loc=self.latency_mean_s, scale=self.latency_std_s, size=count, random_state=rng)
 
     def draw_losses(self, count: int, rng: np.random.Generator) -> np.ndarray:
         """``count`` booleans, True where the message is lost (for any loss model but none)."""

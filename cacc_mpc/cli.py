@@ -1,7 +1,11 @@
-"""Command line: ``cacc-mpc run SCENARIO --controller NAME [--time-gap-s H] [--mu MU] --out DIR``.
+"""Command line of cacc_mpc.
 
-Writes ``result.csv`` (one row per vehicle and sample), ``metrics.csv`` (one row per
-vehicle, :func:`cacc_mpc.metrics.summarize`, plus the string gains) and ``overview.png``.
+- ``cacc-mpc run SCENARIO --controller NAME [--time-gap-s H] [--mu MU] --out DIR`` writes
+  ``result.csv`` (one row per vehicle and sample), ``metrics.csv`` (one row per vehicle,
+  :func:`cacc_mpc.metrics.summarize`, plus the string gains) and ``overview.png``.
+- ``cacc-mpc reproduce --out DIR [--doc FILE]`` runs the paper's four runs for the reference
+  controllers and writes ``reproduction.csv`` and one figure per run (and, with ``--doc``,
+  the Markdown report).
 """
 
 from __future__ import annotations
@@ -50,6 +54,26 @@ def _run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _reproduce(args: argparse.Namespace) -> int:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from .reproduction import markdown_table, reproduction_table, run_all, save_figures, write_report
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    runs = run_all()
+    table = reproduction_table(runs)
+    table.to_csv(out / "reproduction.csv", index=False)
+    save_figures(runs, out)
+    print(markdown_table(table))
+    print(f"wrote {out}/reproduction.csv and {len(set(r.run for r in runs))} figures")
+    if args.doc:
+        write_report(table, Path(args.doc))
+        print(f"wrote {args.doc}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     from .scenarios import SCENARIOS
 
@@ -64,6 +88,10 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--out", required=True, help="output folder")
     run.add_argument("--progress", action="store_true", help="show a progress bar")
     run.set_defaults(func=_run)
+    rep = sub.add_parser("reproduce", help="the paper's runs for the reference controllers")
+    rep.add_argument("--out", required=True, help="output folder for the table and figures")
+    rep.add_argument("--doc", default=None, help="also write the Markdown report to this file")
+    rep.set_defaults(func=_reproduce)
     return parser
 
 

@@ -104,6 +104,5 @@ def reject_unknown_keys(owner: str, given: dict[str, Any], allowed: set[str] | f
     unknown = sorted(set(given) - set(allowed))
     if unknown:
         raise ConfigError(
-            f"{owner} has no field(s) {', '.join(map(repr, unknown))}; "
-            f"known fields: {', '.join(sorted(allowed))}"
+            f"{owner} has no field(s) {', '.join(map(repr, unknown))}; known fields: {', '.join(sorted(allowed))}"
         )

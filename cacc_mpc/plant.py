@@ -65,7 +65,11 @@ class LagPlantBank:
         self._act_min = np.array([c.accel_min_mps2 for c in configs])
 
     def step(
-        self, position_m: np.ndarray, speed_mps: np.ndarray, accel_mps2: np.ndarray, accel_cmd_mps2: np.ndarray,
+        self,
+        position_m: np.ndarray,
+        speed_mps: np.ndarray,
+        accel_mps2: np.ndarray,
+        accel_cmd_mps2: np.ndarray,
         mu: np.ndarray,
     ) -> None:
         """Advance the states one step in place under the held commands and road μ."""

@@ -118,7 +118,7 @@ class Scenario:
     @property
     def n_steps(self) -> int:
         """Number of recorded samples, t = 0 included."""
-        return int(round(self.duration_s / self.step_s)) + 1
+        return round(self.duration_s / self.step_s) + 1
 
     def replace(self, **changes: Any) -> Scenario:
         """A copy with ``changes`` applied (unknown field names are rejected)."""

@@ -32,7 +32,17 @@ BRAKING_START_S = 150.0
 """The leader's braking instant in :func:`paper_braking` [s]."""
 
 _SCENARIO_FIELDS = {
-    "name", "leader", "followers", "duration_s", "step_s", "road", "channel", "radar", "grip", "seed", "description",
+    "name",
+    "leader",
+    "followers",
+    "duration_s",
+    "step_s",
+    "road",
+    "channel",
+    "radar",
+    "grip",
+    "seed",
+    "description",
 }
 
 
@@ -44,8 +54,9 @@ def _plant(plant: str | LagPlantConfig) -> LagPlantConfig:
     raise ConfigError(f"plant must be 'lag' or a LagPlantConfig, got {plant!r}")
 
 
-def _scenario(name: str, leader: LeaderSpec, followers: list[VehicleSpec], defaults: dict[str, Any],
-              overrides: dict[str, Any]) -> Scenario:
+def _scenario(
+    name: str, leader: LeaderSpec, followers: list[VehicleSpec], defaults: dict[str, Any], overrides: dict[str, Any]
+) -> Scenario:
     reject_unknown_keys(f"{name}()", overrides, (_SCENARIO_FIELDS - {"leader", "followers"}) | {"mu"})
     fields = {**defaults, **overrides}
     mu = fields.pop("mu", None)
@@ -91,8 +102,10 @@ def paper_braking(
         VehicleSpec(config, 140.0, PAPER_SET_SPEED_MPS, PAPER_SET_SPEED_MPS, plant=_plant(plant)) for _ in range(2)
     ]
     return _scenario(
-        "paper_braking", leader, followers, {"duration_s": 200.0, "road": RoadFriction(mu=mu),
-                                             "description": f"approach and hard braking, mu={mu}"},
+        "paper_braking",
+        leader,
+        followers,
+        {"duration_s": 200.0, "road": RoadFriction(mu=mu), "description": f"approach and hard braking, mu={mu}"},
         scenario_fields,
     )
 
@@ -121,9 +134,13 @@ def paper_oscillation(
     speed = kmh_to_mps(80.0)
     leader = LeaderSpec(SineSpeed(speed, amplitude_mps, period_s, OSCILLATION_WINDOW_S[0]))
     gap = equilibrium_gap_m(config, speed)
-    followers = [VehicleSpec(config, gap, speed, PAPER_SET_SPEED_MPS, plant=_plant(plant)) for _ in range(n_vehicles - 1)]
+    followers = [
+        VehicleSpec(config, gap, speed, PAPER_SET_SPEED_MPS, plant=_plant(plant)) for _ in range(n_vehicles - 1)
+    ]
     return _scenario(
-        "paper_oscillation", leader, followers,
+        "paper_oscillation",
+        leader,
+        followers,
         {"duration_s": 300.0, "road": RoadFriction(mu=MU_DRY), "description": f"oscillation T={period_s} s"},
         scenario_fields,
     )
@@ -133,36 +150,36 @@ def cut_in(
     controller: str | ControllerConfig = "acc",
     time_gap_s: float | None = None,
     *,
-    deficit_m: float = 15.0,
+    cut_in_gap_m: float = 15.0,
     cut_in_speed_mps: float = kmh_to_mps(80.0),
     cut_in_time_s: float = 10.0,
     n_vehicles: int = 3,
     plant: str | LagPlantConfig = "lag",
     **scenario_fields: Any,
 ) -> Scenario:
-    """A slower car cuts in ``deficit_m`` inside the first follower's desired distance.
+    """A slower car cuts in ``cut_in_gap_m`` ahead of the first follower.
 
     The followers drive at v_user = 100 km/h, the first in speed control with nothing ahead,
     the others in steady following. At ``cut_in_time_s`` the leader (the cutting-in car)
-    appears in the lane at the gap d_min + h·v − ``deficit_m`` driving ``cut_in_speed_mps``.
-    Runs 90 s.
+    appears in the lane at the bumper gap ``cut_in_gap_m`` driving ``cut_in_speed_mps``
+    (80 km/h: closing at 20 km/h). The gap is absolute, so that every controller meets the
+    same physical situation whatever its time gap (15 m is 17.6 m inside an h = 1.1 s ACC's
+    desired distance at 100 km/h and 3.7 m inside an h = 0.6 s CACC's). Runs 90 s.
     """
-    check_positive("deficit_m", deficit_m)
+    check_positive("cut_in_gap_m", cut_in_gap_m)
     check_positive("cut_in_time_s", cut_in_time_s)
     config = _controller(controller, time_gap_s)
     v0 = PAPER_SET_SPEED_MPS
-    gap_at_cut = equilibrium_gap_m(config, v0) - deficit_m
-    if gap_at_cut <= 0.0:
-        raise ConfigError(f"deficit_m={deficit_m} leaves no gap at the cut-in (desired gap {gap_at_cut + deficit_m:.1f} m)")
-    # leader position at t = 0 such that its gap to follower 1 at the cut-in is gap_at_cut
-    initial_gap = gap_at_cut + (v0 - cut_in_speed_mps) * cut_in_time_s
+    # leader position at t = 0 such that its gap to follower 1 at the cut-in is cut_in_gap_m
+    initial_gap = cut_in_gap_m + (v0 - cut_in_speed_mps) * cut_in_time_s
     leader = LeaderSpec(ConstantSpeed(cut_in_speed_mps), visible_from_s=cut_in_time_s)
     followers = [VehicleSpec(config, initial_gap, v0, v0, plant=_plant(plant))]
     followers += [
         VehicleSpec(config, equilibrium_gap_m(config, v0), v0, v0, plant=_plant(plant)) for _ in range(n_vehicles - 2)
     ]
-    return _scenario("cut_in", leader, followers, {"duration_s": 90.0, "description": f"cut-in {deficit_m} m inside"},
-                     scenario_fields)
+    return _scenario(
+        "cut_in", leader, followers, {"duration_s": 90.0, "description": f"cut-in at {cut_in_gap_m} m"}, scenario_fields
+    )
 
 
 def stop_and_go(
@@ -181,8 +198,9 @@ def stop_and_go(
     leader = LeaderSpec(PiecewiseSpeed(v0, (SpeedChange(20.0, 0.0, 2.0), SpeedChange(50.0, v0, 1.5))))
     gap = equilibrium_gap_m(config, v0)
     followers = [VehicleSpec(config, gap, v0, kmh_to_mps(60.0), plant=_plant(plant)) for _ in range(n_vehicles - 1)]
-    return _scenario("stop_and_go", leader, followers, {"duration_s": 120.0, "description": "stop and go"},
-                     scenario_fields)
+    return _scenario(
+        "stop_and_go", leader, followers, {"duration_s": 120.0, "description": "stop and go"}, scenario_fields
+    )
 
 
 def wet_patch(
@@ -213,8 +231,13 @@ def wet_patch(
     gap = equilibrium_gap_m(config, v0)
     followers = [VehicleSpec(config, gap, v0, PAPER_SET_SPEED_MPS, plant=_plant(plant)) for _ in range(n_vehicles - 1)]
     road = RoadFriction(mu=MU_DRY, patches=(FrictionPatch(patch_start_m, patch_start_m + patch_length_m, patch_mu),))
-    return _scenario("wet_patch", leader, followers,
-                     {"duration_s": 120.0, "road": road, "description": f"wet patch mu={patch_mu}"}, scenario_fields)
+    return _scenario(
+        "wet_patch",
+        leader,
+        followers,
+        {"duration_s": 120.0, "road": road, "description": f"wet patch mu={patch_mu}"},
+        scenario_fields,
+    )
 
 
 SCENARIOS = {

@@ -39,7 +39,9 @@ class RadarConfig:
 
     @property
     def is_ideal(self) -> bool:
-        return self.range_noise_std_m == 0.0 and self.range_rate_noise_std_mps == 0.0 and self.dropout_probability == 0.0
+        return (
+            self.range_noise_std_m == 0.0 and self.range_rate_noise_std_mps == 0.0 and self.dropout_probability == 0.0
+        )
 
 
 @dataclass(frozen=True)

@@ -77,7 +77,7 @@ def simulate(
     # --- leader trajectory, imposed exactly ----------------------------------------------
     lead = scenario.leader
     lead_x, lead_v, lead_a = leader_trajectory(lead.profile, lead.initial_position_m, time_s)
-    visible_step = int(math.ceil(lead.visible_from_s / dt - 1e-9))
+    visible_step = math.ceil(lead.visible_from_s / dt - 1e-9)
 
     # --- initial state ---------------------------------------------------------------------
     length = np.array([lead.length_m] + [f.length_m for f in followers])
@@ -98,7 +98,7 @@ def simulate(
     ]
     for c in controllers:
         c.reset()
-    ctrl_period = [int(round(f.controller.sample_period_s / dt)) for f in followers]
+    ctrl_period = [round(f.controller.sample_period_s / dt) for f in followers]
     set_speed = [f.set_speed_mps for f in followers]
     observations = [Observation(set_speed_mps=s) for s in set_speed]
     held: list[Command] = [Command(float(f.initial_accel_mps2), Mode.SPEED) for f in followers]
@@ -134,10 +134,22 @@ def simulate(
     mu_now = np.full(n, road.mu)
 
     # --- records -----------------------------------------------------------------------------
-    rec = {name: np.full((n, n_steps), NAN) for name in (
-        "position_m", "speed_mps", "accel_mps2", "accel_cmd_mps2", "gap_m", "range_rate_mps", "ttc_inv_1ps",
-        "msg_age_s", "solve_time_s", "mu", "mu_estimate",
-    )}
+    rec = {
+        name: np.full((n, n_steps), NAN)
+        for name in (
+            "position_m",
+            "speed_mps",
+            "accel_mps2",
+            "accel_cmd_mps2",
+            "gap_m",
+            "range_rate_mps",
+            "ttc_inv_1ps",
+            "msg_age_s",
+            "solve_time_s",
+            "mu",
+            "mu_estimate",
+        )
+    }
     rec_mode = np.zeros((n, n_steps), dtype=np.int8)
     rec_status = np.zeros((n, n_steps), dtype=np.int8)
     r_x, r_v, r_a, r_cmd = rec["position_m"], rec["speed_mps"], rec["accel_mps2"], rec["accel_cmd_mps2"]
@@ -190,8 +202,10 @@ def simulate(
                 obs.speed_mps = vl[i]
                 obs.accel_mps2 = al[i]
                 r = gl[j]
-                if (i == 1 and k < visible_step) or not (0.0 < r <= radar_range) or (
-                    dropout is not None and dropout[k, j]
+                if (
+                    (i == 1 and k < visible_step)
+                    or not (0.0 < r <= radar_range)
+                    or (dropout is not None and dropout[k, j])
                 ):
                     obs.range_m = NAN
                     obs.range_rate_mps = NAN
@@ -220,7 +234,14 @@ def simulate(
                 else:
                     hc = held[s - 1]
                     payload = V2VMessage(
-                        s, t, xl[s], vl[s], al[s], hc.accel_mps2, length_f[s], hc.plan_accel_mps2,
+                        s,
+                        t,
+                        xl[s],
+                        vl[s],
+                        al[s],
+                        hc.accel_mps2,
+                        length_f[s],
+                        hc.plan_accel_mps2,
                         followers[s - 1].controller.sample_period_s,
                     )
                 sent[s].append(payload)
@@ -271,7 +292,7 @@ def simulate(
     if out is not None:
         out.write("\n")
         out.flush()
-    names = ("imposed",) + tuple(f.controller.name for f in followers)
+    names = ("imposed", *tuple(f.controller.name for f in followers))
     return Result(
         scenario_name=scenario.name,
         time_s=time_s,

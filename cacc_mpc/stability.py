@@ -224,8 +224,7 @@ def _resolve(controller: str | ControllerConfig) -> ControllerConfig:
     config = controller_config(controller)
     if config.name not in _SUPPORTED:
         raise ConfigError(
-            f"controller {config.name!r} has no linear string transfer function; "
-            f"supported: {sorted(_SUPPORTED)}"
+            f"controller {config.name!r} has no linear string transfer function; supported: {sorted(_SUPPORTED)}"
         )
     return config
 

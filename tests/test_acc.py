@@ -163,6 +163,11 @@ def test_winner_cut_in_deficit_gives_minus_one(h):
     assert winner_accel_mps2(d_set - 20.0, 0.0, 25.0, h, 2.0, 20.0) == pytest.approx(-1.0, abs=1e-12)
 
 
+def test_winner_tau_v_override():
+    # τ_v = 2 s (τ_d = 10 s), d_set with h = 1.1: Ṙ = −1, 5 m deficit: −0.5 − 5/20 = −0.75
+    assert winner_accel_mps2(24.5, -1.0, 25.0, 1.1, 2.0, 20.0, tau_v_s=2.0) == pytest.approx(-0.75, abs=1e-12)
+
+
 def test_winner_range_rate_term():
     # at d_set, Ṙ = −1.1 m/s, τ_v = 1.1 s: a = −1 m/s²; plus 5 m surplus: +5/20 = +0.25
     assert winner_accel_mps2(29.5, -1.1, 25.0, 1.1, 2.0, 20.0) == pytest.approx(-1.0, abs=1e-12)
@@ -415,8 +420,7 @@ def test_speed_pi_bumpless_entry():
 
 def test_closed_loop_approach_ends_in_spacing():
     """140 m gap, ego 100 km/h, preceding 90 km/h, v_user 100 km/h, h = 1.1 s, τ = 0.5 s."""
-    rows = follow(CommercialACC(CommercialACCConfig()), kmh_to_mps(100), kmh_to_mps(90), 140.0,
-                  kmh_to_mps(100), 120.0)
+    rows = follow(CommercialACC(CommercialACCConfig()), kmh_to_mps(100), kmh_to_mps(90), 140.0, kmh_to_mps(100), 120.0)
     order = mode_sequence(rows)
     assert order == [Mode.SPEED, Mode.LINEAR, Mode.SPACING]
     _, r, _, v, _, _ = rows[-1]

@@ -76,8 +76,14 @@ def test_schedule_rejects_period_not_multiple_of_step():
 
 @pytest.mark.parametrize(
     ("field", "value"),
-    [("latency_max_s", 0.001), ("loss_probability", 1.0), ("loss_model", "gilbert"), ("latency_mean_s", 0.1),
-     ("burst_mean_length", 0.5), ("broadcast_period_s", 0.0)],
+    [
+        ("latency_max_s", 0.001),
+        ("loss_probability", 1.0),
+        ("loss_model", "gilbert"),
+        ("latency_mean_s", 0.1),
+        ("burst_mean_length", 0.5),
+        ("broadcast_period_s", 0.0),
+    ],
 )
 def test_bad_channel_settings_name_the_field(field, value):
     with pytest.raises(ConfigError, match=field):

@@ -8,8 +8,9 @@ from cacc_mpc.cli import main
 
 
 def test_run_writes_result_metrics_and_plot(tmp_path, capsys):
-    rc = main(["run", "paper_braking", "--controller", "ctg", "--time-gap-s", "1.2", "--mu", "0.5",
-               "--out", str(tmp_path)])
+    rc = main(
+        ["run", "paper_braking", "--controller", "ctg", "--time-gap-s", "1.2", "--mu", "0.5", "--out", str(tmp_path)]
+    )
     assert rc == 0
     table = pd.read_csv(tmp_path / "metrics.csv")
     assert len(table) == 3 and "rms_accel_mps2" in table.columns

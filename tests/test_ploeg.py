@@ -23,8 +23,9 @@ def test_one_step_by_hand():
     # e = 15 − (2 + 14) = −1; ė = −0.5 − 0.07 = −0.57; target = −0.2 − 0.399 + 0.3 = −0.299
     # u⁺ = target + (0 − target)·e^{−0.01/0.7}
     ctrl = PloegConfig().build(None)  # type: ignore[arg-type]
-    obs = Observation(time_s=1.0, speed_mps=20.0, accel_mps2=0.1, range_m=15.0, range_rate_mps=-0.5,
-                      preceding_msg=_msg(0.95, 0.3))
+    obs = Observation(
+        time_s=1.0, speed_mps=20.0, accel_mps2=0.1, range_m=15.0, range_rate_mps=-0.5, preceding_msg=_msg(0.95, 0.3)
+    )
     cmd = ctrl.step(obs)
     target = -0.299
     assert cmd.accel_mps2 == pytest.approx(target * (1 - math.exp(-0.01 / 0.7)), rel=1e-12)

@@ -103,7 +103,7 @@ def test_leader_follows_profile_exactly():
     # 25 m/s, brake to 5 m/s at 4 m/s² from t = 10 s: 5 s ramp, distance 75 m, then 5 m/s.
     profile = PiecewiseSpeed(25.0, (SpeedChange(10.0, 5.0, 4.0),))
     t = np.arange(0, 2001) * 0.01
-    x, v, a = leader_trajectory(profile, 100.0, t)
+    x, v, _a = leader_trajectory(profile, 100.0, t)
     assert x[1000] == pytest.approx(100.0 + 250.0, abs=1e-9)
     assert x[1500] == pytest.approx(350.0 + 75.0, abs=1e-9)
     assert x[2000] == pytest.approx(425.0 + 25.0, abs=1e-9)

@@ -110,9 +110,9 @@ def test_cut_in_leader_invisible_before_it_cuts_in():
     assert np.isnan(result.gap_m[1, before]).all()
     assert (result.mode[1, before] == Mode.SPEED).all()
     assert (result.mode[1, ~before] == Mode.SPACING).all()
-    # at the cut-in the gap is d_min + h·v − 15 m = 2 + 1.1·27.78 − 15 = 17.56 m
+    # at the cut-in the gap is 15 m (closing at 20 km/h: 0.056 m per 10 ms step)
     k = int(np.argmax(~before))
-    assert result.gap_m[1, k] == pytest.approx(2 + 1.1 * 100 / 3.6 - 15.0, abs=0.05)
+    assert result.gap_m[1, k] == pytest.approx(15.0, abs=0.06)
 
 
 def test_wet_patch_limits_braking_to_the_tyre():

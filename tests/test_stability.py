@@ -139,10 +139,15 @@ def test_unknown_controller_name() -> None:
         peak_string_gain("nope", 0.5, 0.0)
 
 
-@pytest.mark.parametrize(("lag_s", "delay_s", "pattern"), [
-    (0.0, 0.0, r"lag_s.*0\.0"), (-0.5, 0.0, r"lag_s.*-0\.5"), (0.5, -0.1, r"delay_s.*-0\.1"),
-    (math.nan, 0.0, "lag_s"),
-])
+@pytest.mark.parametrize(
+    ("lag_s", "delay_s", "pattern"),
+    [
+        (0.0, 0.0, r"lag_s.*0\.0"),
+        (-0.5, 0.0, r"lag_s.*-0\.5"),
+        (0.5, -0.1, r"delay_s.*-0\.1"),
+        (math.nan, 0.0, "lag_s"),
+    ],
+)
 def test_bad_lag_or_delay(lag_s: float, delay_s: float, pattern: str) -> None:
     for call in (peak_string_gain, min_stable_time_gap, string_transfer_function):
         with pytest.raises(ConfigError, match=pattern):

@@ -4,6 +4,7 @@ Registered names: ``"ctg"`` (Ioannou & Chien CTG law), ``"ploeg"`` (Ploeg 2011 C
 ``"acc"`` (the paper's commercial ACC), ``"cacc"`` (the paper's CACC with Add-Ons).
 """
 
+from .acc import CommercialACC, CommercialACCConfig
 from .base import (
     Command,
     Controller,
@@ -16,13 +17,18 @@ from .base import (
     controller_config,
     register,
 )
+from .cacc import CACCAddOns, CACCAddOnsConfig
 from .ctg import CTGConfig, CTGController
 from .ploeg import PloegCACC, PloegConfig
 
 __all__ = [
+    "CACCAddOns",
+    "CACCAddOnsConfig",
     "CTGConfig",
     "CTGController",
     "Command",
+    "CommercialACC",
+    "CommercialACCConfig",
     "Controller",
     "ControllerConfig",
     "ControllerContext",

@@ -180,9 +180,7 @@ def controller_config(name: str | ControllerConfig, **overrides: Any) -> Control
     if isinstance(name, ControllerConfig):
         return name.replace(**overrides) if overrides else name
     if not isinstance(name, str) or name not in _REGISTRY:
-        raise ConfigError(
-            f"controller must be one of {available_controllers()} or a ControllerConfig, got {name!r}"
-        )
+        raise ConfigError(f"controller must be one of {available_controllers()} or a ControllerConfig, got {name!r}")
     cls = _REGISTRY[name]
     reject_unknown_keys(cls.__name__, overrides, {f.name for f in fields(cls)})
     return cls(**overrides)

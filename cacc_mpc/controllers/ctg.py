@@ -56,7 +56,11 @@ class CTGConfig(ControllerConfig):
 
 
 def ctg_accel_mps2(
-    range_m: float, range_rate_mps: float, speed_mps: float, time_gap_s: float, gain_lambda_1ps: float,
+    range_m: float,
+    range_rate_mps: float,
+    speed_mps: float,
+    time_gap_s: float,
+    gain_lambda_1ps: float,
     standstill_gap_m: float,
 ) -> float:
     """Unclipped a_des of eq. controller_CTH [m/s²]."""
@@ -79,7 +83,11 @@ class CTGController:
         r = observation.range_m
         if r == r:  # a radar target (not NaN)
             a = ctg_accel_mps2(
-                r, observation.range_rate_mps, observation.speed_mps, c.time_gap_s, c.gain_lambda_1ps,
+                r,
+                observation.range_rate_mps,
+                observation.speed_mps,
+                c.time_gap_s,
+                c.gain_lambda_1ps,
                 c.standstill_gap_m,
             )
             mode = Mode.SPACING

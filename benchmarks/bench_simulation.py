@@ -1,0 +1,35 @@
+"""Wall time of the harness against the bare NumPy floor (issue #2)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import cacc_mpc
+from cacc_mpc import scenarios
+
+from .numpy_floor import bare_ctg_loop
+
+
+@pytest.fixture(scope="module")
+def oscillation_ctg():
+    return scenarios.paper_oscillation(controller="ctg", time_gap_s=1.2)
+
+
+def test_bench_paper_oscillation_ctg(benchmark, oscillation_ctg):
+    result = benchmark.pedantic(cacc_mpc.simulate, args=(oscillation_ctg,), rounds=3, iterations=1)
+    assert result.speed_mps.shape == (8, 30001)
+
+
+def test_bench_numpy_floor(benchmark, oscillation_ctg):
+    speeds = benchmark.pedantic(bare_ctg_loop, args=(oscillation_ctg,), rounds=3, iterations=1)
+    # the floor integrates the same physics: it must agree with the harness
+    result = cacc_mpc.simulate(oscillation_ctg)
+    np.testing.assert_allclose(speeds, result.speed_mps, atol=1e-9)
+
+
+@pytest.mark.parametrize("controller", ["acc", "cacc", "ploeg"])
+def test_bench_paper_oscillation_reference(benchmark, controller):
+    sc = scenarios.paper_oscillation(controller=controller)
+    result = benchmark.pedantic(cacc_mpc.simulate, args=(sc,), rounds=1, iterations=1)
+    assert not result.collided

@@ -1,0 +1,381 @@
+"""The paper's commercial ACC: speed, linear, parabolic and spacing control on the R–Ṙ plane.
+
+Upper level of a hierarchical ACC (section "Developed Systems Description"): four laws, one
+per mode, selected by a state machine on the range / range-rate plane (Fancher 1994). R is
+the radar bumper gap (``Observation.range_m``), Ṙ = v_prec − v_ego
+(``Observation.range_rate_mps``), v the ego speed, h ``time_gap_s``, d_min
+``standstill_gap_m``. Every command is clipped to [a_min, a_max] = [−5, 2] m/s²
+(``accel_min_mps2``, ``accel_max_mps2``).
+
+Desired range (eq. ``rtkrtk``), switching-line slope (eq. ``FCA_Tslope``) and switching line
+(eq. ``switchingline_formula``), with R_s ``radar_range_m`` and D = 0.04 g
+``coasting_decel_mps2``:
+
+.. math::
+    RH = d_{min} + h\\,v, \\qquad
+    T = \\sqrt{\\frac{\\max(R_s - RH,\\,0)}{2D}}, \\qquad
+    R_{line} = -T\\,\\dot R + RH
+
+(the clamp at 0 is ours: when RH > R_s, i.e. v > (R_s − d_min)/h ≈ 134 m/s at the defaults,
+the printed root is imaginary; the line then degenerates to R_line = RH).
+
+**Speed control** (eq. ``FCA_CClaw``), a PI on the speed error e = v_user − v:
+
+.. math::
+    a_{des} = k_p\\,e + k_i \\int e\\,dt
+
+Anti-windup by conditional integration: the integral is not updated in a step where the
+unclipped command lies beyond a limit and the error would drive it further out. Bumpless
+entry: when SPEED is entered from another mode, the integral is initialised to
+clip(a_prev) − k_p·e, so the first speed-control command equals the previous command
+(clipped to the current limits). Gains (ours, the paper gives none): k_p = 0.8 s⁻¹,
+k_i = 0.03 s⁻². On a first-order lag τ = 0.5 s (SPEC §2) a set-speed step 90 → 100 km/h
+(initially saturated at a_max = 2 m/s²) overshoots by 0.49 km/h and enters ±0.5 km/h for
+good after 2.5 s (SPEC target: < 1 km/h, < 20 s; ``tests/test_acc.py`` checks it). A PI on
+a pure-integrator plant must overshoot (the integral returns to zero, so ∫e dt = 0 over
+the unsaturated phase); a small k_i keeps that overshoot inside the band, at the price of a
+slow removal of a constant disturbance (time constant ≈ k_p/k_i ≈ 27 s on the detailed
+plant).
+
+**Linear transitional manoeuvre** (eq. ``FCA_line``), k_line ``line_gain_1ps2`` = 0.03:
+
+.. math::
+    a_{des} = k_{line}\\,(R - R_{line})
+
+**Parabolic transitional manoeuvre** (eqs. ``FCA_Rparab``, ``FCA_ctrl_parab``),
+k_par ``parabola_gain_1ps2`` = 0.4, parabola fixed at mode entry (R_e, Ṙ_e):
+
+.. math::
+    R_{parabola} = R_{amn} + \\frac{\\dot R^2}{2\\,|a_{min}|}, \\qquad
+    R_{amn} = R_e - \\frac{\\dot R_e^2}{2\\,|a_{min}|}, \\qquad
+    a_{des} = a_{min} + k_{par}\\,(R - R_{parabola})
+
+With ``parabola_feedforward=False`` the feed-forward a_min is dropped (a_des =
+k_par (R − R_parabola), the bare printed P-law). The paper describes the manoeuvre as the
+constant maximum deceleration a_min whose R–Ṙ trajectory is the parabola (with the
+predecessor at constant speed R̈ = −a_ego = |a_min|, hence dR/dṘ = Ṙ/|a_min|); a bare
+P-law on the distance to the parabola commands zero at the entry point and only brakes
+once the gap has fallen below the parabola, so it cannot track it. The feed-forward makes
+the parabola the nominal trajectory and uses the P-term as its correction (less braking
+when the gap is above the parabola). R_amn is fixed at entry so that the parabola passes
+through the entry point (the paper: the trajectory follows the parabola, reaches its
+minimum R_amn at Ṙ = 0, continues in the right half-plane and leaves at point C where it
+crosses the switching line). The deceleration |a_min| of the geometry is frozen at entry
+too; the feed-forward and the clip use the current a_min.
+
+**Spacing control** (Winner, eqs. ``eq_winner``, ``eq_CTH_FCA``, ``taudgamma``), γ
+``spacing_tau_product_s2`` = 20 s²:
+
+.. math::
+    a_{des} = \\frac{\\dot R}{\\tau_v} - \\frac{d_{set} - R}{\\tau_v\\,\\tau_d}, \\qquad
+    d_{set} = d_{min} + h\\,v, \\qquad \\tau_v = h, \\qquad \\tau_d = \\frac{\\gamma}{\\tau_v}
+
+so a cut-in 20 m inside d_set at Ṙ = 0 gives −20/γ = −1 m/s² for any h.
+
+**Mode switching** (one method, :meth:`CommercialACC._next_mode`), tolerances
+``tol_speed_linear_m`` = 0.5 m (eq. ``FCA_toll_sp_tr``), ``tol_linear_parabolic_m`` =
+−30 m (eq. ``FCA_tol_para``), ``tol_spacing_m`` = 0.5 m:
+
+- from any mode to SPEED when there is no radar target (R is NaN), when R > R_s, or when
+  the target pulls away: v + Ṙ > v_user and R − R_line > tol_speed_linear (a target faster
+  than the set speed and beyond the switching line is "not considered as a target");
+- a change of ``Observation.target_id`` (cut-in, lane change) is evaluated as if coming
+  from SPEED;
+- SPEED → PARABOLIC if R − R_line < −30 m, else SPEED → LINEAR if R − R_line < 0.5 m;
+- LINEAR → PARABOLIC if R − R_line < −30 m; LINEAR → SPACING if |R − RH| < 0.5 m;
+- PARABOLIC → SPACING if |R − RH| < 0.5 m; else PARABOLIC → LINEAR once R ≥ R_line
+  (point C);
+- SPACING has no exit but the three of the first item.
+
+At most one transition is taken per sample (the law of the new mode runs in that sample).
+
+**Findings on the printed equations** (the implementation uses the consistent readings):
+
+1. Sign of eqs. ``FCA_line`` and ``FCA_ctrl_parab``. Printed: a_des = k_p (R_line − R) and
+   a_des = k_p (R_parabola − R). Read as the ego acceleration this is positive feedback: a
+   gap smaller than the line (too close) commands acceleration. With the predecessor at
+   constant speed, R̈ = −a_ego, and the printed law gives R̈ = k (R − RH) + k T Ṙ, an
+   unstable system; the paper's P-law is consistent only as a command of the *relative*
+   acceleration R̈ in the R–Ṙ plane. The ego command is therefore a_ego = k (R − R_line),
+   which gives R̈ = −k (R − RH) − k T Ṙ: ω = √0.03 = 0.17 rad/s and ζ = T√k/2 ≈ 1.06
+   at T = 12.2 s, the "straight line from B to RH" of the paper.
+   ``tests/test_acc.py::test_printed_line_sign_diverges_implemented_converges`` shows both.
+2. Eq. ``FCA_Rparab`` prints R_parabola = R_amn + Ṙ²/(2 a_min) with a_min = −5 m/s²: that
+   parabola has a *maximum* R_amn at Ṙ = 0, while the text calls R_amn its minimum and the
+   trajectory a constant-deceleration manoeuvre. The constant-deceleration parabola is
+   R_amn + Ṙ²/(2 |a_min|).
+
+The core law is :meth:`CommercialACC.command`, which takes the time gap, the limits and
+the range rate of the spacing law as inputs: the CACC with Add-Ons
+(:mod:`cacc_mpc.controllers.cacc`) reuses it unchanged and only modifies these inputs
+(the paper's Add-On architecture).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from ..constants import GRAVITY_MPS2
+from ..errors import ConfigError, ConfigTypeError, check_finite, check_nonnegative, check_positive
+from .base import Command, ControllerConfig, ControllerContext, Mode, Observation, clip, register
+
+NAN = math.nan
+
+
+@register
+@dataclass(frozen=True)
+class CommercialACCConfig(ControllerConfig):
+    """Settings of the paper's commercial ACC (registered as ``"acc"``)."""
+
+    name = "acc"
+    time_gap_s: float = 1.1
+    """h [s]; the paper's commercial ACC (string stable with τ = 0.5 s)."""
+    standstill_gap_m: float = 2.0
+    """d_min [m] (paper, after Rajamani 2006)."""
+    radar_range_m: float = 150.0
+    """R_s [m], maximum radar range used in the switching-line slope T (SPEC §2)."""
+    coasting_decel_mps2: float = 0.04 * GRAVITY_MPS2
+    """D [m/s²], coasting deceleration 0.04 g (paper, after Fancher 1994)."""
+    tol_speed_linear_m: float = 0.5
+    """tol_speed-linear [m] (paper, eq. FCA_toll_sp_tr)."""
+    tol_linear_parabolic_m: float = -30.0
+    """tol_linear-parabolic [m], negative (paper, eq. FCA_tol_para, after Fancher 1994)."""
+    tol_spacing_m: float = 0.5
+    """tol_transitional-spacing [m] (paper)."""
+    line_gain_1ps2: float = 0.03
+    """k_p of the linear manoeuvre [1/s²] (the paper's commented value)."""
+    parabola_gain_1ps2: float = 0.4
+    """k_p of the parabolic manoeuvre [1/s²] (the paper's commented value)."""
+    spacing_tau_product_s2: float = 20.0
+    """γ = τ_v·τ_d [s²] (paper, eq. taudgamma: a 20 m deficit gives −1 m/s²)."""
+    speed_kp_1ps: float = 0.8
+    """k_p of the speed PI [1/s] (ours, tuned to SPEC §2; see the module docstring)."""
+    speed_ki_1ps2: float = 0.03
+    """k_i of the speed PI [1/s²] (ours, tuned to SPEC §2; 0 gives a P controller)."""
+    accel_min_mps2: float = -5.0
+    accel_max_mps2: float = 2.0
+    """Command limits a_min^des, a_max^des [m/s²] (paper)."""
+    parabola_feedforward: bool = True
+    """True: a_des = a_min + k_par (R − R_parabola); False: the bare printed P-law."""
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        n = type(self).__name__
+        check_positive(f"{n}.standstill_gap_m", self.standstill_gap_m)
+        check_positive(f"{n}.radar_range_m", self.radar_range_m)
+        check_positive(f"{n}.coasting_decel_mps2", self.coasting_decel_mps2)
+        check_positive(f"{n}.tol_speed_linear_m", self.tol_speed_linear_m)
+        if check_finite(f"{n}.tol_linear_parabolic_m", self.tol_linear_parabolic_m) >= 0.0:
+            raise ConfigError(f"{n}.tol_linear_parabolic_m must be < 0, got {self.tol_linear_parabolic_m!r}")
+        check_positive(f"{n}.tol_spacing_m", self.tol_spacing_m)
+        check_positive(f"{n}.line_gain_1ps2", self.line_gain_1ps2)
+        check_positive(f"{n}.parabola_gain_1ps2", self.parabola_gain_1ps2)
+        check_positive(f"{n}.spacing_tau_product_s2", self.spacing_tau_product_s2)
+        check_positive(f"{n}.speed_kp_1ps", self.speed_kp_1ps)
+        check_nonnegative(f"{n}.speed_ki_1ps2", self.speed_ki_1ps2)
+        if check_finite(f"{n}.accel_min_mps2", self.accel_min_mps2) >= 0.0:
+            raise ConfigError(f"{n}.accel_min_mps2 must be < 0, got {self.accel_min_mps2!r}")
+        check_positive(f"{n}.accel_max_mps2", self.accel_max_mps2)
+        if not isinstance(self.parabola_feedforward, bool):
+            raise ConfigTypeError(f"{n}.parabola_feedforward must be a bool, got {self.parabola_feedforward!r}")
+
+    def build(self, context: ControllerContext) -> CommercialACC:
+        return CommercialACC(self)
+
+
+def desired_range_m(speed_mps: float, time_gap_s: float, standstill_gap_m: float) -> float:
+    """RH = d_min + h·v [m] (eq. rtkrtk; also d_set of eq. eq_CTH_FCA)."""
+    return standstill_gap_m + time_gap_s * speed_mps
+
+
+def switching_line_slope_s(desired_range_m: float, radar_range_m: float, coasting_decel_mps2: float) -> float:
+    """T = sqrt((R_s − RH)/(2D)) [s] (eq. FCA_Tslope), R_s − RH clamped at 0 when RH > R_s."""
+    return math.sqrt(max(radar_range_m - desired_range_m, 0.0) / (2.0 * coasting_decel_mps2))
+
+
+def switching_line_range_m(range_rate_mps: float, slope_s: float, desired_range_m: float) -> float:
+    """R_line = −T·Ṙ + RH [m] (eq. switchingline_formula)."""
+    return desired_range_m - slope_s * range_rate_mps
+
+
+def parabola_vertex_m(range_m: float, range_rate_mps: float, decel_mps2: float) -> float:
+    """R_amn [m] of the constant-deceleration parabola through (Ṙ, R); ``decel_mps2`` = |a_min|."""
+    return range_m - range_rate_mps * range_rate_mps / (2.0 * abs(decel_mps2))
+
+
+def parabola_range_m(vertex_range_m: float, range_rate_mps: float, decel_mps2: float) -> float:
+    """R_parabola = R_amn + Ṙ²/(2|a_min|) [m] (eq. FCA_Rparab, physical sign; see module doc)."""
+    return vertex_range_m + range_rate_mps * range_rate_mps / (2.0 * abs(decel_mps2))
+
+
+def winner_accel_mps2(
+    range_m: float,
+    range_rate_mps: float,
+    speed_mps: float,
+    time_gap_s: float,
+    standstill_gap_m: float,
+    tau_product_s2: float,
+    tau_v_s: float | None = None,
+) -> float:
+    """Unclipped Winner spacing law [m/s²] (eq. eq_winner with τ_v = h, τ_d = γ/τ_v).
+
+    ``tau_v_s`` overrides τ_v (then τ_d = γ/``tau_v_s``); ``time_gap_s`` is always the h of d_set.
+    """
+    tau_v = time_gap_s if tau_v_s is None else tau_v_s
+    tau_d = tau_product_s2 / tau_v
+    d_set = desired_range_m(speed_mps, time_gap_s, standstill_gap_m)
+    return range_rate_mps / tau_v - (d_set - range_m) / (tau_v * tau_d)
+
+
+class CommercialACC:
+    """The commercial ACC for one vehicle (state: mode, PI integral, parabola, last target).
+
+    Diagnostics of the last step, for the simulation to record if it wants:
+    ``mode``, ``desired_range_m`` (RH), ``line_range_m`` (R_line), ``parabola_vertex_m``
+    (R_amn, NaN outside PARABOLIC).
+    """
+
+    def __init__(self, config: CommercialACCConfig) -> None:
+        self.config = config
+        self.sample_period_s = config.sample_period_s
+        self.reset()
+
+    def reset(self) -> None:
+        """Back to SPEED with an empty integral, no target and a zero previous command."""
+        self.mode = Mode.SPEED
+        self._integral_mps2 = 0.0
+        self._last_accel_mps2 = 0.0
+        self._last_target_id: int | None = None
+        self.parabola_vertex_m = NAN
+        self._parabola_decel_mps2 = -self.config.accel_min_mps2
+        self.desired_range_m = NAN
+        self.line_range_m = NAN
+
+    def step(self, observation: Observation) -> Command:
+        """The ACC command with the configured time gap and limits and the radar Ṙ."""
+        c = self.config
+        return self.command(
+            observation,
+            time_gap_s=c.time_gap_s,
+            accel_min_mps2=c.accel_min_mps2,
+            accel_max_mps2=c.accel_max_mps2,
+            spacing_range_rate_mps=observation.range_rate_mps,
+        )
+
+    def command(
+        self,
+        observation: Observation,
+        *,
+        time_gap_s: float,
+        accel_min_mps2: float,
+        accel_max_mps2: float,
+        spacing_range_rate_mps: float,
+        spacing_tau_v_s: float | None = None,
+    ) -> Command:
+        """The ACC law with its inputs given explicitly (the Add-On interface).
+
+        ``time_gap_s`` is h in RH, d_set, τ_v and τ_d; ``accel_min_mps2``/``accel_max_mps2``
+        the clip limits (a_min also the parabola's deceleration and feed-forward);
+        ``spacing_range_rate_mps`` the Ṙ of the Winner law only; ``spacing_tau_v_s``, if
+        given, the τ_v of the Winner law (τ_d = γ/τ_v) instead of ``time_gap_s``. Mode
+        switching, the switching line and the parabola always use the radar
+        ``observation.range_rate_mps``.
+        """
+        c = self.config
+        r = observation.range_m
+        rdot = observation.range_rate_mps
+        v = observation.speed_mps
+        rh = desired_range_m(v, time_gap_s, c.standstill_gap_m)
+        has_target = r == r and r <= c.radar_range_m
+        if has_target:
+            slope = switching_line_slope_s(rh, c.radar_range_m, c.coasting_decel_mps2)
+            r_line = switching_line_range_m(rdot, slope, rh)
+        else:
+            r_line = NAN
+        target_changed = observation.target_id != self._last_target_id
+        self._last_target_id = observation.target_id
+        previous = self.mode
+        mode = self._next_mode(previous, target_changed, r, rdot, v, observation.set_speed_mps, r_line, rh)
+
+        if mode == Mode.SPEED:
+            a = self._speed_pi(observation, previous != Mode.SPEED, accel_min_mps2, accel_max_mps2)
+        elif mode == Mode.LINEAR:
+            a = c.line_gain_1ps2 * (r - r_line)
+        elif mode == Mode.PARABOLIC:
+            if previous != Mode.PARABOLIC or target_changed:
+                self._parabola_decel_mps2 = -accel_min_mps2
+                self.parabola_vertex_m = parabola_vertex_m(r, rdot, self._parabola_decel_mps2)
+            r_par = parabola_range_m(self.parabola_vertex_m, rdot, self._parabola_decel_mps2)
+            feedforward = accel_min_mps2 if c.parabola_feedforward else 0.0
+            a = feedforward + c.parabola_gain_1ps2 * (r - r_par)
+        else:
+            a = winner_accel_mps2(
+                r,
+                spacing_range_rate_mps,
+                v,
+                time_gap_s,
+                c.standstill_gap_m,
+                c.spacing_tau_product_s2,
+                spacing_tau_v_s,
+            )
+        if mode != Mode.PARABOLIC:
+            self.parabola_vertex_m = NAN
+        a = clip(a, accel_min_mps2, accel_max_mps2)
+        self.mode = mode
+        self._last_accel_mps2 = a
+        self.desired_range_m = rh
+        self.line_range_m = r_line
+        return Command(a, mode)
+
+    def _next_mode(
+        self,
+        mode: int,
+        target_changed: bool,
+        range_m: float,
+        range_rate_mps: float,
+        speed_mps: float,
+        set_speed_mps: float,
+        line_range_m: float,
+        desired_range_m: float,
+    ) -> Mode:
+        """The mode of this sample from the previous one (all transitions; module docstring)."""
+        c = self.config
+        if range_m != range_m or range_m > c.radar_range_m:
+            return Mode.SPEED
+        deviation_m = range_m - line_range_m
+        if speed_mps + range_rate_mps > set_speed_mps and deviation_m > c.tol_speed_linear_m:
+            return Mode.SPEED
+        if target_changed:
+            mode = Mode.SPEED
+        if mode == Mode.SPEED:
+            if deviation_m < c.tol_linear_parabolic_m:
+                return Mode.PARABOLIC
+            if deviation_m < c.tol_speed_linear_m:
+                return Mode.LINEAR
+            return Mode.SPEED
+        near_rh = abs(range_m - desired_range_m) < c.tol_spacing_m
+        if mode == Mode.LINEAR:
+            if deviation_m < c.tol_linear_parabolic_m:
+                return Mode.PARABOLIC
+            return Mode.SPACING if near_rh else Mode.LINEAR
+        if mode == Mode.PARABOLIC:
+            if near_rh:
+                return Mode.SPACING
+            return Mode.LINEAR if range_m >= line_range_m else Mode.PARABOLIC
+        return Mode.SPACING
+
+    def _speed_pi(self, observation: Observation, entering: bool, accel_min: float, accel_max: float) -> float:
+        """Eq. FCA_CClaw with conditional-integration anti-windup and bumpless entry."""
+        c = self.config
+        error_mps = observation.set_speed_mps - observation.speed_mps
+        proportional = c.speed_kp_1ps * error_mps
+        if entering:
+            self._integral_mps2 = clip(self._last_accel_mps2, accel_min, accel_max) - proportional
+            return proportional + self._integral_mps2
+        candidate = self._integral_mps2 + c.speed_ki_1ps2 * error_mps * self.sample_period_s
+        unclipped = proportional + candidate
+        winding_up = (unclipped > accel_max and error_mps > 0.0) or (unclipped < accel_min and error_mps < 0.0)
+        if not winding_up:
+            self._integral_mps2 = candidate
+        return proportional + self._integral_mps2

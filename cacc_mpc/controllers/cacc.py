@@ -1,0 +1,322 @@
+"""The paper's CACC with Add-Ons: the commercial ACC, unchanged, with V2V- and grip-modified inputs.
+
+The ACC of :mod:`cacc_mpc.controllers.acc` is kept as a fixed component ("the original ACC
+function block is considered as a fixed component and consequently is not modified"); the
+Add-Ons only change what it is fed, through :meth:`CommercialACC.command`: the time gap
+(h → h_mod), the command limits (grip) and the range rate of the spacing law (Ṙ → Ṙ_mod).
+Symbols: v the ego speed, Ṙ the radar range rate, h ``time_gap_s`` (0.6 s in the paper).
+
+**Inverse time to collision with the Leading vehicle** (eq. ``TTCEL``), from the newest
+fresh V2V message of the vehicle two ahead:
+
+.. math::
+    TTC^{-1}_{E,L} = \\frac{\\Delta v_{E,L}}{\\Delta x_{E,L}}, \\qquad
+    \\Delta v_{E,L} = v - v_{lead}, \\qquad
+    \\Delta x_{E,L} = (x_{lead} - L_{lead}) - x
+
+Positions are front bumpers, so Δx is the bumper-to-bumper distance from the ego's front to
+the Leading vehicle's rear; it spans the Preceding car and both gaps (the reason the paper
+raises TTC_lim to 6 s). Δx is floored at 0.1 m so that TTC⁻¹ stays finite on inconsistent
+data. The message state is dead-reckoned over its age with its own acceleration,
+x + v·age + a·age²/2 and v + a·age (stopping at v = 0 if it is braking), so that a 5G
+latency does not bias Δx and Δv.
+
+**Modified range rate** (eqs. ``FCA_R_mod``, ``FCA_R_mod_ttc``), n₁ ``road_speed_limit_mps``
+(130 km/h, SPEC §2), n₂ = TTC⁻¹_lim = 1/``ttc_lim_s``:
+
+.. math::
+    \\dot R_{mod} = \\begin{cases}
+      \\left(1 - \\operatorname{sgn}(\\dot R)\\frac{\\Delta v_{E,L}}{n_1}\\right)\\dot R
+        & TTC^{-1}_{E,L} < TTC^{-1}_{lim} \\\\
+      \\left(1 - \\operatorname{sgn}(\\dot R)\\frac{\\Delta v_{E,L}}{n_1}
+        + \\frac{TTC^{-1}_{E,L} - TTC^{-1}_{lim}}{n_2}\\right)\\dot R
+        & TTC^{-1}_{E,L} \\ge TTC^{-1}_{lim}
+    \\end{cases}
+
+With only one vehicle ahead (no fresh Leading message but a fresh Preceding one) the range
+rate used is the one of larger magnitude between the radar Ṙ and the V2V
+v_prec − v (dead-reckoned), "so that the worst case scenario is considered"; there is no
+TTC term. Ṙ_mod is used only by the spacing law ("when the cars are in Spacing Control")
+and by d_brak below; the mode switching, the switching line and the parabola see the radar
+Ṙ, as the ACC does.
+
+**Grip** μ̂ = ``Observation.mu_estimate`` (Cyber Tyre), when ``use_grip``: the limits of
+every mode (clip, parabola, feed-forward) become
+
+.. math::
+    a_{min} = \\max(-5, -\\hat\\mu g), \\qquad a_{max} = \\min(2, \\hat\\mu g)
+
+**Braking critical distance** (eq. ``dbrak_FCA``, after Moon 2009) and modified time gap
+(eq. ``h_mod``), τ_s,delay ``braking_delay_s``, f(μ) the friction scaling with
+f(μ_min) = μ_norm/μ_min = 4.5, f(μ_norm) = 1, μ_min = 0.2, μ_norm = 0.9:
+
+.. math::
+    d_{brak} = f(\\hat\\mu)\\,\\frac{v^2 - (v + \\dot R_{mod})^2}{2\\,|a_{min}|}
+               - \\tau_{s,delay}\\,\\dot R_{mod}, \\qquad
+    h_{mod} = \\begin{cases} h & d_{brak} < RH \\\\
+              \\dfrac{d_{brak} - d_{min}}{v} & d_{brak} \\ge RH \\end{cases}
+
+with RH = d_min + h v. The speed the ego brakes down to, v + Ṙ_mod, is floored at 0 (a
+scaled Ṙ_mod must not make a stopped predecessor "reverse"), and below 0.1 m/s h_mod = h
+(the quotient is undefined at standstill). h_mod replaces h everywhere in the ACC, since
+the ACC takes h as an input: RH, the switching line, d_set, τ_v = h_mod, τ_d = γ/h_mod.
+With ``use_grip=False`` μ̂ is ignored altogether: limits [−5, 2] m/s² and f = 1.
+
+*Consequence of τ_v = h_mod* (measured in the harness's ``paper_braking`` scenario, μ = 0.5,
+lag plant, default seed): when the leader brakes, Ṙ_mod < 0 raises d_brak and h_mod (e.g.
+Ṙ_mod = −5 m/s at 25 m/s: h_mod = 2.71 s), which *divides the damping term* Ṙ/τ_v by 4.5
+(−1.8 instead of −8.3 m/s²). The first follower then commands only ≈ −4.1 m/s² instead
+of the grip limit −4.905 m/s² and collides (min gap −0.01 m). With
+``h_mod_in_spacing_gains=False`` (τ_v = h, τ_d = γ/h, h_mod only in RH/d_set) the same run
+keeps min gaps of 6.6 / 7.0 m. The default follows "h_mod replaces h everywhere".
+
+**Stale or missing messages.** A message older than ``max_message_age_s`` (or none) counts
+as missing and its Add-On is off: no Leading message → no TTC / Δv term; no message at all
+→ Ṙ_mod = Ṙ and no d_brak/h_mod, so the controller is exactly the ACC with the CACC's time
+gap, except that the grip limits still apply (μ̂ comes from the tyre, not from V2V). The
+command mode is the ACC's.
+
+**Finding on eq. FCA_R_mod_ttc.** The TTC term multiplies Ṙ whatever its sign: with the
+Leading vehicle closing in fast (TTC⁻¹ ≥ TTC⁻¹_lim) and the Preceding vehicle pulling away
+(Ṙ > 0), it *amplifies* the positive Ṙ, i.e. commands more acceleration, while the text
+argues that the term mitigates the risk of collision (true only for Ṙ < 0). Implemented as
+printed.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+from ..constants import GRAVITY_MPS2
+from ..errors import (
+    ConfigError,
+    ConfigTypeError,
+    SimulationError,
+    check_nonnegative,
+    check_positive,
+    check_range,
+)
+from .acc import CommercialACC, CommercialACCConfig, desired_range_m
+from .base import Command, ControllerContext, Observation, register
+
+if TYPE_CHECKING:
+    from ..channel import V2VMessage
+
+_MIN_GAP_FOR_TTC_M = 0.1
+"""Floor of Δx_E,L [m] in TTC⁻¹ (keeps it finite on inconsistent data)."""
+_MIN_SPEED_FOR_HMOD_MPS = 0.1
+"""Below this ego speed [m/s] h_mod = h ((d_brak − d_min)/v is undefined at standstill)."""
+
+
+@register
+@dataclass(frozen=True)
+class CACCAddOnsConfig(CommercialACCConfig):
+    """Settings of the paper's CACC with Add-Ons (registered as ``"cacc"``).
+
+    All fields of :class:`CommercialACCConfig` (the ACC it runs unchanged) plus the Add-Ons'.
+    """
+
+    name = "cacc"
+    time_gap_s: float = 0.6
+    """h [s]; the paper's CACC."""
+    ttc_lim_s: float = 6.0
+    """TTC_lim [s] Ego–Leading (paper; longer than 1.5–4 s as it spans a car)."""
+    road_speed_limit_mps: float = 130.0 / 3.6
+    """n₁ [m/s], the road speed limit (SPEC §2: 130 km/h)."""
+    braking_delay_s: float = 0.2
+    """τ_s,delay [s], braking actuator delay in d_brak (SPEC §2)."""
+    friction_mu_min: float = 0.2
+    friction_mu_norm: float = 0.9
+    """μ_min and μ_norm of the friction scaling f(μ) (paper, after Moon 2009)."""
+    friction_scale_at_min: float = 4.5
+    """f(μ_min) = μ_norm/μ_min (paper, after Moon 2009); f(μ_norm) = 1."""
+    max_message_age_s: float = 0.5
+    """Older V2V messages count as missing (five missed 10 Hz broadcasts)."""
+    use_grip: bool = True
+    """Use μ̂ for the command limits and f(μ̂); False: limits [a_min, a_max] and f = 1."""
+    h_mod_in_spacing_gains: bool = True
+    """True: h_mod also sets the Winner gains, τ_v = h_mod, τ_d = γ/h_mod (h replaced
+    everywhere); False: τ_v = h, τ_d = γ/h stay nominal and h_mod only moves RH and d_set."""
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        n = type(self).__name__
+        check_positive(f"{n}.ttc_lim_s", self.ttc_lim_s)
+        check_positive(f"{n}.road_speed_limit_mps", self.road_speed_limit_mps)
+        check_nonnegative(f"{n}.braking_delay_s", self.braking_delay_s)
+        mu_norm = check_range(f"{n}.friction_mu_norm", self.friction_mu_norm, 0.0, 1.5, low_open=True)
+        check_range(f"{n}.friction_mu_min", self.friction_mu_min, 0.0, mu_norm, low_open=True, high_open=True)
+        if check_positive(f"{n}.friction_scale_at_min", self.friction_scale_at_min) < 1.0:
+            raise ConfigError(f"{n}.friction_scale_at_min must be >= 1, got {self.friction_scale_at_min!r}")
+        check_positive(f"{n}.max_message_age_s", self.max_message_age_s)
+        if not isinstance(self.use_grip, bool):
+            raise ConfigTypeError(f"{n}.use_grip must be a bool, got {self.use_grip!r}")
+        if not isinstance(self.h_mod_in_spacing_gains, bool):
+            raise ConfigTypeError(f"{n}.h_mod_in_spacing_gains must be a bool, got {self.h_mod_in_spacing_gains!r}")
+
+    def build(self, context: ControllerContext) -> CACCAddOns:
+        return CACCAddOns(self)
+
+
+def grip_accel_limits_mps2(mu: float, accel_min_mps2: float = -5.0, accel_max_mps2: float = 2.0) -> tuple[float, float]:
+    """(max(a_min, −μ g), min(a_max, μ g)) [m/s²], the grip-limited command range."""
+    return max(accel_min_mps2, -mu * GRAVITY_MPS2), min(accel_max_mps2, mu * GRAVITY_MPS2)
+
+
+def friction_scale(
+    mu: float,
+    mu_min: float = 0.2,
+    mu_norm: float = 0.9,
+    scale_at_min: float = 4.5,
+    scale_at_norm: float = 1.0,
+) -> float:
+    """Piecewise-linear friction scaling f(μ) of d_brak (paper, after Yi 1999 / Moon 2009)."""
+    if mu <= mu_min:
+        return scale_at_min
+    if mu >= mu_norm:
+        return scale_at_norm
+    return scale_at_min + (scale_at_norm - scale_at_min) / (mu_norm - mu_min) * (mu - mu_min)
+
+
+def inverse_ttc_1ps(speed_diff_mps: float, distance_m: float) -> float:
+    """TTC⁻¹ = Δv/Δx [1/s] (eq. TTCEL), Δx floored at 0.1 m."""
+    return speed_diff_mps / max(distance_m, _MIN_GAP_FOR_TTC_M)
+
+
+def modified_range_rate_mps(
+    range_rate_mps: float,
+    lead_speed_diff_mps: float,
+    inverse_ttc_1ps: float,
+    road_speed_limit_mps: float,
+    inverse_ttc_lim_1ps: float,
+) -> float:
+    """Ṙ_mod [m/s] (eq. FCA_R_mod below TTC⁻¹_lim, eq. FCA_R_mod_ttc at or above; n₂ = TTC⁻¹_lim).
+
+    ``lead_speed_diff_mps`` is Δv_E,L = v_ego − v_lead.
+    """
+    sign = (range_rate_mps > 0.0) - (range_rate_mps < 0.0)
+    factor = 1.0 - sign * lead_speed_diff_mps / road_speed_limit_mps
+    if inverse_ttc_1ps >= inverse_ttc_lim_1ps:
+        factor += (inverse_ttc_1ps - inverse_ttc_lim_1ps) / inverse_ttc_lim_1ps
+    return factor * range_rate_mps
+
+
+def larger_magnitude(first: float, second: float) -> float:
+    """The argument of larger absolute value (``first`` on a tie)."""
+    return second if abs(second) > abs(first) else first
+
+
+def braking_distance_m(
+    speed_mps: float,
+    range_rate_mps: float,
+    accel_min_mps2: float,
+    friction_scale: float,
+    braking_delay_s: float,
+) -> float:
+    """d_brak [m] (eq. dbrak_FCA); the target speed v + Ṙ_mod is floored at 0."""
+    target_mps = max(speed_mps + range_rate_mps, 0.0)
+    braking = (speed_mps * speed_mps - target_mps * target_mps) / (2.0 * abs(accel_min_mps2))
+    return friction_scale * braking - braking_delay_s * range_rate_mps
+
+
+def modified_time_gap_s(time_gap_s: float, brake_distance_m: float, standstill_gap_m: float, speed_mps: float) -> float:
+    """h_mod [s] (eq. h_mod): h if d_brak < RH, else (d_brak − d_min)/v; h below 0.1 m/s."""
+    if speed_mps < _MIN_SPEED_FOR_HMOD_MPS:
+        return time_gap_s
+    if brake_distance_m < desired_range_m(speed_mps, time_gap_s, standstill_gap_m):
+        return time_gap_s
+    return (brake_distance_m - standstill_gap_m) / speed_mps
+
+
+def dead_reckon(position_m: float, speed_mps: float, accel_mps2: float, age_s: float) -> tuple[float, float]:
+    """(x, v) of a message's sender ``age_s`` after its send time at constant acceleration.
+
+    A braking vehicle stops at v = 0 rather than reversing; a negative age counts as 0.
+    """
+    age = max(age_s, 0.0)
+    if accel_mps2 < 0.0 and speed_mps + accel_mps2 * age < 0.0:
+        t_stop = max(-speed_mps / accel_mps2, 0.0)
+        return position_m + speed_mps * t_stop + 0.5 * accel_mps2 * t_stop * t_stop, 0.0
+    return position_m + speed_mps * age + 0.5 * accel_mps2 * age * age, speed_mps + accel_mps2 * age
+
+
+class CACCAddOns:
+    """The CACC with Add-Ons for one vehicle: an unchanged :class:`CommercialACC` plus input Add-Ons.
+
+    Diagnostics of the last step: ``inverse_ttc_1ps`` (NaN without a fresh Leading message),
+    ``range_rate_mod_mps`` (Ṙ_mod), ``brake_distance_m`` (d_brak, NaN when off),
+    ``time_gap_mod_s`` (h_mod), ``accel_limits_mps2``; the ACC's own diagnostics on ``acc``.
+    """
+
+    def __init__(self, config: CACCAddOnsConfig) -> None:
+        self.config = config
+        self.sample_period_s = config.sample_period_s
+        self.acc = CommercialACC(config)
+        self.reset()
+
+    def reset(self) -> None:
+        """Reset the ACC and the diagnostics."""
+        self.acc.reset()
+        self.inverse_ttc_1ps = math.nan
+        self.range_rate_mod_mps = math.nan
+        self.brake_distance_m = math.nan
+        self.time_gap_mod_s = self.config.time_gap_s
+        self.accel_limits_mps2 = (self.config.accel_min_mps2, self.config.accel_max_mps2)
+
+    def _fresh(self, observation: Observation, msg: V2VMessage | None) -> V2VMessage | None:
+        if msg is None or observation.time_s - msg.send_time_s > self.config.max_message_age_s:
+            return None
+        return msg
+
+    def step(self, observation: Observation) -> Command:
+        c = self.config
+        if c.use_grip:
+            mu = observation.mu_estimate
+            if not (math.isfinite(mu) and mu > 0.0):
+                raise SimulationError(f"Observation.mu_estimate must be finite and > 0, got {mu!r}")
+            accel_min, accel_max = grip_accel_limits_mps2(mu, c.accel_min_mps2, c.accel_max_mps2)
+            scale = friction_scale(mu, c.friction_mu_min, c.friction_mu_norm, c.friction_scale_at_min)
+        else:
+            accel_min, accel_max = c.accel_min_mps2, c.accel_max_mps2
+            scale = 1.0
+        time_gap = c.time_gap_s
+        range_rate = observation.range_rate_mps
+        range_rate_mod = range_rate
+        inverse_ttc = math.nan
+        brake_distance = math.nan
+        if observation.range_m == observation.range_m:  # a radar target
+            speed = observation.speed_mps
+            lead = self._fresh(observation, observation.leading_msg)
+            prec = self._fresh(observation, observation.preceding_msg)
+            if lead is not None:
+                x_lead, v_lead = dead_reckon(
+                    lead.position_m, lead.speed_mps, lead.accel_mps2, observation.time_s - lead.send_time_s
+                )
+                speed_diff = speed - v_lead
+                inverse_ttc = inverse_ttc_1ps(speed_diff, x_lead - lead.length_m - observation.position_m)
+                range_rate_mod = modified_range_rate_mps(
+                    range_rate, speed_diff, inverse_ttc, c.road_speed_limit_mps, 1.0 / c.ttc_lim_s
+                )
+            elif prec is not None:
+                _, v_prec = dead_reckon(
+                    prec.position_m, prec.speed_mps, prec.accel_mps2, observation.time_s - prec.send_time_s
+                )
+                range_rate_mod = larger_magnitude(range_rate, v_prec - speed)
+            if lead is not None or prec is not None:
+                brake_distance = braking_distance_m(speed, range_rate_mod, accel_min, scale, c.braking_delay_s)
+                time_gap = modified_time_gap_s(c.time_gap_s, brake_distance, c.standstill_gap_m, speed)
+        self.inverse_ttc_1ps = inverse_ttc
+        self.range_rate_mod_mps = range_rate_mod
+        self.brake_distance_m = brake_distance
+        self.time_gap_mod_s = time_gap
+        self.accel_limits_mps2 = (accel_min, accel_max)
+        return self.acc.command(
+            observation,
+            time_gap_s=time_gap,
+            accel_min_mps2=accel_min,
+            accel_max_mps2=accel_max,
+            spacing_range_rate_mps=range_rate_mod,
+            spacing_tau_v_s=None if c.h_mod_in_spacing_gains else c.time_gap_s,
+        )
