@@ -169,8 +169,12 @@ def markdown_table(table: pd.DataFrame) -> str:
     return "\n".join(lines)
 
 
-def _pick(table: pd.DataFrame, run: str, controller: str, column: str) -> float:
+def _pick(table: pd.DataFrame, run: str, controller: str, column: str, time_gap_s: float | None = None) -> float:
     rows = table[(table["run"] == run) & (table["controller"] == controller)]
+    if time_gap_s is not None:
+        rows = rows[rows["time_gap_s"] == time_gap_s]
+    if len(rows) != 1:
+        raise KeyError(f"no unique row for {run}, {controller}, h={time_gap_s}")
     return float(rows[column].iloc[0])
 
 
@@ -193,18 +197,18 @@ def write_report(table: pd.DataFrame, path: Path) -> Path:
     from .stability import peak_string_gain
 
     t = table
-    p = lambda run, c, col: _pick(t, run, c, col)  # noqa: E731
+    p = lambda run, c, col, h=None: _pick(t, run, c, col, h)  # noqa: E731
     acc_t40, acc_t20 = (
-        p("oscillation_T40", "acc", "rms_accel_last_mps2"),
-        p("oscillation_T20", "acc", "rms_accel_last_mps2"),
+        p("oscillation_T40", "acc", "rms_accel_last_mps2", 1.1),
+        p("oscillation_T20", "acc", "rms_accel_last_mps2", 1.1),
     )
-    st40 = p("oscillation_T40", "acc", "rms_accel_last_steady_mps2")
-    st20 = p("oscillation_T20", "acc", "rms_accel_last_steady_mps2")
+    st40 = p("oscillation_T40", "acc", "rms_accel_last_steady_mps2", 1.1)
+    st20 = p("oscillation_T20", "acc", "rms_accel_last_steady_mps2", 1.1)
     cacc_t40, cacc_t20 = (
         p("oscillation_T40", "cacc", "rms_accel_last_mps2"),
         p("oscillation_T20", "cacc", "rms_accel_last_mps2"),
     )
-    acc06_t20 = p("oscillation_T20", "acc", "rms_accel_last_mps2")
+    acc06_t20 = p("oscillation_T20", "acc", "rms_accel_last_mps2", 0.6)
     collided_wet = bool(p("braking_mu0.5", "cacc", "collided"))
     peak11 = peak_string_gain(controller_config("acc", time_gap_s=1.1), 0.5, 0.0)
     peak06 = peak_string_gain(controller_config("acc", time_gap_s=0.6), 0.5, 0.0)
@@ -238,7 +242,8 @@ def write_report(table: pd.DataFrame, path: Path) -> Path:
             "collided",
         ]
     ]
-    acc06_wet = p("braking_mu0.5", "acc", "max_decel_last_mps2")
+    acc06_wet = p("braking_mu0.5", "acc", "max_decel_last_mps2", 0.6)
+    acc11_wet = p("braking_mu0.5", "acc", "max_decel_last_mps2", 1.1)
     text = f"""# Reproduction of the paper's runs
 
 *Written by `cacc-mpc reproduce --out out/ --doc docs/paper_reproduction.md`; every number
@@ -290,7 +295,7 @@ Traffic-flow capacity at 90 km/h (TFC = 3600 v/(d_min + h v + L_c), L_c = 4.1 m)
    {st20:.3f} m/s² (paper 0.248) at T = 20 s. In the paper's own window [130, 210] s we
    measure {acc_t40:.3f} and {acc_t20:.3f} m/s², lower because our leader starts oscillating
    at 130 s and the 8th car's response builds up over the first seconds; the paper's
-   leader evidently oscillated before 130 s. The published values are also within 2 % of
+   leader presumably oscillated before 130 s. The published values are also within 2 % of
    the leader's own RMS (0.1234 and 0.2468 m/s² for a 4 km/h sine), i.e. an ACC at
    h = 1.1 s (peak |Γ| = {peak11:.3f}) passes the oscillation almost unchanged.
 2. **The CACC column (0.101 / 0.170 m/s²) is not reproduced by the published equations.**
@@ -321,7 +326,7 @@ Traffic-flow capacity at 90 km/h (TFC = 3600 v/(d_min + h v + L_c), L_c = 4.1 m)
 5. **μ = 0.5 and the commercial ACC:** the ACC does not know μ; at h = 0.6 s it asks for up
    to {acc06_wet:.2f} m/s², close to the tyre limit μg = 4.905 m/s² ("almost the entire grip
    is used in the longitudinal direction", as the paper says). At h = 1.1 s its braking
-   (4.64 m/s²) stays below the limit, so its μ = 0.8 and μ = 0.5 runs are identical.
+   ({acc11_wet:.2f} m/s²) stays below the limit, so its μ = 0.8 and μ = 0.5 runs are identical.
 6. **Signs in the transitional manoeuvres.** The printed linear and parabolic laws
    a = k_p (R_line − R), a = k_p (R_parabola − R) are positive feedback when read as the
    ego acceleration; they are consistent as commands of the relative acceleration R̈. The
