@@ -122,3 +122,13 @@ def test_overlapping_speed_changes_rejected():
 def test_sine_cannot_reverse():
     with pytest.raises(ConfigError, match="amplitude_mps"):
         SineSpeed(2.0, 3.0, 10.0)
+
+
+def test_controller_config_rejects_unknown_fields():
+    from cacc_mpc.controllers import controller_config
+
+    with pytest.raises(ConfigError, match="time_gap"):
+        controller_config("acc", time_gap=1.0)
+    with pytest.raises(ConfigError, match="kp"):
+        controller_config("ploeg").replace(kp=0.3)
+    assert controller_config("cacc", time_gap_s=None).time_gap_s == 0.6
