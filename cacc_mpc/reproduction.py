@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -29,7 +30,7 @@ PAPER_RMS_LAST_CAR_MPS2 = {
 }
 """RMS acceleration of the 8th car in [130, 210] s, paper tables RMS_oscill1 and its T = 20 s twin."""
 
-CONTROLLERS = (
+CONTROLLERS: tuple[tuple[str, str, float, dict[str, Any]], ...] = (
     ("acc", "acc", 1.1, {}),
     ("acc", "acc", 0.6, {}),
     ("cacc", "cacc", 0.6, {}),

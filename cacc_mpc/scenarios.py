@@ -14,6 +14,7 @@ keyword (``seed=3``, ``channel=ChannelConfig(...)``, ``duration_s=...``).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 from .constants import kmh_to_mps
@@ -240,7 +241,7 @@ def wet_patch(
     )
 
 
-SCENARIOS = {
+SCENARIOS: dict[str, Callable[..., Scenario]] = {
     "paper_braking": paper_braking,
     "paper_oscillation": paper_oscillation,
     "cut_in": cut_in,

@@ -280,8 +280,8 @@ def simulate(
         if k + 1 < visible_step:
             new_gap[0] = 1.0
         if (new_gap <= 0.0).any():
-            for j in np.flatnonzero(new_gap <= 0.0):
-                collisions.append(Collision(float((k + 1) * dt), int(j + 1), int(j)))
+            for hit in np.flatnonzero(new_gap <= 0.0).tolist():
+                collisions.append(Collision(float((k + 1) * dt), hit + 1, hit))
             k_last = k + 1
             r_x[:, k_last] = x
             r_v[:, k_last] = v

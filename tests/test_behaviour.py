@@ -22,7 +22,7 @@ def test_steady_following_before_the_braking(braking_runs, controller):
     # Just before t = 150 s every follower follows at d_min + h·v within 0.5 m (ACC modes:
     # spacing control), at the leader's 90 km/h.
     result = braking_runs[controller]
-    k = int(round(149.0 / result.step_s))
+    k = round(149.0 / result.step_s)
     h = result.metadata["time_gap_s"][1]
     desired = 2.0 + h * result.speed_mps[1:, k]
     np.testing.assert_allclose(result.gap_m[1:, k], desired, atol=0.5)
@@ -51,7 +51,7 @@ def test_slow_close_cut_in_enters_parabolic_mode_and_recovers():
     # closing needs 5.56²/(2·5) = 3.1 m plus the lag's ≈ 5.56·0.5 m: avoidable.
     result = cacc_mpc.simulate(scenarios.cut_in("acc", cut_in_gap_m=10.0))
     modes = result.mode[1]
-    k_cut = int(round(10.0 / result.step_s))
+    k_cut = round(10.0 / result.step_s)
     assert modes[k_cut] == Mode.PARABOLIC
     assert not result.collided
     assert modes[-1] == Mode.SPACING

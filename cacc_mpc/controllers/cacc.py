@@ -156,7 +156,7 @@ class CACCAddOnsConfig(CommercialACCConfig):
         if not isinstance(self.h_mod_in_spacing_gains, bool):
             raise ConfigTypeError(f"{n}.h_mod_in_spacing_gains must be a bool, got {self.h_mod_in_spacing_gains!r}")
 
-    def build(self, context: ControllerContext) -> CACCAddOns:
+    def build(self, context: ControllerContext) -> CACCAddOns:  # type: ignore[override]
         return CACCAddOns(self)
 
 
