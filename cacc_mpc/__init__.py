@@ -7,7 +7,7 @@ Data flows one way: scenario → :func:`simulate` (plant, sensors, channel, cont
 from . import controllers, metrics, scenarios
 from .channel import ChannelConfig, V2VMessage
 from .errors import CaccError, ConfigError, ConfigTypeError, SimulationError
-from .plant import LagPlantConfig
+from .plant import LagPlant, LagPlantConfig
 from .result import Result
 from .road import FrictionPatch, RoadFriction
 from .scenario import LeaderSpec, Scenario, VehicleSpec
@@ -23,6 +23,7 @@ __all__ = [
     "ConfigTypeError",
     "FrictionPatch",
     "GripEstimatorConfig",
+    "LagPlant",
     "LagPlantConfig",
     "LeaderSpec",
     "RadarConfig",

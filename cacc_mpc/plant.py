@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .constants import GRAVITY_MPS2
-from .errors import ConfigError, check_positive
+from .errors import ConfigError, check_mu, check_nonnegative, check_positive
 
 
 @dataclass(frozen=True)
@@ -92,3 +92,36 @@ class LagPlantBank:
             accel_mps2[stopped] = np.maximum(accel_mps2[stopped], 0.0)
         position_m += displacement
         speed_mps[:] = new_speed
+
+
+class LagPlant:
+    """One vehicle on the lag plant, for scripts and notebooks (the simulation uses
+    :class:`LagPlantBank` for all followers at once).
+
+    ``step(accel_cmd_mps2, mu)`` advances one step of ``step_s`` under the held command on a
+    road of friction ``mu`` and returns (position [m], speed [m/s], acceleration [m/s²]).
+    """
+
+    def __init__(
+        self,
+        config: LagPlantConfig | None = None,
+        step_s: float = 0.01,
+        position_m: float = 0.0,
+        speed_mps: float = 0.0,
+        accel_mps2: float = 0.0,
+    ) -> None:
+        self.config = LagPlantConfig() if config is None else config
+        self._bank = LagPlantBank([self.config], check_positive("step_s", step_s))
+        self._x = np.array([float(position_m)])
+        self._v = np.array([check_nonnegative("speed_mps", speed_mps)])
+        self._a = np.array([float(accel_mps2)])
+
+    @property
+    def state(self) -> tuple[float, float, float]:
+        """(position [m], speed [m/s], acceleration [m/s²])."""
+        return float(self._x[0]), float(self._v[0]), float(self._a[0])
+
+    def step(self, accel_cmd_mps2: float, mu: float = 0.8) -> tuple[float, float, float]:
+        """Advance one step; returns the new state."""
+        self._bank.step(self._x, self._v, self._a, np.array([float(accel_cmd_mps2)]), np.array([check_mu("mu", mu)]))
+        return self.state

@@ -63,3 +63,36 @@ def test_vehicle_stops_and_does_not_reverse():
 def test_bad_plant_settings_name_the_field(field, value):
     with pytest.raises(ConfigError, match=field):
         LagPlantConfig(**{field: value})
+
+
+def test_single_vehicle_lag_plant_matches_bank():
+    from cacc_mpc.plant import LagPlant
+
+    plant = LagPlant(LagPlantConfig(lag_s=0.5), 0.01, speed_mps=20.0)
+    for _ in range(50):
+        _, v, a = plant.step(1.0, mu=0.8)
+    assert a == pytest.approx(1.0 - math.exp(-1.0), abs=1e-12)
+    assert v == pytest.approx(20.0 + 0.5 * math.exp(-1.0), abs=1e-12)
+    with pytest.raises(ConfigError, match="mu"):
+        plant.step(1.0, mu=0.0)
+
+
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    commands=st.lists(st.floats(-20.0, 20.0), min_size=1, max_size=300),
+    mu=st.floats(0.05, 1.5),
+    v0=st.floats(0.0, 40.0),
+)
+def test_plant_never_reverses_and_respects_the_tyre(commands, mu, v0):
+    bank = LagPlantBank([LagPlantConfig()], 0.01)
+    x, v, a = np.zeros(1), np.array([v0]), np.zeros(1)
+    for u in commands:
+        x_before = x[0]
+        bank.step(x, v, a, np.array([u]), np.array([mu]))
+        assert v[0] >= 0.0
+        assert x[0] >= x_before - 1e-12
+        assert abs(a[0]) <= mu * GRAVITY_MPS2 + 1e-12
