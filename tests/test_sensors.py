@@ -41,7 +41,9 @@ class _Recorder:
         return Command(-3.0 if obs.time_s >= self.config.brake_from_s else 0.0, Mode.SPACING)
 
 
-def _run(radar=RadarConfig(), grip=GripEstimatorConfig(), brake_from_s=math.inf, mu=0.8, duration_s=20.0):
+def _run(radar=None, grip=None, brake_from_s=math.inf, mu=0.8, duration_s=20.0):
+    radar = RadarConfig() if radar is None else radar
+    grip = GripEstimatorConfig() if grip is None else grip
     sc = scenarios.paper_oscillation(
         controller=Recorder(brake_from_s=brake_from_s),
         n_vehicles=2,
