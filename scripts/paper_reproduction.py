@@ -9,4 +9,6 @@ from pathlib import Path
 from cacc_mpc.cli import main
 
 root = Path(__file__).resolve().parent.parent
-sys.exit(main(["reproduce", "--out", str(root / "out" / "paper"), "--doc", str(root / "docs" / "paper_reproduction.md")]))
+sys.exit(
+    main(["reproduce", "--out", str(root / "out" / "paper"), "--doc", str(root / "docs" / "paper_reproduction.md")])
+)
