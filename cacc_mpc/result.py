@@ -33,6 +33,8 @@ SIGNALS = (
     "mu_estimate",
 )
 """The per-vehicle arrays of a :class:`Result` (besides ``time_s``)."""
+INTEGER_SIGNALS = ("mode", "solver_status")
+"""The integer-coded ones among :data:`SIGNALS` (the others are float, NaN where not applicable)."""
 
 
 @dataclass(frozen=True)

@@ -33,7 +33,7 @@ from .channel import DeliverySchedule, V2VMessage
 from .controllers.base import Command, ControllerContext, Mode, Observation
 from .leader import leader_trajectory
 from .plant import LagPlantBank
-from .result import Collision, Result
+from .result import INTEGER_SIGNALS, SIGNALS, Collision, Result
 from .scenario import Scenario
 
 NAN = math.nan
@@ -134,22 +134,7 @@ def simulate(
     mu_now = np.full(n, road.mu)
 
     # --- records -----------------------------------------------------------------------------
-    rec = {
-        name: np.full((n, n_steps), NAN)
-        for name in (
-            "position_m",
-            "speed_mps",
-            "accel_mps2",
-            "accel_cmd_mps2",
-            "gap_m",
-            "range_rate_mps",
-            "ttc_inv_1ps",
-            "msg_age_s",
-            "solve_time_s",
-            "mu",
-            "mu_estimate",
-        )
-    }
+    rec = {name: np.full((n, n_steps), NAN) for name in SIGNALS if name not in INTEGER_SIGNALS}
     rec_mode = np.zeros((n, n_steps), dtype=np.int8)
     rec_status = np.zeros((n, n_steps), dtype=np.int8)
     r_x, r_v, r_a, r_cmd = rec["position_m"], rec["speed_mps"], rec["accel_mps2"], rec["accel_cmd_mps2"]
