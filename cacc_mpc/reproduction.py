@@ -126,20 +126,23 @@ def reproduction_table(runs: list[Run] | None = None) -> pd.DataFrame:
 
 
 def save_figures(runs: list[Run], out: Path) -> list[Path]:
-    """Acceleration of the last car of every run, one PNG per run; returns the paths."""
+    """Acceleration and gap of the last car in each run's window, one PNG per run; returns the paths."""
     import matplotlib.pyplot as plt
 
     out.mkdir(parents=True, exist_ok=True)
     paths = []
     for run_name in RUNS:
         fig, axes = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+        window = scenarios.OSCILLATION_WINDOW_S if run_name.startswith("oscillation") else BRAKING_WINDOW_S
         for r in (r for r in runs if r.run == run_name):
             res = r.result
-            label = f"{r.controller} h={r.time_gap_s} s"
-            axes[0].plot(res.time_s, res.accel_mps2[-1], lw=1.0, label=label)
-            axes[1].plot(res.time_s, res.gap_m[-1], lw=1.0, label=label)
-        window = scenarios.OSCILLATION_WINDOW_S if run_name.startswith("oscillation") else BRAKING_WINDOW_S
-        axes[0].set_xlim(*window)
+            keep = (res.time_s >= window[0]) & (res.time_s <= window[1])
+            hit = ", ".join(f"car {c.follower} collides at {c.time_s:.1f} s" for c in res.collisions)
+            label = f"{r.controller} h={r.time_gap_s} s" + (f" ({hit})" if hit else "")
+            (line,) = axes[0].plot(res.time_s[keep], res.accel_mps2[-1, keep], lw=1.0, label=label)
+            axes[1].plot(res.time_s[keep], res.gap_m[-1, keep], lw=1.0, color=line.get_color())
+            for c in (c for c in res.collisions if c.follower == res.n_vehicles - 1):
+                axes[1].plot([c.time_s], [0.0], "x", color=line.get_color(), ms=9)
         axes[0].set_ylabel("last car acceleration [m/s²]")
         axes[1].set_ylabel("last car gap [m]")
         axes[1].set_xlabel("time [s]")
