@@ -118,3 +118,29 @@ def test_same_seed_same_run_bit_for_bit():
     np.testing.assert_array_equal(a.msg_age_s, b.msg_age_s)
     np.testing.assert_array_equal(a.position_m, b.position_m)
     assert not np.array_equal(np.nan_to_num(a.msg_age_s), np.nan_to_num(c.msg_age_s))
+
+
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    mean_ms=st.floats(5.0, 60.0),
+    std_ms=st.floats(0.0, 30.0),
+    model=st.sampled_from(["none", "delay", "bernoulli", "gilbert_elliott"]),
+    loss=st.floats(0.0, 0.3),
+    seed=st.integers(0, 2**32 - 1),
+)
+def test_every_message_arrives_within_its_bounds_or_never(mean_ms, std_ms, model, loss, seed):
+    cfg = ChannelConfig(
+        latency_mean_s=mean_ms / 1000, latency_std_s=std_ms / 1000, loss_model=model, loss_probability=loss
+    )
+    send = np.arange(500) * 0.1
+    delay = cfg.arrival_times_s(send, np.random.default_rng(seed)) - send
+    arrived = np.isfinite(delay)
+    extra = cfg.effective_loss_delay_s if model == "delay" else 0.0
+    assert (delay[arrived] >= cfg.latency_min_s - 1e-12).all()
+    assert (delay[arrived] <= cfg.latency_max_s + extra + 1e-12).all()
+    if model in ("none", "delay"):
+        assert arrived.all()

@@ -132,3 +132,16 @@ def test_controller_config_rejects_unknown_fields():
     with pytest.raises(ConfigError, match="kp"):
         controller_config("ploeg").replace(kp=0.3)
     assert controller_config("cacc", time_gap_s=None).time_gap_s == 0.6
+
+
+@pytest.mark.parametrize("name", sorted(scenarios.SCENARIOS))
+def test_every_factory_rejects_unknown_keywords(name):
+    with pytest.raises(ConfigError, match="no_such_field"):
+        scenarios.make_scenario(name, controller="ctg", no_such_field=1)
+
+
+@pytest.mark.parametrize("name", sorted(scenarios.SCENARIOS))
+def test_every_factory_takes_a_config_object_and_scenario_fields(name):
+    sc = scenarios.make_scenario(name, controller=CTGConfig(time_gap_s=1.3), seed=5, duration_s=12.0)
+    assert sc.seed == 5 and sc.duration_s == 12.0
+    assert all(f.controller.time_gap_s == 1.3 for f in sc.followers)
