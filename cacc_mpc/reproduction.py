@@ -246,6 +246,9 @@ def write_report(table: pd.DataFrame, path: Path) -> Path:
             "collided",
         ]
     ]
+    react_acc06 = p("braking_mu0.8", "acc", "brake_reaction_last_s", 0.6)
+    react_cacc = p("braking_mu0.8", "cacc", "brake_reaction_last_s")
+    react_ploeg = p("braking_mu0.8", "ploeg", "brake_reaction_last_s")
     acc06_wet = p("braking_mu0.5", "acc", "max_decel_last_mps2", 0.6)
     acc11_wet = p("braking_mu0.5", "acc", "max_decel_last_mps2", 1.1)
     text = f"""# Reproduction of the paper's runs
@@ -349,6 +352,15 @@ Traffic-flow capacity at 90 km/h (TFC = 3600 v/(d_min + h v + L_c), L_c = 4.1 m)
 9. **The CTG condition h ≥ 2τ shows in simulation only inside the amplifying band.** At
    h = 0.8 s, λ = 0.1 the band is ω ∈ (0.17, 1.17) rad/s: the 20 s oscillation (0.314
    rad/s) grows along the string (gain 1.007 per car), the 40 s one (0.157 rad/s) does not.
+10. **Ṙ_mod is proportional to Ṙ, so the Add-Ons cannot anticipate from steady following.**
+   Both branches of Ṙ_mod multiply the radar Ṙ, and d_brak is built from Ṙ_mod: while the
+   Ego follows at Ṙ = 0, the Leading car's braking changes nothing until the Preceding car
+   itself has slowed down. Measured Ego brake reactions (first deceleration beyond 1 m/s²
+   after the leader brakes, μ = 0.8): ACC h = 0.6 s {react_acc06:.2f} s, CACC
+   {react_cacc:.2f} s, Ploeg (acceleration feed-forward) {react_ploeg:.2f} s. The paper's
+   "the CACC anticipates the braking" is therefore, with the printed equations, mostly the
+   effect of the shorter time gap, which raises the Winner gain 1/τ_v = 1/h on Ṙ (the ACC at
+   h = 1.1 s reacts after {p("braking_mu0.8", "acc", "brake_reaction_last_s", 1.1):.2f} s).
 """
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(text, encoding="utf-8")
