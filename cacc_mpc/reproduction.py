@@ -98,6 +98,7 @@ def _row(run: Run) -> dict[str, object]:
         "rms_jerk_last_mps3": float(last["rms_jerk_mps3"]),
         "min_gap_last_m": float(last["min_gap_m"]),
         "max_decel_last_mps2": float(last["max_decel_mps2"]),
+        "min_accel_cmd_first_mps2": float(np.nanmin(res.accel_cmd_mps2[1, res.window_mask(window)])),
         "min_spacing_error_last_m": float(last["min_spacing_error_m"]),
         "brake_reaction_last_s": _reaction_s(res) if not oscillation else math.nan,
         "max_string_gain_l2": float(max(gains)),
@@ -250,6 +251,8 @@ def write_report(table: pd.DataFrame, path: Path) -> Path:
     react_cacc = p("braking_mu0.8", "cacc", "brake_reaction_last_s")
     react_ploeg = p("braking_mu0.8", "ploeg", "brake_reaction_last_s")
     acc06_wet = p("braking_mu0.5", "acc", "max_decel_last_mps2", 0.6)
+    cmd_min_cacc = p("braking_mu0.5", "cacc", "min_accel_cmd_first_mps2")
+    cmd_min_tau = p("braking_mu0.5", "cacc_tau_v_h", "min_accel_cmd_first_mps2")
     acc11_wet = p("braking_mu0.5", "acc", "max_decel_last_mps2", 1.1)
     text = f"""# Reproduction of the paper's runs
 
@@ -324,13 +327,14 @@ Traffic-flow capacity at 90 km/h (TFC = 3600 v/(d_min + h v + L_c), L_c = 4.1 m)
 4. **Hard braking at μ = 0.5 with the CACC as printed: {"a collision" if collided_wet else "no collision"}.**
    When the leader brakes, Ṙ_mod < 0 raises d_brak and h_mod (≈ 2.7 s at Ṙ_mod = −5 m/s,
    25 m/s); with τ_v = h_mod the damping term Ṙ/τ_v of the Winner law shrinks by the same
-   factor and the first follower brakes less hard than the grip allows (≈ −4.1 instead of
-   −4.9 m/s²) and hits the Preceding car. Keeping the gains at the
+   factor: the first follower (the Preceding car) commands at most
+   {cmd_min_cacc:.3f} m/s² where the grip allows −4.905 m/s² ({cmd_min_tau:.3f} m/s² with
+   the nominal gains) and hits the Leading car. Keeping the gains at the
    nominal h (`cacc_tau_v_h`) avoids the collision. Which reading the paper's Simulink
    model used is not stated; both are offered (`CACCAddOnsConfig.h_mod_in_spacing_gains`).
    Neither CACC reading keeps a positive spacing error in hard braking (the paper's claim):
    the minimum spacing errors are negative in the table above.
-5. **μ = 0.5 and the commercial ACC:** the ACC does not know μ; at h = 0.6 s it asks for up
+5. **μ = 0.5 and the commercial ACC:** the ACC does not know μ; at h = 0.6 s it brakes at up
    to {acc06_wet:.2f} m/s², close to the tyre limit μg = 4.905 m/s² ("almost the entire grip
    is used in the longitudinal direction", as the paper says). At h = 1.1 s its braking
    ({acc11_wet:.2f} m/s²) stays below the limit, so its μ = 0.8 and μ = 0.5 runs are identical.
