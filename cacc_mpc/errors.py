@@ -16,6 +16,8 @@ from __future__ import annotations
 import math
 from typing import Any
 
+import numpy as np
+
 
 class CaccError(Exception):
     """Base of every error raised by cacc_mpc on purpose."""
@@ -34,14 +36,7 @@ class SimulationError(CaccError, RuntimeError):
 
 
 def _as_float(field: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        try:
-            import numpy as np
-
-            if isinstance(value, np.floating | np.integer):
-                return float(value)
-        except ImportError:  # pragma: no cover - numpy is a hard dependency
-            pass
+    if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
         raise ConfigTypeError(f"{field} must be a number, got {value!r} ({type(value).__name__})")
     return float(value)
 
