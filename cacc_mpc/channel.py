@@ -166,19 +166,20 @@ class DeliverySchedule:
         step_s: float,
         rng: np.random.Generator,
     ) -> None:
+        self.links = links
         ratio = config.broadcast_period_s / step_s
         period_steps = round(ratio)
-        if period_steps < 1 or abs(ratio - period_steps) > 1e-9 * max(ratio, 1.0):
+        if links and (period_steps < 1 or abs(ratio - period_steps) > 1e-9 * max(ratio, 1.0)):
             raise ConfigError(
                 f"ChannelConfig.broadcast_period_s={config.broadcast_period_s} must be a whole "
                 f"multiple of the plant step {step_s} s"
             )
+        period_steps = max(period_steps, 1)  # no links: nothing is sent, any period will do
         self.period_steps = period_steps
         if config.random_phase:
             self.phase_steps = rng.integers(0, period_steps, size=n_vehicles)
         else:
             self.phase_steps = np.zeros(n_vehicles, dtype=int)
-        self.links = links
         arrival_steps: list[np.ndarray] = []
         link_ids: list[np.ndarray] = []
         bcast_ids: list[np.ndarray] = []
@@ -202,11 +203,3 @@ class DeliverySchedule:
             self.broadcast = np.concatenate(bcast_ids)[order].tolist()
         else:
             self.arrival_step, self.link, self.broadcast = [], [], []
-
-    def is_broadcast_step(self, sender: int, step: int) -> bool:
-        """True when ``sender`` broadcasts at plant step ``step``."""
-        return step >= self.phase_steps[sender] and (step - self.phase_steps[sender]) % self.period_steps == 0
-
-    def broadcast_index(self, sender: int, step: int) -> int:
-        """Index k of the broadcast that ``sender`` makes at ``step``."""
-        return int((step - self.phase_steps[sender]) // self.period_steps)

@@ -144,3 +144,9 @@ def test_every_message_arrives_within_its_bounds_or_never(mean_ms, std_ms, model
     assert (delay[arrived] <= cfg.latency_max_s + extra + 1e-12).all()
     if model in ("none", "delay"):
         assert arrived.all()
+
+
+def test_disabled_channel_ignores_its_period():
+    ch = ChannelConfig(enabled=False, broadcast_period_s=0.105)
+    result = cacc_mpc.simulate(paper_oscillation(controller="ctg", n_vehicles=3, duration_s=2.0, channel=ch))
+    assert np.isnan(result.msg_age_s).all()
