@@ -5,7 +5,7 @@ Data flows one way: scenario → :func:`simulate` (plant, sensors, channel, cont
 """
 
 from . import controllers, metrics, scenarios
-from .channel import ChannelConfig, V2VMessage
+from .channel import ChannelConfig, LinkChannel, V2VMessage
 from .errors import CaccError, ConfigError, ConfigTypeError, SimulationError
 from .plant import LagPlant, LagPlantConfig
 from .result import Result
@@ -26,6 +26,7 @@ __all__ = [
     "LagPlant",
     "LagPlantConfig",
     "LeaderSpec",
+    "LinkChannel",
     "RadarConfig",
     "Result",
     "RoadFriction",

@@ -149,12 +149,39 @@ class ChannelConfig:
         return arrival
 
 
+@dataclass(frozen=True)
+class LinkChannel:
+    """Latency and loss of one link ``sender → receiver`` (vehicle indices, leader = 0),
+    overriding the scenario's channel for that link; the broadcast period and phase stay the
+    sender's (the scenario channel's). Links exist from each vehicle to the next two behind
+    it (two-predecessor topology): receiver − sender ∈ {1, 2}."""
+
+    sender: int
+    receiver: int
+    channel: ChannelConfig
+
+    def __post_init__(self) -> None:
+        for name in ("sender", "receiver"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+                raise ConfigError(f"LinkChannel.{name} must be a vehicle index >= 0, got {value!r}")
+        if self.receiver - self.sender not in (1, 2):
+            raise ConfigError(
+                f"LinkChannel({self.sender} → {self.receiver}) is not a link: the receiver must be "
+                "one or two vehicles behind the sender"
+            )
+        if not isinstance(self.channel, ChannelConfig):
+            raise ConfigError(f"LinkChannel.channel must be a ChannelConfig, got {self.channel!r}")
+
+
 class DeliverySchedule:
     """Which message reaches which receiver at which plant step, drawn once before a run.
 
-    Senders broadcast at plant steps ``phase + k·period_steps``. For every link
-    (sender → receiver) the arrival step of each broadcast is drawn from the channel model.
-    The simulation loop then only walks a sorted array of (arrival step, link, broadcast).
+    Senders broadcast at plant steps ``phase + k·period_steps`` (period and phase from
+    ``config``). For every link (sender → receiver) the arrival step of each broadcast is
+    drawn from the link's channel model (``link_configs[k]``, default ``config``), each link
+    with its own draws. The simulation loop then only walks a sorted array of (arrival step,
+    link, broadcast).
     """
 
     def __init__(
@@ -165,8 +192,11 @@ class DeliverySchedule:
         n_steps: int,
         step_s: float,
         rng: np.random.Generator,
+        link_configs: list[ChannelConfig] | None = None,
     ) -> None:
         self.links = links
+        if link_configs is None:
+            link_configs = [config] * len(links)
         ratio = config.broadcast_period_s / step_s
         period_steps = round(ratio)
         if links and (period_steps < 1 or abs(ratio - period_steps) > 1e-9 * max(ratio, 1.0)):
@@ -185,7 +215,7 @@ class DeliverySchedule:
         bcast_ids: list[np.ndarray] = []
         for link_id, (sender, _receiver) in enumerate(links):
             send_steps = np.arange(self.phase_steps[sender], n_steps, period_steps)
-            arrival_s = config.arrival_times_s(send_steps * step_s, rng)
+            arrival_s = link_configs[link_id].arrival_times_s(send_steps * step_s, rng)
             ok = np.isfinite(arrival_s)
             # delivered at the first plant step at or after the arrival time, and at the
             # earliest one step after sending (the loop delivers before it broadcasts)

@@ -13,7 +13,7 @@ import math
 from dataclasses import dataclass, field, fields, replace
 from typing import Any
 
-from .channel import ChannelConfig
+from .channel import ChannelConfig, LinkChannel
 from .controllers.base import ControllerConfig
 from .errors import ConfigError, ConfigTypeError, check_finite, check_nonnegative, check_positive, reject_unknown_keys
 from .leader import ConstantSpeed, LeaderProfile, PiecewiseSpeed, SineSpeed
@@ -84,6 +84,9 @@ class Scenario:
     """Plant integration step [s] (SPEC §2)."""
     road: RoadFriction = field(default_factory=RoadFriction)
     channel: ChannelConfig = field(default_factory=ChannelConfig)
+    link_channels: tuple[LinkChannel, ...] = ()
+    """Per-link overrides of ``channel``'s latency and loss (e.g. a worse link to the vehicle
+    two ahead); links not named use ``channel``."""
     radar: RadarConfig = field(default_factory=RadarConfig)
     grip: GripEstimatorConfig = field(default_factory=GripEstimatorConfig)
     seed: int = 0
@@ -109,6 +112,24 @@ class Scenario:
             _check_multiple(f"Scenario.followers[{k}].controller.sample_period_s", f.controller.sample_period_s, dt)
         if self.channel.enabled:
             _check_multiple("Scenario.channel.broadcast_period_s", self.channel.broadcast_period_s, dt)
+        object.__setattr__(self, "link_channels", tuple(self.link_channels))
+        seen: set[tuple[int, int]] = set()
+        for k, lc in enumerate(self.link_channels):
+            if not isinstance(lc, LinkChannel):
+                raise ConfigTypeError(f"Scenario.link_channels[{k}] must be a LinkChannel, got {lc!r}")
+            if lc.receiver >= self.n_vehicles:
+                raise ConfigError(
+                    f"Scenario.link_channels[{k}].receiver={lc.receiver} is beyond the last vehicle "
+                    f"{self.n_vehicles - 1}"
+                )
+            if (lc.sender, lc.receiver) in seen:
+                raise ConfigError(f"Scenario.link_channels names the link {lc.sender} → {lc.receiver} twice")
+            seen.add((lc.sender, lc.receiver))
+            if lc.channel.broadcast_period_s != self.channel.broadcast_period_s:
+                raise ConfigError(
+                    f"Scenario.link_channels[{k}].channel.broadcast_period_s={lc.channel.broadcast_period_s} "
+                    f"must equal the sender's Scenario.channel.broadcast_period_s={self.channel.broadcast_period_s}"
+                )
 
     @property
     def n_vehicles(self) -> int:

@@ -15,6 +15,7 @@ keyword (``seed=3``, ``channel=ChannelConfig(...)``, ``duration_s=...``).
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import fields
 from typing import Any
 
 from .constants import kmh_to_mps
@@ -32,19 +33,7 @@ OSCILLATION_WINDOW_S = (130.0, 210.0)
 BRAKING_START_S = 150.0
 """The leader's braking instant in :func:`paper_braking` [s]."""
 
-_SCENARIO_FIELDS = {
-    "name",
-    "leader",
-    "followers",
-    "duration_s",
-    "step_s",
-    "road",
-    "channel",
-    "radar",
-    "grip",
-    "seed",
-    "description",
-}
+_SCENARIO_FIELDS = {f.name for f in fields(Scenario)}
 
 
 def _plant(plant: str | LagPlantConfig) -> LagPlantConfig:
@@ -59,11 +48,11 @@ def _scenario(
     name: str, leader: LeaderSpec, followers: list[VehicleSpec], defaults: dict[str, Any], overrides: dict[str, Any]
 ) -> Scenario:
     reject_unknown_keys(f"{name}()", overrides, (_SCENARIO_FIELDS - {"leader", "followers"}) | {"mu"})
-    fields = {**defaults, **overrides}
-    mu = fields.pop("mu", None)
+    kwargs = {**defaults, **overrides}
+    mu = kwargs.pop("mu", None)
     if mu is not None:  # a uniform road of this μ (the CLI's --mu)
-        fields["road"] = RoadFriction(mu=check_mu("mu", mu))
-    return Scenario(name=fields.pop("name", name), leader=leader, followers=tuple(followers), **fields)
+        kwargs["road"] = RoadFriction(mu=check_mu("mu", mu))
+    return Scenario(name=kwargs.pop("name", name), leader=leader, followers=tuple(followers), **kwargs)
 
 
 def _controller(controller: str | ControllerConfig, time_gap_s: float | None) -> ControllerConfig:

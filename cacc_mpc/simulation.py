@@ -111,7 +111,10 @@ def simulate(
             links.append((i - 1, i))
             if i >= 2:
                 links.append((i - 2, i))
-    schedule = DeliverySchedule(channel, links, n, n_steps, dt, channel_rng)
+    overrides = {(lc.sender, lc.receiver): lc.channel for lc in scenario.link_channels}
+    schedule = DeliverySchedule(
+        channel, links, n, n_steps, dt, channel_rng, [overrides.get(link, channel) for link in links]
+    )
     sent: list[list[V2VMessage | None]] = [[] for _ in range(n)]
     length_f = length.tolist()
     preceding_inbox: list[V2VMessage | None] = [None] * n

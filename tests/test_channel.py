@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 import pytest
@@ -10,6 +11,7 @@ from scipy.stats import norm
 
 import cacc_mpc
 from cacc_mpc.channel import ChannelConfig, DeliverySchedule
+from cacc_mpc.controllers import Command, ControllerConfig, Mode
 from cacc_mpc.errors import ConfigError
 from cacc_mpc.scenarios import paper_oscillation
 
@@ -150,3 +152,57 @@ def test_disabled_channel_ignores_its_period():
     ch = ChannelConfig(enabled=False, broadcast_period_s=0.105)
     result = cacc_mpc.simulate(paper_oscillation(controller="ctg", n_vehicles=3, duration_s=2.0, channel=ch))
     assert np.isnan(result.msg_age_s).all()
+
+
+def test_link_override_changes_only_that_link():
+    # The links into vehicle 2 from vehicle 0 (two ahead) get a fixed 50 ms latency; vehicle
+    # 2's link from vehicle 1 keeps the scenario's fixed 20 ms. The ages the receiver sees
+    # run from the latency to the latency + 0.1 s − 0.01 s (10 Hz, 100 Hz plant).
+    from cacc_mpc.channel import LinkChannel
+
+    fast = ChannelConfig(latency_std_s=0.0, loss_model="none")
+    slow = ChannelConfig(latency_mean_s=0.05, latency_std_s=0.0, loss_model="none")
+    seen: list[tuple[float, float]] = []
+
+    @dataclass(frozen=True)
+    class Spy(ControllerConfig):
+        name = "spy"
+
+        def build(self, context):
+            return _Spy(self, context.vehicle_index)
+
+    class _Spy:
+        def __init__(self, config, index):
+            self.sample_period_s = config.sample_period_s
+            self.index = index
+
+        def reset(self):
+            pass
+
+        def step(self, obs):
+            if self.index == 2 and obs.leading_msg is not None and obs.preceding_msg is not None:
+                seen.append((obs.message_age_s(obs.preceding_msg), obs.message_age_s(obs.leading_msg)))
+            return Command(0.0, Mode.SPACING)
+
+    sc = paper_oscillation(
+        controller=Spy(), n_vehicles=3, duration_s=10.0, channel=fast, link_channels=(LinkChannel(0, 2, slow),)
+    )
+    cacc_mpc.simulate(sc)
+    ages = np.array(seen)
+    assert ages[:, 0].min() == pytest.approx(0.02) and ages[:, 0].max() == pytest.approx(0.11)
+    assert ages[:, 1].min() == pytest.approx(0.05) and ages[:, 1].max() == pytest.approx(0.14)
+
+
+@pytest.mark.parametrize(
+    ("sender", "receiver", "period", "match"),
+    [(0, 3, 0.1, "not a link"), (3, 4, 0.1, "beyond the last vehicle"), (0, 1, 0.2, "broadcast_period_s")],
+)
+def test_bad_link_overrides(sender, receiver, period, match):
+    from cacc_mpc.channel import LinkChannel
+
+    with pytest.raises(ConfigError, match=match):
+        paper_oscillation(
+            controller="ctg",
+            n_vehicles=3,
+            link_channels=(LinkChannel(sender, receiver, ChannelConfig(broadcast_period_s=period)),),
+        )
