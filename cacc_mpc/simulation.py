@@ -117,6 +117,7 @@ def simulate(
     )
     sent: list[list[V2VMessage | None]] = [[] for _ in range(n)]
     length_f = length.tolist()
+    plan_dt_s = [math.nan] + [f.controller.sample_period_s for f in followers]
     preceding_inbox: list[V2VMessage | None] = [None] * n
     leading_inbox: list[V2VMessage | None] = [None] * n
     arrival_step, link_of, bcast_of = schedule.arrival_step, schedule.link, schedule.broadcast
@@ -230,7 +231,7 @@ def simulate(
                         hc.accel_mps2,
                         length_f[s],
                         hc.plan_accel_mps2,
-                        followers[s - 1].controller.sample_period_s,
+                        plan_dt_s[s],
                     )
                 sent[s].append(payload)
 
