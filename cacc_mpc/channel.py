@@ -23,14 +23,16 @@ Every message carries its sender and send time, so a receiver knows its age.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 from scipy.stats import truncnorm
 
 from .errors import ConfigError, check_nonnegative, check_positive, check_range
+
+if TYPE_CHECKING:
+    from .controllers.prediction import Plan
 
 LOSS_MODELS = ("none", "delay", "bernoulli", "gilbert_elliott")
 
@@ -38,9 +40,10 @@ LOSS_MODELS = ("none", "delay", "bernoulli", "gilbert_elliott")
 class V2VMessage(NamedTuple):
     """One broadcast: the sender's state at ``send_time_s``.
 
-    Positions are of the front bumper [m]. ``plan_accel_mps2`` is an optional planned
-    acceleration trajectory (an MPC's), sampled every ``plan_dt_s`` starting at
-    ``send_time_s``; a receiver shifts it by the message age to use it as a preview.
+    Positions are of the front bumper [m]. ``plan`` is the sender's latest planned
+    acceleration trajectory (an MPC's), copied unchanged from its controller with its own
+    start time; a receiver shifts it by ``time − plan.start_time_s`` (see
+    :mod:`cacc_mpc.controllers.prediction`).
     """
 
     sender: int
@@ -51,8 +54,7 @@ class V2VMessage(NamedTuple):
     accel_cmd_mps2: float
     """The sender's desired acceleration (its controller's output) at send time."""
     length_m: float
-    plan_accel_mps2: tuple[float, ...] | None = None
-    plan_dt_s: float = math.nan
+    plan: Plan | None = None
 
 
 @dataclass(frozen=True)

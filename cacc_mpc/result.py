@@ -28,12 +28,13 @@ SIGNALS = (
     "mode",
     "msg_age_s",
     "solve_time_s",
+    "iterations",
     "solver_status",
     "mu",
     "mu_estimate",
 )
 """The per-vehicle arrays of a :class:`Result` (besides ``time_s``)."""
-INTEGER_SIGNALS = ("mode", "solver_status")
+INTEGER_SIGNALS = ("mode", "iterations", "solver_status")
 """The integer-coded ones among :data:`SIGNALS` (the others are float, NaN where not applicable)."""
 
 
@@ -54,7 +55,14 @@ class Result:
     v_ahead − v, ``ttc_inv_1ps`` = (v − v_ahead)/gap (positive when closing), ``mode`` the
     :class:`~cacc_mpc.controllers.Mode` code, ``msg_age_s`` the age of the newest V2V
     message held from the vehicle ahead, ``mu`` the road friction under the vehicle and
-    ``mu_estimate`` the grip estimate the controller saw.
+    ``mu_estimate`` the grip estimate the controller saw. ``solve_time_s`` and
+    ``iterations`` belong to the instants a controller ran (NaN and 0 in between and for
+    closed-form laws); mode, status and command are held between them.
+
+    ``diagnostics`` holds the extra signals that controllers declare
+    (``ControllerConfig.diagnostic_signals``), each vehicle × step, held between a
+    controller's samples and NaN for vehicles whose controller does not report it;
+    ``result[name]`` reads them like the built-in signals.
     """
 
     scenario_name: str
@@ -78,6 +86,13 @@ class Result:
     collisions: tuple[Collision, ...] = ()
     wall_time_s: float = float("nan")
     metadata: dict[str, Any] = field(default_factory=dict)
+    diagnostics: dict[str, np.ndarray] = field(default_factory=dict)
+    iterations: np.ndarray = None  # type: ignore[assignment]
+    """Solver iterations at each controller instant (zeros when not given)."""
+
+    def __post_init__(self) -> None:
+        if self.iterations is None:
+            self.iterations = np.zeros(self.position_m.shape, dtype=np.int32)
 
     @property
     def n_vehicles(self) -> int:
@@ -94,8 +109,11 @@ class Result:
     def __getitem__(self, signal: str) -> np.ndarray:
         if signal == "time_s":
             return self.time_s
+        if signal in self.diagnostics:
+            return self.diagnostics[signal]
         if signal not in SIGNALS:
-            raise KeyError(f"unknown signal {signal!r}; known: time_s, {', '.join(SIGNALS)}")
+            known = ", ".join((*SIGNALS, *self.diagnostics))
+            raise KeyError(f"unknown signal {signal!r}; known: time_s, {known}")
         return getattr(self, signal)
 
     def window_mask(self, window_s: tuple[float, float] | None) -> np.ndarray:
@@ -119,6 +137,8 @@ class Result:
         }
         for name in SIGNALS:
             data[name] = getattr(self, name).reshape(-1)
+        for name, values in self.diagnostics.items():
+            data[name] = values.reshape(-1)
         frame = pd.DataFrame(data)
         frame["mode_name"] = pd.Categorical.from_codes(
             frame["mode"].to_numpy(), categories=[m.name.lower() for m in Mode]
@@ -140,8 +160,10 @@ class Result:
             "collisions": [[c.time_s, c.follower, c.leader_index] for c in self.collisions],
             "wall_time_s": self.wall_time_s,
             "metadata": self.metadata,
+            "diagnostics": list(self.diagnostics),
         }
         arrays = {name: getattr(self, name) for name in SIGNALS}
+        arrays.update({f"diagnostic__{name}": values for name, values in self.diagnostics.items()})
         np.savez_compressed(
             path, time_s=self.time_s, vehicle_length_m=self.vehicle_length_m, meta=json.dumps(meta), **arrays
         )
@@ -153,6 +175,7 @@ class Result:
         with np.load(Path(path), allow_pickle=False) as data:
             meta = json.loads(str(data["meta"]))
             arrays = {name: data[name] for name in SIGNALS}
+            diagnostics = {name: data[f"diagnostic__{name}"] for name in meta.get("diagnostics", [])}
             return cls(
                 scenario_name=meta["scenario_name"],
                 time_s=data["time_s"],
@@ -161,5 +184,6 @@ class Result:
                 collisions=tuple(Collision(float(t), int(f), int(lead)) for t, f, lead in meta["collisions"]),
                 wall_time_s=float(meta["wall_time_s"]),
                 metadata=meta["metadata"],
+                diagnostics=diagnostics,
                 **arrays,
             )

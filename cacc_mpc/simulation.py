@@ -117,7 +117,6 @@ def simulate(
     )
     sent: list[list[V2VMessage | None]] = [[] for _ in range(n)]
     length_f = length.tolist()
-    plan_dt_s = [math.nan] + [f.controller.sample_period_s for f in followers]
     preceding_inbox: list[V2VMessage | None] = [None] * n
     leading_inbox: list[V2VMessage | None] = [None] * n
     arrival_step, link_of, bcast_of = schedule.arrival_step, schedule.link, schedule.broadcast
@@ -141,6 +140,14 @@ def simulate(
     rec = {name: np.full((n, n_steps), NAN) for name in SIGNALS if name not in INTEGER_SIGNALS}
     rec_mode = np.zeros((n, n_steps), dtype=np.int8)
     rec_status = np.zeros((n, n_steps), dtype=np.int8)
+    rec_iter = np.zeros((n, n_steps), dtype=np.int32)
+    # controller-declared diagnostics: one row of diag_now per name, held between samples
+    diag_names: list[str] = []
+    for f in followers:
+        diag_names += [d for d in type(f.controller).diagnostic_signals if d not in diag_names]
+    diag_rows = [[diag_names.index(d) for d in type(f.controller).diagnostic_signals] for f in followers]
+    diag_now = np.full((len(diag_names), n), NAN)
+    rec_diag = np.full((len(diag_names), n, n_steps), NAN)
     r_x, r_v, r_a, r_cmd = rec["position_m"], rec["speed_mps"], rec["accel_mps2"], rec["accel_cmd_mps2"]
     r_gap, r_rr, r_ttc = rec["gap_m"], rec["range_rate_mps"], rec["ttc_inv_1ps"]
     r_age, r_solve, r_mu, r_muhat = rec["msg_age_s"], rec["solve_time_s"], rec["mu"], rec["mu_estimate"]
@@ -151,7 +158,6 @@ def simulate(
     mode_vec = [0] * n
     mode_vec[0] = Mode.IMPOSED
     status_vec = [0] * n
-    solve_vec = [NAN] * n
     age_vec = [NAN] * n
 
     for k in range(n_steps):
@@ -211,7 +217,10 @@ def simulate(
                 cmd[i] = command.accel_mps2
                 mode_vec[i] = command.mode
                 status_vec[i] = command.status
-                solve_vec[i] = command.solve_time_s
+                r_solve[i, k] = command.solve_time_s
+                rec_iter[i, k] = command.iterations
+                if diag_rows[j]:
+                    diag_now[diag_rows[j], i] = command.diagnostics
 
         # 4. broadcast ----------------------------------------------------------------------
         for s in senders_with_links:
@@ -230,8 +239,7 @@ def simulate(
                         al[s],
                         hc.accel_mps2,
                         length_f[s],
-                        hc.plan_accel_mps2,
-                        plan_dt_s[s],
+                        hc.plan,
                     )
                 sent[s].append(payload)
 
@@ -249,7 +257,8 @@ def simulate(
             m = preceding_inbox[i]
             age_vec[i] = NAN if m is None else t - m.send_time_s
         r_age[:, k] = age_vec
-        r_solve[:, k] = solve_vec
+        if diag_names:
+            rec_diag[:, :, k] = diag_now
         rec_mode[:, k] = mode_vec
         rec_status[:, k] = status_vec
         if k < visible_step:
@@ -287,6 +296,8 @@ def simulate(
         time_s=time_s,
         mode=rec_mode,
         solver_status=rec_status,
+        iterations=rec_iter,
+        diagnostics={name: rec_diag[d] for d, name in enumerate(diag_names)},
         vehicle_length_m=length,
         controller_names=names,
         collisions=tuple(collisions),

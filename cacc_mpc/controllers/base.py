@@ -23,6 +23,7 @@ from ..errors import ConfigError, check_positive, reject_unknown_keys
 
 if TYPE_CHECKING:
     from ..channel import V2VMessage
+    from .prediction import Plan
 
 NAN = math.nan
 
@@ -69,9 +70,13 @@ class Command(NamedTuple):
     """Wall time of the optimisation [s]; NaN for closed-form laws."""
     iterations: int = 0
     """Solver iterations; 0 for closed-form laws."""
-    plan_accel_mps2: tuple[float, ...] | None = None
-    """Planned acceleration trajectory to broadcast (MPC), sampled every ``sample_period_s``
-    from the time of this command; ``None`` for laws without a plan."""
+    plan: Plan | None = None
+    """The vehicle's planned acceleration trajectory (an MPC's), stamped with the time it was
+    computed; broadcast unchanged in every V2V message until the next one. ``None`` for laws
+    without a plan."""
+    diagnostics: tuple[float, ...] = ()
+    """Values of the config's ``diagnostic_signals``, in that order (recorded in
+    ``Result.diagnostics``); empty for controllers that declare none."""
 
 
 @dataclass(slots=True)
@@ -134,9 +139,13 @@ class ControllerConfig(abc.ABC):
     """Base of the frozen controller settings; subclasses add their own fields.
 
     Every config has ``time_gap_s`` (the spacing policy's h) and ``sample_period_s``.
+    ``diagnostic_signals`` names the extra per-step values the controller reports in
+    ``Command.diagnostics`` (names carry their unit, e.g. ``"braking_distance_m"``); the
+    simulation records them without knowing the controller.
     """
 
     name: ClassVar[str] = ""
+    diagnostic_signals: ClassVar[tuple[str, ...]] = ()
     time_gap_s: float = 1.1
     sample_period_s: float = 0.01
 

@@ -100,6 +100,7 @@ from ..errors import (
 )
 from .acc import CommercialACC, CommercialACCConfig, desired_range_m
 from .base import Command, ControllerContext, Observation, register
+from .prediction import dead_reckon
 
 if TYPE_CHECKING:
     from ..channel import V2VMessage
@@ -228,18 +229,6 @@ def modified_time_gap_s(time_gap_s: float, brake_distance_m: float, standstill_g
     if brake_distance_m < desired_range_m(speed_mps, time_gap_s, standstill_gap_m):
         return time_gap_s
     return (brake_distance_m - standstill_gap_m) / speed_mps
-
-
-def dead_reckon(position_m: float, speed_mps: float, accel_mps2: float, age_s: float) -> tuple[float, float]:
-    """(x, v) of a message's sender ``age_s`` after its send time at constant acceleration.
-
-    A braking vehicle stops at v = 0 rather than reversing; a negative age counts as 0.
-    """
-    age = max(age_s, 0.0)
-    if accel_mps2 < 0.0 and speed_mps + accel_mps2 * age < 0.0:
-        t_stop = max(-speed_mps / accel_mps2, 0.0)
-        return position_m + speed_mps * t_stop + 0.5 * accel_mps2 * t_stop * t_stop, 0.0
-    return position_m + speed_mps * age + 0.5 * accel_mps2 * age * age, speed_mps + accel_mps2 * age
 
 
 class CACCAddOns:
