@@ -1,8 +1,8 @@
 """The paper's commercial ACC: each law at hand-worked numbers, each transition, closed loops.
 
 Closed loops run inside the tests on an exact zero-order-hold discretisation of the
-first-order lag ȧ = (a_des − a)/τ, τ = 0.5 s, dt = 0.01 s (SPEC §2), with the predecessor
-at constant speed.
+first-order lag ȧ = (a_des − a)/τ, τ = 0.5 s (the paper's typical lower-level lag),
+dt = 0.01 s, with the predecessor at constant speed (or braking, where said).
 """
 
 from __future__ import annotations
@@ -98,6 +98,10 @@ def test_registered_and_defaults():
     assert cfg.time_gap_s == 1.1
     assert cfg.coasting_decel_mps2 == pytest.approx(0.3924, abs=1e-12)
     assert isinstance(cfg.build(None), CommercialACC)
+    assert cfg.spacing_to_parabolic is False
+    variant = controller_config("acc_spacing_to_parabolic", time_gap_s=0.6)
+    assert isinstance(variant, CommercialACCConfig)
+    assert (variant.spacing_to_parabolic, variant.time_gap_s) == (True, 0.6)
 
 
 @pytest.mark.parametrize(
@@ -116,6 +120,7 @@ def test_registered_and_defaults():
         ("spacing_tau_product_s2", 0.0),
         ("speed_kp_1ps", 0.0),
         ("speed_ki_1ps2", -0.01),
+        ("speed_entry_integral_max_mps2", -0.1),
         ("accel_min_mps2", 0.0),
         ("accel_max_mps2", -1.0),
         ("speed_kp_1ps", math.nan),
@@ -126,9 +131,11 @@ def test_config_rejects_bad_values(field, value):
         CommercialACCConfig(**{field: value})
 
 
-def test_config_rejects_non_bool_feedforward():
+def test_config_rejects_non_bool_flags():
     with pytest.raises(ConfigTypeError, match="parabola_feedforward"):
         CommercialACCConfig(parabola_feedforward=1)
+    with pytest.raises(ConfigTypeError, match=r"spacing_to_parabolic.*'yes'"):
+        CommercialACCConfig(spacing_to_parabolic="yes")
 
 
 # --------------------------------------------------------------------------- pure laws
@@ -330,6 +337,28 @@ def test_spacing_has_no_other_exit():
         assert ctl.step(observe(r, rdot)).mode == Mode.SPACING
 
 
+def test_spacing_to_parabolic_handover_option():
+    # In SPACING at R = RH − 0.3 = 29.2 m the target brakes: Ṙ = −3 m/s gives
+    # R_line = 29.5 + 3·12.391 = 66.673 m, R − R_line = −37.47 m < −30 m.
+    default = CommercialACC(CommercialACCConfig())
+    handover = CommercialACC(CommercialACCConfig(spacing_to_parabolic=True))
+    for ctl in (default, handover):
+        to_spacing(ctl)
+    assert default.step(observe(29.2, -3.0)).mode == Mode.SPACING
+    cmd = handover.step(observe(29.2, -3.0))
+    # entry on the parabola through (−3, 29.2): a = a_min; vertex 29.2 − 9/10 = 28.3 m
+    assert (cmd.mode, cmd.accel_mps2) == (Mode.PARABOLIC, -5.0)
+    assert handover.parabola_vertex_m == pytest.approx(28.3, abs=1e-12)
+    # still near RH but 37 m inside the line: the manoeuvre goes on (no return to SPACING)
+    assert handover.step(observe(29.2, -3.0)).mode == Mode.PARABOLIC
+    # Ṙ = −2.3: R − R_line = −0.3 − 2.3·12.391 = −28.80 m ≥ −30 m and |R − RH| < 0.5: SPACING
+    assert handover.step(observe(29.2, -2.3)).mode == Mode.SPACING
+    # the exit at point C is unchanged: Ṙ = +1, R = 17.2 m ≥ R_line = 17.109 m → LINEAR
+    ctl = CommercialACC(CommercialACCConfig(spacing_to_parabolic=True))
+    ctl.step(observe(10.0, -3.0))
+    assert ctl.step(observe(17.2, 1.0)).mode == Mode.LINEAR
+
+
 def test_target_change_is_evaluated_from_speed():
     for r, rdot, expected in [
         (10.0, -3.0, Mode.PARABOLIC),  # 56.7 m inside the line
@@ -403,16 +432,77 @@ def test_speed_pi_anti_windup_freezes_integral_while_saturated():
     assert (max(speeds) - kmh_to_mps(100.0)) * 3.6 < 1.0
 
 
-def test_speed_pi_bumpless_entry():
+def test_speed_pi_entry_is_bumpless_within_the_integral_bound():
+    # SPACING at a 5 m surplus, Ṙ = 0: a = +5/20 = +0.25 m/s²; the target pulls away
+    # (v + Ṙ = 25 + 1 > v_user = 25.5, R − R_line = 34.5 − 17.109 > 0.5) → SPEED, e = 0.5 m/s:
+    # k_p e = 0.4, bumpless integral 0.25 − 0.4 = −0.15 (inside ±0.2): a = 0.25, as before
+    ctl = CommercialACC(CommercialACCConfig())
+    to_spacing(ctl, set_speed_mps=25.5)
+    assert ctl.step(observe(RH_25 + 5.0, 0.0, set_speed_mps=25.5)).accel_mps2 == pytest.approx(0.25, abs=1e-12)
+    cmd = ctl.step(observe(RH_25 + 5.0, 1.0, set_speed_mps=25.5))
+    assert (cmd.mode, cmd.accel_mps2) == (Mode.SPEED, pytest.approx(0.25, abs=1e-12))
+    assert ctl._integral_mps2 == pytest.approx(-0.15, abs=1e-12)
+    # next sample: integral −0.15 + 0.03·0.5·0.01 = −0.14985, a = 0.4 − 0.14985
+    assert ctl.step(observe(RH_25 + 5.0, 1.0, set_speed_mps=25.5)).accel_mps2 == pytest.approx(0.25015, abs=1e-12)
+
+
+def test_speed_pi_entry_from_braking_bounds_the_integral():
     ctl = CommercialACC(CommercialACCConfig())
     to_spacing(ctl)
     assert ctl.step(observe(RH_25 - 24.0, 0.0)).accel_mps2 == pytest.approx(-1.2, abs=1e-12)
-    # the target disappears: first SPEED command equals the previous one (−1.2), e = +5 m/s
+    # the target disappears at e = 30 − 25 = 5 m/s: bumpless would be −1.2 − 4 = −5.2,
+    # bounded to −0.2: a = 4 − 0.2 = 3.8 → a_max = 2 (the car stops braking at once)
     cmd = ctl.step(observe(math.nan, math.nan, target_id=-1, set_speed_mps=30.0))
-    assert (cmd.mode, cmd.accel_mps2) == (Mode.SPEED, pytest.approx(-1.2, abs=1e-12))
-    # then PI from there: integral −1.2 − 4 = −5.2, +0.03·5·0.01; a = 4 − 5.2 + 0.0015
-    cmd = ctl.step(observe(math.nan, math.nan, target_id=-1, set_speed_mps=30.0))
-    assert cmd.accel_mps2 == pytest.approx(-1.1985, abs=1e-12)
+    assert (cmd.mode, cmd.accel_mps2) == (Mode.SPEED, 2.0)
+    assert ctl._integral_mps2 == -0.2
+    # small error, e = 0.5 m/s, after the same braking: −1.2 − 0.4 → −0.2: a = 0.4 − 0.2 = 0.2
+    ctl2 = CommercialACC(CommercialACCConfig())
+    to_spacing(ctl2)
+    ctl2.step(observe(RH_25 - 24.0, 0.0))
+    assert ctl2.step(observe(math.nan, math.nan, target_id=-1, set_speed_mps=25.5)).accel_mps2 == pytest.approx(
+        0.2, abs=1e-12
+    )
+
+
+def test_target_lost_while_braking_resumes_the_set_speed():
+    """Follow a target braking at −3.7 m/s², lose it (lane change) at 0.6 s, v_user 100 km/h.
+
+    Ego at 20 m/s in SPACING at RH = 2 + 1.1·20 = 24 m. At the drop the command is ≈ −1.85
+    m/s² and the speed 19.824 m/s; the first SPEED command is k_p e − 0.2 = 0.8·7.954 − 0.2
+    → a_max = 2 m/s². With u = 2 held, the lag gives a(t) = 2 + (a₀ − 2)e^{−t/τ}: the speed
+    bottoms when a = 0, t* = τ ln((2 − a₀)/2), at v₀ + 2t* + τa₀.
+    Before the fix (integral loaded with −1.85 − k_p e): first positive command 1.78 s after
+    the drop, bottom at 17.99 m/s, still 1.05 m/s below v_user at 60 s.
+    """
+    ctl = CommercialACC(CommercialACCConfig())
+    v_user = kmh_to_mps(100.0)
+    obs = Observation(set_speed_mps=v_user)
+    x, v, a = 0.0, 20.0, 0.0
+    x_prec, v_prec = 24.0 + CAR_LENGTH_M, 20.0
+    k_drop = round(0.6 / DT_S)
+    rows = []
+    for k in range(round(60.0 / DT_S) + 1):
+        obs.time_s, obs.position_m, obs.speed_mps, obs.accel_mps2 = k * DT_S, x, v, a
+        if k < k_drop:
+            obs.range_m, obs.range_rate_mps, obs.target_id = x_prec - CAR_LENGTH_M - x, v_prec - v, 1
+        else:
+            obs.range_m, obs.range_rate_mps, obs.target_id = math.nan, math.nan, -1
+        cmd = ctl.step(obs)
+        rows.append((k * DT_S, v, a, cmd.accel_mps2, cmd.mode))
+        x, v, a = lag_step(x, v, a, cmd.accel_mps2)
+        x_prec += v_prec * DT_S
+        v_prec -= 3.7 * DT_S
+    _, _, _, before, mode_before = rows[k_drop - 1]
+    _, v0, a0, *_ = rows[k_drop]
+    assert mode_before == Mode.SPACING
+    assert before == pytest.approx(-1.85, abs=0.01)
+    assert rows[k_drop][3:] == (2.0, Mode.SPEED)
+    t_star = TAU_S * math.log((2.0 - a0) / 2.0)
+    assert min(r[1] for r in rows) == pytest.approx(v0 + 2.0 * t_star + TAU_S * a0, abs=0.01)  # 19.76 m/s
+    # within 1 km/h of v_user for good 5.3 s after the drop (≥ (7.95 − 0.28)/2 = 3.8 s at a_max)
+    outside = [t for t, v, *_ in rows if abs(v - v_user) > kmh_to_mps(1.0)]
+    assert outside[-1] - 0.6 == pytest.approx(5.33, abs=0.05)
+    assert abs(rows[-1][1] - v_user) < 0.03  # measured 0.020 m/s at 60 s (0.28 m/s decaying over ≈ 25 s)
 
 
 # --------------------------------------------------------------------------- closed loops

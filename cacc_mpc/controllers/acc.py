@@ -25,17 +25,31 @@ the printed root is imaginary; the line then degenerates to R_line = RH).
     a_{des} = k_p\\,e + k_i \\int e\\,dt
 
 Anti-windup by conditional integration: the integral is not updated in a step where the
-unclipped command lies beyond a limit and the error would drive it further out. Bumpless
-entry: when SPEED is entered from another mode, the integral is initialised to
-clip(a_prev) − k_p·e, so the first speed-control command equals the previous command
-(clipped to the current limits). Gains (ours, the paper gives none): k_p = 0.8 s⁻¹,
-k_i = 0.03 s⁻². On a first-order lag τ = 0.5 s (SPEC §2) a set-speed step 90 → 100 km/h
-(initially saturated at a_max = 2 m/s²) overshoots by 0.49 km/h and enters ±0.5 km/h for
-good after 2.5 s (SPEC target: < 1 km/h, < 20 s; ``tests/test_acc.py`` checks it). A PI on
-a pure-integrator plant must overshoot (the integral returns to zero, so ∫e dt = 0 over
-the unsaturated phase); a small k_i keeps that overshoot inside the band, at the price of a
-slow removal of a constant disturbance (time constant ≈ k_p/k_i ≈ 27 s on the detailed
-plant).
+unclipped command lies beyond a limit and the error would drive it further out.
+
+*Entry into speed control* (ours, the paper is silent), I_max
+``speed_entry_integral_max_mps2`` = 0.2 m/s²: when SPEED is entered from another mode the
+integral starts at
+
+.. math::
+    I_0 = \\operatorname{clip}\\big(\\operatorname{clip}(a_{prev}) - k_p e,\\; -I_{max},\\; I_{max}\\big)
+
+so the first command equals the previous one (bumpless) when that differs from k_p e by at
+most I_max, and is k_p e ± I_max otherwise. An integral loaded with the previous mode's
+effort (e.g. the braking behind a target that changes lane) has to be unwound at the rate
+k_i e; neglecting the lag (ė = −a) the PI loop ë + k_p ė + k_i e = 0 has the roots
+−0.761 and −0.039 s⁻¹, so I_0 leaves a speed error ≈ I_0/√(k_p² − 4k_i) = 1.39 s·I_0 that
+decays with the slow mode's time constant ≈ 25 s. I_max = 0.2 m/s² bounds that error to
+0.28 m/s = 1 km/h. After the entry the integral is unbounded (it may have to cancel a
+constant disturbance of a detailed plant).
+
+Gains (ours, the paper gives none): k_p = 0.8 s⁻¹, k_i = 0.03 s⁻². On a first-order lag
+τ = 0.5 s (the paper's typical lower-level lag) a set-speed step 90 → 100 km/h (initially
+saturated at a_max = 2 m/s²) overshoots by 0.49 km/h and enters ±0.5 km/h for good after
+2.5 s (``tests/test_acc.py`` checks both). A PI on a pure-integrator plant must overshoot
+(the integral returns to zero, so ∫e dt = 0 over the unsaturated phase); a small k_i keeps
+that overshoot inside the band, at the price of a slow removal of a constant disturbance
+(time constant ≈ 25 s, the slow root above).
 
 **Linear transitional manoeuvre** (eq. ``FCA_line``), k_line ``line_gain_1ps2`` = 0.03:
 
@@ -85,9 +99,19 @@ so a cut-in 20 m inside d_set at Ṙ = 0 gives −20/γ = −1 m/s² for any h.
 - LINEAR → PARABOLIC if R − R_line < −30 m; LINEAR → SPACING if |R − RH| < 0.5 m;
 - PARABOLIC → SPACING if |R − RH| < 0.5 m; else PARABOLIC → LINEAR once R ≥ R_line
   (point C);
-- SPACING has no exit but the three of the first item.
+- SPACING has no exit but the three of the first item, unless ``spacing_to_parabolic``.
 
 At most one transition is taken per sample (the law of the new mode runs in that sample).
+
+*Spacing → parabolic handover* (``spacing_to_parabolic``, default False). The paper enters
+the parabolic manoeuvre from speed control and the linear manoeuvre and is silent about
+spacing control. When the target brakes hard during spacing control R − R_line can fall
+far below −30 m (measured −68 m in the harness's ``paper_braking`` run) while the Winner
+law stays in charge; that is the default (our reading: spacing control has no exit to a
+transitional manoeuvre). With ``spacing_to_parabolic=True`` (registered as
+``"acc_spacing_to_parabolic"``) SPACING → PARABOLIC when R − R_line < −30 m, and the
+parabolic manoeuvre returns to SPACING near RH only once R − R_line ≥ −30 m (otherwise the
+two modes would alternate sample by sample, since the handover happens near RH).
 
 **Findings on the printed equations** (the implementation uses the consistent readings):
 
@@ -134,7 +158,8 @@ class CommercialACCConfig(ControllerConfig):
     standstill_gap_m: float = 2.0
     """d_min [m] (paper, after Rajamani 2006)."""
     radar_range_m: float = 150.0
-    """R_s [m], maximum radar range used in the switching-line slope T (SPEC §2)."""
+    """R_s [m], maximum radar range used in the switching-line slope T (ours: the paper
+    leaves R_s open; 150 m, the 140 m start gap of its braking run is then in range)."""
     coasting_decel_mps2: float = 0.04 * GRAVITY_MPS2
     """D [m/s²], coasting deceleration 0.04 g (paper, after Fancher 1994)."""
     tol_speed_linear_m: float = 0.5
@@ -150,14 +175,20 @@ class CommercialACCConfig(ControllerConfig):
     spacing_tau_product_s2: float = 20.0
     """γ = τ_v·τ_d [s²] (paper, eq. taudgamma: a 20 m deficit gives −1 m/s²)."""
     speed_kp_1ps: float = 0.8
-    """k_p of the speed PI [1/s] (ours, tuned to SPEC §2; see the module docstring)."""
+    """k_p of the speed PI [1/s] (ours: < 1 km/h overshoot on a 10 km/h step; module docstring)."""
     speed_ki_1ps2: float = 0.03
-    """k_i of the speed PI [1/s²] (ours, tuned to SPEC §2; 0 gives a P controller)."""
+    """k_i of the speed PI [1/s²] (ours, as k_p; 0 gives a P controller)."""
+    speed_entry_integral_max_mps2: float = 0.2
+    """I_max [m/s²]: bound of the PI integral when speed control is entered (ours; module
+    docstring: it bounds the speed error left to the slow PI mode to ≈ 1 km/h)."""
     accel_min_mps2: float = -5.0
     accel_max_mps2: float = 2.0
     """Command limits a_min^des, a_max^des [m/s²] (paper)."""
     parabola_feedforward: bool = True
     """True: a_des = a_min + k_par (R − R_parabola); False: the bare printed P-law."""
+    spacing_to_parabolic: bool = False
+    """True: SPACING → PARABOLIC when R − R_line < ``tol_linear_parabolic_m`` (module
+    docstring); False: spacing control keeps the target whatever R − R_line."""
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -174,14 +205,26 @@ class CommercialACCConfig(ControllerConfig):
         check_positive(f"{n}.spacing_tau_product_s2", self.spacing_tau_product_s2)
         check_positive(f"{n}.speed_kp_1ps", self.speed_kp_1ps)
         check_nonnegative(f"{n}.speed_ki_1ps2", self.speed_ki_1ps2)
+        check_nonnegative(f"{n}.speed_entry_integral_max_mps2", self.speed_entry_integral_max_mps2)
         if check_finite(f"{n}.accel_min_mps2", self.accel_min_mps2) >= 0.0:
             raise ConfigError(f"{n}.accel_min_mps2 must be < 0, got {self.accel_min_mps2!r}")
         check_positive(f"{n}.accel_max_mps2", self.accel_max_mps2)
         if not isinstance(self.parabola_feedforward, bool):
             raise ConfigTypeError(f"{n}.parabola_feedforward must be a bool, got {self.parabola_feedforward!r}")
+        if not isinstance(self.spacing_to_parabolic, bool):
+            raise ConfigTypeError(f"{n}.spacing_to_parabolic must be a bool, got {self.spacing_to_parabolic!r}")
 
     def build(self, context: ControllerContext) -> CommercialACC:
         return CommercialACC(self)
+
+
+@register
+@dataclass(frozen=True)
+class ACCSpacingToParabolicConfig(CommercialACCConfig):
+    """The commercial ACC with the spacing → parabolic handover (``"acc_spacing_to_parabolic"``)."""
+
+    name = "acc_spacing_to_parabolic"
+    spacing_to_parabolic: bool = True
 
 
 def desired_range_m(speed_mps: float, time_gap_s: float, standstill_gap_m: float) -> float:
@@ -359,19 +402,22 @@ class CommercialACC:
             if deviation_m < c.tol_linear_parabolic_m:
                 return Mode.PARABOLIC
             return Mode.SPACING if near_rh else Mode.LINEAR
+        deep_inside = deviation_m < c.tol_linear_parabolic_m
         if mode == Mode.PARABOLIC:
-            if near_rh:
+            if near_rh and not (c.spacing_to_parabolic and deep_inside):
                 return Mode.SPACING
             return Mode.LINEAR if range_m >= line_range_m else Mode.PARABOLIC
-        return Mode.SPACING
+        return Mode.PARABOLIC if c.spacing_to_parabolic and deep_inside else Mode.SPACING
 
     def _speed_pi(self, observation: Observation, entering: bool, accel_min: float, accel_max: float) -> float:
-        """Eq. FCA_CClaw with conditional-integration anti-windup and bumpless entry."""
+        """Eq. FCA_CClaw with conditional-integration anti-windup and a bounded bumpless entry."""
         c = self.config
         error_mps = observation.set_speed_mps - observation.speed_mps
         proportional = c.speed_kp_1ps * error_mps
         if entering:
-            self._integral_mps2 = clip(self._last_accel_mps2, accel_min, accel_max) - proportional
+            bound = c.speed_entry_integral_max_mps2
+            bumpless = clip(self._last_accel_mps2, accel_min, accel_max) - proportional
+            self._integral_mps2 = clip(bumpless, -bound, bound)
             return proportional + self._integral_mps2
         candidate = self._integral_mps2 + c.speed_ki_1ps2 * error_mps * self.sample_period_s
         unclipped = proportional + candidate
