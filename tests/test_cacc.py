@@ -22,6 +22,7 @@ from cacc_mpc.controllers import (
     controller_config,
 )
 from cacc_mpc.controllers.cacc import (
+    CACCHModGainsConfig,
     braking_distance_m,
     dead_reckon,
     friction_scale,
@@ -76,6 +77,12 @@ def test_registered_defaults_and_validation():
     assert (cfg.time_gap_s, cfg.ttc_lim_s, cfg.braking_delay_s) == (0.6, 6.0, 0.2)
     assert cfg.road_speed_limit_mps == pytest.approx(36.111, abs=1e-3)
     assert isinstance(cfg.build(None), CACCAddOns)
+    # the default reading: h_mod in the desired distance only; the other two are named variants
+    assert (cfg.h_mod_in_spacing_gains, cfg.spacing_to_parabolic) == (False, False)
+    gains = controller_config("cacc_h_mod_gains")
+    assert isinstance(gains, CACCAddOnsConfig) and (gains.h_mod_in_spacing_gains, gains.time_gap_s) == (True, 0.6)
+    handover = controller_config("cacc_spacing_to_parabolic")
+    assert (handover.h_mod_in_spacing_gains, handover.spacing_to_parabolic) == (False, True)
     with pytest.raises(ConfigError, match=r"CACCAddOnsConfig\.ttc_lim_s.*0\.0"):
         CACCAddOnsConfig(ttc_lim_s=0.0)
     with pytest.raises(ConfigError, match=r"CACCAddOnsConfig\.friction_mu_min.*0\.95"):
@@ -292,15 +299,17 @@ def test_range_rate_mod_only_in_spacing():
 
 
 def test_time_gap_modified_by_braking_distance_on_wet_road():
-    ctl = CACCAddOns(CACCAddOnsConfig())
-    to_spacing(ctl, mu=0.5)
-    # μ̂ = 0.5, radar and V2V Ṙ = −5: d_brak = 69.807 m > RH = 17 → h_mod = 2.7123 s;
-    # R = 40: a = −5/2.7123 − (2 + 2.7123·25 − 40)/20 = −1.84346 − 1.49035 = −3.3338 m/s²
-    cmd = ctl.step(observe(40.0, -5.0, mu=0.5, prec=msg(speed_mps=20.0)))
-    assert ctl.brake_distance_m == pytest.approx(69.807, abs=1e-3)
-    assert ctl.time_gap_mod_s == pytest.approx(2.7123, abs=1e-4)
-    assert ctl.acc.desired_range_m == pytest.approx(69.807, abs=1e-3)  # RH with h_mod = d_brak
-    assert (cmd.mode, cmd.accel_mps2) == (Mode.SPACING, pytest.approx(-3.3338, abs=1e-4))
+    # μ̂ = 0.5, radar and V2V Ṙ = −5: d_brak = 69.807 m > RH = 17 → h_mod = 2.7123 s; R = 40 m.
+    # h_mod in the gains: a = −5/2.7123 − (2 + 2.7123·25 − 40)/20 = −1.84346 − 1.49035 = −3.3338;
+    # default (τ_v = 0.6 s): a = −5/0.6 − 29.807/20 = −9.8237 → the grip limit −4.905 m/s²
+    for config, expected in [(CACCAddOnsConfig(), -0.5 * GRAVITY_MPS2), (CACCHModGainsConfig(), -3.3338)]:
+        ctl = CACCAddOns(config)
+        to_spacing(ctl, mu=0.5)
+        cmd = ctl.step(observe(40.0, -5.0, mu=0.5, prec=msg(speed_mps=20.0)))
+        assert ctl.brake_distance_m == pytest.approx(69.807, abs=1e-3)
+        assert ctl.time_gap_mod_s == pytest.approx(2.7123, abs=1e-4)
+        assert ctl.acc.desired_range_m == pytest.approx(69.807, abs=1e-3)  # RH with h_mod = d_brak
+        assert (cmd.mode, cmd.accel_mps2) == (Mode.SPACING, pytest.approx(expected, abs=1e-4))
     # dry road, same data: f(1.0) = 1, d_brak = (625 − 400)/10 + 1 = 23.5 m > 17 → h_mod = 0.86 s
     ctl2 = CACCAddOns(CACCAddOnsConfig())
     to_spacing(ctl2, mu=1.0)

@@ -22,7 +22,8 @@ x + v·age + a·age²/2 and v + a·age (stopping at v = 0 if it is braking), so 
 latency does not bias Δx and Δv.
 
 **Modified range rate** (eqs. ``FCA_R_mod``, ``FCA_R_mod_ttc``), n₁ ``road_speed_limit_mps``
-(130 km/h, SPEC §2), n₂ = TTC⁻¹_lim = 1/``ttc_lim_s``:
+(the paper: "the imposed speed limit of the road"; 130 km/h, the Italian motorway limit),
+n₂ = TTC⁻¹_lim = 1/``ttc_lim_s``:
 
 .. math::
     \\dot R_{mod} = \\begin{cases}
@@ -58,17 +59,25 @@ f(μ_min) = μ_norm/μ_min = 4.5, f(μ_norm) = 1, μ_min = 0.2, μ_norm = 0.9:
 
 with RH = d_min + h v. The speed the ego brakes down to, v + Ṙ_mod, is floored at 0 (a
 scaled Ṙ_mod must not make a stopped predecessor "reverse"), and below 0.1 m/s h_mod = h
-(the quotient is undefined at standstill). h_mod replaces h everywhere in the ACC, since
-the ACC takes h as an input: RH, the switching line, d_set, τ_v = h_mod, τ_d = γ/h_mod.
-With ``use_grip=False`` μ̂ is ignored altogether: limits [−5, 2] m/s² and f = 1.
+(the quotient is undefined at standstill). With ``use_grip=False`` μ̂ is ignored
+altogether: limits [−5, 2] m/s² and f = 1.
 
-*Consequence of τ_v = h_mod* (measured in the harness's ``paper_braking`` scenario, μ = 0.5,
-lag plant, default seed): when the leader brakes, Ṙ_mod < 0 raises d_brak and h_mod (e.g.
-Ṙ_mod = −5 m/s at 25 m/s: h_mod = 2.71 s), which *divides the damping term* Ṙ/τ_v by 4.5
-(−1.8 instead of −8.3 m/s²). The first follower then commands only ≈ −4.1 m/s² instead
-of the grip limit −4.905 m/s² and collides (min gap −0.01 m). With
-``h_mod_in_spacing_gains=False`` (τ_v = h, τ_d = γ/h, h_mod only in RH/d_set) the same run
-keeps min gaps of 6.6 / 7.0 m. The default follows "h_mod replaces h everywhere".
+**Where h_mod acts: two readings.** The paper calls h_mod "the time gap that the controlled
+vehicle uses to regulate its distance from the preceding one" and says no more; the ACC
+takes h as an input in the desired distance (RH, the switching line, d_set of the Winner
+law) and, through τ_v = h and τ_d = γ/h (eq. ``taudgamma``), in the Winner gains.
+
+- *h_mod in the desired distance* (the default, ``"cacc"``,
+  ``h_mod_in_spacing_gains=False``): RH, the switching line and d_set use h_mod; the gains
+  keep τ_v = h, τ_d = γ/h. h_mod regulates the distance, as the sentence says.
+- *h_mod also in the gains* (``"cacc_h_mod_gains"``, ``h_mod_in_spacing_gains=True``):
+  τ_v = h_mod, τ_d = γ/h_mod as well. When the leader brakes, Ṙ_mod < 0 raises d_brak and
+  h_mod (Ṙ_mod = −5 m/s at 25 m/s, μ̂ = 0.5: h_mod = 2.71 s), which divides the damping term
+  Ṙ/τ_v of the Winner law by h_mod/h. In the harness's wet ``paper_braking`` run the first
+  follower then brakes too little and hits the leader (``docs/paper_reproduction.md``
+  measures it), while the paper reports no collision; hence the default.
+
+Both are readings of the same sentence, neither is "the printed one".
 
 **Stale or missing messages.** A message older than ``max_message_age_s`` (or none) counts
 as missing and its Add-On is off: no Leading message → no TTC / Δv term; no message at all
@@ -125,9 +134,9 @@ class CACCAddOnsConfig(CommercialACCConfig):
     ttc_lim_s: float = 6.0
     """TTC_lim [s] Ego–Leading (paper; longer than 1.5–4 s as it spans a car)."""
     road_speed_limit_mps: float = 130.0 / 3.6
-    """n₁ [m/s], the road speed limit (SPEC §2: 130 km/h)."""
+    """n₁ [m/s], the road speed limit (paper); 130 km/h, the Italian motorway limit."""
     braking_delay_s: float = 0.2
-    """τ_s,delay [s], braking actuator delay in d_brak (SPEC §2)."""
+    """τ_s,delay [s], braking actuator delay in d_brak (ours: the paper gives no value)."""
     friction_mu_min: float = 0.2
     friction_mu_norm: float = 0.9
     """μ_min and μ_norm of the friction scaling f(μ) (paper, after Moon 2009)."""
@@ -137,9 +146,10 @@ class CACCAddOnsConfig(CommercialACCConfig):
     """Older V2V messages count as missing (five missed 10 Hz broadcasts)."""
     use_grip: bool = True
     """Use μ̂ for the command limits and f(μ̂); False: limits [a_min, a_max] and f = 1."""
-    h_mod_in_spacing_gains: bool = True
-    """True: h_mod also sets the Winner gains, τ_v = h_mod, τ_d = γ/h_mod (h replaced
-    everywhere); False: τ_v = h, τ_d = γ/h stay nominal and h_mod only moves RH and d_set."""
+    h_mod_in_spacing_gains: bool = False
+    """False: h_mod only in the desired distance (RH, switching line, d_set), the Winner gains
+    stay τ_v = h, τ_d = γ/h; True: h_mod also in the gains, τ_v = h_mod, τ_d = γ/h_mod
+    (module docstring: the two readings)."""
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -159,6 +169,25 @@ class CACCAddOnsConfig(CommercialACCConfig):
 
     def build(self, context: ControllerContext) -> CACCAddOns:  # type: ignore[override]
         return CACCAddOns(self)
+
+
+@register
+@dataclass(frozen=True)
+class CACCHModGainsConfig(CACCAddOnsConfig):
+    """The CACC with h_mod also in the Winner gains (``"cacc_h_mod_gains"``; module docstring)."""
+
+    name = "cacc_h_mod_gains"
+    h_mod_in_spacing_gains: bool = True
+
+
+@register
+@dataclass(frozen=True)
+class CACCSpacingToParabolicConfig(CACCAddOnsConfig):
+    """The CACC whose ACC hands spacing control over to the parabolic manoeuvre
+    (``"cacc_spacing_to_parabolic"``; see :mod:`cacc_mpc.controllers.acc`)."""
+
+    name = "cacc_spacing_to_parabolic"
+    spacing_to_parabolic: bool = True
 
 
 def grip_accel_limits_mps2(mu: float, accel_min_mps2: float = -5.0, accel_max_mps2: float = 2.0) -> tuple[float, float]:
