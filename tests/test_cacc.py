@@ -62,6 +62,15 @@ def observe(range_m, range_rate_mps, *, mu=1.0, prec=None, lead=None, target_id=
     )
 
 
+def same_command(cacc_cmd, acc_cmd):
+    """Same acceleration, mode, RH and R_line (the ACC's part of the CACC's diagnostics)."""
+    same_diag = all(
+        a == b or (math.isnan(a) and math.isnan(b))
+        for a, b in zip(cacc_cmd.diagnostics[:2], acc_cmd.diagnostics, strict=True)
+    )
+    return (cacc_cmd.accel_mps2, cacc_cmd.mode) == (acc_cmd.accel_mps2, acc_cmd.mode) and same_diag
+
+
 def to_spacing(ctl, mu=1.0):
     """R = RH, Ṙ = 0, no messages: SPEED → LINEAR → SPACING."""
     assert ctl.step(observe(RH, 0.0, mu=mu)).mode == Mode.LINEAR
@@ -193,7 +202,7 @@ def test_without_messages_equals_acc_with_same_time_gap():
             obs.time_s, obs.position_m, obs.speed_mps, obs.accel_mps2 = k * DT_S, x, v, a
             obs.range_m, obs.range_rate_mps, obs.target_id = x_prec - CAR_LENGTH_M - x, v_prec - v, 1
             cmd = cacc.step(obs)
-            assert cmd == acc.step(obs)
+            assert same_command(cmd, acc.step(obs))
             modes.add(cmd.mode)
             u = cmd.accel_mps2
             x += v * DT_S + 0.5 * u * DT_S**2 + (a - u) * TAU_S * (DT_S - TAU_S * (1.0 - dec))
@@ -210,7 +219,7 @@ def test_without_messages_grip_limits_still_apply():
     acc = CommercialACC(CommercialACCConfig(time_gap_s=0.6, accel_min_mps2=-0.5 * GRAVITY_MPS2))
     for r, rdot in [(RH, 0.0), (RH, 0.0), (RH - 10.0, -8.0), (10.0, -3.0), (8.0, -2.0), (RH + 50, 0.0)]:
         obs = observe(r, rdot, mu=0.5)
-        assert cacc.step(obs) == acc.step(obs)
+        assert same_command(cacc.step(obs), acc.step(obs))
     assert cacc.accel_limits_mps2 == (pytest.approx(-4.905, abs=1e-12), 2.0)
 
 
@@ -263,6 +272,38 @@ def test_leading_message_ttc_below_threshold_in_spacing():
     assert cmd.accel_mps2 == pytest.approx(-1.897436, abs=1e-6)
 
 
+def test_add_on_signals_are_reported_as_diagnostics():
+    # the case above: RH = 17 m, T = sqrt((150 − 17)/0.7848) = 13.018 s, R_line = 17 + 13.018 =
+    # 30.018 m at Ṙ = −1; TTC⁻¹ = 0.089445, Ṙ_mod = −1.138462, d_brak = 5.79 m < RH → h_mod = h
+    config = CACCAddOnsConfig()
+    assert config.diagnostic_signals == (
+        "desired_range_m",
+        "switching_line_range_m",
+        "ttc_inv_lead_1ps",
+        "range_rate_mod_mps",
+        "braking_distance_m",
+        "time_gap_mod_s",
+    )
+    ctl = CACCAddOns(config)
+    to_spacing(ctl)
+    cmd = ctl.step(observe(RH, -1.0, lead=msg(position_m=60.0, speed_mps=20.0), prec=msg(speed_mps=24.0)))
+    expected = (17.0, 17.0 + math.sqrt(133.0 / (0.08 * GRAVITY_MPS2)), 0.089445, -1.138462, 5.79, 0.6)
+    assert cmd.diagnostics == pytest.approx(expected, abs=1e-2)
+    assert cmd.diagnostics[1] == pytest.approx(30.018, abs=1e-3)
+    assert cmd.diagnostics[2:4] == pytest.approx((0.089445, -1.138462), abs=1e-6)
+    # wet, Ṙ = −5 with only a Preceding message: no TTC (NaN), d_brak = 69.807 m, h_mod = 2.7123 s;
+    # RH with h_mod is d_brak itself
+    ctl2 = CACCAddOns(config)
+    to_spacing(ctl2, mu=0.5)
+    rh, _, ttc, rdot_mod, d_brak, h_mod = ctl2.step(observe(40.0, -5.0, mu=0.5, prec=msg(speed_mps=20.0))).diagnostics
+    assert math.isnan(ttc) and rdot_mod == -5.0
+    assert (rh, d_brak, h_mod) == (
+        pytest.approx(69.807, abs=1e-3),
+        pytest.approx(69.807, abs=1e-3),
+        pytest.approx(2.7123, abs=1e-4),
+    )
+
+
 def test_leading_message_ttc_above_threshold_in_spacing():
     ctl = CACCAddOns(CACCAddOnsConfig())
     to_spacing(ctl)
@@ -295,7 +336,7 @@ def test_range_rate_mod_only_in_spacing():
     cmd = cacc.step(obs)
     assert cmd.mode == Mode.LINEAR
     assert cacc.range_rate_mod_mps != -1.0
-    assert cmd == acc.step(obs)
+    assert same_command(cmd, acc.step(obs))
 
 
 def test_time_gap_modified_by_braking_distance_on_wet_road():

@@ -153,6 +153,9 @@ class CommercialACCConfig(ControllerConfig):
     """Settings of the paper's commercial ACC (registered as ``"acc"``)."""
 
     name = "acc"
+    diagnostic_signals = ("desired_range_m", "switching_line_range_m")
+    """Recorded each sample (``Result.diagnostics``): RH and R_line [m] of the time gap in use
+    (R_line NaN without a radar target); R − R_line is what the mode switching compares."""
     time_gap_s: float = 1.1
     """h [s]; the paper's commercial ACC (string stable with τ = 0.5 s)."""
     standstill_gap_m: float = 2.0
@@ -274,9 +277,9 @@ def winner_accel_mps2(
 class CommercialACC:
     """The commercial ACC for one vehicle (state: mode, PI integral, parabola, last target).
 
-    Diagnostics of the last step, for the simulation to record if it wants:
-    ``mode``, ``desired_range_m`` (RH), ``line_range_m`` (R_line), ``parabola_vertex_m``
-    (R_amn, NaN outside PARABOLIC).
+    Diagnostics of the last step as attributes: ``mode``, ``desired_range_m`` (RH),
+    ``line_range_m`` (R_line), ``parabola_vertex_m`` (R_amn, NaN outside PARABOLIC); RH and
+    R_line also in ``Command.diagnostics`` (``CommercialACCConfig.diagnostic_signals``).
     """
 
     def __init__(self, config: CommercialACCConfig) -> None:
@@ -369,7 +372,7 @@ class CommercialACC:
         self._last_accel_mps2 = a
         self.desired_range_m = rh
         self.line_range_m = r_line
-        return Command(a, mode)
+        return Command(a, mode, diagnostics=(rh, r_line))
 
     def _next_mode(
         self,

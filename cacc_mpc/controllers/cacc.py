@@ -129,6 +129,16 @@ class CACCAddOnsConfig(CommercialACCConfig):
     """
 
     name = "cacc"
+    diagnostic_signals = (
+        *CommercialACCConfig.diagnostic_signals,
+        "ttc_inv_lead_1ps",
+        "range_rate_mod_mps",
+        "braking_distance_m",
+        "time_gap_mod_s",
+    )
+    """Recorded each sample: the ACC's RH and R_line (with h_mod), then what the Add-Ons
+    compute, TTC⁻¹_E,L [1/s] (NaN without a fresh Leading message), Ṙ_mod [m/s], d_brak [m]
+    (NaN without any fresh message) and h_mod [s]."""
     time_gap_s: float = 0.6
     """h [s]; the paper's CACC."""
     ttc_lim_s: float = 6.0
@@ -263,9 +273,10 @@ def modified_time_gap_s(time_gap_s: float, brake_distance_m: float, standstill_g
 class CACCAddOns:
     """The CACC with Add-Ons for one vehicle: an unchanged :class:`CommercialACC` plus input Add-Ons.
 
-    Diagnostics of the last step: ``inverse_ttc_1ps`` (NaN without a fresh Leading message),
-    ``range_rate_mod_mps`` (Ṙ_mod), ``brake_distance_m`` (d_brak, NaN when off),
-    ``time_gap_mod_s`` (h_mod), ``accel_limits_mps2``; the ACC's own diagnostics on ``acc``.
+    Diagnostics of the last step as attributes: ``inverse_ttc_1ps`` (NaN without a fresh
+    Leading message), ``range_rate_mod_mps`` (Ṙ_mod), ``brake_distance_m`` (d_brak, NaN when
+    off), ``time_gap_mod_s`` (h_mod), ``accel_limits_mps2``; the ACC's own on ``acc``. The
+    same values go into ``Command.diagnostics`` (``CACCAddOnsConfig.diagnostic_signals``).
     """
 
     def __init__(self, config: CACCAddOnsConfig) -> None:
@@ -330,11 +341,17 @@ class CACCAddOns:
         self.brake_distance_m = brake_distance
         self.time_gap_mod_s = time_gap
         self.accel_limits_mps2 = (accel_min, accel_max)
-        return self.acc.command(
+        command = self.acc.command(
             observation,
             time_gap_s=time_gap,
             accel_min_mps2=accel_min,
             accel_max_mps2=accel_max,
             spacing_range_rate_mps=range_rate_mod,
             spacing_tau_v_s=None if c.h_mod_in_spacing_gains else c.time_gap_s,
+        )
+        rh, r_line = command.diagnostics
+        return Command(
+            command.accel_mps2,
+            command.mode,
+            diagnostics=(rh, r_line, inverse_ttc, range_rate_mod, brake_distance, time_gap),
         )
