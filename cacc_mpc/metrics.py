@@ -2,7 +2,9 @@
 
 All windows are ``(start_s, end_s)`` inclusive, None for the whole run; a window outside the
 run raises :class:`~cacc_mpc.errors.ConfigError`. Samples after a collision are NaN and are
-left out.
+left out, so the figures of a run cut short by a collision cover less time than those of a
+complete run: :func:`summarize` marks such rows (``complete`` is False) and
+:func:`collision_table` gives the time, the cars and the impact speed.
 """
 
 from __future__ import annotations
@@ -13,7 +15,7 @@ import numpy as np
 import pandas as pd
 
 from .errors import ConfigError, check_nonnegative, check_positive
-from .result import Result
+from .result import Collision, Result
 from .scenario import VEHICLE_LENGTH_M
 
 Window = tuple[float, float] | None
@@ -55,7 +57,8 @@ def summarize(result: Result, window_s: Window = None) -> pd.DataFrame:
     Columns: ``vehicle, controller, rms_accel_mps2, rms_jerk_mps3, max_decel_mps2`` (the
     largest deceleration as a positive number), ``max_accel_mps2, min_gap_m,
     max_ttc_inv_1ps`` (closing only: the largest (v − v_ahead)/gap), ``min_spacing_error_m,
-    final_spacing_error_m, collided``.
+    final_spacing_error_m, collided`` (this vehicle hit the one ahead) and ``complete``
+    (False for every row of a run cut short by a collision: its figures end there).
     """
     mask = result.window_mask(window_s)
     jerk = jerk_mps3(result)
@@ -80,9 +83,60 @@ def summarize(result: Result, window_s: Window = None) -> pd.DataFrame:
                 "min_spacing_error_m": _nanmin(e),
                 "final_spacing_error_m": float(finite_e[-1]) if finite_e.size else math.nan,
                 "collided": i in collided,
+                "complete": not result.collided,
             }
         )
     return pd.DataFrame(rows)
+
+
+def impact_speed_mps(result: Result, collision: Collision) -> float:
+    """Closing speed v_follower − v_ahead [m/s] at the first sample with the gap ≤ 0."""
+    k = round(collision.time_s / result.step_s)
+    return float(result.speed_mps[collision.follower, k] - result.speed_mps[collision.leader_index, k])
+
+
+def collision_table(result: Result) -> pd.DataFrame:
+    """One row per collision: ``time_s, follower, leader_index, impact_speed_mps``."""
+    return pd.DataFrame(
+        [
+            {
+                "time_s": c.time_s,
+                "follower": c.follower,
+                "leader_index": c.leader_index,
+                "impact_speed_mps": impact_speed_mps(result, c),
+            }
+            for c in result.collisions
+        ],
+        columns=["time_s", "follower", "leader_index", "impact_speed_mps"],
+    )
+
+
+def worst_follower(table: pd.DataFrame, column: str, largest: bool = False) -> tuple[int, float]:
+    """(vehicle, value) of the follower with the smallest (``largest``: largest) ``column``.
+
+    ``table`` is a :func:`summarize` table; the leader (row 0) is left out, NaN values too.
+    (−1, NaN) when no follower has a value.
+    """
+    if column not in table.columns:
+        raise ConfigError(f"column must be one of {list(table.columns)}, got {column!r}")
+    values = table[column].iloc[1:].astype(float).dropna()
+    if values.empty:
+        return -1, math.nan
+    index = values.idxmax() if largest else values.idxmin()
+    return int(table.loc[index, "vehicle"]), float(values[index])
+
+
+def harmonic_amplitude(signal: np.ndarray, time_s: np.ndarray, omega_rps: float) -> complex:
+    """Complex amplitude of ``signal`` at ``omega_rps`` [rad/s]: 2·mean(x·e^{−jωt}).
+
+    Exact for a sinusoid A·sin(ωt + φ) (|·| = A) sampled over whole periods; the string
+    gain at ω is the ratio of two cars' magnitudes.
+    """
+    x = np.asarray(signal, dtype=float)
+    t = np.asarray(time_s, dtype=float)
+    if x.shape != t.shape:
+        raise ConfigError(f"signal and time_s must have the same shape, got {x.shape} and {t.shape}")
+    return complex(2.0 * np.mean(x * np.exp(-1j * omega_rps * t)))
 
 
 def _norm(x: np.ndarray, norm: str, step_s: float) -> float:

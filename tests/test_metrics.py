@@ -9,7 +9,7 @@ import pytest
 
 from cacc_mpc import metrics
 from cacc_mpc.errors import ConfigError
-from cacc_mpc.result import Result
+from cacc_mpc.result import Collision, Result
 
 
 def _result(accel: np.ndarray, speed: np.ndarray | None = None, gap: np.ndarray | None = None, dt: float = 0.01):
@@ -94,3 +94,44 @@ def test_bad_signal_and_norm():
         metrics.string_gain(res, signal="jerk")
     with pytest.raises(ConfigError, match="norm"):
         metrics.string_gain(res, norm="l1")
+
+
+def test_collision_impact_speed_and_complete_flag():
+    # follower 2 at 20 m/s hits car 1 at 16.5 m/s at t = 0.05 s: impact speed 3.5 m/s
+    accel = np.zeros((3, 11))
+    speed = np.vstack([np.full(11, 25.0), np.full(11, 16.5), np.full(11, 20.0)])
+    res = _result(accel, speed)
+    res.collisions = (Collision(0.05, 2, 1),)
+    table = metrics.collision_table(res)
+    assert table.to_dict("records") == [
+        {"time_s": 0.05, "follower": 2, "leader_index": 1, "impact_speed_mps": pytest.approx(3.5)}
+    ]
+    summary = metrics.summarize(res)
+    assert summary["collided"].tolist() == [False, False, True]
+    assert not summary["complete"].any()
+    assert metrics.summarize(_result(accel, speed))["complete"].all()
+    assert metrics.collision_table(_result(accel, speed)).empty
+
+
+def test_worst_follower_names_the_car():
+    t = np.arange(0, 1001) * 0.01
+    gap = np.vstack([np.full_like(t, np.nan), 30.0 - t, 25.0 + 0 * t, 40.0 - 2 * t])
+    speed = np.full((4, t.size), 20.0)
+    accel = np.vstack([0 * t, -1.0 + 0 * t, -3.0 * (t > 5), -2.0 + 0 * t])
+    table = metrics.summarize(_result(accel, speed, gap), window_s=(0.0, 4.0))
+    # in [0, 4] s: gaps 26, 25, 32 m → car 2; decelerations 1, 0, 2 m/s² → car 3
+    assert metrics.worst_follower(table, "min_gap_m") == (2, pytest.approx(25.0))
+    assert metrics.worst_follower(table, "max_decel_mps2", largest=True) == (3, pytest.approx(2.0))
+    with pytest.raises(ConfigError, match="column"):
+        metrics.worst_follower(table, "min_gap")
+
+
+def test_harmonic_amplitude_of_a_sine():
+    # 0.3·sin(ωt + 0.5) over 3 whole periods of 10 s: |c| = 0.3, arg c = 0.5 − π/2
+    t = np.arange(0, 3000) * 0.01
+    omega = 2 * np.pi / 10.0
+    c = metrics.harmonic_amplitude(0.3 * np.sin(omega * t + 0.5), t, omega)
+    assert abs(c) == pytest.approx(0.3, rel=1e-9)
+    assert np.angle(c) == pytest.approx(0.5 - np.pi / 2, abs=1e-9)
+    with pytest.raises(ConfigError, match="shape"):
+        metrics.harmonic_amplitude(t[:-1], t, omega)
