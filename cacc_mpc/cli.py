@@ -1,24 +1,68 @@
 """Command line of cacc_mpc.
 
-- ``cacc-mpc run SCENARIO --controller NAME [--time-gap-s H] [--mu MU] --out DIR`` writes
-  ``result.csv`` (one row per vehicle and sample), ``metrics.csv`` (one row per vehicle,
+- ``cacc-mpc run SCENARIO --controller NAME [--time-gap-s H] [--mu MU] [--seed N]
+  [--period-s T] --out DIR`` writes ``result.csv`` (one row per vehicle and sample, the
+  controllers' diagnostics included), ``metrics.csv`` (one row per vehicle,
   :func:`cacc_mpc.metrics.summarize`, plus the string gains) and ``overview.png``.
-- ``cacc-mpc reproduce --out DIR [--doc FILE]`` runs the paper's four runs for the reference
-  controllers and writes ``reproduction.csv`` and one figure per run (and, with ``--doc``,
-  the Markdown report).
+- ``cacc-mpc reproduce --out DIR [--doc FILE]`` runs the paper's runs for the reference
+  controllers and writes ``reproduction.csv`` (one row per run), ``followers.csv`` (one row
+  per run and follower) and one figure per run (and, with ``--doc``, the Markdown report).
+- ``cacc-mpc controllers`` lists the controller names ``--controller`` accepts.
+
+Output folders are checked before anything runs; bad input is one line on stderr and exit
+status 2.
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
+import tempfile
+import time
 from pathlib import Path
 
+from . import __version__
 from .controllers import available_controllers
-from .errors import CaccError
+from .errors import CaccError, ConfigError
+
+
+def _writable_dir(path: Path, option: str) -> Path:
+    """``path`` created if needed and checked writable, else a :class:`ConfigError`."""
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=path):
+            pass
+    except OSError as err:
+        raise ConfigError(f"{option} {str(path)!r} cannot be written: {err.strerror or err}") from None
+    return path
+
+
+def _controller_name(name: str) -> str:
+    names = available_controllers()
+    if name not in names:
+        raise ConfigError(f"--controller must be one of {', '.join(names)}; got {name!r}")
+    return name
+
+
+def _say(line: str) -> None:
+    print(line, file=sys.stderr, flush=True)
 
 
 def _run(args: argparse.Namespace) -> int:
+    from .scenarios import OSCILLATION_WINDOW_S, make_scenario
+
+    kwargs: dict[str, object] = {"controller": _controller_name(args.controller), "time_gap_s": args.time_gap_s}
+    if args.mu is not None:
+        kwargs["mu"] = args.mu
+    if args.seed is not None:
+        kwargs["seed"] = args.seed
+    if args.period_s is not None:
+        if args.scenario != "paper_oscillation":
+            raise ConfigError(f"--period-s applies to paper_oscillation only, not to {args.scenario}")
+        kwargs["period_s"] = args.period_s
+    scenario = make_scenario(args.scenario, **kwargs)
+    out = _writable_dir(Path(args.out), "--out")
+
     import matplotlib
 
     matplotlib.use("Agg")
@@ -26,18 +70,9 @@ def _run(args: argparse.Namespace) -> int:
 
     from . import metrics
     from .plotting import plot_overview
-    from .scenarios import OSCILLATION_WINDOW_S, make_scenario
     from .simulation import simulate
 
-    kwargs: dict[str, object] = {"controller": args.controller, "time_gap_s": args.time_gap_s}
-    if args.mu is not None:
-        kwargs["mu"] = args.mu
-    if args.seed is not None:
-        kwargs["seed"] = args.seed
-    scenario = make_scenario(args.scenario, **kwargs)
     result = simulate(scenario, progress=args.progress)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     result.to_csv(out / "result.csv")
     window = OSCILLATION_WINDOW_S if args.scenario == "paper_oscillation" else None
     table = metrics.summarize(result, window_s=window)
@@ -50,27 +85,54 @@ def _run(args: argparse.Namespace) -> int:
     print(table.to_string(index=False, float_format=lambda v: f"{v:.4g}"))
     print(f"wall time {result.wall_time_s:.2f} s; wrote {out}/result.csv, metrics.csv, overview.png")
     if result.collisions:
-        print("collisions: " + ", ".join(f"vehicle {c.follower} at {c.time_s:.2f} s" for c in result.collisions))
+        hits = metrics.collision_table(result)
+        print(
+            "collisions (the figures above end there): "
+            + ", ".join(
+                f"vehicle {int(c.follower)} at {c.time_s:.2f} s at {c.impact_speed_mps:.2f} m/s"
+                for c in hits.itertuples()
+            )
+        )
     return 0
 
 
 def _reproduce(args: argparse.Namespace) -> int:
+    from . import reproduction
+
+    out = _writable_dir(Path(args.out), "--out")
+    doc = Path(args.doc) if args.doc else None
+    template = Path(args.template) if args.template else reproduction.REPORT_TEMPLATE
+    if doc is not None:
+        _writable_dir(doc.parent, "--doc")
+        if not template.is_file():
+            raise ConfigError(
+                f"--doc needs the report template {str(template)!r}, which is not there "
+                "(it is in docs/templates/ of a source checkout; pass --template PATH)"
+            )
+
     import matplotlib
 
     matplotlib.use("Agg")
-    from .reproduction import markdown_table, reproduction_table, run_all, save_figures, write_report
 
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    runs = run_all()
-    table = reproduction_table(runs)
+    start = time.perf_counter()
+    say = _say if not args.quiet else (lambda line: None)
+    runs = reproduction.run_all(progress=say)
+    table = reproduction.reproduction_table(runs)
     table.to_csv(out / "reproduction.csv", index=False)
-    save_figures(runs, out)
-    print(markdown_table(table))
-    print(f"wrote {out}/reproduction.csv and {len(set(r.run for r in runs))} figures")
-    if args.doc:
-        write_report(table, Path(args.doc))
-        print(f"wrote {args.doc}")
+    reproduction.follower_table(runs).to_csv(out / "followers.csv", index=False)
+    say("figures")
+    figures = reproduction.save_figures(runs, out)
+    print(reproduction.markdown_table(table[["run", "controller", "time_gap_s", "outcome", "min_gap_worst_m"]]))
+    print(f"wrote {out}/reproduction.csv, followers.csv and {len(figures)} figures")
+    if doc is not None:
+        reproduction.write_report(table, doc, runs, template_path=template, progress=say)
+        print(f"wrote {doc}")
+    say(f"done in {time.perf_counter() - start:.0f} s")
+    return 0
+
+
+def _controllers(args: argparse.Namespace) -> int:
+    print("\n".join(available_controllers()))
     return 0
 
 
@@ -78,20 +140,28 @@ def build_parser() -> argparse.ArgumentParser:
     from .scenarios import SCENARIOS
 
     parser = argparse.ArgumentParser(prog="cacc-mpc", description=__doc__.splitlines()[0])
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
     run = sub.add_parser("run", help="run one scenario and write its result, metrics and plot")
     run.add_argument("scenario", choices=sorted(SCENARIOS))
-    run.add_argument("--controller", default="acc", help=f"one of {', '.join(available_controllers())}")
+    run.add_argument("--controller", default="acc", help=f"one of {', '.join(available_controllers())} (default: acc)")
     run.add_argument("--time-gap-s", type=float, default=None, help="time gap h [s] (default: the controller's)")
     run.add_argument("--mu", type=float, default=None, help="road friction coefficient (uniform road)")
     run.add_argument("--seed", type=int, default=None, help="random seed of the channel and sensors")
+    run.add_argument(
+        "--period-s", type=float, default=None, help="period of the leader's oscillation [s] (paper_oscillation)"
+    )
     run.add_argument("--out", required=True, help="output folder")
     run.add_argument("--progress", action="store_true", help="show a progress bar")
     run.set_defaults(func=_run)
     rep = sub.add_parser("reproduce", help="the paper's runs for the reference controllers")
-    rep.add_argument("--out", required=True, help="output folder for the table and figures")
+    rep.add_argument("--out", required=True, help="output folder for the tables and figures")
     rep.add_argument("--doc", default=None, help="also write the Markdown report to this file")
+    rep.add_argument("--template", default=None, help="report template (default: docs/templates/ of the checkout)")
+    rep.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
     rep.set_defaults(func=_reproduce)
+    ctl = sub.add_parser("controllers", help="list the controller names --controller accepts")
+    ctl.set_defaults(func=_controllers)
     return parser
 
 

@@ -1,36 +1,150 @@
-"""The command line writes its three files and reports bad input."""
+"""The command line: what it writes equals what the library computes; bad input is one line."""
 
 from __future__ import annotations
 
-import pandas as pd
+import math
 
+import numpy as np
+import pandas as pd
+import pytest
+
+import cacc_mpc
+from cacc_mpc import metrics, reproduction, scenarios
 from cacc_mpc.cli import main
 
 
-def test_run_writes_result_metrics_and_plot(tmp_path, capsys):
+def test_run_writes_the_library_metrics_and_plot(tmp_path, capsys):
     rc = main(
         ["run", "paper_braking", "--controller", "ctg", "--time-gap-s", "1.2", "--mu", "0.5", "--out", str(tmp_path)]
     )
     assert rc == 0
     table = pd.read_csv(tmp_path / "metrics.csv")
-    assert len(table) == 3 and "rms_accel_mps2" in table.columns
+    expected = metrics.summarize(cacc_mpc.simulate(scenarios.paper_braking(0.5, "ctg", 1.2)))
+    np.testing.assert_allclose(table["min_gap_m"].iloc[1:], expected["min_gap_m"].iloc[1:], rtol=1e-12)
+    np.testing.assert_allclose(table["max_decel_mps2"], expected["max_decel_mps2"], rtol=1e-12)
     assert (tmp_path / "overview.png").stat().st_size > 10_000
     frame = pd.read_csv(tmp_path / "result.csv", nrows=5)
     assert "gap_m" in frame.columns
     assert "wall time" in capsys.readouterr().out
 
 
-def test_bad_input_is_an_error_message(tmp_path, capsys):
-    assert main(["run", "paper_braking", "--controller", "ctg", "--mu", "2.0", "--out", str(tmp_path)]) == 2
-    assert "mu" in capsys.readouterr().err
+def test_variant_controller_and_its_collision(tmp_path, capsys):
+    # h_mod also in the Winner gains, wet braking: the first follower hits the leader
+    # (the same run as the reproduction report's)
+    assert (
+        main(["run", "paper_braking", "--controller", "cacc_h_mod_gains", "--mu", "0.5", "--out", str(tmp_path)]) == 0
+    )
+    hit = metrics.collision_table(cacc_mpc.simulate(scenarios.paper_braking(0.5, "cacc_h_mod_gains"))).iloc[0]
+    out = capsys.readouterr().out
+    assert f"vehicle 1 at {hit.time_s:.2f} s at {hit.impact_speed_mps:.2f} m/s" in out
+    table = pd.read_csv(tmp_path / "metrics.csv")
+    assert table["collided"].tolist() == [False, True, False]
+    assert not table["complete"].any()
+    # the CACC's diagnostics are columns of result.csv
+    frame = pd.read_csv(tmp_path / "result.csv", nrows=5)
+    assert {"ttc_inv_lead_1ps", "range_rate_mod_mps", "braking_distance_m", "time_gap_mod_s"} <= set(frame.columns)
 
 
-def test_reproduce_writes_table_figures_and_report(tmp_path):
-    doc = tmp_path / "paper_reproduction.md"
-    assert main(["reproduce", "--out", str(tmp_path), "--doc", str(doc)]) == 0
+def test_period_reaches_the_oscillation(tmp_path, monkeypatch):
+    # a short 2-car run; at t = 130 + T/4 = 132.5 s the leader is at the top of its sine,
+    # 80 + 4 km/h, with T = 10 s (with the default T = 40 s it would be 80 + 4 sin(π/8))
+    short = lambda **kw: scenarios.paper_oscillation(n_vehicles=2, duration_s=210.0, **kw)  # noqa: E731
+    monkeypatch.setitem(scenarios.SCENARIOS, "paper_oscillation", short)
+    argv = ["run", "paper_oscillation", "--controller", "ctg", "--period-s", "10", "--out", str(tmp_path)]
+    assert main(argv) == 0
+    frame = pd.read_csv(tmp_path / "result.csv")
+    leader = frame[(frame["vehicle"] == 0) & np.isclose(frame["time_s"], 132.5)]
+    assert leader["speed_mps"].iloc[0] == pytest.approx(84.0 / 3.6, abs=1e-9)
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["run", "paper_braking", "--controller", "ctg", "--mu", "2.0"], "mu"),
+        (["run", "paper_braking", "--controller", "nope"], "--controller must be one of acc, "),
+        (["run", "paper_braking", "--period-s", "20"], "--period-s applies to paper_oscillation only"),
+    ],
+)
+def test_bad_input_is_one_line(tmp_path, capsys, argv, message):
+    assert main([*argv, "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert message in err and err.count("\n") == 1
+    assert "ControllerConfig" not in err and "Traceback" not in err
+
+
+def test_unknown_controller_lists_every_registered_name(tmp_path, capsys):
+    assert main(["run", "paper_braking", "--controller", "nope", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert all(name in err for name in cacc_mpc.controllers.available_controllers())
+    assert main(["controllers"]) == 0
+    assert capsys.readouterr().out.split() == cacc_mpc.controllers.available_controllers()
+
+
+@pytest.mark.parametrize("command", [["reproduce"], ["run", "paper_braking"]])
+def test_unwritable_out_is_found_before_any_run(tmp_path, capsys, monkeypatch, command):
+    def no_runs(*args, **kwargs):
+        raise AssertionError("simulated before checking --out")
+
+    monkeypatch.setattr(reproduction, "run_all", no_runs)
+    monkeypatch.setattr(cacc_mpc.simulation, "simulate", no_runs)
+    (tmp_path / "a_file").write_text("x")
+    assert main([*command, "--out", str(tmp_path / "a_file" / "out")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("cacc-mpc: error: --out") and "cannot be written" in err and err.count("\n") == 1
+
+
+def test_missing_template_is_found_before_any_run(tmp_path, capsys, monkeypatch):
+    monkeypatch.setattr(reproduction, "run_all", lambda *a, **k: pytest.fail("ran before checking the template"))
+    argv = ["reproduce", "--out", str(tmp_path), "--doc", str(tmp_path / "r.md"), "--template", str(tmp_path / "no")]
+    assert main(argv) == 2
+    assert "--doc needs the report template" in capsys.readouterr().err
+
+
+def test_version(capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        main(["--version"])
+    assert exit_info.value.code == 0
+    assert capsys.readouterr().out.strip() == f"cacc-mpc {cacc_mpc.__version__}"
+
+
+def test_reproduce_shows_progress_and_writes_both_tables(tmp_path, capsys, monkeypatch):
+    # the wet braking only (8 three-car runs): one progress line per run, every follower in
+    # followers.csv, and the collided run has an outcome and no figures
+    monkeypatch.setattr(reproduction, "RUNS", {"braking_mu0.5": reproduction.RUNS["braking_mu0.5"]})
+    assert main(["reproduce", "--out", str(tmp_path)]) == 0
+    specs = reproduction.controllers_for("braking_mu0.5")
+    err = capsys.readouterr().err.splitlines()
+    expected = [f"[{i}/{len(specs)}] braking_mu0.5 {label} h={h} s" for i, (label, _, h, _) in enumerate(specs, 1)]
+    assert err[: len(specs)] == expected
     table = pd.read_csv(tmp_path / "reproduction.csv")
-    assert len(table) == 4 * 5
-    assert set(table["run"]) == {"braking_mu0.8", "braking_mu0.5", "oscillation_T40", "oscillation_T20"}
-    assert len(list(tmp_path.glob("*.png"))) == 4
+    followers = pd.read_csv(tmp_path / "followers.csv")
+    assert len(table) == len(specs) and len(followers) == 2 * len(specs)
+    hit = metrics.collision_table(cacc_mpc.simulate(scenarios.paper_braking(0.5, "cacc_h_mod_gains"))).iloc[0]
+    collided = table[table["controller"] == "cacc_h_mod_gains"].iloc[0]
+    assert collided["outcome"] == f"car 1 hits car 0 at {hit.time_s:.2f} s at {hit.impact_speed_mps:.2f} m/s"
+    assert math.isnan(collided["min_gap_worst_m"]) and math.isnan(collided["rms_accel_last_mps2"])
+    assert followers[followers["controller"] == "cacc_h_mod_gains"]["min_gap_m"].isna().all()
+    assert [p.name for p in tmp_path.glob("*.png")] == ["braking_mu0.5.png"]
+
+
+@pytest.mark.slow
+def test_reproduce_writes_the_report_from_the_runs(tmp_path):
+    """The full reproduction (≈ 50 s): the report holds the measured values, not typed ones."""
+    doc = tmp_path / "paper_reproduction.md"
+    assert main(["reproduce", "--out", str(tmp_path), "--doc", str(doc), "--quiet"]) == 0
+    table = pd.read_csv(tmp_path / "reproduction.csv")
+    followers = pd.read_csv(tmp_path / "followers.csv")
+    n_runs = sum(len(reproduction.controllers_for(run)) for run in reproduction.RUNS)
+    assert len(table) == n_runs
+    assert len(list(tmp_path.glob("*.png"))) == len(reproduction.RUNS)
     text = doc.read_text(encoding="utf-8")
-    assert "0.121" in text and "## Findings" in text
+    assert "${" not in text
+    # numbers of the tables, as the command measured them, are in the report
+    acc = table[(table["run"] == "oscillation_T40") & (table["controller"] == "acc") & (table["time_gap_s"] == 1.1)]
+    assert f"{acc['rms_accel_last_steady_mps2'].iloc[0]:.3f} m/s²" in text
+    first = followers[
+        (followers["run"] == "braking_mu0.8") & (followers["controller"] == "cacc") & (followers["car"] == 1)
+    ]
+    assert f"{first['min_gap_m'].iloc[0]:.4g}" in text
+    for _, row in table[~table["complete"]].iterrows():
+        assert row["outcome"] in text
