@@ -220,7 +220,7 @@ def simulate(
                 r_solve[i, k] = command.solve_time_s
                 rec_iter[i, k] = command.iterations
                 if diag_rows[j]:
-                    diag_now[diag_rows[j], i] = command.diagnostics
+                    diag_now[diag_rows[j], i] = command.diagnostics or NAN
 
         # 4. broadcast ----------------------------------------------------------------------
         for s in senders_with_links:

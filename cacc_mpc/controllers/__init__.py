@@ -1,7 +1,8 @@
 """Longitudinal controllers: one config dataclass and one ``step`` verb each.
 
 Registered names: ``"ctg"`` (Ioannou & Chien CTG law), ``"ploeg"`` (Ploeg 2011 CACC),
-``"acc"`` (the paper's commercial ACC), ``"cacc"`` (the paper's CACC with Add-Ons).
+``"acc"`` (the paper's commercial ACC), ``"cacc"`` (the paper's CACC with Add-Ons),
+``"mpc"`` (model predictive CACC).
 """
 
 from .acc import CommercialACC, CommercialACCConfig
@@ -19,6 +20,7 @@ from .base import (
 )
 from .cacc import CACCAddOns, CACCAddOnsConfig
 from .ctg import CTGConfig, CTGController
+from .mpc import MPCConfig, MPCController
 from .ploeg import PloegCACC, PloegConfig
 
 __all__ = [
@@ -32,6 +34,8 @@ __all__ = [
     "Controller",
     "ControllerConfig",
     "ControllerContext",
+    "MPCConfig",
+    "MPCController",
     "Mode",
     "Observation",
     "PloegCACC",

@@ -1,0 +1,12 @@
+"""Model predictive CACC: μ-dependent acceleration and jerk limits, delayed V2V previews.
+
+:class:`MPCConfig` (registered as ``"mpc"``) describes it; ``config.build(context)`` gives
+an :class:`MPCController` with the protocol's ``step``. The QP is built once per run
+(:mod:`.model`), solved by DAQP, OSQP, any qpsolvers backend or the CasADi formulation
+(:mod:`.solvers`).
+"""
+
+from .config import MPCConfig
+from .controller import MPCController
+
+__all__ = ["MPCConfig", "MPCController"]

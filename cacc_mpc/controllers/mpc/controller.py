@@ -1,0 +1,224 @@
+"""The MPC step: measure, preview, update the QP vectors, solve, fall back, plan.
+
+At each sample instant t (every ``sample_period_s``):
+
+1. **limits** from the grip estimate μ̂: a_min = max(−5, −μ̂ g), a_max = min(2, μ̂ g); the
+   previous command u_{−1} is clipped into them (after a drop of μ̂ the jerk bound is
+   relative to the clipped value); jerk bounds from μ̂ and the emergency flag
+   (:class:`~cacc_mpc.controllers.mpc.config.MPCConfig`).
+2. **state** x_0 = [e, Δv, v, a] from the radar (R, Ṙ) and the INS (v, a); without a radar
+   target the MPC has nothing to follow and a speed controller u = k(v_set − v) runs
+   (``Mode.SPEED``, jerk-limited).
+3. **preview** of the predecessor's acceleration over the horizon from its newest V2V
+   message (its plan, or its acceleration extrapolated; :mod:`..prediction`); with a fresh
+   message from the vehicle two ahead and ``use_leading_vehicle``, the sample-wise minimum
+   of the two (the leading car's shifted by the predecessor's lag), so that a braking two
+   cars ahead is anticipated and never cancels one of the predecessor's. No fresh message:
+   a constant-speed predecessor (a_p = 0), recorded as ``Mode.SPACING_DEGRADED``.
+4. **QP**: rebuild the braking rows if the speed left the linearisation band or μ̂ changed,
+   fill the vectors, solve (warm started).
+5. **command** u_0, or the speed controller's if that asks for less (a far target: no
+   faster than the set speed). **Fallback** when the solver fails (``SolverStatus.FALLBACK``):
+   the previous plan shifted by one sample if it is at most ``max_fallback_steps`` old, else,
+   when closing in (Ṙ < 0), braking towards a_min at the emergency jerk, otherwise holding
+   the previous command; always within the input and jerk bounds.
+6. **plan**: the predicted acceleration a_0 … a_N, stamped with t, broadcast by the loop.
+
+Diagnostics: ``qp_update_time_s`` (vector update and matrix rebuilds), ``max_slack_m`` (ε),
+``preview_accel_mps2`` (the previewed predecessor acceleration now).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from ...constants import GRAVITY_MPS2
+from ..base import Command, ControllerContext, Mode, Observation, SolverStatus, clip
+from ..prediction import Plan, message_is_fresh, preview_accel_mps2
+from .config import MPCConfig
+from .model import CondensedQP, Weights
+from .solvers import make_solver
+
+MAX_FALLBACK_STEPS = 10
+"""A previous plan older than this many samples is not reused as a fallback (1 s at 10 Hz)."""
+
+
+def weights_of(config: MPCConfig) -> Weights:
+    """The cost weights of ``config``."""
+    return Weights(
+        spacing_error=config.spacing_error_weight,
+        relative_speed=config.relative_speed_weight,
+        accel=config.accel_weight,
+        jerk=config.jerk_weight,
+        terminal_spacing_error=config.terminal_spacing_error_weight,
+        terminal_relative_speed=config.terminal_relative_speed_weight,
+        slack_linear=config.slack_linear_weight,
+        slack_quadratic=config.slack_quadratic_weight,
+    )
+
+
+def build_qp(config: MPCConfig, lag_s: float) -> CondensedQP:
+    """The condensed QP of ``config`` for a vehicle with lower-level lag ``lag_s``."""
+    return CondensedQP(
+        time_gap_s=config.time_gap_s,
+        lag_s=lag_s,
+        step_s=config.sample_period_s,
+        horizon=config.horizon,
+        weights=weights_of(config),
+        standstill_gap_m=config.standstill_gap_m,
+        reaction_time_s=config.reaction_time_s,
+        speed_band_mps=config.linearisation_band_mps,
+    )
+
+
+def accel_limits_mps2(config: MPCConfig, mu: float) -> tuple[float, float]:
+    """[max(a_min, −μ̂ g), min(a_max, μ̂ g)] [m/s²]."""
+    return max(config.accel_min_mps2, -mu * GRAVITY_MPS2), min(config.accel_max_mps2, mu * GRAVITY_MPS2)
+
+
+def jerk_limits_mps3(config: MPCConfig, accel_min_mps2: float, emergency: bool) -> tuple[float, float]:
+    """(j_min, j_max) [m/s³]: ±j_c, the lower one −max(j_c, |a_min(μ̂)|/t_rise) in an emergency."""
+    j_c = config.jerk_comfort_mps3
+    if emergency:
+        return -max(j_c, abs(accel_min_mps2) / config.brake_rise_time_s), j_c
+    return -j_c, j_c
+
+
+def braking_margin_m(
+    gap_m: float, speed_mps: float, pred_speed_mps: float, decel_mps2: float, config: MPCConfig
+) -> float:
+    """R − t_r v − (v² − v_p²)/(2b) − d_min [m]: < 0 when a road-limit stop of the
+    predecessor now would bring the ego closer than d_min."""
+    v, vp = speed_mps, max(pred_speed_mps, 0.0)
+    return gap_m - config.reaction_time_s * v - (v * v - vp * vp) / (2.0 * decel_mps2) - config.standstill_gap_m
+
+
+class MPCController:
+    """The MPC of one vehicle (see the module docstring for one step)."""
+
+    def __init__(self, config: MPCConfig, context: ControllerContext) -> None:
+        self.config = config
+        self.sample_period_s = config.sample_period_s
+        self.lag_s = context.lag_s
+        self.qp = build_qp(config, context.lag_s)
+        self._lead_shift = max(0, round(context.lag_s / config.sample_period_s))
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the previous command, the plan, the solver workspace and the counters."""
+        c = self.config
+        self.solver = make_solver(c.solver, c.backend, c.casadi_solver, self.qp)
+        self.qp.linear_speed_mps = math.nan  # forces the matrices to be (re)built
+        self.previous_cmd_mps2 = 0.0
+        self._plan_inputs: np.ndarray | None = None
+        self._plan_age = 0
+        self.n_solves = 0
+        self.n_fallbacks = 0
+        self.n_matrix_builds = 0
+        self._started = False
+        self.last_inputs: np.ndarray | None = None
+        """The solver's inputs of the last solve (None after a failure), for replays."""
+        self.last_slack_m = math.nan
+
+    def _preview(self, observation: Observation) -> tuple[np.ndarray, bool]:
+        c = self.config
+        n, ts, t = c.horizon, c.sample_period_s, observation.time_s
+        msg = observation.preceding_msg
+        if not message_is_fresh(msg, t, c.max_message_age_s):
+            return np.zeros(n), False
+        kwargs = {"extrapolation": c.preview_extrapolation, "decay_time_s": c.preview_decay_s}
+        preview = preview_accel_mps2(msg, t, n, ts, **kwargs)  # type: ignore[arg-type]
+        lead = observation.leading_msg
+        if c.use_leading_vehicle and message_is_fresh(lead, t, c.max_message_age_s):
+            lead_preview = preview_accel_mps2(lead, t, n, ts, **kwargs)  # type: ignore[arg-type]
+            m = self._lead_shift
+            if m < n:
+                np.minimum(preview[m:], lead_preview[: n - m], out=preview[m:])
+        return preview, True
+
+    def step(self, observation: Observation) -> Command:
+        c = self.config
+        ts = c.sample_period_s
+        mu = observation.mu_estimate
+        a_lo, a_hi = accel_limits_mps2(c, mu)
+        u_prev = self.previous_cmd_mps2 if self._started else clip(observation.accel_mps2, a_lo, a_hi)
+        u_prev = clip(u_prev, a_lo, a_hi)
+        self._started = True
+        v, a = observation.speed_mps, observation.accel_mps2
+        speed_cmd = c.speed_gain_1ps * (observation.set_speed_mps - v)
+        r = observation.range_m
+        if r != r:  # no radar target: speed control
+            j_lo, j_hi = jerk_limits_mps3(c, a_lo, False)
+            u = clip(clip(speed_cmd, u_prev + j_lo * ts, u_prev + j_hi * ts), a_lo, a_hi)
+            self.previous_cmd_mps2 = u
+            self._plan_inputs = None
+            return Command(u, Mode.SPEED, diagnostics=(math.nan, math.nan, math.nan))
+        update_start = time.perf_counter()
+        rdot = observation.range_rate_mps
+        preview, connected = self._preview(observation)
+        decel = -a_lo
+        emergency = preview[0] < -c.emergency_decel_mps2 or braking_margin_m(r, v, v + rdot, decel, c) < 0.0
+        j_lo, j_hi = jerk_limits_mps3(c, a_lo, emergency)
+        qp = self.qp
+        rebuilt = qp.needs_braking_rows(v, decel)
+        if rebuilt:
+            qp.braking_rows(v, decel)
+            self.n_matrix_builds += 1
+        state = np.array([r - c.standstill_gap_m - c.time_gap_s * v, rdot, v, a])
+        qp.vectors(state, preview, u_prev, (a_lo, a_hi), (j_lo, j_hi))
+        solve_start = time.perf_counter()
+        outcome = self.solver.solve(qp, rebuilt)
+        solve_end = time.perf_counter()
+        self.n_solves += 1
+        mode = Mode.MPC if connected else Mode.SPACING_DEGRADED
+        status = SolverStatus.OPTIMAL
+        self.last_inputs, self.last_slack_m = outcome.inputs, outcome.slack_m
+        if outcome.inputs is not None and np.all(np.isfinite(outcome.inputs)):
+            inputs = np.clip(outcome.inputs, a_lo, a_hi)
+            self._plan_inputs, self._plan_age = inputs, 0
+            slack = outcome.slack_m
+        else:
+            status = SolverStatus.FALLBACK
+            self.n_fallbacks += 1
+            inputs = self._fallback_inputs(u_prev, rdot, a_lo, a_hi, j_lo, j_hi)
+            slack = math.nan
+        u = float(inputs[0])
+        if speed_cmd < u:
+            u_speed = clip(clip(speed_cmd, u_prev + j_lo * ts, u_prev + j_hi * ts), a_lo, a_hi)
+            if u_speed < u:
+                u, mode = u_speed, Mode.SPEED
+        self.previous_cmd_mps2 = u
+        planned = qp.predicted_states(state, preview, inputs)[:, 3]
+        plan = Plan(observation.time_s, ts, (a, *planned.tolist()))
+        update_time = solve_start - update_start
+        return Command(
+            u,
+            mode,
+            status,
+            solve_end - solve_start,
+            outcome.iterations,
+            plan,
+            (update_time, slack, float(preview[0]) if connected else math.nan),
+        )
+
+    def _fallback_inputs(
+        self, u_prev: float, range_rate_mps: float, a_lo: float, a_hi: float, j_lo: float, j_hi: float
+    ) -> np.ndarray:
+        """Inputs when the solver failed (module docstring, step 5), within all bounds."""
+        n, ts = self.config.horizon, self.config.sample_period_s
+        if self._plan_inputs is not None and self._plan_age < MAX_FALLBACK_STEPS:
+            self._plan_age += 1
+            shifted = np.concatenate([self._plan_inputs[1:], self._plan_inputs[-1:]])
+            self._plan_inputs = shifted
+            first = clip(float(shifted[0]), u_prev + j_lo * ts, u_prev + j_hi * ts)
+            return np.concatenate([[clip(first, a_lo, a_hi)], shifted[1:]])
+        self._plan_inputs = None
+        if range_rate_mps < 0.0:
+            target = a_lo
+            jerk = jerk_limits_mps3(self.config, a_lo, True)[0]
+            ramp = u_prev + jerk * ts * np.arange(1, n + 1)
+            return np.maximum(ramp, target)
+        return np.full(n, u_prev)

@@ -1,0 +1,154 @@
+"""The MPC as a linear law while no constraint is active, and its string frequency response.
+
+Without active constraints the condensed QP's minimiser is U* = −H_UU⁻¹ f_U with f_U linear
+in the state, the preview and the previous command (:mod:`.model`), so its first input is
+
+.. math::
+    u_k = K_x x_k + K_u u_{k-1} + K_p\\, a_p(t_k - \\theta),
+    \\qquad K_p = \\sum_{j} K_{d,j}\\, w_j
+
+where the preview is the predecessor's acceleration received with delay θ and extended over
+the horizon by the extrapolation (w_j = 1 for ``"hold"``, w_j = exp(−(θ + j T_s)/τ_a) for
+``"decay"``). K_x acts on [e, Δv, v, a]; its v entry is zero (the cost sees v only through
+e), so the loop is analysed on ξ = [e, Δv, a, u_{−1}].
+
+**Sampled-data string response.** The predecessor's acceleration a_p(t) = â e^{jωt} acts on
+the continuous plant; over one sample its effect is exactly
+E(ω) = ∫₀^{T_s} e^{A_c(T_s−σ)} E_c e^{jωσ} dσ (the top right block of the exponential of
+[[A_c, E_c], [0, jω]] T_s). In steady state ξ_k = Ξ z^k, z = e^{jωT_s}:
+
+.. math::
+    (zI - M)\\,\\Xi = N(\\omega)\\,\\hat a, \\quad
+    M = \\begin{bmatrix} A + B K_x & B K_u \\\\ K_x & K_u \\end{bmatrix}, \\quad
+    N = \\begin{bmatrix} E(\\omega) + B K_p e^{-j\\omega\\theta} \\\\ K_p e^{-j\\omega\\theta} \\end{bmatrix}
+
+The command u_k = U z^k, held, has the fundamental U (1 − e^{−jωT_s})/(jωT_s), and the
+follower's acceleration is that through the lag, so
+
+.. math::
+    \\Gamma(j\\omega) = \\frac{U}{\\hat a}\\,\\frac{1 - e^{-j\\omega T_s}}{j\\omega T_s}\\,
+    \\frac{1}{1 + j\\omega\\tau}, \\qquad U = K_x \\Xi_x + K_u \\Xi_u + K_p e^{-j\\omega\\theta}\\hat a
+
+It is exact for a sinusoidal predecessor (the imposed leader); behind a sampled predecessor
+its higher harmonics are neglected.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+import scipy.linalg
+
+from .model import A_, DV_, E_, V_, continuous_model
+
+if TYPE_CHECKING:
+    from .config import MPCConfig
+
+_REDUCED = [E_, DV_, A_]
+
+
+@dataclass(frozen=True)
+class LinearMPCLaw:
+    """u = K_x x + K_u u_{−1} + K_d · preview, the MPC without active constraints."""
+
+    state_gain: np.ndarray
+    """K_x on [e, Δv, v, a]."""
+    previous_cmd_gain: float
+    preview_gain: np.ndarray
+    """K_d, one entry per preview sample."""
+
+
+def linear_law(config: MPCConfig, lag_s: float) -> LinearMPCLaw:
+    """The unconstrained first-input law of ``config`` for a vehicle with lag ``lag_s``."""
+    from .controller import build_qp
+
+    qp = build_qp(config, lag_s)
+    n = qp.horizon
+    hinv_row = np.linalg.solve(qp.hessian[:n, :n], np.eye(n)[0])  # e₀ᵀ H⁻¹ (H symmetric)
+    return LinearMPCLaw(
+        state_gain=-hinv_row @ qp._f_x,
+        previous_cmd_gain=float(-hinv_row @ qp._f_uprev),
+        preview_gain=-hinv_row @ qp._f_d,
+    )
+
+
+def preview_weights(config: MPCConfig, delay_s: float) -> np.ndarray:
+    """w_j of the extrapolation of a message of age θ = ``delay_s`` (module docstring)."""
+    j = np.arange(config.horizon)
+    if config.preview_extrapolation == "hold":
+        return np.ones(config.horizon)
+    return np.exp(-(delay_s + j * config.sample_period_s) / config.preview_decay_s)
+
+
+@dataclass(frozen=True)
+class SampledStringResponse:
+    """Γ(jω) of the sampled MPC loop (module docstring); same interface as
+    :class:`cacc_mpc.stability.StringTransferFunction` where the stability module needs it."""
+
+    config: MPCConfig
+    lag_s: float
+    delay_s: float
+    controller_name: str = "mpc"
+
+    def _loop(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, float]:
+        law = linear_law(self.config, self.lag_s)
+        qp_step = self.config.sample_period_s
+        ac, bc, _ = continuous_model(self.config.time_gap_s, self.lag_s)
+        ad = scipy.linalg.expm(ac * qp_step)
+        aug = np.zeros((5, 5))
+        aug[:4, :4], aug[:4, 4] = ac, bc
+        bd = scipy.linalg.expm(aug * qp_step)[:4, 4]
+        kx = law.state_gain
+        kp = float(law.preview_gain @ preview_weights(self.config, self.delay_s))
+        r = _REDUCED
+        m = np.zeros((4, 4))
+        m[:3, :3] = ad[np.ix_(r, r)] + np.outer(bd[r], kx[r])
+        m[:3, 3] = bd[r] * law.previous_cmd_gain
+        m[3, :3] = kx[r]
+        m[3, 3] = law.previous_cmd_gain
+        return m, bd[r], kx[r], law.previous_cmd_gain, kp
+
+    def is_internally_stable(self) -> bool:
+        """True when the sampled loop's eigenvalues lie inside the unit circle."""
+        m = self._loop()[0]
+        return bool(np.max(np.abs(np.linalg.eigvals(m))) < 1.0 - 1e-9)
+
+    def frequency_response(self, omega_rps: np.ndarray | float) -> np.ndarray:
+        """Complex Γ(jω) at ``omega_rps`` [rad/s] (same shape; Γ(0) = 1)."""
+        omega = np.asarray(omega_rps, dtype=float)
+        flat = omega.reshape(-1)
+        m, bd, kx, ku, kp = self._loop()
+        ts, tau, theta = self.config.sample_period_s, self.lag_s, self.delay_s
+        ac, _, ec = continuous_model(self.config.time_gap_s, tau)
+        out = np.empty(flat.shape, dtype=complex)
+        for i, w in enumerate(flat):
+            if w == 0.0:
+                out[i] = 1.0
+                continue
+            aug = np.zeros((5, 5), dtype=complex)
+            aug[:4, :4], aug[:4, 4], aug[4, 4] = ac, ec, 1j * w
+            e_w = scipy.linalg.expm(aug * ts)[:4, 4][_REDUCED]
+            delay = np.exp(-1j * w * theta)
+            rhs = np.concatenate([e_w + bd * kp * delay, [kp * delay]])
+            z = np.exp(1j * w * ts)
+            xi = np.linalg.solve(z * np.eye(4) - m, rhs)
+            u = kx @ xi[:3] + ku * xi[3] + kp * delay
+            hold = (1.0 - np.exp(-1j * w * ts)) / (1j * w * ts)
+            out[i] = u * hold / (1.0 + 1j * w * tau)
+        return out.reshape(omega.shape)
+
+    def magnitude(self, omega_rps: np.ndarray | float) -> np.ndarray:
+        return np.abs(self.frequency_response(omega_rps))
+
+    def dc_gain(self) -> float:
+        return 1.0
+
+    def nyquist_rps(self) -> float:
+        """π/T_s: the response is defined up to the sampling's Nyquist frequency."""
+        return math.pi / self.config.sample_period_s
+
+
+__all__ = ["V_", "LinearMPCLaw", "SampledStringResponse", "linear_law", "preview_weights"]

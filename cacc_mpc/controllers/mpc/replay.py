@@ -1,0 +1,148 @@
+"""Recorded MPC steps of real runs, replayed through any solver (solver agreement, benchmarks).
+
+:func:`record_steps` runs a scenario whose followers use an MPC and keeps, for each of their
+QP solves, everything the QP of that step was built from (:class:`StepRecord`).
+:func:`replay` feeds such records to a freshly built QP and a solver of choice, in their
+order, so warm starts see the same sequence as in the run, and returns the first inputs.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, replace
+from typing import ClassVar, NamedTuple
+
+import numpy as np
+
+from ...scenario import Scenario
+from ..base import Command, ControllerContext, Observation
+from .config import MPCConfig
+from .controller import MPCController, build_qp
+from .model import CondensedQP
+from .solvers import QPSolver, make_solver
+
+
+class StepRecord(NamedTuple):
+    """The data of one QP solve of one vehicle."""
+
+    time_s: float
+    vehicle: int
+    state: np.ndarray
+    """x_0 = [e, Δv, v, a]."""
+    preview_mps2: np.ndarray
+    previous_cmd_mps2: float
+    accel_bounds_mps2: tuple[float, float]
+    jerk_bounds_mps3: tuple[float, float]
+    linear_speed_mps: float
+    """v̄ of the braking rows in force at this step."""
+    brake_decel_mps2: float
+    first_input_mps2: float
+    """u_0 the run's solver returned (NaN on a fallback)."""
+    slack_m: float
+    step_s: float
+
+    def active(self, tol: float = 1e-6) -> bool:
+        """True when an input or jerk bound holds u_0, or the slack is positive."""
+        u, (lo, hi), (jlo, jhi) = self.first_input_mps2, self.accel_bounds_mps2, self.jerk_bounds_mps3
+        du = u - self.previous_cmd_mps2
+        at_input = min(abs(u - lo), abs(u - hi)) < tol
+        at_jerk = min(abs(du - jlo * self.step_s), abs(du - jhi * self.step_s)) < tol
+        return bool(at_input or at_jerk or self.slack_m > tol)
+
+
+class _RecordingController(MPCController):
+    log: ClassVar[list[StepRecord]] = []
+
+    def __init__(self, config: MPCConfig, context: ControllerContext) -> None:
+        super().__init__(config, context)
+        self.vehicle = context.vehicle_index
+
+    def step(self, observation: Observation) -> Command:
+        qp = self.qp
+        command = super().step(observation)
+        if command.solve_time_s == command.solve_time_s:  # a QP was solved
+            n = qp.horizon
+            _RecordingController.log.append(
+                StepRecord(
+                    observation.time_s,
+                    self.vehicle,
+                    qp.step_state.copy(),
+                    qp.step_preview.copy(),
+                    qp.step_previous_cmd,
+                    (float(qp.lower[0]), float(qp.upper[0])),
+                    (
+                        (float(qp.lower[n + 1]) - qp.step_previous_cmd) / qp.step_s,
+                        (float(qp.upper[n + 1]) - qp.step_previous_cmd) / qp.step_s,
+                    ),
+                    qp.linear_speed_mps,
+                    qp.brake_decel_mps2,
+                    float(self.last_inputs[0]) if self.last_inputs is not None else float("nan"),
+                    self.last_slack_m,
+                    qp.step_s,
+                )
+            )
+        return command
+
+
+@dataclass(frozen=True)
+class _RecordingConfig(MPCConfig):
+    def build(self, context: ControllerContext) -> MPCController:
+        return _RecordingController(self, context)
+
+
+def record_steps(scenario: Scenario) -> list[StepRecord]:
+    """Run ``scenario`` (its MPC followers recorded) and return every QP solve, in time order.
+
+    Followers whose controller is not an :class:`MPCConfig` run unchanged and are not recorded.
+    """
+    from ...simulation import simulate
+
+    followers = tuple(
+        replace(f, controller=_RecordingConfig(**_fields(f.controller))) if isinstance(f.controller, MPCConfig) else f
+        for f in scenario.followers
+    )
+    _RecordingController.log = []
+    simulate(replace(scenario, followers=followers))
+    records, _RecordingController.log = _RecordingController.log, []
+    return records
+
+
+def _fields(config: MPCConfig) -> dict[str, object]:
+    from dataclasses import fields
+
+    return {f.name: getattr(config, f.name) for f in fields(config)}
+
+
+class ReplayResult(NamedTuple):
+    first_input_mps2: np.ndarray
+    """u_0 per record (NaN where the solver failed)."""
+    update_time_s: np.ndarray
+    """Time of the vector update (and matrix rebuilds) per record."""
+    solve_time_s: np.ndarray
+    """Time of the solver call per record, including reading the first input."""
+    iterations: np.ndarray
+
+
+def replay(records: list[StepRecord], config: MPCConfig, lag_s: float = 0.5) -> ReplayResult:
+    """Solve every record with ``config``'s solver, each vehicle on its own QP and solver
+    workspace (as in the run), in the records' order."""
+    n = len(records)
+    first, t_upd, t_sol, iters = np.full(n, np.nan), np.zeros(n), np.zeros(n), np.zeros(n, dtype=int)
+    workspaces: dict[int, tuple[CondensedQP, QPSolver]] = {}
+    for k, rec in enumerate(records):
+        if rec.vehicle not in workspaces:
+            qp_new = build_qp(config, lag_s)
+            workspaces[rec.vehicle] = (qp_new, make_solver(config.solver, config.backend, config.casadi_solver, qp_new))
+        qp, solver = workspaces[rec.vehicle]
+        t0 = time.perf_counter()
+        rebuilt = rec.linear_speed_mps != qp.linear_speed_mps or rec.brake_decel_mps2 != qp.brake_decel_mps2
+        if rebuilt:
+            qp.braking_rows(rec.linear_speed_mps, rec.brake_decel_mps2)
+        qp.vectors(rec.state, rec.preview_mps2, rec.previous_cmd_mps2, rec.accel_bounds_mps2, rec.jerk_bounds_mps3)
+        t1 = time.perf_counter()
+        outcome = solver.solve(qp, rebuilt)
+        if outcome.inputs is not None:
+            first[k] = float(outcome.inputs[0])
+        t2 = time.perf_counter()
+        t_upd[k], t_sol[k], iters[k] = t1 - t0, t2 - t1, outcome.iterations
+    return ReplayResult(first, t_upd, t_sol, iters)

@@ -1,0 +1,135 @@
+"""QP solvers of the MPC behind one small interface, chosen by name.
+
+Every solver is built once per controller (per vehicle and run) and then called once per
+step with the :class:`~cacc_mpc.controllers.mpc.model.CondensedQP` whose vectors were
+filled for that step; ``matrices_changed`` says that the constraint matrix was rebuilt
+(μ̂ changed or the speed left the linearisation band). Each returns a :class:`QPOutcome`:
+the N planned inputs (None when the solver failed), the slack, the iteration count.
+
+- ``"daqp"``: the condensed QP in a :class:`daqp.Model` workspace (D. Arnström, A.
+  Bemporad, D. Axehill, "A dual active-set solver for embedded quadratic programming using
+  recursive LDLᵀ updates", IEEE TAC 2022): set up at the first step, then only f and the
+  bounds are updated, and the working set of the previous solve is the start of the next
+  (warm start); the constraint matrix is passed again only when it changed.
+- ``"osqp"``: the sparse form (:mod:`.sparse`) in one OSQP workspace (Stellato et al.,
+  "OSQP: an operator splitting solver for quadratic programs", Math. Prog. Comp. 2020).
+- any other name installed in qpsolvers (``qpsolvers.available_solvers``): the condensed QP
+  handed to ``qpsolvers.solve_problem`` each step (no workspace reuse; the matrices are
+  converted each call, as a user of qpsolvers would write it).
+- ``backend="casadi"``: :mod:`.casadi_form`.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, NamedTuple, Protocol
+
+import numpy as np
+
+from ...errors import ConfigError
+
+if TYPE_CHECKING:
+    from .model import CondensedQP
+
+DAQP_INF = 1.0e30
+"""DAQP treats bounds beyond ±1e30 as absent."""
+
+
+class QPOutcome(NamedTuple):
+    inputs: np.ndarray | None
+    """u_0 … u_{N−1} [m/s²], None when the solve failed."""
+    slack_m: float
+    iterations: int
+
+
+class QPSolver(Protocol):
+    def solve(self, qp: CondensedQP, matrices_changed: bool) -> QPOutcome: ...
+
+
+def installed_qpsolvers() -> list[str]:
+    """Names of the qpsolvers backends installed here."""
+    import qpsolvers
+
+    return list(qpsolvers.available_solvers)
+
+
+def check_solver_name(field: str, solver: str, backend: str, casadi_solver: str) -> None:
+    """ConfigError unless ``solver`` (or ``casadi_solver`` for the CasADi backend) exists here."""
+    if backend == "casadi":
+        import casadi
+
+        if not (casadi.has_nlpsol(casadi_solver) or casadi.has_conic(casadi_solver)):
+            raise ConfigError(f"casadi_solver {casadi_solver!r} is not a CasADi plugin installed here")
+        return
+    if not isinstance(solver, str):
+        raise ConfigError(f"{field} must be a solver name, got {solver!r}")
+    known = ["daqp", "osqp", *installed_qpsolvers()]
+    if solver not in known:
+        raise ConfigError(
+            f"{field}={solver!r} is not installed; installed: {sorted(set(known))} "
+            "(more backends: pip install 'cacc-mpc[solvers]')"
+        )
+
+
+class DaqpSolver:
+    """The condensed QP in one DAQP workspace, warm started from the last working set."""
+
+    def __init__(self) -> None:
+        import daqp
+
+        self._model = daqp.Model()
+        self._ready = False
+
+    def solve(self, qp: CondensedQP, matrices_changed: bool) -> QPOutcome:
+        upper = np.minimum(qp.upper, DAQP_INF)
+        lower = np.maximum(qp.lower, -DAQP_INF)
+        if not self._ready:
+            sense = np.zeros(upper.size, dtype=np.int32)
+            flag, _ = self._model.setup(qp.hessian, qp.linear, qp.constraints, upper, lower, sense)
+            if flag < 0:
+                return QPOutcome(None, np.nan, 0)
+            self._ready = True
+        elif matrices_changed:
+            self._model.update(f=qp.linear, A=qp.constraints, bupper=upper, blower=lower)
+        else:
+            self._model.update(f=qp.linear, bupper=upper, blower=lower)
+        z, _, flag, info = self._model.solve()
+        if flag <= 0:
+            return QPOutcome(None, np.nan, int(info["iterations"]))
+        return QPOutcome(z[: qp.horizon], float(z[qp.horizon]), int(info["iterations"]))
+
+
+class QpsolversSolver:
+    """The condensed QP through ``qpsolvers.solve_problem`` (one-sided rows G z ≤ h)."""
+
+    def __init__(self, name: str) -> None:
+        self.name = name
+
+    def solve(self, qp: CondensedQP, matrices_changed: bool) -> QPOutcome:
+        import qpsolvers
+
+        n = qp.n_vars
+        rows_u, rows_l = qp.upper[n:], qp.lower[n:]
+        fin_u, fin_l = np.isfinite(rows_u), np.isfinite(rows_l)
+        g = np.vstack([qp.constraints[fin_u], -qp.constraints[fin_l]])
+        h = np.concatenate([rows_u[fin_u], -rows_l[fin_l]])
+        problem = qpsolvers.Problem(qp.hessian, qp.linear, g, h, lb=qp.lower[:n], ub=qp.upper[:n])
+        solution = qpsolvers.solve_problem(problem, solver=self.name)
+        if not solution.found or solution.x is None:
+            return QPOutcome(None, np.nan, 0)
+        z = solution.x
+        return QPOutcome(z[: qp.horizon], float(z[qp.horizon]), 0)
+
+
+def make_solver(solver: str, backend: str, casadi_solver: str, qp: CondensedQP) -> QPSolver:
+    """The solver object for one controller."""
+    if backend == "casadi":
+        from .casadi_form import CasadiSolver
+
+        return CasadiSolver(qp, casadi_solver)
+    if solver == "daqp":
+        return DaqpSolver()
+    if solver == "osqp":
+        from .sparse import OsqpSolver
+
+        return OsqpSolver(qp)
+    return QpsolversSolver(solver)
