@@ -27,8 +27,8 @@ in closed form, so an approximation would only add error). Γ is therefore held 
 
 with two rational python-control transfer functions (see :class:`StringTransferFunction`).
 
-Laws (``controller`` is a registered name or a config object, dispatched on the config's
-``name``):
+Laws (``controller`` is a registered name or a config object; each config provides its own
+Γ through ``ControllerConfig.string_transfer_function``, built from the functions below):
 
 - ``"ctg"``: Ioannou & Chien constant-time-gap law (paper eq. ``controller_CTH``).
   Radar only, so θ does not enter.
@@ -41,6 +41,11 @@ Laws (``controller`` is a registered name or a config object, dispatched on the 
   the Winner law at the CACC's time gap.
 - ``"ploeg"``: Ploeg et al. 2011 CACC with feed-forward of the predecessor's desired
   acceleration over V2V, delayed by θ.
+
+- ``"mpc"``: the MPC without active constraints is a linear sampled law; its Γ is the
+  exact sampled-data response of :class:`cacc_mpc.controllers.mpc.linear.SampledStringResponse`
+  (with the configured extrapolation of the delayed broadcast acceleration; a broadcast
+  plan is not part of it), evaluated up to the Nyquist frequency π/T_s.
 
 If the rational part of Γ has a pole with Re ≥ 0 (one vehicle's loop is unstable), the
 H∞ norm is infinite and :func:`peak_string_gain` returns ``math.inf``.
@@ -64,10 +69,14 @@ __all__ = [
     "DEFAULT_TIME_GAP_BOUNDS_S",
     "PEAK_TOLERANCE",
     "StringTransferFunction",
+    "ctg_string_transfer_function",
     "frequency_response",
     "min_stable_time_gap",
+    "peak_gain_of",
     "peak_string_gain",
+    "ploeg_string_transfer_function",
     "string_transfer_function",
+    "winner_law_string_transfer_function",
     "winner_string_transfer_function",
 ]
 
@@ -146,28 +155,36 @@ class StringTransferFunction:
         return bool(poles.size == 0 or np.max(poles.real) < -_POLE_MARGIN)
 
     def peak_gain(self) -> float:
-        """sup over ω ≥ 0 of |Γ(jω)| [–]; ``math.inf`` if not internally stable.
+        """sup over ω ≥ 0 of |Γ(jω)| [–]; ``math.inf`` if not internally stable (see :func:`peak_gain_of`)."""
+        return peak_gain_of(self)
 
-        The supremum is the largest of |Γ(0)|, the maximum on a dense log grid
-        (1e-3 … 1e2 rad/s, 2001 points) and a bounded scalar maximisation (Brent) between the
-        two grid neighbours of the grid maximum. When the grid maximum is at the first grid
-        point the supremum is approached as ω → 0, where Γ(0) is evaluated exactly.
-        """
-        if not self.is_internally_stable():
-            return math.inf
-        grid = _OMEGA_GRID_RPS
-        mags = self.magnitude(grid)
-        i = int(np.argmax(mags))
-        peak = max(abs(self.dc_gain()), float(mags[i]))
-        lo = grid[max(i - 1, 0)]
-        hi = grid[min(i + 1, grid.size - 1)]
-        res = minimize_scalar(
-            lambda w: -float(np.abs(self.frequency_response(w))),
-            bounds=(float(lo), float(hi)),
-            method="bounded",
-            options={"xatol": 1e-10 * float(hi)},
-        )
-        return max(peak, -float(res.fun))
+
+def peak_gain_of(response: Any, omega_max_rps: float = float(_OMEGA_GRID_RPS[-1])) -> float:
+    """sup over 0 ≤ ω ≤ ``omega_max_rps`` of |Γ(jω)| of any ``response`` with
+    ``frequency_response``, ``dc_gain`` and ``is_internally_stable``; ``math.inf`` if it is not
+    internally stable.
+
+    The supremum is the largest of |Γ(0)|, the maximum on a dense log grid (1e-3 … 1e2 rad/s,
+    2001 points, cut at ``omega_max_rps``, e.g. the Nyquist frequency of a sampled law) and a
+    bounded scalar maximisation (Brent) between the two grid neighbours of the grid maximum.
+    When the grid maximum is at the first grid point the supremum is approached as ω → 0,
+    where Γ(0) is evaluated exactly.
+    """
+    if not response.is_internally_stable():
+        return math.inf
+    grid = _OMEGA_GRID_RPS[_OMEGA_GRID_RPS <= omega_max_rps]
+    mags = np.abs(response.frequency_response(grid))
+    i = int(np.argmax(mags))
+    peak = max(abs(response.dc_gain()), float(mags[i]))
+    lo = grid[max(i - 1, 0)]
+    hi = grid[min(i + 1, grid.size - 1)]
+    res = minimize_scalar(
+        lambda w: -float(np.abs(response.frequency_response(w))),
+        bounds=(float(lo), float(hi)),
+        method="bounded",
+        options={"xatol": 1e-10 * float(hi)},
+    )
+    return max(peak, -float(res.fun))
 
 
 def winner_string_transfer_function(
@@ -221,15 +238,7 @@ def _ploeg_parts(
 
 
 def _resolve(controller: str | ControllerConfig) -> ControllerConfig:
-    config = controller_config(controller)
-    if config.name not in _SUPPORTED:
-        raise ConfigError(
-            f"controller {config.name!r} has no linear string transfer function; supported: {sorted(_SUPPORTED)}"
-        )
-    return config
-
-
-_SUPPORTED = frozenset({"ctg", "acc", "cacc", "ploeg"})
+    return controller_config(controller)
 
 
 def _field(config: ControllerConfig, field: str) -> float:
@@ -252,8 +261,10 @@ def string_transfer_function(
     Parameters
     ----------
     controller:
-        ``"ctg"``, ``"acc"``, ``"cacc"``, ``"ploeg"`` (registered defaults) or a config
-        object of one of them; its fields are read by name.
+        A registered name or a config object. The config provides its own Γ
+        (``ControllerConfig.string_transfer_function``); the laws below and the MPC
+        (:class:`cacc_mpc.controllers.mpc.linear.SampledStringResponse`) do, others raise
+        :class:`ConfigError`.
     lag_s:
         Lower-level lag τ [s], > 0 (ȧ = (a_des − a)/τ).
     delay_s:
@@ -300,17 +311,28 @@ def string_transfer_function(
     config = _resolve(controller)
     tau = check_positive("lag_s", lag_s)
     theta = check_nonnegative("delay_s", delay_s)
-    h = check_positive(f"{type(config).__name__}.time_gap_s", config.time_gap_s)
-    name = config.name
-    if name == "ctg":
-        direct = _ctg_tf(h, _field(config, "gain_lambda_1ps"), tau)
-        return StringTransferFunction(direct, _zero_tf(), 0.0, name)
-    if name in ("acc", "cacc"):
-        gamma = _field(config, "spacing_tau_product_s2")
-        direct = winner_string_transfer_function(h, h, gamma / h, tau)
-        return StringTransferFunction(direct, _zero_tf(), 0.0, name)
-    direct, delayed = _ploeg_parts(h, _field(config, "gain_kp_1ps2"), _field(config, "gain_kd_1ps"), tau)
-    return StringTransferFunction(direct, delayed, theta, name)
+    check_positive(f"{type(config).__name__}.time_gap_s", config.time_gap_s)
+    return config.string_transfer_function(tau, theta)
+
+
+def ctg_string_transfer_function(config: ControllerConfig, lag_s: float) -> StringTransferFunction:
+    """Γ of the CTG law of ``config`` (``gain_lambda_1ps``); see :func:`string_transfer_function`."""
+    direct = _ctg_tf(config.time_gap_s, _field(config, "gain_lambda_1ps"), lag_s)
+    return StringTransferFunction(direct, _zero_tf(), 0.0, config.name)
+
+
+def winner_law_string_transfer_function(config: ControllerConfig, lag_s: float) -> StringTransferFunction:
+    """Γ of the Winner spacing law with τ_v = h, τ_d = γ/h (``spacing_tau_product_s2``)."""
+    h = config.time_gap_s
+    gamma = _field(config, "spacing_tau_product_s2")
+    return StringTransferFunction(winner_string_transfer_function(h, h, gamma / h, lag_s), _zero_tf(), 0.0, config.name)
+
+
+def ploeg_string_transfer_function(config: ControllerConfig, lag_s: float, delay_s: float) -> StringTransferFunction:
+    """Γ of the Ploeg law of ``config`` (``gain_kp_1ps2``, ``gain_kd_1ps``) with V2V delay θ."""
+    kp, kd = _field(config, "gain_kp_1ps2"), _field(config, "gain_kd_1ps")
+    direct, delayed = _ploeg_parts(config.time_gap_s, kp, kd, lag_s)
+    return StringTransferFunction(direct, delayed, delay_s, config.name)
 
 
 def frequency_response(

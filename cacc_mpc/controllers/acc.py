@@ -139,6 +139,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any, ClassVar
 
 from ..constants import GRAVITY_MPS2
 from ..errors import ConfigError, ConfigTypeError, check_finite, check_nonnegative, check_positive
@@ -153,7 +154,7 @@ class CommercialACCConfig(ControllerConfig):
     """Settings of the paper's commercial ACC (registered as ``"acc"``)."""
 
     name = "acc"
-    diagnostic_signals = ("desired_range_m", "switching_line_range_m")
+    diagnostic_signals: ClassVar[tuple[str, ...]] = ("desired_range_m", "switching_line_range_m")
     """Recorded each sample (``Result.diagnostics``): RH and R_line [m] of the time gap in use
     (R_line NaN without a radar target); R − R_line is what the mode switching compares."""
     time_gap_s: float = 1.1
@@ -216,6 +217,12 @@ class CommercialACCConfig(ControllerConfig):
             raise ConfigTypeError(f"{n}.parabola_feedforward must be a bool, got {self.parabola_feedforward!r}")
         if not isinstance(self.spacing_to_parabolic, bool):
             raise ConfigTypeError(f"{n}.spacing_to_parabolic must be a bool, got {self.spacing_to_parabolic!r}")
+
+    def string_transfer_function(self, lag_s: float, delay_s: float) -> Any:
+        """Γ of the Winner spacing law (radar only; the CACC's nonlinear Add-Ons are ignored)."""
+        from ..stability import winner_law_string_transfer_function
+
+        return winner_law_string_transfer_function(self, lag_s)
 
     def build(self, context: ControllerContext) -> CommercialACC:
         return CommercialACC(self)

@@ -157,6 +157,11 @@ class ControllerConfig(abc.ABC):
     def build(self, context: ControllerContext) -> Controller:
         """Create the controller object for one vehicle."""
 
+    def string_transfer_function(self, lag_s: float, delay_s: float) -> Any:
+        """Γ(jω) of this law linearised about steady following (lag τ = ``lag_s``, V2V delay
+        θ = ``delay_s``), for :mod:`cacc_mpc.stability`; laws without one raise ConfigError."""
+        raise ConfigError(f"controller {self.name!r} has no linear string transfer function")
+
     def replace(self, **changes: Any) -> ControllerConfig:
         """A copy with ``changes`` applied (unknown field names are rejected)."""
         reject_unknown_keys(type(self).__name__, changes, {f.name for f in fields(self)})

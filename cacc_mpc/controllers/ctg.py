@@ -22,6 +22,7 @@ set speed (``speed_gain_1ps``), so that the harness can run approach phases.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 from ..errors import check_positive
 from .base import Command, ControllerConfig, ControllerContext, Mode, Observation, clip, register
@@ -50,6 +51,12 @@ class CTGConfig(ControllerConfig):
         check_positive("CTGConfig.gain_lambda_1ps", self.gain_lambda_1ps)
         check_positive("CTGConfig.standstill_gap_m", self.standstill_gap_m)
         check_positive("CTGConfig.speed_gain_1ps", self.speed_gain_1ps)
+
+    def string_transfer_function(self, lag_s: float, delay_s: float) -> Any:
+        """Γ of the CTG law (radar only: the V2V delay does not enter)."""
+        from ..stability import ctg_string_transfer_function
+
+        return ctg_string_transfer_function(self, lag_s)
 
     def build(self, context: ControllerContext) -> CTGController:
         return CTGController(self)

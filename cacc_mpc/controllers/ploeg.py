@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 from ..errors import check_positive
 from .base import Command, ControllerConfig, ControllerContext, Mode, Observation, clip, register
@@ -61,6 +62,12 @@ class PloegConfig(ControllerConfig):
         check_positive("PloegConfig.standstill_gap_m", self.standstill_gap_m)
         check_positive("PloegConfig.max_message_age_s", self.max_message_age_s)
         check_positive("PloegConfig.speed_gain_1ps", self.speed_gain_1ps)
+
+    def string_transfer_function(self, lag_s: float, delay_s: float) -> Any:
+        """Γ of the Ploeg law with the predecessor's command delayed by θ = ``delay_s``."""
+        from ..stability import ploeg_string_transfer_function
+
+        return ploeg_string_transfer_function(self, lag_s, delay_s)
 
     def build(self, context: ControllerContext) -> PloegCACC:
         return PloegCACC(self)

@@ -11,6 +11,7 @@ from ..prediction import EXTRAPOLATIONS
 
 if TYPE_CHECKING:
     from .controller import MPCController
+    from .linear import SampledStringResponse
 
 BACKENDS = ("native", "casadi")
 
@@ -153,6 +154,12 @@ class MPCConfig(ControllerConfig):
         from .solvers import check_solver_name
 
         check_solver_name(f"{n}.solver", self.solver, self.backend, self.casadi_solver)
+
+    def string_transfer_function(self, lag_s: float, delay_s: float) -> SampledStringResponse:
+        """The sampled-data Γ of the MPC's unconstrained law (:mod:`.linear`)."""
+        from .linear import SampledStringResponse
+
+        return SampledStringResponse(self, lag_s, delay_s)
 
     def build(self, context: ControllerContext) -> MPCController:
         from .controller import MPCController

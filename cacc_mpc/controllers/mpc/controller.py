@@ -19,9 +19,10 @@ At each sample instant t (every ``sample_period_s``):
    fill the vectors, solve (warm started).
 5. **command** u_0, or the speed controller's if that asks for less (a far target: no
    faster than the set speed). **Fallback** when the solver fails (``SolverStatus.FALLBACK``):
-   the previous plan shifted by one sample if it is at most ``max_fallback_steps`` old, else,
-   when closing in (Ṙ < 0), braking towards a_min at the emergency jerk, otherwise holding
-   the previous command; always within the input and jerk bounds.
+   the previous plan shifted by one sample while it is at most ``MAX_FALLBACK_STEPS`` old,
+   then the MPC's own unconstrained linear law u = K_x x + K_u u_{−1} + K_d·preview
+   (:mod:`.linear`), or a_min while the braking-distance margin is negative; always clipped
+   to the input and jerk bounds.
 6. **plan**: the predicted acceleration a_0 … a_N, stamped with t, broadcast by the loop.
 
 Diagnostics: ``qp_update_time_s`` (vector update and matrix rebuilds), ``max_slack_m`` (ε),
@@ -39,6 +40,7 @@ from ...constants import GRAVITY_MPS2
 from ..base import Command, ControllerContext, Mode, Observation, SolverStatus, clip
 from ..prediction import Plan, message_is_fresh, preview_accel_mps2
 from .config import MPCConfig
+from .linear import linear_law
 from .model import CondensedQP, Weights
 from .solvers import make_solver
 
@@ -104,6 +106,8 @@ class MPCController:
         self.sample_period_s = config.sample_period_s
         self.lag_s = context.lag_s
         self.qp = build_qp(config, context.lag_s)
+        self.linear_law = linear_law(config, context.lag_s)
+        """The unconstrained law, the fallback when no recent plan is left."""
         self._lead_shift = max(0, round(context.lag_s / config.sample_period_s))
         self.reset()
 
@@ -160,7 +164,8 @@ class MPCController:
         rdot = observation.range_rate_mps
         preview, connected = self._preview(observation)
         decel = -a_lo
-        emergency = preview[0] < -c.emergency_decel_mps2 or braking_margin_m(r, v, v + rdot, decel, c) < 0.0
+        margin = braking_margin_m(r, v, v + rdot, decel, c)
+        emergency = preview[0] < -c.emergency_decel_mps2 or margin < 0.0
         j_lo, j_hi = jerk_limits_mps3(c, a_lo, emergency)
         qp = self.qp
         rebuilt = qp.needs_braking_rows(v, decel)
@@ -183,7 +188,7 @@ class MPCController:
         else:
             status = SolverStatus.FALLBACK
             self.n_fallbacks += 1
-            inputs = self._fallback_inputs(u_prev, rdot, a_lo, a_hi, j_lo, j_hi)
+            inputs = self._fallback_inputs(u_prev, state, preview, margin, (a_lo, a_hi, j_lo, j_hi))
             slack = math.nan
         u = float(inputs[0])
         if speed_cmd < u:
@@ -205,20 +210,24 @@ class MPCController:
         )
 
     def _fallback_inputs(
-        self, u_prev: float, range_rate_mps: float, a_lo: float, a_hi: float, j_lo: float, j_hi: float
+        self,
+        u_prev: float,
+        state: np.ndarray,
+        preview: np.ndarray,
+        margin_m: float,
+        bounds: tuple[float, float, float, float],
     ) -> np.ndarray:
         """Inputs when the solver failed (module docstring, step 5), within all bounds."""
-        n, ts = self.config.horizon, self.config.sample_period_s
+        a_lo, a_hi, j_lo, j_hi = bounds
+        ts = self.config.sample_period_s
         if self._plan_inputs is not None and self._plan_age < MAX_FALLBACK_STEPS:
             self._plan_age += 1
-            shifted = np.concatenate([self._plan_inputs[1:], self._plan_inputs[-1:]])
-            self._plan_inputs = shifted
-            first = clip(float(shifted[0]), u_prev + j_lo * ts, u_prev + j_hi * ts)
-            return np.concatenate([[clip(first, a_lo, a_hi)], shifted[1:]])
-        self._plan_inputs = None
-        if range_rate_mps < 0.0:
-            target = a_lo
-            jerk = jerk_limits_mps3(self.config, a_lo, True)[0]
-            ramp = u_prev + jerk * ts * np.arange(1, n + 1)
-            return np.maximum(ramp, target)
-        return np.full(n, u_prev)
+            inputs = np.concatenate([self._plan_inputs[1:], self._plan_inputs[-1:]])
+            self._plan_inputs = inputs
+        else:
+            self._plan_inputs = None
+            law = self.linear_law
+            u = float(law.state_gain @ state + law.previous_cmd_gain * u_prev + law.preview_gain @ preview)
+            inputs = np.full(self.config.horizon, a_lo if margin_m < 0.0 else u)
+        first = clip(clip(float(inputs[0]), u_prev + j_lo * ts, u_prev + j_hi * ts), a_lo, a_hi)
+        return np.concatenate([[first], np.clip(inputs[1:], a_lo, a_hi)])

@@ -14,8 +14,8 @@ e), so the loop is analysed on ξ = [e, Δv, a, u_{−1}].
 
 **Sampled-data string response.** The predecessor's acceleration a_p(t) = â e^{jωt} acts on
 the continuous plant; over one sample its effect is exactly
-E(ω) = ∫₀^{T_s} e^{A_c(T_s−σ)} E_c e^{jωσ} dσ (the top right block of the exponential of
-[[A_c, E_c], [0, jω]] T_s). In steady state ξ_k = Ξ z^k, z = e^{jωT_s}:
+E(ω) = ∫₀^{T_s} e^{A_c(T_s−σ)} E_c e^{jωσ} dσ = (jωI − A_c)⁻¹(e^{jωT_s} I − e^{A_c T_s}) E_c.
+In steady state ξ_k = Ξ z^k, z = e^{jωT_s}:
 
 .. math::
     (zI - M)\\,\\Xi = N(\\omega)\\,\\hat a, \\quad
@@ -35,6 +35,7 @@ its higher harmonics are neglected.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
@@ -42,7 +43,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import scipy.linalg
 
-from .model import A_, DV_, E_, V_, continuous_model
+from .model import A_, DV_, E_, continuous_model
 
 if TYPE_CHECKING:
     from .config import MPCConfig
@@ -93,6 +94,7 @@ class SampledStringResponse:
     delay_s: float
     controller_name: str = "mpc"
 
+    @functools.cached_property
     def _loop(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, float]:
         law = linear_law(self.config, self.lag_s)
         qp_step = self.config.sample_period_s
@@ -113,31 +115,31 @@ class SampledStringResponse:
 
     def is_internally_stable(self) -> bool:
         """True when the sampled loop's eigenvalues lie inside the unit circle."""
-        m = self._loop()[0]
+        m = self._loop[0]
         return bool(np.max(np.abs(np.linalg.eigvals(m))) < 1.0 - 1e-9)
 
     def frequency_response(self, omega_rps: np.ndarray | float) -> np.ndarray:
         """Complex Γ(jω) at ``omega_rps`` [rad/s] (same shape; Γ(0) = 1)."""
         omega = np.asarray(omega_rps, dtype=float)
         flat = omega.reshape(-1)
-        m, bd, kx, ku, kp = self._loop()
+        m, bd, kx, ku, kp = self._loop
         ts, tau, theta = self.config.sample_period_s, self.lag_s, self.delay_s
         ac, _, ec = continuous_model(self.config.time_gap_s, tau)
-        out = np.empty(flat.shape, dtype=complex)
-        for i, w in enumerate(flat):
-            if w == 0.0:
-                out[i] = 1.0
-                continue
-            aug = np.zeros((5, 5), dtype=complex)
-            aug[:4, :4], aug[:4, 4], aug[4, 4] = ac, ec, 1j * w
-            e_w = scipy.linalg.expm(aug * ts)[:4, 4][_REDUCED]
-            delay = np.exp(-1j * w * theta)
-            rhs = np.concatenate([e_w + bd * kp * delay, [kp * delay]])
-            z = np.exp(1j * w * ts)
-            xi = np.linalg.solve(z * np.eye(4) - m, rhs)
-            u = kx @ xi[:3] + ku * xi[3] + kp * delay
-            hold = (1.0 - np.exp(-1j * w * ts)) / (1j * w * ts)
-            out[i] = u * hold / (1.0 + 1j * w * tau)
+        w = np.where(flat == 0.0, 1.0, flat)  # Γ(0) = 1 is set below
+        jw = 1j * w[:, None, None]
+        eye = np.eye(4)
+        # E(ω) = (jωI − A_c)⁻¹ (e^{jωT} I − e^{A_c T}) E_c, the closed form of the integral
+        exp_a = scipy.linalg.expm(ac * ts)
+        rhs_e = (np.exp(1j * w * ts)[:, None, None] * eye - exp_a) @ ec
+        e_w = np.linalg.solve(jw * eye - ac, rhs_e[..., None])[..., 0][:, _REDUCED]
+        delay = np.exp(-1j * w * theta)
+        rhs = np.concatenate([e_w + np.outer(delay * kp, bd), (kp * delay)[:, None]], axis=1)
+        z = np.exp(1j * w * ts)[:, None, None]
+        xi = np.linalg.solve(z * np.eye(4) - m, rhs[..., None])[..., 0]
+        u = xi[:, :3] @ kx + ku * xi[:, 3] + kp * delay
+        hold = (1.0 - np.exp(-1j * w * ts)) / (1j * w * ts)
+        out = u * hold / (1.0 + 1j * w * tau)
+        out[flat == 0.0] = 1.0
         return out.reshape(omega.shape)
 
     def magnitude(self, omega_rps: np.ndarray | float) -> np.ndarray:
@@ -146,9 +148,14 @@ class SampledStringResponse:
     def dc_gain(self) -> float:
         return 1.0
 
+    def peak_gain(self) -> float:
+        """sup of |Γ(jω)| up to the Nyquist frequency; ``math.inf`` if the loop is unstable."""
+        from ...stability import peak_gain_of
+
+        return peak_gain_of(self, self.nyquist_rps())
+
     def nyquist_rps(self) -> float:
         """π/T_s: the response is defined up to the sampling's Nyquist frequency."""
         return math.pi / self.config.sample_period_s
 
 
-__all__ = ["V_", "LinearMPCLaw", "SampledStringResponse", "linear_law", "preview_weights"]

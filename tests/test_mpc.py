@@ -1,0 +1,296 @@
+"""The MPC: model by hand, limits on every step, solver agreement, fallback, paper results."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+import cacc_mpc
+from cacc_mpc import metrics, scenarios, stability
+from cacc_mpc.channel import ChannelConfig
+from cacc_mpc.controllers import Mode, MPCConfig, SolverStatus
+from cacc_mpc.controllers.mpc import controller as mpc_controller
+from cacc_mpc.controllers.mpc.linear import SampledStringResponse, linear_law
+from cacc_mpc.controllers.mpc.model import discrete_model
+from cacc_mpc.controllers.mpc.replay import record_steps, replay
+from cacc_mpc.controllers.mpc.solvers import QPOutcome, QpsolversSolver, installed_qpsolvers
+from cacc_mpc.errors import ConfigError
+
+G = 9.81
+
+
+def test_discretisation_by_hand():
+    # h = 0.6 s, τ = 0.5 s, T = 0.1 s: e^{−T/τ} = e^{−0.2} = 0.818730753
+    a, b, e = discrete_model(0.6, 0.5, 0.1)
+    decay = math.exp(-0.2)
+    assert a[3, 3] == pytest.approx(decay, abs=1e-12)
+    assert b[3] == pytest.approx(1.0 - decay, abs=1e-12)
+    # v gains T − τ(1 − e^{−T/τ}) = 0.1 − 0.5·0.181269 = 0.0093654 m/s per m/s² of input
+    assert b[2] == pytest.approx(0.1 - 0.5 * (1.0 - decay), abs=1e-12)
+    # the predecessor's acceleration: Δv += T·a_p, e += T²/2·a_p
+    assert e[1] == pytest.approx(0.1, abs=1e-12)
+    assert e[0] == pytest.approx(0.005, abs=1e-12)
+    # e from a(t) = a₀e^{−t/τ}: ė = Δv − h a and Δv̇ = −a give −h·τ(1 − e^{−T/τ}) directly
+    # plus −τ(T − τ(1 − e^{−T/τ})) through Δv: −0.0543808 − 0.0046827 = −0.0590635 per m/s²
+    assert a[0, 3] == pytest.approx(-0.6 * 0.5 * (1.0 - decay) - 0.5 * (0.1 - 0.5 * (1.0 - decay)), abs=1e-12)
+
+
+def test_config_validation_names_field_and_value():
+    with pytest.raises(ConfigError, match="horizon"):
+        MPCConfig(horizon=1)
+    with pytest.raises(ConfigError, match=r"solver='nope'.*installed.*daqp"):
+        MPCConfig(solver="nope")
+    with pytest.raises(ConfigError, match="preview_extrapolation"):
+        MPCConfig(preview_extrapolation="linear")
+    with pytest.raises(ConfigError, match="accel_min_mps2"):
+        MPCConfig(accel_min_mps2=1.0)
+    with pytest.raises(ConfigError, match="jerk_comfort_mps3"):
+        MPCConfig(jerk_comfort_mps3=float("nan"))
+    assert cacc_mpc.controllers.controller_config("mpc").time_gap_s == 0.6
+
+
+def test_limit_and_jerk_laws_by_hand():
+    cfg = MPCConfig()
+    assert mpc_controller.accel_limits_mps2(cfg, 0.8) == (-5.0, 2.0)
+    assert mpc_controller.accel_limits_mps2(cfg, 0.3) == pytest.approx((-0.3 * G, 2.0))
+    assert mpc_controller.accel_limits_mps2(cfg, 0.1) == pytest.approx((-0.981, 0.981))
+    assert mpc_controller.jerk_limits_mps3(cfg, -5.0, False) == (-2.5, 2.5)
+    # emergency: reach the grip limit within 0.5 s → −5/0.5 = −10, −2.943/0.5 = −5.886 m/s³
+    assert mpc_controller.jerk_limits_mps3(cfg, -5.0, True) == (-10.0, 2.5)
+    assert mpc_controller.jerk_limits_mps3(cfg, -0.3 * G, True)[0] == pytest.approx(-5.886)
+    assert mpc_controller.jerk_limits_mps3(cfg, -0.1 * G, True)[0] == -2.5  # never below comfort
+    # braking margin: R = 20 m, v = 20 m/s behind v_p = 15 m/s, b = 5 m/s², t_r = 0.2 s:
+    # 20 − 0.2·20 − (400 − 225)/10 − 2 = −3.5 m
+    assert mpc_controller.braking_margin_m(20.0, 20.0, 15.0, 5.0, cfg) == pytest.approx(-3.5)
+
+
+def _unconstrained_record():
+    """A recorded step deep in steady oscillation following, with no constraint active."""
+    records = record_steps(scenarios.paper_oscillation(period_s=20.0, controller="mpc", n_vehicles=2, duration_s=160.0))
+    return [r for r in records if r.time_s > 150.0 and not r.active()]
+
+
+def test_unconstrained_solution_is_the_linear_law():
+    cfg = MPCConfig()
+    law = linear_law(cfg, 0.5)
+    for rec in _unconstrained_record()[:20]:
+        expected = law.state_gain @ rec.state + law.previous_cmd_gain * rec.previous_cmd_mps2
+        expected += law.preview_gain @ rec.preview_mps2
+        assert rec.first_input_mps2 == pytest.approx(expected, abs=1e-9)
+    assert law.state_gain[2] == pytest.approx(0.0, abs=1e-12)  # v enters only through e
+
+
+@pytest.fixture(scope="module")
+def braking_records():
+    """Recorded solves of both followers in the wet braking (constraints active in many)."""
+    return record_steps(scenarios.paper_braking(mu=0.5, controller="mpc", duration_s=165.0))
+
+
+def test_recorded_steps_have_active_constraints(braking_records):
+    active = [r for r in braking_records if r.active()]
+    assert len(active) > 100
+    assert any(r.slack_m > 1e-3 for r in braking_records)  # the soft rows were needed too
+
+
+def test_osqp_sparse_form_agrees_on_recorded_steps(braking_records):
+    records = [r for r in braking_records if 148.0 <= r.time_s <= 160.0]
+    assert sum(r.active() for r in records) > 30
+    reference = np.array([r.first_input_mps2 for r in records])
+    got = replay(records, MPCConfig(solver="osqp")).first_input_mps2
+    ok = np.isfinite(got)
+    # measured: OSQP stops at its iteration limit on 6 of these 242 steps (the fallback's business)
+    assert ok.mean() > 0.95
+    np.testing.assert_allclose(got[ok], reference[ok], atol=1e-4)
+
+
+_QPSOLVERS = [name for name in installed_qpsolvers() if name != "osqp"]
+
+
+@pytest.mark.parametrize("name", _QPSOLVERS)
+def test_qpsolvers_backends_agree_on_recorded_steps(braking_records, name):
+    records = [r for r in braking_records if 149.0 <= r.time_s <= 153.0]
+    assert sum(r.active() for r in records) > 10
+    reference = np.array([r.first_input_mps2 for r in records])
+    got = _replay_with(records, mpc_controller.build_qp(MPCConfig(), 0.5), QpsolversSolver(name))
+    ok = np.isfinite(got)
+    assert ok.mean() > 0.95
+    np.testing.assert_allclose(got[ok], reference[ok], atol=1e-4)
+
+
+def _replay_with(records, qp, solver):
+    out = np.full(len(records), np.nan)
+    for k, rec in enumerate(records):
+        rebuilt = rec.linear_speed_mps != qp.linear_speed_mps or rec.brake_decel_mps2 != qp.brake_decel_mps2
+        if rebuilt:
+            qp.braking_rows(rec.linear_speed_mps, rec.brake_decel_mps2)
+        qp.vectors(rec.state, rec.preview_mps2, rec.previous_cmd_mps2, rec.accel_bounds_mps2, rec.jerk_bounds_mps3)
+        outcome = solver.solve(qp, rebuilt)
+        if outcome.inputs is not None:
+            out[k] = outcome.inputs[0]
+    return out
+
+
+def test_casadi_formulation_agrees_on_active_steps(braking_records):
+    vehicle2 = [r for r in braking_records if r.vehicle == 2 and 150.0 <= r.time_s <= 152.0]
+    picked = [r for r in vehicle2 if r.active()][:4] + [r for r in vehicle2 if not r.active()][:2]
+    assert len(picked) == 6
+    got = replay(picked, MPCConfig(backend="casadi")).first_input_mps2
+    np.testing.assert_allclose(got, [r.first_input_mps2 for r in picked], atol=1e-4)
+
+
+def test_osqp_is_set_up_once_per_vehicle_and_run(monkeypatch):
+    import osqp
+
+    calls = []
+    original = osqp.OSQP.setup
+
+    def counting(self, *args, **kwargs):
+        calls.append(1)
+        return original(self, *args, **kwargs)
+
+    monkeypatch.setattr(osqp.OSQP, "setup", counting)
+    cacc_mpc.simulate(scenarios.paper_braking(mu=0.8, controller=MPCConfig(solver="osqp"), duration_s=20.0))
+    assert len(calls) == 2  # two MPC followers, 200 solves each
+
+
+class _FailingSolver:
+    """Fails every third solve, otherwise delegates."""
+
+    def __init__(self, inner):
+        self.inner, self.count = inner, 0
+
+    def solve(self, qp, matrices_changed):
+        self.count += 1
+        outcome = self.inner.solve(qp, matrices_changed)
+        return QPOutcome(None, math.nan, 0) if self.count % 3 == 0 else outcome
+
+
+def test_injected_solver_failures_fall_back_and_are_counted(monkeypatch):
+    original = mpc_controller.make_solver
+    monkeypatch.setattr(mpc_controller, "make_solver", lambda *a: _FailingSolver(original(*a)))
+    result = cacc_mpc.simulate(scenarios.paper_braking(mu=0.5, controller="mpc"))
+    assert not result.collided
+    sampled = result.solver_status[1:, ::10]
+    fallback_share = (sampled == SolverStatus.FALLBACK).mean()
+    assert fallback_share == pytest.approx(1 / 3, abs=0.01)
+    assert np.isnan(result["max_slack_m"][1:, ::10][sampled == SolverStatus.FALLBACK]).all()
+
+
+@pytest.mark.parametrize("mu", [0.8, 0.5])
+def test_a_solver_that_always_fails_still_brakes_safely(monkeypatch, mu):
+    # no plan is ever made: the unconstrained law, and a_min while the braking margin is < 0
+    monkeypatch.setattr(mpc_controller, "make_solver", lambda *a: _AlwaysFail())
+    result = cacc_mpc.simulate(scenarios.paper_braking(mu=mu, controller="mpc"))
+    assert not result.collided
+    assert (result.solver_status[1:, ::10] == SolverStatus.FALLBACK).all()
+    cmd = result.accel_cmd_mps2[1:, ::10]
+    assert cmd.min() >= max(-5.0, -mu * G) - 1e-9 and cmd.max() <= 2.0 + 1e-9
+
+
+class _AlwaysFail:
+    def solve(self, qp, matrices_changed):
+        return QPOutcome(None, math.nan, 0)
+
+
+@st.composite
+def _initial_conditions(draw):
+    return {
+        "gap_m": draw(st.floats(5.0, 80.0)),
+        "speed_mps": draw(st.floats(5.0, 35.0)),
+        "lead_speed_mps": draw(st.floats(0.0, 35.0)),
+        "mu": draw(st.floats(0.15, 1.0)),
+        "latency_s": draw(st.floats(0.005, 0.2)),
+    }
+
+
+@settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(_initial_conditions())
+def test_limits_hold_on_every_step(ic):
+    from cacc_mpc.leader import ConstantSpeed
+    from cacc_mpc.road import RoadFriction
+    from cacc_mpc.scenario import LeaderSpec, Scenario, VehicleSpec
+
+    cfg = MPCConfig()
+    latency = ChannelConfig(latency_mean_s=ic["latency_s"], latency_min_s=ic["latency_s"] * 0.5,
+                            latency_max_s=ic["latency_s"] * 1.5, latency_std_s=ic["latency_s"] * 0.1)
+    sc = Scenario(
+        name="hypothesis",
+        leader=LeaderSpec(ConstantSpeed(ic["lead_speed_mps"]), initial_position_m=200.0),
+        followers=tuple(VehicleSpec(cfg, ic["gap_m"], ic["speed_mps"], 30.0) for _ in range(2)),
+        duration_s=15.0,
+        road=RoadFriction(mu=ic["mu"]),
+        channel=latency,
+    )
+    r = cacc_mpc.simulate(sc)
+    cmd = r.accel_cmd_mps2[1:, ::10]
+    cmd = cmd[:, np.isfinite(cmd).all(axis=0)]
+    lo, hi = max(-5.0, -ic["mu"] * G), min(2.0, ic["mu"] * G)
+    assert cmd.min() >= lo - 1e-6 and cmd.max() <= hi + 1e-6
+    jerk = np.diff(cmd, axis=1) / 0.1
+    emergency_bound = max(2.5, abs(lo) / 0.5)
+    assert jerk.max() <= 2.5 + 1e-4 and jerk.min() >= -emergency_bound - 1e-4
+
+
+@pytest.mark.parametrize("mu", [0.8, 0.5])
+def test_paper_braking_every_follower_safe_within_limits(mu):
+    r = cacc_mpc.simulate(scenarios.paper_braking(mu=mu, controller="mpc"))
+    assert not r.collided
+    assert np.nanmin(r.gap_m[1:]) > 2.0  # every follower stays beyond d_min
+    cmd = r.accel_cmd_mps2[1:, ::10]
+    assert cmd.min() >= max(-5.0, -mu * G) - 1e-6
+    jerk = np.diff(cmd, axis=1) / 0.1
+    assert jerk.max() <= 2.5 + 1e-4
+    assert jerk.min() >= -max(2.5, min(5.0, mu * G) / 0.5) - 1e-4
+    assert (r.iterations[1:, ::10] > 0).mean() > 0.9
+    assert np.isfinite(r["qp_update_time_s"][1:, ::10]).mean() > 0.9
+
+
+@pytest.fixture(scope="module", params=[40.0, 20.0])
+def oscillation(request):
+    return request.param, cacc_mpc.simulate(scenarios.paper_oscillation(period_s=request.param, controller="mpc"))
+
+
+def test_oscillation_string_stable_and_below_the_papers_cacc(oscillation):
+    period, r = oscillation
+    for norm in ("l2", "linf"):
+        gains = metrics.string_gain(r, norm=norm, window_s=(130.0, 300.0))
+        assert gains.max() <= 1.0, (norm, gains)
+    rms_last = metrics.summarize(r, window_s=(130.0, 210.0))["rms_accel_mps2"].iloc[-1]
+    paper_cacc = {40.0: 0.101, 20.0: 0.170}[period]
+    assert rms_last < paper_cacc
+    assert (r.mode[1:, 13000:] == Mode.MPC).all()
+
+
+def _amplitude(signal, time_s, omega):
+    return complex(2.0 * np.mean(signal * np.exp(-1j * omega * time_s)))
+
+
+@pytest.mark.parametrize("period_s", [20.0, 8.0])
+def test_sampled_string_response_matches_the_harness(period_s):
+    # Leader → first follower, which hears the leader's acceleration 0.1 s late: broadcasts in
+    # phase with the 10 Hz controller, 20 ms latency, so each sample uses last period's message.
+    channel = ChannelConfig(random_phase=False, latency_std_s=0.0, loss_model="none")
+    sc = scenarios.paper_oscillation(period_s=period_s, controller="mpc", n_vehicles=2,
+                                     duration_s=130.0 + 12 * period_s, channel=channel)
+    r = cacc_mpc.simulate(sc)
+    omega = 2 * np.pi / period_s
+    keep = r.time_s >= 130.0 + 5 * period_s
+    t = r.time_s[keep][:-1]
+    measured = abs(_amplitude(r.accel_mps2[1, keep][:-1], t, omega)) / abs(
+        _amplitude(r.accel_mps2[0, keep][:-1], t, omega)
+    )
+    analytic = abs(SampledStringResponse(MPCConfig(), 0.5, 0.1).frequency_response(omega))
+    assert measured == pytest.approx(analytic, rel=0.01)
+
+
+def test_stability_module_knows_the_mpc():
+    peak = stability.peak_string_gain("mpc", lag_s=0.5, delay_s=0.1)
+    assert peak <= 1.0 + stability.PEAK_TOLERANCE
+    h_min = stability.min_stable_time_gap("mpc", lag_s=0.5, delay_s=0.1, time_gap_bounds_s=(0.05, 3.0))
+    assert h_min <= 0.6
+    # and a large V2V delay needs a larger gap
+    assert stability.min_stable_time_gap("mpc", lag_s=0.5, delay_s=0.4, time_gap_bounds_s=(0.05, 3.0)) > h_min
