@@ -96,7 +96,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, ClassVar
 
 from ..constants import GRAVITY_MPS2
 from ..errors import (
@@ -129,7 +129,7 @@ class CACCAddOnsConfig(CommercialACCConfig):
     """
 
     name = "cacc"
-    diagnostic_signals = (
+    diagnostic_signals: ClassVar[tuple[str, ...]] = (
         *CommercialACCConfig.diagnostic_signals,
         "ttc_inv_lead_1ps",
         "range_rate_mod_mps",
