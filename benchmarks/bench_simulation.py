@@ -1,4 +1,4 @@
-"""Wall time of the harness against the bare NumPy floor (issue #2)."""
+"""Wall time of the harness against the bare NumPy floor that integrates the same law."""
 
 from __future__ import annotations
 

@@ -215,8 +215,12 @@ def test_limits_hold_on_every_step(ic):
     from cacc_mpc.scenario import LeaderSpec, Scenario, VehicleSpec
 
     cfg = MPCConfig()
-    latency = ChannelConfig(latency_mean_s=ic["latency_s"], latency_min_s=ic["latency_s"] * 0.5,
-                            latency_max_s=ic["latency_s"] * 1.5, latency_std_s=ic["latency_s"] * 0.1)
+    latency = ChannelConfig(
+        latency_mean_s=ic["latency_s"],
+        latency_min_s=ic["latency_s"] * 0.5,
+        latency_max_s=ic["latency_s"] * 1.5,
+        latency_std_s=ic["latency_s"] * 0.1,
+    )
     sc = Scenario(
         name="hypothesis",
         leader=LeaderSpec(ConstantSpeed(ic["lead_speed_mps"]), initial_position_m=200.0),
@@ -274,8 +278,9 @@ def test_sampled_string_response_matches_the_harness(period_s):
     # Leader → first follower, which hears the leader's acceleration 0.1 s late: broadcasts in
     # phase with the 10 Hz controller, 20 ms latency, so each sample uses last period's message.
     channel = ChannelConfig(random_phase=False, latency_std_s=0.0, loss_model="none")
-    sc = scenarios.paper_oscillation(period_s=period_s, controller="mpc", n_vehicles=2,
-                                     duration_s=130.0 + 12 * period_s, channel=channel)
+    sc = scenarios.paper_oscillation(
+        period_s=period_s, controller="mpc", n_vehicles=2, duration_s=130.0 + 12 * period_s, channel=channel
+    )
     r = cacc_mpc.simulate(sc)
     omega = 2 * np.pi / period_s
     keep = r.time_s >= 130.0 + 5 * period_s
@@ -294,3 +299,22 @@ def test_stability_module_knows_the_mpc():
     assert h_min <= 0.6
     # and a large V2V delay needs a larger gap
     assert stability.min_stable_time_gap("mpc", lag_s=0.5, delay_s=0.4, time_gap_bounds_s=(0.05, 3.0)) > h_min
+
+
+def test_two_predecessor_preview_is_the_samplewise_minimum():
+    from cacc_mpc.channel import V2VMessage
+    from cacc_mpc.controllers.base import ControllerContext, Observation
+
+    cfg = MPCConfig(use_leading_vehicle=True, preview_extrapolation="hold")
+    controller = cfg.build(ControllerContext(2, 4.1, 0.5, 0.01))
+    obs = Observation(time_s=10.0, speed_mps=20.0, range_m=14.0, range_rate_mps=0.0)
+    obs.preceding_msg = V2VMessage(1, 9.95, 30.0, 20.0, -0.5, -0.5, 4.1)
+    obs.leading_msg = V2VMessage(0, 9.95, 50.0, 20.0, -4.0, -4.0, 4.1)
+    preview, connected = controller._preview(obs)
+    assert connected
+    # the leader's −4 m/s² reaches the predecessor τ/T = 5 samples later; before, its own −0.5
+    np.testing.assert_allclose(preview[:5], -0.5)
+    assert preview[5] == pytest.approx(-4.0)
+    # without the option the leading car is ignored
+    plain = MPCConfig(preview_extrapolation="hold").build(ControllerContext(2, 4.1, 0.5, 0.01))
+    np.testing.assert_allclose(plain._preview(obs)[0][:10], -0.5)

@@ -31,6 +31,7 @@ from typing import Any
 
 from ..errors import check_positive
 from .base import Command, ControllerConfig, ControllerContext, Mode, Observation, clip, register
+from .prediction import message_is_fresh
 
 
 @register
@@ -96,7 +97,7 @@ class PloegCACC:
         error_m = r - (c.standstill_gap_m + h * observation.speed_mps)
         error_rate_mps = observation.range_rate_mps - h * observation.accel_mps2
         msg = observation.preceding_msg
-        if msg is not None and observation.time_s - msg.send_time_s <= c.max_message_age_s:
+        if msg is not None and message_is_fresh(msg, observation.time_s, c.max_message_age_s):
             feedforward = msg.accel_cmd_mps2
             mode = Mode.SPACING
         else:

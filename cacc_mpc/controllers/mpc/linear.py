@@ -157,5 +157,3 @@ class SampledStringResponse:
     def nyquist_rps(self) -> float:
         """π/T_s: the response is defined up to the sampling's Nyquist frequency."""
         return math.pi / self.config.sample_period_s
-
-
