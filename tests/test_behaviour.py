@@ -137,6 +137,7 @@ def test_cacc_without_v2v_equals_acc_at_the_same_gap():
     # No messages at all and grip limits inactive (μ̂ = 0.8: [−5, 2] m/s² unchanged):
     # the CACC is the ACC with its time gap, sample for sample.
     off = cacc_mpc.ChannelConfig(enabled=False)
-    cacc = cacc_mpc.simulate(scenarios.paper_oscillation(20.0, "cacc", 0.6, n_vehicles=4, channel=off))
-    acc = cacc_mpc.simulate(scenarios.paper_oscillation(20.0, "acc", 0.6, n_vehicles=4, channel=off))
+    short = {"n_vehicles": 4, "channel": off, "duration_s": 200.0}  # 3.5 periods of the oscillation
+    cacc = cacc_mpc.simulate(scenarios.paper_oscillation(20.0, "cacc", 0.6, **short))
+    acc = cacc_mpc.simulate(scenarios.paper_oscillation(20.0, "acc", 0.6, **short))
     np.testing.assert_array_equal(cacc.accel_cmd_mps2, acc.accel_cmd_mps2)

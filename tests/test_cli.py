@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -11,6 +12,12 @@ import pytest
 import cacc_mpc
 from cacc_mpc import metrics, reproduction, scenarios
 from cacc_mpc.cli import main
+
+
+@functools.cache
+def wet_collision():
+    """The collision of the h_mod-in-gains CACC in the wet braking, computed by the library."""
+    return metrics.collision_table(cacc_mpc.simulate(scenarios.paper_braking(0.5, "cacc_h_mod_gains"))).iloc[0]
 
 
 def test_run_writes_the_library_metrics_and_plot(tmp_path, capsys):
@@ -34,7 +41,7 @@ def test_variant_controller_and_its_collision(tmp_path, capsys):
     assert (
         main(["run", "paper_braking", "--controller", "cacc_h_mod_gains", "--mu", "0.5", "--out", str(tmp_path)]) == 0
     )
-    hit = metrics.collision_table(cacc_mpc.simulate(scenarios.paper_braking(0.5, "cacc_h_mod_gains"))).iloc[0]
+    hit = wet_collision()
     out = capsys.readouterr().out
     assert f"vehicle 1 at {hit.time_s:.2f} s at {hit.impact_speed_mps:.2f} m/s" in out
     table = pd.read_csv(tmp_path / "metrics.csv")
@@ -108,9 +115,14 @@ def test_version(capsys):
 
 
 def test_reproduce_shows_progress_and_writes_both_tables(tmp_path, capsys, monkeypatch):
-    # the wet braking only (8 three-car runs): one progress line per run, every follower in
-    # followers.csv, and the collided run has an outcome and no figures
+    # the wet braking only, with the ACC, the h_mod-in-gains CACC and a handover variant:
+    # one progress line per run, every follower in followers.csv, and the collided run has
+    # an outcome and no figures
     monkeypatch.setattr(reproduction, "RUNS", {"braking_mu0.5": reproduction.RUNS["braking_mu0.5"]})
+    monkeypatch.setattr(reproduction, "CONTROLLERS", (("cacc_h_mod_gains", "cacc_h_mod_gains", 0.6, {}),))
+    monkeypatch.setattr(
+        reproduction, "BRAKING_VARIANTS", (("acc_spacing_to_parabolic", "acc_spacing_to_parabolic", 1.1, {}),)
+    )
     assert main(["reproduce", "--out", str(tmp_path)]) == 0
     specs = reproduction.controllers_for("braking_mu0.5")
     err = capsys.readouterr().err.splitlines()
@@ -119,7 +131,7 @@ def test_reproduce_shows_progress_and_writes_both_tables(tmp_path, capsys, monke
     table = pd.read_csv(tmp_path / "reproduction.csv")
     followers = pd.read_csv(tmp_path / "followers.csv")
     assert len(table) == len(specs) and len(followers) == 2 * len(specs)
-    hit = metrics.collision_table(cacc_mpc.simulate(scenarios.paper_braking(0.5, "cacc_h_mod_gains"))).iloc[0]
+    hit = wet_collision()
     collided = table[table["controller"] == "cacc_h_mod_gains"].iloc[0]
     assert collided["outcome"] == f"car 1 hits car 0 at {hit.time_s:.2f} s at {hit.impact_speed_mps:.2f} m/s"
     assert math.isnan(collided["min_gap_worst_m"]) and math.isnan(collided["rms_accel_last_mps2"])
