@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, replace
-from typing import ClassVar, NamedTuple
+from typing import Any, ClassVar, NamedTuple
 
 import numpy as np
 
@@ -107,7 +107,7 @@ def record_steps(scenario: Scenario) -> list[StepRecord]:
     return records
 
 
-def _fields(config: MPCConfig) -> dict[str, object]:
+def _fields(config: MPCConfig) -> dict[str, Any]:
     from dataclasses import fields
 
     return {f.name: getattr(config, f.name) for f in fields(config)}

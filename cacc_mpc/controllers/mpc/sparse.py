@@ -13,7 +13,7 @@ solution polishing, so the first input agrees with the exact active-set solution
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import scipy.sparse as sp
@@ -80,7 +80,7 @@ class OsqpSolver:
         )
         self._m = self._a.shape[0]
         self._coef = np.nan
-        self._solver = None
+        self._solver: Any = None
 
     def _vectors(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         qp = self.qp
