@@ -153,8 +153,12 @@ def test_osqp_is_set_up_once_per_vehicle_and_run(monkeypatch):
         return original(self, *args, **kwargs)
 
     monkeypatch.setattr(osqp.OSQP, "setup", counting)
-    cacc_mpc.simulate(scenarios.paper_braking(mu=0.8, controller=MPCConfig(solver="osqp"), duration_s=20.0))
-    assert len(calls) == 2  # two MPC followers, 200 solves each
+    records = record_steps(scenarios.paper_braking(mu=0.8, controller=MPCConfig(solver="osqp"), duration_s=20.0))
+    # one workspace per follower and gap (the V2V one, and the radar-only one for the first
+    # samples before a message has arrived), however many solves
+    workspaces = {(r.vehicle, r.time_gap_s) for r in records}
+    assert len(records) == 2 * 200 and {v for v, _ in workspaces} == {1, 2}
+    assert len(calls) == len(workspaces)
 
 
 class _FailingSolver:
@@ -318,3 +322,14 @@ def test_two_predecessor_preview_is_the_samplewise_minimum():
     # without the option the leading car is ignored
     plain = MPCConfig(preview_extrapolation="hold").build(ControllerContext(2, 4.1, 0.5, 0.01))
     np.testing.assert_allclose(plain._preview(obs)[0][:10], -0.5)
+
+
+def test_without_v2v_the_mpc_degrades_to_the_larger_gap():
+    off = ChannelConfig(enabled=False)
+    r = cacc_mpc.simulate(scenarios.paper_braking(mu=0.5, controller="mpc", channel=off))
+    assert not r.collided
+    following = r.mode[1:, :14000] == Mode.SPACING_DEGRADED
+    assert following.any() and not (r.mode[1:] == Mode.MPC).any()
+    # steady following before the braking at the radar-only gap d_min + 1.1 s·v (25 m/s → 29.5 m)
+    assert r.gap_m[2, 14900] == pytest.approx(2.0 + 1.1 * r.speed_mps[2, 14900], abs=0.5)
+    assert np.nanmin(r.gap_m[1:]) > 2.0

@@ -86,6 +86,12 @@ class MPCConfig(ControllerConfig):
     linearisation_band_mps: float = 2.0
     """β [m/s]: the braking row is exact-conservative for ego speeds within ±β of the
     linearisation speed and rebuilt when the speed leaves the band."""
+    degraded_time_gap_s: float = 1.1
+    """Time gap [s] without fresh V2V data (radar only, ``Mode.SPACING_DEGRADED``); the
+    larger of it and ``time_gap_s`` is used. Radar-only laws need h ≥ 2τ = 1 s to be string
+    stable (the CTG and Winner laws' condition); 1.1 s is the paper's commercial ACC. At
+    h = 0.6 s without V2V the second follower came within 0.4 m of its predecessor in the
+    paper's braking, at 1.1 s within 8 m (measured)."""
     max_message_age_s: float = 0.5
     """Older V2V messages count as missing: radar-only prediction (five missed broadcasts)."""
     preview_extrapolation: str = "decay"
@@ -136,6 +142,7 @@ class MPCConfig(ControllerConfig):
             "emergency_decel_mps2",
             "linearisation_band_mps",
             "max_message_age_s",
+            "degraded_time_gap_s",
             "preview_decay_s",
             "speed_gain_1ps",
         ):

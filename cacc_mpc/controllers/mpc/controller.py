@@ -14,7 +14,8 @@ At each sample instant t (every ``sample_period_s``):
    message from the vehicle two ahead and ``use_leading_vehicle``, the sample-wise minimum
    of the two (the leading car's shifted by the predecessor's lag), so that a braking two
    cars ahead is anticipated and never cancels one of the predecessor's. No fresh message:
-   a constant-speed predecessor (a_p = 0), recorded as ``Mode.SPACING_DEGRADED``.
+   a constant-speed predecessor (a_p = 0) and the larger time gap
+   max(h, ``degraded_time_gap_s``) (a QP of its own), recorded as ``Mode.SPACING_DEGRADED``.
 4. **QP**: rebuild the braking rows if the speed left the linearisation band or μ̂ changed,
    fill the vectors, solve (warm started).
 5. **command** u_0, or the speed controller's if that asks for less (a far target: no
@@ -40,9 +41,9 @@ from ...constants import GRAVITY_MPS2
 from ..base import Command, ControllerContext, Mode, Observation, SolverStatus, clip
 from ..prediction import Plan, message_is_fresh, preview_accel_mps2
 from .config import MPCConfig
-from .linear import linear_law
+from .linear import LinearMPCLaw, linear_law
 from .model import CondensedQP, Weights
-from .solvers import make_solver
+from .solvers import QPSolver, make_solver
 
 MAX_FALLBACK_STEPS = 10
 """A previous plan older than this many samples is not reused as a fallback (1 s at 10 Hz)."""
@@ -105,17 +106,20 @@ class MPCController:
         self.config = config
         self.sample_period_s = config.sample_period_s
         self.lag_s = context.lag_s
-        self.qp = build_qp(config, context.lag_s)
-        self.linear_law = linear_law(config, context.lag_s)
-        """The unconstrained law, the fallback when no recent plan is left."""
+        degraded_gap = max(config.time_gap_s, config.degraded_time_gap_s)
+        radar_only = config.replace(time_gap_s=degraded_gap)
+        if not isinstance(radar_only, MPCConfig):  # replace keeps the class; for the type checker
+            raise TypeError(type(radar_only).__name__)
+        self._configs: dict[bool, MPCConfig] = {True: config, False: radar_only}
+        """The MPC with V2V (True) and without (False, radar only at the larger gap)."""
         self._lead_shift = max(0, round(context.lag_s / config.sample_period_s))
         self.reset()
 
     def reset(self) -> None:
         """Forget the previous command, the plan, the solver workspace and the counters."""
-        c = self.config
-        self.solver = make_solver(c.solver, c.backend, c.casadi_solver, self.qp)
-        self.qp.linear_speed_mps = math.nan  # forces the matrices to be (re)built
+        self._workspaces: dict[bool, tuple[CondensedQP, QPSolver, LinearMPCLaw]] = {}
+        self.qp = self._workspace(True)[0]
+        """The QP of the last step (with or without V2V)."""
         self.previous_cmd_mps2 = 0.0
         self._plan_inputs: np.ndarray | None = None
         self._plan_age = 0
@@ -126,6 +130,18 @@ class MPCController:
         self.last_inputs: np.ndarray | None = None
         """The solver's inputs of the last solve (None after a failure), for replays."""
         self.last_slack_m = math.nan
+
+    def _workspace(self, connected: bool) -> tuple[CondensedQP, QPSolver, LinearMPCLaw]:
+        """QP, solver and linear law for the connected or the radar-only gap, built on first use."""
+        if connected not in self._workspaces:
+            c = self._configs[connected]
+            qp = build_qp(c, self.lag_s)
+            self._workspaces[connected] = (
+                qp,
+                make_solver(c.solver, c.backend, c.casadi_solver, qp),
+                linear_law(c, self.lag_s),
+            )
+        return self._workspaces[connected]
 
     def _preview(self, observation: Observation) -> tuple[np.ndarray, bool]:
         c = self.config
@@ -167,15 +183,16 @@ class MPCController:
         margin = braking_margin_m(r, v, v + rdot, decel, c)
         emergency = preview[0] < -c.emergency_decel_mps2 or margin < 0.0
         j_lo, j_hi = jerk_limits_mps3(c, a_lo, emergency)
-        qp = self.qp
+        qp, solver, law = self._workspace(connected)
+        self.qp = qp
         rebuilt = qp.needs_braking_rows(v, decel)
         if rebuilt:
             qp.braking_rows(v, decel)
             self.n_matrix_builds += 1
-        state = np.array([r - c.standstill_gap_m - c.time_gap_s * v, rdot, v, a])
+        state = np.array([r - c.standstill_gap_m - qp.time_gap_s * v, rdot, v, a])
         qp.vectors(state, preview, u_prev, (a_lo, a_hi), (j_lo, j_hi))
         solve_start = time.perf_counter()
-        outcome = self.solver.solve(qp, rebuilt)
+        outcome = solver.solve(qp, rebuilt)
         solve_end = time.perf_counter()
         self.n_solves += 1
         mode = Mode.MPC if connected else Mode.SPACING_DEGRADED
@@ -188,7 +205,7 @@ class MPCController:
         else:
             status = SolverStatus.FALLBACK
             self.n_fallbacks += 1
-            inputs = self._fallback_inputs(u_prev, state, preview, margin, (a_lo, a_hi, j_lo, j_hi))
+            inputs = self._fallback_inputs(law, u_prev, state, preview, margin, (a_lo, a_hi, j_lo, j_hi))
             slack = math.nan
         u = float(inputs[0])
         if speed_cmd < u:
@@ -211,6 +228,7 @@ class MPCController:
 
     def _fallback_inputs(
         self,
+        law: LinearMPCLaw,
         u_prev: float,
         state: np.ndarray,
         preview: np.ndarray,
@@ -226,7 +244,6 @@ class MPCController:
             self._plan_inputs = inputs
         else:
             self._plan_inputs = None
-            law = self.linear_law
             u = float(law.state_gain @ state + law.previous_cmd_gain * u_prev + law.preview_gain @ preview)
             inputs = np.full(self.config.horizon, a_lo if margin_m < 0.0 else u)
         first = clip(clip(float(inputs[0]), u_prev + j_lo * ts, u_prev + j_hi * ts), a_lo, a_hi)

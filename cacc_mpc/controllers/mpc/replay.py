@@ -40,6 +40,8 @@ class StepRecord(NamedTuple):
     """u_0 the run's solver returned (NaN on a fallback)."""
     slack_m: float
     step_s: float
+    time_gap_s: float
+    """h of the QP used (the radar-only gap when no fresh message was held)."""
 
     def active(self, tol: float = 1e-6) -> bool:
         """True when an input or jerk bound holds u_0, or the slack is positive."""
@@ -58,9 +60,9 @@ class _RecordingController(MPCController):
         self.vehicle = context.vehicle_index
 
     def step(self, observation: Observation) -> Command:
-        qp = self.qp
         command = super().step(observation)
         if command.solve_time_s == command.solve_time_s:  # a QP was solved
+            qp = self.qp
             n = qp.horizon
             _RecordingController.log.append(
                 StepRecord(
@@ -79,6 +81,7 @@ class _RecordingController(MPCController):
                     float(self.last_inputs[0]) if self.last_inputs is not None else float("nan"),
                     self.last_slack_m,
                     qp.step_s,
+                    qp.time_gap_s,
                 )
             )
         return command
@@ -128,12 +131,13 @@ def replay(records: list[StepRecord], config: MPCConfig, lag_s: float = 0.5) -> 
     workspace (as in the run), in the records' order."""
     n = len(records)
     first, t_upd, t_sol, iters = np.full(n, np.nan), np.zeros(n), np.zeros(n), np.zeros(n, dtype=int)
-    workspaces: dict[int, tuple[CondensedQP, QPSolver]] = {}
+    workspaces: dict[tuple[int, float], tuple[CondensedQP, QPSolver]] = {}
     for k, rec in enumerate(records):
-        if rec.vehicle not in workspaces:
-            qp_new = build_qp(config, lag_s)
-            workspaces[rec.vehicle] = (qp_new, make_solver(config.solver, config.backend, config.casadi_solver, qp_new))
-        qp, solver = workspaces[rec.vehicle]
+        key = (rec.vehicle, rec.time_gap_s)
+        if key not in workspaces:
+            qp_new = build_qp(config.replace(time_gap_s=rec.time_gap_s), lag_s)  # type: ignore[arg-type]
+            workspaces[key] = (qp_new, make_solver(config.solver, config.backend, config.casadi_solver, qp_new))
+        qp, solver = workspaces[key]
         t0 = time.perf_counter()
         rebuilt = rec.linear_speed_mps != qp.linear_speed_mps or rec.brake_decel_mps2 != qp.brake_decel_mps2
         if rebuilt:
