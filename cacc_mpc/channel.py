@@ -5,7 +5,7 @@ every receiver gets each message after its own random latency, or not at all.
 
 Latency (paper, section "IPG CarMaker/Simulink Implementation"): mean, minimum, maximum and
 standard deviation are given (values confidential); we draw a normal distribution truncated
-to [min, max]. Defaults (SPEC §2): mean 20 ms, std 5 ms, min 5 ms, max 60 ms.
+to [min, max]. Defaults (ours; the paper's values are confidential): mean 20 ms, std 5 ms, min 5 ms, max 60 ms.
 
 Packet loss, three models (``loss_model``):
 

@@ -17,7 +17,7 @@ not only a controller input (the friction circle with no lateral force, drag neg
 The state a is also clipped to ±μg, for a μ that drops under a moving vehicle.
 A vehicle stops, it never reverses: when the speed would turn negative it is set to zero,
 the position advances to the stopping point and a braking acceleration is released.
-τ = 0.5 s is the paper's and Rajamani's typical lower-level lag (SPEC §2).
+τ = 0.5 s is the paper's and Rajamani's typical lower-level lag (Rajamani 2006, Vehicle Dynamics and Control).
 """
 
 from __future__ import annotations

@@ -22,7 +22,7 @@ from .road import RoadFriction
 from .sensors import GripEstimatorConfig, RadarConfig
 
 VEHICLE_LENGTH_M = 4.1
-"""Car length [m]: a 2012 VW New Beetle is 4.28 m long; SPEC §2 takes 4.1 m."""
+"""Car length [m]: a 2012 VW New Beetle is 4.28 m long; we take 4.1 m, a compact car."""
 
 PlantConfig = LagPlantConfig
 
@@ -81,7 +81,7 @@ class Scenario:
     followers: tuple[VehicleSpec, ...]
     duration_s: float
     step_s: float = 0.01
-    """Plant integration step [s] (SPEC §2)."""
+    """Plant integration step [s] (ours: 100 Hz, the reference controllers' rate)."""
     road: RoadFriction = field(default_factory=RoadFriction)
     channel: ChannelConfig = field(default_factory=ChannelConfig)
     link_channels: tuple[LinkChannel, ...] = ()

@@ -1,7 +1,7 @@
 """Sensors: the front radar, the ego INS/GPS and the tyre grip estimate μ̂.
 
 - Radar: sees only the vehicle directly ahead, up to ``range_m`` (R_s = 150 m, a long-range
-  77 GHz ACC radar, SPEC §2); measures the bumper gap R and the range rate Ṙ, optionally
+  77 GHz ACC radar; ours, the paper leaves it open); measures the bumper gap R and the range rate Ṙ, optionally
   with Gaussian noise and random dropouts (a dropout reads as "no target").
 - Ego INS/GPS: exact position, speed and acceleration (the paper's sensors are ideal).
 - Grip (Pirelli Cyber Tyre): ``"known"`` — μ̂ equals the road's μ under the vehicle, the

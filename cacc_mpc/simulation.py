@@ -48,6 +48,29 @@ def _radar_draws(scenario: Scenario, n_followers: int, rng: np.random.Generator)
     return range_noise, rate_noise, dropout
 
 
+def _held_diagnostics(
+    followers: tuple,  # type: ignore[type-arg]
+    names: list[str],
+    steps: list[list[int]],
+    values: list[list[tuple[float, ...]]],
+    n_steps: int,
+    n_run: int,
+) -> dict[str, np.ndarray]:
+    """vehicle × step arrays of the logged diagnostics, each value held until the next sample
+    of its controller (NaN before the first, for other vehicles, and after the run stopped)."""
+    out = {name: np.full((len(followers) + 1, n_steps), NAN) for name in names}
+    grid = np.arange(n_run)
+    for j, f in enumerate(followers):
+        if not steps[j]:
+            continue
+        table = np.asarray(values[j], dtype=float)
+        latest = np.searchsorted(np.asarray(steps[j]), grid, side="right") - 1
+        seen = latest >= 0
+        for col, name in enumerate(type(f.controller).diagnostic_signals):
+            out[name][j + 1, :n_run][seen] = table[latest[seen], col]
+    return out
+
+
 def simulate(
     scenario: Scenario,
     *,
@@ -141,13 +164,13 @@ def simulate(
     rec_mode = np.zeros((n, n_steps), dtype=np.int8)
     rec_status = np.zeros((n, n_steps), dtype=np.int8)
     rec_iter = np.zeros((n, n_steps), dtype=np.int32)
-    # controller-declared diagnostics: one row of diag_now per name, held between samples
+    # controller-declared diagnostics: logged at each controller's samples, held afterwards
     diag_names: list[str] = []
     for f in followers:
         diag_names += [d for d in type(f.controller).diagnostic_signals if d not in diag_names]
-    diag_rows = [[diag_names.index(d) for d in type(f.controller).diagnostic_signals] for f in followers]
-    diag_now = np.full((len(diag_names), n), NAN)
-    rec_diag = np.full((len(diag_names), n, n_steps), NAN)
+    diag_width = [len(type(f.controller).diagnostic_signals) for f in followers]
+    diag_steps: list[list[int]] = [[] for _ in followers]
+    diag_values: list[list[tuple[float, ...]]] = [[] for _ in followers]
     r_x, r_v, r_a, r_cmd = rec["position_m"], rec["speed_mps"], rec["accel_mps2"], rec["accel_cmd_mps2"]
     r_gap, r_rr, r_ttc = rec["gap_m"], rec["range_rate_mps"], rec["ttc_inv_1ps"]
     r_age, r_solve, r_mu, r_muhat = rec["msg_age_s"], rec["solve_time_s"], rec["mu"], rec["mu_estimate"]
@@ -219,8 +242,9 @@ def simulate(
                 status_vec[i] = command.status
                 r_solve[i, k] = command.solve_time_s
                 rec_iter[i, k] = command.iterations
-                if diag_rows[j]:
-                    diag_now[diag_rows[j], i] = command.diagnostics or NAN
+                if diag_width[j]:
+                    diag_steps[j].append(k)
+                    diag_values[j].append(command.diagnostics or (NAN,) * diag_width[j])
 
         # 4. broadcast ----------------------------------------------------------------------
         for s in senders_with_links:
@@ -257,8 +281,6 @@ def simulate(
             m = preceding_inbox[i]
             age_vec[i] = NAN if m is None else t - m.send_time_s
         r_age[:, k] = age_vec
-        if diag_names:
-            rec_diag[:, :, k] = diag_now
         rec_mode[:, k] = mode_vec
         rec_status[:, k] = status_vec
         if k < visible_step:
@@ -297,7 +319,7 @@ def simulate(
         mode=rec_mode,
         solver_status=rec_status,
         iterations=rec_iter,
-        diagnostics={name: rec_diag[d] for d, name in enumerate(diag_names)},
+        diagnostics=_held_diagnostics(followers, diag_names, diag_steps, diag_values, n_steps, k + 1),
         vehicle_length_m=length,
         controller_names=names,
         collisions=tuple(collisions),

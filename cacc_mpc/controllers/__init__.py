@@ -1,8 +1,11 @@
 """Longitudinal controllers: one config dataclass and one ``step`` verb each.
 
 Registered names: ``"ctg"`` (Ioannou & Chien CTG law), ``"ploeg"`` (Ploeg 2011 CACC),
-``"acc"`` (the paper's commercial ACC), ``"cacc"`` (the paper's CACC with Add-Ons),
-``"mpc"`` (model predictive CACC).
+``"acc"`` (the paper's commercial ACC), ``"cacc"`` (the paper's CACC with Add-Ons, h_mod in
+the desired distance), ``"mpc"`` (model predictive CACC), and the variants of the paper's
+controllers: ``"cacc_h_mod_gains"`` (h_mod also in the Winner gains),
+``"acc_spacing_to_parabolic"`` and ``"cacc_spacing_to_parabolic"`` (spacing control hands
+over to the parabolic manoeuvre). ``available_controllers()`` lists them.
 """
 
 from .acc import CommercialACC, CommercialACCConfig

@@ -37,7 +37,7 @@ class CTGConfig(ControllerConfig):
     time_gap_s: float = 1.1
     """h [s]; default as the paper's commercial ACC (string stable for τ = 0.5 s)."""
     gain_lambda_1ps: float = 0.1
-    """λ [1/s] of eq. controller_CTH (issue #2 default)."""
+    """λ [1/s] of eq. controller_CTH (ours: a gentle gap correction, 1/λ = 10 s)."""
     standstill_gap_m: float = 2.0
     """d_min [m] (paper, after Rajamani 2006)."""
     speed_gain_1ps: float = 0.3
