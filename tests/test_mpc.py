@@ -59,10 +59,10 @@ def test_limit_and_jerk_laws_by_hand():
     assert mpc_controller.accel_limits_mps2(cfg, 0.3) == pytest.approx((-0.3 * G, 2.0))
     assert mpc_controller.accel_limits_mps2(cfg, 0.1) == pytest.approx((-0.981, 0.981))
     assert mpc_controller.jerk_limits_mps3(cfg, -5.0, False) == (-2.5, 2.5)
-    # emergency: reach the grip limit within 0.5 s → −5/0.5 = −10, −2.943/0.5 = −5.886 m/s³
-    assert mpc_controller.jerk_limits_mps3(cfg, -5.0, True) == (-10.0, 2.5)
-    assert mpc_controller.jerk_limits_mps3(cfg, -0.3 * G, True)[0] == pytest.approx(-5.886)
-    assert mpc_controller.jerk_limits_mps3(cfg, -0.1 * G, True)[0] == -2.5  # never below comfort
+    # emergency: reach the grip limit within 0.2 s → −5/0.2 = −25, −2.943/0.2 = −14.715 m/s³
+    assert mpc_controller.jerk_limits_mps3(cfg, -5.0, True) == (-25.0, 2.5)
+    assert mpc_controller.jerk_limits_mps3(cfg, -0.3 * G, True)[0] == pytest.approx(-14.715)
+    assert mpc_controller.jerk_limits_mps3(cfg, -0.04 * G, True)[0] == -2.5  # never below comfort
     # braking margin: R = 20 m, v = 20 m/s behind v_p = 15 m/s, b = 5 m/s², t_r = 0.2 s:
     # 20 − 0.2·20 − (400 − 225)/10 − 2 = −3.5 m
     assert mpc_controller.braking_margin_m(20.0, 20.0, 15.0, 5.0, cfg) == pytest.approx(-3.5)
@@ -154,10 +154,9 @@ def test_osqp_is_set_up_once_per_vehicle_and_run(monkeypatch):
 
     monkeypatch.setattr(osqp.OSQP, "setup", counting)
     records = record_steps(scenarios.paper_braking(mu=0.8, controller=MPCConfig(solver="osqp"), duration_s=20.0))
-    # one workspace per follower and gap (the V2V one, and the radar-only one for the first
-    # samples before a message has arrived), however many solves
+    # one workspace per follower (the radar-only gap is h by default), however many solves
     workspaces = {(r.vehicle, r.time_gap_s) for r in records}
-    assert len(records) == 2 * 200 and {v for v, _ in workspaces} == {1, 2}
+    assert len(records) == 2 * 201 and {v for v, _ in workspaces} == {1, 2}
     assert len(calls) == len(workspaces)
 
 
@@ -239,7 +238,7 @@ def test_limits_hold_on_every_step(ic):
     lo, hi = max(-5.0, -ic["mu"] * G), min(2.0, ic["mu"] * G)
     assert cmd.min() >= lo - 1e-6 and cmd.max() <= hi + 1e-6
     jerk = np.diff(cmd, axis=1) / 0.1
-    emergency_bound = max(2.5, abs(lo) / 0.5)
+    emergency_bound = max(2.5, abs(lo) / 0.2)
     assert jerk.max() <= 2.5 + 1e-4 and jerk.min() >= -emergency_bound - 1e-4
 
 
@@ -252,7 +251,8 @@ def test_paper_braking_every_follower_safe_within_limits(mu):
     assert cmd.min() >= max(-5.0, -mu * G) - 1e-6
     jerk = np.diff(cmd, axis=1) / 0.1
     assert jerk.max() <= 2.5 + 1e-4
-    assert jerk.min() >= -max(2.5, min(5.0, mu * G) / 0.5) - 1e-4
+    assert jerk.min() >= -max(2.5, min(5.0, mu * G) / 0.2) - 1e-4
+    assert cmd.max() <= 2.0 + 1e-9
     assert (r.iterations[1:, ::10] > 0).mean() > 0.9
     assert np.isfinite(r["qp_update_time_s"][1:, ::10]).mean() > 0.9
 
@@ -326,10 +326,54 @@ def test_two_predecessor_preview_is_the_samplewise_minimum():
 
 def test_without_v2v_the_mpc_degrades_to_the_larger_gap():
     off = ChannelConfig(enabled=False)
-    r = cacc_mpc.simulate(scenarios.paper_braking(mu=0.5, controller="mpc", channel=off))
+    cfg = MPCConfig(degraded_time_gap_s=1.1)
+    r = cacc_mpc.simulate(scenarios.paper_braking(mu=0.5, controller=cfg, channel=off))
     assert not r.collided
     following = r.mode[1:, :14000] == Mode.SPACING_DEGRADED
     assert following.any() and not (r.mode[1:] == Mode.MPC).any()
     # steady following before the braking at the radar-only gap d_min + 1.1 s·v (25 m/s → 29.5 m)
     assert r.gap_m[2, 14900] == pytest.approx(2.0 + 1.1 * r.speed_mps[2, 14900], abs=0.5)
     assert np.nanmin(r.gap_m[1:]) > 2.0
+
+
+@pytest.mark.parametrize("mu", [0.8, 0.5])
+def test_radar_dropouts_are_bridged_not_speed_control(mu):
+    from cacc_mpc.sensors import RadarConfig
+
+    radar = RadarConfig(dropout_probability=0.3)
+    r = cacc_mpc.simulate(scenarios.paper_braking(mu=mu, controller="mpc", radar=radar))
+    assert not r.collided
+    sampled = r.mode[1:, 14000:16000:10]
+    # a 30 % dropout never hands a following car to the speed controller; held samples say so
+    assert not (sampled == Mode.SPEED).any()
+    assert (sampled == Mode.SPACING_DEGRADED).mean() == pytest.approx(0.3, abs=0.05)
+
+
+def test_approach_to_a_stopped_car_from_30_mps():
+    from cacc_mpc.leader import ConstantSpeed
+    from cacc_mpc.scenario import LeaderSpec, Scenario, VehicleSpec
+
+    # 30 m/s towards a stopped car 130 m ahead: 90 m braking at 5 m/s² plus the lag's 15 m
+    sc = Scenario(
+        name="stopped_target",
+        leader=LeaderSpec(ConstantSpeed(0.0), initial_position_m=200.0),
+        followers=(VehicleSpec(MPCConfig(), 130.0, 30.0, 30.0),),
+        duration_s=20.0,
+    )
+    r = cacc_mpc.simulate(sc)
+    assert not r.collided
+    # it stops and then creeps up to d_min = 2 m
+    assert np.nanmin(r.gap_m[1]) > 1.5
+    assert r.speed_mps[1, -1] < 0.1 and r.gap_m[1, -1] == pytest.approx(2.0, abs=0.5)
+
+
+def test_braking_beyond_the_grip_at_mu_0p4():
+    # the imposed leader brakes at −4.5 m/s² > 0.4 g: the followers cannot match it
+    r = cacc_mpc.simulate(scenarios.paper_braking(mu=0.4, controller="mpc"))
+    assert not r.collided
+
+
+def test_casadi_conic_plugin_solves(braking_records):
+    picked = [r for r in braking_records if r.vehicle == 2 and 150.0 <= r.time_s <= 151.0][:5]
+    got = replay(picked, MPCConfig(backend="casadi", casadi_solver="qpoases")).first_input_mps2
+    np.testing.assert_allclose(got, [r.first_input_mps2 for r in picked], atol=1e-6)

@@ -59,6 +59,7 @@ class CasadiSolver:
             e_next, dv_next, v_next, acc_next = x[E_, k + 1], x[DV_, k + 1], x[V_, k + 1], x[A_, k + 1]
             gap = e_next + d_min + h * v_next
             opti.subject_to(gap >= d_min - eps)
+            opti.subject_to(v_next >= -eps)  # the car stops, it never reverses
             v_sq_bound = 2.0 * p["vbar"] * v_next - p["vbar"] ** 2 + beta**2
             opti.subject_to(gap - t_r * v_next - (v_sq_bound - p["v_pred"][k] ** 2) / (2.0 * p["b"]) >= d_min - eps)
             terminal = k == n - 1
@@ -71,7 +72,12 @@ class CasadiSolver:
         opti.subject_to(eps >= 0)
         opti.minimize(cost)
         if conic:
-            opti.solver(plugin, {"print_time": False}, {"printLevel": "none"} if plugin == "qpoases" else {})
+            opts: dict[str, Any] = {"print_time": False}
+            if plugin == "qpoases":
+                opts["printLevel"] = "none"
+            elif plugin == "osqp":
+                opts["osqp"] = {"eps_abs": 1e-9, "eps_rel": 1e-9, "max_iter": 100000, "verbose": False}
+            opti.solver(plugin, opts)
         else:
             opti.solver(plugin, {"print_time": False}, {"print_level": 0, "tol": 1e-10, "sb": "yes"})
         self._opti, self._u, self._eps, self._p = opti, u, eps, p

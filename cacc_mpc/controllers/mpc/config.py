@@ -73,12 +73,16 @@ class MPCConfig(ControllerConfig):
     narrow them."""
     jerk_comfort_mps3: float = 2.5
     """j_c [m/s³], ISO 15622 comfort jerk."""
-    brake_rise_time_s: float = 0.5
-    """t_rise [s]: time to reach the grip limit in an emergency (a hydraulic brake reaches
-    full pressure in about 0.3–0.5 s)."""
+    brake_rise_time_s: float = 0.2
+    """t_rise [s]: time in which the command may reach the grip limit in an emergency (brake
+    assistants build up full pressure in about 0.15–0.3 s; the lower-level lag τ comes on
+    top). Measured in the paper's braking at μ = 0.4, where the leader's −4.5 m/s² exceeds
+    the grip: 0.5 s collided, 0.2 s kept 0.68 m (the paper's CACC 0.87 m)."""
     emergency_decel_mps2: float = 2.0
-    """A previewed predecessor deceleration beyond this [m/s²] is an emergency (ISO 15622
-    allows an ACC 3.5 m/s²; a predecessor braking harder than 2 m/s² is no comfort stop)."""
+    """An emergency is a previewed predecessor deceleration, or the constant deceleration
+    min(a_p, 0) − Ṙ²/(2(R − d_min)) that ends the closing at d_min, beyond this [m/s²]
+    (ISO 15622 allows an ACC 3.5 m/s²; more than 2 m/s² is no comfort stop), a negative
+    braking-distance margin now, or a previous solve that needed slack."""
     reaction_time_s: float = 0.2
     """t_r [s] of the braking-distance row: the ego's delay behind a braking predecessor
     beyond the lower-level lag both share (V2V latency, sampling, actuator dead time); the
@@ -86,12 +90,18 @@ class MPCConfig(ControllerConfig):
     linearisation_band_mps: float = 2.0
     """β [m/s]: the braking row is exact-conservative for ego speeds within ±β of the
     linearisation speed and rebuilt when the speed leaves the band."""
-    degraded_time_gap_s: float = 1.1
-    """Time gap [s] without fresh V2V data (radar only, ``Mode.SPACING_DEGRADED``); the
-    larger of it and ``time_gap_s`` is used. Radar-only laws need h ≥ 2τ = 1 s to be string
-    stable (the CTG and Winner laws' condition); 1.1 s is the paper's commercial ACC. At
-    h = 0.6 s without V2V the second follower came within 0.4 m of its predecessor in the
-    paper's braking, at 1.1 s within 8 m (measured)."""
+    degraded_time_gap_s: float | None = None
+    """Time gap [s] without fresh V2V data (radar only, ``Mode.SPACING_DEGRADED``), in a QP
+    of its own; the larger of it and ``time_gap_s`` is used; None: ``time_gap_s``. A larger
+    radar-only gap is safer in a braking without V2V (paper braking at h = 0.6 s: the second
+    follower came within 0.4 m of its predecessor; with 1.1 s, within 8 m, measured), but the
+    switch is a step in the set-point: under bursty loss (Gilbert–Elliott 10 %, bursts of
+    10) it raised the largest L∞ string gain of the T = 20 s oscillation from 1.27 to 4.34
+    (measured), so it is off by default."""
+    radar_hold_s: float = 0.5
+    """After a radar dropout the last valid R, Ṙ are carried on (Ṙ from the predecessor's
+    V2V speed if fresh) for this long [s], recorded as ``Mode.SPACING_DEGRADED``; then the
+    target counts as lost (speed control)."""
     max_message_age_s: float = 0.5
     """Older V2V messages count as missing: radar-only prediction (five missed broadcasts)."""
     preview_extrapolation: str = "decay"
@@ -142,7 +152,7 @@ class MPCConfig(ControllerConfig):
             "emergency_decel_mps2",
             "linearisation_band_mps",
             "max_message_age_s",
-            "degraded_time_gap_s",
+            "radar_hold_s",
             "preview_decay_s",
             "speed_gain_1ps",
         ):
@@ -156,6 +166,8 @@ class MPCConfig(ControllerConfig):
             )
         if not isinstance(self.use_leading_vehicle, bool):
             raise ConfigTypeError(f"{n}.use_leading_vehicle must be a bool, got {self.use_leading_vehicle!r}")
+        if self.degraded_time_gap_s is not None:
+            check_positive(f"{n}.degraded_time_gap_s", self.degraded_time_gap_s)
         if self.backend not in BACKENDS:
             raise ConfigError(f"{n}.backend must be one of {BACKENDS}, got {self.backend!r}")
         from .solvers import check_solver_name

@@ -39,12 +39,14 @@ import numpy as np
 
 from ...constants import GRAVITY_MPS2
 from ..base import Command, ControllerContext, Mode, Observation, SolverStatus, clip
-from ..prediction import Plan, message_is_fresh, preview_accel_mps2
+from ..prediction import Plan, dead_reckon, message_is_fresh, preview_accel_mps2
 from .config import MPCConfig
 from .linear import LinearMPCLaw, linear_law
 from .model import CondensedQP, Weights
 from .solvers import QPSolver, make_solver
 
+EMERGENCY_SLACK_M = 0.01
+"""A previous solve that needed more slack than this [m] marks an emergency (wider jerk)."""
 MAX_FALLBACK_STEPS = 10
 """A previous plan older than this many samples is not reused as a fallback (1 s at 10 Hz)."""
 
@@ -106,7 +108,7 @@ class MPCController:
         self.config = config
         self.sample_period_s = config.sample_period_s
         self.lag_s = context.lag_s
-        degraded_gap = max(config.time_gap_s, config.degraded_time_gap_s)
+        degraded_gap = max(config.time_gap_s, config.degraded_time_gap_s or config.time_gap_s)
         radar_only = config.replace(time_gap_s=degraded_gap)
         if not isinstance(radar_only, MPCConfig):  # replace keeps the class; for the type checker
             raise TypeError(type(radar_only).__name__)
@@ -117,9 +119,9 @@ class MPCController:
 
     def reset(self) -> None:
         """Forget the previous command, the plan, the solver workspace and the counters."""
-        self._workspaces: dict[bool, tuple[CondensedQP, QPSolver, LinearMPCLaw]] = {}
-        self.qp = self._workspace(True)[0]
-        """The QP of the last step (with or without V2V)."""
+        self._workspaces: dict[float, tuple[CondensedQP, QPSolver, LinearMPCLaw]] = {}
+        self.qp: CondensedQP | None = None
+        """The QP of the last solve (with or without V2V); built at the first."""
         self.previous_cmd_mps2 = 0.0
         self._plan_inputs: np.ndarray | None = None
         self._plan_age = 0
@@ -130,18 +132,44 @@ class MPCController:
         self.last_inputs: np.ndarray | None = None
         """The solver's inputs of the last solve (None after a failure), for replays."""
         self.last_slack_m = math.nan
+        self._radar_last: tuple[float, float, float, float] | None = None
 
     def _workspace(self, connected: bool) -> tuple[CondensedQP, QPSolver, LinearMPCLaw]:
         """QP, solver and linear law for the connected or the radar-only gap, built on first use."""
-        if connected not in self._workspaces:
-            c = self._configs[connected]
+        c = self._configs[connected]
+        if c.time_gap_s not in self._workspaces:
             qp = build_qp(c, self.lag_s)
-            self._workspaces[connected] = (
+            self._workspaces[c.time_gap_s] = (
                 qp,
                 make_solver(c.solver, c.backend, c.casadi_solver, qp),
                 linear_law(c, self.lag_s),
             )
-        return self._workspaces[connected]
+        return self._workspaces[c.time_gap_s]
+
+    def _radar(self, observation: Observation) -> tuple[float, float, bool]:
+        """(R, Ṙ, held): the radar's, or for up to ``radar_hold_s`` after its last valid sample
+        an estimate: Ṙ from the predecessor's fresh V2V speed (dead-reckoned), else the last
+        Ṙ corrected by the ego's own speed change (a predecessor at constant speed), and R
+        integrated from it (trapezoid). NaN when there is no target."""
+        c = self.config
+        t, r = observation.time_s, observation.range_m
+        if r == r:
+            self._radar_last = (t, r, observation.range_rate_mps, observation.speed_mps)
+            return r, observation.range_rate_mps, False
+        last = self._radar_last
+        if last is None or t - last[0] > c.radar_hold_s:
+            self._radar_last = None
+            return math.nan, math.nan, False
+        t0, r0, rdot0, v0 = last
+        msg = observation.preceding_msg
+        if message_is_fresh(msg, t, c.max_message_age_s):
+            _, v_pred = dead_reckon(msg.position_m, msg.speed_mps, msg.accel_mps2, t - msg.send_time_s)  # type: ignore[union-attr]
+            rdot = v_pred - observation.speed_mps
+        else:
+            rdot = rdot0 + v0 - observation.speed_mps
+        r_est = r0 + 0.5 * (rdot0 + rdot) * (t - t0)
+        self._radar_last = (t, r_est, rdot, observation.speed_mps)
+        return r_est, rdot, True
 
     def _preview(self, observation: Observation) -> tuple[np.ndarray, bool]:
         c = self.config
@@ -169,19 +197,26 @@ class MPCController:
         self._started = True
         v, a = observation.speed_mps, observation.accel_mps2
         speed_cmd = c.speed_gain_1ps * (observation.set_speed_mps - v)
-        r = observation.range_m
-        if r != r:  # no radar target: speed control
+        r, rdot, radar_held = self._radar(observation)
+        if r != r:  # no radar target (for longer than the hold): speed control
             j_lo, j_hi = jerk_limits_mps3(c, a_lo, False)
             u = clip(clip(speed_cmd, u_prev + j_lo * ts, u_prev + j_hi * ts), a_lo, a_hi)
             self.previous_cmd_mps2 = u
             self._plan_inputs = None
             return Command(u, Mode.SPEED, diagnostics=(math.nan, math.nan, math.nan))
         update_start = time.perf_counter()
-        rdot = observation.range_rate_mps
         preview, connected = self._preview(observation)
         decel = -a_lo
         margin = braking_margin_m(r, v, v + rdot, decel, c)
-        emergency = preview[0] < -c.emergency_decel_mps2 or margin < 0.0
+        closing_decel = min(float(preview[0]), 0.0) - (rdot * rdot if rdot < 0.0 else 0.0) / (
+            2.0 * max(r - c.standstill_gap_m, 0.1)
+        )
+        emergency = (
+            preview[0] < -c.emergency_decel_mps2
+            or margin < 0.0
+            or closing_decel < -c.emergency_decel_mps2
+            or self.last_slack_m > EMERGENCY_SLACK_M
+        )
         j_lo, j_hi = jerk_limits_mps3(c, a_lo, emergency)
         qp, solver, law = self._workspace(connected)
         self.qp = qp
@@ -195,7 +230,7 @@ class MPCController:
         outcome = solver.solve(qp, rebuilt)
         solve_end = time.perf_counter()
         self.n_solves += 1
-        mode = Mode.MPC if connected else Mode.SPACING_DEGRADED
+        mode = Mode.MPC if connected and not radar_held else Mode.SPACING_DEGRADED
         status = SolverStatus.OPTIMAL
         self.last_inputs, self.last_slack_m = outcome.inputs, outcome.slack_m
         if outcome.inputs is not None and np.all(np.isfinite(outcome.inputs)):

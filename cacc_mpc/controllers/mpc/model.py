@@ -19,17 +19,21 @@ affine in the inputs U = (u_0 … u_{N−1}) (condensed form): X = Φ x_0 + Γ U
 **Constraints**, with one slack ε ≥ 0 [m] shared by the two soft ones:
 
 - input: a_min(μ̂) ≤ u_k ≤ a_max(μ̂) (hard);
-- jerk: j_min T_s ≤ u_k − u_{k−1} ≤ j_max T_s (hard; the bounds are vectors, see
+- jerk: j_min T_s ≤ u_k − u_{k−1} ≤ j_max T_s (hard; one pair per step, see
   :mod:`.config` for their law);
 - gap: R_k = e_k + d_min + h v_k ≥ d_min − ε (soft);
+- standstill (soft): v_k ≥ −ε, since the plant stops and never reverses (without it the
+  linear model lets a reversing ego "open" the gap and eases the brake before the stop);
 - braking distance (soft): if the predecessor brakes at b from step k on and the ego follows
   after a reaction time t_r at b too, the ego stops behind it:
   R_k − t_r v_k − (v_k² − v_{p,k}²)/(2b) ≥ d_min − ε, b = |a_min(μ̂)|. The predecessor's
   speed v_{p,k} = v_p + T_s Σ_{j<k} a_{p,j} is known from the preview; the ego's v_k² is
   replaced by its secant bound v_k² ≤ 2 v̄ v_k − v̄² + β² valid for |v_k − v̄| ≤ β, so the
-  linear row is conservative within ±β of the linearisation speed v̄. The matrix is rebuilt
-  (v̄ := current speed) when the speed leaves that band or μ̂ changes; otherwise only
-  vectors change from step to step.
+  linear row is conservative for the horizon steps whose predicted speed stays within ±β of
+  the linearisation speed v̄ and optimistic by ((v_k − v̄)² − β²)/(2b) for those beyond (in
+  a hard braking the later steps of the horizon are). The matrix is rebuilt (v̄ := current
+  speed) when the current speed leaves the band or μ̂ changes; otherwise only vectors change
+  from step to step.
 """
 
 from __future__ import annotations
@@ -110,8 +114,8 @@ class CondensedQP:
     """The inputs-and-slack QP of one MPC, z = (u_0 … u_{N−1}, ε):
 
     minimise ½ zᵀ H z + fᵀ z subject to lower ≤ (z; G z) ≤ upper, where the first N + 1
-    entries of the bounds are simple bounds on z and G holds N jerk rows, N gap rows and N
-    braking rows. ``vectors`` fills f and the bounds for one step from the measured state,
+    entries of the bounds are simple bounds on z and G holds N jerk rows, N gap rows, N
+    braking rows and N standstill rows. ``vectors`` fills f and the bounds for one step from the measured state,
     the preview and the limits; ``braking_rows`` rebuilds the part of G that depends on the
     linearisation speed and μ̂.
     """
@@ -164,13 +168,14 @@ class CondensedQP:
         gap_sel = (phi[rows_e] + time_gap_s * phi[rows_v], gamma[rows_e] + time_gap_s * gamma[rows_v])
         self._gap_x, gap_u = gap_sel
         self._gap_d = psi[rows_e] + time_gap_s * psi[rows_v]
-        self.constraints = np.zeros((3 * n, n + 1))
+        self.constraints = np.zeros((4 * n, n + 1))
         self.constraints[:n, :n] = diff
         self.constraints[n : 2 * n, :n] = gap_u
         self.constraints[n : 2 * n, n] = 1.0
         self.constraints[2 * n :, n] = 1.0
-        self.upper = np.full(n + 1 + 3 * n, np.inf)
-        self.lower = np.full(n + 1 + 3 * n, -np.inf)
+        self.constraints[3 * n :, :n] = gamma[rows_v]
+        self.upper = np.full(n + 1 + 4 * n, np.inf)
+        self.lower = np.full(n + 1 + 4 * n, -np.inf)
         self.lower[n] = 0.0  # ε ≥ 0
         self.linear = np.zeros(n + 1)
         self.linear[n] = w.slack_linear
@@ -201,12 +206,12 @@ class CondensedQP:
         coef_v = self.time_gap_s - self.reaction_time_s - speed_mps / brake_decel_mps2
         re, rv = self._rows_e, self._rows_v
         self.brake_coef_v = coef_v
-        self.constraints[2 * n :, :n] = self.gamma[re] + coef_v * self.gamma[rv]
+        self.constraints[2 * n : 3 * n, :n] = self.gamma[re] + coef_v * self.gamma[rv]
         self._brake_x = self.phi[re] + coef_v * self.phi[rv]
         self._brake_d = self.psi[re] + coef_v * self.psi[rv]
         # f, gap rows and braking rows from the state and the preview in one product each
-        self._stack_x = np.vstack([self._f_x, -self._gap_x, -self._brake_x])
-        self._stack_d = np.vstack([self._f_d, -self._gap_d, -self._brake_d])
+        self._stack_x = np.vstack([self._f_x, -self._gap_x, -self._brake_x, -self.phi[rv]])
+        self._stack_d = np.vstack([self._f_d, -self._gap_d, -self._brake_d, -self.psi[rv]])
         self.linear_speed_mps = speed_mps
         self.brake_decel_mps2 = brake_decel_mps2
 
@@ -245,7 +250,8 @@ class CondensedQP:
         b = self.brake_decel_mps2
         vbar, beta = self.linear_speed_mps, self.speed_band_mps
         self.brake_rhs_m = -(speed_pred * speed_pred + vbar * vbar - beta * beta) / (2.0 * b)
-        self.lower[m + 2 * n :] = self.brake_rhs_m + stacked[2 * n :]
+        self.lower[m + 2 * n : m + 3 * n] = self.brake_rhs_m + stacked[2 * n : 3 * n]
+        self.lower[m + 3 * n :] = stacked[3 * n :]
 
     def objective(self, z: np.ndarray) -> float:
         """½ zᵀ H z + fᵀ z (without the constant part)."""

@@ -61,8 +61,8 @@ class _RecordingController(MPCController):
 
     def step(self, observation: Observation) -> Command:
         command = super().step(observation)
-        if command.solve_time_s == command.solve_time_s:  # a QP was solved
-            qp = self.qp
+        qp = self.qp
+        if qp is not None and command.solve_time_s == command.solve_time_s:  # a QP was solved
             n = qp.horizon
             _RecordingController.log.append(
                 StepRecord(

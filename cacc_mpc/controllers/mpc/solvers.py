@@ -98,11 +98,21 @@ class DaqpSolver:
         return QPOutcome(z[: qp.horizon], float(z[qp.horizon]), int(info["iterations"]))
 
 
+TIGHT_TOLERANCES: dict[str, dict[str, float]] = {
+    "clarabel": {"tol_gap_abs": 1e-10, "tol_gap_rel": 1e-10, "tol_feas": 1e-10},
+    "proxqp": {"eps_abs": 1e-9, "eps_rel": 0.0},
+    "piqp": {"eps_abs": 1e-9, "eps_rel": 1e-10},
+}
+"""Tolerances passed to the iterative backends so that their first input agrees with an
+exact active-set solution within 1e-4 m/s² (their defaults stop earlier)."""
+
+
 class QpsolversSolver:
     """The condensed QP through ``qpsolvers.solve_problem`` (one-sided rows G z ≤ h)."""
 
     def __init__(self, name: str) -> None:
         self.name = name
+        self.options = TIGHT_TOLERANCES.get(name, {})
 
     def solve(self, qp: CondensedQP, matrices_changed: bool) -> QPOutcome:
         import qpsolvers
@@ -113,7 +123,7 @@ class QpsolversSolver:
         g = np.vstack([qp.constraints[fin_u], -qp.constraints[fin_l]])
         h = np.concatenate([rows_u[fin_u], -rows_l[fin_l]])
         problem = qpsolvers.Problem(qp.hessian, qp.linear, g, h, lb=qp.lower[:n], ub=qp.upper[:n])
-        solution = qpsolvers.solve_problem(problem, solver=self.name)
+        solution = qpsolvers.solve_problem(problem, solver=self.name, **self.options)
         if not solution.found or solution.x is None:
             return QPOutcome(None, np.nan, 0)
         z = solution.x

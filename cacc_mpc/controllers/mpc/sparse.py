@@ -46,7 +46,7 @@ class OsqpSolver:
         jerk = (w.jerk / qp.step_s**2) * (diff.T @ diff)
         p = sp.block_diag([sp.diags(qbar), jerk, sp.csc_matrix([[w.slack_quadratic]])], format="csc")
         self._p = sp.triu(p, format="csc")
-        # rows: dynamics (n·nx), inputs (n), slack (1), jerk (n), gap (n), braking (n)
+        # rows: dynamics (n·nx), inputs (n), slack (1), jerk (n), gap (n), braking (n), standstill (n)
         a, b = qp.a, qp.b
         dyn = sp.lil_matrix((n * nx, n_var))
         for k in range(n):
@@ -59,14 +59,17 @@ class OsqpSolver:
         jerk_rows = sp.hstack([sp.csc_matrix((n, self._n_x)), diff, sp.csc_matrix((n, 1))])
         gap = sp.lil_matrix((n, n_var))
         brake = sp.lil_matrix((n, n_var))
+        standstill = sp.lil_matrix((n, n_var))
         for k in range(n):
+            standstill[k, k * nx + V_] = 1.0
+            standstill[k, self._eps] = 1.0
             gap[k, k * nx + E_] = 1.0
             gap[k, k * nx + V_] = qp.time_gap_s
             gap[k, self._eps] = 1.0
             brake[k, k * nx + E_] = 1.0
             brake[k, k * nx + V_] = 1.0  # placeholder, set by _brake_values (keeps the pattern)
             brake[k, self._eps] = 1.0
-        self._a = sp.vstack([dyn, inputs, slack, jerk_rows, gap, brake], format="csc")
+        self._a = sp.vstack([dyn, inputs, slack, jerk_rows, gap, brake, standstill], format="csc")
         self._a.sort_indices()
         first_brake = n * nx + n + 1 + 2 * n
         self._brake_row0 = first_brake
@@ -104,7 +107,8 @@ class OsqpSolver:
         hi[j : j + n] = qp.upper[n + 1 : 2 * n + 1]
         lo[j + n : j + 2 * n] = 0.0
         hi[j + n : j + 2 * n] = np.inf
-        lo[j + 2 * n :] = qp.brake_rhs_m
+        lo[j + 2 * n : j + 3 * n] = qp.brake_rhs_m
+        lo[j + 3 * n :] = 0.0
         hi[j + 2 * n :] = np.inf
         return q, lo, hi
 
