@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import cacc_mpc
-from cacc_mpc.channel import ChannelConfig, V2VMessage
+from cacc_mpc.channel import V2VMessage
 from cacc_mpc.controllers.base import Command, ControllerConfig, ControllerContext, Mode, Observation
 from cacc_mpc.controllers.prediction import Plan, dead_reckon, preview_accel_mps2, stop_at_standstill
 from cacc_mpc.scenarios import stop_and_go

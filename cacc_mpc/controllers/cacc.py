@@ -109,7 +109,7 @@ from ..errors import (
 )
 from .acc import CommercialACC, CommercialACCConfig, desired_range_m
 from .base import Command, ControllerContext, Observation, register
-from .prediction import dead_reckon
+from .prediction import dead_reckon, message_is_fresh
 
 if TYPE_CHECKING:
     from ..channel import V2VMessage
@@ -295,9 +295,7 @@ class CACCAddOns:
         self.accel_limits_mps2 = (self.config.accel_min_mps2, self.config.accel_max_mps2)
 
     def _fresh(self, observation: Observation, msg: V2VMessage | None) -> V2VMessage | None:
-        if msg is None or observation.time_s - msg.send_time_s > self.config.max_message_age_s:
-            return None
-        return msg
+        return msg if message_is_fresh(msg, observation.time_s, self.config.max_message_age_s) else None
 
     def step(self, observation: Observation) -> Command:
         c = self.config

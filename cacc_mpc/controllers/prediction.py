@@ -72,14 +72,13 @@ def stop_at_standstill(accel_mps2: np.ndarray, speed_mps: float, step_s: float) 
     exactly at v = 0, so the integrated speed is never negative.
     """
     out = np.array(accel_mps2, dtype=float)
-    v = speed_mps
-    for k in range(len(out)):
-        nxt = v + out[k] * step_s
-        if nxt < 0.0:
-            out[k] = -v / step_s
-            out[k + 1 :] = 0.0
-            break
-        v = nxt
+    speed_after = speed_mps + step_s * np.cumsum(out)
+    below = np.flatnonzero(speed_after < 0.0)
+    if below.size:
+        k = int(below[0])
+        speed_before = speed_mps + step_s * float(np.sum(out[:k]))
+        out[k] = -speed_before / step_s
+        out[k + 1 :] = 0.0
     return out
 
 

@@ -248,7 +248,7 @@ class MPCController:
             if u_speed < u:
                 u, mode = u_speed, Mode.SPEED
         self.previous_cmd_mps2 = u
-        planned = qp.predicted_states(state, preview, inputs)[:, 3]
+        planned = qp.predicted_accel_mps2(state, preview, inputs)
         plan = Plan(observation.time_s, ts, (a, *planned.tolist()))
         update_time = solve_start - update_start
         return Command(

@@ -165,6 +165,8 @@ class CondensedQP:
         rows_e = np.arange(n) * N_STATES + E_
         rows_v = np.arange(n) * N_STATES + V_
         self._rows_e, self._rows_v = rows_e, rows_v
+        rows_a = np.arange(n) * N_STATES + A_
+        self._phi_a, self._gamma_a = phi[rows_a], gamma[rows_a]
         gap_sel = (phi[rows_e] + time_gap_s * phi[rows_v], gamma[rows_e] + time_gap_s * gamma[rows_v])
         self._gap_x, gap_u = gap_sel
         self._gap_d = psi[rows_e] + time_gap_s * psi[rows_v]
@@ -256,6 +258,10 @@ class CondensedQP:
     def objective(self, z: np.ndarray) -> float:
         """½ zᵀ H z + fᵀ z (without the constant part)."""
         return float(0.5 * z @ self.hessian @ z + self.linear @ z)
+
+    def predicted_accel_mps2(self, state: np.ndarray, preview_mps2: np.ndarray, inputs: np.ndarray) -> np.ndarray:
+        """a_1 … a_N for the inputs U (the acceleration does not depend on the preview)."""
+        return self._phi_a @ state + self._gamma_a @ inputs
 
     def predicted_states(self, state: np.ndarray, preview_mps2: np.ndarray, inputs: np.ndarray) -> np.ndarray:
         """x_1 … x_N as an (N, 4) array for the inputs U."""
