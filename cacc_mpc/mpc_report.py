@@ -174,17 +174,21 @@ def degraded_table(config: MPCConfig | None = None) -> pd.DataFrame:
 
 
 def analysis_table(delays_s: Iterable[float] = (0.0, 0.02, 0.05, 0.1, 0.2, 0.4), lag_s: float = 0.5) -> pd.DataFrame:
-    """Peak |Γ| at h = 0.6 s and the smallest string-stable h of the linear MPC law."""
+    """Peak |Γ| at h = 0.6 s and the smallest string-stable h of the linear MPC law, with the
+    default decaying extrapolation of the broadcast acceleration and with it held over the
+    horizon; Ploeg's smallest string-stable h beside them."""
+    decay, hold = MPCConfig(), MPCConfig(preview_extrapolation="hold")
+    bounds = (0.05, 3.0)
     rows = []
     for delay in delays_s:
         rows.append(
             {
                 "delay_s": delay,
-                "peak_gain_h0p6": stability.peak_string_gain("mpc", lag_s, delay),
-                "min_stable_time_gap_s": stability.min_stable_time_gap(
-                    "mpc", lag_s, delay, time_gap_bounds_s=(0.05, 3.0)
-                ),
-                "ploeg_min_stable_time_gap_s": stability.min_stable_time_gap("ploeg", lag_s, delay),
+                "peak_gain_decay": stability.peak_string_gain(decay, lag_s, delay),
+                "min_stable_h_decay_s": stability.min_stable_time_gap(decay, lag_s, delay, time_gap_bounds_s=bounds),
+                "peak_gain_hold": stability.peak_string_gain(hold, lag_s, delay),
+                "min_stable_h_hold_s": stability.min_stable_time_gap(hold, lag_s, delay, time_gap_bounds_s=bounds),
+                "ploeg_min_stable_h_s": stability.min_stable_time_gap("ploeg", lag_s, delay),
             }
         )
     return pd.DataFrame(rows)
@@ -264,12 +268,17 @@ def time_gap_study(
 
 
 def study_markdown(study: pd.DataFrame) -> str:
-    """Rows latency × loss, one column per controller: the smallest passing h [s]."""
+    """Rows latency × loss, one column per controller: the smallest passing h [s], and what
+    failed one grid step below it."""
     table = study.pivot_table(index=["latency_s", "loss"], columns="controller", values="time_gap_s")
+    reasons = study.pivot_table(index=["latency_s", "loss"], columns="controller", values="why", aggfunc="first")
+    for name in reasons.columns:
+        table[f"{name}: fails below by"] = reasons[name]
     table = table.reset_index()
     table["latency_ms"] = (table.pop("latency_s") * 1e3).round().astype(int)
     table["loss_pct"] = (table.pop("loss") * 100).round().astype(int)
-    cols = ["latency_ms", "loss_pct", *[c for c in STUDY_CONTROLLERS if c in table.columns]]
+    names = [c for c in STUDY_CONTROLLERS if c in table.columns]
+    cols = ["latency_ms", "loss_pct", *names, *[f"{c}: fails below by" for c in names]]
     return markdown_table(table[cols])
 
 
@@ -308,6 +317,8 @@ def write_report(
         "oscillation_table": markdown_table(oscillation.drop(columns="wall_time_s").round(4)),
         "analysis_table": markdown_table(analysis.round(4)),
         "study_table": study_markdown(study),
+        "study_rows": len(study),
+        "linf40_binding": int(study["why"].astype(str).str.match(r"linf gain .* at T=40 s").sum()),
         "solver_table": markdown_table(solvers.round(6)),
         "degraded_table": markdown_table(degraded.round(2)),
         "osqp_failed": int(solvers.loc[solvers["solver"].str.startswith("osqp"), "failed"].iloc[0]),
