@@ -125,7 +125,7 @@ def oscillation_table(config: MPCConfig | None = None) -> tuple[pd.DataFrame, di
 def solver_table(window_s: tuple[float, float] = (148.0, 160.0)) -> pd.DataFrame:
     """Every solver on the recorded solves of the wet braking in ``window_s`` (where the
     input, jerk and soft rows are active): failures, the largest |u_0 − u_0(DAQP)| and the
-    median and p99 time of the solver call. CasADi (IPOPT) on the first 20 solves only."""
+    median and p99 time of the solver call. CasADi (IPOPT) on 20 solves spread over the window."""
     from .controllers.mpc.replay import record_steps, replay
     from .controllers.mpc.solvers import installed_qpsolvers
 
@@ -145,9 +145,10 @@ def solver_table(window_s: tuple[float, float] = (148.0, 160.0)) -> pd.DataFrame
     cases.append(("casadi ipopt", MPCConfig(backend="casadi"), 20))
     rows = []
     for label, config, count in cases:
-        subset = records[:count]
+        pick = np.linspace(0, len(records) - 1, count).round().astype(int) if count < len(records) else np.arange(count)
+        subset = [records[i] for i in pick]
         out = replay(subset, config)
-        diff = np.abs(out.first_input_mps2 - reference[:count])
+        diff = np.abs(out.first_input_mps2 - reference[pick])
         rows.append(
             {
                 "solver": label,
@@ -311,7 +312,11 @@ def write_report(
         study = time_gap_study(progress=say)
         if csv is not None:
             study.to_csv(csv, index=False)
-    solve_us = {p: r.solve_time_s[1:][np.isfinite(r.solve_time_s[1:])] * 1e6 for p, r in results.items()}
+    solve_us, setup_us = {}, {}
+    for period, r in results.items():
+        per_car = [row[np.isfinite(row)] * 1e6 for row in r.solve_time_s[1:]]
+        setup_us[period] = max(float(row[0]) for row in per_car)  # the first solve sets up the workspace
+        solve_us[period] = np.concatenate([row[1:] for row in per_car])
     values: dict[str, Any] = {
         "braking_table": markdown_table(braking.round(3)),
         "oscillation_table": markdown_table(oscillation.drop(columns="wall_time_s").round(4)),
@@ -345,6 +350,7 @@ def write_report(
         values[f"solve_median_us_{tag}"] = f"{np.median(solve_us[period]):.1f}"
         values[f"solve_p99_us_{tag}"] = f"{np.percentile(solve_us[period], 99):.1f}"
         values[f"solve_max_us_{tag}"] = f"{np.max(solve_us[period]):.0f}"
+        values[f"setup_max_us_{tag}"] = f"{setup_us[period]:.0f}"
     text = Template(TEMPLATE.read_text(encoding="utf-8")).substitute(values)
     path = Path(doc_path)
     path.write_text(text, encoding="utf-8")
