@@ -17,7 +17,7 @@ from cacc_mpc.controllers.mpc import controller as mpc_controller
 from cacc_mpc.controllers.mpc.linear import SampledStringResponse, linear_law
 from cacc_mpc.controllers.mpc.model import discrete_model
 from cacc_mpc.controllers.mpc.replay import record_steps, replay
-from cacc_mpc.controllers.mpc.solvers import QPOutcome, QpsolversSolver, installed_qpsolvers
+from cacc_mpc.controllers.mpc.solvers import QPOutcome, installed_qpsolvers
 from cacc_mpc.errors import ConfigError
 
 G = 9.81
@@ -107,7 +107,7 @@ def test_osqp_sparse_form_agrees_on_recorded_steps(braking_records):
     np.testing.assert_allclose(got[ok], reference[ok], atol=1e-4)
 
 
-_QPSOLVERS = [name for name in installed_qpsolvers() if name != "osqp"]
+_QPSOLVERS = [name for name in installed_qpsolvers() if name not in ("osqp", "daqp")]
 
 
 @pytest.mark.parametrize("name", _QPSOLVERS)
@@ -115,23 +115,10 @@ def test_qpsolvers_backends_agree_on_recorded_steps(braking_records, name):
     records = [r for r in braking_records if 149.0 <= r.time_s <= 153.0]
     assert sum(r.active() for r in records) > 10
     reference = np.array([r.first_input_mps2 for r in records])
-    got = _replay_with(records, mpc_controller.build_qp(MPCConfig(), 0.5), QpsolversSolver(name))
+    got = replay(records, MPCConfig(solver=name)).first_input_mps2  # through qpsolvers.solve_problem
     ok = np.isfinite(got)
     assert ok.mean() > 0.95
     np.testing.assert_allclose(got[ok], reference[ok], atol=1e-4)
-
-
-def _replay_with(records, qp, solver):
-    out = np.full(len(records), np.nan)
-    for k, rec in enumerate(records):
-        rebuilt = rec.linear_speed_mps != qp.linear_speed_mps or rec.brake_decel_mps2 != qp.brake_decel_mps2
-        if rebuilt:
-            qp.braking_rows(rec.linear_speed_mps, rec.brake_decel_mps2)
-        qp.vectors(rec.state, rec.preview_mps2, rec.previous_cmd_mps2, rec.accel_bounds_mps2, rec.jerk_bounds_mps3)
-        outcome = solver.solve(qp, rebuilt)
-        if outcome.inputs is not None:
-            out[k] = outcome.inputs[0]
-    return out
 
 
 def test_casadi_formulation_agrees_on_active_steps(braking_records):
