@@ -21,7 +21,7 @@ the N planned inputs (None when the solver failed), the slack, the iteration cou
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, NamedTuple, Protocol
+from typing import TYPE_CHECKING, Any, NamedTuple, Protocol
 
 import numpy as np
 
@@ -112,7 +112,7 @@ class QpsolversSolver:
 
     def __init__(self, name: str) -> None:
         self.name = name
-        self.options = TIGHT_TOLERANCES.get(name, {})
+        self.options: dict[str, Any] = TIGHT_TOLERANCES.get(name, {})
 
     def solve(self, qp: CondensedQP, matrices_changed: bool) -> QPOutcome:
         import qpsolvers
@@ -122,7 +122,12 @@ class QpsolversSolver:
         fin_u, fin_l = np.isfinite(rows_u), np.isfinite(rows_l)
         g = np.vstack([qp.constraints[fin_u], -qp.constraints[fin_l]])
         h = np.concatenate([rows_u[fin_u], -rows_l[fin_l]])
-        problem = qpsolvers.Problem(qp.hessian, qp.linear, g, h, lb=qp.lower[:n], ub=qp.upper[:n])
+        hessian = qp.hessian
+        if self.name not in qpsolvers.dense_solvers:  # a sparse-only backend: hand it CSC matrices
+            import scipy.sparse
+
+            hessian, g = scipy.sparse.csc_matrix(hessian), scipy.sparse.csc_matrix(g)
+        problem = qpsolvers.Problem(hessian, qp.linear, g, h, lb=qp.lower[:n], ub=qp.upper[:n])
         solution = qpsolvers.solve_problem(problem, solver=self.name, **self.options)
         if not solution.found or solution.x is None:
             return QPOutcome(None, np.nan, 0)
