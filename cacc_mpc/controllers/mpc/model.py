@@ -79,21 +79,19 @@ def prediction_matrices(
     """(Φ, Γ, Ψ) with the stacked states X = (x_1 … x_N) = Φ x_0 + Γ U + Ψ D."""
     n = N_STATES
     phi = np.zeros((horizon * n, n))
-    gamma = np.zeros((horizon * n, horizon))
-    psi = np.zeros((horizon * n, horizon))
+    impulses_b = np.zeros((horizon, n))  # A^k B
+    impulses_e = np.zeros((horizon, n))  # A^k E
     power = np.eye(n)
-    impulses_b = []
-    impulses_e = []
     for k in range(horizon):
-        impulses_b.append(power @ b)  # A^k B
-        impulses_e.append(power @ e)
+        impulses_b[k], impulses_e[k] = power @ b, power @ e
         power = a @ power
         phi[k * n : (k + 1) * n] = power  # A^{k+1}
-    for k in range(horizon):
-        for j in range(k + 1):
-            gamma[k * n : (k + 1) * n, j] = impulses_b[k - j]
-            psi[k * n : (k + 1) * n, j] = impulses_e[k - j]
-    return phi, gamma, psi
+    # block Toeplitz: rows of x_{k+1}, column j holds A^{k−j} B for j ≤ k
+    lag = np.arange(horizon)[:, None] - np.arange(horizon)[None, :]
+    causal = lag >= 0
+    gamma = np.where(causal[:, None, :], impulses_b[np.clip(lag, 0, None)].transpose(0, 2, 1), 0.0)
+    psi = np.where(causal[:, None, :], impulses_e[np.clip(lag, 0, None)].transpose(0, 2, 1), 0.0)
+    return phi, gamma.reshape(horizon * n, horizon), psi.reshape(horizon * n, horizon)
 
 
 @dataclass(frozen=True)
