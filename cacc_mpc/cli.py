@@ -131,6 +131,40 @@ def _reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
+BENCH_COLUMNS = [
+    "row", "steps", "median_us", "p90_us", "p99_us", "max_us", "median_active_us", "median_inactive_us",
+    "iterations_median", "active_share", "failed", "max_first_input_error_mps2", "ratio_to_fastest",
+    "ratio_to_floor", "p99_share_of_period", "p99_per_1ms_slice",
+]  # fmt: skip
+
+
+def _bench(args: argparse.Namespace) -> int:
+    import warnings
+
+    from . import bench
+    from .reproduction import markdown_table
+
+    for n in args.horizon:
+        if n < 2:
+            raise ConfigError(f"--horizon must be an integer >= 2, got {n}")
+    json_path = Path(args.json) if args.json else None
+    if json_path is not None:
+        _writable_dir(json_path.parent if str(json_path.parent) else Path("."), "--json")
+    say = _say if not args.quiet else (lambda line: None)
+    start = time.perf_counter()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # solver back ends warn about matrix conversions
+        table = bench.bench_table(args.horizon, args.solver, progress=say)
+    for horizon, block in table.groupby("horizon"):
+        print(f"N = {horizon}")
+        print(markdown_table(block[BENCH_COLUMNS].round(4)))
+    if json_path is not None:
+        bench.write_json(table, json_path)
+        print(f"wrote {json_path}")
+    say(f"done in {time.perf_counter() - start:.0f} s")
+    return 0
+
+
 def _controllers(args: argparse.Namespace) -> int:
     print("\n".join(available_controllers()))
     return 0
@@ -160,6 +194,14 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--template", default=None, help="report template (default: docs/templates/ of the checkout)")
     rep.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
     rep.set_defaults(func=_reproduce)
+    ben = sub.add_parser("bench", help="per-step solve-time table of the MPC against the alternatives")
+    ben.add_argument("--horizon", type=int, nargs="+", default=[50], help="horizon(s) N (default: 50)")
+    ben.add_argument(
+        "--solver", nargs="+", default=None, help="only these rows, e.g. daqp osqp do-mpc (default: all installed)"
+    )
+    ben.add_argument("--json", default=None, help="also write the table to this JSON file")
+    ben.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+    ben.set_defaults(func=_bench)
     ctl = sub.add_parser("controllers", help="list the controller names --controller accepts")
     ctl.set_defaults(func=_controllers)
     return parser

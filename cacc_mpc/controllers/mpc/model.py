@@ -43,6 +43,8 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
+INF = 1.0e30
+"""An absent bound: DAQP and OSQP treat ±1e30 as infinite, so no clipping per step."""
 N_STATES = 4
 E_, DV_, V_, A_ = range(N_STATES)
 """Indices of e, Δv, v, a in the state."""
@@ -159,6 +161,7 @@ class CondensedQP:
         self._f_d = gq @ psi
         self._f_uprev = np.zeros(n)
         self._f_uprev[0] = -jerk_weight
+        self._f_uprev0 = -jerk_weight
         # constraint rows
         rows_e = np.arange(n) * N_STATES + E_
         rows_v = np.arange(n) * N_STATES + V_
@@ -174,8 +177,9 @@ class CondensedQP:
         self.constraints[n : 2 * n, n] = 1.0
         self.constraints[2 * n :, n] = 1.0
         self.constraints[3 * n :, :n] = gamma[rows_v]
-        self.upper = np.full(n + 1 + 4 * n, np.inf)
-        self.lower = np.full(n + 1 + 4 * n, -np.inf)
+        self.upper = np.full(n + 1 + 4 * n, INF)
+        self.lower = np.full(n + 1 + 4 * n, -INF)
+        self._bounds: tuple[tuple[float, float], tuple[float, float]] | None = None
         self.lower[n] = 0.0  # ε ≥ 0
         self.linear = np.zeros(n + 1)
         self.linear[n] = w.slack_linear
@@ -210,8 +214,16 @@ class CondensedQP:
         self._brake_x = self.phi[re] + coef_v * self.phi[rv]
         self._brake_d = self.psi[re] + coef_v * self.psi[rv]
         # f, gap rows and braking rows from the state and the preview in one product each
-        self._stack_x = np.vstack([self._f_x, -self._gap_x, -self._brake_x, -self.phi[rv]])
-        self._stack_d = np.vstack([self._f_d, -self._gap_d, -self._brake_d, -self.psi[rv]])
+        # one product each for f, the gap, braking and standstill rows and the predecessor's
+        # speeds v + Δv + T·Σ a_p (rows 4n … 5n)
+        pred_x = np.zeros((n, N_STATES))
+        pred_x[:, DV_] = pred_x[:, V_] = 1.0
+        pred_d = self.step_s * np.tril(np.ones((n, n)))
+        self._stack_x = np.vstack([self._f_x, -self._gap_x, -self._brake_x, -self.phi[rv], pred_x])
+        self._stack_d = np.vstack([self._f_d, -self._gap_d, -self._brake_d, -self.psi[rv], pred_d])
+        beta = self.speed_band_mps
+        self._brake_rhs_const = speed_mps * speed_mps - beta * beta
+        self._brake_rhs_scale = -1.0 / (2.0 * brake_decel_mps2)
         self.linear_speed_mps = speed_mps
         self.brake_decel_mps2 = brake_decel_mps2
 
@@ -234,24 +246,24 @@ class CondensedQP:
         self.step_preview = preview_mps2
         self.step_previous_cmd = previous_cmd_mps2
         stacked = self._stack_x @ state + self._stack_d @ preview_mps2
-        self.linear[:n] = stacked[:n] + self._f_uprev * previous_cmd_mps2
-        lo, hi = accel_bounds_mps2
-        self.lower[:n] = lo
-        self.upper[:n] = hi
-        j_lo, j_hi = jerk_bounds_mps3[0] * self.step_s, jerk_bounds_mps3[1] * self.step_s
+        linear, lower, upper = self.linear, self.lower, self.upper
+        linear[:n] = stacked[:n]
+        linear[0] += self._f_uprev0 * previous_cmd_mps2
         m = n + 1
-        self.lower[m : m + n] = j_lo
-        self.upper[m : m + n] = j_hi
-        self.lower[m] += previous_cmd_mps2
-        self.upper[m] += previous_cmd_mps2
-        self.lower[m + n : m + 2 * n] = stacked[n : 2 * n]
-        speed_pred = state[DV_] + state[V_] + self.step_s * np.cumsum(preview_mps2)
+        bounds = (accel_bounds_mps2, jerk_bounds_mps3)
+        if bounds != self._bounds:  # input and jerk bounds change only with μ̂ and emergencies
+            self._bounds = bounds
+            lower[:n], upper[:n] = accel_bounds_mps2
+            lower[m + 1 : m + n] = jerk_bounds_mps3[0] * self.step_s
+            upper[m + 1 : m + n] = jerk_bounds_mps3[1] * self.step_s
+        lower[m] = jerk_bounds_mps3[0] * self.step_s + previous_cmd_mps2
+        upper[m] = jerk_bounds_mps3[1] * self.step_s + previous_cmd_mps2
+        lower[m + n : m + 2 * n] = stacked[n : 2 * n]
+        speed_pred = stacked[4 * n :]  # v_p,k = v + Δv + T Σ a_p, floored at 0
         np.maximum(speed_pred, 0.0, out=speed_pred)
-        b = self.brake_decel_mps2
-        vbar, beta = self.linear_speed_mps, self.speed_band_mps
-        self.brake_rhs_m = -(speed_pred * speed_pred + vbar * vbar - beta * beta) / (2.0 * b)
-        self.lower[m + 2 * n : m + 3 * n] = self.brake_rhs_m + stacked[2 * n : 3 * n]
-        self.lower[m + 3 * n :] = stacked[3 * n :]
+        self.brake_rhs_m = (speed_pred * speed_pred + self._brake_rhs_const) * self._brake_rhs_scale
+        lower[m + 2 * n : m + 3 * n] = self.brake_rhs_m + stacked[2 * n : 3 * n]
+        lower[m + 3 * n :] = stacked[3 * n : 4 * n]
 
     def objective(self, z: np.ndarray) -> float:
         """½ zᵀ H z + fᵀ z (without the constant part)."""

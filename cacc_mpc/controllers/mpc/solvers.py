@@ -80,8 +80,7 @@ class DaqpSolver:
         self._ready = False
 
     def solve(self, qp: CondensedQP, matrices_changed: bool) -> QPOutcome:
-        upper = np.minimum(qp.upper, DAQP_INF)
-        lower = np.maximum(qp.lower, -DAQP_INF)
+        upper, lower = qp.upper, qp.lower  # absent bounds are stored as ±1e30 already
         if not self._ready:
             sense = np.zeros(upper.size, dtype=np.int32)
             flag, _ = self._model.setup(qp.hessian, qp.linear, qp.constraints, upper, lower, sense)
@@ -119,7 +118,7 @@ class QpsolversSolver:
 
         n = qp.n_vars
         rows_u, rows_l = qp.upper[n:], qp.lower[n:]
-        fin_u, fin_l = np.isfinite(rows_u), np.isfinite(rows_l)
+        fin_u, fin_l = rows_u < DAQP_INF, rows_l > -DAQP_INF
         g = np.vstack([qp.constraints[fin_u], -qp.constraints[fin_l]])
         h = np.concatenate([rows_u[fin_u], -rows_l[fin_l]])
         hessian = qp.hessian
@@ -127,7 +126,8 @@ class QpsolversSolver:
             import scipy.sparse
 
             hessian, g = scipy.sparse.csc_matrix(hessian), scipy.sparse.csc_matrix(g)
-        problem = qpsolvers.Problem(hessian, qp.linear, g, h, lb=qp.lower[:n], ub=qp.upper[:n])
+        ub = np.where(qp.upper[:n] < DAQP_INF, qp.upper[:n], np.inf)
+        problem = qpsolvers.Problem(hessian, qp.linear, g, h, lb=qp.lower[:n], ub=ub)
         solution = qpsolvers.solve_problem(problem, solver=self.name, **self.options)
         if not solution.found or solution.x is None:
             return QPOutcome(None, np.nan, 0)

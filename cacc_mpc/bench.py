@@ -1,0 +1,306 @@
+"""Solve-time table of the MPC against what a user would write instead (``cacc-mpc bench``).
+
+Every row solves the same recorded QPs of real runs (:mod:`cacc_mpc.controllers.mpc.replay`):
+the wet and dry paper braking from 140 s on and the T = 20 s oscillation from 130 s on (three
+cars, two MPC followers), so that input, jerk and soft rows are active in part of the steps.
+Per step each row is timed from the step's data to the first input:
+
+- ``mpc daqp`` / ``mpc osqp`` / ``mpc <backend>``: this toolbox's path — vector update
+  (and matrix rebuild when needed), solve in the reused workspace, first input;
+- ``bare daqp`` / ``bare osqp``: the solver's own update + solve on vectors prepared
+  beforehand (what our path wraps);
+- ``naive qpsolvers``: the QP matrices rebuilt every step and one ``qpsolvers.solve_qp``
+  call (DAQP behind it), no workspace;
+- ``casadi ipopt``: the CasADi formulation, ``do-mpc``: ``make_step`` of the same problem
+  in do-mpc (both on an evenly spread subset of the steps);
+- ``floor``: the unconstrained, prefactored law u₀ = K_x x + K_u u₋₁ + K_d·preview.
+
+Columns: median, p90, p99, max per step [µs], median on steps with an active constraint and
+without, iterations, active share, the largest |u₀ − u₀(exact)| against the run's DAQP
+solution, ratios to the fastest row and to the floor, and the budget: p99 as a share of
+the 0.1 s sample period and of a 1 ms real-time slice.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+from functools import partial
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from . import scenarios
+from .controllers.mpc import MPCConfig
+from .controllers.mpc.controller import build_qp
+from .controllers.mpc.linear import linear_law
+from .controllers.mpc.replay import StepRecord, record_steps
+from .controllers.mpc.solvers import DAQP_INF, QPSolver, installed_qpsolvers, make_solver
+
+SAMPLE_PERIOD_S = 0.1
+REAL_TIME_SLICE_S = 1e-3
+LAG_S = 0.5
+DEFAULT_HORIZONS = (50,)
+SLOW_ROW_STEPS = 100
+"""Steps (evenly spread) that the rows without a workspace solve (IPOPT, do-mpc, naive)."""
+
+
+def recorded_steps(horizon: int) -> list[StepRecord]:
+    """The recorded MPC solves the table replays, for horizon N (time order per vehicle)."""
+    config = MPCConfig(horizon=horizon)
+    runs = [
+        (scenarios.paper_braking(mu=0.8, controller=config, duration_s=170.0), 140.0),
+        (scenarios.paper_braking(mu=0.5, controller=config, duration_s=170.0), 140.0),
+        (scenarios.paper_oscillation(period_s=20.0, controller=config, n_vehicles=3, duration_s=200.0), 130.0),
+    ]
+    out: list[StepRecord] = []
+    for k, (scenario, start) in enumerate(runs):
+        # vehicles of different runs are different workspaces
+        out += [r._replace(vehicle=r.vehicle + 10 * k) for r in record_steps(scenario) if r.time_s >= start]
+    return [r for r in out if np.isfinite(r.first_input_mps2)]
+
+
+@dataclass
+class RowTimes:
+    seconds: np.ndarray
+    first_input_mps2: np.ndarray
+    iterations: np.ndarray
+    records: list[StepRecord]
+
+
+def _prepare(qp: Any, rec: StepRecord) -> bool:
+    rebuilt = rec.linear_speed_mps != qp.linear_speed_mps or rec.brake_decel_mps2 != qp.brake_decel_mps2
+    if rebuilt:
+        qp.braking_rows(rec.linear_speed_mps, rec.brake_decel_mps2)
+    qp.vectors(rec.state, rec.preview_mps2, rec.previous_cmd_mps2, rec.accel_bounds_mps2, rec.jerk_bounds_mps3)
+    return rebuilt
+
+
+def _per_vehicle(records: list[StepRecord], make: Callable[[Any], Any], config: MPCConfig) -> dict[Any, Any]:
+    spaces: dict[Any, Any] = {}
+    for rec in records:
+        key = (rec.vehicle, rec.time_gap_s)
+        if key not in spaces:
+            qp = build_qp(config.replace(time_gap_s=rec.time_gap_s), LAG_S)  # type: ignore[arg-type]
+            spaces[key] = (qp, make(qp))
+    return spaces
+
+
+def time_ours(records: list[StepRecord], config: MPCConfig, make: Callable[[Any], QPSolver] | None = None) -> RowTimes:
+    """Our path: vector update, solve in the reused workspace, first input."""
+    make = make or (lambda qp: make_solver(config.solver, config.backend, config.casadi_solver, qp))
+    spaces = _per_vehicle(records, make, config)
+    n = len(records)
+    secs, first, iters = np.zeros(n), np.full(n, np.nan), np.zeros(n, dtype=int)
+    for k, rec in enumerate(records):
+        qp, solver = spaces[(rec.vehicle, rec.time_gap_s)]
+        t0 = time.perf_counter()
+        rebuilt = _prepare(qp, rec)
+        outcome = solver.solve(qp, rebuilt)
+        u0 = float(outcome.inputs[0]) if outcome.inputs is not None else np.nan
+        secs[k] = time.perf_counter() - t0
+        first[k], iters[k] = u0, outcome.iterations
+    return RowTimes(secs, first, iters, records)
+
+
+def time_bare_daqp(records: list[StepRecord], config: MPCConfig) -> RowTimes:
+    """DAQP's own ``update`` + ``solve`` on vectors prepared beforehand (untimed)."""
+    import daqp
+
+    n = len(records)
+    secs, first, iters = np.zeros(n), np.full(n, np.nan), np.zeros(n, dtype=int)
+    spaces = _per_vehicle(records, lambda qp: daqp.Model(), config)
+    ready: set[Any] = set()
+    for k, rec in enumerate(records):
+        key = (rec.vehicle, rec.time_gap_s)
+        qp, model = spaces[key]
+        rebuilt = _prepare(qp, rec)
+        f, upper, lower = qp.linear.copy(), qp.upper.copy(), qp.lower.copy()
+        a = qp.constraints.copy() if rebuilt else None
+        t0 = time.perf_counter()
+        if key not in ready:
+            model.setup(qp.hessian, f, qp.constraints, upper, lower, np.zeros(upper.size, dtype=np.int32))
+            ready.add(key)
+        elif a is not None:
+            model.update(f=f, A=a, bupper=upper, blower=lower)
+        else:
+            model.update(f=f, bupper=upper, blower=lower)
+        z, _, flag, info = model.solve()
+        u0 = float(z[0]) if flag > 0 else np.nan
+        secs[k] = time.perf_counter() - t0
+        first[k], iters[k] = u0, int(info["iterations"])
+    return RowTimes(secs, first, iters, records)
+
+
+def time_bare_osqp(records: list[StepRecord], config: MPCConfig) -> RowTimes:
+    """OSQP's own ``update`` + ``solve`` on the sparse form's vectors prepared beforehand."""
+    from .controllers.mpc.sparse import OsqpSolver
+
+    n = len(records)
+    secs, first, iters = np.zeros(n), np.full(n, np.nan), np.zeros(n, dtype=int)
+    spaces = _per_vehicle(records, OsqpSolver, config)
+    for k, rec in enumerate(records):
+        qp, wrapper = spaces[(rec.vehicle, rec.time_gap_s)]
+        rebuilt = _prepare(qp, rec)
+        if wrapper._solver is None or rebuilt:  # setup and matrix updates are not the bare loop
+            outcome = wrapper.solve(qp, rebuilt)
+            secs[k] = np.nan
+            first[k] = float(outcome.inputs[0]) if outcome.inputs is not None else np.nan
+            continue
+        q, lo, hi = wrapper._vectors()
+        prob = wrapper._solver
+        t0 = time.perf_counter()
+        prob.update(q=q, l=lo, u=hi)
+        res = prob.solve(raise_error=False)
+        u0 = float(res.x[wrapper._u0])
+        secs[k] = time.perf_counter() - t0
+        first[k], iters[k] = (u0 if res.info.status_val in (1, 2) else np.nan), int(res.info.iter)
+    keep = np.isfinite(secs)
+    return RowTimes(secs[keep], first[keep], iters[keep], [r for r, ok in zip(records, keep, strict=True) if ok])
+
+
+def time_naive_qpsolvers(records: list[StepRecord], config: MPCConfig, solver: str = "daqp") -> RowTimes:
+    """Every step: the QP matrices built again, one ``qpsolvers.solve_qp`` call."""
+    import qpsolvers
+
+    n = len(records)
+    secs, first = np.zeros(n), np.full(n, np.nan)
+    for k, rec in enumerate(records):
+        t0 = time.perf_counter()
+        qp = build_qp(config.replace(time_gap_s=rec.time_gap_s), LAG_S)  # type: ignore[arg-type]
+        _prepare(qp, rec)
+        m = qp.n_vars
+        rows_u, rows_l = qp.upper[m:], qp.lower[m:]
+        fu, fl = rows_u < DAQP_INF, rows_l > -DAQP_INF
+        g = np.vstack([qp.constraints[fu], -qp.constraints[fl]])
+        h = np.concatenate([rows_u[fu], -rows_l[fl]])
+        ub = np.where(qp.upper[:m] < DAQP_INF, qp.upper[:m], np.inf)
+        z = qpsolvers.solve_qp(qp.hessian, qp.linear, g, h, lb=qp.lower[:m], ub=ub, solver=solver)
+        secs[k] = time.perf_counter() - t0
+        first[k] = float(z[0]) if z is not None else np.nan
+    return RowTimes(secs, first, np.zeros(n, dtype=int), records)
+
+
+def time_floor(records: list[StepRecord], config: MPCConfig) -> RowTimes:
+    """The unconstrained law with its gains computed once (the first input of no active row)."""
+    law = linear_law(config, LAG_S)
+    kx, ku, kd = law.state_gain, law.previous_cmd_gain, law.preview_gain
+    n = len(records)
+    secs, first = np.zeros(n), np.zeros(n)
+    for k, rec in enumerate(records):
+        t0 = time.perf_counter()
+        first[k] = float(kx @ rec.state + ku * rec.previous_cmd_mps2 + kd @ rec.preview_mps2)
+        secs[k] = time.perf_counter() - t0
+    return RowTimes(secs, first, np.zeros(n, dtype=int), records)
+
+
+def _spread(records: list[StepRecord], count: int) -> list[StepRecord]:
+    if len(records) <= count:
+        return records
+    return [records[i] for i in np.linspace(0, len(records) - 1, count).round().astype(int)]
+
+
+@dataclass(frozen=True)
+class Row:
+    """One row of the table: a name, its timing function and how many steps it solves."""
+
+    name: str
+    timing: Callable[[list[StepRecord]], RowTimes]
+    max_steps: int | None = None
+    """None: every recorded step; else an evenly spread subset (rows without a workspace)."""
+
+    def run(self, records: list[StepRecord]) -> RowTimes:
+        return self.timing(records if self.max_steps is None else _spread(records, self.max_steps))
+
+
+def rows_for(horizon: int, solvers: Iterable[str] | None = None, slow_steps: int = SLOW_ROW_STEPS) -> list[Row]:
+    """The rows of the table for horizon N, restricted to ``solvers`` names if given."""
+    cfg = MPCConfig(horizon=horizon)
+    rows = [
+        Row("mpc daqp", partial(time_ours, config=cfg)),
+        Row("bare daqp", partial(time_bare_daqp, config=cfg)),
+        Row("mpc osqp", partial(time_ours, config=MPCConfig(horizon=horizon, solver="osqp"))),
+        Row("bare osqp", partial(time_bare_osqp, config=cfg)),
+    ]
+    for name in installed_qpsolvers():
+        if name not in ("daqp", "osqp"):
+            backend_cfg = MPCConfig(horizon=horizon, solver=name)
+            rows.append(Row(f"mpc {name}", partial(time_ours, config=backend_cfg), 3 * slow_steps))
+    rows.append(Row("naive qpsolvers", partial(time_naive_qpsolvers, config=cfg), slow_steps))
+    casadi_cfg = MPCConfig(horizon=horizon, backend="casadi")
+    rows.append(Row("casadi ipopt", partial(time_ours, config=casadi_cfg), slow_steps))
+    if _has_do_mpc():
+        from .controllers.mpc.do_mpc_form import DoMpcSolver
+
+        rows.append(Row("do-mpc", partial(time_ours, config=cfg, make=DoMpcSolver), slow_steps))
+    rows.append(Row("floor", partial(time_floor, config=cfg)))
+    if solvers is not None:
+        wanted = set(solvers)
+        rows = [row for row in rows if row.name in wanted or row.name.split()[-1] in wanted or row.name == "floor"]
+    return rows
+
+
+def _has_do_mpc() -> bool:
+    import importlib.util
+
+    return importlib.util.find_spec("do_mpc") is not None
+
+
+def summarize(name: str, horizon: int, times: RowTimes) -> dict[str, Any]:
+    """One table row from the per-step times of a row."""
+    us = times.seconds * 1e6
+    active = np.array([r.active() for r in times.records], dtype=bool)
+    exact = np.array([r.first_input_mps2 for r in times.records])
+    err = np.abs(times.first_input_mps2 - exact)
+    return {
+        "horizon": horizon,
+        "row": name,
+        "steps": len(us),
+        "median_us": float(np.median(us)),
+        "p90_us": float(np.percentile(us, 90)),
+        "p99_us": float(np.percentile(us, 99)),
+        "max_us": float(np.max(us)),
+        "median_active_us": float(np.median(us[active])) if active.any() else np.nan,
+        "median_inactive_us": float(np.median(us[~active])) if (~active).any() else np.nan,
+        "iterations_median": float(np.median(times.iterations)),
+        "active_share": float(active.mean()),
+        "failed": int(np.isnan(times.first_input_mps2).sum()),
+        "max_first_input_error_mps2": float(np.nanmax(err[~active] if name == "floor" else err)),
+        "p99_share_of_period": float(np.percentile(us, 99) * 1e-6 / SAMPLE_PERIOD_S),
+        "p99_per_1ms_slice": float(np.percentile(us, 99) * 1e-6 / REAL_TIME_SLICE_S),
+    }
+
+
+def bench_table(
+    horizons: Iterable[int] = DEFAULT_HORIZONS,
+    solvers: Iterable[str] | None = None,
+    progress: Callable[[str], None] | None = None,
+) -> pd.DataFrame:
+    """The solve-time table (module docstring), one block of rows per horizon."""
+    say = progress or (lambda _m: None)
+    out = []
+    for horizon in horizons:
+        say(f"N = {horizon}: recording the runs")
+        records = recorded_steps(horizon)
+        for row in rows_for(horizon, solvers):
+            say(f"N = {horizon}: {row.name}")
+            out.append(summarize(row.name, horizon, row.run(records)))
+    table = pd.DataFrame(out)
+    for _, block in table.groupby("horizon"):
+        fastest = block.loc[block["row"] != "floor", "median_us"].min()
+        floor = block.loc[block["row"] == "floor", "median_us"]
+        table.loc[block.index, "ratio_to_fastest"] = block["median_us"] / fastest
+        table.loc[block.index, "ratio_to_floor"] = block["median_us"] / (floor.iloc[0] if len(floor) else np.nan)
+    return table
+
+
+def write_json(table: pd.DataFrame, path: str | Path) -> Path:
+    """The table as a JSON list of rows (NaN as null)."""
+    path = Path(path)
+    rows = json.loads(table.to_json(orient="records"))
+    path.write_text(json.dumps(rows, indent=1), encoding="utf-8")
+    return path
