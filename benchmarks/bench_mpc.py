@@ -1,8 +1,13 @@
-"""Per-step time of the MPC on recorded steps of a real run, and a whole run with MPC followers.
+"""Per-step time of the MPC on recorded steps of a real run, against the alternatives.
 
-``replay`` times the vector update plus the solve plus reading the first input for every
-recorded solve of both followers of the wet paper braking (constraints active in part of the
-steps); divide the time by the number of solves for the per-step figure.
+Every body replays the recorded MPC solves of both followers of the wet paper braking from
+140 s on (emergency braking, input, jerk and soft rows active in part of the steps) through
+one row of :mod:`cacc_mpc.bench`, for N ∈ {10, 20, 50, 100}; ``extra_info`` holds the
+per-step median, p99 and active share, so ``pytest benchmarks --benchmark-enable
+--benchmark-json FILE`` keeps them. The rows without a workspace (naive qpsolvers, CasADi,
+do-mpc) solve an evenly spread subset; CasADi and do-mpc only at N = 50 (building their NLPs
+takes seconds). In the default test run each body runs once, untimed, on a few steps of a 20 s
+emergency stop.
 """
 
 from __future__ import annotations
@@ -11,28 +16,71 @@ import numpy as np
 import pytest
 
 import cacc_mpc
-from cacc_mpc import scenarios
+from cacc_mpc import bench, scenarios
 from cacc_mpc.controllers import MPCConfig
-from cacc_mpc.controllers.mpc.replay import record_steps, replay
+from cacc_mpc.controllers.mpc.replay import record_steps
+from cacc_mpc.leader import ConstantSpeed
+from cacc_mpc.road import RoadFriction
+from cacc_mpc.scenario import LeaderSpec, Scenario, VehicleSpec
+
+HORIZONS = (10, 20, 50, 100)
+ROW_NAMES = [row.name for row in bench.rows_for(50)]
 
 
-@pytest.fixture(scope="module")
+def _stopped_target(horizon: int) -> Scenario:
+    """20 s towards a stopped car from 30 m/s at 130 m: an emergency stop in a few steps."""
+    return Scenario(
+        name="stopped_target",
+        leader=LeaderSpec(ConstantSpeed(0.0), initial_position_m=200.0),
+        followers=(VehicleSpec(MPCConfig(horizon=horizon), 130.0, 30.0, 30.0),),
+        duration_s=20.0,
+        road=RoadFriction(mu=0.5),
+    )
+
+
+@pytest.fixture(scope="session")
 def wet_braking_records():
-    records = record_steps(scenarios.paper_braking(mu=0.5, controller="mpc", duration_s=170.0))
-    return [r for r in records if r.time_s >= 140.0]
+    """Recorded solves per horizon, made on first use: the wet paper braking from 140 s on
+    when timed; a 20 s emergency stop (a short run with the same active rows) when not."""
+    cache: dict[tuple[int, bool], list] = {}
+
+    def get(horizon: int, quick: bool) -> list:
+        if (horizon, quick) not in cache:
+            if quick:
+                cache[horizon, quick] = record_steps(_stopped_target(horizon))[::10]
+            else:
+                sc = scenarios.paper_braking(mu=0.5, controller=MPCConfig(horizon=horizon), duration_s=165.0)
+                cache[horizon, quick] = [r for r in record_steps(sc) if r.time_s >= 140.0]
+        return cache[horizon, quick]
+
+    return get
 
 
-@pytest.mark.parametrize("solver", ["daqp", "osqp"])
-def test_bench_mpc_steps_on_recorded_braking(benchmark, wet_braking_records, solver):
-    config = MPCConfig(solver=solver)
-    out = benchmark.pedantic(replay, args=(wet_braking_records, config), rounds=3, iterations=1)
-    benchmark.extra_info["solves"] = len(wet_braking_records)
-    benchmark.extra_info["median_solve_us"] = float(np.median(out.solve_time_s) * 1e6)
-    benchmark.extra_info["median_update_us"] = float(np.median(out.update_time_s) * 1e6)
-    assert np.isfinite(out.first_input_mps2).mean() > 0.95
+@pytest.mark.parametrize("horizon", HORIZONS)
+@pytest.mark.parametrize("name", ROW_NAMES)
+def test_bench_mpc_row(benchmark, wet_braking_records, name, horizon):
+    if name in ("do-mpc", "casadi ipopt") and horizon != 50:
+        pytest.skip(f"{name} is timed at N = 50 only (building its NLP takes seconds)")
+    rows = {row.name: row for row in bench.rows_for(horizon, slow_steps=5 if benchmark.disabled else 40)}
+    row = rows[name]
+    records = wet_braking_records(horizon, benchmark.disabled)
+    times = benchmark.pedantic(row.run, args=(records,), rounds=1 if benchmark.disabled else 3, iterations=1)
+    stats = bench.summarize(name, horizon, times)
+    benchmark.extra_info.update({k: stats[k] for k in ("steps", "median_us", "p99_us", "active_share", "failed")})
+    assert stats["steps"] > 0
+    if name in ("mpc daqp", "bare daqp", "mpc osqp", "bare osqp", "naive qpsolvers"):
+        # our paths agree with the run's exact solution; a failed OSQP solve is the
+        # controller's fallback. The other rows' failures and errors are the table's to report
+        # (measured on the emergency-stop steps: ProxQP fails some at N = 100, do-mpc's
+        # per-row slacks differ from our shared one by 2e-4 m/s² on one step).
+        assert stats["failed"] <= 0.1 * stats["steps"]
+        assert stats["max_first_input_error_mps2"] < 1e-4
 
 
 def test_bench_paper_oscillation_mpc(benchmark):
-    sc = scenarios.paper_oscillation(period_s=20.0, controller="mpc")
+    # the whole 300 s run when timed; 20 s when the body only has to run
+    sc = scenarios.paper_oscillation(period_s=20.0, controller="mpc", duration_s=20.0 if benchmark.disabled else 300.0)
     result = benchmark.pedantic(cacc_mpc.simulate, args=(sc,), rounds=1, iterations=1)
     assert not result.collided
+    solves = result.solve_time_s[1:]
+    benchmark.extra_info["median_solve_us"] = float(np.nanmedian(solves) * 1e6)

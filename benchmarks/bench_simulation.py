@@ -30,6 +30,7 @@ def test_bench_numpy_floor(benchmark, oscillation_ctg):
 
 @pytest.mark.parametrize("controller", ["acc", "cacc", "ploeg"])
 def test_bench_paper_oscillation_reference(benchmark, controller):
-    sc = scenarios.paper_oscillation(controller=controller)
+    # the whole 300 s run when timed; 20 s when the body only has to run (default suite)
+    sc = scenarios.paper_oscillation(controller=controller, duration_s=20.0 if benchmark.disabled else 300.0)
     result = benchmark.pedantic(cacc_mpc.simulate, args=(sc,), rounds=1, iterations=1)
     assert not result.collided

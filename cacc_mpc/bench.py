@@ -270,6 +270,7 @@ def summarize(name: str, horizon: int, times: RowTimes) -> dict[str, Any]:
         "active_share": float(active.mean()),
         "failed": int(np.isnan(times.first_input_mps2).sum()),
         "max_first_input_error_mps2": float(np.nanmax(err[~active] if name == "floor" else err)),
+        "within_1e-4": bool(np.nanmax(err) < 1e-4) if name != "floor" else None,
         "p99_share_of_period": float(np.percentile(us, 99) * 1e-6 / SAMPLE_PERIOD_S),
         "p99_per_1ms_slice": float(np.percentile(us, 99) * 1e-6 / REAL_TIME_SLICE_S),
     }

@@ -133,7 +133,7 @@ def _reproduce(args: argparse.Namespace) -> int:
 
 BENCH_COLUMNS = [
     "row", "steps", "median_us", "p90_us", "p99_us", "max_us", "median_active_us", "median_inactive_us",
-    "iterations_median", "active_share", "failed", "max_first_input_error_mps2", "ratio_to_fastest",
+    "iterations_median", "active_share", "failed", "max_first_input_error_mps2", "within_1e-4", "ratio_to_fastest",
     "ratio_to_floor", "p99_share_of_period", "p99_per_1ms_slice",
 ]  # fmt: skip
 

@@ -97,13 +97,16 @@ class DaqpSolver:
         return QPOutcome(z[: qp.horizon], float(z[qp.horizon]), int(info["iterations"]))
 
 
-TIGHT_TOLERANCES: dict[str, dict[str, float]] = {
-    "clarabel": {"tol_gap_abs": 1e-10, "tol_gap_rel": 1e-10, "tol_feas": 1e-10},
+SOLVER_OPTIONS: dict[str, dict[str, float]] = {
+    "clarabel": {"tol_gap_abs": 1e-10, "tol_gap_rel": 1e-10, "tol_feas": 1e-10, "time_limit": 1.0},
     "proxqp": {"eps_abs": 1e-9, "eps_rel": 0.0},
     "piqp": {"eps_abs": 1e-9, "eps_rel": 1e-10},
+    "highs": {"time_limit": 1.0},
 }
-"""Tolerances passed to the iterative backends so that their first input agrees with an
-exact active-set solution within 1e-4 m/s² (their defaults stop earlier)."""
+"""Options passed to the backends: tolerances for the iterative ones so that their first
+input agrees with an exact active-set solution within 1e-4 m/s² (their defaults stop
+earlier), and a time limit of 1 s where the backend has one (HiGHS was seen to hang on an
+emergency-stop QP without it)."""
 
 
 class QpsolversSolver:
@@ -111,7 +114,7 @@ class QpsolversSolver:
 
     def __init__(self, name: str) -> None:
         self.name = name
-        self.options: dict[str, Any] = TIGHT_TOLERANCES.get(name, {})
+        self.options: dict[str, Any] = SOLVER_OPTIONS.get(name, {})
 
     def solve(self, qp: CondensedQP, matrices_changed: bool) -> QPOutcome:
         import qpsolvers
