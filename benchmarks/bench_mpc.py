@@ -75,6 +75,10 @@ def test_bench_mpc_row(benchmark, wet_braking_records, name, horizon):
         # per-row slacks differ from our shared one by 2e-4 m/s² on one step).
         assert stats["failed"] <= 0.1 * stats["steps"]
         assert stats["max_first_input_error_mps2"] < 1e-4
+    if name in ("do-mpc", "casadi ipopt"):
+        # the same problem written in another tool: the same first input (do-mpc's own
+        # per-row slacks allow a small difference where a soft row is active)
+        assert stats["failed"] == 0 and stats["max_first_input_error_mps2"] < 1e-3
 
 
 def test_bench_paper_oscillation_mpc(benchmark):

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import cacc_mpc
-from cacc_mpc import scenarios
+from cacc_mpc import bench, scenarios
 
 from .numpy_floor import bare_ctg_loop
 
@@ -34,3 +34,8 @@ def test_bench_paper_oscillation_reference(benchmark, controller):
     sc = scenarios.paper_oscillation(controller=controller, duration_s=20.0 if benchmark.disabled else 300.0)
     result = benchmark.pedantic(cacc_mpc.simulate, args=(sc,), rounds=1, iterations=1)
     assert not result.collided
+    steps, wall = bench.controller_step_times(sc)
+    benchmark.extra_info.update(
+        {"step_median_us": float(np.median(steps) * 1e6), "step_p99_us": float(np.percentile(steps, 99) * 1e6)}
+    )
+    assert steps.size == 7 * sc.n_steps and wall > 0.0  # seven followers at 100 Hz, every plant step

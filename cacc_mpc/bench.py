@@ -26,7 +26,7 @@ from __future__ import annotations
 import json
 import time
 from collections.abc import Callable, Iterable
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 from functools import partial
 from pathlib import Path
 from typing import Any
@@ -35,11 +35,15 @@ import numpy as np
 import pandas as pd
 
 from . import scenarios
+from .controllers.base import Command, Controller, ControllerConfig, ControllerContext, Observation
 from .controllers.mpc import MPCConfig
 from .controllers.mpc.controller import build_qp
 from .controllers.mpc.linear import linear_law
 from .controllers.mpc.replay import StepRecord, record_steps
 from .controllers.mpc.solvers import DAQP_INF, QPSolver, installed_qpsolvers, make_solver
+from .errors import ConfigError
+from .scenario import Scenario
+from .simulation import simulate
 
 SAMPLE_PERIOD_S = 0.1
 REAL_TIME_SLICE_S = 1e-3
@@ -297,6 +301,73 @@ def bench_table(
         table.loc[block.index, "ratio_to_fastest"] = block["median_us"] / fastest
         table.loc[block.index, "ratio_to_floor"] = block["median_us"] / (floor.iloc[0] if len(floor) else np.nan)
     return table
+
+
+@dataclass(frozen=True)
+class TimedConfig(ControllerConfig):
+    """Any controller config whose controllers record the wall time of each ``step`` call
+    into ``sink`` (seconds); everything else is the inner config's."""
+
+    name = "timed"
+    inner: ControllerConfig | None = None
+    sink: list[float] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.inner, ControllerConfig):
+            raise ConfigError(f"TimedConfig.inner must be a ControllerConfig, got {self.inner!r}")
+        object.__setattr__(self, "time_gap_s", self.inner.time_gap_s)
+        object.__setattr__(self, "sample_period_s", self.inner.sample_period_s)
+
+    def build(self, context: ControllerContext) -> Controller:
+        inner = self.inner.build(context)  # type: ignore[union-attr]
+        sink = self.sink
+
+        class _Timed:
+            sample_period_s = inner.sample_period_s
+
+            def reset(self) -> None:
+                inner.reset()
+
+            def step(self, observation: Observation) -> Command:
+                t0 = time.perf_counter()
+                command = inner.step(observation)
+                sink.append(time.perf_counter() - t0)
+                return command
+
+        return _Timed()
+
+
+def controller_step_times(scenario: Scenario) -> tuple[np.ndarray, float]:
+    """(per-call step times of every follower's controller [s], whole-run wall time [s])."""
+    sink: list[float] = []
+    followers = tuple(replace(f, controller=TimedConfig(inner=f.controller, sink=sink)) for f in scenario.followers)
+    start = time.perf_counter()
+    simulate(replace(scenario, followers=followers))
+    return np.asarray(sink), time.perf_counter() - start
+
+
+def controller_table(controllers: Iterable[str] = ("ctg", "acc", "cacc", "ploeg", "mpc")) -> pd.DataFrame:
+    """Step time of each controller (every call, all followers) and whole-run wall time in the
+    8-car, 300 s paper oscillation (T = 20 s) and the 200 s paper braking (μ = 0.5)."""
+    rows = []
+    for name in controllers:
+        for run, scenario in (
+            ("oscillation T=20 s", scenarios.paper_oscillation(period_s=20.0, controller=name)),
+            ("braking mu=0.5", scenarios.paper_braking(mu=0.5, controller=name)),
+        ):
+            steps, wall = controller_step_times(scenario)
+            us = steps * 1e6
+            rows.append(
+                {
+                    "controller": name,
+                    "run": run,
+                    "calls": len(us),
+                    "step_median_us": float(np.median(us)),
+                    "step_p99_us": float(np.percentile(us, 99)),
+                    "wall_s": wall,
+                }
+            )
+    return pd.DataFrame(rows)
 
 
 def write_json(table: pd.DataFrame, path: str | Path) -> Path:

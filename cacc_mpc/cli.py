@@ -158,6 +158,9 @@ def _bench(args: argparse.Namespace) -> int:
     for horizon, block in table.groupby("horizon"):
         print(f"N = {horizon}")
         print(markdown_table(block[BENCH_COLUMNS].round(4)))
+    if args.controllers:
+        say("controller step times in the paper runs")
+        print(markdown_table(bench.controller_table().round(2)))
     if json_path is not None:
         bench.write_json(table, json_path)
         print(f"wrote {json_path}")
@@ -200,6 +203,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--solver", nargs="+", default=None, help="only these rows, e.g. daqp osqp do-mpc (default: all installed)"
     )
     ben.add_argument("--json", default=None, help="also write the table to this JSON file")
+    ben.add_argument(
+        "--controllers", action="store_true", help="also time every controller's step in the paper runs (+1 min)"
+    )
     ben.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
     ben.set_defaults(func=_bench)
     ctl = sub.add_parser("controllers", help="list the controller names --controller accepts")
