@@ -370,6 +370,35 @@ def controller_table(controllers: Iterable[str] = ("ctg", "acc", "cacc", "ploeg"
     return pd.DataFrame(rows)
 
 
+def machine_description() -> str:
+    """Processor, core count, Python and the solver versions, for the table's caption."""
+    import platform
+    from importlib.metadata import version
+
+    cpu = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as info:
+            cpu = next(line.split(":", 1)[1].strip() for line in info if line.startswith("model name"))
+    except (OSError, StopIteration):
+        pass
+    import os
+
+    versions = ", ".join(
+        f"{p} {version(p)}" for p in ("daqp", "osqp", "qpsolvers", "casadi", "do-mpc") if _installed(p)
+    )
+    return f"{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}, {versions}"
+
+
+def _installed(distribution: str) -> bool:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        version(distribution)
+    except PackageNotFoundError:
+        return False
+    return True
+
+
 def write_json(table: pd.DataFrame, path: str | Path) -> Path:
     """The table as a JSON list of rows (NaN as null)."""
     path = Path(path)

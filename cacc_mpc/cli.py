@@ -148,19 +148,25 @@ def _bench(args: argparse.Namespace) -> int:
         if n < 2:
             raise ConfigError(f"--horizon must be an integer >= 2, got {n}")
     json_path = Path(args.json) if args.json else None
-    if json_path is not None:
-        _writable_dir(json_path.parent if str(json_path.parent) else Path("."), "--json")
+    for option, value in (("--json", args.json), ("--markdown", args.markdown)):
+        if value:
+            _writable_dir(Path(value).parent, option)
     say = _say if not args.quiet else (lambda line: None)
     start = time.perf_counter()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # solver back ends warn about matrix conversions
         table = bench.bench_table(args.horizon, args.solver, progress=say)
+    parts = [f"Measured on {bench.machine_description()} with `cacc-mpc {' '.join(sys.argv[1:]) or 'bench'}`."]
     for horizon, block in table.groupby("horizon"):
-        print(f"N = {horizon}")
-        print(markdown_table(block[BENCH_COLUMNS].round(4)))
+        parts += [f"N = {horizon}", markdown_table(block[BENCH_COLUMNS].round(4))]
     if args.controllers:
         say("controller step times in the paper runs")
-        print(markdown_table(bench.controller_table().round(2)))
+        parts += ["Controller step times", markdown_table(bench.controller_table().round(2))]
+    text = "\n\n".join(parts)
+    print(text)
+    if args.markdown:
+        Path(args.markdown).write_text(text + "\n", encoding="utf-8")
+        print(f"wrote {args.markdown}")
     if json_path is not None:
         bench.write_json(table, json_path)
         print(f"wrote {json_path}")
@@ -203,6 +209,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--solver", nargs="+", default=None, help="only these rows, e.g. daqp osqp do-mpc (default: all installed)"
     )
     ben.add_argument("--json", default=None, help="also write the table to this JSON file")
+    ben.add_argument("--markdown", default=None, help="also write the printed tables to this Markdown file")
     ben.add_argument(
         "--controllers", action="store_true", help="also time every controller's step in the paper runs (+1 min)"
     )
