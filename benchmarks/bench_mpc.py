@@ -1,8 +1,8 @@
 """Per-step time of the MPC on recorded steps of a real run, against the alternatives.
 
-Every body replays the recorded MPC solves of both followers of the wet paper braking from
-140 s on (emergency braking, input, jerk and soft rows active in part of the steps) through
-one row of :mod:`cacc_mpc.bench`, for N ∈ {10, 20, 50, 100}; ``extra_info`` holds the
+Every body replays the recorded MPC solves of ``cacc-mpc bench`` (both paper brakings from
+140 s on and the T = 20 s oscillation; input, jerk and soft rows active in part of the steps)
+through one row of :mod:`cacc_mpc.bench`, for N ∈ {10, 20, 50, 100}; ``extra_info`` holds the
 per-step median, p99 and active share, so ``pytest benchmarks --benchmark-enable
 --benchmark-json FILE`` keeps them. The rows without a workspace (naive qpsolvers, CasADi,
 do-mpc) solve an evenly spread subset; CasADi and do-mpc only at N = 50 (building their NLPs
@@ -40,17 +40,17 @@ def _stopped_target(horizon: int) -> Scenario:
 
 @pytest.fixture(scope="session")
 def wet_braking_records():
-    """Recorded solves per horizon, made on first use: the wet paper braking from 140 s on
-    when timed; a 20 s emergency stop (a short run with the same active rows) when not."""
+    """Recorded solves per horizon, made on first use: those of ``cacc-mpc bench`` (paper
+    braking at μ = 0.8 and 0.5 from 140 s, T = 20 s oscillation from 130 s) when timed; a 20 s
+    emergency stop (a short run with the same active rows) when not."""
     cache: dict[tuple[int, bool], list] = {}
 
     def get(horizon: int, quick: bool) -> list:
         if (horizon, quick) not in cache:
             if quick:
                 cache[horizon, quick] = record_steps(_stopped_target(horizon))[::10]
-            else:
-                sc = scenarios.paper_braking(mu=0.5, controller=MPCConfig(horizon=horizon), duration_s=165.0)
-                cache[horizon, quick] = [r for r in record_steps(sc) if r.time_s >= 140.0]
+            else:  # the table's steps: both paper brakings and the T = 20 s oscillation
+                cache[horizon, quick] = bench.recorded_steps(horizon)
         return cache[horizon, quick]
 
     return get
@@ -64,7 +64,8 @@ def test_bench_mpc_row(benchmark, wet_braking_records, name, horizon):
     rows = {row.name: row for row in bench.rows_for(horizon, slow_steps=5 if benchmark.disabled else 40)}
     row = rows[name]
     records = wet_braking_records(horizon, benchmark.disabled)
-    times = benchmark.pedantic(row.run, args=(records,), rounds=1 if benchmark.disabled else 3, iterations=1)
+    rounds, warmup = (1, 0) if benchmark.disabled else (3, 1)
+    times = benchmark.pedantic(row.run, args=(records,), rounds=rounds, warmup_rounds=warmup, iterations=1)
     stats = bench.summarize(name, horizon, times)
     benchmark.extra_info.update({k: stats[k] for k in ("steps", "median_us", "p99_us", "active_share", "failed")})
     assert stats["steps"] > 0
