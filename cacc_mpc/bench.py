@@ -372,16 +372,14 @@ def controller_table(controllers: Iterable[str] = ("ctg", "acc", "cacc", "ploeg"
 
 def machine_description() -> str:
     """Processor, core count, Python and the solver versions, for the table's caption."""
+    import contextlib
+    import os
     import platform
     from importlib.metadata import version
 
     cpu = platform.processor() or platform.machine()
-    try:
-        with open("/proc/cpuinfo", encoding="utf-8") as info:
-            cpu = next(line.split(":", 1)[1].strip() for line in info if line.startswith("model name"))
-    except (OSError, StopIteration):
-        pass
-    import os
+    with contextlib.suppress(OSError, StopIteration), open("/proc/cpuinfo", encoding="utf-8") as info:
+        cpu = next(line.split(":", 1)[1].strip() for line in info if line.startswith("model name"))
 
     versions = ", ".join(
         f"{p} {version(p)}" for p in ("daqp", "osqp", "qpsolvers", "casadi", "do-mpc") if _installed(p)

@@ -30,8 +30,7 @@ def _writable_dir(path: Path, option: str) -> Path:
     """``path`` created if needed and checked writable, else a :class:`ConfigError`."""
     try:
         path.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryFile(dir=path):
-            pass
+        tempfile.TemporaryFile(dir=path).close()
     except OSError as err:
         raise ConfigError(f"{option} {str(path)!r} cannot be written: {err.strerror or err}") from None
     return path
