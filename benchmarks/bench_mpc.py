@@ -61,7 +61,7 @@ def wet_braking_records():
 def test_bench_mpc_row(benchmark, wet_braking_records, name, horizon):
     if name in ("do-mpc", "casadi ipopt") and horizon != 50:
         pytest.skip(f"{name} is timed at N = 50 only (building its NLP takes seconds)")
-    rows = {row.name: row for row in bench.rows_for(horizon, slow_steps=5 if benchmark.disabled else 40)}
+    rows = {row.name: row for row in bench.rows_for(horizon, slow_steps=2 if benchmark.disabled else 40)}
     row = rows[name]
     records = wet_braking_records(horizon, benchmark.disabled)
     rounds, warmup = (1, 0) if benchmark.disabled else (3, 1)

@@ -12,13 +12,15 @@ from .numpy_floor import bare_ctg_loop
 
 
 @pytest.fixture(scope="module")
-def oscillation_ctg():
-    return scenarios.paper_oscillation(controller="ctg", time_gap_s=1.2)
+def oscillation_ctg(request):
+    # the whole 300 s run when timed; 30 s when the bodies only have to run (default suite)
+    untimed = request.config.getoption("benchmark_disable")
+    return scenarios.paper_oscillation(controller="ctg", time_gap_s=1.2, duration_s=30.0 if untimed else 300.0)
 
 
 def test_bench_paper_oscillation_ctg(benchmark, oscillation_ctg):
     result = benchmark.pedantic(cacc_mpc.simulate, args=(oscillation_ctg,), rounds=3, iterations=1)
-    assert result.speed_mps.shape == (8, 30001)
+    assert result.speed_mps.shape == (8, oscillation_ctg.n_steps)
 
 
 def test_bench_numpy_floor(benchmark, oscillation_ctg):
