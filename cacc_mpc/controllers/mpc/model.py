@@ -191,8 +191,6 @@ class CondensedQP:
         self.step_preview = np.zeros(n)
         self.step_previous_cmd = 0.0
         self.brake_rhs_m = np.zeros(n)
-        self._brake_x = np.zeros((n, N_STATES))
-        self._brake_d = np.zeros((n, n))
 
     # -- matrices that depend on the operating point -------------------------------------------
     def needs_braking_rows(self, speed_mps: float, brake_decel_mps2: float) -> bool:
@@ -265,15 +263,6 @@ class CondensedQP:
         lower[m + 2 * n : m + 3 * n] = self.brake_rhs_m + stacked[2 * n : 3 * n]
         lower[m + 3 * n :] = stacked[3 * n : 4 * n]
 
-    def objective(self, z: np.ndarray) -> float:
-        """½ zᵀ H z + fᵀ z (without the constant part)."""
-        return float(0.5 * z @ self.hessian @ z + self.linear @ z)
-
     def predicted_accel_mps2(self, state: np.ndarray, preview_mps2: np.ndarray, inputs: np.ndarray) -> np.ndarray:
         """a_1 … a_N for the inputs U (the acceleration does not depend on the preview)."""
         return self._phi_a @ state + self._gamma_a @ inputs
-
-    def predicted_states(self, state: np.ndarray, preview_mps2: np.ndarray, inputs: np.ndarray) -> np.ndarray:
-        """x_1 … x_N as an (N, 4) array for the inputs U."""
-        x = self.phi @ state + self.gamma @ inputs + self.psi @ preview_mps2
-        return x.reshape(self.horizon, N_STATES)

@@ -26,12 +26,13 @@ from typing import TYPE_CHECKING, Any, NamedTuple, Protocol
 import numpy as np
 
 from ...errors import ConfigError
+from .model import INF
 
 if TYPE_CHECKING:
     from .model import CondensedQP
 
-DAQP_INF = 1.0e30
-"""DAQP treats bounds beyond ±1e30 as absent."""
+DAQP_INF = INF
+"""DAQP (and OSQP) treat bounds beyond ±1e30 as absent; the QP stores absent bounds so."""
 
 
 class QPOutcome(NamedTuple):
