@@ -39,8 +39,8 @@ from .controllers.base import Command, Controller, ControllerConfig, ControllerC
 from .controllers.mpc import MPCConfig
 from .controllers.mpc.controller import build_qp
 from .controllers.mpc.linear import linear_law
-from .controllers.mpc.replay import StepRecord, record_steps
-from .controllers.mpc.solvers import DAQP_INF, QPSolver, installed_qpsolvers, make_solver
+from .controllers.mpc.replay import StepRecord, prepare_step, record_steps, replay, workspaces
+from .controllers.mpc.solvers import DAQP_INF, QPSolver, installed_qpsolvers
 from .errors import ConfigError
 from .scenario import Scenario
 from .simulation import simulate
@@ -76,39 +76,10 @@ class RowTimes:
     records: list[StepRecord]
 
 
-def _prepare(qp: Any, rec: StepRecord) -> bool:
-    rebuilt = rec.linear_speed_mps != qp.linear_speed_mps or rec.brake_decel_mps2 != qp.brake_decel_mps2
-    if rebuilt:
-        qp.braking_rows(rec.linear_speed_mps, rec.brake_decel_mps2)
-    qp.vectors(rec.state, rec.preview_mps2, rec.previous_cmd_mps2, rec.accel_bounds_mps2, rec.jerk_bounds_mps3)
-    return rebuilt
-
-
-def _per_vehicle(records: list[StepRecord], make: Callable[[Any], Any], config: MPCConfig) -> dict[Any, Any]:
-    spaces: dict[Any, Any] = {}
-    for rec in records:
-        key = (rec.vehicle, rec.time_gap_s)
-        if key not in spaces:
-            qp = build_qp(config.replace(time_gap_s=rec.time_gap_s), LAG_S)  # type: ignore[arg-type]
-            spaces[key] = (qp, make(qp))
-    return spaces
-
-
 def time_ours(records: list[StepRecord], config: MPCConfig, make: Callable[[Any], QPSolver] | None = None) -> RowTimes:
-    """Our path: vector update, solve in the reused workspace, first input."""
-    make = make or (lambda qp: make_solver(config.solver, config.backend, config.casadi_solver, qp))
-    spaces = _per_vehicle(records, make, config)
-    n = len(records)
-    secs, first, iters = np.zeros(n), np.full(n, np.nan), np.zeros(n, dtype=int)
-    for k, rec in enumerate(records):
-        qp, solver = spaces[(rec.vehicle, rec.time_gap_s)]
-        t0 = time.perf_counter()
-        rebuilt = _prepare(qp, rec)
-        outcome = solver.solve(qp, rebuilt)
-        u0 = float(outcome.inputs[0]) if outcome.inputs is not None else np.nan
-        secs[k] = time.perf_counter() - t0
-        first[k], iters[k] = u0, outcome.iterations
-    return RowTimes(secs, first, iters, records)
+    """Our path: vector update, solve in the reused workspace, first input (one replay)."""
+    out = replay(records, config, LAG_S, make)
+    return RowTimes(out.update_time_s + out.solve_time_s, out.first_input_mps2, out.iterations, records)
 
 
 def time_bare_daqp(records: list[StepRecord], config: MPCConfig) -> RowTimes:
@@ -117,12 +88,12 @@ def time_bare_daqp(records: list[StepRecord], config: MPCConfig) -> RowTimes:
 
     n = len(records)
     secs, first, iters = np.zeros(n), np.full(n, np.nan), np.zeros(n, dtype=int)
-    spaces = _per_vehicle(records, lambda qp: daqp.Model(), config)
+    spaces = workspaces(records, config, lambda qp: daqp.Model(), LAG_S)
     ready: set[Any] = set()
     for k, rec in enumerate(records):
         key = (rec.vehicle, rec.time_gap_s)
         qp, model = spaces[key]
-        rebuilt = _prepare(qp, rec)
+        rebuilt = prepare_step(qp, rec)
         f, upper, lower = qp.linear.copy(), qp.upper.copy(), qp.lower.copy()
         a = qp.constraints.copy() if rebuilt else None
         t0 = time.perf_counter()
@@ -146,10 +117,10 @@ def time_bare_osqp(records: list[StepRecord], config: MPCConfig) -> RowTimes:
 
     n = len(records)
     secs, first, iters = np.zeros(n), np.full(n, np.nan), np.zeros(n, dtype=int)
-    spaces = _per_vehicle(records, OsqpSolver, config)
+    spaces = workspaces(records, config, OsqpSolver, LAG_S)
     for k, rec in enumerate(records):
         qp, wrapper = spaces[(rec.vehicle, rec.time_gap_s)]
-        rebuilt = _prepare(qp, rec)
+        rebuilt = prepare_step(qp, rec)
         if wrapper._solver is None or rebuilt:  # setup and matrix updates are not the bare loop
             outcome = wrapper.solve(qp, rebuilt)
             secs[k] = np.nan
@@ -176,7 +147,7 @@ def time_naive_qpsolvers(records: list[StepRecord], config: MPCConfig, solver: s
     for k, rec in enumerate(records):
         t0 = time.perf_counter()
         qp = build_qp(config.replace(time_gap_s=rec.time_gap_s), LAG_S)  # type: ignore[arg-type]
-        _prepare(qp, rec)
+        prepare_step(qp, rec)
         m = qp.n_vars
         rows_u, rows_l = qp.upper[m:], qp.lower[m:]
         fu, fl = rows_u < DAQP_INF, rows_l > -DAQP_INF

@@ -9,6 +9,7 @@ order, so warm starts see the same sequence as in the run, and returns the first
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import Any, ClassVar, NamedTuple
 
@@ -126,23 +127,47 @@ class ReplayResult(NamedTuple):
     iterations: np.ndarray
 
 
-def replay(records: list[StepRecord], config: MPCConfig, lag_s: float = 0.5) -> ReplayResult:
-    """Solve every record with ``config``'s solver, each vehicle on its own QP and solver
-    workspace (as in the run), in the records' order."""
+def prepare_step(qp: CondensedQP, record: StepRecord) -> bool:
+    """Put ``record`` into ``qp`` (braking rows rebuilt if the run had other ones in force);
+    True when the constraint matrix changed."""
+    rebuilt = record.linear_speed_mps != qp.linear_speed_mps or record.brake_decel_mps2 != qp.brake_decel_mps2
+    if rebuilt:
+        qp.braking_rows(record.linear_speed_mps, record.brake_decel_mps2)
+    qp.vectors(
+        record.state, record.preview_mps2, record.previous_cmd_mps2, record.accel_bounds_mps2, record.jerk_bounds_mps3
+    )
+    return rebuilt
+
+
+def workspaces(
+    records: list[StepRecord], config: MPCConfig, make: Callable[[CondensedQP], Any], lag_s: float = 0.5
+) -> dict[tuple[int, float], tuple[CondensedQP, Any]]:
+    """One (QP, ``make(qp)``) per vehicle and time gap of ``records``, as the run had them."""
+    spaces: dict[tuple[int, float], tuple[CondensedQP, Any]] = {}
+    for rec in records:
+        key = (rec.vehicle, rec.time_gap_s)
+        if key not in spaces:
+            qp = build_qp(config.replace(time_gap_s=rec.time_gap_s), lag_s)  # type: ignore[arg-type]
+            spaces[key] = (qp, make(qp))
+    return spaces
+
+
+def replay(
+    records: list[StepRecord],
+    config: MPCConfig,
+    lag_s: float = 0.5,
+    make: Callable[[CondensedQP], QPSolver] | None = None,
+) -> ReplayResult:
+    """Solve every record with ``config``'s solver (or ``make(qp)``), each vehicle on its own
+    QP and solver workspace (as in the run), in the records' order."""
+    make = make or (lambda qp: make_solver(config.solver, config.backend, config.casadi_solver, qp))
+    spaces = workspaces(records, config, make, lag_s)
     n = len(records)
     first, t_upd, t_sol, iters = np.full(n, np.nan), np.zeros(n), np.zeros(n), np.zeros(n, dtype=int)
-    workspaces: dict[tuple[int, float], tuple[CondensedQP, QPSolver]] = {}
     for k, rec in enumerate(records):
-        key = (rec.vehicle, rec.time_gap_s)
-        if key not in workspaces:
-            qp_new = build_qp(config.replace(time_gap_s=rec.time_gap_s), lag_s)  # type: ignore[arg-type]
-            workspaces[key] = (qp_new, make_solver(config.solver, config.backend, config.casadi_solver, qp_new))
-        qp, solver = workspaces[key]
+        qp, solver = spaces[(rec.vehicle, rec.time_gap_s)]
         t0 = time.perf_counter()
-        rebuilt = rec.linear_speed_mps != qp.linear_speed_mps or rec.brake_decel_mps2 != qp.brake_decel_mps2
-        if rebuilt:
-            qp.braking_rows(rec.linear_speed_mps, rec.brake_decel_mps2)
-        qp.vectors(rec.state, rec.preview_mps2, rec.previous_cmd_mps2, rec.accel_bounds_mps2, rec.jerk_bounds_mps3)
+        rebuilt = prepare_step(qp, rec)
         t1 = time.perf_counter()
         outcome = solver.solve(qp, rebuilt)
         if outcome.inputs is not None:
