@@ -1,0 +1,27 @@
+"""Parameter studies: sweeps over scenario, controller and channel settings, and built-in studies.
+
+- :func:`sweep` — every grid point × seed of a scenario or factory simulated once, serially,
+  on local processes or on Dask, cached run by run (resumable), one table row per run;
+- :mod:`.grid` — the grid names and the command line's value syntax;
+- :mod:`.measures` — the named metrics a sweep records;
+- :mod:`.plots` — heatmaps and line plots of a sweep table;
+- built-in studies with their figures: :func:`min_stable_time_gap_vs_latency`,
+  :func:`braking_vs_mu_and_h`, :func:`tradeoff`.
+"""
+
+from .grid import GridSpec, parse_values
+from .measures import METRICS, MetricSpec, default_metrics
+from .sweep import EXECUTORS, STATUSES, SweepInterrupted, run_task, sweep
+
+__all__ = [
+    "EXECUTORS",
+    "METRICS",
+    "STATUSES",
+    "GridSpec",
+    "MetricSpec",
+    "SweepInterrupted",
+    "default_metrics",
+    "parse_values",
+    "run_task",
+    "sweep",
+]

@@ -1,0 +1,76 @@
+"""The run cache of a study: one small JSON file per finished run.
+
+A run's key is the SHA-256 of ``cacc_mpc.__version__``, the ``repr`` of the whole resolved
+:class:`~cacc_mpc.scenario.Scenario` (its seed included) and the metric spec's key, so two
+grid points that build the same scenario share one entry, and a new version of the package
+or a changed metric recomputes. The file ``run-<key>.json`` holds the record (metrics,
+status, error text, wall time) and, for a reader, the scenario's repr.
+
+Files are written whole: to a temporary file in the same folder, then :func:`os.replace`,
+which is atomic on POSIX and Windows. A sweep stopped at any instant (Ctrl-C, a killed
+worker, a power cut after the rename) therefore leaves only complete records; a temporary
+file left behind is ignored. JSON keeps floats exactly (shortest repr round trip) and writes
+NaN and ±inf as ``NaN`` and ``Infinity``, which Python's json reads back.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+from ..errors import ConfigError
+
+PREFIX = "run-"
+SUFFIX = ".json"
+
+
+def run_key(scenario_repr: str, metric_key: str, version: str) -> str:
+    """Hex SHA-256 of the version, the scenario's repr and the metric spec's key."""
+    text = json.dumps({"version": version, "scenario": scenario_repr, "metrics": metric_key}, sort_keys=True)
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()
+
+
+class RunCache:
+    """The folder ``path`` of one-file-per-run records (created if needed)."""
+
+    def __init__(self, path: str | os.PathLike[str]) -> None:
+        self.path = Path(path)
+        try:
+            self.path.mkdir(parents=True, exist_ok=True)
+        except OSError as err:
+            raise ConfigError(f"cache_dir {str(self.path)!r} cannot be created: {err.strerror or err}") from None
+
+    def file(self, key: str) -> Path:
+        return self.path / f"{PREFIX}{key}{SUFFIX}"
+
+    def load(self, key: str) -> dict[str, Any] | None:
+        """The record of ``key``, None when there is none (or it cannot be read)."""
+        try:
+            with self.file(key).open(encoding="utf-8") as fh:
+                record = json.load(fh)
+        except (OSError, ValueError):
+            return None
+        return record if isinstance(record, dict) and record.get("key") == key else None
+
+    def store(self, key: str, record: dict[str, Any]) -> Path:
+        """Write ``record`` (with its key) atomically; returns the file."""
+        target = self.file(key)
+        fd, tmp = tempfile.mkstemp(prefix=f".{PREFIX}{key[:12]}-", suffix=".tmp", dir=self.path)
+        try:
+            with os.fdopen(fd, "w", encoding="utf-8") as fh:
+                json.dump({**record, "key": key}, fh)
+                fh.flush()
+                os.fsync(fh.fileno())
+            os.replace(tmp, target)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
+        return target
+
+    def keys(self) -> set[str]:
+        """Keys of every complete record in the folder."""
+        return {p.name[len(PREFIX) : -len(SUFFIX)] for p in self.path.glob(f"{PREFIX}*{SUFFIX}")}

@@ -1,0 +1,386 @@
+"""Parameter sweeps: every grid point × seed simulated once, on local processes or Dask.
+
+:func:`sweep` builds the scenario of every run in the parent process (so bad names and values
+are rejected before any run starts), sends each *resolved* scenario with the metric spec to
+an executor, records each finished run in the cache at once (:mod:`.cache`) and returns one
+table row per run in grid order.
+
+Status of a row (column ``status``):
+
+- ``"ok"``: the run finished without a collision;
+- ``"collision"``: it finished and some follower hit the vehicle ahead (the run stops
+  there; the metrics cover the time up to it, see :mod:`cacc_mpc.metrics`);
+- ``"error"``: the simulation or a metric raised; ``error`` holds ``"Type: message"`` and
+  the metrics are NaN. Such a record is cached like any other (the same scenario raises the
+  same way), unless ``retry_errors=True``. A run lost by the infrastructure (a Dask worker
+  killed again and again, ``KilledWorker``) is an ``"error"`` row too, but is not cached, so
+  the next sweep tries it again.
+
+A process worker that dies (SIGKILL, out of memory) breaks a
+:class:`~concurrent.futures.ProcessPoolExecutor` and every run still pending with it; the
+sweep then raises :class:`SweepInterrupted` (with the finished rows in ``.table``) after
+every finished run is in the cache, so running the same sweep again computes only the
+missing runs. Ctrl-C (KeyboardInterrupt) leaves the cache just as consistent.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+import pickle
+import sys
+import time
+from collections.abc import Callable, Iterable, Iterator, Mapping
+from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import as_completed as futures_completed
+from concurrent.futures.process import BrokenProcessPool
+from typing import Any
+
+import pandas as pd
+
+from .. import __version__
+from ..errors import CaccError, ConfigError
+from ..scenario import Scenario
+from ..simulation import simulate
+from .cache import RunCache, run_key
+from .grid import GridSpec, ScenarioSource
+from .measures import MetricSpec, Window
+
+EXECUTORS = ("serial", "processes", "dask")
+STATUSES = ("ok", "collision", "error")
+RESERVED_COLUMNS = ("seed", "status", "error", "wall_time_s")
+
+Task = tuple[Scenario, MetricSpec]
+Record = dict[str, Any]
+
+
+class SweepInterrupted(CaccError, RuntimeError):
+    """A sweep stopped before every run finished (a process worker died).
+
+    ``table`` holds the rows of the runs that did finish; all of them are in the cache when a
+    ``cache_dir`` was given.
+    """
+
+    def __init__(self, message: str, table: pd.DataFrame) -> None:
+        super().__init__(message)
+        self.table = table
+
+
+def run_task(task: Task) -> Record:
+    """Simulate one resolved scenario and compute its metrics (what a worker runs).
+
+    Returns ``{"metrics", "status", "error", "wall_time_s"}``; an exception of the run or of
+    a metric becomes an ``"error"`` record, so one bad run does not stop a sweep.
+    """
+    scenario, spec = task
+    start = time.perf_counter()
+    try:
+        result = simulate(scenario)
+        values = spec.compute(result)
+        status, error = ("collision" if result.collided else "ok"), None
+    except Exception as err:  # recorded in the row, the sweep goes on
+        values, status, error = {}, "error", f"{type(err).__name__}: {err}"
+    return {"metrics": values, "status": status, "error": error, "wall_time_s": time.perf_counter() - start}
+
+
+# --- executors: each yields (key, record) as runs finish ------------------------------------
+
+
+def _serial(tasks: dict[str, Task], workers: int | None, address: Any) -> Iterator[tuple[str, Record]]:
+    for key, task in tasks.items():
+        yield key, run_task(task)
+
+
+def _processes(tasks: dict[str, Task], workers: int | None, address: Any) -> Iterator[tuple[str, Record]]:
+    pool = ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1)
+    try:
+        futures = {pool.submit(run_task, task): key for key, task in tasks.items()}
+        for future in futures_completed(futures):
+            yield futures[future], future.result()
+    finally:
+        # on an interruption: drop what has not started, do not wait for a broken pool
+        pool.shutdown(wait=False, cancel_futures=True)
+
+
+def _lost(err: BaseException) -> Record:
+    return {
+        "metrics": {},
+        "status": "error",
+        "error": f"{type(err).__name__}: {err}",
+        "wall_time_s": math.nan,
+        "lost": True,
+    }
+
+
+def _dask_client(address: Any, workers: int | None) -> tuple[Any, Callable[[], None]]:
+    try:
+        from distributed import Client, LocalCluster
+    except ImportError:
+        raise ConfigError("executor='dask' needs dask.distributed: pip install 'cacc-mpc[dask]'") from None
+    if isinstance(address, Client):
+        return address, lambda: None
+    if address is None:
+        cluster = LocalCluster(
+            n_workers=workers or os.cpu_count() or 1,
+            threads_per_worker=1,
+            processes=True,
+            dashboard_address=None,
+            silence_logs=logging.ERROR,
+        )
+        client = Client(cluster)
+
+        def close() -> None:
+            client.close()
+            cluster.close()
+
+        return client, close
+    try:
+        client = Client(address, timeout="30s")
+    except OSError as err:
+        raise ConfigError(f"no Dask scheduler at {address!r}: {err}") from None
+    return client, client.close
+
+
+def _dask(tasks: dict[str, Task], workers: int | None, address: Any) -> Iterator[tuple[str, Record]]:
+    from distributed import as_completed
+
+    client, close = _dask_client(address, workers)
+    futures: dict[Any, str] = {}
+    try:
+        futures = {client.submit(run_task, task, pure=False): key for key, task in tasks.items()}
+        for future in as_completed(list(futures)):
+            try:
+                record = future.result()
+            except Exception as err:  # KilledWorker and the like: not the run's fault
+                record = _lost(err)
+            future.release()
+            yield futures[future], record
+    finally:
+        if futures:
+            client.cancel(list(futures))
+        close()
+
+
+_RUNNERS = {"serial": _serial, "processes": _processes, "dask": _dask}
+
+
+# --- progress ----------------------------------------------------------------------------
+
+
+class _Progress:
+    """tqdm on stderr (rate and ETA), a plain line every 5 s without tqdm, or nothing."""
+
+    def __init__(self, total: int, initial: int, enabled: bool) -> None:
+        self.bar: Any = None
+        self.enabled = enabled
+        self.total, self.done = total, initial
+        self.start = self.last = time.perf_counter()
+        self.initial = initial
+        if not enabled:
+            return
+        try:
+            from tqdm.auto import tqdm
+        except ImportError:
+            return
+        self.bar = tqdm(total=total, initial=initial, unit="run", desc="sweep", file=sys.stderr, smoothing=0.1)
+
+    def update(self) -> None:
+        self.done += 1
+        if self.bar is not None:
+            self.bar.update(1)
+        elif self.enabled and (time.perf_counter() - self.last > 5.0 or self.done == self.total):
+            self.last = now = time.perf_counter()
+            rate = (self.done - self.initial) / max(now - self.start, 1e-9)
+            eta = (self.total - self.done) / rate if rate > 0 else math.inf
+            print(f"sweep {self.done}/{self.total} runs, {rate:.2f} run/s, ETA {eta:.0f} s", file=sys.stderr)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+# --- the sweep ---------------------------------------------------------------------------
+
+
+def _seeds(seeds: int | Iterable[int]) -> list[int]:
+    listed = [seeds] if isinstance(seeds, int) else list(seeds)
+    if not listed:
+        raise ConfigError("seeds is empty")
+    for s in listed:
+        if isinstance(s, bool) or not isinstance(s, int) or s < 0:
+            raise ConfigError(f"seeds must be non-negative ints, got {s!r}")
+    return listed
+
+
+def _label(value: Any) -> Any:
+    """A grid value as a table cell: plain scalars as they are, anything else as its repr."""
+    if value is None or isinstance(value, bool | int | float | str):
+        return value
+    return repr(value)
+
+
+def _check_window(scenario: Scenario, window_s: Window, point: Mapping[str, Any]) -> None:
+    if window_s is None:
+        return
+    if window_s[0] < 0.0 or window_s[1] > scenario.duration_s + 1e-9:
+        raise ConfigError(
+            f"window_s={window_s} is outside the run [0, {scenario.duration_s}] s of grid point {dict(point)}"
+        )
+
+
+def _table(runs: list[tuple[dict[str, Any], int, str]], records: dict[str, Record], spec: MetricSpec) -> pd.DataFrame:
+    rows = []
+    for point, seed, key in runs:
+        if key not in records:
+            continue
+        rec = records[key]
+        row: dict[str, Any] = {name: _label(v) for name, v in point.items()}
+        row["seed"] = seed
+        row.update({n: math.nan for n in spec.names})
+        row.update(rec["metrics"])
+        row.update({"status": rec["status"], "error": rec["error"], "wall_time_s": rec["wall_time_s"]})
+        rows.append(row)
+    front = [*runs[0][0], "seed"] if runs else ["seed"]
+    frame = pd.DataFrame(rows)
+    if frame.empty:
+        return pd.DataFrame(columns=[*front, *spec.names, "status", "error", "wall_time_s"])
+    tail = ["status", "error", "wall_time_s"]
+    middle = [c for c in frame.columns if c not in front and c not in tail]
+    return frame[[*front, *middle, *tail]].reset_index(drop=True)
+
+
+def sweep(
+    scenario: ScenarioSource,
+    grid: Mapping[str, Iterable[Any]],
+    *,
+    metrics: Any = None,
+    seeds: int | Iterable[int] = (0,),
+    executor: str = "processes",
+    address: Any = None,
+    cache_dir: str | os.PathLike[str] | None = None,
+    progress: bool = True,
+    window_s: Window = None,
+    workers: int | None = None,
+    retry_errors: bool = False,
+) -> pd.DataFrame:
+    """Simulate every grid point × seed and return one row per run.
+
+    Parameters
+    ----------
+    scenario:
+        A :class:`~cacc_mpc.scenario.Scenario`, or a factory such as
+        :func:`cacc_mpc.scenarios.paper_braking` (any callable returning a Scenario).
+    grid:
+        Name → list of values; the runs are the Cartesian product (first name slowest).
+        Names: parameters of the factory (passed to it), dotted fields of the scenario
+        (``channel.latency_mean_s``, ``road.mu``, ``duration_s``), ``controller.<field>``,
+        ``plant.<field>`` and ``vehicle.<field>`` for every follower (see
+        :mod:`cacc_mpc.studies.grid`). Unknown names raise :class:`~cacc_mpc.ConfigError`
+        listing the valid ones, before any run starts; so does any invalid value.
+    metrics:
+        None (every named metric of :mod:`cacc_mpc.studies.measures`), a list of metric
+        names and/or callables ``f(result) -> dict``, or one callable.
+    seeds:
+        Values of ``Scenario.seed``; every grid point runs once per seed.
+    executor:
+        ``"serial"`` (in this process), ``"processes"`` (a
+        :class:`~concurrent.futures.ProcessPoolExecutor`, ``workers`` or one per core) or
+        ``"dask"`` (dask.distributed: a ``LocalCluster`` of ``workers`` single-threaded
+        worker processes, or the scheduler at ``address``). Every executor gives the same
+        table apart from ``wall_time_s``. Metric callables must be picklable for
+        ``"processes"`` (module-level functions).
+    address:
+        Dask scheduler address (``"tcp://host:8786"``) or a ``distributed.Client``.
+    cache_dir:
+        Folder of the run cache (:mod:`cacc_mpc.studies.cache`): runs already there are
+        read, not computed; each finished run is written at once.
+    progress:
+        A progress bar with rate and ETA on stderr (tqdm).
+    window_s:
+        (start_s, end_s) window of the named metrics; None: the whole run.
+    retry_errors:
+        Recompute runs whose cached record is an error.
+
+    Returns
+    -------
+    pandas.DataFrame
+        Columns: one per grid name (non-scalar values as their repr), ``seed``, the metrics,
+        ``status`` (``"ok"``, ``"collision"`` or ``"error"``), ``error`` (None or
+        ``"Type: message"``) and ``wall_time_s`` (simulation plus metrics in the worker
+        [s]; as recorded when the row came from the cache). ``table.attrs`` holds
+        ``computed`` and ``cached`` (run counts) and ``cache_dir``.
+
+    Raises
+    ------
+    SweepInterrupted
+        A process worker died; finished runs are cached and in ``.table``.
+    """
+    if executor not in EXECUTORS:
+        raise ConfigError(f"executor must be one of {', '.join(EXECUTORS)}, got {executor!r}")
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
+        raise ConfigError(f"workers must be an int >= 1, got {workers!r}")
+    spec_grid = GridSpec(scenario, grid)
+    clash = [n for n in spec_grid.names if n in RESERVED_COLUMNS]
+    if clash:
+        raise ConfigError(f"grid name(s) {clash} clash with the table's columns {RESERVED_COLUMNS}")
+    seed_list = _seeds(seeds)
+    spec = MetricSpec(metrics, window_s)
+    if executor == "processes":
+        try:
+            pickle.dumps(spec)
+        except Exception as err:
+            raise ConfigError(
+                f"metric callables must be picklable (module-level functions) for executor='processes': {err}"
+            ) from None
+
+    runs: list[tuple[dict[str, Any], int, str]] = []
+    tasks: dict[str, Task] = {}
+    metric_key = spec.key()
+    for point in spec_grid.points():
+        for seed in seed_list:
+            resolved = spec_grid.resolve(point, seed)
+            _check_window(resolved, spec.window_s, point)
+            key = run_key(repr(resolved), metric_key, __version__)
+            runs.append((point, seed, key))
+            tasks.setdefault(key, (resolved, spec))
+
+    cache = RunCache(cache_dir) if cache_dir is not None else None
+    records: dict[str, Record] = {}
+    if cache is not None:
+        for key in tasks:
+            rec = cache.load(key)
+            if rec is not None and not (retry_errors and rec.get("status") == "error"):
+                records[key] = rec
+    missing = {k: t for k, t in tasks.items() if k not in records}
+    cached = len(tasks) - len(missing)
+
+    bar = _Progress(len(tasks), cached, progress)
+    computed = 0
+    try:
+        if missing:
+            for key, record in _RUNNERS[executor](missing, workers, address):
+                records[key] = record
+                if cache is not None and not record.get("lost"):
+                    cache.store(
+                        key,
+                        {**record, "scenario": repr(tasks[key][0]), "metric_spec": metric_key, "version": __version__},
+                    )
+                computed += 1
+                bar.update()
+    except BrokenProcessPool as err:
+        partial = _table(runs, records, spec)
+        where = f" and cached in {cache.path}" if cache is not None else ""
+        raise SweepInterrupted(
+            f"a worker process died ({err}); {len(records)} of {len(tasks)} runs finished{where}; "
+            "run the same sweep again to compute the rest",
+            partial,
+        ) from err
+    finally:
+        bar.close()
+
+    table = _table(runs, records, spec)
+    table.attrs.update(
+        {"computed": computed, "cached": cached, "cache_dir": None if cache is None else str(cache.path)}
+    )
+    return table
