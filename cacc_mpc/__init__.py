@@ -7,7 +7,7 @@ Data flows one way: scenario → :func:`simulate` (plant, sensors, channel, cont
 from . import controllers, metrics, scenarios
 from .channel import ChannelConfig, LinkChannel, V2VMessage
 from .errors import CaccError, ConfigError, ConfigTypeError, SimulationError
-from .plant import LagPlant, LagPlantConfig
+from .plants import LagPlant, LagPlantConfig
 from .result import Result
 from .road import FrictionPatch, RoadFriction
 from .scenario import LeaderSpec, Scenario, VehicleSpec

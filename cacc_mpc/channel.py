@@ -23,6 +23,7 @@ Every message carries its sender and send time, so a receiver knows its age.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, NamedTuple
 
@@ -235,3 +236,69 @@ class DeliverySchedule:
             self.broadcast = np.concatenate(bcast_ids)[order].tolist()
         else:
             self.arrival_step, self.link, self.broadcast = [], [], []
+
+
+class V2VNetwork:
+    """The V2V traffic of one run: topology, inboxes, deliveries and broadcasts.
+
+    Two-predecessor topology: every vehicle i ≥ 1 listens to i − 1 and i − 2 (when V2V is
+    enabled). Per link the newest message by send time is kept, so a late message never
+    replaces a newer one. ``preceding_inbox[i]`` and ``leading_inbox[i]`` are what vehicle i
+    holds from the vehicle directly ahead and from the one two ahead.
+    """
+
+    def __init__(
+        self,
+        config: ChannelConfig,
+        link_configs: dict[tuple[int, int], ChannelConfig],
+        n_vehicles: int,
+        n_steps: int,
+        step_s: float,
+        rng: np.random.Generator,
+    ) -> None:
+        links: list[tuple[int, int]] = []
+        if config.enabled:
+            for i in range(1, n_vehicles):
+                links.append((i - 1, i))
+                if i >= 2:
+                    links.append((i - 2, i))
+        self.links = links
+        schedule = DeliverySchedule(
+            config, links, n_vehicles, n_steps, step_s, rng, [link_configs.get(link, config) for link in links]
+        )
+        self._arrival_step, self._link_of, self._bcast_of = schedule.arrival_step, schedule.link, schedule.broadcast
+        self._next = 0
+        self._period = schedule.period_steps
+        senders = sorted({s for s, _ in links})
+        phase = schedule.phase_steps.tolist()
+        # a sender broadcasts at the steps phase + m·period, phase < period: by residue
+        self._senders_at = [[s for s in senders if phase[s] == r] for r in range(self._period)]
+        self.sent: list[list[V2VMessage | None]] = [[] for _ in range(n_vehicles)]
+        self.preceding_inbox: list[V2VMessage | None] = [None] * n_vehicles
+        self.leading_inbox: list[V2VMessage | None] = [None] * n_vehicles
+
+    def deliver(self, step: int) -> None:
+        """Put every message whose arrival step has come into its receiver's inbox."""
+        arrival, n = self._arrival_step, len(self._arrival_step)
+        while self._next < n and arrival[self._next] <= step:
+            sender, receiver = self.links[self._link_of[self._next]]
+            msg = self.sent[sender][self._bcast_of[self._next]]
+            self._next += 1
+            if msg is None:
+                continue
+            inbox = self.preceding_inbox if sender == receiver - 1 else self.leading_inbox
+            old = inbox[receiver]
+            if old is None or msg.send_time_s > old.send_time_s:
+                inbox[receiver] = msg
+
+    def broadcasting(self, step: int) -> list[int]:
+        """The senders whose broadcast instant ``step`` is."""
+        return self._senders_at[step % self._period]
+
+    def send(self, sender: int, message: V2VMessage | None) -> None:
+        """Broadcast ``message`` (None: the sender is silent this period, e.g. not in the lane)."""
+        self.sent[sender].append(message)
+
+    def preceding_ages_s(self, time_s: float) -> list[float]:
+        """Age [s] of the newest message each vehicle holds from the vehicle ahead (NaN: none)."""
+        return [math.nan if m is None else time_s - m.send_time_s for m in self.preceding_inbox]

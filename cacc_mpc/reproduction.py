@@ -38,7 +38,7 @@ from .controllers import Mode, controller_config
 from .controllers.acc import CommercialACCConfig
 from .controllers.cacc import CACCAddOnsConfig, braking_distance_m, friction_scale, modified_time_gap_s
 from .errors import CaccError, ConfigError
-from .plant import LagPlantConfig
+from .plants import LagPlantConfig
 from .result import Result
 from .scenario import VEHICLE_LENGTH_M
 from .simulation import simulate

@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from .controllers.base import Mode
+from .controllers.base import Command, Mode
 
 SIGNALS = (
     "position_m",
@@ -89,6 +89,10 @@ class Result:
     diagnostics: dict[str, np.ndarray] = field(default_factory=dict)
     iterations: np.ndarray = None  # type: ignore[assignment]
     """Solver iterations at each controller instant (zeros when not given)."""
+    plant_signals: dict[str, np.ndarray] = field(default_factory=dict)
+    """The extra signals the plants declare (``PlantConfig.recorded_signals``, e.g. the
+    detailed plant's ``gas_pedal``, ``brake_pedal`` and ``gear``), vehicle × step, the values
+    applied over [t_k, t_{k+1}); NaN for vehicles whose plant does not report them."""
 
     def __post_init__(self) -> None:
         if self.iterations is None:
@@ -111,8 +115,10 @@ class Result:
             return self.time_s
         if signal in self.diagnostics:
             return self.diagnostics[signal]
+        if signal in self.plant_signals:
+            return self.plant_signals[signal]
         if signal not in SIGNALS:
-            known = ", ".join((*SIGNALS, *self.diagnostics))
+            known = ", ".join((*SIGNALS, *self.diagnostics, *self.plant_signals))
             raise KeyError(f"unknown signal {signal!r}; known: time_s, {known}")
         return getattr(self, signal)
 
@@ -137,7 +143,7 @@ class Result:
         }
         for name in SIGNALS:
             data[name] = getattr(self, name).reshape(-1)
-        for name, values in self.diagnostics.items():
+        for name, values in (*self.diagnostics.items(), *self.plant_signals.items()):
             data[name] = values.reshape(-1)
         frame = pd.DataFrame(data)
         frame["mode_name"] = pd.Categorical.from_codes(
@@ -161,9 +167,11 @@ class Result:
             "wall_time_s": self.wall_time_s,
             "metadata": self.metadata,
             "diagnostics": list(self.diagnostics),
+            "plant_signals": list(self.plant_signals),
         }
         arrays = {name: getattr(self, name) for name in SIGNALS}
         arrays.update({f"diagnostic__{name}": values for name, values in self.diagnostics.items()})
+        arrays.update({f"plant__{name}": values for name, values in self.plant_signals.items()})
         np.savez_compressed(
             path, time_s=self.time_s, vehicle_length_m=self.vehicle_length_m, meta=json.dumps(meta), **arrays
         )
@@ -176,6 +184,7 @@ class Result:
             meta = json.loads(str(data["meta"]))
             arrays = {name: data[name] for name in SIGNALS}
             diagnostics = {name: data[f"diagnostic__{name}"] for name in meta.get("diagnostics", [])}
+            plant_signals = {name: data[f"plant__{name}"] for name in meta.get("plant_signals", [])}
             return cls(
                 scenario_name=meta["scenario_name"],
                 time_s=data["time_s"],
@@ -185,5 +194,117 @@ class Result:
                 wall_time_s=float(meta["wall_time_s"]),
                 metadata=meta["metadata"],
                 diagnostics=diagnostics,
+                plant_signals=plant_signals,
                 **arrays,
             )
+
+
+class Recorder:
+    """Collects one run's samples into the arrays of a :class:`Result`.
+
+    Column k holds the state at t_k and the command computed at t_k. ``controller_sample``
+    logs what a controller returned at its sample instant (solve time, iterations, its
+    declared diagnostics, held until its next sample); ``plant_sample`` logs the signals a
+    plant declares for the step [t_k, t_{k+1}).
+    """
+
+    def __init__(
+        self,
+        n_vehicles: int,
+        n_steps: int,
+        diagnostic_signals: list[tuple[str, ...]],
+        plant_signals: tuple[str, ...],
+    ) -> None:
+        shape = (n_vehicles, n_steps)
+        self.arrays = {name: np.full(shape, np.nan) for name in SIGNALS if name not in INTEGER_SIGNALS}
+        self.mode = np.zeros(shape, dtype=np.int8)
+        self.solver_status = np.zeros(shape, dtype=np.int8)
+        self.iterations = np.zeros(shape, dtype=np.int32)
+        self.plant = {name: np.full(shape, np.nan) for name in plant_signals}
+        self._diag_signals = diagnostic_signals
+        self._diag_names = list(dict.fromkeys(name for names in diagnostic_signals for name in names))
+        self._diag_steps: list[list[int]] = [[] for _ in diagnostic_signals]
+        self._diag_values: list[list[tuple[float, ...]]] = [[] for _ in diagnostic_signals]
+        self._n_steps = n_steps
+        self.last_step = -1
+
+    def controller_sample(self, follower: int, step: int, command: Command) -> None:
+        """Log ``command`` of follower ``follower`` (0-based) computed at ``step``."""
+        vehicle = follower + 1
+        self.arrays["solve_time_s"][vehicle, step] = command.solve_time_s
+        self.iterations[vehicle, step] = command.iterations
+        width = len(self._diag_signals[follower])
+        if width:
+            self._diag_steps[follower].append(step)
+            self._diag_values[follower].append(command.diagnostics or (np.nan,) * width)
+
+    def sample(
+        self,
+        step: int,
+        state: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+        gap_m: np.ndarray,
+        range_rate_mps: np.ndarray,
+        mu: np.ndarray,
+        mu_estimate: np.ndarray,
+        msg_age_s: list[float],
+        mode: list[int],
+        status: list[int],
+    ) -> None:
+        """Record column ``step``: ``state`` = (position, speed, acceleration, command)."""
+        r = self.arrays
+        r["position_m"][:, step], r["speed_mps"][:, step], r["accel_mps2"][:, step], r["accel_cmd_mps2"][:, step] = (
+            state
+        )
+        r["gap_m"][1:, step] = gap_m
+        r["range_rate_mps"][1:, step] = range_rate_mps
+        r["ttc_inv_1ps"][1:, step] = -range_rate_mps / gap_m
+        r["mu"][:, step] = mu
+        r["mu_estimate"][:, step] = mu_estimate
+        r["msg_age_s"][:, step] = msg_age_s
+        self.mode[:, step] = mode
+        self.solver_status[:, step] = status
+        self.last_step = step
+
+    def hide_leader(self, step: int) -> None:
+        """Column ``step`` has no vehicle ahead of the first follower (before a cut-in)."""
+        r = self.arrays
+        r["gap_m"][1, step] = r["range_rate_mps"][1, step] = r["ttc_inv_1ps"][1, step] = np.nan
+
+    def plant_sample(self, step: int, signals: dict[str, np.ndarray]) -> None:
+        """Log the plants' signals of the step starting at ``step`` (followers' rows)."""
+        for name, values in signals.items():
+            self.plant[name][1:, step] = values
+
+    def final_state(
+        self, step: int, position_m: np.ndarray, speed_mps: np.ndarray, accel_mps2: np.ndarray, gap_m: np.ndarray
+    ) -> None:
+        """The state at the instant a run stopped (a collision), in column ``step``."""
+        r = self.arrays
+        r["position_m"][:, step], r["speed_mps"][:, step], r["accel_mps2"][:, step] = position_m, speed_mps, accel_mps2
+        r["gap_m"][1:, step] = gap_m
+        self.last_step = step
+
+    def plant_signals(self) -> dict[str, np.ndarray]:
+        """The plants' signals, the last recorded column holding the values of the step before."""
+        last = self.last_step
+        for values in self.plant.values():
+            if last >= 1:
+                values[:, last] = values[:, last - 1]
+        return self.plant
+
+    def diagnostics(self) -> dict[str, np.ndarray]:
+        """vehicle × step arrays of the logged diagnostics, each value held until the next
+        sample of its controller (NaN before the first, for other vehicles, and after the
+        run stopped)."""
+        n_run = self.last_step + 1
+        out = {name: np.full(self.mode.shape, np.nan) for name in self._diag_names}
+        grid = np.arange(n_run)
+        for j, names in enumerate(self._diag_signals):
+            if not self._diag_steps[j]:
+                continue
+            table = np.asarray(self._diag_values[j], dtype=float)
+            latest = np.searchsorted(np.asarray(self._diag_steps[j]), grid, side="right") - 1
+            seen = latest >= 0
+            for col, name in enumerate(names):
+                out[name][j + 1, :n_run][seen] = table[latest[seen], col]
+        return out

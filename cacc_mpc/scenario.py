@@ -17,14 +17,12 @@ from .channel import ChannelConfig, LinkChannel
 from .controllers.base import ControllerConfig
 from .errors import ConfigError, ConfigTypeError, check_finite, check_nonnegative, check_positive, reject_unknown_keys
 from .leader import ConstantSpeed, LeaderProfile, PiecewiseSpeed, SineSpeed
-from .plant import LagPlantConfig
+from .plants import LagPlantConfig, PlantConfig
 from .road import RoadFriction
 from .sensors import GripEstimatorConfig, RadarConfig
 
 VEHICLE_LENGTH_M = 4.1
 """Car length [m]: a 2012 VW New Beetle is 4.28 m long; we take 4.1 m, a compact car."""
-
-PlantConfig = LagPlantConfig
 
 
 @dataclass(frozen=True)
@@ -63,8 +61,8 @@ class VehicleSpec:
     def __post_init__(self) -> None:
         if not isinstance(self.controller, ControllerConfig):
             raise ConfigTypeError(f"VehicleSpec.controller must be a ControllerConfig, got {self.controller!r}")
-        if not isinstance(self.plant, LagPlantConfig):
-            raise ConfigTypeError(f"VehicleSpec.plant must be a plant config, got {self.plant!r}")
+        if not isinstance(self.plant, PlantConfig):
+            raise ConfigTypeError(f"VehicleSpec.plant must be a PlantConfig, e.g. LagPlantConfig(), got {self.plant!r}")
         check_positive("VehicleSpec.initial_gap_m", self.initial_gap_m)
         check_nonnegative("VehicleSpec.initial_speed_mps", self.initial_speed_mps)
         check_nonnegative("VehicleSpec.set_speed_mps", self.set_speed_mps)

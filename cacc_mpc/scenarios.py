@@ -8,8 +8,9 @@
 - :func:`cut_in`, :func:`stop_and_go`, :func:`wet_patch` — further standard tests.
 
 Every factory takes ``controller`` (a registered name or a config object), ``time_gap_s``
-(None: that controller's default), ``plant="lag"`` and any :class:`Scenario` field as a
-keyword (``seed=3``, ``channel=ChannelConfig(...)``, ``duration_s=...``).
+(None: that controller's default), ``plant`` (``"lag"``, ``"detailed"`` or a plant config,
+see :mod:`cacc_mpc.plants`) and any :class:`Scenario` field as a keyword (``seed=3``,
+``channel=ChannelConfig(...)``, ``duration_s=...``).
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ from .constants import kmh_to_mps
 from .controllers.base import ControllerConfig, controller_config
 from .errors import ConfigError, check_mu, check_positive, reject_unknown_keys
 from .leader import ConstantSpeed, PiecewiseSpeed, SineSpeed, SpeedChange
-from .plant import LagPlantConfig
+from .plants import PlantConfig, plant_config
 from .road import MU_DRY, FrictionPatch, RoadFriction
 from .scenario import LeaderSpec, Scenario, VehicleSpec
 
@@ -36,12 +37,8 @@ BRAKING_START_S = 150.0
 _SCENARIO_FIELDS = {f.name for f in fields(Scenario)}
 
 
-def _plant(plant: str | LagPlantConfig) -> LagPlantConfig:
-    if isinstance(plant, LagPlantConfig):
-        return plant
-    if plant == "lag":
-        return LagPlantConfig()
-    raise ConfigError(f"plant must be 'lag' or a LagPlantConfig, got {plant!r}")
+def _plant(plant: str | PlantConfig) -> PlantConfig:
+    return plant_config(plant)
 
 
 def _scenario(
@@ -72,7 +69,7 @@ def paper_braking(
     controller: str | ControllerConfig = "acc",
     time_gap_s: float | None = None,
     *,
-    plant: str | LagPlantConfig = "lag",
+    plant: str | PlantConfig = "lag",
     **scenario_fields: Any,
 ) -> Scenario:
     """The paper's approach and hard-braking run (section "Vehicle Approaching and Sudden
@@ -106,7 +103,7 @@ def paper_oscillation(
     time_gap_s: float | None = None,
     n_vehicles: int = 8,
     *,
-    plant: str | LagPlantConfig = "lag",
+    plant: str | PlantConfig = "lag",
     amplitude_mps: float = kmh_to_mps(4.0),
     **scenario_fields: Any,
 ) -> Scenario:
@@ -144,7 +141,7 @@ def cut_in(
     cut_in_speed_mps: float = kmh_to_mps(80.0),
     cut_in_time_s: float = 10.0,
     n_vehicles: int = 3,
-    plant: str | LagPlantConfig = "lag",
+    plant: str | PlantConfig = "lag",
     **scenario_fields: Any,
 ) -> Scenario:
     """A slower car cuts in ``cut_in_gap_m`` ahead of the first follower.
@@ -177,7 +174,7 @@ def stop_and_go(
     time_gap_s: float | None = None,
     *,
     n_vehicles: int = 5,
-    plant: str | LagPlantConfig = "lag",
+    plant: str | PlantConfig = "lag",
     **scenario_fields: Any,
 ) -> Scenario:
     """Urban stop and go: the leader drives 50 km/h, brakes at 2 m/s² to a stop at t = 20 s,
@@ -201,7 +198,7 @@ def wet_patch(
     patch_start_m: float = 1500.0,
     patch_length_m: float = 600.0,
     n_vehicles: int = 3,
-    plant: str | LagPlantConfig = "lag",
+    plant: str | PlantConfig = "lag",
     **scenario_fields: Any,
 ) -> Scenario:
     """μ drops to ``patch_mu`` on a road section while the leader brakes.

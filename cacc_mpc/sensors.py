@@ -13,9 +13,13 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
+import numpy as np
+
 from .errors import ConfigError, check_mu, check_nonnegative, check_positive, check_range
+from .road import RoadFriction
 
 GRIP_MODES = ("known", "reference_until_braking")
 
@@ -60,3 +64,56 @@ class GripEstimatorConfig:
             raise ConfigError(f"GripEstimatorConfig.mode must be one of {GRIP_MODES}, got {self.mode!r}")
         check_mu("GripEstimatorConfig.reference_mu", self.reference_mu)
         check_positive("GripEstimatorConfig.decel_threshold_mps2", self.decel_threshold_mps2)
+
+
+class SensorSuite:
+    """The radar and grip sensing of one run (the ego INS is exact and needs no model).
+
+    Every random draw (radar noise, dropouts) is made once, before the run, from ``rng``.
+    """
+
+    def __init__(
+        self,
+        radar: RadarConfig,
+        grip: GripEstimatorConfig,
+        road: RoadFriction,
+        n_vehicles: int,
+        n_steps: int,
+        rng: np.random.Generator,
+    ) -> None:
+        nf = n_vehicles - 1
+        shape = (n_steps, nf)
+        self.range_m = radar.range_m
+        self._range_noise = rng.normal(0.0, radar.range_noise_std_m, shape) if radar.range_noise_std_m > 0 else None
+        self._rate_noise = (
+            rng.normal(0.0, radar.range_rate_noise_std_mps, shape) if radar.range_rate_noise_std_mps > 0 else None
+        )
+        self._dropout = rng.uniform(size=shape) < radar.dropout_probability if radar.dropout_probability > 0 else None
+        self._road = road
+        self._grip = grip
+        self.mu = np.full(n_vehicles, road.mu)
+        """Road friction μ under each vehicle now."""
+        self.mu_estimate = np.full(n_vehicles, grip.reference_mu)
+        """Grip estimate μ̂ of each vehicle now."""
+
+    def sense_grip(self, position_m: np.ndarray, accel_mps2: np.ndarray, time_s: float) -> None:
+        """Update :attr:`mu` (the road under each vehicle) and :attr:`mu_estimate` (μ̂)."""
+        if not self._road.is_uniform:
+            self.mu = self._road.mu_at(position_m, time_s)
+        if self._grip.mode == "known":
+            self.mu_estimate[:] = self.mu
+        else:
+            braking = accel_mps2 < -self._grip.decel_threshold_mps2
+            self.mu_estimate[braking] = self.mu[braking]
+
+    def radar(self, step: int, follower: int, gap_m: float, range_rate_mps: float) -> tuple[float, float]:
+        """(range R [m], range rate Ṙ [m/s]) that follower ``follower`` (0-based) measures, or
+        (NaN, NaN) for no target: beyond the range, no vehicle ahead (gap ≤ 0 is not a
+        target), or a dropout."""
+        if not (0.0 < gap_m <= self.range_m) or (self._dropout is not None and self._dropout[step, follower]):
+            return math.nan, math.nan
+        if self._range_noise is not None:
+            gap_m += float(self._range_noise[step, follower])
+        if self._rate_noise is not None:
+            range_rate_mps += float(self._rate_noise[step, follower])
+        return gap_m, range_rate_mps

@@ -23,17 +23,23 @@ the position advances to the stopping point and a braking acceleration is releas
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
-from .constants import GRAVITY_MPS2
-from .errors import ConfigError, check_mu, check_nonnegative, check_positive
+from ..constants import GRAVITY_MPS2
+from ..errors import ConfigError, check_mu, check_nonnegative, check_positive
+from .base import PlantConfig, register_plant
 
 
+@register_plant
 @dataclass(frozen=True)
-class LagPlantConfig:
-    """Settings of the first-order lag plant of one vehicle."""
+class LagPlantConfig(PlantConfig):
+    """Settings of the first-order lag plant of one vehicle (``plant="lag"``)."""
+
+    name: ClassVar[str] = "lag"
 
     lag_s: float = 0.5
     """Lower-level time constant τ [s] (paper: "typically around 0.5 s")."""
@@ -48,7 +54,12 @@ class LagPlantConfig:
         if not (math.isfinite(self.accel_min_mps2) and self.accel_min_mps2 < 0.0):
             raise ConfigError(f"LagPlantConfig.accel_min_mps2 must be finite and < 0, got {self.accel_min_mps2!r}")
 
-    kind = "lag"
+    @classmethod
+    def build_bank(
+        cls, configs: Sequence[PlantConfig], step_s: float, speed_mps: np.ndarray, accel_mps2: np.ndarray
+    ) -> LagPlantBank:
+        """The vectorised bank (the lag plant has no state beyond x, v, a)."""
+        return LagPlantBank(list(configs), step_s)  # type: ignore[arg-type]
 
 
 class LagPlantBank:
@@ -71,8 +82,9 @@ class LagPlantBank:
         accel_mps2: np.ndarray,
         accel_cmd_mps2: np.ndarray,
         mu: np.ndarray,
-    ) -> None:
-        """Advance the states one step in place under the held commands and road μ."""
+    ) -> tuple[np.ndarray, ...]:
+        """Advance the states one step in place under the held commands and road μ (the lag
+        plant records no extra signals: returns ``()``)."""
         dt = self.step_s
         tyre = mu * GRAVITY_MPS2
         u = np.minimum(np.maximum(accel_cmd_mps2, np.maximum(self._act_min, -tyre)), np.minimum(self._act_max, tyre))
@@ -92,6 +104,7 @@ class LagPlantBank:
             accel_mps2[stopped] = np.maximum(accel_mps2[stopped], 0.0)
         position_m += displacement
         speed_mps[:] = new_speed
+        return ()
 
 
 class LagPlant:
