@@ -9,6 +9,15 @@
   :func:`braking_vs_mu_and_h`, :func:`tradeoff`.
 """
 
+from .builtin import (
+    QUICK,
+    STUDIES,
+    StudyResult,
+    braking_vs_mu_and_h,
+    min_stable_time_gap_vs_latency,
+    oscillation_at_latency,
+    tradeoff,
+)
 from .grid import GridSpec, parse_values
 from .measures import METRICS, MetricSpec, default_metrics
 from .sweep import EXECUTORS, STATUSES, SweepInterrupted, run_task, sweep
@@ -16,12 +25,19 @@ from .sweep import EXECUTORS, STATUSES, SweepInterrupted, run_task, sweep
 __all__ = [
     "EXECUTORS",
     "METRICS",
+    "QUICK",
     "STATUSES",
+    "STUDIES",
     "GridSpec",
     "MetricSpec",
+    "StudyResult",
     "SweepInterrupted",
+    "braking_vs_mu_and_h",
     "default_metrics",
+    "min_stable_time_gap_vs_latency",
+    "oscillation_at_latency",
     "parse_values",
     "run_task",
     "sweep",
+    "tradeoff",
 ]

@@ -18,6 +18,10 @@ followers of one run (the leader is left out) in the study's window (None: the w
 ``min_spacing_error_m``   most negative gap − (d_min + h·v) of any follower [m]
 ``string_gain_l2_max``    largest L2 acceleration string gain over the followers [–]
 ``string_gain_linf_max``  largest L∞ acceleration string gain over the followers [–]
+``string_gain_l2_max_from_car2``, ``string_gain_linf_max_from_car2``
+                          the same over followers 2 … n (NaN with one follower): the first
+                          follows the imposed leader, which has no lag, so its gain is not
+                          that of a string of identical vehicles
 ``tfc_vph``               traffic-flow capacity 3600·v/(h·v + d_min + L) of the first
                           follower's h, d_min and length at the leader's mean speed in the
                           window [vehicles/lane/h] (paper, eq. lane_capac2)
@@ -64,6 +68,8 @@ METRICS: tuple[str, ...] = (
     "min_spacing_error_m",
     "string_gain_l2_max",
     "string_gain_linf_max",
+    "string_gain_l2_max_from_car2",
+    "string_gain_linf_max_from_car2",
     "tfc_vph",
 )
 """The named metrics, in their column order (see the module docstring for units)."""
@@ -116,6 +122,8 @@ def default_metrics(result: Result, window_s: Window = None) -> dict[str, Any]:
         "min_spacing_error_m": min_err,
         "string_gain_l2_max": _max_finite(l2),
         "string_gain_linf_max": _max_finite(linf),
+        "string_gain_l2_max_from_car2": _max_finite(l2[1:]),
+        "string_gain_linf_max_from_car2": _max_finite(linf[1:]),
         "tfc_vph": tfc,
     }
 
