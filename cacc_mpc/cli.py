@@ -216,6 +216,9 @@ def build_parser() -> argparse.ArgumentParser:
     ben.set_defaults(func=_bench)
     ctl = sub.add_parser("controllers", help="list the controller names --controller accepts")
     ctl.set_defaults(func=_controllers)
+    from .studies.cli import add_study_commands
+
+    add_study_commands(sub)  # sweep, study: cacc_mpc/studies/cli.py
     return parser
 
 

@@ -200,10 +200,11 @@ def min_stable_time_gap_vs_latency(
             raise ConfigError(f"norms must hold 'l2' and/or 'linf', got {norm!r}")
     factory = _with(oscillation_at_latency, period_s=period_s, loss=loss, n_vehicles=n_vehicles, duration_s=duration_s)
     window = _window(_duration(factory, duration_s), mpc_report.GAIN_WINDOW_S)
-    grid = {
+    time_gaps = sorted(float(h) for h in time_gaps_s)
+    grid: dict[str, list[Any]] = {
         "controller": list(controllers),
         "latency_s": list(latencies_s),
-        "time_gap_s": sorted(float(h) for h in time_gaps_s),
+        "time_gap_s": list(time_gaps),
     }
     suffix = "" if include_first_follower else "_from_car2"
     gain_names = [f"string_gain_{n}_max{suffix}" for n in norms]
@@ -231,7 +232,7 @@ def min_stable_time_gap_vs_latency(
             )
     summary = pd.DataFrame(rows)
     analytic = _analytic_curve(controllers, lag_s, latencies_s, analytic_points)
-    figure = _stability_figure(summary, analytic, grid["time_gap_s"], norms, period_s)
+    figure = _stability_figure(summary, analytic, time_gaps, norms, period_s)
     return _save(StudyResult("min_stable_time_gap_vs_latency", runs, summary, figure), out_dir)
 
 
@@ -316,7 +317,7 @@ def braking_vs_mu_and_h(
     """
     options = _sweep_options(sweep_options)
     factory = _with(scenarios.paper_braking, duration_s=duration_s)
-    grid = {"controller": list(controllers), "mu": list(mus), "time_gap_s": list(time_gaps_s)}
+    grid: dict[str, list[Any]] = {"controller": list(controllers), "mu": list(mus), "time_gap_s": list(time_gaps_s)}
     runs = sweep(factory, grid, metrics=["collided", "min_gap_m", "max_decel_mps2", "min_ttc_s"], **options)
     numeric = runs[["controller", "mu", "time_gap_s"]].copy()
     for col in ("min_gap_m", "max_decel_mps2"):
@@ -366,7 +367,7 @@ def tradeoff(
     options = _sweep_options(sweep_options)
     osc = _with(scenarios.paper_oscillation, period_s=period_s, n_vehicles=n_vehicles, duration_s=duration_s)
     brk = _with(scenarios.paper_braking, mu=mu, duration_s=duration_s)
-    grid = {"controller": list(controllers), "time_gap_s": list(time_gaps_s)}
+    grid: dict[str, list[Any]] = {"controller": list(controllers), "time_gap_s": list(time_gaps_s)}
     window = _window(_duration(osc, duration_s), scenarios.OSCILLATION_WINDOW_S)
     with _one_executor(options.get("executor", "processes"), options.get("address"), options.get("workers")) as addr:
         opts = {**options, "address": addr}
@@ -414,8 +415,8 @@ def _tradeoff_figure(summary: pd.DataFrame, mu: float, period_s: float) -> Any:
             vmax=vmax if vmax > vmin else vmin + 1.0,
             marker=markers[k % len(markers)],
             s=70,
-            edgecolors=np.where(hit, "red", "black"),
-            linewidths=np.where(hit, 2.0, 0.6),
+            edgecolors=["red" if h else "black" for h in hit],
+            linewidths=[2.0 if h else 0.6 for h in hit],
             label=controller,
         )
         for row in sel.itertuples(index=False):

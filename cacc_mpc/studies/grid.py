@@ -116,16 +116,18 @@ def apply_name(scenario: Scenario, name: str, value: Any) -> Scenario:
     parts = name.split(".")
     if parts[0] in PER_FOLLOWER:
         target = PER_FOLLOWER[parts[0]]
-        followers = []
+        followers: list[VehicleSpec] = []
         for f in scenario.followers:
+            changes: dict[str, Any]
             if target is None:
                 followers.append(_replace_path(f, parts[1:], value, name))
             elif len(parts) == 1:
                 new = controller_config(value) if target == "controller" and isinstance(value, str) else value
-                followers.append(dataclasses.replace(f, **{target: new}))
+                changes = {target: new}
+                followers.append(dataclasses.replace(f, **changes))
             else:
-                sub = _replace_path(getattr(f, target), parts[1:], value, name)
-                followers.append(dataclasses.replace(f, **{target: sub}))
+                changes = {target: _replace_path(getattr(f, target), parts[1:], value, name)}
+                followers.append(dataclasses.replace(f, **changes))
         return dataclasses.replace(scenario, followers=tuple(followers))
     return _replace_path(scenario, parts, value, name)
 
@@ -278,4 +280,4 @@ def parse_grid_option(text: str) -> tuple[str, list[Any]]:
     name, sep, values = text.partition("=")
     if not sep or not name.strip():
         raise ConfigError(f"--grid {text!r}: expected NAME=VALUES, e.g. controller.time_gap_s=0.3:1.2:0.1")
-    return name.strip(), parse_values(values, f"--grid {name.strip()}=")
+    return name.strip(), parse_values(values, f"--grid {name.strip()}")

@@ -15,8 +15,6 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from .measures import METRICS
-
 UNITS = {
     "collided": "share of runs",
     "n_collisions": "–",
@@ -37,6 +35,16 @@ UNITS = {
     "tfc_vph": "veh/h",
 }
 """Colour-bar units of the named metrics."""
+DEFAULT_PLOTTED = (
+    "collided",
+    "min_gap_m",
+    "max_ttc_inv_1ps",
+    "max_decel_mps2",
+    "rms_accel_mps2",
+    "string_gain_l2_max",
+    "string_gain_linf_max",
+)
+"""The metrics :func:`plot_sweep` draws when none are chosen."""
 
 
 def varying_names(table: pd.DataFrame, names: Sequence[str]) -> list[str]:
@@ -145,12 +153,13 @@ def line(table: pd.DataFrame, x: str, metric: str, ax: Any = None, title: str | 
 def plot_sweep(
     table: pd.DataFrame, names: Sequence[str], metrics: Sequence[str] | None, out_dir: str | Path
 ) -> tuple[list[Path], list[str]]:
-    """One PNG per metric in ``out_dir``: a heatmap when two grid names vary, a line plot
-    when one does; otherwise none. Returns (files written, notes on what was skipped)."""
+    """One PNG per metric of ``metrics`` (None: :data:`DEFAULT_PLOTTED`) in ``out_dir``: a
+    heatmap when two grid names vary, a line plot when one does; otherwise none. Returns
+    (files written, notes on what was skipped)."""
     import matplotlib.pyplot as plt
 
     out = Path(out_dir)
-    candidates = list(metrics) if metrics else [c for c in table.columns if c in METRICS]
+    candidates = list(metrics) if metrics else [c for c in DEFAULT_PLOTTED if c in table.columns]
     chosen = numeric_metrics(table, candidates)
     notes = [f"{m}: no numeric values, no figure" for m in candidates if m not in chosen]
     vary = varying_names(table, names)
