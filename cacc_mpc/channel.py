@@ -30,10 +30,20 @@ from typing import TYPE_CHECKING, NamedTuple
 import numpy as np
 from scipy.stats import truncnorm
 
-from .errors import ConfigError, check_nonnegative, check_positive, check_range
+from .errors import (
+    ConfigError,
+    check_bool,
+    check_fields,
+    check_instance,
+    check_int,
+    check_nonnegative,
+    check_positive,
+    check_range,
+)
 
 if TYPE_CHECKING:
     from .controllers.prediction import Plan
+    from .faults import V2VOutage
 
 LOSS_MODELS = ("none", "delay", "bernoulli", "gilbert_elliott")
 
@@ -82,6 +92,7 @@ class ChannelConfig:
     """Gilbert–Elliott mean burst length L in messages (≥ 1)."""
 
     def __post_init__(self) -> None:
+        check_fields(self, enabled=check_bool, random_phase=check_bool)
         check_positive("ChannelConfig.broadcast_period_s", self.broadcast_period_s)
         check_nonnegative("ChannelConfig.latency_mean_s", self.latency_mean_s)
         check_nonnegative("ChannelConfig.latency_std_s", self.latency_std_s)
@@ -94,13 +105,27 @@ class ChannelConfig:
                 f"ChannelConfig.latency_mean_s must lie in [latency_min_s, latency_max_s] = "
                 f"[{lo}, {hi}], got {self.latency_mean_s!r}"
             )
-        if self.loss_model not in LOSS_MODELS:
+        if not isinstance(self.loss_model, str) or self.loss_model not in LOSS_MODELS:
             raise ConfigError(f"ChannelConfig.loss_model must be one of {LOSS_MODELS}, got {self.loss_model!r}")
         check_range("ChannelConfig.loss_probability", self.loss_probability, 0.0, 1.0, high_open=True)
         if self.loss_delay_s is not None:
             check_nonnegative("ChannelConfig.loss_delay_s", self.loss_delay_s)
         if check_positive("ChannelConfig.burst_mean_length", self.burst_mean_length) < 1.0:
             raise ConfigError(f"ChannelConfig.burst_mean_length must be >= 1, got {self.burst_mean_length!r}")
+        if self.loss_model == "gilbert_elliott":
+            self._good_to_bad_probability()  # infeasible combinations fail here, not in a run
+
+    def _good_to_bad_probability(self) -> float:
+        """Gilbert–Elliott p(Good→Bad) = PL·p(Bad→Good)/(1 − PL), p(Bad→Good) = 1/L."""
+        pl = self.loss_probability
+        p_gb = pl / self.burst_mean_length / (1.0 - pl)
+        if p_gb > 1.0:
+            raise ConfigError(
+                f"ChannelConfig: loss_probability={pl} with burst_mean_length="
+                f"{self.burst_mean_length} needs p(Good→Bad) = {p_gb:.3g} > 1; "
+                "use longer bursts or a lower loss rate"
+            )
+        return p_gb
 
     @property
     def effective_loss_delay_s(self) -> float:
@@ -125,13 +150,7 @@ class ChannelConfig:
             return rng.uniform(size=count) > 1.0 - pl
         # Gilbert–Elliott: every message sent in the Bad state is lost.
         p_bg = 1.0 / self.burst_mean_length
-        p_gb = pl * p_bg / (1.0 - pl)
-        if p_gb > 1.0:
-            raise ConfigError(
-                f"ChannelConfig: loss_probability={pl} with burst_mean_length="
-                f"{self.burst_mean_length} needs p(Good→Bad) = {p_gb:.3g} > 1; "
-                "use longer bursts or a lower loss rate"
-            )
+        p_gb = self._good_to_bad_probability()
         u = rng.uniform(size=count)
         lost = np.empty(count, dtype=bool)
         bad = rng.uniform() < pl  # start in the stationary distribution
@@ -165,16 +184,13 @@ class LinkChannel:
 
     def __post_init__(self) -> None:
         for name in ("sender", "receiver"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
-                raise ConfigError(f"LinkChannel.{name} must be a vehicle index >= 0, got {value!r}")
+            object.__setattr__(self, name, check_int(f"LinkChannel.{name}", getattr(self, name), 0))
         if self.receiver - self.sender not in (1, 2):
             raise ConfigError(
                 f"LinkChannel({self.sender} → {self.receiver}) is not a link: the receiver must be "
                 "one or two vehicles behind the sender"
             )
-        if not isinstance(self.channel, ChannelConfig):
-            raise ConfigError(f"LinkChannel.channel must be a ChannelConfig, got {self.channel!r}")
+        check_instance("LinkChannel.channel", self.channel, ChannelConfig)
 
 
 class DeliverySchedule:
@@ -183,8 +199,9 @@ class DeliverySchedule:
     Senders broadcast at plant steps ``phase + k·period_steps`` (period and phase from
     ``config``). For every link (sender → receiver) the arrival step of each broadcast is
     drawn from the link's channel model (``link_configs[k]``, default ``config``), each link
-    with its own draws. The simulation loop then only walks a sorted array of (arrival step,
-    link, broadcast).
+    with its own draws; messages sent in one of the link's outage windows
+    (``link_outages_s[k]``, [start, end) in seconds) are lost. The simulation loop then only
+    walks a sorted array of (arrival step, link, broadcast).
     """
 
     def __init__(
@@ -196,6 +213,7 @@ class DeliverySchedule:
         step_s: float,
         rng: np.random.Generator,
         link_configs: list[ChannelConfig] | None = None,
+        link_outages_s: list[list[tuple[float, float]]] | None = None,
     ) -> None:
         self.links = links
         if link_configs is None:
@@ -219,6 +237,9 @@ class DeliverySchedule:
         for link_id, (sender, _receiver) in enumerate(links):
             send_steps = np.arange(self.phase_steps[sender], n_steps, period_steps)
             arrival_s = link_configs[link_id].arrival_times_s(send_steps * step_s, rng)
+            for start_s, end_s in link_outages_s[link_id] if link_outages_s else ():
+                send_s = send_steps * step_s
+                arrival_s[(send_s >= start_s) & (send_s < end_s)] = np.inf
             ok = np.isfinite(arrival_s)
             # delivered at the first plant step at or after the arrival time, and at the
             # earliest one step after sending (the loop delivers before it broadcasts)
@@ -255,6 +276,7 @@ class V2VNetwork:
         n_steps: int,
         step_s: float,
         rng: np.random.Generator,
+        outages: tuple[V2VOutage, ...] = (),
     ) -> None:
         links: list[tuple[int, int]] = []
         if config.enabled:
@@ -263,17 +285,34 @@ class V2VNetwork:
                 if i >= 2:
                     links.append((i - 2, i))
         self.links = links
+        link_outages_s = [
+            [(o.start_s, o.end_s) for o in outages if o.sender == s and o.receiver in (None, r)] for s, r in links
+        ]
         schedule = DeliverySchedule(
-            config, links, n_vehicles, n_steps, step_s, rng, [link_configs.get(link, config) for link in links]
+            config,
+            links,
+            n_vehicles,
+            n_steps,
+            step_s,
+            rng,
+            [link_configs.get(link, config) for link in links],
+            link_outages_s,
         )
         self._arrival_step, self._link_of, self._bcast_of = schedule.arrival_step, schedule.link, schedule.broadcast
+        # a message is kept only until its last delivery (memory flat over long runs)
+        count = np.zeros((n_vehicles, n_steps // schedule.period_steps + 2), dtype=np.int64)
+        if links:
+            sender_of = np.array([s for s, _ in links])[np.asarray(self._link_of, dtype=np.int64)]
+            np.add.at(count, (sender_of, np.asarray(self._bcast_of, dtype=np.int64)), 1)
+        self._deliveries_left: list[list[int]] = count.tolist()
+        self._pending: dict[tuple[int, int], V2VMessage | None] = {}
+        self._n_sent = [0] * n_vehicles
         self._next = 0
         self._period = schedule.period_steps
         senders = sorted({s for s, _ in links})
         phase = schedule.phase_steps.tolist()
         # a sender broadcasts at the steps phase + m·period, phase < period: by residue
         self._senders_at = [[s for s in senders if phase[s] == r] for r in range(self._period)]
-        self.sent: list[list[V2VMessage | None]] = [[] for _ in range(n_vehicles)]
         self.preceding_inbox: list[V2VMessage | None] = [None] * n_vehicles
         self.leading_inbox: list[V2VMessage | None] = [None] * n_vehicles
 
@@ -282,8 +321,11 @@ class V2VNetwork:
         arrival, n = self._arrival_step, len(self._arrival_step)
         while self._next < n and arrival[self._next] <= step:
             sender, receiver = self.links[self._link_of[self._next]]
-            msg = self.sent[sender][self._bcast_of[self._next]]
+            bcast = self._bcast_of[self._next]
             self._next += 1
+            left = self._deliveries_left[sender]
+            left[bcast] -= 1
+            msg = self._pending[(sender, bcast)] if left[bcast] else self._pending.pop((sender, bcast))
             if msg is None:
                 continue
             inbox = self.preceding_inbox if sender == receiver - 1 else self.leading_inbox
@@ -297,7 +339,10 @@ class V2VNetwork:
 
     def send(self, sender: int, message: V2VMessage | None) -> None:
         """Broadcast ``message`` (None: the sender is silent this period, e.g. not in the lane)."""
-        self.sent[sender].append(message)
+        bcast = self._n_sent[sender]
+        self._n_sent[sender] += 1
+        if self._deliveries_left[sender][bcast]:
+            self._pending[(sender, bcast)] = message
 
     def preceding_ages_s(self, time_s: float) -> list[float]:
         """Age [s] of the newest message each vehicle holds from the vehicle ahead (NaN: none)."""

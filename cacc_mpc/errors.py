@@ -35,6 +35,11 @@ class SimulationError(CaccError, RuntimeError):
     """A simulation could not continue."""
 
 
+class ResultFileError(ConfigError):
+    """A file that is not a readable result of this package (missing, corrupt, truncated,
+    foreign, of another format version, or with arrays of the wrong shape)."""
+
+
 def _as_float(field: str, value: Any) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
         raise ConfigTypeError(f"{field} must be a number, got {value!r} ({type(value).__name__})")
@@ -87,6 +92,52 @@ def check_range(
         hb = ")" if high_open else "]"
         raise ConfigError(f"{field} must be in {lb}{low}, {high}{hb}, got {value!r}")
     return x
+
+
+def check_bool(field: str, value: Any) -> bool:
+    """Return ``value`` if it is a bool (numpy's included), else raise :class:`ConfigTypeError`
+    (a string such as ``'no'`` is not silently true)."""
+    if not isinstance(value, bool | np.bool_):
+        raise ConfigTypeError(f"{field} must be True or False, got {value!r} ({type(value).__name__})")
+    return bool(value)
+
+
+def check_int(field: str, value: Any, minimum: int | None = None) -> int:
+    """Return ``value`` as int if it is an integer (numpy's included, bool excluded) and, when
+    given, >= ``minimum``; else raise :class:`ConfigTypeError` / :class:`ConfigError`."""
+    if isinstance(value, bool | np.bool_) or not isinstance(value, int | np.integer):
+        raise ConfigTypeError(f"{field} must be an integer, got {value!r} ({type(value).__name__})")
+    if minimum is not None and value < minimum:
+        raise ConfigError(f"{field} must be an integer >= {minimum}, got {value!r}")
+    return int(value)
+
+
+def check_instance(field: str, value: Any, kind: type | tuple[type, ...], what: str | None = None) -> Any:
+    """Return ``value`` if it is an instance of ``kind``, else raise :class:`ConfigTypeError`."""
+    if not isinstance(value, kind):
+        names = what or (kind.__name__ if isinstance(kind, type) else " or ".join(k.__name__ for k in kind))
+        raise ConfigTypeError(f"{field} must be a {names}, got {value!r} ({type(value).__name__})")
+    return value
+
+
+def check_accel_limits(owner: str, accel_min_mps2: Any, accel_max_mps2: Any) -> tuple[float, float]:
+    """Acceleration limits of ``owner``: finite numbers with min < 0 < max."""
+    low = check_finite(f"{owner}.accel_min_mps2", accel_min_mps2)
+    high = check_finite(f"{owner}.accel_max_mps2", accel_max_mps2)
+    if not low < 0.0:
+        raise ConfigError(f"{owner}.accel_min_mps2 must be < 0 (a deceleration), got {accel_min_mps2!r}")
+    if not high > 0.0:
+        raise ConfigError(f"{owner}.accel_max_mps2 must be > 0, got {accel_max_mps2!r}")
+    return low, high
+
+
+def check_fields(owner: object, **checks: Any) -> None:
+    """Apply one check per field: ``check_fields(self, lag_s=check_positive, ...)`` calls
+    ``check_positive("LagPlantConfig.lag_s", self.lag_s)``; the one place a config's field
+    names meet their checks."""
+    prefix = type(owner).__name__
+    for name, check in checks.items():
+        check(f"{prefix}.{name}", getattr(owner, name))
 
 
 def check_mu(field: str, value: Any) -> float:

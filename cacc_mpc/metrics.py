@@ -57,8 +57,10 @@ def summarize(result: Result, window_s: Window = None) -> pd.DataFrame:
     Columns: ``vehicle, controller, rms_accel_mps2, rms_jerk_mps3, max_decel_mps2`` (the
     largest deceleration as a positive number), ``max_accel_mps2, min_gap_m,
     max_ttc_inv_1ps`` (closing only: the largest (v − v_ahead)/gap), ``min_spacing_error_m,
-    final_spacing_error_m, collided`` (this vehicle hit the one ahead) and ``complete``
-    (False for every row of a run cut short by a collision: its figures end there).
+    final_spacing_error_m, collided`` (this vehicle hit the one ahead), ``coverage`` (the
+    share of the window's samples where this vehicle's state exists) and ``complete`` (False
+    for every row of a run cut short by a collision, and for any row whose window misses
+    samples: its figures cover less than the window).
     """
     mask = result.window_mask(window_s)
     jerk = jerk_mps3(result)
@@ -68,6 +70,7 @@ def summarize(result: Result, window_s: Window = None) -> pd.DataFrame:
     rows = []
     for i in range(result.n_vehicles):
         a = result.accel_mps2[i, mask]
+        coverage = float(np.isfinite(result.speed_mps[i, mask]).mean()) if mask.any() else 0.0
         e = err[i, mask]
         finite_e = e[np.isfinite(e)]
         rows.append(
@@ -83,7 +86,8 @@ def summarize(result: Result, window_s: Window = None) -> pd.DataFrame:
                 "min_spacing_error_m": _nanmin(e),
                 "final_spacing_error_m": float(finite_e[-1]) if finite_e.size else math.nan,
                 "collided": i in collided,
-                "complete": not result.collided,
+                "coverage": coverage,
+                "complete": not result.collided and coverage == 1.0,
             }
         )
     return pd.DataFrame(rows)
@@ -151,7 +155,9 @@ def string_gain(result: Result, signal: str = "accel", norm: str = "l2", window_
 
     ``signal``: ``"accel"`` (acceleration) or ``"speed"`` (speed deviation from the speed at
     the window's first sample). ``norm``: ``"l2"`` (sqrt(∫x² dt)) or ``"linf"`` (max |x|).
-    A ratio > 1 means the disturbance grows along the string (string instability).
+    A ratio > 1 means the disturbance grows along the string (string instability). A ratio
+    is NaN when the window misses samples of either car (a run cut short), never a norm of
+    part of the window.
     """
     if signal not in ("accel", "speed"):
         raise ConfigError(f"signal must be 'accel' or 'speed', got {signal!r}")
@@ -163,7 +169,7 @@ def string_gain(result: Result, signal: str = "accel", norm: str = "l2", window_
     else:
         x = result.speed_mps[:, mask]
         x = x - x[:, :1]
-    norms = np.array([_norm(row, norm, result.step_s) for row in x])
+    norms = np.array([_norm(row, norm, result.step_s) if np.isfinite(row).all() else math.nan for row in x])
     with np.errstate(divide="ignore", invalid="ignore"):
         return norms[1:] / norms[:-1]
 

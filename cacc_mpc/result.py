@@ -8,6 +8,9 @@ not apply (the leader's gap, a follower without messages) and the samples after 
 from __future__ import annotations
 
 import json
+import os
+import zipfile
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -16,6 +19,7 @@ import numpy as np
 import pandas as pd
 
 from .controllers.base import Command, Mode
+from .errors import ConfigError, ResultFileError, check_finite
 
 SIGNALS = (
     "position_m",
@@ -126,9 +130,9 @@ class Result:
         """Boolean mask of the samples with t in [start, end] (all samples for None)."""
         if window_s is None:
             return np.ones(self.time_s.shape, dtype=bool)
-        from .errors import ConfigError
-
-        start, end = (float(w) for w in window_s)
+        if not isinstance(window_s, tuple | list) or len(window_s) != 2:
+            raise ConfigError(f"window_s must be (start_s, end_s) or None, got {window_s!r}")
+        start, end = (check_finite(f"window_s[{k}]", w) for k, w in enumerate(window_s))
         t0, t1 = float(self.time_s[0]), float(self.time_s[-1])
         if not (start < end and t0 - 1e-9 <= start and end <= t1 + 1e-9):
             raise ConfigError(f"window_s must satisfy {t0} <= start < end <= {t1}, got {window_s!r}")
@@ -158,9 +162,16 @@ class Result:
         return path
 
     def save(self, path: str | Path) -> Path:
-        """Save to a compressed ``.npz`` (arrays plus JSON metadata); see :meth:`load`."""
+        """Save to a compressed ``.npz`` (arrays plus JSON metadata, no pickle); returns the
+        path written (``.npz`` is appended when missing, as numpy does). The file is written
+        to a temporary name and renamed, so a crash never leaves half a file. See :meth:`load`."""
         path = Path(path)
+        if path.suffix != ".npz":
+            path = path.with_name(path.name + ".npz")
         meta = {
+            "format": FILE_FORMAT,
+            "format_version": FILE_FORMAT_VERSION,
+            "package_version": _package_version(),
             "scenario_name": self.scenario_name,
             "controller_names": list(self.controller_names),
             "collisions": [[c.time_s, c.follower, c.leader_index] for c in self.collisions],
@@ -172,31 +183,101 @@ class Result:
         arrays = {name: getattr(self, name) for name in SIGNALS}
         arrays.update({f"diagnostic__{name}": values for name, values in self.diagnostics.items()})
         arrays.update({f"plant__{name}": values for name, values in self.plant_signals.items()})
-        np.savez_compressed(
-            path, time_s=self.time_s, vehicle_length_m=self.vehicle_length_m, meta=json.dumps(meta), **arrays
-        )
+        partial = path.with_name(f".{path.name}.{os.getpid()}.partial")
+        with open(partial, "wb") as stream:
+            np.savez_compressed(
+                stream, time_s=self.time_s, vehicle_length_m=self.vehicle_length_m, meta=json.dumps(meta), **arrays
+            )
+        os.replace(partial, path)
         return path
 
     @classmethod
     def load(cls, path: str | Path) -> Result:
-        """Load a result written by :meth:`save`."""
-        with np.load(Path(path), allow_pickle=False) as data:
-            meta = json.loads(str(data["meta"]))
-            arrays = {name: data[name] for name in SIGNALS}
-            diagnostics = {name: data[f"diagnostic__{name}"] for name in meta.get("diagnostics", [])}
-            plant_signals = {name: data[f"plant__{name}"] for name in meta.get("plant_signals", [])}
-            return cls(
-                scenario_name=meta["scenario_name"],
-                time_s=data["time_s"],
-                vehicle_length_m=data["vehicle_length_m"],
-                controller_names=tuple(meta["controller_names"]),
-                collisions=tuple(Collision(float(t), int(f), int(lead)) for t, f, lead in meta["collisions"]),
-                wall_time_s=float(meta["wall_time_s"]),
-                metadata=meta["metadata"],
-                diagnostics=diagnostics,
-                plant_signals=plant_signals,
-                **arrays,
-            )
+        """Load a result written by :meth:`save`, checking format, version and every array's
+        shape; anything else raises :class:`~cacc_mpc.errors.ResultFileError` (never
+        unpickles: a file cannot run code)."""
+        path = Path(path)
+        if not path.is_file():
+            raise ResultFileError(f"no result file at {str(path)!r}")
+        try:
+            with np.load(path, allow_pickle=False) as data:
+                return _result_from_npz(cls, data, path)
+        except ResultFileError:
+            raise
+        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, zlib.error, AttributeError) as err:
+            raise ResultFileError(
+                f"{str(path)!r} is not a readable cacc_mpc result file ({type(err).__name__}: {err})"
+            ) from None
+
+
+FILE_FORMAT = "cacc_mpc.result"
+FILE_FORMAT_VERSION = 1
+"""Version of the ``.npz`` layout written by :meth:`Result.save` (files without a version,
+from earlier releases, are read as version 0: same arrays, no marker)."""
+
+
+def _package_version() -> str:
+    from . import __version__
+
+    return __version__
+
+
+def _result_from_npz(cls: type[Result], data: Any, path: Path) -> Result:
+    """The checks of :meth:`Result.load` and the object."""
+
+    def bad(why: str) -> ResultFileError:
+        return ResultFileError(f"{str(path)!r} is not a valid cacc_mpc result file: {why}")
+
+    if not hasattr(data, "files"):
+        raise bad("it holds a single array, not a result archive")
+    if "meta" not in data.files:
+        raise bad("it has no 'meta' entry (not written by Result.save)")
+    try:
+        meta = json.loads(str(data["meta"]))
+    except json.JSONDecodeError as err:
+        raise bad(f"its metadata is not JSON ({err})") from None
+    if not isinstance(meta, dict):
+        raise bad("its metadata is not a JSON object")
+    version = meta.get("format_version", 0)
+    if meta.get("format", FILE_FORMAT) != FILE_FORMAT or not isinstance(version, int):
+        raise bad(f"format {meta.get('format')!r} version {version!r}, expected {FILE_FORMAT!r}")
+    if version > FILE_FORMAT_VERSION:
+        raise bad(
+            f"format version {version} is newer than this release reads ({FILE_FORMAT_VERSION}); "
+            f"written by cacc_mpc {meta.get('package_version')}"
+        )
+    for key in ("scenario_name", "controller_names", "collisions", "wall_time_s", "metadata"):
+        if key not in meta:
+            raise bad(f"its metadata has no {key!r}")
+    diagnostics_names = list(meta.get("diagnostics", []))
+    plant_names = list(meta.get("plant_signals", []))
+    needed = ["time_s", "vehicle_length_m", *SIGNALS]
+    needed += [f"diagnostic__{n}" for n in diagnostics_names] + [f"plant__{n}" for n in plant_names]
+    missing = [name for name in needed if name not in data.files]
+    if missing:
+        raise bad(f"arrays missing: {', '.join(missing)}")
+    arrays = {name: data[name] for name in needed}
+    n_vehicles, n_steps = len(meta["controller_names"]), arrays["time_s"].shape[0]
+    if arrays["time_s"].ndim != 1 or n_steps < 2:
+        raise bad(f"time_s has shape {arrays['time_s'].shape}, expected (n_steps >= 2,)")
+    if arrays["vehicle_length_m"].shape != (n_vehicles,):
+        raise bad(f"vehicle_length_m has shape {arrays['vehicle_length_m'].shape}, expected ({n_vehicles},)")
+    for name in needed[2:]:
+        values = arrays[name]
+        if values.shape != (n_vehicles, n_steps) or values.dtype.kind not in "biuf":
+            raise bad(f"{name} has shape {values.shape} and dtype {values.dtype}, expected ({n_vehicles}, {n_steps})")
+    return cls(
+        scenario_name=str(meta["scenario_name"]),
+        time_s=arrays["time_s"],
+        vehicle_length_m=arrays["vehicle_length_m"],
+        controller_names=tuple(meta["controller_names"]),
+        collisions=tuple(Collision(float(t), int(f), int(lead)) for t, f, lead in meta["collisions"]),
+        wall_time_s=float(meta["wall_time_s"]),
+        metadata=meta["metadata"],
+        diagnostics={n: arrays[f"diagnostic__{n}"] for n in diagnostics_names},
+        plant_signals={n: arrays[f"plant__{n}"] for n in plant_names},
+        **{name: arrays[name] for name in SIGNALS},
+    )
 
 
 class Recorder:
@@ -222,10 +303,10 @@ class Recorder:
         self.iterations = np.zeros(shape, dtype=np.int32)
         self.plant = {name: np.full(shape, np.nan) for name in plant_signals}
         self._diag_signals = diagnostic_signals
-        self._diag_names = list(dict.fromkeys(name for names in diagnostic_signals for name in names))
-        self._diag_steps: list[list[int]] = [[] for _ in diagnostic_signals]
-        self._diag_values: list[list[tuple[float, ...]]] = [[] for _ in diagnostic_signals]
-        self._n_steps = n_steps
+        names = dict.fromkeys(name for names in diagnostic_signals for name in names)
+        self._diag = {name: np.full(shape, np.nan) for name in names}
+        self._diag_rows = [[self._diag[name][j + 1] for name in names] for j, names in enumerate(diagnostic_signals)]
+        self._diag_sampled = np.zeros(shape, dtype=bool) if names else None
         self.last_step = -1
 
     def controller_sample(self, follower: int, step: int, command: Command) -> None:
@@ -233,10 +314,11 @@ class Recorder:
         vehicle = follower + 1
         self.arrays["solve_time_s"][vehicle, step] = command.solve_time_s
         self.iterations[vehicle, step] = command.iterations
-        width = len(self._diag_signals[follower])
-        if width:
-            self._diag_steps[follower].append(step)
-            self._diag_values[follower].append(command.diagnostics or (np.nan,) * width)
+        rows = self._diag_rows[follower]
+        if rows:
+            self._diag_sampled[vehicle, step] = True  # type: ignore[index]
+            for row, value in zip(rows, command.diagnostics or (np.nan,) * len(rows), strict=True):
+                row[step] = value
 
     def sample(
         self,
@@ -296,15 +378,17 @@ class Recorder:
         """vehicle × step arrays of the logged diagnostics, each value held until the next
         sample of its controller (NaN before the first, for other vehicles, and after the
         run stopped)."""
+        if self._diag_sampled is None:
+            return {}
         n_run = self.last_step + 1
-        out = {name: np.full(self.mode.shape, np.nan) for name in self._diag_names}
-        grid = np.arange(n_run)
-        for j, names in enumerate(self._diag_signals):
-            if not self._diag_steps[j]:
-                continue
-            table = np.asarray(self._diag_values[j], dtype=float)
-            latest = np.searchsorted(np.asarray(self._diag_steps[j]), grid, side="right") - 1
+        steps = np.arange(self._diag_sampled.shape[1])
+        for vehicle in np.flatnonzero(self._diag_sampled.any(axis=1)).tolist():
+            # index of the latest sample at or before each step (−1 before the first)
+            latest = np.maximum.accumulate(np.where(self._diag_sampled[vehicle], steps, -1))
             seen = latest >= 0
-            for col, name in enumerate(names):
-                out[name][j + 1, :n_run][seen] = table[latest[seen], col]
-        return out
+            seen[n_run:] = False
+            for values in self._diag.values():
+                row = values[vehicle]
+                row[seen] = row[latest[seen]]
+                row[~seen] = np.nan
+        return self._diag

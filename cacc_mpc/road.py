@@ -73,6 +73,15 @@ class RoadFriction:
                 mu = m
         return mu
 
+    def mu_along(self, position_m: np.ndarray, time_s: np.ndarray) -> np.ndarray:
+        """μ under one vehicle along its path: at ``position_m[k]`` [m] at ``time_s[k]`` [s]."""
+        mu = np.full(np.shape(time_s), float(self.mu))
+        for t, m in self.time_changes:
+            mu[time_s >= t] = m
+        for p in self.patches:
+            mu[(position_m >= p.start_m) & (position_m < p.end_m)] = p.mu
+        return mu
+
     def mu_at(self, position_m: np.ndarray, time_s: float) -> np.ndarray:
         """μ under each of the positions [m] at ``time_s``."""
         mu = np.full(np.shape(position_m), self.base_mu_at(time_s))

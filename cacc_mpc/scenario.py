@@ -10,14 +10,29 @@ happens here, when the scenario is built, before any simulation step runs.
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass, field, fields, replace
 from typing import Any
 
+import numpy as np
+
 from .channel import ChannelConfig, LinkChannel
+from .constants import GRAVITY_MPS2
 from .controllers.base import ControllerConfig
-from .errors import ConfigError, ConfigTypeError, check_finite, check_nonnegative, check_positive, reject_unknown_keys
-from .leader import ConstantSpeed, LeaderProfile, PiecewiseSpeed, SineSpeed
+from .errors import (
+    ConfigError,
+    ConfigTypeError,
+    check_finite,
+    check_instance,
+    check_int,
+    check_nonnegative,
+    check_positive,
+    reject_unknown_keys,
+)
+from .faults import Fault, check_faults
+from .leader import ConstantSpeed, LeaderProfile, PiecewiseSpeed, SineSpeed, leader_trajectory
 from .plants import LagPlantConfig, PlantConfig
+from .result import INTEGER_SIGNALS, SIGNALS
 from .road import RoadFriction
 from .sensors import GripEstimatorConfig, RadarConfig
 
@@ -90,22 +105,31 @@ class Scenario:
     seed: int = 0
     """Seed of every random draw of the run (channel, radar): same seed, same run."""
     description: str = ""
+    faults: tuple[Fault, ...] = ()
+    """Deterministic faults injected in the run (:mod:`cacc_mpc.faults`)."""
 
     def __post_init__(self) -> None:
+        check_instance("Scenario.name", self.name, str)
+        check_instance("Scenario.description", self.description, str)
+        if not isinstance(self.followers, tuple | list):
+            raise ConfigTypeError(f"Scenario.followers must be a tuple of VehicleSpec, got {self.followers!r}")
         object.__setattr__(self, "followers", tuple(self.followers))
         if not self.followers:
             raise ConfigError("Scenario.followers must hold at least one vehicle, got none")
         for k, f in enumerate(self.followers):
             if not isinstance(f, VehicleSpec):
                 raise ConfigTypeError(f"Scenario.followers[{k}] must be a VehicleSpec, got {f!r}")
-        if not isinstance(self.leader, LeaderSpec):
-            raise ConfigTypeError(f"Scenario.leader must be a LeaderSpec, got {self.leader!r}")
+        check_instance("Scenario.leader", self.leader, LeaderSpec)
+        check_instance("Scenario.road", self.road, RoadFriction)
+        check_instance("Scenario.channel", self.channel, ChannelConfig)
+        check_instance("Scenario.radar", self.radar, RadarConfig)
+        check_instance("Scenario.grip", self.grip, GripEstimatorConfig)
         dt = check_positive("Scenario.step_s", self.step_s)
         duration = check_positive("Scenario.duration_s", self.duration_s)
         if duration < dt:
             raise ConfigError(f"Scenario.duration_s={duration} is shorter than step_s={dt}")
-        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
-            raise ConfigError(f"Scenario.seed must be a non-negative int, got {self.seed!r}")
+        object.__setattr__(self, "seed", check_int("Scenario.seed", self.seed, 0))
+        _check_memory(self)
         for k, f in enumerate(self.followers):
             _check_multiple(f"Scenario.followers[{k}].controller.sample_period_s", f.controller.sample_period_s, dt)
         if self.channel.enabled:
@@ -128,6 +152,11 @@ class Scenario:
                     f"Scenario.link_channels[{k}].channel.broadcast_period_s={lc.channel.broadcast_period_s} "
                     f"must equal the sender's Scenario.channel.broadcast_period_s={self.channel.broadcast_period_s}"
                 )
+        if not isinstance(self.faults, tuple | list):
+            raise ConfigTypeError(f"Scenario.faults must be a tuple of faults, got {self.faults!r}")
+        object.__setattr__(self, "faults", tuple(self.faults))
+        check_faults("Scenario.faults", self.faults, self.n_vehicles)
+        _check_leader_grip(self)
 
     @property
     def n_vehicles(self) -> int:
@@ -139,10 +168,66 @@ class Scenario:
         """Number of recorded samples, t = 0 included."""
         return round(self.duration_s / self.step_s) + 1
 
+    @property
+    def estimated_result_bytes(self) -> int:
+        """Memory of this run's result [bytes]: every float signal, the integer ones, and the
+        declared diagnostics and plant signals, vehicle × step (the run allocates them up
+        front, so its memory does not grow while it runs)."""
+        extra = {d for f in self.followers for d in type(f.controller).diagnostic_signals}
+        extra |= {s for f in self.followers for s in type(f.plant).recorded_signals}
+        per_sample = 8 * (N_FLOAT_SIGNALS + len(extra)) + N_INTEGER_SIGNAL_BYTES
+        return self.n_vehicles * self.n_steps * per_sample
+
     def replace(self, **changes: Any) -> Scenario:
         """A copy with ``changes`` applied (unknown field names are rejected)."""
         reject_unknown_keys("Scenario", changes, {f.name for f in fields(self)})
         return replace(self, **changes)
+
+
+N_FLOAT_SIGNALS = len(SIGNALS) - len(INTEGER_SIGNALS)
+N_INTEGER_SIGNAL_BYTES = 1 + 1 + 4
+"""Bytes per sample of ``mode`` (int8), ``solver_status`` (int8), ``iterations`` (int32)."""
+MEMORY_FRACTION = 0.5
+"""Largest share of the machine's physical memory one run's result may take."""
+
+
+def _physical_memory_bytes() -> int | None:
+    try:
+        return int(os.sysconf("SC_PAGE_SIZE")) * int(os.sysconf("SC_PHYS_PAGES"))
+    except (AttributeError, ValueError, OSError):  # not POSIX: no estimate, no limit
+        return None
+
+
+def _check_memory(scenario: Scenario) -> None:
+    """Reject a run whose result cannot fit in memory, before anything is allocated."""
+    total = _physical_memory_bytes()
+    need = scenario.estimated_result_bytes
+    if total is not None and need > MEMORY_FRACTION * total:
+        raise ConfigError(
+            f"Scenario.duration_s={scenario.duration_s} at step_s={scenario.step_s} with {scenario.n_vehicles} "
+            f"vehicles needs about {need / 2**30:.1f} GiB for its result, more than {MEMORY_FRACTION:.0%} of this "
+            f"machine's {total / 2**30:.1f} GiB; shorten the run, lengthen step_s or split it"
+        )
+
+
+def _check_leader_grip(scenario: Scenario) -> None:
+    """Reject an imposed leader motion the road cannot carry: |a_lead(t)| ≤ μ(x_lead(t), t)·g.
+
+    Beyond the tyre limit no follower could stop behind such a leader (every follower would
+    collide); the leader is a physical car too.
+    """
+    lead = scenario.leader
+    time_s = np.arange(scenario.n_steps) * scenario.step_s
+    position_m, _, accel_mps2 = leader_trajectory(lead.profile, lead.initial_position_m, time_s)
+    limit = scenario.road.mu_along(position_m, time_s) * GRAVITY_MPS2
+    over = np.flatnonzero(np.abs(accel_mps2) > limit * (1.0 + 1e-9))
+    if over.size:
+        k = int(over[0])
+        raise ConfigError(
+            f"Scenario.leader: the imposed motion needs |a| = {abs(accel_mps2[k]):.3g} m/s² at t = {time_s[k]:.2f} s, "
+            f"beyond the tyre limit mu·g = {limit[k]:.3g} m/s² of the road under the leader "
+            f"(mu = {limit[k] / GRAVITY_MPS2:.3g}): lower the leader's acceleration or raise mu"
+        )
 
 
 def _check_multiple(field_name: str, period_s: float, step_s: float) -> None:

@@ -21,7 +21,7 @@ from typing import Any
 
 from .constants import kmh_to_mps
 from .controllers.base import ControllerConfig, controller_config
-from .errors import ConfigError, check_mu, check_positive, reject_unknown_keys
+from .errors import ConfigError, check_finite, check_int, check_mu, check_positive, reject_unknown_keys
 from .leader import ConstantSpeed, PiecewiseSpeed, SineSpeed, SpeedChange
 from .plants import PlantConfig, plant_config
 from .road import MU_DRY, FrictionPatch, RoadFriction
@@ -39,6 +39,11 @@ _SCENARIO_FIELDS = {f.name for f in fields(Scenario)}
 
 def _plant(plant: str | PlantConfig) -> PlantConfig:
     return plant_config(plant)
+
+
+def _n_vehicles(n_vehicles: int, minimum: int = 2) -> int:
+    """Cars in all, leader included."""
+    return check_int("n_vehicles (cars in all, leader included)", n_vehicles, minimum)
 
 
 def _scenario(
@@ -115,8 +120,7 @@ def paper_oscillation(
     paper's window [130, 210] s starts with the oscillation. Runs 300 s; μ = 0.8.
     """
     check_positive("period_s", period_s)
-    if isinstance(n_vehicles, bool) or not isinstance(n_vehicles, int) or n_vehicles < 2:
-        raise ConfigError(f"n_vehicles must be an int >= 2 (leader plus at least one follower), got {n_vehicles!r}")
+    n_vehicles = _n_vehicles(n_vehicles)
     config = _controller(controller, time_gap_s)
     speed = kmh_to_mps(80.0)
     leader = LeaderSpec(SineSpeed(speed, amplitude_mps, period_s, OSCILLATION_WINDOW_S[0]))
@@ -155,6 +159,8 @@ def cut_in(
     """
     check_positive("cut_in_gap_m", cut_in_gap_m)
     check_positive("cut_in_time_s", cut_in_time_s)
+    check_positive("cut_in_speed_mps", cut_in_speed_mps)
+    n_vehicles = _n_vehicles(n_vehicles)
     config = _controller(controller, time_gap_s)
     v0 = PAPER_SET_SPEED_MPS
     # leader position at t = 0 such that its gap to follower 1 at the cut-in is cut_in_gap_m
@@ -180,6 +186,7 @@ def stop_and_go(
     """Urban stop and go: the leader drives 50 km/h, brakes at 2 m/s² to a stop at t = 20 s,
     stands still, pulls away at 1.5 m/s² at t = 50 s back to 50 km/h. Followers start in
     steady following; v_user = 60 km/h. Runs 120 s."""
+    n_vehicles = _n_vehicles(n_vehicles)
     config = _controller(controller, time_gap_s)
     v0 = kmh_to_mps(50.0)
     leader = LeaderSpec(PiecewiseSpeed(v0, (SpeedChange(20.0, 0.0, 2.0), SpeedChange(50.0, v0, 1.5))))
@@ -208,6 +215,9 @@ def wet_patch(
     Runs 120 s.
     """
     check_mu("patch_mu", patch_mu)
+    check_finite("patch_start_m", patch_start_m)
+    check_positive("patch_length_m", patch_length_m)
+    n_vehicles = _n_vehicles(n_vehicles)
     config = _controller(controller, time_gap_s)
     v0 = kmh_to_mps(90.0)
     brake_time_s = 60.0

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import ConfigError, check_mu, check_nonnegative, check_positive, check_range
+from .faults import Fault, RadarDropout, RadarReadingNaN, WrongGripEstimate
 from .road import RoadFriction
 
 GRIP_MODES = ("known", "reference_until_braking")
@@ -60,7 +61,7 @@ class GripEstimatorConfig:
     slip-based estimators need a clearly excited tyre; the paper gives no number)."""
 
     def __post_init__(self) -> None:
-        if self.mode not in GRIP_MODES:
+        if not isinstance(self.mode, str) or self.mode not in GRIP_MODES:
             raise ConfigError(f"GripEstimatorConfig.mode must be one of {GRIP_MODES}, got {self.mode!r}")
         check_mu("GripEstimatorConfig.reference_mu", self.reference_mu)
         check_positive("GripEstimatorConfig.decel_threshold_mps2", self.decel_threshold_mps2)
@@ -79,7 +80,9 @@ class SensorSuite:
         road: RoadFriction,
         n_vehicles: int,
         n_steps: int,
+        step_s: float,
         rng: np.random.Generator,
+        faults: tuple[Fault, ...] = (),
     ) -> None:
         nf = n_vehicles - 1
         shape = (n_steps, nf)
@@ -89,6 +92,19 @@ class SensorSuite:
             rng.normal(0.0, radar.range_rate_noise_std_mps, shape) if radar.range_rate_noise_std_mps > 0 else None
         )
         self._dropout = rng.uniform(size=shape) < radar.dropout_probability if radar.dropout_probability > 0 else None
+        time_s = np.arange(n_steps) * step_s
+        self._corrupt: dict[str, np.ndarray] = {}
+        for fault in faults:
+            if isinstance(fault, RadarDropout | RadarReadingNaN):
+                window = (time_s >= fault.start_s) & (time_s < fault.end_s)
+                if isinstance(fault, RadarDropout):
+                    if self._dropout is None:
+                        self._dropout = np.zeros(shape, dtype=bool)
+                    self._dropout[window, fault.vehicle - 1] = True
+                else:
+                    corrupt = self._corrupt.setdefault(fault.signal, np.zeros(shape, dtype=bool))
+                    corrupt[window, fault.vehicle - 1] = True
+        self._wrong_grip = [f for f in faults if isinstance(f, WrongGripEstimate)]
         self._road = road
         self._grip = grip
         self.mu = np.full(n_vehicles, road.mu)
@@ -105,15 +121,28 @@ class SensorSuite:
         else:
             braking = accel_mps2 < -self._grip.decel_threshold_mps2
             self.mu_estimate[braking] = self.mu[braking]
+        for fault in self._wrong_grip:
+            if fault.start_s <= time_s < fault.end_s:
+                if fault.vehicle is None:
+                    self.mu_estimate[1:] = fault.mu_estimate
+                else:
+                    self.mu_estimate[fault.vehicle] = fault.mu_estimate
 
     def radar(self, step: int, follower: int, gap_m: float, range_rate_mps: float) -> tuple[float, float]:
         """(range R [m], range rate Ṙ [m/s]) that follower ``follower`` (0-based) measures, or
         (NaN, NaN) for no target: beyond the range, no vehicle ahead (gap ≤ 0 is not a
-        target), or a dropout."""
+        target), a dropout, or a reading that fails the plausibility check (non-finite)."""
         if not (0.0 < gap_m <= self.range_m) or (self._dropout is not None and self._dropout[step, follower]):
             return math.nan, math.nan
         if self._range_noise is not None:
             gap_m += float(self._range_noise[step, follower])
         if self._rate_noise is not None:
             range_rate_mps += float(self._rate_noise[step, follower])
+        if self._corrupt:
+            if "range_m" in self._corrupt and self._corrupt["range_m"][step, follower]:
+                gap_m = math.nan
+            if "range_rate_mps" in self._corrupt and self._corrupt["range_rate_mps"][step, follower]:
+                range_rate_mps = math.nan
+            if not (math.isfinite(gap_m) and math.isfinite(range_rate_mps)):  # plausibility check
+                return math.nan, math.nan
         return gap_m, range_rate_mps

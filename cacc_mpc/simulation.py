@@ -36,6 +36,7 @@ import numpy as np
 from .channel import V2VMessage, V2VNetwork
 from .controllers.base import Command, ControllerContext, Mode, Observation
 from .errors import ConfigTypeError, SimulationError
+from .faults import SolverFault, V2VOutage
 from .leader import leader_trajectory
 from .plants import PlantGroups
 from .result import Collision, Recorder, Result
@@ -123,6 +124,7 @@ def simulate(
     ctrl_period = [round(f.controller.sample_period_s / dt) for f in followers]
     observations = [Observation(set_speed_mps=f.set_speed_mps) for f in followers]
     held = [Command(float(f.initial_accel_mps2), Mode.SPEED) for f in followers]
+    faults = scenario.faults
     network = V2VNetwork(
         scenario.channel,
         {(lc.sender, lc.receiver): lc.channel for lc in scenario.link_channels},
@@ -130,8 +132,12 @@ def simulate(
         n_steps,
         dt,
         channel_rng,
+        tuple(f for f in faults if isinstance(f, V2VOutage)),
     )
-    sensors = SensorSuite(scenario.radar, scenario.grip, scenario.road, n, n_steps, radar_rng)
+    sensors = SensorSuite(scenario.radar, scenario.grip, scenario.road, n, n_steps, dt, radar_rng, faults)
+    solver_faults = [
+        [(f.start_s, f.end_s) for f in faults if isinstance(f, SolverFault) and f.vehicle == i] for i in range(1, n)
+    ]
     recorder = Recorder(n, n_steps, [type(f.controller).diagnostic_signals for f in followers], plants.signal_names)
     logs_more = [bool(type(f.controller).diagnostic_signals) for f in followers]
     length_f = length.tolist()
@@ -168,6 +174,8 @@ def simulate(
             obs.preceding_msg = network.preceding_inbox[i]
             obs.leading_msg = network.leading_inbox[i]
             obs.mu_estimate = muh[i]
+            if solver_faults[j]:
+                obs.solver_fault = any(start <= t < end for start, end in solver_faults[j])
             command = controllers[j].step(obs)
             if not math.isfinite(command.accel_mps2):
                 raise _nonfinite_command(scenario, i, t, command)

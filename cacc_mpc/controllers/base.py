@@ -105,6 +105,9 @@ class Observation:
     """Grip estimate μ̂ from the tyre sensor (Cyber Tyre)."""
     set_speed_mps: float = 0.0
     """Driver set speed v_user [m/s]."""
+    solver_fault: bool = False
+    """Fault injection (:class:`cacc_mpc.faults.SolverFault`): a controller that solves an
+    optimisation must treat this sample's solve as failed and apply its fallback."""
 
     def message_age_s(self, msg: V2VMessage | None) -> float:
         """Age of ``msg`` at this instant [s] (inf when there is no message)."""

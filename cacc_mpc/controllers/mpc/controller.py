@@ -233,7 +233,8 @@ class MPCController:
         mode = Mode.MPC if connected and not radar_held else Mode.SPACING_DEGRADED
         status = SolverStatus.OPTIMAL
         self.last_inputs, self.last_slack_m = outcome.inputs, outcome.slack_m
-        if outcome.inputs is not None and np.all(np.isfinite(outcome.inputs)):
+        # observation.solver_fault: an injected failure (cacc_mpc.faults.SolverFault)
+        if outcome.inputs is not None and not observation.solver_fault and np.all(np.isfinite(outcome.inputs)):
             inputs = np.clip(outcome.inputs, a_lo, a_hi)
             self._plan_inputs, self._plan_age = inputs, 0
             slack = outcome.slack_m

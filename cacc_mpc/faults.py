@@ -1,0 +1,133 @@
+"""Fault injection: deterministic sensor, channel and solver faults, as scenario options.
+
+Random faults (radar noise and dropouts at a rate, bursty V2V loss) are settings of
+:class:`~cacc_mpc.sensors.RadarConfig` and :class:`~cacc_mpc.channel.ChannelConfig`. The
+faults here happen at a known time to a known vehicle, so that a test can ask what a
+controller does in exactly that situation. Each acts over ``[start_s, end_s)``:
+
+- :class:`V2VOutage` — every message on the link ``sender → receiver`` (every link of the
+  sender when ``receiver`` is None) sent in the window is lost;
+- :class:`RadarDropout` — the follower's radar reports no target;
+- :class:`RadarReadingNaN` — the radar reports a target with a NaN range or range rate
+  (a corrupt frame). The radar's plausibility check turns a non-finite reading into "no
+  target", as a production sensor interface flags an invalid measurement;
+- :class:`WrongGripEstimate` — the tyre sensor's μ̂ reads ``mu_estimate`` whatever the road
+  (e.g. 0.8 on a 0.5 road);
+- :class:`SolverFault` — the controller is told that this sample's optimisation failed; a
+  controller that solves one (the MPC) must apply its fallback and record
+  ``SolverStatus.FALLBACK``; closed-form laws ignore it.
+
+Vehicles are indexed as in a result: the leader is 0, followers 1, 2, …
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from .errors import ConfigError, check_instance, check_int, check_mu, check_nonnegative
+
+RADAR_SIGNALS = ("range_m", "range_rate_mps")
+
+
+def _check_window(owner: str, start_s: float, end_s: float) -> None:
+    start = check_nonnegative(f"{owner}.start_s", start_s)
+    if not isinstance(end_s, int | float) or isinstance(end_s, bool) or math.isnan(end_s) or end_s <= start:
+        raise ConfigError(f"{owner}.end_s must be a number > start_s={start} (inf allowed), got {end_s!r}")
+
+
+@dataclass(frozen=True)
+class V2VOutage:
+    """No message on ``sender → receiver`` (all of the sender's links if None) in the window."""
+
+    sender: int
+    start_s: float
+    end_s: float
+    receiver: int | None = None
+
+    def __post_init__(self) -> None:
+        check_int("V2VOutage.sender", self.sender, 0)
+        if self.receiver is not None:
+            check_int("V2VOutage.receiver", self.receiver, 1)
+        _check_window("V2VOutage", self.start_s, self.end_s)
+
+    def covers(self, sender: int, receiver: int, time_s: float) -> bool:
+        """True when a message on ``sender → receiver`` sent at ``time_s`` is lost."""
+        return (
+            sender == self.sender
+            and (self.receiver is None or receiver == self.receiver)
+            and self.start_s <= time_s < self.end_s
+        )
+
+
+@dataclass(frozen=True)
+class RadarDropout:
+    """Follower ``vehicle``'s radar sees no target in the window."""
+
+    vehicle: int
+    start_s: float
+    end_s: float
+
+    def __post_init__(self) -> None:
+        check_int("RadarDropout.vehicle", self.vehicle, 1)
+        _check_window("RadarDropout", self.start_s, self.end_s)
+
+
+@dataclass(frozen=True)
+class RadarReadingNaN:
+    """Follower ``vehicle``'s radar reports NaN for ``signal`` (``"range_m"`` or
+    ``"range_rate_mps"``) in the window."""
+
+    vehicle: int
+    start_s: float
+    end_s: float
+    signal: str = "range_m"
+
+    def __post_init__(self) -> None:
+        check_int("RadarReadingNaN.vehicle", self.vehicle, 1)
+        _check_window("RadarReadingNaN", self.start_s, self.end_s)
+        if self.signal not in RADAR_SIGNALS:
+            raise ConfigError(f"RadarReadingNaN.signal must be one of {RADAR_SIGNALS}, got {self.signal!r}")
+
+
+@dataclass(frozen=True)
+class WrongGripEstimate:
+    """Follower ``vehicle``'s μ̂ (every follower's if None) reads ``mu_estimate`` in the window."""
+
+    mu_estimate: float
+    start_s: float = 0.0
+    end_s: float = math.inf
+    vehicle: int | None = None
+
+    def __post_init__(self) -> None:
+        check_mu("WrongGripEstimate.mu_estimate", self.mu_estimate)
+        if self.vehicle is not None:
+            check_int("WrongGripEstimate.vehicle", self.vehicle, 1)
+        _check_window("WrongGripEstimate", self.start_s, self.end_s)
+
+
+@dataclass(frozen=True)
+class SolverFault:
+    """Follower ``vehicle``'s optimisation is reported failed at every sample in the window."""
+
+    vehicle: int
+    start_s: float
+    end_s: float
+
+    def __post_init__(self) -> None:
+        check_int("SolverFault.vehicle", self.vehicle, 1)
+        _check_window("SolverFault", self.start_s, self.end_s)
+
+
+Fault = V2VOutage | RadarDropout | RadarReadingNaN | WrongGripEstimate | SolverFault
+FAULT_TYPES = (V2VOutage, RadarDropout, RadarReadingNaN, WrongGripEstimate, SolverFault)
+
+
+def check_faults(field: str, faults: tuple[Fault, ...], n_vehicles: int) -> None:
+    """Every fault is a known fault type naming vehicles of the scenario."""
+    for k, fault in enumerate(faults):
+        check_instance(f"{field}[{k}]", fault, FAULT_TYPES, "fault (V2VOutage, RadarDropout, ...)")
+        for name in ("vehicle", "sender", "receiver"):
+            index = getattr(fault, name, None)
+            if index is not None and index >= n_vehicles:
+                raise ConfigError(f"{field}[{k}].{name}={index} is beyond the last vehicle {n_vehicles - 1}")
