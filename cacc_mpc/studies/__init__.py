@@ -20,7 +20,7 @@ from .builtin import (
 )
 from .grid import GridSpec, parse_values
 from .measures import METRICS, MetricSpec, default_metrics
-from .sweep import EXECUTORS, STATUSES, SweepInterrupted, run_task, sweep
+from .runner import EXECUTORS, STATUSES, SweepInterrupted, run_task, sweep
 
 __all__ = [
     "EXECUTORS",

@@ -36,7 +36,7 @@ from .. import mpc_report, scenarios, stability
 from ..errors import CaccError, ConfigError
 from ..scenario import Scenario
 from . import plots
-from .sweep import sweep
+from .runner import sweep
 
 DEFAULT_LATENCIES_S = mpc_report.LATENCIES_S
 """20, 50, 100 and 200 ms: the MPC report's latencies."""
@@ -107,7 +107,7 @@ def _one_executor(executor: str, address: Any, workers: int | None) -> Iterator[
     if executor != "dask" or address is not None:
         yield address
         return
-    from .sweep import _dask_client
+    from .runner import _dask_client
 
     client, close = _dask_client(None, workers)
     try:
@@ -300,7 +300,7 @@ def _stability_figure(
 
 
 def braking_vs_mu_and_h(
-    mus: Sequence[float] = (0.4, 0.5, 0.6, 0.8, 1.0),
+    mus: Sequence[float] = (0.5, 0.6, 0.7, 0.8, 1.0),
     time_gaps_s: Sequence[float] = (0.4, 0.6, 0.8, 1.1, 1.4),
     controllers: Sequence[str] = COMPARED_CONTROLLERS,
     *,

@@ -5,7 +5,7 @@
   [--metric NAME ...] [--window-s START END] [--cache DIR | --no-cache] --out DIR`` writes
   ``sweep.csv``, ``sweep.parquet`` and a figure per metric (a heatmap when two grid names
   vary, mean over seeds; a line plot when one does).
-- ``cacc-mpc study NAME --out DIR [--quick] [...]`` runs a built-in study
+- ``cacc-mpc study NAME --out DIR [--quick] [--duration-s S] [...]`` runs a built-in study
   (:data:`cacc_mpc.studies.STUDIES`) and writes its runs, summary and figure.
 
 VALUES is ``start:stop:step`` (stop included within rounding), ``start:stop`` (step 1) or a
@@ -26,7 +26,7 @@ import pandas as pd
 from ..errors import ConfigError
 from .grid import parse_grid_option, parse_values
 from .measures import METRICS
-from .sweep import EXECUTORS
+from .runner import EXECUTORS
 
 
 def _seeds(text: str) -> list[int]:
@@ -90,7 +90,7 @@ def _sweep(args: argparse.Namespace) -> int:
     from ..cli import _controller_name, _say, _writable_dir
     from ..scenarios import SCENARIOS
     from .plots import plot_sweep
-    from .sweep import sweep
+    from .runner import sweep
 
     grid: dict[str, list[Any]] = {}
     for text in args.grid:
@@ -147,6 +147,10 @@ def _study(args: argparse.Namespace) -> int:
     out = _writable_dir(Path(args.out), "--out")
     cache = None if args.no_cache else _writable_dir(Path(args.cache) if args.cache else out / "cache", "--cache")
     kwargs: dict[str, Any] = dict(QUICK[args.name]) if args.quick else {}
+    if args.duration_s is not None:
+        if not args.duration_s > 0:
+            raise ConfigError(f"--duration-s must be > 0, got {args.duration_s}")
+        kwargs["duration_s"] = args.duration_s
 
     import matplotlib
 
@@ -204,5 +208,6 @@ def add_study_commands(sub: Any) -> None:
     sty = sub.add_parser("study", help="a built-in parameter study with its figure")
     sty.add_argument("name", choices=sorted(STUDIES))
     sty.add_argument("--quick", action="store_true", help="a tiny grid with short runs (seconds)")
+    sty.add_argument("--duration-s", type=float, default=None, help="length of every run [s] (default: the scenarios')")
     _common(sty)
     sty.set_defaults(func=_study)
