@@ -7,9 +7,12 @@ into gas and brake pedals). ``available_plants()`` lists them; ``plant_config(na
 """
 
 from .base import PlantBank, PlantConfig, PlantGroups, available_plants, plant_config, register_plant
+from .detailed import DetailedPlantBank, DetailedPlantConfig
 from .lag import LagPlant, LagPlantBank, LagPlantConfig
 
 __all__ = [
+    "DetailedPlantBank",
+    "DetailedPlantConfig",
     "LagPlant",
     "LagPlantBank",
     "LagPlantConfig",
