@@ -75,19 +75,23 @@ def paper_braking(
     time_gap_s: float | None = None,
     *,
     plant: str | PlantConfig = "lag",
+    leader_decel_mps2: float = 4.5,
     **scenario_fields: Any,
 ) -> Scenario:
     """The paper's approach and hard-braking run (section "Vehicle Approaching and Sudden
     Braking Manoeuvre").
 
     Leader at 90 km/h, Preceding and Ego (same controller) start 140 m behind each other at
-    v_user = 100 km/h and approach; at t = 150 s the leader brakes to 30 km/h at −4.5 m/s²
-    and holds 30 km/h. Runs 200 s. Road μ = ``mu`` everywhere (0.8 dry, 0.5 wet).
+    v_user = 100 km/h and approach; at t = 150 s the leader brakes to 30 km/h at
+    ``leader_decel_mps2`` (the paper's 4.5 m/s²) and holds 30 km/h. Runs 200 s. Road μ =
+    ``mu`` everywhere (0.8 dry, 0.5 wet). A leader deceleration beyond μg is rejected
+    (the road cannot carry it); ``leader_decel_mps2=mu * GRAVITY_MPS2`` is full braking.
     """
     check_mu("mu", mu)
+    check_positive("leader_decel_mps2", leader_decel_mps2)
     config = _controller(controller, time_gap_s)
     leader = LeaderSpec(
-        PiecewiseSpeed(kmh_to_mps(90.0), (SpeedChange(BRAKING_START_S, kmh_to_mps(30.0), 4.5),)),
+        PiecewiseSpeed(kmh_to_mps(90.0), (SpeedChange(BRAKING_START_S, kmh_to_mps(30.0), leader_decel_mps2),)),
         initial_position_m=2 * 140.0 + 2 * 4.1,
     )
     followers = [

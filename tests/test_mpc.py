@@ -354,9 +354,12 @@ def test_approach_to_a_stopped_car_from_30_mps():
     assert r.speed_mps[1, -1] < 0.1 and r.gap_m[1, -1] == pytest.approx(2.0, abs=0.5)
 
 
-def test_braking_beyond_the_grip_at_mu_0p4():
-    # the imposed leader brakes at −4.5 m/s² > 0.4 g: the followers cannot match it
-    r = cacc_mpc.simulate(scenarios.paper_braking(mu=0.4, controller="mpc"))
+def test_braking_at_the_grip_limit_at_mu_0p4():
+    # the paper's −4.5 m/s² exceeds 0.4 g = 3.92 m/s²: the road cannot carry it (rejected);
+    # with the leader braking at its tyre limit the MPC cars, equally limited, stop behind it
+    with pytest.raises(ConfigError, match=r"\|a\| = 4.5 m/s² at t = 150.00 s, beyond the tyre limit"):
+        scenarios.paper_braking(mu=0.4, controller="mpc")
+    r = cacc_mpc.simulate(scenarios.paper_braking(mu=0.4, controller="mpc", leader_decel_mps2=0.4 * G))
     assert not r.collided
 
 
