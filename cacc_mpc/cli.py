@@ -9,8 +9,10 @@
   per run and follower) and one figure per run (and, with ``--doc``, the Markdown report).
 - ``cacc-mpc controllers`` lists the controller names ``--controller`` accepts.
 
-Output folders are checked before anything runs; bad input is one line on stderr and exit
-status 2.
+Output folders are checked before anything runs, and files already in them are not
+overwritten without ``--force``. Exit status: 0 done; 2 bad input, an output that cannot be
+written, or files that would be overwritten (one line on stderr); 3 ``run`` finished but a
+vehicle collided (the files are written).
 """
 
 from __future__ import annotations
@@ -36,6 +38,19 @@ def _writable_dir(path: Path, option: str) -> Path:
     return path
 
 
+EXIT_COLLISION = 3
+"""Exit status of ``cacc-mpc run`` when a vehicle collided."""
+
+
+def _fresh_outputs(out: Path, names: list[str], force: bool) -> None:
+    """Refuse to overwrite files of an earlier run unless ``--force`` was given."""
+    existing = [name for name in names if (out / name).exists()]
+    if existing and not force:
+        raise ConfigError(
+            f"--out {str(out)!r} already holds {', '.join(existing)}; pass --force to overwrite or choose a new folder"
+        )
+
+
 def _controller_name(name: str) -> str:
     names = available_controllers()
     if name not in names:
@@ -59,8 +74,11 @@ def _run(args: argparse.Namespace) -> int:
         if args.scenario != "paper_oscillation":
             raise ConfigError(f"--period-s applies to paper_oscillation only, not to {args.scenario}")
         kwargs["period_s"] = args.period_s
+    if args.plant is not None:
+        kwargs["plant"] = args.plant
     scenario = make_scenario(args.scenario, **kwargs)
     out = _writable_dir(Path(args.out), "--out")
+    _fresh_outputs(out, ["result.csv", "metrics.csv", "overview.png"], args.force)
 
     import matplotlib
 
@@ -92,6 +110,7 @@ def _run(args: argparse.Namespace) -> int:
                 for c in hits.itertuples()
             )
         )
+        return EXIT_COLLISION
     return 0
 
 
@@ -99,6 +118,7 @@ def _reproduce(args: argparse.Namespace) -> int:
     from . import reproduction
 
     out = _writable_dir(Path(args.out), "--out")
+    _fresh_outputs(out, ["reproduction.csv", "followers.csv"], args.force)
     doc = Path(args.doc) if args.doc else None
     template = Path(args.template) if args.template else reproduction.REPORT_TEMPLATE
     if doc is not None:
@@ -193,7 +213,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument(
         "--period-s", type=float, default=None, help="period of the leader's oscillation [s] (paper_oscillation)"
     )
+    run.add_argument("--plant", default=None, help="vehicle plant: lag (default) or detailed")
     run.add_argument("--out", required=True, help="output folder")
+    run.add_argument("--force", action="store_true", help="overwrite the files of an earlier run in --out")
     run.add_argument("--progress", action="store_true", help="show a progress bar")
     run.set_defaults(func=_run)
     rep = sub.add_parser("reproduce", help="the paper's runs for the reference controllers")
@@ -201,6 +223,7 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--doc", default=None, help="also write the Markdown report to this file")
     rep.add_argument("--template", default=None, help="report template (default: docs/templates/ of the checkout)")
     rep.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+    rep.add_argument("--force", action="store_true", help="overwrite the tables of an earlier run in --out")
     rep.set_defaults(func=_reproduce)
     ben = sub.add_parser("bench", help="per-step solve-time table of the MPC against the alternatives")
     ben.add_argument("--horizon", type=int, nargs="+", default=[50], help="horizon(s) N (default: 50)")
@@ -230,6 +253,9 @@ def main(argv: list[str] | None = None) -> int:
         return int(args.func(args))
     except CaccError as err:
         print(f"cacc-mpc: error: {err}", file=sys.stderr)
+        return 2
+    except OSError as err:  # a file that could not be written after all (disk full, removed folder)
+        print(f"cacc-mpc: error: cannot write {err.filename or ''}: {err.strerror or err}", file=sys.stderr)
         return 2
 
 

@@ -11,7 +11,7 @@ import pytest
 
 import cacc_mpc
 from cacc_mpc import metrics, reproduction, scenarios
-from cacc_mpc.cli import main
+from cacc_mpc.cli import EXIT_COLLISION, main
 
 
 @functools.cache
@@ -37,10 +37,9 @@ def test_run_writes_the_library_metrics_and_plot(tmp_path, capsys):
 
 def test_variant_controller_and_its_collision(tmp_path, capsys):
     # h_mod also in the Winner gains, wet braking: the first follower hits the leader
-    # (the same run as the reproduction report's)
-    assert (
-        main(["run", "paper_braking", "--controller", "cacc_h_mod_gains", "--mu", "0.5", "--out", str(tmp_path)]) == 0
-    )
+    # (the same run as the reproduction report's); a collided run exits with status 3
+    argv = ["run", "paper_braking", "--controller", "cacc_h_mod_gains", "--mu", "0.5", "--out", str(tmp_path)]
+    assert main(argv) == EXIT_COLLISION == 3
     hit = wet_collision()
     out = capsys.readouterr().out
     assert f"vehicle 1 at {hit.time_s:.2f} s at {hit.impact_speed_mps:.2f} m/s" in out
@@ -50,6 +49,26 @@ def test_variant_controller_and_its_collision(tmp_path, capsys):
     # the CACC's diagnostics are columns of result.csv
     frame = pd.read_csv(tmp_path / "result.csv", nrows=5)
     assert {"ttc_inv_lead_1ps", "range_rate_mod_mps", "braking_distance_m", "time_gap_mod_s"} <= set(frame.columns)
+
+
+def test_existing_outputs_need_force_and_plant_option(tmp_path, capsys, monkeypatch):
+    # a 5 s braking run on the detailed plant, twice: the second needs --force
+    from cacc_mpc import scenarios
+
+    short = scenarios.make_scenario
+    monkeypatch.setattr(scenarios, "make_scenario", lambda name, **kw: short(name, duration_s=5.0, **kw))
+    argv = ["run", "paper_braking", "--controller", "acc", "--plant", "detailed", "--out", str(tmp_path)]
+    assert main(argv) == 0
+    assert pd.read_csv(tmp_path / "result.csv")["gear"].notna().any()
+    before = (tmp_path / "metrics.csv").stat().st_mtime_ns
+    capsys.readouterr()
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "already holds result.csv, metrics.csv, overview.png; pass --force" in err
+    assert (tmp_path / "metrics.csv").stat().st_mtime_ns == before  # nothing overwritten
+    assert main([*argv, "--force"]) == 0
+    assert main(["run", "paper_braking", "--plant", "beetle", "--out", str(tmp_path / "b")]) == 2
+    assert "plant must be one of" in capsys.readouterr().err
 
 
 def test_period_reaches_the_oscillation(tmp_path, monkeypatch):
