@@ -200,14 +200,16 @@ class Result:
         if not path.is_file():
             raise ResultFileError(f"no result file at {str(path)!r}")
         try:
-            with np.load(path, allow_pickle=False) as data:
+            data = np.load(path, allow_pickle=False)
+            if not isinstance(data, np.lib.npyio.NpzFile):
+                raise ResultFileError(f"{str(path)!r} is not a valid cacc_mpc result file: it holds a single array")
+            with data:
                 return _result_from_npz(cls, data, path)
         except ResultFileError:
             raise
         except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, zlib.error, AttributeError) as err:
-            raise ResultFileError(
-                f"{str(path)!r} is not a readable cacc_mpc result file ({type(err).__name__}: {err})"
-            ) from None
+            why = "it holds object data, which is never unpickled" if "pickle" in str(err) else f"{err}"
+            raise ResultFileError(f"{str(path)!r} is not a readable cacc_mpc result file ({why})") from None
 
 
 FILE_FORMAT = "cacc_mpc.result"
@@ -228,8 +230,6 @@ def _result_from_npz(cls: type[Result], data: Any, path: Path) -> Result:
     def bad(why: str) -> ResultFileError:
         return ResultFileError(f"{str(path)!r} is not a valid cacc_mpc result file: {why}")
 
-    if not hasattr(data, "files"):
-        raise bad("it holds a single array, not a result archive")
     if "meta" not in data.files:
         raise bad("it has no 'meta' entry (not written by Result.save)")
     try:

@@ -1,0 +1,248 @@
+"""Robustness: bad input rejected at every entry point with the field and the value named,
+deterministic faults with their effect, lossless and checked result files."""
+
+from __future__ import annotations
+
+import math
+import zipfile
+
+import numpy as np
+import pytest
+
+import cacc_mpc
+from cacc_mpc import metrics, scenarios
+from cacc_mpc.channel import ChannelConfig, LinkChannel
+from cacc_mpc.cli import main
+from cacc_mpc.controllers import Mode, SolverStatus
+from cacc_mpc.errors import ConfigError, ConfigTypeError, ResultFileError
+from cacc_mpc.faults import RadarDropout, RadarReadingNaN, SolverFault, V2VOutage, WrongGripEstimate
+from cacc_mpc.leader import ConstantSpeed
+from cacc_mpc.plants import LagPlantConfig
+from cacc_mpc.result import Result
+from cacc_mpc.road import FrictionPatch, RoadFriction
+from cacc_mpc.scenario import LeaderSpec, Scenario, VehicleSpec
+from cacc_mpc.sensors import GripEstimatorConfig, RadarConfig
+
+BRAKING = scenarios.paper_braking
+_SHORT = {"duration_s": 5.0}
+
+# (what is called, the words the message must contain: the field and the value)
+BAD_INPUTS = [
+    (lambda: ChannelConfig(enabled="no"), ("ChannelConfig.enabled", "'no'")),
+    (lambda: ChannelConfig(random_phase=1), ("ChannelConfig.random_phase", "1")),
+    (lambda: ChannelConfig(latency_mean_s=math.nan), ("ChannelConfig.latency_mean_s", "nan")),
+    (lambda: ChannelConfig(latency_mean_s="fast"), ("ChannelConfig.latency_mean_s", "'fast'")),
+    (lambda: ChannelConfig(loss_probability=1.0), ("ChannelConfig.loss_probability", "1.0")),
+    (lambda: ChannelConfig(loss_model="burst"), ("ChannelConfig.loss_model", "'burst'")),
+    (lambda: ChannelConfig(loss_model=None), ("ChannelConfig.loss_model", "None")),
+    (
+        lambda: ChannelConfig(loss_model="gilbert_elliott", loss_probability=0.9, burst_mean_length=1.0),
+        ("loss_probability=0.9", "burst_mean_length=1.0"),
+    ),
+    (lambda: ChannelConfig(broadcast_period_s=0.0), ("ChannelConfig.broadcast_period_s", "0.0")),
+    (lambda: LinkChannel(np.int64(0), 3, ChannelConfig()), ("LinkChannel(0 → 3)",)),
+    (lambda: LinkChannel(0, 1.5, ChannelConfig()), ("LinkChannel.receiver", "1.5")),
+    (lambda: LinkChannel(0, 1, None), ("LinkChannel.channel", "None")),
+    (lambda: RadarConfig(range_m=-1.0), ("RadarConfig.range_m", "-1.0")),
+    (lambda: RadarConfig(dropout_probability=math.inf), ("RadarConfig.dropout_probability", "inf")),
+    (lambda: GripEstimatorConfig(mode=3), ("GripEstimatorConfig.mode", "3")),
+    (lambda: GripEstimatorConfig(reference_mu=2.0), ("GripEstimatorConfig.reference_mu", "2.0")),
+    (lambda: RoadFriction(mu=0.0), ("RoadFriction.mu", "0.0")),
+    (lambda: FrictionPatch(10.0, 5.0, 0.5), ("FrictionPatch.end_m", "5.0")),
+    (lambda: LagPlantConfig(lag_s=math.nan), ("LagPlantConfig.lag_s", "nan")),
+    (lambda: LagPlantConfig(accel_min_mps2=1.0), ("LagPlantConfig.accel_min_mps2", "1.0")),
+    (lambda: BRAKING(radar=None), ("Scenario.radar", "None")),
+    (lambda: BRAKING(road=None), ("Scenario.road", "None")),
+    (lambda: BRAKING(grip=None), ("Scenario.grip", "None")),
+    (lambda: BRAKING(channel="5g"), ("Scenario.channel", "'5g'")),
+    (lambda: BRAKING(seed=-1), ("Scenario.seed", "-1")),
+    (lambda: BRAKING(seed=1.5), ("Scenario.seed", "1.5")),
+    (lambda: BRAKING(duration_s=0.001), ("Scenario.duration_s=0.001", "step_s=0.01")),
+    (lambda: BRAKING(step_s=0.03), ("sample_period_s", "0.03")),
+    (lambda: BRAKING(duration_s=1e9), ("Scenario.duration_s=1000000000.0", "GiB")),
+    (lambda: BRAKING(mu=0.3), ("Scenario.leader", "4.5 m/s²", "mu = 0.3")),
+    (lambda: BRAKING(mu=-0.5), ("mu", "-0.5")),
+    (lambda: BRAKING(controller="pid"), ("controller", "'pid'")),
+    (lambda: BRAKING(time_gap_s=0.0), ("time_gap_s", "0.0")),
+    (lambda: BRAKING(plant="beetle"), ("plant", "'beetle'")),
+    (lambda: BRAKING(leader_decel_mps2=math.inf), ("leader_decel_mps2", "inf")),
+    (lambda: BRAKING(faults=(None,)), ("Scenario.faults[0]", "None")),
+    (lambda: BRAKING(faults=(RadarDropout(5, 1.0, 2.0),)), ("Scenario.faults[0].vehicle=5",)),
+    (lambda: BRAKING(colour="red"), ("'colour'",)),
+    (lambda: scenarios.cut_in(n_vehicles=0), ("n_vehicles", "0")),
+    (lambda: scenarios.stop_and_go(n_vehicles="5"), ("n_vehicles", "'5'")),
+    (lambda: scenarios.paper_oscillation(period_s=-20.0), ("period_s", "-20.0")),
+    (lambda: scenarios.wet_patch(patch_length_m=0.0), ("patch_length_m", "0.0")),
+    (lambda: scenarios.make_scenario("highway"), ("scenario", "'highway'")),
+    (lambda: RadarDropout(0, 1.0, 2.0), ("RadarDropout.vehicle", "0")),
+    (lambda: RadarDropout(1, 2.0, 1.0), ("RadarDropout.end_s", "1.0")),
+    (lambda: V2VOutage(-1, 0.0, 1.0), ("V2VOutage.sender", "-1")),
+    (lambda: RadarReadingNaN(1, 0.0, 1.0, signal="speed"), ("RadarReadingNaN.signal", "'speed'")),
+    (lambda: WrongGripEstimate(mu_estimate=0.0), ("WrongGripEstimate.mu_estimate", "0.0")),
+    (lambda: SolverFault(1, math.nan, 1.0), ("SolverFault.start_s", "nan")),
+    (lambda: LeaderSpec(ConstantSpeed(20.0), length_m=0.0), ("LeaderSpec.length_m", "0.0")),
+    (lambda: ConstantSpeed(-3.0), ("ConstantSpeed.speed_mps", "-3.0")),
+    (lambda: VehicleSpec("acc", 10.0, 20.0, 20.0), ("VehicleSpec.controller", "'acc'")),
+    (lambda: Scenario("x", LeaderSpec(ConstantSpeed(1.0)), (), 1.0), ("Scenario.followers",)),
+    (lambda: Scenario(3, BRAKING().leader, BRAKING().followers, 1.0), ("Scenario.name", "3")),
+    (lambda: cacc_mpc.simulate("paper_braking"), ("Scenario", "str")),
+    (lambda: cacc_mpc.simulate(BRAKING(**_SHORT), rng=42), ("rng", "42")),
+    (lambda: metrics.traffic_flow_capacity(-1.0, 1.0), ("speed_mps", "-1.0")),
+]
+
+
+@pytest.mark.parametrize(("call", "words"), BAD_INPUTS, ids=[f"bad{k}" for k in range(len(BAD_INPUTS))])
+def test_bad_input_is_rejected_naming_field_and_value(call, words):
+    with pytest.raises((ConfigError, ConfigTypeError)) as caught:
+        call()
+    for word in words:
+        assert word in str(caught.value), str(caught.value)
+
+
+@pytest.fixture(scope="module")
+def short_result():
+    return cacc_mpc.simulate(BRAKING(**_SHORT))
+
+
+@pytest.mark.parametrize(
+    ("window", "words"),
+    [
+        (("a", 3.0), ("window_s[0]", "'a'")),
+        ((1.0, math.nan), ("window_s[1]", "nan")),
+        ((4.0, 2.0), ("(4.0, 2.0)",)),
+        ((0.0, 9.0), ("end <= 5.0", "9.0")),
+        (5.0, ("window_s", "5.0")),
+    ],
+)
+def test_bad_metric_windows(short_result, window, words):
+    for call in (metrics.summarize, metrics.string_gain):
+        with pytest.raises((ConfigError, ConfigTypeError)) as caught:
+            call(short_result, window_s=window)
+        for word in words:
+            assert word in str(caught.value)
+
+
+@pytest.mark.parametrize(
+    ("argv", "words"),
+    [
+        (["run", "paper_braking", "--mu", "0.3"], ("4.5 m/s²", "mu = 0.3")),
+        (["run", "paper_braking", "--time-gap-s", "-1"], ("time_gap_s", "-1")),
+        (["run", "paper_braking", "--seed", "-2"], ("Scenario.seed", "-2")),
+        (["run", "cut_in", "--period-s", "10"], ("--period-s", "cut_in")),
+    ],
+)
+def test_bad_cli_options(tmp_path, capsys, argv, words):
+    assert main([*argv, "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1
+    for word in words:
+        assert word in err
+
+
+def test_numpy_integers_are_accepted_as_seeds_and_counts():
+    sc = scenarios.paper_oscillation(n_vehicles=np.int64(3), seed=np.int32(4), duration_s=1.0)
+    assert sc.n_vehicles == 3 and sc.seed == 4 and type(sc.seed) is int
+
+
+# --- deterministic faults: each has exactly its effect ------------------------------------
+
+
+def _following(controller="cacc", **fields):
+    """Two cars in steady following at 20 m/s behind a constant-speed leader."""
+    return scenarios.paper_oscillation(controller=controller, n_vehicles=3, duration_s=20.0, **fields)
+
+
+def test_v2v_outage_ages_the_messages_of_that_link_only():
+    # car 1 hears nothing from the leader between 5 s and 8 s: at 8 s the newest message it
+    # holds was sent before 5 s, so its age is between 3.0 s and 3.0 s + one period (0.1 s)
+    # plus the latency; car 2's messages from car 1 are untouched: at most one period, the
+    # 60 ms maximum latency and one 0.1 s loss delay old.
+    r = cacc_mpc.simulate(_following(faults=(V2VOutage(0, 5.0, 8.0, receiver=1),)))
+    k8 = round(7.99 / r.step_s)
+    assert 2.99 <= r.msg_age_s[1, k8] <= 3.0 + 0.1 + 0.06
+    assert np.nanmax(r.msg_age_s[2, 100:]) <= 0.1 + 0.06 + 0.1 + 1e-9
+    in_outage = (r.time_s > 5.6) & (r.time_s < 8.0)
+    assert (r.mode[1, in_outage] == Mode.SPACING_DEGRADED).all()  # the CACC says it is degraded
+    assert (r.mode[1, r.time_s > 9.0] == Mode.SPACING).all()  # and recovers
+
+
+def test_radar_dropout_and_nan_reading_read_as_no_target():
+    # a 0.5 s dropout and a 0.5 s NaN range reading of car 2's radar: its controller sees no
+    # target then; every command stays finite
+    faults = (RadarDropout(2, 5.0, 5.5), RadarReadingNaN(2, 10.0, 10.5, signal="range_rate_mps"))
+    r = cacc_mpc.simulate(_following(controller="ctg", faults=faults))
+    for start in (5.0, 10.0):
+        window = (r.time_s >= start) & (r.time_s < start + 0.5)
+        assert (r.mode[2, window] == Mode.SPEED).all()
+    assert np.isfinite(r.accel_cmd_mps2).all()
+    assert (r.mode[2, (r.time_s > 1.0) & (r.time_s < 5.0)] == Mode.SPACING).all()
+
+
+def test_wrong_grip_estimate_is_what_the_controller_sees():
+    # the estimate says 0.8 on a 0.5 road for car 1 from 2 s on
+    r = cacc_mpc.simulate(_following(mu=0.5, faults=(WrongGripEstimate(0.8, start_s=2.0, vehicle=1),)))
+    assert (r.mu_estimate[1, r.time_s < 2.0] == 0.5).all()
+    assert (r.mu_estimate[1, r.time_s >= 2.0] == 0.8).all()
+    assert (r.mu_estimate[2] == 0.5).all() and (r.mu[1] == 0.5).all()
+
+
+def test_forced_solver_failure_falls_back_and_stays_safe():
+    # the MPC of car 2 is told its solve failed for 2 s of the hard braking: the fallback is
+    # recorded, commands stay finite and within the tyre limit, and nobody collides
+    sc = BRAKING(mu=0.8, controller="mpc", duration_s=170.0, faults=(SolverFault(2, 150.0, 152.0),))
+    r = cacc_mpc.simulate(sc)
+    window = (r.time_s >= 150.0) & (r.time_s < 152.0)
+    assert (r.solver_status[2, window] == SolverStatus.FALLBACK).all()
+    assert (r.solver_status[2, (r.time_s > 100.0) & (r.time_s < 150.0)] == SolverStatus.OPTIMAL).all()
+    assert not r.collided
+    assert np.isfinite(r.accel_cmd_mps2).all() and (r.accel_cmd_mps2[1:] >= -0.8 * 9.81 - 1e-9).all()
+
+
+# --- result files ----------------------------------------------------------------------------
+
+
+def test_save_returns_the_path_it_wrote_and_load_reads_it(tmp_path, short_result):
+    path = short_result.save(tmp_path / "run")
+    assert path == tmp_path / "run.npz" and path.is_file()
+    loaded = Result.load(path)
+    for name in ("position_m", "mode", "gap_m"):
+        np.testing.assert_array_equal(loaded[name], short_result[name])
+    assert short_result.save(tmp_path / "again.npz") == tmp_path / "again.npz"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["again.npz", "run.npz"]  # no partial files left
+
+
+def test_bad_result_files_give_one_clear_error(tmp_path, short_result):
+    good = short_result.save(tmp_path / "good.npz")
+    truncated = tmp_path / "truncated.npz"
+    truncated.write_bytes(good.read_bytes()[: good.stat().st_size // 2])
+    foreign = tmp_path / "foreign.npz"
+    np.savez(foreign, x=np.arange(3))
+    single = tmp_path / "single.npy"
+    np.save(single, np.arange(3))
+    text = tmp_path / "text.npz"
+    text.write_text("not a result")
+    wrong_shape = tmp_path / "shape.npz"
+    with np.load(good) as data:
+        arrays = {k: data[k] for k in data.files}
+    arrays["speed_mps"] = arrays["speed_mps"][:, :10]
+    np.savez(wrong_shape, **arrays)
+    newer = tmp_path / "newer.npz"
+    arrays = {k: v for k, v in arrays.items()}
+    arrays["speed_mps"] = short_result.speed_mps
+    arrays["meta"] = np.array(str(arrays["meta"]).replace('"format_version": 1', '"format_version": 99'))
+    np.savez(newer, **arrays)
+    cases = {
+        tmp_path / "missing.npz": "no result file",
+        truncated: "not a readable cacc_mpc result file",
+        foreign: "no 'meta' entry",
+        single: "single array",
+        text: "not a readable cacc_mpc result file",
+        wrong_shape: "speed_mps has shape (3, 10)",
+        newer: "format version 99 is newer",
+    }
+    for path, words in cases.items():
+        with pytest.raises(ResultFileError) as caught:
+            Result.load(path)
+        message = str(caught.value)
+        assert words in message and str(path) in message and "allow_pickle" not in message, message
+    assert zipfile.is_zipfile(good)
