@@ -8,18 +8,23 @@ into gas and brake pedals). ``available_plants()`` lists them; ``plant_config(na
 
 from .base import PlantBank, PlantConfig, PlantGroups, available_plants, plant_config, register_plant
 from .detailed import DetailedPlantBank, DetailedPlantConfig
+from .identification import LagFit, StepResponse, identify_lag, step_response
 from .lag import LagPlant, LagPlantBank, LagPlantConfig
 
 __all__ = [
     "DetailedPlantBank",
     "DetailedPlantConfig",
+    "LagFit",
     "LagPlant",
     "LagPlantBank",
     "LagPlantConfig",
     "PlantBank",
     "PlantConfig",
     "PlantGroups",
+    "StepResponse",
     "available_plants",
+    "identify_lag",
     "plant_config",
     "register_plant",
+    "step_response",
 ]

@@ -114,7 +114,7 @@ class DetailedPlantConfig(PlantConfig):
     name: ClassVar[str] = "detailed"
     recorded_signals: ClassVar[tuple[str, ...]] = ("gas_pedal", "brake_pedal", "gear")
 
-    lag_s: float = 0.3
+    lag_s: float = 0.309
     """First-order lag τ [s] a model-based controller assumes for this plant: identified by
     :func:`~cacc_mpc.plants.identification.identify_lag` from the +1 m/s² a_des step at 80 km/h
     (``tests/test_detailed_plant.py`` re-identifies it)."""
@@ -170,10 +170,10 @@ class DetailedPlantConfig(PlantConfig):
     """Idle speed [rpm]; assumed, typical warm idle."""
     redline_rpm: float = 6500.0
     """Red line [rpm]; assumed, above the 5 700 rpm rated-power speed (fuel cut beyond)."""
-    engine_response_s: float = 0.1
-    """Torque build-up time constant τ_e [s] of the port-injected engine (intake-manifold
-    filling and induction-to-power delay, a few engine cycles; Guzzella & Onder 2010, ch. 2);
-    assumed."""
+    engine_response_s: float = 0.2
+    """Torque build-up time constant τ_e [s]: intake-manifold filling and induction-to-power
+    delay of the port-injected engine (about 0.1 s at low speed; Guzzella & Onder 2010, ch. 2)
+    lumped with the engine control unit's tip-in torque filter for drivability; assumed."""
 
     # --- torque converter (launch model) ---
     stall_speed_rpm: float = 2400.0
@@ -237,6 +237,10 @@ class DetailedPlantConfig(PlantConfig):
     """Integral gain k_i [1/s] of the acceleration feedback."""
     controller_integral_max_mps2: float = 1.5
     """Bound of the integral term [m/s²]."""
+    controller_reference_lag_s: float = 0.2
+    """Time constant [s] of the reference model a_ref the feedback compares the measured
+    acceleration with: the response the feed-forward alone gives through the engine (and
+    roughly the brakes), so the PI corrects model errors, not the actuators' own lag."""
 
     def __post_init__(self) -> None:
         owner = type(self).__name__
@@ -253,6 +257,7 @@ class DetailedPlantConfig(PlantConfig):
             " drag_coefficient frontal_area_m2 rolling_resistance idle_speed_rpm engine_response_s"
             " stall_torque_ratio final_drive_ratio shift_time_s brake_dead_time_s brake_lag_s max_brake_torque_nm"
             " tyre_shape_factor tyre_slip_stiffness controller_ki_1ps controller_integral_max_mps2"
+            " controller_reference_lag_s"
         )
         for name in positive.split():
             check_positive(f"{owner}.{name}", getattr(self, name))
@@ -498,6 +503,7 @@ class _Vehicle:
         self.slip_per_mu = c.tyre_shape_factor / c.tyre_slip_stiffness  # 1/B = C μ / C_κ, per μ
         self.kp = c.controller_kp
         self.ki_dt = c.controller_ki_1ps * dt
+        self.alpha_ref = 1.0 - math.exp(-dt / c.controller_reference_lag_s)
         self.i_max = c.controller_integral_max_mps2
         # states, consistent with (speed, accel): the gear of the map, the throttle and brake
         # that hold the acceleration, their lag states settled
@@ -505,15 +511,16 @@ class _Vehicle:
         self.gear = self.map.lookup(v, self.m_ref * a + self.c_aero * v * v + self.f_static)[0]
         self.shift_timer = 0.0
         self.integral = 0.0
+        self.a_ref = a
         self.throttle = 0.0
         self.brake_torque = 0.0
         self.slip_speed = 0.0
         for _ in range(4):  # fixed point: throttle ↔ launch speed, front force ↔ slip
             pt = self._powertrain(v)
-            gas, brake = self._pedals(v, a, a, pt, self.c_aero * v * v + self.f_static)
+            gas, brake = self._pedals(v, a, a, pt, self.c_aero * v * v + self.f_static, False)
             self.throttle = gas
             self.brake_torque = brake * self.brake_max
-            front = self._drive_force(pt, 1.0) - self.beta * self.brake_torque / r - pt[5] * a
+            front = self._drive_force(pt, 1.0) - self.beta * self.brake_torque / r - pt[4] * a
             self._update_slip(v, front, 0.8, a)
         self.delay = [self.brake_torque] * (round(c.brake_dead_time_s / dt) + 1)
         self.delay_pos = 0
@@ -533,10 +540,14 @@ class _Vehicle:
         tr = self.tr_stall - (self.tr_stall - 1.0) * sr
         return tr, t_max, t_drag * sr, self.k_force[g], self.j_axle, self.m_ref
 
-    def _pedals(self, v: float, a_meas: float, a_des: float, pt: tuple, f_res: float) -> tuple[float, float]:
-        """The lower-level controller: inverse model plus PI, (gas, brake) in [0, 1]."""
+    def _pedals(
+        self, v: float, a_meas: float, a_des: float, pt: tuple, f_res: float, shifting: bool
+    ) -> tuple[float, float]:
+        """The lower-level controller: inverse model plus PI on the error to the reference
+        model (none during a shift), (gas, brake) in [0, 1]."""
         tr, t_max, t_drag, k_force, _, m_eq = pt
-        f_cmd = m_eq * a_des + f_res + self.m_ref * (self.kp * (a_des - a_meas) + self.integral)
+        feedback = 0.0 if shifting else self.kp * (self.a_ref - a_meas) + self.integral
+        f_cmd = m_eq * a_des + f_res + self.m_ref * feedback
         f_closed = -t_drag * k_force / self.eta
         if v <= 0.0 and a_des <= 0.0:  # standstill: the brakes hold the car
             return 0.0, max(min((f_closed - f_cmd) * self.r / self.brake_max, 1.0), self.hold)
@@ -580,12 +591,15 @@ class _Vehicle:
         pt = self._powertrain(v)
         j_front, m_eq = pt[4], pt[5]
         if ctrl:
-            gas, brake = self._pedals(v, a_meas, a_des, pt, f_res)
-            err = a_des - a_meas
-            if v <= 0.0 and a_des <= 0.0:
+            gas, brake = self._pedals(v, a_meas, a_des, pt, f_res, timer > 0.0)
+            err = self.a_ref - a_meas
+            if v <= 0.0 and a_des <= 0.0:  # standing and held: nothing to correct
                 self.integral = 0.0
-            elif not (timer > 0.0 or v <= 0.0 or (gas >= 1.0 and err > 0.0) or (brake >= 1.0 and err < 0.0)):
-                self.integral = min(max(self.integral + self.ki_dt * err, -self.i_max), self.i_max)
+                self.a_ref = 0.0
+            else:
+                if not (timer > 0.0 or v <= 0.0 or (gas >= 1.0 and err > 0.0) or (brake >= 1.0 and err < 0.0)):
+                    self.integral = min(max(self.integral + self.ki_dt * err, -self.i_max), self.i_max)
+                self.a_ref += (a_des - self.a_ref) * self.alpha_ref
         # actuators: engine torque build-up; brake dead time (ring buffer) and lag
         self.throttle += (gas - self.throttle) * self.alpha_engine
         delay = self.delay
