@@ -221,7 +221,7 @@ def test_dask_local_cluster_of_its_own():
     pytest.importorskip("distributed")
     base = scenarios.paper_oscillation(controller="ploeg", n_vehicles=3, duration_s=SHORT)
     grid = {"controller.time_gap_s": [0.7, 1.2]}
-    own = sweep(base, grid, executor="dask", workers=2, progress=False)
+    own = sweep(base, grid, executor="dask", workers=1, progress=False)  # a LocalCluster of its own
     serial = sweep(base, grid, executor="serial", progress=False)
     pd.testing.assert_frame_equal(own.drop(columns="wall_time_s"), serial.drop(columns="wall_time_s"))
 

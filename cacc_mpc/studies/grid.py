@@ -30,6 +30,8 @@ import re
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from typing import Any
 
+import numpy as np
+
 from ..controllers.base import ControllerConfig, controller_config
 from ..errors import CaccError, ConfigError
 from ..scenario import Scenario, VehicleSpec
@@ -111,6 +113,17 @@ def _replace_path(obj: Any, path: Sequence[str], value: Any, full_name: str) -> 
     return dataclasses.replace(obj, **{head: new})
 
 
+def _named_config(target: str, value: Any) -> Any:
+    """A registered controller or plant name as its config; anything else unchanged."""
+    if not isinstance(value, str):
+        return value
+    if target == "controller":
+        return controller_config(value)
+    from ..plants import plant_config
+
+    return plant_config(value)
+
+
 def apply_name(scenario: Scenario, name: str, value: Any) -> Scenario:
     """``scenario`` with the grid name ``name`` set to ``value`` (dotted names only)."""
     parts = name.split(".")
@@ -122,7 +135,7 @@ def apply_name(scenario: Scenario, name: str, value: Any) -> Scenario:
             if target is None:
                 followers.append(_replace_path(f, parts[1:], value, name))
             elif len(parts) == 1:
-                new = controller_config(value) if target == "controller" and isinstance(value, str) else value
+                new = _named_config(target, value)
                 changes = {target: new}
                 followers.append(dataclasses.replace(f, **changes))
             else:
@@ -150,7 +163,7 @@ class GridSpec:
                 raise ConfigError(f"grid names must be strings, got {name!r}")
             if isinstance(values, str | bytes) or not isinstance(values, Iterable):
                 raise ConfigError(f"grid[{name!r}] must be a list of values, got {values!r}")
-            listed = list(values)
+            listed = [v.item() if isinstance(v, np.generic) else v for v in values]  # NumPy → Python scalars
             if not listed:
                 raise ConfigError(f"grid[{name!r}] is empty")
             self.values[name] = listed
@@ -175,10 +188,11 @@ class GridSpec:
     def _base_scenarios(self) -> list[Scenario]:
         if isinstance(self.scenario, Scenario):
             return [self.scenario]
-        # one base scenario per controller in the grid (the controller decides its fields)
-        kwargs_list: list[dict[str, Any]] = [{}]
-        if "controller" in self.factory_names and "controller" in self.values:
-            kwargs_list = [{"controller": c} for c in self.values["controller"]]
+        # one base scenario per controller and plant in the grid (they decide their fields)
+        deciding = [n for n in ("controller", "plant") if n in self.factory_names and n in self.values]
+        kwargs_list = [
+            dict(zip(deciding, combo, strict=True)) for combo in itertools.product(*(self.values[n] for n in deciding))
+        ]
         bases = []
         for kwargs in kwargs_list:
             try:

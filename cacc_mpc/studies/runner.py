@@ -37,6 +37,7 @@ from concurrent.futures import as_completed as futures_completed
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any
 
+import numpy as np
 import pandas as pd
 
 from .. import __version__
@@ -204,7 +205,8 @@ class _Progress:
 
 
 def _seeds(seeds: int | Iterable[int]) -> list[int]:
-    listed = [seeds] if isinstance(seeds, int) else list(seeds)
+    listed = [seeds] if isinstance(seeds, int | np.integer) else list(seeds)
+    listed = [s.item() if isinstance(s, np.integer) else s for s in listed]
     if not listed:
         raise ConfigError("seeds is empty")
     for s in listed:

@@ -1,0 +1,157 @@
+"""Runs per second of one sweep on each executor, written into docs/studies.md.
+
+The sweep: the 3-vehicle paper braking (:func:`cacc_mpc.scenarios.paper_braking`) with the
+commercial ACC, time gap 0.6 … 1.5 s (10 values) × μ ∈ {0.5, 0.6, 0.7, 0.8, 1.0} × 4 seeds
+= 200 runs, no cache, on
+
+- ``serial``: this process;
+- ``processes``: a ProcessPoolExecutor of ``--workers`` processes (its start inside the time);
+- ``dask``: a dask.distributed LocalCluster of ``--workers`` single-threaded worker
+  processes, started and warmed up (cacc_mpc imported, one run done on each worker) before
+  the clock starts; its start-up is reported on its own.
+
+The three tables must agree apart from ``wall_time_s`` (checked). The numbers land between
+the markers ``<!-- throughput:begin -->`` and ``<!-- throughput:end -->`` of the document;
+the rest of it is left as it is.
+
+    python scripts/sweep_throughput.py [--duration-s 200] [--workers 2] [--doc docs/studies.md]
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import re
+import sys
+import time
+from importlib.metadata import version
+from pathlib import Path
+
+import pandas as pd
+
+from cacc_mpc import bench, scenarios
+from cacc_mpc.reproduction import markdown_table
+from cacc_mpc.studies import sweep
+
+BEGIN, END = "<!-- throughput:begin -->", "<!-- throughput:end -->"
+GRID = {
+    "time_gap_s": [round(0.6 + 0.1 * k, 1) for k in range(10)],
+    "mu": [0.5, 0.6, 0.7, 0.8, 1.0],
+}
+SEEDS = (0, 1, 2, 3)
+
+
+def _factory(duration_s: float):  # type: ignore[no-untyped-def]
+    import functools
+
+    return functools.partial(scenarios.paper_braking, controller="acc", duration_s=duration_s)
+
+
+def _warm_up() -> None:
+    from cacc_mpc import simulate
+
+    simulate(scenarios.paper_braking(controller="acc", duration_s=1.0))
+
+
+def measure(duration_s: float, workers: int) -> tuple[pd.DataFrame, dict[str, pd.DataFrame], float]:
+    """(rows executor/runs/wall/runs per s/speed-up, the tables, Dask start-up [s])."""
+    from distributed import Client, LocalCluster
+
+    factory = _factory(duration_s)
+    options = {"seeds": SEEDS, "progress": True, "cache_dir": None}
+    timings: dict[str, float] = {}
+    load: dict[str, float] = {}
+    tables: dict[str, pd.DataFrame] = {}
+    for executor in ("serial", "processes"):
+        load[executor] = os.getloadavg()[0]
+        start = time.perf_counter()
+        tables[executor] = sweep(factory, GRID, executor=executor, workers=workers, **options)
+        timings[executor] = time.perf_counter() - start
+    start = time.perf_counter()
+    with (
+        LocalCluster(
+            n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None, silence_logs=logging.ERROR
+        ) as cluster,
+        Client(cluster) as client,
+    ):
+        client.run(_warm_up)  # every worker imports cacc_mpc and does one short run before timing
+        startup = time.perf_counter() - start
+        load["dask"] = os.getloadavg()[0]
+        start = time.perf_counter()
+        tables["dask"] = sweep(factory, GRID, executor="dask", address=client, **options)
+        timings["dask"] = time.perf_counter() - start
+    reference = tables["serial"].drop(columns="wall_time_s")
+    for name, table in tables.items():
+        pd.testing.assert_frame_equal(table.drop(columns="wall_time_s"), reference, obj=f"{name} table")
+    runs = len(reference)
+    rows = [
+        {
+            "executor": name if name == "serial" else f"{name} ({workers} workers)",
+            "runs": runs,
+            "wall_s": round(timings[name], 2),
+            "runs_per_s": round(runs / timings[name], 2),
+            "speed_up": round(timings["serial"] / timings[name], 2),
+            "run_time_sum_s": round(float(tables[name]["wall_time_s"].sum()), 1),
+            "load_1min_before": round(load[name], 2),
+        }
+        for name in ("serial", "processes", "dask")
+    ]
+    return pd.DataFrame(rows), tables, startup
+
+
+def section(table: pd.DataFrame, startup_s: float, duration_s: float, workers: int, command: str) -> str:
+    """The Markdown between the markers."""
+    serial = table.iloc[0]
+    per_run = serial["wall_s"] / serial["runs"]
+    return "\n".join(
+        [
+            BEGIN,
+            f"Measured with `{command}` on {bench.machine_description()}, dask {version('dask')}, "
+            f"distributed {version('distributed')} (os.cpu_count() = {os.cpu_count()}); other work may have "
+            "shared the machine.",
+            "",
+            f"{int(serial['runs'])} runs of the 3-vehicle `paper_braking` with `acc`, "
+            f"{duration_s:g} s each ({'the full run' if duration_s >= 200.0 else 'shortened from 200 s'}), "
+            f"{len(GRID['time_gap_s'])} time gaps × {len(GRID['mu'])} μ × {len(SEEDS)} seeds, no cache; "
+            f"serially one run takes {per_run:.2f} s. `run_time_sum_s` adds up the runs' own wall times "
+            "(simulation and metrics in the worker); `wall_s` is the sweep's elapsed time; "
+            "`load_1min_before` is the machine's 1-minute load average as each sweep started "
+            "(work of others, or the tail of the previous sweep).",
+            "",
+            markdown_table(table),
+            "",
+            f"The Dask LocalCluster ({workers} worker processes, 1 thread each) took {startup_s:.1f} s to start "
+            "and warm up, outside the timed sweep; the process pool's start is inside it. "
+            "All three tables are equal apart from `wall_time_s` (checked by the script).",
+            END,
+        ]
+    )
+
+
+def write(doc: Path, text: str) -> None:
+    old = doc.read_text(encoding="utf-8") if doc.exists() else ""
+    if BEGIN in old and END in old:
+        new = re.sub(re.escape(BEGIN) + ".*?" + re.escape(END), lambda _m: text, old, flags=re.S)
+    else:
+        new = old.rstrip() + ("\n\n" if old else "") + text + "\n"
+    doc.write_text(new, encoding="utf-8")
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--duration-s", type=float, default=200.0, help="length of every run [s] (default: 200)")
+    parser.add_argument("--workers", type=int, default=2, help="processes / Dask workers (default: 2)")
+    parser.add_argument("--doc", default="docs/studies.md", help="document to update (default: docs/studies.md)")
+    args = parser.parse_args(argv)
+    table, _, startup = measure(args.duration_s, args.workers)
+    command = "python scripts/sweep_throughput.py " + " ".join(sys.argv[1:] if argv is None else argv)
+    text = section(table, startup, args.duration_s, args.workers, command.strip())
+    print(text)
+    write(Path(args.doc), text)
+    print(f"wrote {args.doc}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
