@@ -24,6 +24,7 @@ from cacc_mpc.plants import (
     plant_config,
     step_response,
 )
+from cacc_mpc.plants.detailed import desired_gears
 from cacc_mpc.plants.identification import simulate_lag
 
 DT = 0.01
@@ -274,6 +275,38 @@ def test_no_gear_hunting_at_constant_speed(shift_speeds):
         v[:] = targets
         gear = bank.step(x, v, a, cmd, mu)[2]
         assert (gear == held).all(), targets[gear != held]
+
+
+@pytest.mark.parametrize("changes", [{}, {"downshift_max_rpm": 4000.0}, {"upshift_reserve": 0.5}])
+def test_shift_schedule_never_calls_for_the_shift_back(changes):
+    # on a dense (speed, demanded force) grid, from every gear: after the shift the rule
+    # applied again at the same point asks for no shift in the opposite direction
+    config = CFG.replace(**changes)
+    speed = np.repeat(np.linspace(0.0, 70.0, 351), 61)
+    demand = np.tile(np.linspace(0.0, 12000.0, 61), 351)
+    up, down = desired_gears(config, speed, demand)
+
+    def target(g):
+        return np.where(g < up, g + 1, np.where(g > down, down, g))
+
+    for g in range(1, 7):
+        first = target(np.full(speed.size, g))
+        second = target(first)
+        assert not ((first > g) & (second < first)).any() and not ((first < g) & (second > first)).any()
+    assert ((up >= 1) & (up <= 6) & (down >= up)).all()
+
+
+def test_a_car_without_brakes_on_an_uphill_does_not_roll_back():
+    # 8 % uphill, both pedals released: coasting up it stops and then stays (no reversing)
+    config = CFG.replace(road_grade=0.08)
+    bank = DetailedPlantConfig.build_bank([config, config], DT, np.array([3.0, 0.0]), np.zeros(2))
+    x, v, a = np.zeros(2), np.array([3.0, 0.0]), np.zeros(2)
+    last = x.copy()
+    for _ in range(500):
+        bank.step_pedals(x, v, a, np.zeros(2), np.zeros(2), np.full(2, 0.8))
+        assert (v >= 0.0).all() and (x >= last).all() and (a >= -GRAVITY_MPS2).all()
+        last = x.copy()
+    assert (v == 0.0).all() and x[1] == 0.0 and 0.0 < x[0] < 3.0**2 / (2 * GRAVITY_MPS2 * 0.07)
 
 
 # ----------------------------------------------------------------------------- identification

@@ -375,9 +375,10 @@ def desired_gears(
     with n_g ≥ n_up(λ), n_g ≤ n_up,max and F_dem ≤ c_up F_g; the *down* gear the highest with
     n_g ≥ n_down(λ), n_g ≤ n_down,max and F_dem ≤ c_down F_g (n_up, n_down blended linearly
     in λ between their light- and full-load values); where no gear qualifies, the gear of the
-    largest F_g. A car in gear g upshifts one gear while g < up and downshifts straight to
-    max(down, up) while g is above it. Both depend on (v, F_dem) only, not on the gear
-    engaged, and up ≤ max(down, up): a shift never calls for the shift back (no hunting).
+    largest F_g below the speed limit (the top gear if none is below it). A car in gear g
+    upshifts one gear while g < up and downshifts straight to max(down, up) while g is above
+    it. Both depend on (v, F_dem) only, not on the gear engaged, and up ≤ max(down, up): a
+    shift never calls for the shift back (no hunting).
     """
     c = config
     v = np.atleast_1d(np.asarray(speed_mps, dtype=float))
@@ -391,7 +392,7 @@ def desired_gears(
         below = n_rpm <= n_max
         ok = (n_rpm >= n_min) & below & (demand <= reserve * force)
         highest = c.n_gears - 1 - np.argmax(ok[::-1], axis=0)
-        best = np.argmax(np.where(below, force, -1.0), axis=0)
+        best = np.where(below.any(axis=0), np.argmax(np.where(below, force, -1.0), axis=0), c.n_gears - 1)
         return np.where(ok.any(axis=0), highest, best) + 1
 
     up = pick(c.upshift_rpm_light + (c.upshift_rpm_full - c.upshift_rpm_light) * lam, c.upshift_max_rpm,
@@ -618,9 +619,8 @@ class _Vehicle:
         if abs(x_front) > lim_front or abs(f_rear - self.j_axle * a) > lim_rear:
             a, x_front = self._tyre_limited(f_front, f_rear, f_res, j_front, lim_front, lim_rear, a)
         self._update_slip(v, x_front, mu, a_meas)
-        # no reversing: a standing car only moves forward; a stop within the step ends there
-        if v <= 0.0 and a < 0.0:
-            a = 0.0
+        # no reversing: a speed that would turn negative within the step stops the car where
+        # v reaches 0 (v0²/(v0 − v1)·Δt/2 further on; nothing for a standing car) and it stays
         new_v = v + a * dt
         if new_v < 0.0:
             return 0.5 * dt * v * v / (v - new_v), 0.0, 0.0, gas, brake
