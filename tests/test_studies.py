@@ -322,7 +322,9 @@ def test_cli_sweep_writes_tables_and_heatmaps(tmp_path, capsys):
     np.testing.assert_array_equal(parquet["min_gap_m"].to_numpy(), table["min_gap_m"].to_numpy())
     assert (out / "heatmap_min_gap_m.png").stat().st_size > 0 and (out / "heatmap_rms_accel_mps2.png").exists()
     assert "8 runs: 8 ok" in capsys.readouterr().out
-    assert main(argv) == 0  # again: everything from the cache in OUT/cache
+    assert main(argv) == 2  # the tables are there: not overwritten without --force
+    assert "pass --force" in capsys.readouterr().err
+    assert main([*argv, "--force"]) == 0  # again: everything from the cache in OUT/cache
     assert "(0 computed, 8 from the cache)" in capsys.readouterr().out
 
 

@@ -11,7 +11,8 @@
 VALUES is ``start:stop:step`` (stop included within rounding), ``start:stop`` (step 1) or a
 comma list (``0.02,0.05,0.1``, ``acc,cacc``); SEEDS has the same syntax (``0:4`` is five
 seeds). The run cache defaults to ``OUT/cache``, so a stopped command resumes where it
-stopped when run again.
+stopped when run again; the tables of a finished sweep are only overwritten with ``--force``
+(as the other commands do).
 """
 
 from __future__ import annotations
@@ -87,7 +88,7 @@ def _status_line(table: pd.DataFrame) -> str:
 
 
 def _sweep(args: argparse.Namespace) -> int:
-    from ..cli import _controller_name, _say, _writable_dir
+    from ..cli import _controller_name, _fresh_outputs, _say, _writable_dir
     from ..scenarios import SCENARIOS
     from .plots import plot_sweep
     from .runner import sweep
@@ -109,6 +110,7 @@ def _sweep(args: argparse.Namespace) -> int:
     seeds = _seeds(args.seeds)
     executor, address = _executor(args)
     out = _writable_dir(Path(args.out), "--out")
+    _fresh_outputs(out, ["sweep.csv", "sweep.parquet"], args.force)
     cache = None if args.no_cache else _writable_dir(Path(args.cache) if args.cache else out / "cache", "--cache")
     window = tuple(args.window_s) if args.window_s else None
 
@@ -140,11 +142,12 @@ def _sweep(args: argparse.Namespace) -> int:
 
 
 def _study(args: argparse.Namespace) -> int:
-    from ..cli import _writable_dir
+    from ..cli import _fresh_outputs, _writable_dir
     from .builtin import QUICK, STUDIES
 
     executor, address = _executor(args)
     out = _writable_dir(Path(args.out), "--out")
+    _fresh_outputs(out, [f"{args.name}.csv", f"{args.name}_runs.csv", f"{args.name}.png"], args.force)
     cache = None if args.no_cache else _writable_dir(Path(args.cache) if args.cache else out / "cache", "--cache")
     kwargs: dict[str, Any] = dict(QUICK[args.name]) if args.quick else {}
     if args.duration_s is not None:
@@ -183,6 +186,7 @@ def _common(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-cache", action="store_true", help="keep no run cache")
     parser.add_argument("--out", required=True, help="output folder")
     parser.add_argument("--quiet", action="store_true", help="no progress bar on stderr")
+    parser.add_argument("--force", action="store_true", help="overwrite the tables of an earlier sweep in --out")
 
 
 def add_study_commands(sub: Any) -> None:
@@ -201,7 +205,14 @@ def add_study_commands(sub: Any) -> None:
         metavar="NAME=VALUES",
         help="grid name and values, e.g. controller.time_gap_s=0.3:1.2:0.1 or channel.latency_mean_s=0.02,0.05",
     )
-    swp.add_argument("--metric", action="append", choices=METRICS, default=None, help="a metric to record (repeat)")
+    swp.add_argument(
+        "--metric",
+        action="append",
+        choices=METRICS,
+        default=None,
+        metavar="NAME",
+        help=f"a metric to record (repeat; default: all): {', '.join(METRICS)}",
+    )
     swp.add_argument("--window-s", type=float, nargs=2, default=None, metavar=("START", "END"), help="metric window")
     _common(swp)
     swp.set_defaults(func=_sweep)
