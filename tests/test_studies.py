@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import signal
+import subprocess
+import sys
+import time
 
 import numpy as np
 import pandas as pd
@@ -292,6 +296,48 @@ def test_killed_worker_leaves_a_consistent_cache(tmp_path, monkeypatch):
     assert rerun["h"].tolist() == grid["controller.time_gap_s"] and (rerun["status"] == "ok").all()
     cached_rows = rerun[rerun["controller.time_gap_s"].isin(err.value.table["controller.time_gap_s"])]
     pd.testing.assert_frame_equal(cached_rows.reset_index(drop=True), err.value.table)
+
+
+CTRL_C_SCRIPT = """
+import json, os, sys, time
+from cacc_mpc import scenarios
+from cacc_mpc.studies import sweep
+
+
+def slow(result):
+    time.sleep(float(os.environ.get("STUDY_SLEEP", "0")))  # a slow run without using the CPU
+    return {"h": result.metadata["time_gap_s"][1]}
+
+
+base = scenarios.paper_oscillation(controller="acc", n_vehicles=3, duration_s=2.0)
+grid = {"controller.time_gap_s": [round(0.5 + 0.05 * k, 2) for k in range(30)]}
+table = sweep(base, grid, metrics=["min_gap_m", slow], executor="processes", workers=2, cache_dir=sys.argv[1],
+              progress=False)
+print(json.dumps({**table.attrs, "ok": int((table["status"] == "ok").sum())}))
+"""
+
+
+def test_ctrl_c_leaves_a_consistent_cache(tmp_path):
+    cache = tmp_path / "cache"
+    script = tmp_path / "sweep_script.py"
+    script.write_text(CTRL_C_SCRIPT, encoding="utf-8")
+    command = [sys.executable, str(script), str(cache)]
+    # its own process group, as a terminal's: Ctrl-C reaches the parent and its workers
+    env = {**os.environ, "STUDY_SLEEP": "0.2"}
+    proc = subprocess.Popen(command, start_new_session=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
+    deadline = time.monotonic() + 60.0
+    while len(list(cache.glob("run-*.json"))) < 2 and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.01)
+    os.killpg(proc.pid, signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode != 0 and b"KeyboardInterrupt" in err
+    finished = sorted(cache.glob("run-*.json"))
+    assert 2 <= len(finished) < 30 and not list(cache.glob("*.tmp"))
+    for path in finished:  # every record is whole
+        assert json.loads(path.read_text(encoding="utf-8"))["status"] == "ok"
+    rerun = subprocess.run(command, capture_output=True, check=True, env={**os.environ, "STUDY_SLEEP": "0"})
+    counts = json.loads(rerun.stdout)
+    assert counts["cached"] == len(finished) and counts["computed"] == 30 - len(finished) and counts["ok"] == 30
 
 
 def test_progress_bar_on_stderr(capsys):
