@@ -27,9 +27,9 @@ The stand-in for the IPG CarMaker vehicle of the reference paper (a 2012 VW New 
       F_d = s(t)\\,\\frac{i_g i_f}{r}\\,T_e\\,TR \\cdot \\begin{cases} η & T_e ≥ 0 \\\\ 1/η & T_e < 0 \\end{cases}
 
   with s(t) the torque interruption of a shift (a V from 1 to 0 and back over t_shift);
-- a **shift schedule** (:meth:`DetailedPlantBank.desired_gears`) on the load demand
-  λ = F_dem/F_env(v): the demanded wheel force against the largest force any gear gives at
-  this speed, so a shift does not change the quantity that decided it (no hunting);
+- a **shift schedule** (:func:`desired_gears`, tabulated as a :class:`ShiftMap`) on the load
+  demand λ = F_dem/F_env(v): the demanded wheel force against the largest force any gear
+  gives at this speed, so a shift does not change the quantity that decided it (no hunting);
 - **brakes** with a dead time t_d, a first-order lag τ_b and a maximum torque, split front/rear;
 - **tyres** with Pacejka's magic formula F = D sin(C arctan(Bκ)) (Pacejka 2012, ch. 4;
   E = 0 so that it inverts in closed form), peak D = μ F_z scaled by the road μ under the car,
@@ -49,19 +49,31 @@ The stand-in for the IPG CarMaker vehicle of the reference paper (a 2012 VW New 
 No reversing: a stopped car stays stopped unless the drive force beats the brakes and the
 resistances; speed never falls below 0 and the position never goes back (as in the lag plant).
 
-The **lower-level controller** inside the plant (:meth:`DetailedPlantBank.step`) turns the held
+The **lower-level controller** inside the plant (:meth:`_Vehicle.advance`) turns the held
 desired acceleration a_des into the pedals: the inverse model gives the wheel force
 
 .. math::
-    F_{cmd} = m_{eq}\\,a_{des} + F_{res}(v) + m_{ref}\\,(k_p e + k_i \\textstyle\\int e\\,dt), \\qquad e = a_{des} - a ,
+    F_{cmd} = m_{eq}\\,a_{des} + F_{res}(v) + m_{ref}\\,(k_p e + k_i \\textstyle\\int e\\,dt), \\qquad
+    e = a_{ref} - a, \\quad \\dot a_{ref} = (a_{des} - a_{ref})/τ_{ref}
 
-(feed-forward plus PI feedback on the measured acceleration, the integral frozen while an
-actuator saturates in the direction of the error, during a shift and at standstill:
-conditional-integration anti-windup, Åström & Hägglund 2006, §3.5). Above the closed-throttle
-drive force F_closed = −T_drag i_g i_f/(η r) the engine delivers it: the pedal is the inverted
-engine map p = (T_req + T_drag)/(T_max + T_drag) with T_req = F_cmd r/(i_g i_f TR η); below
-it the brakes give the rest, b = (F_closed − F_cmd) r / T_b,max. The two pedals are never
-pressed together. At standstill with a_des ≤ 0 the brakes hold the car.
+(feed-forward plus PI feedback on the measured acceleration against a reference model of the
+actuators, so that the PI corrects model errors and not the actuators' own lag: a
+two-degree-of-freedom design, Åström & Murray 2008, ch. 12; no feedback during a shift; the
+integral frozen while an actuator saturates in the direction of the error and at
+standstill: conditional-integration anti-windup, Åström & Hägglund 2006, §3.5). Above the
+closed-throttle drive force F_closed = −T_drag i_g i_f/(η r) the engine delivers it: the
+pedal is the inverted engine map p = (T_req + T_drag)/(T_max + T_drag) with
+T_req = F_cmd r/(i_g i_f TR η); below it the brakes give the rest,
+b = (F_closed − F_cmd) r / T_b,max. The two pedals are never pressed together. At standstill
+with a_des ≤ 0 the brakes hold the car.
+
+References: Wong, *Theory of Ground Vehicles*, 4th ed. 2008; Gillespie, *Fundamentals of
+Vehicle Dynamics*, 1992; Rajamani, *Vehicle Dynamics and Control*, 2nd ed. 2012; Pacejka,
+*Tyre and Vehicle Dynamics*, 3rd ed. 2012; Guzzella & Sciarretta, *Vehicle Propulsion
+Systems*, 3rd ed. 2013; Guzzella & Onder, *Introduction to Modeling and Control of Internal
+Combustion Engine Systems*, 2nd ed. 2010; Heywood, *Internal Combustion Engine
+Fundamentals*, 1988; Åström & Hägglund, *Advanced PID Control*, 2006; Åström & Murray,
+*Feedback Systems*, 2008.
 
 The plant's equivalent first-order lag (what a model-based controller assumes for it,
 :attr:`DetailedPlantConfig.lag_s`) is identified from its step response by
@@ -522,7 +534,7 @@ class _Vehicle:
             self.throttle = gas
             self.brake_torque = brake * self.brake_max
             front = self._drive_force(pt, 1.0) - self.beta * self.brake_torque / r - pt[4] * a
-            self._update_slip(v, front, 0.8, a)
+            self._update_slip(v, front, 0.8, a)  # a dry road's μ until the first step gives the road's
         self.delay = [self.brake_torque] * (round(c.brake_dead_time_s / dt) + 1)
         self.delay_pos = 0
 
