@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import ast
 import platform
+import re
 import string
 import sys
 import timeit
@@ -63,7 +64,9 @@ def field_docstrings() -> dict[str, str]:
     for node, nxt in zip(cls.body, cls.body[1:], strict=False):
         if isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name):
             if isinstance(nxt, ast.Expr) and isinstance(nxt.value, ast.Constant) and isinstance(nxt.value.value, str):
-                docs[node.target.id] = " ".join(nxt.value.value.split())
+                text = " ".join(nxt.value.value.split())
+                text = re.sub(r":\w+:`~?(?:[\w.]+\.)?([^`]+)`", r"`\1`", text)  # Sphinx roles
+                docs[node.target.id] = text.replace("``", "`")
     return docs
 
 

@@ -204,21 +204,26 @@ class DetailedPlantConfig(PlantConfig):
     """Duration of a shift's torque interruption [s] (torque and inertia phases of a planetary
     automatic, 0.2–0.4 s); assumed."""
     upshift_rpm_light: float = 1400.0
-    """Lowest engine speed [rpm] of the next gear for an upshift at zero load demand (λ = 0)."""
+    """Lowest engine speed [rpm] of the next gear for an upshift at zero load demand (λ = 0);
+    ours: light-load upshifts at about 19, 30, 40, 53 and 67 km/h, an economy schedule."""
     upshift_rpm_full: float = 4000.0
-    """Same at full load demand (λ = 1), blended linearly in λ."""
+    """Same at full load demand (λ = 1), blended linearly in λ; ours."""
     downshift_rpm_light: float = 1100.0
-    """Engine speed [rpm] below which a gear is left downward at λ = 0."""
+    """Engine speed [rpm] below which a gear is left downward at λ = 0; ours: well above idle,
+    no lugging."""
     downshift_rpm_full: float = 3000.0
-    """Same at λ = 1, blended linearly in λ."""
+    """Same at λ = 1, blended linearly in λ; ours."""
     upshift_max_rpm: float = 6300.0
-    """Engine speed [rpm] at which the gearbox upshifts whatever the load (full-load shift point)."""
+    """Engine speed [rpm] at which the gearbox upshifts whatever the load (full-load shift
+    point); ours: past the 5 700 rpm rated-power speed, below the red line."""
     downshift_max_rpm: float = 5800.0
-    """A downshift never lands above this engine speed [rpm] (hysteresis to the full-load upshift)."""
+    """A downshift never lands above this engine speed [rpm]; ours: 500 rpm of hysteresis to
+    the full-load upshift."""
     upshift_reserve: float = 0.8
-    """An upshift needs F_dem ≤ this fraction of the next gear's full-load force [-]."""
+    """An upshift needs F_dem ≤ this fraction of the next gear's full-load force [-]; ours."""
     downshift_reserve: float = 0.95
-    """A gear is left downward when F_dem exceeds this fraction of its full-load force [-]."""
+    """A gear is left downward when F_dem exceeds this fraction of its full-load force [-]
+    (kick-down); ours."""
 
     # --- brakes ---
     brake_dead_time_s: float = 0.07
@@ -233,26 +238,30 @@ class DetailedPlantConfig(PlantConfig):
     """Front share β of the brake torque [-]; assumed, typical fixed bias of a front-engined car
     (Gillespie 1992, ch. 3)."""
     hold_brake_pedal: float = 0.3
-    """Brake pedal [-] that holds a stopped car while a_des ≤ 0."""
+    """Brake pedal [-] that holds a stopped car while a_des ≤ 0; ours: holds the car on a 30 %
+    grade."""
 
     # --- tyres (magic formula, E = 0) ---
     tyre_shape_factor: float = 1.65
-    """Magic-formula shape factor C [-] of the longitudinal force (Pacejka 2012, ch. 4)."""
+    """Magic-formula shape factor C [-], the typical value for the longitudinal force
+    (Pacejka 2012, ch. 4)."""
     tyre_slip_stiffness: float = 20.0
     """Longitudinal slip stiffness per unit load C_κ = BCD/F_z [-]; assumed, typical 15–30 for
     passenger-car tyres (Pacejka 2012, ch. 4)."""
 
     # --- lower-level controller ---
     controller_kp: float = 0.5
-    """Proportional gain k_p of the acceleration feedback [(m/s²)/(m/s²)]."""
+    """Proportional gain k_p of the acceleration feedback [(m/s²)/(m/s²)]; ours: no overshoot
+    on the ±1 m/s² steps at 80 km/h."""
     controller_ki_1ps: float = 2.0
-    """Integral gain k_i [1/s] of the acceleration feedback."""
+    """Integral gain k_i [1/s] of the acceleration feedback; ours, as k_p."""
     controller_integral_max_mps2: float = 1.5
-    """Bound of the integral term [m/s²]."""
+    """Bound of the integral term [m/s²]; ours: room for a 15 % grade or mass error."""
     controller_reference_lag_s: float = 0.2
     """Time constant [s] of the reference model a_ref the feedback compares the measured
     acceleration with: the response the feed-forward alone gives through the engine (and
-    roughly the brakes), so the PI corrects model errors, not the actuators' own lag."""
+    roughly the brakes), so the PI corrects model errors, not the actuators' own lag; ours,
+    equal to ``engine_response_s``."""
 
     def __post_init__(self) -> None:
         owner = type(self).__name__
