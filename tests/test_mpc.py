@@ -367,3 +367,16 @@ def test_casadi_conic_plugin_solves(braking_records):
     picked = [r for r in braking_records if r.vehicle == 2 and 150.0 <= r.time_s <= 151.0][:5]
     got = replay(picked, MPCConfig(backend="casadi", casadi_solver="qpoases")).first_input_mps2
     np.testing.assert_allclose(got, [r.first_input_mps2 for r in picked], atol=1e-6)
+
+
+def test_emergency_preview_holds_a_braking_predecessor_until_it_stops():
+    # decaying preview −2·e^{−t/3 s}; in an emergency the −2 m/s² is held: from 1 m/s at
+    # 0.1 s steps the predecessor stops after 5 steps (1 − 5·0.2 = 0), then a_p = 0
+    preview = -2.0 * np.exp(-0.1 * np.arange(10) / 3.0)
+    held = mpc_controller.emergency_preview(preview, 1.0, 0.1)
+    np.testing.assert_allclose(held, [-2.0] * 5 + [0.0] * 5, atol=1e-12)
+    # a predecessor that is not braking keeps its preview; a harder later braking is kept
+    rising = np.array([0.5, 0.2, -0.1])
+    assert mpc_controller.emergency_preview(rising, 10.0, 0.1) is rising
+    later = np.array([-1.0, -3.0, -0.5])
+    np.testing.assert_allclose(mpc_controller.emergency_preview(later, 10.0, 0.1), [-1.0, -3.0, -1.0])

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 import zipfile
+from dataclasses import dataclass
 
 import numpy as np
 import pytest
@@ -13,7 +14,7 @@ import cacc_mpc
 from cacc_mpc import metrics, scenarios
 from cacc_mpc.channel import ChannelConfig, LinkChannel
 from cacc_mpc.cli import main
-from cacc_mpc.controllers import Mode, SolverStatus
+from cacc_mpc.controllers import Command, ControllerConfig, Mode, SolverStatus
 from cacc_mpc.errors import ConfigError, ConfigTypeError, ResultFileError
 from cacc_mpc.faults import RadarDropout, RadarReadingNaN, SolverFault, V2VOutage, WrongGripEstimate
 from cacc_mpc.leader import ConstantSpeed
@@ -166,16 +167,40 @@ def test_v2v_outage_ages_the_messages_of_that_link_only():
     assert (r.mode[1, r.time_s > 9.0] == Mode.SPACING).all()  # and recovers
 
 
-def test_radar_dropout_and_nan_reading_read_as_no_target():
-    # a 0.5 s dropout and a 0.5 s NaN range reading of car 2's radar: its controller sees no
-    # target then; every command stays finite
+@dataclass(frozen=True)
+class RangeSpy(ControllerConfig):
+    """Test controller: holds speed and logs the radar range it is given."""
+
+    name = "range_spy_test"
+    diagnostic_signals = ("seen_range_m",)
+
+    def build(self, context):
+        return _RangeSpy(self.sample_period_s)
+
+
+class _RangeSpy:
+    def __init__(self, sample_period_s):
+        self.sample_period_s = sample_period_s
+
+    def reset(self):
+        pass
+
+    def step(self, observation):
+        return Command(0.0, Mode.SPACING, diagnostics=(observation.range_m,))
+
+
+def test_radar_dropout_and_nan_reading_reach_the_controller_as_no_target():
+    # a 0.5 s dropout and a 0.5 s NaN range-rate reading of car 2's radar: its controller is
+    # given no target (R = NaN) exactly then, the true 30 m gap otherwise
     faults = (RadarDropout(2, 5.0, 5.5), RadarReadingNaN(2, 10.0, 10.5, signal="range_rate_mps"))
-    r = cacc_mpc.simulate(_following(controller="ctg", faults=faults))
-    for start in (5.0, 10.0):
-        window = (r.time_s >= start) & (r.time_s < start + 0.5)
-        assert (r.mode[2, window] == Mode.SPEED).all()
-    assert np.isfinite(r.accel_cmd_mps2).all()
-    assert (r.mode[2, (r.time_s > 1.0) & (r.time_s < 5.0)] == Mode.SPACING).all()
+    follower = VehicleSpec(RangeSpy(), 30.0, 20.0, 20.0)
+    sc = Scenario("spy", LeaderSpec(ConstantSpeed(20.0)), (follower, follower), duration_s=12.0, faults=faults)
+    r = cacc_mpc.simulate(sc)
+    seen = r["seen_range_m"][2]
+    faulty = ((r.time_s >= 5.0) & (r.time_s < 5.5)) | ((r.time_s >= 10.0) & (r.time_s < 10.5))
+    assert np.isnan(seen[faulty]).all()
+    np.testing.assert_allclose(seen[~faulty], 30.0)
+    np.testing.assert_allclose(r["seen_range_m"][1], 30.0)  # car 1 untouched
 
 
 def test_wrong_grip_estimate_is_what_the_controller_sees():

@@ -76,13 +76,15 @@ class MPCConfig(ControllerConfig):
     brake_rise_time_s: float = 0.2
     """t_rise [s]: time in which the command may reach the grip limit in an emergency (brake
     assistants build up full pressure in about 0.15–0.3 s; the lower-level lag τ comes on
-    top). Measured in the paper's braking at μ = 0.4, where the leader's −4.5 m/s² exceeds
-    the grip: 0.5 s collided, 0.2 s kept 0.68 m (the paper's CACC 0.87 m)."""
+    top). Measured with the paper's braking leader (−4.5 m/s²) on a μ = 0.4 road, beyond its
+    grip (a case scenarios now reject): 0.5 s collided, 0.2 s kept 0.68 m (the paper's CACC
+    0.87 m)."""
     emergency_decel_mps2: float = 2.0
     """An emergency is a previewed predecessor deceleration, or the constant deceleration
     min(a_p, 0) − Ṙ²/(2(R − d_min)) that ends the closing at d_min, beyond this [m/s²]
-    (ISO 15622 allows an ACC 3.5 m/s²; more than 2 m/s² is no comfort stop), a negative
-    braking-distance margin now, or a previous solve that needed slack."""
+    (ISO 15622 allows an ACC 3.5 m/s²; more than 2 m/s² is no comfort stop) or beyond half
+    the grip limit |a_min(μ̂)| where that is lower, a negative braking-distance margin now,
+    or a previous solve that needed slack."""
     reaction_time_s: float = 0.2
     """t_r [s] of the braking-distance row: the ego's delay behind a braking predecessor
     beyond the lower-level lag both share (V2V latency, sampling, actuator dead time); the

@@ -16,6 +16,10 @@ At each sample instant t (every ``sample_period_s``):
    cars ahead is anticipated and never cancels one of the predecessor's. No fresh message:
    a constant-speed predecessor (a_p = 0) and the larger time gap
    max(h, ``degraded_time_gap_s``) (a QP of its own), recorded as ``Mode.SPACING_DEGRADED``.
+   In an emergency (``MPCConfig.emergency_decel_mps2``, or half the grip limit where that is
+   lower) a braking predecessor is assumed to keep its current deceleration until it stops
+   wherever the preview would relax it sooner (:func:`emergency_preview`): the decaying
+   extrapolation suits string stability, not a full stop on a slippery road.
 4. **QP**: rebuild the braking rows if the speed left the linearisation band or μ̂ changed,
    fill the vectors, solve (warm started).
 5. **command** u_0, or the speed controller's if that asks for less (a far target: no
@@ -39,13 +43,17 @@ import numpy as np
 
 from ...constants import GRAVITY_MPS2
 from ..base import Command, ControllerContext, Mode, Observation, SolverStatus, clip
-from ..prediction import Plan, dead_reckon, message_is_fresh, preview_accel_mps2
+from ..prediction import Plan, dead_reckon, message_is_fresh, preview_accel_mps2, stop_at_standstill
 from .config import MPCConfig
 from .linear import LinearMPCLaw, linear_law
 from .model import CondensedQP, Weights
 from .solvers import QPSolver, make_solver
 
 EMERGENCY_SLACK_M = 0.01
+EMERGENCY_GRIP_SHARE = 0.5
+"""On a slippery road an emergency starts at this share of the grip limit |a_min(μ̂)| when
+that is below ``emergency_decel_mps2`` (at μ = 0.2 full braking is 1.96 m/s²: an absolute
+2 m/s² would never see it)."""
 """A previous solve that needed more slack than this [m] marks an emergency (wider jerk)."""
 MAX_FALLBACK_STEPS = 10
 """A previous plan older than this many samples is not reused as a fallback (1 s at 10 Hz)."""
@@ -99,6 +107,16 @@ def braking_margin_m(
     predecessor now would bring the ego closer than d_min."""
     v, vp = speed_mps, max(pred_speed_mps, 0.0)
     return gap_m - config.reaction_time_s * v - (v * v - vp * vp) / (2.0 * decel_mps2) - config.standstill_gap_m
+
+
+def emergency_preview(preview_mps2: np.ndarray, pred_speed_mps: float, step_s: float) -> np.ndarray:
+    """The preview in an emergency: a braking predecessor keeps braking (its current
+    deceleration held until it stops) wherever the preview would relax it sooner; a
+    predecessor that is not braking keeps its preview."""
+    now = float(preview_mps2[0])
+    if now >= 0.0:
+        return preview_mps2
+    return stop_at_standstill(np.minimum(preview_mps2, now), max(pred_speed_mps, 0.0), step_s)
 
 
 class MPCController:
@@ -211,13 +229,16 @@ class MPCController:
         closing_decel = min(float(preview[0]), 0.0) - (rdot * rdot if rdot < 0.0 else 0.0) / (
             2.0 * max(r - c.standstill_gap_m, 0.1)
         )
+        threshold = min(c.emergency_decel_mps2, EMERGENCY_GRIP_SHARE * decel)
         emergency = (
-            preview[0] < -c.emergency_decel_mps2
+            preview[0] < -threshold
             or margin < 0.0
-            or closing_decel < -c.emergency_decel_mps2
+            or closing_decel < -threshold
             or self.last_slack_m > EMERGENCY_SLACK_M
         )
         j_lo, j_hi = jerk_limits_mps3(c, a_lo, emergency)
+        if emergency:
+            preview = emergency_preview(preview, v + rdot, ts)
         qp, solver, law = self._workspace(connected)
         self.qp = qp
         rebuilt = qp.needs_braking_rows(v, decel)
