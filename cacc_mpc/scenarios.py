@@ -185,19 +185,29 @@ def stop_and_go(
     *,
     n_vehicles: int = 5,
     plant: str | PlantConfig = "lag",
+    cycles: int = 1,
     **scenario_fields: Any,
 ) -> Scenario:
     """Urban stop and go: the leader drives 50 km/h, brakes at 2 m/s² to a stop at t = 20 s,
     stands still, pulls away at 1.5 m/s² at t = 50 s back to 50 km/h. Followers start in
-    steady following; v_user = 60 km/h. Runs 120 s."""
+    steady following; v_user = 60 km/h. Runs 120 s per cycle; ``cycles`` repeats the cycle
+    (30 cycles: an hour of stop and go)."""
     n_vehicles = _n_vehicles(n_vehicles)
+    cycles = check_int("cycles", cycles, 1)
     config = _controller(controller, time_gap_s)
     v0 = kmh_to_mps(50.0)
-    leader = LeaderSpec(PiecewiseSpeed(v0, (SpeedChange(20.0, 0.0, 2.0), SpeedChange(50.0, v0, 1.5))))
+    changes = []
+    for k in range(cycles):
+        changes += [SpeedChange(20.0 + 120.0 * k, 0.0, 2.0), SpeedChange(50.0 + 120.0 * k, v0, 1.5)]
+    leader = LeaderSpec(PiecewiseSpeed(v0, tuple(changes)))
     gap = equilibrium_gap_m(config, v0)
     followers = [VehicleSpec(config, gap, v0, kmh_to_mps(60.0), plant=_plant(plant)) for _ in range(n_vehicles - 1)]
     return _scenario(
-        "stop_and_go", leader, followers, {"duration_s": 120.0, "description": "stop and go"}, scenario_fields
+        "stop_and_go",
+        leader,
+        followers,
+        {"duration_s": 120.0 * cycles, "description": f"stop and go, {cycles} cycle(s)"},
+        scenario_fields,
     )
 
 
