@@ -464,6 +464,7 @@ def test_tradeoff_tiny():
     v = kmh_to_mps(80.0)
     assert s["tfc_vph"].tolist() == pytest.approx([3600 * v / (h * v + 2.0 + 4.1) for h in (0.7, 1.1, 0.7, 1.1)])
     assert set(result.runs["scenario"]) == {"paper_oscillation", "paper_braking"} and len(result.runs) == 8
+    assert result.runs.attrs["computed"] == 8
     assert np.isfinite(s["max_ttc_inv_1ps"]).all() and np.isfinite(s["rms_accel_mps2"]).all()
 
 

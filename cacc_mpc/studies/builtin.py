@@ -232,7 +232,7 @@ def min_stable_time_gap_vs_latency(
             )
     summary = pd.DataFrame(rows)
     analytic = _analytic_curve(controllers, lag_s, latencies_s, analytic_points)
-    figure = _stability_figure(summary, analytic, time_gaps, norms, period_s)
+    figure = _stability_figure(summary, analytic, time_gaps, norms, period_s, include_first_follower)
     return _save(StudyResult("min_stable_time_gap_vs_latency", runs, summary, figure), out_dir)
 
 
@@ -257,7 +257,12 @@ def _analytic_curve(
 
 
 def _stability_figure(
-    summary: pd.DataFrame, analytic: pd.DataFrame, grid_s: Sequence[float], norms: Sequence[str], period_s: float
+    summary: pd.DataFrame,
+    analytic: pd.DataFrame,
+    grid_s: Sequence[float],
+    norms: Sequence[str],
+    period_s: float,
+    include_first_follower: bool,
 ) -> Any:
     import matplotlib.pyplot as plt
 
@@ -289,7 +294,11 @@ def _stability_figure(
     ax.set_xlabel("mean V2V latency [ms] (analytic: delay θ)")
     ax.set_ylabel("smallest string-stable time gap h [s]")
     gains = " and ".join(n.upper().replace("LINF", "L∞") for n in norms)
-    ax.set_title(f"paper oscillation T = {period_s:g} s: no collision, {gains} gains ≤ 1 (△: none on the grid)")
+    behind = "" if include_first_follower else " behind car 1"
+    ax.set_title(
+        f"paper oscillation T = {period_s:g} s: no collision, {gains} gains{behind} ≤ 1 (△: none on the grid)",
+        fontsize=10,
+    )
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8, ncol=2)
     fig.tight_layout()
@@ -334,7 +343,7 @@ def braking_vs_mu_and_h(
         for j, metric in enumerate(metrics):
             plots.heatmap(sel, "time_gap_s", "mu", metric, ax=axes[i, j], title=f"{controller}: {metric}")
     fig.suptitle("paper braking: worst follower, mean over seeds (× collision)")
-    fig.tight_layout()
+    fig.tight_layout(rect=(0.0, 0.0, 1.0, 0.97))
     return _save(StudyResult("braking_vs_mu_and_h", runs, summary, fig), out_dir)
 
 
@@ -376,6 +385,7 @@ def tradeoff(
     runs = pd.concat(
         [comfort.assign(scenario="paper_oscillation"), safety.assign(scenario="paper_braking")], ignore_index=True
     )
+    runs.attrs = {k: comfort.attrs.get(k, 0) + safety.attrs.get(k, 0) for k in ("computed", "cached")}
     keys = ["controller", "time_gap_s"]
 
     def mean(frame: pd.DataFrame, cols: Sequence[str]) -> pd.DataFrame:
@@ -428,7 +438,13 @@ def _tradeoff_figure(summary: pd.DataFrame, mu: float, period_s: float) -> Any:
     ax.set_ylabel(f"largest follower RMS accel., oscillation T = {period_s:g} s [m/s²]")
     ax.set_title("comfort / safety / capacity (labels: h [s]; red edge: a collision)")
     ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=8)
+    from matplotlib.lines import Line2D
+
+    handles = [
+        Line2D([], [], marker=markers[k % len(markers)], color="grey", linestyle="", label=c)
+        for k, c in enumerate(summary["controller"].unique())
+    ]
+    ax.legend(handles=handles, fontsize=8)
     fig.tight_layout()
     return fig
 
