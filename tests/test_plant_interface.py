@@ -83,7 +83,7 @@ def _two_cars(plants, accels=(0.5, 0.5), duration_s=2.0):
 
 
 def test_registry_names_and_errors():
-    assert "lag" in available_plants()
+    assert {"lag", "detailed"} <= set(available_plants())
     assert plant_config("lag") == LagPlantConfig()
     assert plant_config("lag", lag_s=0.3).lag_s == 0.3
     with pytest.raises(ConfigError, match=r"plant must be one of .*'lag'.* got 'tesla'"):
@@ -196,3 +196,25 @@ def test_simulate_rejects_bad_rng_and_progress():
         cacc_mpc.simulate(sc, rng=42)  # type: ignore[arg-type]
     with pytest.raises(ConfigTypeError, match="progress"):
         cacc_mpc.simulate(sc, progress="yes")  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("factory", sorted(scenarios.SCENARIOS))
+def test_every_factory_runs_every_controller_on_the_detailed_plant(factory):
+    # 15 s of each (the braking and the cut-in start later: the approach and the following)
+    for controller in ("acc", "cacc", "ploeg", "ctg", "mpc"):
+        r = cacc_mpc.simulate(
+            scenarios.make_scenario(factory, controller=controller, plant="detailed", duration_s=15.0)
+        )
+        assert not r.collided
+        assert np.isfinite(r.speed_mps).all() and np.isfinite(r["gear"][1:]).all()
+        assert set(np.unique(r["gear"][1:])) <= {1.0, 2.0, 3.0, 4.0, 5.0, 6.0}
+        assert not ((r["gas_pedal"][1:] > 0) & (r["brake_pedal"][1:] > 0)).any()
+
+
+@pytest.mark.slow
+def test_no_controller_collides_on_the_detailed_plant_where_it_is_safe_on_the_lag():
+    from cacc_mpc.plants.comparison import comparison_table
+
+    table = comparison_table()
+    assert len(table) == 35
+    assert not table["only_detailed_collides"].any(), table[table["only_detailed_collides"]]
