@@ -73,6 +73,11 @@ def observe(range_m, range_rate_mps, speed_mps=25.0, set_speed_mps=30.0, target_
     )
 
 
+BARE = CommercialACCConfig(radar_hold_s=0.0, target_lost_coast_s=0.0)
+"""The ACC without radar hold and target-loss ceiling: the paper's mode switching as printed
+(tests of what a lost target does to the modes and the PI; the degraded modes are tested in
+tests/test_degraded_modes.py)."""
+
 # v = 25 m/s, h = 1.1 s: RH = 2 + 27.5 = 29.5 m; T = sqrt((150 − 29.5)/(2·0.3924)) = sqrt(153.54) = 12.391 s
 RH_25 = 29.5
 T_25 = math.sqrt(120.5 / (2 * D_MPS2))
@@ -260,7 +265,7 @@ def test_printed_line_sign_diverges_implemented_converges():
 
 
 def test_speed_without_target_or_beyond_radar_range():
-    ctl = CommercialACC(CommercialACCConfig())
+    ctl = CommercialACC(BARE)
     assert ctl.step(observe(math.nan, math.nan, target_id=-1)).mode == Mode.SPEED
     to_spacing(ctl)
     assert ctl.step(observe(math.nan, math.nan, target_id=-1)).mode == Mode.SPEED  # SPACING → SPEED
@@ -447,7 +452,7 @@ def test_speed_pi_entry_is_bumpless_within_the_integral_bound():
 
 
 def test_speed_pi_entry_from_braking_bounds_the_integral():
-    ctl = CommercialACC(CommercialACCConfig())
+    ctl = CommercialACC(BARE)
     to_spacing(ctl)
     assert ctl.step(observe(RH_25 - 24.0, 0.0)).accel_mps2 == pytest.approx(-1.2, abs=1e-12)
     # the target disappears at e = 30 − 25 = 5 m/s: bumpless would be −1.2 − 4 = −5.2,
@@ -456,7 +461,7 @@ def test_speed_pi_entry_from_braking_bounds_the_integral():
     assert (cmd.mode, cmd.accel_mps2) == (Mode.SPEED, 2.0)
     assert ctl._integral_mps2 == -0.2
     # small error, e = 0.5 m/s, after the same braking: −1.2 − 0.4 → −0.2: a = 0.4 − 0.2 = 0.2
-    ctl2 = CommercialACC(CommercialACCConfig())
+    ctl2 = CommercialACC(BARE)
     to_spacing(ctl2)
     ctl2.step(observe(RH_25 - 24.0, 0.0))
     assert ctl2.step(observe(math.nan, math.nan, target_id=-1, set_speed_mps=25.5)).accel_mps2 == pytest.approx(
@@ -473,8 +478,9 @@ def test_target_lost_while_braking_resumes_the_set_speed():
     bottoms when a = 0, t* = τ ln((2 − a₀)/2), at v₀ + 2t* + τa₀.
     Before the fix (integral loaded with −1.85 − k_p e): first positive command 1.78 s after
     the drop, bottom at 17.99 m/s, still 1.05 m/s below v_user at 60 s.
+    Without the radar hold and the target-loss ceiling (``BARE``): the PI entry alone.
     """
-    ctl = CommercialACC(CommercialACCConfig())
+    ctl = CommercialACC(BARE)
     v_user = kmh_to_mps(100.0)
     obs = Observation(set_speed_mps=v_user)
     x, v, a = 0.0, 20.0, 0.0

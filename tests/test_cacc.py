@@ -63,18 +63,20 @@ def observe(range_m, range_rate_mps, *, mu=1.0, prec=None, lead=None, target_id=
 
 
 def same_command(cacc_cmd, acc_cmd):
-    """Same acceleration, mode, RH and R_line (the ACC's part of the CACC's diagnostics)."""
+    """Same acceleration, mode, RH and R_line (the ACC's part of the CACC's diagnostics); the
+    ACC's SPACING is the CACC's SPACING_DEGRADED (spacing control without V2V)."""
     same_diag = all(
         a == b or (math.isnan(a) and math.isnan(b))
         for a, b in zip(cacc_cmd.diagnostics[:2], acc_cmd.diagnostics, strict=True)
     )
-    return (cacc_cmd.accel_mps2, cacc_cmd.mode) == (acc_cmd.accel_mps2, acc_cmd.mode) and same_diag
+    acc_mode = Mode.SPACING_DEGRADED if acc_cmd.mode == Mode.SPACING else acc_cmd.mode
+    return (cacc_cmd.accel_mps2, cacc_cmd.mode) == (acc_cmd.accel_mps2, acc_mode) and same_diag
 
 
 def to_spacing(ctl, mu=1.0):
-    """R = RH, Ṙ = 0, no messages: SPEED → LINEAR → SPACING."""
+    """R = RH, Ṙ = 0, no messages: SPEED → LINEAR → spacing control (SPACING_DEGRADED: no V2V)."""
     assert ctl.step(observe(RH, 0.0, mu=mu)).mode == Mode.LINEAR
-    assert ctl.step(observe(RH, 0.0, mu=mu)).mode == Mode.SPACING
+    assert ctl.step(observe(RH, 0.0, mu=mu)).mode == Mode.SPACING_DEGRADED
 
 
 # --------------------------------------------------------------------------- config
@@ -189,10 +191,12 @@ def test_larger_magnitude():
 
 
 def test_without_messages_equals_acc_with_same_time_gap():
-    """No (or only stale) messages and inactive grip limits: every command equals the ACC's."""
+    """No (or only stale) messages and inactive grip limits: every command equals the ACC's
+    (with the degraded gap set to the CACC's own, so that h stays 0.6 s; the default
+    h_deg = 1.1 s is tested in tests/test_degraded_modes.py)."""
     stale = msg(send_time_s=-1.0)  # older than 0.5 s at every t ≥ 0
     for prec, lead in [(None, None), (stale, stale)]:
-        cacc = CACCAddOns(CACCAddOnsConfig())
+        cacc = CACCAddOns(CACCAddOnsConfig(degraded_time_gap_s=0.6))
         acc = CommercialACC(CommercialACCConfig(time_gap_s=0.6))
         obs = Observation(set_speed_mps=kmh_to_mps(100), mu_estimate=1.0, preceding_msg=prec, leading_msg=lead)
         x, v, a, x_prec, v_prec = 0.0, kmh_to_mps(100), 0.0, 140.0 + CAR_LENGTH_M, kmh_to_mps(90)
@@ -209,7 +213,7 @@ def test_without_messages_equals_acc_with_same_time_gap():
             v += u * DT_S + (a - u) * TAU_S * (1.0 - dec)
             a = u + (a - u) * dec
             x_prec += v_prec * DT_S
-        assert modes == {Mode.SPEED, Mode.LINEAR, Mode.SPACING}
+        assert modes == {Mode.SPEED, Mode.LINEAR, Mode.SPACING_DEGRADED}
         assert math.isnan(cacc.brake_distance_m) and cacc.time_gap_mod_s == 0.6
 
 
@@ -322,9 +326,12 @@ def test_leading_message_is_dead_reckoned_and_stale_ignored():
     ctl.step(observe(RH, -1.0, lead=msg(send_time_s=9.9, position_m=60.0, speed_mps=20.0, accel_mps2=-2.0)))
     assert ctl.inverse_ttc_1ps == pytest.approx(5.2 / 57.89, abs=1e-9)
     # 0.6 s old (> 0.5 s): off; with no other message Ṙ_mod = Ṙ and the command is the ACC's
+    # at the degraded gap, which has grown by ρΔt = 0.001 s in this first sample without V2V:
+    # a = −1/0.601 − (2 + 0.601·25 − 17)/20 = −1.663894 − 0.00125
     cmd = ctl.step(observe(RH, -1.0, lead=msg(send_time_s=9.4, position_m=60.0, speed_mps=20.0)))
     assert math.isnan(ctl.inverse_ttc_1ps) and ctl.range_rate_mod_mps == -1.0
-    assert cmd.accel_mps2 == pytest.approx(-1.0 / 0.6, abs=1e-12)
+    assert cmd.accel_mps2 == pytest.approx(-1.0 / 0.601 - 0.025 / 20.0, abs=1e-12)
+    assert (cmd.mode, ctl.time_gap_mod_s) == (Mode.SPACING_DEGRADED, pytest.approx(0.601, abs=1e-12))
 
 
 def test_range_rate_mod_only_in_spacing():

@@ -32,10 +32,10 @@ def test_one_step_by_hand():
     assert cmd.mode == Mode.SPACING
 
 
-def test_stale_message_drops_feedforward():
+def test_stale_message_switches_to_the_degraded_law_bumplessly():
     ctrl = PloegConfig().build(None)  # type: ignore[arg-type]
     obs = Observation(time_s=2.0, speed_mps=20.0, range_m=16.0, range_rate_mps=0.0, preceding_msg=_msg(1.0, 2.0))
-    cmd = ctrl.step(obs)  # 1 s old > 0.5 s: no feed-forward, zero error: u stays 0
+    cmd = ctrl.step(obs)  # 1 s old > 0.5 s: the CTG fallback, entered from u = 0 with a bumpless offset
     assert cmd.accel_mps2 == 0.0 and cmd.mode == Mode.SPACING_DEGRADED
 
 
@@ -46,15 +46,19 @@ def test_bad_gain():
 
 def test_ploeg_string_stable_at_short_gap_with_5g():
     # With feed-forward over a 20 ms channel Ploeg is string stable at h = 0.6 s, where the
-    # radar-only CTG (h < 2τ) is not; without V2V (fallback PD) it is not. The first
-    # follower is left out: the imposed leader has no lag, so the acceleration it broadcasts
-    # as its "command" is not filtered by τ as a real predecessor's is, and the first
-    # follower's gain is ≈ 1.05 (measured) — a property of the imposed leader, not of the law.
-    run = lambda ch: cacc_mpc.simulate(  # noqa: E731
-        scenarios.paper_oscillation(period_s=20.0, controller="ploeg", time_gap_s=0.6, channel=ch)
+    # radar-only CTG (h < 2τ) is not: without V2V its CTG fallback is string stable only at
+    # the larger degraded gap (1.1 s ≥ 2τ), not when held at h = 0.6 s. The first follower
+    # is left out of the connected run: the imposed leader has no lag, so the acceleration it
+    # broadcasts as its "command" is not filtered by τ as a real predecessor's is, and the
+    # first follower's gain is ≈ 1.05 (measured) — a property of the imposed leader.
+    run = lambda ch, **kw: cacc_mpc.simulate(  # noqa: E731
+        scenarios.paper_oscillation(period_s=20.0, controller=PloegConfig(time_gap_s=0.6, **kw), channel=ch)
     )
     connected = metrics.string_gain(run(ChannelConfig()), window_s=(130.0, 300.0))
-    radar_only = metrics.string_gain(run(ChannelConfig(enabled=False)), window_s=(130.0, 300.0))
+    off = ChannelConfig(enabled=False)
+    fallback = metrics.string_gain(run(off), window_s=(130.0, 300.0))
+    fallback_at_h = metrics.string_gain(run(off, degraded_time_gap_s=0.6), window_s=(130.0, 300.0))
     assert (connected[1:] < 1.0).all()
-    assert (radar_only > 1.0).all()
+    assert (fallback < 1.0).all()
+    assert (fallback_at_h > 1.0).all()
     assert np.isfinite(connected).all()

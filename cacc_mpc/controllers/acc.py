@@ -129,6 +129,15 @@ two modes would alternate sample by sample, since the handover happens near RH).
    trajectory a constant-deceleration manoeuvre. The constant-deceleration parabola is
    R_amn + Ṙ²/(2 |a_min|).
 
+**Radar dropouts and target loss** (ours; the paper is silent, shared with the other laws in
+:mod:`cacc_mpc.controllers.degraded`): for ``radar_hold_s`` after the last valid radar
+sample the ACC runs on the held estimate R̂ = R₀ + Ṙ₀ (t − t₀), Ṙ̂ = Ṙ₀ and the held
+target (recorded as ``Mode.SPACING_DEGRADED`` in the following modes); once the hold has
+expired with no target the speed control runs with an acceleration ceiling of 0 m/s² for
+``target_lost_coast_s`` (rising at 2.5 m/s³ afterwards; 0 for good at standstill), fed to the
+PI as its a_max so that its anti-windup sees it. While the radar measures, nothing of this
+acts.
+
 The core law is :meth:`CommercialACC.command`, which takes the time gap, the limits and
 the range rate of the spacing law as inputs: the CACC with Add-Ons
 (:mod:`cacc_mpc.controllers.cacc`) reuses it unchanged and only modifies these inputs
@@ -142,8 +151,9 @@ from dataclasses import dataclass
 from typing import Any, ClassVar
 
 from ..constants import GRAVITY_MPS2
-from ..errors import ConfigError, ConfigTypeError, check_finite, check_nonnegative, check_positive
+from ..errors import ConfigError, check_accel_limits, check_bool, check_finite, check_nonnegative, check_positive
 from .base import Command, ControllerConfig, ControllerContext, Mode, Observation, clip, register
+from .degraded import RADAR_HELD, RADAR_HOLD_S, TARGET_LOST_COAST_S, RadarHold, degraded_mode
 
 NAN = math.nan
 
@@ -193,6 +203,12 @@ class CommercialACCConfig(ControllerConfig):
     spacing_to_parabolic: bool = False
     """True: SPACING → PARABOLIC when R − R_line < ``tol_linear_parabolic_m`` (module
     docstring); False: spacing control keeps the target whatever R − R_line."""
+    radar_hold_s: float = RADAR_HOLD_S
+    """Radar hold [s]: a dropout is bridged with the last R, Ṙ for this long (ours, as the
+    MPC's; reasoning at :data:`cacc_mpc.controllers.degraded.RADAR_HOLD_S`)."""
+    target_lost_coast_s: float = TARGET_LOST_COAST_S
+    """Coast [s] after the hold with the target still lost: no acceleration for this long
+    (ours; :data:`cacc_mpc.controllers.degraded.TARGET_LOST_COAST_S`)."""
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -210,13 +226,11 @@ class CommercialACCConfig(ControllerConfig):
         check_positive(f"{n}.speed_kp_1ps", self.speed_kp_1ps)
         check_nonnegative(f"{n}.speed_ki_1ps2", self.speed_ki_1ps2)
         check_nonnegative(f"{n}.speed_entry_integral_max_mps2", self.speed_entry_integral_max_mps2)
-        if check_finite(f"{n}.accel_min_mps2", self.accel_min_mps2) >= 0.0:
-            raise ConfigError(f"{n}.accel_min_mps2 must be < 0, got {self.accel_min_mps2!r}")
-        check_positive(f"{n}.accel_max_mps2", self.accel_max_mps2)
-        if not isinstance(self.parabola_feedforward, bool):
-            raise ConfigTypeError(f"{n}.parabola_feedforward must be a bool, got {self.parabola_feedforward!r}")
-        if not isinstance(self.spacing_to_parabolic, bool):
-            raise ConfigTypeError(f"{n}.spacing_to_parabolic must be a bool, got {self.spacing_to_parabolic!r}")
+        check_accel_limits(n, self.accel_min_mps2, self.accel_max_mps2)
+        check_bool(f"{n}.parabola_feedforward", self.parabola_feedforward)
+        check_bool(f"{n}.spacing_to_parabolic", self.spacing_to_parabolic)
+        check_nonnegative(f"{n}.radar_hold_s", self.radar_hold_s)
+        check_nonnegative(f"{n}.target_lost_coast_s", self.target_lost_coast_s)
 
     def string_transfer_function(self, lag_s: float, delay_s: float) -> Any:
         """Γ of the Winner spacing law (radar only; the CACC's nonlinear Add-Ons are ignored)."""
@@ -289,13 +303,17 @@ class CommercialACC:
     R_line also in ``Command.diagnostics`` (``CommercialACCConfig.diagnostic_signals``).
     """
 
-    def __init__(self, config: CommercialACCConfig) -> None:
+    def __init__(self, config: CommercialACCConfig, v2v_max_age_s: float | None = None) -> None:
+        """``v2v_max_age_s``: a connected user (the CACC) lets the radar hold take the
+        predecessor's position from V2V messages up to this old; None (the ACC): radar only."""
         self.config = config
         self.sample_period_s = config.sample_period_s
+        self.radar = RadarHold(config.radar_hold_s, config.target_lost_coast_s, v2v_max_age_s)
         self.reset()
 
     def reset(self) -> None:
         """Back to SPEED with an empty integral, no target and a zero previous command."""
+        self.radar.reset()
         self.mode = Mode.SPEED
         self._integral_mps2 = 0.0
         self._last_accel_mps2 = 0.0
@@ -306,15 +324,28 @@ class CommercialACC:
         self.line_range_m = NAN
 
     def step(self, observation: Observation) -> Command:
-        """The ACC command with the configured time gap and limits and the radar Ṙ."""
+        """The ACC command with the configured time gap and limits and the radar Ṙ (or the
+        radar hold's estimate, module docstring)."""
         c = self.config
-        return self.command(
+        observation, ceiling_mps2, held = self.sense(observation)
+        command = self.command(
             observation,
             time_gap_s=c.time_gap_s,
             accel_min_mps2=c.accel_min_mps2,
-            accel_max_mps2=c.accel_max_mps2,
+            accel_max_mps2=min(c.accel_max_mps2, ceiling_mps2),
             spacing_range_rate_mps=observation.range_rate_mps,
         )
+        return command._replace(mode=degraded_mode(command.mode, True, False)) if held else command
+
+    def sense(self, observation: Observation) -> tuple[Observation, float, bool]:
+        """(observation the law runs on, acceleration ceiling [m/s²], held?): ``observation``
+        itself while the radar measures (ceiling inf), a copy with the held estimate during
+        a dropout (ceiling 0 once only V2V carries the track), or the observation without
+        target and the target-loss ceiling (:class:`~cacc_mpc.controllers.degraded.RadarHold`)."""
+        radar = self.radar
+        if radar.update(observation) == RADAR_HELD:
+            return radar.held_observation(observation), radar.accel_ceiling_mps2, True
+        return observation, radar.accel_ceiling_mps2, False
 
     def command(
         self,

@@ -80,10 +80,20 @@ law) and, through τ_v = h and τ_d = γ/h (eq. ``taudgamma``), in the Winner ga
 Both are readings of the same sentence, neither is "the printed one".
 
 **Stale or missing messages.** A message older than ``max_message_age_s`` (or none) counts
-as missing and its Add-On is off: no Leading message → no TTC / Δv term; no message at all
-→ Ṙ_mod = Ṙ and no d_brak/h_mod, so the controller is exactly the ACC with the CACC's time
-gap, except that the grip limits still apply (μ̂ comes from the tyre, not from V2V). The
-command mode is the ACC's.
+as missing and its Add-On is off: no Leading message → no TTC / Δv term. With no fresh
+message at all the V2V link is *lost* (:class:`~cacc_mpc.controllers.degraded.V2VLink`;
+before the first message it is only *pending* for ``max_message_age_s``): Ṙ_mod = Ṙ, no
+d_brak/h_mod, and the CACC degrades to the commercial ACC at the larger time gap
+h_deg = ``degraded_time_gap_s`` = 1.1 s, the paper's ACC gap (its Winner law, τ_v = h,
+τ_d = γ/h, is string stable iff h ≥ 2τ, 1 s at τ = 0.5 s; at the CACC's h = 0.6 s it is
+not). The gap moves from h to h_deg and back at ``time_gap_rate_s_per_s`` (ours, 0.1 s/s:
+at 25 m/s the desired distance grows at 2.5 m/s), never as a step, and the link counts as
+connected again only after ``v2v_recovery_s`` of fresh messages. In that gap h(t) enters
+where h did (RH, the switching line, d_set, the Winner gains, the base of h_mod). The grip
+limits still apply (μ̂ comes from the tyre, not from V2V). The command mode is the ACC's,
+except that spacing control without V2V is recorded as ``Mode.SPACING_DEGRADED``. A radar
+dropout is bridged by the ACC's radar hold, with the predecessor's position from a fresh
+message when there is one (:meth:`CommercialACC.sense`).
 
 **Finding on eq. FCA_R_mod_ttc.** The TTC term multiplies Ṙ whatever its sign: with the
 Leading vehicle closing in fast (TTC⁻¹ ≥ TTC⁻¹_lim) and the Preceding vehicle pulling away
@@ -99,16 +109,18 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, ClassVar
 
 from ..constants import GRAVITY_MPS2
-from ..errors import (
-    ConfigError,
-    ConfigTypeError,
-    SimulationError,
-    check_nonnegative,
-    check_positive,
-    check_range,
-)
+from ..errors import ConfigError, SimulationError, check_bool, check_nonnegative, check_positive, check_range
 from .acc import CommercialACC, CommercialACCConfig, desired_range_m
 from .base import Command, ControllerContext, Observation, register
+from .degraded import (
+    LINK_CONNECTED,
+    LINK_LOST,
+    TIME_GAP_RATE_S_PER_S,
+    V2V_RECOVERY_S,
+    DegradedTimeGap,
+    V2VLink,
+    degraded_mode,
+)
 from .prediction import dead_reckon, message_is_fresh
 
 if TYPE_CHECKING:
@@ -160,6 +172,15 @@ class CACCAddOnsConfig(CommercialACCConfig):
     """False: h_mod only in the desired distance (RH, switching line, d_set), the Winner gains
     stay τ_v = h, τ_d = γ/h; True: h_mod also in the gains, τ_v = h_mod, τ_d = γ/h_mod
     (module docstring: the two readings)."""
+    degraded_time_gap_s: float = 1.1
+    """h_deg [s] without V2V: the paper's commercial ACC gap (its Winner law is string stable
+    iff h ≥ 2τ = 1 s at the paper's τ = 0.5 s); max(h, h_deg) is used."""
+    time_gap_rate_s_per_s: float = TIME_GAP_RATE_S_PER_S
+    """Rate limit ρ of the change between h and h_deg [s/s] (ours;
+    :data:`cacc_mpc.controllers.degraded.TIME_GAP_RATE_S_PER_S`)."""
+    v2v_recovery_s: float = V2V_RECOVERY_S
+    """Fresh messages for this long [s] end a V2V loss (ours;
+    :data:`cacc_mpc.controllers.degraded.V2V_RECOVERY_S`)."""
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -172,10 +193,11 @@ class CACCAddOnsConfig(CommercialACCConfig):
         if check_positive(f"{n}.friction_scale_at_min", self.friction_scale_at_min) < 1.0:
             raise ConfigError(f"{n}.friction_scale_at_min must be >= 1, got {self.friction_scale_at_min!r}")
         check_positive(f"{n}.max_message_age_s", self.max_message_age_s)
-        if not isinstance(self.use_grip, bool):
-            raise ConfigTypeError(f"{n}.use_grip must be a bool, got {self.use_grip!r}")
-        if not isinstance(self.h_mod_in_spacing_gains, bool):
-            raise ConfigTypeError(f"{n}.h_mod_in_spacing_gains must be a bool, got {self.h_mod_in_spacing_gains!r}")
+        check_bool(f"{n}.use_grip", self.use_grip)
+        check_bool(f"{n}.h_mod_in_spacing_gains", self.h_mod_in_spacing_gains)
+        check_positive(f"{n}.degraded_time_gap_s", self.degraded_time_gap_s)
+        check_positive(f"{n}.time_gap_rate_s_per_s", self.time_gap_rate_s_per_s)
+        check_nonnegative(f"{n}.v2v_recovery_s", self.v2v_recovery_s)
 
     def build(self, context: ControllerContext) -> CACCAddOns:  # type: ignore[override]
         return CACCAddOns(self)
@@ -282,12 +304,18 @@ class CACCAddOns:
     def __init__(self, config: CACCAddOnsConfig) -> None:
         self.config = config
         self.sample_period_s = config.sample_period_s
-        self.acc = CommercialACC(config)
+        self.acc = CommercialACC(config, v2v_max_age_s=config.max_message_age_s)
+        self.link = V2VLink(config.max_message_age_s, config.v2v_recovery_s)
+        self.time_gap = DegradedTimeGap(
+            config.time_gap_s, config.degraded_time_gap_s, config.time_gap_rate_s_per_s, config.sample_period_s
+        )
         self.reset()
 
     def reset(self) -> None:
-        """Reset the ACC and the diagnostics."""
+        """Reset the ACC, the V2V link, the degraded gap and the diagnostics."""
         self.acc.reset()
+        self.link.reset()
+        self.time_gap.reset()
         self.inverse_ttc_1ps = math.nan
         self.range_rate_mod_mps = math.nan
         self.brake_distance_m = math.nan
@@ -308,12 +336,19 @@ class CACCAddOns:
         else:
             accel_min, accel_max = c.accel_min_mps2, c.accel_max_mps2
             scale = 1.0
-        time_gap = c.time_gap_s
+        observation, ceiling_mps2, radar_held = self.acc.sense(observation)
+        has_target = observation.range_m == observation.range_m
+        if has_target:  # the V2V link and the gap only matter with a predecessor
+            link = self.link.update(observation.time_s, observation.preceding_msg, observation.leading_msg)
+            base_time_gap = self.time_gap.update(link == LINK_LOST)
+        else:
+            link, base_time_gap = self.link.state, self.time_gap.time_gap_s
+        time_gap = base_time_gap
         range_rate = observation.range_rate_mps
         range_rate_mod = range_rate
         inverse_ttc = math.nan
         brake_distance = math.nan
-        if observation.range_m == observation.range_m:  # a radar target
+        if has_target and link == LINK_CONNECTED:  # a radar target and V2V
             speed = observation.speed_mps
             lead = self._fresh(observation, observation.leading_msg)
             prec = self._fresh(observation, observation.preceding_msg)
@@ -333,7 +368,7 @@ class CACCAddOns:
                 range_rate_mod = larger_magnitude(range_rate, v_prec - speed)
             if lead is not None or prec is not None:
                 brake_distance = braking_distance_m(speed, range_rate_mod, accel_min, scale, c.braking_delay_s)
-                time_gap = modified_time_gap_s(c.time_gap_s, brake_distance, c.standstill_gap_m, speed)
+                time_gap = modified_time_gap_s(base_time_gap, brake_distance, c.standstill_gap_m, speed)
         self.inverse_ttc_1ps = inverse_ttc
         self.range_rate_mod_mps = range_rate_mod
         self.brake_distance_m = brake_distance
@@ -343,13 +378,14 @@ class CACCAddOns:
             observation,
             time_gap_s=time_gap,
             accel_min_mps2=accel_min,
-            accel_max_mps2=accel_max,
+            accel_max_mps2=min(accel_max, ceiling_mps2),
             spacing_range_rate_mps=range_rate_mod,
-            spacing_tau_v_s=None if c.h_mod_in_spacing_gains else c.time_gap_s,
+            spacing_tau_v_s=None if c.h_mod_in_spacing_gains else base_time_gap,
         )
         rh, r_line = command.diagnostics
+        mode = command.mode
+        if radar_held or link != LINK_CONNECTED:
+            mode = degraded_mode(mode, radar_held, True)
         return Command(
-            command.accel_mps2,
-            command.mode,
-            diagnostics=(rh, r_line, inverse_ttc, range_rate_mod, brake_distance, time_gap),
+            command.accel_mps2, mode, diagnostics=(rh, r_line, inverse_ttc, range_rate_mod, brake_distance, time_gap)
         )

@@ -17,6 +17,13 @@ with R the bumper gap (``range_m``), Ṙ its rate (``range_rate_mps``), h ``time
 
 Without a radar target the law falls back to a proportional speed controller towards the
 set speed (``speed_gain_1ps``), so that the harness can run approach phases.
+
+**Radar dropouts** (ours; :mod:`cacc_mpc.controllers.degraded`): for ``radar_hold_s`` after
+the last valid sample the law runs on the held range R₀ + Ṙ₀ (t − t₀) and Ṙ₀, recorded as
+``Mode.SPACING_DEGRADED``; once the hold has expired with the target still lost the speed
+controller's command is capped at 0 m/s² for ``target_lost_coast_s`` (for good at
+standstill), so that a car that was just there is not driven into. While the radar
+measures, the law is eq. controller_CTH exactly.
 """
 
 from __future__ import annotations
@@ -24,8 +31,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-from ..errors import check_positive
+from ..errors import check_accel_limits, check_nonnegative, check_positive
 from .base import Command, ControllerConfig, ControllerContext, Mode, Observation, clip, register
+from .degraded import RADAR_HELD, RADAR_HOLD_S, RADAR_MEASURED, TARGET_LOST_COAST_S, RadarHold
 
 
 @register
@@ -45,12 +53,20 @@ class CTGConfig(ControllerConfig):
     accel_min_mps2: float = -5.0
     accel_max_mps2: float = 2.0
     """Command limits [m/s²], the paper's a_min^des and a_max^des."""
+    radar_hold_s: float = RADAR_HOLD_S
+    """Radar hold [s] (ours, as the MPC's; :data:`cacc_mpc.controllers.degraded.RADAR_HOLD_S`)."""
+    target_lost_coast_s: float = TARGET_LOST_COAST_S
+    """No acceleration for this long [s] after the hold with the target still lost (ours;
+    :data:`cacc_mpc.controllers.degraded.TARGET_LOST_COAST_S`)."""
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        check_positive("CTGConfig.gain_lambda_1ps", self.gain_lambda_1ps)
-        check_positive("CTGConfig.standstill_gap_m", self.standstill_gap_m)
-        check_positive("CTGConfig.speed_gain_1ps", self.speed_gain_1ps)
+        n = type(self).__name__
+        for name in ("gain_lambda_1ps", "standstill_gap_m", "speed_gain_1ps"):
+            check_positive(f"{n}.{name}", getattr(self, name))
+        for name in ("radar_hold_s", "target_lost_coast_s"):
+            check_nonnegative(f"{n}.{name}", getattr(self, name))
+        check_accel_limits(n, self.accel_min_mps2, self.accel_max_mps2)
 
     def string_transfer_function(self, lag_s: float, delay_s: float) -> Any:
         """Γ of the CTG law (radar only: the V2V delay does not enter)."""
@@ -76,29 +92,27 @@ def ctg_accel_mps2(
 
 
 class CTGController:
-    """Stateless CTG controller (see module docstring)."""
+    """CTG controller: a static law; its only state is the radar hold (module docstring)."""
 
     def __init__(self, config: CTGConfig) -> None:
         self.config = config
         self.sample_period_s = config.sample_period_s
+        self.radar = RadarHold(config.radar_hold_s, config.target_lost_coast_s, None)
 
     def reset(self) -> None:
-        """Nothing to forget: the law is static."""
+        """Forget the last radar measurement."""
+        self.radar.reset()
 
     def step(self, observation: Observation) -> Command:
         c = self.config
-        r = observation.range_m
-        if r == r:  # a radar target (not NaN)
-            a = ctg_accel_mps2(
-                r,
-                observation.range_rate_mps,
-                observation.speed_mps,
-                c.time_gap_s,
-                c.gain_lambda_1ps,
-                c.standstill_gap_m,
-            )
-            mode = Mode.SPACING
+        radar = self.radar.update(observation)
+        if radar == RADAR_MEASURED:
+            r, rdot, mode = observation.range_m, observation.range_rate_mps, Mode.SPACING
+        elif radar == RADAR_HELD:
+            r, rdot, mode = self.radar.range_m, self.radar.range_rate_mps, Mode.SPACING_DEGRADED
         else:
             a = c.speed_gain_1ps * (observation.set_speed_mps - observation.speed_mps)
-            mode = Mode.SPEED
+            a = min(a, self.radar.accel_ceiling_mps2)
+            return Command(clip(a, c.accel_min_mps2, c.accel_max_mps2), Mode.SPEED)
+        a = ctg_accel_mps2(r, rdot, observation.speed_mps, c.time_gap_s, c.gain_lambda_1ps, c.standstill_gap_m)
         return Command(clip(a, c.accel_min_mps2, c.accel_max_mps2), mode)

@@ -17,10 +17,40 @@ experimental values k_p = 0.2 s⁻², k_d = 0.7 s⁻¹, h = 0.7 s.
 The filter is integrated with the exact zero-order-hold solution over one sample period
 (``u`` relaxes to kp·e + kd·ė + u_{i−1} with time constant h).
 
-Fallback: with no message from the predecessor, or one older than
-``max_message_age_s``, the feed-forward term is dropped (u_{i−1} := 0) and the mode is
-recorded as ``Mode.SPACING_DEGRADED``: the law degrades to a PD-on-spacing ACC with the same
-gains. Without a radar target it runs a proportional speed controller to the set speed.
+**Degraded modes** (ours; shared pieces in :mod:`cacc_mpc.controllers.degraded`):
+
+- *No message yet* (the first ``max_message_age_s`` of a run): the feed-forward is dropped
+  (u_{i−1} := 0), recorded as ``Mode.SPACING_DEGRADED``.
+- *V2V lost* (the newest message older than ``max_message_age_s``, or none after that
+  time; connected again after ``v2v_recovery_s`` of fresh messages): the PD without
+  feed-forward is no safe fallback, it is string unstable up to h ≈ 3 s at τ = 0.5 s
+  (Γ = (k_p + k_d s)/((hs + 1)(s²(τs + 1) + k_d s + k_p)), peak 1.32 at h = 0.7 s) and
+  collides in the stop-and-go and hard-braking runs. The law degrades to the radar-only CTG
+  law (Ioannou & Chien; :func:`cacc_mpc.controllers.ctg.ctg_accel_mps2`), string stable iff
+  h ≥ 2τ, at a gap h(t) that moves from h to h_deg = max(h, ``degraded_time_gap_s``) at
+  ``time_gap_rate_s_per_s``, λ = ``degraded_gain_lambda_1ps``:
+
+  .. math::
+      u = \\frac{\\dot R - \\lambda\\,(r + h(t)\\,v - R)}{h(t)} + \\delta_k, \\qquad
+      \\delta_{k+1} = \\delta_k\\,e^{-T_s/h}
+
+  with δ₀ = u_prev − (the CTG command) at the switch, so that the command is continuous
+  (bumpless transfer by a decaying offset, as in Åström & Hägglund 2006, "Advanced PID
+  Control") and relaxes to the CTG law with Ploeg's own filter time constant h.
+  Recorded as ``Mode.SPACING_DEGRADED``. When V2V is back, Ploeg's law (``Mode.SPACING``)
+  resumes from the last command (its filter state) at the gap h(t), filter time constant
+  h(t) as in eq. (8), which returns to h at the same rate; with the feed-forward Ploeg's
+  law is string stable for every h at θ = 0.
+- *Radar dropout*: for ``radar_hold_s`` after its last valid sample the law runs on the
+  held range (R₀ + Ṙ₀ (t − t₀), or the predecessor's dead-reckoned position from a fresh
+  message), recorded as ``Mode.SPACING_DEGRADED``; after that on fresh messages alone,
+  braking only (command ≤ 0), while they place the predecessor no farther than the radar
+  last saw it.
+- *No radar target*: a proportional speed controller to the set speed (``speed_gain_1ps``,
+  ``Mode.SPEED``); when a target was lost a moment ago its command is capped at 0 m/s² for
+  ``target_lost_coast_s`` (and for good at standstill) instead of accelerating into it.
+
+With ideal radar and fresh messages none of this acts: the law is eq. (8) exactly.
 """
 
 from __future__ import annotations
@@ -29,9 +59,22 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-from ..errors import check_positive
+from ..errors import check_accel_limits, check_nonnegative, check_positive
 from .base import Command, ControllerConfig, ControllerContext, Mode, Observation, clip, register
-from .prediction import message_is_fresh
+from .ctg import ctg_accel_mps2
+from .degraded import (
+    LINK_CONNECTED,
+    LINK_LOST,
+    RADAR_HELD,
+    RADAR_HOLD_S,
+    RADAR_MEASURED,
+    TARGET_LOST_COAST_S,
+    TIME_GAP_RATE_S_PER_S,
+    V2V_RECOVERY_S,
+    DegradedTimeGap,
+    RadarHold,
+    V2VLink,
+)
 
 
 @register
@@ -55,14 +98,40 @@ class PloegConfig(ControllerConfig):
     accel_min_mps2: float = -5.0
     accel_max_mps2: float = 2.0
     """Command limits [m/s²], as the paper's a_min^des, a_max^des."""
+    degraded_time_gap_s: float = 1.1
+    """h_deg [s] of the CTG fallback without V2V: string stable iff h ≥ 2τ = 1 s at the
+    paper's τ = 0.5 s; 1.1 s as the paper's commercial ACC (and the CTG default)."""
+    degraded_gain_lambda_1ps: float = 0.1
+    """λ [1/s] of the CTG fallback, as :class:`~cacc_mpc.controllers.ctg.CTGConfig`."""
+    time_gap_rate_s_per_s: float = TIME_GAP_RATE_S_PER_S
+    """Rate limit ρ of the change between h and h_deg [s/s] (ours;
+    :data:`cacc_mpc.controllers.degraded.TIME_GAP_RATE_S_PER_S`)."""
+    v2v_recovery_s: float = V2V_RECOVERY_S
+    """Fresh messages for this long [s] end a V2V loss (ours;
+    :data:`cacc_mpc.controllers.degraded.V2V_RECOVERY_S`)."""
+    radar_hold_s: float = RADAR_HOLD_S
+    """Radar hold [s] (ours, as the MPC's; :data:`cacc_mpc.controllers.degraded.RADAR_HOLD_S`)."""
+    target_lost_coast_s: float = TARGET_LOST_COAST_S
+    """No acceleration for this long [s] after the hold with the target still lost (ours;
+    :data:`cacc_mpc.controllers.degraded.TARGET_LOST_COAST_S`)."""
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        check_positive("PloegConfig.gain_kp_1ps2", self.gain_kp_1ps2)
-        check_positive("PloegConfig.gain_kd_1ps", self.gain_kd_1ps)
-        check_positive("PloegConfig.standstill_gap_m", self.standstill_gap_m)
-        check_positive("PloegConfig.max_message_age_s", self.max_message_age_s)
-        check_positive("PloegConfig.speed_gain_1ps", self.speed_gain_1ps)
+        n = type(self).__name__
+        for name in (
+            "gain_kp_1ps2",
+            "gain_kd_1ps",
+            "standstill_gap_m",
+            "max_message_age_s",
+            "speed_gain_1ps",
+            "degraded_time_gap_s",
+            "degraded_gain_lambda_1ps",
+            "time_gap_rate_s_per_s",
+        ):
+            check_positive(f"{n}.{name}", getattr(self, name))
+        for name in ("v2v_recovery_s", "radar_hold_s", "target_lost_coast_s"):
+            check_nonnegative(f"{n}.{name}", getattr(self, name))
+        check_accel_limits(n, self.accel_min_mps2, self.accel_max_mps2)
 
     def string_transfer_function(self, lag_s: float, delay_s: float) -> Any:
         """Γ of the Ploeg law with the predecessor's command delayed by θ = ``delay_s``."""
@@ -75,35 +144,69 @@ class PloegConfig(ControllerConfig):
 
 
 class PloegCACC:
-    """The Ploeg controller for one vehicle (state: its own desired acceleration u)."""
+    """The Ploeg controller for one vehicle (state: its own desired acceleration u, the
+    radar hold, the V2V link, the degraded gap and the fallback's bumpless offset)."""
 
     def __init__(self, config: PloegConfig) -> None:
         self.config = config
         self.sample_period_s = config.sample_period_s
         self._decay = math.exp(-config.sample_period_s / config.time_gap_s)
+        self.radar = RadarHold(config.radar_hold_s, config.target_lost_coast_s, config.max_message_age_s)
+        self.link = V2VLink(config.max_message_age_s, config.v2v_recovery_s)
+        self.time_gap = DegradedTimeGap(
+            config.time_gap_s, config.degraded_time_gap_s, config.time_gap_rate_s_per_s, config.sample_period_s
+        )
         self.reset()
 
     def reset(self) -> None:
         self.accel_cmd_mps2 = 0.0
+        self._offset_mps2: float | None = None
+        self.radar.reset()
+        self.link.reset()
+        self.time_gap.reset()
 
     def step(self, observation: Observation) -> Command:
         c = self.config
-        r = observation.range_m
-        if r != r:  # no radar target: speed control; keep the filter state bumpless
-            u = c.speed_gain_1ps * (observation.set_speed_mps - observation.speed_mps)
-            self.accel_cmd_mps2 = clip(u, c.accel_min_mps2, c.accel_max_mps2)
-            return Command(self.accel_cmd_mps2, Mode.SPEED)
-        h = c.time_gap_s
-        error_m = r - (c.standstill_gap_m + h * observation.speed_mps)
-        error_rate_mps = observation.range_rate_mps - h * observation.accel_mps2
-        msg = observation.preceding_msg
-        if msg is not None and message_is_fresh(msg, observation.time_s, c.max_message_age_s):
-            feedforward = msg.accel_cmd_mps2
-            mode = Mode.SPACING
+        radar = self.radar.update(observation)
+        if radar == RADAR_HELD:
+            r, rdot = self.radar.range_m, self.radar.range_rate_mps
         else:
-            feedforward = 0.0
-            mode = Mode.SPACING_DEGRADED
+            r, rdot = observation.range_m, observation.range_rate_mps
+        if r != r:  # no radar target: speed control (capped after a loss); keep the filter state bumpless
+            u = c.speed_gain_1ps * (observation.set_speed_mps - observation.speed_mps)
+            self.accel_cmd_mps2 = clip(min(u, self.radar.accel_ceiling_mps2), c.accel_min_mps2, c.accel_max_mps2)
+            self._offset_mps2 = None
+            return Command(self.accel_cmd_mps2, Mode.SPEED)
+        t = observation.time_s
+        msg = observation.preceding_msg
+        link = self.link.update(t, msg)
+        h = self.time_gap.update(link == LINK_LOST)
+        if link == LINK_LOST:
+            return self._fallback(r, rdot, observation.speed_mps, h)
+        self._offset_mps2 = None
+        error_m = r - (c.standstill_gap_m + h * observation.speed_mps)
+        error_rate_mps = rdot - h * observation.accel_mps2
+        connected = link == LINK_CONNECTED
+        feedforward = msg.accel_cmd_mps2 if connected and msg is not None else 0.0
+        mode = Mode.SPACING if connected and radar == RADAR_MEASURED else Mode.SPACING_DEGRADED
         target = c.gain_kp_1ps2 * error_m + c.gain_kd_1ps * error_rate_mps + feedforward
-        u = target + (self.accel_cmd_mps2 - target) * self._decay
+        decay = self._decay if h == c.time_gap_s else math.exp(-c.sample_period_s / h)
+        u = target + (self.accel_cmd_mps2 - target) * decay
+        if radar == RADAR_HELD:  # a ceiling of 0 once only V2V carries the track
+            u = min(u, self.radar.accel_ceiling_mps2)
         self.accel_cmd_mps2 = u
         return Command(clip(u, c.accel_min_mps2, c.accel_max_mps2), mode)
+
+    def _fallback(self, range_m: float, range_rate_mps: float, speed_mps: float, time_gap_s: float) -> Command:
+        """The CTG law at the degraded gap plus the decaying bumpless offset (module docstring)."""
+        c = self.config
+        a = ctg_accel_mps2(
+            range_m, range_rate_mps, speed_mps, time_gap_s, c.degraded_gain_lambda_1ps, c.standstill_gap_m
+        )
+        if self._offset_mps2 is None:
+            self._offset_mps2 = clip(self.accel_cmd_mps2, c.accel_min_mps2, c.accel_max_mps2) - a
+        else:
+            self._offset_mps2 *= self._decay
+        u = min(a + self._offset_mps2, self.radar.accel_ceiling_mps2)
+        self.accel_cmd_mps2 = clip(u, c.accel_min_mps2, c.accel_max_mps2)
+        return Command(self.accel_cmd_mps2, Mode.SPACING_DEGRADED)
