@@ -368,8 +368,7 @@ def test_stop_and_go_with_radar_dropouts(controller, fault):
     assert not result.collided, result.collisions
     commands_within_limits(result, controller)
     assert (result.mode[1:] == Mode.SPACING_DEGRADED).any()  # the hold says so
-    if controller != "mpc":  # the MPC commands up to 0.74 m/s² there with ideal radar too (docs/degraded_modes.md)
-        assert positive_commands_into_a_stopped_car(result) == 0
+    assert positive_commands_into_a_stopped_car(result) == 0
 
 
 def test_the_probe_cases_before_the_fix():

@@ -42,7 +42,9 @@ class Mode(IntEnum):
     SPACING = 4
     """Spacing (gap) control: Winner (eq_winner), CTG (controller_CTH) or Ploeg."""
     SPACING_DEGRADED = 5
-    """A connected law running without fresh V2V data (its documented fallback)."""
+    """A law running on degraded inputs: a connected law without fresh V2V data (its
+    documented fallback), or any law on held radar data during a dropout
+    (:mod:`cacc_mpc.controllers.degraded`)."""
     MPC = 6
     """Model predictive control."""
 
