@@ -10,6 +10,9 @@ commercial ACC, time gap 0.6 … 1.5 s (10 values) × μ ∈ {0.5, 0.6, 0.7, 0.8
   processes, started and warmed up (cacc_mpc imported, one run done on each worker) before
   the clock starts; its start-up is reported on its own.
 
+The executors take turns on one block of 40 runs per μ, in rotating order (see
+:func:`measure`), so that other work on a shared machine weighs on all three alike.
+
 The three tables must agree apart from ``wall_time_s`` (checked). The numbers land between
 the markers ``<!-- throughput:begin -->`` and ``<!-- throughput:end -->`` of the document;
 the rest of it is left as it is.
@@ -55,19 +58,19 @@ def _warm_up() -> None:
 
 
 def measure(duration_s: float, workers: int) -> tuple[pd.DataFrame, dict[str, pd.DataFrame], float]:
-    """(rows executor/runs/wall/runs per s/speed-up, the tables, Dask start-up [s])."""
+    """(rows executor/runs/wall/runs per s/speed-up, the tables, Dask start-up [s]).
+
+    The sweep is cut into one block per μ (40 runs) and the executors take turns block by
+    block, in an order that rotates, so that load from other work on a shared machine falls
+    on all three alike; an executor's time is the sum over its blocks.
+    """
     from distributed import Client, LocalCluster
 
     factory = _factory(duration_s)
-    options = {"seeds": SEEDS, "progress": True, "cache_dir": None}
-    timings: dict[str, float] = {}
-    load: dict[str, float] = {}
-    tables: dict[str, pd.DataFrame] = {}
-    for executor in ("serial", "processes"):
-        load[executor] = os.getloadavg()[0]
-        start = time.perf_counter()
-        tables[executor] = sweep(factory, GRID, executor=executor, workers=workers, **options)
-        timings[executor] = time.perf_counter() - start
+    executors = ("serial", "processes", "dask")
+    timings = dict.fromkeys(executors, 0.0)
+    loads: dict[str, list[float]] = {name: [] for name in executors}
+    parts: dict[str, list[pd.DataFrame]] = {name: [] for name in executors}
     start = time.perf_counter()
     with (
         LocalCluster(
@@ -77,10 +80,17 @@ def measure(duration_s: float, workers: int) -> tuple[pd.DataFrame, dict[str, pd
     ):
         client.run(_warm_up)  # every worker imports cacc_mpc and does one short run before timing
         startup = time.perf_counter() - start
-        load["dask"] = os.getloadavg()[0]
-        start = time.perf_counter()
-        tables["dask"] = sweep(factory, GRID, executor="dask", address=client, **options)
-        timings["dask"] = time.perf_counter() - start
+        for k, mu in enumerate(GRID["mu"]):
+            block = {"time_gap_s": GRID["time_gap_s"], "mu": [mu]}
+            for name in executors[k % 3 :] + executors[: k % 3]:
+                print(f"block mu={mu}: {name}", file=sys.stderr)
+                loads[name].append(os.getloadavg()[0])
+                address = client if name == "dask" else None
+                start = time.perf_counter()
+                table = sweep(factory, block, seeds=SEEDS, executor=name, workers=workers, address=address)
+                timings[name] += time.perf_counter() - start
+                parts[name].append(table)
+    tables = {name: pd.concat(parts[name], ignore_index=True) for name in executors}
     reference = tables["serial"].drop(columns="wall_time_s")
     for name, table in tables.items():
         pd.testing.assert_frame_equal(table.drop(columns="wall_time_s"), reference, obj=f"{name} table")
@@ -93,9 +103,9 @@ def measure(duration_s: float, workers: int) -> tuple[pd.DataFrame, dict[str, pd
             "runs_per_s": round(runs / timings[name], 2),
             "speed_up": round(timings["serial"] / timings[name], 2),
             "run_time_sum_s": round(float(tables[name]["wall_time_s"].sum()), 1),
-            "load_1min_before": round(load[name], 2),
+            "mean_load_1min": round(float(sum(loads[name]) / len(loads[name])), 2),
         }
-        for name in ("serial", "processes", "dask")
+        for name in executors
     ]
     return pd.DataFrame(rows), tables, startup
 
@@ -116,13 +126,16 @@ def section(table: pd.DataFrame, startup_s: float, duration_s: float, workers: i
             f"{len(GRID['time_gap_s'])} time gaps × {len(GRID['mu'])} μ × {len(SEEDS)} seeds, no cache; "
             f"serially one run takes {per_run:.2f} s. `run_time_sum_s` adds up the runs' own wall times "
             "(simulation and metrics in the worker); `wall_s` is the sweep's elapsed time; "
-            "`load_1min_before` is the machine's 1-minute load average as each sweep started "
-            "(work of others, or the tail of the previous sweep).",
+            "`mean_load_1min` is the machine's 1-minute load average at the start of the executor's "
+            f"blocks (work of others, or the tail of the previous block). The executors took turns on "
+            f"{len(GRID['mu'])} blocks of {len(GRID['time_gap_s']) * len(SEEDS)} runs (one per μ), in "
+            "rotating order, so that other work on the machine weighs on all three alike; a block on "
+            "`processes` starts its own pool.",
             "",
             markdown_table(table),
             "",
             f"The Dask LocalCluster ({workers} worker processes, 1 thread each) took {startup_s:.1f} s to start "
-            "and warm up, outside the timed sweep; the process pool's start is inside it. "
+            "and warm up, outside the timed blocks; the process pools' starts are inside them. "
             "All three tables are equal apart from `wall_time_s` (checked by the script).",
             END,
         ]
