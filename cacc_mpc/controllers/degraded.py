@@ -22,11 +22,11 @@ it (R̂ ≤ R₀ + :data:`V2V_TRACK_MARGIN_M`), but with an acceleration ceiling
 locates the predecessor but cannot confirm that it is still in the lane, so on V2V alone
 the car may brake for it, never accelerate.
 
-**Target lost** (hold and V2V track over, radar still without target). Speed control towards the set
-speed would accelerate into a car that was there a moment ago (a stopped one at
-standstill). Instead the command gets a ceiling: 0 m/s² (coast or hold the speed; braking
-stays allowed) for ``coast_s``, then the ceiling rises at :data:`RESUME_JERK_MPS3` until it no
-longer limits anything and the target is forgotten. At standstill the ceiling stays 0: a
+**Target lost** (hold and V2V track over, radar still without target). Speed control
+towards the set speed would accelerate into a car that was there a moment ago (a stopped
+one at standstill). Instead the command gets a ceiling: 0 m/s² (coast or hold the speed;
+braking stays allowed) for ``coast_s``, then the ceiling rises at :data:`RESUME_JERK_MPS3`
+until it no longer limits anything and the target is forgotten. At standstill the ceiling stays 0: a
 stopped car does not drive off without a target (ours, in the spirit of full-speed-range
 ACC, ISO 22179, which leaves the drive-off from a stop to the driver).
 
@@ -37,9 +37,8 @@ they are fresh. The link is watched only while there is a (measured or held) rad
 without a predecessor there is nothing to hear. It is *lost* when the newest message is
 older than ``max_message_age_s`` or, with no message at all, once a target has been
 followed that long without one (a message is missing only when it is overdue); before that
-it is *pending*:
-the law runs without V2V terms at its nominal gap, as it always did before the first
-message. After a loss the link is *connected* again only once messages have been fresh
+it is *pending*: the law runs without V2V terms at its nominal gap, as it always did before
+the first message. After a loss the link is *connected* again only once messages have been fresh
 for ``recovery_s`` without a gap, so that a channel at the edge of the age limit (e.g. a
 500 ms latency, fresh at most at the instant of arrival) does not toggle the law sample by
 sample.
@@ -77,12 +76,12 @@ RADAR_HOLD_S = 0.5
 """Default radar hold [s] (as the MPC's ``radar_hold_s``). Long enough to bridge the
 dropouts of a tracking radar (a few missed cycles), short enough that the held Ṙ stays a
 good estimate: a predecessor braking unseen at 5 m/s² moves the true range away from the
-held one by 5·0.5²/2 = 0.6 m within the hold (ours)."""
+held one by 5·0.5²/2 ≈ 0.6 m within the hold (ours)."""
 TARGET_LOST_COAST_S = 2.0
 """Default coast after the hold [s]: the acceleration ceiling stays 0 m/s² for this long
-once a target is lost, so that a target hidden for up to 2.5 s in all is never driven into;
-the price is 2 s without acceleration after a real loss (e.g. the predecessor changed
-lanes), while the speed is held (ours)."""
+once a target is lost, so that the car does not accelerate towards a target hidden for up
+to 2.5 s in all (hold included); the price is 2 s without acceleration, the speed held,
+after a real loss such as a lane change of the predecessor (ours)."""
 V2V_RECOVERY_S = 0.5
 """Default recovery time of a lost V2V link [s]: five 10 Hz broadcasts fresh in a row (as
 the age limit ``max_message_age_s``) before the connected law takes over again (ours)."""
@@ -127,7 +126,8 @@ class RadarHold:
 
     After :meth:`update`: ``state`` (:class:`RadarState`), and when HELD the estimate
     ``range_m`` [m], ``range_rate_mps`` [m/s] and the held ``target_id``; ``accel_ceiling_mps2``
-    [m/s²] is the acceleration ceiling (inf unless LOST).
+    [m/s²] is the acceleration ceiling: inf while measured or within the hold, 0 while V2V
+    alone carries the track, the target-loss schedule when LOST.
     """
 
     def __init__(self, hold_s: float, coast_s: float, max_message_age_s: float | None) -> None:
