@@ -210,8 +210,10 @@ def behaviour_table() -> str:
         ],
         [
             "MPC",
-            "emergency: preview < −2 m/s², braking margin < 0, closing needs > 2 m/s², or the last solve needed slack",
-            "the lower jerk bound widens to the grip limit within 0.2 s",
+            f"emergency: preview below −min({mpc.emergency_decel_mps2:g} m/s², half the grip limit), braking "
+            "margin < 0, closing needs more than that, or the last solve needed slack",
+            f"the lower jerk bound widens to reach the grip limit within {mpc.brake_rise_time_s:g} s; a braking "
+            "predecessor is previewed braking on until it stops",
             "when none holds",
             "MPC or SPACING_DEGRADED; OPTIMAL",
         ],
