@@ -9,7 +9,7 @@ import pytest
 
 import cacc_mpc
 from cacc_mpc import metrics, scenarios
-from cacc_mpc.controllers import Mode
+from cacc_mpc.controllers import CACCAddOnsConfig, Mode
 
 CONTROLLERS = ["ctg", "acc", "cacc", "ploeg"]
 BRAKING_CONTROLLERS = [*CONTROLLERS, "cacc_h_mod_gains"]
@@ -134,10 +134,13 @@ def test_stop_and_go_stands_at_the_standstill_gap(controller):
 
 
 def test_cacc_without_v2v_equals_acc_at_the_same_gap():
-    # No messages at all and grip limits inactive (μ̂ = 0.8: [−5, 2] m/s² unchanged):
-    # the CACC is the ACC with its time gap, sample for sample.
+    # No messages at all and grip limits inactive (μ̂ = 0.8: [−5, 2] m/s² unchanged): with
+    # its degraded time gap set to its own 0.6 s the CACC is the ACC at 0.6 s, sample for
+    # sample, and says it is degraded; by default it widens the gap to the ACC's 1.1 s.
     off = cacc_mpc.ChannelConfig(enabled=False)
     short = {"n_vehicles": 4, "channel": off, "duration_s": 200.0}  # 3.5 periods of the oscillation
-    cacc = cacc_mpc.simulate(scenarios.paper_oscillation(20.0, "cacc", 0.6, **short))
+    same_gap = CACCAddOnsConfig(time_gap_s=0.6, degraded_time_gap_s=0.6)
+    cacc = cacc_mpc.simulate(scenarios.paper_oscillation(20.0, same_gap, **short))
     acc = cacc_mpc.simulate(scenarios.paper_oscillation(20.0, "acc", 0.6, **short))
     np.testing.assert_array_equal(cacc.accel_cmd_mps2, acc.accel_cmd_mps2)
+    assert (cacc.mode[1:, 1:] == Mode.SPACING_DEGRADED).all()

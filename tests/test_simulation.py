@@ -28,7 +28,8 @@ def test_ctg_law_hand_numbers():
     assert cmd.accel_mps2 == pytest.approx(-0.5) and cmd.mode == Mode.SPACING
     # clipped at a_min = −5: gap 5 m at 30 m/s closing at 5 m/s
     assert ctrl.step(Observation(speed_mps=30.0, range_m=5.0, range_rate_mps=-5.0)).accel_mps2 == -5.0
-    # no target: speed control 0.3·(25 − 20) = 1.5 m/s²
+    # no target (a fresh controller, nothing to hold): speed control 0.3·(25 − 20) = 1.5 m/s²
+    ctrl = CTGConfig(time_gap_s=1.2).build(None)  # type: ignore[arg-type]
     cmd = ctrl.step(Observation(speed_mps=20.0, set_speed_mps=25.0))
     assert cmd.accel_mps2 == pytest.approx(1.5) and cmd.mode == Mode.SPEED
 
