@@ -8,7 +8,11 @@ At each sample instant t (every ``sample_period_s``):
    (:class:`~cacc_mpc.controllers.mpc.config.MPCConfig`).
 2. **state** x_0 = [e, Δv, v, a] from the radar (R, Ṙ) and the INS (v, a); without a radar
    target the MPC has nothing to follow and a speed controller u = k(v_set − v) runs
-   (``Mode.SPEED``, jerk-limited).
+   (``Mode.SPEED``, jerk-limited). A dropout is bridged for ``radar_hold_s`` after the last
+   valid sample by an estimate (``Mode.SPACING_DEGRADED``); after that, a target that was
+   there a moment ago is not accelerated into: the command has the ceiling of
+   :mod:`cacc_mpc.controllers.degraded` (0 m/s² for 2 s, then rising at 2.5 m/s³; 0 at
+   standstill).
 3. **preview** of the predecessor's acceleration over the horizon from its newest V2V
    message (its plan, or its acceleration extrapolated; :mod:`..prediction`); with a fresh
    message from the vehicle two ahead and ``use_leading_vehicle``, the sample-wise minimum
@@ -43,6 +47,7 @@ import numpy as np
 
 from ...constants import GRAVITY_MPS2
 from ..base import Command, ControllerContext, Mode, Observation, SolverStatus, clip
+from ..degraded import RESUME_JERK_MPS3, STANDSTILL_SPEED_MPS, TARGET_LOST_COAST_S
 from ..prediction import Plan, dead_reckon, message_is_fresh, preview_accel_mps2, stop_at_standstill
 from .config import MPCConfig
 from .linear import LinearMPCLaw, linear_law
@@ -151,6 +156,8 @@ class MPCController:
         """The solver's inputs of the last solve (None after a failure), for replays."""
         self.last_slack_m = math.nan
         self._radar_last: tuple[float, float, float, float] | None = None
+        self._radar_valid_s = -math.inf
+        """Time of the last valid radar sample [s] (the hold counts from it)."""
 
     def _workspace(self, connected: bool) -> tuple[CondensedQP, QPSolver, LinearMPCLaw]:
         """QP, solver and linear law for the connected or the radar-only gap, built on first use."""
@@ -173,9 +180,10 @@ class MPCController:
         t, r = observation.time_s, observation.range_m
         if r == r:
             self._radar_last = (t, r, observation.range_rate_mps, observation.speed_mps)
+            self._radar_valid_s = t
             return r, observation.range_rate_mps, False
         last = self._radar_last
-        if last is None or t - last[0] > c.radar_hold_s:
+        if last is None or t - self._radar_valid_s > c.radar_hold_s:
             self._radar_last = None
             return math.nan, math.nan, False
         t0, r0, rdot0, v0 = last
@@ -188,6 +196,18 @@ class MPCController:
         r_est = r0 + 0.5 * (rdot0 + rdot) * (t - t0)
         self._radar_last = (t, r_est, rdot, observation.speed_mps)
         return r_est, rdot, True
+
+    def _target_lost_ceiling_mps2(self, time_s: float, speed_mps: float) -> float:
+        """Acceleration ceiling once a radar target is lost (the closed-form laws' rule,
+        :mod:`cacc_mpc.controllers.degraded`): 0 m/s² for ``TARGET_LOST_COAST_S`` after the
+        hold ended, then rising at ``RESUME_JERK_MPS3``; 0 at standstill (no drive-off
+        without a target). No ceiling when no target was ever seen."""
+        if self._radar_valid_s == -math.inf:
+            return math.inf
+        if speed_mps < STANDSTILL_SPEED_MPS:
+            return 0.0
+        lost_for_s = time_s - self._radar_valid_s - self.config.radar_hold_s
+        return max(0.0, lost_for_s - TARGET_LOST_COAST_S) * RESUME_JERK_MPS3
 
     def _preview(self, observation: Observation) -> tuple[np.ndarray, bool]:
         c = self.config
@@ -218,7 +238,8 @@ class MPCController:
         r, rdot, radar_held = self._radar(observation)
         if r != r:  # no radar target (for longer than the hold): speed control
             j_lo, j_hi = jerk_limits_mps3(c, a_lo, False)
-            u = clip(clip(speed_cmd, u_prev + j_lo * ts, u_prev + j_hi * ts), a_lo, a_hi)
+            ceiling = self._target_lost_ceiling_mps2(observation.time_s, v)
+            u = clip(clip(min(speed_cmd, ceiling), u_prev + j_lo * ts, u_prev + j_hi * ts), a_lo, a_hi)
             self.previous_cmd_mps2 = u
             self._plan_inputs = None
             return Command(u, Mode.SPEED, diagnostics=(math.nan, math.nan, math.nan))
