@@ -51,6 +51,36 @@ def _factory(duration_s: float):  # type: ignore[no-untyped-def]
     return functools.partial(scenarios.paper_braking, controller="acc", duration_s=duration_s)
 
 
+def _cpu_seconds() -> tuple[float, float]:
+    """(CPU seconds the whole machine has been busy, CPU seconds of this process and its live
+    and reaped descendants), from /proc (Linux); NaN elsewhere. Their differences over a block
+    give the CPU time that other work took from it."""
+    tick = os.sysconf("SC_CLK_TCK")
+    try:
+        with open("/proc/stat", encoding="utf-8") as fh:
+            fields = [int(x) for x in fh.readline().split()[1:]]
+    except OSError:
+        return float("nan"), float("nan")
+    busy = sum(fields) - fields[3] - fields[4]  # all but idle and iowait
+    stats: dict[int, tuple[int, float]] = {}
+    for entry in os.listdir("/proc"):
+        if not entry.isdigit():
+            continue
+        try:
+            with open(f"/proc/{entry}/stat", encoding="utf-8") as fh:
+                rest = fh.read().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        # after the name: state ppid ... utime (12th) stime cutime cstime
+        stats[int(entry)] = (int(rest[1]), sum(int(x) for x in rest[11:15]) / tick)
+    own, frontier = 0.0, [os.getpid()]
+    while frontier:
+        pid = frontier.pop()
+        own += stats.get(pid, (0, 0.0))[1]
+        frontier += [child for child, (ppid, _) in stats.items() if ppid == pid]
+    return busy / tick, own
+
+
 def _warm_up() -> None:
     from cacc_mpc import simulate
 
@@ -69,6 +99,7 @@ def measure(duration_s: float, workers: int) -> tuple[pd.DataFrame, dict[str, pd
     factory = _factory(duration_s)
     executors = ("serial", "processes", "dask")
     timings = dict.fromkeys(executors, 0.0)
+    others = dict.fromkeys(executors, 0.0)
     loads: dict[str, list[float]] = {name: [] for name in executors}
     parts: dict[str, list[pd.DataFrame]] = {name: [] for name in executors}
     start = time.perf_counter()
@@ -86,9 +117,12 @@ def measure(duration_s: float, workers: int) -> tuple[pd.DataFrame, dict[str, pd
                 print(f"block mu={mu}: {name}", file=sys.stderr)
                 loads[name].append(os.getloadavg()[0])
                 address = client if name == "dask" else None
+                busy0, own0 = _cpu_seconds()
                 start = time.perf_counter()
                 table = sweep(factory, block, seeds=SEEDS, executor=name, workers=workers, address=address)
                 timings[name] += time.perf_counter() - start
+                busy1, own1 = _cpu_seconds()
+                others[name] += max((busy1 - busy0) - (own1 - own0), 0.0)
                 parts[name].append(table)
     tables = {name: pd.concat(parts[name], ignore_index=True) for name in executors}
     reference = tables["serial"].drop(columns="wall_time_s")
@@ -104,6 +138,7 @@ def measure(duration_s: float, workers: int) -> tuple[pd.DataFrame, dict[str, pd
             "speed_up": round(timings["serial"] / timings[name], 2),
             "run_time_sum_s": round(float(tables[name]["wall_time_s"].sum()), 1),
             "mean_load_1min": round(float(sum(loads[name]) / len(loads[name])), 2),
+            "others_cpu_share": round(others[name] / (timings[name] * (os.cpu_count() or 1)), 3),
         }
         for name in executors
     ]
@@ -130,7 +165,9 @@ def section(table: pd.DataFrame, startup_s: float, duration_s: float, workers: i
             f"blocks (work of others, or the tail of the previous block). The executors took turns on "
             f"{len(GRID['mu'])} blocks of {len(GRID['time_gap_s']) * len(SEEDS)} runs (one per μ), in "
             "rotating order, so that other work on the machine weighs on all three alike; a block on "
-            "`processes` starts its own pool.",
+            "`processes` starts its own pool. `others_cpu_share` is the share of the machine's CPU "
+            "time (all cores) that processes outside this script took during the executor's blocks "
+            "(from /proc): on 2 cores a share s leaves at most 2·(1 − s) cores to the sweep.",
             "",
             markdown_table(table),
             "",
