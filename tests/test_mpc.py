@@ -382,18 +382,24 @@ def test_emergency_preview_holds_a_braking_predecessor_until_it_stops():
     np.testing.assert_allclose(mpc_controller.emergency_preview(later, 10.0, 0.1), [-1.0, -3.0, -1.0])
 
 
-def test_radar_hold_ends_after_half_a_second_then_no_acceleration():
+@pytest.mark.parametrize("v2v", [True, False])
+def test_radar_hold_ends_after_half_a_second_then_no_acceleration(v2v):
     # car 1's radar is blind from 20 s to 22 s in steady following behind a constant-speed
-    # leader: held estimate (SPACING_DEGRADED) until 20.5 s, then the target is lost: speed
-    # control with the 0 m/s² ceiling (it would ask 0.3·(27.8 − 22.2) = 1.7 m/s² otherwise)
+    # leader: held estimate (SPACING_DEGRADED) until 20.5 s; then, with V2V, the leader's
+    # messages keep the track (still SPACING_DEGRADED) to brake for only; without V2V the
+    # target is lost: speed control under the 0 m/s² ceiling (it would ask
+    # 0.3·(27.8 − 22.2) = 1.7 m/s² otherwise). Never a positive command in either case.
     from cacc_mpc.faults import RadarDropout
 
     sc = scenarios.paper_oscillation(controller="mpc", n_vehicles=2, duration_s=30.0)
+    if not v2v:
+        sc = sc.replace(channel=ChannelConfig(enabled=False))
     r = cacc_mpc.simulate(sc.replace(faults=(RadarDropout(1, 20.0, 22.0),)))
     t = r.time_s
     held = (t >= 20.0) & (t < 20.5)
     lost = (t >= 20.6) & (t < 22.0)
     assert (r.mode[1, held] == Mode.SPACING_DEGRADED).all()
-    assert (r.mode[1, lost] == Mode.SPEED).all()
+    assert (r.mode[1, lost] == (Mode.SPACING_DEGRADED if v2v else Mode.SPEED)).all()
     assert r.accel_cmd_mps2[1, lost].max() <= 1e-9
-    assert (r.mode[1, (t > 22.2) & (t < 30.0)] == Mode.MPC).all()  # radar back: the MPC again
+    back = (t > 22.2) & (t < 30.0)  # radar back: the MPC again (radar-only: degraded)
+    assert (r.mode[1, back] == (Mode.MPC if v2v else Mode.SPACING_DEGRADED)).all()

@@ -9,7 +9,9 @@ At each sample instant t (every ``sample_period_s``):
 2. **state** x_0 = [e, Δv, v, a] from the radar (R, Ṙ) and the INS (v, a); without a radar
    target the MPC has nothing to follow and a speed controller u = k(v_set − v) runs
    (``Mode.SPEED``, jerk-limited). A dropout is bridged for ``radar_hold_s`` after the last
-   valid sample by an estimate (``Mode.SPACING_DEGRADED``); after that, a target that was
+   valid sample by an estimate (``Mode.SPACING_DEGRADED``); after that a fresh V2V message
+   keeps the track (its dead-reckoned position, while no farther than the radar last saw
+   it), to brake for only: the command is capped at 0 m/s². Without one, a target that was
    there a moment ago is not accelerated into: the command has the ceiling of
    :mod:`cacc_mpc.controllers.degraded` (0 m/s² for 2 s, then rising at 2.5 m/s³; 0 at
    standstill).
@@ -47,7 +49,7 @@ import numpy as np
 
 from ...constants import GRAVITY_MPS2
 from ..base import Command, ControllerContext, Mode, Observation, SolverStatus, clip
-from ..degraded import RESUME_JERK_MPS3, STANDSTILL_SPEED_MPS, TARGET_LOST_COAST_S
+from ..degraded import RESUME_JERK_MPS3, STANDSTILL_SPEED_MPS, TARGET_LOST_COAST_S, V2V_TRACK_MARGIN_M
 from ..prediction import Plan, dead_reckon, message_is_fresh, preview_accel_mps2, stop_at_standstill
 from .config import MPCConfig
 from .linear import LinearMPCLaw, linear_law
@@ -158,6 +160,9 @@ class MPCController:
         self._radar_last: tuple[float, float, float, float] | None = None
         self._radar_valid_s = -math.inf
         """Time of the last valid radar sample [s] (the hold counts from it)."""
+        self._radar_valid_range_m = math.nan
+        self._v2v_track = False
+        """Beyond the hold, on V2V alone: commands capped at 0 m/s² (brake only)."""
 
     def _workspace(self, connected: bool) -> tuple[CondensedQP, QPSolver, LinearMPCLaw]:
         """QP, solver and linear law for the connected or the radar-only gap, built on first use."""
@@ -180,14 +185,25 @@ class MPCController:
         t, r = observation.time_s, observation.range_m
         if r == r:
             self._radar_last = (t, r, observation.range_rate_mps, observation.speed_mps)
-            self._radar_valid_s = t
+            self._radar_valid_s, self._radar_valid_range_m = t, r
+            self._v2v_track = False
             return r, observation.range_rate_mps, False
         last = self._radar_last
-        if last is None or t - self._radar_valid_s > c.radar_hold_s:
+        if last is None:
+            return math.nan, math.nan, False
+        msg = observation.preceding_msg
+        if t - self._radar_valid_s > c.radar_hold_s:
+            # beyond the hold V2V alone keeps the track, to brake for, never to accelerate
+            # towards (the closed-form laws' rule, cacc_mpc.controllers.degraded)
+            if message_is_fresh(msg, t, c.max_message_age_s):
+                x_p, v_p = dead_reckon(msg.position_m, msg.speed_mps, msg.accel_mps2, t - msg.send_time_s)  # type: ignore[union-attr]
+                r_v2v = x_p - msg.length_m - observation.position_m  # type: ignore[union-attr]
+                if r_v2v <= self._radar_valid_range_m + V2V_TRACK_MARGIN_M:
+                    self._v2v_track = True
+                    return max(r_v2v, 0.0), v_p - observation.speed_mps, True
             self._radar_last = None
             return math.nan, math.nan, False
         t0, r0, rdot0, v0 = last
-        msg = observation.preceding_msg
         if message_is_fresh(msg, t, c.max_message_age_s):
             _, v_pred = dead_reckon(msg.position_m, msg.speed_mps, msg.accel_mps2, t - msg.send_time_s)  # type: ignore[union-attr]
             rdot = v_pred - observation.speed_mps
@@ -290,6 +306,8 @@ class MPCController:
             u_speed = clip(clip(speed_cmd, u_prev + j_lo * ts, u_prev + j_hi * ts), a_lo, a_hi)
             if u_speed < u:
                 u, mode = u_speed, Mode.SPEED
+        if self._v2v_track and u > 0.0:  # V2V locates the predecessor, cannot confirm it is in the lane
+            u = max(0.0, u_prev + j_lo * ts)
         self.previous_cmd_mps2 = u
         planned = qp.predicted_accel_mps2(state, preview, inputs)
         plan = Plan(observation.time_s, ts, (a, *planned.tolist()))
