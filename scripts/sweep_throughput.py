@@ -11,13 +11,15 @@ commercial ACC, time gap 0.6 … 1.5 s (10 values) × μ ∈ {0.5, 0.6, 0.7, 0.8
   the clock starts; its start-up is reported on its own.
 
 The executors take turns on one block of 40 runs per μ, in rotating order (see
-:func:`measure`), so that other work on a shared machine weighs on all three alike.
+:func:`measure`), so that other work on a shared machine weighs on all three alike, and a
+block during which other processes took more than ``--max-others`` of the CPU is timed again.
 
 The three tables must agree apart from ``wall_time_s`` (checked). The numbers land between
 the markers ``<!-- throughput:begin -->`` and ``<!-- throughput:end -->`` of the document;
 the rest of it is left as it is.
 
-    python scripts/sweep_throughput.py [--duration-s 200] [--workers 2] [--doc docs/studies.md]
+    python scripts/sweep_throughput.py [--duration-s 200] [--workers 2] [--max-others 0.1] [--tries 6]
+                                       [--doc docs/studies.md]
 """
 
 from __future__ import annotations
@@ -87,12 +89,16 @@ def _warm_up() -> None:
     simulate(scenarios.paper_braking(controller="acc", duration_s=1.0))
 
 
-def measure(duration_s: float, workers: int) -> tuple[pd.DataFrame, dict[str, pd.DataFrame], float]:
+def measure(
+    duration_s: float, workers: int, max_others: float = 0.1, tries: int = 6, pause_s: float = 10.0
+) -> tuple[pd.DataFrame, dict[str, pd.DataFrame], float]:
     """(rows executor/runs/wall/runs per s/speed-up, the tables, Dask start-up [s]).
 
     The sweep is cut into one block per μ (40 runs) and the executors take turns block by
     block, in an order that rotates, so that load from other work on a shared machine falls
-    on all three alike; an executor's time is the sum over its blocks.
+    on all three alike; an executor's time is the sum over its blocks. A block during which
+    other processes took more than ``max_others`` of the machine's CPU is timed again after
+    ``pause_s`` (at most ``tries`` times; the last try counts).
     """
     from distributed import Client, LocalCluster
 
@@ -100,6 +106,7 @@ def measure(duration_s: float, workers: int) -> tuple[pd.DataFrame, dict[str, pd
     executors = ("serial", "processes", "dask")
     timings = dict.fromkeys(executors, 0.0)
     others = dict.fromkeys(executors, 0.0)
+    retried = dict.fromkeys(executors, 0)
     loads: dict[str, list[float]] = {name: [] for name in executors}
     parts: dict[str, list[pd.DataFrame]] = {name: [] for name in executors}
     start = time.perf_counter()
@@ -114,15 +121,24 @@ def measure(duration_s: float, workers: int) -> tuple[pd.DataFrame, dict[str, pd
         for k, mu in enumerate(GRID["mu"]):
             block = {"time_gap_s": GRID["time_gap_s"], "mu": [mu]}
             for name in executors[k % 3 :] + executors[: k % 3]:
-                print(f"block mu={mu}: {name}", file=sys.stderr)
-                loads[name].append(os.getloadavg()[0])
                 address = client if name == "dask" else None
-                busy0, own0 = _cpu_seconds()
-                start = time.perf_counter()
-                table = sweep(factory, block, seeds=SEEDS, executor=name, workers=workers, address=address)
-                timings[name] += time.perf_counter() - start
-                busy1, own1 = _cpu_seconds()
-                others[name] += max((busy1 - busy0) - (own1 - own0), 0.0)
+                for attempt in range(1, tries + 1):
+                    load = os.getloadavg()[0]
+                    busy0, own0 = _cpu_seconds()
+                    start = time.perf_counter()
+                    table = sweep(factory, block, seeds=SEEDS, executor=name, workers=workers, address=address)
+                    elapsed = time.perf_counter() - start
+                    busy1, own1 = _cpu_seconds()
+                    taken = max((busy1 - busy0) - (own1 - own0), 0.0)
+                    share = taken / (elapsed * (os.cpu_count() or 1))
+                    print(f"block mu={mu} {name} try {attempt}: {elapsed:.1f} s, others {share:.0%}", file=sys.stderr)
+                    if share <= max_others or attempt == tries:
+                        break
+                    retried[name] += 1
+                    time.sleep(pause_s)
+                loads[name].append(load)
+                timings[name] += elapsed
+                others[name] += taken
                 parts[name].append(table)
     tables = {name: pd.concat(parts[name], ignore_index=True) for name in executors}
     reference = tables["serial"].drop(columns="wall_time_s")
@@ -139,13 +155,22 @@ def measure(duration_s: float, workers: int) -> tuple[pd.DataFrame, dict[str, pd
             "run_time_sum_s": round(float(tables[name]["wall_time_s"].sum()), 1),
             "mean_load_1min": round(float(sum(loads[name]) / len(loads[name])), 2),
             "others_cpu_share": round(others[name] / (timings[name] * (os.cpu_count() or 1)), 3),
+            "blocks_retimed": retried[name],
         }
         for name in executors
     ]
     return pd.DataFrame(rows), tables, startup
 
 
-def section(table: pd.DataFrame, startup_s: float, duration_s: float, workers: int, command: str) -> str:
+def section(
+    table: pd.DataFrame,
+    startup_s: float,
+    duration_s: float,
+    workers: int,
+    command: str,
+    max_others: float = 0.1,
+    tries: int = 6,
+) -> str:
     """The Markdown between the markers."""
     serial = table.iloc[0]
     per_run = serial["wall_s"] / serial["runs"]
@@ -167,7 +192,9 @@ def section(table: pd.DataFrame, startup_s: float, duration_s: float, workers: i
             "rotating order, so that other work on the machine weighs on all three alike; a block on "
             "`processes` starts its own pool. `others_cpu_share` is the share of the machine's CPU "
             "time (all cores) that processes outside this script took during the executor's blocks "
-            "(from /proc): on 2 cores a share s leaves at most 2·(1 − s) cores to the sweep.",
+            "(from /proc): on 2 cores a share s leaves at most 2·(1 − s) cores to the sweep. A block during "
+            f"which that share exceeded {max_others:g} was timed again after a pause, at most {tries} times "
+            "(the last try counts); `blocks_retimed` counts the repeats.",
             "",
             markdown_table(table),
             "",
@@ -193,10 +220,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--duration-s", type=float, default=200.0, help="length of every run [s] (default: 200)")
     parser.add_argument("--workers", type=int, default=2, help="processes / Dask workers (default: 2)")
     parser.add_argument("--doc", default="docs/studies.md", help="document to update (default: docs/studies.md)")
+    parser.add_argument(
+        "--max-others", type=float, default=0.1, help="retime a block when others took more CPU share (default 0.1)"
+    )
+    parser.add_argument("--tries", type=int, default=6, help="timings of a block at most (default: 6)")
     args = parser.parse_args(argv)
-    table, _, startup = measure(args.duration_s, args.workers)
+    table, _, startup = measure(args.duration_s, args.workers, args.max_others, args.tries)
     command = "python scripts/sweep_throughput.py " + " ".join(sys.argv[1:] if argv is None else argv)
-    text = section(table, startup, args.duration_s, args.workers, command.strip())
+    text = section(table, startup, args.duration_s, args.workers, command.strip(), args.max_others, args.tries)
     print(text)
     write(Path(args.doc), text)
     print(f"wrote {args.doc}", file=sys.stderr)
