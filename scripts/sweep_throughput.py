@@ -83,6 +83,19 @@ def _cpu_seconds() -> tuple[float, float]:
     return busy / tick, own
 
 
+def _wait_for_quiet(max_others: float, probe_s: float = 3.0, max_wait_s: float = 600.0) -> float:
+    """Wait until other processes use at most ``max_others`` of the CPU over ``probe_s``
+    (this script idle meanwhile), at most ``max_wait_s``; returns the time waited [s]."""
+    start = time.perf_counter()
+    while time.perf_counter() - start < max_wait_s:
+        busy0, own0 = _cpu_seconds()
+        time.sleep(probe_s)
+        busy1, own1 = _cpu_seconds()
+        if ((busy1 - busy0) - (own1 - own0)) / (probe_s * (os.cpu_count() or 1)) <= max_others:
+            break
+    return time.perf_counter() - start
+
+
 def _warm_up() -> None:
     from cacc_mpc import simulate
 
@@ -90,15 +103,16 @@ def _warm_up() -> None:
 
 
 def measure(
-    duration_s: float, workers: int, max_others: float = 0.1, tries: int = 6, pause_s: float = 10.0
+    duration_s: float, workers: int, max_others: float = 0.1, tries: int = 6
 ) -> tuple[pd.DataFrame, dict[str, pd.DataFrame], float]:
     """(rows executor/runs/wall/runs per s/speed-up, the tables, Dask start-up [s]).
 
     The sweep is cut into one block per μ (40 runs) and the executors take turns block by
     block, in an order that rotates, so that load from other work on a shared machine falls
-    on all three alike; an executor's time is the sum over its blocks. A block during which
-    other processes took more than ``max_others`` of the machine's CPU is timed again after
-    ``pause_s`` (at most ``tries`` times; the last try counts).
+    on all three alike; an executor's time is the sum over its blocks. Before each block the
+    script waits (at most 10 min) until other processes use at most ``max_others`` of the CPU,
+    and a block during which they took more is timed again (at most ``tries`` times; the last
+    try counts).
     """
     from distributed import Client, LocalCluster
 
@@ -123,6 +137,7 @@ def measure(
             for name in executors[k % 3 :] + executors[: k % 3]:
                 address = client if name == "dask" else None
                 for attempt in range(1, tries + 1):
+                    _wait_for_quiet(max_others)
                     load = os.getloadavg()[0]
                     busy0, own0 = _cpu_seconds()
                     start = time.perf_counter()
@@ -135,7 +150,6 @@ def measure(
                     if share <= max_others or attempt == tries:
                         break
                     retried[name] += 1
-                    time.sleep(pause_s)
                 loads[name].append(load)
                 timings[name] += elapsed
                 others[name] += taken
@@ -192,9 +206,10 @@ def section(
             "rotating order, so that other work on the machine weighs on all three alike; a block on "
             "`processes` starts its own pool. `others_cpu_share` is the share of the machine's CPU "
             "time (all cores) that processes outside this script took during the executor's blocks "
-            "(from /proc): on 2 cores a share s leaves at most 2·(1 − s) cores to the sweep. A block during "
-            f"which that share exceeded {max_others:g} was timed again after a pause, at most {tries} times "
-            "(the last try counts); `blocks_retimed` counts the repeats.",
+            "(from /proc): on 2 cores a share s leaves at most 2·(1 − s) cores to the sweep. Each block "
+            f"waited for a 3 s probe with that share ≤ {max_others:g} (at most 10 min), and a block during "
+            f"which the share exceeded it was timed again, at most {tries} times (the last try counts); "
+            "`blocks_retimed` counts the repeats.",
             "",
             markdown_table(table),
             "",
