@@ -326,11 +326,12 @@ def test_leading_message_is_dead_reckoned_and_stale_ignored():
     ctl.step(observe(RH, -1.0, lead=msg(send_time_s=9.9, position_m=60.0, speed_mps=20.0, accel_mps2=-2.0)))
     assert ctl.inverse_ttc_1ps == pytest.approx(5.2 / 57.89, abs=1e-9)
     # 0.6 s old (> 0.5 s): off; with no other message Ṙ_mod = Ṙ and the command is the ACC's
-    # at the degraded gap, which has grown by ρΔt = 0.001 s in this first sample without V2V:
-    # a = −1/0.601 − (2 + 0.601·25 − 17)/20 = −1.663894 − 0.00125
+    # at the degraded gap, which has grown by ρΔt = 0.001 s in this first sample without V2V,
+    # with the Winner gains at the nominal τ_v = 0.6 s: a = −1/0.6 − (2 + 0.601·25 − 17)/20
+    # = −1.666667 − 0.00125
     cmd = ctl.step(observe(RH, -1.0, lead=msg(send_time_s=9.4, position_m=60.0, speed_mps=20.0)))
     assert math.isnan(ctl.inverse_ttc_1ps) and ctl.range_rate_mod_mps == -1.0
-    assert cmd.accel_mps2 == pytest.approx(-1.0 / 0.601 - 0.025 / 20.0, abs=1e-12)
+    assert cmd.accel_mps2 == pytest.approx(-1.0 / 0.6 - 0.025 / 20.0, abs=1e-12)
     assert (cmd.mode, ctl.time_gap_mod_s) == (Mode.SPACING_DEGRADED, pytest.approx(0.601, abs=1e-12))
 
 

@@ -270,11 +270,12 @@ def test_ploeg_fallback_is_bumpless_and_relaxes_to_the_ctg_law():
     ctl.accel_cmd_mps2 = 0.5
     stale = V2VMessage(0, 0.0, 100.0, 20.0, 0.0, 0.0, LENGTH_M)
     # v = 20, R = 16 = 2 + 0.7·20, Ṙ = 0; the gap grows by ρΔt = 0.001 s per sample:
-    # a_ctg = −0.1·(2 + h·20 − 16)/h = −0.002/0.701 at h = 0.701, −0.004/0.702 at h = 0.702
+    # a_ctg = −0.1·(2 + h·20 − 16)/0.7 (braking: over the nominal h) = −0.002/0.7 at h = 0.701,
+    # −0.004/0.7 at h = 0.702
     first = ctl.step(obs(1.0, 16.0, 0.0, msg=stale))
     assert first.accel_mps2 == pytest.approx(0.5, abs=1e-15) and first.mode == Mode.SPACING_DEGRADED
     second = ctl.step(obs(1.01, 16.0, 0.0, msg=stale))
-    a1, a2 = -0.002 / 0.701, -0.004 / 0.702
+    a1, a2 = -0.002 / 0.7, -0.004 / 0.7
     assert second.accel_mps2 == pytest.approx(a2 + (0.5 - a1) * math.exp(-0.01 / 0.7), abs=1e-12)
 
 
@@ -436,3 +437,18 @@ def test_long_radar_dropout_while_braking_is_carried_by_v2v(controller):
     assert (result.accel_cmd_mps2[1, blind] <= 0.0).all()
     assert (result.mode[1, blind & (result.speed_mps[1] > 0.1)] == Mode.SPACING_DEGRADED).all()
     assert result.gap_m[1, -1] > 1.0
+
+
+@pytest.mark.parametrize("controller", ["cacc", "ploeg"])
+@pytest.mark.parametrize("outage_start_s", [15.0, 18.0, 20.0, 21.0])
+def test_v2v_outage_while_braking_to_a_stop_is_no_worse_than_no_v2v(controller, outage_start_s):
+    # the leader brakes to a stop at 20 s; losing V2V around then must not collide when the
+    # same car with V2V off from the start stands behind it (both keep about d_min = 2 m)
+    from cacc_mpc.faults import V2VOutage
+
+    lost = cacc_mpc.simulate(
+        scenarios.stop_and_go(controller=controller, faults=(V2VOutage(0, outage_start_s, outage_start_s + 12.0),))
+    )
+    off = cacc_mpc.simulate(scenarios.stop_and_go(controller=controller, channel=ChannelConfig(enabled=False)))
+    assert not off.collided and not lost.collided
+    assert np.nanmin(lost.gap_m[1:]) > 1.5

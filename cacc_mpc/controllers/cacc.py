@@ -89,7 +89,10 @@ h_deg = ``degraded_time_gap_s`` = 1.1 s, the paper's ACC gap (its Winner law, τ
 not). The gap moves from h to h_deg and back at ``time_gap_rate_s_per_s`` (ours, 0.1 s/s:
 at 25 m/s the desired distance grows at 2.5 m/s), never as a step, and the link counts as
 connected again only after ``v2v_recovery_s`` of fresh messages. In that gap h(t) enters
-where h did (RH, the switching line, d_set, the Winner gains, the base of h_mod). The grip
+where h did (RH, the switching line, d_set, the base of h_mod) except the Winner gains,
+which keep the nominal τ_v = h: a growing τ_v would weaken the Ṙ/τ_v damping while the gap
+is still the short one (a V2V outage as the leader braked to a stop in the stop-and-go run
+ended in a collision that the same car avoided with V2V off). The grip
 limits still apply (μ̂ comes from the tyre, not from V2V). The command mode is the ACC's,
 except that spacing control without V2V is recorded as ``Mode.SPACING_DEGRADED``. A radar
 dropout is bridged by the ACC's radar hold, with the predecessor's position from a fresh
@@ -380,7 +383,7 @@ class CACCAddOns:
             accel_min_mps2=accel_min,
             accel_max_mps2=min(accel_max, ceiling_mps2),
             spacing_range_rate_mps=range_rate_mod,
-            spacing_tau_v_s=None if c.h_mod_in_spacing_gains else base_time_gap,
+            spacing_tau_v_s=None if c.h_mod_in_spacing_gains else c.time_gap_s,
         )
         rh, r_line = command.diagnostics
         mode = command.mode

@@ -36,7 +36,12 @@ The filter is integrated with the exact zero-order-hold solution over one sample
 
   with δ₀ = u_prev − (the CTG command) at the switch, so that the command is continuous
   (bumpless transfer by a decaying offset, as in Åström & Hägglund 2006, "Advanced PID
-  Control") and relaxes to the CTG law with Ploeg's own filter time constant h.
+  Control") and relaxes to the CTG law with Ploeg's own filter time constant h. A braking
+  CTG command (negative numerator) is divided by the nominal h instead of h(t): as hard as
+  the law at the gap it left, so that the larger gap never softens a braking while the gap
+  is still the short one (without this, a V2V outage as the leader braked to a stop in the
+  stop-and-go run ended in a collision that the same car avoided with V2V off; the T = 20 s
+  oscillation without V2V keeps every string gain below 1).
   Recorded as ``Mode.SPACING_DEGRADED``. When V2V is back, Ploeg's law (``Mode.SPACING``)
   resumes from the last command (its filter state) at the gap h(t), filter time constant
   h(t) as in eq. (8), which returns to h at the same rate; with the feed-forward Ploeg's
@@ -203,6 +208,10 @@ class PloegCACC:
         a = ctg_accel_mps2(
             range_m, range_rate_mps, speed_mps, time_gap_s, c.degraded_gain_lambda_1ps, c.standstill_gap_m
         )
+        if a < 0.0 and time_gap_s > c.time_gap_s:
+            # braking: with the nominal h in the denominator, as hard as the law at the gap it
+            # left (the ramping h would soften the braking while the gap is still short)
+            a *= time_gap_s / c.time_gap_s
         if self._offset_mps2 is None:
             self._offset_mps2 = clip(self.accel_cmd_mps2, c.accel_min_mps2, c.accel_max_mps2) - a
         else:
