@@ -25,14 +25,18 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from .errors import ConfigError, check_instance, check_int, check_mu, check_nonnegative
+import numpy as np
+
+from .errors import ConfigError, ConfigTypeError, check_instance, check_int, check_mu, check_nonnegative
 
 RADAR_SIGNALS = ("range_m", "range_rate_mps")
 
 
 def _check_window(owner: str, start_s: float, end_s: float) -> None:
     start = check_nonnegative(f"{owner}.start_s", start_s)
-    if not isinstance(end_s, int | float) or isinstance(end_s, bool) or math.isnan(end_s) or end_s <= start:
+    if isinstance(end_s, bool | np.bool_) or not isinstance(end_s, int | float | np.integer | np.floating):
+        raise ConfigTypeError(f"{owner}.end_s must be a number, got {end_s!r} ({type(end_s).__name__})")
+    if math.isnan(end_s) or end_s <= start:
         raise ConfigError(f"{owner}.end_s must be a number > start_s={start} (inf allowed), got {end_s!r}")
 
 
@@ -131,3 +135,11 @@ def check_faults(field: str, faults: tuple[Fault, ...], n_vehicles: int) -> None
             index = getattr(fault, name, None)
             if index is not None and index >= n_vehicles:
                 raise ConfigError(f"{field}[{k}].{name}={index} is beyond the last vehicle {n_vehicles - 1}")
+        if isinstance(fault, V2VOutage):
+            if fault.sender >= n_vehicles - 1:
+                raise ConfigError(f"{field}[{k}].sender={fault.sender} is the last vehicle: nobody listens to it")
+            if fault.receiver is not None and fault.receiver - fault.sender not in (1, 2):
+                raise ConfigError(
+                    f"{field}[{k}]: {fault.sender} → {fault.receiver} is not a link (the receiver is one or two "
+                    "vehicles behind the sender)"
+                )

@@ -183,12 +183,16 @@ class Result:
         arrays = {name: getattr(self, name) for name in SIGNALS}
         arrays.update({f"diagnostic__{name}": values for name, values in self.diagnostics.items()})
         arrays.update({f"plant__{name}": values for name, values in self.plant_signals.items()})
+        meta_json = json.dumps(meta, default=_json_scalar)
         partial = path.with_name(f".{path.name}.{os.getpid()}.partial")
-        with open(partial, "wb") as stream:
-            np.savez_compressed(
-                stream, time_s=self.time_s, vehicle_length_m=self.vehicle_length_m, meta=json.dumps(meta), **arrays
-            )
-        os.replace(partial, path)
+        try:
+            with open(partial, "wb") as stream:
+                np.savez_compressed(
+                    stream, time_s=self.time_s, vehicle_length_m=self.vehicle_length_m, meta=meta_json, **arrays
+                )
+            os.replace(partial, path)
+        finally:
+            partial.unlink(missing_ok=True)
         return path
 
     @classmethod
@@ -199,6 +203,10 @@ class Result:
         path = Path(path)
         if not path.is_file():
             raise ResultFileError(f"no result file at {str(path)!r}")
+        with open(path, "rb") as stream:
+            magic = stream.read(4)
+        if magic != b"PK\x03\x04":
+            raise ResultFileError(f"{str(path)!r} is not a result file: not a .npz (zip) archive")
         try:
             data = np.load(path, allow_pickle=False)
             if not isinstance(data, np.lib.npyio.NpzFile):
@@ -207,7 +215,16 @@ class Result:
                 return _result_from_npz(cls, data, path)
         except ResultFileError:
             raise
-        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, zlib.error, AttributeError) as err:
+        except (
+            OSError,
+            ValueError,
+            TypeError,
+            KeyError,
+            EOFError,
+            zipfile.BadZipFile,
+            zlib.error,
+            AttributeError,
+        ) as err:
             why = "it holds object data, which is never unpickled" if "pickle" in str(err) else f"{err}"
             raise ResultFileError(f"{str(path)!r} is not a readable cacc_mpc result file ({why})") from None
 
@@ -216,6 +233,13 @@ FILE_FORMAT = "cacc_mpc.result"
 FILE_FORMAT_VERSION = 1
 """Version of the ``.npz`` layout written by :meth:`Result.save` (files without a version,
 from earlier releases, are read as version 0: same arrays, no marker)."""
+
+
+def _json_scalar(value: Any) -> Any:
+    """NumPy scalars (a config may hold them) as Python numbers in the metadata."""
+    if isinstance(value, np.generic):
+        return value.item()
+    raise TypeError(f"{value!r} ({type(value).__name__}) cannot be stored in a result file's metadata")
 
 
 def _package_version() -> str:
@@ -262,10 +286,18 @@ def _result_from_npz(cls: type[Result], data: Any, path: Path) -> Result:
         raise bad(f"time_s has shape {arrays['time_s'].shape}, expected (n_steps >= 2,)")
     if arrays["vehicle_length_m"].shape != (n_vehicles,):
         raise bad(f"vehicle_length_m has shape {arrays['vehicle_length_m'].shape}, expected ({n_vehicles},)")
+    if arrays["time_s"].dtype.kind != "f" or not (np.diff(arrays["time_s"]) > 0).all():
+        raise bad(f"time_s must be increasing floats, got dtype {arrays['time_s'].dtype}")
+    if arrays["vehicle_length_m"].dtype.kind != "f":
+        raise bad(f"vehicle_length_m must be floats, got dtype {arrays['vehicle_length_m'].dtype}")
     for name in needed[2:]:
         values = arrays[name]
-        if values.shape != (n_vehicles, n_steps) or values.dtype.kind not in "biuf":
-            raise bad(f"{name} has shape {values.shape} and dtype {values.dtype}, expected ({n_vehicles}, {n_steps})")
+        kinds = "iu" if name in INTEGER_SIGNALS else "f"
+        if values.shape != (n_vehicles, n_steps) or values.dtype.kind not in kinds:
+            raise bad(
+                f"{name} has shape {values.shape} and dtype {values.dtype}, expected ({n_vehicles}, {n_steps}) "
+                f"of {'integers' if kinds == 'iu' else 'floats'}"
+            )
     return cls(
         scenario_name=str(meta["scenario_name"]),
         time_s=arrays["time_s"],

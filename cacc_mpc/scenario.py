@@ -134,6 +134,8 @@ class Scenario:
             _check_multiple(f"Scenario.followers[{k}].controller.sample_period_s", f.controller.sample_period_s, dt)
         if self.channel.enabled:
             _check_multiple("Scenario.channel.broadcast_period_s", self.channel.broadcast_period_s, dt)
+        if not isinstance(self.link_channels, tuple | list):
+            raise ConfigTypeError(f"Scenario.link_channels must be a tuple of LinkChannel, got {self.link_channels!r}")
         object.__setattr__(self, "link_channels", tuple(self.link_channels))
         seen: set[tuple[int, int]] = set()
         for k, lc in enumerate(self.link_channels):

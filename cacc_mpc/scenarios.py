@@ -229,6 +229,11 @@ def wet_patch(
     Runs 120 s.
     """
     check_mu("patch_mu", patch_mu)
+    if "mu" in scenario_fields:
+        raise ConfigError(
+            f"wet_patch() takes patch_mu (the patch) and road=RoadFriction(...) (the whole road), not mu="
+            f"{scenario_fields['mu']!r}, which would replace the road and drop the patch"
+        )
     check_finite("patch_start_m", patch_start_m)
     check_positive("patch_length_m", patch_length_m)
     n_vehicles = _n_vehicles(n_vehicles)

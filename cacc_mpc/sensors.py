@@ -109,18 +109,24 @@ class SensorSuite:
         self._grip = grip
         self.mu = np.full(n_vehicles, road.mu)
         """Road friction μ under each vehicle now."""
-        self.mu_estimate = np.full(n_vehicles, grip.reference_mu)
-        """Grip estimate μ̂ of each vehicle now."""
+        self._estimator = np.full(n_vehicles, grip.reference_mu)
+        self.mu_estimate = self._estimator
+        """Grip estimate μ̂ of each vehicle now (as reported, faults included)."""
 
     def sense_grip(self, position_m: np.ndarray, accel_mps2: np.ndarray, time_s: float) -> None:
         """Update :attr:`mu` (the road under each vehicle) and :attr:`mu_estimate` (μ̂)."""
         if not self._road.is_uniform:
             self.mu = self._road.mu_at(position_m, time_s)
         if self._grip.mode == "known":
-            self.mu_estimate[:] = self.mu
+            self._estimator[:] = self.mu
         else:
             braking = accel_mps2 < -self._grip.decel_threshold_mps2
-            self.mu_estimate[braking] = self.mu[braking]
+            self._estimator[braking] = self.mu[braking]
+        if not self._wrong_grip:
+            self.mu_estimate = self._estimator
+            return
+        # a wrong reading replaces what the sensor reports, not what the estimator has learnt
+        self.mu_estimate = self._estimator.copy()
         for fault in self._wrong_grip:
             if fault.start_s <= time_s < fault.end_s:
                 if fault.vehicle is None:

@@ -70,6 +70,11 @@ BAD_INPUTS = [
     (lambda: BRAKING(faults=(None,)), ("Scenario.faults[0]", "None")),
     (lambda: BRAKING(faults=(RadarDropout(5, 1.0, 2.0),)), ("Scenario.faults[0].vehicle=5",)),
     (lambda: BRAKING(colour="red"), ("'colour'",)),
+    (lambda: BRAKING(faults=(V2VOutage(2, 0.0, 200.0),)), ("sender=2", "nobody listens")),
+    (lambda: BRAKING(faults=(V2VOutage(1, 0.0, 200.0, receiver=1),)), ("1 → 1", "not a link")),
+    (lambda: BRAKING(link_channels=None), ("Scenario.link_channels", "None")),
+    (lambda: scenarios.wet_patch(mu=0.5), ("patch_mu", "mu=0.5")),
+    (lambda: RadarDropout(1, 0.0, "later"), ("RadarDropout.end_s", "'later'")),
     (lambda: scenarios.cut_in(n_vehicles=0), ("n_vehicles", "0")),
     (lambda: scenarios.stop_and_go(n_vehicles="5"), ("n_vehicles", "'5'")),
     (lambda: scenarios.paper_oscillation(period_s=-20.0), ("period_s", "-20.0")),
@@ -149,8 +154,8 @@ def test_numpy_integers_are_accepted_as_seeds_and_counts():
 
 
 def _following(controller="cacc", **fields):
-    """Two cars in steady following at 20 m/s behind a constant-speed leader."""
-    return scenarios.paper_oscillation(controller=controller, n_vehicles=3, duration_s=20.0, **fields)
+    """Two cars in steady following at 80 km/h behind a constant-speed leader."""
+    return scenarios.paper_oscillation(controller=controller, n_vehicles=3, **{"duration_s": 20.0, **fields})
 
 
 def test_v2v_outage_ages_the_messages_of_that_link_only():
@@ -211,6 +216,15 @@ def test_wrong_grip_estimate_is_what_the_controller_sees():
     assert (r.mu_estimate[2] == 0.5).all() and (r.mu[1] == 0.5).all()
 
 
+def test_wrong_grip_estimate_ends_with_its_window_and_leaves_the_estimator_alone():
+    # the estimator keeps its reference 0.8 until a braking; a 0.3 reading for 10 s must not
+    # be what it remembers afterwards
+    grip = GripEstimatorConfig(mode="reference_until_braking")
+    r = cacc_mpc.simulate(_following(duration_s=30.0, grip=grip, faults=(WrongGripEstimate(0.3, 0.0, 10.0),)))
+    assert (r.mu_estimate[1:, r.time_s < 10.0] == 0.3).all()
+    assert (r.mu_estimate[1:, r.time_s >= 10.0] == 0.8).all()
+
+
 def test_forced_solver_failure_falls_back_and_stays_safe():
     # the MPC of car 2 is told its solve failed for 2 s of the hard braking: the fallback is
     # recorded, commands stay finite and within the tyre limit, and nobody collides
@@ -236,6 +250,13 @@ def test_save_returns_the_path_it_wrote_and_load_reads_it(tmp_path, short_result
     assert sorted(p.name for p in tmp_path.iterdir()) == ["again.npz", "run.npz"]  # no partial files left
 
 
+def test_numpy_scalars_in_configs_are_saved_and_no_partial_file_is_left(tmp_path):
+    r = cacc_mpc.simulate(BRAKING(time_gap_s=np.float32(1.25), **_SHORT))
+    loaded = Result.load(r.save(tmp_path / "f32"))
+    assert loaded.metadata["time_gap_s"][1] == 1.25
+    assert [p.name for p in tmp_path.iterdir()] == ["f32.npz"]
+
+
 def test_bad_result_files_give_one_clear_error(tmp_path, short_result):
     good = short_result.save(tmp_path / "good.npz")
     truncated = tmp_path / "truncated.npz"
@@ -251,6 +272,8 @@ def test_bad_result_files_give_one_clear_error(tmp_path, short_result):
         arrays = {k: data[k] for k in data.files}
     arrays["speed_mps"] = arrays["speed_mps"][:, :10]
     np.savez(wrong_shape, **arrays)
+    float_mode = tmp_path / "float_mode.npz"
+    np.savez(float_mode, **{**arrays, "speed_mps": short_result.speed_mps, "mode": short_result.mode.astype(float)})
     newer = tmp_path / "newer.npz"
     arrays = {k: v for k, v in arrays.items()}
     arrays["speed_mps"] = short_result.speed_mps
@@ -260,8 +283,9 @@ def test_bad_result_files_give_one_clear_error(tmp_path, short_result):
         tmp_path / "missing.npz": "no result file",
         truncated: "not a readable cacc_mpc result file",
         foreign: "no 'meta' entry",
-        single: "single array",
-        text: "not a readable cacc_mpc result file",
+        single: "not a .npz (zip) archive",
+        text: "not a .npz (zip) archive",
+        float_mode: "mode has shape",
         wrong_shape: "speed_mps has shape (3, 10)",
         newer: "format version 99 is newer",
     }
