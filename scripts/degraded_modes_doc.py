@@ -46,11 +46,11 @@ FAULTS: dict[str, dict[str, Any]] = {
 WINDOWS: dict[str, tuple[str, dict[str, Any]]] = {
     "V2V outage from 148 s, every link": (
         "braking μ=0.8",
-        {"faults": tuple(V2VOutage(sender, 148.0, 200.0) for sender in range(3))},
+        {"faults": tuple(V2VOutage(sender, 148.0, 200.0) for sender in range(2))},
     ),
     "V2V outage from 148 s, every link (μ=0.5)": (
         "braking μ=0.5",
-        {"faults": tuple(V2VOutage(sender, 148.0, 200.0) for sender in range(3))},
+        {"faults": tuple(V2VOutage(sender, 148.0, 200.0) for sender in range(2))},
     ),
     "car 1 radar blind 25–46 s (braking to a stop)": ("stop-and-go", {"faults": (RadarDropout(1, 25.0, 46.0),)}),
     "car 1 radar blind 35–55 s (at standstill)": ("stop-and-go", {"faults": (RadarDropout(1, 35.0, 55.0),)}),
@@ -179,15 +179,17 @@ def behaviour_table() -> str:
             "MPC",
             "radar dropout",
             f"R̂, Ṙ̂ dead-reckoned (Ṙ from the predecessor's fresh V2V speed, else Ṙ₀ corrected by the "
-            f"ego's speed change; R integrated); documented for {mpc.radar_hold_s:g} s, but the held "
-            "sample re-stamps itself, so in the code it lasts as long as the dropout (findings)",
+            f"ego's speed change; R integrated) for {mpc.radar_hold_s:g} s after the last valid sample; "
+            "then, with a fresh V2V message placing the predecessor no farther than the radar last saw "
+            "it, its dead-reckoned position, commands capped at 0 m/s² (brake only)",
             "next valid sample",
             "SPACING_DEGRADED; OPTIMAL",
         ],
         [
             "MPC",
-            "no radar target (none held)",
-            "speed control u = k(v_set − v), jerk-limited",
+            "target still lost after the hold (no V2V track)",
+            "speed control u = k(v_set − v), jerk-limited, under the closed-form laws' ceiling (0 m/s² "
+            f"for 2 s, then rising at {RESUME_JERK_MPS3:g} m/s³; 0 at standstill)",
             "next valid sample",
             "SPEED; NONE",
         ],
@@ -260,7 +262,7 @@ def outage_smoothness(controller: str) -> tuple[float, float]:
 
 def ramp_rate_sweep(rates: tuple[float, ...] = (0.05, 0.1, 0.2)) -> dict[float, float]:
     """Smallest gap of the CACC in the paper braking (μ 0.8) with every link lost from 148 s."""
-    faults = tuple(V2VOutage(sender, 148.0, 200.0) for sender in range(3))
+    faults = tuple(V2VOutage(sender, 148.0, 200.0) for sender in range(2))
     out = {}
     for rate in rates:
         config = controller_config("cacc", time_gap_rate_s_per_s=rate)
@@ -377,9 +379,9 @@ Why these choices (ours unless a source is named):
   with car 1 deaf from 5 s to 15 s at 80 km/h the command changes at most at
   {cacc_jerk:.2f} m/s³ (CACC) and {ploeg_jerk:.2f} m/s³ (Ploeg), its lowest value is
   {cacc_min:.2f} and {ploeg_min:.2f} m/s², in and out of the degraded mode. A faster ramp
-  opens the gap sooner but, with an outage just before a hard braking, lowers the Winner
-  law's damping Ṙ/τ_v while it brakes; the CACC's smallest gap in the paper braking
-  (μ = 0.8) with every link lost from 148 s: {sweep}.
+  opens the gap sooner (the Winner gains keep the nominal τ_v, so a growing gap never softens
+  a braking); the CACC's smallest gap in the paper braking (μ = 0.8) with every link lost
+  from 148 s: {sweep}.
 - **Recovery after 0.5 s of fresh messages**, so that a channel at the age limit (500 ms
   latency: fresh only at the instant of arrival) does not toggle the law.
 
@@ -417,11 +419,6 @@ Deterministic fault windows (`cacc_mpc.faults`), smallest gap over every followe
   inside it.
 - Commands above 0.1 m/s² while the car ahead stands and the gap is below 10 m
   (stop-and-go): {pushy}.
-- The MPC's radar hold re-stamps its held sample each step (`_radar_last` is replaced by the
-  estimate), so `t − t₀` never exceeds one sample and the hold lasts as long as the dropout,
-  while `MPCConfig.radar_hold_s` says 0.5 s. In the blind-radar windows above this keeps
-  it safe; the documented behaviour would hand a stopped car to the speed controller,
-  u = k(v_set − v) > 0.
 - With a 500 ms latency an MPC whose 10 Hz samples fall on the arrivals of its
   predecessor's broadcasts sees every message at exactly its age limit and counts it as
   fresh (`Mode.MPC`); the 100 Hz laws see a message fresh for one sample per broadcast and
