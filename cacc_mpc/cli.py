@@ -254,6 +254,8 @@ def main(argv: list[str] | None = None) -> int:
     except CaccError as err:
         print(f"cacc-mpc: error: {err}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # the reader of our output went away (``| head``): nothing to say
+        return 0
     except OSError as err:  # a file that could not be written after all (disk full, removed folder)
         print(f"cacc-mpc: error: cannot write {err.filename or ''}: {err.strerror or err}", file=sys.stderr)
         return 2
