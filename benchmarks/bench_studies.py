@@ -22,7 +22,9 @@ GRID = {"time_gap_s": [0.6, 0.7, 0.8, 0.9, 1.0, 1.1, 1.2, 1.3, 1.4, 1.5], "mu": 
 
 @pytest.fixture(scope="module")
 def untimed(request):
-    return bool(request.config.getoption("benchmark_disable"))
+    # addopts disables timing; --benchmark-enable turns it back on
+    config = request.config
+    return bool(config.getoption("benchmark_disable") and not config.getoption("benchmark_enable"))
 
 
 @pytest.fixture(scope="module")
