@@ -322,20 +322,23 @@ def follower_table(runs: list[Run]) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+def markdown_rows(header: list[str], rows: list[list[object]]) -> str:
+    """A GitHub Markdown table of ``rows`` under ``header``, each cell as ``str`` gives it."""
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(str(x) for x in row) + " |" for row in rows]
+    return "\n".join(lines)
+
+
 def markdown_table(table: pd.DataFrame) -> str:
     """The table as GitHub Markdown: floats with 4 significant digits, NaN as "–"."""
     cols = list(table.columns)
-    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
-    for _, row in table.iterrows():
-        cells = []
-        for c in cols:
-            v = row[c]
-            if isinstance(v, float | np.floating):
-                cells.append(f"{v:.4g}" if math.isfinite(v) else "–")
-            else:
-                cells.append(str(v))
-        lines.append("| " + " | ".join(cells) + " |")
-    return "\n".join(lines)
+
+    def cell(v: object) -> str:
+        if isinstance(v, float | np.floating):
+            return f"{v:.4g}" if math.isfinite(v) else "–"
+        return str(v)
+
+    return markdown_rows(cols, [[cell(row[c]) for c in cols] for _, row in table.iterrows()])
 
 
 def _pick(table: pd.DataFrame, run: str, controller: str, column: str, time_gap_s: float | None = None) -> Any:

@@ -25,6 +25,7 @@ from cacc_mpc.channel import ChannelConfig  # noqa: E402
 from cacc_mpc.controllers import controller_config  # noqa: E402
 from cacc_mpc.controllers.degraded import RESUME_JERK_MPS3, V2V_TRACK_MARGIN_M  # noqa: E402
 from cacc_mpc.faults import RadarDropout, V2VOutage  # noqa: E402
+from cacc_mpc.reproduction import markdown_rows  # noqa: E402
 from cacc_mpc.sensors import RadarConfig  # noqa: E402
 
 OUT = ROOT / "docs" / "degraded_modes.md"
@@ -59,12 +60,6 @@ WINDOWS: dict[str, tuple[str, dict[str, Any]]] = {
 
 def log(message: str) -> None:
     print(message, file=sys.stderr, flush=True)
-
-
-def table(header: list[str], rows: list[list[object]]) -> str:
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    lines += ["| " + " | ".join(str(x) for x in row) + " |" for row in rows]
-    return "\n".join(lines)
 
 
 def measure(job: tuple[str, str, dict[str, Any]]) -> dict[str, Any]:
@@ -220,7 +215,7 @@ def behaviour_table() -> str:
             "MPC or SPACING_DEGRADED; OPTIMAL",
         ],
     ]
-    return table(["controller", "trigger", "fallback", "recovery", "mode; solver_status"], rows)
+    return markdown_rows(["controller", "trigger", "fallback", "recovery", "mode; solver_status"], rows)
 
 
 def parameter_table() -> str:
@@ -238,7 +233,7 @@ def parameter_table() -> str:
         config = controller_config(name)
         values = [f"{getattr(config, f)}" if hasattr(config, f) else "—" for f in fields]
         rows.append([name, f"{config.time_gap_s:g}", *values])
-    return table(["controller", "time_gap_s", *fields], rows)
+    return markdown_rows(["controller", "time_gap_s", *fields], rows)
 
 
 def ploeg_pd_peak_gain(time_gap_s: float = 0.7, lag_s: float = 0.5) -> float:
@@ -295,7 +290,7 @@ def main() -> None:
             rows.append(
                 [c, f, *(cell(m) for m in ms), f"{stopped:.2f}", "yes" if all(m["within_limits"] for m in ms) else "NO"]
             )
-    results_table = table(
+    results_table = markdown_rows(
         [
             "controller",
             "fault",
@@ -306,7 +301,7 @@ def main() -> None:
         rows,
     )
     window_rows = [[w, *(cell(by_window[(c, w)]) for c in CONTROLLERS)] for w in WINDOWS]
-    windows_table = table(["fault window", *(f"{c}: min gap [m]" for c in CONTROLLERS)], window_rows)
+    windows_table = markdown_rows(["fault window", *(f"{c}: min gap [m]" for c in CONTROLLERS)], window_rows)
 
     collided = sorted({c for (c, _, f), m in by_key.items() if m["collision"] is not None and f != "none"})
     window_collided = sorted({f"{c} in “{w}”" for (c, w), m in by_window.items() if m["collision"] is not None})

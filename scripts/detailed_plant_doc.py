@@ -33,6 +33,7 @@ from cacc_mpc.constants import GRAVITY_MPS2, kmh_to_mps  # noqa: E402
 from cacc_mpc.plants import DetailedPlantConfig, identify_lag, step_response  # noqa: E402
 from cacc_mpc.plants.detailed import desired_gears, full_load_force_n  # noqa: E402
 from cacc_mpc.plants.identification import simulate_lag  # noqa: E402
+from cacc_mpc.reproduction import markdown_rows  # noqa: E402
 
 TEMPLATE = ROOT / "docs" / "templates" / "detailed_plant.md"
 OUT = ROOT / "docs" / "detailed_plant.md"
@@ -43,12 +44,6 @@ DT = 0.01
 
 def log(message: str) -> None:
     print(message, file=sys.stderr, flush=True)
-
-
-def table(header: list[str], rows: list[list[object]]) -> str:
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    lines += ["| " + " | ".join(str(x) for x in row) + " |" for row in rows]
-    return "\n".join(lines)
 
 
 def fmt(x: float, digits: int = 3) -> str:
@@ -76,7 +71,7 @@ def parameter_table() -> str:
         value = getattr(CFG, name)
         shown = ", ".join(f"{x:g}" for x in value) if isinstance(value, tuple) else f"{value:g}"
         rows.append([f"`{name}`", shown, doc.replace("|", "/")])
-    return table(["field", "default", "meaning and source"], rows)
+    return markdown_rows(["field", "default", "meaning and source"], rows)
 
 
 def gear_table() -> str:
@@ -91,7 +86,7 @@ def gear_table() -> str:
         peak = full_load_force_n(CFG, np.array([4250.0 / CFG.engine_rpm_per_mps(g)]))[g - 1, 0]
         rows.append([g, CFG.gear_ratios[g - 1], f"{overall:.2f}", f"{m_eq:.0f}", f"{rpm_100:.0f}", f"{top * 3.6:.0f}",
                      f"{peak:.0f}"])  # fmt: skip
-    return table(
+    return markdown_rows(
         ["gear", "i_g", "i_g·i_f", "m_eq [kg]", "rpm at 100 km/h", "km/h at red line", "peak wheel force [N]"], rows
     )
 
@@ -162,7 +157,7 @@ def schedule_table() -> str:
             down_at = f"{downs[-1] * 3.6:.0f}" if downs.size else "–"
             cells.append(f"{up_at} / {down_at}")
         rows.append([f"{lam:g}", *cells])
-    return table(["λ", *(f"{g}↔{g + 1} [km/h]" for g in range(1, CFG.n_gears))], rows)
+    return markdown_rows(["λ", *(f"{g}↔{g + 1} [km/h]" for g in range(1, CFG.n_gears))], rows)
 
 
 # ----------------------------------------------------------------------------- identification
@@ -190,7 +185,9 @@ def identification() -> dict[str, str]:
         "lag_dead_rms": f"{dead.rms_error_mps2:.3f}",
         "t63": f"{t63:.2f}",
         "default_lag_s": f"{CFG.lag_s:g}",
-        "lag_table": table(["km/h", "a_des step [m/s²]", "τ (pure) [s]", "τ [s]", "θ [s]", "RMS [m/s²]", "gear"], rows),
+        "lag_table": markdown_rows(
+            ["km/h", "a_des step [m/s²]", "τ (pure) [s]", "τ [s]", "θ [s]", "RMS [m/s²]", "gear"], rows
+        ),
     }
 
 
@@ -313,7 +310,7 @@ def paper_runs() -> str:
     fig.tight_layout()
     fig.savefig(FIGURES / "detailed_plant_paper_runs.png", dpi=100)
     plt.close(fig)
-    return table(
+    return markdown_rows(
         ["run (CACC, h = 0.6 s)", "plant", "RMS a, last car [m/s²]", "max decel, last car [m/s²]",
          "min gap, any follower [m]", "collision", "max gas / brake, last car"],
         rows,
@@ -337,7 +334,9 @@ def main() -> None:
         mean, dist = braking(mu)
         brake_rows.append([f"{mu:g}", f"{mean:.2f}", f"{mean / (mu * GRAVITY_MPS2):.3f}", f"{dist:.1f}",
                            f"{kmh_to_mps(100.0) ** 2 / (2 * mu * GRAVITY_MPS2):.1f}"])  # fmt: skip
-    values["braking_table"] = table(["μ", "mean decel. [m/s²]", "÷ μg", "distance [m]", "v²/2μg [m]"], brake_rows)
+    values["braking_table"] = markdown_rows(
+        ["μ", "mean decel. [m/s²]", "÷ μg", "distance [m]", "v²/2μg [m]"], brake_rows
+    )
     values["schedule_table"] = schedule_table()
     log("identification")
     values.update(identification())
