@@ -234,7 +234,7 @@ class CommercialACCConfig(ControllerConfig):
 
     def string_transfer_function(self, lag_s: float, delay_s: float) -> Any:
         """Γ of the Winner spacing law (radar only; the CACC's nonlinear Add-Ons are ignored)."""
-        from ..stability import winner_law_string_transfer_function
+        from ..freqresp import winner_law_string_transfer_function
 
         return winner_law_string_transfer_function(self, lag_s)
 

@@ -70,7 +70,7 @@ class CTGConfig(ControllerConfig):
 
     def string_transfer_function(self, lag_s: float, delay_s: float) -> Any:
         """Γ of the CTG law (radar only: the V2V delay does not enter)."""
-        from ..stability import ctg_string_transfer_function
+        from ..freqresp import ctg_string_transfer_function
 
         return ctg_string_transfer_function(self, lag_s)
 

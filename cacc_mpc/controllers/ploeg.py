@@ -140,7 +140,7 @@ class PloegConfig(ControllerConfig):
 
     def string_transfer_function(self, lag_s: float, delay_s: float) -> Any:
         """Γ of the Ploeg law with the predecessor's command delayed by θ = ``delay_s``."""
-        from ..stability import ploeg_string_transfer_function
+        from ..freqresp import ploeg_string_transfer_function
 
         return ploeg_string_transfer_function(self, lag_s, delay_s)
 

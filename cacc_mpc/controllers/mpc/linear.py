@@ -87,7 +87,7 @@ def preview_weights(config: MPCConfig, delay_s: float) -> np.ndarray:
 @dataclass(frozen=True)
 class SampledStringResponse:
     """Γ(jω) of the sampled MPC loop (module docstring); same interface as
-    :class:`cacc_mpc.stability.StringTransferFunction` where the stability module needs it."""
+    :class:`cacc_mpc.freqresp.StringTransferFunction` where the stability analysis needs it."""
 
     config: MPCConfig
     lag_s: float
@@ -150,7 +150,7 @@ class SampledStringResponse:
 
     def peak_gain(self) -> float:
         """sup of |Γ(jω)| up to the Nyquist frequency; ``math.inf`` if the loop is unstable."""
-        from ...stability import peak_gain_of
+        from ...freqresp import peak_gain_of
 
         return peak_gain_of(self, self.nyquist_rps())
 
