@@ -42,10 +42,29 @@ from .errors import (
 )
 
 if TYPE_CHECKING:
-    from .controllers.prediction import Plan
     from .faults import V2VOutage
 
 LOSS_MODELS = ("none", "delay", "bernoulli", "gilbert_elliott")
+
+
+class Plan(NamedTuple):
+    """A vehicle's predicted acceleration [m/s²] at ``start_time_s + k·step_s``, k = 0 … n−1.
+
+    What a planning controller (the MPC) hands to the channel and a receiver reads back: it
+    lives here, beside :class:`V2VMessage` that carries it, so that the channel needs nothing
+    from the controllers (:mod:`cacc_mpc.controllers.prediction` re-exports it).
+    """
+
+    start_time_s: float
+    """Absolute time [s] of the first sample: when the controller computed the plan."""
+    step_s: float
+    """Time between samples [s] (the planner's sample period)."""
+    accel_mps2: tuple[float, ...]
+
+    def sample(self, times_s: np.ndarray) -> np.ndarray:
+        """The plan at absolute ``times_s`` [s]: linear between samples, held past both ends."""
+        grid = self.start_time_s + self.step_s * np.arange(len(self.accel_mps2))
+        return np.interp(times_s, grid, self.accel_mps2)
 
 
 class V2VMessage(NamedTuple):

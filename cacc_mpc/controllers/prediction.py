@@ -2,7 +2,8 @@
 
 One module for every connected controller: dead-reckoning of a message over its age, and
 the acceleration *preview* of a predecessor over a prediction horizon, either from the plan
-it broadcasts (:class:`Plan`, an MPC's) or extrapolated from its broadcast acceleration.
+it broadcasts (:class:`cacc_mpc.channel.Plan`, an MPC's) or extrapolated from its broadcast
+acceleration.
 
 **Plan and its shift.** A plan is the sender's predicted acceleration at the instants
 ``start_time_s + k·step_s`` (k = 0 … n−1), stamped by the controller at the time it computed
@@ -27,29 +28,16 @@ acceleration becomes 0 once its dead-reckoned speed reaches 0); it never reverse
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, NamedTuple
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+from ..channel import Plan as Plan  # re-exported: the plan lives beside the message that carries it
 
 if TYPE_CHECKING:
     from ..channel import V2VMessage
 
 EXTRAPOLATIONS = ("hold", "decay")
-
-
-class Plan(NamedTuple):
-    """A vehicle's predicted acceleration [m/s²] at ``start_time_s + k·step_s``, k = 0 … n−1."""
-
-    start_time_s: float
-    """Absolute time [s] of the first sample: when the controller computed the plan."""
-    step_s: float
-    """Time between samples [s] (the planner's sample period)."""
-    accel_mps2: tuple[float, ...]
-
-    def sample(self, times_s: np.ndarray) -> np.ndarray:
-        """The plan at absolute ``times_s`` [s]: linear between samples, held past both ends."""
-        grid = self.start_time_s + self.step_s * np.arange(len(self.accel_mps2))
-        return np.interp(times_s, grid, self.accel_mps2)
 
 
 def dead_reckon(position_m: float, speed_mps: float, accel_mps2: float, age_s: float) -> tuple[float, float]:
