@@ -27,6 +27,15 @@ import pandas as pd
 from . import metrics, scenarios, stability
 from .channel import ChannelConfig
 from .controllers import MPCConfig, controller_config
+from .paper import (
+    GAIN_WINDOW_S,
+    LATENCIES_S,
+    LOSSES,
+    PAPER_CACC_RMS_MPS2,
+    PAPER_WINDOW_S,
+    TIME_GAP_GRID_S,
+    channel_for,
+)
 from .reproduction import markdown_table
 from .result import Result
 from .simulation import simulate
@@ -34,28 +43,7 @@ from .simulation import simulate
 TEMPLATE = Path(__file__).resolve().parent.parent / "docs" / "templates" / "mpc.md"
 """The report's prose with ``${name}`` placeholders (in a source checkout)."""
 GRAVITY_MPS2 = 9.81
-PAPER_CACC_RMS_MPS2 = {40.0: 0.101, 20.0: 0.170}
-"""The paper's RMS acceleration of the 8th car with its CACC, h = 0.6 s (*reference*)."""
-PAPER_WINDOW_S = (130.0, 210.0)
-GAIN_WINDOW_S = (130.0, 300.0)
-LATENCIES_S = (0.02, 0.05, 0.1, 0.2)
-LOSSES = (0.01, 0.1, 0.3)
-TIME_GAP_GRID_S = tuple(round(0.2 + 0.1 * k, 1) for k in range(19))
-"""0.2 … 2.0 s: the grid of the smallest-time-gap search."""
 STUDY_CONTROLLERS = ("mpc", "cacc", "ploeg")
-
-
-def channel_for(latency_s: float, loss: float) -> ChannelConfig:
-    """The default channel scaled to mean latency ``latency_s``: std and minimum a quarter of
-    it, maximum three times (20 ms gives the default 20 ± 5 ms in [5, 60] ms), the paper's
-    loss model (a lost message arrives one broadcast period late) with probability ``loss``."""
-    return ChannelConfig(
-        latency_mean_s=latency_s,
-        latency_std_s=0.25 * latency_s,
-        latency_min_s=0.25 * latency_s,
-        latency_max_s=3.0 * latency_s,
-        loss_probability=loss,
-    )
 
 
 def _jerk_mps3(result: Result, period_s: float) -> np.ndarray:

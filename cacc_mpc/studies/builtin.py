@@ -11,7 +11,7 @@
   (max TTC⁻¹ in the paper's braking), coloured by the traffic-flow capacity of the time gap,
   one marker per controller.
 
-The channel of a latency is :func:`cacc_mpc.mpc_report.channel_for` (std and minimum a
+The channel of a latency is :func:`cacc_mpc.paper.channel_for` (std and minimum a
 quarter of the mean, maximum three times it, the paper's loss model), the same as the MPC
 report's time-gap study, whose grid and windows are reused here. Every study takes its grid,
 its durations and the sweep's executor, cache and progress options; the defaults are a
@@ -32,15 +32,15 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from .. import mpc_report, scenarios, stability
+from .. import paper, scenarios, stability
 from ..errors import CaccError, ConfigError
 from ..scenario import Scenario
 from . import plots
 from .runner import sweep
 
-DEFAULT_LATENCIES_S = mpc_report.LATENCIES_S
+DEFAULT_LATENCIES_S = paper.LATENCIES_S
 """20, 50, 100 and 200 ms: the MPC report's latencies."""
-DEFAULT_TIME_GAPS_S = tuple(h for h in mpc_report.TIME_GAP_GRID_S if h <= 1.6)
+DEFAULT_TIME_GAPS_S = tuple(h for h in paper.TIME_GAP_GRID_S if h <= 1.6)
 """0.2 … 1.6 s in 0.1 s: the MPC report's grid up to 1.6 s."""
 STABILITY_CONTROLLERS = ("cacc", "ploeg", "mpc")
 COMPARED_CONTROLLERS = ("acc", "cacc", "ploeg", "mpc")
@@ -72,14 +72,14 @@ def oscillation_at_latency(
     **scenario_fields: Any,
 ) -> Scenario:
     """:func:`cacc_mpc.scenarios.paper_oscillation` over the channel of mean latency
-    ``latency_s`` [s] and loss probability ``loss`` (:func:`cacc_mpc.mpc_report.channel_for`):
+    ``latency_s`` [s] and loss probability ``loss`` (:func:`cacc_mpc.paper.channel_for`):
     a factory whose latency and loss are grid names."""
     return scenarios.paper_oscillation(
         period_s=period_s,
         controller=controller,
         time_gap_s=time_gap_s,
         n_vehicles=n_vehicles,
-        channel=mpc_report.channel_for(latency_s, loss),
+        channel=paper.channel_for(latency_s, loss),
         **scenario_fields,
     )
 
@@ -199,7 +199,7 @@ def min_stable_time_gap_vs_latency(
         if norm not in ("l2", "linf"):
             raise ConfigError(f"norms must hold 'l2' and/or 'linf', got {norm!r}")
     factory = _with(oscillation_at_latency, period_s=period_s, loss=loss, n_vehicles=n_vehicles, duration_s=duration_s)
-    window = _window(_duration(factory, duration_s), mpc_report.GAIN_WINDOW_S)
+    window = _window(_duration(factory, duration_s), paper.GAIN_WINDOW_S)
     time_gaps = sorted(float(h) for h in time_gaps_s)
     grid: dict[str, list[Any]] = {
         "controller": list(controllers),
