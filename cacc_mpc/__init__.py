@@ -5,6 +5,7 @@ Data flows one way: scenario → :func:`simulate` (plant, sensors, channel, cont
 """
 
 from . import controllers, metrics, scenarios
+from ._version import __version__ as __version__
 from .channel import ChannelConfig, LinkChannel, V2VMessage
 from .errors import CaccError, ConfigError, ConfigTypeError, SimulationError
 from .plants import LagPlant, LagPlantConfig
@@ -13,8 +14,6 @@ from .road import FrictionPatch, RoadFriction
 from .scenario import LeaderSpec, Scenario, VehicleSpec
 from .sensors import GripEstimatorConfig, RadarConfig
 from .simulation import simulate
-
-__version__ = "0.1.0"
 
 __all__ = [
     "CaccError",

@@ -20,26 +20,7 @@ import pandas as pd
 
 from .controllers.base import Command, Mode
 from .errors import ConfigError, ResultFileError, check_finite
-
-SIGNALS = (
-    "position_m",
-    "speed_mps",
-    "accel_mps2",
-    "accel_cmd_mps2",
-    "gap_m",
-    "range_rate_mps",
-    "ttc_inv_1ps",
-    "mode",
-    "msg_age_s",
-    "solve_time_s",
-    "iterations",
-    "solver_status",
-    "mu",
-    "mu_estimate",
-)
-"""The per-vehicle arrays of a :class:`Result` (besides ``time_s``)."""
-INTEGER_SIGNALS = ("mode", "iterations", "solver_status")
-"""The integer-coded ones among :data:`SIGNALS` (the others are float, NaN where not applicable)."""
+from .signals import INTEGER_SIGNALS, SIGNALS
 
 
 @dataclass(frozen=True)
@@ -243,7 +224,7 @@ def _json_scalar(value: Any) -> Any:
 
 
 def _package_version() -> str:
-    from . import __version__
+    from ._version import __version__
 
     return __version__
 

@@ -32,9 +32,9 @@ from .errors import (
 from .faults import Fault, check_faults
 from .leader import ConstantSpeed, LeaderProfile, PiecewiseSpeed, SineSpeed, leader_trajectory
 from .plants import LagPlantConfig, PlantConfig
-from .result import INTEGER_SIGNALS, SIGNALS
 from .road import RoadFriction
 from .sensors import GripEstimatorConfig, RadarConfig
+from .signals import INTEGER_SIGNALS, SIGNALS
 
 VEHICLE_LENGTH_M = 4.1
 """Car length [m]: a 2012 VW New Beetle is 4.28 m long; we take 4.1 m, a compact car."""

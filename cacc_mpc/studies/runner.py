@@ -40,7 +40,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from .. import __version__
+from .._version import __version__
 from ..errors import CaccError, ConfigError
 from ..scenario import Scenario
 from ..simulation import simulate
