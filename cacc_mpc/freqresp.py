@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Protocol
 
 import control
 import numpy as np
@@ -39,6 +39,7 @@ from scipy.optimize import minimize_scalar
 from .errors import ConfigError, check_positive
 
 __all__ = [
+    "FrequencyResponse",
     "LawConfig",
     "StringTransferFunction",
     "ctg_string_transfer_function",
@@ -66,6 +67,22 @@ class LawConfig(Protocol):
 
     @property
     def time_gap_s(self) -> float: ...
+
+
+class FrequencyResponse(Protocol):
+    """What :func:`peak_gain_of` and the stability analysis read of a law's Γ: the
+    :class:`StringTransferFunction` of a continuous law, or a sampled law's own response (the
+    MPC's :class:`~cacc_mpc.controllers.mpc.linear.SampledStringResponse`)."""
+
+    controller_name: str
+
+    def frequency_response(self, omega_rps: ArrayLike) -> NDArray[np.complex128]: ...
+
+    def dc_gain(self) -> float: ...
+
+    def is_internally_stable(self) -> bool: ...
+
+    def peak_gain(self) -> float: ...
 
 
 @dataclass(frozen=True)
@@ -124,7 +141,7 @@ class StringTransferFunction:
         return peak_gain_of(self)
 
 
-def peak_gain_of(response: Any, omega_max_rps: float = float(_OMEGA_GRID_RPS[-1])) -> float:
+def peak_gain_of(response: FrequencyResponse, omega_max_rps: float = float(_OMEGA_GRID_RPS[-1])) -> float:
     """sup over 0 ≤ ω ≤ ``omega_max_rps`` of |Γ(jω)| of any ``response`` with
     ``frequency_response``, ``dc_gain`` and ``is_internally_stable``; ``math.inf`` if it is not
     internally stable.

@@ -6,7 +6,10 @@ an :class:`MPCController` with the protocol's ``step``. The QP is built once per
 (:mod:`.solvers`).
 """
 
-from .config import MPCConfig
+from .config import MPCConfig, implement_with
 from .controller import MPCController
+from .linear import SampledStringResponse
+
+implement_with(controller=MPCController, string_response=SampledStringResponse)
 
 __all__ = ["MPCConfig", "MPCController"]

@@ -8,12 +8,35 @@ from typing import TYPE_CHECKING
 from ...errors import ConfigError, ConfigTypeError, check_finite, check_nonnegative, check_positive
 from ..base import ControllerConfig, ControllerContext, register
 from ..prediction import EXTRAPOLATIONS
+from .model import CondensedQP, Weights
 
 if TYPE_CHECKING:
-    from .controller import MPCController
-    from .linear import SampledStringResponse
+    from collections.abc import Callable
+    from typing import Any
+
+    from ...freqresp import FrequencyResponse
+    from ..base import Controller
 
 BACKENDS = ("native", "casadi")
+
+_IMPLEMENTATION: dict[str, Callable[..., Any]] = {}
+"""What :meth:`MPCConfig.build` and :meth:`MPCConfig.string_transfer_function` construct:
+``"controller"`` (:class:`~cacc_mpc.controllers.mpc.controller.MPCController`) and
+``"string_response"`` (:class:`~cacc_mpc.controllers.mpc.linear.SampledStringResponse`).
+Both read the config, so they sit above this module and are handed in by
+:func:`implement_with` from the package ``__init__`` right after it has imported them. Python
+runs that ``__init__`` whenever any module of the package is imported, so the table is filled
+before a config can be built, and the config never imports what is built on it."""
+
+
+def implement_with(
+    controller: Callable[[MPCConfig, ControllerContext], Controller],
+    string_response: Callable[[MPCConfig, float, float], FrequencyResponse],
+) -> None:
+    """Name the controller class and the string response that :class:`MPCConfig` builds
+    (called once by the package ``__init__``; a subclass may still override ``build``)."""
+    _IMPLEMENTATION["controller"] = controller
+    _IMPLEMENTATION["string_response"] = string_response
 
 
 @register
@@ -176,13 +199,39 @@ class MPCConfig(ControllerConfig):
 
         check_solver_name(f"{n}.solver", self.solver, self.backend, self.casadi_solver)
 
-    def string_transfer_function(self, lag_s: float, delay_s: float) -> SampledStringResponse:
-        """The sampled-data Γ of the MPC's unconstrained law (:mod:`.linear`)."""
-        from .linear import SampledStringResponse
+    def string_transfer_function(self, lag_s: float, delay_s: float) -> FrequencyResponse:
+        """The sampled-data Γ of the MPC's unconstrained law
+        (:class:`~cacc_mpc.controllers.mpc.linear.SampledStringResponse`)."""
+        return _IMPLEMENTATION["string_response"](self, lag_s, delay_s)
 
-        return SampledStringResponse(self, lag_s, delay_s)
+    def build(self, context: ControllerContext) -> Controller:
+        """The :class:`~cacc_mpc.controllers.mpc.controller.MPCController` of one vehicle."""
+        return _IMPLEMENTATION["controller"](self, context)
 
-    def build(self, context: ControllerContext) -> MPCController:
-        from .controller import MPCController
 
-        return MPCController(self, context)
+def weights_of(config: MPCConfig) -> Weights:
+    """The cost weights of ``config``."""
+    return Weights(
+        spacing_error=config.spacing_error_weight,
+        relative_speed=config.relative_speed_weight,
+        accel=config.accel_weight,
+        jerk=config.jerk_weight,
+        terminal_spacing_error=config.terminal_spacing_error_weight,
+        terminal_relative_speed=config.terminal_relative_speed_weight,
+        slack_linear=config.slack_linear_weight,
+        slack_quadratic=config.slack_quadratic_weight,
+    )
+
+
+def build_qp(config: MPCConfig, lag_s: float) -> CondensedQP:
+    """The condensed QP of ``config`` for a vehicle with lower-level lag ``lag_s``."""
+    return CondensedQP(
+        time_gap_s=config.time_gap_s,
+        lag_s=lag_s,
+        step_s=config.sample_period_s,
+        horizon=config.horizon,
+        weights=weights_of(config),
+        standstill_gap_m=config.standstill_gap_m,
+        reaction_time_s=config.reaction_time_s,
+        speed_band_mps=config.linearisation_band_mps,
+    )

@@ -51,9 +51,10 @@ from ...constants import GRAVITY_MPS2
 from ..base import Command, ControllerContext, Mode, Observation, SolverStatus, clip
 from ..degraded import RESUME_JERK_MPS3, STANDSTILL_SPEED_MPS, TARGET_LOST_COAST_S, V2V_TRACK_MARGIN_M
 from ..prediction import Plan, dead_reckon, message_is_fresh, preview_accel_mps2, stop_at_standstill
-from .config import MPCConfig
+from .config import MPCConfig, build_qp
+from .config import weights_of as weights_of  # re-exported: it moved to the config with build_qp
 from .linear import LinearMPCLaw, linear_law
-from .model import CondensedQP, Weights
+from .model import CondensedQP
 from .solvers import QPSolver, make_solver
 
 EMERGENCY_SLACK_M = 0.01
@@ -64,34 +65,6 @@ that is below ``emergency_decel_mps2`` (at μ = 0.2 full braking is 1.96 m/s²: 
 """A previous solve that needed more slack than this [m] marks an emergency (wider jerk)."""
 MAX_FALLBACK_STEPS = 10
 """A previous plan older than this many samples is not reused as a fallback (1 s at 10 Hz)."""
-
-
-def weights_of(config: MPCConfig) -> Weights:
-    """The cost weights of ``config``."""
-    return Weights(
-        spacing_error=config.spacing_error_weight,
-        relative_speed=config.relative_speed_weight,
-        accel=config.accel_weight,
-        jerk=config.jerk_weight,
-        terminal_spacing_error=config.terminal_spacing_error_weight,
-        terminal_relative_speed=config.terminal_relative_speed_weight,
-        slack_linear=config.slack_linear_weight,
-        slack_quadratic=config.slack_quadratic_weight,
-    )
-
-
-def build_qp(config: MPCConfig, lag_s: float) -> CondensedQP:
-    """The condensed QP of ``config`` for a vehicle with lower-level lag ``lag_s``."""
-    return CondensedQP(
-        time_gap_s=config.time_gap_s,
-        lag_s=lag_s,
-        step_s=config.sample_period_s,
-        horizon=config.horizon,
-        weights=weights_of(config),
-        standstill_gap_m=config.standstill_gap_m,
-        reaction_time_s=config.reaction_time_s,
-        speed_band_mps=config.linearisation_band_mps,
-    )
 
 
 def accel_limits_mps2(config: MPCConfig, mu: float) -> tuple[float, float]:

@@ -18,8 +18,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .model import DV_, E_, N_STATES, V_
-from .solvers import QPOutcome
+from .model import DV_, E_, N_STATES, V_, QPOutcome
 
 if TYPE_CHECKING:
     from .model import CondensedQP

@@ -38,15 +38,13 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 import scipy.linalg
 
+from ...freqresp import peak_gain_of
+from .config import MPCConfig, build_qp
 from .model import A_, DV_, E_, continuous_model
-
-if TYPE_CHECKING:
-    from .config import MPCConfig
 
 _REDUCED = [E_, DV_, A_]
 
@@ -64,8 +62,6 @@ class LinearMPCLaw:
 
 def linear_law(config: MPCConfig, lag_s: float) -> LinearMPCLaw:
     """The unconstrained first-input law of ``config`` for a vehicle with lag ``lag_s``."""
-    from .controller import build_qp
-
     qp = build_qp(config, lag_s)
     n = qp.horizon
     hinv_row = np.linalg.solve(qp.hessian[:n, :n], np.eye(n)[0])  # e₀ᵀ H⁻¹ (H symmetric)
@@ -150,8 +146,6 @@ class SampledStringResponse:
 
     def peak_gain(self) -> float:
         """sup of |Γ(jω)| up to the Nyquist frequency; ``math.inf`` if the loop is unstable."""
-        from ...freqresp import peak_gain_of
-
         return peak_gain_of(self, self.nyquist_rps())
 
     def nyquist_rps(self) -> float:

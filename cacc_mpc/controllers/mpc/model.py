@@ -39,6 +39,7 @@ affine in the inputs U = (u_0 … u_{N−1}) (condensed form): X = Φ x_0 + Γ U
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple, Protocol
 
 import numpy as np
 import scipy.linalg
@@ -266,3 +267,19 @@ class CondensedQP:
     def predicted_accel_mps2(self, state: np.ndarray, preview_mps2: np.ndarray, inputs: np.ndarray) -> np.ndarray:
         """a_1 … a_N for the inputs U (the acceleration does not depend on the preview)."""
         return self._phi_a @ state + self._gamma_a @ inputs
+
+
+class QPOutcome(NamedTuple):
+    """What solving the QP gives, whichever formulation solved it (:mod:`.solvers`)."""
+
+    inputs: np.ndarray | None
+    """u_0 … u_{N−1} [m/s²], None when the solve failed."""
+    slack_m: float
+    iterations: int
+
+
+class QPSolver(Protocol):
+    """One formulation of the QP, built once per controller and called once per step with the
+    :class:`CondensedQP` whose vectors were filled for that step."""
+
+    def solve(self, qp: CondensedQP, matrices_changed: bool) -> QPOutcome: ...

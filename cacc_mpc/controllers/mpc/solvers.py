@@ -17,33 +17,27 @@ the N planned inputs (None when the solver failed), the slack, the iteration cou
   handed to ``qpsolvers.solve_problem`` each step (no workspace reuse; the matrices are
   converted each call, as a user of qpsolvers would write it).
 - ``backend="casadi"``: :mod:`.casadi_form`.
+
+The interface every formulation implements (:class:`~.model.QPSolver`, returning a
+:class:`~.model.QPOutcome`; both re-exported here) lives in :mod:`.model`, below the
+formulations, and this module, which picks one by name (:func:`make_solver`), above them, so
+the dependency runs one way.
 """
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any, NamedTuple, Protocol
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ...errors import ConfigError
-from .model import INF
+from .model import INF, QPOutcome, QPSolver
 
 if TYPE_CHECKING:
     from .model import CondensedQP
 
 DAQP_INF = INF
 """DAQP (and OSQP) treat bounds beyond ±1e30 as absent; the QP stores absent bounds so."""
-
-
-class QPOutcome(NamedTuple):
-    inputs: np.ndarray | None
-    """u_0 … u_{N−1} [m/s²], None when the solve failed."""
-    slack_m: float
-    iterations: int
-
-
-class QPSolver(Protocol):
-    def solve(self, qp: CondensedQP, matrices_changed: bool) -> QPOutcome: ...
 
 
 def installed_qpsolvers() -> list[str]:
