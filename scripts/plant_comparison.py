@@ -1,5 +1,5 @@
 """Write docs/plant_comparison.md: every factory and controller on the lag and on the
-detailed plant (:mod:`cacc_mpc.plants.comparison`); about 5 min on two cores.
+detailed plant (:mod:`cacc_mpc.reports.plant_comparison`); about 5 min on two cores.
 
 Run: ``python scripts/plant_comparison.py [--out docs/plant_comparison.md]``."""
 
@@ -8,7 +8,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from cacc_mpc.plants.comparison import comparison_table
+from cacc_mpc.reports.plant_comparison import comparison_table
 from cacc_mpc.reproduction import markdown_table
 
 

@@ -213,7 +213,7 @@ def test_every_factory_runs_every_controller_on_the_detailed_plant(factory):
 
 @pytest.mark.slow
 def test_no_controller_collides_on_the_detailed_plant_where_it_is_safe_on_the_lag():
-    from cacc_mpc.plants.comparison import comparison_table
+    from cacc_mpc.reports.plant_comparison import comparison_table
 
     table = comparison_table()
     assert len(table) == 35
