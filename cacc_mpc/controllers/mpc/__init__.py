@@ -10,6 +10,7 @@ from .config import MPCConfig, implement_with
 from .controller import MPCController
 from .linear import SampledStringResponse
 
+# MPCConfig builds these two without importing them: they read the config, so they sit above it
 implement_with(controller=MPCController, string_response=SampledStringResponse)
 
 __all__ = ["MPCConfig", "MPCController"]
