@@ -67,6 +67,7 @@ from numpy.typing import ArrayLike, NDArray
 from .controllers.base import ControllerConfig, controller_config
 from .errors import ConfigError, check_finite, check_nonnegative, check_positive
 from .freqresp import (
+    FrequencyResponse,
     StringTransferFunction,
     ctg_string_transfer_function,
     peak_gain_of,
@@ -78,6 +79,7 @@ from .freqresp import (
 __all__ = [
     "DEFAULT_TIME_GAP_BOUNDS_S",
     "PEAK_TOLERANCE",
+    "FrequencyResponse",
     "StringTransferFunction",
     "ctg_string_transfer_function",
     "frequency_response",

@@ -187,3 +187,27 @@ def test_lint_imports_counts_lazy_and_type_checking_imports() -> None:
     )
     assert run.returncode == 0, run.stderr
     assert run.stdout.split() == ["True", "True"]
+
+
+def test_moved_names_keep_their_old_homes() -> None:
+    from cacc_mpc import __version__, channel, freqresp, mpc_report, paper, signals, stability
+    from cacc_mpc._version import __version__ as version
+    from cacc_mpc.controllers import prediction
+    from cacc_mpc.controllers.base import ControllerContext
+    from cacc_mpc.controllers.mpc import config, controller, linear, model, solvers
+    from cacc_mpc.result import INTEGER_SIGNALS, SIGNALS
+
+    assert __version__ == version
+    for name in freqresp.__all__:
+        if name != "LawConfig":
+            assert getattr(stability, name) is getattr(freqresp, name), name
+    assert prediction.Plan is channel.Plan
+    assert (SIGNALS, INTEGER_SIGNALS) == (signals.SIGNALS, signals.INTEGER_SIGNALS)
+    for name in paper.__all__:
+        assert getattr(mpc_report, name) is getattr(paper, name), name
+    assert (controller.build_qp, controller.weights_of) == (config.build_qp, config.weights_of)
+    assert (solvers.QPOutcome, solvers.QPSolver) == (model.QPOutcome, model.QPSolver)
+    # the config builds what sits above it without importing it
+    mpc = config.MPCConfig()
+    assert isinstance(mpc.build(ControllerContext(1, 4.1, 0.5, 0.01)), controller.MPCController)
+    assert isinstance(mpc.string_transfer_function(0.5, 0.1), linear.SampledStringResponse)
