@@ -214,9 +214,32 @@ def rows_for(horizon: int, solvers: Iterable[str] | None = None, slow_steps: int
         rows.append(Row("do-mpc", partial(time_ours, config=cfg, make=DoMpcSolver), slow_steps))
     rows.append(Row("floor", partial(time_floor, config=cfg)))
     if solvers is not None:
-        wanted = set(solvers)
+        wanted = set(check_solvers(solvers, rows))
         rows = [row for row in rows if row.name in wanted or row.name.split()[-1] in wanted or row.name == "floor"]
     return rows
+
+
+def solver_names(rows: Iterable[Row] | None = None) -> list[str]:
+    """The names ``--solver`` (and ``rows_for(solvers=...)``) accepts: each row's name and its
+    last word (``daqp`` picks ``mpc daqp`` and ``bare daqp``); the ``floor`` row is always in
+    the table."""
+    rows = rows_for(DEFAULT_HORIZONS[0]) if rows is None else rows
+    names = [row.name for row in rows]
+    return list(dict.fromkeys([*(n.split()[-1] for n in names), *names]))
+
+
+def check_solvers(solvers: Iterable[str], rows: Iterable[Row] | None = None) -> list[str]:
+    """``solvers`` as a list if every name picks a row, else a :class:`ConfigError` listing the
+    installed ones (an unknown name would give a table of the ``floor`` row alone)."""
+    solvers = [solvers] if isinstance(solvers, str) else list(solvers)
+    known = solver_names(rows)
+    unknown = [name for name in solvers if name not in known]
+    if unknown or not solvers:
+        raise ConfigError(
+            f"--solver {' '.join(map(repr, unknown)) or '(none)'} is not installed or not a row; "
+            f"the installed ones: {', '.join(known)}"
+        )
+    return solvers
 
 
 def _has_do_mpc() -> bool:

@@ -18,48 +18,50 @@ vehicle collided (the files are written).
 from __future__ import annotations
 
 import argparse
+import os
+import shutil
 import sys
 import tempfile
 import time
 from pathlib import Path
 
 from . import __version__
+from .cli_support import _controller_name, _fresh_outputs, _printable_path, _say, _writable_dir, _writable_file
 from .controllers import available_controllers
 from .errors import CaccError, ConfigError
 
 
-def _writable_dir(path: Path, option: str) -> Path:
-    """``path`` created if needed and checked writable, else a :class:`ConfigError`."""
-    try:
-        path.mkdir(parents=True, exist_ok=True)
-        tempfile.TemporaryFile(dir=path).close()
-    except OSError as err:
-        raise ConfigError(f"{option} {str(path)!r} cannot be written: {err.strerror or err}") from None
-    return path
-
-
 EXIT_COLLISION = 3
 """Exit status of ``cacc-mpc run`` when a vehicle collided."""
+EXIT_INTERRUPTED = 130
+"""Exit status after Ctrl-C (128 + SIGINT, as shells report a command stopped by it)."""
+RUN_OUTPUTS = ("result.csv", "metrics.csv", "overview.png")
+"""The files ``cacc-mpc run`` writes into ``--out``."""
 
 
-def _fresh_outputs(out: Path, names: list[str], force: bool) -> None:
-    """Refuse to overwrite files of an earlier run unless ``--force`` was given."""
-    existing = [name for name in names if (out / name).exists()]
-    if existing and not force:
-        raise ConfigError(
-            f"--out {str(out)!r} already holds {', '.join(existing)}; pass --force to overwrite or choose a new folder"
-        )
+def _move_in(stage: Path, out: Path, names: tuple[str, ...]) -> None:
+    """Move the files ``names`` of this run from ``stage`` into ``out``, one rename each.
 
-
-def _controller_name(name: str) -> str:
-    names = available_controllers()
-    if name not in names:
-        raise ConfigError(f"--controller must be one of {', '.join(names)}; got {name!r}")
-    return name
-
-
-def _say(line: str) -> None:
-    print(line, file=sys.stderr, flush=True)
+    The outputs of ``run`` are written into a fresh folder inside ``--out`` and renamed into
+    place only once all of them exist, so an output that cannot be written leaves ``--out``
+    as it was instead of a mix of two runs. The staging folder lies inside ``--out`` rather
+    than beside it: ``--out`` was just checked writable (its parent need not be, e.g. an
+    existing folder under a read-only one), and a folder inside it is on the same file
+    system even when ``--out`` is a mount point, so each rename is atomic. A rename failing
+    halfway (which needs the folder to change under us) is reported with the files that
+    are from this run and those still from the earlier one, and the staging folder is kept.
+    """
+    for k, name in enumerate(names):
+        try:
+            os.replace(stage / name, out / name)
+        except OSError as err:
+            earlier = [n for n in names[k:] if (out / n).exists()]
+            raise ConfigError(
+                f"--out {str(out)!r}: moving {name} into place failed ({err.strerror or err}); "
+                f"from this run: {', '.join(names[:k]) or 'none'}; still from the earlier run: "
+                f"{', '.join(earlier) or 'none'}; this run's other files are in {str(stage)!r}"
+            ) from None
+    shutil.rmtree(stage, ignore_errors=True)
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -78,7 +80,7 @@ def _run(args: argparse.Namespace) -> int:
         kwargs["plant"] = args.plant
     scenario = make_scenario(args.scenario, **kwargs)
     out = _writable_dir(Path(args.out), "--out")
-    _fresh_outputs(out, ["result.csv", "metrics.csv", "overview.png"], args.force)
+    _fresh_outputs(out, list(RUN_OUTPUTS), args.force)
 
     import matplotlib
 
@@ -90,15 +92,25 @@ def _run(args: argparse.Namespace) -> int:
     from .simulation import simulate
 
     result = simulate(scenario, progress=args.progress)
-    result.to_csv(out / "result.csv")
     window = OSCILLATION_WINDOW_S if args.scenario == "paper_oscillation" else None
     table = metrics.summarize(result, window_s=window)
     gains = metrics.string_gain(result, window_s=window)
     table["string_gain_accel_l2"] = [float("nan"), *gains.tolist()]
-    table.to_csv(out / "metrics.csv", index=False)
-    fig = plot_overview(result)
-    fig.savefig(out / "overview.png", dpi=110)
-    plt.close(fig)
+    stage = Path(tempfile.mkdtemp(prefix=".cacc-mpc-run-", dir=out))
+    try:
+        result.to_csv(stage / "result.csv")
+        table.to_csv(stage / "metrics.csv", index=False)
+        fig = plot_overview(result)
+        fig.savefig(stage / "overview.png", dpi=110)
+        plt.close(fig)
+    except BaseException as err:  # Ctrl-C included: no staging folder is left behind
+        shutil.rmtree(stage, ignore_errors=True)
+        if not isinstance(err, OSError):
+            raise
+        raise ConfigError(
+            f"--out {str(out)!r}: writing the outputs failed ({err.strerror or err}); nothing in it was changed"
+        ) from None
+    _move_in(stage, out, RUN_OUTPUTS)
     print(table.to_string(index=False, float_format=lambda v: f"{v:.4g}"))
     print(f"wall time {result.wall_time_s:.2f} s; wrote {out}/result.csv, metrics.csv, overview.png")
     if result.collisions:
@@ -119,15 +131,15 @@ def _reproduce(args: argparse.Namespace) -> int:
 
     out = _writable_dir(Path(args.out), "--out")
     _fresh_outputs(out, ["reproduction.csv", "followers.csv"], args.force)
-    doc = Path(args.doc) if args.doc else None
-    template = Path(args.template) if args.template else reproduction.REPORT_TEMPLATE
-    if doc is not None:
-        _writable_dir(doc.parent, "--doc")
-        if not template.is_file():
-            raise ConfigError(
-                f"--doc needs the report template {str(template)!r}, which is not there "
-                "(it is in docs/templates/ of a source checkout; pass --template PATH)"
-            )
+    doc = _writable_file(args.doc, "--doc") if args.doc else None
+    template = _printable_path(Path(args.template), "--template") if args.template else reproduction.REPORT_TEMPLATE
+    if doc is not None and not template.is_file():
+        raise ConfigError(
+            f"--doc needs the report template {str(template)!r}, which is not there "
+            "(it is in docs/templates/ of a source checkout; pass --template PATH)"
+        )
+    if doc is not None or args.template:
+        reproduction.check_template(template)  # before the runs, which take minutes
 
     import matplotlib
 
@@ -166,10 +178,10 @@ def _bench(args: argparse.Namespace) -> int:
     for n in args.horizon:
         if n < 2:
             raise ConfigError(f"--horizon must be an integer >= 2, got {n}")
-    json_path = Path(args.json) if args.json else None
-    for option, value in (("--json", args.json), ("--markdown", args.markdown)):
-        if value:
-            _writable_dir(Path(value).parent, option)
+    if args.solver is not None:
+        bench.check_solvers(args.solver)
+    json_path = _writable_file(args.json, "--json") if args.json else None
+    markdown_path = _writable_file(args.markdown, "--markdown") if args.markdown else None
     say = _say if not args.quiet else (lambda line: None)
     start = time.perf_counter()
     with warnings.catch_warnings():
@@ -183,9 +195,9 @@ def _bench(args: argparse.Namespace) -> int:
         parts += ["Controller step times", markdown_table(bench.controller_table().round(2))]
     text = "\n\n".join(parts)
     print(text)
-    if args.markdown:
-        Path(args.markdown).write_text(text + "\n", encoding="utf-8")
-        print(f"wrote {args.markdown}")
+    if markdown_path is not None:
+        markdown_path.write_text(text + "\n", encoding="utf-8")
+        print(f"wrote {markdown_path}")
     if json_path is not None:
         bench.write_json(table, json_path)
         print(f"wrote {json_path}")
@@ -246,11 +258,19 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of the ``cacc-mpc`` command."""
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    """Entry point of the ``cacc-mpc`` command.
+
+    Ctrl-C ends it with status 130 and one line on stderr (a traceback of the solver or
+    plotting code it happened to interrupt says nothing to the user); files are written
+    through temporary names, so an interrupted command leaves no half file behind.
+    """
     try:
+        parser = build_parser()
+        args = parser.parse_args(argv)
         return int(args.func(args))
+    except KeyboardInterrupt:
+        print("cacc-mpc: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
     except CaccError as err:
         print(f"cacc-mpc: error: {err}", file=sys.stderr)
         return 2

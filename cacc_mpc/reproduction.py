@@ -895,6 +895,7 @@ def write_report(
             "pass its path)"
         )
     template = string.Template(template_path.read_text(encoding="utf-8"))
+    check_template(template_path)
     runs = run_all(progress) if runs is None else runs
     extras = report_extras(LagPlantConfig().lag_s, progress) if extras is None else extras
     values = report_values(table, follower_table(runs), runs, extras)
@@ -912,3 +913,40 @@ def template_placeholders(template_path: Path = REPORT_TEMPLATE) -> set[str]:
     """The ``${name}`` placeholders of a report template."""
     template = string.Template(Path(template_path).read_text(encoding="utf-8"))
     return {m.group("braced") or m.group("named") for m in template.pattern.finditer(template.template)} - {None}
+
+
+def check_template(template_path: Path) -> set[str]:
+    """The placeholders of the report template ``template_path``, checked before any run.
+
+    Raises :class:`ConfigError` if the file cannot be read as UTF-8, if a ``$`` starts no
+    valid placeholder (write ``$$`` for a dollar sign, as :class:`string.Template` wants),
+    or if a placeholder is not one :func:`report_values` fills. The names it fills are
+    those of the shipped template :data:`REPORT_TEMPLATE` (the report is tested against
+    it); where that file is absent (an installed package) only the syntax is checked and an
+    unknown name is found when the report is written.
+    """
+    template_path = Path(template_path)
+    try:
+        text = template_path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as err:
+        raise ConfigError(f"the report template {str(template_path)!r} cannot be read: {err}") from None
+    template = string.Template(text)
+    names = set()
+    for match in template.pattern.finditer(text):
+        if match.group("invalid") is not None:
+            line = text.count("\n", 0, match.start()) + 1
+            snippet = text[match.start() : match.start() + 12].split("\n")[0]
+            raise ConfigError(
+                f"the report template {str(template_path)!r} has an invalid placeholder {snippet!r} on line {line} "
+                "(placeholders are ${name}; write $$ for a dollar sign)"
+            )
+        names.add(match.group("braced") or match.group("named"))
+    names.discard(None)
+    if REPORT_TEMPLATE.is_file() and template_path.resolve() != REPORT_TEMPLATE:
+        unknown = sorted(names - template_placeholders(REPORT_TEMPLATE))
+        if unknown:
+            raise ConfigError(
+                f"the report template {str(template_path)!r} uses placeholders the report does not fill: "
+                f"{', '.join(unknown)} (the names are those of {REPORT_TEMPLATE.name} in docs/templates/)"
+            )
+    return names

@@ -88,7 +88,7 @@ def _status_line(table: pd.DataFrame) -> str:
 
 
 def _sweep(args: argparse.Namespace) -> int:
-    from ..cli import _controller_name, _fresh_outputs, _say, _writable_dir
+    from ..cli_support import _controller_name, _fresh_outputs, _say, _writable_dir
     from ..scenarios import SCENARIOS
     from .plots import plot_sweep
     from .runner import sweep
@@ -142,7 +142,7 @@ def _sweep(args: argparse.Namespace) -> int:
 
 
 def _study(args: argparse.Namespace) -> int:
-    from ..cli import _fresh_outputs, _writable_dir
+    from ..cli_support import _fresh_outputs, _writable_dir
     from .builtin import QUICK, STUDIES
 
     executor, address = _executor(args)

@@ -1,0 +1,83 @@
+"""Checks and helpers shared by the subcommands of ``cacc-mpc``.
+
+:mod:`cacc_mpc.cli` (``run``, ``reproduce``, ``bench``) and :mod:`cacc_mpc.studies.cli`
+(``sweep``, ``study``) both import from here, and this module imports neither of them, so
+the two command modules do not import each other. Everything here runs before any
+simulation: an output that cannot be written, a name that cannot be printed or a file that
+would be overwritten is a :class:`~cacc_mpc.errors.ConfigError` (one line on stderr, exit
+status 2) before the work starts, not a traceback after it.
+"""
+
+from __future__ import annotations
+
+import sys
+import tempfile
+from pathlib import Path
+
+from .controllers import available_controllers
+from .errors import ConfigError
+
+
+def _printable_path(path: Path, option: str) -> Path:
+    """``path`` if it is valid UTF-8, else a :class:`ConfigError`.
+
+    POSIX allows any bytes in a file name; Python hands the undecodable ones over as lone
+    surrogates (PEP 383), which a UTF-8 stream, a CSV table and a Markdown report cannot
+    hold. The commands name their outputs in what they print, so such a name would fail
+    only after the run; it is refused before it.
+    """
+    try:
+        str(path).encode("utf-8")
+    except UnicodeEncodeError:
+        raise ConfigError(f"{option} {str(path)!r} is not a valid UTF-8 path; choose a name in UTF-8") from None
+    return path
+
+
+def _writable_dir(path: Path, option: str) -> Path:
+    """``path`` created if needed and checked writable, else a :class:`ConfigError`."""
+    _printable_path(path, option)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        tempfile.TemporaryFile(dir=path).close()
+    except OSError as err:
+        raise ConfigError(f"{option} {str(path)!r} cannot be written: {err.strerror or err}") from None
+    return path
+
+
+def _writable_file(raw: str | Path, option: str) -> Path:
+    """``raw`` a file that can be written: a UTF-8 name, not a folder (nor ending in a
+    separator), its folder created and writable; returned as a :class:`Path`."""
+    path = _printable_path(Path(raw), option)
+    if path.is_dir() or str(raw).endswith(("/", "\\")) or path.name in ("", ".", ".."):
+        raise ConfigError(f"{option} {str(path)!r} is a folder; give the name of a file to write")
+    if path.exists() and not path.is_file():
+        raise ConfigError(f"{option} {str(path)!r} exists and is not a regular file")
+    _writable_dir(path.parent, option)
+    return path
+
+
+def _fresh_outputs(out: Path, names: list[str], force: bool) -> None:
+    """Refuse to overwrite files of an earlier run unless ``--force`` was given, and refuse
+    outputs whose name is taken by a folder (or anything but a file) even with it."""
+    blocked = [name for name in names if (out / name).exists() and not (out / name).is_file()]
+    if blocked:
+        raise ConfigError(
+            f"--out {str(out)!r} holds {', '.join(blocked)}, which is not a regular file; "
+            "remove it or choose a new folder"
+        )
+    existing = [name for name in names if (out / name).exists()]
+    if existing and not force:
+        raise ConfigError(
+            f"--out {str(out)!r} already holds {', '.join(existing)}; pass --force to overwrite or choose a new folder"
+        )
+
+
+def _controller_name(name: str) -> str:
+    names = available_controllers()
+    if name not in names:
+        raise ConfigError(f"--controller must be one of {', '.join(names)}; got {name!r}")
+    return name
+
+
+def _say(line: str) -> None:
+    print(line, file=sys.stderr, flush=True)
