@@ -30,7 +30,6 @@ from .cli_support import _controller_name, _fresh_outputs, _printable_path, _say
 from .controllers import available_controllers
 from .errors import CaccError, ConfigError
 
-
 EXIT_COLLISION = 3
 """Exit status of ``cacc-mpc run`` when a vehicle collided."""
 EXIT_INTERRUPTED = 130
