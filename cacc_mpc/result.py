@@ -8,7 +8,9 @@ not apply (the leader's gap, a follower without messages) and the samples after 
 from __future__ import annotations
 
 import json
+import math
 import os
+import tempfile
 import zipfile
 import zlib
 from dataclasses import dataclass, field
@@ -18,8 +20,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from .controllers.base import Command, Mode
-from .errors import ConfigError, ResultFileError, check_finite
+from .controllers.base import Command, Mode, SolverStatus
+from .errors import ConfigError, ConfigTypeError, ResultFileError, check_finite
 
 SIGNALS = (
     "position_m",
@@ -163,11 +165,16 @@ class Result:
 
     def save(self, path: str | Path) -> Path:
         """Save to a compressed ``.npz`` (arrays plus JSON metadata, no pickle); returns the
-        path written (``.npz`` is appended when missing, as numpy does). The file is written
-        to a temporary name and renamed, so a crash never leaves half a file. See :meth:`load`."""
-        path = Path(path)
-        if path.suffix != ".npz":
-            path = path.with_name(path.name + ".npz")
+        path written (``.npz`` is appended when missing, as numpy does). See :meth:`load`.
+
+        The file is written to a temporary file created in the target's folder by
+        :func:`tempfile.mkstemp` (a random name opened with ``O_CREAT | O_EXCL``, so a
+        symlink planted there is never followed and two writers never share one), flushed
+        to disk and renamed over the target with :func:`os.replace`: a crash or a failed
+        write leaves the old file, and concurrent saves leave one of the complete files. The
+        file gets the mode a newly created file would (``0o666`` less the umask), not
+        ``mkstemp``'s ``0o600``. A target that is itself a symlink is replaced, not followed."""
+        path = _save_path(path)
         meta = {
             "format": FILE_FORMAT,
             "format_version": FILE_FORMAT_VERSION,
@@ -184,23 +191,44 @@ class Result:
         arrays.update({f"diagnostic__{name}": values for name, values in self.diagnostics.items()})
         arrays.update({f"plant__{name}": values for name, values in self.plant_signals.items()})
         meta_json = json.dumps(meta, default=_json_scalar)
-        partial = path.with_name(f".{path.name}.{os.getpid()}.partial")
+        fd, partial = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".partial", dir=path.parent)
         try:
-            with open(partial, "wb") as stream:
+            with os.fdopen(fd, "wb") as stream:
                 np.savez_compressed(
                     stream, time_s=self.time_s, vehicle_length_m=self.vehicle_length_m, meta=meta_json, **arrays
                 )
+                stream.flush()
+                os.fsync(stream.fileno())
+            os.chmod(partial, 0o666 & ~_umask())
             os.replace(partial, path)
-        finally:
-            partial.unlink(missing_ok=True)
+        except BaseException:
+            Path(partial).unlink(missing_ok=True)
+            raise
         return path
 
     @classmethod
-    def load(cls, path: str | Path) -> Result:
-        """Load a result written by :meth:`save`, checking format, version and every array's
-        shape; anything else raises :class:`~cacc_mpc.errors.ResultFileError` (never
-        unpickles: a file cannot run code)."""
-        path = Path(path)
+    def load(cls, path: str | Path, *, max_bytes: int | None = None) -> Result:
+        """Load a result written by :meth:`save`; anything else raises
+        :class:`~cacc_mpc.errors.ResultFileError` naming the file and what is wrong.
+
+        A result file is data, never code, and its size is bounded before it is read: the
+        archive's directory and each array's ``.npy`` header are read first, and the file is
+        refused if a declared shape does not fit the time axis and the vehicles named in the
+        metadata, if a member's stored size differs from what its header declares (a zip
+        bomb or a forged header), if the arrays together exceed ``max_bytes`` (default
+        :data:`MAX_LOAD_BYTES`) or the metadata :data:`MAX_META_BYTES`, or if an array holds
+        objects (never unpickled). Then the values: a time axis of finite, equally spaced
+        instants, mode and solver status codes of :class:`~cacc_mpc.controllers.Mode` and
+        :class:`~cacc_mpc.controllers.base.SolverStatus`, iteration counts >= 0, positive
+        vehicle lengths, and metadata of the types :meth:`save` writes, nested at most
+        :data:`MAX_META_DEPTH` deep."""
+        raw = os.fspath(path) if isinstance(path, str | os.PathLike) else path
+        if not isinstance(raw, str) or not raw:
+            raise ResultFileError(f"Result.load needs the path of a result file, got {path!r}")
+        path = Path(raw)
+        limit = MAX_LOAD_BYTES if max_bytes is None else max_bytes
+        if isinstance(limit, bool) or not isinstance(limit, int | np.integer) or limit <= 0:
+            raise ConfigError(f"max_bytes must be a positive integer, got {max_bytes!r}")
         if not path.is_file():
             raise ResultFileError(f"no result file at {str(path)!r}")
         with open(path, "rb") as stream:
@@ -208,31 +236,131 @@ class Result:
         if magic != b"PK\x03\x04":
             raise ResultFileError(f"{str(path)!r} is not a result file: not a .npz (zip) archive")
         try:
-            data = np.load(path, allow_pickle=False)
-            if not isinstance(data, np.lib.npyio.NpzFile):
-                raise ResultFileError(f"{str(path)!r} is not a valid cacc_mpc result file: it holds a single array")
-            with data:
-                return _result_from_npz(cls, data, path)
+            with zipfile.ZipFile(path) as archive:
+                return _result_from_zip(cls, _Archive(archive, path, int(limit)), path)
         except ResultFileError:
             raise
-        except (
-            OSError,
-            ValueError,
-            TypeError,
-            KeyError,
-            EOFError,
-            zipfile.BadZipFile,
-            zlib.error,
-            AttributeError,
-        ) as err:
-            why = "it holds object data, which is never unpickled" if "pickle" in str(err) else f"{err}"
-            raise ResultFileError(f"{str(path)!r} is not a readable cacc_mpc result file ({why})") from None
+        except (OSError, ValueError, TypeError, KeyError, EOFError, zipfile.BadZipFile, zlib.error) as err:
+            raise ResultFileError(f"{str(path)!r} is not a readable cacc_mpc result file ({err})") from None
 
 
 FILE_FORMAT = "cacc_mpc.result"
 FILE_FORMAT_VERSION = 1
 """Version of the ``.npz`` layout written by :meth:`Result.save` (files without a version,
 from earlier releases, are read as version 0: same arrays, no marker)."""
+
+
+MAX_LOAD_BYTES = 8 * 2**30
+"""Largest total size of the arrays :meth:`Result.load` reads by default (8 GiB; an hour of a
+50-car platoon at 100 Hz is about 1.7 GB). A file declaring more is refused before anything
+is decompressed; pass ``max_bytes`` to read larger ones."""
+MAX_META_BYTES = 64 * 2**20
+"""Largest stored size of a result file's JSON metadata (64 MiB, 16 M characters; a run's
+metadata is a few kB)."""
+MAX_META_DEPTH = 32
+"""Deepest nesting of lists and objects accepted in the metadata (the configs it holds
+nest three or four levels)."""
+_NPY_HEADER_MAX = 10_000
+"""Longest ``.npy`` header read (numpy's own default limit)."""
+
+
+def _save_path(path: Any) -> Path:
+    """The file :meth:`Result.save` writes for ``path``, or a :class:`ConfigError` naming it."""
+    if not isinstance(path, str | os.PathLike):
+        raise ConfigTypeError(f"Result.save path must be a str or os.PathLike, got {path!r} ({type(path).__name__})")
+    raw = os.fspath(path)
+    name = Path(raw).name if isinstance(raw, str) else ""
+    if not raw or name in ("", ".", "..") or (isinstance(raw, str) and raw.endswith(("/", os.sep))):
+        raise ConfigError(f"Result.save path must name a file (e.g. 'run.npz'), got {raw!r}")
+    file = Path(raw)
+    if file.suffix != ".npz":
+        file = file.with_name(file.name + ".npz")
+    if file.is_dir():
+        raise ConfigError(f"Result.save path {str(file)!r} is a folder; give the name of a file")
+    return file
+
+
+def _umask() -> int:
+    """The process's umask, read without changing it where Linux reports it (changing it,
+    even for an instant, would apply to files other threads create meanwhile)."""
+    try:
+        with open("/proc/self/status", encoding="ascii") as status:
+            for line in status:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError):
+        pass
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+class _Archive:
+    """The members of a result file's zip archive, each checked before it is decompressed."""
+
+    def __init__(self, archive: zipfile.ZipFile, path: Path, limit: int) -> None:
+        self.archive, self.path = archive, path
+        self.members: dict[str, zipfile.ZipInfo] = {}
+        for info in archive.infolist():
+            name = info.filename.removesuffix(".npy")
+            if name in self.members:
+                raise self.bad(f"it holds {info.filename!r} twice")
+            self.members[name] = info
+        self.limit = limit
+        self.total = 0
+
+    def bad(self, why: str) -> ResultFileError:
+        return ResultFileError(f"{str(self.path)!r} is not a valid cacc_mpc result file: {why}")
+
+    def header(self, name: str) -> tuple[tuple[int, ...], np.dtype, bool]:
+        """The shape, dtype and Fortran order declared by member ``name``'s ``.npy`` header,
+        checked against the member's stored size (the data are not read)."""
+        info = self.members[name]
+        with self.archive.open(info) as stream:
+            version = np.lib.format.read_magic(stream)
+            readers = {(1, 0): np.lib.format.read_array_header_1_0, (2, 0): np.lib.format.read_array_header_2_0}
+            if version not in readers:
+                raise self.bad(f"{name} has .npy format version {version}, expected 1.0 or 2.0")
+            shape, fortran, dtype = readers[version](stream, max_header_size=_NPY_HEADER_MAX)
+            offset = stream.tell()
+        if dtype.hasobject or dtype.fields is not None:
+            raise self.bad(f"{name} holds object or structured data (dtype {dtype}), which is never unpickled")
+        declared = math.prod(shape) * dtype.itemsize
+        if info.file_size != offset + declared:
+            raise self.bad(
+                f"{name} declares shape {shape} of {dtype} ({declared} bytes) but stores "
+                f"{info.file_size - offset} bytes"
+            )
+        return shape, dtype, fortran
+
+    def read(self, name: str, shape: tuple[int, ...], what: str) -> np.ndarray:
+        """Member ``name`` as an array, if its header declares ``shape`` and a dtype of kind in
+        ``what`` ("f", "iu", "U") and the total stays within the limit."""
+        found, dtype, _ = self.header(name)
+        kinds = {"f": "floats", "iu": "integers", "U": "text"}
+        if found != shape or dtype.kind not in what:
+            raise self.bad(f"{name} has shape {found} and dtype {dtype}, expected {shape} of {kinds[what]}")
+        self.total += self.members[name].file_size
+        if self.total > self.limit:
+            raise self.bad(
+                f"its arrays hold more than max_bytes = {self.limit} bytes (reading {name}); "
+                "pass a larger max_bytes to Result.load if the file is trusted"
+            )
+        with self.archive.open(self.members[name]) as stream:
+            return np.lib.format.read_array(stream, allow_pickle=False, max_header_size=_NPY_HEADER_MAX)
+
+
+def _json_depth(value: Any) -> int:
+    """Nesting depth of lists and objects in ``value`` (iteratively: no recursion limit)."""
+    deepest, todo = 0, [(value, 1)]
+    while todo:
+        item, depth = todo.pop()
+        if isinstance(item, dict | list):
+            deepest = max(deepest, depth)
+            if depth > MAX_META_DEPTH:
+                return depth
+            todo.extend((v, depth + 1) for v in (item.values() if isinstance(item, dict) else item))
+    return deepest
 
 
 def _json_scalar(value: Any) -> Any:
@@ -248,22 +376,86 @@ def _package_version() -> str:
     return __version__
 
 
-def _result_from_npz(cls: type[Result], data: Any, path: Path) -> Result:
+def _result_from_zip(cls: type[Result], data: _Archive, path: Path) -> Result:
     """The checks of :meth:`Result.load` and the object."""
+    bad = data.bad
+    meta = _read_meta(data)
+    n_vehicles = len(meta["controller_names"])
+    diagnostics_names, plant_names = meta["diagnostics"], meta["plant_signals"]
+    needed = ["time_s", "vehicle_length_m", *SIGNALS]
+    needed += [f"diagnostic__{n}" for n in diagnostics_names] + [f"plant__{n}" for n in plant_names]
+    missing = [name for name in needed if name not in data.members]
+    if missing:
+        raise bad(f"arrays missing: {', '.join(missing)}")
+    time_shape, _, _ = data.header("time_s")
+    if len(time_shape) != 1 or time_shape[0] < 2:
+        raise bad(f"time_s has shape {time_shape}, expected (n_steps >= 2,)")
+    shape = (n_vehicles, time_shape[0])
+    for name in needed[2:]:  # every shape against the time axis before any data is read
+        found, dtype, _ = data.header(name)
+        kinds = "iu" if name in INTEGER_SIGNALS else "f"
+        if found != shape or dtype.kind not in kinds:
+            raise bad(
+                f"{name} has shape {found} and dtype {dtype}, expected {shape} "
+                f"of {'integers' if kinds == 'iu' else 'floats'}"
+            )
+    time_s = data.read("time_s", time_shape, "f")
+    _check_time_axis(bad, time_s)
+    lengths = data.read("vehicle_length_m", (n_vehicles,), "f")
+    if not (np.isfinite(lengths).all() and (lengths > 0).all()):
+        raise bad(f"vehicle_length_m must be finite and > 0, got {lengths.tolist()}")
+    arrays = {name: data.read(name, shape, "iu" if name in INTEGER_SIGNALS else "f") for name in needed[2:]}
+    for name, enum in (("mode", Mode), ("solver_status", SolverStatus)):
+        low, high = min(enum), max(enum)
+        outside = (arrays[name] < low) | (arrays[name] > high)
+        if outside.any():
+            vehicle, step = (int(k[0]) for k in np.nonzero(outside))
+            raise bad(
+                f"{name} code {int(arrays[name][vehicle, step])} of vehicle {vehicle} at step {step} is not a "
+                f"{enum.__name__} (codes {int(low)}..{int(high)})"
+            )
+    if (arrays["iterations"] < 0).any():
+        raise bad(f"iterations must be >= 0, got {int(arrays['iterations'].min())}")
+    collisions = []
+    for entry in meta["collisions"]:
+        t, follower, leader = entry
+        if not (1 <= follower < n_vehicles and 0 <= leader < n_vehicles and math.isfinite(t)):
+            raise bad(f"collision {entry!r} must be [time_s, follower 1..{n_vehicles - 1}, leader 0..{n_vehicles - 1}]")
+        collisions.append(Collision(float(t), follower, leader))
+    return cls(
+        scenario_name=meta["scenario_name"],
+        time_s=time_s,
+        vehicle_length_m=lengths,
+        controller_names=tuple(meta["controller_names"]),
+        collisions=tuple(collisions),
+        wall_time_s=float("nan") if meta["wall_time_s"] is None else float(meta["wall_time_s"]),
+        metadata=meta["metadata"],
+        diagnostics={n: arrays[f"diagnostic__{n}"] for n in diagnostics_names},
+        plant_signals={n: arrays[f"plant__{n}"] for n in plant_names},
+        **{name: arrays[name] for name in SIGNALS},
+    )
 
-    def bad(why: str) -> ResultFileError:
-        return ResultFileError(f"{str(path)!r} is not a valid cacc_mpc result file: {why}")
 
-    if "meta" not in data.files:
+def _read_meta(data: _Archive) -> dict[str, Any]:
+    """The metadata of a result file, of the types :meth:`Result.save` writes."""
+    bad = data.bad
+    if "meta" not in data.members:
         raise bad("it has no 'meta' entry (not written by Result.save)")
+    if data.members["meta"].file_size > MAX_META_BYTES:
+        raise bad(f"its metadata takes {data.members['meta'].file_size} bytes, more than {MAX_META_BYTES}")
+    text = data.read("meta", (), "U")
     try:
-        meta = json.loads(str(data["meta"]))
+        meta = json.loads(str(text))
     except json.JSONDecodeError as err:
         raise bad(f"its metadata is not JSON ({err})") from None
+    except RecursionError:
+        raise bad(f"its metadata nests deeper than {MAX_META_DEPTH} levels") from None
     if not isinstance(meta, dict):
         raise bad("its metadata is not a JSON object")
+    if _json_depth(meta) > MAX_META_DEPTH:
+        raise bad(f"its metadata nests deeper than {MAX_META_DEPTH} levels")
     version = meta.get("format_version", 0)
-    if meta.get("format", FILE_FORMAT) != FILE_FORMAT or not isinstance(version, int):
+    if meta.get("format", FILE_FORMAT) != FILE_FORMAT or isinstance(version, bool) or not isinstance(version, int):
         raise bad(f"format {meta.get('format')!r} version {version!r}, expected {FILE_FORMAT!r}")
     if version > FILE_FORMAT_VERSION:
         raise bad(
@@ -273,43 +465,71 @@ def _result_from_npz(cls: type[Result], data: Any, path: Path) -> Result:
     for key in ("scenario_name", "controller_names", "collisions", "wall_time_s", "metadata"):
         if key not in meta:
             raise bad(f"its metadata has no {key!r}")
-    diagnostics_names = list(meta.get("diagnostics", []))
-    plant_names = list(meta.get("plant_signals", []))
-    needed = ["time_s", "vehicle_length_m", *SIGNALS]
-    needed += [f"diagnostic__{n}" for n in diagnostics_names] + [f"plant__{n}" for n in plant_names]
-    missing = [name for name in needed if name not in data.files]
-    if missing:
-        raise bad(f"arrays missing: {', '.join(missing)}")
-    arrays = {name: data[name] for name in needed}
-    n_vehicles, n_steps = len(meta["controller_names"]), arrays["time_s"].shape[0]
-    if arrays["time_s"].ndim != 1 or n_steps < 2:
-        raise bad(f"time_s has shape {arrays['time_s'].shape}, expected (n_steps >= 2,)")
-    if arrays["vehicle_length_m"].shape != (n_vehicles,):
-        raise bad(f"vehicle_length_m has shape {arrays['vehicle_length_m'].shape}, expected ({n_vehicles},)")
-    if arrays["time_s"].dtype.kind != "f" or not (np.diff(arrays["time_s"]) > 0).all():
-        raise bad(f"time_s must be increasing floats, got dtype {arrays['time_s'].dtype}")
-    if arrays["vehicle_length_m"].dtype.kind != "f":
-        raise bad(f"vehicle_length_m must be floats, got dtype {arrays['vehicle_length_m'].dtype}")
-    for name in needed[2:]:
-        values = arrays[name]
-        kinds = "iu" if name in INTEGER_SIGNALS else "f"
-        if values.shape != (n_vehicles, n_steps) or values.dtype.kind not in kinds:
-            raise bad(
-                f"{name} has shape {values.shape} and dtype {values.dtype}, expected ({n_vehicles}, {n_steps}) "
-                f"of {'integers' if kinds == 'iu' else 'floats'}"
-            )
-    return cls(
-        scenario_name=str(meta["scenario_name"]),
-        time_s=arrays["time_s"],
-        vehicle_length_m=arrays["vehicle_length_m"],
-        controller_names=tuple(meta["controller_names"]),
-        collisions=tuple(Collision(float(t), int(f), int(lead)) for t, f, lead in meta["collisions"]),
-        wall_time_s=float(meta["wall_time_s"]),
-        metadata=meta["metadata"],
-        diagnostics={n: arrays[f"diagnostic__{n}"] for n in diagnostics_names},
-        plant_signals={n: arrays[f"plant__{n}"] for n in plant_names},
-        **{name: arrays[name] for name in SIGNALS},
-    )
+    meta.setdefault("diagnostics", [])
+    meta.setdefault("plant_signals", [])
+
+    def is_number(value: Any) -> bool:
+        return isinstance(value, int | float) and not isinstance(value, bool)
+
+    def names(value: Any) -> bool:
+        return isinstance(value, list) and all(isinstance(v, str) for v in value) and len(set(value)) == len(value)
+
+    checks = {
+        "scenario_name": (isinstance(meta["scenario_name"], str), "a string"),
+        "controller_names": (_str_list(meta["controller_names"]), "a list of names"),
+        "collisions": (
+            isinstance(meta["collisions"], list)
+            and all(
+                isinstance(c, list) and len(c) == 3 and is_number(c[0]) and all(type(k) is int for k in c[1:])
+                for c in meta["collisions"]
+            ),
+            "a list of [time_s, follower, leader]",
+        ),
+        "wall_time_s": (meta["wall_time_s"] is None or is_number(meta["wall_time_s"]), "a number"),
+        "metadata": (isinstance(meta["metadata"], dict), "a JSON object"),
+        "diagnostics": (names(meta["diagnostics"]), "a list of distinct names"),
+        "plant_signals": (names(meta["plant_signals"]), "a list of distinct names"),
+    }
+    for key, (ok, expected) in checks.items():
+        if not ok:
+            raise bad(f"its metadata's {key!r} must be {expected}, got {_short(meta[key])}")
+    if not meta["controller_names"]:
+        raise bad("its metadata's 'controller_names' is empty (a run has at least the leader)")
+    reserved = {"time_s", *SIGNALS}
+    clash = [n for n in (*meta["diagnostics"], *meta["plant_signals"]) if n in reserved]
+    if clash or set(meta["diagnostics"]) & set(meta["plant_signals"]):
+        raise bad(
+            f"its extra signals {clash or sorted(set(meta['diagnostics']) & set(meta['plant_signals']))} "
+            "clash with other signals"
+        )
+    return meta
+
+
+def _str_list(value: Any) -> bool:
+    """A list of strings (controller names may repeat: every follower may run the same law)."""
+    return isinstance(value, list) and all(isinstance(v, str) for v in value)
+
+
+def _short(value: Any) -> str:
+    """``repr(value)`` cut to a message's length."""
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def _check_time_axis(bad: Any, time_s: np.ndarray) -> None:
+    """A time axis t_k = t_0 + k·Δt: finite, Δt > 0 and every step Δt within 1e-6·Δt plus
+    rounding (``np.arange(n) * dt`` is off by a few ulp of t at most)."""
+    if not np.isfinite(time_s).all():
+        raise bad("time_s holds NaN or infinite values")
+    steps = np.diff(time_s)
+    step = (time_s[-1] - time_s[0]) / (time_s.size - 1)
+    tolerance = 1e-6 * abs(step) + 8 * np.finfo(float).eps * float(np.abs(time_s).max())
+    worst = int(np.argmax(np.abs(steps - step)))
+    if not step > 0 or abs(steps[worst] - step) > tolerance:
+        raise bad(
+            f"time_s must be equally spaced and increasing: step {worst} is {steps[worst]!r} s, "
+            f"the mean step {step!r} s"
+        )
 
 
 class Recorder:
