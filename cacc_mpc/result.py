@@ -307,7 +307,6 @@ class _Archive:
                 raise self.bad(f"it holds {info.filename!r} twice")
             self.members[name] = info
         self.limit = limit
-        self.total = 0
 
     def bad(self, why: str) -> ResultFileError:
         return ResultFileError(f"{str(self.path)!r} is not a valid cacc_mpc result file: {why}")
@@ -333,19 +332,22 @@ class _Archive:
             )
         return shape, dtype, fortran
 
+    def check_total(self, names: list[str]) -> None:
+        """Refuse the file if members ``names`` together store more than the limit."""
+        total = sum(self.members[name].file_size for name in names)
+        if total > self.limit:
+            raise self.bad(
+                f"its arrays hold {total} bytes, more than max_bytes = {self.limit} bytes; "
+                "pass a larger max_bytes to Result.load if the file is trusted"
+            )
+
     def read(self, name: str, shape: tuple[int, ...], what: str) -> np.ndarray:
         """Member ``name`` as an array, if its header declares ``shape`` and a dtype of kind in
-        ``what`` ("f", "iu", "U") and the total stays within the limit."""
+        ``what`` ("f", "iu", "U")."""
         found, dtype, _ = self.header(name)
         kinds = {"f": "floats", "iu": "integers", "U": "text"}
         if found != shape or dtype.kind not in what:
             raise self.bad(f"{name} has shape {found} and dtype {dtype}, expected {shape} of {kinds[what]}")
-        self.total += self.members[name].file_size
-        if self.total > self.limit:
-            raise self.bad(
-                f"its arrays hold more than max_bytes = {self.limit} bytes (reading {name}); "
-                "pass a larger max_bytes to Result.load if the file is trusted"
-            )
         with self.archive.open(self.members[name]) as stream:
             return np.lib.format.read_array(stream, allow_pickle=False, max_header_size=_NPY_HEADER_MAX)
 
@@ -399,6 +401,7 @@ def _result_from_zip(cls: type[Result], data: _Archive, path: Path) -> Result:
                 f"{name} has shape {found} and dtype {dtype}, expected {shape} "
                 f"of {'integers' if kinds == 'iu' else 'floats'}"
             )
+    data.check_total(needed)
     time_s = data.read("time_s", time_shape, "f")
     _check_time_axis(bad, time_s)
     lengths = data.read("vehicle_length_m", (n_vehicles,), "f")
@@ -527,8 +530,8 @@ def _check_time_axis(bad: Any, time_s: np.ndarray) -> None:
     worst = int(np.argmax(np.abs(steps - step)))
     if not step > 0 or abs(steps[worst] - step) > tolerance:
         raise bad(
-            f"time_s must be equally spaced and increasing: step {worst} is {steps[worst]!r} s, "
-            f"the mean step {step!r} s"
+            f"time_s must be equally spaced and increasing: step {worst} is {float(steps[worst])!r} s, "
+            f"the mean step {float(step)!r} s"
         )
 
 
