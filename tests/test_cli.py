@@ -2,8 +2,14 @@
 
 from __future__ import annotations
 
+import errno
 import functools
 import math
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -179,3 +185,150 @@ def test_reproduce_writes_the_report_from_the_runs(tmp_path):
     assert f"{first['min_gap_m'].iloc[0]:.4g}" in text
     for _, row in table[~table["complete"]].iterrows():
         assert row["outcome"] in text
+
+
+# --- checks before the work, and what a failed or interrupted command leaves ----------------
+
+
+def _no_work(monkeypatch):
+    """Make every expensive step fail the test: the checks must come before them."""
+    from cacc_mpc import bench
+
+    def ran(*args, **kwargs):
+        pytest.fail("ran before checking the input")
+
+    monkeypatch.setattr(reproduction, "run_all", ran)
+    monkeypatch.setattr(cacc_mpc.simulation, "simulate", ran)
+    monkeypatch.setattr(bench, "recorded_steps", ran)
+    monkeypatch.setattr(bench, "bench_table", ran)
+
+
+def _one_line(capsys, *words):
+    err = capsys.readouterr().err
+    assert err.startswith("cacc-mpc: error: ") and err.count("\n") == 1 and "Traceback" not in err, err
+    assert all(w in err for w in words), err
+    return err
+
+
+@pytest.mark.parametrize(
+    ("text", "words"),
+    [
+        ("Result: ${no_such_value} m\n", ("placeholders the report does not fill: no_such_value",)),
+        ("Costs $5 per ${braking_table}\n", ("invalid placeholder '$5 per ${bra'", "on line 1", "$$")),
+    ],
+)
+def test_a_bad_template_placeholder_is_found_before_any_run(tmp_path, capsys, monkeypatch, text, words):
+    _no_work(monkeypatch)
+    template = tmp_path / "t.md"
+    template.write_text(text, encoding="utf-8")
+    argv = ["reproduce", "--out", str(tmp_path), "--doc", str(tmp_path / "r.md"), "--template", str(template)]
+    assert main(argv) == 2
+    _one_line(capsys, str(template), *words)
+    # the shipped template passes the check
+    assert reproduction.check_template(reproduction.REPORT_TEMPLATE) == reproduction.template_placeholders()
+
+
+@pytest.mark.parametrize("option", ["--json", "--markdown"])
+def test_bench_output_that_is_a_folder_is_found_before_the_bench(tmp_path, capsys, monkeypatch, option):
+    _no_work(monkeypatch)
+    assert main(["bench", option, str(tmp_path), "--quiet"]) == 2
+    _one_line(capsys, f"{option} {str(tmp_path)!r} is a folder")
+    assert main(["reproduce", "--out", str(tmp_path / "o"), "--doc", str(tmp_path)]) == 2
+    _one_line(capsys, f"--doc {str(tmp_path)!r} is a folder")
+
+
+def test_bench_with_an_unknown_solver_lists_the_installed_ones(capsys, monkeypatch):
+    from cacc_mpc.controllers.mpc.solvers import installed_qpsolvers
+
+    _no_work(monkeypatch)
+    assert main(["bench", "--solver", "daqp", "bogus", "--quiet"]) == 2
+    err = _one_line(capsys, "--solver 'bogus' is not installed", "floor")
+    assert all(name in err for name in installed_qpsolvers())
+    with pytest.raises(cacc_mpc.errors.ConfigError, match="bogus"):
+        cacc_mpc.bench.rows_for(10, ("bogus",))
+
+
+def test_an_out_path_that_is_not_utf8_is_refused_before_the_run(tmp_path, capsys, monkeypatch):
+    _no_work(monkeypatch)
+    out = os.fsdecode(os.fsencode(str(tmp_path)) + b"/out\xff")
+    assert main(["run", "paper_braking", "--out", out]) == 2
+    _one_line(capsys, "--out", "out\\udcff", "is not a valid UTF-8 path")
+    assert list(tmp_path.iterdir()) == []  # not even the folder was made
+    assert main(["bench", "--json", out + ".json", "--quiet"]) == 2
+    _one_line(capsys, "--json", "is not a valid UTF-8 path")
+
+
+@pytest.fixture
+def five_second_runs(monkeypatch):
+    short = scenarios.make_scenario
+    monkeypatch.setattr(scenarios, "make_scenario", lambda name, **kw: short(name, duration_s=5.0, **kw))
+
+
+def test_an_output_name_taken_by_a_folder_is_found_before_the_run(tmp_path, capsys, monkeypatch):
+    _no_work(monkeypatch)
+    (tmp_path / "metrics.csv").mkdir()
+    assert main(["run", "paper_braking", "--out", str(tmp_path), "--force"]) == 2
+    _one_line(capsys, "holds metrics.csv, which is not a regular file")
+
+
+def test_force_with_a_failing_output_leaves_the_earlier_run_whole(tmp_path, capsys, monkeypatch, five_second_runs):
+    import cacc_mpc.plotting
+
+    argv = ["run", "paper_braking", "--controller", "acc", "--out", str(tmp_path)]
+    assert main(argv) == 0
+    earlier = {p.name: p.read_bytes() for p in tmp_path.iterdir()}
+    assert sorted(earlier) == ["metrics.csv", "overview.png", "result.csv"]
+
+    def disk_full(result):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(cacc_mpc.plotting, "plot_overview", disk_full)  # the last output fails
+    capsys.readouterr()
+    assert main(["run", "paper_braking", "--controller", "ctg", "--out", str(tmp_path), "--force"]) == 2
+    _one_line(capsys, "No space left on device", "nothing in it was changed")
+    assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == earlier  # no mix, no staging folder left
+
+
+def test_a_failed_move_says_which_files_are_from_which_run(tmp_path, capsys, monkeypatch, five_second_runs):
+    argv = ["run", "paper_braking", "--controller", "acc", "--out", str(tmp_path)]
+    assert main(argv) == 0
+    replace = os.replace
+
+    def fail_on_metrics(src, dst):
+        if str(dst).endswith("metrics.csv"):
+            raise OSError(errno.EIO, "Input/output error")
+        replace(src, dst)
+
+    monkeypatch.setattr(cacc_mpc.cli.os, "replace", fail_on_metrics)
+    capsys.readouterr()
+    assert main([*argv, "--force"]) == 2
+    err = _one_line(capsys, "moving metrics.csv into place failed (Input/output error)")
+    assert "from this run: result.csv; still from the earlier run: metrics.csv, overview.png" in err
+    (stage,) = tmp_path.glob(".cacc-mpc-run-*")
+    assert sorted(p.name for p in stage.iterdir()) == ["metrics.csv", "overview.png"]
+
+
+def test_ctrl_c_exits_130_with_one_line(tmp_path):
+    # a subprocess whose run blocks; SIGINT once it is inside the run
+    script = (
+        "import sys, time\n"
+        "import cacc_mpc.simulation\n"
+        "def blocked(*a, **k):\n"
+        "    print('running', flush=True)\n"
+        "    time.sleep(60)\n"
+        "cacc_mpc.simulation.simulate = blocked\n"
+        "from cacc_mpc.cli import main\n"
+        f"sys.exit(main(['run', 'paper_braking', '--out', {str(tmp_path)!r}]))\n"
+    )
+    root = str(Path(cacc_mpc.__file__).resolve().parent.parent)
+    env = {**os.environ, "PYTHONPATH": root}
+    proc = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
+    try:
+        assert proc.stdout.readline() == b"running\n"
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=30)
+    finally:
+        proc.kill()
+    assert proc.returncode == 130
+    assert err.decode() == "cacc-mpc: interrupted\n"
+    assert list(tmp_path.iterdir()) == []
