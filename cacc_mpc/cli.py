@@ -9,10 +9,14 @@
   per run and follower) and one figure per run (and, with ``--doc``, the Markdown report).
 - ``cacc-mpc controllers`` lists the controller names ``--controller`` accepts.
 
-Output folders are checked before anything runs, and files already in them are not
-overwritten without ``--force``. Exit status: 0 done; 2 bad input, an output that cannot be
-written, or files that would be overwritten (one line on stderr); 3 ``run`` finished but a
-vehicle collided (the files are written).
+Every input is checked before anything runs: output folders and files (writable, UTF-8
+names, a file name where a file is expected), the report template's placeholders, the
+``bench`` rows asked for; files already in an output folder are not overwritten without
+``--force``, and ``run`` writes its three files into a staging folder and moves them in
+only when all are written, so a failed output never leaves a folder mixing two runs.
+Exit status: 0 done; 2 bad input, an output that cannot be written, or files that would be
+overwritten (one line on stderr); 3 ``run`` finished but a vehicle collided (the files are
+written); 130 interrupted by Ctrl-C (one line on stderr).
 """
 
 from __future__ import annotations
