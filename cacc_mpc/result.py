@@ -240,7 +240,18 @@ class Result:
                 return _result_from_zip(cls, _Archive(archive, path, int(limit)), path)
         except ResultFileError:
             raise
-        except (OSError, ValueError, TypeError, KeyError, EOFError, zipfile.BadZipFile, zlib.error) as err:
+        except MemoryError:
+            raise ResultFileError(f"{str(path)!r} holds more data than this machine's free memory") from None
+        except (
+            OSError,
+            ValueError,
+            TypeError,
+            KeyError,
+            EOFError,
+            NotImplementedError,  # a zip compression method Python does not read
+            zipfile.BadZipFile,
+            zlib.error,
+        ) as err:
             raise ResultFileError(f"{str(path)!r} is not a readable cacc_mpc result file ({err})") from None
 
 
