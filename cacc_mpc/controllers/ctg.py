@@ -16,14 +16,31 @@ with R the bumper gap (``range_m``), Ṙ its rate (``range_rate_mps``), h ``time
 τ it is string stable iff h ≥ 2τ (eq. ``condition_CTH``; Rajamani 2012, §7.5).
 
 Without a radar target the law falls back to a proportional speed controller towards the
-set speed (``speed_gain_1ps``), so that the harness can run approach phases.
+set speed v_set (the cruise law :func:`cruise_accel_mps2`, gain k ``speed_gain_1ps``), so that
+the harness can run approach phases.
+
+**Set-speed cap** (ours, a deviation from the printed law; ``cap_at_set_speed``, default
+True). The printed law has no set speed: behind a distant target its gap term
+λ (R − d_min − h v)/h asks for more speed as long as the gap exceeds the policy, so an
+approaching car drives well above the driver's set speed. With the cap the command is the
+lower of the gap law and the cruise law,
+
+.. math::
+    a_{des} = \\min\\left(\\frac{\\dot R - \\lambda\\,(d_{min} + h v - R)}{h},\\; k\\,(v_{set} - v)\\right),
+
+the selection of an ACC between its speed and its gap control (the paper's ACC switches to
+speed control when the target is faster than the set speed; Plexe's ACC takes the lower of
+its cruise and gap commands, Segata et al. 2014). It is recorded as ``Mode.SPEED`` when the
+cruise law is the lower. Following below the set speed, k (v_set − v) is positive and large
+against the gap law's small corrections, so the cap does not act and the law is
+eq. controller_CTH exactly; ``cap_at_set_speed=False`` gives the printed law everywhere.
 
 **Radar dropouts** (ours; :mod:`cacc_mpc.controllers.degraded`): for ``radar_hold_s`` after
 the last valid sample the law runs on the held range R₀ + Ṙ₀ (t − t₀) and Ṙ₀, recorded as
 ``Mode.SPACING_DEGRADED``; once the hold has expired with the target still lost the speed
 controller's command is capped at 0 m/s² for ``target_lost_coast_s`` (for good at
 standstill), so that a car that was just there is not driven into. While the radar
-measures, the law is eq. controller_CTH exactly.
+measures and the set-speed cap does not act, the law is eq. controller_CTH exactly.
 """
 
 from __future__ import annotations
@@ -31,7 +48,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-from ..errors import check_accel_limits, check_nonnegative, check_positive
+from ..errors import check_accel_limits, check_bool, check_nonnegative, check_positive
 from .base import Command, ControllerConfig, ControllerContext, Mode, Observation, clip, register
 from .degraded import RADAR_HELD, RADAR_HOLD_S, RADAR_MEASURED, TARGET_LOST_COAST_S, RadarHold
 
@@ -49,7 +66,8 @@ class CTGConfig(ControllerConfig):
     standstill_gap_m: float = 2.0
     """d_min [m] (paper, after Rajamani 2006)."""
     speed_gain_1ps: float = 0.3
-    """Gain [1/s] of the speed controller used when there is no radar target."""
+    """Gain k [1/s] of the cruise law k (v_set − v): without a radar target, and as the
+    set-speed cap."""
     accel_min_mps2: float = -5.0
     accel_max_mps2: float = 2.0
     """Command limits [m/s²], the paper's a_min^des and a_max^des."""
@@ -58,6 +76,9 @@ class CTGConfig(ControllerConfig):
     target_lost_coast_s: float = TARGET_LOST_COAST_S
     """No acceleration for this long [s] after the hold with the target still lost (ours;
     :data:`cacc_mpc.controllers.degraded.TARGET_LOST_COAST_S`)."""
+    cap_at_set_speed: bool = True
+    """True: the command is min(gap law, k (v_set − v)), never driving above the set speed
+    behind a distant target (ours, module docstring); False: the printed law."""
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -67,6 +88,7 @@ class CTGConfig(ControllerConfig):
         for name in ("radar_hold_s", "target_lost_coast_s"):
             check_nonnegative(f"{n}.{name}", getattr(self, name))
         check_accel_limits(n, self.accel_min_mps2, self.accel_max_mps2)
+        check_bool(f"{n}.cap_at_set_speed", self.cap_at_set_speed)
 
     def string_transfer_function(self, lag_s: float, delay_s: float) -> Any:
         """Γ of the CTG law (radar only: the V2V delay does not enter)."""
@@ -91,6 +113,12 @@ def ctg_accel_mps2(
     return (range_rate_mps - gain_lambda_1ps * spacing_error_m) / time_gap_s
 
 
+def cruise_accel_mps2(set_speed_mps: float, speed_mps: float, gain_1ps: float) -> float:
+    """k (v_set − v) [m/s²], unclipped: the proportional cruise law towards the set speed
+    (Plexe's cruise control, Segata et al. 2014), shared by the CTG and Ploeg laws."""
+    return gain_1ps * (set_speed_mps - speed_mps)
+
+
 class CTGController:
     """CTG controller: a static law; its only state is the radar hold (module docstring)."""
 
@@ -111,8 +139,12 @@ class CTGController:
         elif radar == RADAR_HELD:
             r, rdot, mode = self.radar.range_m, self.radar.range_rate_mps, Mode.SPACING_DEGRADED
         else:
-            a = c.speed_gain_1ps * (observation.set_speed_mps - observation.speed_mps)
+            a = cruise_accel_mps2(observation.set_speed_mps, observation.speed_mps, c.speed_gain_1ps)
             a = min(a, self.radar.accel_ceiling_mps2)
             return Command(clip(a, c.accel_min_mps2, c.accel_max_mps2), Mode.SPEED)
         a = ctg_accel_mps2(r, rdot, observation.speed_mps, c.time_gap_s, c.gain_lambda_1ps, c.standstill_gap_m)
+        if c.cap_at_set_speed:
+            cruise = cruise_accel_mps2(observation.set_speed_mps, observation.speed_mps, c.speed_gain_1ps)
+            if cruise < a:
+                a, mode = cruise, Mode.SPEED
         return Command(clip(a, c.accel_min_mps2, c.accel_max_mps2), mode)

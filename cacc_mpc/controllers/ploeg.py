@@ -17,6 +17,25 @@ experimental values k_p = 0.2 s⁻², k_d = 0.7 s⁻¹, h = 0.7 s.
 The filter is integrated with the exact zero-order-hold solution over one sample period
 (``u`` relaxes to kp·e + kd·ė + u_{i−1} with time constant h).
 
+**Set-speed cap** (ours, a deviation from eq. (8); ``cap_at_set_speed``, default True).
+Eq. (8) has no set speed: behind a distant target k_p e with e = R − (r + h v) > 0 asks for
+acceleration until the gap is closed, so that an approaching car drives far above the
+driver's set speed and then has to brake off a large closing speed (on a slippery road it
+cannot). With the cap the command is the lower of the filter output and the cruise law
+towards the set speed v_set (:func:`cacc_mpc.controllers.ctg.cruise_accel_mps2`, gain k
+``speed_gain_1ps``, the speed controller the law already uses without a target):
+
+.. math::
+    u_k \\leftarrow \\min\\big(u_k,\\; k\\,(v_{set} - v)\\big)
+
+as an ACC selects between its speed and gap control (the paper's ACC switches to speed
+control when the target is faster than the set speed; Plexe's ACC takes the lower of its
+cruise and gap commands, Segata et al. 2014). The capped value is the filter's state
+(anti-windup: the filter restarts from the command that was applied and broadcast, so the
+gap law takes over smoothly once it asks for less). Recorded as ``Mode.SPEED`` while the
+cruise law is the lower; it caps the CTG fallback without V2V the same way.
+``cap_at_set_speed=False`` gives eq. (8) everywhere.
+
 **Degraded modes** (ours; shared pieces in :mod:`cacc_mpc.controllers.degraded`):
 
 - *No message yet* (the first ``max_message_age_s`` of a run): the feed-forward is dropped
@@ -55,7 +74,8 @@ The filter is integrated with the exact zero-order-hold solution over one sample
   ``Mode.SPEED``); when a target was lost a moment ago its command is capped at 0 m/s² for
   ``target_lost_coast_s`` (and for good at standstill) instead of accelerating into it.
 
-With ideal radar and fresh messages none of this acts: the law is eq. (8) exactly.
+With ideal radar, fresh messages and the cap not acting (following below the set speed)
+none of this acts: the law is eq. (8) exactly.
 """
 
 from __future__ import annotations
@@ -64,9 +84,9 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-from ..errors import check_accel_limits, check_nonnegative, check_positive
+from ..errors import check_accel_limits, check_bool, check_nonnegative, check_positive
 from .base import Command, ControllerConfig, ControllerContext, Mode, Observation, clip, register
-from .ctg import ctg_accel_mps2
+from .ctg import cruise_accel_mps2, ctg_accel_mps2
 from .degraded import (
     LINK_CONNECTED,
     LINK_LOST,
@@ -99,7 +119,8 @@ class PloegConfig(ControllerConfig):
     max_message_age_s: float = 0.5
     """Older messages count as missing (five missed 10 Hz broadcasts)."""
     speed_gain_1ps: float = 0.3
-    """Gain [1/s] of the speed controller used when there is no radar target."""
+    """Gain k [1/s] of the cruise law k (v_set − v): without a radar target, and as the
+    set-speed cap."""
     accel_min_mps2: float = -5.0
     accel_max_mps2: float = 2.0
     """Command limits [m/s²], as the paper's a_min^des, a_max^des."""
@@ -119,6 +140,9 @@ class PloegConfig(ControllerConfig):
     target_lost_coast_s: float = TARGET_LOST_COAST_S
     """No acceleration for this long [s] after the hold with the target still lost (ours;
     :data:`cacc_mpc.controllers.degraded.TARGET_LOST_COAST_S`)."""
+    cap_at_set_speed: bool = True
+    """True: the command is min(eq. (8), k (v_set − v)), never driving above the set speed
+    behind a distant target (ours, module docstring); False: eq. (8) as printed."""
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -137,6 +161,7 @@ class PloegConfig(ControllerConfig):
         for name in ("v2v_recovery_s", "radar_hold_s", "target_lost_coast_s"):
             check_nonnegative(f"{n}.{name}", getattr(self, name))
         check_accel_limits(n, self.accel_min_mps2, self.accel_max_mps2)
+        check_bool(f"{n}.cap_at_set_speed", self.cap_at_set_speed)
 
     def string_transfer_function(self, lag_s: float, delay_s: float) -> Any:
         """Γ of the Ploeg law with the predecessor's command delayed by θ = ``delay_s``."""
@@ -177,8 +202,9 @@ class PloegCACC:
             r, rdot = self.radar.range_m, self.radar.range_rate_mps
         else:
             r, rdot = observation.range_m, observation.range_rate_mps
+        cruise = cruise_accel_mps2(observation.set_speed_mps, observation.speed_mps, c.speed_gain_1ps)
         if r != r:  # no radar target: speed control (capped after a loss); keep the filter state bumpless
-            u = c.speed_gain_1ps * (observation.set_speed_mps - observation.speed_mps)
+            u = cruise
             self.accel_cmd_mps2 = clip(min(u, self.radar.accel_ceiling_mps2), c.accel_min_mps2, c.accel_max_mps2)
             self._offset_mps2 = None
             return Command(self.accel_cmd_mps2, Mode.SPEED)
@@ -187,7 +213,7 @@ class PloegCACC:
         link = self.link.update(t, msg)
         h = self.time_gap.update(link == LINK_LOST)
         if link == LINK_LOST:
-            return self._fallback(r, rdot, observation.speed_mps, h)
+            return self._fallback(r, rdot, observation.speed_mps, h, cruise)
         self._offset_mps2 = None
         error_m = r - (c.standstill_gap_m + h * observation.speed_mps)
         error_rate_mps = rdot - h * observation.accel_mps2
@@ -199,11 +225,16 @@ class PloegCACC:
         u = target + (self.accel_cmd_mps2 - target) * decay
         if radar == RADAR_HELD:  # a ceiling of 0 once only V2V carries the track
             u = min(u, self.radar.accel_ceiling_mps2)
+        if c.cap_at_set_speed and cruise < u:  # the set-speed cap; the filter state follows it
+            u, mode = cruise, Mode.SPEED
         self.accel_cmd_mps2 = u
         return Command(clip(u, c.accel_min_mps2, c.accel_max_mps2), mode)
 
-    def _fallback(self, range_m: float, range_rate_mps: float, speed_mps: float, time_gap_s: float) -> Command:
-        """The CTG law at the degraded gap plus the decaying bumpless offset (module docstring)."""
+    def _fallback(
+        self, range_m: float, range_rate_mps: float, speed_mps: float, time_gap_s: float, cruise_mps2: float
+    ) -> Command:
+        """The CTG law at the degraded gap plus the decaying bumpless offset, under the
+        set-speed cap ``cruise_mps2`` if configured (module docstring)."""
         c = self.config
         a = ctg_accel_mps2(
             range_m, range_rate_mps, speed_mps, time_gap_s, c.degraded_gain_lambda_1ps, c.standstill_gap_m
@@ -217,5 +248,8 @@ class PloegCACC:
         else:
             self._offset_mps2 *= self._decay
         u = min(a + self._offset_mps2, self.radar.accel_ceiling_mps2)
+        mode = Mode.SPACING_DEGRADED
+        if c.cap_at_set_speed and cruise_mps2 < u:
+            u, mode = cruise_mps2, Mode.SPEED
         self.accel_cmd_mps2 = clip(u, c.accel_min_mps2, c.accel_max_mps2)
-        return Command(self.accel_cmd_mps2, Mode.SPACING_DEGRADED)
+        return Command(self.accel_cmd_mps2, mode)
