@@ -29,11 +29,28 @@ At each sample instant t (every ``sample_period_s``):
 4. **QP**: rebuild the braking rows if the speed left the linearisation band or μ̂ changed,
    fill the vectors, solve (warm started).
 5. **command** u_0, or the speed controller's if that asks for less (a far target: no
-   faster than the set speed). **Fallback** when the solver fails (``SolverStatus.FALLBACK``):
-   the previous plan shifted by one sample while it is at most ``MAX_FALLBACK_STEPS`` old,
-   then the MPC's own unconstrained linear law u = K_x x + K_u u_{−1} + K_d·preview
-   (:mod:`.linear`), or a_min while the braking-distance margin is negative; always clipped
-   to the input and jerk bounds.
+   faster than the set speed). **Fallback** when the solver fails (``SolverStatus.FALLBACK``),
+   whatever the solver returned:
+
+   - *in an emergency* (the flag of step 3: a predecessor braking beyond the threshold, a
+     closing that needs more than it, a negative braking-distance margin, or a previous
+     solve that needed slack) the fallback brakes towards the grip limit a_min(μ̂) at the
+     emergency jerk bound, u = max(a_min, u_{−1} + j_min T_s), and plans a_min over the
+     horizon; the previous plan is dropped. That is the braking the braking-distance row
+     assumes the ego can do (b = |a_min(μ̂)|): a predecessor braking at no more than the
+     ego's own limit cannot be hit from a margin ≥ 0, and the exact solution cannot brake
+     harder. A plan made before the emergency is no fallback: planned while the
+     predecessor still cruised, it holds the speed while the predecessor brakes (a solver
+     failing through the paper's braking from its first sample drove 1 s on such a plan
+     and collided at every μ, measured);
+   - *otherwise* the previous plan shifted by one sample while it is at most
+     ``MAX_FALLBACK_STEPS`` old (a plan of a normal step stays a good open-loop command for
+     a moment), then the MPC's own unconstrained linear law u = K_x x + K_u u_{−1} +
+     K_d·preview (:mod:`.linear`). Neither sees the braking row; the step at which the
+     margin turns negative, or the predecessor or the closing asks for hard braking, is an
+     emergency and brakes.
+
+   Always clipped to the input and jerk bounds (a_min(μ̂) ≥ −μ̂ g).
 6. **plan**: the predicted acceleration a_0 … a_N, stamped with t, broadcast by the loop.
 
 Diagnostics: ``qp_update_time_s`` (vector update and matrix rebuilds), ``max_slack_m`` (ε),
@@ -155,7 +172,7 @@ class MPCController:
         self.n_matrix_builds = 0
         self._started = False
         self.last_inputs: np.ndarray | None = None
-        """The solver's inputs of the last solve (None after a failure), for replays."""
+        """The solver's inputs of the last solve (None after a failure or an injected fault), for replays."""
         self.last_slack_m = math.nan
         self._radar_last: tuple[float, float, float, float] | None = None
         self._radar_valid_s = -math.inf
@@ -290,16 +307,19 @@ class MPCController:
         self.n_solves += 1
         mode = Mode.MPC if connected and not radar_held else Mode.SPACING_DEGRADED
         status = SolverStatus.OPTIMAL
-        self.last_inputs, self.last_slack_m = outcome.inputs, outcome.slack_m
         # observation.solver_fault: an injected failure (cacc_mpc.faults.SolverFault)
         if outcome.inputs is not None and not observation.solver_fault and np.all(np.isfinite(outcome.inputs)):
+            self.last_inputs, self.last_slack_m = outcome.inputs, outcome.slack_m
             inputs = np.clip(outcome.inputs, a_lo, a_hi)
             self._plan_inputs, self._plan_age = inputs, 0
             slack = outcome.slack_m
         else:
             status = SolverStatus.FALLBACK
             self.n_fallbacks += 1
-            inputs = self._fallback_inputs(law, u_prev, state, preview, margin, (a_lo, a_hi, j_lo, j_hi))
+            # a failed solve says nothing, an injected fault's discarded solution included: its
+            # slack must not flag the next step an emergency
+            self.last_inputs, self.last_slack_m = None, math.nan
+            inputs = self._fallback_inputs(law, u_prev, state, preview, emergency, (a_lo, a_hi, j_lo, j_hi))
             slack = math.nan
         u = float(inputs[0])
         if speed_cmd < u:
@@ -328,12 +348,16 @@ class MPCController:
         u_prev: float,
         state: np.ndarray,
         preview: np.ndarray,
-        margin_m: float,
+        emergency: bool,
         bounds: tuple[float, float, float, float],
     ) -> np.ndarray:
         """Inputs when the solver failed (module docstring, step 5), within all bounds."""
         a_lo, a_hi, j_lo, j_hi = bounds
         ts = self.config.sample_period_s
+        if emergency:  # brake towards the grip limit at the emergency jerk bound
+            self._plan_inputs = None
+            first = clip(u_prev + j_lo * ts, a_lo, a_hi)
+            return np.concatenate([[first], np.full(self.config.horizon - 1, a_lo)])
         if self._plan_inputs is not None and self._plan_age < MAX_FALLBACK_STEPS:
             self._plan_age += 1
             inputs = np.concatenate([self._plan_inputs[1:], self._plan_inputs[-1:]])
@@ -341,6 +365,6 @@ class MPCController:
         else:
             self._plan_inputs = None
             u = float(law.state_gain @ state + law.previous_cmd_gain * u_prev + law.preview_gain @ preview)
-            inputs = np.full(self.config.horizon, a_lo if margin_m < 0.0 else u)
+            inputs = np.full(self.config.horizon, u)
         first = clip(clip(float(inputs[0]), u_prev + j_lo * ts, u_prev + j_hi * ts), a_lo, a_hi)
         return np.concatenate([[first], np.clip(inputs[1:], a_lo, a_hi)])
