@@ -403,3 +403,115 @@ def test_radar_hold_ends_after_half_a_second_then_no_acceleration(v2v):
     assert r.accel_cmd_mps2[1, lost].max() <= 1e-9
     back = (t > 22.2) & (t < 30.0)  # radar back: the MPC again (radar-only: degraded)
     assert (r.mode[1, back] == (Mode.MPC if v2v else Mode.SPACING_DEGRADED)).all()
+
+
+# --------------------------------------------------------------------------- a safe fallback
+
+
+def _mpc_observation(time_s, msg_accel_mps2, solver_fault, speed_mps=25.0):
+    from cacc_mpc.channel import V2VMessage
+    from cacc_mpc.controllers import Observation
+
+    # steady following at h = 0.6 s (R = 2 + 0.6·25 = 17 m), the predecessor's fresh message
+    # says it brakes at msg_accel_mps2 (no plan)
+    msg = V2VMessage(0, time_s - 0.02, 1000.0, speed_mps, msg_accel_mps2, msg_accel_mps2, 4.1)
+    return Observation(
+        time_s=time_s,
+        position_m=1000.0 - 4.1 - 17.0,
+        speed_mps=speed_mps,
+        range_m=17.0,
+        range_rate_mps=0.0,
+        target_id=0,
+        preceding_msg=msg,
+        mu_estimate=0.8,
+        set_speed_mps=30.0,
+        solver_fault=solver_fault,
+    )
+
+
+def test_fallback_in_an_emergency_brakes_to_the_grip_limit_at_the_jerk_bound():
+    # a plan made while the predecessor cruised (≈ 0 m/s² over the horizon), then the
+    # predecessor brakes at 4.5 m/s² (beyond the 2 m/s² emergency threshold) and the solver
+    # fails: not the stale plan but u = max(a_min, u_prev + j_min T_s) with the emergency
+    # jerk bound j_min = −|a_min|/t_rise = −5/0.2 = −25 m/s³: −2.5, then −5.0 m/s²
+    ctrl = MPCConfig().build(mpc_controller.ControllerContext(1, 4.1, 0.5, 0.01))
+    cruising = ctrl.step(_mpc_observation(10.0, 0.0, False))
+    assert cruising.status == SolverStatus.OPTIMAL and abs(cruising.accel_mps2) < 1e-6
+    first = ctrl.step(_mpc_observation(10.1, -4.5, True))
+    second = ctrl.step(_mpc_observation(10.2, -4.5, True))
+    assert first.status == second.status == SolverStatus.FALLBACK
+    assert first.accel_mps2 == pytest.approx(cruising.accel_mps2 - 2.5, abs=1e-12)
+    assert second.accel_mps2 == -5.0
+    assert first.plan is not None and min(first.plan.accel_mps2) < -4.0  # the plan says it brakes
+    assert math.isnan(ctrl.last_slack_m) and ctrl.last_inputs is None
+
+
+def test_fallback_outside_an_emergency_keeps_the_shifted_plan():
+    # the predecessor keeps cruising: the failed solve uses the last plan shifted by a sample
+    ctrl = MPCConfig().build(mpc_controller.ControllerContext(1, 4.1, 0.5, 0.01))
+    ctrl.step(_mpc_observation(10.0, 0.0, False))
+    plan = ctrl._plan_inputs.copy()
+    cmd = ctrl.step(_mpc_observation(10.1, 0.0, True))
+    assert cmd.status == SolverStatus.FALLBACK
+    assert cmd.accel_mps2 == pytest.approx(float(plan[1]), abs=1e-12)
+
+
+def _limits_hold_on_every_step(result, mu, vehicle):
+    """Input, jerk and tyre limits on every controller sample of ``vehicle``."""
+    ran = np.isfinite(result.speed_mps[vehicle])
+    u = result.accel_cmd_mps2[vehicle, ran][::10]  # the MPC's 10 Hz samples (commands are held)
+    mu_hat = result.mu_estimate[vehicle, ran][::10]
+    a_min = np.maximum(-5.0, -mu_hat * G)
+    assert (u >= a_min - 1e-9).all() and (u <= np.minimum(2.0, mu_hat * G) + 1e-9).all()
+    jerk = np.diff(u) / 0.1
+    assert jerk.max() <= 2.5 + 1e-6  # up: the comfort bound
+    assert (jerk >= -np.maximum(2.5, -a_min[1:] / 0.2) - 1e-6).all()  # down: the emergency bound
+    assert np.abs(result.accel_mps2[vehicle, ran]).max() <= mu * G + 1e-9
+
+
+@pytest.mark.parametrize("vehicle", [1, 2])
+@pytest.mark.parametrize("mu", [0.2, 0.3, 0.5, 0.8])
+def test_a_solver_failing_through_the_whole_braking_does_not_collide(mu, vehicle):
+    # every solve of one follower fails from the leader's braking at 150 s on (full braking
+    # at μ ≤ 0.45, the paper's 4.5 m/s² above). Before the fix the first follower drove 1 s
+    # on the plan made while the leader cruised and collided at every μ (153.4–156.5 s); the
+    # second kept 2.5, 2.0, 0.4, 0.9 m. Measured now (smallest gap of either car to 175 s):
+    # 4.75, 4.87, 5.97, 5.65 m with car 1 failing, 5.05, 5.15, 7.27, 7.19 m with car 2 failing
+    # (the exact solution: 5.05, 5.15, 7.20, 7.15 m).
+    from cacc_mpc.faults import SolverFault
+
+    sc = scenarios.paper_braking(
+        mu=mu,
+        controller="mpc",
+        leader_decel_mps2=min(4.5, mu * G),
+        duration_s=175.0,
+        faults=(SolverFault(vehicle, 150.0, 175.0),),
+    )
+    result = cacc_mpc.simulate(sc)
+    assert not result.collided, result.collisions
+    assert np.nanmin(result.gap_m[1:]) > 4.0
+    failing = (result.time_s >= 150.0) & (result.time_s < 175.0)
+    assert (result.solver_status[vehicle, failing] == SolverStatus.FALLBACK).all()
+    for i in (1, 2):
+        _limits_hold_on_every_step(result, mu, i)
+    # the fallback releases the brake when the predecessor stops braking and follows again.
+    # It brakes harder than the exact solution: behind car 1 (the exact MPC, which itself
+    # dips to 3.3 m/s below the leader's 8.3 m/s) a failing car 2 stood still for 1.5 s at
+    # μ = 0.5 and 0.8 (measured), a failing car 1 dipped to 2.3 m/s at most
+    standing_s = np.count_nonzero(result.speed_mps[vehicle, failing] < 0.1) * result.step_s
+    assert standing_s < 2.0
+    assert result.speed_mps[vehicle, -1] == pytest.approx(30 / 3.6, abs=1.0)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("mu", [0.2, 0.3])
+def test_osqp_fallbacks_do_not_collide(mu):
+    # OSQP stops at its iteration limit on some steps of car 1 (measured 51 and 14 of the
+    # 10 Hz samples); before the fix those fallbacks collided at 156.2 and 154.4 s where
+    # DAQP keeps 5.05 and 5.15 m. Measured now: the same 5.05 and 5.15 m.
+    result = cacc_mpc.simulate(
+        scenarios.paper_braking(mu=mu, controller=MPCConfig(solver="osqp"), leader_decel_mps2=mu * G)
+    )
+    assert not result.collided, result.collisions
+    assert np.nanmin(result.gap_m[1:]) > 4.5
+    assert (result.solver_status[1:] == SolverStatus.FALLBACK).any()
