@@ -167,6 +167,10 @@ def test_injected_solver_failures_fall_back_and_are_counted(monkeypatch):
     sampled = result.solver_status[1:, ::10]
     fallback_share = (sampled == SolverStatus.FALLBACK).mean()
     assert fallback_share == pytest.approx(1 / 3, abs=0.01)
+    # in the braking the fallback reuses the plans made in the emergency: both followers slow
+    # about as with the exact solution (measured 2.87 and 3.76 m/s, exact 3.28 and 4.25 m/s);
+    # braking to a_min at every failure ratcheted car 2 to a standstill and out of radar range
+    assert result.speed_mps[1:, result.time_s > 150.0].min() > 2.0
     assert np.isnan(result["max_slack_m"][1:, ::10][sampled == SolverStatus.FALLBACK]).all()
 
 
@@ -444,6 +448,19 @@ def test_fallback_in_an_emergency_brakes_to_the_grip_limit_at_the_jerk_bound():
     assert second.accel_mps2 == -5.0
     assert first.plan is not None and min(first.plan.accel_mps2) < -4.0  # the plan says it brakes
     assert math.isnan(ctrl.last_slack_m) and ctrl.last_inputs is None
+
+
+def test_fallback_in_an_emergency_reuses_a_plan_made_in_the_emergency():
+    # the solve at 10.1 s already knew the braking ahead (an emergency plan): the failed solve
+    # at 10.2 s applies that plan shifted by one sample, not a_min
+    ctrl = MPCConfig().build(mpc_controller.ControllerContext(1, 4.1, 0.5, 0.01))
+    ctrl.step(_mpc_observation(10.0, 0.0, False))
+    braking = ctrl.step(_mpc_observation(10.1, -4.5, False))
+    assert braking.status == SolverStatus.OPTIMAL and ctrl._plan_in_emergency
+    plan = ctrl._plan_inputs.copy()
+    cmd = ctrl.step(_mpc_observation(10.2, -4.5, True))
+    assert cmd.status == SolverStatus.FALLBACK
+    assert cmd.accel_mps2 == pytest.approx(float(plan[1]), abs=1e-12) and cmd.accel_mps2 > -5.0
 
 
 def test_fallback_outside_an_emergency_keeps_the_shifted_plan():

@@ -32,23 +32,25 @@ At each sample instant t (every ``sample_period_s``):
    faster than the set speed). **Fallback** when the solver fails (``SolverStatus.FALLBACK``),
    whatever the solver returned:
 
-   - *in an emergency* (the flag of step 3: a predecessor braking beyond the threshold, a
-     closing that needs more than it, a negative braking-distance margin, or a previous
-     solve that needed slack) the fallback brakes towards the grip limit a_min(μ̂) at the
-     emergency jerk bound, u = max(a_min, u_{−1} + j_min T_s), and plans a_min over the
-     horizon; the previous plan is dropped. That is the braking the braking-distance row
-     assumes the ego can do (b = |a_min(μ̂)|): a predecessor braking at no more than the
-     ego's own limit cannot be hit from a margin ≥ 0, and the exact solution cannot brake
-     harder. A plan made before the emergency is no fallback: planned while the
-     predecessor still cruised, it holds the speed while the predecessor brakes (a solver
-     failing through the paper's braking from its first sample drove 1 s on such a plan
-     and collided at every μ, measured);
+   - *brake* towards the grip limit a_min(μ̂) at the emergency jerk bound,
+     u = max(a_min, u_{−1} + j_min T_s), planning a_min over the horizon, while the
+     braking-distance margin is negative, and in an emergency (the flag of step 3: a
+     predecessor braking beyond the threshold, a closing that needs more than it, a
+     negative margin, or a previous solve that needed slack) unless a plan made in an
+     emergency is at hand. That is the braking the braking-distance row assumes the ego can
+     do (b = |a_min(μ̂)|): a predecessor braking at no more than the ego's own limit cannot
+     be hit from a margin ≥ 0, and the exact solution cannot brake harder. A plan made
+     before the emergency is no fallback: planned while the predecessor still cruised, it
+     holds the speed while the predecessor brakes (a solver failing through the paper's
+     braking from its first sample drove 1 s on such a plan and collided at every μ,
+     measured);
    - *otherwise* the previous plan shifted by one sample while it is at most
-     ``MAX_FALLBACK_STEPS`` old (a plan of a normal step stays a good open-loop command for
-     a moment), then the MPC's own unconstrained linear law u = K_x x + K_u u_{−1} +
-     K_d·preview (:mod:`.linear`). Neither sees the braking row; the step at which the
-     margin turns negative, or the predecessor or the closing asks for hard braking, is an
-     emergency and brakes.
+     ``MAX_FALLBACK_STEPS`` old (in an emergency only a plan made in one, which knew the
+     braking ahead; an intermittently failing solver then brakes about as the exact solution
+     does instead of ratcheting the command down to a_min at every failure), then the MPC's
+     own unconstrained linear law u = K_x x + K_u u_{−1} + K_d·preview (:mod:`.linear`).
+     Neither sees the braking row; the step at which the margin turns negative, or the
+     predecessor or the closing asks for hard braking, brakes.
 
    Always clipped to the input and jerk bounds (a_min(μ̂) ≥ −μ̂ g).
 6. **plan**: the predicted acceleration a_0 … a_N, stamped with t, broadcast by the loop.
@@ -167,6 +169,8 @@ class MPCController:
         self.previous_cmd_mps2 = 0.0
         self._plan_inputs: np.ndarray | None = None
         self._plan_age = 0
+        self._plan_in_emergency = False
+        """The plan was made in an emergency (knowing the braking ahead)."""
         self.n_solves = 0
         self.n_fallbacks = 0
         self.n_matrix_builds = 0
@@ -311,7 +315,7 @@ class MPCController:
         if outcome.inputs is not None and not observation.solver_fault and np.all(np.isfinite(outcome.inputs)):
             self.last_inputs, self.last_slack_m = outcome.inputs, outcome.slack_m
             inputs = np.clip(outcome.inputs, a_lo, a_hi)
-            self._plan_inputs, self._plan_age = inputs, 0
+            self._plan_inputs, self._plan_age, self._plan_in_emergency = inputs, 0, emergency
             slack = outcome.slack_m
         else:
             status = SolverStatus.FALLBACK
@@ -319,7 +323,7 @@ class MPCController:
             # a failed solve says nothing, an injected fault's discarded solution included: its
             # slack must not flag the next step an emergency
             self.last_inputs, self.last_slack_m = None, math.nan
-            inputs = self._fallback_inputs(law, u_prev, state, preview, emergency, (a_lo, a_hi, j_lo, j_hi))
+            inputs = self._fallback_inputs(law, u_prev, state, preview, margin, emergency, (a_lo, a_hi, j_lo, j_hi))
             slack = math.nan
         u = float(inputs[0])
         if speed_cmd < u:
@@ -348,17 +352,20 @@ class MPCController:
         u_prev: float,
         state: np.ndarray,
         preview: np.ndarray,
+        margin_m: float,
         emergency: bool,
         bounds: tuple[float, float, float, float],
     ) -> np.ndarray:
         """Inputs when the solver failed (module docstring, step 5), within all bounds."""
         a_lo, a_hi, j_lo, j_hi = bounds
         ts = self.config.sample_period_s
-        if emergency:  # brake towards the grip limit at the emergency jerk bound
+        plan_usable = self._plan_inputs is not None and self._plan_age < MAX_FALLBACK_STEPS
+        if margin_m < 0.0 or (emergency and not (plan_usable and self._plan_in_emergency)):
+            # brake towards the grip limit at the emergency jerk bound
             self._plan_inputs = None
             first = clip(u_prev + j_lo * ts, a_lo, a_hi)
             return np.concatenate([[first], np.full(self.config.horizon - 1, a_lo)])
-        if self._plan_inputs is not None and self._plan_age < MAX_FALLBACK_STEPS:
+        if plan_usable:
             self._plan_age += 1
             inputs = np.concatenate([self._plan_inputs[1:], self._plan_inputs[-1:]])
             self._plan_inputs = inputs
