@@ -176,7 +176,8 @@ def test_injected_solver_failures_fall_back_and_are_counted(monkeypatch):
 
 @pytest.mark.parametrize("mu", [0.8, 0.5])
 def test_a_solver_that_always_fails_still_brakes_safely(monkeypatch, mu):
-    # no plan is ever made: the unconstrained law, and a_min while the braking margin is < 0
+    # no plan is ever made: the unconstrained law, and a_min in an emergency or while the braking
+    # margin is < 0
     monkeypatch.setattr(mpc_controller, "make_solver", lambda *a: _AlwaysFail())
     result = cacc_mpc.simulate(scenarios.paper_braking(mu=mu, controller="mpc"))
     assert not result.collided
