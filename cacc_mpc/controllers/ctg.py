@@ -31,9 +31,11 @@ lower of the gap law and the cruise law,
 the selection of an ACC between its speed and its gap control (the paper's ACC switches to
 speed control when the target is faster than the set speed; Plexe's ACC takes the lower of
 its cruise and gap commands, Segata et al. 2014). It is recorded as ``Mode.SPEED`` when the
-cruise law is the lower. Following below the set speed, k (v_set − v) is positive and large
-against the gap law's small corrections, so the cap does not act and the law is
-eq. controller_CTH exactly; ``cap_at_set_speed=False`` gives the printed law everywhere.
+cruise law is the lower. In steady following below the set speed k (v_set − v) is positive
+and large against the gap law's small corrections, so the cap does not act and the law is
+eq. controller_CTH exactly; it can act in a transient that asks for more than
+k (v_set − v), e.g. at the end of a drive-off close to the set speed.
+``cap_at_set_speed=False`` gives the printed law everywhere.
 
 **Radar dropouts** (ours; :mod:`cacc_mpc.controllers.degraded`): for ``radar_hold_s`` after
 the last valid sample the law runs on the held range R₀ + Ṙ₀ (t − t₀) and Ṙ₀, recorded as

@@ -33,7 +33,9 @@ control when the target is faster than the set speed; Plexe's ACC takes the lowe
 cruise and gap commands, Segata et al. 2014). The capped value is the filter's state
 (anti-windup: the filter restarts from the command that was applied and broadcast, so the
 gap law takes over smoothly once it asks for less). Recorded as ``Mode.SPEED`` while the
-cruise law is the lower; it caps the CTG fallback without V2V the same way.
+cruise law is the lower; it caps the CTG fallback without V2V the same way. In steady
+following below the set speed it does not act; it can in a transient that asks for more
+than k (v_set − v), e.g. at the end of a drive-off close to the set speed.
 ``cap_at_set_speed=False`` gives eq. (8) everywhere.
 
 **Degraded modes** (ours; shared pieces in :mod:`cacc_mpc.controllers.degraded`):
