@@ -24,7 +24,8 @@ def test_ctg_law_hand_numbers():
     # e = 2 + 24 − 30 = −4 m; a = (Ṙ − λe)/h = (−1 + 0.4)/1.2 = −0.5 m/s²
     assert ctg_accel_mps2(30.0, -1.0, 20.0, 1.2, 0.1, 2.0) == pytest.approx(-0.5)
     ctrl = CTGConfig(time_gap_s=1.2).build(None)  # type: ignore[arg-type]
-    cmd = ctrl.step(Observation(speed_mps=20.0, range_m=30.0, range_rate_mps=-1.0))
+    # (set speed 30 m/s: the cruise cap 0.3·(30 − 20) = 3 m/s² lies above the gap law)
+    cmd = ctrl.step(Observation(speed_mps=20.0, range_m=30.0, range_rate_mps=-1.0, set_speed_mps=30.0))
     assert cmd.accel_mps2 == pytest.approx(-0.5) and cmd.mode == Mode.SPACING
     # clipped at a_min = −5: gap 5 m at 30 m/s closing at 5 m/s
     assert ctrl.step(Observation(speed_mps=30.0, range_m=5.0, range_rate_mps=-5.0)).accel_mps2 == -5.0
