@@ -36,9 +36,9 @@ from .errors import (
     check_fields,
     check_instance,
     check_int,
-    check_nonnegative,
-    check_positive,
     check_range,
+    check_whole_multiple,
+    normalise_numbers,
 )
 
 if TYPE_CHECKING:
@@ -46,6 +46,15 @@ if TYPE_CHECKING:
     from .faults import V2VOutage
 
 LOSS_MODELS = ("none", "delay", "bernoulli", "gilbert_elliott")
+MAX_CHANNEL_TIME_S = 60.0
+"""Upper bound [s] of every time of a :class:`ChannelConfig` (broadcast period, latencies,
+loss delay). A V2V message a minute old carries nothing a controller can use: every law here
+treats a message older than its ``max_message_age_s`` (at most a second or so) as missing;
+3GPP TS 22.186 asks at most 100 ms of V2X latency, and a CAM is generated at least once a
+second (ETSI EN 302 637-2), so 60 s is hundreds of times beyond any real channel while a
+value such as 1e20 (a typo, an unconverted unit) is rejected instead of overflowing the
+integer step counts it is turned into. Longer silences are outages (:class:`~cacc_mpc.faults.V2VOutage`)
+or the ``"bernoulli"`` loss model."""
 
 
 class V2VMessage(NamedTuple):
@@ -73,7 +82,8 @@ class ChannelConfig:
     """Settings of one V2V link (every link of a scenario uses them, with its own draws)."""
 
     enabled: bool = True
-    """False: no V2V at all (the paper's configuration A, radar only)."""
+    """False: no V2V at all (the paper's configuration A, radar only). In a per-link override
+    (:class:`LinkChannel`) False switches off that one link."""
     broadcast_period_s: float = 0.1
     """CAM/BSM period [s] (10 Hz, ETSI EN 302 637-2 high-rate CAM / SAE J2735 BSM)."""
     random_phase: bool = True
@@ -92,12 +102,14 @@ class ChannelConfig:
     """Gilbert–Elliott mean burst length L in messages (≥ 1)."""
 
     def __post_init__(self) -> None:
+        normalise_numbers(self)
         check_fields(self, enabled=check_bool, random_phase=check_bool)
-        check_positive("ChannelConfig.broadcast_period_s", self.broadcast_period_s)
-        check_nonnegative("ChannelConfig.latency_mean_s", self.latency_mean_s)
-        check_nonnegative("ChannelConfig.latency_std_s", self.latency_std_s)
-        lo = check_nonnegative("ChannelConfig.latency_min_s", self.latency_min_s)
-        hi = check_nonnegative("ChannelConfig.latency_max_s", self.latency_max_s)
+        top = MAX_CHANNEL_TIME_S
+        check_range("ChannelConfig.broadcast_period_s", self.broadcast_period_s, 0.0, top, low_open=True)
+        check_range("ChannelConfig.latency_mean_s", self.latency_mean_s, 0.0, top)
+        check_range("ChannelConfig.latency_std_s", self.latency_std_s, 0.0, top)
+        lo = check_range("ChannelConfig.latency_min_s", self.latency_min_s, 0.0, top)
+        hi = check_range("ChannelConfig.latency_max_s", self.latency_max_s, 0.0, top)
         if hi < lo:
             raise ConfigError(f"ChannelConfig.latency_max_s must be >= latency_min_s={lo}, got {self.latency_max_s!r}")
         if not lo <= self.latency_mean_s <= hi:
@@ -109,9 +121,8 @@ class ChannelConfig:
             raise ConfigError(f"ChannelConfig.loss_model must be one of {LOSS_MODELS}, got {self.loss_model!r}")
         check_range("ChannelConfig.loss_probability", self.loss_probability, 0.0, 1.0, high_open=True)
         if self.loss_delay_s is not None:
-            check_nonnegative("ChannelConfig.loss_delay_s", self.loss_delay_s)
-        if check_positive("ChannelConfig.burst_mean_length", self.burst_mean_length) < 1.0:
-            raise ConfigError(f"ChannelConfig.burst_mean_length must be >= 1, got {self.burst_mean_length!r}")
+            check_range("ChannelConfig.loss_delay_s", self.loss_delay_s, 0.0, top)
+        check_range("ChannelConfig.burst_mean_length", self.burst_mean_length, 1.0, math.inf)
         if self.loss_model == "gilbert_elliott":
             self._good_to_bad_probability()  # infeasible combinations fail here, not in a run
 
@@ -176,7 +187,15 @@ class LinkChannel:
     """Latency and loss of one link ``sender → receiver`` (vehicle indices, leader = 0),
     overriding the scenario's channel for that link; the broadcast period and phase stay the
     sender's (the scenario channel's). Links exist from each vehicle to the next two behind
-    it (two-predecessor topology): receiver − sender ∈ {1, 2}."""
+    it (two-predecessor topology): receiver − sender ∈ {1, 2}.
+
+    ``channel.enabled=False`` switches that one link off (nothing is delivered on it, e.g. a
+    vehicle that hears only its predecessor), the natural reading of an override and the
+    only way to cut a single link for a whole run. The opposite, overrides under a disabled
+    scenario channel, is rejected by :class:`~cacc_mpc.scenario.Scenario`: a disabled scenario
+    channel means no V2V at all (the paper's radar-only configuration), and an override
+    that silently did nothing, or that brought V2V back under a channel declared off, would
+    both surprise."""
 
     sender: int
     receiver: int
@@ -199,7 +218,8 @@ class DeliverySchedule:
     Senders broadcast at plant steps ``phase + k·period_steps`` (period and phase from
     ``config``). For every link (sender → receiver) the arrival step of each broadcast is
     drawn from the link's channel model (``link_configs[k]``, default ``config``), each link
-    with its own draws; messages sent in one of the link's outage windows
+    with its own draws (none for a link whose channel is disabled: it delivers nothing);
+    messages sent in one of the link's outage windows
     (``link_outages_s[k]``, [start, end) in seconds) are lost. The simulation loop then only
     walks a sorted array of (arrival step, link, broadcast).
     """
@@ -218,14 +238,10 @@ class DeliverySchedule:
         self.links = links
         if link_configs is None:
             link_configs = [config] * len(links)
-        ratio = config.broadcast_period_s / step_s
-        period_steps = round(ratio)
-        if links and (period_steps < 1 or abs(ratio - period_steps) > 1e-9 * max(ratio, 1.0)):
-            raise ConfigError(
-                f"ChannelConfig.broadcast_period_s={config.broadcast_period_s} must be a whole "
-                f"multiple of the plant step {step_s} s"
-            )
-        period_steps = max(period_steps, 1)  # no links: nothing is sent, any period will do
+        if links:
+            period_steps = check_whole_multiple("ChannelConfig.broadcast_period_s", config.broadcast_period_s, step_s)
+        else:  # nothing is sent, any period will do
+            period_steps = 1
         self.period_steps = period_steps
         if config.random_phase:
             self.phase_steps = rng.integers(0, period_steps, size=n_vehicles)
@@ -236,17 +252,23 @@ class DeliverySchedule:
         bcast_ids: list[np.ndarray] = []
         for link_id, (sender, _receiver) in enumerate(links):
             send_steps = np.arange(self.phase_steps[sender], n_steps, period_steps)
-            arrival_s = link_configs[link_id].arrival_times_s(send_steps * step_s, rng)
+            link_config = link_configs[link_id]
+            if link_config.enabled:
+                arrival_s = link_config.arrival_times_s(send_steps * step_s, rng)
+            else:  # a link switched off: nothing arrives (and nothing is drawn for it)
+                arrival_s = np.full(len(send_steps), np.inf)
             for start_s, end_s in link_outages_s[link_id] if link_outages_s else ():
                 send_s = send_steps * step_s
                 arrival_s[(send_s >= start_s) & (send_s < end_s)] = np.inf
             ok = np.isfinite(arrival_s)
             # delivered at the first plant step at or after the arrival time, and at the
-            # earliest one step after sending (the loop delivers before it broadcasts)
-            steps = np.ceil(arrival_s[ok] / step_s - 1e-9).astype(np.int64)
-            steps = np.maximum(steps, send_steps[ok] + 1)
-            keep = steps < n_steps
-            arrival_steps.append(steps[keep])
+            # earliest one step after sending (the loop delivers before it broadcasts); the
+            # step is compared with the run's end while still a float, so that no arrival
+            # however late overflows the integer cast
+            steps_f = np.maximum(np.ceil(arrival_s[ok] / step_s - 1e-9), send_steps[ok] + 1)
+            keep = steps_f < n_steps
+            steps = steps_f[keep].astype(np.int64)
+            arrival_steps.append(steps)
             link_ids.append(np.full(int(keep.sum()), link_id, dtype=np.int64))
             bcast_ids.append(np.flatnonzero(ok)[keep])
         if arrival_steps:

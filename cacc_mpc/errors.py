@@ -13,6 +13,7 @@ subclass is also a built-in exception, so callers may catch either:
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import Any
 
@@ -138,6 +139,54 @@ def check_fields(owner: object, **checks: Any) -> None:
     prefix = type(owner).__name__
     for name, check in checks.items():
         check(f"{prefix}.{name}", getattr(owner, name))
+
+
+def plain_number(value: Any) -> Any:
+    """``value`` with NumPy scalars turned into the Python bool, int or float of the same value
+    (tuples and lists element by element); anything else unchanged."""
+    if isinstance(value, np.bool_):
+        return bool(value)
+    if isinstance(value, np.integer):
+        return int(value)
+    if isinstance(value, np.floating) and type(value) is not float:
+        return float(value)
+    if isinstance(value, tuple | list) and any(isinstance(v, np.generic | tuple | list) for v in value):
+        return type(value)(plain_number(v) for v in value)
+    return value
+
+
+def normalise_numbers(owner: object) -> None:
+    """Store every NumPy scalar field of the (frozen) dataclass ``owner`` as the Python number
+    of the same value, so that a config built from ``np.int64(50)`` or ``np.float32(0.5)``
+    equals, hashes, prints and serialises like one built from ``50`` or ``0.5`` (a float32 is
+    kept at its exact value, ``float(np.float32(0.01)) = 0.009999999776…``). Call it first in
+    ``__post_init__``, so that the checks see the Python values."""
+    for f in dataclasses.fields(owner):  # type: ignore[arg-type]
+        value = getattr(owner, f.name)
+        plain = plain_number(value)
+        if plain is not value:
+            object.__setattr__(owner, f.name, plain)
+
+
+MULTIPLE_REL_TOL = 1e-6
+"""Relative tolerance of :func:`check_whole_multiple`. A float32 carries 24 significant bits,
+so a period and a step each rounded to float32 give a ratio within 2·2⁻²⁴ ≈ 1.2e-7 of the
+intended whole number; 1e-6 accepts those and still rejects a period that is off by one
+step in a hundred thousand."""
+
+
+def check_whole_multiple(field: str, period_s: float, step_s: float) -> int:
+    """Number of steps ``step_s`` in ``period_s``: a whole number ≥ 1 within a relative
+    tolerance of :data:`MULTIPLE_REL_TOL` (``np.float32(0.01)`` is not exactly 0.01, and a
+    period of 0.1 s at that step is 10.0000002 steps: taken as 10); else :class:`ConfigError`."""
+    ratio = period_s / step_s
+    steps = round(ratio) if math.isfinite(ratio) else 0
+    if steps < 1 or abs(ratio - steps) > MULTIPLE_REL_TOL * steps:
+        raise ConfigError(
+            f"{field}={period_s} must be a whole multiple of the plant step {step_s} s "
+            f"(it is {ratio:.9g} steps; allowed: a whole number >= 1 within a relative {MULTIPLE_REL_TOL:g})"
+        )
+    return steps
 
 
 def check_mu(field: str, value: Any) -> float:

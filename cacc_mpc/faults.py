@@ -27,7 +27,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import ConfigError, ConfigTypeError, check_instance, check_int, check_mu, check_nonnegative
+from .errors import (
+    ConfigError,
+    ConfigTypeError,
+    check_instance,
+    check_int,
+    check_mu,
+    check_nonnegative,
+    normalise_numbers,
+)
 
 RADAR_SIGNALS = ("range_m", "range_rate_mps")
 
@@ -50,6 +58,7 @@ class V2VOutage:
     receiver: int | None = None
 
     def __post_init__(self) -> None:
+        normalise_numbers(self)
         check_int("V2VOutage.sender", self.sender, 0)
         if self.receiver is not None:
             check_int("V2VOutage.receiver", self.receiver, 1)
@@ -73,6 +82,7 @@ class RadarDropout:
     end_s: float
 
     def __post_init__(self) -> None:
+        normalise_numbers(self)
         check_int("RadarDropout.vehicle", self.vehicle, 1)
         _check_window("RadarDropout", self.start_s, self.end_s)
 
@@ -88,6 +98,7 @@ class RadarReadingNaN:
     signal: str = "range_m"
 
     def __post_init__(self) -> None:
+        normalise_numbers(self)
         check_int("RadarReadingNaN.vehicle", self.vehicle, 1)
         _check_window("RadarReadingNaN", self.start_s, self.end_s)
         if self.signal not in RADAR_SIGNALS:
@@ -104,6 +115,7 @@ class WrongGripEstimate:
     vehicle: int | None = None
 
     def __post_init__(self) -> None:
+        normalise_numbers(self)
         check_mu("WrongGripEstimate.mu_estimate", self.mu_estimate)
         if self.vehicle is not None:
             check_int("WrongGripEstimate.vehicle", self.vehicle, 1)
@@ -119,6 +131,7 @@ class SolverFault:
     end_s: float
 
     def __post_init__(self) -> None:
+        normalise_numbers(self)
         check_int("SolverFault.vehicle", self.vehicle, 1)
         _check_window("SolverFault", self.start_s, self.end_s)
 

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import ConfigError, check_finite, check_nonnegative, check_positive
+from .errors import ConfigError, ConfigTypeError, check_finite, check_nonnegative, check_positive, normalise_numbers
 
 
 @dataclass(frozen=True)
@@ -22,6 +22,7 @@ class ConstantSpeed:
     speed_mps: float
 
     def __post_init__(self) -> None:
+        normalise_numbers(self)
         check_nonnegative("ConstantSpeed.speed_mps", self.speed_mps)
 
     @property
@@ -43,6 +44,7 @@ class SpeedChange:
     accel_mps2: float
 
     def __post_init__(self) -> None:
+        normalise_numbers(self)
         check_nonnegative("SpeedChange.start_time_s", self.start_time_s)
         check_nonnegative("SpeedChange.target_speed_mps", self.target_speed_mps)
         check_positive("SpeedChange.accel_mps2", self.accel_mps2)
@@ -60,7 +62,13 @@ class PiecewiseSpeed:
     changes: tuple[SpeedChange, ...] = ()
 
     def __post_init__(self) -> None:
+        normalise_numbers(self)
         check_nonnegative("PiecewiseSpeed.initial_speed_mps", self.initial_speed_mps)
+        if not isinstance(self.changes, tuple | list):
+            raise ConfigTypeError(
+                f"PiecewiseSpeed.changes must be a tuple of SpeedChange, got {self.changes!r} "
+                f"({type(self.changes).__name__}); one change is written changes=(SpeedChange(...),)"
+            )
         object.__setattr__(self, "changes", tuple(self.changes))
         self._breakpoints()  # validates the order of the changes
 
@@ -106,6 +114,7 @@ class SineSpeed:
     start_time_s: float = 0.0
 
     def __post_init__(self) -> None:
+        normalise_numbers(self)
         check_nonnegative("SineSpeed.mean_speed_mps", self.mean_speed_mps)
         check_nonnegative("SineSpeed.amplitude_mps", self.amplitude_mps)
         check_positive("SineSpeed.period_s", self.period_s)

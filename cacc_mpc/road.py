@@ -11,10 +11,26 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import ConfigError, check_finite, check_mu, check_nonnegative
+from .errors import (
+    ConfigError,
+    ConfigTypeError,
+    check_finite,
+    check_mu,
+    check_nonnegative,
+    normalise_numbers,
+    plain_number,
+)
 
 MU_DRY = 0.8
 MU_WET = 0.5
+
+
+def _as_tuple(field: str, value: object, what: str) -> tuple:
+    """``value`` (a tuple or a list) as a tuple; anything else, a single item included, is a
+    :class:`ConfigTypeError` naming ``field``."""
+    if not isinstance(value, tuple | list):
+        raise ConfigTypeError(f"{field} must be a tuple of {what}, got {value!r} ({type(value).__name__})")
+    return tuple(value)
 
 
 @dataclass(frozen=True)
@@ -26,6 +42,7 @@ class FrictionPatch:
     mu: float
 
     def __post_init__(self) -> None:
+        normalise_numbers(self)
         start = check_finite("FrictionPatch.start_m", self.start_m)
         end = check_finite("FrictionPatch.end_m", self.end_m)
         if end <= start:
@@ -44,12 +61,20 @@ class RoadFriction:
     time_changes: tuple[tuple[float, float], ...] = ()
 
     def __post_init__(self) -> None:
+        normalise_numbers(self)
         check_mu("RoadFriction.mu", self.mu)
-        object.__setattr__(self, "patches", tuple(self.patches))
-        object.__setattr__(self, "time_changes", tuple(tuple(c) for c in self.time_changes))
-        for p in self.patches:
+        object.__setattr__(self, "patches", _as_tuple("RoadFriction.patches", self.patches, "FrictionPatch objects"))
+        for k, p in enumerate(self.patches):
             if not isinstance(p, FrictionPatch):
-                raise ConfigError(f"RoadFriction.patches must hold FrictionPatch objects, got {p!r}")
+                raise ConfigTypeError(f"RoadFriction.patches[{k}] must be a FrictionPatch, got {p!r}")
+        changes = _as_tuple("RoadFriction.time_changes", self.time_changes, "(time_s, mu) pairs")
+        for k, change in enumerate(changes):
+            if not isinstance(change, tuple | list) or len(change) != 2:
+                raise ConfigError(
+                    f"RoadFriction.time_changes[{k}] must be a (time_s, mu) pair, got {change!r} "
+                    "(one change is written time_changes=((time_s, mu),))"
+                )
+        object.__setattr__(self, "time_changes", tuple(tuple(plain_number(x) for x in c) for c in changes))
         last = -np.inf
         for k, change in enumerate(self.time_changes):
             if len(change) != 2:

@@ -27,6 +27,9 @@ from .errors import (
     check_int,
     check_nonnegative,
     check_positive,
+    check_range,
+    check_whole_multiple,
+    normalise_numbers,
     reject_unknown_keys,
 )
 from .faults import Fault, check_faults
@@ -38,6 +41,12 @@ from .sensors import GripEstimatorConfig, RadarConfig
 
 VEHICLE_LENGTH_M = 4.1
 """Car length [m]: a 2012 VW New Beetle is 4.28 m long; we take 4.1 m, a compact car."""
+MAX_POSITION_M = 1.0e7
+"""Largest |position| [m] of a vehicle at t = 0 (10 000 km, a quarter of the Earth's
+circumference). Positions are float64: below 2²⁴ m ≈ 1.7e7 m one unit in the last place is
+at most 2⁻²⁸ m ≈ 3.7 nm, so gaps computed as differences of positions keep nanometre
+resolution even after an hour at 200 km/h (+200 km); at 1e17 m it is 16 m, and a gap of
+a few metres would be lost to rounding."""
 
 
 @dataclass(frozen=True)
@@ -52,9 +61,10 @@ class LeaderSpec:
     """Before this time the leader is not in the lane (no radar echo, no V2V): a cut-in."""
 
     def __post_init__(self) -> None:
+        normalise_numbers(self)
         if not isinstance(self.profile, ConstantSpeed | PiecewiseSpeed | SineSpeed):
             raise ConfigTypeError(f"LeaderSpec.profile must be a leader profile, got {self.profile!r}")
-        check_finite("LeaderSpec.initial_position_m", self.initial_position_m)
+        check_range("LeaderSpec.initial_position_m", self.initial_position_m, -MAX_POSITION_M, MAX_POSITION_M)
         check_positive("LeaderSpec.length_m", self.length_m)
         check_nonnegative("LeaderSpec.visible_from_s", self.visible_from_s)
 
@@ -72,17 +82,29 @@ class VehicleSpec:
     plant: PlantConfig = field(default_factory=LagPlantConfig)
     length_m: float = VEHICLE_LENGTH_M
     initial_accel_mps2: float = 0.0
+    """Acceleration at t = 0 [m/s²]: within the plant's actuator limits (``accel_min_mps2``,
+    ``accel_max_mps2`` when the plant has them) and, checked by the :class:`Scenario`, within
+    the tyre limit μ·g of the road under the vehicle at t = 0: a state no car can be in would
+    make the first steps of a run (speed changing faster than the tyres allow) unphysical."""
 
     def __post_init__(self) -> None:
+        normalise_numbers(self)
         if not isinstance(self.controller, ControllerConfig):
             raise ConfigTypeError(f"VehicleSpec.controller must be a ControllerConfig, got {self.controller!r}")
         if not isinstance(self.plant, PlantConfig):
             raise ConfigTypeError(f"VehicleSpec.plant must be a PlantConfig, e.g. LagPlantConfig(), got {self.plant!r}")
-        check_positive("VehicleSpec.initial_gap_m", self.initial_gap_m)
+        check_range("VehicleSpec.initial_gap_m", self.initial_gap_m, 0.0, MAX_POSITION_M, low_open=True)
         check_nonnegative("VehicleSpec.initial_speed_mps", self.initial_speed_mps)
         check_nonnegative("VehicleSpec.set_speed_mps", self.set_speed_mps)
         check_positive("VehicleSpec.length_m", self.length_m)
-        check_finite("VehicleSpec.initial_accel_mps2", self.initial_accel_mps2)
+        accel = check_finite("VehicleSpec.initial_accel_mps2", self.initial_accel_mps2)
+        low = getattr(self.plant, "accel_min_mps2", -math.inf)
+        high = getattr(self.plant, "accel_max_mps2", math.inf)
+        if not low <= accel <= high:
+            raise ConfigError(
+                f"VehicleSpec.initial_accel_mps2 must lie within the plant's actuator limits "
+                f"[{low}, {high}] m/s² ({type(self.plant).__name__}), got {self.initial_accel_mps2!r}"
+            )
 
 
 @dataclass(frozen=True)
@@ -109,6 +131,7 @@ class Scenario:
     """Deterministic faults injected in the run (:mod:`cacc_mpc.faults`)."""
 
     def __post_init__(self) -> None:
+        normalise_numbers(self)
         check_instance("Scenario.name", self.name, str)
         check_instance("Scenario.description", self.description, str)
         if not isinstance(self.followers, tuple | list):
@@ -131,12 +154,20 @@ class Scenario:
         object.__setattr__(self, "seed", check_int("Scenario.seed", self.seed, 0))
         _check_memory(self)
         for k, f in enumerate(self.followers):
-            _check_multiple(f"Scenario.followers[{k}].controller.sample_period_s", f.controller.sample_period_s, dt)
+            check_whole_multiple(
+                f"Scenario.followers[{k}].controller.sample_period_s", f.controller.sample_period_s, dt
+            )
         if self.channel.enabled:
-            _check_multiple("Scenario.channel.broadcast_period_s", self.channel.broadcast_period_s, dt)
+            check_whole_multiple("Scenario.channel.broadcast_period_s", self.channel.broadcast_period_s, dt)
         if not isinstance(self.link_channels, tuple | list):
             raise ConfigTypeError(f"Scenario.link_channels must be a tuple of LinkChannel, got {self.link_channels!r}")
         object.__setattr__(self, "link_channels", tuple(self.link_channels))
+        if self.link_channels and not self.channel.enabled:
+            raise ConfigError(
+                f"Scenario.link_channels must be empty when Scenario.channel.enabled is False (no V2V at all), got "
+                f"{len(self.link_channels)} override(s); to switch off single links keep the channel enabled and "
+                "give those links LinkChannel(sender, receiver, ChannelConfig(enabled=False))"
+            )
         seen: set[tuple[int, int]] = set()
         for k, lc in enumerate(self.link_channels):
             if not isinstance(lc, LinkChannel):
@@ -158,6 +189,7 @@ class Scenario:
             raise ConfigTypeError(f"Scenario.faults must be a tuple of faults, got {self.faults!r}")
         object.__setattr__(self, "faults", tuple(self.faults))
         check_faults("Scenario.faults", self.faults, self.n_vehicles)
+        _check_initial_states(self)
         _check_leader_grip(self)
 
     @property
@@ -232,7 +264,32 @@ def _check_leader_grip(scenario: Scenario) -> None:
         )
 
 
-def _check_multiple(field_name: str, period_s: float, step_s: float) -> None:
-    ratio = period_s / step_s
-    if round(ratio) < 1 or not math.isclose(ratio, round(ratio), rel_tol=1e-9, abs_tol=1e-9):
-        raise ConfigError(f"{field_name}={period_s} must be a whole multiple of the plant step {step_s} s")
+def initial_positions_m(scenario: Scenario) -> list[float]:
+    """Front-bumper positions at t = 0 [m], leader first: each follower ``initial_gap_m``
+    behind the rear bumper of the vehicle ahead."""
+    x = [float(scenario.leader.initial_position_m)]
+    length = scenario.leader.length_m
+    for f in scenario.followers:
+        x.append(x[-1] - length - f.initial_gap_m)
+        length = f.length_m
+    return x
+
+
+def _check_initial_states(scenario: Scenario) -> None:
+    """Every follower starts within :data:`MAX_POSITION_M` of the origin and with an
+    acceleration the road under it can carry, |a(0)| ≤ μ(x(0), 0)·g."""
+    x = initial_positions_m(scenario)
+    mu = scenario.road.mu_at(np.array(x), 0.0)
+    for k, f in enumerate(scenario.followers):
+        if abs(x[k + 1]) > MAX_POSITION_M:
+            raise ConfigError(
+                f"Scenario.followers[{k}] starts at x = {x[k + 1]:.6g} m (the leader's position minus the lengths "
+                f"and initial gaps ahead), beyond ±{MAX_POSITION_M:g} m where float64 positions keep nanometre "
+                "resolution: shorten the gaps or move the leader"
+            )
+        limit = float(mu[k + 1]) * GRAVITY_MPS2
+        if abs(f.initial_accel_mps2) > limit:
+            raise ConfigError(
+                f"Scenario.followers[{k}].initial_accel_mps2={f.initial_accel_mps2!r} is beyond the tyre limit "
+                f"mu·g = {limit:.3g} m/s² of the road under the vehicle at t = 0 (mu = {float(mu[k + 1]):.3g})"
+            )

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import ConfigError, check_mu, check_nonnegative, check_positive, check_range
+from .errors import ConfigError, check_mu, check_nonnegative, check_positive, check_range, normalise_numbers
 from .faults import Fault, RadarDropout, RadarReadingNaN, WrongGripEstimate
 from .road import RoadFriction
 
@@ -37,6 +37,7 @@ class RadarConfig:
     """Probability that a sample has no detection."""
 
     def __post_init__(self) -> None:
+        normalise_numbers(self)
         check_positive("RadarConfig.range_m", self.range_m)
         check_nonnegative("RadarConfig.range_noise_std_m", self.range_noise_std_m)
         check_nonnegative("RadarConfig.range_rate_noise_std_mps", self.range_rate_noise_std_mps)
@@ -61,6 +62,7 @@ class GripEstimatorConfig:
     slip-based estimators need a clearly excited tyre; the paper gives no number)."""
 
     def __post_init__(self) -> None:
+        normalise_numbers(self)
         if not isinstance(self.mode, str) or self.mode not in GRIP_MODES:
             raise ConfigError(f"GripEstimatorConfig.mode must be one of {GRIP_MODES}, got {self.mode!r}")
         check_mu("GripEstimatorConfig.reference_mu", self.reference_mu)

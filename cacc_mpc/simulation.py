@@ -34,7 +34,7 @@ from typing import TextIO
 import numpy as np
 
 from .channel import V2VMessage, V2VNetwork
-from .controllers.base import Command, ControllerContext, Mode, Observation
+from .controllers.base import Command, ControllerContext, Mode, Observation, SolverStatus
 from .errors import ConfigTypeError, SimulationError
 from .faults import SolverFault, V2VOutage
 from .leader import leader_trajectory
@@ -44,6 +44,10 @@ from .scenario import Scenario
 from .sensors import SensorSuite
 
 NAN = math.nan
+MODE_CODES = frozenset(int(m) for m in Mode)
+STATUS_CODES = frozenset(int(s) for s in SolverStatus)
+MAX_ITERATIONS = 2**31 - 1
+"""Largest iteration count a command may report (``Result.iterations`` is int32)."""
 
 
 def _progress_bar(out: TextIO, name: str, step: int, n_steps: int, time_s: float) -> None:
@@ -57,6 +61,20 @@ def _nonfinite_command(scenario: Scenario, vehicle: int, time_s: float, command:
     return SimulationError(
         f"vehicle {vehicle} ({controller.name}) commanded a non-finite acceleration "
         f"{command.accel_mps2!r} at t = {time_s:.2f} s in {scenario.name!r} (controller config: {controller!r})"
+    )
+
+
+def _broken_contract(
+    scenario: Scenario, vehicle: int, time_s: float, controller: object, returned: object
+) -> SimulationError:
+    config = scenario.followers[vehicle - 1].controller
+    n_diag = len(type(config).diagnostic_signals)
+    return SimulationError(
+        f"vehicle {vehicle}: controller {config.name!r} ({type(controller).__name__}) broke the controller contract "
+        f"at t = {time_s:.2f} s in {scenario.name!r}: step() returned {returned!r}; it must return a Command with a "
+        f"finite accel_mps2, mode in {sorted(MODE_CODES)} (Mode), status in {sorted(STATUS_CODES)} (SolverStatus), "
+        f"0 <= iterations <= {MAX_ITERATIONS} and diagnostics of length {n_diag} "
+        f"({', '.join(type(config).diagnostic_signals) or 'none declared'}) or empty"
     )
 
 
@@ -177,14 +195,31 @@ def simulate(
             if solver_faults[j]:
                 obs.solver_fault = any(start <= t < end for start, end in solver_faults[j])
             command = controllers[j].step(obs)
-            if not math.isfinite(command.accel_mps2):
+            try:  # the contract, checked with values the loop reads anyway (no cost until it breaks)
+                finite = math.isfinite(command.accel_mps2)
+                valid = command.mode in MODE_CODES and command.status in STATUS_CODES
+            except (AttributeError, TypeError):
+                finite = valid = False
+            if not valid:
+                raise _broken_contract(scenario, i, t, controllers[j], command)
+            if not finite:
                 raise _nonfinite_command(scenario, i, t, command)
             held[j] = command
             cmd[i] = command.accel_mps2
             mode_vec[i] = command.mode
             status_vec[i] = command.status
-            if logs_more[j] or command.iterations or command.solve_time_s == command.solve_time_s:
-                recorder.controller_sample(j, k, command)
+            if (
+                logs_more[j]
+                or command.iterations
+                or command.solve_time_s == command.solve_time_s
+                or command.diagnostics
+            ):
+                try:
+                    if not 0 <= command.iterations <= MAX_ITERATIONS or (command.diagnostics and not logs_more[j]):
+                        raise ValueError("iterations out of range or undeclared diagnostics")
+                    recorder.controller_sample(j, k, command)
+                except (TypeError, ValueError, OverflowError) as err:
+                    raise _broken_contract(scenario, i, t, controllers[j], command) from err
 
         # 4. broadcast: state, held command and plan (a leader not yet in the lane is not heard)
         for s in network.broadcasting(k):

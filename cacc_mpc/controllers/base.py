@@ -19,7 +19,7 @@ from dataclasses import dataclass, fields, replace
 from enum import IntEnum
 from typing import TYPE_CHECKING, Any, ClassVar, NamedTuple, Protocol
 
-from ..errors import ConfigError, check_positive, reject_unknown_keys
+from ..errors import ConfigError, check_positive, normalise_numbers, reject_unknown_keys
 
 if TYPE_CHECKING:
     from ..channel import V2VMessage
@@ -155,6 +155,7 @@ class ControllerConfig(abc.ABC):
     sample_period_s: float = 0.01
 
     def __post_init__(self) -> None:
+        normalise_numbers(self)  # NumPy scalars are stored as Python numbers (subclasses included)
         check_positive(f"{type(self).__name__}.time_gap_s", self.time_gap_s)
         check_positive(f"{type(self).__name__}.sample_period_s", self.sample_period_s)
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
-from ...errors import ConfigError, ConfigTypeError, check_finite, check_nonnegative, check_positive
+from ...errors import ConfigError, check_bool, check_finite, check_int, check_nonnegative, check_positive
 from ..base import ControllerConfig, ControllerContext, register
 from ..prediction import EXTRAPOLATIONS
 
@@ -133,8 +133,7 @@ class MPCConfig(ControllerConfig):
     def __post_init__(self) -> None:
         super().__post_init__()
         n = type(self).__name__
-        if isinstance(self.horizon, bool) or not isinstance(self.horizon, int) or self.horizon < 2:
-            raise ConfigError(f"{n}.horizon must be an integer >= 2, got {self.horizon!r}")
+        check_int(f"{n}.horizon", self.horizon, 2)
         check_positive(f"{n}.standstill_gap_m", self.standstill_gap_m)
         for field in (
             "spacing_error_weight",
@@ -166,8 +165,7 @@ class MPCConfig(ControllerConfig):
             raise ConfigError(
                 f"{n}.preview_extrapolation must be one of {EXTRAPOLATIONS}, got {self.preview_extrapolation!r}"
             )
-        if not isinstance(self.use_leading_vehicle, bool):
-            raise ConfigTypeError(f"{n}.use_leading_vehicle must be a bool, got {self.use_leading_vehicle!r}")
+        check_bool(f"{n}.use_leading_vehicle", self.use_leading_vehicle)
         if self.degraded_time_gap_s is not None:
             check_positive(f"{n}.degraded_time_gap_s", self.degraded_time_gap_s)
         if self.backend not in BACKENDS:
