@@ -143,15 +143,15 @@ def check_fields(owner: object, **checks: Any) -> None:
 
 def plain_number(value: Any) -> Any:
     """``value`` with NumPy scalars turned into the Python bool, int or float of the same value
-    (tuples and lists element by element); anything else unchanged."""
+    (plain tuples and lists element by element); anything else unchanged."""
     if isinstance(value, np.bool_):
         return bool(value)
     if isinstance(value, np.integer):
         return int(value)
     if isinstance(value, np.floating) and type(value) is not float:
         return float(value)
-    if isinstance(value, tuple | list) and any(isinstance(v, np.generic | tuple | list) for v in value):
-        return type(value)(plain_number(v) for v in value)
+    if type(value) in (tuple, list) and any(isinstance(v, np.generic | tuple | list) for v in value):
+        return type(value)(plain_number(v) for v in value)  # plain sequences only, not NamedTuples
     return value
 
 

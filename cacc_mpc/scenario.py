@@ -283,7 +283,7 @@ def _check_initial_states(scenario: Scenario) -> None:
     for k, f in enumerate(scenario.followers):
         if abs(x[k + 1]) > MAX_POSITION_M:
             raise ConfigError(
-                f"Scenario.followers[{k}] starts at x = {x[k + 1]:.6g} m (the leader's position minus the lengths "
+                f"Scenario.followers[{k}] starts at x = {x[k + 1]:.9g} m (the leader's position minus the lengths "
                 f"and initial gaps ahead), beyond ±{MAX_POSITION_M:g} m where float64 positions keep nanometre "
                 "resolution: shorten the gaps or move the leader"
             )

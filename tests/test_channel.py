@@ -10,7 +10,7 @@ import pytest
 from scipy.stats import norm
 
 import cacc_mpc
-from cacc_mpc.channel import ChannelConfig, DeliverySchedule
+from cacc_mpc.channel import ChannelConfig, DeliverySchedule, LinkChannel
 from cacc_mpc.controllers import Command, ControllerConfig, Mode
 from cacc_mpc.errors import ConfigError
 from cacc_mpc.scenarios import paper_oscillation
@@ -198,11 +198,52 @@ def test_link_override_changes_only_that_link():
     [(0, 3, 0.1, "not a link"), (3, 4, 0.1, "beyond the last vehicle"), (0, 1, 0.2, "broadcast_period_s")],
 )
 def test_bad_link_overrides(sender, receiver, period, match):
-    from cacc_mpc.channel import LinkChannel
-
     with pytest.raises(ConfigError, match=match):
         paper_oscillation(
             controller="ctg",
             n_vehicles=3,
             link_channels=(LinkChannel(sender, receiver, ChannelConfig(broadcast_period_s=period)),),
         )
+
+
+# --- bounded channel times, per-link switches ------------------------------------------------
+
+
+@pytest.mark.parametrize("field", ["loss_delay_s", "latency_max_s", "latency_std_s", "broadcast_period_s"])
+def test_channel_times_beyond_a_minute_are_rejected(field):
+    # 1e20 s (a typo, an unconverted unit) used to overflow the int64 arrival steps and
+    # deliver every message at once; every channel time is now bounded by 60 s
+    with pytest.raises(ConfigError) as caught:
+        ChannelConfig(**{field: 1e20})
+    assert f"ChannelConfig.{field}" in str(caught.value) and "1e+20" in str(caught.value)
+    assert "60.0" in str(caught.value)
+
+
+def test_a_late_arrival_never_overflows_into_an_early_delivery():
+    # a message lost in the "delay" model arrives 0.02 + 60 s after it was sent; at a 1e-18 s
+    # step that is 6.0e19 steps, beyond int64 (9.2e18): it must fall after the end of a
+    # 10-step run, not wrap round to step 1. (Every broadcast is lost with PL = 1 − 1e-12.)
+    cfg = ChannelConfig(
+        random_phase=False, broadcast_period_s=1e-17, latency_std_s=0.0, loss_probability=1 - 1e-12, loss_delay_s=60.0
+    )
+    schedule = DeliverySchedule(cfg, [(0, 1)], 2, 10, 1e-18, np.random.default_rng(0))
+    assert schedule.period_steps == 10 and schedule.arrival_step == []
+
+
+def test_a_link_override_with_v2v_disabled_switches_that_link_off():
+    # car 1 hears nothing from the leader (its link is off) while car 2 still hears car 1
+    # every 0.1 s period (age at most one period, the 60 ms maximum latency and one 0.1 s
+    # loss delay)
+    off = LinkChannel(0, 1, ChannelConfig(enabled=False))
+    r = cacc_mpc.simulate(paper_oscillation(controller="cacc", n_vehicles=3, duration_s=5.0, link_channels=(off,)))
+    assert np.isnan(r.msg_age_s[1]).all()
+    assert np.nanmax(r.msg_age_s[2, 30:]) <= 0.1 + 0.06 + 0.1 + 1e-9
+    assert (r.mode[1, 100:] == Mode.SPACING_DEGRADED).all()  # the CACC says it runs without V2V
+
+
+def test_link_overrides_under_a_disabled_channel_are_rejected():
+    with pytest.raises(ConfigError) as caught:
+        paper_oscillation(
+            n_vehicles=3, channel=ChannelConfig(enabled=False), link_channels=(LinkChannel(0, 2, ChannelConfig()),)
+        )
+    assert "Scenario.link_channels" in str(caught.value) and "enabled is False" in str(caught.value)

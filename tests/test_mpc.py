@@ -403,3 +403,15 @@ def test_radar_hold_ends_after_half_a_second_then_no_acceleration(v2v):
     assert r.accel_cmd_mps2[1, lost].max() <= 1e-9
     back = (t > 22.2) & (t < 30.0)  # radar back: the MPC again (radar-only: degraded)
     assert (r.mode[1, back] == (Mode.MPC if v2v else Mode.SPACING_DEGRADED)).all()
+
+
+def test_numpy_scalars_are_accepted_and_stored_as_python_numbers():
+    # np.int64(50) used to be rejected as "not an integer"; now it is 50, and the config
+    # equals and hashes like the one built from Python numbers
+    cfg = MPCConfig(horizon=np.int64(50), time_gap_s=np.float32(0.75), use_leading_vehicle=np.bool_(True))
+    plain = MPCConfig(horizon=50, time_gap_s=0.75, use_leading_vehicle=True)
+    assert cfg == plain and hash(cfg) == hash(plain) and repr(cfg) == repr(plain)
+    assert type(cfg.horizon) is int and type(cfg.time_gap_s) is float and type(cfg.use_leading_vehicle) is bool
+    for bad in (True, np.bool_(True), 50.0, np.float64(50.0)):
+        with pytest.raises(TypeError, match="MPCConfig.horizon must be an integer"):
+            MPCConfig(horizon=bad)

@@ -14,10 +14,10 @@ import cacc_mpc
 from cacc_mpc import metrics, scenarios
 from cacc_mpc.channel import ChannelConfig, LinkChannel
 from cacc_mpc.cli import main
-from cacc_mpc.controllers import Command, ControllerConfig, Mode, SolverStatus
+from cacc_mpc.controllers import Command, ControllerConfig, CTGConfig, Mode, SolverStatus
 from cacc_mpc.errors import ConfigError, ConfigTypeError, ResultFileError
 from cacc_mpc.faults import RadarDropout, RadarReadingNaN, SolverFault, V2VOutage, WrongGripEstimate
-from cacc_mpc.leader import ConstantSpeed
+from cacc_mpc.leader import ConstantSpeed, PiecewiseSpeed, SpeedChange
 from cacc_mpc.plants import LagPlantConfig
 from cacc_mpc.result import Result
 from cacc_mpc.road import FrictionPatch, RoadFriction
@@ -295,3 +295,78 @@ def test_bad_result_files_give_one_clear_error(tmp_path, short_result):
         message = str(caught.value)
         assert words in message and str(path) in message and "allow_pickle" not in message, message
     assert zipfile.is_zipfile(good)
+
+
+# --- magnitudes, initial states, tuple fields, NumPy scalars ---------------------------------
+
+MORE_BAD_INPUTS = [
+    (lambda: RoadFriction(time_changes=(5.0,)), ("RoadFriction.time_changes[0]", "5.0", "((time_s, mu),)")),
+    (lambda: RoadFriction(time_changes=5.0), ("RoadFriction.time_changes", "5.0")),
+    (lambda: RoadFriction(patches=FrictionPatch(0.0, 10.0, 0.5)), ("RoadFriction.patches", "FrictionPatch(")),
+    (lambda: RoadFriction(patches=(None,)), ("RoadFriction.patches[0]", "None")),
+    (lambda: PiecewiseSpeed(20.0, SpeedChange(1.0, 10.0, 1.0)), ("PiecewiseSpeed.changes", "SpeedChange(")),
+    (lambda: LeaderSpec(ConstantSpeed(20.0), initial_position_m=1e17), ("LeaderSpec.initial_position_m", "1e+17")),
+    (lambda: VehicleSpec(CTGConfig(), 1e17, 20.0, 20.0), ("VehicleSpec.initial_gap_m", "1e+17")),
+    # the gaps add up: the fifth follower 2e6 m behind each car ahead (4.1 m long) is at
+    # -5·(2e6 + 4.1) = -10000020.5 m
+    (
+        lambda: Scenario("far", LeaderSpec(ConstantSpeed(20.0)), (VehicleSpec(CTGConfig(), 2e6, 20.0, 20.0),) * 9, 1.0),
+        ("Scenario.followers[4]", "-10000020.5", "1e+07"),
+    ),
+    # beyond the lag plant's drivetrain limit +3 m/s² (and its brake limit -10 m/s²)
+    (
+        lambda: VehicleSpec(CTGConfig(), 30.0, 20.0, 20.0, initial_accel_mps2=50.0),
+        ("initial_accel_mps2", "50.0", "3.0"),
+    ),
+    (lambda: VehicleSpec(CTGConfig(), 30.0, 20.0, 20.0, initial_accel_mps2=-11.0), ("initial_accel_mps2", "-11.0")),
+    # within the brakes but beyond the tyres: mu·g = 0.5·9.81 = 4.905 m/s² on a wet road
+    (
+        lambda: Scenario(
+            "wet",
+            LeaderSpec(ConstantSpeed(20.0)),
+            (VehicleSpec(CTGConfig(), 30.0, 20.0, 20.0, initial_accel_mps2=-6.0),),
+            1.0,
+            road=RoadFriction(mu=0.5),
+        ),
+        ("Scenario.followers[0].initial_accel_mps2=-6.0", "4.91 m/s²", "mu = 0.5"),
+    ),
+    (lambda: ChannelConfig(latency_mean_s=np.bool_(True)), ("ChannelConfig.latency_mean_s", "True", "bool")),
+    (lambda: BRAKING(step_s=np.float32(0.003)), ("sample_period_s", "3.33333", "whole number")),
+]
+
+
+@pytest.mark.parametrize(("call", "words"), MORE_BAD_INPUTS, ids=[f"more{k}" for k in range(len(MORE_BAD_INPUTS))])
+def test_more_bad_input_is_rejected_naming_field_and_value(call, words):
+    test_bad_input_is_rejected_naming_field_and_value(call, words)
+
+
+def test_initial_states_at_the_limits_are_accepted():
+    # |a(0)| = mu·g exactly on a dry road is a state a car can be in, and 1e7 m is allowed
+    follower = VehicleSpec(CTGConfig(), 30.0, 20.0, 20.0, initial_accel_mps2=-0.8 * 9.81)
+    sc = Scenario("edge", LeaderSpec(ConstantSpeed(20.0), initial_position_m=1e7), (follower,), 1.0)
+    r = cacc_mpc.simulate(sc)
+    assert r.position_m[0, 0] == 1e7 and r.gap_m[1, 0] == 30.0  # the gap survives the rounding exactly
+
+
+def test_numpy_scalars_are_stored_as_python_numbers():
+    # every config normalises NumPy scalars, so equal configs hash the same and print alike
+    sc = BRAKING(step_s=np.float32(0.01), time_gap_s=np.float64(1.25), duration_s=np.int64(2))
+    assert type(sc.step_s) is float and type(sc.duration_s) is int and sc.n_steps == 201
+    assert type(sc.followers[0].controller.time_gap_s) is float
+    channel = ChannelConfig(latency_mean_s=np.float32(0.5), latency_max_s=np.float64(0.5), random_phase=np.bool_(False))
+    assert channel == ChannelConfig(latency_mean_s=0.5, latency_max_s=0.5, random_phase=False)
+    assert type(channel.latency_mean_s) is float and type(channel.random_phase) is bool
+    road = RoadFriction(np.float32(0.5), time_changes=((np.int64(3), np.float64(0.8)),))
+    assert road == RoadFriction(0.5, time_changes=((3, 0.8),)) and type(road.time_changes[0][0]) is int
+    assert type(V2VOutage(np.int64(1), np.float32(2.0), 3.0).sender) is int
+    assert type(ConstantSpeed(np.float32(20.0)).speed_mps) is float
+    # float32 0.01 is 0.00999999977648…: the 0.1 s controller period is 10.0000002 steps, a
+    # whole number within the stated tolerance, and the run works
+    r = cacc_mpc.simulate(sc)
+    assert r.time_s[-1] == pytest.approx(2.0, rel=1e-6) and not r.collided
+
+
+def test_bool_is_not_a_number_even_from_numpy():
+    for call in (lambda: ChannelConfig(latency_mean_s=True), lambda: RadarConfig(range_m=np.bool_(True))):
+        with pytest.raises(ConfigTypeError, match="must be a number"):
+            call()

@@ -148,3 +148,82 @@ def test_progress_bar_writes_to_stream():
 def test_simulate_rejects_non_scenario():
     with pytest.raises(TypeError, match="Scenario"):
         cacc_mpc.simulate({"name": "x"})  # type: ignore[arg-type]
+
+
+# --- a controller that breaks the contract is named, not a crash inside the loop -------------
+
+
+@dataclass(frozen=True)
+class ContractBreaker(ControllerConfig):
+    """Test controller: from t = 1 s on, ``step`` returns ``returns`` (a Command before)."""
+
+    name = "contract_breaker_test"
+    diagnostic_signals = ("one_m",)
+    returns: object = 0.0
+
+    def build(self, context):
+        return _ContractBreaker(self)
+
+
+class _ContractBreaker:
+    def __init__(self, config):
+        self.sample_period_s = config.sample_period_s
+        self.returns = config.returns
+
+    def reset(self):
+        pass
+
+    def step(self, observation):
+        ok = Command(0.0, Mode.SPACING, diagnostics=(1.0,))
+        return ok if observation.time_s < 1.0 else self.returns
+
+
+@pytest.mark.parametrize(
+    "returns",
+    [
+        0.5,  # a float: AttributeError inside the loop before
+        (0.5, Mode.SPACING),  # a plain tuple
+        Command("fast", Mode.SPACING, diagnostics=(1.0,)),  # accel not a number
+        Command(0.0, 99, diagnostics=(1.0,)),  # mode out of range: recorded silently before
+        Command(0.0, 300, diagnostics=(1.0,)),  # beyond int8: OverflowError before
+        Command(0.0, Mode.SPACING, status=7, diagnostics=(1.0,)),
+        Command(0.0, Mode.MPC, iterations=2**40, diagnostics=(1.0,)),  # beyond int32: OverflowError before
+        Command(0.0, Mode.MPC, iterations=-3, diagnostics=(1.0,)),
+        Command(0.0, Mode.SPACING, diagnostics=(1.0, 2.0)),  # one declared signal, two values
+        Command(0.0, Mode.SPACING, diagnostics=("x",)),
+    ],
+    ids=["float", "tuple", "str_accel", "mode99", "mode300", "status7", "iter2e40", "iter_neg", "diag_len", "diag_str"],
+)
+def test_a_controller_that_breaks_the_contract_is_named(returns):
+    follower = VehicleSpec(ContractBreaker(returns=returns), 30.0, 20.0, 20.0)
+    sc = Scenario(
+        "contract", LeaderSpec(ConstantSpeed(20.0)), (VehicleSpec(CTGConfig(), 30.0, 20.0, 20.0), follower), 2.0
+    )
+    with pytest.raises(cacc_mpc.SimulationError) as caught:
+        cacc_mpc.simulate(sc)
+    message = str(caught.value)
+    for words in ("vehicle 2", "'contract_breaker_test'", "_ContractBreaker", "t = 1.00 s", repr(returns)):
+        assert words in message, message
+
+
+def test_undeclared_diagnostics_break_the_contract():
+    # a CTG config declares no diagnostics; a controller of it that returns some is wrong
+    @dataclass(frozen=True)
+    class Chatty(CTGConfig):
+        def build(self, context):
+            inner = super().build(context)
+
+            class Wrapped:
+                sample_period_s = inner.sample_period_s
+
+                def reset(self):
+                    inner.reset()
+
+                def step(self, observation):
+                    return inner.step(observation)._replace(diagnostics=(1.0,))
+
+            return Wrapped()
+
+    sc = Scenario("chatty", LeaderSpec(ConstantSpeed(20.0)), (VehicleSpec(Chatty(), 30.0, 20.0, 20.0),), 1.0)
+    with pytest.raises(cacc_mpc.SimulationError, match=r"vehicle 1: controller 'ctg' .*length 0 \(none declared\)"):
+        cacc_mpc.simulate(sc)
