@@ -233,7 +233,14 @@ def _physical_memory_bytes() -> int | None:
 
 
 def _check_memory(scenario: Scenario) -> None:
-    """Reject a run whose result cannot fit in memory, before anything is allocated."""
+    """Reject a run whose result cannot fit in memory, before anything is allocated (and a
+    step count beyond 2⁵³, where float64 no longer counts steps exactly, on any machine)."""
+    ratio = scenario.duration_s / scenario.step_s
+    if not ratio < 2.0**53:  # also inf (e.g. 1e308 s at 1 ms): no run has that many steps
+        raise ConfigError(
+            f"Scenario.duration_s={scenario.duration_s} at step_s={scenario.step_s} is {ratio:.3g} steps, "
+            "more than 2**53; shorten the run or lengthen step_s"
+        )
     total = _physical_memory_bytes()
     need = scenario.estimated_result_bytes
     if total is not None and need > MEMORY_FRACTION * total:

@@ -47,7 +47,8 @@ NAN = math.nan
 MODE_CODES = frozenset(int(m) for m in Mode)
 STATUS_CODES = frozenset(int(s) for s in SolverStatus)
 MAX_ITERATIONS = 2**31 - 1
-"""Largest iteration count a command may report (``Result.iterations`` is int32)."""
+"""Largest iteration count a command may report (``Result.iterations`` is int32; a larger
+count overflows the recorder, which the loop turns into a contract error)."""
 
 
 def _progress_bar(out: TextIO, name: str, step: int, n_steps: int, time_s: float) -> None:
@@ -120,7 +121,7 @@ def simulate(
     # leader trajectory, imposed exactly
     lead = scenario.leader
     lead_x, lead_v, lead_a = leader_trajectory(lead.profile, lead.initial_position_m, np.arange(n_steps) * dt)
-    visible_step = math.ceil(lead.visible_from_s / dt - 1e-9)
+    visible_step = math.ceil(min(lead.visible_from_s / dt, n_steps) - 1e-9)  # a leader appearing after the end
 
     # initial state: x, v, a, command; row 0 the leader
     length = np.array([lead.length_m] + [f.length_m for f in followers])
@@ -195,9 +196,15 @@ def simulate(
             if solver_faults[j]:
                 obs.solver_fault = any(start <= t < end for start, end in solver_faults[j])
             command = controllers[j].step(obs)
-            try:  # the contract, checked with values the loop reads anyway (no cost until it breaks)
+            # the contract, checked on values the loop reads anyway: a Mode or SolverStatus
+            # member is valid by its type, anything else must be one of their codes; the
+            # try costs nothing until a controller returns something without these fields
+            try:
                 finite = math.isfinite(command.accel_mps2)
-                valid = command.mode in MODE_CODES and command.status in STATUS_CODES
+                mode, status = command.mode, command.status
+                valid = (type(mode) is Mode or mode in MODE_CODES) and (
+                    type(status) is SolverStatus or status in STATUS_CODES
+                )
             except (AttributeError, TypeError):
                 finite = valid = False
             if not valid:
@@ -206,17 +213,17 @@ def simulate(
                 raise _nonfinite_command(scenario, i, t, command)
             held[j] = command
             cmd[i] = command.accel_mps2
-            mode_vec[i] = command.mode
-            status_vec[i] = command.status
+            mode_vec[i] = mode
+            status_vec[i] = status
             if (
                 logs_more[j]
                 or command.iterations
                 or command.solve_time_s == command.solve_time_s
                 or command.diagnostics
             ):
-                try:
-                    if not 0 <= command.iterations <= MAX_ITERATIONS or (command.diagnostics and not logs_more[j]):
-                        raise ValueError("iterations out of range or undeclared diagnostics")
+                try:  # too many iterations for int32 or diagnostics of the wrong length raise here
+                    if command.iterations < 0 or (command.diagnostics and not logs_more[j]):
+                        raise ValueError("negative iterations or undeclared diagnostics")
                     recorder.controller_sample(j, k, command)
                 except (TypeError, ValueError, OverflowError) as err:
                     raise _broken_contract(scenario, i, t, controllers[j], command) from err

@@ -413,5 +413,5 @@ def test_numpy_scalars_are_accepted_and_stored_as_python_numbers():
     assert cfg == plain and hash(cfg) == hash(plain) and repr(cfg) == repr(plain)
     assert type(cfg.horizon) is int and type(cfg.time_gap_s) is float and type(cfg.use_leading_vehicle) is bool
     for bad in (True, np.bool_(True), 50.0, np.float64(50.0)):
-        with pytest.raises(TypeError, match="MPCConfig.horizon must be an integer"):
+        with pytest.raises(TypeError, match=r"MPCConfig\.horizon must be an integer"):
             MPCConfig(horizon=bad)

@@ -10,7 +10,7 @@ import pytest
 
 import cacc_mpc
 from cacc_mpc import scenarios
-from cacc_mpc.controllers import CTGConfig
+from cacc_mpc.controllers import CTGConfig, Mode
 from cacc_mpc.errors import ConfigError
 from cacc_mpc.leader import ConstantSpeed, PiecewiseSpeed, SineSpeed, SpeedChange, leader_trajectory
 from cacc_mpc.scenario import LeaderSpec, Scenario, VehicleSpec
@@ -145,3 +145,29 @@ def test_every_factory_takes_a_config_object_and_scenario_fields(name):
     sc = scenarios.make_scenario(name, controller=CTGConfig(time_gap_s=1.3), seed=5, duration_s=12.0)
     assert sc.seed == 5 and sc.duration_s == 12.0
     assert all(f.controller.time_gap_s == 1.3 for f in sc.followers)
+
+
+def test_a_step_count_beyond_float64_is_rejected_not_overflowed():
+    # 1e308 s at 1 ms is inf steps: round(inf) used to raise a bare OverflowError
+    with pytest.raises(ConfigError, match=r"Scenario.duration_s=1e\+308 at step_s=0.001 is inf steps"):
+        scenarios.paper_braking(duration_s=1e308, step_s=0.001)
+
+
+def test_whole_multiples_within_the_float32_tolerance():
+    # 0.1 s over a float32 0.01 s step is 10.0000002 steps: a whole number within 1e-6; one
+    # step in a hundred thousand off is not (0.100001 s is 10.0001 steps)
+    controller = CTGConfig(sample_period_s=0.1)
+    ok = Scenario("f32", LeaderSpec(ConstantSpeed(20.0)), (_follower(controller=controller),), 1.0, np.float32(0.01))
+    assert ok.step_s == float(np.float32(0.01)) and ok.n_steps == 101
+    with pytest.raises(ConfigError, match=r"sample_period_s=0.100001 .* \(it is 10.0001 steps"):
+        Scenario(
+            "off", LeaderSpec(ConstantSpeed(20.0)), (_follower(controller=CTGConfig(sample_period_s=0.100001)),), 1.0
+        )
+
+
+def test_a_leader_that_appears_after_any_finite_time_runs():
+    # visible_from_s = 1e308 at a 1 ms step is inf steps (math.ceil(inf) raised OverflowError)
+    lead = LeaderSpec(ConstantSpeed(20.0), visible_from_s=1e308)
+    sc = Scenario("late", lead, (_follower(controller=CTGConfig(sample_period_s=0.001)),), 0.5, 0.001)
+    r = cacc_mpc.simulate(sc)
+    assert np.isnan(r.gap_m[1]).all() and (r.mode[1] == Mode.SPEED).all()  # speed control all along, no target
