@@ -121,7 +121,9 @@ class Scenario:
     channel: ChannelConfig = field(default_factory=ChannelConfig)
     link_channels: tuple[LinkChannel, ...] = ()
     """Per-link overrides of ``channel``'s latency and loss (e.g. a worse link to the vehicle
-    two ahead); links not named use ``channel``."""
+    two ahead); links not named use ``channel``. An override with ``enabled=False`` switches
+    its link off; overrides under a disabled ``channel`` (no V2V at all) are rejected rather
+    than silently ignored (:class:`~cacc_mpc.channel.LinkChannel`)."""
     radar: RadarConfig = field(default_factory=RadarConfig)
     grip: GripEstimatorConfig = field(default_factory=GripEstimatorConfig)
     seed: int = 0
