@@ -77,8 +77,6 @@ class RoadFriction:
         object.__setattr__(self, "time_changes", tuple(tuple(plain_number(x) for x in c) for c in changes))
         last = -np.inf
         for k, change in enumerate(self.time_changes):
-            if len(change) != 2:
-                raise ConfigError(f"RoadFriction.time_changes[{k}] must be (time_s, mu), got {change!r}")
             t = check_nonnegative(f"RoadFriction.time_changes[{k}] time_s", change[0])
             check_mu(f"RoadFriction.time_changes[{k}] mu", change[1])
             if t <= last:

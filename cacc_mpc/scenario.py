@@ -43,10 +43,10 @@ VEHICLE_LENGTH_M = 4.1
 """Car length [m]: a 2012 VW New Beetle is 4.28 m long; we take 4.1 m, a compact car."""
 MAX_POSITION_M = 1.0e7
 """Largest |position| [m] of a vehicle at t = 0 (10 000 km, a quarter of the Earth's
-circumference). Positions are float64: below 2²⁴ m ≈ 1.7e7 m one unit in the last place is
-at most 2⁻²⁸ m ≈ 3.7 nm, so gaps computed as differences of positions keep nanometre
-resolution even after an hour at 200 km/h (+200 km); at 1e17 m it is 16 m, and a gap of
-a few metres would be lost to rounding."""
+circumference). Positions are float64 (52-bit fraction): below 2²⁴ m ≈ 1.68e7 m one unit
+in the last place is at most 2²³⁻⁵² m = 2⁻²⁹ m ≈ 1.9 nm, so gaps computed as differences of
+positions keep nanometre resolution even after an hour at 200 km/h (+200 km); at 1e17 m it
+is 2⁵⁶⁻⁵² m = 16 m, and a gap of a few metres would be lost to rounding."""
 
 
 @dataclass(frozen=True)
