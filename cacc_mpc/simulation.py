@@ -79,6 +79,37 @@ def _broken_contract(
     )
 
 
+def _valid_codes(command: Command) -> bool:
+    try:
+        return command.mode in MODE_CODES and command.status in STATUS_CODES and command.iterations >= 0
+    except TypeError:
+        return False
+
+
+def _check_recorded_codes(scenario: Scenario, recorder: Recorder, controllers: list, step_s: float) -> None:
+    """After the run, once for all samples (the loop stays free of per-command checks): every
+    recorded mode is a :class:`Mode` code, every status a :class:`SolverStatus` code and no
+    iteration count is negative; else the first offending sample is a :class:`SimulationError`
+    naming the vehicle, the controller, the time and the value."""
+    for name, values, allowed in (
+        ("mode", recorder.mode[1:], MODE_CODES),
+        ("status", recorder.solver_status[1:], STATUS_CODES),
+        ("iterations", recorder.iterations[1:], None),
+    ):
+        bad = values < 0 if allowed is None else ~np.isin(values, sorted(allowed))
+        if bad.any():
+            rows, steps = np.nonzero(bad)
+            first = int(np.argmin(steps))
+            j, k = int(rows[first]), int(steps[first])
+            config = scenario.followers[j].controller
+            raise SimulationError(
+                f"vehicle {j + 1}: controller {config.name!r} ({type(controllers[j]).__name__}) broke the controller "
+                f"contract at t = {k * step_s:.2f} s in {scenario.name!r}: it returned {name}={int(values[j, k])}; "
+                f"allowed: mode in {sorted(MODE_CODES)} (Mode), status in {sorted(STATUS_CODES)} (SolverStatus), "
+                "iterations >= 0"
+            )
+
+
 def _nonfinite_state(scenario: Scenario, x: np.ndarray, v: np.ndarray, a: np.ndarray, time_s: float) -> SimulationError:
     bad = ~(np.isfinite(x) & np.isfinite(v) & np.isfinite(a))
     vehicle = int(np.flatnonzero(bad)[0])
@@ -101,6 +132,13 @@ def simulate(
     stream) prints a progress bar to stderr (or that stream). A controller that returns a
     non-finite command, or a state that turns non-finite, stops the run with a
     :class:`~cacc_mpc.errors.SimulationError` naming the vehicle, the time and the controller.
+    So does a controller that breaks the contract of :class:`~cacc_mpc.controllers.Command`:
+    something else returned, an acceleration that is not a number, a mode, status or
+    iteration count that does not fit its integer column, diagnostics of the wrong length;
+    a mode or status that fits but is no :class:`~cacc_mpc.controllers.Mode` /
+    :class:`~cacc_mpc.controllers.SolverStatus` code, or a negative iteration count, is found
+    in the recorded columns after the run (one vectorised check instead of one per command)
+    and reported with the time of its first sample.
     """
     if not isinstance(scenario, Scenario):
         raise ConfigTypeError(f"simulate() needs a Scenario, got {type(scenario).__name__}")
@@ -196,34 +234,25 @@ def simulate(
             if solver_faults[j]:
                 obs.solver_fault = any(start <= t < end for start, end in solver_faults[j])
             command = controllers[j].step(obs)
-            # the contract, checked on values the loop reads anyway: a Mode or SolverStatus
-            # member is valid by its type, anything else must be one of their codes; the
-            # try costs nothing until a controller returns something without these fields
-            try:
+            try:  # costs nothing until a controller returns something without a numeric accel_mps2
                 finite = math.isfinite(command.accel_mps2)
-                mode, status = command.mode, command.status
-                valid = (type(mode) is Mode or mode in MODE_CODES) and (
-                    type(status) is SolverStatus or status in STATUS_CODES
-                )
             except (AttributeError, TypeError):
-                finite = valid = False
-            if not valid:
-                raise _broken_contract(scenario, i, t, controllers[j], command)
+                raise _broken_contract(scenario, i, t, controllers[j], command) from None
             if not finite:
                 raise _nonfinite_command(scenario, i, t, command)
             held[j] = command
             cmd[i] = command.accel_mps2
-            mode_vec[i] = mode
-            status_vec[i] = status
+            mode_vec[i] = command.mode
+            status_vec[i] = command.status
             if (
                 logs_more[j]
                 or command.iterations
                 or command.solve_time_s == command.solve_time_s
                 or command.diagnostics
             ):
-                try:  # too many iterations for int32 or diagnostics of the wrong length raise here
-                    if command.iterations < 0 or (command.diagnostics and not logs_more[j]):
-                        raise ValueError("negative iterations or undeclared diagnostics")
+                try:  # an iteration count beyond int32 or diagnostics of the wrong length raise here
+                    if not logs_more[j] and command.diagnostics:
+                        raise ValueError("diagnostics from a controller that declares none")
                     recorder.controller_sample(j, k, command)
                 except (TypeError, ValueError, OverflowError) as err:
                     raise _broken_contract(scenario, i, t, controllers[j], command) from err
@@ -239,7 +268,13 @@ def simulate(
         # 5. record
         ages = network.preceding_ages_s(t)
         ages[0] = NAN
-        recorder.sample(k, (x, v, a, cmd), gap, rrate, sensors.mu, sensors.mu_estimate, ages, mode_vec, status_vec)
+        try:  # a mode or status that is not a small integer fails here (int8 columns)
+            recorder.sample(k, (x, v, a, cmd), gap, rrate, sensors.mu, sensors.mu_estimate, ages, mode_vec, status_vec)
+        except (TypeError, ValueError, OverflowError) as err:
+            j = next((j for j in range(nf) if not _valid_codes(held[j])), None)
+            if j is None:
+                raise
+            raise _broken_contract(scenario, j + 1, t, controllers[j], held[j]) from err
         if k < visible_step:
             recorder.hide_leader(k)
         if out is not None and k % progress_every == 0:
@@ -266,6 +301,7 @@ def simulate(
     if out is not None:
         out.write("\n")
         out.flush()
+    _check_recorded_codes(scenario, recorder, controllers, dt)
     return Result(
         scenario_name=scenario.name,
         time_s=np.arange(n_steps) * dt,

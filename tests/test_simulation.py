@@ -178,23 +178,29 @@ class _ContractBreaker:
         return ok if observation.time_s < 1.0 else self.returns
 
 
+# (what step() returns from t = 1 s on, the words the error must add to vehicle, controller
+# and time): the returned value where the loop sees it at once, the field and value where a
+# code out of range is found after the run (the loop itself checks nothing per command)
+BROKEN_COMMANDS = [
+    (0.5, "returned 0.5"),  # a float: AttributeError inside the loop before
+    ((0.5, Mode.SPACING), "returned (0.5, <Mode.SPACING: 4>)"),  # a plain tuple
+    (Command("fast", Mode.SPACING, diagnostics=(1.0,)), "accel_mps2='fast'"),  # TypeError before
+    (Command(0.0, 99, diagnostics=(1.0,)), "mode=99"),  # recorded silently before, broke to_dataframe
+    (Command(0.0, 300, diagnostics=(1.0,)), "mode=300"),  # beyond int8: OverflowError before
+    (Command(0.0, Mode.SPACING, status=7, diagnostics=(1.0,)), "status=7"),
+    (Command(0.0, Mode.MPC, iterations=2**40, diagnostics=(1.0,)), "iterations=1099511627776"),  # beyond int32
+    (Command(0.0, Mode.MPC, iterations=-3, diagnostics=(1.0,)), "iterations=-3"),
+    (Command(0.0, Mode.SPACING, diagnostics=(1.0, 2.0)), "diagnostics=(1.0, 2.0)"),  # one declared, two given
+    (Command(0.0, Mode.SPACING, diagnostics=("x",)), "diagnostics=('x',)"),
+]
+
+
 @pytest.mark.parametrize(
-    "returns",
-    [
-        0.5,  # a float: AttributeError inside the loop before
-        (0.5, Mode.SPACING),  # a plain tuple
-        Command("fast", Mode.SPACING, diagnostics=(1.0,)),  # accel not a number
-        Command(0.0, 99, diagnostics=(1.0,)),  # mode out of range: recorded silently before
-        Command(0.0, 300, diagnostics=(1.0,)),  # beyond int8: OverflowError before
-        Command(0.0, Mode.SPACING, status=7, diagnostics=(1.0,)),
-        Command(0.0, Mode.MPC, iterations=2**40, diagnostics=(1.0,)),  # beyond int32: OverflowError before
-        Command(0.0, Mode.MPC, iterations=-3, diagnostics=(1.0,)),
-        Command(0.0, Mode.SPACING, diagnostics=(1.0, 2.0)),  # one declared signal, two values
-        Command(0.0, Mode.SPACING, diagnostics=("x",)),
-    ],
+    ("returns", "words"),
+    BROKEN_COMMANDS,
     ids=["float", "tuple", "str_accel", "mode99", "mode300", "status7", "iter2e40", "iter_neg", "diag_len", "diag_str"],
 )
-def test_a_controller_that_breaks_the_contract_is_named(returns):
+def test_a_controller_that_breaks_the_contract_is_named(returns, words):
     follower = VehicleSpec(ContractBreaker(returns=returns), 30.0, 20.0, 20.0)
     sc = Scenario(
         "contract", LeaderSpec(ConstantSpeed(20.0)), (VehicleSpec(CTGConfig(), 30.0, 20.0, 20.0), follower), 2.0
@@ -202,8 +208,8 @@ def test_a_controller_that_breaks_the_contract_is_named(returns):
     with pytest.raises(cacc_mpc.SimulationError) as caught:
         cacc_mpc.simulate(sc)
     message = str(caught.value)
-    for words in ("vehicle 2", "'contract_breaker_test'", "_ContractBreaker", "t = 1.00 s", repr(returns)):
-        assert words in message, message
+    for word in ("vehicle 2", "'contract_breaker_test'", "_ContractBreaker", "t = 1.00 s", words):
+        assert word in message, message
 
 
 def test_undeclared_diagnostics_break_the_contract():
