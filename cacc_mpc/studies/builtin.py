@@ -37,6 +37,7 @@ from ..errors import CaccError, ConfigError
 from ..scenario import Scenario
 from . import plots
 from .runner import sweep
+from .scheduler import DEFAULT_CONNECT_TIMEOUT_S
 
 DEFAULT_LATENCIES_S = mpc_report.LATENCIES_S
 """20, 50, 100 and 200 ms: the MPC report's latencies."""
@@ -107,9 +108,10 @@ def _one_executor(executor: str, address: Any, workers: int | None) -> Iterator[
     if executor != "dask" or address is not None:
         yield address
         return
-    from .runner import _dask_client
+    from .runner import _workers
+    from .scheduler import dask_client
 
-    client, close = _dask_client(None, workers)
+    client, close = dask_client(None, _workers(workers), DEFAULT_CONNECT_TIMEOUT_S)
     try:
         yield client
     finally:
@@ -117,7 +119,7 @@ def _one_executor(executor: str, address: Any, workers: int | None) -> Iterator[
 
 
 def _sweep_options(options: dict[str, Any]) -> dict[str, Any]:
-    allowed = {"seeds", "executor", "address", "cache_dir", "progress", "workers"}
+    allowed = {"seeds", "executor", "address", "cache_dir", "progress", "workers", "connect_timeout_s"}
     unknown = sorted(set(options) - allowed)
     if unknown:
         raise ConfigError(f"unknown option(s) {unknown}; a study passes on {sorted(allowed)} to sweep()")

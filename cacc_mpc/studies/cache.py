@@ -11,6 +11,12 @@ which is atomic on POSIX and Windows. A sweep stopped at any instant (Ctrl-C, a 
 worker, a power cut after the rename) therefore leaves only complete records; a temporary
 file left behind is ignored. JSON keeps floats exactly (shortest repr round trip) and writes
 NaN and ±inf as ``NaN`` and ``Infinity``, which Python's json reads back.
+
+A record is data, never code: it is read with :func:`json.load` only, and one that does not
+have the shape :meth:`RunCache.store` writes (a ``metrics`` object of scalars, a known
+``status``, an ``error`` text or null, a number of seconds), that is larger than
+:data:`MAX_RECORD_BYTES` or nested too deep to parse counts as missing, so the run is
+computed again and the record rewritten.
 """
 
 from __future__ import annotations
@@ -18,6 +24,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import stat
 import tempfile
 from pathlib import Path
 from typing import Any
@@ -26,6 +33,27 @@ from ..errors import ConfigError
 
 PREFIX = "run-"
 SUFFIX = ".json"
+STATUSES = ("ok", "collision", "error")
+"""The status of a run (see :mod:`cacc_mpc.studies.runner`)."""
+MAX_RECORD_BYTES = 4 * 1024 * 1024
+"""Largest record file read [bytes]: a record is a few kB (the metrics and the scenario's
+repr); anything far larger is not one of ours."""
+_SCALARS = (type(None), bool, int, float, str)
+
+
+def valid_record(record: Any, key: str) -> bool:
+    """Whether ``record`` has the shape of a record of ``key`` as :meth:`RunCache.store` writes it."""
+    if not isinstance(record, dict) or record.get("key") != key:
+        return False
+    metrics, error, wall = record.get("metrics"), record.get("error", 0), record.get("wall_time_s")
+    return (
+        isinstance(metrics, dict)
+        and all(isinstance(v, _SCALARS) for v in metrics.values())
+        and record.get("status") in STATUSES
+        and (error is None or isinstance(error, str))
+        and isinstance(wall, int | float)
+        and not isinstance(wall, bool)
+    )
 
 
 def run_key(scenario_repr: str, metric_key: str, version: str) -> str:
@@ -48,13 +76,20 @@ class RunCache:
         return self.path / f"{PREFIX}{key}{SUFFIX}"
 
     def load(self, key: str) -> dict[str, Any] | None:
-        """The record of ``key``, None when there is none (or it cannot be read)."""
+        """The record of ``key``, None when there is none, it cannot be read or it does not
+        have a record's shape (:func:`valid_record`)."""
+        path = self.file(key)
         try:
-            with self.file(key).open(encoding="utf-8") as fh:
-                record = json.load(fh)
-        except (OSError, ValueError):
+            if not stat.S_ISREG(path.stat().st_mode):  # a FIFO or a device would block or never end
+                return None
+            with path.open("rb") as fh:
+                data = fh.read(MAX_RECORD_BYTES + 1)
+            if len(data) > MAX_RECORD_BYTES:
+                return None
+            record = json.loads(data.decode("utf-8"))
+        except (OSError, ValueError, RecursionError):  # UnicodeDecodeError and JSONDecodeError are ValueErrors
             return None
-        return record if isinstance(record, dict) and record.get("key") == key else None
+        return record if valid_record(record, key) else None
 
     def store(self, key: str, record: dict[str, Any]) -> Path:
         """Write ``record`` (with its key) atomically; returns the file."""

@@ -193,13 +193,25 @@ class GridSpec:
         kwargs_list = [
             dict(zip(deciding, combo, strict=True)) for combo in itertools.product(*(self.values[n] for n in deciding))
         ]
-        bases = []
-        for kwargs in kwargs_list:
-            try:
-                bases.append(self.scenario(**kwargs))
-            except CaccError as err:
-                raise ConfigError(f"scenario factory with {kwargs}: {err}") from None
-        return bases
+        return [self.build(kwargs) for kwargs in kwargs_list]
+
+    def build(self, kwargs: Mapping[str, Any]) -> Scenario:
+        """The factory's scenario of ``kwargs``; a :class:`ConfigError` naming the factory when
+        it raises or returns anything but a :class:`Scenario`."""
+        factory = self.scenario
+        name = getattr(factory, "__qualname__", None) or getattr(getattr(factory, "func", None), "__qualname__", None)
+        what = f"scenario factory {name or repr(factory)[:60]} with {dict(kwargs)}"
+        try:
+            built = factory(**kwargs)  # type: ignore[operator]
+        except CaccError as err:
+            raise ConfigError(f"{what}: {err}") from None
+        except Exception as err:  # the factory's own bug or a parameter it cannot take
+            raise ConfigError(f"{what} raised {type(err).__name__}: {err}") from None
+        if not isinstance(built, Scenario):
+            raise ConfigError(
+                f"scenario: the {what} returned {type(built).__name__} {repr(built)[:60]}, not a Scenario"
+            )
+        return built
 
     def _valid_names(self) -> set[str]:
         names = set(self.factory_names)
@@ -220,7 +232,7 @@ class GridSpec:
             if isinstance(self.scenario, Scenario):
                 sc = self.scenario
             else:
-                sc = self.scenario(**{n: v for n, v in point.items() if n in self.factory_names})
+                sc = self.build({n: v for n, v in point.items() if n in self.factory_names})
             for name, value in point.items():
                 if name not in self.factory_names:
                     sc = apply_name(sc, name, value)

@@ -38,10 +38,14 @@ of names and/or callables, or one callable. A callable takes the
 
 from __future__ import annotations
 
+import dataclasses
+import enum
+import functools
 import hashlib
-import inspect
+import json
 import math
-from collections.abc import Callable, Sequence
+import types
+from collections.abc import Callable, Iterable, Sequence
 from typing import Any
 
 import numpy as np
@@ -128,11 +132,140 @@ def default_metrics(result: Result, window_s: Window = None) -> dict[str, Any]:
     }
 
 
+class MetricContractError(ConfigError):
+    """A metric callable broke its contract (a dict of scalars under names of its own): the
+    sweep stops at once, with or without a cache, since every other run would break it too."""
+
+
+SCALAR_TYPES = (type(None), bool, int, float, str)
+"""What a metric value may be (after NumPy scalars become Python ones): what a table cell,
+a CSV field and a JSON cache record all hold as they are."""
+
+
 def _plain(value: Any) -> Any:
-    """NumPy scalars as Python scalars (for JSON and for equal tables)."""
+    """NumPy scalars (and 0-d arrays) as Python scalars (for JSON and for equal tables)."""
     if isinstance(value, np.generic):
         return value.item()
+    if isinstance(value, np.ndarray) and value.ndim == 0:
+        return value.item()
     return value
+
+
+def check_window(window_s: Any) -> Window:
+    """``window_s`` as (start_s, end_s) floats with 0 <= start < end, finite; None stays None."""
+    if window_s is None:
+        return None
+    form = "window_s must be None or (start_s, end_s), two finite numbers of seconds with 0 <= start < end"
+    if isinstance(window_s, str | bytes) or not isinstance(window_s, Sequence | np.ndarray) or len(window_s) != 2:
+        raise ConfigError(f"{form}, got {window_s!r}")
+    bounds = []
+    for what, v in zip(("start", "end"), window_s, strict=True):
+        if isinstance(v, bool | np.bool_) or not isinstance(v, int | float | np.integer | np.floating):
+            raise ConfigError(f"{form}; the {what} is {v!r} ({type(v).__name__})")
+        bounds.append(float(v))
+    if not all(math.isfinite(b) for b in bounds) or not 0.0 <= bounds[0] < bounds[1]:
+        raise ConfigError(f"{form}, got {window_s!r}")
+    return bounds[0], bounds[1]
+
+
+# --- the cache key of a callable -----------------------------------------------------------
+
+
+class Unkeyable(Exception):
+    """A value that has no text stable across processes (its repr holds a memory address)."""
+
+
+def _code_key(code: types.CodeType) -> list[Any]:
+    """What a code object computes: its bytecode, constants (nested code recursed), names."""
+    consts = [_code_key(c) if isinstance(c, types.CodeType) else stable_key(c) for c in code.co_consts]
+    return ["code", code.co_code.hex(), consts, list(code.co_names), list(code.co_varnames), code.co_argcount]
+
+
+def _function_key(fn: types.FunctionType, depth: int) -> list[Any]:
+    cells = []
+    for cell in fn.__closure__ or ():
+        try:
+            cells.append(stable_key(cell.cell_contents, depth + 1))
+        except ValueError:  # an empty cell (a name bound later)
+            cells.append("<empty>")
+    used = {}
+    for name in fn.__code__.co_names:  # module-level data the function reads
+        value = fn.__globals__.get(name)
+        if isinstance(value, (*SCALAR_TYPES, tuple, frozenset)):
+            try:
+                used[name] = stable_key(value, depth + 1)
+            except Unkeyable:
+                pass
+    return [
+        "function",
+        f"{fn.__module__}.{fn.__qualname__}",
+        _code_key(fn.__code__),
+        stable_key(fn.__defaults__, depth + 1),
+        stable_key(fn.__kwdefaults__, depth + 1),
+        cells,
+        used,
+    ]
+
+
+def stable_key(value: Any, depth: int = 0) -> Any:
+    """A JSON-able description of ``value`` that is equal in every process exactly when the
+    value computes the same: plain data by value, NumPy arrays by dtype, shape and bytes,
+    functions by code, defaults, closure values and the module-level data they read,
+    ``functools.partial`` by function and arguments, bound methods by function and instance,
+    callable instances by class and attributes. Raises :class:`Unkeyable` for anything else
+    whose repr is not stable (one holding a memory address)."""
+    if depth > 20:
+        raise Unkeyable(f"{type(value).__name__} nested more than 20 levels deep")
+    if value is None or isinstance(value, bool | int | str):
+        return [type(value).__name__, value]
+    if isinstance(value, float):
+        return ["float", repr(value)]
+    if isinstance(value, bytes):
+        return ["bytes", hashlib.sha256(value).hexdigest()]
+    if isinstance(value, np.ndarray):
+        if value.dtype == object:
+            return ["ndarray", [stable_key(v, depth + 1) for v in value.ravel().tolist()], list(value.shape)]
+        return ["ndarray", str(value.dtype), list(value.shape), hashlib.sha256(value.tobytes()).hexdigest()]
+    if isinstance(value, np.generic):
+        return stable_key(value.item(), depth + 1)
+    if isinstance(value, list | tuple):
+        return [type(value).__name__, [stable_key(v, depth + 1) for v in value]]
+    if isinstance(value, set | frozenset):
+        items = [stable_key(v, depth + 1) for v in value]
+        return [type(value).__name__, sorted(items, key=repr)]
+    if isinstance(value, dict):
+        items = [[stable_key(k, depth + 1), stable_key(v, depth + 1)] for k, v in value.items()]
+        return ["dict", sorted(items, key=repr)]
+    if isinstance(value, functools.partial):
+        return [
+            "partial",
+            stable_key(value.func, depth + 1),
+            stable_key(value.args, depth + 1),
+            stable_key(value.keywords, depth + 1),
+        ]
+    if isinstance(value, types.FunctionType):
+        return _function_key(value, depth)
+    if isinstance(value, types.MethodType):
+        return ["method", stable_key(value.__func__, depth + 1), stable_key(value.__self__, depth + 1)]
+    if isinstance(value, type | types.ModuleType | types.BuiltinFunctionType):
+        return [
+            type(value).__name__,
+            f"{getattr(value, '__module__', '')}.{getattr(value, '__qualname__', value.__name__)}",
+        ]
+    if isinstance(value, enum.Enum):
+        return ["enum", f"{type(value).__module__}.{type(value).__qualname__}", value.name]
+    text = repr(value)
+    if dataclasses.is_dataclass(value) and " at 0x" not in text:
+        return ["dataclass", f"{type(value).__module__}.{type(value).__qualname__}", text]
+    if callable(value) and hasattr(value, "__dict__"):  # an instance with __call__
+        cls = type(value)
+        return [
+            "callable",
+            stable_key(cls, depth + 1),
+            stable_key(cls.__call__, depth + 1),
+            stable_key(dict(vars(value)), depth + 1),
+        ]
+    raise Unkeyable(f"{text[:80]} ({type(value).__name__})")
 
 
 class MetricSpec:
@@ -140,19 +273,24 @@ class MetricSpec:
 
     Picklable when its callables are (module-level functions; the ``dask`` executor also
     sends lambdas and closures). :meth:`key` identifies it in the cache: the names, the
-    window and each callable's qualified name and source text.
+    window and each callable's :func:`stable_key` (its code, defaults, closure values, the
+    module-level data it reads, a ``functools.partial``'s arguments), hashed, so that two
+    closures over different values never share a cached number and a partial resumes in a
+    new process. ``reserved`` are the table's other columns (grid names, ``seed``,
+    ``status`` …), which no metric may write.
     """
 
-    def __init__(self, spec: Any = None, window_s: Window = None) -> None:
-        self.window_s: Window = None if window_s is None else (float(window_s[0]), float(window_s[1]))
-        if self.window_s is not None and not self.window_s[0] < self.window_s[1]:
-            raise ConfigError(f"window_s must be (start_s, end_s) with start < end, got {window_s!r}")
+    def __init__(self, spec: Any = None, window_s: Window = None, reserved: Iterable[str] = ()) -> None:
+        self.window_s: Window = check_window(window_s)
+        self.reserved: frozenset[str] = frozenset(reserved)
         if spec is None:
             items: Sequence[Any] = list(METRICS)
         elif callable(spec) or isinstance(spec, str):
             items = [spec]
-        else:
+        elif isinstance(spec, Iterable):
             items = list(spec)
+        else:
+            raise ConfigError(f"metrics must be None, a metric name, a callable or a list of them, got {spec!r}")
         self.names: list[str] = []
         self.functions: list[MetricFunction] = []
         for item in items:
@@ -167,28 +305,59 @@ class MetricSpec:
                 raise ConfigError(f"metrics must be names of {METRICS} or callables(result) -> dict, got {item!r}")
         if not self.names and not self.functions:
             raise ConfigError("metrics is empty")
+        clash = sorted(set(self.names) & self.reserved)
+        if clash:
+            raise ConfigError(f"metric(s) {clash} would overwrite the table's column(s) of the same name")
 
     def key(self) -> str:
-        """Text that changes when what the spec computes changes."""
+        """Text that changes when what the spec computes can change; a
+        :class:`~cacc_mpc.ConfigError` naming the callable when one cannot be keyed (so its
+        runs are not cached under a key that may serve another callable's numbers)."""
         parts = [f"names={self.names}", f"window_s={self.window_s}"]
         for fn in self.functions:
-            name = f"{getattr(fn, '__module__', '?')}.{getattr(fn, '__qualname__', repr(fn))}"
+            name = f"{getattr(fn, '__module__', '?')}.{getattr(fn, '__qualname__', type(fn).__qualname__)}"
             try:
-                source = inspect.getsource(fn)
-            except (OSError, TypeError):
-                source = ""
-            parts.append(f"{name}:{hashlib.sha256(source.encode()).hexdigest()[:16]}")
+                described = json.dumps(stable_key(fn), sort_keys=True)
+            except Unkeyable as err:
+                raise ConfigError(
+                    f"metric callable {name} cannot be keyed for the run cache: it holds {err}; pass "
+                    "cache_dir=None, or use a module-level function or a functools.partial of plain values"
+                ) from None
+            parts.append(f"{name}:{hashlib.sha256(described.encode()).hexdigest()[:24]}")
         return "; ".join(parts)
 
+    def _check_values(self, fn: Any, values: Any, out: dict[str, Any]) -> dict[str, Any]:
+        if not isinstance(values, dict):
+            raise MetricContractError(
+                f"metric callable {_name(fn)} must return a dict of scalars, got {type(values).__name__}"
+            )
+        checked: dict[str, Any] = {}
+        for k, v in values.items():
+            column, value = str(k), _plain(v)
+            if column in self.reserved or column in out or column in checked:
+                what = "a column of the table" if column in self.reserved else "a metric already computed"
+                raise MetricContractError(f"metric callable {_name(fn)} returned {column!r}, {what}; rename it")
+            if not isinstance(value, SCALAR_TYPES):
+                raise MetricContractError(
+                    f"metric callable {_name(fn)} returned {column!r} = {type(v).__name__} "
+                    f"{repr(v)[:60]}; a metric value must be a scalar (None, bool, int, float or str)"
+                )
+            checked[column] = value
+        return checked
+
     def compute(self, result: Result) -> dict[str, Any]:
-        """The metrics of one run, named ones first, then each callable's dict in order."""
+        """The metrics of one run, named ones first, then each callable's dict in order.
+
+        Raises :class:`MetricContractError` when a callable returns something other than a
+        dict of scalars, or a name already taken."""
         out: dict[str, Any] = {}
         if self.names:
             every = default_metrics(result, self.window_s)
-            out.update({n: every[n] for n in self.names})
+            out.update({n: _plain(every[n]) for n in self.names})
         for fn in self.functions:
-            values = fn(result)
-            if not isinstance(values, dict):
-                raise ConfigError(f"metric callable {fn!r} must return a dict, got {type(values).__name__}")
-            out.update({str(k): _plain(v) for k, v in values.items()})
-        return {k: _plain(v) for k, v in out.items()}
+            out.update(self._check_values(fn, fn(result), out))
+        return out
+
+
+def _name(fn: Any) -> str:
+    return str(getattr(fn, "__qualname__", None) or repr(fn)[:60])

@@ -25,13 +25,12 @@ missing runs. Ctrl-C (KeyboardInterrupt) leaves the cache just as consistent.
 
 from __future__ import annotations
 
-import logging
 import math
 import os
 import pickle
 import sys
 import time
-from collections.abc import Callable, Iterable, Iterator, Mapping
+from collections.abc import Iterable, Iterator, Mapping
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures import as_completed as futures_completed
 from concurrent.futures.process import BrokenProcessPool
@@ -44,12 +43,14 @@ from .. import __version__
 from ..errors import CaccError, ConfigError
 from ..scenario import Scenario
 from ..simulation import simulate
-from .cache import RunCache, run_key
+from .cache import STATUSES, RunCache, run_key
 from .grid import GridSpec, ScenarioSource
-from .measures import MetricSpec, Window
+from .measures import MetricContractError, MetricSpec, Window
+from .scheduler import DEFAULT_CONNECT_TIMEOUT_S, check_address, check_timeout, dask_client
+
+__all__ = ["EXECUTORS", "STATUSES", "SweepInterrupted", "run_task", "sweep"]
 
 EXECUTORS = ("serial", "processes", "dask")
-STATUSES = ("ok", "collision", "error")
 RESERVED_COLUMNS = ("seed", "status", "error", "wall_time_s")
 
 Task = tuple[Scenario, MetricSpec]
@@ -72,7 +73,9 @@ def run_task(task: Task) -> Record:
     """Simulate one resolved scenario and compute its metrics (what a worker runs).
 
     Returns ``{"metrics", "status", "error", "wall_time_s"}``; an exception of the run or of
-    a metric becomes an ``"error"`` record, so one bad run does not stop a sweep.
+    a metric becomes an ``"error"`` record, so one bad run does not stop a sweep; a metric
+    that breaks its contract (:class:`~.measures.MetricContractError`) is raised, since it
+    would break it in every run.
     """
     scenario, spec = task
     start = time.perf_counter()
@@ -80,6 +83,8 @@ def run_task(task: Task) -> Record:
         result = simulate(scenario)
         values = spec.compute(result)
         status, error = ("collision" if result.collided else "ok"), None
+    except MetricContractError:
+        raise
     except Exception as err:  # recorded in the row, the sweep goes on
         values, status, error = {}, "error", f"{type(err).__name__}: {err}"
     return {"metrics": values, "status": status, "error": error, "wall_time_s": time.perf_counter() - start}
@@ -88,13 +93,17 @@ def run_task(task: Task) -> Record:
 # --- executors: each yields (key, record) as runs finish ------------------------------------
 
 
-def _serial(tasks: dict[str, Task], workers: int | None, address: Any) -> Iterator[tuple[str, Record]]:
+Options = dict[str, Any]
+"""What an executor needs besides the tasks: ``workers``, ``address``, ``connect_timeout_s``."""
+
+
+def _serial(tasks: dict[str, Task], options: Options) -> Iterator[tuple[str, Record]]:
     for key, task in tasks.items():
         yield key, run_task(task)
 
 
-def _processes(tasks: dict[str, Task], workers: int | None, address: Any) -> Iterator[tuple[str, Record]]:
-    pool = ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1)
+def _processes(tasks: dict[str, Task], options: Options) -> Iterator[tuple[str, Record]]:
+    pool = ProcessPoolExecutor(max_workers=options["workers"] or os.cpu_count() or 1)
     try:
         futures = {pool.submit(run_task, task): key for key, task in tasks.items()}
         for future in futures_completed(futures):
@@ -114,45 +123,18 @@ def _lost(err: BaseException) -> Record:
     }
 
 
-def _dask_client(address: Any, workers: int | None) -> tuple[Any, Callable[[], None]]:
-    try:
-        from distributed import Client, LocalCluster
-    except ImportError:
-        raise ConfigError("executor='dask' needs dask.distributed: pip install 'cacc-mpc[dask]'") from None
-    if isinstance(address, Client):
-        return address, lambda: None
-    if address is None:
-        cluster = LocalCluster(
-            n_workers=workers or os.cpu_count() or 1,
-            threads_per_worker=1,
-            processes=True,
-            dashboard_address=None,
-            silence_logs=logging.ERROR,
-        )
-        client = Client(cluster)
-
-        def close() -> None:
-            client.close()
-            cluster.close()
-
-        return client, close
-    try:
-        client = Client(address, timeout="30s")
-    except OSError as err:
-        raise ConfigError(f"no Dask scheduler at {address!r}: {err}") from None
-    return client, client.close
-
-
-def _dask(tasks: dict[str, Task], workers: int | None, address: Any) -> Iterator[tuple[str, Record]]:
+def _dask(tasks: dict[str, Task], options: Options) -> Iterator[tuple[str, Record]]:
     from distributed import as_completed
 
-    client, close = _dask_client(address, workers)
+    client, close = dask_client(options["address"], options["workers"], options["connect_timeout_s"])
     futures: dict[Any, str] = {}
     try:
         futures = {client.submit(run_task, task, pure=False): key for key, task in tasks.items()}
         for future in as_completed(list(futures)):
             try:
                 record = future.result()
+            except MetricContractError:
+                raise
             except Exception as err:  # KilledWorker and the like: not the run's fault
                 record = _lost(err)
             future.release()
@@ -204,6 +186,31 @@ class _Progress:
 # --- the sweep ---------------------------------------------------------------------------
 
 
+def _workers(workers: Any) -> int | None:
+    """``workers`` as an int >= 1 (NumPy integers and integral floats accepted), or None."""
+    if workers is None:
+        return None
+    if isinstance(workers, np.generic):
+        workers = workers.item()
+    if isinstance(workers, float) and workers.is_integer():
+        workers = int(workers)
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ConfigError(f"workers must be an integer >= 1, got {workers!r} ({type(workers).__name__})")
+    return workers
+
+
+def _check_dask_address(executor: str, address: Any) -> None:
+    """An ``address`` only with the Dask executor, and of a valid form, before any work."""
+    if executor != "dask":
+        raise ConfigError(f"address={address!r} is for executor='dask', got executor={executor!r}")
+    try:
+        from distributed import Client
+    except ImportError:
+        raise ConfigError("executor='dask' needs dask.distributed: pip install 'cacc-mpc[dask]'") from None
+    if not isinstance(address, Client):
+        check_address(address)
+
+
 def _seeds(seeds: int | Iterable[int]) -> list[int]:
     listed = [seeds] if isinstance(seeds, int | np.integer) else list(seeds)
     listed = [s.item() if isinstance(s, np.integer) else s for s in listed]
@@ -229,6 +236,15 @@ def _check_window(scenario: Scenario, window_s: Window, point: Mapping[str, Any]
         raise ConfigError(
             f"window_s={window_s} is outside the run [0, {scenario.duration_s}] s of grid point {dict(point)}"
         )
+
+
+def _fits(record: Record, spec: MetricSpec) -> bool:
+    """Whether a cached record can stand for a run of ``spec``: a finished run holds every
+    named metric, and no record writes another column of the table."""
+    metrics = record["metrics"]
+    if any(name in spec.reserved for name in metrics):
+        return False
+    return record["status"] == "error" or all(name in metrics for name in spec.names)
 
 
 def _table(runs: list[tuple[dict[str, Any], int, str]], records: dict[str, Record], spec: MetricSpec) -> pd.DataFrame:
@@ -265,6 +281,7 @@ def sweep(
     window_s: Window = None,
     workers: int | None = None,
     retry_errors: bool = False,
+    connect_timeout_s: float = DEFAULT_CONNECT_TIMEOUT_S,
 ) -> pd.DataFrame:
     """Simulate every grid point × seed and return one row per run.
 
@@ -293,7 +310,12 @@ def sweep(
         table apart from ``wall_time_s``. Metric callables must be picklable for
         ``"processes"`` (module-level functions).
     address:
-        Dask scheduler address (``"tcp://host:8786"``) or a ``distributed.Client``.
+        Dask scheduler address (``"tcp://host:8786"``) or a ``distributed.Client`` (the way
+        to reach a TLS scheduler: a client made with its ``Security``). Only with
+        ``executor="dask"``. Results come back pickled: connect only to a scheduler you trust
+        (see :mod:`cacc_mpc.studies.scheduler`). Without it the sweep starts a
+        ``LocalCluster`` of its own on 127.0.0.1, secured by mutual TLS with temporary
+        credentials.
     cache_dir:
         Folder of the run cache (:mod:`cacc_mpc.studies.cache`): runs already there are
         read, not computed; each finished run is written at once.
@@ -303,6 +325,11 @@ def sweep(
         (start_s, end_s) window of the named metrics; None: the whole run.
     retry_errors:
         Recompute runs whose cached record is an error.
+    connect_timeout_s:
+        Bound [s] on reaching the Dask scheduler at ``address`` (default 10 s): an address
+        that does not answer as a Dask scheduler within it raises
+        :class:`~cacc_mpc.studies.scheduler.SchedulerError` (a ``ConfigError``) before any
+        run is submitted.
 
     Returns
     -------
@@ -315,19 +342,25 @@ def sweep(
 
     Raises
     ------
+    ConfigError
+        Any bad input, before any run starts; a metric callable that returns something other
+        than a dict of scalars, or a name of another column, at its first run
+        (:class:`~cacc_mpc.studies.measures.MetricContractError`).
     SweepInterrupted
         A process worker died; finished runs are cached and in ``.table``.
     """
     if executor not in EXECUTORS:
         raise ConfigError(f"executor must be one of {', '.join(EXECUTORS)}, got {executor!r}")
-    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
-        raise ConfigError(f"workers must be an int >= 1, got {workers!r}")
+    workers = _workers(workers)
+    timeout_s = check_timeout(connect_timeout_s)
+    if address is not None:
+        _check_dask_address(executor, address)
     spec_grid = GridSpec(scenario, grid)
     clash = [n for n in spec_grid.names if n in RESERVED_COLUMNS]
     if clash:
         raise ConfigError(f"grid name(s) {clash} clash with the table's columns {RESERVED_COLUMNS}")
     seed_list = _seeds(seeds)
-    spec = MetricSpec(metrics, window_s)
+    spec = MetricSpec(metrics, window_s, reserved=[*spec_grid.names, *RESERVED_COLUMNS])
     if executor == "processes":
         try:
             pickle.dumps(spec)
@@ -338,7 +371,9 @@ def sweep(
 
     runs: list[tuple[dict[str, Any], int, str]] = []
     tasks: dict[str, Task] = {}
-    metric_key = spec.key()
+    # the spec's key names its callables in the cache; without a cache it is not needed (and a
+    # callable that cannot be keyed may still run)
+    metric_key = spec.key() if cache_dir is not None else "uncached"
     for point in spec_grid.points():
         for seed in seed_list:
             resolved = spec_grid.resolve(point, seed)
@@ -352,7 +387,7 @@ def sweep(
     if cache is not None:
         for key in tasks:
             rec = cache.load(key)
-            if rec is not None and not (retry_errors and rec.get("status") == "error"):
+            if rec is not None and _fits(rec, spec) and not (retry_errors and rec["status"] == "error"):
                 records[key] = rec
     missing = {k: t for k, t in tasks.items() if k not in records}
     cached = len(tasks) - len(missing)
@@ -361,7 +396,8 @@ def sweep(
     computed = 0
     try:
         if missing:
-            for key, record in _RUNNERS[executor](missing, workers, address):
+            options = {"workers": workers, "address": address, "connect_timeout_s": timeout_s}
+            for key, record in _RUNNERS[executor](missing, options):
                 records[key] = record
                 if cache is not None and not record.get("lost"):
                     cache.store(
