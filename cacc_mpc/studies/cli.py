@@ -28,6 +28,7 @@ from ..errors import ConfigError
 from .grid import parse_grid_option, parse_values
 from .measures import METRICS
 from .runner import EXECUTORS
+from .scheduler import DEFAULT_CONNECT_TIMEOUT_S, check_timeout
 
 
 def _seeds(text: str) -> list[int]:
@@ -42,8 +43,34 @@ def _executor(args: argparse.Namespace) -> tuple[str, str | None]:
     if args.dask is not None:
         if args.executor not in (None, "dask"):
             raise ConfigError(f"--dask {args.dask!r} needs --executor dask, got --executor {args.executor}")
+        from .scheduler import check_address
+
+        try:
+            check_address(args.dask)
+        except ImportError:
+            raise ConfigError("--dask needs dask.distributed: pip install 'cacc-mpc[dask]'") from None
+        except ConfigError as err:
+            raise ConfigError(f"--dask: {err}") from None
         return "dask", args.dask
     return args.executor or "processes", None
+
+
+def _timeout(args: argparse.Namespace) -> None:
+    try:
+        check_timeout(args.connect_timeout_s)
+    except ConfigError as err:
+        raise ConfigError(f"--{err}".replace("connect_timeout_s", "connect-timeout-s", 1)) from None
+
+
+def _files_writable(out: Path, names: list[str]) -> None:
+    """Every output ``out/NAME`` either absent or a file that can be replaced: a folder (or a
+    FIFO, a device) in its place would fail only after the work."""
+    for name in names:
+        path = out / name
+        if path.exists() and not path.is_file():
+            raise ConfigError(
+                f"--out {str(out)!r}: {name} is there and is not a file (a folder?); remove it or choose another --out"
+            )
 
 
 def parquet_ready(table: pd.DataFrame) -> pd.DataFrame:
@@ -90,7 +117,7 @@ def _status_line(table: pd.DataFrame) -> str:
 def _sweep(args: argparse.Namespace) -> int:
     from ..cli import _controller_name, _fresh_outputs, _say, _writable_dir
     from ..scenarios import SCENARIOS
-    from .plots import plot_sweep
+    from .plots import DEFAULT_PLOTTED, plot_sweep
     from .runner import sweep
 
     grid: dict[str, list[Any]] = {}
@@ -109,8 +136,12 @@ def _sweep(args: argparse.Namespace) -> int:
         factory = functools.partial(factory, controller=_controller_name(args.controller or "acc"))
     seeds = _seeds(args.seeds)
     executor, address = _executor(args)
+    _timeout(args)
     out = _writable_dir(Path(args.out), "--out")
     _fresh_outputs(out, ["sweep.csv", "sweep.parquet"], args.force)
+    plotted = args.metric or DEFAULT_PLOTTED
+    figures = [f"{kind}_{m}.png" for m in plotted for kind in ("heatmap", "line")]
+    _files_writable(out, ["sweep.csv", "sweep.parquet", *figures])
     cache = None if args.no_cache else _writable_dir(Path(args.cache) if args.cache else out / "cache", "--cache")
     window = tuple(args.window_s) if args.window_s else None
 
@@ -129,6 +160,7 @@ def _sweep(args: argparse.Namespace) -> int:
         progress=not args.quiet,
         window_s=window,
         workers=args.workers,
+        connect_timeout_s=args.connect_timeout_s,
     )
     files, notes = write_tables(table, out, "sweep")
     figures, plot_notes = plot_sweep(table, list(grid), args.metric, out)
@@ -146,8 +178,11 @@ def _study(args: argparse.Namespace) -> int:
     from .builtin import QUICK, STUDIES
 
     executor, address = _executor(args)
+    _timeout(args)
     out = _writable_dir(Path(args.out), "--out")
-    _fresh_outputs(out, [f"{args.name}.csv", f"{args.name}_runs.csv", f"{args.name}.png"], args.force)
+    files = [f"{args.name}.csv", f"{args.name}_runs.csv", f"{args.name}.png"]
+    _fresh_outputs(out, files, args.force)
+    _files_writable(out, files)
     cache = None if args.no_cache else _writable_dir(Path(args.cache) if args.cache else out / "cache", "--cache")
     kwargs: dict[str, Any] = dict(QUICK[args.name]) if args.quick else {}
     if args.duration_s is not None:
@@ -167,6 +202,7 @@ def _study(args: argparse.Namespace) -> int:
         cache_dir=cache,
         progress=not args.quiet,
         workers=args.workers,
+        connect_timeout_s=args.connect_timeout_s,
         out_dir=out,
     )
     print(result.summary.to_string(index=False, float_format=lambda v: f"{v:.4g}"))
@@ -180,6 +216,13 @@ def _common(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--executor", choices=EXECUTORS, default=None, help="where runs go (default: processes)")
     parser.add_argument(
         "--dask", default=None, metavar="ADDRESS", help="Dask scheduler address (implies --executor dask)"
+    )
+    parser.add_argument(
+        "--connect-timeout-s",
+        type=float,
+        default=DEFAULT_CONNECT_TIMEOUT_S,
+        metavar="S",
+        help=f"give up on a --dask scheduler that does not answer in S seconds (default {DEFAULT_CONNECT_TIMEOUT_S:g})",
     )
     parser.add_argument("--workers", type=int, default=None, help="worker processes (default: one per core)")
     parser.add_argument("--cache", default=None, metavar="DIR", help="run cache folder (default: OUT/cache)")
