@@ -221,13 +221,22 @@ def test_every_executor_gives_the_same_table():
     assert (serial["wall_time_s"] > 0).all()
 
 
+def scheduler_of_worker(result: cacc_mpc.Result) -> dict[str, str]:
+    """The address of the scheduler the worker that ran this metric answers to."""
+    from distributed import get_worker
+
+    return {"scheduler": get_worker().scheduler.address}
+
+
 def test_dask_local_cluster_of_its_own():
     pytest.importorskip("distributed")
     base = scenarios.paper_oscillation(controller="ploeg", n_vehicles=3, duration_s=SHORT)
     grid = {"controller.time_gap_s": [0.7, 1.2]}
-    own = sweep(base, grid, executor="dask", workers=1, progress=False)  # a LocalCluster of its own
+    # a LocalCluster of its own, which listens with TLS (temporary credentials) on the loopback
+    own = sweep(base, grid, metrics=[*studies.METRICS, scheduler_of_worker], executor="dask", workers=1, progress=False)
+    assert own["scheduler"].str.startswith("tls://127.0.0.1:").all()
     serial = sweep(base, grid, executor="serial", progress=False)
-    pd.testing.assert_frame_equal(own.drop(columns="wall_time_s"), serial.drop(columns="wall_time_s"))
+    pd.testing.assert_frame_equal(own.drop(columns=["wall_time_s", "scheduler"]), serial.drop(columns="wall_time_s"))
 
 
 def test_bad_executor_options():

@@ -315,7 +315,7 @@ class MetricSpec:
         runs are not cached under a key that may serve another callable's numbers)."""
         parts = [f"names={self.names}", f"window_s={self.window_s}"]
         for fn in self.functions:
-            name = f"{getattr(fn, '__module__', '?')}.{getattr(fn, '__qualname__', type(fn).__qualname__)}"
+            name = _name(fn, qualified=True)
             try:
                 described = json.dumps(stable_key(fn), sort_keys=True)
             except Unkeyable as err:
@@ -359,5 +359,11 @@ class MetricSpec:
         return out
 
 
-def _name(fn: Any) -> str:
-    return str(getattr(fn, "__qualname__", None) or repr(fn)[:60])
+def _name(fn: Any, qualified: bool = False) -> str:
+    """The name of a metric callable: a function's (module-)qualified name, ``partial(…)`` of
+    its function, an instance's class."""
+    if isinstance(fn, functools.partial):
+        return f"partial({_name(fn.func, qualified)})"
+    qualname = getattr(fn, "__qualname__", None) or type(fn).__qualname__
+    module = getattr(fn, "__module__", None) or type(fn).__module__
+    return f"{module}.{qualname}" if qualified else str(qualname)
