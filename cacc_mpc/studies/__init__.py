@@ -19,17 +19,21 @@ from .builtin import (
     tradeoff,
 )
 from .grid import GridSpec, parse_values
-from .measures import METRICS, MetricSpec, default_metrics
+from .measures import METRICS, MetricContractError, MetricSpec, default_metrics
 from .runner import EXECUTORS, STATUSES, SweepInterrupted, run_task, sweep
+from .scheduler import DEFAULT_CONNECT_TIMEOUT_S, SchedulerError
 
 __all__ = [
+    "DEFAULT_CONNECT_TIMEOUT_S",
     "EXECUTORS",
     "METRICS",
     "QUICK",
     "STATUSES",
     "STUDIES",
     "GridSpec",
+    "MetricContractError",
     "MetricSpec",
+    "SchedulerError",
     "StudyResult",
     "SweepInterrupted",
     "braking_vs_mu_and_h",
