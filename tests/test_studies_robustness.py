@@ -5,6 +5,7 @@ scalars, factories that return something else, and CLI outputs checked before th
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import functools
 import http.server
 import json
@@ -257,7 +258,7 @@ BAD_RECORDS: dict[str, Callable[[str], str]] = {
 
 @pytest.mark.parametrize("kind", list(BAD_RECORDS))
 def test_cache_records_of_the_wrong_shape_count_as_missing(tmp_path, monkeypatch, kind):
-    monkeypatch.setattr(cache, "MAX_RECORD_BYTES", 1024 * 1024)
+    monkeypatch.setattr(cache, "MAX_RECORD_BYTES", 1024 * 1024, raising=False)
     opts = {**QUIET, "metrics": ["min_gap_m"], "cache_dir": tmp_path}
     first = sweep(BASE, GRID, **opts)
     keys = RunCache(tmp_path).keys()
@@ -279,7 +280,11 @@ def test_a_fifo_in_place_of_a_record_does_not_block(tmp_path):
     path = tmp_path / f"run-{key}.json"
     path.unlink()
     os.mkfifo(path)
-    assert RunCache(tmp_path).load(key) is None  # not opened: a FIFO would block the reader
+    try:
+        assert bounded(lambda: RunCache(tmp_path).load(key), limit_s=10.0) is None  # not opened: it would block
+    finally:  # a reader blocked in open() (a regression) is let go by a writer; ENXIO when there is none
+        with contextlib.suppress(OSError):
+            os.close(os.open(path, os.O_WRONLY | os.O_NONBLOCK))
 
 
 # --- cache keys of metric callables -------------------------------------------------------------

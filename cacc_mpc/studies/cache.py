@@ -36,9 +36,9 @@ SUFFIX = ".json"
 STATUSES = ("ok", "collision", "error")
 """The status of a run (see :mod:`cacc_mpc.studies.runner`)."""
 MAX_RECORD_BYTES = 64 * 1024 * 1024
-"""Largest record file read [bytes]. A record is the metrics and the scenario's repr, about
-0.9 kB per follower; this bound leaves room for platoons of tens of thousands of cars and
-keeps a planted giant file from being read into memory."""
+"""Largest record file read [bytes]. A record is the metrics and the scenario's repr, which
+grows with the number of followers; the bound leaves room for very long platoons and keeps a
+planted giant file from being read into memory."""
 _SCALARS = (type(None), bool, int, float, str)
 
 
