@@ -504,3 +504,12 @@ def test_cli_study_output_that_is_a_folder_exits_2_before_the_work(tmp_path, cap
 def test_cli_bad_connect_timeout_exits_2(tmp_path, capsys, value):
     assert main([*SWEEP, "--connect-timeout-s", value, "--out", str(tmp_path)]) == 2
     assert "--connect-timeout-s must be in (0, 3600] s" in capsys.readouterr().err
+
+
+def test_cli_non_utf8_out_exits_2_before_the_work(tmp_path, capsys):
+    bad = os.fsdecode(os.fsencode(str(tmp_path)) + b"/bad\xffname")  # a surrogate where the byte is
+    argv = [*SWEEP, "--grid", "controller.time_gap_s=1", "--metric", "min_gap_m", "--quiet"]
+    assert main([*argv, "--out", bad, "--cache", str(tmp_path / "cache")]) == 2
+    err = capsys.readouterr().err
+    assert "--out " in err and "is not a valid UTF-8 path" in err and len(err.strip().splitlines()) == 1
+    assert not list(tmp_path.rglob("run-*.json"))

@@ -62,6 +62,17 @@ def _timeout(args: argparse.Namespace) -> None:
         raise ConfigError(f"--{err}".replace("connect_timeout_s", "connect-timeout-s", 1)) from None
 
 
+def _utf8_path(text: str, option: str) -> Path:
+    """``text`` as a path, refused when it is not valid UTF-8 (bytes that the file system
+    decoded as surrogates): pyarrow and the printed summary need UTF-8 and would fail only
+    after the work."""
+    try:
+        text.encode("utf-8")
+    except UnicodeEncodeError:
+        raise ConfigError(f"{option} {text!r} is not a valid UTF-8 path; choose a name that is") from None
+    return Path(text)
+
+
 def _files_writable(out: Path, names: list[str]) -> None:
     """Every output ``out/NAME`` either absent or a file that can be replaced: a folder (or a
     FIFO, a device) in its place would fail only after the work."""
@@ -137,12 +148,13 @@ def _sweep(args: argparse.Namespace) -> int:
     seeds = _seeds(args.seeds)
     executor, address = _executor(args)
     _timeout(args)
-    out = _writable_dir(Path(args.out), "--out")
+    out = _writable_dir(_utf8_path(args.out, "--out"), "--out")
     _fresh_outputs(out, ["sweep.csv", "sweep.parquet"], args.force)
     plotted = args.metric or DEFAULT_PLOTTED
     figures = [f"{kind}_{m}.png" for m in plotted for kind in ("heatmap", "line")]
     _files_writable(out, ["sweep.csv", "sweep.parquet", *figures])
-    cache = None if args.no_cache else _writable_dir(Path(args.cache) if args.cache else out / "cache", "--cache")
+    cache_path = Path(args.cache) if args.cache else out / "cache"  # Python's own file calls: any bytes
+    cache = None if args.no_cache else _writable_dir(cache_path, "--cache")
     window = tuple(args.window_s) if args.window_s else None
 
     import matplotlib
@@ -179,11 +191,12 @@ def _study(args: argparse.Namespace) -> int:
 
     executor, address = _executor(args)
     _timeout(args)
-    out = _writable_dir(Path(args.out), "--out")
+    out = _writable_dir(_utf8_path(args.out, "--out"), "--out")
     files = [f"{args.name}.csv", f"{args.name}_runs.csv", f"{args.name}.png"]
     _fresh_outputs(out, files, args.force)
     _files_writable(out, files)
-    cache = None if args.no_cache else _writable_dir(Path(args.cache) if args.cache else out / "cache", "--cache")
+    cache_path = Path(args.cache) if args.cache else out / "cache"  # Python's own file calls: any bytes
+    cache = None if args.no_cache else _writable_dir(cache_path, "--cache")
     kwargs: dict[str, Any] = dict(QUICK[args.name]) if args.quick else {}
     if args.duration_s is not None:
         if not args.duration_s > 0:
