@@ -56,15 +56,21 @@ def _writable_file(raw: str | Path, option: str) -> Path:
     return path
 
 
-def _fresh_outputs(out: Path, names: list[str], force: bool) -> None:
-    """Refuse to overwrite files of an earlier run unless ``--force`` was given, and refuse
-    outputs whose name is taken by a folder (or anything but a file) even with it."""
+def _replaceable(out: Path, names: list[str]) -> None:
+    """Refuse outputs ``out/NAME`` whose name is taken by a folder (or a FIFO, a device): the
+    write would fail only after the work."""
     blocked = [name for name in names if (out / name).exists() and not (out / name).is_file()]
     if blocked:
         raise ConfigError(
             f"--out {str(out)!r} holds {', '.join(blocked)}, which is not a regular file; "
             "remove it or choose a new folder"
         )
+
+
+def _fresh_outputs(out: Path, names: list[str], force: bool) -> None:
+    """Refuse to overwrite files of an earlier run unless ``--force`` was given, and refuse
+    outputs whose name is taken by a folder (or anything but a file) even with it."""
+    _replaceable(out, names)
     existing = [name for name in names if (out / name).exists()]
     if existing and not force:
         raise ConfigError(

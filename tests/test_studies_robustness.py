@@ -488,7 +488,7 @@ def test_cli_sweep_output_that_is_a_folder_exits_2_before_the_work(tmp_path, cap
     argv = [*SWEEP, "--grid", "controller.time_gap_s=0.8,1.2", "--metric", "min_gap_m", "--quiet", "--force"]
     assert main([*argv, "--out", str(out)]) == 2
     err = capsys.readouterr().err
-    assert f"{name} is there and is not a file" in err and len(err.strip().splitlines()) == 1
+    assert f"holds {name}, which is not a regular file" in err and len(err.strip().splitlines()) == 1
     assert not list((out / "cache").glob("run-*.json"))  # no run was made
 
 
@@ -496,7 +496,7 @@ def test_cli_study_output_that_is_a_folder_exits_2_before_the_work(tmp_path, cap
     (tmp_path / "tradeoff.png").mkdir()
     argv = ["study", "tradeoff", "--quick", "--executor", "serial", "--quiet", "--force", "--out", str(tmp_path)]
     assert main(argv) == 2
-    assert "tradeoff.png is there and is not a file" in capsys.readouterr().err
+    assert "holds tradeoff.png, which is not a regular file" in capsys.readouterr().err
     assert not list((tmp_path / "cache").glob("run-*.json"))
 
 

@@ -73,17 +73,6 @@ def _utf8_path(text: str, option: str) -> Path:
     return Path(text)
 
 
-def _files_writable(out: Path, names: list[str]) -> None:
-    """Every output ``out/NAME`` either absent or a file that can be replaced: a folder (or a
-    FIFO, a device) in its place would fail only after the work."""
-    for name in names:
-        path = out / name
-        if path.exists() and not path.is_file():
-            raise ConfigError(
-                f"--out {str(out)!r}: {name} is there and is not a file (a folder?); remove it or choose another --out"
-            )
-
-
 def parquet_ready(table: pd.DataFrame) -> pd.DataFrame:
     """``table`` with object columns Parquet can store: booleans with gaps as the nullable
     ``boolean`` dtype, numbers with gaps as float, any other mix as text."""
@@ -126,7 +115,7 @@ def _status_line(table: pd.DataFrame) -> str:
 
 
 def _sweep(args: argparse.Namespace) -> int:
-    from ..cli_support import _controller_name, _fresh_outputs, _say, _writable_dir
+    from ..cli_support import _controller_name, _fresh_outputs, _replaceable, _say, _writable_dir
     from ..scenarios import SCENARIOS
     from .plots import DEFAULT_PLOTTED, plot_sweep
     from .runner import sweep
@@ -152,7 +141,7 @@ def _sweep(args: argparse.Namespace) -> int:
     _fresh_outputs(out, ["sweep.csv", "sweep.parquet"], args.force)
     plotted = args.metric or DEFAULT_PLOTTED
     figures = [f"{kind}_{m}.png" for m in plotted for kind in ("heatmap", "line")]
-    _files_writable(out, ["sweep.csv", "sweep.parquet", *figures])
+    _replaceable(out, figures)  # figures are redrawn without --force, but not over a folder
     cache_path = Path(args.cache) if args.cache else out / "cache"  # Python's own file calls: any bytes
     cache = None if args.no_cache else _writable_dir(cache_path, "--cache")
     window = tuple(args.window_s) if args.window_s else None
@@ -194,7 +183,6 @@ def _study(args: argparse.Namespace) -> int:
     out = _writable_dir(_utf8_path(args.out, "--out"), "--out")
     files = [f"{args.name}.csv", f"{args.name}_runs.csv", f"{args.name}.png"]
     _fresh_outputs(out, files, args.force)
-    _files_writable(out, files)
     cache_path = Path(args.cache) if args.cache else out / "cache"  # Python's own file calls: any bytes
     cache = None if args.no_cache else _writable_dir(cache_path, "--cache")
     kwargs: dict[str, Any] = dict(QUICK[args.name]) if args.quick else {}
