@@ -199,9 +199,10 @@ def behaviour_table() -> str:
         [
             "MPC",
             "solver failure or non-finite solution (also an injected SolverFault)",
-            "the previous plan shifted by one sample (up to 10 samples), then the unconstrained "
-            "linear law, or a_min while the braking-distance margin is negative; clipped to the input "
-            "and jerk bounds",
+            "in an emergency or with a negative braking-distance margin: brake towards a_min(μ̂) at the "
+            "emergency jerk bound, unless a plan made in the emergency (at most 1 s old) is at hand; "
+            "otherwise the previous plan shifted (up to 1 s), then the unconstrained linear law; "
+            "clipped to the input and jerk bounds",
             "next successful solve",
             "as the step's mode; FALLBACK",
         ],
