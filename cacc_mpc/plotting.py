@@ -1,13 +1,18 @@
-"""Plots of a :class:`~cacc_mpc.result.Result`. Each function takes the result and an optional
-``ax`` and returns the axes; none calls ``plt.show()``."""
+"""Plots of :class:`~cacc_mpc.result.Result` objects. Each function takes one result or
+several labelled ones and an optional ``ax`` (or ``fig``) and returns it; none calls
+``plt.show()``. Every axis carries its unit."""
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+import zlib
+from collections.abc import Mapping, Sequence
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from . import metrics
 from .constants import KMH_PER_MPS
+from .errors import ConfigError
 from .result import Result
 
 if TYPE_CHECKING:
@@ -66,3 +71,327 @@ def plot_overview(result: Result, fig: Figure | None = None) -> Figure:
     fig.suptitle(f"{result.scenario_name}: car 0 is the leader, each colour one car" + (f" — {hits}" if hits else ""))
     fig.tight_layout()
     return fig
+
+
+# --------------------------------------------------------------------------- labelled results
+# Every function below takes one or several labelled results (a ``dict[str, Result]`` or a
+# sequence of ``(label, Result)``) and an optional ``ax``, and returns the axes. A label keeps
+# its colour and line style in every figure (:func:`controller_style`); line styles differ, so
+# the lines can be told apart in grayscale too; curves that coincide are drawn once and the
+# legend names them together ("A = B", or "A ≈ B" with the largest difference).
+
+LabelledResults = Mapping[str, Result] | Sequence[tuple[str, Result]]
+
+LEADER_LABEL = "leader"
+_DASHES: tuple[Any, ...] = (
+    "-",
+    "--",
+    "-.",
+    ":",
+    (0, (5, 1, 1, 1)),
+    (0, (8, 2)),
+    (0, (1, 1)),
+    (0, (3, 1, 1, 1, 1, 1)),
+    (0, (6, 2, 1, 2, 1, 2)),
+    (0, (2, 3)),
+)
+CONTROLLER_STYLES: dict[str, tuple[str, Any]] = {
+    LEADER_LABEL: ("black", "-"),
+    "acc h=1.1 s": ("#1f77b4", "-"),
+    "acc h=0.6 s": ("#ff7f0e", "--"),
+    "cacc h=0.6 s": ("#2ca02c", "-."),
+    "cacc_h_mod_gains h=0.6 s": ("#d62728", ":"),
+    "ploeg h=0.6 s": ("#9467bd", (0, (5, 1, 1, 1))),
+    "mpc h=0.6 s": ("#8c564b", (0, (8, 2))),
+    "ctg h=1.1 s": ("#e377c2", (0, (1, 1))),
+    "acc_spacing_to_parabolic h=1.1 s": ("#17becf", (0, (3, 1, 1, 1, 1, 1))),
+    "acc_spacing_to_parabolic h=0.6 s": ("#bcbd22", (0, (6, 2, 1, 2, 1, 2))),
+    "cacc_spacing_to_parabolic h=0.6 s": ("#7f7f7f", (0, (2, 3))),
+}
+"""(colour, line style) of each controller label of the paper's comparison, the one place
+that fixes them: ``"<controller> h=<time gap> s"`` as :func:`controller_label` writes it.
+Other labels get a colour and a style from the label's CRC-32 (the same in every figure)."""
+_PALETTE = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#17becf", "#bcbd22")
+SAME_CURVE_FRACTION = 0.01
+"""Curves whose largest difference is below this fraction of the plotted range are drawn once
+("A ≈ B" in the legend): at the figures' scale they would lie under one another."""
+
+_UNITS = (("_mps2", "m/s²"), ("_mps3", "m/s³"), ("_mps", "m/s"), ("_1ps", "1/s"), ("_m", "m"), ("_s", "s"))
+SIGNAL_LABELS = {
+    "accel_mps2": "acceleration [m/s²]",
+    "accel_cmd_mps2": "commanded acceleration [m/s²]",
+    "speed_mps": "speed [m/s]",
+    "gap_m": "gap to the car ahead [m]",
+    "spacing_error_m": "spacing error gap − (d₀ + h·v) [m]",
+    "ttc_inv_1ps": "TTC⁻¹ (closing only) [1/s]",
+    "range_rate_mps": "range rate Ṙ [m/s]",
+    "solve_time_s": "solve time [s]",
+    "gas_pedal": "gas pedal [0–1]",
+    "brake_pedal": "brake pedal [0–1]",
+    "msg_age_s": "V2V message age [s]",
+}
+"""Axis labels with units of the signals the figures use; other names get their unit from
+the name's suffix (``_mps2`` → m/s², ``_m`` → m, ...) or "[–]"."""
+
+
+def controller_label(controller: str, time_gap_s: float) -> str:
+    """``"acc h=1.1 s"``: the label :data:`CONTROLLER_STYLES` is keyed by."""
+    return f"{controller} h={time_gap_s:g} s"
+
+
+def controller_style(label: str) -> dict[str, Any]:
+    """``color`` and ``linestyle`` of ``label`` (:data:`CONTROLLER_STYLES`, else from its CRC-32)."""
+    if label in CONTROLLER_STYLES:
+        color, dash = CONTROLLER_STYLES[label]
+    else:
+        code = zlib.crc32(label.encode("utf-8"))
+        color, dash = _PALETTE[code % len(_PALETTE)], _DASHES[(code // len(_PALETTE)) % len(_DASHES)]
+    return {"color": color, "linestyle": dash}
+
+
+def signal_label(signal: str, scale: float = 1.0) -> str:
+    """Axis label with unit of ``signal`` (speeds × 3.6 in km/h)."""
+    if signal == "speed_mps" and scale == KMH_PER_MPS:
+        return "speed [km/h]"
+    if signal == "solve_time_s" and scale == 1000.0:
+        return "solve time [ms]"
+    if signal in SIGNAL_LABELS:
+        return SIGNAL_LABELS[signal]
+    unit = next((u for suffix, u in _UNITS if signal.endswith(suffix)), "–")
+    return f"{signal} [{unit}]"
+
+
+def labelled(results: LabelledResults | Result) -> list[tuple[str, Result]]:
+    """``results`` as a list of (label, result); a bare result is labelled by its controller."""
+    if isinstance(results, Result):
+        return [(results.controller_names[-1], results)]
+    items = list(results.items()) if isinstance(results, Mapping) else [tuple(x) for x in results]
+    for item in items:
+        if len(item) != 2 or not isinstance(item[0], str) or not isinstance(item[1], Result):
+            raise ConfigError(f"results must map labels (str) to Result objects, got an item {item!r:.80}")
+    return items  # type: ignore[return-value]
+
+
+def _signal(result: Result, signal: str) -> np.ndarray:
+    return metrics.spacing_error_m(result) if signal == "spacing_error_m" else result[signal]
+
+
+def _vehicle(result: Result, vehicle: int) -> int:
+    n = result.n_vehicles
+    if not -n <= vehicle < n:
+        raise ConfigError(f"vehicle must be in [{-n}, {n - 1}] for {result.scenario_name} with {n} cars, got {vehicle}")
+    return vehicle % n
+
+
+def draw_curves(ax: Axes, curves: Sequence[tuple[str, np.ndarray, np.ndarray]], unit: str = "") -> list[Any]:
+    """Draw (label, x, y) curves in their :func:`controller_style`, each coinciding group once.
+
+    Curves equal sample by sample get one line labelled "A = B"; curves whose largest
+    difference is below :data:`SAME_CURVE_FRACTION` of the plotted range one line labelled
+    "A ≈ B (≤ d unit)". Returns the lines drawn.
+    """
+    finite = [y[np.isfinite(y)] for _, _, y in curves]
+    values = np.concatenate(finite) if finite else np.array([])
+    span = float(values.max() - values.min()) if values.size else 0.0
+    groups: list[list[Any]] = []  # [labels, x, y, largest difference]
+    for label, x, y in curves:
+        for group in groups:
+            gx, gy = group[1], group[2]
+            if gx.shape != x.shape or not np.array_equal(gx, x) or not np.array_equal(np.isnan(gy), np.isnan(y)):
+                continue
+            diff = float(np.nanmax(np.abs(gy - y))) if np.isfinite(y).any() else 0.0
+            if diff == 0.0 or diff < SAME_CURVE_FRACTION * span:
+                group[0].append(label)
+                group[3] = max(group[3], diff)
+                break
+        else:
+            groups.append([[label], x, y, 0.0])
+    lines = []
+    for labels, x, y, diff in groups:
+        if len(labels) == 1:
+            text = labels[0]
+        elif diff == 0.0:
+            text = " = ".join(labels)
+        else:
+            text = " ≈ ".join(labels) + f" (differ ≤ {diff:.2g}{' ' + unit if unit else ''})"
+        width = 1.6 if labels[0] == LEADER_LABEL else 1.2
+        (line,) = ax.plot(x, y, label=text, lw=width, **controller_style(labels[0]))
+        lines.append(line)
+    return lines
+
+
+def _unit(ylabel: str) -> str:
+    return ylabel.rsplit("[", 1)[-1].rstrip("]") if "[" in ylabel else ""
+
+
+def plot_compare(
+    results: LabelledResults | Result,
+    signal: str,
+    vehicle: int = -1,
+    ax: Axes | None = None,
+    *,
+    window_s: tuple[float, float] | None = None,
+    scale: float = 1.0,
+    ylabel: str | None = None,
+    leader: bool = False,
+) -> Axes:
+    """``signal`` × ``scale`` of car ``vehicle`` (−1: the last) over time, one line per label.
+
+    ``signal`` is any name ``result[...]`` accepts or ``"spacing_error_m"``
+    (:func:`cacc_mpc.metrics.spacing_error_m`). ``leader`` adds the first result's car 0
+    (black). A collision is marked × on the time axis of the run's line.
+    """
+    ax = _axes(ax)
+    items = labelled(results)
+    curves = []
+    if leader and items:
+        res = items[0][1]
+        keep = res.window_mask(window_s)
+        curves.append((LEADER_LABEL, res.time_s[keep], _signal(res, signal)[0, keep] * scale))
+    for label, res in items:
+        keep = res.window_mask(window_s)
+        curves.append((label, res.time_s[keep], _signal(res, signal)[_vehicle(res, vehicle), keep] * scale))
+    ylabel = ylabel or signal_label(signal, scale)
+    draw_curves(ax, curves, _unit(ylabel))
+    for label, res in items:
+        for c in res.collisions:
+            ax.plot([c.time_s], [0.0], "x", ms=9, mew=2, color=controller_style(label)["color"])
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel(ylabel)
+    ax.grid(True, alpha=0.3)
+    return ax
+
+
+def plot_along_string(
+    results: LabelledResults | Result,
+    ax: Axes | None = None,
+    *,
+    window_s: tuple[float, float] | None = None,
+    column: str = "rms_accel_mps2",
+) -> Axes:
+    """``column`` of :func:`cacc_mpc.metrics.summarize` (default the RMS acceleration) against
+    the vehicle index (0 the leader), one line per label. A run with a collision is drawn up
+    to its end (its figures cover less than the window; the legend says so)."""
+    ax = _axes(ax)
+    curves = []
+    for label, res in labelled(results):
+        table = metrics.summarize(res, window_s=window_s)
+        text = label + (" (collided: up to the collision)" if res.collided else "")
+        curves.append((text, table["vehicle"].to_numpy(float), table[column].to_numpy(float)))
+    ylabel = signal_label(column)
+    for line in draw_curves(ax, curves, _unit(ylabel)):
+        line.set_marker("o")
+        line.set_markersize(4)
+    ax.set_xlabel("vehicle index (0 = leader) [–]")
+    ax.set_ylabel(ylabel)
+    ax.xaxis.get_major_locator().set_params(integer=True)
+    ax.grid(True, alpha=0.3)
+    return ax
+
+
+def plot_range_plane(
+    results: LabelledResults | Result,
+    vehicle: int = 1,
+    ax: Axes | None = None,
+    *,
+    window_s: tuple[float, float] | None = None,
+    decel_mps2: float = 5.0,
+) -> Axes:
+    """Car ``vehicle``'s trajectory in the range-rate / range plane (Ṙ across, R up), the ACC's
+    switching line R_line = RH − T·Ṙ as the ACC recorded it (dotted, each label's colour) and
+    the constant-deceleration parabola R = R_amn + Ṙ²/(2|a_min|) (``decel_mps2`` = |a_min|)
+    through the point where the car entered the parabolic manoeuvre, else through the point
+    furthest below the switching line (thin black)."""
+    from .controllers.acc import parabola_range_m, parabola_vertex_m
+    from .controllers.base import Mode
+
+    ax = _axes(ax)
+    items = labelled(results)
+    curves, entry = [], None
+    for label, res in items:
+        i, keep = _vehicle(res, vehicle), res.window_mask(window_s)
+        rdot, r = res.range_rate_mps[i, keep], res.gap_m[i, keep]
+        curves.append((label, rdot, r))
+        if "switching_line_range_m" in res.diagnostics:
+            line = res["switching_line_range_m"][i, keep]
+            ax.plot(rdot, line, ls=":", lw=1.0, color=controller_style(label)["color"], label=f"{label}: R_line")
+            parabolic = np.flatnonzero(res.mode[i, keep] == Mode.PARABOLIC)
+            below = r - line
+            if parabolic.size:
+                entry = (rdot[parabolic[0]], r[parabolic[0]], f"{label} enters the parabola")
+            elif entry is None and np.isfinite(below).any():
+                k = int(np.nanargmin(below))
+                entry = (rdot[k], r[k], f"through {label}'s point furthest below R_line")
+    draw_curves(ax, curves, "m")
+    if entry is not None:
+        rdot0, r0, why = entry
+        vertex = parabola_vertex_m(r0, rdot0, decel_mps2)
+        span = np.linspace(min(rdot0, 0.0), 0.0, 200)
+        ax.plot(span, [parabola_range_m(vertex, x, decel_mps2) for x in span], color="black", lw=0.8,
+                label=f"parabola a = −{decel_mps2:g} m/s² ({why})")  # fmt: skip
+        ax.plot([rdot0], [r0], "o", color="black", ms=4)
+    ax.set_xlabel("range rate Ṙ = v_ahead − v [m/s]")
+    ax.set_ylabel("range R (gap) [m]")
+    ax.grid(True, alpha=0.3)
+    return ax
+
+
+def plot_solve_time(results: LabelledResults | Result, ax: Axes | None = None, *, budget_s: float = 0.1) -> Axes:
+    """Share of controller steps solved within t against t [ms] (log axis), one line per label
+    over every follower that reports a solve time, with the budget (the MPC's sample period)
+    drawn; the legend gives each label's 99th percentile and largest time."""
+    ax = _axes(ax)
+    curves = []
+    for label, res in labelled(results):
+        times = res.solve_time_s[1:]
+        times = np.sort(times[np.isfinite(times) & (times > 0)]) * 1000.0
+        if not times.size:
+            continue
+        share = np.arange(1, times.size + 1) / times.size
+        text = f"{label}: p99 {np.percentile(times, 99):.2g} ms, max {times[-1]:.2g} ms"
+        curves.append((text, times, share))
+    for line, (text, _, _) in zip(draw_curves(ax, curves), curves, strict=True):
+        line.set_drawstyle("steps-post")
+        line.set_label(text)
+    ax.axvline(1000.0 * budget_s, color="black", lw=1.5, label=f"budget {1000 * budget_s:g} ms (sample period)")
+    ax.set_xscale("log")
+    ax.set_xlabel("per-step solve time [ms]")
+    ax.set_ylabel("share of steps solved within it [–]")
+    ax.grid(True, which="both", alpha=0.3)
+    return ax
+
+
+def plot_tfc(
+    time_gaps_s: Mapping[str, float],
+    ax: Axes | None = None,
+    *,
+    speeds_kmh: np.ndarray | None = None,
+    standstill_gap_m: float = 2.0,
+) -> Axes:
+    """Traffic-flow capacity 3600·v/(d₀ + h·v + L_c) [vehicles/lane/h] against speed [km/h]
+    (:func:`cacc_mpc.metrics.traffic_flow_capacity`), one line per (label, time gap h)."""
+    ax = _axes(ax)
+    speeds = np.linspace(0.0, 150.0, 301) if speeds_kmh is None else np.asarray(speeds_kmh, dtype=float)
+    curves = [
+        (label, speeds, np.asarray(metrics.traffic_flow_capacity(speeds / KMH_PER_MPS, h, standstill_gap_m)))
+        for label, h in time_gaps_s.items()
+    ]
+    draw_curves(ax, curves, "veh/h")
+    ax.set_xlabel("speed [km/h]")
+    ax.set_ylabel("traffic-flow capacity [vehicles/lane/h]")
+    ax.grid(True, alpha=0.3)
+    return ax
+
+
+def legend_below(fig: Figure, axes: Any, ncol: int = 2) -> None:
+    """One legend for the figure below its panels, from the labels of ``axes`` (first seen
+    wins), and the layout leaving room for it."""
+    import math
+
+    handles: dict[str, Any] = {}
+    for ax in np.ravel(axes):
+        for handle, label in zip(*ax.get_legend_handles_labels(), strict=True):
+            handles.setdefault(label, handle)
+    fig.legend(list(handles.values()), list(handles), loc="lower center", ncol=ncol, fontsize="small", frameon=False)
+    rows = math.ceil(len(handles) / ncol)
+    fig.tight_layout(rect=(0.0, min(0.5, 0.03 * rows + 0.02), 1.0, 1.0))
