@@ -8,10 +8,15 @@ from here (``mpc_report`` re-exports them under the names it always had).
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 from .channel import ChannelConfig
 
 __all__ = [
     "GAIN_WINDOW_S",
+    "PAPER_ACC_RMS_MPS2",
+    "PAPER_RUNS",
+    "PaperRun",
     "LATENCIES_S",
     "LOSSES",
     "PAPER_CACC_RMS_MPS2",
@@ -20,6 +25,9 @@ __all__ = [
     "channel_for",
 ]
 
+PAPER_ACC_RMS_MPS2 = {40.0: 0.121, 20.0: 0.248}
+"""The paper's RMS acceleration of the 8th car with the commercial ACC, h = 1.1 s, in the
+window :data:`PAPER_WINDOW_S` [m/s²], by oscillation period T [s] (*reference*)."""
 PAPER_CACC_RMS_MPS2 = {40.0: 0.101, 20.0: 0.170}
 """The paper's RMS acceleration of the 8th car with its CACC, h = 0.6 s (*reference*)."""
 PAPER_WINDOW_S = (130.0, 210.0)
@@ -27,6 +35,27 @@ PAPER_WINDOW_S = (130.0, 210.0)
 GAIN_WINDOW_S = (130.0, 300.0)
 """Window of the acceleration string gains [s]: from the leader's first oscillation to the end
 of the 300 s run, so that the gain sees the steady oscillation, not only its onset."""
+
+
+@dataclass(frozen=True)
+class PaperRun:
+    """One of the paper's four runs: ``kind`` "braking" (approach and hard braking of the
+    leader on a road of friction ``mu``) or "oscillation" (the leader's sine of period
+    ``period_s`` [s] on the dry road)."""
+
+    kind: str
+    mu: float = 0.8
+    period_s: float | None = None
+
+
+PAPER_RUNS = {
+    "braking_mu0.8": PaperRun("braking", mu=0.8),
+    "braking_mu0.5": PaperRun("braking", mu=0.5),
+    "oscillation_T40": PaperRun("oscillation", period_s=40.0),
+    "oscillation_T20": PaperRun("oscillation", period_s=20.0),
+}
+"""The paper's named runs, in the paper's order: "Vehicle approaching and sudden braking" on
+dry (μ = 0.8) and wet (μ = 0.5) road, "Oscillatory movement" 1 and 2 (T = 40 s, 20 s)."""
 LATENCIES_S = (0.02, 0.05, 0.1, 0.2)
 """Mean V2V latencies of the time-gap study [s]: the default 20 ms up to ten times it."""
 LOSSES = (0.01, 0.1, 0.3)

@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from . import metrics, scenarios
+from . import metrics, paper, scenarios
 from .channel import ChannelConfig
 from .constants import GRAVITY_MPS2
 from .controllers import Mode, controller_config
@@ -44,10 +44,8 @@ from .scenario import VEHICLE_LENGTH_M
 from .simulation import simulate
 
 PAPER_RMS_LAST_CAR_MPS2 = {
-    ("oscillation_T40", "acc", 1.1): 0.121,
-    ("oscillation_T40", "cacc", 0.6): 0.101,
-    ("oscillation_T20", "acc", 1.1): 0.248,
-    ("oscillation_T20", "cacc", 0.6): 0.170,
+    **{(f"oscillation_T{T:g}", "acc", 1.1): v for T, v in paper.PAPER_ACC_RMS_MPS2.items()},
+    **{(f"oscillation_T{T:g}", "cacc", 0.6): v for T, v in paper.PAPER_CACC_RMS_MPS2.items()},
 }
 """RMS acceleration of the 8th car in [130, 210] s, paper tables RMS_oscill1 and its T = 20 s twin."""
 
@@ -71,12 +69,28 @@ BRAKING_VARIANTS: tuple[tuple[str, str, float, dict[str, Any]], ...] = (
 R − R_line < −30 m (:mod:`cacc_mpc.controllers.acc`). The oscillations never come near that
 tolerance (the report measures how near), so there they equal ``acc`` and ``cacc``."""
 
-RUNS = {
-    "braking_mu0.8": lambda c, h: scenarios.paper_braking(0.8, c, h),
-    "braking_mu0.5": lambda c, h: scenarios.paper_braking(0.5, c, h),
-    "oscillation_T40": lambda c, h: scenarios.paper_oscillation(40.0, c, h),
-    "oscillation_T20": lambda c, h: scenarios.paper_oscillation(20.0, c, h),
-}
+COMPARED: tuple[tuple[str, str, float, dict[str, Any]], ...] = (
+    ("mpc", "mpc", 0.6, {}),
+    ("ctg", "ctg", 1.1, {}),
+)
+"""The laws the main job (``cacc-mpc reproduce``) runs beside :data:`CONTROLLERS`: the MPC at
+the CACC's h = 0.6 s and the CTG law at the ACC's h = 1.1 s. The paper has neither, so the
+report (:func:`write_report`) leaves them out."""
+
+
+def paper_scenario(run_name: str, controller: Any, time_gap_s: float | None = None, **fields: Any) -> Any:
+    """The scenario of the paper's run ``run_name`` (:data:`cacc_mpc.paper.PAPER_RUNS`) for
+    ``controller``; ``fields`` as the scenario factories take them (``duration_s``, ``plant``)."""
+    if run_name not in paper.PAPER_RUNS:
+        raise ConfigError(f"run must be one of {', '.join(paper.PAPER_RUNS)}, got {run_name!r}")
+    spec = paper.PAPER_RUNS[run_name]
+    if spec.kind == "braking":
+        return scenarios.paper_braking(spec.mu, controller, time_gap_s, **fields)
+    return scenarios.paper_oscillation(spec.period_s, controller, time_gap_s, **fields)
+
+
+RUNS = {name: (lambda c, h, _name=name: paper_scenario(_name, c, h)) for name in paper.PAPER_RUNS}
+"""run name → (controller config, time gap) → scenario, for each of the paper's runs."""
 
 BRAKING_WINDOW_S = (scenarios.BRAKING_START_S - 5.0, 200.0)
 """Window of the braking figures: from just before the leader brakes to the end [s]."""
@@ -116,25 +130,61 @@ class Run:
     result: Result
 
 
-def controllers_for(run_name: str) -> tuple[tuple[str, str, float, dict[str, Any]], ...]:
-    """The (label, controller, time gap, fields) run in ``run_name``."""
-    return CONTROLLERS + (BRAKING_VARIANTS if run_name.startswith("braking") else ())
+def controllers_for(
+    run_name: str, extra: tuple[tuple[str, str, float, dict[str, Any]], ...] = ()
+) -> tuple[tuple[str, str, float, dict[str, Any]], ...]:
+    """The (label, controller, time gap, fields) run in ``run_name``, then ``extra``."""
+    return CONTROLLERS + (BRAKING_VARIANTS if run_name.startswith("braking") else ()) + tuple(extra)
 
 
-def run_all(progress: Callable[[str], None] | None = None) -> list[Run]:
-    """Simulate every (run, controller, time gap) of the comparison.
+def _simulate_job(job: tuple[str, str, str, float, dict[str, Any], dict[str, Any]]) -> Run:
+    run_name, label, name, h, config_fields, scenario_fields = job
+    config = controller_config(name, time_gap_s=h, **config_fields)
+    return Run(run_name, label, h, simulate(paper_scenario(run_name, config, None, **scenario_fields)))
 
-    ``progress``, if given, is called with one line before each run ("[3/26] braking_mu0.8
-    cacc h=0.6 s").
+
+def run_all(
+    progress: Callable[[str], None] | None = None,
+    *,
+    extra: tuple[tuple[str, str, float, dict[str, Any]], ...] = (),
+    run_names: Iterable[str] | None = None,
+    workers: int = 1,
+    **scenario_fields: Any,
+) -> list[Run]:
+    """Simulate every (run, controller, time gap) of the comparison, in that order.
+
+    ``extra``: further (label, controller, h, fields) run in every run (e.g. :data:`COMPARED`);
+    ``run_names``: a subset of :data:`RUNS`; ``scenario_fields`` go to every scenario (e.g.
+    ``plant="detailed"``, ``duration_s`` for a short check). ``workers`` > 1 runs them in as
+    many processes (the runs are deterministic: the results are the same). ``progress``, if
+    given, is called with one line per run ("[3/26] braking_mu0.8 cacc h=0.6 s"), before it
+    starts when serial and when it ends with processes.
     """
-    jobs = [(run_name, *spec) for run_name in RUNS for spec in controllers_for(run_name)]
-    runs = []
-    for i, (run_name, label, name, h, config_fields) in enumerate(jobs, start=1):
-        if progress is not None:
-            progress(f"[{i}/{len(jobs)}] {run_name} {label} h={h} s")
-        config = controller_config(name, time_gap_s=h, **config_fields)
-        runs.append(Run(run_name, label, h, simulate(RUNS[run_name](config, None))))
-    return runs
+    names = list(RUNS if run_names is None else run_names)
+    jobs = [(r, *spec, scenario_fields) for r in names for spec in controllers_for(r, extra)]
+    say = progress or (lambda line: None)
+    describe = [f"[{i}/{len(jobs)}] {job[0]} {job[1]} h={job[3]} s" for i, job in enumerate(jobs, start=1)]
+    if workers <= 1:
+        runs = []
+        for line, job in zip(describe, jobs, strict=True):
+            say(line)
+            runs.append(_simulate_job(job))
+        return runs
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    done: dict[int, Run] = {}
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        futures = {pool.submit(_simulate_job, job): k for k, job in enumerate(jobs)}
+        for n, future in enumerate(as_completed(futures), start=1):
+            k = futures[future]
+            done[k] = future.result()
+            say(f"[{n}/{len(jobs)}] done {jobs[k][0]} {jobs[k][1]} h={jobs[k][3]} s")
+    return [done[k] for k in range(len(jobs))]
+
+
+def is_reference(controller: str, time_gap_s: float) -> bool:
+    """A (label, time gap) of the paper's controllers (:data:`CONTROLLERS`, :data:`BRAKING_VARIANTS`)."""
+    return any((controller, time_gap_s) == (c[0], c[2]) for c in CONTROLLERS + BRAKING_VARIANTS)
 
 
 # --------------------------------------------------------------------------- tables
@@ -896,7 +946,9 @@ def write_report(
         )
     template = string.Template(template_path.read_text(encoding="utf-8"))
     check_template(template_path)
-    runs = run_all(progress) if runs is None else runs
+    # the report is about the paper's controllers: the main job's MPC and CTG rows stay out
+    runs = run_all(progress) if runs is None else [r for r in runs if is_reference(r.controller, r.time_gap_s)]
+    table = table[[is_reference(c, h) for c, h in zip(table["controller"], table["time_gap_s"], strict=True)]]
     extras = report_extras(LagPlantConfig().lag_s, progress) if extras is None else extras
     values = report_values(table, follower_table(runs), runs, extras)
     try:
