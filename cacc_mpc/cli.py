@@ -4,9 +4,12 @@
   [--period-s T] --out DIR`` writes ``result.csv`` (one row per vehicle and sample, the
   controllers' diagnostics included), ``metrics.csv`` (one row per vehicle,
   :func:`cacc_mpc.metrics.summarize`, plus the string gains) and ``overview.png``.
-- ``cacc-mpc reproduce --out DIR [--doc FILE]`` runs the paper's runs for the reference
-  controllers and writes ``reproduction.csv`` (one row per run), ``followers.csv`` (one row
-  per run and follower) and one figure per run (and, with ``--doc``, the Markdown report).
+- ``cacc-mpc reproduce --out DIR [--doc FILE]`` runs the paper's four runs for the paper's
+  controllers, the MPC and the CTG law (:mod:`cacc_mpc.reports.main_job`) and writes
+  ``reproduction.csv`` (one row per run), ``followers.csv`` (one row per run and follower),
+  ``metrics.csv``/``metrics.md`` (safety over every follower, comfort of the last car, the
+  paper's values) and the figures (and, with ``--doc``, the Markdown report of the paper's
+  controllers).
 - ``cacc-mpc controllers`` lists the controller names ``--controller`` accepts.
 
 Every input is checked before anything runs: output folders and files (writable, UTF-8
@@ -131,9 +134,10 @@ def _run(args: argparse.Namespace) -> int:
 
 def _reproduce(args: argparse.Namespace) -> int:
     from . import reproduction
+    from .reports import main_job
 
     out = _writable_dir(Path(args.out), "--out")
-    _fresh_outputs(out, ["reproduction.csv", "followers.csv"], args.force)
+    _fresh_outputs(out, list(main_job.OUTPUTS), args.force)
     doc = _writable_file(args.doc, "--doc") if args.doc else None
     template = _printable_path(Path(args.template), "--template") if args.template else reproduction.REPORT_TEMPLATE
     if doc is not None and not template.is_file():
@@ -148,20 +152,19 @@ def _reproduce(args: argparse.Namespace) -> int:
 
     matplotlib.use("Agg")
 
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     say = _say if not args.quiet else (lambda line: None)
-    runs = reproduction.run_all(progress=say)
-    table = reproduction.reproduction_table(runs)
-    table.to_csv(out / "reproduction.csv", index=False)
-    reproduction.follower_table(runs).to_csv(out / "followers.csv", index=False)
-    say("figures")
-    figures = reproduction.save_figures(runs, out)
-    print(reproduction.markdown_table(table[["run", "controller", "time_gap_s", "outcome", "min_gap_worst_m"]]))
-    print(f"wrote {out}/reproduction.csv, followers.csv and {len(figures)} figures")
+    job = main_job.run_main_job(progress=say, workers=args.workers)
+    say("tables and figures")
+    table, figures = main_job.write_outputs(job, out)
+    print(main_job.metrics_markdown(table))
+    print(f"wrote {out}/reproduction.csv, followers.csv, metrics.csv, metrics.md and {len(figures)} figures")
     if doc is not None:
-        reproduction.write_report(table, doc, runs, template_path=template, progress=say)
+        reproduction.write_report(
+            reproduction.reproduction_table(job.runs), doc, job.runs, template_path=template, progress=say
+        )
         print(f"wrote {doc}")
-    say(f"done in {time.perf_counter() - start:.0f} s")
+    say(f"done in {time.perf_counter() - start:.0f} s wall, {time.process_time() - cpu:.0f} s CPU in this process")
     return 0
 
 
@@ -233,12 +236,13 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--force", action="store_true", help="overwrite the files of an earlier run in --out")
     run.add_argument("--progress", action="store_true", help="show a progress bar")
     run.set_defaults(func=_run)
-    rep = sub.add_parser("reproduce", help="the paper's runs for the reference controllers")
+    rep = sub.add_parser("reproduce", help="the paper's runs with the MPC and CTG: figures, tables")
     rep.add_argument("--out", required=True, help="output folder for the tables and figures")
     rep.add_argument("--doc", default=None, help="also write the Markdown report to this file")
     rep.add_argument("--template", default=None, help="report template (default: docs/templates/ of the checkout)")
     rep.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
     rep.add_argument("--force", action="store_true", help="overwrite the tables of an earlier run in --out")
+    rep.add_argument("--workers", type=int, default=2, help="processes for the runs (default: 2; 1 runs them here)")
     rep.set_defaults(func=_reproduce)
     ben = sub.add_parser("bench", help="per-step solve-time table of the MPC against the alternatives")
     ben.add_argument("--horizon", type=int, nargs="+", default=[50], help="horizon(s) N (default: 50)")

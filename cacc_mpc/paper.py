@@ -14,14 +14,14 @@ from .channel import ChannelConfig
 
 __all__ = [
     "GAIN_WINDOW_S",
-    "PAPER_ACC_RMS_MPS2",
-    "PAPER_RUNS",
-    "PaperRun",
     "LATENCIES_S",
     "LOSSES",
+    "PAPER_ACC_RMS_MPS2",
     "PAPER_CACC_RMS_MPS2",
+    "PAPER_RUNS",
     "PAPER_WINDOW_S",
     "TIME_GAP_GRID_S",
+    "PaperRun",
     "channel_for",
 ]
 

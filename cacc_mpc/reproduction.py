@@ -137,10 +137,51 @@ def controllers_for(
     return CONTROLLERS + (BRAKING_VARIANTS if run_name.startswith("braking") else ()) + tuple(extra)
 
 
-def _simulate_job(job: tuple[str, str, str, float, dict[str, Any], dict[str, Any]]) -> Run:
+Job = tuple[str, str, str, float, dict[str, Any], dict[str, Any]]
+"""(run name, label, registered controller, time gap [s], config fields, scenario fields)."""
+
+
+def _simulate_job(job: Job) -> Run:
     run_name, label, name, h, config_fields, scenario_fields = job
     config = controller_config(name, time_gap_s=h, **config_fields)
     return Run(run_name, label, h, simulate(paper_scenario(run_name, config, None, **scenario_fields)))
+
+
+def run_jobs(jobs: list[Job], progress: Callable[[str], None] | None = None, workers: int = 1) -> list[Run]:
+    """Simulate ``jobs`` and return their runs in the same order.
+
+    ``workers`` > 1 runs them in as many processes (the runs are deterministic: the results
+    are the same). ``progress``, if given, is called with one line per run ("[3/26]
+    braking_mu0.8 cacc h=0.6 s"), before it starts when serial and when it ends with processes.
+    """
+    say = progress or (lambda line: None)
+    if workers <= 1:
+        runs = []
+        for i, job in enumerate(jobs, start=1):
+            say(f"[{i}/{len(jobs)}] {job[0]} {job[1]} h={job[3]} s")
+            runs.append(_simulate_job(job))
+        return runs
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    done: dict[int, Run] = {}
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        futures = {pool.submit(_simulate_job, job): k for k, job in enumerate(jobs)}
+        for n, future in enumerate(as_completed(futures), start=1):
+            k = futures[future]
+            done[k] = future.result()
+            say(f"[{n}/{len(jobs)}] done {jobs[k][0]} {jobs[k][1]} h={jobs[k][3]} s")
+    return [done[k] for k in range(len(jobs))]
+
+
+def comparison_jobs(
+    extra: tuple[tuple[str, str, float, dict[str, Any]], ...] = (),
+    run_names: Iterable[str] | None = None,
+    **scenario_fields: Any,
+) -> list[Job]:
+    """The jobs of :func:`run_all`: every run of ``run_names`` (all of :data:`RUNS` if None)
+    with :func:`controllers_for` it and ``extra``, each scenario with ``scenario_fields``."""
+    names = list(RUNS if run_names is None else run_names)
+    return [(r, *spec, dict(scenario_fields)) for r in names for spec in controllers_for(r, extra)]
 
 
 def run_all(
@@ -155,31 +196,10 @@ def run_all(
 
     ``extra``: further (label, controller, h, fields) run in every run (e.g. :data:`COMPARED`);
     ``run_names``: a subset of :data:`RUNS`; ``scenario_fields`` go to every scenario (e.g.
-    ``plant="detailed"``, ``duration_s`` for a short check). ``workers`` > 1 runs them in as
-    many processes (the runs are deterministic: the results are the same). ``progress``, if
-    given, is called with one line per run ("[3/26] braking_mu0.8 cacc h=0.6 s"), before it
-    starts when serial and when it ends with processes.
+    ``plant="detailed"``, ``duration_s`` for a short check); ``progress`` and ``workers`` as
+    in :func:`run_jobs`.
     """
-    names = list(RUNS if run_names is None else run_names)
-    jobs = [(r, *spec, scenario_fields) for r in names for spec in controllers_for(r, extra)]
-    say = progress or (lambda line: None)
-    describe = [f"[{i}/{len(jobs)}] {job[0]} {job[1]} h={job[3]} s" for i, job in enumerate(jobs, start=1)]
-    if workers <= 1:
-        runs = []
-        for line, job in zip(describe, jobs, strict=True):
-            say(line)
-            runs.append(_simulate_job(job))
-        return runs
-    from concurrent.futures import ProcessPoolExecutor, as_completed
-
-    done: dict[int, Run] = {}
-    with ProcessPoolExecutor(max_workers=workers) as pool:
-        futures = {pool.submit(_simulate_job, job): k for k, job in enumerate(jobs)}
-        for n, future in enumerate(as_completed(futures), start=1):
-            k = futures[future]
-            done[k] = future.result()
-            say(f"[{n}/{len(jobs)}] done {jobs[k][0]} {jobs[k][1]} h={jobs[k][3]} s")
-    return [done[k] for k in range(len(jobs))]
+    return run_jobs(comparison_jobs(extra, run_names, **scenario_fields), progress, workers)
 
 
 def is_reference(controller: str, time_gap_s: float) -> bool:
