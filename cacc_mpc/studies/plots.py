@@ -8,6 +8,7 @@ well as numbers.
 
 from __future__ import annotations
 
+import weakref
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -86,8 +87,24 @@ def aggregate(table: pd.DataFrame, by: Sequence[str], metric: str) -> pd.DataFra
     return grouped.agg(mean=("value", "mean"), collided=("hit", "any")).reset_index()
 
 
-def heatmap(table: pd.DataFrame, x: str, y: str, metric: str, ax: Any = None, title: str | None = None) -> Any:
-    """Heatmap of the mean ``metric`` over the grid names ``x`` (columns) and ``y`` (rows)."""
+def heatmap(
+    table: pd.DataFrame,
+    x: str,
+    y: str,
+    metric: str,
+    ax: Any = None,
+    title: str | None = None,
+    *,
+    vmin: float | None = None,
+    vmax: float | None = None,
+    share: bool = True,
+) -> Any:
+    """Heatmap of the mean ``metric`` over the grid names ``x`` (columns) and ``y`` (rows).
+
+    ``vmin``/``vmax`` fix the colour scale. Otherwise, with ``share``, the heatmaps of the
+    same ``metric`` in one figure share one scale (the range over all their cells, widened as
+    panels are added), so that a colour means the same value in every panel compared.
+    """
     import matplotlib.pyplot as plt
 
     if ax is None:
@@ -99,27 +116,49 @@ def heatmap(table: pd.DataFrame, x: str, y: str, metric: str, ax: Any = None, ti
     for row in agg.itertuples(index=False):
         i, j = ys.index(row[0]), xs.index(row[1])
         grid[i, j], hit[i, j] = row.mean, row.collided
-    image = ax.imshow(np.ma.masked_invalid(grid), origin="lower", aspect="auto", cmap="viridis")
+    image = ax.imshow(np.ma.masked_invalid(grid), origin="lower", aspect="auto", cmap="viridis", vmin=vmin, vmax=vmax)
     ax.set_xticks(range(len(xs)), [_fmt(v) for v in xs], rotation=45 if len(xs) > 8 else 0)
     ax.set_yticks(range(len(ys)), [_fmt(v) for v in ys])
     ax.set_xlabel(x)
     ax.set_ylabel(y)
-    finite = grid[np.isfinite(grid)]
-    mid = float(np.mean([finite.min(), finite.max()])) if finite.size else 0.0
+    cells = []
     if grid.size <= 150:
         for i in range(len(ys)):
             for j in range(len(xs)):
                 if np.isfinite(grid[i, j]):
                     text = f"{grid[i, j]:.3g}" + (" ×" if hit[i, j] else "")
-                    colour = "black" if grid[i, j] > mid else "white"
-                    ax.text(j, i, text, ha="center", va="center", fontsize=7, color=colour)
+                    cells.append((ax.text(j, i, text, ha="center", va="center", fontsize=7), float(grid[i, j])))
     else:
         iy, ix = np.nonzero(hit)
         ax.scatter(ix, iy, marker="x", color="red", s=12)
     unit = UNITS.get(metric, "")
     ax.figure.colorbar(image, ax=ax, label=f"{metric} [{unit}]" if unit else metric)
     ax.set_title(title or f"{metric}, mean over seeds (× collision)")
+    shared = share and vmin is None and vmax is None
+    panels = _SHARED.setdefault(ax.figure, {}).setdefault(metric, []) if shared else []
+    panels.append((image, grid, cells))
+    _rescale(panels, vmin, vmax)
     return ax
+
+
+_SHARED: weakref.WeakKeyDictionary[Any, dict[str, list[tuple[Any, np.ndarray, list[tuple[Any, float]]]]]]
+_SHARED = weakref.WeakKeyDictionary()
+"""figure → metric → its heatmaps (image, values, cell labels): the panels sharing a scale."""
+
+
+def _rescale(
+    panels: list[tuple[Any, np.ndarray, list[tuple[Any, float]]]], vmin: float | None, vmax: float | None
+) -> None:
+    """One colour scale over ``panels`` (their finite values, unless ``vmin``/``vmax`` fix it),
+    and the cell labels black on the bright half of it, white on the dark half."""
+    values = np.concatenate([grid[np.isfinite(grid)] for _, grid, _ in panels])
+    lo = vmin if vmin is not None else (float(values.min()) if values.size else 0.0)
+    hi = vmax if vmax is not None else (float(values.max()) if values.size else 1.0)
+    mid = 0.5 * (lo + hi)
+    for image, _, cells in panels:
+        image.set_clim(lo, hi)
+        for text, value in cells:
+            text.set_color("black" if value > mid else "white")
 
 
 def line(table: pd.DataFrame, x: str, metric: str, ax: Any = None, title: str | None = None) -> Any:
