@@ -104,15 +104,15 @@ CONTROLLER_STYLES: dict[str, tuple[str, Any]] = {
     "ploeg h=0.6 s": ("#9467bd", (0, (5, 1, 1, 1))),
     "mpc h=0.6 s": ("#8c564b", (0, (8, 2))),
     "ctg h=1.1 s": ("#e377c2", (0, (1, 1))),
-    "acc_spacing_to_parabolic h=1.1 s": ("#17becf", (0, (3, 1, 1, 1, 1, 1))),
-    "acc_spacing_to_parabolic h=0.6 s": ("#bcbd22", (0, (6, 2, 1, 2, 1, 2))),
-    "cacc_spacing_to_parabolic h=0.6 s": ("#7f7f7f", (0, (2, 3))),
+    "acc_spacing_to_parabolic h=1.1 s": ("#bcbd22", (0, (3, 1, 1, 1, 1, 1))),
+    "acc_spacing_to_parabolic h=0.6 s": ("#7f7f7f", (0, (6, 2, 1, 2, 1, 2))),
+    "cacc_spacing_to_parabolic h=0.6 s": ("#17becf", (0, (2, 3))),
 }
 """(colour, line style) of each controller label of the paper's comparison, the one place
 that fixes them: ``"<controller> h=<time gap> s"`` as :func:`controller_label` writes it.
 Other labels get a colour and a style from the label's CRC-32 (the same in every figure)."""
 _PALETTE = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#17becf", "#bcbd22")
-SAME_CURVE_FRACTION = 0.01
+SAME_CURVE_FRACTION = 0.02
 """Curves whose largest difference is below this fraction of the plotted range are drawn once
 ("A ≈ B" in the legend): at the figures' scale they would lie under one another."""
 
@@ -123,7 +123,10 @@ SIGNAL_LABELS = {
     "speed_mps": "speed [m/s]",
     "gap_m": "gap to the car ahead [m]",
     "spacing_error_m": "spacing error gap − (d₀ + h·v) [m]",
-    "ttc_inv_1ps": "TTC⁻¹ (closing only) [1/s]",
+    "ttc_inv_1ps": "TTC⁻¹ = (v − v_ahead)/gap, > 0 closing [1/s]",
+    "rms_accel_mps2": "RMS acceleration [m/s²]",
+    "rms_jerk_mps3": "RMS jerk [m/s³]",
+    "min_gap_m": "smallest gap [m]",
     "range_rate_mps": "range rate Ṙ [m/s]",
     "solve_time_s": "solve time [s]",
     "gas_pedal": "gas pedal [0–1]",
@@ -216,8 +219,21 @@ def draw_curves(ax: Axes, curves: Sequence[tuple[str, np.ndarray, np.ndarray]], 
             text = " ≈ ".join(labels) + f" (differ ≤ {diff:.2g}{' ' + unit if unit else ''})"
         width = 1.6 if labels[0] == LEADER_LABEL else 1.2
         (line,) = ax.plot(x, y, label=text, lw=width, **controller_style(labels[0]))
+        if len(labels) > 1:  # read back by legend_below
+            line.set_gid(_GROUP_GID + _GROUP_SEP.join(labels))
         lines.append(line)
     return lines
+
+
+_GROUP_GID, _GROUP_SEP = "cacc-mpc-group:", "\x1f"
+
+
+def group_members(line: Any) -> list[str]:
+    """The labels a line drawn by :func:`draw_curves` stands for (one unless curves coincided)."""
+    gid = line.get_gid() if hasattr(line, "get_gid") else None
+    if gid and gid.startswith(_GROUP_GID):
+        return gid.removeprefix(_GROUP_GID).split(_GROUP_SEP)
+    return [line.get_label()] if hasattr(line, "get_label") else []
 
 
 def _unit(ylabel: str) -> str:
@@ -253,9 +269,10 @@ def plot_compare(
         curves.append((label, res.time_s[keep], _signal(res, signal)[_vehicle(res, vehicle), keep] * scale))
     ylabel = ylabel or signal_label(signal, scale)
     draw_curves(ax, curves, _unit(ylabel))
-    for label, res in items:
-        for c in res.collisions:
-            ax.plot([c.time_s], [0.0], "x", ms=9, mew=2, color=controller_style(label)["color"])
+    for (label, res), (_, t, y) in zip(items, curves[1:] if leader and items else curves, strict=True):
+        if res.collided and np.isfinite(y).any():  # the run stops there: mark where its line ends
+            k = int(np.flatnonzero(np.isfinite(y))[-1])
+            ax.plot([t[k]], [y[k]], "x", ms=9, mew=2, color=controller_style(label)["color"])
     ax.set_xlabel("time [s]")
     ax.set_ylabel(ylabel)
     ax.grid(True, alpha=0.3)
@@ -313,8 +330,8 @@ def plot_range_plane(
         rdot, r = res.range_rate_mps[i, keep], res.gap_m[i, keep]
         curves.append((label, rdot, r))
         if "switching_line_range_m" in res.diagnostics:
-            line = res["switching_line_range_m"][i, keep]
-            ax.plot(rdot, line, ls=":", lw=1.0, color=controller_style(label)["color"], label=f"{label}: R_line")
+            line, rh = res["switching_line_range_m"][i, keep], res["desired_range_m"][i, keep]
+            _switching_line(ax, label, rdot, line, rh, res.mode[i, keep])
             parabolic = np.flatnonzero(res.mode[i, keep] == Mode.PARABOLIC)
             below = r - line
             if parabolic.size:
@@ -334,6 +351,22 @@ def plot_range_plane(
     ax.set_ylabel("range R (gap) [m]")
     ax.grid(True, alpha=0.3)
     return ax
+
+
+def _switching_line(ax: Axes, label: str, rdot: np.ndarray, line: np.ndarray, rh: np.ndarray, mode: np.ndarray) -> None:
+    """The switching line R = RH − T·Ṙ as it stood when the car entered the linear manoeuvre
+    (else at its first target), from the recorded R_line and RH: T = (RH − R_line)/Ṙ."""
+    from .controllers.base import Mode
+
+    valid = np.flatnonzero(np.isfinite(line) & np.isfinite(rh) & (rdot < -0.1))
+    if not valid.size:
+        return
+    linear = valid[mode[valid] == Mode.LINEAR]
+    k = int(linear[0] if linear.size else valid[0])
+    slope = (rh[k] - line[k]) / rdot[k]
+    span = np.array([min(float(np.nanmin(rdot)), rdot[k]), 0.0])
+    ax.plot(span, rh[k] - slope * span, ls=":", lw=1.0, color=controller_style(label)["color"],
+            label=f"{label}: switching line R = RH − T·Ṙ (RH = {rh[k]:.1f} m, T = {-slope:.2f} s)")  # fmt: skip
 
 
 def plot_solve_time(results: LabelledResults | Result, ax: Axes | None = None, *, budget_s: float = 0.1) -> Axes:
@@ -383,15 +416,34 @@ def plot_tfc(
     return ax
 
 
-def legend_below(fig: Figure, axes: Any, ncol: int = 2) -> None:
-    """One legend for the figure below its panels, from the labels of ``axes`` (first seen
-    wins), and the layout leaving room for it."""
+def legend_below(fig: Figure, axes: Any, ncol: int = 2, target: Axes | None = None) -> None:
+    """One legend for the figure, from the labels of ``axes`` (first seen wins): below the
+    panels, or in the (empty) axes ``target``. Every controller of a coinciding group gets its
+    own entry there; the group itself ("A = B") is noted in a small legend of the panel where
+    it occurs, since other panels may tell the same controllers apart."""
     import math
+
+    from matplotlib.lines import Line2D
 
     handles: dict[str, Any] = {}
     for ax in np.ravel(axes):
+        groups = []
         for handle, label in zip(*ax.get_legend_handles_labels(), strict=True):
-            handles.setdefault(label, handle)
+            members = group_members(handle)
+            if len(members) == 1:
+                handles.setdefault(label, handle)
+                continue
+            groups.append((handle, label))
+            for m in members:
+                handles.setdefault(m, Line2D([], [], lw=1.2, **controller_style(m)))
+        if groups:
+            ax.legend(*zip(*groups, strict=True), fontsize="x-small", title="drawn as one line",
+                      title_fontsize="x-small", loc="best")  # fmt: skip
+    if target is not None:
+        target.axis("off")
+        target.legend(list(handles.values()), list(handles), loc="center", fontsize="small", frameon=False)
+        fig.tight_layout()
+        return
     fig.legend(list(handles.values()), list(handles), loc="lower center", ncol=ncol, fontsize="small", frameon=False)
     rows = math.ceil(len(handles) / ncol)
     fig.tight_layout(rect=(0.0, min(0.5, 0.03 * rows + 0.02), 1.0, 1.0))

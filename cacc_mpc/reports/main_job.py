@@ -15,6 +15,7 @@ window, and the paper's published value where it has one.
 from __future__ import annotations
 
 import math
+import textwrap
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -25,6 +26,7 @@ import pandas as pd
 from .. import metrics, paper, plotting, reproduction, scenarios
 from ..constants import GRAVITY_MPS2, KMH_PER_MPS
 from ..reproduction import Run
+from ..scenario import VEHICLE_LENGTH_M
 
 DETAILED_RUN = "braking_mu0.8"
 """The run repeated on the detailed plant for the pedal figure (it brakes hard)."""
@@ -81,7 +83,10 @@ def comfort_window_s(run_name: str) -> tuple[float, float]:
 
 
 def _clip_window(result: Any, window: tuple[float, float]) -> tuple[float, float]:
-    return (min(window[0], float(result.time_s[-1]) / 2), min(window[1], float(result.time_s[-1])))
+    """``window`` cut at the run's end; the run's second half if the window starts after it
+    (a short check run)."""
+    end = float(result.time_s[-1])
+    return (window[0], min(window[1], end)) if window[0] < end else (end / 2, end)
 
 
 def metrics_row(run: Run) -> dict[str, object]:
@@ -179,22 +184,18 @@ def braking_figure(runs: Sequence[Run], run_name: str) -> Any:
     )
     for ax, (signal, scale, leader) in zip(axes.flat, panels, strict=False):
         plotting.plot_compare(chosen, signal, 2, ax, window_s=window, scale=scale, leader=leader)
-    axes[0, 0].axhline(-mu * GRAVITY_MPS2, color="black", lw=0.8, ls=(0, (4, 4)),
-                       label=f"grip limit −μg = {-mu * GRAVITY_MPS2:.2f} m/s²")  # fmt: skip
-    axes[2, 0].set_xlabel("time [s]")
+    grip = f"{mu * GRAVITY_MPS2:.2f}"
+    axes[0, 0].axhline(
+        -mu * GRAVITY_MPS2, color="black", lw=0.8, ls=(0, (4, 4)), label=f"grip limit −μg = −{grip} m/s²"
+    )
     axes[1, 1].tick_params(labelbottom=True)
-    axes[1, 1].set_xlabel("time [s]")
-    handles, labels = [], []
-    for ax in axes.flat[:5]:
-        for h, lab in zip(*ax.get_legend_handles_labels(), strict=True):
-            if lab not in labels:
-                handles.append(h)
-                labels.append(lab)
-    axes[2, 1].axis("off")
-    axes[2, 1].legend(handles, labels, loc="center", fontsize="small", frameon=False)
+    for ax in (axes[0, 0], axes[0, 1], axes[1, 0]):
+        ax.set_xlabel("")
+    plotting.legend_below(fig, axes.flat[:5], target=axes[2, 1])
+    hits = "; ".join(f"{k}: {reproduction.collision_text(res)}" for k, res in chosen.items() if res.collided)
     fig.suptitle(
-        f"Hard braking of the leader at {scenarios.BRAKING_START_S:g} s, μ = {mu:g}: car 2 (Ego), lag plant; "
-        "× = collision",
+        f"Hard braking of the leader at {scenarios.BRAKING_START_S:g} s, μ = {mu:g}: car 2 (Ego), lag plant"
+        + (f"\n× = the run stops at a collision ({hits})" if hits else ""),
         fontsize="medium",
     )
     fig.tight_layout()
@@ -252,10 +253,14 @@ def tfc_figure(runs: Sequence[Run]) -> Any:
     for r in runs:
         if r.time_gap_s in by_gap and r.controller not in by_gap[r.time_gap_s]:
             by_gap[r.time_gap_s].append(r.controller)
-    fig, ax = plt.subplots(figsize=(8, 5))
-    plotting.plot_tfc({f"h = {h:g} s ({', '.join(names)})": h for h, names in sorted(by_gap.items())}, ax)
-    ax.legend(fontsize="small")
-    ax.set_title("Traffic-flow capacity 3600·v / (d₀ + h·v + L) of one lane, d₀ = 2 m", fontsize="medium")
+    fig, ax = plt.subplots(figsize=(9, 5.5))
+    labels = {f"h = {h:g} s: " + ", ".join(names): h for h, names in sorted(by_gap.items())}
+    plotting.plot_tfc({"\n   ".join(textwrap.wrap(k, 60)): h for k, h in labels.items()}, ax)
+    ax.legend(fontsize="small", loc="upper left")
+    ax.set_title(
+        f"Traffic-flow capacity 3600·v / (d₀ + h·v + L) of one lane, d₀ = 2 m, car length L = {VEHICLE_LENGTH_M:g} m",
+        fontsize="medium",
+    )
     fig.tight_layout()
     return fig
 
