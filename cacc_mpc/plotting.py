@@ -129,8 +129,8 @@ SIGNAL_LABELS = {
     "min_gap_m": "smallest gap [m]",
     "range_rate_mps": "range rate Ṙ [m/s]",
     "solve_time_s": "solve time [s]",
-    "gas_pedal": "gas pedal [0–1]",
-    "brake_pedal": "brake pedal [0–1]",
+    "gas_pedal": "gas pedal, 0 released … 1 floored [–]",
+    "brake_pedal": "brake pedal, 0 released … 1 floored [–]",
     "msg_age_s": "V2V message age [s]",
 }
 """Axis labels with units of the signals the figures use; other names get their unit from
@@ -216,7 +216,7 @@ def draw_curves(ax: Axes, curves: Sequence[tuple[str, np.ndarray, np.ndarray]], 
         elif diff == 0.0:
             text = " = ".join(labels)
         else:
-            text = " ≈ ".join(labels) + f" (differ ≤ {diff:.2g}{' ' + unit if unit else ''})"
+            text = " ≈ ".join(labels) + f" (differ ≤ {diff:.2g}{' ' + unit if unit not in ('', '–') else ''})"
         width = 1.6 if labels[0] == LEADER_LABEL else 1.2
         (line,) = ax.plot(x, y, label=text, lw=width, **controller_style(labels[0]))
         if len(labels) > 1:  # read back by legend_below
@@ -325,13 +325,16 @@ def plot_range_plane(
     ax = _axes(ax)
     items = labelled(results)
     curves, entry = [], None
+    lines: dict[tuple[float, float], list[str]] = {}
     for label, res in items:
         i, keep = _vehicle(res, vehicle), res.window_mask(window_s)
         rdot, r = res.range_rate_mps[i, keep], res.gap_m[i, keep]
         curves.append((label, rdot, r))
         if "switching_line_range_m" in res.diagnostics:
             line, rh = res["switching_line_range_m"][i, keep], res["desired_range_m"][i, keep]
-            _switching_line(ax, label, rdot, line, rh, res.mode[i, keep])
+            found = _switching_line(rdot, line, rh, res.mode[i, keep])
+            if found is not None:
+                lines.setdefault((round(found[0], 3), round(found[1], 3)), []).append(label)
             parabolic = np.flatnonzero(res.mode[i, keep] == Mode.PARABOLIC)
             below = r - line
             if parabolic.size:
@@ -340,6 +343,11 @@ def plot_range_plane(
                 k = int(np.nanargmin(below))
                 entry = (rdot[k], r[k], f"through {label}'s point furthest below R_line")
     draw_curves(ax, curves, "m")
+    lowest = min([float(np.nanmin(x)) for _, x, _ in curves if np.isfinite(x).any()] + [0.0])
+    span = np.array([lowest, 0.0])
+    for (rh, slope), owners in lines.items():
+        text = f"switching line R = RH − T·Ṙ of {', '.join(owners)} (RH = {rh:.1f} m, T = {slope:.2f} s)"
+        ax.plot(span, rh - slope * span, ls=":", lw=1.0, color=controller_style(owners[0])["color"], label=text)
     if entry is not None:
         rdot0, r0, why = entry
         vertex = parabola_vertex_m(r0, rdot0, decel_mps2)
@@ -353,20 +361,18 @@ def plot_range_plane(
     return ax
 
 
-def _switching_line(ax: Axes, label: str, rdot: np.ndarray, line: np.ndarray, rh: np.ndarray, mode: np.ndarray) -> None:
-    """The switching line R = RH − T·Ṙ as it stood when the car entered the linear manoeuvre
-    (else at its first target), from the recorded R_line and RH: T = (RH − R_line)/Ṙ."""
+def _switching_line(rdot: np.ndarray, line: np.ndarray, rh: np.ndarray, mode: np.ndarray) -> tuple[float, float] | None:
+    """(RH [m], T [s]) of the switching line R = RH − T·Ṙ as it stood when the car entered the
+    linear manoeuvre (else at its first target), from the recorded R_line and RH:
+    T = (RH − R_line)/Ṙ. None without a closing sample."""
     from .controllers.base import Mode
 
     valid = np.flatnonzero(np.isfinite(line) & np.isfinite(rh) & (rdot < -0.1))
     if not valid.size:
-        return
+        return None
     linear = valid[mode[valid] == Mode.LINEAR]
     k = int(linear[0] if linear.size else valid[0])
-    slope = (rh[k] - line[k]) / rdot[k]
-    span = np.array([min(float(np.nanmin(rdot)), rdot[k]), 0.0])
-    ax.plot(span, rh[k] - slope * span, ls=":", lw=1.0, color=controller_style(label)["color"],
-            label=f"{label}: switching line R = RH − T·Ṙ (RH = {rh[k]:.1f} m, T = {-slope:.2f} s)")  # fmt: skip
+    return float(rh[k]), float((rh[k] - line[k]) / rdot[k])
 
 
 def plot_solve_time(results: LabelledResults | Result, ax: Axes | None = None, *, budget_s: float = 0.1) -> Axes:

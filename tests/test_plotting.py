@@ -76,7 +76,7 @@ def test_plot_compare_returns_the_axes_it_was_given_with_units(short_runs):
     # without an ax it makes one; speeds × 3.6 are labelled km/h; spacing error and pedals carry units
     assert plotting.plot_compare([("acc h=1.1 s", acc)], "speed_mps", scale=3.6).get_ylabel() == "speed [km/h]"
     assert plotting.signal_label("spacing_error_m").endswith("[m]")
-    assert plotting.signal_label("gas_pedal") == "gas pedal [0–1]"
+    assert plotting.signal_label("gas_pedal").endswith("[–]")
     assert plotting.signal_label("some_new_signal_mps2") == "some_new_signal_mps2 [m/s²]"
 
 
