@@ -17,6 +17,7 @@ import pytest
 
 import cacc_mpc
 from cacc_mpc import metrics, reproduction, scenarios
+from cacc_mpc.reports import main_job
 from cacc_mpc.cli import EXIT_COLLISION, main
 
 
@@ -148,8 +149,9 @@ def test_reproduce_shows_progress_and_writes_both_tables(tmp_path, capsys, monke
     monkeypatch.setattr(
         reproduction, "BRAKING_VARIANTS", (("acc_spacing_to_parabolic", "acc_spacing_to_parabolic", 1.1, {}),)
     )
-    assert main(["reproduce", "--out", str(tmp_path)]) == 0
-    specs = reproduction.controllers_for("braking_mu0.5")
+    monkeypatch.setattr(reproduction, "COMPARED", (("mpc", "mpc", 0.6, {}),))
+    assert main(["reproduce", "--out", str(tmp_path), "--workers", "1"]) == 0
+    specs = reproduction.controllers_for("braking_mu0.5", reproduction.COMPARED)
     err = capsys.readouterr().err.splitlines()
     expected = [f"[{i}/{len(specs)}] braking_mu0.5 {label} h={h} s" for i, (label, _, h, _) in enumerate(specs, 1)]
     assert err[: len(specs)] == expected
@@ -161,7 +163,8 @@ def test_reproduce_shows_progress_and_writes_both_tables(tmp_path, capsys, monke
     assert collided["outcome"] == f"car 1 hits car 0 at {hit.time_s:.2f} s at {hit.impact_speed_mps:.2f} m/s"
     assert math.isnan(collided["min_gap_worst_m"]) and math.isnan(collided["rms_accel_last_mps2"])
     assert followers[followers["controller"] == "cacc_h_mod_gains"]["min_gap_m"].isna().all()
-    assert [p.name for p in tmp_path.glob("*.png")] == ["braking_mu0.5.png"]
+    figures = {"braking_mu0.5.png", "tfc.png", "acc_range_plane.png", "mpc_solve_time.png"}
+    assert {p.name for p in tmp_path.glob("*.png")} == figures
 
 
 @pytest.mark.slow
@@ -171,9 +174,9 @@ def test_reproduce_writes_the_report_from_the_runs(tmp_path):
     assert main(["reproduce", "--out", str(tmp_path), "--doc", str(doc), "--quiet"]) == 0
     table = pd.read_csv(tmp_path / "reproduction.csv")
     followers = pd.read_csv(tmp_path / "followers.csv")
-    n_runs = sum(len(reproduction.controllers_for(run)) for run in reproduction.RUNS)
+    n_runs = sum(len(reproduction.controllers_for(run, reproduction.COMPARED)) for run in reproduction.RUNS)
     assert len(table) == n_runs
-    assert len(list(tmp_path.glob("*.png"))) == len(reproduction.RUNS)
+    assert sorted(p.name for p in tmp_path.glob("*.png")) == sorted(main_job.FIGURES)
     text = doc.read_text(encoding="utf-8")
     assert "${" not in text
     # numbers of the tables, as the command measured them, are in the report

@@ -60,13 +60,23 @@ def _main_controllers() -> tuple[tuple[str, str, float, dict[str, Any]], ...]:
     return reproduction.CONTROLLERS + reproduction.COMPARED
 
 
-def run_main_job(progress: Callable[[str], None] | None = None, workers: int = 2, **scenario_fields: Any) -> MainJob:
-    """Run every job of the main job (in ``workers`` processes); ``scenario_fields`` go to
-    every scenario (``duration_s`` for a short check)."""
+def main_jobs(**scenario_fields: Any) -> tuple[list[reproduction.Job], list[reproduction.Job]]:
+    """(jobs on the lag plant, jobs on the detailed plant) of the main job: every run of
+    :data:`cacc_mpc.reproduction.RUNS` with its controllers and :data:`~cacc_mpc.reproduction.COMPARED`;
+    :data:`DETAILED_RUN` (if among them) with the main controllers on the detailed plant, whose
+    pedals the lag plant does not have. ``scenario_fields`` go to every scenario."""
     lag = reproduction.comparison_jobs(reproduction.COMPARED, **scenario_fields)
     detailed = [
         (DETAILED_RUN, *spec, {**scenario_fields, "plant": "detailed"}) for spec in _main_controllers()
-    ]  # the pedals exist on the detailed plant only
+    ] if DETAILED_RUN in reproduction.RUNS else []  # fmt: skip
+    return lag, detailed
+
+
+def run_main_job(progress: Callable[[str], None] | None = None, workers: int = 2, **scenario_fields: Any) -> MainJob:
+    """Run every job of :func:`main_jobs` (in ``workers`` processes, see
+    :func:`cacc_mpc.reproduction.run_jobs`); ``scenario_fields`` go to every scenario
+    (``duration_s`` for a short check)."""
+    lag, detailed = main_jobs(**scenario_fields)
     runs = reproduction.run_jobs(lag + detailed, progress, workers)
     return MainJob(runs[: len(lag)], runs[len(lag) :])
 
@@ -265,18 +275,18 @@ def tfc_figure(runs: Sequence[Run]) -> Any:
     return fig
 
 
-def string_figure(runs: Sequence[Run]) -> Any:
-    """RMS acceleration of every car in the paper's window, both oscillations side by side."""
+def string_figure(runs: Sequence[Run], names: Sequence[str] = ("oscillation_T40", "oscillation_T20")) -> Any:
+    """RMS acceleration of every car in the paper's window, the oscillations ``names`` side by side."""
     import matplotlib.pyplot as plt
 
-    names = [n for n in paper.PAPER_RUNS if n.startswith("oscillation")]
     fig, axes = plt.subplots(1, len(names), figsize=(12, 5.5), sharey=True, squeeze=False)
     for ax, name in zip(axes[0], names, strict=True):
         chosen = _pick(runs, name)
         first = next(iter(chosen.values()))
         plotting.plot_along_string(chosen, ax, window_s=_clip_window(first, paper.PAPER_WINDOW_S))
         ax.set_title(f"T = {paper.PAPER_RUNS[name].period_s:g} s", fontsize="medium")
-    axes[0, 1].set_ylabel("")
+    for ax in axes[0, 1:]:
+        ax.set_ylabel("")
     fig.suptitle(
         f"RMS acceleration along the string, {paper.PAPER_WINDOW_S[0]:g}–{paper.PAPER_WINDOW_S[1]:g} s "
         "(rising = the oscillation grows towards the tail)",
@@ -286,18 +296,19 @@ def string_figure(runs: Sequence[Run]) -> Any:
     return fig
 
 
-def range_plane_figure(runs: Sequence[Run]) -> Any:
+_RANGE_PLANE = ("acc", "acc_spacing_to_parabolic")
+"""The controllers (at h = 1.1 s) of the range-rate / range figure."""
+
+
+def range_plane_figure(runs: Sequence[Run], names: Sequence[str] = ("braking_mu0.8", "braking_mu0.5")) -> Any:
     """The ACC's (h = 1.1 s) approach and braking in the range-rate / range plane, car 1,
-    with the spacing → parabolic variant, in both brakings."""
+    with the spacing → parabolic variant, in the brakings ``names``."""
     import matplotlib.pyplot as plt
 
-    names = [n for n in paper.PAPER_RUNS if n.startswith("braking")]
     fig, axes = plt.subplots(1, len(names), figsize=(13, 6), squeeze=False)
     for ax, name in zip(axes[0], names, strict=True):
         chosen = {
-            label(r): r.result
-            for r in runs
-            if r.run == name and r.time_gap_s == 1.1 and r.controller in ("acc", "acc_spacing_to_parabolic")
+            label(r): r.result for r in runs if r.run == name and r.time_gap_s == 1.1 and r.controller in _RANGE_PLANE
         }
         plotting.plot_range_plane(chosen, 1, ax)
         ax.set_title(f"μ = {paper.PAPER_RUNS[name].mu:g}", fontsize="medium")
@@ -323,17 +334,22 @@ def solve_time_figure(runs: Sequence[Run]) -> Any:
 
 
 def save_figures(job: MainJob, out: Path) -> list[Path]:
-    """Write :data:`FIGURES` into ``out``; returns the paths."""
+    """Write :data:`FIGURES` into ``out`` (those whose runs ``job`` has); returns the paths."""
     out.mkdir(parents=True, exist_ok=True)
-    paths = [_save(braking_figure(job.runs, n), out / f"{n}.png") for n in paper.PAPER_RUNS if n.startswith("braking")]
-    paths += [_save(oscillation_figure(job.runs, n), out / f"{n}.png") for n in paper.PAPER_RUNS if n.startswith("osc")]
-    paths += [
-        _save(pedal_figure(job.detailed), out / "pedals_detailed.png"),
-        _save(tfc_figure(job.runs), out / "tfc.png"),
-        _save(string_figure(job.runs), out / "rms_along_string.png"),
-        _save(range_plane_figure(job.runs), out / "acc_range_plane.png"),
-        _save(solve_time_figure(job.runs), out / "mpc_solve_time.png"),
-    ]
+    present = [n for n in paper.PAPER_RUNS if _pick(job.runs, n)]
+    brakings = [n for n in present if n.startswith("braking")]
+    oscillations = [n for n in present if n.startswith("oscillation")]
+    paths = [_save(braking_figure(job.runs, n), out / f"{n}.png") for n in brakings]
+    paths += [_save(oscillation_figure(job.runs, n), out / f"{n}.png") for n in oscillations]
+    if _pick(job.detailed, DETAILED_RUN):
+        paths.append(_save(pedal_figure(job.detailed), out / "pedals_detailed.png"))
+    paths.append(_save(tfc_figure(job.runs), out / "tfc.png"))
+    if oscillations:
+        paths.append(_save(string_figure(job.runs, oscillations), out / "rms_along_string.png"))
+    if any(r.run in brakings and r.time_gap_s == 1.1 and r.controller in _RANGE_PLANE for r in job.runs):
+        paths.append(_save(range_plane_figure(job.runs, brakings), out / "acc_range_plane.png"))
+    if any(r.controller == "mpc" for r in job.runs):
+        paths.append(_save(solve_time_figure(job.runs), out / "mpc_solve_time.png"))
     return paths
 
 
