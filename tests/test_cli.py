@@ -17,8 +17,8 @@ import pytest
 
 import cacc_mpc
 from cacc_mpc import metrics, reproduction, scenarios
-from cacc_mpc.reports import main_job
 from cacc_mpc.cli import EXIT_COLLISION, main
+from cacc_mpc.reports import main_job
 
 
 @functools.cache

@@ -203,7 +203,7 @@ def test_moved_names_keep_their_old_homes() -> None:
             assert getattr(stability, name) is getattr(freqresp, name), name
     assert prediction.Plan is channel.Plan
     assert (SIGNALS, INTEGER_SIGNALS) == (signals.SIGNALS, signals.INTEGER_SIGNALS)
-    for name in paper.__all__:
+    for name in set(paper.__all__) - {"PAPER_ACC_RMS_MPS2", "PAPER_RUNS", "PaperRun"}:  # born in paper
         assert getattr(mpc_report, name) is getattr(paper, name), name
     assert (controller.build_qp, controller.weights_of) == (config.build_qp, config.weights_of)
     assert (solvers.QPOutcome, solvers.QPSolver) == (model.QPOutcome, model.QPSolver)

@@ -138,13 +138,14 @@ def test_heatmaps_of_one_metric_share_the_colour_scale_of_their_figure():
             {"mu": [0.5, 0.5, 0.8, 0.8], "h": [0.6, 1.1, 0.6, 1.1], "min_gap_m": np.array([0, 0.5, 0.7, 1.0]) + offset}
         )
 
-    _fig, axes = plt.subplots(1, 3)
+    _fig, axes = plt.subplots(1, 2)
     study_plots.heatmap(table(0.0), "h", "mu", "min_gap_m", ax=axes[0])
     study_plots.heatmap(table(10.0), "h", "mu", "min_gap_m", ax=axes[1])
-    study_plots.heatmap(table(0.0), "h", "mu", "min_gap_m", ax=axes[2], vmin=-1.0, vmax=2.0)
     assert axes[0].images[0].get_clim() == (0.0, 11.0)
     assert axes[1].images[0].get_clim() == (0.0, 11.0)
-    assert axes[2].images[0].get_clim() == (-1.0, 2.0)  # fixed limits are kept
     # the first panel's 1.0 cell is dark on the shared scale (white text), not the brightest
     text = next(t for t in axes[0].texts if t.get_text() == "1")
     assert mcolors.to_hex(text.get_color()) == "#ffffff"
+    # fixed limits are kept
+    ax = study_plots.heatmap(table(0.0), "h", "mu", "min_gap_m", vmin=-1.0, vmax=2.0)
+    assert ax.images[0].get_clim() == (-1.0, 2.0)

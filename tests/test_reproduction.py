@@ -6,6 +6,7 @@ import ast
 import re
 from pathlib import Path
 
+import pandas as pd
 import pytest
 
 from cacc_mpc import reproduction
@@ -53,3 +54,117 @@ def test_every_run_has_a_style_and_the_variants_run_in_braking_only():
     assert names <= set(reproduction._STYLES)
     osc = {label for label, *_ in reproduction.controllers_for("oscillation_T20")}
     assert not any("spacing_to_parabolic" in label for label in osc)
+
+
+# --------------------------------------------------------------------------- the main job
+
+import dataclasses  # noqa: E402
+import math  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from cacc_mpc import paper  # noqa: E402
+from cacc_mpc.cli import main  # noqa: E402
+from cacc_mpc.reports import main_job  # noqa: E402
+
+SHORT_S = 6.0
+"""Duration of the short main job [s]: every run and figure, none of the physics."""
+
+
+@pytest.fixture(scope="module")
+def short_job():
+    return main_job.run_main_job(workers=1, duration_s=SHORT_S)
+
+
+def test_the_main_job_runs_the_mpc_and_ctg_beside_the_papers_controllers(short_job):
+    keys = {(r.run, r.controller, r.time_gap_s) for r in short_job.runs}
+    for run in paper.PAPER_RUNS:
+        assert {(run, "mpc", 0.6), (run, "ctg", 1.1), (run, "acc", 1.1), (run, "acc", 0.6)} <= keys
+        assert {(run, "cacc", 0.6), (run, "cacc_h_mod_gains", 0.6), (run, "ploeg", 0.6)} <= keys
+    assert {r.result.metadata["plants"][-1] for r in short_job.detailed} == {"detailed"}
+    assert {r.run for r in short_job.detailed} == {main_job.DETAILED_RUN}
+
+
+def test_metrics_table_has_one_row_per_controller_and_run(short_job):
+    table = main_job.metrics_table(short_job.runs)
+    n = sum(len(reproduction.controllers_for(run, reproduction.COMPARED)) for run in paper.PAPER_RUNS)
+    assert len(table) == n == len(short_job.runs)
+    assert not table.duplicated(["run", "controller", "time_gap_s"]).any()
+    # by hand from one result: the smallest gap and the largest TTC⁻¹ over every follower
+    run = next(r for r in short_job.runs if (r.run, r.controller) == ("oscillation_T20", "mpc"))
+    row = table[(table["run"] == "oscillation_T20") & (table["controller"] == "mpc")].iloc[0]
+    gaps = np.nanmin(run.result.gap_m[1:], axis=1)
+    assert row["min_gap_m"] == gaps.min() and row["min_gap_car"] == 1 + int(np.argmin(gaps))
+
+
+def test_the_worst_follower_is_searched_over_every_follower_not_the_last(short_job):
+    # car 3 of 8 gets the smallest gap and the largest TTC⁻¹ at one sample: the row names it
+    run = next(r for r in short_job.runs if (r.run, r.controller) == ("oscillation_T40", "acc"))
+    gap, ttc = run.result.gap_m.copy(), run.result.ttc_inv_1ps.copy()
+    gap[3, 100], ttc[3, 100] = 1.5, 2.0
+    res = dataclasses.replace(run.result, gap_m=gap, ttc_inv_1ps=ttc)
+    row = main_job.metrics_row(reproduction.Run(run.run, run.controller, run.time_gap_s, res))
+    assert (row["min_gap_m"], row["min_gap_car"]) == (1.5, 3)
+    assert (row["max_ttc_inv_1ps"], row["max_ttc_inv_car"]) == (2.0, 3)
+    assert row["collisions"] == 0 and row["outcome"] == "complete"
+
+
+def test_published_values_are_in_their_own_column(short_job):
+    table = main_job.metrics_table(short_job.runs).set_index(["run", "controller", "time_gap_s"])
+    paper_col = table["paper_rms_accel_last_mps2"]
+    assert paper_col[("oscillation_T40", "acc", 1.1)] == 0.121
+    assert paper_col[("oscillation_T20", "acc", 1.1)] == 0.248
+    assert paper_col[("oscillation_T40", "cacc", 0.6)] == 0.101
+    assert paper_col[("oscillation_T20", "cacc", 0.6)] == 0.170
+    assert paper_col.notna().sum() == 4  # the paper has no others (no MPC, no CTG, no braking RMS)
+    assert math.isnan(paper_col[("oscillation_T20", "mpc", 0.6)])
+    text = main_job.metrics_markdown(table.reset_index())
+    assert "| oscillation_T20 | acc | 1.1 |" in text and "| 0.248 |" in text
+
+
+def test_every_figure_of_the_main_job_is_written(short_job, tmp_path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    paths = main_job.save_figures(short_job, tmp_path)
+    assert sorted(p.name for p in paths) == sorted(main_job.FIGURES)
+    assert all(p.stat().st_size > 10_000 for p in paths)
+
+
+def test_the_report_keeps_to_the_papers_controllers():
+    assert reproduction.is_reference("acc", 1.1) and reproduction.is_reference("acc_spacing_to_parabolic", 0.6)
+    assert not reproduction.is_reference("mpc", 0.6) and not reproduction.is_reference("ctg", 1.1)
+    assert reproduction.PAPER_RMS_LAST_CAR_MPS2 == {
+        ("oscillation_T40", "acc", 1.1): 0.121,
+        ("oscillation_T20", "acc", 1.1): 0.248,
+        ("oscillation_T40", "cacc", 0.6): 0.101,
+        ("oscillation_T20", "cacc", 0.6): 0.170,
+    }
+
+
+@pytest.mark.parametrize("case", ["out_is_a_file", "outputs_exist"])
+def test_out_is_checked_before_any_run(tmp_path, capsys, monkeypatch, case):
+    def ran(*args, **kwargs):
+        pytest.fail("ran before checking --out")
+
+    monkeypatch.setattr(reproduction, "run_jobs", ran)
+    monkeypatch.setattr(main_job, "run_main_job", ran)
+    if case == "out_is_a_file":
+        (tmp_path / "f").write_text("x")
+        out, words = tmp_path / "f", "--out"
+    else:
+        out = tmp_path / "o"
+        out.mkdir()
+        (out / "metrics.md").write_text("earlier run")
+        words = "metrics.md"
+    assert main(["reproduce", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("cacc-mpc: error: ") and words in err and err.count("\n") == 1, err
+
+
+@pytest.mark.slow
+def test_the_full_main_job_writes_every_output(tmp_path):
+    assert main(["reproduce", "--out", str(tmp_path), "--quiet"]) == 0
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(main_job.OUTPUTS)
+    table = pd.read_csv(tmp_path / "metrics.csv")
+    assert len(table) == sum(len(reproduction.controllers_for(r, reproduction.COMPARED)) for r in paper.PAPER_RUNS)
