@@ -132,10 +132,23 @@ def _run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cpu_s() -> float:
+    """CPU time [s] of this process and of its ended child processes (the run workers; this
+    process only where the ``resource`` module is missing, on Windows)."""
+    try:
+        import resource
+    except ImportError:
+        return time.process_time()
+    children = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return time.process_time() + children.ru_utime + children.ru_stime
+
+
 def _reproduce(args: argparse.Namespace) -> int:
     from . import reproduction
     from .reports import main_job
 
+    if args.workers < 1:
+        raise ConfigError(f"--workers must be an integer >= 1 (1 runs everything in this process), got {args.workers}")
     out = _writable_dir(Path(args.out), "--out")
     _fresh_outputs(out, list(main_job.OUTPUTS), args.force)
     doc = _writable_file(args.doc, "--doc") if args.doc else None
@@ -152,7 +165,7 @@ def _reproduce(args: argparse.Namespace) -> int:
 
     matplotlib.use("Agg")
 
-    start, cpu = time.perf_counter(), time.process_time()
+    start, cpu = time.perf_counter(), _cpu_s()
     say = _say if not args.quiet else (lambda line: None)
     job = main_job.run_main_job(progress=say, workers=args.workers)
     say("tables and figures")
@@ -164,7 +177,7 @@ def _reproduce(args: argparse.Namespace) -> int:
             reproduction.reproduction_table(job.runs), doc, job.runs, template_path=template, progress=say
         )
         print(f"wrote {doc}")
-    say(f"done in {time.perf_counter() - start:.0f} s wall, {time.process_time() - cpu:.0f} s CPU in this process")
+    say(f"done in {time.perf_counter() - start:.0f} s wall, {_cpu_s() - cpu:.0f} s CPU (worker processes included)")
     return 0
 
 

@@ -142,22 +142,25 @@ def test_the_report_keeps_to_the_papers_controllers():
     }
 
 
-@pytest.mark.parametrize("case", ["out_is_a_file", "outputs_exist"])
+@pytest.mark.parametrize("case", ["out_is_a_file", "outputs_exist", "no_workers"])
 def test_out_is_checked_before_any_run(tmp_path, capsys, monkeypatch, case):
     def ran(*args, **kwargs):
         pytest.fail("ran before checking --out")
 
     monkeypatch.setattr(reproduction, "run_jobs", ran)
     monkeypatch.setattr(main_job, "run_main_job", ran)
+    extra = []
     if case == "out_is_a_file":
         (tmp_path / "f").write_text("x")
         out, words = tmp_path / "f", "--out"
+    elif case == "no_workers":
+        out, words, extra = tmp_path / "o", "--workers must be an integer >= 1", ["--workers", "0"]
     else:
         out = tmp_path / "o"
         out.mkdir()
         (out / "metrics.md").write_text("earlier run")
         words = "metrics.md"
-    assert main(["reproduce", "--out", str(out)]) == 2
+    assert main(["reproduce", "--out", str(out), *extra]) == 2
     err = capsys.readouterr().err
     assert err.startswith("cacc-mpc: error: ") and words in err and err.count("\n") == 1, err
 
