@@ -378,9 +378,10 @@ def _switching_line(rdot: np.ndarray, line: np.ndarray, rh: np.ndarray, mode: np
 def plot_solve_time(results: LabelledResults | Result, ax: Axes | None = None, *, budget_s: float = 0.1) -> Axes:
     """Share of controller steps solved within t against t [ms] (log axis), one line per label
     over every follower that reports a solve time, with the budget (the MPC's sample period)
-    drawn; the legend gives each label's 99th percentile and largest time."""
+    drawn; the legend gives each label's 99th percentile and largest time. The labels are
+    usually runs of one controller, so colour and line style follow their order here."""
     ax = _axes(ax)
-    curves = []
+    k = 0
     for label, res in labelled(results):
         times = res.solve_time_s[1:]
         times = np.sort(times[np.isfinite(times) & (times > 0)]) * 1000.0
@@ -388,10 +389,9 @@ def plot_solve_time(results: LabelledResults | Result, ax: Axes | None = None, *
             continue
         share = np.arange(1, times.size + 1) / times.size
         text = f"{label}: p99 {np.percentile(times, 99):.2g} ms, max {times[-1]:.2g} ms"
-        curves.append((text, times, share))
-    for line, (text, _, _) in zip(draw_curves(ax, curves), curves, strict=True):
-        line.set_drawstyle("steps-post")
-        line.set_label(text)
+        ax.plot(times, share, drawstyle="steps-post", lw=1.2, label=text,
+                color=_PALETTE[k % len(_PALETTE)], linestyle=_DASHES[k % len(_DASHES)])  # fmt: skip
+        k += 1
     ax.axvline(1000.0 * budget_s, color="black", lw=1.5, label=f"budget {1000 * budget_s:g} ms (sample period)")
     ax.set_xscale("log")
     ax.set_xlabel("per-step solve time [ms]")
