@@ -33,8 +33,15 @@ def vehicle_color(vehicle: int) -> str:
     return f"C{vehicle % 10}"
 
 
+def vehicle_linestyle(vehicle: int) -> Any:
+    """The line style of ``vehicle`` in :func:`plot_signal` (solid for the leader), so that the
+    cars can be told apart in grayscale too."""
+    return _DASHES[vehicle % len(_DASHES)]
+
+
 def plot_signal(result: Result, signal: str, ax: Axes | None = None, scale: float = 1.0, ylabel: str = "") -> Axes:
-    """One line per vehicle of ``result[signal]`` × ``scale`` over time, in :func:`vehicle_color`.
+    """One line per vehicle of ``result[signal]`` × ``scale`` over time, in :func:`vehicle_color`
+    and :func:`vehicle_linestyle`; the axis label defaults to :func:`signal_label` (with unit).
 
     ``signal`` is any name ``result[...]`` accepts, the controllers' diagnostics included
     (e.g. ``"ttc_inv_lead_1ps"`` of the CACC). Vehicles without a finite value are skipped;
@@ -46,8 +53,11 @@ def plot_signal(result: Result, signal: str, ax: Axes | None = None, scale: floa
     for i in range(result.n_vehicles):
         if np.isfinite(values[i]).any():
             label = "leader" if i == 0 else f"{i}: {result.controller_names[i]}"
-            ax.plot(result.time_s, values[i] * scale, label=label, lw=1.0, color=vehicle_color(i))
-    ax.set_ylabel(ylabel or signal)
+            ax.plot(
+                result.time_s, values[i] * scale, label=label, lw=1.0, color=vehicle_color(i), ls=vehicle_linestyle(i)
+            )
+    ax.set_ylabel(ylabel or signal_label(signal, scale))
+    ax.set_xlabel("time [s]")
     ax.grid(True, alpha=0.3)
     return ax
 
@@ -62,7 +72,8 @@ def plot_overview(result: Result, fig: Figure | None = None) -> Figure:
     plot_signal(result, "speed_mps", axes[0], KMH_PER_MPS, "speed [km/h]")
     plot_signal(result, "accel_mps2", axes[1], 1.0, "acceleration [m/s²]")
     plot_signal(result, "gap_m", axes[2], 1.0, "gap to the car ahead [m]")
-    axes[2].set_xlabel("time [s]")
+    for ax in axes[:2]:
+        ax.set_xlabel("")
     axes[0].legend(fontsize="small", ncol=4)
     for c in result.collisions:
         for ax in axes:

@@ -149,3 +149,11 @@ def test_heatmaps_of_one_metric_share_the_colour_scale_of_their_figure():
     # fixed limits are kept
     ax = study_plots.heatmap(table(0.0), "h", "mu", "min_gap_m", vmin=-1.0, vmax=2.0)
     assert ax.images[0].get_clim() == (-1.0, 2.0)
+
+
+def test_plot_signal_tells_the_cars_apart_in_grayscale_and_labels_units():
+    result = cacc_mpc.simulate(scenarios.paper_braking(0.8, "ctg", duration_s=2.0))
+    ax = plot_signal(result, "speed_mps", scale=3.6)
+    styles = [str(line.get_linestyle()) for line in ax.get_lines()]
+    assert len(set(styles)) == len(styles) == 3
+    assert (ax.get_xlabel(), ax.get_ylabel()) == ("time [s]", "speed [km/h]")
