@@ -79,7 +79,8 @@ def plot_overview(result: Result, fig: Figure | None = None) -> Figure:
         for ax in axes:
             ax.axvline(c.time_s, color="black", ls="--", lw=1.0)
     hits = "; ".join(f"car {c.follower} hits car {c.leader_index} at {c.time_s:.2f} s" for c in result.collisions)
-    fig.suptitle(f"{result.scenario_name}: car 0 is the leader, each colour one car" + (f" — {hits}" if hits else ""))
+    title = f"{result.scenario_name}: car 0 is the leader, each colour and line style one car"
+    fig.suptitle(title + (f" — {hits}" if hits else ""))
     fig.tight_layout()
     return fig
 
