@@ -326,7 +326,9 @@ class TimedConfig(ControllerConfig):
                 t0 = time.perf_counter()
                 command = inner.step(observation)
                 sink.append(time.perf_counter() - t0)
-                return command
+                # a timing wrapper declares no diagnostics, so the inner controller's are dropped
+                # (after the clock stopped) to keep the controller contract
+                return command._replace(diagnostics=()) if command.diagnostics else command
 
         return _Timed()
 
