@@ -49,7 +49,7 @@ def _as_float(field: str, value: Any) -> float:
 
 def check_finite(field: str, value: Any) -> float:
     """Return ``value`` as float, or raise :class:`ConfigError` if it is NaN or infinite."""
-    x = _as_float(field, value)
+    x = value if type(value) is float else _as_float(field, value)
     if not math.isfinite(x):
         raise ConfigError(f"{field} must be finite, got {value!r}")
     return x
@@ -74,24 +74,32 @@ def check_nonnegative(field: str, value: Any) -> float:
 def check_range(
     field: str,
     value: Any,
-    low: float,
-    high: float,
+    low: float | None,
+    high: float | None,
     *,
     low_open: bool = False,
     high_open: bool = False,
+    reason: str = "",
 ) -> float:
     """Return ``value`` as float if it lies in the interval, else raise :class:`ConfigError`.
 
     ``low_open``/``high_open`` exclude the bound, e.g. μ ∈ (0, 1.5] is
-    ``check_range("mu", mu, 0.0, 1.5, low_open=True)``.
+    ``check_range("mu", mu, 0.0, 1.5, low_open=True)``. A bound of None is absent: the message
+    then reads ``must be > 0`` (or ``>=``, ``<``, ``<=``) instead of an interval. ``reason`` is
+    added in parentheses (``must be < 0 (a deceleration)``).
     """
     x = check_finite(field, value)
-    below = x <= low if low_open else x < low
-    above = x >= high if high_open else x > high
+    below = low is not None and (x <= low if low_open else x < low)
+    above = high is not None and (x >= high if high_open else x > high)
     if below or above:
-        lb = "(" if low_open else "["
-        hb = ")" if high_open else "]"
-        raise ConfigError(f"{field} must be in {lb}{low}, {high}{hb}, got {value!r}")
+        if low is not None and high is not None:
+            allowed = f"in {'(' if low_open else '['}{low}, {high}{')' if high_open else ']'}"
+        elif low is not None:
+            allowed = f"{'>' if low_open else '>='} {low}"
+        else:
+            allowed = f"{'<' if high_open else '<='} {high}"
+        note = f" ({reason})" if reason else ""
+        raise ConfigError(f"{field} must be {allowed}{note}, got {value!r}")
     return x
 
 
@@ -155,13 +163,13 @@ def plain_number(value: Any) -> Any:
     return value
 
 
-def normalise_numbers(owner: object) -> None:
+def normalise_numbers(owner: Any) -> None:
     """Store every NumPy scalar field of the (frozen) dataclass ``owner`` as the Python number
     of the same value, so that a config built from ``np.int64(50)`` or ``np.float32(0.5)``
     equals, hashes, prints and serialises like one built from ``50`` or ``0.5`` (a float32 is
     kept at its exact value, ``float(np.float32(0.01)) = 0.009999999776…``). Call it first in
     ``__post_init__``, so that the checks see the Python values."""
-    for f in dataclasses.fields(owner):  # type: ignore[arg-type]
+    for f in dataclasses.fields(owner):
         value = getattr(owner, f.name)
         plain = plain_number(value)
         if plain is not value:

@@ -151,26 +151,23 @@ from dataclasses import dataclass
 from typing import Any, ClassVar
 
 from ..constants import GRAVITY_MPS2
-from ..errors import ConfigError, check_accel_limits, check_bool, check_finite, check_nonnegative, check_positive
-from .base import Command, ControllerConfig, ControllerContext, Mode, Observation, clip, register
-from .degraded import RADAR_HELD, RADAR_HOLD_S, TARGET_LOST_COAST_S, RadarHold, degraded_mode
+from ..validation import BOOLEAN, NONNEGATIVE, POSITIVE, Interval
+from .base import Command, ControllerContext, Mode, Observation, clip, register
+from .degraded import RADAR_HELD, RadarHold, degraded_mode
+from .settings import SpacingSettings, TargetLossSettings
 
 NAN = math.nan
 
 
-@register
-@dataclass(frozen=True)
-class CommercialACCConfig(ControllerConfig):
-    """Settings of the paper's commercial ACC (registered as ``"acc"``)."""
+@dataclass(frozen=True, kw_only=True)
+class CommercialACCSettings(TargetLossSettings, SpacingSettings):
+    """The fields of the paper's commercial ACC, shared by its config and the CACC's (which
+    runs this ACC unchanged, the paper's Add-On architecture).
 
-    name = "acc"
-    diagnostic_signals: ClassVar[tuple[str, ...]] = ("desired_range_m", "switching_line_range_m")
-    """Recorded each sample (``Result.diagnostics``): RH and R_line [m] of the time gap in use
-    (R_line NaN without a radar target); R − R_line is what the mode switching compares."""
+    Default time gap h = 1.1 s, the paper's commercial ACC (string stable with τ = 0.5 s).
+    """
+
     time_gap_s: float = 1.1
-    """h [s]; the paper's commercial ACC (string stable with τ = 0.5 s)."""
-    standstill_gap_m: float = 2.0
-    """d_min [m] (paper, after Rajamani 2006)."""
     radar_range_m: float = 150.0
     """R_s [m], maximum radar range used in the switching-line slope T (ours: the paper
     leaves R_s open; 150 m, the 140 m start gap of its braking run is then in range)."""
@@ -195,42 +192,27 @@ class CommercialACCConfig(ControllerConfig):
     speed_entry_integral_max_mps2: float = 0.2
     """I_max [m/s²]: bound of the PI integral when speed control is entered (ours; module
     docstring: it bounds the speed error left to the slow PI mode to ≈ 1 km/h)."""
-    accel_min_mps2: float = -5.0
-    accel_max_mps2: float = 2.0
-    """Command limits a_min^des, a_max^des [m/s²] (paper)."""
     parabola_feedforward: bool = True
     """True: a_des = a_min + k_par (R − R_parabola); False: the bare printed P-law."""
     spacing_to_parabolic: bool = False
     """True: SPACING → PARABOLIC when R − R_line < ``tol_linear_parabolic_m`` (module
     docstring); False: spacing control keeps the target whatever R − R_line."""
-    radar_hold_s: float = RADAR_HOLD_S
-    """Radar hold [s]: a dropout is bridged with the last R, Ṙ for this long (ours, as the
-    MPC's; reasoning at :data:`cacc_mpc.controllers.degraded.RADAR_HOLD_S`)."""
-    target_lost_coast_s: float = TARGET_LOST_COAST_S
-    """Coast [s] after the hold with the target still lost: no acceleration for this long
-    (ours; :data:`cacc_mpc.controllers.degraded.TARGET_LOST_COAST_S`)."""
 
-    def __post_init__(self) -> None:
-        super().__post_init__()
-        n = type(self).__name__
-        check_positive(f"{n}.standstill_gap_m", self.standstill_gap_m)
-        check_positive(f"{n}.radar_range_m", self.radar_range_m)
-        check_positive(f"{n}.coasting_decel_mps2", self.coasting_decel_mps2)
-        check_positive(f"{n}.tol_speed_linear_m", self.tol_speed_linear_m)
-        if check_finite(f"{n}.tol_linear_parabolic_m", self.tol_linear_parabolic_m) >= 0.0:
-            raise ConfigError(f"{n}.tol_linear_parabolic_m must be < 0, got {self.tol_linear_parabolic_m!r}")
-        check_positive(f"{n}.tol_spacing_m", self.tol_spacing_m)
-        check_positive(f"{n}.line_gain_1ps2", self.line_gain_1ps2)
-        check_positive(f"{n}.parabola_gain_1ps2", self.parabola_gain_1ps2)
-        check_positive(f"{n}.spacing_tau_product_s2", self.spacing_tau_product_s2)
-        check_positive(f"{n}.speed_kp_1ps", self.speed_kp_1ps)
-        check_nonnegative(f"{n}.speed_ki_1ps2", self.speed_ki_1ps2)
-        check_nonnegative(f"{n}.speed_entry_integral_max_mps2", self.speed_entry_integral_max_mps2)
-        check_accel_limits(n, self.accel_min_mps2, self.accel_max_mps2)
-        check_bool(f"{n}.parabola_feedforward", self.parabola_feedforward)
-        check_bool(f"{n}.spacing_to_parabolic", self.spacing_to_parabolic)
-        check_nonnegative(f"{n}.radar_hold_s", self.radar_hold_s)
-        check_nonnegative(f"{n}.target_lost_coast_s", self.target_lost_coast_s)
+    constraints = {
+        "radar_range_m": POSITIVE,
+        "coasting_decel_mps2": POSITIVE,
+        "tol_speed_linear_m": POSITIVE,
+        "tol_linear_parabolic_m": Interval(high=0, high_open=True),
+        "tol_spacing_m": POSITIVE,
+        "line_gain_1ps2": POSITIVE,
+        "parabola_gain_1ps2": POSITIVE,
+        "spacing_tau_product_s2": POSITIVE,
+        "speed_kp_1ps": POSITIVE,
+        "speed_ki_1ps2": NONNEGATIVE,
+        "speed_entry_integral_max_mps2": NONNEGATIVE,
+        "parabola_feedforward": BOOLEAN,
+        "spacing_to_parabolic": BOOLEAN,
+    }
 
     def string_transfer_function(self, lag_s: float, delay_s: float) -> Any:
         """Γ of the Winner spacing law (radar only; the CACC's nonlinear Add-Ons are ignored)."""
@@ -238,12 +220,24 @@ class CommercialACCConfig(ControllerConfig):
 
         return winner_law_string_transfer_function(self, lag_s)
 
+
+@register
+@dataclass(frozen=True, kw_only=True)
+class CommercialACCConfig(CommercialACCSettings):
+    """Settings of the paper's commercial ACC (registered as ``"acc"``; fields:
+    :class:`CommercialACCSettings`)."""
+
+    name = "acc"
+    diagnostic_signals: ClassVar[tuple[str, ...]] = ("desired_range_m", "switching_line_range_m")
+    """Recorded each sample (``Result.diagnostics``): RH and R_line [m] of the time gap in use
+    (R_line NaN without a radar target); R − R_line is what the mode switching compares."""
+
     def build(self, context: ControllerContext) -> CommercialACC:
         return CommercialACC(self)
 
 
 @register
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class ACCSpacingToParabolicConfig(CommercialACCConfig):
     """The commercial ACC with the spacing → parabolic handover (``"acc_spacing_to_parabolic"``)."""
 
@@ -303,7 +297,7 @@ class CommercialACC:
     R_line also in ``Command.diagnostics`` (``CommercialACCConfig.diagnostic_signals``).
     """
 
-    def __init__(self, config: CommercialACCConfig, v2v_max_age_s: float | None = None) -> None:
+    def __init__(self, config: CommercialACCSettings, v2v_max_age_s: float | None = None) -> None:
         """``v2v_max_age_s``: a connected user (the CACC) lets the radar hold take the
         predecessor's position from V2V messages up to this old; None (the ACC): radar only."""
         self.config = config

@@ -15,17 +15,20 @@ from __future__ import annotations
 
 import abc
 import math
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass
 from enum import IntEnum
-from typing import TYPE_CHECKING, Any, ClassVar, NamedTuple, Protocol
+from typing import TYPE_CHECKING, Any, ClassVar, NamedTuple, Protocol, TypeVar
 
-from ..errors import ConfigError, check_positive, normalise_numbers, reject_unknown_keys
+from ..errors import ConfigError
+from ..registry import Registry
+from ..validation import POSITIVE, Settings
 
 if TYPE_CHECKING:
     from ..channel import V2VMessage
     from .prediction import Plan
 
 NAN = math.nan
+C = TypeVar("C", bound="ControllerConfig")
 
 
 class Mode(IntEnum):
@@ -139,25 +142,28 @@ class Controller(Protocol):
         ...
 
 
-@dataclass(frozen=True)
-class ControllerConfig(abc.ABC):
+@dataclass(frozen=True, kw_only=True)
+class ControllerConfig(Settings, abc.ABC):
     """Base of the frozen controller settings; subclasses add their own fields.
 
-    Every config has ``time_gap_s`` (the spacing policy's h) and ``sample_period_s``.
-    ``diagnostic_signals`` names the extra per-step values the controller reports in
-    ``Command.diagnostics`` (names carry their unit, e.g. ``"braking_distance_m"``); the
-    simulation records them without knowing the controller.
+    Every config has ``time_gap_s`` and ``sample_period_s``; what several laws share beyond
+    that is declared once in :mod:`cacc_mpc.controllers.settings`. Fields are keyword-only.
+    Each class lists what its fields may hold in its ``constraints`` table, merged with its
+    bases' and checked when it is built (:mod:`cacc_mpc.validation`); NumPy scalars are
+    stored as Python numbers. ``diagnostic_signals`` names the extra per-step values the
+    controller reports in ``Command.diagnostics`` (names carry their unit, e.g.
+    ``"braking_distance_m"``); the simulation records them without knowing the controller.
     """
 
     name: ClassVar[str] = ""
     diagnostic_signals: ClassVar[tuple[str, ...]] = ()
     time_gap_s: float = 1.1
+    """h [s], the time gap of the spacing policy d_min + h·v (the reason for each law's
+    default is in its config's docstring)."""
     sample_period_s: float = 0.01
+    """T_s [s], the period at which the simulation calls ``step`` and holds its command."""
 
-    def __post_init__(self) -> None:
-        normalise_numbers(self)  # NumPy scalars are stored as Python numbers (subclasses included)
-        check_positive(f"{type(self).__name__}.time_gap_s", self.time_gap_s)
-        check_positive(f"{type(self).__name__}.sample_period_s", self.sample_period_s)
+    constraints = {"time_gap_s": POSITIVE, "sample_period_s": POSITIVE}
 
     @abc.abstractmethod
     def build(self, context: ControllerContext) -> Controller:
@@ -168,26 +174,21 @@ class ControllerConfig(abc.ABC):
         θ = ``delay_s``), for :mod:`cacc_mpc.stability`; laws without one raise ConfigError."""
         raise ConfigError(f"controller {self.name!r} has no linear string transfer function")
 
-    def replace(self, **changes: Any) -> ControllerConfig:
-        """A copy with ``changes`` applied (unknown field names are rejected)."""
-        reject_unknown_keys(type(self).__name__, changes, {f.name for f in fields(self)})
-        return replace(self, **changes)
+
+CONTROLLERS: Registry[ControllerConfig] = Registry("controller")
+"""The registered controller configs by name."""
 
 
-_REGISTRY: dict[str, type[ControllerConfig]] = {}
-
-
-def register(config_cls: type[ControllerConfig]) -> type[ControllerConfig]:
-    """Class decorator: make ``config_cls`` available under ``config_cls.name``."""
-    if not config_cls.name:
-        raise ConfigError(f"{config_cls.__name__}.name must be a non-empty string")
-    _REGISTRY[config_cls.name] = config_cls
+def register(config_cls: type[C]) -> type[C]:
+    """Class decorator: make ``config_cls`` available under ``config_cls.name`` (a name taken
+    by another class is a :class:`ConfigError`)."""
+    CONTROLLERS.register(config_cls)
     return config_cls
 
 
 def available_controllers() -> list[str]:
     """Names accepted by :func:`controller_config` and the scenario factories."""
-    return sorted(_REGISTRY)
+    return CONTROLLERS.names()
 
 
 def controller_config(name: str | ControllerConfig, **overrides: Any) -> ControllerConfig:
@@ -199,11 +200,9 @@ def controller_config(name: str | ControllerConfig, **overrides: Any) -> Control
     overrides = {k: v for k, v in overrides.items() if not (k == "time_gap_s" and v is None)}
     if isinstance(name, ControllerConfig):
         return name.replace(**overrides) if overrides else name
-    if not isinstance(name, str) or name not in _REGISTRY:
+    if name not in CONTROLLERS:
         raise ConfigError(f"controller must be one of {available_controllers()} or a ControllerConfig, got {name!r}")
-    cls = _REGISTRY[name]
-    reject_unknown_keys(cls.__name__, overrides, {f.name for f in fields(cls)})
-    return cls(**overrides)
+    return CONTROLLERS.create(name, **overrides)
 
 
 def clip(value: float, low: float, high: float) -> float:

@@ -111,20 +111,14 @@ import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, ClassVar
 
-from ..constants import GRAVITY_MPS2
-from ..errors import ConfigError, SimulationError, check_bool, check_nonnegative, check_positive, check_range
-from .acc import CommercialACC, CommercialACCConfig, desired_range_m
+from ..constants import grip_accel_limits_mps2  # importable from here as before
+from ..errors import SimulationError
+from ..validation import BOOLEAN, NONNEGATIVE, POSITIVE, Interval
+from .acc import CommercialACC, CommercialACCConfig, CommercialACCSettings, desired_range_m
 from .base import Command, ControllerContext, Observation, register
-from .degraded import (
-    LINK_CONNECTED,
-    LINK_LOST,
-    TIME_GAP_RATE_S_PER_S,
-    V2V_RECOVERY_S,
-    DegradedTimeGap,
-    V2VLink,
-    degraded_mode,
-)
+from .degraded import LINK_CONNECTED, LINK_LOST, DegradedTimeGap, V2VLink, degraded_mode
 from .prediction import dead_reckon, message_is_fresh
+from .settings import DegradedGapSettings
 
 if TYPE_CHECKING:
     from ..channel import V2VMessage
@@ -136,11 +130,14 @@ _MIN_SPEED_FOR_HMOD_MPS = 0.1
 
 
 @register
-@dataclass(frozen=True)
-class CACCAddOnsConfig(CommercialACCConfig):
+@dataclass(frozen=True, kw_only=True)
+class CACCAddOnsConfig(DegradedGapSettings, CommercialACCSettings):
     """Settings of the paper's CACC with Add-Ons (registered as ``"cacc"``).
 
-    All fields of :class:`CommercialACCConfig` (the ACC it runs unchanged) plus the Add-Ons'.
+    All fields of the commercial ACC (:class:`~cacc_mpc.controllers.acc.CommercialACCSettings`,
+    the ACC it runs unchanged) plus the Add-Ons' and the V2V fallback's
+    (:class:`~cacc_mpc.controllers.settings.DegradedGapSettings`). Default time gap
+    h = 0.6 s, the paper's CACC.
     """
 
     name = "cacc"
@@ -155,59 +152,42 @@ class CACCAddOnsConfig(CommercialACCConfig):
     compute, TTC⁻¹_E,L [1/s] (NaN without a fresh Leading message), Ṙ_mod [m/s], d_brak [m]
     (NaN without any fresh message) and h_mod [s]."""
     time_gap_s: float = 0.6
-    """h [s]; the paper's CACC."""
     ttc_lim_s: float = 6.0
     """TTC_lim [s] Ego–Leading (paper; longer than 1.5–4 s as it spans a car)."""
     road_speed_limit_mps: float = 130.0 / 3.6
     """n₁ [m/s], the road speed limit (paper); 130 km/h, the Italian motorway limit."""
     braking_delay_s: float = 0.2
     """τ_s,delay [s], braking actuator delay in d_brak (ours: the paper gives no value)."""
-    friction_mu_min: float = 0.2
     friction_mu_norm: float = 0.9
-    """μ_min and μ_norm of the friction scaling f(μ) (paper, after Moon 2009)."""
+    """μ_norm of the friction scaling f(μ), where f = 1 (paper, after Moon 2009)."""
+    friction_mu_min: float = 0.2
+    """μ_min of the friction scaling f(μ), below ``friction_mu_norm`` (paper, after Moon 2009)."""
     friction_scale_at_min: float = 4.5
     """f(μ_min) = μ_norm/μ_min (paper, after Moon 2009); f(μ_norm) = 1."""
-    max_message_age_s: float = 0.5
-    """Older V2V messages count as missing (five missed 10 Hz broadcasts)."""
     use_grip: bool = True
     """Use μ̂ for the command limits and f(μ̂); False: limits [a_min, a_max] and f = 1."""
     h_mod_in_spacing_gains: bool = False
     """False: h_mod only in the desired distance (RH, switching line, d_set), the Winner gains
     stay τ_v = h, τ_d = γ/h; True: h_mod also in the gains, τ_v = h_mod, τ_d = γ/h_mod
     (module docstring: the two readings)."""
-    degraded_time_gap_s: float = 1.1
-    """h_deg [s] without V2V: the paper's commercial ACC gap (its Winner law is string stable
-    iff h ≥ 2τ = 1 s at the paper's τ = 0.5 s); max(h, h_deg) is used."""
-    time_gap_rate_s_per_s: float = TIME_GAP_RATE_S_PER_S
-    """Rate limit ρ of the change between h and h_deg [s/s] (ours;
-    :data:`cacc_mpc.controllers.degraded.TIME_GAP_RATE_S_PER_S`)."""
-    v2v_recovery_s: float = V2V_RECOVERY_S
-    """Fresh messages for this long [s] end a V2V loss (ours;
-    :data:`cacc_mpc.controllers.degraded.V2V_RECOVERY_S`)."""
 
-    def __post_init__(self) -> None:
-        super().__post_init__()
-        n = type(self).__name__
-        check_positive(f"{n}.ttc_lim_s", self.ttc_lim_s)
-        check_positive(f"{n}.road_speed_limit_mps", self.road_speed_limit_mps)
-        check_nonnegative(f"{n}.braking_delay_s", self.braking_delay_s)
-        mu_norm = check_range(f"{n}.friction_mu_norm", self.friction_mu_norm, 0.0, 1.5, low_open=True)
-        check_range(f"{n}.friction_mu_min", self.friction_mu_min, 0.0, mu_norm, low_open=True, high_open=True)
-        if check_positive(f"{n}.friction_scale_at_min", self.friction_scale_at_min) < 1.0:
-            raise ConfigError(f"{n}.friction_scale_at_min must be >= 1, got {self.friction_scale_at_min!r}")
-        check_positive(f"{n}.max_message_age_s", self.max_message_age_s)
-        check_bool(f"{n}.use_grip", self.use_grip)
-        check_bool(f"{n}.h_mod_in_spacing_gains", self.h_mod_in_spacing_gains)
-        check_positive(f"{n}.degraded_time_gap_s", self.degraded_time_gap_s)
-        check_positive(f"{n}.time_gap_rate_s_per_s", self.time_gap_rate_s_per_s)
-        check_nonnegative(f"{n}.v2v_recovery_s", self.v2v_recovery_s)
+    constraints = {
+        "ttc_lim_s": POSITIVE,
+        "road_speed_limit_mps": POSITIVE,
+        "braking_delay_s": NONNEGATIVE,
+        "friction_mu_norm": Interval(0.0, 1.5, low_open=True),
+        "friction_mu_min": Interval(0.0, "friction_mu_norm", low_open=True, high_open=True),
+        "friction_scale_at_min": Interval(1),
+        "use_grip": BOOLEAN,
+        "h_mod_in_spacing_gains": BOOLEAN,
+    }
 
-    def build(self, context: ControllerContext) -> CACCAddOns:  # type: ignore[override]
+    def build(self, context: ControllerContext) -> CACCAddOns:
         return CACCAddOns(self)
 
 
 @register
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class CACCHModGainsConfig(CACCAddOnsConfig):
     """The CACC with h_mod also in the Winner gains (``"cacc_h_mod_gains"``; module docstring)."""
 
@@ -216,18 +196,13 @@ class CACCHModGainsConfig(CACCAddOnsConfig):
 
 
 @register
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class CACCSpacingToParabolicConfig(CACCAddOnsConfig):
     """The CACC whose ACC hands spacing control over to the parabolic manoeuvre
     (``"cacc_spacing_to_parabolic"``; see :mod:`cacc_mpc.controllers.acc`)."""
 
     name = "cacc_spacing_to_parabolic"
     spacing_to_parabolic: bool = True
-
-
-def grip_accel_limits_mps2(mu: float, accel_min_mps2: float = -5.0, accel_max_mps2: float = 2.0) -> tuple[float, float]:
-    """(max(a_min, −μ g), min(a_max, μ g)) [m/s²], the grip-limited command range."""
-    return max(accel_min_mps2, -mu * GRAVITY_MPS2), min(accel_max_mps2, mu * GRAVITY_MPS2)
 
 
 def friction_scale(

@@ -50,47 +50,27 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-from ..errors import check_accel_limits, check_bool, check_nonnegative, check_positive
-from .base import Command, ControllerConfig, ControllerContext, Mode, Observation, clip, register
-from .degraded import RADAR_HELD, RADAR_HOLD_S, RADAR_MEASURED, TARGET_LOST_COAST_S, RadarHold
+from ..validation import POSITIVE
+from .base import Command, ControllerContext, Mode, Observation, clip, register
+from .degraded import RADAR_HELD, RADAR_MEASURED, RadarHold
+from .settings import SetSpeedCapSettings, SpacingSettings, TargetLossSettings
 
 
 @register
-@dataclass(frozen=True)
-class CTGConfig(ControllerConfig):
-    """Settings of the linear CTG law (registered as ``"ctg"``)."""
+@dataclass(frozen=True, kw_only=True)
+class CTGConfig(SetSpeedCapSettings, TargetLossSettings, SpacingSettings):
+    """Settings of the linear CTG law (registered as ``"ctg"``).
+
+    Default time gap h = 1.1 s, as the paper's commercial ACC (string stable for τ = 0.5 s).
+    Shared fields: :mod:`cacc_mpc.controllers.settings`.
+    """
 
     name = "ctg"
     time_gap_s: float = 1.1
-    """h [s]; default as the paper's commercial ACC (string stable for τ = 0.5 s)."""
     gain_lambda_1ps: float = 0.1
     """λ [1/s] of eq. controller_CTH (ours: a gentle gap correction, 1/λ = 10 s)."""
-    standstill_gap_m: float = 2.0
-    """d_min [m] (paper, after Rajamani 2006)."""
-    speed_gain_1ps: float = 0.3
-    """Gain k [1/s] of the cruise law k (v_set − v): without a radar target, and as the
-    set-speed cap."""
-    accel_min_mps2: float = -5.0
-    accel_max_mps2: float = 2.0
-    """Command limits [m/s²], the paper's a_min^des and a_max^des."""
-    radar_hold_s: float = RADAR_HOLD_S
-    """Radar hold [s] (ours, as the MPC's; :data:`cacc_mpc.controllers.degraded.RADAR_HOLD_S`)."""
-    target_lost_coast_s: float = TARGET_LOST_COAST_S
-    """No acceleration for this long [s] after the hold with the target still lost (ours;
-    :data:`cacc_mpc.controllers.degraded.TARGET_LOST_COAST_S`)."""
-    cap_at_set_speed: bool = True
-    """True: the command is min(gap law, k (v_set − v)), never driving above the set speed
-    behind a distant target (ours, module docstring); False: the printed law."""
 
-    def __post_init__(self) -> None:
-        super().__post_init__()
-        n = type(self).__name__
-        for name in ("gain_lambda_1ps", "standstill_gap_m", "speed_gain_1ps"):
-            check_positive(f"{n}.{name}", getattr(self, name))
-        for name in ("radar_hold_s", "target_lost_coast_s"):
-            check_nonnegative(f"{n}.{name}", getattr(self, name))
-        check_accel_limits(n, self.accel_min_mps2, self.accel_max_mps2)
-        check_bool(f"{n}.cap_at_set_speed", self.cap_at_set_speed)
+    constraints = {"gain_lambda_1ps": POSITIVE}
 
     def string_transfer_function(self, lag_s: float, delay_s: float) -> Any:
         """Γ of the CTG law (radar only: the V2V delay does not enter)."""

@@ -86,84 +86,33 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-from ..errors import check_accel_limits, check_bool, check_nonnegative, check_positive
-from .base import Command, ControllerConfig, ControllerContext, Mode, Observation, clip, register
+from ..validation import POSITIVE
+from .base import Command, ControllerContext, Mode, Observation, clip, register
 from .ctg import cruise_accel_mps2, ctg_accel_mps2
-from .degraded import (
-    LINK_CONNECTED,
-    LINK_LOST,
-    RADAR_HELD,
-    RADAR_HOLD_S,
-    RADAR_MEASURED,
-    TARGET_LOST_COAST_S,
-    TIME_GAP_RATE_S_PER_S,
-    V2V_RECOVERY_S,
-    DegradedTimeGap,
-    RadarHold,
-    V2VLink,
-)
+from .degraded import LINK_CONNECTED, LINK_LOST, RADAR_HELD, RADAR_MEASURED, DegradedTimeGap, RadarHold, V2VLink
+from .settings import DegradedGapSettings, SetSpeedCapSettings, SpacingSettings, TargetLossSettings
 
 
 @register
-@dataclass(frozen=True)
-class PloegConfig(ControllerConfig):
-    """Settings of the Ploeg 2011 CACC (registered as ``"ploeg"``)."""
+@dataclass(frozen=True, kw_only=True)
+class PloegConfig(SetSpeedCapSettings, DegradedGapSettings, TargetLossSettings, SpacingSettings):
+    """Settings of the Ploeg 2011 CACC (registered as ``"ploeg"``).
+
+    Default time gap h = 0.7 s, Ploeg et al. 2011 experiments; the standstill gap r is the
+    paper's d_min, so that all laws share one standstill gap. Shared fields:
+    :mod:`cacc_mpc.controllers.settings`.
+    """
 
     name = "ploeg"
     time_gap_s: float = 0.7
-    """h [s]; Ploeg et al. 2011 experiments."""
     gain_kp_1ps2: float = 0.2
     """k_p [1/s²]; Ploeg et al. 2011."""
     gain_kd_1ps: float = 0.7
     """k_d [1/s]; Ploeg et al. 2011."""
-    standstill_gap_m: float = 2.0
-    """r [m]; the paper's d_min, so that all laws share one standstill gap."""
-    max_message_age_s: float = 0.5
-    """Older messages count as missing (five missed 10 Hz broadcasts)."""
-    speed_gain_1ps: float = 0.3
-    """Gain k [1/s] of the cruise law k (v_set − v): without a radar target, and as the
-    set-speed cap."""
-    accel_min_mps2: float = -5.0
-    accel_max_mps2: float = 2.0
-    """Command limits [m/s²], as the paper's a_min^des, a_max^des."""
-    degraded_time_gap_s: float = 1.1
-    """h_deg [s] of the CTG fallback without V2V: string stable iff h ≥ 2τ = 1 s at the
-    paper's τ = 0.5 s; 1.1 s as the paper's commercial ACC (and the CTG default)."""
     degraded_gain_lambda_1ps: float = 0.1
     """λ [1/s] of the CTG fallback, as :class:`~cacc_mpc.controllers.ctg.CTGConfig`."""
-    time_gap_rate_s_per_s: float = TIME_GAP_RATE_S_PER_S
-    """Rate limit ρ of the change between h and h_deg [s/s] (ours;
-    :data:`cacc_mpc.controllers.degraded.TIME_GAP_RATE_S_PER_S`)."""
-    v2v_recovery_s: float = V2V_RECOVERY_S
-    """Fresh messages for this long [s] end a V2V loss (ours;
-    :data:`cacc_mpc.controllers.degraded.V2V_RECOVERY_S`)."""
-    radar_hold_s: float = RADAR_HOLD_S
-    """Radar hold [s] (ours, as the MPC's; :data:`cacc_mpc.controllers.degraded.RADAR_HOLD_S`)."""
-    target_lost_coast_s: float = TARGET_LOST_COAST_S
-    """No acceleration for this long [s] after the hold with the target still lost (ours;
-    :data:`cacc_mpc.controllers.degraded.TARGET_LOST_COAST_S`)."""
-    cap_at_set_speed: bool = True
-    """True: the command is min(eq. (8), k (v_set − v)), never driving above the set speed
-    behind a distant target (ours, module docstring); False: eq. (8) as printed."""
 
-    def __post_init__(self) -> None:
-        super().__post_init__()
-        n = type(self).__name__
-        for name in (
-            "gain_kp_1ps2",
-            "gain_kd_1ps",
-            "standstill_gap_m",
-            "max_message_age_s",
-            "speed_gain_1ps",
-            "degraded_time_gap_s",
-            "degraded_gain_lambda_1ps",
-            "time_gap_rate_s_per_s",
-        ):
-            check_positive(f"{n}.{name}", getattr(self, name))
-        for name in ("v2v_recovery_s", "radar_hold_s", "target_lost_coast_s"):
-            check_nonnegative(f"{n}.{name}", getattr(self, name))
-        check_accel_limits(n, self.accel_min_mps2, self.accel_max_mps2)
-        check_bool(f"{n}.cap_at_set_speed", self.cap_at_set_speed)
+    constraints = {"gain_kp_1ps2": POSITIVE, "gain_kd_1ps": POSITIVE, "degraded_gain_lambda_1ps": POSITIVE}
 
     def string_transfer_function(self, lag_s: float, delay_s: float) -> Any:
         """Γ of the Ploeg law with the predecessor's command delayed by θ = ``delay_s``."""

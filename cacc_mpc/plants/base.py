@@ -21,12 +21,16 @@ from __future__ import annotations
 
 import abc
 from collections.abc import Sequence
-from dataclasses import dataclass, fields, replace
-from typing import Any, ClassVar, Protocol
+from dataclasses import dataclass
+from typing import Any, ClassVar, Protocol, TypeVar
 
 import numpy as np
 
-from ..errors import ConfigError, ConfigTypeError, reject_unknown_keys
+from ..errors import ConfigError, ConfigTypeError
+from ..registry import Registry
+from ..validation import Settings
+
+P = TypeVar("P", bound="PlantConfig")
 
 
 class PlantBank(Protocol):
@@ -45,8 +49,9 @@ class PlantBank(Protocol):
 
 
 @dataclass(frozen=True)
-class PlantConfig(abc.ABC):
-    """Base of the frozen plant settings; subclasses add their fields and a bank."""
+class PlantConfig(Settings, abc.ABC):
+    """Base of the frozen plant settings; subclasses add their fields, their ``constraints``
+    table (:mod:`cacc_mpc.validation`, checked when a config is built) and a bank."""
 
     name: ClassVar[str] = ""
     recorded_signals: ClassVar[tuple[str, ...]] = ()
@@ -68,26 +73,20 @@ class PlantConfig(abc.ABC):
         """The bank of ``configs`` (all of this class) at plant step ``step_s`` [s], starting
         at ``speed_mps`` and ``accel_mps2`` (one entry per config)."""
 
-    def replace(self, **changes: Any) -> PlantConfig:
-        """A copy with ``changes`` applied (unknown field names are rejected)."""
-        reject_unknown_keys(type(self).__name__, changes, {f.name for f in fields(self)})
-        return replace(self, **changes)
+PLANTS: Registry[PlantConfig] = Registry("plant")
+"""The registered plant configs by name."""
 
 
-_REGISTRY: dict[str, type[PlantConfig]] = {}
-
-
-def register_plant(config_cls: type[PlantConfig]) -> type[PlantConfig]:
-    """Class decorator: make ``config_cls`` available under ``config_cls.name``."""
-    if not config_cls.name:
-        raise ConfigError(f"{config_cls.__name__}.name must be a non-empty string")
-    _REGISTRY[config_cls.name] = config_cls
+def register_plant(config_cls: type[P]) -> type[P]:
+    """Class decorator: make ``config_cls`` available under ``config_cls.name`` (a name taken
+    by another class is a :class:`ConfigError`)."""
+    PLANTS.register(config_cls)
     return config_cls
 
 
 def available_plants() -> list[str]:
     """Names accepted by :func:`plant_config` and the scenario factories' ``plant=``."""
-    return sorted(_REGISTRY)
+    return PLANTS.names()
 
 
 def plant_config(plant: str | PlantConfig, **overrides: Any) -> PlantConfig:
@@ -97,11 +96,9 @@ def plant_config(plant: str | PlantConfig, **overrides: Any) -> PlantConfig:
         return plant.replace(**overrides) if overrides else plant
     if not isinstance(plant, str):
         raise ConfigTypeError(f"plant must be one of {available_plants()} or a PlantConfig, got {plant!r}")
-    if plant not in _REGISTRY:
+    if plant not in PLANTS:
         raise ConfigError(f"plant must be one of {available_plants()} or a PlantConfig, got {plant!r}")
-    cls = _REGISTRY[plant]
-    reject_unknown_keys(cls.__name__, overrides, {f.name for f in fields(cls)})
-    return cls(**overrides)
+    return PLANTS.create(plant, **overrides)
 
 
 class PlantGroups:

@@ -88,13 +88,14 @@ import functools
 import itertools
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from typing import ClassVar
 
 import numpy as np
 
 from ..constants import GRAVITY_MPS2
-from ..errors import ConfigError, ConfigTypeError, check_finite, check_nonnegative, check_positive, check_range
+from ..errors import ConfigError, check_nonnegative, check_positive
+from ..validation import FINITE, NONNEGATIVE, POSITIVE, Interval, NumberTuple
 from .base import PlantConfig, register_plant
 
 RPM_PER_RADPS = 60.0 / (2.0 * math.pi)
@@ -263,34 +264,35 @@ class DetailedPlantConfig(PlantConfig):
     roughly the brakes), so the PI corrects model errors, not the actuators' own lag; ours,
     equal to ``engine_response_s``."""
 
+    constraints = {
+        **dict.fromkeys(_TUPLE_FIELDS, NumberTuple(NONNEGATIVE)),
+        **dict.fromkeys(
+            (
+                "lag_s curb_mass_kg wheelbase_m cg_height_m wheel_radius_m wheel_inertia_kgm2 air_density_kgpm3"
+                " drag_coefficient frontal_area_m2 rolling_resistance idle_speed_rpm engine_response_s"
+                " stall_torque_ratio final_drive_ratio shift_time_s brake_dead_time_s brake_lag_s"
+                " max_brake_torque_nm tyre_slip_stiffness controller_ki_1ps controller_integral_max_mps2"
+                " controller_reference_lag_s"
+            ).split(),
+            POSITIVE,
+        ),
+        **dict.fromkeys(("passenger_mass_kg", "engine_inertia_kgm2", "controller_kp"), NONNEGATIVE),
+        **dict.fromkeys(("front_axle_load_fraction", "brake_front_share", "hold_brake_pedal"), Interval(0.0, 1.0)),
+        **dict.fromkeys(("driveline_efficiency", "upshift_reserve", "downshift_reserve"), Interval(0.0, 1.0, low_open=True)),
+        "road_grade": Interval(-0.3, 0.3),
+        "tyre_shape_factor": Interval(1.0, 2.0, low_open=True, high_open=True),
+        **dict.fromkeys(
+            (
+                "redline_rpm stall_speed_rpm upshift_rpm_light upshift_rpm_full downshift_rpm_light"
+                " downshift_rpm_full upshift_max_rpm downshift_max_rpm"
+            ).split(),
+            FINITE,  # ordered against each other by _check_engine and _check_gearbox
+        ),
+    }
+
     def __post_init__(self) -> None:
+        super().__post_init__()  # the table; then the relations between fields
         owner = type(self).__name__
-        for name in _TUPLE_FIELDS:
-            value = getattr(self, name)
-            if isinstance(value, str | bytes) or not isinstance(value, Sequence | np.ndarray):
-                raise ConfigTypeError(f"{owner}.{name} must be a sequence of numbers, got {value!r}")
-            object.__setattr__(self, name, tuple(float(check_nonnegative(f"{owner}.{name}", x)) for x in value))
-        for f in fields(self):
-            if f.name not in _TUPLE_FIELDS:
-                check_finite(f"{owner}.{f.name}", getattr(self, f.name))
-        positive = (
-            "lag_s curb_mass_kg wheelbase_m cg_height_m wheel_radius_m wheel_inertia_kgm2 air_density_kgpm3"
-            " drag_coefficient frontal_area_m2 rolling_resistance idle_speed_rpm engine_response_s"
-            " stall_torque_ratio final_drive_ratio shift_time_s brake_dead_time_s brake_lag_s max_brake_torque_nm"
-            " tyre_shape_factor tyre_slip_stiffness controller_ki_1ps controller_integral_max_mps2"
-            " controller_reference_lag_s"
-        )
-        for name in positive.split():
-            check_positive(f"{owner}.{name}", getattr(self, name))
-        for name in ("passenger_mass_kg", "engine_inertia_kgm2", "controller_kp"):
-            check_nonnegative(f"{owner}.{name}", getattr(self, name))
-        for name in ("front_axle_load_fraction", "brake_front_share", "hold_brake_pedal"):
-            check_range(f"{owner}.{name}", getattr(self, name), 0.0, 1.0)
-        check_range(f"{owner}.road_grade", self.road_grade, -0.3, 0.3)
-        check_range(f"{owner}.driveline_efficiency", self.driveline_efficiency, 0.0, 1.0, low_open=True)
-        check_range(f"{owner}.tyre_shape_factor", self.tyre_shape_factor, 1.0, 2.0, low_open=True, high_open=True)
-        for name in ("upshift_reserve", "downshift_reserve"):
-            check_range(f"{owner}.{name}", getattr(self, name), 0.0, 1.0, low_open=True)
         self._check_engine(owner)
         self._check_gearbox(owner)
 

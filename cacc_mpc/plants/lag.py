@@ -22,7 +22,6 @@ the position advances to the stopping point and a braking acceleration is releas
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import ClassVar
@@ -30,7 +29,8 @@ from typing import ClassVar
 import numpy as np
 
 from ..constants import GRAVITY_MPS2
-from ..errors import ConfigError, check_mu, check_nonnegative, check_positive
+from ..errors import check_mu, check_nonnegative, check_positive
+from ..validation import POSITIVE, Interval
 from .base import PlantConfig, register_plant
 
 
@@ -48,11 +48,11 @@ class LagPlantConfig(PlantConfig):
     accel_min_mps2: float = -10.0
     """Brake-system limit [m/s²]; on real roads the tyre limit −μg binds first."""
 
-    def __post_init__(self) -> None:
-        check_positive("LagPlantConfig.lag_s", self.lag_s)
-        check_positive("LagPlantConfig.accel_max_mps2", self.accel_max_mps2)
-        if not (math.isfinite(self.accel_min_mps2) and self.accel_min_mps2 < 0.0):
-            raise ConfigError(f"LagPlantConfig.accel_min_mps2 must be finite and < 0, got {self.accel_min_mps2!r}")
+    constraints = {
+        "lag_s": POSITIVE,
+        "accel_max_mps2": POSITIVE,
+        "accel_min_mps2": Interval(high=0, high_open=True, reason="a deceleration"),
+    }
 
     @classmethod
     def build_bank(

@@ -5,9 +5,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
-from ...errors import ConfigError, check_bool, check_finite, check_int, check_nonnegative, check_positive
-from ..base import ControllerConfig, ControllerContext, register
+from ...validation import BOOLEAN, NONNEGATIVE, POSITIVE, Instance, Integer, Options, OrNone
+from ..base import ControllerContext, register
 from ..prediction import EXTRAPOLATIONS
+from ..settings import CruiseSettings, SpacingSettings, V2VSettings
 from .model import CondensedQP, Weights
 
 if TYPE_CHECKING:
@@ -40,12 +41,17 @@ def implement_with(
 
 
 @register
-@dataclass(frozen=True)
-class MPCConfig(ControllerConfig):
+@dataclass(frozen=True, kw_only=True)
+class MPCConfig(CruiseSettings, V2VSettings, SpacingSettings):
     """Model predictive CACC with μ-dependent acceleration and jerk limits and V2V previews.
 
     Prediction model, cost and constraints: :mod:`cacc_mpc.controllers.mpc.model`; the step
-    (previews, fallback, speed control): :mod:`cacc_mpc.controllers.mpc.controller`.
+    (previews, fallback, speed control): :mod:`cacc_mpc.controllers.mpc.controller`. Shared
+    fields: :mod:`cacc_mpc.controllers.settings`; defaults h = 0.6 s (the paper's CACC gap)
+    and T_s = 0.1 s (10 Hz, the rate of the V2V messages it plans on). The cruise law
+    k (v_set − v) runs without a radar target and whenever it asks for less than the MPC (a
+    far target, not above the set speed); the command limits are narrowed by the grip
+    limits ±μ̂ g.
 
     **Jerk bounds** (a function of μ̂): in normal driving the comfort bound
     |u_k − u_{k−1}|/T_s ≤ j_c = ``jerk_comfort_mps3`` both ways (2.5 m/s³, the average jerk
@@ -60,14 +66,10 @@ class MPCConfig(ControllerConfig):
     name = "mpc"
     diagnostic_signals = ("qp_update_time_s", "max_slack_m", "preview_accel_mps2")
     time_gap_s: float = 0.6
-    """h [s] of the spacing policy d_min + h·v (the paper's CACC gap)."""
     sample_period_s: float = 0.1
-    """T_s [s]: 10 Hz, the rate of the V2V messages it plans on."""
     horizon: int = 50
     """N samples: 5 s at 10 Hz, longer than the lower-level response (≈ 3τ = 1.5 s) plus the
     time to brake 60 km/h at 4.5 m/s² only in part; the braking-distance row covers the rest."""
-    standstill_gap_m: float = 2.0
-    """d_min [m], shared with the paper's ACC."""
     spacing_error_weight: float = 0.3
     """q_e on e² [1/m²]. The four tracking weights were chosen together on the paper's
     oscillations (h = 0.6 s, lag plant, default channel) for string gains ≤ 1 of every
@@ -90,18 +92,13 @@ class MPCConfig(ControllerConfig):
     """w₁ on ε [1/m]: the exact-penalty part (large enough that ε = 0 whenever feasible)."""
     slack_quadratic_weight: float = 1.0e4
     """w₂ on ε² [1/m²]: keeps the QP strictly convex in ε."""
-    accel_min_mps2: float = -5.0
-    accel_max_mps2: float = 2.0
-    """Actuator limits [m/s²], as the paper's a_min^des, a_max^des; the grip limits ±μ̂ g
-    narrow them."""
     jerk_comfort_mps3: float = 2.5
     """j_c [m/s³], ISO 15622 comfort jerk."""
     brake_rise_time_s: float = 0.2
     """t_rise [s]: time in which the command may reach the grip limit in an emergency (brake
     assistants build up full pressure in about 0.15–0.3 s; the lower-level lag τ comes on
-    top). Measured with the paper's braking leader (−4.5 m/s²) on a μ = 0.4 road, beyond its
-    grip (a case scenarios now reject): 0.5 s collided, 0.2 s kept 0.68 m (the paper's CACC
-    0.87 m)."""
+    top). Chosen with the paper's braking leader (−4.5 m/s²) on a road beyond its grip, where
+    a slower rise collided (the docs' MPC report measures the margins)."""
     emergency_decel_mps2: float = 2.0
     """An emergency is a previewed predecessor deceleration, or the constant deceleration
     min(a_p, 0) − Ṙ²/(2(R − d_min)) that ends the closing at d_min, beyond this [m/s²]
@@ -118,31 +115,20 @@ class MPCConfig(ControllerConfig):
     degraded_time_gap_s: float | None = None
     """Time gap [s] without fresh V2V data (radar only, ``Mode.SPACING_DEGRADED``), in a QP
     of its own; the larger of it and ``time_gap_s`` is used; None: ``time_gap_s``. A larger
-    radar-only gap is safer in a braking without V2V (paper braking at h = 0.6 s: the second
-    follower came within 0.4 m of its predecessor; with 1.1 s, within 8 m, measured), but the
-    switch is a step in the set-point: under bursty loss (Gilbert–Elliott 10 %, bursts of
-    10) it raised the largest L∞ string gain of the T = 20 s oscillation from 1.27 to 4.34
-    (measured), so it is off by default."""
-    radar_hold_s: float = 0.5
-    """After a radar dropout the last valid R, Ṙ are carried on (Ṙ from the predecessor's
-    V2V speed if fresh) for this long [s], recorded as ``Mode.SPACING_DEGRADED``; then the
-    target counts as lost (speed control)."""
-    max_message_age_s: float = 0.5
-    """Older V2V messages count as missing: radar-only prediction (five missed broadcasts)."""
+    radar-only gap is safer in a braking without V2V, but the switch is a step in the
+    set-point, which under bursty loss raises the string gains of the oscillations (the docs'
+    MPC report measures both), so it is off by default."""
     preview_extrapolation: str = "decay"
     """How a broadcast acceleration without a plan is extended over the horizon:
     ``"hold"`` or ``"decay"`` (see :mod:`cacc_mpc.controllers.prediction`)."""
     preview_decay_s: float = 3.0
     """τ_a [s] of the ``"decay"`` extrapolation. With ``"hold"`` (or a short τ_a) the MPC
-    behind a vehicle without a plan overshoots its predecessor's acceleration steps (L∞ string
-    gain up to 1.19 measured behind the oscillating leader); 3 s keeps it ≤ 1."""
+    behind a vehicle without a plan overshoots its predecessor's acceleration steps (an L∞
+    string gain above 1 behind the oscillating leader); 3 s keeps it ≤ 1."""
     use_leading_vehicle: bool = False
     """Also use the vehicle two ahead (the paper's two-predecessor topology): the preview is
     min(a_prec,k, a_lead,k−m), the leading vehicle's braking reaching the predecessor
     m = round(τ/T_s) samples later (its lower-level lag)."""
-    speed_gain_1ps: float = 0.3
-    """k [1/s] of the speed controller u = k(v_set − v), used without a radar target and
-    whenever it asks for less than the MPC (a far target, not above the set speed)."""
     solver: str = "daqp"
     """QP solver: ``"daqp"`` (condensed, workspace reused, warm started), ``"osqp"`` (sparse,
     set up once, warm started) or any installed qpsolvers backend (condensed)."""
@@ -153,49 +139,36 @@ class MPCConfig(ControllerConfig):
     """CasADi plugin for ``backend="casadi"`` (``"ipopt"`` or a conic plugin such as
     ``"qpoases"``, ``"osqp"``)."""
 
+    constraints = {
+        "radar_hold_s": POSITIVE,
+        "horizon": Integer(2),
+        "spacing_error_weight": NONNEGATIVE,
+        "relative_speed_weight": NONNEGATIVE,
+        "accel_weight": NONNEGATIVE,
+        "jerk_weight": POSITIVE,
+        "terminal_spacing_error_weight": NONNEGATIVE,
+        "terminal_relative_speed_weight": NONNEGATIVE,
+        "slack_linear_weight": POSITIVE,
+        "slack_quadratic_weight": POSITIVE,
+        "jerk_comfort_mps3": POSITIVE,
+        "brake_rise_time_s": POSITIVE,
+        "emergency_decel_mps2": POSITIVE,
+        "reaction_time_s": NONNEGATIVE,
+        "linearisation_band_mps": POSITIVE,
+        "degraded_time_gap_s": OrNone(POSITIVE),
+        "preview_extrapolation": Options(EXTRAPOLATIONS),
+        "preview_decay_s": POSITIVE,
+        "use_leading_vehicle": BOOLEAN,
+        "backend": Options(BACKENDS),
+        "solver": Instance(str, "solver name"),
+        "casadi_solver": Instance(str, "CasADi plugin name"),
+    }
+
     def __post_init__(self) -> None:
         super().__post_init__()
-        n = type(self).__name__
-        check_int(f"{n}.horizon", self.horizon, 2)
-        check_positive(f"{n}.standstill_gap_m", self.standstill_gap_m)
-        for field in (
-            "spacing_error_weight",
-            "relative_speed_weight",
-            "accel_weight",
-            "terminal_spacing_error_weight",
-            "terminal_relative_speed_weight",
-            "reaction_time_s",
-        ):
-            check_nonnegative(f"{n}.{field}", getattr(self, field))
-        for field in (
-            "jerk_weight",
-            "slack_linear_weight",
-            "slack_quadratic_weight",
-            "jerk_comfort_mps3",
-            "brake_rise_time_s",
-            "emergency_decel_mps2",
-            "linearisation_band_mps",
-            "max_message_age_s",
-            "radar_hold_s",
-            "preview_decay_s",
-            "speed_gain_1ps",
-        ):
-            check_positive(f"{n}.{field}", getattr(self, field))
-        if check_finite(f"{n}.accel_min_mps2", self.accel_min_mps2) >= 0.0:
-            raise ConfigError(f"{n}.accel_min_mps2 must be < 0, got {self.accel_min_mps2!r}")
-        check_positive(f"{n}.accel_max_mps2", self.accel_max_mps2)
-        if self.preview_extrapolation not in EXTRAPOLATIONS:
-            raise ConfigError(
-                f"{n}.preview_extrapolation must be one of {EXTRAPOLATIONS}, got {self.preview_extrapolation!r}"
-            )
-        check_bool(f"{n}.use_leading_vehicle", self.use_leading_vehicle)
-        if self.degraded_time_gap_s is not None:
-            check_positive(f"{n}.degraded_time_gap_s", self.degraded_time_gap_s)
-        if self.backend not in BACKENDS:
-            raise ConfigError(f"{n}.backend must be one of {BACKENDS}, got {self.backend!r}")
         from .solvers import check_solver_name
 
-        check_solver_name(f"{n}.solver", self.solver, self.backend, self.casadi_solver)
+        check_solver_name(f"{type(self).__name__}.solver", self.solver, self.backend, self.casadi_solver)
 
     def string_transfer_function(self, lag_s: float, delay_s: float) -> FrequencyResponse:
         """The sampled-data Γ of the MPC's unconstrained law
