@@ -151,7 +151,7 @@ from dataclasses import dataclass
 from typing import Any, ClassVar
 
 from ..constants import GRAVITY_MPS2
-from ..validation import BOOLEAN, NONNEGATIVE, POSITIVE, Interval
+from ..validation import BOOLEAN, NONNEGATIVE, POSITIVE, Constraints, Interval
 from .base import Command, ControllerContext, Mode, Observation, clip, register
 from .degraded import RADAR_HELD, RadarHold, degraded_mode
 from .settings import SpacingSettings, TargetLossSettings
@@ -198,7 +198,7 @@ class CommercialACCSettings(TargetLossSettings, SpacingSettings):
     """True: SPACING → PARABOLIC when R − R_line < ``tol_linear_parabolic_m`` (module
     docstring); False: spacing control keeps the target whatever R − R_line."""
 
-    constraints = {
+    constraints: ClassVar[Constraints] = {
         "radar_range_m": POSITIVE,
         "coasting_decel_mps2": POSITIVE,
         "tol_speed_linear_m": POSITIVE,

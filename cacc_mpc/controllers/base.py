@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING, Any, ClassVar, NamedTuple, Protocol, TypeVar
 
 from ..errors import ConfigError
 from ..registry import Registry
-from ..validation import POSITIVE, Settings
+from ..validation import POSITIVE, Constraints, Settings
 
 if TYPE_CHECKING:
     from ..channel import V2VMessage
@@ -163,7 +163,7 @@ class ControllerConfig(Settings, abc.ABC):
     sample_period_s: float = 0.01
     """T_s [s], the period at which the simulation calls ``step`` and holds its command."""
 
-    constraints = {"time_gap_s": POSITIVE, "sample_period_s": POSITIVE}
+    constraints: ClassVar[Constraints] = {"time_gap_s": POSITIVE, "sample_period_s": POSITIVE}
 
     @abc.abstractmethod
     def build(self, context: ControllerContext) -> Controller:

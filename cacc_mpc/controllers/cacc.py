@@ -113,7 +113,7 @@ from typing import TYPE_CHECKING, ClassVar
 
 from ..constants import grip_accel_limits_mps2  # importable from here as before
 from ..errors import SimulationError
-from ..validation import BOOLEAN, NONNEGATIVE, POSITIVE, Interval
+from ..validation import BOOLEAN, NONNEGATIVE, POSITIVE, Constraints, Interval
 from .acc import CommercialACC, CommercialACCConfig, CommercialACCSettings, desired_range_m
 from .base import Command, ControllerContext, Observation, register
 from .degraded import LINK_CONNECTED, LINK_LOST, DegradedTimeGap, V2VLink, degraded_mode
@@ -171,7 +171,7 @@ class CACCAddOnsConfig(DegradedGapSettings, CommercialACCSettings):
     stay τ_v = h, τ_d = γ/h; True: h_mod also in the gains, τ_v = h_mod, τ_d = γ/h_mod
     (module docstring: the two readings)."""
 
-    constraints = {
+    constraints: ClassVar[Constraints] = {
         "ttc_lim_s": POSITIVE,
         "road_speed_limit_mps": POSITIVE,
         "braking_delay_s": NONNEGATIVE,

@@ -48,9 +48,9 @@ measures and the set-speed cap does not act, the law is eq. controller_CTH exact
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar
 
-from ..validation import POSITIVE
+from ..validation import POSITIVE, Constraints
 from .base import Command, ControllerContext, Mode, Observation, clip, register
 from .degraded import RADAR_HELD, RADAR_MEASURED, RadarHold
 from .settings import SetSpeedCapSettings, SpacingSettings, TargetLossSettings
@@ -70,7 +70,7 @@ class CTGConfig(SetSpeedCapSettings, TargetLossSettings, SpacingSettings):
     gain_lambda_1ps: float = 0.1
     """λ [1/s] of eq. controller_CTH (ours: a gentle gap correction, 1/λ = 10 s)."""
 
-    constraints = {"gain_lambda_1ps": POSITIVE}
+    constraints: ClassVar[Constraints] = {"gain_lambda_1ps": POSITIVE}
 
     def string_transfer_function(self, lag_s: float, delay_s: float) -> Any:
         """Γ of the CTG law (radar only: the V2V delay does not enter)."""

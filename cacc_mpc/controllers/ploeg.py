@@ -84,9 +84,9 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar
 
-from ..validation import POSITIVE
+from ..validation import POSITIVE, Constraints
 from .base import Command, ControllerContext, Mode, Observation, clip, register
 from .ctg import cruise_accel_mps2, ctg_accel_mps2
 from .degraded import LINK_CONNECTED, LINK_LOST, RADAR_HELD, RADAR_MEASURED, DegradedTimeGap, RadarHold, V2VLink
@@ -112,7 +112,11 @@ class PloegConfig(SetSpeedCapSettings, DegradedGapSettings, TargetLossSettings, 
     degraded_gain_lambda_1ps: float = 0.1
     """λ [1/s] of the CTG fallback, as :class:`~cacc_mpc.controllers.ctg.CTGConfig`."""
 
-    constraints = {"gain_kp_1ps2": POSITIVE, "gain_kd_1ps": POSITIVE, "degraded_gain_lambda_1ps": POSITIVE}
+    constraints: ClassVar[Constraints] = {
+        "gain_kp_1ps2": POSITIVE,
+        "gain_kd_1ps": POSITIVE,
+        "degraded_gain_lambda_1ps": POSITIVE,
+    }
 
     def string_transfer_function(self, lag_s: float, delay_s: float) -> Any:
         """Γ of the Ploeg law with the predecessor's command delayed by θ = ``delay_s``."""

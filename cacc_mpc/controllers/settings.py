@@ -27,8 +27,9 @@ The defaults and the reasoning behind the degraded-mode ones are those of
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import ClassVar
 
-from ..validation import BOOLEAN, NONNEGATIVE, POSITIVE, Interval
+from ..validation import BOOLEAN, NONNEGATIVE, POSITIVE, Constraints, Interval
 from .base import ControllerConfig
 from .degraded import RADAR_HOLD_S, TARGET_LOST_COAST_S, TIME_GAP_RATE_S_PER_S, V2V_RECOVERY_S
 
@@ -51,7 +52,7 @@ class SpacingSettings(ControllerConfig):
     ``Mode.SPACING_DEGRADED``; then the target counts as lost (ours; reasoning at
     :data:`cacc_mpc.controllers.degraded.RADAR_HOLD_S`)."""
 
-    constraints = {
+    constraints: ClassVar[Constraints] = {
         "standstill_gap_m": POSITIVE,
         "accel_min_mps2": Interval(high=0, high_open=True, reason="a deceleration"),
         "accel_max_mps2": POSITIVE,
@@ -68,7 +69,7 @@ class TargetLossSettings(ControllerConfig):
     so that a car that was just there is not driven into (ours;
     :data:`cacc_mpc.controllers.degraded.TARGET_LOST_COAST_S`)."""
 
-    constraints = {"target_lost_coast_s": NONNEGATIVE}
+    constraints: ClassVar[Constraints] = {"target_lost_coast_s": NONNEGATIVE}
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -78,7 +79,7 @@ class V2VSettings(ControllerConfig):
     max_message_age_s: float = 0.5
     """Older V2V messages count as missing (five missed 10 Hz broadcasts)."""
 
-    constraints = {"max_message_age_s": POSITIVE}
+    constraints: ClassVar[Constraints] = {"max_message_age_s": POSITIVE}
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -102,7 +103,7 @@ class DegradedGapSettings(V2VSettings):
     """Fresh messages for this long [s] end a V2V loss (ours;
     :data:`cacc_mpc.controllers.degraded.V2V_RECOVERY_S`)."""
 
-    constraints = {
+    constraints: ClassVar[Constraints] = {
         "degraded_time_gap_s": POSITIVE,
         "time_gap_rate_s_per_s": POSITIVE,
         "v2v_recovery_s": NONNEGATIVE,
@@ -117,7 +118,7 @@ class CruiseSettings(ControllerConfig):
     """Gain k [1/s] of the cruise law k (v_set − v) (Plexe's cruise control, Segata et al.
     2014): used without a radar target, and as the set-speed cap on the gap law."""
 
-    constraints = {"speed_gain_1ps": POSITIVE}
+    constraints: ClassVar[Constraints] = {"speed_gain_1ps": POSITIVE}
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -128,4 +129,4 @@ class SetSpeedCapSettings(CruiseSettings):
     """True: the command is min(gap law, k (v_set − v)), never driving above the set speed
     behind a distant target (ours; the law's module docstring); False: the law as printed."""
 
-    constraints = {"cap_at_set_speed": BOOLEAN}
+    constraints: ClassVar[Constraints] = {"cap_at_set_speed": BOOLEAN}

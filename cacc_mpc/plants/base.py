@@ -73,6 +73,7 @@ class PlantConfig(Settings, abc.ABC):
         """The bank of ``configs`` (all of this class) at plant step ``step_s`` [s], starting
         at ``speed_mps`` and ``accel_mps2`` (one entry per config)."""
 
+
 PLANTS: Registry[PlantConfig] = Registry("plant")
 """The registered plant configs by name."""
 

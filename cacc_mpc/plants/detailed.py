@@ -94,8 +94,8 @@ from typing import ClassVar
 import numpy as np
 
 from ..constants import GRAVITY_MPS2
-from ..errors import ConfigError, check_nonnegative, check_positive
-from ..validation import FINITE, NONNEGATIVE, POSITIVE, Interval, NumberTuple
+from ..errors import ConfigError, ConfigTypeError, check_nonnegative, check_positive
+from ..validation import FINITE, NONNEGATIVE, POSITIVE, Constraints, Interval, NumberTuple
 from .base import PlantConfig, register_plant
 
 RPM_PER_RADPS = 60.0 / (2.0 * math.pi)
@@ -264,7 +264,7 @@ class DetailedPlantConfig(PlantConfig):
     roughly the brakes), so the PI corrects model errors, not the actuators' own lag; ours,
     equal to ``engine_response_s``."""
 
-    constraints = {
+    constraints: ClassVar[Constraints] = {
         **dict.fromkeys(_TUPLE_FIELDS, NumberTuple(NONNEGATIVE)),
         **dict.fromkeys(
             (
@@ -278,7 +278,9 @@ class DetailedPlantConfig(PlantConfig):
         ),
         **dict.fromkeys(("passenger_mass_kg", "engine_inertia_kgm2", "controller_kp"), NONNEGATIVE),
         **dict.fromkeys(("front_axle_load_fraction", "brake_front_share", "hold_brake_pedal"), Interval(0.0, 1.0)),
-        **dict.fromkeys(("driveline_efficiency", "upshift_reserve", "downshift_reserve"), Interval(0.0, 1.0, low_open=True)),
+        **dict.fromkeys(
+            ("driveline_efficiency", "upshift_reserve", "downshift_reserve"), Interval(0.0, 1.0, low_open=True)
+        ),
         "road_grade": Interval(-0.3, 0.3),
         "tyre_shape_factor": Interval(1.0, 2.0, low_open=True, high_open=True),
         **dict.fromkeys(

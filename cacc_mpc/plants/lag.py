@@ -30,7 +30,7 @@ import numpy as np
 
 from ..constants import GRAVITY_MPS2
 from ..errors import check_mu, check_nonnegative, check_positive
-from ..validation import POSITIVE, Interval
+from ..validation import POSITIVE, Constraints, Interval
 from .base import PlantConfig, register_plant
 
 
@@ -48,7 +48,7 @@ class LagPlantConfig(PlantConfig):
     accel_min_mps2: float = -10.0
     """Brake-system limit [m/s²]; on real roads the tyre limit −μg binds first."""
 
-    constraints = {
+    constraints: ClassVar[Constraints] = {
         "lag_s": POSITIVE,
         "accel_max_mps2": POSITIVE,
         "accel_min_mps2": Interval(high=0, high_open=True, reason="a deceleration"),

@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, ClassVar
 
-from ...validation import BOOLEAN, NONNEGATIVE, POSITIVE, Instance, Integer, Options, OrNone
+from ...validation import BOOLEAN, NONNEGATIVE, POSITIVE, Constraints, Instance, Integer, Options, OrNone
 from ..base import ControllerContext, register
 from ..prediction import EXTRAPOLATIONS
 from ..settings import CruiseSettings, SpacingSettings, V2VSettings
@@ -139,7 +139,7 @@ class MPCConfig(CruiseSettings, V2VSettings, SpacingSettings):
     """CasADi plugin for ``backend="casadi"`` (``"ipopt"`` or a conic plugin such as
     ``"qpoases"``, ``"osqp"``)."""
 
-    constraints = {
+    constraints: ClassVar[Constraints] = {
         "radar_hold_s": POSITIVE,
         "horizon": Integer(2),
         "spacing_error_weight": NONNEGATIVE,
