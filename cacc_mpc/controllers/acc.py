@@ -106,12 +106,13 @@ At most one transition is taken per sample (the law of the new mode runs in that
 *Spacing → parabolic handover* (``spacing_to_parabolic``, default False). The paper enters
 the parabolic manoeuvre from speed control and the linear manoeuvre and is silent about
 spacing control. When the target brakes hard during spacing control R − R_line can fall
-far below −30 m (measured −68 m in the harness's ``paper_braking`` run) while the Winner
-law stays in charge; that is the default (our reading: spacing control has no exit to a
-transitional manoeuvre). With ``spacing_to_parabolic=True`` (registered as
-``"acc_spacing_to_parabolic"``) SPACING → PARABOLIC when R − R_line < −30 m, and the
-parabolic manoeuvre returns to SPACING near RH only once R − R_line ≥ −30 m (otherwise the
-two modes would alternate sample by sample, since the handover happens near RH).
+far below −30 m (in the harness's ``paper_braking`` run; ``docs/paper_reproduction.md``
+measures it) while the Winner law stays in charge; that is the default (our reading:
+spacing control has no exit to a transitional manoeuvre). With
+``spacing_to_parabolic=True`` (registered as ``"acc_spacing_to_parabolic"``) SPACING →
+PARABOLIC when R − R_line < −30 m, and the parabolic manoeuvre returns to SPACING near RH
+only once R − R_line ≥ −30 m (otherwise the two modes would alternate sample by sample,
+since the handover happens near RH).
 
 **Findings on the printed equations** (the implementation uses the consistent readings):
 

@@ -98,7 +98,7 @@ class MPCConfig(CruiseSettings, V2VSettings, SpacingSettings):
     """t_rise [s]: time in which the command may reach the grip limit in an emergency (brake
     assistants build up full pressure in about 0.15–0.3 s; the lower-level lag τ comes on
     top). Chosen with the paper's braking leader (−4.5 m/s²) on a road beyond its grip, where
-    a slower rise collided (the docs' MPC report measures the margins)."""
+    a rise of 0.5 s ended in a collision and 0.2 s kept a margin."""
     emergency_decel_mps2: float = 2.0
     """An emergency is a previewed predecessor deceleration, or the constant deceleration
     min(a_p, 0) − Ṙ²/(2(R − d_min)) that ends the closing at d_min, beyond this [m/s²]
@@ -116,8 +116,8 @@ class MPCConfig(CruiseSettings, V2VSettings, SpacingSettings):
     """Time gap [s] without fresh V2V data (radar only, ``Mode.SPACING_DEGRADED``), in a QP
     of its own; the larger of it and ``time_gap_s`` is used; None: ``time_gap_s``. A larger
     radar-only gap is safer in a braking without V2V, but the switch is a step in the
-    set-point, which under bursty loss raises the string gains of the oscillations (the docs'
-    MPC report measures both), so it is off by default."""
+    set-point, which under bursty loss (Gilbert–Elliott) raises the string gains of the
+    oscillations several-fold, so it is off by default."""
     preview_extrapolation: str = "decay"
     """How a broadcast acceleration without a plan is extended over the horizon:
     ``"hold"`` or ``"decay"`` (see :mod:`cacc_mpc.controllers.prediction`)."""
