@@ -20,11 +20,13 @@ applies the merged table in field order; each constraint calls one of the primit
 allowed (``CTGConfig.time_gap_s must be > 0, got -1.0``). A bound given as a field name
 (``"friction_mu_norm"``) is that field's value: relations between fields stay declarative.
 Relations that are not bounds (an engine map's increasing speeds) remain a method of the
-class, called after the table.
+class, called after the table. :class:`Settings` is the base that runs the validator in
+``__post_init__`` and gives every config a ``replace`` typed to return its own class.
 """
 
 from __future__ import annotations
 
+import abc
 import dataclasses
 import functools
 import math
@@ -52,15 +54,15 @@ Bound = float | str | None
 """An interval bound: a number, the name of another field of the same object, or None (no bound)."""
 
 
-class Constraint:
+class Constraint(abc.ABC):
     """What one field may hold; :meth:`check` raises the package's error naming ``field``."""
 
-    converts: ClassVar[bool] = False
-    """True if :meth:`check` returns a converted value that is stored in the field."""
-
+    @abc.abstractmethod
     def check(self, owner: object, field: str, value: Any) -> Any:
-        """``value`` if allowed (the converted value when :attr:`converts`), else raise."""
-        raise NotImplementedError
+        """``value`` itself if allowed, or the value to store instead (a list as a tuple);
+        else raise :class:`~cacc_mpc.errors.ConfigError` or
+        :class:`~cacc_mpc.errors.ConfigTypeError`. ``owner`` is the object being validated
+        (for bounds that name another field)."""
 
     def primitive(self) -> Callable[[str, Any], Any] | None:
         """The :mod:`cacc_mpc.errors` check ``(field, value)`` equivalent to :meth:`check`, if
@@ -191,7 +193,6 @@ class NumberTuple(Constraint):
     """A sequence of numbers (not a string), stored as a tuple of floats, each allowed by ``each``."""
 
     each: Interval = FINITE
-    converts: ClassVar[bool] = True
 
     def check(self, owner: object, field: str, value: Any) -> Any:
         if isinstance(value, str | bytes) or not isinstance(value, Sequence | np.ndarray):
@@ -250,7 +251,7 @@ def validate(owner: object) -> None:
             primitive(qualified, value)
         elif constraint is not None:
             checked = constraint.check(owner, qualified, value)
-            if constraint.converts and checked is not value:
+            if checked is not value:
                 object.__setattr__(owner, name, checked)
 
 
