@@ -164,9 +164,9 @@ def _sweep(args: argparse.Namespace) -> int:
         connect_timeout_s=args.connect_timeout_s,
     )
     files, notes = write_tables(table, out, "sweep")
-    figures, plot_notes = plot_sweep(table, list(grid), args.metric, out)
+    figure_paths, plot_notes = plot_sweep(table, list(grid), args.metric, out)
     print(_status_line(table))
-    print(f"wrote {', '.join(str(p) for p in files)} and {len(figures)} figure(s)")
+    print(f"wrote {', '.join(str(p) for p in files)} and {len(figure_paths)} figure(s)")
     for note in [*notes, *plot_notes]:
         _say(f"note: {note}")
     for row in table[table["status"] == "error"].head(5).itertuples(index=False):
