@@ -356,6 +356,8 @@ class V2VNetwork:
         self._senders_at = [[s for s in senders if phase[s] == r] for r in range(self._period)]
         self.preceding_inbox: list[V2VMessage | None] = [None] * n_vehicles
         self.leading_inbox: list[V2VMessage | None] = [None] * n_vehicles
+        self.preceding_send_time_s = np.full(n_vehicles, np.nan)
+        """Send time [s] of each ``preceding_inbox`` message (NaN: none), for recording ages."""
 
     def deliver(self, step: int) -> None:
         """Put every message whose arrival step has come into its receiver's inbox."""
@@ -373,6 +375,8 @@ class V2VNetwork:
             old = inbox[receiver]
             if old is None or msg.send_time_s > old.send_time_s:
                 inbox[receiver] = msg
+                if inbox is self.preceding_inbox:
+                    self.preceding_send_time_s[receiver] = msg.send_time_s
 
     def broadcasting(self, step: int) -> list[int]:
         """The senders whose broadcast instant ``step`` is."""

@@ -13,6 +13,7 @@ import os
 import tempfile
 import zipfile
 import zlib
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -50,6 +51,12 @@ class Result:
     (``ControllerConfig.diagnostic_signals``), each vehicle × step, held between a
     controller's samples and NaN for vehicles whose controller does not report it;
     ``result[name]`` reads them like the built-in signals.
+
+    ``time_gap_s`` and ``standstill_gap_m`` are each vehicle's spacing policy d = d₀ + h·v
+    (h and d₀ of its controller config), one value per vehicle: NaN for the leader and for a
+    controller whose config has no such setting (:func:`spacing_policy`). The same values
+    are kept as lists in ``metadata["time_gap_s"]`` / ``metadata["standstill_gap_m"]`` for
+    code written against earlier releases.
     """
 
     scenario_name: str
@@ -74,16 +81,34 @@ class Result:
     wall_time_s: float = float("nan")
     metadata: dict[str, Any] = field(default_factory=dict)
     diagnostics: dict[str, np.ndarray] = field(default_factory=dict)
-    iterations: np.ndarray = None  # type: ignore[assignment]
+    iterations: np.ndarray = field(default_factory=lambda: _UNSET.copy())
     """Solver iterations at each controller instant (zeros when not given)."""
     plant_signals: dict[str, np.ndarray] = field(default_factory=dict)
     """The extra signals the plants declare (``PlantConfig.recorded_signals``, e.g. the
     detailed plant's ``gas_pedal``, ``brake_pedal`` and ``gear``), vehicle × step, the values
     applied over [t_k, t_{k+1}); NaN for vehicles whose plant does not report them."""
 
+    time_gap_s: np.ndarray = field(default_factory=lambda: _UNSET_ROW.copy())
+    """Time gap h [s] of each vehicle's controller (NaN for the leader and for configs without one)."""
+    standstill_gap_m: np.ndarray = field(default_factory=lambda: _UNSET_ROW.copy())
+    """Standstill gap d₀ [m] of each vehicle's controller (NaN for the leader and for configs without one)."""
+
     def __post_init__(self) -> None:
-        if self.iterations is None:
+        n = self.position_m.shape[0]
+        if self.iterations.shape == _UNSET.shape:
             self.iterations = np.zeros(self.position_m.shape, dtype=np.int32)
+        for name in ("time_gap_s", "standstill_gap_m"):
+            given = getattr(self, name)
+            if isinstance(given, np.ndarray) and given.shape == _UNSET_ROW.shape:
+                values = self.metadata.get(name)  # results built by earlier code carry them here
+                given = np.full(n, math.nan) if values is None else values
+            try:
+                values = np.array(given, dtype=float).reshape(-1)
+            except (TypeError, ValueError):
+                raise ConfigError(f"Result.{name} must be {n} numbers (one per vehicle), got {_short(given)}") from None
+            if values.shape != (n,):
+                raise ConfigError(f"Result.{name} must be {n} numbers (one per vehicle), got {values.size}")
+            setattr(self, name, values)
 
     @property
     def n_vehicles(self) -> int:
@@ -168,7 +193,7 @@ class Result:
             "diagnostics": list(self.diagnostics),
             "plant_signals": list(self.plant_signals),
         }
-        arrays = {name: getattr(self, name) for name in SIGNALS}
+        arrays = {name: getattr(self, name) for name in (*SIGNALS, *VEHICLE_SETTINGS)}
         arrays.update({f"diagnostic__{name}": values for name, values in self.diagnostics.items()})
         arrays.update({f"plant__{name}": values for name, values in self.plant_signals.items()})
         meta_json = json.dumps(meta, default=_json_scalar)
@@ -237,9 +262,26 @@ class Result:
 
 
 FILE_FORMAT = "cacc_mpc.result"
-FILE_FORMAT_VERSION = 1
-"""Version of the ``.npz`` layout written by :meth:`Result.save` (files without a version,
-from earlier releases, are read as version 0: same arrays, no marker)."""
+FILE_FORMAT_VERSION = 2
+"""Version of the ``.npz`` layout written by :meth:`Result.save`. Version 2 adds the arrays
+:data:`VEHICLE_SETTINGS` (one value per vehicle); versions 1 and 0 (files without a version,
+from earlier releases: same arrays, no marker) are read with those taken from the metadata's
+lists of the same names, or NaN where the metadata has none."""
+VEHICLE_SETTINGS = ("time_gap_s", "standstill_gap_m")
+"""The per-vehicle (not per-step) settings a :class:`Result` holds as arrays of shape (n_vehicles,)."""
+
+_UNSET: np.ndarray = np.zeros((0, 0), dtype=np.int32)
+_UNSET_ROW: np.ndarray = np.zeros(0)
+"""Markers of a field not given to :class:`Result` (filled in ``__post_init__``)."""
+
+
+def spacing_policy(config: object) -> tuple[float, float]:
+    """(h [s], d₀ [m]) of a controller config's spacing policy d = d₀ + h·v, NaN for a
+    setting the config does not have (a user's law without a standstill gap, say): the value
+    a :class:`Result` records for it, rather than a guess that looks like a setting."""
+    h = getattr(config, "time_gap_s", math.nan)
+    d0 = getattr(config, "standstill_gap_m", math.nan)
+    return float(h), float(d0)
 
 
 MAX_LOAD_BYTES = 8 * 2**30
@@ -393,7 +435,11 @@ def _result_from_zip(cls: type[Result], data: _Archive, path: Path) -> Result:
                 f"{name} has shape {found} and dtype {dtype}, expected {shape} "
                 f"of {'integers' if kinds == 'iu' else 'floats'}"
             )
-    data.check_total(needed)
+    settings = [name for name in VEHICLE_SETTINGS if meta["format_version"] >= 2]
+    missing = [name for name in settings if name not in data.members]
+    if missing:
+        raise bad(f"arrays missing: {', '.join(missing)}")
+    data.check_total(needed + settings)
     time_s = data.read("time_s", time_shape, "f")
     _check_time_axis(bad, time_s)
     lengths = data.read("vehicle_length_m", (n_vehicles,), "f")
@@ -411,6 +457,16 @@ def _result_from_zip(cls: type[Result], data: _Archive, path: Path) -> Result:
             )
     if (arrays["iterations"] < 0).any():
         raise bad(f"iterations must be >= 0, got {int(arrays['iterations'].min())}")
+    per_vehicle = {name: data.read(name, (n_vehicles,), "f") for name in settings}
+    for name in VEHICLE_SETTINGS:
+        if name in per_vehicle:
+            continue
+        old = meta["metadata"].get(name)  # versions 0 and 1 kept them as metadata lists
+        ok = isinstance(old, list) and len(old) == n_vehicles
+        ok = ok and all(v is None or (isinstance(v, int | float) and not isinstance(v, bool)) for v in old)
+        if old is not None and not ok:
+            raise bad(f"its metadata's {name!r} must be {n_vehicles} numbers (one per vehicle), got {_short(old)}")
+        per_vehicle[name] = np.array([math.nan if v is None else v for v in old or [math.nan] * n_vehicles], float)
     collisions = []
     for entry in meta["collisions"]:
         t, follower, leader = entry
@@ -428,6 +484,7 @@ def _result_from_zip(cls: type[Result], data: _Archive, path: Path) -> Result:
         diagnostics={n: arrays[f"diagnostic__{n}"] for n in diagnostics_names},
         plant_signals={n: arrays[f"plant__{n}"] for n in plant_names},
         **{name: arrays[name] for name in SIGNALS},
+        **per_vehicle,
     )
 
 
@@ -462,6 +519,7 @@ def _read_meta(data: _Archive) -> dict[str, Any]:
             raise bad(f"its metadata has no {key!r}")
     meta.setdefault("diagnostics", [])
     meta.setdefault("plant_signals", [])
+    meta["format_version"] = version
 
     def is_number(value: Any) -> bool:
         return isinstance(value, int | float) and not isinstance(value, bool)
@@ -530,10 +588,15 @@ def _check_time_axis(bad: Any, time_s: np.ndarray) -> None:
 class Recorder:
     """Collects one run's samples into the arrays of a :class:`Result`.
 
-    Column k holds the state at t_k and the command computed at t_k. ``controller_sample``
-    logs what a controller returned at its sample instant (solve time, iterations, its
-    declared diagnostics, held until its next sample); ``plant_sample`` logs the signals a
-    plant declares for the step [t_k, t_{k+1}).
+    Column k holds the state at t_k and the command computed at t_k. The loop hands over
+    whole vectors once per step (:meth:`sample`: contiguous rows of step-major buffers, no
+    per-vehicle work); the gap, the range rate and TTC⁻¹ follow after the run from the
+    recorded positions and speeds, and each message age from the recorded send time
+    (:meth:`arrays`), by the same floating-point operations a per-step computation would
+    do, so the values are the same to the last bit. ``controller_sample`` logs what a
+    controller returned at its sample instant (solve time, iterations, its declared
+    diagnostics, held until its next sample); ``plant_sample`` logs the signals a plant
+    declares for the step [t_k, t_{k+1}).
     """
 
     def __init__(
@@ -544,74 +607,117 @@ class Recorder:
         plant_signals: tuple[str, ...],
     ) -> None:
         shape = (n_vehicles, n_steps)
-        self.arrays = {name: np.full(shape, np.nan) for name in SIGNALS if name not in INTEGER_SIGNALS}
-        self.mode = np.zeros(shape, dtype=np.int8)
-        self.solver_status = np.zeros(shape, dtype=np.int8)
+        self.state = np.full((n_steps, 4, n_vehicles), np.nan)
+        """Position, speed, acceleration and command of every vehicle, one (4, n) block per step."""
+        self.mu_rows = np.full((n_steps, n_vehicles), np.nan)
+        self.mu_estimate_rows = np.full((n_steps, n_vehicles), np.nan)
+        self.send_time_rows = np.full((n_steps, n_vehicles), np.nan)
+        self.mode_rows = np.zeros((n_steps, n_vehicles), dtype=np.int8)
+        self.status_rows = np.zeros((n_steps, n_vehicles), dtype=np.int8)
+        self.solve_time_s = np.full(shape, np.nan)
         self.iterations = np.zeros(shape, dtype=np.int32)
         self.plant = {name: np.full(shape, np.nan) for name in plant_signals}
-        self._diag_signals = diagnostic_signals
+        self._diag_names = diagnostic_signals
         names = dict.fromkeys(name for names in diagnostic_signals for name in names)
         self._diag = {name: np.full(shape, np.nan) for name in names}
         self._diag_rows = [[self._diag[name][j + 1] for name in names] for j, names in enumerate(diagnostic_signals)]
-        self._diag_sampled = np.zeros(shape, dtype=bool) if names else None
+        self._diag_sampled = np.zeros(shape if names else (0, 0), dtype=bool)
         self.last_step = -1
+        self._stop_step = -1
+        self.constant_grip: tuple[np.ndarray, np.ndarray] | None = None
+        """(μ, μ̂) when they stay the same all run: then :meth:`sample` ignores its ``mu`` and
+        ``mu_estimate`` and every sampled column gets these."""
+
+    @property
+    def mode(self) -> np.ndarray:
+        """vehicle × step mode codes recorded so far."""
+        return self.mode_rows.T
+
+    @property
+    def solver_status(self) -> np.ndarray:
+        """vehicle × step solver status codes recorded so far."""
+        return self.status_rows.T
 
     def controller_sample(self, follower: int, step: int, command: Command) -> None:
-        """Log ``command`` of follower ``follower`` (0-based) computed at ``step``."""
+        """Log ``command`` of follower ``follower`` (0-based) computed at ``step``: its
+        diagnostics as a mapping with exactly the declared names, a sequence of the declared
+        length in that order, or empty (NaN)."""
         vehicle = follower + 1
-        self.arrays["solve_time_s"][vehicle, step] = command.solve_time_s
+        self.solve_time_s[vehicle, step] = command.solve_time_s
         self.iterations[vehicle, step] = command.iterations
         rows = self._diag_rows[follower]
         if rows:
-            self._diag_sampled[vehicle, step] = True  # type: ignore[index]
-            for row, value in zip(rows, command.diagnostics or (np.nan,) * len(rows), strict=True):
+            self._diag_sampled[vehicle, step] = True
+            values: Any = command.diagnostics
+            if not isinstance(values, tuple):
+                values = named_diagnostics(self._diag_names[follower], values)
+            for row, value in zip(rows, values or (np.nan,) * len(rows), strict=True):
                 row[step] = value
 
     def sample(
         self,
         step: int,
-        state: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
-        gap_m: np.ndarray,
-        range_rate_mps: np.ndarray,
+        state: np.ndarray,
         mu: np.ndarray,
         mu_estimate: np.ndarray,
-        msg_age_s: list[float],
+        send_time_s: np.ndarray,
         mode: list[int],
         status: list[int],
     ) -> None:
-        """Record column ``step``: ``state`` = (position, speed, acceleration, command)."""
-        r = self.arrays
-        r["position_m"][:, step], r["speed_mps"][:, step], r["accel_mps2"][:, step], r["accel_cmd_mps2"][:, step] = (
-            state
-        )
-        r["gap_m"][1:, step] = gap_m
-        r["range_rate_mps"][1:, step] = range_rate_mps
-        r["ttc_inv_1ps"][1:, step] = -range_rate_mps / gap_m
-        r["mu"][:, step] = mu
-        r["mu_estimate"][:, step] = mu_estimate
-        r["msg_age_s"][:, step] = msg_age_s
-        self.mode[:, step] = mode
-        self.solver_status[:, step] = status
+        """Record column ``step``: ``state`` = rows (position, speed, acceleration, command),
+        the road μ and the estimate μ̂ under each vehicle, the send time of the newest message
+        each holds from the vehicle ahead (NaN: none), the mode and status codes."""
+        self.state[step] = state
+        if self.constant_grip is None:
+            self.mu_rows[step] = mu
+            self.mu_estimate_rows[step] = mu_estimate
+        self.send_time_rows[step] = send_time_s
+        self.mode_rows[step] = mode
+        self.status_rows[step] = status
         self.last_step = step
-
-    def hide_leader(self, step: int) -> None:
-        """Column ``step`` has no vehicle ahead of the first follower (before a cut-in)."""
-        r = self.arrays
-        r["gap_m"][1, step] = r["range_rate_mps"][1, step] = r["ttc_inv_1ps"][1, step] = np.nan
 
     def plant_sample(self, step: int, signals: dict[str, np.ndarray]) -> None:
         """Log the plants' signals of the step starting at ``step`` (followers' rows)."""
         for name, values in signals.items():
             self.plant[name][1:, step] = values
 
-    def final_state(
-        self, step: int, position_m: np.ndarray, speed_mps: np.ndarray, accel_mps2: np.ndarray, gap_m: np.ndarray
-    ) -> None:
-        """The state at the instant a run stopped (a collision), in column ``step``."""
-        r = self.arrays
-        r["position_m"][:, step], r["speed_mps"][:, step], r["accel_mps2"][:, step] = position_m, speed_mps, accel_mps2
-        r["gap_m"][1:, step] = gap_m
-        self.last_step = step
+    def final_state(self, step: int, state: np.ndarray) -> None:
+        """The position, speed and acceleration at the instant a run stopped (a collision),
+        in column ``step`` (no command, no measurement: those stay NaN)."""
+        self.state[step, :3] = state[:3]
+        self.last_step = self._stop_step = step
+
+    def arrays(self, length_m: np.ndarray, in_lane_from_step: list[int]) -> dict[str, np.ndarray]:
+        """The float signals of :data:`SIGNALS` but the message age, vehicle × step. Vehicle
+        i's gap, range rate and TTC⁻¹ are NaN before step ``in_lane_from_step[i - 1]`` (the
+        vehicle ahead not yet in its lane)."""
+        state = self.state
+        x, v = state[:, 0, :], state[:, 1, :]
+        gap = x[:, :-1] - length_m[:-1] - x[:, 1:]
+        rate = v[:, :-1] - v[:, 1:]
+        if self._stop_step >= 0:
+            rate[self._stop_step] = np.nan
+        ttc = -rate / gap
+        n_steps = state.shape[0]
+        out = {name: np.full((state.shape[2], n_steps), np.nan) for name in ("gap_m", "range_rate_mps", "ttc_inv_1ps")}
+        for name, values in (("gap_m", gap), ("range_rate_mps", rate), ("ttc_inv_1ps", ttc)):
+            rows = out[name][1:]
+            rows[:] = values.T
+            for ahead, first in enumerate(in_lane_from_step[:-1]):  # row `ahead` is the gap behind that vehicle
+                rows[ahead, : min(first, n_steps)] = np.nan
+        for k, name in enumerate(("position_m", "speed_mps", "accel_mps2", "accel_cmd_mps2")):
+            out[name] = np.ascontiguousarray(state[:, k, :].T)
+        if self.constant_grip is not None:
+            sampled = self.last_step + 1 if self._stop_step < 0 else self._stop_step
+            self.mu_rows[:sampled], self.mu_estimate_rows[:sampled] = self.constant_grip
+        out["mu"] = np.ascontiguousarray(self.mu_rows.T)
+        out["mu_estimate"] = np.ascontiguousarray(self.mu_estimate_rows.T)
+        out["solve_time_s"] = self.solve_time_s
+        return out
+
+    def message_ages_s(self, time_s: np.ndarray) -> np.ndarray:
+        """vehicle × step age of the newest message held from the vehicle ahead (NaN: none)."""
+        return np.ascontiguousarray((time_s[:, None] - self.send_time_rows).T)
 
     def plant_signals(self) -> dict[str, np.ndarray]:
         """The plants' signals, the last recorded column holding the values of the step before."""
@@ -625,7 +731,7 @@ class Recorder:
         """vehicle × step arrays of the logged diagnostics, each value held until the next
         sample of its controller (NaN before the first, for other vehicles, and after the
         run stopped)."""
-        if self._diag_sampled is None:
+        if not self._diag:
             return {}
         n_run = self.last_step + 1
         steps = np.arange(self._diag_sampled.shape[1])
@@ -639,3 +745,18 @@ class Recorder:
                 row[seen] = row[latest[seen]]
                 row[~seen] = np.nan
         return self._diag
+
+
+def named_diagnostics(names: tuple[str, ...], values: Any) -> list[Any]:
+    """The values of ``names`` from ``values``, a mapping that must hold exactly these names,
+    or a sequence in that order (the positional form of earlier releases); a
+    :class:`ValueError` names what is missing or unexpected."""
+    if not isinstance(values, Mapping):
+        return list(values)
+    if not values:
+        return []
+    if values.keys() != set(names):
+        missing = [n for n in names if n not in values]
+        unknown = [k for k in values if k not in names]
+        raise ValueError(f"diagnostics {dict(values)!r}: missing {missing}, not declared {unknown}")
+    return [values[n] for n in names]

@@ -205,6 +205,13 @@ class Scenario:
         return round(self.duration_s / self.step_s) + 1
 
     @property
+    def in_lane_from_s(self) -> tuple[float, ...]:
+        """When each vehicle enters the lane [s], row 0 the leader (``LeaderSpec.visible_from_s``,
+        a cut-in); the followers are in it from the start. Before it a vehicle gives no radar
+        echo, is heard by no V2V receiver and cannot be hit (:class:`~cacc_mpc.sensors.SensorSuite`)."""
+        return (self.leader.visible_from_s,) + (0.0,) * len(self.followers)
+
+    @property
     def estimated_result_bytes(self) -> int:
         """Memory of this run's result [bytes]: every float signal, the integer ones, and the
         declared diagnostics and plant signals, vehicle × step (the run allocates them up

@@ -85,8 +85,13 @@ class SensorSuite:
         step_s: float,
         rng: np.random.Generator,
         faults: tuple[Fault, ...] = (),
+        in_lane_from_s: tuple[float, ...] = (),
     ) -> None:
         nf = n_vehicles - 1
+        # the first step at or after each vehicle's entry (an entry after the end: never)
+        entries = in_lane_from_s or (0.0,) * n_vehicles
+        self.in_lane_from_step = [math.ceil(min(s / step_s, n_steps) - 1e-9) for s in entries]
+        """First step each vehicle is in the lane (``Scenario.in_lane_from_s``)."""
         shape = (n_steps, nf)
         self.range_m = radar.range_m
         self._range_noise = rng.normal(0.0, radar.range_noise_std_m, shape) if radar.range_noise_std_m > 0 else None
@@ -114,9 +119,29 @@ class SensorSuite:
         self._estimator = np.full(n_vehicles, grip.reference_mu)
         self.mu_estimate = self._estimator
         """Grip estimate μ̂ of each vehicle now (as reported, faults included)."""
+        # one uniform road, known to every car, no wrong readings: μ and μ̂ never change
+        self._static = road.is_uniform and grip.mode == "known" and not self._wrong_grip
+        if self._static:
+            self._estimator[:] = self.mu
+        self._estimate_list = self._estimator.tolist()
+        self._simple = self._dropout is None and self._range_noise is None and self._rate_noise is None
+        self._simple = self._simple and not self._corrupt
+        self._all_in_lane_step = max(self.in_lane_from_step)
+
+    @property
+    def constant(self) -> bool:
+        """Whether :attr:`mu` and :attr:`mu_estimate` stay as they are all run (one uniform
+        road, a known grip, no wrong readings)."""
+        return self._static
+
+    def mu_estimate_list(self) -> list[float]:
+        """:attr:`mu_estimate` as Python floats."""
+        return self._estimate_list if self._static else self.mu_estimate.tolist()
 
     def sense_grip(self, position_m: np.ndarray, accel_mps2: np.ndarray, time_s: float) -> None:
         """Update :attr:`mu` (the road under each vehicle) and :attr:`mu_estimate` (μ̂)."""
+        if self._static:
+            return
         if not self._road.is_uniform:
             self.mu = self._road.mu_at(position_m, time_s)
         if self._grip.mode == "known":
@@ -136,11 +161,33 @@ class SensorSuite:
                 else:
                     self.mu_estimate[fault.vehicle] = fault.mu_estimate
 
+    def radar_all(self, step: int, gaps_m: list[float], speeds_mps: list[float]) -> tuple[list[float], list[float]]:
+        """(ranges, range rates) every follower measures at ``step`` from the true gaps and
+        the speeds (leader first), as :meth:`radar` gives them one by one; an ideal radar
+        with every vehicle in the lane takes a short path with the same result."""
+        nan, rate_of = math.nan, speeds_mps.__getitem__
+        if self._simple and step >= self._all_in_lane_step:
+            limit = self.range_m
+            ranges = [g if 0.0 < g <= limit else nan for g in gaps_m]
+            rates = [nan if math.isnan(r) else rate_of(j) - rate_of(j + 1) for j, r in enumerate(ranges)]
+            return ranges, rates
+        readings = [self.radar(step, j, g, rate_of(j) - rate_of(j + 1)) for j, g in enumerate(gaps_m)]
+        return [r for r, _ in readings], [rate for _, rate in readings]
+
+    def in_lane(self, vehicle: int, step: int) -> bool:
+        """Whether ``vehicle`` is in the lane at ``step`` (seen, heard and hittable)."""
+        return step >= self.in_lane_from_step[vehicle]
+
     def radar(self, step: int, follower: int, gap_m: float, range_rate_mps: float) -> tuple[float, float]:
         """(range R [m], range rate Ṙ [m/s]) that follower ``follower`` (0-based) measures, or
         (NaN, NaN) for no target: beyond the range, no vehicle ahead (gap ≤ 0 is not a
-        target), a dropout, or a reading that fails the plausibility check (non-finite)."""
-        if not (0.0 < gap_m <= self.range_m) or (self._dropout is not None and self._dropout[step, follower]):
+        target; the vehicle ahead not yet in the lane, a cut-in), a dropout, or a reading that
+        fails the plausibility check (non-finite)."""
+        if (
+            not (0.0 < gap_m <= self.range_m)
+            or step < self.in_lane_from_step[follower]
+            or (self._dropout is not None and self._dropout[step, follower])
+        ):
             return math.nan, math.nan
         if self._range_noise is not None:
             gap_m += float(self._range_noise[step, follower])

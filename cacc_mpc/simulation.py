@@ -3,8 +3,8 @@
 For every plant step k (t_k = k·Δt, Δt = ``scenario.step_s``):
 
 1. **sense** — radar (gap and range rate to the vehicle directly ahead, range-limited, with
-   optional noise and dropout), ego INS, grip estimate μ̂
-   (:class:`~cacc_mpc.sensors.SensorSuite`);
+   optional noise and dropout, nothing while that vehicle is not in the lane), ego INS, grip
+   estimate μ̂ (:class:`~cacc_mpc.sensors.SensorSuite`);
 2. **deliver messages** — every V2V message whose arrival time has come is put in its
    receiver's inbox (the newest by send time is kept per sender;
    :class:`~cacc_mpc.channel.V2VNetwork`);
@@ -12,16 +12,22 @@ For every plant step k (t_k = k·Δt, Δt = ``scenario.step_s``):
    ``sample_period_s``/Δt) gets an :class:`~cacc_mpc.controllers.Observation` and returns a
    :class:`~cacc_mpc.controllers.Command`; between samples the command is held (ZOH);
 4. **broadcast** — each vehicle whose broadcast instant it is sends its state, its held
-   command and its plan (if any);
+   command and its plan (if any); a vehicle not in the lane is silent;
 5. **record** — state at t_k and the command computed at t_k go into column k
    (:class:`~cacc_mpc.result.Recorder`);
 6. **integrate** — the plants (:mod:`cacc_mpc.plants`, any registered plant, mixed plants
    allowed) advance to t_{k+1} under the held commands and the road μ;
-   the leader takes its imposed state at t_{k+1}; a gap ≤ 0 is a collision: it is recorded
-   (time, vehicles) and the run stops there (later samples stay NaN).
+   the leader takes its imposed state at t_{k+1}; a gap ≤ 0 to a vehicle in the lane is a
+   collision: it is recorded (time, vehicles) and the run stops there (later samples stay NaN).
 
 All randomness comes from one ``numpy.random.Generator`` seeded by ``scenario.seed`` (or the
 ``rng`` passed in): the same seed gives the same run, bit for bit.
+
+The loop knows no controller, plant or scenario by name. What a scenario adds (a car cutting
+in) lives in the sensors (:attr:`~cacc_mpc.scenario.Scenario.in_lane_from_s`); an injected
+solver failure (:class:`~cacc_mpc.faults.SolverFault`) goes only to a controller that has a
+solver, which says so by its method ``inject_solver_fault(active)``
+(:class:`~cacc_mpc.controllers.base.SolverFaultTarget`), called when the fault starts and ends.
 """
 
 from __future__ import annotations
@@ -29,17 +35,19 @@ from __future__ import annotations
 import math
 import sys
 import time
-from typing import TextIO
+from collections.abc import Callable
+from functools import partial
+from typing import Any, TextIO
 
 import numpy as np
 
 from .channel import V2VMessage, V2VNetwork
-from .controllers.base import Command, ControllerContext, Mode, Observation, SolverStatus
+from .controllers.base import Command, Controller, ControllerContext, Mode, Observation, SolverStatus
 from .errors import ConfigTypeError, SimulationError
 from .faults import SolverFault, V2VOutage
 from .leader import leader_trajectory
 from .plants import PlantGroups
-from .result import Collision, Recorder, Result
+from .result import Collision, Recorder, Result, spacing_policy
 from .scenario import Scenario
 from .sensors import SensorSuite
 
@@ -49,6 +57,9 @@ STATUS_CODES = frozenset(int(s) for s in SolverStatus)
 MAX_ITERATIONS = 2**31 - 1
 """Largest iteration count a command may report (``Result.iterations`` is int32; a larger
 count overflows the recorder, which the loop turns into a contract error)."""
+MAX_SCHEDULE_STEPS = 10_000
+"""Longest cycle of sample instants precomputed (the least common multiple of the
+controllers' periods in steps); a longer one is worked out step by step."""
 
 
 def _progress_bar(out: TextIO, name: str, step: int, n_steps: int, time_s: float) -> None:
@@ -75,7 +86,7 @@ def _broken_contract(
         f"at t = {time_s:.2f} s in {scenario.name!r}: step() returned {returned!r}; it must return a Command with a "
         f"finite accel_mps2, mode in {sorted(MODE_CODES)} (Mode), status in {sorted(STATUS_CODES)} (SolverStatus), "
         f"0 <= iterations <= {MAX_ITERATIONS} and diagnostics of length {n_diag} "
-        f"({', '.join(type(config).diagnostic_signals) or 'none declared'}) or empty"
+        f"({', '.join(type(config).diagnostic_signals) or 'none declared'}), a mapping of those names, or empty"
     )
 
 
@@ -120,6 +131,288 @@ def _nonfinite_state(scenario: Scenario, x: np.ndarray, v: np.ndarray, a: np.nda
     )
 
 
+_Member = tuple[int, int, Observation, Callable[[Observation], Command], bool, bool]
+"""What the control phase needs of a follower: its index j, its vehicle j + 1, its
+observation, its controller's ``step``, whether a solver fault is scheduled for it, whether
+it declares diagnostics."""
+
+
+def _sample_schedule(periods: list[int], members: list[_Member]) -> tuple[int, list[list[_Member]]] | None:
+    """(cycle, followers due at each step of the cycle) for sample periods in steps; None if
+    the cycle would exceed :data:`MAX_SCHEDULE_STEPS`."""
+    cycle = math.lcm(*periods)
+    if cycle > MAX_SCHEDULE_STEPS:
+        return None
+    return cycle, [[m for m, p in zip(members, periods, strict=True) if r % p == 0] for r in range(cycle)]
+
+
+def _fault_injectors(
+    scenario: Scenario, controllers: list[Controller], observations: list[Observation], time_s: np.ndarray
+) -> list[tuple[Callable[[bool], Any], np.ndarray] | None]:
+    """Per follower: how to tell its controller of a :class:`SolverFault` and the steps the
+    faults cover (start ≤ t_k < end), or None for a follower without one. A controller with a
+    solver has ``inject_solver_fault(active)``; one without it gets the fault the way earlier
+    releases gave it, as ``Observation.solver_fault`` of its own observation (a closed-form
+    law ignores it: it has nothing that could fail)."""
+    out: list[tuple[Callable[[bool], Any], np.ndarray] | None] = []
+    for i, (controller, obs) in enumerate(zip(controllers, observations, strict=True), start=1):
+        windows = [(f.start_s, f.end_s) for f in scenario.faults if isinstance(f, SolverFault) and f.vehicle == i]
+        if not windows:
+            out.append(None)
+            continue
+        inject = getattr(controller, "inject_solver_fault", None)
+        if not callable(inject):
+            inject = partial(setattr, obs, "solver_fault")
+        active = np.zeros(time_s.shape, dtype=bool)
+        for start, end in windows:
+            active |= (time_s >= start) & (time_s < end)
+        out.append((inject, active))
+    return out
+
+
+class _Run:
+    """The state of one run and its six phases (one method each, called once per step)."""
+
+    def __init__(self, scenario: Scenario, rng: np.random.Generator) -> None:
+        channel_rng, radar_rng = rng.spawn(2)
+        self.scenario = scenario
+        self.dt = dt = scenario.step_s
+        self.n_steps = n_steps = scenario.n_steps
+        followers = scenario.followers
+        self.nf = nf = len(followers)
+        n = nf + 1
+        self.time_s = np.arange(n_steps) * dt
+
+        # the leader's trajectory, imposed exactly
+        lead = scenario.leader
+        lead_x, lead_v, lead_a = leader_trajectory(lead.profile, lead.initial_position_m, self.time_s)
+        self.lead_x, self.lead_v, self.lead_a = lead_x.tolist(), lead_v.tolist(), lead_a.tolist()
+
+        # the state (rows x, v, a, command; column 0 the leader): x, v, a and cmd are views
+        self.length = np.array([lead.length_m] + [f.length_m for f in followers])
+        self.length_list = self.length.tolist()
+        self.state = np.empty((4, n))
+        self.x, self.v, self.a, self.cmd = self.state
+        self.x[0], self.v[0], self.a[0] = lead_x[0], lead_v[0], lead_a[0]
+        for i, f in enumerate(followers, start=1):
+            self.x[i] = self.x[i - 1] - self.length[i - 1] - f.initial_gap_m
+            self.v[i] = f.initial_speed_mps
+            self.a[i] = f.initial_accel_mps2
+        self.cmd[:] = 0.0
+        self.cmd[0] = lead_a[0]
+        self.lists: list[list[float]] = self.state.tolist()
+        self.gaps = self._gaps()
+
+        self.plants = PlantGroups([f.plant for f in followers], dt, self.v[1:], self.a[1:])
+        self.controllers: list[Controller] = [
+            f.controller.build(ControllerContext(i, f.length_m, f.plant.lag_s, dt)) for i, f in enumerate(followers, 1)
+        ]
+        for c in self.controllers:
+            c.reset()
+        self.steps = [c.step for c in self.controllers]
+        self.periods = [round(f.controller.sample_period_s / dt) for f in followers]
+        self.observations = [Observation(set_speed_mps=f.set_speed_mps) for f in followers]
+        self.held = [Command(float(f.initial_accel_mps2), Mode.SPEED) for f in followers]
+        self.injectors = _fault_injectors(scenario, self.controllers, self.observations, self.time_s)
+        self.injected = [False] * nf
+        self.network = V2VNetwork(
+            scenario.channel,
+            {(lc.sender, lc.receiver): lc.channel for lc in scenario.link_channels},
+            n,
+            n_steps,
+            dt,
+            channel_rng,
+            tuple(f for f in scenario.faults if isinstance(f, V2VOutage)),
+        )
+        self.sensors = SensorSuite(
+            scenario.radar, scenario.grip, scenario.road, n, n_steps, dt, radar_rng, scenario.faults,
+            scenario.in_lane_from_s,
+        )  # fmt: skip
+        diagnostic_signals = [type(f.controller).diagnostic_signals for f in followers]
+        self.recorder = Recorder(n, n_steps, diagnostic_signals, self.plants.signal_names)
+        if self.sensors.constant:
+            self.recorder.constant_grip = (self.sensors.mu.copy(), self.sensors.mu_estimate.copy())
+        self.logs_more = [bool(names) for names in diagnostic_signals]
+        self.members: list[_Member] = [
+            (j, j + 1, self.observations[j], self.steps[j], self.injectors[j] is not None, self.logs_more[j])
+            for j in range(nf)
+        ]
+        self.schedule = _sample_schedule(self.periods, self.members)
+        self.collisions: list[Collision] = []
+        self.mode = [int(Mode.IMPOSED)] + [0] * nf
+        self.status = [0] * n
+        self._followers = (self.x[1:], self.v[1:], self.a[1:], self.cmd[1:])
+        self._mu = self.sensors.mu
+        self._mu_followers = self._mu[1:]
+
+    def _gaps(self) -> list[float]:
+        """True bumper gaps x_{i-1} − L_{i-1} − x_i of the followers, from the state as floats."""
+        x, length = self.lists[0], self.length_list
+        return [x[j] - length[j] - x[j + 1] for j in range(self.nf)]
+
+    # 1. sense --------------------------------------------------------------------------
+    def sense(self, k: int, t: float) -> None:
+        """The grip under each car (the state as floats and the true gaps are those the
+        integration left; the radar reading of each follower is taken when it is due)."""
+        self.sensors.sense_grip(self.x, self.a, t)
+
+    # 2. deliver messages ------------------------------------------------------------------
+    def deliver(self, k: int) -> None:
+        self.network.deliver(k)
+
+    # 3. control -------------------------------------------------------------------------
+    def due(self, k: int) -> list[_Member]:
+        """The followers whose sample instant step ``k`` is."""
+        if self.schedule is not None:
+            cycle, due = self.schedule
+            return due[k % cycle]
+        return [self.members[j] for j, p in enumerate(self.periods) if k % p == 0]
+
+    def control(self, k: int, t: float) -> None:
+        xl, vl, al, _ = self.lists
+        ranges, rates = self.sensors.radar_all(k, self.gaps, vl)
+        muh = self.sensors.mu_estimate_list()
+        preceding, leading = self.network.preceding_inbox, self.network.leading_inbox
+        held, cmd, mode, status = self.held, self.cmd, self.mode, self.status
+        isnan, isfinite = math.isnan, math.isfinite
+        schedule = self.schedule
+        for j, i, obs, step, faulted, logs_more in schedule[1][k % schedule[0]] if schedule else self.due(k):
+            obs.time_s = t
+            obs.position_m = xl[i]
+            obs.speed_mps = vl[i]
+            obs.accel_mps2 = al[i]
+            obs.range_m = r = ranges[j]
+            obs.range_rate_mps = rates[j]
+            obs.target_id = -1 if isnan(r) else j
+            obs.preceding_msg = preceding[i]
+            obs.leading_msg = leading[i]
+            obs.mu_estimate = muh[i]
+            if faulted:
+                self._inject(j, k)
+            command = step(obs)
+            try:  # costs nothing until a controller returns something without a numeric accel_mps2
+                if not isfinite(command.accel_mps2):
+                    raise _nonfinite_command(self.scenario, i, t, command)
+            except (AttributeError, TypeError):
+                raise _broken_contract(self.scenario, i, t, self.controllers[j], command) from None
+            held[j] = command
+            cmd[i] = command.accel_mps2
+            mode[i] = command.mode
+            status[i] = command.status
+            try:
+                more = command.iterations or command.diagnostics or logs_more or not isnan(command.solve_time_s)
+            except TypeError:  # a solve time that is no number: the recorder names it below
+                more = True
+            if more:
+                self._log(j, k, t, command)
+
+    def _inject(self, j: int, k: int) -> None:
+        """Tell follower ``j``'s solver that a :class:`SolverFault` starts or ends at step ``k``."""
+        injector = self.injectors[j]
+        if injector is None:
+            return
+        inject, active = injector
+        now = bool(active[k])
+        if now != self.injected[j]:
+            inject(now)
+            self.injected[j] = now
+
+    def _log(self, j: int, k: int, t: float, command: Command) -> None:
+        """Record solve time, iterations and diagnostics of ``command`` (a contract error if
+        they do not fit: an iteration count beyond int32, diagnostics of the wrong shape)."""
+        try:
+            if not self.logs_more[j] and command.diagnostics:
+                raise ValueError("diagnostics from a controller that declares none")
+            self.recorder.controller_sample(j, k, command)
+        except (TypeError, ValueError, OverflowError) as err:
+            raise _broken_contract(self.scenario, j + 1, t, self.controllers[j], command) from err
+
+    # 4. broadcast -----------------------------------------------------------------------
+    def broadcast(self, k: int, t: float) -> None:
+        """State, held command and plan of every vehicle whose broadcast instant it is (the
+        leader's command is its acceleration; a vehicle not in the lane is not heard)."""
+        xl, vl, al, _ = self.lists
+        for s in self.network.broadcasting(k):
+            if not self.sensors.in_lane(s, k):
+                self.network.send(s, None)
+            elif s == 0:
+                self.network.send(0, V2VMessage(0, t, xl[0], vl[0], al[0], al[0], self.length_list[0]))
+            else:
+                hc = self.held[s - 1]
+                self.network.send(s, V2VMessage(s, t, xl[s], vl[s], al[s], hc.accel_mps2, self.length_list[s], hc.plan))
+
+    # 5. record --------------------------------------------------------------------------
+    def record(self, k: int, t: float) -> None:
+        sensors = self.sensors
+        try:  # a mode or status that is not a small integer fails here (int8 columns)
+            self.recorder.sample(
+                k, self.state, sensors.mu, sensors.mu_estimate, self.network.preceding_send_time_s, self.mode,
+                self.status,
+            )  # fmt: skip
+        except (TypeError, ValueError, OverflowError) as err:
+            j = next((j for j in range(self.nf) if not _valid_codes(self.held[j])), None)
+            if j is None:
+                raise
+            raise _broken_contract(self.scenario, j + 1, t, self.controllers[j], self.held[j]) from err
+
+    # 6. integrate -----------------------------------------------------------------------
+    def integrate(self, k: int) -> bool:
+        """Advance to step k + 1; False when the run stops there (a collision)."""
+        x, v, a = self.x, self.v, self.a
+        if self.sensors.mu is not self._mu:  # a road whose μ varies gives a new array each step
+            self._mu = self.sensors.mu
+            self._mu_followers = self._mu[1:]
+        signals = self.plants.step(*self._followers, self._mu_followers)
+        if signals:
+            self.recorder.plant_sample(k, signals)
+        x[0], v[0], a[0] = self.lead_x[k + 1], self.lead_v[k + 1], self.lead_a[k + 1]
+        self.cmd[0] = a[0]
+        self.lists = self.state.tolist()
+        self.gaps = gaps = self._gaps()
+        if min(gaps) > 0.0 and not math.isnan(sum(gaps)):  # min() alone may pass over a NaN
+            return True
+        # a collision, or a non-finite state
+        if not (np.isfinite(x).all() and np.isfinite(v).all() and np.isfinite(a).all()):
+            raise _nonfinite_state(self.scenario, x, v, a, (k + 1) * self.dt)
+        hits = [h for h, g in enumerate(gaps) if g <= 0.0 and self.sensors.in_lane(h, k + 1)]
+        if not hits:
+            return True
+        self.collisions += [Collision(float((k + 1) * self.dt), hit + 1, hit) for hit in hits]
+        self.recorder.final_state(k + 1, self.state)
+        return False
+
+    def result(self, wall_start: float) -> Result:
+        scenario, recorder = self.scenario, self.recorder
+        _check_recorded_codes(scenario, recorder, self.controllers, self.dt)
+        policy = [(NAN, NAN)] + [spacing_policy(f.controller) for f in scenario.followers]
+        time_gap_s, standstill_gap_m = (np.array(column) for column in zip(*policy, strict=True))
+        arrays = recorder.arrays(self.length, self.sensors.in_lane_from_step)
+        return Result(
+            scenario_name=scenario.name,
+            time_s=self.time_s,
+            mode=np.ascontiguousarray(recorder.mode),
+            solver_status=np.ascontiguousarray(recorder.solver_status),
+            iterations=recorder.iterations,
+            msg_age_s=recorder.message_ages_s(self.time_s),
+            diagnostics=recorder.diagnostics(),
+            plant_signals=recorder.plant_signals(),
+            vehicle_length_m=self.length,
+            controller_names=("imposed", *tuple(f.controller.name for f in scenario.followers)),
+            collisions=tuple(self.collisions),
+            wall_time_s=time.perf_counter() - wall_start,
+            time_gap_s=time_gap_s,
+            standstill_gap_m=standstill_gap_m,
+            metadata={
+                "seed": scenario.seed,
+                "step_s": self.dt,
+                "time_gap_s": time_gap_s.tolist(),
+                "standstill_gap_m": standstill_gap_m.tolist(),
+                "plants": ["imposed", *(f.plant.name for f in scenario.followers)],
+            },
+            **arrays,
+        )
+
+
 def simulate(
     scenario: Scenario,
     *,
@@ -134,11 +427,12 @@ def simulate(
     :class:`~cacc_mpc.errors.SimulationError` naming the vehicle, the time and the controller.
     So does a controller that breaks the contract of :class:`~cacc_mpc.controllers.Command`:
     something else returned, an acceleration that is not a number, a mode, status or
-    iteration count that does not fit its integer column, diagnostics of the wrong length;
-    a mode or status that fits but is no :class:`~cacc_mpc.controllers.Mode` /
-    :class:`~cacc_mpc.controllers.SolverStatus` code, or a negative iteration count, is found
-    in the recorded columns after the run (one vectorised check instead of one per command)
-    and reported with the time of its first sample.
+    iteration count that does not fit its integer column, diagnostics of the wrong length
+    (or a mapping without exactly the declared names); a mode or status that fits but is no
+    :class:`~cacc_mpc.controllers.Mode` / :class:`~cacc_mpc.controllers.SolverStatus` code,
+    or a negative iteration count, is found in the recorded columns after the run (one
+    vectorised check instead of one per command) and reported with the time of its first
+    sample.
     """
     if not isinstance(scenario, Scenario):
         raise ConfigTypeError(f"simulate() needs a Scenario, got {type(scenario).__name__}")
@@ -147,179 +441,25 @@ def simulate(
     if not isinstance(progress, bool) and not callable(getattr(progress, "write", None)):
         raise ConfigTypeError(f"simulate(progress=...) must be a bool or a text stream, got {progress!r}")
     wall_start = time.perf_counter()
-    rng = np.random.default_rng(scenario.seed) if rng is None else rng
-    channel_rng, radar_rng = rng.spawn(2)
-
-    dt = scenario.step_s
-    n_steps = scenario.n_steps
-    followers = scenario.followers
-    nf = len(followers)
-    n = nf + 1
-
-    # leader trajectory, imposed exactly
-    lead = scenario.leader
-    lead_x, lead_v, lead_a = leader_trajectory(lead.profile, lead.initial_position_m, np.arange(n_steps) * dt)
-    visible_step = math.ceil(min(lead.visible_from_s / dt, n_steps) - 1e-9)  # a leader appearing after the end
-
-    # initial state: x, v, a, command; row 0 the leader
-    length = np.array([lead.length_m] + [f.length_m for f in followers])
-    x, v, a = np.empty(n), np.empty(n), np.empty(n)
-    x[0], v[0], a[0] = lead_x[0], lead_v[0], lead_a[0]
-    for i, f in enumerate(followers, start=1):
-        x[i] = x[i - 1] - length[i - 1] - f.initial_gap_m
-        v[i] = f.initial_speed_mps
-        a[i] = f.initial_accel_mps2
-    cmd = np.zeros(n)
-    cmd[0] = lead_a[0]
-
-    plants = PlantGroups([f.plant for f in followers], dt, v[1:], a[1:])
-    controllers = [
-        f.controller.build(ControllerContext(i, f.length_m, f.plant.lag_s, dt)) for i, f in enumerate(followers, 1)
-    ]
-    for c in controllers:
-        c.reset()
-    ctrl_period = [round(f.controller.sample_period_s / dt) for f in followers]
-    observations = [Observation(set_speed_mps=f.set_speed_mps) for f in followers]
-    held = [Command(float(f.initial_accel_mps2), Mode.SPEED) for f in followers]
-    faults = scenario.faults
-    network = V2VNetwork(
-        scenario.channel,
-        {(lc.sender, lc.receiver): lc.channel for lc in scenario.link_channels},
-        n,
-        n_steps,
-        dt,
-        channel_rng,
-        tuple(f for f in faults if isinstance(f, V2VOutage)),
-    )
-    sensors = SensorSuite(scenario.radar, scenario.grip, scenario.road, n, n_steps, dt, radar_rng, faults)
-    solver_faults = [
-        [(f.start_s, f.end_s) for f in faults if isinstance(f, SolverFault) and f.vehicle == i] for i in range(1, n)
-    ]
-    recorder = Recorder(n, n_steps, [type(f.controller).diagnostic_signals for f in followers], plants.signal_names)
-    logs_more = [bool(type(f.controller).diagnostic_signals) for f in followers]
-    length_f = length.tolist()
+    run = _Run(scenario, np.random.default_rng(scenario.seed) if rng is None else rng)
     out: TextIO | None = (sys.stderr if progress is True else progress) or None
-    progress_every = max(1, n_steps // 50)
-    collisions: list[Collision] = []
-    mode_vec = [Mode.IMPOSED] + [0] * nf
-    status_vec = [0] * n
-
-    for k in range(n_steps):
+    every = max(1, run.n_steps // 50)
+    sense, deliver, control, broadcast, record, integrate = (
+        run.sense, run.deliver, run.control, run.broadcast, run.record, run.integrate,
+    )  # fmt: skip
+    dt, last = run.dt, run.n_steps - 1
+    for k in range(run.n_steps):
         t = k * dt
-        # 1. sense: grip under each car, true gaps (radar per follower below)
-        sensors.sense_grip(x, a, t)
-        gap = x[:-1] - length[:-1] - x[1:]
-        rrate = v[:-1] - v[1:]
-        xl, vl, al = x.tolist(), v.tolist(), a.tolist()
-        gl, rl, muh = gap.tolist(), rrate.tolist(), sensors.mu_estimate.tolist()
-
-        # 2. deliver messages
-        network.deliver(k)
-
-        # 3. control
-        for j in range(nf):
-            if k % ctrl_period[j]:
-                continue
-            i = j + 1
-            obs = observations[j]
-            obs.time_s, obs.position_m, obs.speed_mps, obs.accel_mps2 = t, xl[i], vl[i], al[i]
-            if i == 1 and k < visible_step:
-                obs.range_m = obs.range_rate_mps = NAN
-            else:
-                obs.range_m, obs.range_rate_mps = sensors.radar(k, j, gl[j], rl[j])
-            obs.target_id = -1 if obs.range_m != obs.range_m else i - 1
-            obs.preceding_msg = network.preceding_inbox[i]
-            obs.leading_msg = network.leading_inbox[i]
-            obs.mu_estimate = muh[i]
-            if solver_faults[j]:
-                obs.solver_fault = any(start <= t < end for start, end in solver_faults[j])
-            command = controllers[j].step(obs)
-            try:  # costs nothing until a controller returns something without a numeric accel_mps2
-                finite = math.isfinite(command.accel_mps2)
-            except (AttributeError, TypeError):
-                raise _broken_contract(scenario, i, t, controllers[j], command) from None
-            if not finite:
-                raise _nonfinite_command(scenario, i, t, command)
-            held[j] = command
-            cmd[i] = command.accel_mps2
-            mode_vec[i] = command.mode
-            status_vec[i] = command.status
-            if (
-                logs_more[j]
-                or command.iterations
-                or command.solve_time_s == command.solve_time_s
-                or command.diagnostics
-            ):
-                try:  # an iteration count beyond int32 or diagnostics of the wrong length raise here
-                    if not logs_more[j] and command.diagnostics:
-                        raise ValueError("diagnostics from a controller that declares none")
-                    recorder.controller_sample(j, k, command)
-                except (TypeError, ValueError, OverflowError) as err:
-                    raise _broken_contract(scenario, i, t, controllers[j], command) from err
-
-        # 4. broadcast: state, held command and plan (a leader not yet in the lane is not heard)
-        for s in network.broadcasting(k):
-            if s == 0:
-                network.send(0, None if k < visible_step else V2VMessage(0, t, xl[0], vl[0], al[0], al[0], length_f[0]))
-            else:
-                hc = held[s - 1]
-                network.send(s, V2VMessage(s, t, xl[s], vl[s], al[s], hc.accel_mps2, length_f[s], hc.plan))
-
-        # 5. record
-        ages = network.preceding_ages_s(t)
-        ages[0] = NAN
-        try:  # a mode or status that is not a small integer fails here (int8 columns)
-            recorder.sample(k, (x, v, a, cmd), gap, rrate, sensors.mu, sensors.mu_estimate, ages, mode_vec, status_vec)
-        except (TypeError, ValueError, OverflowError) as err:
-            j = next((j for j in range(nf) if not _valid_codes(held[j])), None)
-            if j is None:
-                raise
-            raise _broken_contract(scenario, j + 1, t, controllers[j], held[j]) from err
-        if k < visible_step:
-            recorder.hide_leader(k)
-        if out is not None and k % progress_every == 0:
-            _progress_bar(out, scenario.name, k, n_steps, t)
-
-        # 6. integrate; the leader takes its imposed state; a gap <= 0 is a collision
-        if k == n_steps - 1:
+        sense(k, t)
+        deliver(k)
+        control(k, t)
+        broadcast(k, t)
+        record(k, t)
+        if out is not None and k % every == 0:
+            _progress_bar(out, scenario.name, k, run.n_steps, t)
+        if k == last or not integrate(k):
             break
-        recorder.plant_sample(k, plants.step(x[1:], v[1:], a[1:], cmd[1:], sensors.mu[1:]))
-        x[0], v[0], a[0] = lead_x[k + 1], lead_v[k + 1], lead_a[k + 1]
-        cmd[0] = a[0]
-        new_gap = x[:-1] - length[:-1] - x[1:]
-        if not (new_gap > 0.0).all():  # a collision, or a non-finite state (NaN > 0 is False)
-            if not (np.isfinite(x).all() and np.isfinite(v).all() and np.isfinite(a).all()):
-                raise _nonfinite_state(scenario, x, v, a, (k + 1) * dt)
-            if k + 1 < visible_step:
-                new_gap[0] = 1.0
-            hits = np.flatnonzero(new_gap <= 0.0).tolist()
-            if hits:
-                collisions += [Collision(float((k + 1) * dt), hit + 1, hit) for hit in hits]
-                recorder.final_state(k + 1, x, v, a, new_gap)
-                break
-
     if out is not None:
         out.write("\n")
         out.flush()
-    _check_recorded_codes(scenario, recorder, controllers, dt)
-    return Result(
-        scenario_name=scenario.name,
-        time_s=np.arange(n_steps) * dt,
-        mode=recorder.mode,
-        solver_status=recorder.solver_status,
-        iterations=recorder.iterations,
-        diagnostics=recorder.diagnostics(),
-        plant_signals=recorder.plant_signals(),
-        vehicle_length_m=length,
-        controller_names=("imposed", *tuple(f.controller.name for f in followers)),
-        collisions=tuple(collisions),
-        wall_time_s=time.perf_counter() - wall_start,
-        metadata={
-            "seed": scenario.seed,
-            "step_s": dt,
-            "time_gap_s": [math.nan] + [f.controller.time_gap_s for f in followers],
-            "standstill_gap_m": [math.nan] + [getattr(f.controller, "standstill_gap_m", math.nan) for f in followers],
-            "plants": ["imposed", *(f.plant.name for f in followers)],
-        },
-        **recorder.arrays,
-    )
+    return run.result(wall_start)

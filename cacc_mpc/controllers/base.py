@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import abc
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, fields, replace
 from enum import IntEnum
 from typing import TYPE_CHECKING, Any, ClassVar, NamedTuple, Protocol
@@ -76,9 +77,22 @@ class Command(NamedTuple):
     """The vehicle's planned acceleration trajectory (an MPC's), stamped with the time it was
     computed; broadcast unchanged in every V2V message until the next one. ``None`` for laws
     without a plan."""
-    diagnostics: tuple[float, ...] = ()
-    """Values of the config's ``diagnostic_signals``, in that order (recorded in
-    ``Result.diagnostics``); empty for controllers that declare none."""
+    diagnostics: tuple[float, ...] | Mapping[str, float] = ()
+    """Values of the config's ``diagnostic_signals`` (recorded in ``Result.diagnostics``): by
+    name, a mapping with exactly the declared names (``{"desired_range_m": 31.2, ...}``), or
+    a tuple in the declared order (the form of earlier releases); empty for controllers that
+    declare none, or to record NaN at this sample."""
+
+    def diagnostic_values(self, names: tuple[str, ...]) -> tuple[float, ...]:
+        """The diagnostics in the order of ``names`` (the declaring config's
+        ``diagnostic_signals``), whichever form :attr:`diagnostics` takes; NaN for each when
+        empty. A mapping must hold every name (a :class:`KeyError` names the missing one)."""
+        values = self.diagnostics
+        if not values:
+            return (NAN,) * len(names)
+        if isinstance(values, Mapping):
+            return tuple(values[name] for name in names)
+        return tuple(values)
 
 
 @dataclass(slots=True)
@@ -108,12 +122,25 @@ class Observation:
     set_speed_mps: float = 0.0
     """Driver set speed v_user [m/s]."""
     solver_fault: bool = False
-    """Fault injection (:class:`cacc_mpc.faults.SolverFault`): a controller that solves an
-    optimisation must treat this sample's solve as failed and apply its fallback."""
+    """Fault injection (:class:`cacc_mpc.faults.SolverFault`) for a controller without
+    ``inject_solver_fault`` (:class:`SolverFaultTarget`), kept for controllers and tests
+    written against earlier releases: the loop sets it only for such a controller, only on the
+    vehicle a fault names; a controller with that method gets the fault through it instead."""
 
     def message_age_s(self, msg: V2VMessage | None) -> float:
         """Age of ``msg`` at this instant [s] (inf when there is no message)."""
         return math.inf if msg is None else self.time_s - msg.send_time_s
+
+
+class SolverFaultTarget(Protocol):
+    """A controller with a solver that can be told to fail (:class:`cacc_mpc.faults.SolverFault`).
+
+    The loop calls ``inject_solver_fault(True)`` before the first sample a fault covers and
+    ``inject_solver_fault(False)`` before the first one after it; while active, the controller
+    treats every solve as failed and applies its fallback. Controllers without a solver do
+    not have the method and never hear of the fault."""
+
+    def inject_solver_fault(self, active: bool) -> None: ...
 
 
 class ControllerContext(NamedTuple):

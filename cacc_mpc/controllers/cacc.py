@@ -385,7 +385,7 @@ class CACCAddOns:
             spacing_range_rate_mps=range_rate_mod,
             spacing_tau_v_s=None if c.h_mod_in_spacing_gains else c.time_gap_s,
         )
-        rh, r_line = command.diagnostics
+        rh, r_line = command.diagnostic_values(CommercialACCConfig.diagnostic_signals)
         mode = command.mode
         if radar_held or link != LINK_CONNECTED:
             mode = degraded_mode(mode, radar_held, True)

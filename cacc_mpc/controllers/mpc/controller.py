@@ -121,6 +121,14 @@ def emergency_preview(preview_mps2: np.ndarray, pred_speed_mps: float, step_s: f
 class MPCController:
     """The MPC of one vehicle (see the module docstring for one step)."""
 
+    _solver_fault = False
+    """An injected solver failure is active (:meth:`inject_solver_fault`)."""
+
+    def inject_solver_fault(self, active: bool) -> None:
+        """Fault injection (:class:`cacc_mpc.faults.SolverFault`, called by the loop when one
+        starts and ends): while ``active``, every solve counts as failed and the fallback runs."""
+        self._solver_fault = active
+
     def __init__(self, config: MPCConfig, context: ControllerContext) -> None:
         self.config = config
         self.sample_period_s = config.sample_period_s
@@ -284,8 +292,9 @@ class MPCController:
         self.n_solves += 1
         mode = Mode.MPC if connected and not radar_held else Mode.SPACING_DEGRADED
         status = SolverStatus.OPTIMAL
-        # observation.solver_fault: an injected failure (cacc_mpc.faults.SolverFault)
-        if outcome.inputs is not None and not observation.solver_fault and np.all(np.isfinite(outcome.inputs)):
+        # an injected failure (cacc_mpc.faults.SolverFault): inject_solver_fault, or the flag of earlier releases
+        failed = self._solver_fault or observation.solver_fault
+        if outcome.inputs is not None and not failed and np.all(np.isfinite(outcome.inputs)):
             self.last_inputs, self.last_slack_m = outcome.inputs, outcome.slack_m
             inputs = np.clip(outcome.inputs, a_lo, a_hi)
             self._plan_inputs, self._plan_age, self._plan_in_emergency = inputs, 0, emergency
