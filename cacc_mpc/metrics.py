@@ -34,10 +34,10 @@ def jerk_mps3(result: Result) -> np.ndarray:
 
 
 def spacing_error_m(result: Result) -> np.ndarray:
-    """gap − (d_min + h·v) of each follower with its controller's h and d_min [m]; NaN for the
-    leader (and for laws without a standstill gap)."""
-    h = np.asarray(result.metadata.get("time_gap_s", [math.nan] * result.n_vehicles), dtype=float)
-    d0 = np.asarray(result.metadata.get("standstill_gap_m", [math.nan] * result.n_vehicles), dtype=float)
+    """gap − (d_min + h·v) of each follower with its controller's h and d_min [m]
+    (``Result.time_gap_s``, ``Result.standstill_gap_m``); NaN for the leader and for laws
+    without either setting."""
+    h, d0 = result.time_gap_s, result.standstill_gap_m
     return result.gap_m - (d0[:, None] + h[:, None] * result.speed_mps)
 
 

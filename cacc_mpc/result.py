@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from .controllers.base import Command, Mode, SolverStatus
+from .controllers.base import Command, Mode, SolverStatus, spacing_policy  # noqa: F401 (re-exported)
 from .errors import ConfigError, ConfigTypeError, ResultFileError, check_finite
 from .signals import INTEGER_SIGNALS, SIGNALS
 
@@ -273,15 +273,6 @@ VEHICLE_SETTINGS = ("time_gap_s", "standstill_gap_m")
 _UNSET: np.ndarray = np.zeros((0, 0), dtype=np.int32)
 _UNSET_ROW: np.ndarray = np.zeros(0)
 """Markers of a field not given to :class:`Result` (filled in ``__post_init__``)."""
-
-
-def spacing_policy(config: object) -> tuple[float, float]:
-    """(h [s], d₀ [m]) of a controller config's spacing policy d = d₀ + h·v, NaN for a
-    setting the config does not have (a user's law without a standstill gap, say): the value
-    a :class:`Result` records for it, rather than a guess that looks like a setting."""
-    h = getattr(config, "time_gap_s", math.nan)
-    d0 = getattr(config, "standstill_gap_m", math.nan)
-    return float(h), float(d0)
 
 
 MAX_LOAD_BYTES = 8 * 2**30

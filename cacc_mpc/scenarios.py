@@ -15,12 +15,13 @@ see :mod:`cacc_mpc.plants`) and any :class:`Scenario` field as a keyword (``seed
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import fields
 from typing import Any
 
 from .constants import kmh_to_mps
-from .controllers.base import ControllerConfig, controller_config
+from .controllers.base import ControllerConfig, controller_config, spacing_policy
 from .errors import ConfigError, check_finite, check_int, check_mu, check_positive, reject_unknown_keys
 from .leader import ConstantSpeed, PiecewiseSpeed, SineSpeed, SpeedChange
 from .plants import PlantConfig, plant_config
@@ -63,10 +64,20 @@ def _controller(controller: str | ControllerConfig, time_gap_s: float | None) ->
     return controller_config(controller, time_gap_s=time_gap_s)
 
 
+PLACEMENT_STANDSTILL_GAP_M = 2.0
+"""Standstill gap [m] the factories place the cars with when a controller config has none
+(a user's law): the built-in laws' d_min, so that such a law starts from the same platoon.
+It is a starting position only: the run records NaN for that setting
+(:attr:`~cacc_mpc.result.Result.standstill_gap_m`), not this value."""
+
+
 def equilibrium_gap_m(config: ControllerConfig, speed_mps: float) -> float:
-    """Steady-following bumper gap of a constant-time-gap law: d_min + h·v [m]."""
-    standstill = getattr(config, "standstill_gap_m", 2.0)
-    return float(standstill + config.time_gap_s * speed_mps)
+    """Steady-following bumper gap of a constant-time-gap law: d_min + h·v [m] (d_min =
+    :data:`PLACEMENT_STANDSTILL_GAP_M` for a config without one)."""
+    h, standstill = spacing_policy(config)
+    if math.isnan(standstill):
+        standstill = PLACEMENT_STANDSTILL_GAP_M
+    return float(standstill + h * speed_mps)
 
 
 def paper_braking(

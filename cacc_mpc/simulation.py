@@ -42,12 +42,20 @@ from typing import Any, TextIO
 import numpy as np
 
 from .channel import V2VMessage, V2VNetwork
-from .controllers.base import Command, Controller, ControllerContext, Mode, Observation, SolverStatus
+from .controllers.base import (
+    Command,
+    Controller,
+    ControllerContext,
+    Mode,
+    Observation,
+    SolverStatus,
+    spacing_policy,
+)
 from .errors import ConfigTypeError, SimulationError
 from .faults import SolverFault, V2VOutage
 from .leader import leader_trajectory
 from .plants import PlantGroups
-from .result import Collision, Recorder, Result, spacing_policy
+from .result import Collision, Recorder, Result
 from .scenario import Scenario
 from .sensors import SensorSuite
 

@@ -236,3 +236,11 @@ def controller_config(name: str | ControllerConfig, **overrides: Any) -> Control
 def clip(value: float, low: float, high: float) -> float:
     """``value`` limited to [low, high] (plain floats, faster than numpy for scalars)."""
     return low if value < low else high if value > high else value
+
+
+def spacing_policy(config: object) -> tuple[float, float]:
+    """(h [s], d₀ [m]) of a controller config's spacing policy d = d₀ + h·v, NaN for a
+    setting the config does not have (a user's law without a standstill gap, say): what a
+    :class:`~cacc_mpc.result.Result` records for it, rather than a guess that looks like a
+    setting."""
+    return float(getattr(config, "time_gap_s", NAN)), float(getattr(config, "standstill_gap_m", NAN))

@@ -101,8 +101,8 @@ def default_metrics(result: Result, window_s: Window = None) -> dict[str, Any]:
     mask = result.window_mask(window_s)
     lead_speed = result.speed_mps[0, mask]
     lead_speed = lead_speed[np.isfinite(lead_speed)]
-    h = float(result.metadata.get("time_gap_s", [math.nan, math.nan])[1])
-    d0 = float(result.metadata.get("standstill_gap_m", [math.nan, math.nan])[1])
+    h = float(result.time_gap_s[1])
+    d0 = float(result.standstill_gap_m[1])
     if lead_speed.size and math.isfinite(h) and math.isfinite(d0):
         tfc = float(metrics.traffic_flow_capacity(float(np.mean(lead_speed)), h, d0, float(result.vehicle_length_m[1])))
     else:
