@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import errno
 import io
 import json
@@ -285,3 +286,59 @@ def test_a_failed_save_keeps_the_old_file_and_leaves_no_temporary(result, tmp_pa
         result.save(path)
     assert path.read_bytes() == before
     assert [p.name for p in tmp_path.iterdir()] == ["run.npz"]
+
+
+# --- the per-vehicle settings (format version 2) and files of earlier versions ---------------
+
+
+def test_time_gap_and_standstill_gap_round_trip(result, good):
+    back = Result.load(good)
+    assert back.time_gap_s.tolist()[1:] == [1.1, 1.1] and back.standstill_gap_m.tolist()[1:] == [2.0, 2.0]
+    np.testing.assert_array_equal(back.time_gap_s, result.time_gap_s)
+    np.testing.assert_array_equal(back.standstill_gap_m, result.standstill_gap_m)
+    assert np.isnan(back.time_gap_s[0]) and meta_of(good)["format_version"] == 2
+
+
+def _as_version_1(good, path, metadata=None):
+    """``good`` as an earlier release wrote it: format version 1, the settings only as
+    metadata lists (or as ``metadata`` says)."""
+    meta = meta_of(good)
+    meta["format_version"] = 1
+    if metadata is not None:
+        meta["metadata"] = metadata
+    with zipfile.ZipFile(good) as src, zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED) as dst:
+        for info in src.infolist():
+            name = info.filename.removesuffix(".npy")
+            if name in ("time_gap_s", "standstill_gap_m"):
+                continue
+            dst.writestr(info.filename, npy(np.array(json.dumps(meta))) if name == "meta" else src.read(info))
+    return path
+
+
+def test_a_version_1_file_takes_the_settings_from_its_metadata(good, tmp_path):
+    back = Result.load(_as_version_1(good, tmp_path / "v1.npz"))
+    assert back.time_gap_s.tolist()[1:] == [1.1, 1.1] and back.standstill_gap_m.tolist()[1:] == [2.0, 2.0]
+    assert back.metadata["time_gap_s"][1] == 1.1  # old readers keep working
+    bare = Result.load(_as_version_1(good, tmp_path / "v1_bare.npz", metadata={"seed": 0}))
+    assert np.isnan(bare.time_gap_s).all() and np.isnan(bare.standstill_gap_m).all()
+
+
+def test_a_version_1_file_with_bad_settings_is_refused(good, tmp_path):
+    path = _as_version_1(good, tmp_path / "v1_bad.npz", metadata={"time_gap_s": [1.0, "x", 2.0]})
+    with pytest.raises(ResultFileError, match=r"'time_gap_s' must be 3 numbers \(one per vehicle\)"):
+        Result.load(path)
+
+
+def test_a_version_2_file_without_the_settings_is_refused(good, tmp_path):
+    path = tmp_path / "v2_missing.npz"
+    with zipfile.ZipFile(good) as src, zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED) as dst:
+        for info in src.infolist():
+            if info.filename != "standstill_gap_m.npy":
+                dst.writestr(info.filename, src.read(info))
+    with pytest.raises(ResultFileError, match="arrays missing: standstill_gap_m"):
+        Result.load(path)
+
+
+def test_result_settings_must_be_one_per_vehicle(result):
+    with pytest.raises(ConfigError, match=r"Result.time_gap_s must be 3 numbers \(one per vehicle\), got 2"):
+        dataclasses.replace(result, time_gap_s=np.array([1.0, 2.0]))

@@ -234,3 +234,152 @@ def test_undeclared_diagnostics_break_the_contract():
     sc = Scenario("chatty", LeaderSpec(ConstantSpeed(20.0)), (VehicleSpec(Chatty(), 30.0, 20.0, 20.0),), 1.0)
     with pytest.raises(cacc_mpc.SimulationError, match=r"vehicle 1: controller 'ctg' .*length 0 \(none declared\)"):
         cacc_mpc.simulate(sc)
+
+
+# --- typed results, named diagnostics, solver faults, the hidden leader ----------------------
+
+
+def test_time_gap_and_standstill_gap_are_fields_nan_where_not_set():
+    result = cacc_mpc.simulate(scenarios.paper_braking(controller="ctg", time_gap_s=1.3, duration_s=1.0))
+    assert np.isnan(result.time_gap_s[0]) and np.isnan(result.standstill_gap_m[0])  # the imposed leader
+    assert result.time_gap_s[1:].tolist() == [1.3, 1.3] and result.standstill_gap_m[1:].tolist() == [2.0, 2.0]
+    # a law without a standstill gap: NaN in the result (the factory still places the car at
+    # 2 m + h·v, its placement default) and NaN spacing errors, never the guess 2.0
+    sc = scenarios.paper_oscillation(n_vehicles=3, controller=ConstantCommand(time_gap_s=1.0), duration_s=1.0)
+    result = cacc_mpc.simulate(sc)
+    assert result.time_gap_s[1:].tolist() == [1.0, 1.0] and np.isnan(result.standstill_gap_m).all()
+    assert result.gap_m[1, 0] == pytest.approx(2.0 + 1.0 * result.speed_mps[1, 0])
+    assert np.isnan(metrics.spacing_error_m(result)).all()
+    assert np.isnan(result.metadata["standstill_gap_m"]).all()  # the metadata lists agree
+
+
+@dataclass(frozen=True)
+class NamedDiagnostics(ControllerConfig):
+    """Test controller: diagnostics as a mapping, given in another order than declared."""
+
+    name = "named_diagnostics_test"
+    diagnostic_signals = ("first_m", "second_m")
+    keys: tuple[str, ...] = ("second_m", "first_m")
+
+    def build(self, context):
+        return _NamedDiagnostics(self)
+
+
+class _NamedDiagnostics:
+    def __init__(self, config):
+        self.sample_period_s = config.sample_period_s
+        self.keys = config.keys
+
+    def reset(self):
+        pass
+
+    def step(self, observation):
+        values = {"first_m": observation.time_s, "second_m": -observation.time_s, "extra_m": 0.0}
+        return Command(0.0, Mode.SPACING, diagnostics={k: values[k] for k in self.keys})
+
+
+def _one_car(config, duration_s=0.5):
+    return Scenario("one", LeaderSpec(ConstantSpeed(20.0)), (VehicleSpec(config, 30.0, 20.0, 20.0),), duration_s)
+
+
+def test_diagnostics_by_name_are_recorded_by_name():
+    result = cacc_mpc.simulate(_one_car(NamedDiagnostics()))
+    np.testing.assert_array_equal(result["first_m"][1], result.time_s)
+    np.testing.assert_array_equal(result["second_m"][1], -result.time_s)
+    assert Command(0.0, diagnostics={"b": 2.0, "a": 1.0}).diagnostic_values(("a", "b")) == (1.0, 2.0)
+    assert Command(0.0, diagnostics=(1.0, 2.0)).diagnostic_values(("a", "b")) == (1.0, 2.0)
+    assert np.isnan(Command(0.0).diagnostic_values(("a",))).all()
+
+
+@pytest.mark.parametrize(
+    ("keys", "words"),
+    [(("first_m",), "missing ['second_m']"), (("first_m", "second_m", "extra_m"), "not declared ['extra_m']")],
+)
+def test_diagnostics_by_name_must_be_the_declared_names(keys, words):
+    with pytest.raises(cacc_mpc.SimulationError) as caught:
+        cacc_mpc.simulate(_one_car(NamedDiagnostics(keys=keys)))
+    message = str(caught.value)
+    for word in ("vehicle 1", "'named_diagnostics_test'", "t = 0.00 s", "first_m, second_m"):
+        assert word in message, message
+    assert words in str(caught.value.__cause__)
+
+
+@dataclass(frozen=True)
+class FaultListener(ControllerConfig):
+    """Test controller: logs the solver-fault state it is told of at each sample."""
+
+    name = "fault_listener_test"
+    has_solver: bool = True
+
+    def build(self, context):
+        return _WithSolver(self) if self.has_solver else _WithoutSolver(self)
+
+
+class _WithoutSolver:
+    def __init__(self, config):
+        self.sample_period_s = config.sample_period_s
+        self.seen = []
+
+    def reset(self):
+        self.seen = []
+
+    def step(self, observation):
+        self.seen.append((observation.time_s, observation.solver_fault))
+        return Command(0.0, Mode.SPACING)
+
+
+class _WithSolver(_WithoutSolver):
+    fault = False
+
+    def __init__(self, config):
+        super().__init__(config)
+        self.calls = []
+
+    def inject_solver_fault(self, active):
+        self.calls.append(active)
+        self.fault = active
+
+    def step(self, observation):
+        assert not observation.solver_fault  # the fault comes through inject_solver_fault only
+        self.seen.append((observation.time_s, self.fault))
+        return Command(0.0, Mode.SPACING)
+
+
+def _listeners(monkeypatch, has_solver):
+    built = []
+    real = FaultListener.build
+    monkeypatch.setattr(FaultListener, "build", lambda self, context: built.append(real(self, context)) or built[-1])
+    spec = VehicleSpec(FaultListener(has_solver=has_solver, sample_period_s=0.1), 30.0, 20.0, 20.0)
+    sc = Scenario(
+        "faults", LeaderSpec(ConstantSpeed(20.0)), (spec, spec), 1.0, faults=(cacc_mpc.faults.SolverFault(2, 0.3, 0.6),)
+    )
+    cacc_mpc.simulate(sc)
+    return built
+
+
+@pytest.mark.parametrize("has_solver", [True, False])
+def test_a_solver_fault_reaches_only_the_vehicle_it_names(monkeypatch, has_solver):
+    first, second = _listeners(monkeypatch, has_solver)
+    assert not any(fault for _, fault in first.seen)  # vehicle 1: never told anything
+    assert getattr(first, "calls", []) == []
+    faulted = [round(t, 2) for t, fault in second.seen if fault]
+    assert faulted == [0.3, 0.4, 0.5]  # samples with 0.3 <= t < 0.6
+    if has_solver:
+        assert second.calls == [True, False]  # told when the fault starts and when it ends
+
+
+def test_the_hidden_leader_is_a_sensor_matter():
+    sc = scenarios.cut_in(controller="ctg", duration_s=12.0)
+    assert sc.in_lane_from_s == (10.0, 0.0, 0.0)
+    from cacc_mpc.sensors import SensorSuite
+
+    sensors = SensorSuite(
+        sc.radar, sc.grip, sc.road, 3, sc.n_steps, sc.step_s, np.random.default_rng(0), (), sc.in_lane_from_s
+    )
+    assert sensors.in_lane_from_step == [1000, 0, 0]
+    assert np.isnan(sensors.radar(999, 0, 15.0, -1.0)).all() and sensors.radar(1000, 0, 15.0, -1.0) == (15.0, -1.0)
+    assert sensors.radar(999, 1, 15.0, -1.0) == (15.0, -1.0)  # the second follower sees the first
+    assert sensors.radar_all(999, [15.0, 20.0], [20.0, 21.0, 22.0])[0][0] != 15.0
+    ranges, rates = sensors.radar_all(1000, [15.0, 200.0], [20.0, 21.0, 22.0])
+    assert ranges[0] == 15.0 and rates[0] == -1.0 and np.isnan([ranges[1], rates[1]]).all()  # 200 m: beyond range
+    assert not sensors.in_lane(0, 999) and sensors.in_lane(0, 1000)
