@@ -165,13 +165,15 @@ class SensorSuite:
         """(ranges, range rates) every follower measures at ``step`` from the true gaps and
         the speeds (leader first), as :meth:`radar` gives them one by one; an ideal radar
         with every vehicle in the lane takes a short path with the same result."""
-        nan, rate_of = math.nan, speeds_mps.__getitem__
+        nan, behind = math.nan, speeds_mps[1:]
         if self._simple and step >= self._all_in_lane_step:
             limit = self.range_m
             ranges = [g if 0.0 < g <= limit else nan for g in gaps_m]
-            rates = [nan if math.isnan(r) else rate_of(j) - rate_of(j + 1) for j, r in enumerate(ranges)]
+            rates = [a - b if 0.0 < g <= limit else nan for g, a, b in zip(gaps_m, speeds_mps, behind, strict=False)]
             return ranges, rates
-        readings = [self.radar(step, j, g, rate_of(j) - rate_of(j + 1)) for j, g in enumerate(gaps_m)]
+        readings = [
+            self.radar(step, j, g, a - b) for j, (g, a, b) in enumerate(zip(gaps_m, speeds_mps, behind, strict=False))
+        ]
         return [r for r, _ in readings], [rate for _, rate in readings]
 
     def in_lane(self, vehicle: int, step: int) -> bool:

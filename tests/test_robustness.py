@@ -19,7 +19,7 @@ from cacc_mpc.errors import ConfigError, ConfigTypeError, ResultFileError
 from cacc_mpc.faults import RadarDropout, RadarReadingNaN, SolverFault, V2VOutage, WrongGripEstimate
 from cacc_mpc.leader import ConstantSpeed, PiecewiseSpeed, SpeedChange
 from cacc_mpc.plants import LagPlantConfig
-from cacc_mpc.result import Result
+from cacc_mpc.result import FILE_FORMAT_VERSION, Result
 from cacc_mpc.road import FrictionPatch, RoadFriction
 from cacc_mpc.scenario import LeaderSpec, Scenario, VehicleSpec
 from cacc_mpc.sensors import GripEstimatorConfig, RadarConfig
@@ -277,7 +277,7 @@ def test_bad_result_files_give_one_clear_error(tmp_path, short_result):
     newer = tmp_path / "newer.npz"
     arrays = {k: v for k, v in arrays.items()}
     arrays["speed_mps"] = short_result.speed_mps
-    arrays["meta"] = np.array(str(arrays["meta"]).replace('"format_version": 1', '"format_version": 99'))
+    arrays["meta"] = np.array(str(arrays["meta"]).replace(f'"format_version": {FILE_FORMAT_VERSION}', '"format_version": 99'))
     np.savez(newer, **arrays)
     cases = {
         tmp_path / "missing.npz": "no result file",
