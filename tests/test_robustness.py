@@ -277,7 +277,9 @@ def test_bad_result_files_give_one_clear_error(tmp_path, short_result):
     newer = tmp_path / "newer.npz"
     arrays = {k: v for k, v in arrays.items()}
     arrays["speed_mps"] = short_result.speed_mps
-    arrays["meta"] = np.array(str(arrays["meta"]).replace(f'"format_version": {FILE_FORMAT_VERSION}', '"format_version": 99'))
+    arrays["meta"] = np.array(
+        str(arrays["meta"]).replace(f'"format_version": {FILE_FORMAT_VERSION}', '"format_version": 99')
+    )
     np.savez(newer, **arrays)
     cases = {
         tmp_path / "missing.npz": "no result file",
