@@ -684,18 +684,23 @@ class Recorder:
         vehicle ahead not yet in its lane)."""
         state = self.state
         x, v = state[:, 0, :], state[:, 1, :]
-        gap = x[:, :-1] - length_m[:-1] - x[:, 1:]
-        rate = v[:, :-1] - v[:, 1:]
-        if self._stop_step >= 0:
-            rate[self._stop_step] = np.nan
-        ttc = -rate / gap
-        n_steps = state.shape[0]
-        out = {name: np.full((state.shape[2], n_steps), np.nan) for name in ("gap_m", "range_rate_mps", "ttc_inv_1ps")}
-        for name, values in (("gap_m", gap), ("range_rate_mps", rate), ("ttc_inv_1ps", ttc)):
-            rows = out[name][1:]
-            rows[:] = values.T
-            for ahead, first in enumerate(in_lane_from_step[:-1]):  # row `ahead` is the gap behind that vehicle
-                rows[ahead, : min(first, n_steps)] = np.nan
+        n_steps, n = state.shape[0], state.shape[2]
+        out: dict[str, np.ndarray] = {}
+        for name in ("gap_m", "range_rate_mps", "ttc_inv_1ps"):  # one temporary at a time
+            if name == "gap_m":
+                values = gap = x[:, :-1] - length_m[:-1] - x[:, 1:]
+            elif name == "range_rate_mps":
+                values = rate = v[:, :-1] - v[:, 1:]
+                if self._stop_step >= 0:
+                    rate[self._stop_step] = np.nan
+            else:
+                values = -rate / gap
+                del gap, rate
+            out[name] = rows = np.full((n, n_steps), np.nan)
+            rows[1:] = values.T
+            del values
+            for ahead, first in enumerate(in_lane_from_step[:-1]):  # row ahead + 1 is the car behind it
+                rows[ahead + 1, : min(first, n_steps)] = np.nan
         for k, name in enumerate(("position_m", "speed_mps", "accel_mps2", "accel_cmd_mps2")):
             out[name] = np.ascontiguousarray(state[:, k, :].T)
         if self.constant_grip is not None:

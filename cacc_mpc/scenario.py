@@ -214,11 +214,12 @@ class Scenario:
     @property
     def estimated_result_bytes(self) -> int:
         """Memory of this run's result [bytes]: every float signal, the integer ones, and the
-        declared diagnostics and plant signals, vehicle × step (the run allocates them up
-        front, so its memory does not grow while it runs)."""
+        declared diagnostics and plant signals, vehicle × step, plus the step-major buffers
+        the loop records into (:data:`RECORDING_BUFFER_BYTES` per sample; the run allocates
+        all of it up front, so its memory does not grow while it runs)."""
         extra = {d for f in self.followers for d in type(f.controller).diagnostic_signals}
         extra |= {s for f in self.followers for s in type(f.plant).recorded_signals}
-        per_sample = 8 * (N_FLOAT_SIGNALS + len(extra)) + N_INTEGER_SIGNAL_BYTES
+        per_sample = 8 * (N_FLOAT_SIGNALS + len(extra)) + N_INTEGER_SIGNAL_BYTES + RECORDING_BUFFER_BYTES
         return self.n_vehicles * self.n_steps * per_sample
 
     def replace(self, **changes: Any) -> Scenario:
@@ -230,6 +231,10 @@ class Scenario:
 N_FLOAT_SIGNALS = len(SIGNALS) - len(INTEGER_SIGNALS)
 N_INTEGER_SIGNAL_BYTES = 1 + 1 + 4
 """Bytes per sample of ``mode`` (int8), ``solver_status`` (int8), ``iterations`` (int32)."""
+RECORDING_BUFFER_BYTES = 8 * 7 + 2
+"""Bytes per sample of the loop's recording buffers (:class:`~cacc_mpc.result.Recorder`):
+position, speed, acceleration, command, μ, μ̂ and message send time as floats, mode and
+status as int8, turned into the result's arrays after the run."""
 MEMORY_FRACTION = 0.5
 """Largest share of the machine's physical memory one run's result may take."""
 
