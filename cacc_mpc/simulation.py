@@ -210,6 +210,8 @@ class _Run:
         self.cmd[0] = lead_a[0]
         self.lists: list[list[float]] = self.state.tolist()
         self.gaps = self._gaps()
+        self.ranges: list[float] = []
+        self.rates: list[float] = []
 
         self.plants = PlantGroups([f.plant for f in followers], dt, self.v[1:], self.a[1:])
         self.controllers: list[Controller] = [
@@ -260,9 +262,10 @@ class _Run:
 
     # 1. sense --------------------------------------------------------------------------
     def sense(self, k: int, t: float) -> None:
-        """The grip under each car (the state as floats and the true gaps are those the
-        integration left; the radar reading of each follower is taken when it is due)."""
+        """The grip under each car and every follower's radar reading, from the state and the
+        true gaps the integration left (as floats)."""
         self.sensors.sense_grip(self.x, self.a, t)
+        self.ranges, self.rates = self.sensors.radar_all(k, self.gaps, self.lists[1])
 
     # 2. deliver messages ------------------------------------------------------------------
     def deliver(self, k: int) -> None:
@@ -278,7 +281,7 @@ class _Run:
 
     def control(self, k: int, t: float) -> None:
         xl, vl, al, _ = self.lists
-        ranges, rates = self.sensors.radar_all(k, self.gaps, vl)
+        ranges, rates = self.ranges, self.rates
         muh = self.sensors.mu_estimate_list()
         preceding, leading = self.network.preceding_inbox, self.network.leading_inbox
         held, cmd, mode, status = self.held, self.cmd, self.mode, self.status
