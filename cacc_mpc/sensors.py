@@ -168,6 +168,8 @@ class SensorSuite:
         nan, behind = math.nan, speeds_mps[1:]
         if self._simple and step >= self._all_in_lane_step:
             limit = self.range_m
+            if min(gaps_m) > 0.0 and max(gaps_m) <= limit and not math.isnan(sum(gaps_m)):  # every car in range
+                return gaps_m, [a - b for a, b in zip(speeds_mps, behind, strict=False)]
             ranges = [g if 0.0 < g <= limit else nan for g in gaps_m]
             rates = [a - b if 0.0 < g <= limit else nan for g, a, b in zip(gaps_m, speeds_mps, behind, strict=False)]
             return ranges, rates
