@@ -110,6 +110,15 @@ class Result:
                 raise ConfigError(f"Result.{name} must be {n} numbers (one per vehicle), got {values.size}")
             setattr(self, name, values)
 
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        """Unpickling: a result pickled by an earlier release lacks the per-vehicle settings
+        (and may lack ``iterations``); they are filled as :meth:`__post_init__` does."""
+        self.__dict__.update(state)
+        for name, unset in (("iterations", _UNSET), ("time_gap_s", _UNSET_ROW), ("standstill_gap_m", _UNSET_ROW)):
+            if name not in state:
+                setattr(self, name, unset.copy())
+        self.__post_init__()
+
     @property
     def n_vehicles(self) -> int:
         return int(self.position_m.shape[0])

@@ -342,3 +342,14 @@ def test_a_version_2_file_without_the_settings_is_refused(good, tmp_path):
 def test_result_settings_must_be_one_per_vehicle(result):
     with pytest.raises(ConfigError, match=r"Result.time_gap_s must be 3 numbers \(one per vehicle\), got 2"):
         dataclasses.replace(result, time_gap_s=np.array([1.0, 2.0]))
+
+
+def test_a_result_pickled_before_the_settings_were_fields_unpickles_with_them(result):
+    import pickle
+
+    state = {k: v for k, v in result.__dict__.items() if k not in ("time_gap_s", "standstill_gap_m")}
+    old = Result.__new__(Result)
+    old.__dict__.update(state)  # what an earlier release pickled: no such fields
+    back = pickle.loads(pickle.dumps(old))
+    assert back.time_gap_s.tolist()[1:] == [1.1, 1.1] and back.standstill_gap_m.tolist()[1:] == [2.0, 2.0]
+    np.testing.assert_array_equal(pickle.loads(pickle.dumps(result)).speed_mps, result.speed_mps)
