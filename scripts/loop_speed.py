@@ -46,7 +46,8 @@ def machine() -> str:
 def _parts(scenario: cacc_mpc.Scenario) -> dict[str, float]:
     """Wall times [s] of what the harness cannot do without, run alone for as many steps: the
     plants' integration (:class:`~cacc_mpc.plants.PlantGroups`, all followers per step) and
-    the control laws (each follower's ``step`` on a fixed observation in steady following)."""
+    the control laws (each follower's ``step`` on a fixed observation in steady following, which may
+    take a shorter path through a law than live inputs do)."""
     followers, n_steps, dt = scenario.followers, scenario.n_steps, scenario.step_s
     n = len(followers)
     v, a, x, u, mu = np.full(n, 20.0), np.zeros(n), np.zeros(n), np.zeros(n), np.full(n, scenario.road.mu)
@@ -131,7 +132,7 @@ Where the harness's time goes, each part run alone for as many steps (medians):
 {numbers["plant_s"] / numbers["harness_s"]:.0%} |
 | control laws ({N_VEHICLES - 1} controllers' `step`) | {numbers["laws_s"]:.3f} | {per_step["laws"]:.1f} | \
 {numbers["laws_s"] / numbers["harness_s"]:.0%} |
-| the loop (sensing, V2V channel, observations, contract checks, recording) | {rest:.3f} | \
+| the rest: the loop (sensing, V2V channel, observations, contract checks, recording), setup and result | {rest:.3f} | \
 {1e6 * rest / steps:.1f} | {rest / numbers["harness_s"]:.0%} |
 """
 
