@@ -87,11 +87,13 @@ class LagPlantBank:
         plant records no extra signals: returns ``()``)."""
         dt = self.step_s
         tyre = mu * GRAVITY_MPS2
-        u = np.minimum(np.maximum(accel_cmd_mps2, np.maximum(self._act_min, -tyre)), np.minimum(self._act_max, tyre))
+        neg_tyre = -tyre
+        u = np.minimum(np.maximum(accel_cmd_mps2, np.maximum(self._act_min, neg_tyre)), np.minimum(self._act_max, tyre))
         da = accel_mps2 - u
         new_speed = speed_mps + u * dt + da * self._c_speed
         displacement = speed_mps * dt + (0.5 * dt * dt) * u + da * self._c_pos
-        np.clip(u + da * self._decay, -tyre, tyre, out=accel_mps2)
+        # clip to ±μg (np.minimum/np.maximum: the same values as np.clip, at a fraction of its call cost)
+        np.minimum(np.maximum(u + da * self._decay, neg_tyre, out=accel_mps2), tyre, out=accel_mps2)
         stopped = new_speed < 0.0
         if stopped.any():
             # Stop within the step: the speed falls linearly to zero at the fraction
