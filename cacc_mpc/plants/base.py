@@ -78,6 +78,17 @@ PLANTS: Registry[PlantConfig] = Registry("plant")
 """The registered plant configs by name."""
 
 
+def configs_of(config_cls: type[P], configs: Sequence[PlantConfig]) -> list[P]:
+    """``configs`` as a list of ``config_cls``, for a bank's constructor: the loop groups the
+    vehicles by plant class, so a config of another class is a :class:`ConfigTypeError`."""
+    typed: list[P] = []
+    for config in configs:
+        if not isinstance(config, config_cls):
+            raise ConfigTypeError(f"{config_cls.__name__}.build_bank got a {type(config).__name__}")
+        typed.append(config)
+    return typed
+
+
 def register_plant(config_cls: type[P]) -> type[P]:
     """Class decorator: make ``config_cls`` available under ``config_cls.name`` (a name taken
     by another class is a :class:`ConfigError`)."""

@@ -96,7 +96,7 @@ import numpy as np
 from ..constants import GRAVITY_MPS2
 from ..errors import ConfigError, ConfigTypeError, check_nonnegative, check_positive
 from ..validation import FINITE, NONNEGATIVE, POSITIVE, Constraints, Interval, NumberTuple
-from .base import PlantConfig, register_plant
+from .base import PlantConfig, configs_of, register_plant
 
 RPM_PER_RADPS = 60.0 / (2.0 * math.pi)
 """Engine speed [rpm] per angular speed [rad/s]."""
@@ -363,7 +363,7 @@ class DetailedPlantConfig(PlantConfig):
         cls, configs: Sequence[PlantConfig], step_s: float, speed_mps: np.ndarray, accel_mps2: np.ndarray
     ) -> DetailedPlantBank:
         """The vectorised bank, its states consistent with ``speed_mps`` and ``accel_mps2``."""
-        return DetailedPlantBank(list(configs), step_s, speed_mps, accel_mps2)  # type: ignore[arg-type]
+        return DetailedPlantBank(configs_of(cls, configs), step_s, speed_mps, accel_mps2)
 
 
 # ---------------------------------------------------------------------------- shift schedule

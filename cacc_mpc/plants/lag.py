@@ -31,7 +31,7 @@ import numpy as np
 from ..constants import GRAVITY_MPS2
 from ..errors import check_mu, check_nonnegative, check_positive
 from ..validation import POSITIVE, Constraints, Interval
-from .base import PlantConfig, register_plant
+from .base import PlantConfig, configs_of, register_plant
 
 
 @register_plant
@@ -59,7 +59,7 @@ class LagPlantConfig(PlantConfig):
         cls, configs: Sequence[PlantConfig], step_s: float, speed_mps: np.ndarray, accel_mps2: np.ndarray
     ) -> LagPlantBank:
         """The vectorised bank (the lag plant has no state beyond x, v, a)."""
-        return LagPlantBank(list(configs), step_s)  # type: ignore[arg-type]
+        return LagPlantBank(configs_of(cls, configs), step_s)
 
 
 class LagPlantBank:

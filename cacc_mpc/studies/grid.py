@@ -199,10 +199,12 @@ class GridSpec:
         """The factory's scenario of ``kwargs``; a :class:`ConfigError` naming the factory when
         it raises or returns anything but a :class:`Scenario`."""
         factory = self.scenario
+        if isinstance(factory, Scenario):  # a built scenario takes no factory arguments
+            return factory
         name = getattr(factory, "__qualname__", None) or getattr(getattr(factory, "func", None), "__qualname__", None)
         what = f"scenario factory {name or repr(factory)[:60]} with {dict(kwargs)}"
         try:
-            built = factory(**kwargs)  # type: ignore[operator]
+            built = factory(**kwargs)
         except CaccError as err:
             raise ConfigError(f"{what}: {err}") from None
         except Exception as err:  # the factory's own bug or a parameter it cannot take
