@@ -15,17 +15,21 @@ from __future__ import annotations
 
 import abc
 import math
-from dataclasses import dataclass, fields, replace
+from collections.abc import Mapping
+from dataclasses import dataclass
 from enum import IntEnum
-from typing import TYPE_CHECKING, Any, ClassVar, NamedTuple, Protocol
+from typing import TYPE_CHECKING, Any, ClassVar, NamedTuple, Protocol, TypeVar
 
-from ..errors import ConfigError, check_positive, normalise_numbers, reject_unknown_keys
+from ..errors import ConfigError
+from ..registry import Registry
+from ..validation import POSITIVE, Constraints, Settings
 
 if TYPE_CHECKING:
     from ..channel import V2VMessage
     from .prediction import Plan
 
 NAN = math.nan
+C = TypeVar("C", bound="ControllerConfig")
 
 
 class Mode(IntEnum):
@@ -76,9 +80,22 @@ class Command(NamedTuple):
     """The vehicle's planned acceleration trajectory (an MPC's), stamped with the time it was
     computed; broadcast unchanged in every V2V message until the next one. ``None`` for laws
     without a plan."""
-    diagnostics: tuple[float, ...] = ()
-    """Values of the config's ``diagnostic_signals``, in that order (recorded in
-    ``Result.diagnostics``); empty for controllers that declare none."""
+    diagnostics: tuple[float, ...] | Mapping[str, float] = ()
+    """Values of the config's ``diagnostic_signals`` (recorded in ``Result.diagnostics``): by
+    name, a mapping with exactly the declared names (``{"desired_range_m": 31.2, ...}``), or
+    a tuple in the declared order (the form of earlier releases); empty for controllers that
+    declare none, or to record NaN at this sample."""
+
+    def diagnostic_values(self, names: tuple[str, ...]) -> tuple[float, ...]:
+        """The diagnostics in the order of ``names`` (the declaring config's
+        ``diagnostic_signals``), whichever form :attr:`diagnostics` takes; NaN for each when
+        empty. A mapping must hold every name (a :class:`KeyError` names the missing one)."""
+        values = self.diagnostics
+        if not values:
+            return (NAN,) * len(names)
+        if isinstance(values, Mapping):
+            return tuple(values[name] for name in names)
+        return tuple(values)
 
 
 @dataclass(slots=True)
@@ -108,12 +125,25 @@ class Observation:
     set_speed_mps: float = 0.0
     """Driver set speed v_user [m/s]."""
     solver_fault: bool = False
-    """Fault injection (:class:`cacc_mpc.faults.SolverFault`): a controller that solves an
-    optimisation must treat this sample's solve as failed and apply its fallback."""
+    """Fault injection (:class:`cacc_mpc.faults.SolverFault`) for a controller without
+    ``inject_solver_fault`` (:class:`SolverFaultTarget`), kept for controllers and tests
+    written against earlier releases: the loop sets it only for such a controller, only on the
+    vehicle a fault names; a controller with that method gets the fault through it instead."""
 
     def message_age_s(self, msg: V2VMessage | None) -> float:
         """Age of ``msg`` at this instant [s] (inf when there is no message)."""
         return math.inf if msg is None else self.time_s - msg.send_time_s
+
+
+class SolverFaultTarget(Protocol):
+    """A controller with a solver that can be told to fail (:class:`cacc_mpc.faults.SolverFault`).
+
+    The loop calls ``inject_solver_fault(True)`` before the first sample a fault covers and
+    ``inject_solver_fault(False)`` before the first one after it; while active, the controller
+    treats every solve as failed and applies its fallback. Controllers without a solver do
+    not have the method and never hear of the fault."""
+
+    def inject_solver_fault(self, active: bool) -> None: ...
 
 
 class ControllerContext(NamedTuple):
@@ -139,25 +169,28 @@ class Controller(Protocol):
         ...
 
 
-@dataclass(frozen=True)
-class ControllerConfig(abc.ABC):
+@dataclass(frozen=True, kw_only=True)
+class ControllerConfig(Settings, abc.ABC):
     """Base of the frozen controller settings; subclasses add their own fields.
 
-    Every config has ``time_gap_s`` (the spacing policy's h) and ``sample_period_s``.
-    ``diagnostic_signals`` names the extra per-step values the controller reports in
-    ``Command.diagnostics`` (names carry their unit, e.g. ``"braking_distance_m"``); the
-    simulation records them without knowing the controller.
+    Every config has ``time_gap_s`` and ``sample_period_s``; what several laws share beyond
+    that is declared once in :mod:`cacc_mpc.controllers.settings`. Fields are keyword-only.
+    Each class lists what its fields may hold in its ``constraints`` table, merged with its
+    bases' and checked when it is built (:mod:`cacc_mpc.validation`); NumPy scalars are
+    stored as Python numbers. ``diagnostic_signals`` names the extra per-step values the
+    controller reports in ``Command.diagnostics`` (names carry their unit, e.g.
+    ``"braking_distance_m"``); the simulation records them without knowing the controller.
     """
 
     name: ClassVar[str] = ""
     diagnostic_signals: ClassVar[tuple[str, ...]] = ()
     time_gap_s: float = 1.1
+    """h [s], the time gap of the spacing policy d_min + h·v (the reason for each law's
+    default is in its config's docstring)."""
     sample_period_s: float = 0.01
+    """T_s [s], the period at which the simulation calls ``step`` and holds its command."""
 
-    def __post_init__(self) -> None:
-        normalise_numbers(self)  # NumPy scalars are stored as Python numbers (subclasses included)
-        check_positive(f"{type(self).__name__}.time_gap_s", self.time_gap_s)
-        check_positive(f"{type(self).__name__}.sample_period_s", self.sample_period_s)
+    constraints: ClassVar[Constraints] = {"time_gap_s": POSITIVE, "sample_period_s": POSITIVE}
 
     @abc.abstractmethod
     def build(self, context: ControllerContext) -> Controller:
@@ -168,26 +201,21 @@ class ControllerConfig(abc.ABC):
         θ = ``delay_s``), for :mod:`cacc_mpc.stability`; laws without one raise ConfigError."""
         raise ConfigError(f"controller {self.name!r} has no linear string transfer function")
 
-    def replace(self, **changes: Any) -> ControllerConfig:
-        """A copy with ``changes`` applied (unknown field names are rejected)."""
-        reject_unknown_keys(type(self).__name__, changes, {f.name for f in fields(self)})
-        return replace(self, **changes)
+
+CONTROLLERS: Registry[ControllerConfig] = Registry("controller")
+"""The registered controller configs by name."""
 
 
-_REGISTRY: dict[str, type[ControllerConfig]] = {}
-
-
-def register(config_cls: type[ControllerConfig]) -> type[ControllerConfig]:
-    """Class decorator: make ``config_cls`` available under ``config_cls.name``."""
-    if not config_cls.name:
-        raise ConfigError(f"{config_cls.__name__}.name must be a non-empty string")
-    _REGISTRY[config_cls.name] = config_cls
+def register(config_cls: type[C]) -> type[C]:
+    """Class decorator: make ``config_cls`` available under ``config_cls.name`` (a name taken
+    by another class is a :class:`ConfigError`)."""
+    CONTROLLERS.register(config_cls)
     return config_cls
 
 
 def available_controllers() -> list[str]:
     """Names accepted by :func:`controller_config` and the scenario factories."""
-    return sorted(_REGISTRY)
+    return CONTROLLERS.names()
 
 
 def controller_config(name: str | ControllerConfig, **overrides: Any) -> ControllerConfig:
@@ -199,13 +227,19 @@ def controller_config(name: str | ControllerConfig, **overrides: Any) -> Control
     overrides = {k: v for k, v in overrides.items() if not (k == "time_gap_s" and v is None)}
     if isinstance(name, ControllerConfig):
         return name.replace(**overrides) if overrides else name
-    if not isinstance(name, str) or name not in _REGISTRY:
+    if name not in CONTROLLERS:
         raise ConfigError(f"controller must be one of {available_controllers()} or a ControllerConfig, got {name!r}")
-    cls = _REGISTRY[name]
-    reject_unknown_keys(cls.__name__, overrides, {f.name for f in fields(cls)})
-    return cls(**overrides)
+    return CONTROLLERS.create(name, **overrides)
 
 
 def clip(value: float, low: float, high: float) -> float:
     """``value`` limited to [low, high] (plain floats, faster than numpy for scalars)."""
     return low if value < low else high if value > high else value
+
+
+def spacing_policy(config: object) -> tuple[float, float]:
+    """(h [s], d₀ [m]) of a controller config's spacing policy d = d₀ + h·v, NaN for a
+    setting the config does not have (a user's law without a standstill gap, say): what a
+    :class:`~cacc_mpc.result.Result` records for it, rather than a guess that looks like a
+    setting."""
+    return float(getattr(config, "time_gap_s", NAN)), float(getattr(config, "standstill_gap_m", NAN))
