@@ -180,11 +180,14 @@ def labelled(results: LabelledResults | Result) -> list[tuple[str, Result]]:
     """``results`` as a list of (label, result); a bare result is labelled by its controller."""
     if isinstance(results, Result):
         return [(results.controller_names[-1], results)]
-    items = list(results.items()) if isinstance(results, Mapping) else [tuple(x) for x in results]
-    for item in items:
-        if len(item) != 2 or not isinstance(item[0], str) or not isinstance(item[1], Result):
+    raw: list[Any] = list(results.items()) if isinstance(results, Mapping) else list(results)
+    items: list[tuple[str, Result]] = []
+    for item in raw:
+        pair = isinstance(item, tuple | list) and len(item) == 2
+        if not (pair and isinstance(item[0], str) and isinstance(item[1], Result)):
             raise ConfigError(f"results must map labels (str) to Result objects, got an item {item!r:.80}")
-    return items  # type: ignore[return-value]
+        items.append((item[0], item[1]))
+    return items
 
 
 def _signal(result: Result, signal: str) -> np.ndarray:
@@ -313,7 +316,9 @@ def plot_along_string(
         line.set_markersize(4)
     ax.set_xlabel("vehicle index (0 = leader) [–]")
     ax.set_ylabel(ylabel)
-    ax.xaxis.get_major_locator().set_params(integer=True)
+    from matplotlib.ticker import MaxNLocator
+
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax.grid(True, alpha=0.3)
     return ax
 

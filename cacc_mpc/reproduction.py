@@ -84,7 +84,7 @@ def paper_scenario(run_name: str, controller: Any, time_gap_s: float | None = No
     if run_name not in paper.PAPER_RUNS:
         raise ConfigError(f"run must be one of {', '.join(paper.PAPER_RUNS)}, got {run_name!r}")
     spec = paper.PAPER_RUNS[run_name]
-    if spec.kind == "braking":
+    if spec.period_s is None:  # a braking run
         return scenarios.paper_braking(spec.mu, controller, time_gap_s, **fields)
     return scenarios.paper_oscillation(spec.period_s, controller, time_gap_s, **fields)
 
