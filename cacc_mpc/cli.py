@@ -156,7 +156,7 @@ def _reproduce(args: argparse.Namespace) -> int:
     if doc is not None and not template.is_file():
         raise ConfigError(
             f"--doc needs the report template {str(template)!r}, which is not there "
-            "(it is in docs/templates/ of a source checkout; pass --template PATH)"
+            "(the package ships it in cacc_mpc/reports/templates/; pass --template PATH)"
         )
     if doc is not None or args.template:
         reproduction.check_template(template)  # before the runs, which take minutes
@@ -252,7 +252,7 @@ def build_parser() -> argparse.ArgumentParser:
     rep = sub.add_parser("reproduce", help="the paper's runs with the MPC and CTG: figures, tables")
     rep.add_argument("--out", required=True, help="output folder for the tables and figures")
     rep.add_argument("--doc", default=None, help="also write the Markdown report to this file")
-    rep.add_argument("--template", default=None, help="report template (default: docs/templates/ of the checkout)")
+    rep.add_argument("--template", default=None, help="report template (default: the one the package ships)")
     rep.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
     rep.add_argument("--force", action="store_true", help="overwrite the tables of an earlier run in --out")
     rep.add_argument("--workers", type=int, default=2, help="processes for the runs (default: 2; 1 runs them here)")

@@ -8,7 +8,7 @@ variants, all on the lag plant (τ = 0.5 s) with the default 5G channel.
 - :func:`reproduction_table`: one row per run (the last car's comfort figures, which the
   paper reports, and the *worst* follower's safety figures with the car that has them);
 - :func:`follower_table`: one row per run and follower;
-- :func:`write_report`: fills the template ``docs/templates/paper_reproduction.md`` with
+- :func:`write_report`: fills the template ``paper_reproduction.md`` of the shipped templates with
   those tables and with values computed here (:func:`report_values`). The prose lives in
   the template; every number in it is a placeholder, and the qualitative statements the
   prose makes are checked against the runs (:class:`ReportClaimError` if one fails).
@@ -22,7 +22,6 @@ towards them.
 from __future__ import annotations
 
 import math
-import string
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
@@ -37,8 +36,18 @@ from .constants import GRAVITY_MPS2
 from .controllers import Mode, controller_config
 from .controllers.acc import CommercialACCConfig
 from .controllers.cacc import CACCAddOnsConfig, braking_distance_m, friction_scale, modified_time_gap_s
-from .errors import CaccError, ConfigError
+from .errors import ConfigError
 from .plants import LagPlantConfig
+from .reports.markdown import (  # ReportClaimError, markdown_rows and markdown_table keep this old home
+    Claims,
+    ReportClaimError,  # noqa: F401
+    fill,
+    markdown_rows,  # noqa: F401
+    markdown_table,
+    placeholders,
+    template_path,
+    write_text,
+)
 from .result import Result
 from .scenario import VEHICLE_LENGTH_M
 from .simulation import simulate
@@ -112,12 +121,8 @@ GAIN_CHECK_CASES: tuple[tuple[str, float, float], ...] = (
 CTG_BAND_TIME_GAP_S = 0.8
 """Time gap [s] of the CTG law whose amplifying band the report shows (below 2τ = 1 s)."""
 
-REPORT_TEMPLATE = Path(__file__).resolve().parent.parent / "docs" / "templates" / "paper_reproduction.md"
-"""The report's prose with ``${name}`` placeholders (in a source checkout)."""
-
-
-class ReportClaimError(CaccError, RuntimeError):
-    """A qualitative statement of the report's template does not hold for the runs."""
+REPORT_TEMPLATE = template_path("paper_reproduction.md")
+"""The report's prose with ``${name}`` placeholders (package data of :mod:`cacc_mpc.reports`)."""
 
 
 @dataclass(frozen=True)
@@ -392,25 +397,6 @@ def follower_table(runs: list[Run]) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def markdown_rows(header: list[str], rows: list[list[object]]) -> str:
-    """A GitHub Markdown table of ``rows`` under ``header``, each cell as ``str`` gives it."""
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    lines += ["| " + " | ".join(str(x) for x in row) + " |" for row in rows]
-    return "\n".join(lines)
-
-
-def markdown_table(table: pd.DataFrame) -> str:
-    """The table as GitHub Markdown: floats with 4 significant digits, NaN as "–"."""
-    cols = list(table.columns)
-
-    def cell(v: object) -> str:
-        if isinstance(v, float | np.floating):
-            return f"{v:.4g}" if math.isfinite(v) else "–"
-        return str(v)
-
-    return markdown_rows(cols, [[cell(row[c]) for c in cols] for _, row in table.iterrows()])
-
-
 def _pick(table: pd.DataFrame, run: str, controller: str, column: str, time_gap_s: float | None = None) -> Any:
     rows = table[(table["run"] == run) & (table["controller"] == controller)]
     if time_gap_s is not None:
@@ -645,7 +631,7 @@ class _Facts:
     def __init__(self, table: pd.DataFrame, followers: pd.DataFrame, runs: list[Run], extras: dict[str, Any]):
         self.table, self.followers, self.runs, self.extras = table, followers, runs, extras
         self.values: dict[str, str] = {}
-        self.failed: list[str] = []
+        self.claims = Claims()
 
     def row(self, run: str, controller: str, column: str, time_gap_s: float) -> Any:
         return _pick(self.table, run, controller, column, time_gap_s)
@@ -659,8 +645,7 @@ class _Facts:
         return _find(self.runs, run, controller, time_gap_s).result
 
     def claim(self, holds: bool, statement: str) -> None:
-        if not holds:
-            self.failed.append(statement)
+        self.claims.claim(holds, statement)
 
 
 def _outcome(result: Result) -> str:
@@ -937,8 +922,7 @@ def report_values(
     _stability(facts, lag_s)
     _oscillation_findings(facts)
     _braking_findings(facts)
-    if facts.failed:
-        raise ReportClaimError("the report's prose no longer holds: " + "; ".join(facts.failed))
+    facts.claims.check()
     return facts.values
 
 
@@ -955,36 +939,27 @@ def write_report(
 
     ``runs`` are the runs behind ``table`` (run again if None); ``extras`` as from
     :func:`report_extras` (computed if None, with ``progress`` lines). The template is
-    ``docs/templates/paper_reproduction.md`` of the source checkout unless
+    shipped ``paper_reproduction.md`` (:data:`REPORT_TEMPLATE`) unless
     ``template_path`` is given.
     """
     template_path = REPORT_TEMPLATE if template_path is None else Path(template_path)
     if not template_path.is_file():
         raise ConfigError(
-            f"report template not found: {template_path} (it lives in docs/templates/ of a source checkout; "
-            "pass its path)"
+            f"report template not found: {template_path} (the shipped one is {REPORT_TEMPLATE}; pass an existing file)"
         )
-    template = string.Template(template_path.read_text(encoding="utf-8"))
+    template = template_path.read_text(encoding="utf-8")
     check_template(template_path)
     # the report is about the paper's controllers: the main job's MPC and CTG rows stay out
     runs = run_all(progress) if runs is None else [r for r in runs if is_reference(r.controller, r.time_gap_s)]
     table = table[[is_reference(c, h) for c, h in zip(table["controller"], table["time_gap_s"], strict=True)]]
     extras = report_extras(LagPlantConfig().lag_s, progress) if extras is None else extras
     values = report_values(table, follower_table(runs), runs, extras)
-    try:
-        text = template.substitute(values)
-    except KeyError as err:
-        raise ConfigError(f"the report template {template_path} uses an unknown placeholder {err}") from None
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(text, encoding="utf-8")
-    return path
+    return write_text(path, fill(template, values, str(template_path)))
 
 
 def template_placeholders(template_path: Path = REPORT_TEMPLATE) -> set[str]:
     """The ``${name}`` placeholders of a report template."""
-    template = string.Template(Path(template_path).read_text(encoding="utf-8"))
-    return {m.group("braced") or m.group("named") for m in template.pattern.finditer(template.template)} - {None}
+    return placeholders(Path(template_path).read_text(encoding="utf-8"), str(template_path))
 
 
 def check_template(template_path: Path) -> set[str]:
@@ -1002,23 +977,12 @@ def check_template(template_path: Path) -> set[str]:
         text = template_path.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as err:
         raise ConfigError(f"the report template {str(template_path)!r} cannot be read: {err}") from None
-    template = string.Template(text)
-    names = set()
-    for match in template.pattern.finditer(text):
-        if match.group("invalid") is not None:
-            line = text.count("\n", 0, match.start()) + 1
-            snippet = text[match.start() : match.start() + 12].split("\n")[0]
-            raise ConfigError(
-                f"the report template {str(template_path)!r} has an invalid placeholder {snippet!r} on line {line} "
-                "(placeholders are ${name}; write $$ for a dollar sign)"
-            )
-        names.add(match.group("braced") or match.group("named"))
-    names.discard(None)
+    names = placeholders(text, str(template_path))
     if REPORT_TEMPLATE.is_file() and template_path.resolve() != REPORT_TEMPLATE:
         unknown = sorted(names - template_placeholders(REPORT_TEMPLATE))
         if unknown:
             raise ConfigError(
                 f"the report template {str(template_path)!r} uses placeholders the report does not fill: "
-                f"{', '.join(unknown)} (the names are those of {REPORT_TEMPLATE.name} in docs/templates/)"
+                f"{', '.join(unknown)} (the names are those of the shipped {REPORT_TEMPLATE})"
             )
     return names

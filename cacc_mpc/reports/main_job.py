@@ -27,6 +27,7 @@ from .. import metrics, paper, plotting, reproduction, scenarios
 from ..constants import GRAVITY_MPS2, KMH_PER_MPS
 from ..reproduction import Run
 from ..scenario import VEHICLE_LENGTH_M
+from .markdown import markdown_table
 
 DETAILED_RUN = "braking_mu0.8"
 """The run repeated on the detailed plant for the pedal figure (it brakes hard)."""
@@ -153,7 +154,7 @@ def metrics_markdown(table: pd.DataFrame) -> str:
         "`paper_rms_accel_last_mps2` is the paper's published value; – where the paper has none.",
         "A run cut short by a collision has no comfort figures.",
         "",
-        reproduction.markdown_table(table),
+        markdown_table(table),
         "",
     ]
     return "\n".join(lines)
