@@ -16,19 +16,9 @@ import numpy as np
 import pytest
 
 import cacc_mpc
-from cacc_mpc import scenarios
+from cacc_mpc.reports.loop_speed import N_VEHICLES, oscillation  # the run both loops integrate
 
 from .numpy_floor import bare_ctg_loop
-
-N_VEHICLES = 8
-TIME_GAP_S = 1.2
-
-
-def oscillation(duration_s: float = 300.0) -> cacc_mpc.Scenario:
-    """The run both loops integrate."""
-    return scenarios.paper_oscillation(
-        n_vehicles=N_VEHICLES, controller="ctg", time_gap_s=TIME_GAP_S, duration_s=duration_s
-    )
 
 
 @pytest.fixture(scope="module")

@@ -4,32 +4,12 @@ of the detailed run: its wall time over the lag run's, the two measured alternat
 
 from __future__ import annotations
 
-import time
-
-import numpy as np
 import pytest
 
 import cacc_mpc
 from cacc_mpc import scenarios
-from cacc_mpc.plants import DetailedPlantConfig, LagPlantConfig
-
-CONFIGS = {"lag": LagPlantConfig(), "detailed": DetailedPlantConfig()}
-
-
-def _stepper(plant: str, n_vehicles: int = 7):
-    """A bank of ``n_vehicles`` at 100 km/h and a step function under an oscillating command."""
-    v = np.full(n_vehicles, 27.8)
-    a = np.zeros(n_vehicles)
-    bank = type(CONFIGS[plant]).build_bank([CONFIGS[plant]] * n_vehicles, 0.01, v, a)
-    x, mu = np.zeros(n_vehicles), np.full(n_vehicles, 0.8)
-    phase = np.linspace(0.0, 1.0, n_vehicles)
-    state = {"k": 0}
-
-    def step():
-        k = state["k"] = state["k"] + 1
-        bank.step(x, v, a, np.sin(2 * np.pi * (k * 0.01 / 20.0 + phase)), mu)
-
-    return step
+from cacc_mpc.reports.detailed_plant import cost_ratio
+from cacc_mpc.reports.detailed_plant import plant_stepper as _stepper
 
 
 @pytest.mark.parametrize("plant", ["lag", "detailed"])
@@ -51,16 +31,3 @@ def test_bench_paper_oscillation_acc(benchmark, plant):
     assert not result.collided and result.speed_mps.shape == (8, sc.n_steps)
     if plant == "detailed" and not benchmark.disabled:
         benchmark.extra_info["cost_ratio"] = cost_ratio(duration, rounds=3)
-
-
-def cost_ratio(duration_s: float = 300.0, rounds: int = 3) -> float:
-    """Best wall time of the ACC oscillation on the detailed plant over the best on the lag
-    plant, the runs alternated so that load on the machine hits both alike."""
-    best = {"lag": np.inf, "detailed": np.inf}
-    for _ in range(rounds):
-        for plant in best:
-            sc = _oscillation(plant, duration_s)
-            t0 = time.perf_counter()
-            cacc_mpc.simulate(sc)
-            best[plant] = min(best[plant], time.perf_counter() - t0)
-    return best["detailed"] / best["lag"]
