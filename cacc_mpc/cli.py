@@ -224,6 +224,24 @@ def _bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def _docs(args: argparse.Namespace) -> int:
+    from .reports.documents import DOCUMENTS
+
+    names = list(DOCUMENTS) if "all" in args.name else list(dict.fromkeys(args.name))
+    out = _writable_dir(Path(args.out), "--out")  # before the runs, which take minutes
+    say = _say if not args.quiet else (lambda line: None)
+
+    import matplotlib
+
+    matplotlib.use("Agg")  # figures go to files; no display needed
+    for name in names:
+        start = time.perf_counter()
+        say(f"{name}: about {DOCUMENTS[name].minutes:g} min on two cores")
+        path = DOCUMENTS[name].write(out, progress=say)
+        print(f"wrote {path} ({time.perf_counter() - start:.0f} s)")
+    return 0
+
+
 def _controllers(args: argparse.Namespace) -> int:
     print("\n".join(available_controllers()))
     return 0
@@ -269,6 +287,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ben.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
     ben.set_defaults(func=_bench)
+    from .reports.documents import DOCUMENTS
+
+    doc = sub.add_parser("docs", help="write the documents of docs/ from their templates and runs")
+    doc.add_argument("name", nargs="+", choices=["all", *DOCUMENTS], help="document(s) to write, or all (slow)")
+    doc.add_argument("--out", required=True, help="output folder (docs/ rewrites the shipped documents)")
+    doc.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+    doc.set_defaults(func=_docs)
     ctl = sub.add_parser("controllers", help="list the controller names --controller accepts")
     ctl.set_defaults(func=_controllers)
     from .studies.cli import add_study_commands

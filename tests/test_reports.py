@@ -71,3 +71,125 @@ def test_package_data_declares_the_templates():
 
     config = tomllib.loads((Path(__file__).resolve().parent.parent / "pyproject.toml").read_text(encoding="utf-8"))
     assert "templates/*.md" in config["tool"]["setuptools"]["package-data"]["cacc_mpc.reports"]
+
+
+def test_every_document_has_a_writer_and_its_template():
+    import inspect
+
+    from cacc_mpc.cli import build_parser
+    from cacc_mpc.reports.documents import DOCUMENTS
+
+    assert set(DOCUMENTS) == {
+        "paper_reproduction", "mpc", "degraded_modes", "detailed_plant", "plant_comparison", "solve_time",
+        "studies_throughput", "loop_speed",
+    }  # fmt: skip
+    for name, doc in DOCUMENTS.items():
+        assert doc.module.__name__ == f"cacc_mpc.reports.{name}"
+        parameters = inspect.signature(doc.module.write).parameters
+        assert list(parameters)[:2] == ["out_dir", "progress"], name
+        assert doc.outputs[0].endswith(".md"), name
+        if doc.template is not None:
+            assert doc.template in markdown.template_names(), name
+    used = {d.template for d in DOCUMENTS.values()} - {None}
+    assert used == set(markdown.template_names())  # no template is left unused
+    docs = next(a for a in build_parser()._subparsers._group_actions[0].choices["docs"]._actions if a.dest == "name")
+    assert docs.choices == ["all", *DOCUMENTS]
+
+
+def test_docs_checks_names_and_out_before_any_work(tmp_path, capsys):
+    from cacc_mpc.cli import main
+
+    with pytest.raises(SystemExit) as exit_:
+        main(["docs", "paper", "--out", str(tmp_path / "d")])
+    assert exit_.value.code == 2
+    err = capsys.readouterr().err
+    assert "invalid choice: 'paper'" in err and "'paper_reproduction'" in err and "'loop_speed'" in err
+    assert not (tmp_path / "d").exists()
+    blocker = tmp_path / "file"
+    blocker.write_text("x", encoding="utf-8")
+    assert main(["docs", "loop_speed", "--out", str(blocker / "sub")]) == 2
+    assert "--out" in capsys.readouterr().err
+
+
+def test_docs_writes_the_cheapest_document(tmp_path, monkeypatch, capsys):
+    # the loop-speed page on a 2 s run timed once (the real one: 300 s, nine rounds)
+    import functools
+
+    from cacc_mpc.cli import main
+    from cacc_mpc.reports import loop_speed
+
+    monkeypatch.setattr(loop_speed, "write", functools.partial(loop_speed.write, duration_s=2.0, rounds=1))
+    assert main(["docs", "loop_speed", "--out", str(tmp_path), "--quiet"]) == 0
+    text = (tmp_path / "loop_speed.md").read_text(encoding="utf-8")
+    assert text.startswith("# ") and "ratio" in text
+    assert f"wrote {tmp_path / 'loop_speed.md'}" in capsys.readouterr().out
+
+
+def test_the_bare_loop_is_the_harness_physics():
+    import numpy as np
+
+    from cacc_mpc import simulate
+    from cacc_mpc.reports import loop_speed
+
+    scenario = loop_speed.oscillation(duration_s=5.0)
+    bare = loop_speed.bare_ctg_loop(scenario)
+    assert bare.shape == (loop_speed.N_VEHICLES, scenario.n_steps)
+    np.testing.assert_allclose(bare, simulate(scenario).speed_mps, atol=1e-9)
+
+
+def test_studies_throughput_splices_between_its_markers(tmp_path):
+    from cacc_mpc.reports.studies_throughput import BEGIN, END, splice
+
+    doc = tmp_path / "studies.md"
+    doc.write_text(f"# Studies\n\nprose\n\n{BEGIN}\nold numbers\n{END}\n\nmore prose\n", encoding="utf-8")
+    splice(doc, f"{BEGIN}\nnew numbers\n{END}")
+    assert doc.read_text(encoding="utf-8") == f"# Studies\n\nprose\n\n{BEGIN}\nnew numbers\n{END}\n\nmore prose\n"
+    fresh = splice(tmp_path / "out" / "studies.md", f"{BEGIN}\nn\n{END}")
+    assert fresh.read_text(encoding="utf-8") == f"{BEGIN}\nn\n{END}\n"
+
+
+def test_plant_comparison_page_names_the_runs_only_the_detailed_plant_crashes():
+    from cacc_mpc.reports.plant_comparison import document
+
+    table = pd.DataFrame(
+        {"case": ["cut_in", "wet_patch"], "controller": ["acc", "ploeg"], "min_gap_m_lag": [3.21, 5.0],
+         "only_detailed_collides": [False, True]}
+    )  # fmt: skip
+    text = document(table)
+    assert "| cut_in | acc | 3.21 | False |" in text
+    assert text.endswith("Runs that collide on the detailed plant but not on the lag plant: 1: wet_patch with ploeg.\n")
+
+
+def test_mpc_report_keeps_its_old_home():
+    from cacc_mpc import mpc_report
+    from cacc_mpc.reports import mpc
+
+    assert mpc_report.write_report is mpc.write_report and mpc_report.passes is mpc.passes
+    assert mpc_report.TEMPLATE == markdown.template_path("mpc.md")
+
+
+def test_nothing_in_the_package_imports_benchmarks_or_scripts():
+    from pathlib import Path
+
+    package = Path(__file__).resolve().parent.parent / "cacc_mpc"
+    offenders = [
+        str(p.relative_to(package))
+        for p in package.rglob("*.py")
+        if any(
+            line.lstrip().startswith(("from benchmarks", "import benchmarks", "from scripts", "import scripts"))
+            for line in p.read_text(encoding="utf-8").splitlines()
+        )
+    ]
+    assert offenders == []
+
+
+@pytest.mark.slow
+def test_docs_paper_reproduction_regenerates_the_shipped_page(tmp_path):
+    # about a minute: every number of docs/paper_reproduction.md comes back
+    from pathlib import Path
+
+    from cacc_mpc.cli import main
+
+    assert main(["docs", "paper_reproduction", "--out", str(tmp_path), "--quiet"]) == 0
+    shipped = Path(__file__).resolve().parent.parent / "docs" / "paper_reproduction.md"
+    assert (tmp_path / "paper_reproduction.md").read_text(encoding="utf-8") == shipped.read_text(encoding="utf-8")

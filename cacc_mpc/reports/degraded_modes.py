@@ -31,6 +31,13 @@ from ..simulation import simulate
 from .markdown import markdown_rows, write_text
 
 NAME = "degraded_modes.md"
+
+
+def _config(name: str, **fields: Any) -> Any:
+    """The registered config of ``name``, typed loosely: the tables read each law's own fields."""
+    return controller_config(name, **fields)
+
+
 CONTROLLERS = ("acc", "cacc", "ploeg", "ctg", "mpc")
 SCENARIOS = {
     "braking μ=0.8": lambda c, **kw: scenarios.paper_braking(0.8, c, **kw),
@@ -66,7 +73,7 @@ def measure(job: tuple[str, str, dict[str, Any]]) -> dict[str, Any]:
     the config's limits."""
     controller, scenario, kwargs = job
     result = simulate(SCENARIOS[scenario](controller, **kwargs))
-    config = controller_config(controller)
+    config = _config(controller)
     ran = np.isfinite(result.speed_mps[1])
     cmd = result.accel_cmd_mps2[1:, ran]
     within = bool(
@@ -92,7 +99,7 @@ def cell(m: dict[str, Any]) -> str:
 
 
 def behaviour_table() -> str:
-    acc, cacc, ploeg, ctg, mpc = (controller_config(c) for c in CONTROLLERS)
+    acc, cacc, ploeg, ctg, mpc = (_config(c) for c in CONTROLLERS)
 
     def lost(config: Any) -> str:
         return (
@@ -229,7 +236,7 @@ def parameter_table() -> str:
     )
     rows = []
     for name in CONTROLLERS:
-        config = controller_config(name)
+        config = _config(name)
         values = [f"{getattr(config, f)}" if hasattr(config, f) else "—" for f in fields]
         rows.append([name, f"{config.time_gap_s:g}", *values])
     return markdown_rows(["controller", "time_gap_s", *fields], rows)
@@ -237,7 +244,7 @@ def parameter_table() -> str:
 
 def ploeg_pd_peak_gain(time_gap_s: float = 0.7, lag_s: float = 0.5) -> float:
     """sup |Γ(jω)| of eq. (8) without feed-forward, Γ = (k_p + k_d s)/((hs + 1)(s²(τs + 1) + k_d s + k_p))."""
-    config = controller_config("ploeg")
+    config = _config("ploeg")
     kp, kd = config.gain_kp_1ps2, config.gain_kd_1ps
     s = 1j * np.geomspace(1e-3, 1e2, 20001)
     gamma = (kp + kd * s) / ((time_gap_s * s + 1) * (s * s * (lag_s * s + 1) + kd * s + kp))
@@ -259,7 +266,7 @@ def ramp_rate_sweep(rates: tuple[float, ...] = (0.05, 0.1, 0.2)) -> dict[float, 
     faults = tuple(V2VOutage(sender, 148.0, 200.0) for sender in range(2))
     out = {}
     for rate in rates:
-        config = controller_config("cacc", time_gap_rate_s_per_s=rate)
+        config = _config("cacc", time_gap_rate_s_per_s=rate)
         out[rate] = float(np.nanmin(simulate(scenarios.paper_braking(0.8, config, faults=faults)).gap_m[1:]))
     return out
 
@@ -308,7 +315,7 @@ def write(out_dir: Path, progress: Callable[[str], None] | None = None, workers:
     window_collided = sorted({f"{c} in “{w}”" for (c, w), m in by_window.items() if m["collision"] is not None})
     (cacc_jerk, cacc_min), (ploeg_jerk, ploeg_min) = outage_smoothness("cacc"), outage_smoothness("ploeg")
     sweep = ramp_rate_sweep()
-    cacc = controller_config("cacc")
+    cacc = _config("cacc")
     text = DOC.format(
         window_collided="; ".join(window_collided) if window_collided else "none",
         ploeg_pd_peak=ploeg_pd_peak_gain(),

@@ -20,7 +20,9 @@ import os
 import platform
 import statistics
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -51,9 +53,10 @@ def bare_ctg_loop(scenario: Scenario) -> np.ndarray:
     t = np.arange(n_steps) * dt
     lx, lv, la = leader_trajectory(scenario.leader.profile, scenario.leader.initial_position_m, t)
     f = scenario.followers
-    h = np.array([c.controller.time_gap_s for c in f])
-    lam = np.array([c.controller.gain_lambda_1ps for c in f])
-    d0 = np.array([c.controller.standstill_gap_m for c in f])
+    laws: list[Any] = [c.controller for c in f]  # CTG configs (the loop computes their law)
+    h = np.array([law.time_gap_s for law in laws])
+    lam = np.array([law.gain_lambda_1ps for law in laws])
+    d0 = np.array([law.standstill_gap_m for law in laws])
     tau = np.array([c.plant.lag_s for c in f])
     length = np.array([scenario.leader.length_m] + [c.length_m for c in f])
     decay = np.exp(-dt / tau)
@@ -79,7 +82,6 @@ def bare_ctg_loop(scenario: Scenario) -> np.ndarray:
     if not math.isfinite(speeds.sum()):
         raise SimulationError("the bare NumPy loop diverged (non-finite speeds)")
     return speeds
-
 
 
 def machine() -> str:
@@ -187,6 +189,10 @@ Where the harness's time goes, each part run alone for as many steps (medians):
 """
 
 
-def write(out_dir: Path, duration_s: float = 300.0, rounds: int = 9) -> Path:
+def write(
+    out_dir: Path, progress: Callable[[str], None] | None = None, duration_s: float = 300.0, rounds: int = 9
+) -> Path:
     """Time both loops ``rounds`` times over ``duration_s`` and write ``out_dir/loop_speed.md``."""
+    if progress is not None:
+        progress(f"harness against the bare loop, {rounds} rounds of {duration_s:g} s")
     return write_text(Path(out_dir) / NAME, document(measure(duration_s, rounds), duration_s, rounds))

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 import string
+from collections.abc import Iterable, Sequence
 from importlib import resources
 from pathlib import Path
 
@@ -41,9 +42,9 @@ class ReportClaimError(CaccError, RuntimeError):
     """A qualitative statement of the report's template does not hold for the runs."""
 
 
-def markdown_rows(header: list[str], rows: list[list[object]]) -> str:
+def markdown_rows(header: Sequence[object], rows: Iterable[Sequence[object]]) -> str:
     """A GitHub Markdown table of ``rows`` under ``header``, each cell as ``str`` gives it."""
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines = ["| " + " | ".join(str(x) for x in header) + " |", "|" + "---|" * len(header)]
     lines += ["| " + " | ".join(str(x) for x in row) + " |" for row in rows]
     return "\n".join(lines)
 

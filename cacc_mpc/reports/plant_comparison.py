@@ -1,17 +1,27 @@
 """Every scenario factory with every reference controller and the MPC on two plants: does a
 controller that is safe on the first-order lag stay safe on the detailed plant (engine,
 gearbox, brake actuator, tyre slip)? ``comparison_table()`` runs them all (70 runs, about
-5 minutes on two cores); ``scripts/plant_comparison.py`` writes ``docs/plant_comparison.md``.
+5 minutes on two cores); :func:`write` writes ``docs/plant_comparison.md``
+(``cacc-mpc docs plant_comparison``, ``scripts/plant_comparison.py``).
+
+The runs keep a process pool of their own rather than :func:`cacc_mpc.studies.sweep`: each
+case is a different scenario factory, and a row names the follower with the smallest gap
+beside the gap, which the sweep's named metrics do not give.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
 
 import pandas as pd
 
 from .. import metrics, scenarios
 from ..simulation import simulate
+from .markdown import markdown_table, write_text
+
+NAME = "plant_comparison.md"
 
 CONTROLLERS = ("acc", "cacc", "ploeg", "ctg", "mpc")
 CASES = {
@@ -57,3 +67,31 @@ def comparison_table(workers: int | None = None) -> pd.DataFrame:
     wide = wide.reset_index()
     wide["only_detailed_collides"] = wide["collided_detailed"].astype(bool) & ~wide["collided_lag"].astype(bool)
     return wide
+
+
+def document(table: pd.DataFrame) -> str:
+    """The Markdown page of :func:`comparison_table`."""
+    worse = table[table["only_detailed_collides"]]
+    lines = [
+        "# The controllers on the lag plant and on the detailed plant",
+        "",
+        "Written by `scripts/plant_comparison.py`. Every scenario factory with every controller, on",
+        'the first-order lag (τ = 0.5 s) and on the detailed plant (`plant="detailed"`, see',
+        "`docs/detailed_plant.md`); the smallest gap and the largest deceleration over every",
+        "follower.",
+        "",
+        markdown_table(table.round(3)),
+        "",
+        f"Runs that collide on the detailed plant but not on the lag plant: {len(worse)}"
+        + ("." if worse.empty else ": " + "; ".join(f"{r.case} with {r.controller}" for r in worse.itertuples()) + "."),
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def write(out_dir: Path, progress: Callable[[str], None] | None = None, workers: int | None = None) -> Path:
+    """Run both plants (on ``workers`` processes, one per core if None) and write
+    ``out_dir/plant_comparison.md``."""
+    if progress is not None:
+        progress(f"{len(CASES) * len(CONTROLLERS) * 2} runs on both plants")
+    return write_text(Path(out_dir) / NAME, document(comparison_table(workers)))
