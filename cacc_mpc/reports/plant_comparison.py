@@ -4,21 +4,26 @@ gearbox, brake actuator, tyre slip)? ``comparison_table()`` runs them all (70 ru
 5 minutes on two cores); :func:`write` writes ``docs/plant_comparison.md``
 (``cacc-mpc docs plant_comparison``, ``scripts/plant_comparison.py``).
 
-The runs keep a process pool of their own rather than :func:`cacc_mpc.studies.sweep`: each
-case is a different scenario factory, and a row names the follower with the smallest gap
-beside the gap, which the sweep's named metrics do not give.
+The 70 runs go through :func:`cacc_mpc.studies.sweep` over (case, controller, plant) of
+:func:`case_scenario`, with :func:`safety` as the metric: its executors, its progress bar and
+its run cache (``cache_dir``) serve this page as they serve a study.
 """
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
+from typing import Any
 
 import pandas as pd
 
 from .. import metrics, scenarios
+from ..errors import SimulationError
+from ..result import Result
+from ..scenario import Scenario
 from ..simulation import simulate
+from ..studies import sweep
 from .markdown import markdown_table, write_text
 
 NAME = "plant_comparison.md"
@@ -35,15 +40,20 @@ CASES = {
 }
 
 
-def run_case(case: str, controller: str, plant: str) -> dict[str, object]:
-    """One run's safety figures over every follower."""
-    result = simulate(CASES[case](controller, plant))
+PLANTS = ("lag", "detailed")
+
+
+def case_scenario(case: str = "cut_in", controller: str = "acc", plant: str = "lag") -> Scenario:
+    """The scenario of ``case`` (a key of :data:`CASES`) with ``controller`` on ``plant``."""
+    return CASES[case](controller, plant)
+
+
+def safety(result: Result) -> dict[str, Any]:
+    """A run's safety figures over every follower (the leader left out): collision, the
+    smallest gap and the follower that has it, the largest deceleration."""
     table = metrics.summarize(result).iloc[1:]
     worst, gap = metrics.worst_follower(table, "min_gap_m")
     return {
-        "case": case,
-        "controller": controller,
-        "plant": plant,
         "collided": result.collided,
         "min_gap_m": gap,
         "worst_vehicle": worst,
@@ -51,12 +61,39 @@ def run_case(case: str, controller: str, plant: str) -> dict[str, object]:
     }
 
 
-def comparison_table(workers: int | None = None) -> pd.DataFrame:
-    """Both plants side by side, one row per case and controller."""
-    jobs = [(case, c, p) for case in CASES for c in CONTROLLERS for p in ("lag", "detailed")]
-    with ProcessPoolExecutor(workers) as pool:
-        rows = list(pool.map(run_case, *zip(*jobs, strict=True)))
-    long = pd.DataFrame(rows)
+def run_case(case: str, controller: str, plant: str) -> dict[str, object]:
+    """One run's safety figures over every follower."""
+    return {
+        "case": case,
+        "controller": controller,
+        "plant": plant,
+        **safety(simulate(case_scenario(case, controller, plant))),
+    }
+
+
+def comparison_table(
+    workers: int | None = None,
+    *,
+    executor: str = "processes",
+    cache_dir: str | os.PathLike[str] | None = None,
+    progress: bool = False,
+) -> pd.DataFrame:
+    """Both plants side by side, one row per case and controller (the runs through
+    :func:`cacc_mpc.studies.sweep` with ``executor``, ``workers``, ``cache_dir``, ``progress``).
+
+    Raises :class:`SimulationError` naming the runs that raised: a page with a hole in it
+    would read as a safe run.
+    """
+    grid = {"case": list(CASES), "controller": list(CONTROLLERS), "plant": list(PLANTS)}
+    long = sweep(
+        case_scenario, grid, metrics=safety, executor=executor, workers=workers, cache_dir=cache_dir, progress=progress
+    )
+    failed = long[long["status"] == "error"]
+    if not failed.empty:
+        raise SimulationError(
+            "plant comparison runs failed: "
+            + "; ".join(f"{r.case} {r.controller} {r.plant}: {r.error}" for r in failed.itertuples())
+        )
     wide = long.pivot_table(
         index=["case", "controller"],
         columns="plant",
@@ -93,5 +130,5 @@ def write(out_dir: Path, progress: Callable[[str], None] | None = None, workers:
     """Run both plants (on ``workers`` processes, one per core if None) and write
     ``out_dir/plant_comparison.md``."""
     if progress is not None:
-        progress(f"{len(CASES) * len(CONTROLLERS) * 2} runs on both plants")
-    return write_text(Path(out_dir) / NAME, document(comparison_table(workers)))
+        progress(f"{len(CASES) * len(CONTROLLERS) * len(PLANTS)} runs on both plants")
+    return write_text(Path(out_dir) / NAME, document(comparison_table(workers, progress=progress is not None)))
