@@ -168,13 +168,14 @@ def test_mpc_report_keeps_its_old_home():
     assert mpc_report.TEMPLATE == markdown.template_path("mpc.md")
 
 
-def test_nothing_in_the_package_imports_benchmarks_or_scripts():
+def test_neither_the_package_nor_the_scripts_import_benchmarks_or_scripts():
     from pathlib import Path
 
-    package = Path(__file__).resolve().parent.parent / "cacc_mpc"
+    root = Path(__file__).resolve().parent.parent
     offenders = [
-        str(p.relative_to(package))
-        for p in package.rglob("*.py")
+        str(p.relative_to(root))
+        for folder in ("cacc_mpc", "scripts")
+        for p in (root / folder).rglob("*.py")
         if any(
             line.lstrip().startswith(("from benchmarks", "import benchmarks", "from scripts", "import scripts"))
             for line in p.read_text(encoding="utf-8").splitlines()
@@ -193,3 +194,20 @@ def test_docs_paper_reproduction_regenerates_the_shipped_page(tmp_path):
     assert main(["docs", "paper_reproduction", "--out", str(tmp_path), "--quiet"]) == 0
     shipped = Path(__file__).resolve().parent.parent / "docs" / "paper_reproduction.md"
     assert (tmp_path / "paper_reproduction.md").read_text(encoding="utf-8") == shipped.read_text(encoding="utf-8")
+
+
+def test_plant_comparison_through_the_sweep_matches_single_runs(monkeypatch):
+    from cacc_mpc import scenarios
+    from cacc_mpc.reports import plant_comparison as pc
+
+    monkeypatch.setattr(pc, "CASES", {"cut_in": lambda c, p: scenarios.cut_in(c, plant=p, duration_s=3.0)})
+    monkeypatch.setattr(pc, "CONTROLLERS", ("acc", "ctg"))
+    table = pc.comparison_table(executor="serial")
+    assert list(table["controller"]) == ["acc", "ctg"]
+    for row in table.itertuples():
+        for plant in pc.PLANTS:
+            single = pc.run_case("cut_in", row.controller, plant)
+            assert getattr(row, f"min_gap_m_{plant}") == single["min_gap_m"]
+            assert getattr(row, f"max_decel_mps2_{plant}") == single["max_decel_mps2"]
+            assert bool(getattr(row, f"collided_{plant}")) == single["collided"]
+    assert not table["only_detailed_collides"].any()
