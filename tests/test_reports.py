@@ -211,3 +211,24 @@ def test_plant_comparison_through_the_sweep_matches_single_runs(monkeypatch):
             assert getattr(row, f"max_decel_mps2_{plant}") == single["max_decel_mps2"]
             assert bool(getattr(row, f"collided_{plant}")) == single["collided"]
     assert not table["only_detailed_collides"].any()
+
+
+def test_degraded_modes_through_the_sweep_keep_the_collision_record(monkeypatch):
+    # the ACC, blind from 25 s while the stop-and-go leader brakes, coasts into car 0 (the
+    # table's window, cut at 30 s)
+    import math
+
+    from cacc_mpc.faults import RadarDropout
+    from cacc_mpc.reports import degraded_modes as dm
+    from cacc_mpc.result import Collision
+
+    window = ("stop-and-go", {"faults": (RadarDropout(1, 25.0, 46.0),), "duration_s": 30.0})
+    monkeypatch.setattr(dm, "WINDOWS", {"blind": window})
+    (swept,) = dm._sweep(dm.window_run, {"window": ["blind"], "controller": ["acc"]}, executor="serial", progress=False)
+    direct = dm.measure(("acc", *window))
+    assert isinstance(swept["collision"], Collision) and swept["collision"].follower == 1
+    assert math.isnan(swept.pop("max_cmd_behind_stopped_mps2")) and math.isnan(
+        direct.pop("max_cmd_behind_stopped_mps2")
+    )
+    assert swept == direct
+    assert dm.cell(swept) == "**collision** (car 1, 27.6 s)"  # as in docs/degraded_modes.md

@@ -6,16 +6,16 @@ results table runs every controller through the paper's braking (μ 0.8 and 0.5)
 stop-and-go and the wet patch, each with ideal sensors and with every fault, at the
 scenarios' full lengths. About two minutes on two cores: ``cacc-mpc docs degraded_modes``.
 
-The runs go through a process pool of their own rather than :func:`cacc_mpc.studies.sweep`:
-each run carries whole configs and fault schedules (``ChannelConfig``, ``RadarConfig``,
-``V2VOutage`` tuples) beside the factory, and its measure keeps the first collision record
-(who, when) for the table; a sweep row holds named scalar metrics over a grid of fields.
+The runs go through :func:`cacc_mpc.studies.sweep` (executors, progress, run cache): the
+fault table over (controller, case, fault) of :func:`fault_run`, the windows over (window,
+controller) of :func:`window_run`, both measured by :func:`fault_measures`; a case, a fault
+and a window are names of the tables below, so a grid row says which run it is.
 """
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -25,9 +25,13 @@ from .. import scenarios
 from ..channel import ChannelConfig
 from ..controllers import controller_config
 from ..controllers.degraded import RESUME_JERK_MPS3, V2V_TRACK_MARGIN_M
+from ..errors import SimulationError
 from ..faults import RadarDropout, V2VOutage
+from ..result import Collision, Result
+from ..scenario import Scenario
 from ..sensors import RadarConfig
 from ..simulation import simulate
+from ..studies import sweep
 from .markdown import markdown_rows, write_text
 
 NAME = "degraded_modes.md"
@@ -67,13 +71,24 @@ WINDOWS: dict[str, tuple[str, dict[str, Any]]] = {
 }
 
 
-def measure(job: tuple[str, str, dict[str, Any]]) -> dict[str, Any]:
-    """Smallest gap over every follower, the collision, the largest command behind a stopped
-    car (gap < 10 m, car ahead < 0.01 m/s) and whether every command was finite and within
-    the config's limits."""
-    controller, scenario, kwargs = job
-    result = simulate(SCENARIOS[scenario](controller, **kwargs))
-    config = _config(controller)
+def fault_run(controller: str = "acc", case: str = "braking μ=0.8", fault: str = "none") -> Scenario:
+    """The run of the fault table: ``controller`` in the scenario ``case`` (a key of
+    :data:`SCENARIOS`) with the fault ``fault`` (a key of :data:`FAULTS`)."""
+    return SCENARIOS[case](controller, **FAULTS[fault])
+
+
+def window_run(controller: str = "acc", window: str | None = None) -> Scenario:
+    """The run of the fault-window table: ``controller`` under the fault window ``window``
+    (a key of :data:`WINDOWS`; None: the first)."""
+    case, fields = WINDOWS[next(iter(WINDOWS)) if window is None else window]
+    return SCENARIOS[case](controller, **fields)
+
+
+def fault_measures(result: Result) -> dict[str, Any]:
+    """Smallest gap over every follower, the first collision (car, its predecessor, time; 0,
+    0 and NaN without one), the largest command behind a stopped car (gap < 10 m, car ahead
+    < 0.01 m/s) and whether every command was finite and within the config's limits."""
+    config = _config(result.controller_names[1])
     ran = np.isfinite(result.speed_mps[1])
     cmd = result.accel_cmd_mps2[1:, ran]
     within = bool(
@@ -83,12 +98,42 @@ def measure(job: tuple[str, str, dict[str, Any]]) -> dict[str, Any]:
     )
     behind_stopped = (result.speed_mps[:-1] < 0.01) & (result.gap_m[1:] < 10.0)
     cmd_stopped = result.accel_cmd_mps2[1:][behind_stopped]
+    first = result.collisions[0] if result.collisions else None
     return {
         "min_gap_m": float(np.nanmin(result.gap_m[1:])),
-        "collision": result.collisions[0] if result.collisions else None,
+        "collision_car": first.follower if first else 0,
+        "collision_leader": first.leader_index if first else 0,
+        "collision_time_s": first.time_s if first else float("nan"),
         "max_cmd_behind_stopped_mps2": float(cmd_stopped.max()) if cmd_stopped.size else float("nan"),
         "within_limits": within,
     }
+
+
+def _measured(row: dict[str, Any]) -> dict[str, Any]:
+    """A sweep row as the tables read it: the collision as a :class:`Collision` or None."""
+    collided = int(row["collision_car"]) > 0
+    return {
+        "min_gap_m": row["min_gap_m"],
+        "collision": Collision(row["collision_time_s"], int(row["collision_car"]), int(row["collision_leader"]))
+        if collided
+        else None,
+        "max_cmd_behind_stopped_mps2": row["max_cmd_behind_stopped_mps2"],
+        "within_limits": bool(row["within_limits"]),
+    }
+
+
+def measure(job: tuple[str, str, dict[str, Any]]) -> dict[str, Any]:
+    """One run (controller, scenario name, its fields) measured as the tables read it."""
+    controller, scenario, kwargs = job
+    return _measured(fault_measures(simulate(SCENARIOS[scenario](controller, **kwargs))))
+
+
+def _sweep(factory: Callable[..., Scenario], grid: dict[str, list[str]], **options: Any) -> list[dict[str, Any]]:
+    table = sweep(factory, grid, metrics=fault_measures, **options)
+    failed = table[table["status"] == "error"]
+    if not failed.empty:
+        raise SimulationError("degraded-mode runs failed: " + "; ".join(str(e) for e in failed["error"]))
+    return [_measured(row) for row in table.to_dict("records")]
 
 
 def cell(m: dict[str, Any]) -> str:
@@ -278,15 +323,23 @@ def cacc_stop_and_go_deficit_m() -> float:
     return float(2.0 + 1.1 * result.speed_mps[1, -1] - result.gap_m[1, -1])
 
 
-def write(out_dir: Path, progress: Callable[[str], None] | None = None, workers: int = 2) -> Path:
-    """Run the fault runs on ``workers`` processes and write ``out_dir/degraded_modes.md``."""
+def write(
+    out_dir: Path,
+    progress: Callable[[str], None] | None = None,
+    workers: int = 2,
+    executor: str = "processes",
+    cache_dir: str | os.PathLike[str] | None = None,
+) -> Path:
+    """Run the fault runs (:func:`cacc_mpc.studies.sweep` with ``executor``, ``workers`` and
+    the run cache ``cache_dir``) and write ``out_dir/degraded_modes.md``."""
     jobs = [(c, s, f) for c in CONTROLLERS for s in SCENARIOS for f in FAULTS]
     windows = [(c, w) for w in WINDOWS for c in CONTROLLERS]
     if progress is not None:
         progress(f"{len(jobs) + len(windows)} runs")
-    with ProcessPoolExecutor(max_workers=workers) as pool:
-        results = list(pool.map(measure, [(c, s, FAULTS[f]) for c, s, f in jobs]))
-        window_results = list(pool.map(measure, [(c, WINDOWS[w][0], WINDOWS[w][1]) for c, w in windows]))
+    options = {"executor": executor, "workers": workers, "cache_dir": cache_dir, "progress": progress is not None}
+    grid = {"controller": list(CONTROLLERS), "case": list(SCENARIOS), "fault": list(FAULTS)}
+    results = _sweep(fault_run, grid, **options)  # the grid's order is that of ``jobs``
+    window_results = _sweep(window_run, {"window": list(WINDOWS), "controller": list(CONTROLLERS)}, **options)
     by_key = dict(zip(jobs, results, strict=True))
     by_window = dict(zip(windows, window_results, strict=True))
 
