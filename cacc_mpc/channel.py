@@ -24,6 +24,7 @@ Every message carries its sender and send time, so a receiver knows its age.
 from __future__ import annotations
 
 import math
+import dataclasses
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, NamedTuple
 
@@ -54,6 +55,13 @@ second (ETSI EN 302 637-2), so 60 s is hundreds of times beyond any real channel
 value such as 1e20 (a typo, an unconverted unit) is rejected instead of overflowing the
 integer step counts it is turned into. Longer silences are outages (:class:`~cacc_mpc.faults.V2VOutage`)
 or the ``"bernoulli"`` loss model."""
+
+
+_STD_PER_MEAN = 0.25
+_MIN_PER_MEAN = 0.25
+_MAX_PER_MEAN = 3.0
+"""The default latency distribution's std, minimum and maximum over its mean, 5/20, 5/20 and
+60/20 (:meth:`ChannelConfig.with_latency` keeps them; written as exact binary fractions)."""
 
 
 class Plan(NamedTuple):
@@ -156,6 +164,24 @@ class ChannelConfig:
                 "use longer bursts or a lower loss rate"
             )
         return p_gb
+
+    def with_latency(self, mean_s: float) -> ChannelConfig:
+        """A copy with mean latency ``mean_s`` [s] and the rest of the latency distribution
+        scaled with it in the default's proportions: std = min = mean·(5 ms / 20 ms) = mean/4
+        and max = mean·(60 ms / 20 ms) = 3·mean (``with_latency(0.02)`` is the default 20 ± 5 ms
+        in [5, 60] ms). Keeping the shape fixed makes a sweep over the mean latency a sweep of
+        one variable: setting ``latency_mean_s`` alone moves the mean inside fixed bounds (and
+        fails beyond the default maximum of 60 ms). Loss, broadcast period and phase are kept.
+        ``mean_s`` must lie in [0, MAX_CHANNEL_TIME_S / 3] so that the maximum stays within
+        :data:`MAX_CHANNEL_TIME_S`; a :class:`~cacc_mpc.errors.ConfigError` says so otherwise."""
+        mean = check_range("ChannelConfig.with_latency mean_s", mean_s, 0.0, MAX_CHANNEL_TIME_S / _MAX_PER_MEAN)
+        return dataclasses.replace(
+            self,
+            latency_mean_s=float(mean),
+            latency_std_s=_STD_PER_MEAN * mean,
+            latency_min_s=_MIN_PER_MEAN * mean,
+            latency_max_s=_MAX_PER_MEAN * mean,
+        )
 
     @property
     def effective_loss_delay_s(self) -> float:

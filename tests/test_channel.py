@@ -247,3 +247,18 @@ def test_link_overrides_under_a_disabled_channel_are_rejected():
             n_vehicles=3, channel=ChannelConfig(enabled=False), link_channels=(LinkChannel(0, 2, ChannelConfig()),)
         )
     assert "Scenario.link_channels" in str(caught.value) and "enabled is False" in str(caught.value)
+
+
+def test_with_latency_scales_the_default_distribution():
+    # default 20 ± 5 ms in [5, 60] ms: std = min = mean/4, max = 3·mean
+    c = ChannelConfig(loss_model="bernoulli", loss_probability=0.05).with_latency(0.1)
+    assert (c.latency_mean_s, c.latency_std_s, c.latency_min_s, c.latency_max_s) == (0.1, 0.025, 0.025, 0.1 * 3.0)
+    assert (c.loss_model, c.loss_probability) == ("bernoulli", 0.05)  # the rest is kept
+    assert ChannelConfig().with_latency(0.02) == ChannelConfig()
+    assert ChannelConfig().with_latency(0).latency_max_s == 0.0
+    # the same channel as the paper's latency grid uses
+    assert ChannelConfig(loss_probability=0.02).with_latency(0.05) == cacc_mpc.paper.channel_for(0.05, 0.02)
+    with pytest.raises(ConfigError, match=r"with_latency mean_s must be in \[0.0, 20.0\], got 30"):
+        ChannelConfig().with_latency(30)
+    with pytest.raises(ConfigError, match="mean_s"):
+        ChannelConfig().with_latency(-0.01)

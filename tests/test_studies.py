@@ -483,3 +483,15 @@ def test_cli_study_quick(tmp_path, capsys):
     assert (tmp_path / "braking_vs_mu_and_h.png").exists()
     assert len(pd.read_csv(tmp_path / "braking_vs_mu_and_h_runs.csv")) == 4
     assert "4 runs: 4 ok" in capsys.readouterr().out
+
+
+def test_grid_name_channel_latency_s_scales_the_latency_distribution():
+    # latency_mean_s = 0.1 alone fails against the default maximum of 60 ms; latency_s scales it
+    with pytest.raises(ConfigError, match="latency_mean_s"):
+        GridSpec(scenarios.paper_braking, {"channel.latency_mean_s": [0.1]}).resolve({"channel.latency_mean_s": 0.1}, 0)
+    spec = GridSpec(scenarios.paper_braking, {"channel.latency_s": [0.02, 0.1]})
+    assert "channel.latency_s" in spec.valid_names
+    ch = spec.resolve({"channel.latency_s": 0.1}, 0).channel
+    assert (ch.latency_mean_s, ch.latency_std_s, ch.latency_min_s, ch.latency_max_s) == (0.1, 0.025, 0.025, 0.1 * 3.0)
+    with pytest.raises(ConfigError, match="grid point .*with_latency mean_s"):
+        spec.resolve({"channel.latency_s": -1.0}, 0)

@@ -10,7 +10,11 @@ A study's grid maps *names* to lists of values. A name is one of
   (``channel.latency_mean_s``, ``road.mu``, ``radar.dropout_probability``,
   ``leader.profile.amplitude_mps``), or a nested config as a whole (``channel``);
 - ``controller.<field>``, ``plant.<field>`` and ``vehicle.<field>``: a field of every
-  follower's controller config, plant config or :class:`~cacc_mpc.scenario.VehicleSpec`.
+  follower's controller config, plant config or :class:`~cacc_mpc.scenario.VehicleSpec`;
+- a derived name of :data:`DERIVED`: ``channel.latency_s`` sets the scenario channel's mean
+  latency with :meth:`~cacc_mpc.channel.ChannelConfig.with_latency`, which scales std, minimum
+  and maximum with it (``channel.latency_mean_s`` moves the mean alone, inside the
+  distribution's fixed bounds, so 0.1 s fails against the default maximum of 60 ms).
 
 Dotted names are applied in the grid's order with :func:`dataclasses.replace` on the frozen
 configs, so every changed config and the scenario validate themselves again
@@ -47,6 +51,15 @@ _EXCLUDED_TOP = {"followers", "seed"}
 above, the seed through ``seeds``."""
 
 
+def _scaled_latency(scenario: Scenario, value: Any) -> Scenario:
+    return dataclasses.replace(scenario, channel=scenario.channel.with_latency(value))
+
+
+DERIVED: dict[str, Callable[[Scenario, Any], Scenario]] = {"channel.latency_s": _scaled_latency}
+"""Grid names that are not a field but set several at once: name → f(scenario, value). The
+per-link overrides (``Scenario.link_channels``) keep their own latency."""
+
+
 def factory_parameters(factory: Callable[..., Scenario]) -> list[str]:
     """The named parameters of a scenario factory (its ``**kwargs`` left out)."""
     params = inspect.signature(factory).parameters.values()
@@ -73,6 +86,7 @@ def scenario_names(scenario: Scenario) -> set[str]:
     """The dotted grid names that apply to the built ``scenario`` (see the module docstring)."""
     names = {p for p in _config_paths(scenario, "") if p.split(".")[0] not in _EXCLUDED_TOP}
     names.discard("name")
+    names.update(DERIVED)
     for follower in scenario.followers:
         names.add("controller")
         names.update(_config_paths(follower.controller, "controller"))
@@ -126,6 +140,8 @@ def _named_config(target: str, value: Any) -> Any:
 
 def apply_name(scenario: Scenario, name: str, value: Any) -> Scenario:
     """``scenario`` with the grid name ``name`` set to ``value`` (dotted names only)."""
+    if name in DERIVED:
+        return DERIVED[name](scenario, value)
     parts = name.split(".")
     if parts[0] in PER_FOLLOWER:
         target = PER_FOLLOWER[parts[0]]
