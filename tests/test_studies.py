@@ -9,6 +9,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -495,3 +496,27 @@ def test_grid_name_channel_latency_s_scales_the_latency_distribution():
     assert (ch.latency_mean_s, ch.latency_std_s, ch.latency_min_s, ch.latency_max_s) == (0.1, 0.025, 0.025, 0.1 * 3.0)
     with pytest.raises(ConfigError, match="grid point .*with_latency mean_s"):
         spec.resolve({"channel.latency_s": -1.0}, 0)
+
+
+UNGUARDED_SPAWN_SCRIPT = """
+import multiprocessing
+multiprocessing.set_start_method("spawn")
+from cacc_mpc import scenarios
+from cacc_mpc.studies import sweep
+sweep(scenarios.paper_braking, {"time_gap_s": [0.6, 1.1]}, executor="processes", workers=1, progress=False,
+      metrics=["min_gap_m"], window_s=None)
+"""
+
+
+def test_unguarded_script_under_spawn_is_told_to_use_the_main_guard(tmp_path):
+    # under spawn every worker imports the script again and dies starting a pool of its own:
+    # rerunning cannot help, the error names the guard
+    script = tmp_path / "unguarded.py"
+    script.write_text(UNGUARDED_SPAWN_SCRIPT)
+    env = {**os.environ, "PYTHONPATH": str(Path(cacc_mpc.__file__).parent.parent)}
+    done = subprocess.run([sys.executable, str(script)], cwd=tmp_path, env=env, capture_output=True, text=True,
+                          timeout=120)  # fmt: skip
+    assert done.returncode != 0
+    last = done.stderr.strip().splitlines()[-1]
+    assert "SweepInterrupted" in last and "'spawn' start method" in last
+    assert 'if __name__ == "__main__":' in last

@@ -26,6 +26,7 @@ missing runs. Ctrl-C (KeyboardInterrupt) leaves the cache just as consistent.
 from __future__ import annotations
 
 import math
+import multiprocessing
 import os
 import pickle
 import sys
@@ -209,6 +210,24 @@ def _check_dask_address(executor: str, address: Any) -> None:
         raise ConfigError("executor='dask' needs dask.distributed: pip install 'cacc-mpc[dask]'") from None
     if not isinstance(address, Client):
         check_address(address)
+
+
+def _broken_pool_advice() -> str:
+    """What to do after a process worker died. Under the ``spawn`` and ``forkserver`` start
+    methods (the default on macOS and Windows) every worker imports the calling script again;
+    a script that calls :func:`sweep` at its top level then starts a pool inside each worker
+    during its start-up, which multiprocessing refuses, so every worker dies and a rerun dies
+    the same way. Under ``fork`` the usual cause is a worker killed (out of memory, a signal)."""
+    method = multiprocessing.get_start_method(allow_none=True) or multiprocessing.get_context().get_start_method()
+    rerun = "run the same sweep again: it computes only the missing runs"
+    if method == "fork":
+        return f"If a worker was killed (out of memory, a signal), {rerun}."
+    return (
+        f"Under the {method!r} start method every worker imports the calling script again, and a "
+        'script that calls sweep() outside `if __name__ == "__main__":` kills every worker: put the '
+        'script\'s code under that guard (or use executor="serial"). If a worker was killed for '
+        f"another reason (out of memory, a signal), {rerun}."
+    )
 
 
 def _seeds(seeds: int | Iterable[int]) -> list[int]:
@@ -410,8 +429,8 @@ def sweep(
         partial = _table(runs, records, spec)
         where = f" and cached in {cache.path}" if cache is not None else ""
         raise SweepInterrupted(
-            f"a worker process died ({err}); {len(records)} of {len(tasks)} runs finished{where}; "
-            "run the same sweep again to compute the rest",
+            f"a worker process died ({err}); {len(records)} of {len(tasks)} runs finished{where}. "
+            f"{_broken_pool_advice()}",
             partial,
         ) from err
     finally:
