@@ -24,7 +24,7 @@ def main() -> None:
         "Written by `scripts/plant_comparison.py`. Every scenario factory with every controller, on",
         'the first-order lag (τ = 0.5 s) and on the detailed plant (`plant="detailed"`, see',
         "`docs/detailed_plant.md`); the smallest gap and the largest deceleration over every",
-        "follower.",
+        "follower (`worst_vehicle`: the follower with the smallest gap, 1 = the first behind the leader).",
         "",
         markdown_table(table.round(3)),
         "",

@@ -11,6 +11,7 @@ from concurrent.futures import ProcessPoolExecutor
 import pandas as pd
 
 from .. import metrics, scenarios
+from ..result import Result
 from ..simulation import simulate
 
 CONTROLLERS = ("acc", "cacc", "ploeg", "ctg", "mpc")
@@ -25,20 +26,26 @@ CASES = {
 }
 
 
-def run_case(case: str, controller: str, plant: str) -> dict[str, object]:
-    """One run's safety figures over every follower."""
-    result = simulate(CASES[case](controller, plant))
-    table = metrics.summarize(result).iloc[1:]
+def safety_figures(result: Result) -> dict[str, object]:
+    """Collision, smallest gap (and whose) and largest deceleration over every follower.
+
+    :func:`metrics.summarize` has one row per vehicle, leader first;
+    :func:`metrics.worst_follower` leaves the leader out itself, and the deceleration is the
+    largest of rows 1 … n−1 (the leader's braking is imposed, not a controller's)."""
+    table = metrics.summarize(result)
     worst, gap = metrics.worst_follower(table, "min_gap_m")
     return {
-        "case": case,
-        "controller": controller,
-        "plant": plant,
         "collided": result.collided,
         "min_gap_m": gap,
         "worst_vehicle": worst,
-        "max_decel_mps2": float(table["max_decel_mps2"].max()),
+        "max_decel_mps2": float(table["max_decel_mps2"].iloc[1:].max()),
     }
+
+
+def run_case(case: str, controller: str, plant: str) -> dict[str, object]:
+    """One run's safety figures over every follower (:func:`safety_figures`)."""
+    result = simulate(CASES[case](controller, plant))
+    return {"case": case, "controller": controller, "plant": plant, **safety_figures(result)}
 
 
 def comparison_table(workers: int | None = None) -> pd.DataFrame:
@@ -50,7 +57,7 @@ def comparison_table(workers: int | None = None) -> pd.DataFrame:
     wide = long.pivot_table(
         index=["case", "controller"],
         columns="plant",
-        values=["collided", "min_gap_m", "max_decel_mps2"],
+        values=["collided", "min_gap_m", "worst_vehicle", "max_decel_mps2"],
         aggfunc="first",
     )
     wide.columns = [f"{value}_{plant}" for value, plant in wide.columns]
