@@ -216,7 +216,28 @@ def _controllers(args: argparse.Namespace) -> int:
 def build_parser() -> argparse.ArgumentParser:
     from .scenarios import SCENARIOS
 
-    parser = argparse.ArgumentParser(prog="cacc-mpc", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="cacc-mpc",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description=(
+            "cacc_mpc: connected adaptive cruise control on one vehicle plant and scenario harness.\n"
+            "Simulates the commercial ACC and the CACC with Add-Ons of the reference paper, Ploeg's\n"
+            "CACC, the constant-time-gap law and a model predictive CACC in a platoon, under 5G\n"
+            "latency, packet loss and road friction, and measures safety (gaps, TTC), comfort\n"
+            "(RMS acceleration, jerk), string stability and the MPC's solve time."
+        ),
+        epilog=(
+            "examples:\n"
+            "  cacc-mpc reproduce --out out/          the paper's four runs: metrics table and figures\n"
+            "  cacc-mpc run paper_braking --controller mpc --mu 0.5 --out out/run\n"
+            "  cacc-mpc sweep paper_oscillation --controller cacc --grid controller.time_gap_s=0.4:1.2:0.2 \\\n"
+            "      --grid channel.latency_s=0.02,0.1 --out out/sweep\n"
+            "  cacc-mpc study min_stable_time_gap_vs_latency --quick --out out/study\n"
+            "  cacc-mpc COMMAND --help                 the options of one command\n"
+            "exit status: 0 done, 2 bad input (one line on stderr), 3 run finished with a collision,\n"
+            "130 interrupted."
+        ),
+    )
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
     run = sub.add_parser("run", help="run one scenario and write its result, metrics and plot")

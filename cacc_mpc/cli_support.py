@@ -10,6 +10,8 @@ status 2) before the work starts, not a traceback after it.
 
 from __future__ import annotations
 
+import atexit
+import os
 import sys
 import tempfile
 from pathlib import Path
@@ -33,13 +35,52 @@ def _printable_path(path: Path, option: str) -> Path:
     return path
 
 
+_CREATED_DIRS: list[tuple[Path, Path]] = []
+"""(folder, topmost ancestor that did not exist) for each folder :func:`_writable_dir` made."""
+
+
+def _remove_created_dirs() -> None:
+    """Remove the folders :func:`_writable_dir` created that are still empty, up to the
+    topmost one it created; a folder holding anything (a written output, a cache record of
+    a stopped sweep) stays. Run at exit (:mod:`atexit`, below) and when a folder cannot be
+    made, so that a command that fails after making ``--out`` (a bad grid name found by the
+    sweep, a missing template) leaves no empty folder behind, while one that wrote its files
+    keeps them."""
+    while _CREATED_DIRS:
+        folder, top = _CREATED_DIRS.pop()
+        for p in (folder, *folder.parents):
+            try:
+                p.rmdir()  # only ever an empty folder
+            except FileNotFoundError:  # never made (a failure half-way) or gone already
+                pass
+            except OSError:  # not empty: it holds something, and so do its parents
+                break
+            if p == top:
+                break
+
+
+atexit.register(_remove_created_dirs)
+
+
 def _writable_dir(path: Path, option: str) -> Path:
-    """``path`` created if needed and checked writable, else a :class:`ConfigError`."""
+    """``path`` created if needed and checked writable, else a :class:`ConfigError`.
+
+    The folders made here are removed again at exit when they are still empty
+    (:func:`_remove_created_dirs`)."""
     _printable_path(path, option)
+    folder = Path(os.path.abspath(path))
+    new = False
     try:
+        top = next((p for p in (folder, *folder.parents) if p.parent.exists() or p.parent == p), folder)
+        new = not folder.exists()
         path.mkdir(parents=True, exist_ok=True)
+        if new:
+            _CREATED_DIRS.append((folder, top))
         tempfile.TemporaryFile(dir=path).close()
     except OSError as err:
+        if new:  # a failure half-way: the parents made so far go now
+            _CREATED_DIRS.append((folder, top))
+        _remove_created_dirs()
         raise ConfigError(f"{option} {str(path)!r} cannot be written: {err.strerror or err}") from None
     return path
 

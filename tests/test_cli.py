@@ -332,3 +332,43 @@ def test_ctrl_c_exits_130_with_one_line(tmp_path):
     assert proc.returncode == 130
     assert err.decode() == "cacc-mpc: interrupted\n"
     assert list(tmp_path.iterdir()) == []
+
+
+def test_failed_commands_leave_no_empty_folders(tmp_path):
+    # --out is made before the sweep finds the bad grid name and before reproduce finds the
+    # template missing; at exit neither leaves the folders it made (nor their new parents)
+    script = (
+        "import sys\n"
+        "from cacc_mpc.cli import main\n"
+        "codes = [main(['sweep', 'paper_braking', '--grid', 'no_such_name=1', '--out', 'new/sweep', '--quiet']),\n"
+        "         main(['reproduce', '--out', 'rep', '--doc', 'rep.md', '--template', 'missing.md'])]\n"
+        "sys.exit(10 * codes[0] + codes[1])\n"
+    )
+    env = {**os.environ, "PYTHONPATH": str(Path(cacc_mpc.__file__).resolve().parent.parent)}
+    done = subprocess.run([sys.executable, "-c", script], cwd=tmp_path, env=env, capture_output=True, text=True,
+                          timeout=120)  # fmt: skip
+    assert done.returncode == 22, done.stderr
+    assert "unknown grid name(s) 'no_such_name'" in done.stderr and "missing.md" in done.stderr
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_created_folders_are_removed_only_when_empty(tmp_path):
+    from cacc_mpc.cli_support import _remove_created_dirs, _writable_dir
+
+    (tmp_path / "kept").mkdir()
+    _writable_dir(tmp_path / "kept", "--out")  # there before: never removed
+    _writable_dir(tmp_path / "a" / "b" / "c", "--out")
+    _writable_dir(tmp_path / "full" / "x", "--out")
+    (tmp_path / "full" / "x" / "sweep.csv").write_text("written\n")
+    _remove_created_dirs()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["full", "kept"]
+    assert (tmp_path / "full" / "x" / "sweep.csv").read_text() == "written\n"
+
+
+def test_help_says_what_the_toolbox_does(capsys):
+    with pytest.raises(SystemExit) as done:
+        main(["--help"])
+    assert done.value.code == 0
+    out = capsys.readouterr().out
+    assert "connected adaptive cruise control" in out and "model predictive CACC" in out
+    assert "cacc-mpc reproduce --out out/" in out and "exit status: 0 done, 2 bad input" in out
