@@ -18,6 +18,24 @@ stable when
 All the laws below have Γ(0) = 1 (a constant speed is reproduced exactly), so the peak is
 always ≥ 1; "string stable" here means ``peak ≤ 1 + PEAK_TOLERANCE``.
 
+Three time gaps are easily confused; the toolbox names them so:
+
+- the *analytic minimum string-stable time gap*, :func:`min_stable_time_gap`: the smallest h
+  with ‖Γ‖∞ ≤ 1 for the linear law with lag τ and a pure delay θ (no constraints, no
+  sampling of the V2V messages);
+- the *smallest passing time gap in simulation (from the 2nd follower)*, the built-in study
+  :func:`cacc_mpc.studies.min_stable_time_gap_vs_latency`: the smallest h of a grid from
+  which every larger one runs the paper's oscillation without a collision and with every L2
+  acceleration string gain of followers 2 … n ≤ 1 (the first follower drives behind the
+  imposed leader, which has no lag);
+- the *smallest passing time gap in simulation (strict)*,
+  :func:`cacc_mpc.mpc_report.smallest_passing_time_gap`: every follower, the first one
+  included, with L2 and L∞ gains ≤ 1 in both of the paper's oscillations.
+
+The strict one is the largest of the three, the analytic one usually the smallest: the
+simulated messages are also up to a broadcast period old (a longer effective delay), and
+the first follower's gain is not that of a string of identical vehicles.
+
 A V2V communication delay θ = ``delay_s`` enters as the exact factor exp(−jωθ) on the
 communicated term (no Padé approximation: the frequency response of a pure delay is known
 in closed form, so an approximation would only add error). Γ is therefore held as
@@ -200,7 +218,8 @@ def min_stable_time_gap(
     *,
     time_gap_bounds_s: tuple[float, float] = DEFAULT_TIME_GAP_BOUNDS_S,
 ) -> float:
-    """Smallest time gap h [s] with peak |Γ| ≤ 1 + :data:`PEAK_TOLERANCE`.
+    """The analytic minimum string-stable time gap: the smallest h [s] with peak
+    |Γ| ≤ 1 + :data:`PEAK_TOLERANCE` (see the module docstring for the two simulated ones).
 
     Only the config's ``time_gap_s`` is varied; all its other fields are kept (for ``"acc"``
     and ``"cacc"`` τ_v = h and τ_d = γ/h follow h, as in the paper's eq. ``taudgamma``).

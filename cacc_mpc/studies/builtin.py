@@ -1,10 +1,11 @@
 """Built-in parameter studies, each a :func:`~cacc_mpc.studies.sweep` with its figure.
 
-- :func:`min_stable_time_gap_vs_latency`: the smallest string-stable time gap against the
-  mean V2V latency for the CACC with Add-Ons, Ploeg's CACC and the MPC, simulated on a grid
-  of h in the paper's oscillation (no collision and every follower's acceleration string
-  gain ≤ 1), with the analytic ‖Γ‖∞ ≤ 1 boundary of the linear laws
-  (:func:`cacc_mpc.stability.min_stable_time_gap`) drawn over it;
+- :func:`min_stable_time_gap_vs_latency`: the smallest passing time gap in simulation (from
+  the 2nd follower) against the mean V2V latency for the CACC with Add-Ons, Ploeg's CACC and
+  the MPC, on a grid of h in the paper's oscillation (no collision and the acceleration
+  string gains of followers 2 … n ≤ 1), with the analytic minimum string-stable time gap
+  (‖Γ‖∞ ≤ 1, :func:`cacc_mpc.stability.min_stable_time_gap`) of the linear laws drawn over
+  it; the three names are defined in :mod:`cacc_mpc.stability`;
 - :func:`braking_vs_mu_and_h`: min gap and max deceleration of the paper's hard braking
   against road μ and h, one heatmap per controller and metric;
 - :func:`tradeoff`: comfort (RMS acceleration in the paper's oscillation) against safety
@@ -140,7 +141,7 @@ def _save(result: StudyResult, out_dir: str | os.PathLike[str] | None, stem: str
     return result
 
 
-# --- smallest string-stable time gap against latency ---------------------------------------
+# --- smallest passing time gap against latency ---------------------------------------
 
 
 def smallest_passing(values: Sequence[float], passed: Sequence[bool]) -> float:
@@ -270,6 +271,7 @@ def _stability_figure(
 
     fig, ax = plt.subplots(figsize=(7.0, 4.6))
     top = max(grid_s)
+    which = "every follower" if include_first_follower else "from the 2nd follower"
     for k, controller in enumerate(summary["controller"].unique()):
         colour = f"C{k}"
         sim = summary[summary["controller"] == controller]
@@ -280,7 +282,7 @@ def _stability_figure(
             finite["min_stable_time_gap_s"],
             "o",
             color=colour,
-            label=f"{controller} simulated",
+            label=f"{controller}, simulation",
         )
         if not above.empty:
             ax.plot(above["latency_s"] * 1e3, [top] * len(above), "^", mfc="none", color=colour, ms=9)
@@ -291,10 +293,10 @@ def _stability_figure(
                 curve["analytic_min_time_gap_s"],
                 "-",
                 color=colour,
-                label=f"{controller} analytic",
+                label=f"{controller}, analytic",
             )
     ax.set_xlabel("mean V2V latency [ms] (analytic: delay θ)")
-    ax.set_ylabel("smallest string-stable time gap h [s]")
+    ax.set_ylabel("time gap h [s]")
     gains = " and ".join(n.upper().replace("LINF", "L∞") for n in norms)
     behind = "" if include_first_follower else " behind car 1"
     ax.set_title(
@@ -302,7 +304,13 @@ def _stability_figure(
         fontsize=10,
     )
     ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=8, ncol=2)
+    ax.legend(
+        fontsize=8,
+        ncol=2,
+        title=f"markers: smallest passing time gap in simulation ({which})\n"
+        "lines: analytic minimum string-stable time gap",
+        title_fontsize=8,
+    )
     fig.tight_layout()
     return fig
 
