@@ -1,7 +1,14 @@
-"""Every notebook runs top to bottom (stored without outputs, executed here) and shows its figures."""
+"""Every notebook runs top to bottom (stored without outputs, executed here) and shows its figures.
+
+The notebooks import the package and define no logic of their own (no ``def``, ``class`` or
+``lambda`` in a code cell); every cell that draws ends with ``plt.show()`` (or assigns a
+``plot_*`` call) and must come back with a PNG, which a forced non-interactive backend would
+not give.
+"""
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import nbformat
@@ -9,20 +16,39 @@ import pytest
 from nbclient import NotebookClient
 
 NOTEBOOKS = sorted((Path(__file__).parent.parent / "notebooks").glob("*.ipynb"))
+EXPECTED = {
+    "01_paper_reproduction.ipynb",
+    "02_mpc_vs_rule_based.ipynb",
+    "03_solve_time_budget.ipynb",
+    "04_parameter_study.ipynb",
+    "quickstart.ipynb",
+}
+DEFINITION = re.compile(r"^\s*(def|class|async def)\s|\blambda\b", re.M)
 
 
-def test_there_are_notebooks():
-    assert NOTEBOOKS
+def test_there_are_the_notebooks():
+    assert {p.name for p in NOTEBOOKS} >= EXPECTED
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.name)
-def test_notebook_executes_and_is_stored_clean(path):
+def test_notebook_is_stored_clean_and_defines_no_logic(path):
+    nb = nbformat.read(path, as_version=4)
+    nbformat.validate(nb)
+    code = [cell for cell in nb.cells if cell.cell_type == "code"]
+    assert code and any(cell.cell_type == "markdown" for cell in nb.cells)
+    for cell in code:
+        assert not cell.get("outputs") and cell.get("execution_count") is None, cell.source
+        assert not DEFINITION.search(cell.source), cell.source
+    assert any("import cacc_mpc" in cell.source or "from cacc_mpc" in cell.source for cell in code)
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.name)
+def test_notebook_executes_and_shows_its_figures(path):
     nb = nbformat.read(path, as_version=4)
     code = [cell for cell in nb.cells if cell.cell_type == "code"]
-    assert all(not cell.get("outputs") for cell in code)
     NotebookClient(nb, timeout=300, kernel_name="python3", resources={"metadata": {"path": str(path.parent)}}).execute()
     # a cell that plots shows its figure (a forced non-interactive backend would show none)
-    plotting = [cell for cell in code if "= plot_" in cell.source]
+    plotting = [cell for cell in code if "= plot_" in cell.source or "plt.show()" in cell.source]
     assert plotting
     for cell in plotting:
         assert any("image/png" in out.get("data", {}) for out in cell.outputs), cell.source
