@@ -23,8 +23,8 @@ Every message carries its sender and send time, so a receiver knows its age.
 
 from __future__ import annotations
 
-import math
 import dataclasses
+import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, NamedTuple
 

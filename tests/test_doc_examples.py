@@ -24,7 +24,7 @@ def examples() -> list:
     found = []
     for doc in DOCUMENTS:
         text = doc.read_text(encoding="utf-8")
-        for k, m in enumerate(BLOCK.finditer(text)):
+        for m in BLOCK.finditer(text):
             line = text.count("\n", 0, m.start("code")) + 1
             marks = [pytest.mark.slow] if m.group("mark") else []
             found.append(pytest.param(m.group("code"), id=f"{doc.name}:{line}", marks=marks))

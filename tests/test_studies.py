@@ -494,7 +494,7 @@ def test_grid_name_channel_latency_s_scales_the_latency_distribution():
     assert "channel.latency_s" in spec.valid_names
     ch = spec.resolve({"channel.latency_s": 0.1}, 0).channel
     assert (ch.latency_mean_s, ch.latency_std_s, ch.latency_min_s, ch.latency_max_s) == (0.1, 0.025, 0.025, 0.1 * 3.0)
-    with pytest.raises(ConfigError, match="grid point .*with_latency mean_s"):
+    with pytest.raises(ConfigError, match=r"grid point .*with_latency mean_s"):
         spec.resolve({"channel.latency_s": -1.0}, 0)
 
 
