@@ -282,7 +282,7 @@ def _stability_figure(
             finite["min_stable_time_gap_s"],
             "o",
             color=colour,
-            label=f"{controller}, simulation",
+            label=f"{controller} simulated",
         )
         if not above.empty:
             ax.plot(above["latency_s"] * 1e3, [top] * len(above), "^", mfc="none", color=colour, ms=9)
@@ -293,7 +293,7 @@ def _stability_figure(
                 curve["analytic_min_time_gap_s"],
                 "-",
                 color=colour,
-                label=f"{controller}, analytic",
+                label=f"{controller} analytic",
             )
     ax.set_xlabel("mean V2V latency [ms] (analytic: delay θ)")
     ax.set_ylabel("time gap h [s]")
@@ -307,8 +307,8 @@ def _stability_figure(
     ax.legend(
         fontsize=8,
         ncol=2,
-        title=f"markers: smallest passing time gap in simulation ({which})\n"
-        "lines: analytic minimum string-stable time gap",
+        title=f"simulated (markers): smallest passing time gap in simulation ({which})\n"
+        "analytic (lines): analytic minimum string-stable time gap",
         title_fontsize=8,
     )
     fig.tight_layout()
