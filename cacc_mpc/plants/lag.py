@@ -22,7 +22,6 @@ the position advances to the stopping point and a braking acceleration is releas
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import ClassVar
@@ -30,8 +29,9 @@ from typing import ClassVar
 import numpy as np
 
 from ..constants import GRAVITY_MPS2
-from ..errors import ConfigError, check_mu, check_nonnegative, check_positive
-from .base import PlantConfig, register_plant
+from ..errors import check_mu, check_nonnegative, check_positive
+from ..validation import POSITIVE, Constraints, Interval
+from .base import PlantConfig, configs_of, register_plant
 
 
 @register_plant
@@ -48,18 +48,18 @@ class LagPlantConfig(PlantConfig):
     accel_min_mps2: float = -10.0
     """Brake-system limit [m/s²]; on real roads the tyre limit −μg binds first."""
 
-    def __post_init__(self) -> None:
-        check_positive("LagPlantConfig.lag_s", self.lag_s)
-        check_positive("LagPlantConfig.accel_max_mps2", self.accel_max_mps2)
-        if not (math.isfinite(self.accel_min_mps2) and self.accel_min_mps2 < 0.0):
-            raise ConfigError(f"LagPlantConfig.accel_min_mps2 must be finite and < 0, got {self.accel_min_mps2!r}")
+    constraints: ClassVar[Constraints] = {
+        "lag_s": POSITIVE,
+        "accel_max_mps2": POSITIVE,
+        "accel_min_mps2": Interval(high=0, high_open=True, reason="a deceleration"),
+    }
 
     @classmethod
     def build_bank(
         cls, configs: Sequence[PlantConfig], step_s: float, speed_mps: np.ndarray, accel_mps2: np.ndarray
     ) -> LagPlantBank:
         """The vectorised bank (the lag plant has no state beyond x, v, a)."""
-        return LagPlantBank(list(configs), step_s)  # type: ignore[arg-type]
+        return LagPlantBank(configs_of(cls, configs), step_s)
 
 
 class LagPlantBank:
@@ -87,11 +87,13 @@ class LagPlantBank:
         plant records no extra signals: returns ``()``)."""
         dt = self.step_s
         tyre = mu * GRAVITY_MPS2
-        u = np.minimum(np.maximum(accel_cmd_mps2, np.maximum(self._act_min, -tyre)), np.minimum(self._act_max, tyre))
+        neg_tyre = -tyre
+        u = np.minimum(np.maximum(accel_cmd_mps2, np.maximum(self._act_min, neg_tyre)), np.minimum(self._act_max, tyre))
         da = accel_mps2 - u
         new_speed = speed_mps + u * dt + da * self._c_speed
         displacement = speed_mps * dt + (0.5 * dt * dt) * u + da * self._c_pos
-        np.clip(u + da * self._decay, -tyre, tyre, out=accel_mps2)
+        # clip to ±μg (np.minimum/np.maximum: the same values as np.clip, at a fraction of its call cost)
+        np.minimum(np.maximum(u + da * self._decay, neg_tyre, out=accel_mps2), tyre, out=accel_mps2)
         stopped = new_speed < 0.0
         if stopped.any():
             # Stop within the step: the speed falls linearly to zero at the fraction
