@@ -269,7 +269,7 @@ def _stability_figure(
 ) -> Any:
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(7.0, 4.6))
+    fig, ax = plt.subplots(figsize=(7.0, 5.6))
     top = max(grid_s)
     which = "every follower" if include_first_follower else "from the 2nd follower"
     for k, controller in enumerate(summary["controller"].unique()):
@@ -306,7 +306,9 @@ def _stability_figure(
     ax.grid(True, alpha=0.3)
     ax.legend(
         fontsize=8,
-        ncol=2,
+        ncol=3,
+        loc="upper center",
+        bbox_to_anchor=(0.5, -0.16),
         title=f"simulated (markers): smallest passing time gap in simulation ({which})\n"
         "analytic (lines): analytic minimum string-stable time gap",
         title_fontsize=8,
