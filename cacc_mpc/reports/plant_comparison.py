@@ -48,17 +48,25 @@ def case_scenario(case: str = "cut_in", controller: str = "acc", plant: str = "l
     return CASES[case](controller, plant)
 
 
-def safety(result: Result) -> dict[str, Any]:
-    """A run's safety figures over every follower (the leader left out): collision, the
-    smallest gap and the follower that has it, the largest deceleration."""
-    table = metrics.summarize(result).iloc[1:]
+def safety_figures(result: Result) -> dict[str, Any]:
+    """A run's safety figures over every follower: collision, the smallest gap and the
+    follower that has it, the largest deceleration.
+
+    :func:`metrics.summarize` has one row per vehicle, leader first;
+    :func:`metrics.worst_follower` leaves the leader out itself, and the deceleration is the
+    largest of rows 1 … n−1 (the leader's braking is imposed, not a controller's)."""
+    table = metrics.summarize(result)
     worst, gap = metrics.worst_follower(table, "min_gap_m")
     return {
         "collided": result.collided,
         "min_gap_m": gap,
         "worst_vehicle": worst,
-        "max_decel_mps2": float(table["max_decel_mps2"].max()),
+        "max_decel_mps2": float(table["max_decel_mps2"].iloc[1:].max()),
     }
+
+
+safety = safety_figures
+"""The sweep metric of :func:`comparison_table` (the same function)."""
 
 
 def run_case(case: str, controller: str, plant: str) -> dict[str, object]:
@@ -97,7 +105,7 @@ def comparison_table(
     wide = long.pivot_table(
         index=["case", "controller"],
         columns="plant",
-        values=["collided", "min_gap_m", "max_decel_mps2"],
+        values=["collided", "min_gap_m", "worst_vehicle", "max_decel_mps2"],
         aggfunc="first",
     )
     wide.columns = [f"{value}_{plant}" for value, plant in wide.columns]
@@ -115,7 +123,7 @@ def document(table: pd.DataFrame) -> str:
         "Written by `scripts/plant_comparison.py`. Every scenario factory with every controller, on",
         'the first-order lag (τ = 0.5 s) and on the detailed plant (`plant="detailed"`, see',
         "`docs/detailed_plant.md`); the smallest gap and the largest deceleration over every",
-        "follower.",
+        "follower (`worst_vehicle`: the follower with the smallest gap, 1 = the first behind the leader).",
         "",
         markdown_table(table.round(3)),
         "",
