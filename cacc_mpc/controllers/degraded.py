@@ -1,7 +1,7 @@
-"""Degraded modes shared by the closed-form laws: radar hold, target loss, V2V loss, gap ramp.
+"""Degraded modes shared by the laws: radar hold, target loss, V2V loss, gap ramp.
 
-One module for the ACC, the CACC with Add-Ons, Ploeg's CACC and the CTG law (the MPC keeps
-its own radar hold, :meth:`cacc_mpc.controllers.mpc.controller.MPCController._radar`). Each
+One module for the ACC, the CACC with Add-Ons, Ploeg's CACC, the CTG law and (its radar hold
+and target loss) the MPC. Each
 piece is a small stateful object a controller owns, with ``reset`` and one update per
 sample; none of them changes anything while the radar measures and V2V is fresh, so that
 the normal behaviour of every law stays exactly what its module documents.
@@ -31,6 +31,20 @@ stopped car does not drive off without a target (ours, in the spirit of full-spe
 ACC, ISO 22179, which leaves the drive-off from a stop to the driver).
 
 ``hold_s = 0`` switches the hold off and ``coast_s = 0`` the ceiling (the laws as printed).
+
+**Held predecessor speed** (``hold_predecessor_speed=True``, the MPC's hold). A constant Ṙ₀
+assumes that both cars keep their speeds; a controller that brakes or accelerates during the
+hold (the MPC plans on Δv) sees its own speed v at every sample, so this variant holds the
+predecessor's speed v_p = v₀ + Ṙ₀ instead (v₀ the ego speed at t₀), or takes the
+dead-reckoned v_p of a fresh message, and integrates the range sample to sample by the
+trapezoid rule:
+
+.. math::
+    \\hat{\\dot R}_k = v_p - v_k, \\qquad
+    \\hat R_k = \\hat R_{k-1} + \\tfrac12 (\\hat{\\dot R}_{k-1} + \\hat{\\dot R}_k)(t_k - t_{k-1})
+
+(at constant ego speed this is the constant-Ṙ₀ estimate). Beyond the hold, the V2V track
+and the target loss are those above.
 
 **V2V link** (:class:`V2VLink`). A connected law uses its predecessor's messages only while
 they are fresh. The link is watched only while there is a (measured or held) radar target:
@@ -130,12 +144,16 @@ class RadarHold:
     alone carries the track, the target-loss schedule when LOST.
     """
 
-    def __init__(self, hold_s: float, coast_s: float, max_message_age_s: float | None) -> None:
+    def __init__(
+        self, hold_s: float, coast_s: float, max_message_age_s: float | None, *, hold_predecessor_speed: bool = False
+    ) -> None:
         """``max_message_age_s``: V2V messages up to this old replace the extrapolation;
-        None for a radar-only law."""
+        None for a radar-only law. ``hold_predecessor_speed``: within the hold, hold the
+        predecessor's speed, not the range rate (module docstring)."""
         self.hold_s = hold_s
         self.coast_s = coast_s
         self.max_message_age_s = max_message_age_s
+        self.hold_predecessor_speed = hold_predecessor_speed
         self.reset()
 
     def reset(self) -> None:
@@ -148,6 +166,10 @@ class RadarHold:
         """V2V may carry the track beyond the hold (until it places the predecessor farther away)."""
         self._held_until_s = -math.inf
         """Time of the last held sample (the target-loss schedule starts there)."""
+        self._track = (math.nan, math.nan, math.nan)
+        """(t, R̂, Ṙ̂) of the previous sample, the start of the trapezoid (``hold_predecessor_speed``)."""
+        self._speed0_mps = math.nan
+        """Ego speed at t₀ (``hold_predecessor_speed``: v_p = v₀ + Ṙ₀)."""
         self.state = RadarState.NONE
         self.range_m = math.nan
         self.range_rate_mps = math.nan
@@ -160,6 +182,9 @@ class RadarHold:
         if r == r:  # measured: remember it, nothing else to do
             self._time0_s, self._range0_m = observation.time_s, r
             self._range_rate0_mps, self._target0 = observation.range_rate_mps, observation.target_id
+            if self.hold_predecessor_speed:
+                self._speed0_mps = observation.speed_mps
+                self._track = (observation.time_s, r, observation.range_rate_mps)
             if self.state is not RADAR_MEASURED:
                 self.state, self.accel_ceiling_mps2 = RADAR_MEASURED, math.inf
                 self._v2v_tracking = self.max_message_age_s is not None and self.hold_s > 0.0
@@ -172,6 +197,8 @@ class RadarHold:
         since_s = t - t0
         v2v = self._v2v_estimate(observation) if self._v2v_tracking else None
         if self.hold_s > 0.0 and since_s <= self.hold_s + _TIME_TOL_S:  # the hold
+            if self.hold_predecessor_speed:
+                return self._held(t, self._integrated(observation, v2v), math.inf)
             if v2v is None:
                 v2v = (self._range0_m + self._range_rate0_mps * since_s, self._range_rate0_mps)
             return self._held(t, v2v, math.inf)
@@ -189,6 +216,17 @@ class RadarHold:
             return None
         x_p, v_p = dead_reckon(msg.position_m, msg.speed_mps, msg.accel_mps2, t - msg.send_time_s)
         return x_p - msg.length_m - observation.position_m, v_p - observation.speed_mps
+
+    def _integrated(self, observation: Observation, v2v: tuple[float, float] | None) -> tuple[float, float]:
+        """(R̂, Ṙ̂) with the predecessor's speed held, or from V2V (module docstring)."""
+        t_prev, r_prev, rdot_prev = self._track
+        if v2v is not None:
+            rdot = v2v[1]
+        else:
+            rdot = self._range_rate0_mps + self._speed0_mps - observation.speed_mps
+        r = r_prev + 0.5 * (rdot_prev + rdot) * (observation.time_s - t_prev)
+        self._track = (observation.time_s, r, rdot)
+        return r, rdot
 
     def _held(self, time_s: float, estimate: tuple[float, float], ceiling_mps2: float) -> RadarState:
         self.state = RADAR_HELD

@@ -82,19 +82,17 @@ class CasadiSolver:
         self._opti, self._u, self._eps, self._p = opti, u, eps, p
 
     def solve(self, qp: CondensedQP, matrices_changed: bool) -> QPOutcome:
-        n = qp.horizon
-        opti, p = self._opti, self._p
-        opti.set_value(p["x0"], qp.step_state)
-        opti.set_value(p["d"], qp.step_preview)
-        opti.set_value(p["u_prev"], qp.step_previous_cmd)
-        opti.set_value(p["a_lo"], qp.lower[0])
-        opti.set_value(p["a_hi"], qp.upper[0])
-        opti.set_value(p["j_lo"], (qp.lower[n + 1] - qp.step_previous_cmd) / qp.step_s)
-        opti.set_value(p["j_hi"], (qp.upper[n + 1] - qp.step_previous_cmd) / qp.step_s)
-        opti.set_value(p["vbar"], qp.linear_speed_mps)
-        opti.set_value(p["b"], qp.brake_decel_mps2)
-        v_pred = np.maximum(qp.step_state[DV_] + qp.step_state[V_] + qp.step_s * np.cumsum(qp.step_preview), 0.0)
-        opti.set_value(p["v_pred"], v_pred)
+        opti, p, step = self._opti, self._p, qp.step
+        opti.set_value(p["x0"], step.state)
+        opti.set_value(p["d"], step.preview_mps2)
+        opti.set_value(p["u_prev"], step.previous_cmd_mps2)
+        opti.set_value(p["a_lo"], step.accel_bounds_mps2[0])
+        opti.set_value(p["a_hi"], step.accel_bounds_mps2[1])
+        opti.set_value(p["j_lo"], step.jerk_bounds_mps3[0])
+        opti.set_value(p["j_hi"], step.jerk_bounds_mps3[1])
+        opti.set_value(p["vbar"], step.linear_speed_mps)
+        opti.set_value(p["b"], step.brake_decel_mps2)
+        opti.set_value(p["v_pred"], step.pred_speed_mps(qp.step_s))
         try:
             sol = opti.solve()
         except RuntimeError:

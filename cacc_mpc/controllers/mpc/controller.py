@@ -8,13 +8,15 @@ At each sample instant t (every ``sample_period_s``):
    (:class:`~cacc_mpc.controllers.mpc.config.MPCConfig`).
 2. **state** x_0 = [e, Δv, v, a] from the radar (R, Ṙ) and the INS (v, a); without a radar
    target the MPC has nothing to follow and a speed controller u = k(v_set − v) runs
-   (``Mode.SPEED``, jerk-limited). A dropout is bridged for ``radar_hold_s`` after the last
-   valid sample by an estimate (``Mode.SPACING_DEGRADED``); after that a fresh V2V message
-   keeps the track (its dead-reckoned position, while no farther than the radar last saw
-   it), to brake for only: the command is capped at 0 m/s². Without one, a target that was
-   there a moment ago is not accelerated into: the command has the ceiling of
-   :mod:`cacc_mpc.controllers.degraded` (0 m/s² for 2 s, then rising at 2.5 m/s³; 0 at
-   standstill).
+   (``Mode.SPEED``, jerk-limited). Dropouts go through the radar hold the other laws use
+   (:class:`~cacc_mpc.controllers.degraded.RadarHold`, with ``hold_predecessor_speed``: the
+   MPC brakes within the hold and plans on Δv, so the predecessor's speed is held, not Ṙ):
+   bridged for ``radar_hold_s`` after the last valid sample by an estimate
+   (``Mode.SPACING_DEGRADED``); after that a fresh V2V message keeps the track (its
+   dead-reckoned position, while no farther than the radar last saw it), to brake for only:
+   the command is capped at 0 m/s². Without one, a target that was there a moment ago is not
+   accelerated into: the command has the hold's target-loss ceiling (0 m/s² for 2 s, then
+   rising at 2.5 m/s³; 0 at standstill).
 3. **preview** of the predecessor's acceleration over the horizon from its newest V2V
    message (its plan, or its acceleration extrapolated; :mod:`..prediction`); with a fresh
    message from the vehicle two ahead and ``use_leading_vehicle``, the sample-wise minimum
@@ -26,8 +28,12 @@ At each sample instant t (every ``sample_period_s``):
    lower) a braking predecessor is assumed to keep its current deceleration until it stops
    wherever the preview would relax it sooner (:func:`emergency_preview`): the decaying
    extrapolation suits string stability, not a full stop on a slippery road.
-4. **QP**: rebuild the braking rows if the speed left the linearisation band or μ̂ changed,
-   fill the vectors, solve (warm started).
+4. **QP**: the step's :class:`~.model.StepData` (state, preview, u_{−1}, input and jerk
+   bounds, the braking rows' v̄ and b: v̄ is the current speed when the speed left the
+   linearisation band or μ̂ changed, which rebuilds the braking rows) into the QP, then
+   solve: with DAQP the unconstrained minimiser first, DAQP (warm started) only when that
+   violates a row (:mod:`.solvers`; such a step reports 0 iterations and
+   ``SolverStatus.OPTIMAL``, it is the QP's exact solution).
 5. **command** u_0, or the speed controller's if that asks for less (a far target: no
    faster than the set speed). **Fallback** when the solver fails (``SolverStatus.FALLBACK``),
    whatever the solver returned:
@@ -55,7 +61,8 @@ At each sample instant t (every ``sample_period_s``):
    Always clipped to the input and jerk bounds (a_min(μ̂) ≥ −μ̂ g).
 6. **plan**: the predicted acceleration a_0 … a_N, stamped with t, broadcast by the loop.
 
-Diagnostics: ``qp_update_time_s`` (vector update and matrix rebuilds), ``max_slack_m`` (ε),
+Diagnostics: ``qp_update_time_s`` (the step's data into the QP and matrix rebuilds; f and
+the bounds are filled within the solve, when DAQP needs them), ``max_slack_m`` (ε),
 ``preview_accel_mps2`` (the previewed predecessor acceleration now).
 """
 
@@ -68,12 +75,12 @@ import numpy as np
 
 from ...constants import GRAVITY_MPS2
 from ..base import Command, ControllerContext, Mode, Observation, SolverStatus, clip
-from ..degraded import RESUME_JERK_MPS3, STANDSTILL_SPEED_MPS, TARGET_LOST_COAST_S, V2V_TRACK_MARGIN_M
-from ..prediction import Plan, dead_reckon, message_is_fresh, preview_accel_mps2, stop_at_standstill
+from ..degraded import RADAR_HELD, RADAR_MEASURED, TARGET_LOST_COAST_S, RadarHold
+from ..prediction import Plan, message_is_fresh, preview_accel_mps2, stop_at_standstill
 from .config import MPCConfig, build_qp
 from .config import weights_of as weights_of  # re-exported: it moved to the config with build_qp
 from .linear import LinearMPCLaw, linear_law
-from .model import CondensedQP
+from .model import CondensedQP, StepData
 from .solvers import QPSolver, make_solver
 
 EMERGENCY_SLACK_M = 0.01
@@ -145,18 +152,19 @@ class MPCController:
         self._plan_in_emergency = False
         """The plan was made in an emergency (knowing the braking ahead)."""
         self.n_solves = 0
+        self.n_unconstrained = 0
+        """Solves answered by the unconstrained minimiser, without a solver call."""
         self.n_fallbacks = 0
         self.n_matrix_builds = 0
         self._started = False
         self.last_inputs: np.ndarray | None = None
         """The solver's inputs of the last solve (None after a failure or an injected fault), for replays."""
         self.last_slack_m = math.nan
-        self._radar_last: tuple[float, float, float, float] | None = None
-        self._radar_valid_s = -math.inf
-        """Time of the last valid radar sample [s] (the hold counts from it)."""
-        self._radar_valid_range_m = math.nan
-        self._v2v_track = False
-        """Beyond the hold, on V2V alone: commands capped at 0 m/s² (brake only)."""
+        c = self.config
+        self._radar_hold = RadarHold(
+            c.radar_hold_s, TARGET_LOST_COAST_S, c.max_message_age_s, hold_predecessor_speed=True
+        )
+        """Radar hold, V2V track and target-loss ceiling (:mod:`cacc_mpc.controllers.degraded`)."""
 
     def _workspace(self, connected: bool) -> tuple[CondensedQP, QPSolver, LinearMPCLaw]:
         """QP, solver and linear law for the connected or the radar-only gap, built on first use."""
@@ -170,66 +178,17 @@ class MPCController:
             )
         return self._workspaces[c.time_gap_s]
 
-    def _radar(self, observation: Observation) -> tuple[float, float, bool]:
-        """(R, Ṙ, held): the radar's, or for up to ``radar_hold_s`` after its last valid sample
-        an estimate: Ṙ from the predecessor's fresh V2V speed (dead-reckoned), else the last
-        Ṙ corrected by the ego's own speed change (a predecessor at constant speed), and R
-        integrated from it (trapezoid). NaN when there is no target."""
-        c = self.config
-        t, r = observation.time_s, observation.range_m
-        if r == r:
-            self._radar_last = (t, r, observation.range_rate_mps, observation.speed_mps)
-            self._radar_valid_s, self._radar_valid_range_m = t, r
-            self._v2v_track = False
-            return r, observation.range_rate_mps, False
-        last = self._radar_last
-        if last is None:
-            return math.nan, math.nan, False
-        msg = observation.preceding_msg
-        if t - self._radar_valid_s > c.radar_hold_s:
-            # beyond the hold V2V alone keeps the track, to brake for, never to accelerate
-            # towards (the closed-form laws' rule, cacc_mpc.controllers.degraded)
-            if message_is_fresh(msg, t, c.max_message_age_s):
-                x_p, v_p = dead_reckon(msg.position_m, msg.speed_mps, msg.accel_mps2, t - msg.send_time_s)  # type: ignore[union-attr]
-                r_v2v = x_p - msg.length_m - observation.position_m  # type: ignore[union-attr]
-                if r_v2v <= self._radar_valid_range_m + V2V_TRACK_MARGIN_M:
-                    self._v2v_track = True
-                    return max(r_v2v, 0.0), v_p - observation.speed_mps, True
-            self._radar_last = None
-            return math.nan, math.nan, False
-        t0, r0, rdot0, v0 = last
-        if message_is_fresh(msg, t, c.max_message_age_s):
-            _, v_pred = dead_reckon(msg.position_m, msg.speed_mps, msg.accel_mps2, t - msg.send_time_s)  # type: ignore[union-attr]
-            rdot = v_pred - observation.speed_mps
-        else:
-            rdot = rdot0 + v0 - observation.speed_mps
-        r_est = r0 + 0.5 * (rdot0 + rdot) * (t - t0)
-        self._radar_last = (t, r_est, rdot, observation.speed_mps)
-        return r_est, rdot, True
-
-    def _target_lost_ceiling_mps2(self, time_s: float, speed_mps: float) -> float:
-        """Acceleration ceiling once a radar target is lost (the closed-form laws' rule,
-        :mod:`cacc_mpc.controllers.degraded`): 0 m/s² for ``TARGET_LOST_COAST_S`` after the
-        hold ended, then rising at ``RESUME_JERK_MPS3``; 0 at standstill (no drive-off
-        without a target). No ceiling when no target was ever seen."""
-        if self._radar_valid_s == -math.inf:
-            return math.inf
-        if speed_mps < STANDSTILL_SPEED_MPS:
-            return 0.0
-        lost_for_s = time_s - self._radar_valid_s - self.config.radar_hold_s
-        return max(0.0, lost_for_s - TARGET_LOST_COAST_S) * RESUME_JERK_MPS3
-
     def _preview(self, observation: Observation) -> tuple[np.ndarray, bool]:
         c = self.config
         n, ts, t = c.horizon, c.sample_period_s, observation.time_s
         msg = observation.preceding_msg
-        if not message_is_fresh(msg, t, c.max_message_age_s):
+        if msg is None or not message_is_fresh(msg, t, c.max_message_age_s):
             return np.zeros(n), False
-        kwargs = {"extrapolation": c.preview_extrapolation, "decay_time_s": c.preview_decay_s}
-        preview = preview_accel_mps2(msg, t, n, ts, **kwargs)  # type: ignore[arg-type]
+        extrapolation, decay_s = c.preview_extrapolation, c.preview_decay_s
+        preview = preview_accel_mps2(msg, t, n, ts, extrapolation=extrapolation, decay_time_s=decay_s)
         lead = observation.leading_msg
-        if c.use_leading_vehicle and message_is_fresh(lead, t, c.max_message_age_s):
-            lead_preview = preview_accel_mps2(lead, t, n, ts, **kwargs)  # type: ignore[arg-type]
+        if c.use_leading_vehicle and lead is not None and message_is_fresh(lead, t, c.max_message_age_s):
+            lead_preview = preview_accel_mps2(lead, t, n, ts, extrapolation=extrapolation, decay_time_s=decay_s)
             m = self._lead_shift
             if m < n:
                 np.minimum(preview[m:], lead_preview[: n - m], out=preview[m:])
@@ -245,10 +204,15 @@ class MPCController:
         self._started = True
         v, a = observation.speed_mps, observation.accel_mps2
         speed_cmd = c.speed_gain_1ps * (observation.set_speed_mps - v)
-        r, rdot, radar_held = self._radar(observation)
-        if r != r:  # no radar target (for longer than the hold): speed control
+        hold = self._radar_hold
+        radar = hold.update(observation)
+        if radar is RADAR_MEASURED:
+            r, rdot, radar_held = observation.range_m, observation.range_rate_mps, False
+        elif radar is RADAR_HELD:
+            r, rdot, radar_held = hold.range_m, hold.range_rate_mps, True
+        else:  # no radar target (for longer than the hold): speed control under the target-loss ceiling
             j_lo, j_hi = jerk_limits_mps3(c, a_lo, False)
-            ceiling = self._target_lost_ceiling_mps2(observation.time_s, v)
+            ceiling = hold.accel_ceiling_mps2
             u = clip(clip(min(speed_cmd, ceiling), u_prev + j_lo * ts, u_prev + j_hi * ts), a_lo, a_hi)
             self.previous_cmd_mps2 = u
             self._plan_inputs = None
@@ -272,16 +236,15 @@ class MPCController:
             preview = emergency_preview(preview, v + rdot, ts)
         qp, solver, law = self._workspace(connected)
         self.qp = qp
-        rebuilt = qp.needs_braking_rows(v, decel)
-        if rebuilt:
-            qp.braking_rows(v, decel)
-            self.n_matrix_builds += 1
+        linear_speed = v if qp.needs_braking_rows(v, decel) else qp.linear_speed_mps
         state = np.array([r - c.standstill_gap_m - qp.time_gap_s * v, rdot, v, a])
-        qp.vectors(state, preview, u_prev, (a_lo, a_hi), (j_lo, j_hi))
+        rebuilt = qp.update(StepData(state, preview, u_prev, (a_lo, a_hi), (j_lo, j_hi), linear_speed, decel))
+        self.n_matrix_builds += rebuilt
         solve_start = time.perf_counter()
         outcome = solver.solve(qp, rebuilt)
         solve_end = time.perf_counter()
         self.n_solves += 1
+        self.n_unconstrained += outcome.unconstrained
         mode = Mode.MPC if connected and not radar_held else Mode.SPACING_DEGRADED
         status = SolverStatus.OPTIMAL
         # observation.solver_fault: an injected failure (cacc_mpc.faults.SolverFault)
@@ -303,8 +266,9 @@ class MPCController:
             u_speed = clip(clip(speed_cmd, u_prev + j_lo * ts, u_prev + j_hi * ts), a_lo, a_hi)
             if u_speed < u:
                 u, mode = u_speed, Mode.SPEED
-        if self._v2v_track and u > 0.0:  # V2V locates the predecessor, cannot confirm it is in the lane
-            u = max(0.0, u_prev + j_lo * ts)
+        ceiling = hold.accel_ceiling_mps2  # 0 on V2V alone: it locates the predecessor, not its lane
+        if u > ceiling:
+            u = max(ceiling, u_prev + j_lo * ts)
         self.previous_cmd_mps2 = u
         planned = qp.predicted_accel_mps2(state, preview, inputs)
         plan = Plan(observation.time_s, ts, (a, *planned.tolist()))

@@ -73,24 +73,21 @@ class DoMpcSolver:
         self._started = False
 
     def _fill_tvp(self, qp: CondensedQP) -> None:
+        step = qp.step
         n = qp.horizon
-        prev = qp.step_previous_cmd
-        lo, hi = qp.lower[0], qp.upper[0]
-        j_lo = (qp.lower[n + 1] - prev) / qp.step_s
-        j_hi = (qp.upper[n + 1] - prev) / qp.step_s
+        (lo, hi), (j_lo, j_hi) = step.accel_bounds_mps2, step.jerk_bounds_mps3
+        brake_rhs = qp.brake_rhs(step)
         template = self._template
         for k in range(n + 1):
             # stage k of do-mpc constrains x_k; our braking row k constrains x_{k+1}
-            rhs = qp.brake_rhs_m[k - 1] if k >= 1 else -1e9
-            values = (qp.step_preview[min(k, n - 1)], lo, hi, j_lo, j_hi, qp.brake_coef_v, rhs)
-            for name, value in zip(
-                ("a_p", "a_lo", "a_hi", "j_lo", "j_hi", "brake_coef", "brake_rhs"), values, strict=True
-            ):
+            rhs = brake_rhs[k - 1] if k >= 1 else -1e9
+            values = (step.preview_mps2[min(k, n - 1)], lo, hi, j_lo, j_hi, qp.brake_coef_v, rhs)
+            for name, value in zip(_TVP_NAMES, values, strict=True):
                 template["_tvp", k, name] = value
 
     def solve(self, qp: CondensedQP, matrices_changed: bool) -> QPOutcome:
         self._fill_tvp(qp)
-        x0 = np.concatenate([qp.step_state, [qp.step_previous_cmd]]).reshape(-1, 1)
+        x0 = np.concatenate([qp.step.state, [qp.step.previous_cmd_mps2]]).reshape(-1, 1)
         mpc = self._mpc
         if not self._started:
             mpc.x0 = x0

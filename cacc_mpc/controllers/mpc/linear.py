@@ -62,14 +62,8 @@ class LinearMPCLaw:
 
 def linear_law(config: MPCConfig, lag_s: float) -> LinearMPCLaw:
     """The unconstrained first-input law of ``config`` for a vehicle with lag ``lag_s``."""
-    qp = build_qp(config, lag_s)
-    n = qp.horizon
-    hinv_row = np.linalg.solve(qp.hessian[:n, :n], np.eye(n)[0])  # e₀ᵀ H⁻¹ (H symmetric)
-    return LinearMPCLaw(
-        state_gain=-hinv_row @ qp._f_x,
-        previous_cmd_gain=float(-hinv_row @ qp._f_uprev),
-        preview_gain=-hinv_row @ qp._f_d,
-    )
+    state_gain, previous_cmd_gain, preview_gain = build_qp(config, lag_s).unconstrained_first_input_gains()
+    return LinearMPCLaw(state_gain=state_gain, previous_cmd_gain=previous_cmd_gain, preview_gain=preview_gain)
 
 
 def preview_weights(config: MPCConfig, delay_s: float) -> np.ndarray:

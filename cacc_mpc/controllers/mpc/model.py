@@ -38,6 +38,7 @@ affine in the inputs U = (u_0 … u_{N−1}) (condensed form): X = Φ x_0 + Γ U
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import NamedTuple, Protocol
 
@@ -111,14 +112,61 @@ class Weights:
     slack_quadratic: float
 
 
+FEASIBILITY_TOL = 1e-9
+"""A row counts as satisfied by the unconstrained minimiser when its residual is ≥ −this (m,
+m/s² or m/s, per row). DAQP accepts primal violations up to its ``primal_tol`` (1e-6), so a
+point accepted here is one that DAQP, started without active constraints, accepts too."""
+
+
+class StepData(NamedTuple):
+    """What one MPC step changes: the one object every formulation reads (by these names).
+
+    The matrices of a :class:`CondensedQP` depend on the model, the weights, the horizon and
+    the braking rows' operating point (v̄, b, rebuilt rarely); everything else is here.
+    """
+
+    state: np.ndarray
+    """x_0 = [e, Δv, v, a] now."""
+    preview_mps2: np.ndarray
+    """The predecessor's acceleration a_p,0 … a_p,N−1 at the N sample instants."""
+    previous_cmd_mps2: float
+    """u_{−1}, the command applied last (already within the input bounds)."""
+    accel_bounds_mps2: tuple[float, float]
+    """(a_min(μ̂), a_max(μ̂)): a_min ≤ u_k ≤ a_max."""
+    jerk_bounds_mps3: tuple[float, float]
+    """(j_min, j_max): j_min T_s ≤ u_k − u_{k−1} ≤ j_max T_s."""
+    linear_speed_mps: float
+    """v̄, the linearisation speed of the braking rows in force at this step."""
+    brake_decel_mps2: float
+    """b = |a_min(μ̂)|, the deceleration of the braking rows."""
+
+    def pred_speed_mps(self, step_s: float) -> np.ndarray:
+        """v_p,k = max(v + Δv + T_s Σ_{j≤k} a_p,j, 0), the predecessor's speed at x_{k+1}."""
+        x = self.state
+        return np.maximum(x[DV_] + x[V_] + step_s * np.cumsum(self.preview_mps2), 0.0)
+
+
 class CondensedQP:
     """The inputs-and-slack QP of one MPC, z = (u_0 … u_{N−1}, ε):
 
     minimise ½ zᵀ H z + fᵀ z subject to lower ≤ (z; G z) ≤ upper, where the first N + 1
     entries of the bounds are simple bounds on z and G holds N jerk rows, N gap rows, N
-    braking rows and N standstill rows. ``vectors`` fills f and the bounds for one step from the measured state,
-    the preview and the limits; ``braking_rows`` rebuilds the part of G that depends on the
-    linearisation speed and μ̂.
+    braking rows and N standstill rows. :meth:`update` takes one step's :class:`StepData`
+    (``step``); ``braking_rows`` rebuilds the part of G that depends on the linearisation
+    speed and μ̂.
+
+    **One affine map per step.** With p = (x_0, a_p,0 … a_p,N−1, u_{−1}, 1), f, the soft
+    rows' lower bounds and the scaled predecessor speeds v_p,k/√(2b) are one matrix product
+    V p; the braking rows' lower bound adds −max(v_p,k, 0)²/(2b), the one nonlinear term.
+    ``linear``, ``lower`` and ``upper`` are filled from it when first read after an update.
+
+    **The unconstrained minimiser.** H is block diagonal in (U, ε) and f_ε = w₁ > 0, so
+    without constraints the minimiser is ε = 0, U* = −H_UU⁻¹ f_U = K p (``unconstrained_map``).
+    If (U*, 0) satisfies every row it is the QP's solution (a convex QP's minimiser over a
+    larger set that lies in the feasible set). :meth:`unconstrained_inputs` checks that with
+    one product C p of the residuals of all rows at (U*, 0) (C = G K − V, bounds in the last
+    column); the braking residual is checked first without its term +max(v_p,k, 0)²/(2b) ≥ 0,
+    which is added only when that alone fails.
     """
 
     def __init__(
@@ -158,40 +206,60 @@ class CondensedQP:
         h[:n, :n] = gq @ gamma + jerk_weight * diff.T @ diff
         h[n, n] = w.slack_quadratic
         self.hessian = h
-        self._f_x = gq @ phi
-        self._f_d = gq @ psi
-        self._f_uprev = np.zeros(n)
-        self._f_uprev[0] = -jerk_weight
-        self._f_uprev0 = -jerk_weight
         # constraint rows
         rows_e = np.arange(n) * N_STATES + E_
         rows_v = np.arange(n) * N_STATES + V_
         self._rows_e, self._rows_v = rows_e, rows_v
         rows_a = np.arange(n) * N_STATES + A_
         self._phi_a, self._gamma_a = phi[rows_a], gamma[rows_a]
-        gap_sel = (phi[rows_e] + time_gap_s * phi[rows_v], gamma[rows_e] + time_gap_s * gamma[rows_v])
-        self._gap_x, gap_u = gap_sel
-        self._gap_d = psi[rows_e] + time_gap_s * psi[rows_v]
         self.constraints = np.zeros((4 * n, n + 1))
         self.constraints[:n, :n] = diff
-        self.constraints[n : 2 * n, :n] = gap_u
+        self.constraints[n : 2 * n, :n] = gamma[rows_e] + time_gap_s * gamma[rows_v]
         self.constraints[n : 2 * n, n] = 1.0
         self.constraints[2 * n :, n] = 1.0
         self.constraints[3 * n :, :n] = gamma[rows_v]
-        self.upper = np.full(n + 1 + 4 * n, INF)
-        self.lower = np.full(n + 1 + 4 * n, -INF)
+        # p = (x_0, a_p, u_{-1}, 1): its blocks
+        self.p_state = slice(0, N_STATES)
+        self.p_preview = slice(N_STATES, N_STATES + n)
+        self.p_previous_cmd = N_STATES + n
+        self._p = np.zeros(N_STATES + n + 2)
+        self._p[-1] = 1.0
+        # V: rows f_U (n), gap, braking and standstill lower bounds (3n), v_p/√(2b) (n)
+        vec = np.zeros((5 * n, self._p.size))
+        vec[:n, self.p_state], vec[:n, self.p_preview] = gq @ phi, gq @ psi
+        vec[0, self.p_previous_cmd] = -jerk_weight
+        vec[n : 2 * n, self.p_state] = -(phi[rows_e] + time_gap_s * phi[rows_v])
+        vec[n : 2 * n, self.p_preview] = -(psi[rows_e] + time_gap_s * psi[rows_v])
+        vec[3 * n : 4 * n, self.p_state], vec[3 * n : 4 * n, self.p_preview] = -phi[rows_v], -psi[rows_v]
+        self._vec_map = vec
+        self._pred_speed = np.zeros((n, self._p.size))  # v_p,k = v + Δv + T Σ_{j≤k} a_p,j
+        self._pred_speed[:, DV_] = self._pred_speed[:, V_] = 1.0
+        self._pred_speed[:, self.p_preview] = step_s * np.tril(np.ones((n, n)))
+        self.unconstrained_map = -scipy.linalg.cho_solve(scipy.linalg.cho_factor(h[:n, :n]), vec[:n])
+        """K with U* = K p: the minimiser without constraints (its first row is the linear law)."""
+        k_map = self.unconstrained_map
+        jerk_map = diff @ k_map
+        jerk_map[0, self.p_previous_cmd] -= 1.0  # u_0 − u_{−1}
+        # C: U* (n), then the residuals at (U*, 0) of: u ≥ a_min, u ≤ a_max, jerk ≥ j_min T,
+        # jerk ≤ j_max T, gap, standstill, braking without its v_p² term (n rows each)
+        check = np.zeros((8 * n, self._p.size))
+        check[:n], check[n : 2 * n], check[2 * n : 3 * n] = k_map, k_map, -k_map
+        check[3 * n : 4 * n], check[4 * n : 5 * n] = jerk_map, -jerk_map
+        check[5 * n : 6 * n] = self.constraints[n : 2 * n, :n] @ k_map - vec[n : 2 * n]
+        check[6 * n : 7 * n] = self.constraints[3 * n :, :n] @ k_map - vec[3 * n : 4 * n]
+        self._check_map = check
+        self._linear = np.zeros(n + 1)
+        self._linear[n] = w.slack_linear
+        self._upper = np.full(n + 1 + 4 * n, INF)
+        self._lower = np.full(n + 1 + 4 * n, -INF)
+        self._lower[n] = 0.0  # ε ≥ 0
         self._bounds: tuple[tuple[float, float], tuple[float, float]] | None = None
-        self.lower[n] = 0.0  # ε ≥ 0
-        self.linear = np.zeros(n + 1)
-        self.linear[n] = w.slack_linear
+        self._stale = False
         self.linear_speed_mps = np.nan
         self.brake_decel_mps2 = np.nan
         self.brake_coef_v = np.nan
-        # the data of the current step, for formulations that do not use the condensed rows
-        self.step_state = np.zeros(N_STATES)
-        self.step_preview = np.zeros(n)
-        self.step_previous_cmd = 0.0
-        self.brake_rhs_m = np.zeros(n)
+        self.step = StepData(np.zeros(N_STATES), np.zeros(n), 0.0, (-INF, INF), (-INF, INF), np.nan, np.nan)
+        """The data of the current step (:meth:`update`)."""
 
     # -- matrices that depend on the operating point -------------------------------------------
     def needs_braking_rows(self, speed_mps: float, brake_decel_mps2: float) -> bool:
@@ -203,30 +271,55 @@ class CondensedQP:
     def braking_rows(self, speed_mps: float, brake_decel_mps2: float) -> None:
         """Rebuild the braking rows of G for v̄ = ``speed_mps`` and b = ``brake_decel_mps2``.
 
-        Row k (state x_{k+1}): e + (h − t_r − v̄/b)·v + ε ≥ rhs (see :meth:`vectors`).
+        Row k (state x_{k+1}): e + (h − t_r − v̄/b)·v + ε ≥ −(v_p,k² + v̄² − β²)/(2b)
+        − (the same row's terms of the state and the preview, moved to the right).
         """
         n = self.horizon
         coef_v = self.time_gap_s - self.reaction_time_s - speed_mps / brake_decel_mps2
         re, rv = self._rows_e, self._rows_v
         self.brake_coef_v = coef_v
-        self.constraints[2 * n : 3 * n, :n] = self.gamma[re] + coef_v * self.gamma[rv]
-        self._brake_x = self.phi[re] + coef_v * self.phi[rv]
-        self._brake_d = self.psi[re] + coef_v * self.psi[rv]
-        # f, gap rows and braking rows from the state and the preview in one product each
-        # one product each for f, the gap, braking and standstill rows and the predecessor's
-        # speeds v + Δv + T·Σ a_p (rows 4n … 5n)
-        pred_x = np.zeros((n, N_STATES))
-        pred_x[:, DV_] = pred_x[:, V_] = 1.0
-        pred_d = self.step_s * np.tril(np.ones((n, n)))
-        self._stack_x = np.vstack([self._f_x, -self._gap_x, -self._brake_x, -self.phi[rv], pred_x])
-        self._stack_d = np.vstack([self._f_d, -self._gap_d, -self._brake_d, -self.psi[rv], pred_d])
+        g_brake = self.gamma[re] + coef_v * self.gamma[rv]
+        self.constraints[2 * n : 3 * n, :n] = g_brake
         beta = self.speed_band_mps
-        self._brake_rhs_const = speed_mps * speed_mps - beta * beta
-        self._brake_rhs_scale = -1.0 / (2.0 * brake_decel_mps2)
+        vec = self._vec_map
+        brake = vec[2 * n : 3 * n]
+        brake[:, self.p_state] = -(self.phi[re] + coef_v * self.phi[rv])
+        brake[:, self.p_preview] = -(self.psi[re] + coef_v * self.psi[rv])
+        brake[:, -1] = -(speed_mps * speed_mps - beta * beta) / (2.0 * brake_decel_mps2)
+        vec[4 * n :] = self._pred_speed / math.sqrt(2.0 * brake_decel_mps2)
+        self._check_map[7 * n :] = g_brake @ self.unconstrained_map - brake
         self.linear_speed_mps = speed_mps
         self.brake_decel_mps2 = brake_decel_mps2
+        self._stale = True
 
-    # -- per-step vectors --------------------------------------------------------------------
+    # -- per-step data -----------------------------------------------------------------------
+    def update(self, step: StepData) -> bool:
+        """Make ``step`` the current step (the braking rows rebuilt if its v̄ or b is not the
+        one in force); True when the constraint matrix changed."""
+        rebuilt = step.linear_speed_mps != self.linear_speed_mps or step.brake_decel_mps2 != self.brake_decel_mps2
+        if rebuilt:
+            self.braking_rows(step.linear_speed_mps, step.brake_decel_mps2)
+        bounds = (step.accel_bounds_mps2, step.jerk_bounds_mps3)
+        if bounds != self._bounds:  # input and jerk bounds change only with μ̂ and emergencies
+            self._set_bounds(*bounds)
+        p = self._p
+        p[:N_STATES] = step.state
+        p[self.p_preview] = step.preview_mps2
+        p[self.p_previous_cmd] = step.previous_cmd_mps2
+        self.step = step
+        self._stale = True
+        return rebuilt
+
+    def _set_bounds(self, accel: tuple[float, float], jerk: tuple[float, float]) -> None:
+        n, m, ts = self.horizon, self.horizon + 1, self.step_s
+        self._bounds = (accel, jerk)
+        self._lower[:n], self._upper[:n] = accel
+        self._lower[m + 1 : m + n] = jerk[0] * ts
+        self._upper[m + 1 : m + n] = jerk[1] * ts
+        const = self._check_map[:, -1]
+        const[n : 2 * n], const[2 * n : 3 * n] = -accel[0], accel[1]
+        const[3 * n : 4 * n], const[4 * n : 5 * n] = -jerk[0] * ts, jerk[1] * ts
+
     def vectors(
         self,
         state: np.ndarray,
@@ -235,34 +328,104 @@ class CondensedQP:
         accel_bounds_mps2: tuple[float, float],
         jerk_bounds_mps3: tuple[float, float],
     ) -> None:
-        """Fill ``linear``, ``lower`` and ``upper`` for one step (in place).
+        """:meth:`update` with the braking rows in force (the earlier call of one step)."""
+        self.update(
+            StepData(
+                state,
+                preview_mps2,
+                previous_cmd_mps2,
+                accel_bounds_mps2,
+                jerk_bounds_mps3,
+                self.linear_speed_mps,
+                self.brake_decel_mps2,
+            )
+        )
 
-        ``state`` = [e, Δv, v, a] now, ``preview_mps2`` the predecessor's acceleration at the
-        N sample instants, ``previous_cmd_mps2`` u_{−1} (already within the input bounds).
-        """
+    def _fill(self) -> None:
+        """f and the bounds of the current step from V p (class docstring)."""
+        n, m = self.horizon, self.horizon + 1
+        work = self._vec_map @ self._p
+        speeds = work[4 * n :]  # v_p,k/√(2b)
+        np.maximum(speeds, 0.0, out=speeds)
+        np.multiply(speeds, speeds, out=speeds)
+        work[2 * n : 3 * n] -= speeds
+        self._linear[:n] = work[:n]
+        lower, upper = self._lower, self._upper
+        lower[m + n :] = work[n : 4 * n]
+        step = self.step
+        lower[m] = step.jerk_bounds_mps3[0] * self.step_s + step.previous_cmd_mps2
+        upper[m] = step.jerk_bounds_mps3[1] * self.step_s + step.previous_cmd_mps2
+        self._stale = False
+
+    @property
+    def linear(self) -> np.ndarray:
+        """f of the current step (N + 1)."""
+        if self._stale:
+            self._fill()
+        return self._linear
+
+    @property
+    def lower(self) -> np.ndarray:
+        """Lower bounds of (z; G z) of the current step; ±1e30 where absent."""
+        if self._stale:
+            self._fill()
+        return self._lower
+
+    @property
+    def upper(self) -> np.ndarray:
+        """Upper bounds of (z; G z) of the current step; ±1e30 where absent."""
+        if self._stale:
+            self._fill()
+        return self._upper
+
+    def unconstrained_inputs(self) -> np.ndarray | None:
+        """U* of the current step if (U*, ε = 0) satisfies every row within
+        :data:`FEASIBILITY_TOL` (then it is the QP's solution), else None."""
         n = self.horizon
-        self.step_state = state
-        self.step_preview = preview_mps2
-        self.step_previous_cmd = previous_cmd_mps2
-        stacked = self._stack_x @ state + self._stack_d @ preview_mps2
-        linear, lower, upper = self.linear, self.lower, self.upper
-        linear[:n] = stacked[:n]
-        linear[0] += self._f_uprev0 * previous_cmd_mps2
-        m = n + 1
-        bounds = (accel_bounds_mps2, jerk_bounds_mps3)
-        if bounds != self._bounds:  # input and jerk bounds change only with μ̂ and emergencies
-            self._bounds = bounds
-            lower[:n], upper[:n] = accel_bounds_mps2
-            lower[m + 1 : m + n] = jerk_bounds_mps3[0] * self.step_s
-            upper[m + 1 : m + n] = jerk_bounds_mps3[1] * self.step_s
-        lower[m] = jerk_bounds_mps3[0] * self.step_s + previous_cmd_mps2
-        upper[m] = jerk_bounds_mps3[1] * self.step_s + previous_cmd_mps2
-        lower[m + n : m + 2 * n] = stacked[n : 2 * n]
-        speed_pred = stacked[4 * n :]  # v_p,k = v + Δv + T Σ a_p, floored at 0
-        np.maximum(speed_pred, 0.0, out=speed_pred)
-        self.brake_rhs_m = (speed_pred * speed_pred + self._brake_rhs_const) * self._brake_rhs_scale
-        lower[m + 2 * n : m + 3 * n] = self.brake_rhs_m + stacked[2 * n : 3 * n]
-        lower[m + 3 * n :] = stacked[3 * n : 4 * n]
+        r = self._check_map @ self._p
+        tol = -FEASIBILITY_TOL
+        if r[n:].min() >= tol:
+            return r[:n]
+        if r[n : 7 * n].min() < tol:
+            return None
+        speeds = self._vec_map[4 * n :] @ self._p  # the braking rows with their v_p² term
+        np.maximum(speeds, 0.0, out=speeds)
+        if (r[7 * n :] + speeds * speeds).min() < tol:
+            return None
+        return r[:n]
+
+    def unconstrained_first_input_gains(self) -> tuple[np.ndarray, float, np.ndarray]:
+        """(K_x, K_u, K_d) of u_0* = K_x x_0 + K_u u_{−1} + K_d·preview (the linear law)."""
+        first = self.unconstrained_map[0]
+        return first[self.p_state].copy(), float(first[self.p_previous_cmd]), first[self.p_preview].copy()
+
+    # -- the current step's data, for formulations that do not use the condensed rows ---------
+    def brake_rhs(self, step: StepData) -> np.ndarray:
+        """−(v_p,k² + v̄² − β²)/(2b) of braking row k [m] (without the state terms)."""
+        speeds = step.pred_speed_mps(self.step_s)
+        beta = self.speed_band_mps
+        v_bar = step.linear_speed_mps
+        return -(speeds * speeds + v_bar * v_bar - beta * beta) / (2.0 * step.brake_decel_mps2)
+
+    @property
+    def brake_rhs_m(self) -> np.ndarray:
+        """:meth:`brake_rhs` of the current step."""
+        return self.brake_rhs(self.step)
+
+    @property
+    def step_state(self) -> np.ndarray:
+        """``step.state`` (the earlier name)."""
+        return self.step.state
+
+    @property
+    def step_preview(self) -> np.ndarray:
+        """``step.preview_mps2`` (the earlier name)."""
+        return self.step.preview_mps2
+
+    @property
+    def step_previous_cmd(self) -> float:
+        """``step.previous_cmd_mps2`` (the earlier name)."""
+        return self.step.previous_cmd_mps2
 
     def predicted_accel_mps2(self, state: np.ndarray, preview_mps2: np.ndarray, inputs: np.ndarray) -> np.ndarray:
         """a_1 … a_N for the inputs U (the acceleration does not depend on the preview)."""
@@ -276,10 +439,14 @@ class QPOutcome(NamedTuple):
     """u_0 … u_{N−1} [m/s²], None when the solve failed."""
     slack_m: float
     iterations: int
+    unconstrained: bool = False
+    """True when the unconstrained minimiser satisfied every row and was returned without a
+    solver call (``iterations`` 0, slack 0; :meth:`CondensedQP.unconstrained_inputs`)."""
 
 
 class QPSolver(Protocol):
     """One formulation of the QP, built once per controller and called once per step with the
-    :class:`CondensedQP` whose vectors were filled for that step."""
+    :class:`CondensedQP` updated with that step's :class:`StepData` (``qp.step``);
+    ``matrices_changed``: the constraint matrix changed since the previous call."""
 
     def solve(self, qp: CondensedQP, matrices_changed: bool) -> QPOutcome: ...

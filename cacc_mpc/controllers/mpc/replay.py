@@ -19,7 +19,7 @@ from ...scenario import Scenario
 from ..base import Command, ControllerContext, Observation
 from .config import MPCConfig
 from .controller import MPCController, build_qp
-from .model import CondensedQP
+from .model import CondensedQP, StepData
 from .solvers import QPSolver, make_solver
 
 
@@ -44,6 +44,18 @@ class StepRecord(NamedTuple):
     time_gap_s: float
     """h of the QP used (the radar-only gap when no fresh message was held)."""
 
+    def step_data(self) -> StepData:
+        """The :class:`~.model.StepData` the run's QP had at this step."""
+        return StepData(
+            self.state,
+            self.preview_mps2,
+            self.previous_cmd_mps2,
+            self.accel_bounds_mps2,
+            self.jerk_bounds_mps3,
+            self.linear_speed_mps,
+            self.brake_decel_mps2,
+        )
+
     def active(self, tol: float = 1e-6) -> bool:
         """True when an input or jerk bound holds u_0, or the slack is positive."""
         u, (lo, hi), (jlo, jhi) = self.first_input_mps2, self.accel_bounds_mps2, self.jerk_bounds_mps3
@@ -64,21 +76,18 @@ class _RecordingController(MPCController):
         command = super().step(observation)
         qp = self.qp
         if qp is not None and command.solve_time_s == command.solve_time_s:  # a QP was solved
-            n = qp.horizon
+            step = qp.step
             _RecordingController.log.append(
                 StepRecord(
                     observation.time_s,
                     self.vehicle,
-                    qp.step_state.copy(),
-                    qp.step_preview.copy(),
-                    qp.step_previous_cmd,
-                    (float(qp.lower[0]), float(qp.upper[0])),
-                    (
-                        (float(qp.lower[n + 1]) - qp.step_previous_cmd) / qp.step_s,
-                        (float(qp.upper[n + 1]) - qp.step_previous_cmd) / qp.step_s,
-                    ),
-                    qp.linear_speed_mps,
-                    qp.brake_decel_mps2,
+                    step.state.copy(),
+                    step.preview_mps2.copy(),
+                    step.previous_cmd_mps2,
+                    step.accel_bounds_mps2,
+                    step.jerk_bounds_mps3,
+                    step.linear_speed_mps,
+                    step.brake_decel_mps2,
                     float(self.last_inputs[0]) if self.last_inputs is not None else float("nan"),
                     self.last_slack_m,
                     qp.step_s,
@@ -121,22 +130,18 @@ class ReplayResult(NamedTuple):
     first_input_mps2: np.ndarray
     """u_0 per record (NaN where the solver failed)."""
     update_time_s: np.ndarray
-    """Time of the vector update (and matrix rebuilds) per record."""
+    """Time of ``qp.update`` per record: the step's data in, the braking rows rebuilt where
+    the run rebuilt them."""
     solve_time_s: np.ndarray
-    """Time of the solver call per record, including reading the first input."""
+    """Time of the solver call per record, including the fill of f and the bounds (done when
+    a solver first reads them; the unconstrained check does not) and reading the first input."""
     iterations: np.ndarray
 
 
-def prepare_step(qp: CondensedQP, record: StepRecord) -> bool:
-    """Put ``record`` into ``qp`` (braking rows rebuilt if the run had other ones in force);
-    True when the constraint matrix changed."""
-    rebuilt = record.linear_speed_mps != qp.linear_speed_mps or record.brake_decel_mps2 != qp.brake_decel_mps2
-    if rebuilt:
-        qp.braking_rows(record.linear_speed_mps, record.brake_decel_mps2)
-    qp.vectors(
-        record.state, record.preview_mps2, record.previous_cmd_mps2, record.accel_bounds_mps2, record.jerk_bounds_mps3
-    )
-    return rebuilt
+def prepare_step(qp: CondensedQP, record: StepRecord | StepData) -> bool:
+    """Put ``record``'s step into ``qp`` (braking rows rebuilt if the run had other ones in
+    force); True when the constraint matrix changed."""
+    return qp.update(record if isinstance(record, StepData) else record.step_data())
 
 
 def workspaces(
@@ -147,9 +152,17 @@ def workspaces(
     for rec in records:
         key = (rec.vehicle, rec.time_gap_s)
         if key not in spaces:
-            qp = build_qp(config.replace(time_gap_s=rec.time_gap_s), lag_s)  # type: ignore[arg-type]
+            qp = build_qp(_with_time_gap(config, rec.time_gap_s), lag_s)
             spaces[key] = (qp, make(qp))
     return spaces
+
+
+def _with_time_gap(config: MPCConfig, time_gap_s: float) -> MPCConfig:
+    """``config`` with the time gap of a recorded step (the radar-only gap where it had one)."""
+    out = config.replace(time_gap_s=time_gap_s)
+    if not isinstance(out, MPCConfig):
+        raise TypeError(f"{type(config).__name__}.replace returned a {type(out).__name__}, not an MPCConfig")
+    return out
 
 
 def replay(
@@ -164,10 +177,11 @@ def replay(
     spaces = workspaces(records, config, make, lag_s)
     n = len(records)
     first, t_upd, t_sol, iters = np.full(n, np.nan), np.zeros(n), np.zeros(n), np.zeros(n, dtype=int)
-    for k, rec in enumerate(records):
+    steps = [rec.step_data() for rec in records]  # the steps' data, as the controller has it
+    for k, (rec, step) in enumerate(zip(records, steps, strict=True)):
         qp, solver = spaces[(rec.vehicle, rec.time_gap_s)]
         t0 = time.perf_counter()
-        rebuilt = prepare_step(qp, rec)
+        rebuilt = qp.update(step)
         t1 = time.perf_counter()
         outcome = solver.solve(qp, rebuilt)
         if outcome.inputs is not None:

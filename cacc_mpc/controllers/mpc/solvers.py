@@ -1,16 +1,22 @@
 """QP solvers of the MPC behind one small interface, chosen by name.
 
 Every solver is built once per controller (per vehicle and run) and then called once per
-step with the :class:`~cacc_mpc.controllers.mpc.model.CondensedQP` whose vectors were
-filled for that step; ``matrices_changed`` says that the constraint matrix was rebuilt
-(μ̂ changed or the speed left the linearisation band). Each returns a :class:`QPOutcome`:
-the N planned inputs (None when the solver failed), the slack, the iteration count.
+step with the :class:`~cacc_mpc.controllers.mpc.model.CondensedQP` updated with that step's
+:class:`~cacc_mpc.controllers.mpc.model.StepData` (``qp.step``, read by name);
+``matrices_changed`` says that the constraint matrix was rebuilt (μ̂ changed or the speed
+left the linearisation band). Each returns a :class:`QPOutcome`: the N planned inputs (None
+when the solver failed), the slack, the iteration count.
 
-- ``"daqp"``: the condensed QP in a :class:`daqp.Model` workspace (D. Arnström, A.
-  Bemporad, D. Axehill, "A dual active-set solver for embedded quadratic programming using
-  recursive LDLᵀ updates", IEEE TAC 2022): set up at the first step, then only f and the
-  bounds are updated, and the working set of the previous solve is the start of the next
-  (warm start); the constraint matrix is passed again only when it changed.
+- ``"daqp"``: first the unconstrained check (:class:`UnconstrainedCheck`): the prefactored
+  unconstrained minimiser U* = K p is returned when it satisfies every row (it is then the
+  QP's solution; ``iterations`` 0, ``QPOutcome.unconstrained``); otherwise the condensed QP
+  in a :class:`daqp.Model` workspace (D. Arnström, A. Bemporad, D. Axehill, "A dual
+  active-set solver for embedded quadratic programming using recursive LDLᵀ updates", IEEE
+  TAC 2022): set up at the first solve, then only f and the bounds are updated, and the
+  working set of the previous solve is the start of the next (warm start; a step that skips
+  DAQP leaves its working set as it was, a valid start); the constraint matrix is passed
+  again only when it changed since DAQP's previous call (a change on a skipped step is kept
+  for the next call). :class:`DaqpSolver` alone always calls DAQP.
 - ``"osqp"``: the sparse form (:mod:`.sparse`) in one OSQP workspace (Stellato et al.,
   "OSQP: an operator splitting solver for quadratic programs", Math. Prog. Comp. 2020).
 - any other name installed in qpsolvers (``qpsolvers.available_solvers``): the condensed QP
@@ -92,6 +98,32 @@ class DaqpSolver:
         return QPOutcome(z[: qp.horizon], float(z[qp.horizon]), int(info["iterations"]))
 
 
+class UnconstrainedCheck:
+    """The unconstrained minimiser when it satisfies every row, else ``inner``'s solution.
+
+    Exact: the minimiser (U*, ε = 0) without constraints, if feasible, is the QP's unique
+    solution (H ≻ 0), checked within :data:`~.model.FEASIBILITY_TOL`
+    (:meth:`~.model.CondensedQP.unconstrained_inputs`). ``skipped`` counts the steps that
+    needed no solver call.
+    """
+
+    def __init__(self, inner: QPSolver) -> None:
+        self.inner = inner
+        self.skipped = 0
+        self._matrix_pending = False
+        """The constraint matrix changed on a skipped step: tell ``inner`` at its next call."""
+
+    def solve(self, qp: CondensedQP, matrices_changed: bool) -> QPOutcome:
+        inputs = qp.unconstrained_inputs()
+        if inputs is not None:
+            self.skipped += 1
+            self._matrix_pending = self._matrix_pending or matrices_changed
+            return QPOutcome(inputs, 0.0, 0, True)
+        changed = matrices_changed or self._matrix_pending
+        self._matrix_pending = False
+        return self.inner.solve(qp, changed)
+
+
 SOLVER_OPTIONS: dict[str, dict[str, float]] = {
     "clarabel": {"tol_gap_abs": 1e-10, "tol_gap_rel": 1e-10, "tol_feas": 1e-10, "time_limit": 1.0},
     "proxqp": {"eps_abs": 1e-9, "eps_rel": 0.0},
@@ -140,7 +172,7 @@ def make_solver(solver: str, backend: str, casadi_solver: str, qp: CondensedQP) 
 
         return CasadiSolver(qp, casadi_solver)
     if solver == "daqp":
-        return DaqpSolver()
+        return UnconstrainedCheck(DaqpSolver())
     if solver == "osqp":
         from .sparse import OsqpSolver
 

@@ -85,11 +85,14 @@ class OsqpSolver:
         self._solver: Any = None
 
     def _vectors(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """q, l and u of the current step (``qp.step``)."""
         qp = self.qp
-        n, nx = qp.horizon, N_STATES
-        state, preview = qp.step_state, qp.step_preview
+        step = qp.step
+        n, nx, ts = qp.horizon, N_STATES, qp.step_s
+        state, preview, u_prev = step.state, step.preview_mps2, step.previous_cmd_mps2
+        (a_lo, a_hi), (j_lo, j_hi) = step.accel_bounds_mps2, step.jerk_bounds_mps3
         q = np.zeros(self._eps + 1)
-        q[self._u0] = -(qp.weights.jerk / qp.step_s**2) * qp.step_previous_cmd
+        q[self._u0] = -(qp.weights.jerk / ts**2) * u_prev
         q[self._eps] = qp.weights.slack_linear
         lo = np.empty(self._m)
         hi = np.empty(self._m)
@@ -98,15 +101,17 @@ class OsqpSolver:
         lo[: n * nx] = rhs
         hi[: n * nx] = rhs
         m = n * nx
-        lo[m : m + n] = qp.lower[:n]
-        hi[m : m + n] = qp.upper[:n]
+        lo[m : m + n] = a_lo
+        hi[m : m + n] = a_hi
         lo[m + n], hi[m + n] = 0.0, np.inf
         j = m + n + 1
-        lo[j : j + n] = qp.lower[n + 1 : 2 * n + 1]
-        hi[j : j + n] = qp.upper[n + 1 : 2 * n + 1]
+        lo[j : j + n] = j_lo * ts
+        hi[j : j + n] = j_hi * ts
+        lo[j] += u_prev  # u_0 − u_{−1}
+        hi[j] += u_prev
         lo[j + n : j + 2 * n] = 0.0
         hi[j + n : j + 2 * n] = np.inf
-        lo[j + 2 * n : j + 3 * n] = qp.brake_rhs_m
+        lo[j + 2 * n : j + 3 * n] = qp.brake_rhs(step)
         lo[j + 3 * n :] = 0.0
         hi[j + 2 * n :] = np.inf
         return q, lo, hi
