@@ -5,8 +5,13 @@ the wet and dry paper braking from 140 s on and the T = 20 s oscillation from 13
 cars, two MPC followers), so that input, jerk and soft rows are active in part of the steps.
 Per step each row is timed from the step's data to the first input:
 
-- ``mpc daqp`` / ``mpc osqp`` / ``mpc <backend>``: this toolbox's path — vector update
-  (and matrix rebuild when needed), solve in the reused workspace, first input;
+- ``mpc daqp`` / ``mpc osqp`` / ``mpc <backend>``: this toolbox's path with the solver
+  called at every step — the step's data in (matrix rebuild when needed), the vector update
+  (one affine map of the state, the preview and u₋₁ for f and the bounds), solve in the
+  reused workspace, first input;
+- ``checked daqp``: the controller's default path: the step's data in, the unconstrained
+  minimiser checked against every row (one product), DAQP only where that violates a row
+  (:class:`~cacc_mpc.controllers.mpc.solvers.UnconstrainedCheck`);
 - ``bare daqp`` / ``bare osqp``: the solver's own update + solve on vectors prepared
   beforehand (what our path wraps);
 - ``naive qpsolvers``: the QP matrices rebuilt every step and one ``qpsolvers.solve_qp``
@@ -18,7 +23,10 @@ Per step each row is timed from the step's data to the first input:
 Columns: median, p90, p99, max per step [µs], median on steps with an active constraint and
 without, iterations, active share, the largest |u₀ − u₀(exact)| against the run's DAQP
 solution, ratios to the fastest row and to the floor, and the budget: p99 as a share of
-the 0.1 s sample period and of a 1 ms real-time slice.
+the 0.1 s sample period and of a 1 ms real-time slice. :func:`speed_ratios` gives the two
+ratios of our path (``cacc-mpc bench`` prints them): ``mpc daqp`` over ``bare daqp`` (what
+the vector update and the wrapper add to the bare solver call) and ``checked daqp`` over
+``floor`` (the median step against the unconstrained law), medians over the same steps.
 """
 
 from __future__ import annotations
@@ -39,8 +47,15 @@ from .controllers.base import Command, Controller, ControllerConfig, ControllerC
 from .controllers.mpc import MPCConfig
 from .controllers.mpc.controller import build_qp
 from .controllers.mpc.linear import linear_law
-from .controllers.mpc.replay import StepRecord, prepare_step, record_steps, replay, workspaces
-from .controllers.mpc.solvers import DAQP_INF, QPSolver, installed_qpsolvers
+from .controllers.mpc.replay import (
+    StepRecord,
+    config_with_time_gap,
+    prepare_step,
+    record_steps,
+    replay,
+    workspaces,
+)
+from .controllers.mpc.solvers import DAQP_INF, DaqpSolver, QPSolver, installed_qpsolvers
 from .errors import ConfigError
 from .scenario import Scenario
 from .simulation import simulate
@@ -80,6 +95,11 @@ def time_ours(records: list[StepRecord], config: MPCConfig, make: Callable[[Any]
     """Our path: vector update, solve in the reused workspace, first input (one replay)."""
     out = replay(records, config, LAG_S, make)
     return RowTimes(out.update_time_s + out.solve_time_s, out.first_input_mps2, out.iterations, records)
+
+
+def _daqp_every_step(qp: Any) -> QPSolver:
+    """DAQP at every step, without the unconstrained check."""
+    return DaqpSolver()
 
 
 def time_bare_daqp(records: list[StepRecord], config: MPCConfig) -> RowTimes:
@@ -146,7 +166,7 @@ def time_naive_qpsolvers(records: list[StepRecord], config: MPCConfig, solver: s
     secs, first = np.zeros(n), np.full(n, np.nan)
     for k, rec in enumerate(records):
         t0 = time.perf_counter()
-        qp = build_qp(config.replace(time_gap_s=rec.time_gap_s), LAG_S)  # type: ignore[arg-type]
+        qp = build_qp(config_with_time_gap(config, rec.time_gap_s), LAG_S)
         prepare_step(qp, rec)
         m = qp.n_vars
         rows_u, rows_l = qp.upper[m:], qp.lower[m:]
@@ -196,7 +216,8 @@ def rows_for(horizon: int, solvers: Iterable[str] | None = None, slow_steps: int
     """The rows of the table for horizon N, restricted to ``solvers`` names if given."""
     cfg = MPCConfig(horizon=horizon)
     rows = [
-        Row("mpc daqp", partial(time_ours, config=cfg)),
+        Row("mpc daqp", partial(time_ours, config=cfg, make=_daqp_every_step)),
+        Row("checked daqp", partial(time_ours, config=cfg)),
         Row("bare daqp", partial(time_bare_daqp, config=cfg)),
         Row("mpc osqp", partial(time_ours, config=MPCConfig(horizon=horizon, solver="osqp"))),
         Row("bare osqp", partial(time_bare_osqp, config=cfg)),
@@ -297,6 +318,38 @@ def bench_table(
     return table
 
 
+SPEED_RATIOS = {
+    "update_over_bare_daqp": ("mpc daqp", "bare daqp"),
+    "step_over_floor": ("checked daqp", "floor"),
+}
+"""The two ratios of medians :func:`speed_ratios` gives: (numerator row, denominator row)."""
+
+
+def speed_ratios(table: pd.DataFrame) -> pd.DataFrame:
+    """Per horizon, the ratios of :data:`SPEED_RATIOS` (median over median; NaN where a row
+    is missing): our vector update + DAQP against the bare DAQP call, and the median step of
+    the default path (unconstrained check, DAQP where needed) against the floor."""
+    out = []
+    for horizon, block in table.groupby("horizon"):
+        median = dict(zip(block["row"], block["median_us"], strict=True))
+        row: dict[str, Any] = {"horizon": horizon}
+        for name, (num, den) in SPEED_RATIOS.items():
+            row[name] = median.get(num, np.nan) / median.get(den, np.nan)
+        out.append(row)
+    return pd.DataFrame(out)
+
+
+def ratio_text(table: pd.DataFrame) -> str:
+    """The ratios of :func:`speed_ratios` as lines for the printed table."""
+    lines = []
+    for row in speed_ratios(table).itertuples(index=False):
+        lines.append(
+            f"N = {row.horizon}: vector update + DAQP / bare DAQP call (median) = {row.update_over_bare_daqp:.2f}; "
+            f"median step (unconstrained check, DAQP where needed) / floor = {row.step_over_floor:.2f}"
+        )
+    return "\n".join(["Speed ratios", "", *(f"- {line}" for line in lines)])
+
+
 @dataclass(frozen=True)
 class TimedConfig(ControllerConfig):
     """Any controller config whose controllers record the wall time of each ``step`` call
@@ -313,7 +366,9 @@ class TimedConfig(ControllerConfig):
         object.__setattr__(self, "sample_period_s", self.inner.sample_period_s)
 
     def build(self, context: ControllerContext) -> Controller:
-        inner = self.inner.build(context)  # type: ignore[union-attr]
+        if not isinstance(self.inner, ControllerConfig):
+            raise ConfigError(f"TimedConfig.inner must be a ControllerConfig, got {self.inner!r}")
+        inner = self.inner.build(context)
         sink = self.sink
 
         class _Timed:

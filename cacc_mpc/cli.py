@@ -193,6 +193,7 @@ def _bench(args: argparse.Namespace) -> int:
     parts = [f"Measured on {bench.machine_description()} with `cacc-mpc {' '.join(sys.argv[1:]) or 'bench'}`."]
     for horizon, block in table.groupby("horizon"):
         parts += [f"N = {horizon}", markdown_table(block[BENCH_COLUMNS].round(4))]
+    parts.append(bench.ratio_text(table))
     if args.controllers:
         say("controller step times in the paper runs")
         parts += ["Controller step times", markdown_table(bench.controller_table().round(2))]

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 import numpy as np
+import pandas as pd
 import pytest
 
 from cacc_mpc import bench, scenarios
@@ -24,10 +25,13 @@ def test_rows_agree_with_the_run_and_the_arithmetic_holds(short_records):
     stats = {}
     for row in bench.rows_for(10, ("daqp",)):
         stats[row.name] = bench.summarize(row.name, 10, row.run(short_records))
-    assert set(stats) == {"mpc daqp", "bare daqp", "floor"}
+    assert set(stats) == {"mpc daqp", "checked daqp", "bare daqp", "floor"}
     ours, bare, floor = stats["mpc daqp"], stats["bare daqp"], stats["floor"]
+    checked = stats["checked daqp"]
     # replayed through the same solver the run used: the same first inputs
     assert ours["max_first_input_error_mps2"] < 1e-9 and bare["max_first_input_error_mps2"] < 1e-9
+    # the unconstrained check answers the inactive steps exactly
+    assert checked["max_first_input_error_mps2"] < 1e-9 and checked["failed"] == 0
     assert ours["within_1e-4"] and ours["failed"] == 0
     # the budget columns are the p99 over 0.1 s and over 1 ms
     assert ours["p99_share_of_period"] == pytest.approx(ours["p99_us"] * 1e-6 / 0.1)
@@ -50,6 +54,15 @@ def test_rows_agree_with_the_run_and_the_arithmetic_holds(short_records):
     assert max(errors) > 0.1
 
 
+def test_speed_ratios_are_ratios_of_medians():
+    table = pd.DataFrame(
+        {"horizon": [50] * 4, "row": ["mpc daqp", "checked daqp", "bare daqp", "floor"], "median_us": [15, 6, 12, 4]}
+    )
+    ratios = bench.speed_ratios(table).iloc[0]
+    assert ratios["update_over_bare_daqp"] == 1.25 and ratios["step_over_floor"] == 1.5
+    assert "= 1.25;" in bench.ratio_text(table) and "= 1.50" in bench.ratio_text(table)
+
+
 def test_naive_loop_solves_the_same_problem(short_records):
     picked = bench._spread([r for r in short_records if r.active()], 3) + bench._spread(short_records, 3)
     naive = bench.time_naive_qpsolvers(picked, MPCConfig(horizon=10))
@@ -68,9 +81,15 @@ def test_bench_command(tmp_path, capsys, monkeypatch, short_records):
     path = tmp_path / "bench.json"
     assert main(["bench", "--horizon", "10", "--solver", "daqp", "--json", str(path), "--quiet"]) == 0
     out = capsys.readouterr().out
-    assert "| mpc daqp |" in out and "| bare daqp |" in out and "| floor |" in out
+    assert "| mpc daqp |" in out and "| bare daqp |" in out and "| floor |" in out and "| checked daqp |" in out
     rows = json.loads(path.read_text())
-    assert {r["row"] for r in rows} == {"mpc daqp", "bare daqp", "floor"}
+    assert {r["row"] for r in rows} == {"mpc daqp", "checked daqp", "bare daqp", "floor"}
+    # the two speed ratios, printed from the same medians
+    median = {r["row"]: r["median_us"] for r in rows}
+    update_ratio = median["mpc daqp"] / median["bare daqp"]
+    step_ratio = median["checked daqp"] / median["floor"]
+    assert f"vector update + DAQP / bare DAQP call (median) = {update_ratio:.2f}" in out
+    assert f"median step (unconstrained check, DAQP where needed) / floor = {step_ratio:.2f}" in out
     fastest = min(r["median_us"] for r in rows if r["row"] != "floor")
     for r in rows:
         assert r["ratio_to_fastest"] == pytest.approx(r["median_us"] / fastest)

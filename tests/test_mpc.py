@@ -245,7 +245,9 @@ def test_paper_braking_every_follower_safe_within_limits(mu):
     assert jerk.max() <= 2.5 + 1e-4
     assert jerk.min() >= -max(2.5, min(5.0, mu * G) / 0.2) - 1e-4
     assert cmd.max() <= 2.0 + 1e-9
-    assert (r.iterations[1:, ::10] > 0).mean() > 0.9
+    # every sample instant solved: by the unconstrained check (0 iterations) or by DAQP
+    assert (r.solver_status[1:, ::10] == SolverStatus.OPTIMAL).mean() > 0.9
+    assert 0.0 < (r.iterations[1:, ::10] > 0).mean() < 0.9
     assert np.isfinite(r["qp_update_time_s"][1:, ::10]).mean() > 0.9
 
 
@@ -545,3 +547,144 @@ def test_numpy_scalars_are_accepted_and_stored_as_python_numbers():
     for bad in (True, np.bool_(True), 50.0, np.float64(50.0)):
         with pytest.raises(TypeError, match=r"MPCConfig\.horizon must be an integer"):
             MPCConfig(horizon=bad)
+
+
+# --------------------------------------------------------------------------- the step's data, the unconstrained check
+
+
+def _step(qp, state, preview, u_prev=0.3, accel=(-4.0, 2.0), jerk=(-2.5, 2.5), v_bar=None, decel=4.0):
+    from cacc_mpc.controllers.mpc.model import StepData
+
+    return StepData(np.asarray(state, dtype=float), np.asarray(preview, dtype=float), u_prev, accel, jerk,
+                    state[2] if v_bar is None else v_bar, decel)  # fmt: skip
+
+
+def test_vectors_from_the_step_data_are_the_definitions():
+    # f, the jerk bounds and the soft rows' lower bounds of one step, written out from the
+    # model (free response X₀ = Φ x + Ψ d at U = 0) against the QP's one affine map
+    from cacc_mpc.controllers.mpc.config import build_qp
+
+    cfg = MPCConfig(horizon=10)
+    qp = build_qp(cfg, 0.5)
+    n, ts, h = 10, 0.1, 0.6
+    preview = -1.0 * np.exp(-0.1 * np.arange(n))
+    step = _step(qp, [1.5, -2.0, 20.0, -0.5], preview)
+    assert qp.update(step) is True  # the first step builds the braking rows (v̄ = 20, b = 4)
+    assert qp.step is step and qp.step.jerk_bounds_mps3 == (-2.5, 2.5)
+    free = (qp.phi @ step.state + qp.psi @ preview).reshape(n, 4)
+    e, v = free[:, 0], free[:, 2]
+    qbar = np.tile([0.3, 3.0, 0.0, 5.0], n)
+    qbar[-4:] += [1.0, 1.0, 0.0, 0.0]
+    f = qp.gamma.T @ (qbar * free.reshape(-1))
+    f[0] -= 0.03 / ts**2 * 0.3  # the jerk cost's −r_j/T² u₋₁ u₀
+    np.testing.assert_allclose(qp.linear[:n], f, rtol=1e-12, atol=1e-9)
+    assert qp.linear[n] == 1.0e3
+    m = n + 1
+    assert qp.lower[m] == pytest.approx(-0.25 + 0.3, abs=1e-15) and qp.upper[m] == pytest.approx(0.25 + 0.3)
+    np.testing.assert_allclose(qp.lower[m + n : m + 2 * n], -(e + h * v), atol=1e-9)  # R ≥ d_min
+    np.testing.assert_allclose(qp.lower[m + 3 * n :], -v, atol=1e-9)  # v ≥ 0
+    v_p = np.maximum(-2.0 + 20.0 + ts * np.cumsum(preview), 0.0)
+    coef = h - 0.2 - 20.0 / 4.0
+    rhs = -(v_p**2 + 20.0**2 - 2.0**2) / (2 * 4.0)
+    np.testing.assert_allclose(qp.lower[m + 2 * n : m + 3 * n], rhs - (e + coef * v), atol=1e-9)
+    np.testing.assert_allclose(qp.brake_rhs(step), rhs, atol=1e-12)
+    np.testing.assert_allclose(step.pred_speed_mps(ts), v_p, atol=1e-12)
+    # the earlier per-step call still works and keeps the braking rows in force
+    qp.vectors(step.state, preview, 0.3, (-4.0, 2.0), (-2.5, 2.5))
+    assert qp.step.linear_speed_mps == 20.0 and qp.step.brake_decel_mps2 == 4.0
+
+
+def test_unconstrained_check_returns_the_linear_law_or_nothing():
+    from cacc_mpc.controllers.mpc.config import build_qp
+
+    cfg = MPCConfig()
+    qp = build_qp(cfg, 0.5)
+    law = linear_law(cfg, 0.5)
+    # on the policy at 20 m/s behind a cruising predecessor: nothing active, U* = the linear law
+    calm = _step(qp, [0.2, 0.1, 20.0, 0.0], np.zeros(50), u_prev=0.0)
+    qp.update(calm)
+    inputs = qp.unconstrained_inputs()
+    assert inputs is not None
+    assert inputs[0] == pytest.approx(law.state_gain @ calm.state + law.preview_gain @ calm.preview_mps2, abs=1e-12)
+    # 10 m too close and closing at 5 m/s: the unconstrained answer brakes beyond the jerk bound
+    close = _step(qp, [-10.0, -5.0, 20.0, 0.0], np.zeros(50), u_prev=0.0)
+    qp.update(close)
+    assert qp.unconstrained_inputs() is None
+
+
+class _CountingSolver:
+    def __init__(self):
+        self.calls = []
+
+    def solve(self, qp, matrices_changed):
+        self.calls.append(matrices_changed)
+        return QPOutcome(np.zeros(qp.horizon), 0.0, 3)
+
+
+class _ScriptedQP:
+    horizon = 3
+
+    def __init__(self, feasible):
+        self.feasible = iter(feasible)
+
+    def unconstrained_inputs(self):
+        return np.ones(3) if next(self.feasible) else None
+
+
+def test_a_matrix_change_on_a_skipped_step_reaches_the_next_solver_call():
+    from cacc_mpc.controllers.mpc.solvers import UnconstrainedCheck
+
+    inner = _CountingSolver()
+    check = UnconstrainedCheck(inner)
+    qp = _ScriptedQP([True, False, False])
+    skipped = check.solve(qp, True)  # the braking rows rebuilt on a step DAQP does not see
+    assert skipped.unconstrained and skipped.iterations == 0 and skipped.slack_m == 0.0
+    assert inner.calls == []
+    assert check.solve(qp, False).iterations == 3 and inner.calls == [True]  # told once
+    check.solve(qp, False)
+    assert inner.calls == [True, False]
+
+
+def _three_runs():
+    return [
+        scenarios.paper_braking(mu=0.8, controller="mpc", duration_s=170.0),
+        scenarios.paper_braking(mu=0.5, controller="mpc", duration_s=170.0),
+        scenarios.paper_oscillation(period_s=20.0, controller="mpc", n_vehicles=3, duration_s=160.0),
+    ]
+
+
+@pytest.mark.parametrize("run", [0, 1, 2], ids=["braking_mu0.8", "braking_mu0.5", "oscillation_T20"])
+def test_unconstrained_check_gives_daqps_first_input_on_every_recorded_step(run):
+    from cacc_mpc.controllers.mpc.solvers import DaqpSolver
+
+    records = record_steps(_three_runs()[run])
+    checked = replay(records, MPCConfig())
+    daqp = replay(records, MPCConfig(), make=lambda qp: DaqpSolver())
+    assert np.isfinite(daqp.first_input_mps2).all()
+    np.testing.assert_allclose(checked.first_input_mps2, daqp.first_input_mps2, rtol=0.0, atol=1e-9)
+    skipped = checked.iterations == 0
+    assert 0.5 < skipped.mean() < 1.0  # most steps need no solver call; the braking needs DAQP
+    # the run recorded the same first inputs (its controller used the check)
+    np.testing.assert_allclose([r.first_input_mps2 for r in records], daqp.first_input_mps2, atol=1e-9)
+
+
+def test_mpc_radar_hold_holds_the_predecessors_speed_by_hand():
+    from cacc_mpc.controllers.base import ControllerContext, Observation
+    from cacc_mpc.controllers.degraded import RADAR_HELD, RADAR_LOST, RADAR_MEASURED, RadarHold
+
+    def obs(t, r=math.nan, rdot=math.nan, v=20.0):
+        return Observation(time_s=t, position_m=0.0, speed_mps=v, range_m=r, range_rate_mps=rdot,
+                           target_id=0 if r == r else -1, set_speed_mps=30.0, mu_estimate=0.8)  # fmt: skip
+
+    # R₀ = 20 m, Ṙ₀ = −1 m/s at v₀ = 20 m/s: the predecessor drives 19 m/s. The ego brakes to
+    # 19 then 18 m/s: Ṙ = 0 then +1 m/s; R = 20 + ½(−1 + 0)·0.1 = 19.95, then + ½(0 + 1)·0.1 = 20.0
+    hold = RadarHold(0.5, 2.0, 0.5, hold_predecessor_speed=True)
+    assert hold.update(obs(10.0, 20.0, -1.0)) == RADAR_MEASURED
+    assert hold.update(obs(10.1, v=19.0)) == RADAR_HELD
+    assert (hold.range_m, hold.range_rate_mps) == (pytest.approx(19.95, abs=1e-12), 0.0)
+    assert hold.update(obs(10.2, v=18.0)) == RADAR_HELD
+    assert (hold.range_m, hold.range_rate_mps) == (pytest.approx(20.0, abs=1e-12), 1.0)
+    assert hold.update(obs(10.6, v=18.0)) == RADAR_LOST and hold.accel_ceiling_mps2 == 0.0
+    # the MPC's hold is this one
+    ctrl = MPCConfig().build(ControllerContext(1, 4.1, 0.5, 0.01))
+    assert isinstance(ctrl._radar_hold, RadarHold) and ctrl._radar_hold.hold_predecessor_speed

@@ -296,15 +296,15 @@ class MPCController:
         """Inputs when the solver failed (module docstring, step 5), within all bounds."""
         a_lo, a_hi, j_lo, j_hi = bounds
         ts = self.config.sample_period_s
-        plan_usable = self._plan_inputs is not None and self._plan_age < MAX_FALLBACK_STEPS
-        if margin_m < 0.0 or (emergency and not (plan_usable and self._plan_in_emergency)):
+        plan = self._plan_inputs if self._plan_age < MAX_FALLBACK_STEPS else None
+        if margin_m < 0.0 or (emergency and not (plan is not None and self._plan_in_emergency)):
             # brake towards the grip limit at the emergency jerk bound
             self._plan_inputs = None
             first = clip(u_prev + j_lo * ts, a_lo, a_hi)
             return np.concatenate([[first], np.full(self.config.horizon - 1, a_lo)])
-        if plan_usable:
+        if plan is not None:
             self._plan_age += 1
-            inputs = np.concatenate([self._plan_inputs[1:], self._plan_inputs[-1:]])
+            inputs = np.concatenate([plan[1:], plan[-1:]])
             self._plan_inputs = inputs
         else:
             self._plan_inputs = None

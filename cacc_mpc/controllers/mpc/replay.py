@@ -152,12 +152,12 @@ def workspaces(
     for rec in records:
         key = (rec.vehicle, rec.time_gap_s)
         if key not in spaces:
-            qp = build_qp(_with_time_gap(config, rec.time_gap_s), lag_s)
+            qp = build_qp(config_with_time_gap(config, rec.time_gap_s), lag_s)
             spaces[key] = (qp, make(qp))
     return spaces
 
 
-def _with_time_gap(config: MPCConfig, time_gap_s: float) -> MPCConfig:
+def config_with_time_gap(config: MPCConfig, time_gap_s: float) -> MPCConfig:
     """``config`` with the time gap of a recorded step (the radar-only gap where it had one)."""
     out = config.replace(time_gap_s=time_gap_s)
     if not isinstance(out, MPCConfig):
