@@ -6,13 +6,16 @@ through one row of :mod:`cacc_mpc.bench`, for N ∈ {10, 20, 50, 100}; ``extra_i
 per-step median, p99 and active share, so ``pytest benchmarks --benchmark-enable
 --benchmark-json FILE`` keeps them. The rows without a workspace (naive qpsolvers, CasADi,
 do-mpc) solve an evenly spread subset; CasADi and do-mpc only at N = 50 (building their NLPs
-takes seconds). In the default test run each body runs once, untimed, on a few steps of a 20 s
-emergency stop.
+takes seconds). ``test_bench_speed_ratios`` times, side by side in one body on the same steps,
+the four rows of the two speed ratios (bare DAQP call, our vector update + DAQP, the default
+path with the unconstrained check, the floor) and keeps the ratios in ``extra_info``. In the
+default test run each body runs once, untimed, on a few steps of a 20 s emergency stop.
 """
 
 from __future__ import annotations
 
 import numpy as np
+import pandas as pd
 import pytest
 
 import cacc_mpc
@@ -69,7 +72,9 @@ def test_bench_mpc_row(benchmark, wet_braking_records, name, horizon):
     stats = bench.summarize(name, horizon, times)
     benchmark.extra_info.update({k: stats[k] for k in ("steps", "median_us", "p99_us", "active_share", "failed")})
     assert stats["steps"] > 0
-    if name in ("mpc daqp", "bare daqp", "mpc osqp", "bare osqp", "naive qpsolvers"):
+    if name in ("mpc daqp", "checked daqp", "bare daqp"):
+        assert stats["max_first_input_error_mps2"] < 1e-9  # DAQP, or the exact unconstrained minimiser
+    if name in ("mpc daqp", "checked daqp", "bare daqp", "mpc osqp", "bare osqp", "naive qpsolvers"):
         # our paths agree with the run's exact solution; a failed OSQP solve is the
         # controller's fallback. The other rows' failures and errors are the table's to report
         # (measured on the emergency-stop steps: ProxQP fails some at N = 100, do-mpc's
@@ -89,3 +94,26 @@ def test_bench_paper_oscillation_mpc(benchmark):
     assert not result.collided
     solves = result.solve_time_s[1:]
     benchmark.extra_info["median_solve_us"] = float(np.nanmedian(solves) * 1e6)
+
+
+SPEED_ROWS = ("bare daqp", "mpc daqp", "checked daqp", "floor")
+
+
+def test_bench_speed_ratios(benchmark, wet_braking_records):
+    # at N = 50: the bare DAQP call, our vector update + DAQP at every step, the default path
+    # (unconstrained check, DAQP where a row is violated) and the floor, on the same steps
+    rows = {row.name: row for row in bench.rows_for(50, ("daqp",))}
+    records = wet_braking_records(50, benchmark.disabled)
+
+    def side_by_side():
+        return {name: rows[name].run(records) for name in SPEED_ROWS}
+
+    rounds = 1 if benchmark.disabled else 3
+    times = benchmark.pedantic(side_by_side, rounds=rounds, warmup_rounds=0 if benchmark.disabled else 1)
+    table = pd.DataFrame([bench.summarize(name, 50, t) for name, t in times.items()])
+    ratios = bench.speed_ratios(table).iloc[0]
+    benchmark.extra_info.update({f"{r['row']} median_us": r["median_us"] for _, r in table.iterrows()})
+    benchmark.extra_info.update({k: float(ratios[k]) for k in bench.SPEED_RATIOS})
+    exact = table.set_index("row")["max_first_input_error_mps2"]
+    assert exact["checked daqp"] < 1e-9 and exact["mpc daqp"] < 1e-9
+    assert np.isfinite(ratios["update_over_bare_daqp"]) and np.isfinite(ratios["step_over_floor"])

@@ -187,8 +187,9 @@ def time_floor(records: list[StepRecord], config: MPCConfig) -> RowTimes:
     n = len(records)
     secs, first = np.zeros(n), np.zeros(n)
     for k, rec in enumerate(records):
+        state, u_prev, preview = rec.state.copy(), rec.previous_cmd_mps2, rec.preview_mps2.copy()  # as in replay
         t0 = time.perf_counter()
-        first[k] = float(kx @ rec.state + ku * rec.previous_cmd_mps2 + kd @ rec.preview_mps2)
+        first[k] = float(kx @ state + ku * u_prev + kd @ preview)
         secs[k] = time.perf_counter() - t0
     return RowTimes(secs, first, np.zeros(n, dtype=int), records)
 

@@ -165,8 +165,11 @@ class CondensedQP:
     If (U*, 0) satisfies every row it is the QP's solution (a convex QP's minimiser over a
     larger set that lies in the feasible set). :meth:`unconstrained_inputs` checks that with
     one product C p of the residuals of all rows at (U*, 0) (C = G K − V, bounds in the last
-    column); the braking residual is checked first without its term +max(v_p,k, 0)²/(2b) ≥ 0,
-    which is added only when that alone fails.
+    column). The braking residual has the nonlinear term +max(v_p,k, 0)²/(2b); C holds its
+    tangent at v₀ = max(v̄, 0) instead, (2 v₀ v_p,k − v₀²)/(2b), a lower bound of it for every
+    v_p,k (the difference is (v_p,k − v₀)²/(2b) ≥ 0, or −(2 v₀ v_p,k − v₀²)/(2b) ≥ 0 where
+    v_p,k < 0), so a step that passes with the tangent passes exactly; only where the
+    tangent alone fails is the exact term computed.
     """
 
     def __init__(
@@ -248,13 +251,25 @@ class CondensedQP:
         check[5 * n : 6 * n] = self.constraints[n : 2 * n, :n] @ k_map - vec[n : 2 * n]
         check[6 * n : 7 * n] = self.constraints[3 * n :, :n] @ k_map - vec[3 * n : 4 * n]
         self._check_map = check
-        self._linear = np.zeros(n + 1)
+        self._brake_check = np.zeros((n, self._p.size))
+        # one buffer (lower | linear | v_p/√(2b)) whose varying part (the soft rows' lower
+        # bounds, f_U, f_ε, the scaled speeds) is contiguous: the fill is one product into it
+        m = n + 1
+        buf = np.full(7 * n + 2, -INF)
+        self._lower, self._linear = buf[: 5 * n + 1], buf[5 * n + 1 : 6 * n + 2]
+        self._fill_out, self._speeds = buf[m + n :], buf[6 * n + 2 :]
+        self._brake_lower = self._lower[m + 2 * n : m + 3 * n]
+        self._fill_map = np.zeros((5 * n + 1, self._p.size))
+        self._fill_map[: 3 * n] = vec[n : 4 * n]
+        self._fill_map[3 * n : 4 * n] = vec[:n]
+        self._fill_map[4 * n, -1] = w.slack_linear
         self._linear[n] = w.slack_linear
         self._upper = np.full(n + 1 + 4 * n, INF)
-        self._lower = np.full(n + 1 + 4 * n, -INF)
         self._lower[n] = 0.0  # ε ≥ 0
-        self._bounds: tuple[tuple[float, float], tuple[float, float]] | None = None
+        self._accel: tuple[float, float] | None = None
+        self._jerk: tuple[float, float] | None = None
         self._stale = False
+        self._zeros = np.zeros(n)
         self.linear_speed_mps = np.nan
         self.brake_decel_mps2 = np.nan
         self.brake_coef_v = np.nan
@@ -287,7 +302,14 @@ class CondensedQP:
         brake[:, self.p_preview] = -(self.psi[re] + coef_v * self.psi[rv])
         brake[:, -1] = -(speed_mps * speed_mps - beta * beta) / (2.0 * brake_decel_mps2)
         vec[4 * n :] = self._pred_speed / math.sqrt(2.0 * brake_decel_mps2)
-        self._check_map[7 * n :] = g_brake @ self.unconstrained_map - brake
+        self._fill_map[n : 2 * n] = brake
+        self._fill_map[4 * n + 1 :] = vec[4 * n :]
+        # residual without its max(v_p,k, 0)²/(2b); in C with that term's tangent at v₀ = v̄
+        self._brake_check = g_brake @ self.unconstrained_map - brake
+        v0 = max(speed_mps, 0.0)
+        tangent = self._check_map[7 * n :]
+        tangent[:] = self._brake_check + (v0 / brake_decel_mps2) * self._pred_speed
+        tangent[:, -1] -= v0 * v0 / (2.0 * brake_decel_mps2)
         self.linear_speed_mps = speed_mps
         self.brake_decel_mps2 = brake_decel_mps2
         self._stale = True
@@ -296,23 +318,23 @@ class CondensedQP:
     def update(self, step: StepData) -> bool:
         """Make ``step`` the current step (the braking rows rebuilt if its v̄ or b is not the
         one in force); True when the constraint matrix changed."""
-        rebuilt = step.linear_speed_mps != self.linear_speed_mps or step.brake_decel_mps2 != self.brake_decel_mps2
+        state, preview, u_prev, accel, jerk, v_bar, decel = step
+        rebuilt = v_bar != self.linear_speed_mps or decel != self.brake_decel_mps2
         if rebuilt:
-            self.braking_rows(step.linear_speed_mps, step.brake_decel_mps2)
-        bounds = (step.accel_bounds_mps2, step.jerk_bounds_mps3)
-        if bounds != self._bounds:  # input and jerk bounds change only with μ̂ and emergencies
-            self._set_bounds(*bounds)
+            self.braking_rows(v_bar, decel)
+        if accel != self._accel or jerk != self._jerk:  # they change only with μ̂ and emergencies
+            self._set_bounds(accel, jerk)
         p = self._p
-        p[:N_STATES] = step.state
-        p[self.p_preview] = step.preview_mps2
-        p[self.p_previous_cmd] = step.previous_cmd_mps2
+        p[:N_STATES] = state
+        p[N_STATES:-2] = preview
+        p[-2] = u_prev
         self.step = step
         self._stale = True
         return rebuilt
 
     def _set_bounds(self, accel: tuple[float, float], jerk: tuple[float, float]) -> None:
         n, m, ts = self.horizon, self.horizon + 1, self.step_s
-        self._bounds = (accel, jerk)
+        self._accel, self._jerk = accel, jerk
         self._lower[:n], self._upper[:n] = accel
         self._lower[m + 1 : m + n] = jerk[0] * ts
         self._upper[m + 1 : m + n] = jerk[1] * ts
@@ -343,19 +365,21 @@ class CondensedQP:
 
     def _fill(self) -> None:
         """f and the bounds of the current step from V p (class docstring)."""
-        n, m = self.horizon, self.horizon + 1
-        work = self._vec_map @ self._p
-        speeds = work[4 * n :]  # v_p,k/√(2b)
-        np.maximum(speeds, 0.0, out=speeds)
+        np.dot(self._fill_map, self._p, out=self._fill_out)
+        speeds, brake = self._speeds, self._brake_lower  # v_p,k/√(2b); braking rows' bounds
+        np.maximum(speeds, self._zeros, out=speeds)
         np.multiply(speeds, speeds, out=speeds)
-        work[2 * n : 3 * n] -= speeds
-        self._linear[:n] = work[:n]
-        lower, upper = self._lower, self._upper
-        lower[m + n :] = work[n : 4 * n]
-        step = self.step
-        lower[m] = step.jerk_bounds_mps3[0] * self.step_s + step.previous_cmd_mps2
-        upper[m] = step.jerk_bounds_mps3[1] * self.step_s + step.previous_cmd_mps2
+        np.subtract(brake, speeds, out=brake)
+        step, m = self.step, self.horizon + 1
+        self._lower[m] = step.jerk_bounds_mps3[0] * self.step_s + step.previous_cmd_mps2
+        self._upper[m] = step.jerk_bounds_mps3[1] * self.step_s + step.previous_cmd_mps2
         self._stale = False
+
+    def filled_vectors(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(``linear``, ``lower``, ``upper``) of the current step, filled if not yet."""
+        if self._stale:
+            self._fill()
+        return self._linear, self._lower, self._upper
 
     @property
     def linear(self) -> np.ndarray:
@@ -388,9 +412,9 @@ class CondensedQP:
             return r[:n]
         if r[n : 7 * n].min() < tol:
             return None
-        speeds = self._vec_map[4 * n :] @ self._p  # the braking rows with their v_p² term
+        speeds = self._vec_map[4 * n :] @ self._p  # the braking rows with their exact v_p² term
         np.maximum(speeds, 0.0, out=speeds)
-        if (r[7 * n :] + speeds * speeds).min() < tol:
+        if (self._brake_check @ self._p + speeds * speeds).min() < tol:
             return None
         return r[:n]
 

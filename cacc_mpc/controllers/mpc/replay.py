@@ -44,11 +44,12 @@ class StepRecord(NamedTuple):
     time_gap_s: float
     """h of the QP used (the radar-only gap when no fresh message was held)."""
 
-    def step_data(self) -> StepData:
-        """The :class:`~.model.StepData` the run's QP had at this step."""
+    def step_data(self, fresh: bool = False) -> StepData:
+        """The :class:`~.model.StepData` the run's QP had at this step (``fresh``: on copies
+        of the state and the preview, newly made as a controller makes them each step)."""
         return StepData(
-            self.state,
-            self.preview_mps2,
+            self.state.copy() if fresh else self.state,
+            self.preview_mps2.copy() if fresh else self.preview_mps2,
             self.previous_cmd_mps2,
             self.accel_bounds_mps2,
             self.jerk_bounds_mps3,
@@ -177,9 +178,9 @@ def replay(
     spaces = workspaces(records, config, make, lag_s)
     n = len(records)
     first, t_upd, t_sol, iters = np.full(n, np.nan), np.zeros(n), np.zeros(n), np.zeros(n, dtype=int)
-    steps = [rec.step_data() for rec in records]  # the steps' data, as the controller has it
-    for k, (rec, step) in enumerate(zip(records, steps, strict=True)):
+    for k, rec in enumerate(records):
         qp, solver = spaces[(rec.vehicle, rec.time_gap_s)]
+        step = rec.step_data(fresh=True)  # as the controller has it: just computed, in cache
         t0 = time.perf_counter()
         rebuilt = qp.update(step)
         t1 = time.perf_counter()

@@ -81,17 +81,17 @@ class DaqpSolver:
         self._ready = False
 
     def solve(self, qp: CondensedQP, matrices_changed: bool) -> QPOutcome:
-        upper, lower = qp.upper, qp.lower  # absent bounds are stored as ±1e30 already
+        linear, lower, upper = qp.filled_vectors()  # absent bounds are stored as ±1e30 already
         if not self._ready:
             sense = np.zeros(upper.size, dtype=np.int32)
-            flag, _ = self._model.setup(qp.hessian, qp.linear, qp.constraints, upper, lower, sense)
+            flag, _ = self._model.setup(qp.hessian, linear, qp.constraints, upper, lower, sense)
             if flag < 0:
                 return QPOutcome(None, np.nan, 0)
             self._ready = True
         elif matrices_changed:
-            self._model.update(f=qp.linear, A=qp.constraints, bupper=upper, blower=lower)
+            self._model.update(f=linear, A=qp.constraints, bupper=upper, blower=lower)
         else:
-            self._model.update(f=qp.linear, bupper=upper, blower=lower)
+            self._model.update(f=linear, bupper=upper, blower=lower)
         z, _, flag, info = self._model.solve()
         if flag <= 0:
             return QPOutcome(None, np.nan, int(info["iterations"]))
