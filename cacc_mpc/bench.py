@@ -3,7 +3,8 @@
 Every row solves the same recorded QPs of real runs (:mod:`cacc_mpc.controllers.mpc.replay`):
 the wet and dry paper braking from 140 s on and the T = 20 s oscillation from 130 s on (three
 cars, two MPC followers), so that input, jerk and soft rows are active in part of the steps.
-Per step each row is timed from the step's data to the first input:
+Per step each row is timed from the step's data to the first input (the data copied just
+before, untimed, as a controller computes them fresh each step; the bare rows' vectors too):
 
 - ``mpc daqp`` / ``mpc osqp`` / ``mpc <backend>``: this toolbox's path with the solver
   called at every step — the step's data in (matrix rebuild when needed), the vector update

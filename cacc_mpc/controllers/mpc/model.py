@@ -244,7 +244,7 @@ class CondensedQP:
         jerk_map = diff @ k_map
         jerk_map[0, self.p_previous_cmd] -= 1.0  # u_0 − u_{−1}
         # C: U* (n), then the residuals at (U*, 0) of: u ≥ a_min, u ≤ a_max, jerk ≥ j_min T,
-        # jerk ≤ j_max T, gap, standstill, braking without its v_p² term (n rows each)
+        # jerk ≤ j_max T, gap, standstill, braking with the tangent of its v_p² term (n rows each)
         check = np.zeros((8 * n, self._p.size))
         check[:n], check[n : 2 * n], check[2 * n : 3 * n] = k_map, k_map, -k_map
         check[3 * n : 4 * n], check[4 * n : 5 * n] = jerk_map, -jerk_map
