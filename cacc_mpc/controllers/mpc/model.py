@@ -268,6 +268,7 @@ class CondensedQP:
         self._lower[n] = 0.0  # ε ≥ 0
         self._accel: tuple[float, float] | None = None
         self._jerk: tuple[float, float] | None = None
+        self._jerk_step = (-INF, INF)
         self._stale = False
         self._zeros = np.zeros(n)
         self.linear_speed_mps = np.nan
@@ -335,6 +336,7 @@ class CondensedQP:
     def _set_bounds(self, accel: tuple[float, float], jerk: tuple[float, float]) -> None:
         n, m, ts = self.horizon, self.horizon + 1, self.step_s
         self._accel, self._jerk = accel, jerk
+        self._jerk_step = (jerk[0] * ts, jerk[1] * ts)
         self._lower[:n], self._upper[:n] = accel
         self._lower[m + 1 : m + n] = jerk[0] * ts
         self._upper[m + 1 : m + n] = jerk[1] * ts
@@ -370,9 +372,9 @@ class CondensedQP:
         np.maximum(speeds, self._zeros, out=speeds)
         np.multiply(speeds, speeds, out=speeds)
         np.subtract(brake, speeds, out=brake)
-        step, m = self.step, self.horizon + 1
-        self._lower[m] = step.jerk_bounds_mps3[0] * self.step_s + step.previous_cmd_mps2
-        self._upper[m] = step.jerk_bounds_mps3[1] * self.step_s + step.previous_cmd_mps2
+        u_prev, (jerk_lo, jerk_hi), m = self._p[-2], self._jerk_step, self.horizon + 1
+        self._lower[m] = jerk_lo + u_prev  # u_0 − u_{−1} within the jerk bounds
+        self._upper[m] = jerk_hi + u_prev
         self._stale = False
 
     def filled_vectors(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
