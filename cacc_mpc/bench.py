@@ -355,7 +355,8 @@ def ratio_text(table: pd.DataFrame) -> str:
 @dataclass(frozen=True)
 class TimedConfig(ControllerConfig):
     """Any controller config whose controllers record the wall time of each ``step`` call
-    into ``sink`` (seconds); everything else is the inner config's."""
+    into ``sink`` (seconds); everything else is the inner config's, but for the diagnostics
+    (dropped, outside the timing: the timed run records none)."""
 
     name = "timed"
     inner: ControllerConfig | None = None
@@ -383,7 +384,8 @@ class TimedConfig(ControllerConfig):
                 t0 = time.perf_counter()
                 command = inner.step(observation)
                 sink.append(time.perf_counter() - t0)
-                return command
+                # TimedConfig declares no diagnostic signals (the inner config's are its class's)
+                return command._replace(diagnostics=()) if command.diagnostics else command
 
         return _Timed()
 

@@ -69,10 +69,13 @@ def test_naive_loop_solves_the_same_problem(short_records):
     np.testing.assert_allclose(naive.first_input_mps2, [r.first_input_mps2 for r in picked], atol=1e-6)
 
 
-def test_timed_config_counts_every_step():
-    sc = scenarios.paper_braking(mu=0.8, controller="ploeg", duration_s=2.0)
+@pytest.mark.parametrize("controller", ["ploeg", "ctg", "mpc"])
+def test_timed_config_counts_every_step(controller):
+    # every controller, with diagnostic signals of its own or none (the run records none)
+    sc = scenarios.paper_braking(mu=0.8, controller=controller, duration_s=2.0)
     steps, wall = bench.controller_step_times(sc)
-    assert steps.size == 2 * sc.n_steps  # two followers at 100 Hz
+    calls = 2 * (sc.n_steps if controller != "mpc" else 21)  # two followers at 100 Hz (the MPC at 10 Hz)
+    assert steps.size == calls
     assert (steps > 0).all() and wall > steps.sum()
 
 
