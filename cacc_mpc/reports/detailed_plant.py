@@ -39,7 +39,7 @@ CONFIGS = {"lag": LagPlantConfig(), "detailed": CFG}
 
 
 def _quiet(message: str) -> None:
-    pass
+    """A progress sink that prints nothing."""
 
 
 def plant_stepper(plant: str, n_vehicles: int = 7) -> Callable[[], None]:
