@@ -32,6 +32,8 @@ import pandas as pd
 
 from .. import metrics, scenarios, stability
 from ..channel import ChannelConfig
+from ..constants import GRAVITY_MPS2 as GRAVITY_MPS2  # re-exported by mpc_report
+from ..constants import grip_accel_limits_mps2
 from ..controllers import MPCConfig, controller_config
 from ..paper import (
     GAIN_WINDOW_S,
@@ -49,7 +51,6 @@ from .markdown import fill, markdown_table, read_template, template_path, write_
 NAME = "mpc.md"
 TEMPLATE = template_path(NAME)
 """The report's prose with ``${name}`` placeholders (package data of :mod:`cacc_mpc.reports`)."""
-GRAVITY_MPS2 = 9.81
 STUDY_CONTROLLERS = ("mpc", "cacc", "ploeg")
 
 
@@ -67,7 +68,7 @@ def braking_table(config: MPCConfig | None = None) -> pd.DataFrame:
         result = simulate(scenarios.paper_braking(mu=mu, controller=config))
         summary = metrics.summarize(result).set_index("vehicle")
         jerk = _jerk_mps3(result, config.sample_period_s)
-        lo = max(config.accel_min_mps2, -mu * GRAVITY_MPS2)
+        lo, _ = grip_accel_limits_mps2(mu, config.accel_min_mps2, config.accel_max_mps2)
         for car in range(1, result.n_vehicles):
             cmd = result.accel_cmd_mps2[car, :: round(config.sample_period_s / result.step_s)]
             rows.append(

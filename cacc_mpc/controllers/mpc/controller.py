@@ -73,7 +73,7 @@ import time
 
 import numpy as np
 
-from ...constants import GRAVITY_MPS2
+from ...constants import grip_accel_limits_mps2
 from ..base import Command, ControllerContext, Mode, Observation, SolverStatus, clip
 from ..degraded import RADAR_HELD, RADAR_MEASURED, TARGET_LOST_COAST_S, RadarHold
 from ..prediction import Plan, message_is_fresh, preview_accel_mps2, stop_at_standstill
@@ -95,7 +95,7 @@ MAX_FALLBACK_STEPS = 10
 
 def accel_limits_mps2(config: MPCConfig, mu: float) -> tuple[float, float]:
     """[max(a_min, −μ̂ g), min(a_max, μ̂ g)] [m/s²]."""
-    return max(config.accel_min_mps2, -mu * GRAVITY_MPS2), min(config.accel_max_mps2, mu * GRAVITY_MPS2)
+    return grip_accel_limits_mps2(mu, config.accel_min_mps2, config.accel_max_mps2)
 
 
 def jerk_limits_mps3(config: MPCConfig, accel_min_mps2: float, emergency: bool) -> tuple[float, float]:
