@@ -124,9 +124,10 @@ CONTROLLER_STYLES: dict[str, tuple[str, Any]] = {
 that fixes them: ``"<controller> h=<time gap> s"`` as :func:`controller_label` writes it.
 Other labels get a colour and a style from the label's CRC-32 (the same in every figure)."""
 _PALETTE = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#17becf", "#bcbd22")
-SAME_CURVE_FRACTION = 0.02
+SAME_CURVE_FRACTION = 0.005
 """Curves whose largest difference is below this fraction of the plotted range are drawn once
-("A ≈ B" in the legend): at the figures' scale they would lie under one another."""
+("A ≈ B" in the legend): at the figures' scale (a panel a few hundred pixels tall) they lie
+within a pixel or two of one another; a larger share would hide differences a reader can see."""
 
 _UNITS = (("_mps2", "m/s²"), ("_mps3", "m/s³"), ("_mps", "m/s"), ("_1ps", "1/s"), ("_m", "m"), ("_s", "s"))
 SIGNAL_LABELS = {
