@@ -51,8 +51,10 @@ def _remove_created_dirs() -> None:
         for p in (folder, *folder.parents):
             try:
                 p.rmdir()  # only ever an empty folder
-            except FileNotFoundError:  # never made (a failure half-way) or gone already
-                pass
+            except FileNotFoundError:  # never made (a failure half-way) or gone already: go on up
+                if p == top:
+                    break
+                continue
             except OSError:  # not empty: it holds something, and so do its parents
                 break
             if p == top:

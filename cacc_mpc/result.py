@@ -7,6 +7,7 @@ not apply (the leader's gap, a follower without messages) and the samples after 
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -317,13 +318,11 @@ def _save_path(path: Any) -> Path:
 def _umask() -> int:
     """The process's umask, read without changing it where Linux reports it (changing it,
     even for an instant, would apply to files other threads create meanwhile)."""
-    try:
+    with contextlib.suppress(OSError, ValueError):  # not Linux: set and restore it below
         with open("/proc/self/status", encoding="ascii") as status:
             for line in status:
                 if line.startswith("Umask:"):
                     return int(line.split()[1], 8)
-    except (OSError, ValueError):
-        pass
     mask = os.umask(0o022)
     os.umask(mask)
     return mask

@@ -15,6 +15,7 @@ A timing: the runs are timed here, in this process, never through a sweep's pool
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import platform
@@ -87,11 +88,9 @@ def bare_ctg_loop(scenario: Scenario) -> np.ndarray:
 def machine() -> str:
     """Processor, core count, Python and NumPy versions."""
     cpu = platform.processor() or platform.machine()
-    try:
+    with contextlib.suppress(OSError, StopIteration):  # no /proc/cpuinfo: platform's name stays
         with open("/proc/cpuinfo", encoding="utf-8") as info:
             cpu = next(line.split(":", 1)[1].strip() for line in info if line.startswith("model name"))
-    except (OSError, StopIteration):
-        pass
     return f"{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}, NumPy {np.__version__}"
 
 

@@ -38,6 +38,7 @@ of names and/or callables, or one callable. A callable takes the
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import enum
 import functools
@@ -192,10 +193,8 @@ def _function_key(fn: types.FunctionType, depth: int) -> list[Any]:
     for name in fn.__code__.co_names:  # module-level data the function reads
         value = fn.__globals__.get(name)
         if isinstance(value, (*SCALAR_TYPES, tuple, frozenset)):
-            try:
+            with contextlib.suppress(Unkeyable):  # data that cannot be keyed is left out of the key
                 used[name] = stable_key(value, depth + 1)
-            except Unkeyable:
-                pass
     return [
         "function",
         f"{fn.__module__}.{fn.__qualname__}",
