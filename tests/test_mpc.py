@@ -688,3 +688,21 @@ def test_mpc_radar_hold_holds_the_predecessors_speed_by_hand():
     # the MPC's hold is this one
     ctrl = MPCConfig().build(ControllerContext(1, 4.1, 0.5, 0.01))
     assert isinstance(ctrl._radar_hold, RadarHold) and ctrl._radar_hold.hold_predecessor_speed
+
+
+def test_model_lag_sets_the_prediction_model_not_the_plant():
+    """MPCConfig(model_lag_s=τ̂): the QP's discrete model is the ZOH of the τ̂ lag, so its a-row
+    decays by exp(−T_s/τ̂); None keeps the plant's lag. The string response keeps the plant's τ."""
+    from cacc_mpc.controllers.base import ControllerContext
+
+    context = ControllerContext(vehicle_index=1, length_m=4.5, lag_s=0.8, plant_step_s=0.01)
+    qp, _, _ = MPCConfig(model_lag_s=0.5).build(context)._workspace(True)
+    assert qp.a[3, 3] == pytest.approx(math.exp(-0.1 / 0.5), abs=1e-12)
+    own = MPCConfig().build(context)
+    assert own._workspace(True)[0].a[3, 3] == pytest.approx(math.exp(-0.1 / 0.8), abs=1e-12)
+    with pytest.raises(ValueError, match="model_lag_s"):
+        MPCConfig(model_lag_s=0.0)
+    # the same gains on a slower plant give another loop: Γ differs, Γ(0) = 1 both
+    matched = MPCConfig(model_lag_s=0.8).string_transfer_function(0.8, 0.05)
+    slow_plant = MPCConfig(model_lag_s=0.5).string_transfer_function(0.8, 0.05)
+    assert abs(matched.magnitude(0.5) - slow_plant.magnitude(0.5)) > 1e-3

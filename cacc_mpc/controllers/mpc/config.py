@@ -135,6 +135,10 @@ class MPCConfig(CruiseSettings, V2VSettings, SpacingSettings):
     backend: str = "native"
     """``"native"``: our QP matrices for ``solver``; ``"casadi"``: the same problem written
     in CasADi (solved by ``casadi_solver``), the readable reference."""
+    model_lag_s: float | None = None
+    """τ̂ [s], the lower-level lag of the MPC's prediction model; None: the plant's nominal lag
+    (``ControllerContext.lag_s``). Set it to study a model mismatch (a plant slower or faster
+    than the model the MPC plans with)."""
     casadi_solver: str = "ipopt"
     """CasADi plugin for ``backend="casadi"`` (``"ipopt"`` or a conic plugin such as
     ``"qpoases"``, ``"osqp"``)."""
@@ -156,6 +160,7 @@ class MPCConfig(CruiseSettings, V2VSettings, SpacingSettings):
         "reaction_time_s": NONNEGATIVE,
         "linearisation_band_mps": POSITIVE,
         "degraded_time_gap_s": OrNone(POSITIVE),
+        "model_lag_s": OrNone(POSITIVE),
         "preview_extrapolation": Options(EXTRAPOLATIONS),
         "preview_decay_s": POSITIVE,
         "use_leading_vehicle": BOOLEAN,
@@ -194,11 +199,17 @@ def weights_of(config: MPCConfig) -> Weights:
     )
 
 
+def model_lag_of(config: MPCConfig, plant_lag_s: float) -> float:
+    """τ̂ of the prediction model: ``config.model_lag_s``, or the plant's lag when that is None."""
+    return plant_lag_s if config.model_lag_s is None else config.model_lag_s
+
+
 def build_qp(config: MPCConfig, lag_s: float) -> CondensedQP:
-    """The condensed QP of ``config`` for a vehicle with lower-level lag ``lag_s``."""
+    """The condensed QP of ``config`` for a vehicle with lower-level lag ``lag_s`` (the
+    model's lag wins when ``config.model_lag_s`` is set)."""
     return CondensedQP(
         time_gap_s=config.time_gap_s,
-        lag_s=lag_s,
+        lag_s=model_lag_of(config, lag_s),
         step_s=config.sample_period_s,
         horizon=config.horizon,
         weights=weights_of(config),

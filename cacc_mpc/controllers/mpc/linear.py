@@ -81,6 +81,8 @@ class SampledStringResponse:
 
     config: MPCConfig
     lag_s: float
+    """τ of the plant; the controller's gains use the model's lag (``MPCConfig.model_lag_s``,
+    this one when None), so a mismatch between the two is analysed too."""
     delay_s: float
     controller_name: str = "mpc"
 
