@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, ClassVar
 
-from ...validation import BOOLEAN, NONNEGATIVE, POSITIVE, Constraints, Instance, Integer, Options, OrNone
+from ...validation import BOOLEAN, NONNEGATIVE, POSITIVE, Constraints, Instance, Integer, Interval, Options, OrNone
 from ..base import ControllerContext, register
 from ..prediction import EXTRAPOLATIONS
 from ..settings import CruiseSettings, SpacingSettings, V2VSettings
@@ -19,6 +19,7 @@ if TYPE_CHECKING:
     from ..base import Controller
 
 BACKENDS = ("native", "casadi")
+TERMINAL_COSTS = ("dare", "diagonal")
 
 _IMPLEMENTATION: dict[str, Callable[..., Any]] = {}
 """What :meth:`MPCConfig.build` and :meth:`MPCConfig.string_transfer_function` construct:
@@ -53,18 +54,39 @@ class MPCConfig(CruiseSettings, V2VSettings, SpacingSettings):
     far target, not above the set speed); the command limits are narrowed by the grip
     limits ±μ̂ g.
 
-    **Jerk bounds** (a function of μ̂): in normal driving the comfort bound
-    |u_k − u_{k−1}|/T_s ≤ j_c = ``jerk_comfort_mps3`` both ways (2.5 m/s³, the average jerk
-    limit of ISO 15622 for ACC systems). In an emergency (the predecessor's previewed
-    acceleration below −``emergency_decel_mps2``, or the braking-distance condition already
-    violated now) the downward bound widens so that the brake can reach the grip limit
-    within ``brake_rise_time_s``: j_min = −max(j_c, |a_min(μ̂)|/t_rise). On a slippery road
-    the grip limit |a_min(μ̂)| = min(5, μ̂ g) is lower, and so is the jerk needed to reach it
-    in the same time; a faster rise would only overshoot the tyre's slip peak.
+    **Jerk bounds** (a function of μ̂, both directions): the comfort bound
+    |u_k − u_{k−1}|/T_s ≤ j_c(μ̂) = j_c·|a_min(μ̂)|/|a_min| with j_c = ``jerk_comfort_mps3``
+    (2.5 m/s³, the average jerk limit of ISO 15622 for ACC systems) and a_min(μ̂) = max(a_min,
+    −μ̂ g): the time j_c/|a_min| = 2 s in which a comfort braking reaches the grip limit is the
+    same on every road, so on ice the command also rises and falls in proportion to what the
+    tyres can carry. In an emergency (module :mod:`.controller`) the downward bound widens so
+    that the brake reaches the emergency limit a_e(μ̂) = max(``emergency_accel_min_mps2``,
+    −μ̂ g) within ``brake_rise_time_s``: j_min = −max(j_c(μ̂), |a_e(μ̂)|/t_rise); a faster rise
+    would only overshoot the tyre's slip peak. The jerk rows start from the command applied
+    last; when the new bounds leave no first command within both the jerk and the input
+    bounds (after a drop of μ̂, or when an emergency ends below the normal limit), the jerk
+    bound of that one move is relaxed by the least amount that reaches the input bounds
+    (the input bounds are the tyre's, the jerk bound is comfort), recorded as
+    ``jerk_relaxation_mps3``.
+
+    **Diagnostics** per step: ``qp_update_time_s``; ``max_slack_m`` (the larger of the gap and
+    the braking slack); ``preview_accel_mps2``; ``gap_slack_m``, ``braking_slack_m``,
+    ``standstill_slack_mps`` (each row class's slack); ``dead_time_s`` (the braking rows' t_d);
+    ``jerk_relaxation_mps3``; ``emergency`` (1 in an emergency, else 0).
     """
 
     name = "mpc"
-    diagnostic_signals = ("qp_update_time_s", "max_slack_m", "preview_accel_mps2")
+    diagnostic_signals = (
+        "qp_update_time_s",
+        "max_slack_m",
+        "preview_accel_mps2",
+        "gap_slack_m",
+        "braking_slack_m",
+        "standstill_slack_mps",
+        "dead_time_s",
+        "jerk_relaxation_mps3",
+        "emergency",
+    )
     time_gap_s: float = 0.6
     sample_period_s: float = 0.1
     horizon: int = 50
@@ -85,13 +107,22 @@ class MPCConfig(CruiseSettings, V2VSettings, SpacingSettings):
     """r_j on ((u_k − u_{k−1})/T_s)² [s⁶/m²]: small, since the hard jerk bounds limit the
     jerk already; larger values delay the response and raise the string gain."""
     terminal_spacing_error_weight: float = 1.0
-    """p_e, extra weight on e_N² (a horizon that ends off the policy costs more)."""
+    """p_e, extra weight on e_N² with ``terminal_cost="diagonal"`` (a horizon that ends off
+    the policy costs more)."""
     terminal_relative_speed_weight: float = 1.0
-    """p_v, extra weight on Δv_N²."""
+    """p_v, extra weight on Δv_N² with ``terminal_cost="diagonal"``."""
     slack_linear_weight: float = 1.0e3
     """w₁ on ε [1/m]: the exact-penalty part (large enough that ε = 0 whenever feasible)."""
     slack_quadratic_weight: float = 1.0e4
-    """w₂ on ε² [1/m²]: keeps the QP strictly convex in ε."""
+    """w₂ on ε² [1/m²]: keeps the QP strictly convex in ε. The gap and the braking rows have
+    a slack each with these weights, the standstill row one in m/s with its own."""
+    standstill_slack_linear_weight: float = 1.0e3
+    """w₁ on the standstill slack [s/m] (exact penalty of v_k ≥ 0)."""
+    standstill_slack_quadratic_weight: float = 1.0e4
+    """w₂ on the standstill slack [s²/m²]."""
+    terminal_cost: str = "dare"
+    """``"dare"``: the terminal weight solves the Riccati equation of the unconstrained problem
+    (:func:`~.model.terminal_weight`); ``"diagonal"``: the extra weights p_e, p_v below."""
     jerk_comfort_mps3: float = 2.5
     """j_c [m/s³], ISO 15622 comfort jerk."""
     brake_rise_time_s: float = 0.2
@@ -105,10 +136,19 @@ class MPCConfig(CruiseSettings, V2VSettings, SpacingSettings):
     (ISO 15622 allows an ACC 3.5 m/s²; more than 2 m/s² is no comfort stop) or beyond half
     the grip limit |a_min(μ̂)| where that is lower, a negative braking-distance margin now,
     or a previous solve that needed slack."""
-    reaction_time_s: float = 0.2
-    """t_r [s] of the braking-distance row: the ego's delay behind a braking predecessor
-    beyond the lower-level lag both share (V2V latency, sampling, actuator dead time); the
-    paper's τ_s,delay."""
+    reaction_time_s: float = 0.1
+    """The fixed part of the braking rows' dead time t_d [s]: the ego acts on what it measures
+    at its next sample (T_s). The age of the newest V2V message whose preview the step uses is
+    added at every step (the predecessor may have begun braking just after sending it), and
+    half the time the command needs to ramp to the emergency limit at the emergency jerk
+    (a linear ramp loses the speed a step delayed by half of it would). The lower-level lag
+    is a separate term of the stopping distance (:func:`~.model.stopping_distance_m`)."""
+    emergency_accel_min_mps2: float = -9.81
+    """Lowest command in an emergency [m/s²]; the grip limit −μ̂ g bounds it further. Normal
+    driving keeps the paper's −5 m/s²; an emergency (a braking predecessor, a closing that
+    needs more than the comfort deceleration, a negative braking margin) may brake to the
+    tyre limit as an automatic emergency brake does (1 g on dry asphalt). The braking rows
+    assume this braking of the ego, and b_p = μ̂ g of the predecessor."""
     linearisation_band_mps: float = 2.0
     """β [m/s]: the braking row is exact-conservative for ego speeds within ±β of the
     linearisation speed and rebuilt when the speed leaves the band."""
@@ -158,6 +198,10 @@ class MPCConfig(CruiseSettings, V2VSettings, SpacingSettings):
         "brake_rise_time_s": POSITIVE,
         "emergency_decel_mps2": POSITIVE,
         "reaction_time_s": NONNEGATIVE,
+        "emergency_accel_min_mps2": Interval(high="accel_min_mps2", reason="at most the normal accel_min_mps2"),
+        "standstill_slack_linear_weight": POSITIVE,
+        "standstill_slack_quadratic_weight": POSITIVE,
+        "terminal_cost": Options(TERMINAL_COSTS),
         "linearisation_band_mps": POSITIVE,
         "degraded_time_gap_s": OrNone(POSITIVE),
         "model_lag_s": OrNone(POSITIVE),
@@ -196,6 +240,9 @@ def weights_of(config: MPCConfig) -> Weights:
         terminal_relative_speed=config.terminal_relative_speed_weight,
         slack_linear=config.slack_linear_weight,
         slack_quadratic=config.slack_quadratic_weight,
+        standstill_slack_linear=config.standstill_slack_linear_weight,
+        standstill_slack_quadratic=config.standstill_slack_quadratic_weight,
+        terminal_cost=config.terminal_cost,
     )
 
 

@@ -73,14 +73,14 @@ import time
 
 import numpy as np
 
-from ...constants import grip_accel_limits_mps2
+from ...constants import GRAVITY_MPS2, grip_accel_limits_mps2
 from ..base import Command, ControllerContext, Mode, Observation, SolverStatus, clip
 from ..degraded import RADAR_HELD, RADAR_MEASURED, TARGET_LOST_COAST_S, RadarHold
 from ..prediction import Plan, message_is_fresh, preview_accel_mps2, stop_at_standstill
-from .config import MPCConfig, build_qp
+from .config import MPCConfig, build_qp, model_lag_of
 from .config import weights_of as weights_of  # re-exported: it moved to the config with build_qp
 from .linear import LinearMPCLaw, linear_law
-from .model import CondensedQP, StepData
+from .model import FAILED_SLACKS, CondensedQP, StepData, stopping_distance_m
 from .solvers import QPSolver, make_solver
 
 EMERGENCY_SLACK_M = 0.01
@@ -89,30 +89,86 @@ EMERGENCY_GRIP_SHARE = 0.5
 that is below ``emergency_decel_mps2`` (at μ = 0.2 full braking is 1.96 m/s²: an absolute
 2 m/s² would never see it)."""
 """A previous solve that needed more slack than this [m] marks an emergency (wider jerk)."""
+DEAD_TIME_BAND_S = 0.05
+"""The braking rows keep their dead time while the step's is at most this much below it [s]."""
 MAX_FALLBACK_STEPS = 10
 """A previous plan older than this many samples is not reused as a fallback (1 s at 10 Hz)."""
 
 
 def accel_limits_mps2(config: MPCConfig, mu: float) -> tuple[float, float]:
-    """[max(a_min, −μ̂ g), min(a_max, μ̂ g)] [m/s²]."""
+    """[max(a_min, −μ̂ g), min(a_max, μ̂ g)] [m/s²]: the limits of normal driving."""
     return grip_accel_limits_mps2(mu, config.accel_min_mps2, config.accel_max_mps2)
 
 
-def jerk_limits_mps3(config: MPCConfig, accel_min_mps2: float, emergency: bool) -> tuple[float, float]:
-    """(j_min, j_max) [m/s³]: ±j_c, the lower one −max(j_c, |a_min(μ̂)|/t_rise) in an emergency."""
-    j_c = config.jerk_comfort_mps3
+def emergency_accel_min_mps2(config: MPCConfig, mu: float) -> float:
+    """a_e(μ̂) = max(``emergency_accel_min_mps2``, −μ̂ g) [m/s²], the lowest command in an emergency."""
+    return grip_accel_limits_mps2(mu, config.emergency_accel_min_mps2, config.accel_max_mps2)[0]
+
+
+def jerk_limits_mps3(
+    config: MPCConfig, accel_min_mps2: float, emergency: bool, emergency_accel_mps2: float | None = None
+) -> tuple[float, float]:
+    """(j_min, j_max) [m/s³]: ±j_c(μ̂) = ±j_c·|a_min(μ̂)|/|a_min| (``accel_min_mps2`` is
+    a_min(μ̂)), the lower one −max(j_c(μ̂), |a_e(μ̂)|/t_rise) in an emergency (a_e:
+    ``emergency_accel_mps2``, None: ``accel_min_mps2``); see :class:`MPCConfig`."""
+    j_c = config.jerk_comfort_mps3 * min(1.0, abs(accel_min_mps2) / abs(config.accel_min_mps2))
     if emergency:
-        return -max(j_c, abs(accel_min_mps2) / config.brake_rise_time_s), j_c
+        a_e = accel_min_mps2 if emergency_accel_mps2 is None else emergency_accel_mps2
+        return -max(j_c, abs(a_e) / config.brake_rise_time_s), j_c
     return -j_c, j_c
 
 
 def braking_margin_m(
     gap_m: float, speed_mps: float, pred_speed_mps: float, decel_mps2: float, config: MPCConfig
 ) -> float:
-    """R − t_r v − (v² − v_p²)/(2b) − d_min [m]: < 0 when a road-limit stop of the
-    predecessor now would bring the ego closer than d_min."""
+    """R − t_r v − (v² − v_p²)/(2b) − d_min [m]: the first iteration's margin (no lag, one
+    deceleration for both cars); the controller uses :func:`stopping_margin_m`."""
     v, vp = speed_mps, max(pred_speed_mps, 0.0)
     return gap_m - config.reaction_time_s * v - (v * v - vp * vp) / (2.0 * decel_mps2) - config.standstill_gap_m
+
+
+def stopping_margin_m(
+    gap_m: float,
+    speed_mps: float,
+    accel_mps2: float,
+    pred_speed_mps: float,
+    *,
+    dead_time_s: float,
+    lag_s: float,
+    decel_mps2: float,
+    pred_decel_mps2: float,
+    standstill_gap_m: float,
+) -> float:
+    """R − D_e(v, a) + v_p²/(2 b_p) − d_min [m] now: < 0 when a stop of the predecessor at b_p
+    would bring the ego, braking at b_e after t_d through its lag, closer than d_min
+    (:func:`~.model.stopping_distance_m`, the braking rows' exact condition)."""
+    vp = max(pred_speed_mps, 0.0)
+    stop = float(stopping_distance_m(speed_mps, accel_mps2, dead_time_s, lag_s, decel_mps2))
+    return gap_m - stop + vp * vp / (2.0 * pred_decel_mps2) - standstill_gap_m
+
+
+def first_move_bounds(
+    previous_cmd_mps2: float,
+    accel_bounds_mps2: tuple[float, float],
+    jerk_bounds_mps3: tuple[float, float],
+    step_s: float,
+    grip_min_mps2: float,
+) -> tuple[float, tuple[float, float], float]:
+    """(u_{−1} for the jerk rows, input bounds, relaxation [m/s³]) with a first move inside both.
+
+    The jerk rows start from the command applied last. If it lies below what the new input
+    bounds allow within one jerk step (an emergency ended, the normal lower limit rose), the
+    lower input bound is widened to the command's reach, no lower than the tyre's −μ̂ g
+    (``grip_min_mps2``): braking a little longer beyond −5 m/s² is within the grip, a jump in
+    the command is not. What still does not fit (a drop of μ̂ below the command) moves the
+    start of the jerk rows by the least amount: the tyre's limit holds, the comfort jerk gives.
+    """
+    u, (lo, hi), (j_lo, j_hi) = previous_cmd_mps2, accel_bounds_mps2, jerk_bounds_mps3
+    reach_hi = u + j_hi * step_s
+    if reach_hi < lo:
+        lo = max(reach_hi, grip_min_mps2)
+    start = min(max(u, lo - j_hi * step_s), hi - j_lo * step_s)
+    return start, (lo, hi), abs(start - u) / step_s
 
 
 def emergency_preview(preview_mps2: np.ndarray, pred_speed_mps: float, step_s: float) -> np.ndarray:
@@ -140,6 +196,8 @@ class MPCController:
         self.config = config
         self.sample_period_s = config.sample_period_s
         self.lag_s = context.lag_s
+        self.model_lag_s = model_lag_of(config, context.lag_s)
+        """τ̂ of the prediction model and the braking rows."""
         degraded_gap = max(config.time_gap_s, config.degraded_time_gap_s or config.time_gap_s)
         radar_only = config.replace(time_gap_s=degraded_gap)
         if not isinstance(radar_only, MPCConfig):  # replace keeps the class; for the type checker
@@ -156,6 +214,8 @@ class MPCController:
         """The QP of the last solve (with or without V2V); built at the first."""
         self.previous_cmd_mps2 = 0.0
         self._plan_inputs: np.ndarray | None = None
+        self._plan_points: np.ndarray | None = None
+        """w_1 … w_N of the last solved plan (the braking rows' linearisation follows it)."""
         self._plan_age = 0
         self._plan_in_emergency = False
         """The plan was made in an emergency (knowing the braking ahead)."""
@@ -164,6 +224,8 @@ class MPCController:
         """Solves answered by the unconstrained minimiser, without a solver call."""
         self.n_fallbacks = 0
         self.n_matrix_builds = 0
+        self.n_resolves = 0
+        """Second solves of a step whose plan left its braking rows' linearisation band."""
         self._started = False
         self.last_inputs: np.ndarray | None = None
         """The solver's inputs of the last solve (None after a failure or an injected fault), for replays."""
@@ -186,12 +248,13 @@ class MPCController:
             )
         return self._workspaces[c.time_gap_s]
 
-    def _preview(self, observation: Observation) -> tuple[np.ndarray, bool]:
+    def _preview(self, observation: Observation) -> tuple[np.ndarray, bool, float]:
+        """(preview, fresh V2V, age of the predecessor's message [s], 0 without one)."""
         c = self.config
         n, ts, t = c.horizon, c.sample_period_s, observation.time_s
         msg = observation.preceding_msg
         if msg is None or not message_is_fresh(msg, t, c.max_message_age_s):
-            return np.zeros(n), False
+            return np.zeros(n), False, 0.0
         extrapolation, decay_s = c.preview_extrapolation, c.preview_decay_s
         preview = preview_accel_mps2(msg, t, n, ts, extrapolation=extrapolation, decay_time_s=decay_s)
         lead = observation.leading_msg
@@ -200,15 +263,42 @@ class MPCController:
             m = self._lead_shift
             if m < n:
                 np.minimum(preview[m:], lead_preview[: n - m], out=preview[m:])
-        return preview, True
+        return preview, True, max(t - msg.send_time_s, 0.0)
+
+    def _dead_time_s(self, qp: CondensedQP, age_s: float, accel_max_mps2: float, brake_decel_mps2: float) -> float:
+        """t_d of the braking rows (``MPCConfig.reaction_time_s``): the step's own value, or the
+        one in force while that is no more than :data:`DEAD_TIME_BAND_S` above it (fewer
+        matrix rebuilds; a longer dead time only adds margin)."""
+        c = self.config
+        ramp_s = c.brake_rise_time_s * (1.0 + max(accel_max_mps2, 0.0) / brake_decel_mps2)
+        t_d = c.reaction_time_s + age_s + 0.5 * ramp_s
+        in_force = qp.dead_time_s
+        if t_d <= in_force <= t_d + DEAD_TIME_BAND_S:
+            return float(in_force)
+        return t_d + 0.5 * DEAD_TIME_BAND_S
+
+    def _points(self, qp: CondensedQP, state: np.ndarray, dead_time_s: float) -> np.ndarray:
+        """w̄_1 … w̄_N for this step: those in force while the previous plan, shifted by one
+        sample, stays within ±β of them; else that shifted plan (the current w without one)."""
+        plan = self._plan_points
+        if plan is None:
+            w0 = state[2] + (dead_time_s + self.model_lag_s) * state[3]
+            shifted = np.full(qp.horizon, w0)
+        else:
+            shifted = np.concatenate([plan[1:], plan[-1:]])
+        in_force = qp.linear_points_mps
+        if dead_time_s == qp.dead_time_s and np.all(np.abs(shifted - in_force) <= qp.speed_band_mps):
+            return in_force
+        return shifted
 
     def step(self, observation: Observation) -> Command:
         c = self.config
         ts = c.sample_period_s
         mu = observation.mu_estimate
         a_lo, a_hi = accel_limits_mps2(c, mu)
-        u_prev = self.previous_cmd_mps2 if self._started else clip(observation.accel_mps2, a_lo, a_hi)
-        u_prev = clip(u_prev, a_lo, a_hi)
+        a_e = emergency_accel_min_mps2(c, mu)
+        grip_min = -mu * GRAVITY_MPS2
+        u_applied = self.previous_cmd_mps2 if self._started else clip(observation.accel_mps2, a_lo, a_hi)
         self._started = True
         v, a = observation.speed_mps, observation.accel_mps2
         speed_cmd = c.speed_gain_1ps * (observation.set_speed_mps - v)
@@ -219,37 +309,58 @@ class MPCController:
         elif radar is RADAR_HELD:
             r, rdot, radar_held = hold.range_m, hold.range_rate_mps, True
         else:  # no radar target (for longer than the hold): speed control under the target-loss ceiling
-            j_lo, j_hi = jerk_limits_mps3(c, a_lo, False)
-            ceiling = hold.accel_ceiling_mps2
-            u = clip(clip(min(speed_cmd, ceiling), u_prev + j_lo * ts, u_prev + j_hi * ts), a_lo, a_hi)
-            self.previous_cmd_mps2 = u
-            self._plan_inputs = None
-            return Command(u, Mode.SPEED, diagnostics=(math.nan, math.nan, math.nan))
+            return self._speed_step(observation, speed_cmd, u_applied, (a_lo, a_hi), grip_min)
         update_start = time.perf_counter()
-        preview, connected = self._preview(observation)
-        decel = -a_lo
-        margin = braking_margin_m(r, v, v + rdot, decel, c)
-        closing_decel = min(float(preview[0]), 0.0) - (rdot * rdot if rdot < 0.0 else 0.0) / (
+        preview, connected, age = self._preview(observation)
+        qp, solver, law = self._workspace(connected)
+        self.qp = qp
+        b_e, b_p = -a_e, max(mu * GRAVITY_MPS2, -a_e)
+        dead_time = self._dead_time_s(qp, age, a_hi, b_e)
+        tau = self.model_lag_s
+        margin = stopping_margin_m(
+            r,
+            v,
+            a,
+            v + rdot,
+            dead_time_s=dead_time,
+            lag_s=tau,
+            decel_mps2=b_e,
+            pred_decel_mps2=b_p,
+            standstill_gap_m=c.standstill_gap_m,
+        )
+        closing_decel = min(float(preview.min()), 0.0) - (rdot * rdot if rdot < 0.0 else 0.0) / (
             2.0 * max(r - c.standstill_gap_m, 0.1)
         )
-        threshold = min(c.emergency_decel_mps2, EMERGENCY_GRIP_SHARE * decel)
+        threshold = min(c.emergency_decel_mps2, EMERGENCY_GRIP_SHARE * -a_lo)
         emergency = (
-            preview[0] < -threshold
+            preview.min() < -threshold
             or margin < 0.0
             or closing_decel < -threshold
             or self.last_slack_m > EMERGENCY_SLACK_M
         )
-        j_lo, j_hi = jerk_limits_mps3(c, a_lo, emergency)
+        j_lo, j_hi = jerk_limits_mps3(c, a_lo, emergency, a_e)
         if emergency:
             preview = emergency_preview(preview, v + rdot, ts)
-        qp, solver, law = self._workspace(connected)
-        self.qp = qp
-        linear_speed = v if qp.needs_braking_rows(v, decel) else qp.linear_speed_mps
+        u_start, (lo, hi), relaxation = first_move_bounds(
+            u_applied, (a_e if emergency else a_lo, a_hi), (j_lo, j_hi), ts, grip_min
+        )
         state = np.array([r - c.standstill_gap_m - qp.time_gap_s * v, rdot, v, a])
-        rebuilt = qp.update(StepData(state, preview, u_prev, (a_lo, a_hi), (j_lo, j_hi), linear_speed, decel))
+        points = self._points(qp, state, dead_time)
+        data = StepData(state, preview, u_start, (lo, hi), (j_lo, j_hi), float(points[0]), b_e, points, b_p, dead_time)
+        rebuilt = qp.update(data)
         self.n_matrix_builds += rebuilt
         solve_start = time.perf_counter()
         outcome = solver.solve(qp, rebuilt)
+        plan_points = None
+        if outcome.inputs is not None and np.all(np.isfinite(outcome.inputs)):
+            plan_points = qp.plan_points_mps(state, outcome.inputs)
+            if np.any(np.abs(plan_points - points) > qp.speed_band_mps):  # the secant may overstate: again on the plan
+                self.n_resolves += 1
+                again = data._replace(linear_speed_mps=float(plan_points[0]), linear_points_mps=plan_points)
+                self.n_matrix_builds += qp.update(again)
+                outcome = solver.solve(qp, True)
+                if outcome.inputs is not None and np.all(np.isfinite(outcome.inputs)):
+                    plan_points = qp.plan_points_mps(state, outcome.inputs)
         solve_end = time.perf_counter()
         self.n_solves += 1
         self.n_unconstrained += outcome.unconstrained
@@ -259,26 +370,33 @@ class MPCController:
         failed = self._solver_fault or observation.solver_fault
         if outcome.inputs is not None and not failed and np.all(np.isfinite(outcome.inputs)):
             self.last_inputs, self.last_slack_m = outcome.inputs, outcome.slack_m
-            inputs = np.clip(outcome.inputs, a_lo, a_hi)
-            self._plan_inputs, self._plan_age, self._plan_in_emergency = inputs, 0, emergency
-            slack = outcome.slack_m
+            inputs = np.clip(outcome.inputs, lo, hi)
+            self._plan_age, self._plan_in_emergency = 0, emergency
+            slack, slacks = outcome.slack_m, outcome.slacks
+            self._plan_points = plan_points
         else:
             status = SolverStatus.FALLBACK
             self.n_fallbacks += 1
             # a failed solve says nothing, an injected fault's discarded solution included: its
             # slack must not flag the next step an emergency
             self.last_inputs, self.last_slack_m = None, math.nan
-            inputs = self._fallback_inputs(law, u_prev, state, preview, margin, emergency, (a_lo, a_hi, j_lo, j_hi))
-            slack = math.nan
+            bounds = (lo, hi, j_lo, j_hi)
+            inputs = self._fallback_inputs(law, u_start, state, preview, margin, emergency, bounds)
+            slack, slacks = math.nan, FAILED_SLACKS
+            self._plan_points = None
         u = float(inputs[0])
         if speed_cmd < u:
-            u_speed = clip(clip(speed_cmd, u_prev + j_lo * ts, u_prev + j_hi * ts), a_lo, a_hi)
+            u_speed = clip(clip(speed_cmd, u_start + j_lo * ts, u_start + j_hi * ts), lo, hi)
             if u_speed < u:
                 u, mode = u_speed, Mode.SPEED
         ceiling = hold.accel_ceiling_mps2  # 0 on V2V alone: it locates the predecessor, not its lane
         if u > ceiling:
-            u = max(ceiling, u_prev + j_lo * ts)
+            u = max(ceiling, u_start + j_lo * ts)
         self.previous_cmd_mps2 = u
+        inputs = inputs.copy()
+        inputs[0] = u  # the broadcast plan starts with the command applied, in every mode
+        if status is SolverStatus.OPTIMAL:
+            self._plan_inputs = inputs
         planned = qp.predicted_accel_mps2(state, preview, inputs)
         plan = Plan(observation.time_s, ts, (a, *planned.tolist()))
         update_time = solve_start - update_start
@@ -289,8 +407,39 @@ class MPCController:
             solve_end - solve_start,
             outcome.iterations,
             plan,
-            (update_time, slack, float(preview[0]) if connected else math.nan),
+            (
+                update_time,
+                slack,
+                float(preview[0]) if connected else math.nan,
+                *slacks,
+                dead_time,
+                relaxation,
+                float(emergency),
+            ),
         )
+
+    def _speed_step(
+        self,
+        observation: Observation,
+        speed_cmd: float,
+        u_applied: float,
+        accel_bounds: tuple[float, float],
+        grip_min: float,
+    ) -> Command:
+        """No radar target: the speed law under the hold's target-loss ceiling, jerk-limited,
+        and the plan of that command held (through the model's lag)."""
+        c, ts = self.config, self.config.sample_period_s
+        j_lo, j_hi = jerk_limits_mps3(c, accel_bounds[0], False)
+        u_start, (lo, hi), relaxation = first_move_bounds(u_applied, accel_bounds, (j_lo, j_hi), ts, grip_min)
+        ceiling = self._radar_hold.accel_ceiling_mps2
+        u = clip(clip(min(speed_cmd, ceiling), u_start + j_lo * ts, u_start + j_hi * ts), lo, hi)
+        self.previous_cmd_mps2 = u
+        self._plan_inputs = self._plan_points = None
+        a = observation.accel_mps2
+        decay = np.exp(-ts * np.arange(1, c.horizon + 1) / self.model_lag_s)
+        plan = Plan(observation.time_s, ts, (a, *(u + (a - u) * decay).tolist()))
+        nan = math.nan
+        return Command(u, Mode.SPEED, plan=plan, diagnostics=(nan, nan, nan, nan, nan, nan, nan, relaxation, 0.0))
 
     def _fallback_inputs(
         self,

@@ -8,32 +8,54 @@ x = [e, Δv, v, a]ᵀ, input u = a_des, disturbance d = a_p (the predecessor's a
     \\dot v = a, \\qquad \\dot a = \\frac{u - a}{\\tau}
 
 e = R − (d_min + h v) is the spacing error, Δv = v_p − v the relative speed (radar Ṙ),
-τ the nominal lag from ``ControllerContext.lag_s``. u and d are held over each sample
-period T_s (zero-order hold); the discretisation x_{k+1} = A x_k + B u_k + E d_k is exact
-(matrix exponential of the augmented system). Over the horizon N the predictions are
-affine in the inputs U = (u_0 … u_{N−1}) (condensed form): X = Φ x_0 + Γ U + Ψ D.
+τ the model's lag (``MPCConfig.model_lag_s``, by default the plant's nominal lag from
+``ControllerContext.lag_s``). u and d are held over each sample period T_s (zero-order
+hold); the discretisation x_{k+1} = A x_k + B u_k + E d_k is exact (matrix exponential of
+the augmented system). Over the horizon N the predictions are affine in the inputs
+U = (u_0 … u_{N−1}) (condensed form): X = Φ x_0 + Γ U + Ψ D.
 
-**Cost** (½ of) Σ_{k=1}^{N} (q_e e_k² + q_v Δv_k² + q_a a_k²) + p_e e_N² + p_v Δv_N²
-+ Σ_{k=0}^{N−1} r_j ((u_k − u_{k−1})/T_s)² + w₁ ε + ½ w₂ ε², u_{−1} the command applied last.
+**Cost** (½ of) Σ_{k=1}^{N−1} (q_e e_k² + q_v Δv_k² + q_a a_k²) + ξ_Nᵀ P ξ_N
++ Σ_{k=0}^{N−1} r_j ((u_k − u_{k−1})/T_s)² + Σ_c (w₁,c ε_c + ½ w₂,c ε_c²), u_{−1} the command
+applied last, ξ_N = [e_N, Δv_N, a_N, u_{N−1}]. The terminal weight P (``terminal_cost="dare"``)
+solves the discrete algebraic Riccati equation of the same stage cost on ξ with the jerk
+Δu_k = u_k − u_{k−1} as input (v is left out: it enters neither the cost nor the dynamics
+of e, Δv and a, and its unit eigenvalue is not detectable), so ξ_Nᵀ P ξ_N is the cost of
+driving on beyond the horizon with the unconstrained optimal law behind a predecessor at
+constant speed: the finite horizon then costs what the infinite one does wherever no row is
+active (J. B. Rawlings, D. Q. Mayne, M. M. Diehl, *Model Predictive Control: Theory,
+Computation, and Design*, 2nd ed., 2017, sec. 2.5). ``"diagonal"``: P = diag(q_e + p_e,
+q_v + p_v, q_a, 0), the first iteration's extra weights.
 
-**Constraints**, with one slack ε ≥ 0 [m] shared by the two soft ones:
+**Constraints**, each soft class with a slack of its own (z = (U, ε_gap, ε_brake, ε_stand)):
 
 - input: a_min(μ̂) ≤ u_k ≤ a_max(μ̂) (hard);
 - jerk: j_min T_s ≤ u_k − u_{k−1} ≤ j_max T_s (hard; one pair per step, see
   :mod:`.config` for their law);
-- gap: R_k = e_k + d_min + h v_k ≥ d_min − ε (soft);
-- standstill (soft): v_k ≥ −ε, since the plant stops and never reverses (without it the
-  linear model lets a reversing ego "open" the gap and eases the brake before the stop);
-- braking distance (soft): if the predecessor brakes at b from step k on and the ego follows
-  after a reaction time t_r at b too, the ego stops behind it:
-  R_k − t_r v_k − (v_k² − v_{p,k}²)/(2b) ≥ d_min − ε, b = |a_min(μ̂)|. The predecessor's
-  speed v_{p,k} = v_p + T_s Σ_{j<k} a_{p,j} is known from the preview; the ego's v_k² is
-  replaced by its secant bound v_k² ≤ 2 v̄ v_k − v̄² + β² valid for |v_k − v̄| ≤ β, so the
-  linear row is conservative for the horizon steps whose predicted speed stays within ±β of
-  the linearisation speed v̄ and optimistic by ((v_k − v̄)² − β²)/(2b) for those beyond (in
-  a hard braking the later steps of the horizon are). The matrix is rebuilt (v̄ := current
-  speed) when the current speed leaves the band or μ̂ changes; otherwise only vectors change
-  from step to step.
+- gap: R_k = e_k + d_min + h v_k ≥ d_min − ε_gap [m];
+- standstill: v_k ≥ −ε_stand [m/s], since the plant stops and never reverses (without it
+  the linear model lets a reversing ego "open" the gap and eases the brake before the stop);
+- braking distance, k = 1 … N (the last one the terminal safe-stop condition):
+  :func:`stopping_distance_m` of the ego from x_k, braking at b_e after a dead time t_d,
+  through its lag τ, stays d_min behind where the predecessor stops braking at b_p from its
+  previewed speed v_p,k: R_k − D_e(v_k, a_k) + v_p,k²/(2 b_p) ≥ d_min − ε_brake [m].
+  D_e holds w_k² (w = v + (t_d + τ) a); it is replaced by the secant
+  w_k² ≤ 2 w̄_k w_k − w̄_k² + β² of row k's own linearisation point w̄_k, an upper bound
+  for |w_k − w̄_k| ≤ β. The points follow the previous plan (its w_k, shifted by one sample)
+  and are moved whenever that plan leaves a band, and the controller re-solves once with the
+  plan's own points when its solution leaves them (:mod:`.controller`), so that the row never
+  states a larger margin than the exact condition. The rows' matrix changes only then, and
+  when μ̂ or the dead time changes.
+
+**Why a feasible plan keeps the car safe** (the invariance argument). Row k says: from the
+planned x_k the ego can still stop at least d_min behind the predecessor, whatever the
+predecessor does from then on as long as it brakes no harder than b_p and the ego reacts
+within t_d. The rows of k = 1 … N hold for the applied first input too, so after each step
+the car is in that safe set; the last row puts the end of the plan there as well (the
+terminal safe-stop condition), so the plan shifted by one sample and closed by braking at b_e
+is again a plan every braking row accepts, and the controller's emergency fallback
+(:mod:`.controller`) is exactly that braking. Nothing here holds if the predecessor brakes
+harder than μ̂ g (a grip estimate below the road's), or the plant's lag or dead time exceed
+the model's.
 """
 
 from __future__ import annotations
@@ -109,7 +131,69 @@ class Weights:
     terminal_spacing_error: float
     terminal_relative_speed: float
     slack_linear: float
+    """w₁ of the gap and braking slacks [1/m]."""
     slack_quadratic: float
+    """w₂ of the gap and braking slacks [1/m²]."""
+    standstill_slack_linear: float = 1.0e3
+    """w₁ of the standstill slack [s/m]."""
+    standstill_slack_quadratic: float = 1.0e4
+    """w₂ of the standstill slack [s²/m²]."""
+    terminal_cost: str = "dare"
+    """``"dare"`` (P of the Riccati equation) or ``"diagonal"`` (module docstring)."""
+
+
+N_SLACKS = 3
+GAP_SLACK, BRAKE_SLACK, STAND_SLACK = range(N_SLACKS)
+"""Indices of ε_gap [m], ε_brake [m] and ε_stand [m/s] after the N inputs in z."""
+_REDUCED = [E_, DV_, A_]
+"""e, Δv and a: the states of the terminal cost (with u_{N−1})."""
+
+
+def terminal_weight(a: np.ndarray, b: np.ndarray, weights: Weights, step_s: float) -> np.ndarray:
+    """P on ξ = [e, Δv, a, u_{−1}] [SI²]: the Riccati solution (module docstring), or the
+    diagonal extra weights.
+
+    ξ⁺ = [[A_r, B_r], [0, 1]] ξ + [B_r; 1] Δu, stage cost ξᵀ Q ξ + r_j Δu²/T_s² with
+    Q = diag(q_e, q_v, q_a, 0); P = Q + Āᵀ P Ā − Āᵀ P B̄ (R + B̄ᵀ P B̄)⁻¹ B̄ᵀ P Ā.
+    """
+    w = weights
+    q = np.diag([w.spacing_error, w.relative_speed, w.accel, 0.0])
+    if w.terminal_cost == "diagonal":
+        return q + np.diag([w.terminal_spacing_error, w.terminal_relative_speed, 0.0, 0.0])
+    r = _REDUCED
+    a_aug = np.zeros((4, 4))
+    a_aug[:3, :3], a_aug[:3, 3], a_aug[3, 3] = a[np.ix_(r, r)], b[r], 1.0
+    b_aug = np.append(b[r], 1.0)[:, None]
+    return scipy.linalg.solve_discrete_are(a_aug, b_aug, q, np.array([[w.jerk / step_s**2]]))
+
+
+def stopping_distance_m(
+    speed_mps: np.ndarray | float,
+    accel_mps2: np.ndarray | float,
+    dead_time_s: float,
+    lag_s: float,
+    decel_mps2: float,
+) -> np.ndarray | float:
+    """An upper bound of the distance [m] a lagged car needs to stop: from speed v and
+    acceleration a it keeps a for the dead time t_d, then commands −b through its first-order
+    lag τ.
+
+    After the dead time (v₁ = v + a t_d) the speed is v₁ − b t + (a + b) τ (1 − e^{−t/τ})
+    ≤ w + b τ − b t with w = v₁ + a τ = v + (t_d + τ) a (for a ≥ −b), so
+
+    D = t_d v + ½ a t_d² + τ w + w²/(2b) + ½ b τ²
+
+    (the area under that line until it reaches 0; a stop with no lag and no dead time gives
+    v²/(2b)). The last term is what the line overstates in the first τ.
+    """
+    w = speed_mps + (dead_time_s + lag_s) * accel_mps2
+    return (
+        dead_time_s * speed_mps
+        + 0.5 * accel_mps2 * dead_time_s**2
+        + lag_s * w
+        + w * w / (2.0 * decel_mps2)
+        + 0.5 * decel_mps2 * lag_s**2
+    )
 
 
 FEASIBILITY_TOL = 1e-9
@@ -122,7 +206,8 @@ class StepData(NamedTuple):
     """What one MPC step changes: the one object every formulation reads (by these names).
 
     The matrices of a :class:`CondensedQP` depend on the model, the weights, the horizon and
-    the braking rows' operating point (v̄, b, rebuilt rarely); everything else is here.
+    the braking rows' operating point (w̄_k, b_e, b_p, t_d; rebuilt when it moves); everything
+    else is here.
     """
 
     state: np.ndarray
@@ -130,34 +215,47 @@ class StepData(NamedTuple):
     preview_mps2: np.ndarray
     """The predecessor's acceleration a_p,0 … a_p,N−1 at the N sample instants."""
     previous_cmd_mps2: float
-    """u_{−1}, the command applied last (already within the input bounds)."""
+    """u_{−1}, the command the jerk rows start from: the command applied last, moved only as
+    far as needed for a first move within both the jerk and the input bounds."""
     accel_bounds_mps2: tuple[float, float]
-    """(a_min(μ̂), a_max(μ̂)): a_min ≤ u_k ≤ a_max."""
+    """(a_min, a_max): a_min ≤ u_k ≤ a_max."""
     jerk_bounds_mps3: tuple[float, float]
     """(j_min, j_max): j_min T_s ≤ u_k − u_{k−1} ≤ j_max T_s."""
     linear_speed_mps: float
-    """v̄, the linearisation speed of the braking rows in force at this step."""
+    """w̄_1, the first braking row's linearisation point (all of them: ``linear_points_mps``)."""
     brake_decel_mps2: float
-    """b = |a_min(μ̂)|, the deceleration of the braking rows."""
+    """b_e, the ego's braking in the braking rows (its emergency limit on this road)."""
+    linear_points_mps: np.ndarray | None = None
+    """w̄_1 … w̄_N of the braking rows [m/s]; None: ``linear_speed_mps`` for every row."""
+    pred_brake_decel_mps2: float | None = None
+    """b_p, the predecessor's braking assumed in the braking rows; None: b_e."""
+    dead_time_s: float | None = None
+    """t_d of the braking rows [s]; None: the QP's ``reaction_time_s``."""
 
     def pred_speed_mps(self, step_s: float) -> np.ndarray:
         """v_p,k = max(v + Δv + T_s Σ_{j≤k} a_p,j, 0), the predecessor's speed at x_{k+1}."""
         x = self.state
         return np.maximum(x[DV_] + x[V_] + step_s * np.cumsum(self.preview_mps2), 0.0)
 
+    def points(self, horizon: int) -> np.ndarray:
+        """w̄_1 … w̄_N (``linear_points_mps``, or ``linear_speed_mps`` repeated)."""
+        if self.linear_points_mps is None:
+            return np.full(horizon, self.linear_speed_mps)
+        return self.linear_points_mps
+
 
 class CondensedQP:
-    """The inputs-and-slack QP of one MPC, z = (u_0 … u_{N−1}, ε):
+    """The inputs-and-slacks QP of one MPC, z = (u_0 … u_{N−1}, ε_gap, ε_brake, ε_stand):
 
-    minimise ½ zᵀ H z + fᵀ z subject to lower ≤ (z; G z) ≤ upper, where the first N + 1
+    minimise ½ zᵀ H z + fᵀ z subject to lower ≤ (z; G z) ≤ upper, where the first N + 3
     entries of the bounds are simple bounds on z and G holds N jerk rows, N gap rows, N
     braking rows and N standstill rows. :meth:`update` takes one step's :class:`StepData`
-    (``step``); ``braking_rows`` rebuilds the part of G that depends on the linearisation
-    speed and μ̂.
+    (``step``); :meth:`braking_rows` rebuilds the part of G that depends on the braking rows'
+    operating point.
 
     **One affine map per step.** With p = (x_0, a_p,0 … a_p,N−1, u_{−1}, 1), f, the soft
-    rows' lower bounds and the scaled predecessor speeds v_p,k/√(2b) are one matrix product
-    V p; the braking rows' lower bound adds −max(v_p,k, 0)²/(2b), the one nonlinear term.
+    rows' lower bounds and the scaled predecessor speeds v_p,k/√(2 b_p) are one matrix product
+    V p; the braking rows' lower bound adds −max(v_p,k, 0)²/(2 b_p), the one nonlinear term.
     ``linear``, ``lower`` and ``upper`` are filled from it when first read after an update.
 
     **The unconstrained minimiser.** H is block diagonal in (U, ε) and f_ε = w₁ > 0, so
@@ -165,11 +263,10 @@ class CondensedQP:
     If (U*, 0) satisfies every row it is the QP's solution (a convex QP's minimiser over a
     larger set that lies in the feasible set). :meth:`unconstrained_inputs` checks that with
     one product C p of the residuals of all rows at (U*, 0) (C = G K − V, bounds in the last
-    column). The braking residual has the nonlinear term +max(v_p,k, 0)²/(2b); C holds its
-    tangent at v₀ = max(v̄, 0) instead, (2 v₀ v_p,k − v₀²)/(2b), a lower bound of it for every
-    v_p,k (the difference is (v_p,k − v₀)²/(2b) ≥ 0, or −(2 v₀ v_p,k − v₀²)/(2b) ≥ 0 where
-    v_p,k < 0), so a step that passes with the tangent passes exactly; only where the
-    tangent alone fails is the exact term computed.
+    column). The braking residual has the nonlinear term +max(v_p,k, 0)²/(2 b_p); C holds its
+    tangent at v₀,k = max(w̄_k, 0), (2 v₀ v_p,k − v₀²)/(2 b_p), a lower bound of it for every
+    v_p,k, so a step that passes with the tangent passes exactly; only where the tangent
+    alone fails is the exact term computed.
     """
 
     def __init__(
@@ -188,8 +285,10 @@ class CondensedQP:
         self.horizon = n
         self.step_s = step_s
         self.time_gap_s = time_gap_s
+        self.lag_s = lag_s
         self.standstill_gap_m = standstill_gap_m
         self.reaction_time_s = reaction_time_s
+        """t_d when a step names none (the fixed part of the dead time) [s]."""
         self.speed_band_mps = speed_band_mps
         self.weights = weights
         self.a, self.b, self.e = discrete_model(time_gap_s, lag_s, step_s)
@@ -199,130 +298,187 @@ class CondensedQP:
         q = np.zeros(N_STATES)
         q[E_], q[DV_], q[A_] = w.spacing_error, w.relative_speed, w.accel
         qbar = np.tile(q, n)
-        qbar[(n - 1) * N_STATES + E_] += w.terminal_spacing_error
-        qbar[(n - 1) * N_STATES + DV_] += w.terminal_relative_speed
+        qbar[(n - 1) * N_STATES :] = 0.0  # the last stage: in the terminal weight
+        self.terminal_weight = terminal_weight(self.a, self.b, w, step_s)
+        """P on ξ_N = [e_N, Δv_N, a_N, u_{N−1}] (module docstring)."""
+        # ξ_N = Φ_s x_0 + Γ_s U + Ψ_s D
+        last = [(n - 1) * N_STATES + i for i in _REDUCED]
+        phi_s, gamma_s, psi_s = np.zeros((4, N_STATES)), np.zeros((4, n)), np.zeros((4, n))
+        phi_s[:3], gamma_s[:3], psi_s[:3] = phi[last], gamma[last], psi[last]
+        gamma_s[3, n - 1] = 1.0
         diff = np.eye(n) - np.eye(n, k=-1)  # (u_k − u_{k−1}), row 0 without u_{−1}
         jerk_weight = w.jerk / step_s**2
         gq = gamma.T * qbar  # Γᵀ Q̄
-        self.n_vars = n + 1
-        h = np.zeros((n + 1, n + 1))
-        h[:n, :n] = gq @ gamma + jerk_weight * diff.T @ diff
-        h[n, n] = w.slack_quadratic
+        gp = gamma_s.T @ self.terminal_weight
+        self.n_vars = n + N_SLACKS
+        h = np.zeros((self.n_vars, self.n_vars))
+        h[:n, :n] = gq @ gamma + gp @ gamma_s + jerk_weight * diff.T @ diff
+        h[n + GAP_SLACK, n + GAP_SLACK] = h[n + BRAKE_SLACK, n + BRAKE_SLACK] = w.slack_quadratic
+        h[n + STAND_SLACK, n + STAND_SLACK] = w.standstill_slack_quadratic
         self.hessian = h
         # constraint rows
         rows_e = np.arange(n) * N_STATES + E_
         rows_v = np.arange(n) * N_STATES + V_
-        self._rows_e, self._rows_v = rows_e, rows_v
         rows_a = np.arange(n) * N_STATES + A_
+        self._rows_e, self._rows_v = rows_e, rows_v
         self._phi_a, self._gamma_a = phi[rows_a], gamma[rows_a]
-        self.constraints = np.zeros((4 * n, n + 1))
+        self._phi_v, self._gamma_v = phi[rows_v], gamma[rows_v]
+        self._psi_v = psi[rows_v]
+        self.constraints = np.zeros((4 * n, self.n_vars))
         self.constraints[:n, :n] = diff
         self.constraints[n : 2 * n, :n] = gamma[rows_e] + time_gap_s * gamma[rows_v]
-        self.constraints[n : 2 * n, n] = 1.0
-        self.constraints[2 * n :, n] = 1.0
+        self.constraints[n : 2 * n, n + GAP_SLACK] = 1.0
+        self.constraints[2 * n : 3 * n, n + BRAKE_SLACK] = 1.0
         self.constraints[3 * n :, :n] = gamma[rows_v]
+        self.constraints[3 * n :, n + STAND_SLACK] = 1.0
         # p = (x_0, a_p, u_{-1}, 1): its blocks
         self.p_state = slice(0, N_STATES)
         self.p_preview = slice(N_STATES, N_STATES + n)
         self.p_previous_cmd = N_STATES + n
         self._p = np.zeros(N_STATES + n + 2)
         self._p[-1] = 1.0
-        # V: rows f_U (n), gap, braking and standstill lower bounds (3n), v_p/√(2b) (n)
-        vec = np.zeros((5 * n, self._p.size))
-        vec[:n, self.p_state], vec[:n, self.p_preview] = gq @ phi, gq @ psi
+        size = self._p.size
+
+        def in_p(state_rows: np.ndarray, preview_rows: np.ndarray) -> np.ndarray:
+            out = np.zeros((state_rows.shape[0], size))
+            out[:, self.p_state], out[:, self.p_preview] = state_rows, preview_rows
+            return out
+
+        # V: rows f_U (n), gap, braking and standstill lower bounds (3n), v_p/√(2b_p) (n)
+        vec = np.zeros((5 * n, size))
+        vec[:n] = in_p(gq @ phi + gp @ phi_s, gq @ psi + gp @ psi_s)
         vec[0, self.p_previous_cmd] = -jerk_weight
-        vec[n : 2 * n, self.p_state] = -(phi[rows_e] + time_gap_s * phi[rows_v])
-        vec[n : 2 * n, self.p_preview] = -(psi[rows_e] + time_gap_s * psi[rows_v])
-        vec[3 * n : 4 * n, self.p_state], vec[3 * n : 4 * n, self.p_preview] = -phi[rows_v], -psi[rows_v]
+        vec[n : 2 * n] = -in_p(phi[rows_e] + time_gap_s * phi[rows_v], psi[rows_e] + time_gap_s * psi[rows_v])
+        vec[3 * n : 4 * n] = -in_p(phi[rows_v], psi[rows_v])
         self._vec_map = vec
-        self._pred_speed = np.zeros((n, self._p.size))  # v_p,k = v + Δv + T Σ_{j≤k} a_p,j
+        self._pred_speed = np.zeros((n, size))  # v_p,k = v + Δv + T Σ_{j≤k} a_p,j
         self._pred_speed[:, DV_] = self._pred_speed[:, V_] = 1.0
         self._pred_speed[:, self.p_preview] = step_s * np.tril(np.ones((n, n)))
         self.unconstrained_map = -scipy.linalg.cho_solve(scipy.linalg.cho_factor(h[:n, :n]), vec[:n])
         """K with U* = K p: the minimiser without constraints (its first row is the linear law)."""
         k_map = self.unconstrained_map
+        # the braking rows' parts, combined per row by braking_rows: G_b = Γ_e + c_v Γ_v + c_a Γ_a
+        self._brake_parts = tuple(
+            (gamma[rows], gamma[rows] @ k_map, -in_p(phi[rows], psi[rows])) for rows in (rows_e, rows_v, rows_a)
+        )
         jerk_map = diff @ k_map
         jerk_map[0, self.p_previous_cmd] -= 1.0  # u_0 − u_{−1}
         # C: U* (n), then the residuals at (U*, 0) of: u ≥ a_min, u ≤ a_max, jerk ≥ j_min T,
         # jerk ≤ j_max T, gap, standstill, braking with the tangent of its v_p² term (n rows each)
-        check = np.zeros((8 * n, self._p.size))
+        check = np.zeros((8 * n, size))
         check[:n], check[n : 2 * n], check[2 * n : 3 * n] = k_map, k_map, -k_map
         check[3 * n : 4 * n], check[4 * n : 5 * n] = jerk_map, -jerk_map
         check[5 * n : 6 * n] = self.constraints[n : 2 * n, :n] @ k_map - vec[n : 2 * n]
         check[6 * n : 7 * n] = self.constraints[3 * n :, :n] @ k_map - vec[3 * n : 4 * n]
         self._check_map = check
-        self._brake_check = np.zeros((n, self._p.size))
-        # one buffer (lower | linear | v_p/√(2b)) whose varying part (the soft rows' lower
+        self._brake_check = np.zeros((n, size))
+        # one buffer (lower | linear | v_p/√(2b_p)) whose varying part (the soft rows' lower
         # bounds, f_U, f_ε, the scaled speeds) is contiguous: the fill is one product into it
-        m = n + 1
-        buf = np.full(7 * n + 2, -INF)
-        self._lower, self._linear = buf[: 5 * n + 1], buf[5 * n + 1 : 6 * n + 2]
-        self._fill_out, self._speeds = buf[m + n :], buf[6 * n + 2 :]
+        m = self.n_vars
+        buf = np.full(m + 4 * n + m + n, -INF)
+        self._lower, self._linear = buf[: m + 4 * n], buf[m + 4 * n : 2 * m + 4 * n]
+        self._fill_out, self._speeds = buf[m + n :], buf[2 * m + 4 * n :]
         self._brake_lower = self._lower[m + 2 * n : m + 3 * n]
-        self._fill_map = np.zeros((5 * n + 1, self._p.size))
+        self._fill_map = np.zeros((3 * n + m + n, size))
         self._fill_map[: 3 * n] = vec[n : 4 * n]
         self._fill_map[3 * n : 4 * n] = vec[:n]
-        self._fill_map[4 * n, -1] = w.slack_linear
-        self._linear[n] = w.slack_linear
-        self._upper = np.full(n + 1 + 4 * n, INF)
-        self._lower[n] = 0.0  # ε ≥ 0
+        slack_linear = (w.slack_linear, w.slack_linear, w.standstill_slack_linear)
+        self._fill_map[4 * n : 4 * n + N_SLACKS, -1] = slack_linear
+        self._linear[n:] = slack_linear
+        self._upper = np.full(m + 4 * n, INF)
+        self._lower[n:m] = 0.0  # ε ≥ 0
         self._accel: tuple[float, float] | None = None
         self._jerk: tuple[float, float] | None = None
         self._jerk_step = (-INF, INF)
         self._stale = False
         self._zeros = np.zeros(n)
-        self.linear_speed_mps = np.nan
+        self.linear_points_mps = np.full(n, np.nan)
+        """w̄_1 … w̄_N of the braking rows in force."""
         self.brake_decel_mps2 = np.nan
-        self.brake_coef_v = np.nan
+        self.pred_brake_decel_mps2 = np.nan
+        self.dead_time_s = np.nan
+        self.brake_coef_v = np.full(n, np.nan)
+        """c_v,k of braking row k: e_k + c_v,k v_k + c_a,k a_k + ε_brake ≥ rhs_k."""
+        self.brake_coef_a = np.full(n, np.nan)
+        self.brake_const_m = np.full(n, np.nan)
+        """The state-independent part of rhs_k but the predecessor's −v_p,k²/(2 b_p) [m]."""
         self.step = StepData(np.zeros(N_STATES), np.zeros(n), 0.0, (-INF, INF), (-INF, INF), np.nan, np.nan)
         """The data of the current step (:meth:`update`)."""
 
+    @property
+    def linear_speed_mps(self) -> float:
+        """w̄_1, the first braking row's linearisation point (the earlier single v̄)."""
+        return float(self.linear_points_mps[0])
+
     # -- matrices that depend on the operating point -------------------------------------------
     def needs_braking_rows(self, speed_mps: float, brake_decel_mps2: float) -> bool:
-        """True when ``speed_mps`` left the band around v̄ or b changed."""
+        """True when ``speed_mps`` left the band around w̄_1 or b_e changed."""
         return not (
             abs(speed_mps - self.linear_speed_mps) <= self.speed_band_mps and brake_decel_mps2 == self.brake_decel_mps2
         )
 
-    def braking_rows(self, speed_mps: float, brake_decel_mps2: float) -> None:
-        """Rebuild the braking rows of G for v̄ = ``speed_mps`` and b = ``brake_decel_mps2``.
+    def braking_rows(
+        self,
+        speed_mps: float | np.ndarray,
+        brake_decel_mps2: float,
+        pred_brake_decel_mps2: float | None = None,
+        dead_time_s: float | None = None,
+    ) -> None:
+        """Rebuild the braking rows of G for the linearisation points w̄_k = ``speed_mps`` (one
+        per row, or one for all), b_e, b_p (None: b_e) and t_d (None: ``reaction_time_s``).
 
-        Row k (state x_{k+1}): e + (h − t_r − v̄/b)·v + ε ≥ −(v_p,k² + v̄² − β²)/(2b)
-        − (the same row's terms of the state and the preview, moved to the right).
+        Row k (state x_{k+1}), from R − D_e + v_p²/(2 b_p) ≥ d_min with the secant of w²
+        (:func:`stopping_distance_m`), s_k = τ + w̄_k/b_e:
+        e + (h − t_d − s_k) v − (½ t_d² + (t_d + τ) s_k) a + ε ≥ −v_p,k²/(2 b_p)
+        + ½ b_e τ² + (β² − w̄_k²)/(2 b_e) − (the same row's state and preview terms).
         """
         n = self.horizon
-        coef_v = self.time_gap_s - self.reaction_time_s - speed_mps / brake_decel_mps2
-        re, rv = self._rows_e, self._rows_v
-        self.brake_coef_v = coef_v
-        g_brake = self.gamma[re] + coef_v * self.gamma[rv]
+        b_e = brake_decel_mps2
+        b_p = b_e if pred_brake_decel_mps2 is None else pred_brake_decel_mps2
+        t_d = self.reaction_time_s if dead_time_s is None else dead_time_s
+        points = np.broadcast_to(np.asarray(speed_mps, dtype=float), (n,)).copy()
+        tau, beta = self.lag_s, self.speed_band_mps
+        s = tau + points / b_e
+        coef_v = self.time_gap_s - t_d - s
+        coef_a = -(0.5 * t_d * t_d + (t_d + tau) * s)
+        const = 0.5 * b_e * tau * tau + (beta * beta - points * points) / (2.0 * b_e)
+        (g_e, gk_e, v_e), (g_v, gk_v, v_v), (g_a, gk_a, v_a) = self._brake_parts
+        cv, ca = coef_v[:, None], coef_a[:, None]
+        g_brake = g_e + cv * g_v + ca * g_a
         self.constraints[2 * n : 3 * n, :n] = g_brake
-        beta = self.speed_band_mps
-        vec = self._vec_map
-        brake = vec[2 * n : 3 * n]
-        brake[:, self.p_state] = -(self.phi[re] + coef_v * self.phi[rv])
-        brake[:, self.p_preview] = -(self.psi[re] + coef_v * self.psi[rv])
-        brake[:, -1] = -(speed_mps * speed_mps - beta * beta) / (2.0 * brake_decel_mps2)
-        vec[4 * n :] = self._pred_speed / math.sqrt(2.0 * brake_decel_mps2)
+        brake = self._vec_map[2 * n : 3 * n]
+        np.add(v_e, cv * v_v + ca * v_a, out=brake)
+        brake[:, -1] = const
+        self._vec_map[4 * n :] = self._pred_speed / math.sqrt(2.0 * b_p)
         self._fill_map[n : 2 * n] = brake
-        self._fill_map[4 * n + 1 :] = vec[4 * n :]
-        # residual without its max(v_p,k, 0)²/(2b); in C with that term's tangent at v₀ = v̄
-        self._brake_check = g_brake @ self.unconstrained_map - brake
-        v0 = max(speed_mps, 0.0)
+        self._fill_map[-n:] = self._vec_map[4 * n :]
+        # residual without its max(v_p,k, 0)²/(2b_p); in C with that term's tangent at v₀,k
+        self._brake_check = gk_e + cv * gk_v + ca * gk_a - brake
+        v0 = np.maximum(points, 0.0)[:, None]
         tangent = self._check_map[7 * n :]
-        tangent[:] = self._brake_check + (v0 / brake_decel_mps2) * self._pred_speed
-        tangent[:, -1] -= v0 * v0 / (2.0 * brake_decel_mps2)
-        self.linear_speed_mps = speed_mps
-        self.brake_decel_mps2 = brake_decel_mps2
+        np.add(self._brake_check, (v0 / b_p) * self._pred_speed, out=tangent)
+        tangent[:, -1] -= (v0 * v0)[:, 0] / (2.0 * b_p)
+        self.linear_points_mps = points
+        self.brake_decel_mps2, self.pred_brake_decel_mps2, self.dead_time_s = b_e, b_p, t_d
+        self.brake_coef_v, self.brake_coef_a, self.brake_const_m = coef_v, coef_a, const
         self._stale = True
 
     # -- per-step data -----------------------------------------------------------------------
     def update(self, step: StepData) -> bool:
-        """Make ``step`` the current step (the braking rows rebuilt if its v̄ or b is not the
-        one in force); True when the constraint matrix changed."""
-        state, preview, u_prev, accel, jerk, v_bar, decel = step
-        rebuilt = v_bar != self.linear_speed_mps or decel != self.brake_decel_mps2
+        """Make ``step`` the current step (the braking rows rebuilt if its operating point is
+        not the one in force); True when the constraint matrix changed."""
+        state, preview, u_prev, accel, jerk, _, decel, points, pred_decel, dead_time = step
+        points = step.points(self.horizon)
+        pred_decel = decel if pred_decel is None else pred_decel
+        dead_time = self.reaction_time_s if dead_time is None else dead_time
+        rebuilt = (
+            decel != self.brake_decel_mps2
+            or pred_decel != self.pred_brake_decel_mps2
+            or dead_time != self.dead_time_s
+            or not np.array_equal(points, self.linear_points_mps)
+        )
         if rebuilt:
-            self.braking_rows(v_bar, decel)
+            self.braking_rows(points, decel, pred_decel, dead_time)
         if accel != self._accel or jerk != self._jerk:  # they change only with μ̂ and emergencies
             self._set_bounds(accel, jerk)
         p = self._p
@@ -334,7 +490,7 @@ class CondensedQP:
         return rebuilt
 
     def _set_bounds(self, accel: tuple[float, float], jerk: tuple[float, float]) -> None:
-        n, m, ts = self.horizon, self.horizon + 1, self.step_s
+        n, m, ts = self.horizon, self.n_vars, self.step_s
         self._accel, self._jerk = accel, jerk
         self._jerk_step = (jerk[0] * ts, jerk[1] * ts)
         self._lower[:n], self._upper[:n] = accel
@@ -362,17 +518,20 @@ class CondensedQP:
                 jerk_bounds_mps3,
                 self.linear_speed_mps,
                 self.brake_decel_mps2,
+                self.linear_points_mps,
+                self.pred_brake_decel_mps2,
+                self.dead_time_s,
             )
         )
 
     def _fill(self) -> None:
         """f and the bounds of the current step from V p (class docstring)."""
         np.dot(self._fill_map, self._p, out=self._fill_out)
-        speeds, brake = self._speeds, self._brake_lower  # v_p,k/√(2b); braking rows' bounds
+        speeds, brake = self._speeds, self._brake_lower  # v_p,k/√(2b_p); braking rows' bounds
         np.maximum(speeds, self._zeros, out=speeds)
         np.multiply(speeds, speeds, out=speeds)
         np.subtract(brake, speeds, out=brake)
-        u_prev, (jerk_lo, jerk_hi), m = self._p[-2], self._jerk_step, self.horizon + 1
+        u_prev, (jerk_lo, jerk_hi), m = self._p[-2], self._jerk_step, self.n_vars
         self._lower[m] = jerk_lo + u_prev  # u_0 − u_{−1} within the jerk bounds
         self._upper[m] = jerk_hi + u_prev
         self._stale = False
@@ -385,7 +544,7 @@ class CondensedQP:
 
     @property
     def linear(self) -> np.ndarray:
-        """f of the current step (N + 1)."""
+        """f of the current step (N + 3)."""
         if self._stale:
             self._fill()
         return self._linear
@@ -427,11 +586,10 @@ class CondensedQP:
 
     # -- the current step's data, for formulations that do not use the condensed rows ---------
     def brake_rhs(self, step: StepData) -> np.ndarray:
-        """−(v_p,k² + v̄² − β²)/(2b) of braking row k [m] (without the state terms)."""
+        """rhs_k of braking row k without the state terms [m]:
+        −v_p,k²/(2 b_p) + ½ b_e τ² + (β² − w̄_k²)/(2 b_e), for the operating point in force."""
         speeds = step.pred_speed_mps(self.step_s)
-        beta = self.speed_band_mps
-        v_bar = step.linear_speed_mps
-        return -(speeds * speeds + v_bar * v_bar - beta * beta) / (2.0 * step.brake_decel_mps2)
+        return self.brake_const_m - speeds * speeds / (2.0 * self.pred_brake_decel_mps2)
 
     @property
     def brake_rhs_m(self) -> np.ndarray:
@@ -457,6 +615,27 @@ class CondensedQP:
         """a_1 … a_N for the inputs U (the acceleration does not depend on the preview)."""
         return self._phi_a @ state + self._gamma_a @ inputs
 
+    def predicted_speed_mps(self, state: np.ndarray, preview_mps2: np.ndarray, inputs: np.ndarray) -> np.ndarray:
+        """v_1 … v_N for the inputs U."""
+        return self._phi_v @ state + self._gamma_v @ inputs
+
+    def braking_margins_m(self, state: np.ndarray, preview_mps2: np.ndarray, inputs: np.ndarray) -> np.ndarray:
+        """The exact braking condition R_k − D_e(v_k, a_k) + v_p,k²/(2 b_p) − d_min of the
+        plan U at x_1 … x_N [m] (no secant), for the operating point in force."""
+        x = self.phi @ state + self.gamma @ inputs + self.psi @ preview_mps2
+        x = x.reshape(self.horizon, N_STATES)
+        v, a = x[:, V_], x[:, A_]
+        vp = np.maximum(state[DV_] + state[V_] + self.step_s * np.cumsum(preview_mps2), 0.0)
+        gap_minus_dmin = x[:, E_] + self.time_gap_s * v
+        stop = stopping_distance_m(v, a, self.dead_time_s, self.lag_s, self.brake_decel_mps2)
+        return gap_minus_dmin - stop + vp * vp / (2.0 * self.pred_brake_decel_mps2)
+
+    def plan_points_mps(self, state: np.ndarray, inputs: np.ndarray) -> np.ndarray:
+        """w_1 … w_N = v_k + (t_d + τ) a_k of the plan U (the braking rows' variable)."""
+        return self._phi_v @ state + self._gamma_v @ inputs + (self.dead_time_s + self.lag_s) * (
+            self._phi_a @ state + self._gamma_a @ inputs
+        )
+
 
 class QPOutcome(NamedTuple):
     """What solving the QP gives, whichever formulation solved it (:mod:`.solvers`)."""
@@ -464,10 +643,22 @@ class QPOutcome(NamedTuple):
     inputs: np.ndarray | None
     """u_0 … u_{N−1} [m/s²], None when the solve failed."""
     slack_m: float
+    """The larger of ε_gap and ε_brake [m]."""
     iterations: int
     unconstrained: bool = False
     """True when the unconstrained minimiser satisfied every row and was returned without a
-    solver call (``iterations`` 0, slack 0; :meth:`CondensedQP.unconstrained_inputs`)."""
+    solver call (``iterations`` 0, slacks 0; :meth:`CondensedQP.unconstrained_inputs`)."""
+    slacks: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    """(ε_gap [m], ε_brake [m], ε_stand [m/s]); NaN when the solve failed."""
+
+
+def outcome_from(z: np.ndarray, horizon: int, iterations: int) -> QPOutcome:
+    """The :class:`QPOutcome` of a solution z = (U, ε_gap, ε_brake, ε_stand)."""
+    gap, brake, stand = (float(z[horizon + i]) for i in range(N_SLACKS))
+    return QPOutcome(z[:horizon], max(gap, brake), iterations, False, (gap, brake, stand))
+
+
+FAILED_SLACKS = (math.nan, math.nan, math.nan)
 
 
 class QPSolver(Protocol):

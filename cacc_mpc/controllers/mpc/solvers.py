@@ -37,7 +37,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ...errors import ConfigError
-from .model import INF, QPOutcome, QPSolver
+from .model import INF, QPOutcome, QPSolver, outcome_from
 
 if TYPE_CHECKING:
     from .model import CondensedQP
@@ -95,7 +95,7 @@ class DaqpSolver:
         z, _, flag, info = self._model.solve()
         if flag <= 0:
             return QPOutcome(None, np.nan, int(info["iterations"]))
-        return QPOutcome(z[: qp.horizon], float(z[qp.horizon]), int(info["iterations"]))
+        return outcome_from(z, qp.horizon, int(info["iterations"]))
 
 
 class UnconstrainedCheck:
@@ -118,7 +118,7 @@ class UnconstrainedCheck:
         if inputs is not None:
             self.skipped += 1
             self._matrix_pending = self._matrix_pending or matrices_changed
-            return QPOutcome(inputs, 0.0, 0, True)
+            return QPOutcome(inputs, 0.0, 0, True, (0.0, 0.0, 0.0))
         changed = matrices_changed or self._matrix_pending
         self._matrix_pending = False
         return self.inner.solve(qp, changed)
@@ -161,8 +161,7 @@ class QpsolversSolver:
         solution = qpsolvers.solve_problem(problem, solver=self.name, **self.options)
         if not solution.found or solution.x is None:
             return QPOutcome(None, np.nan, 0)
-        z = solution.x
-        return QPOutcome(z[: qp.horizon], float(z[qp.horizon]), 0)
+        return outcome_from(solution.x, qp.horizon, 0)
 
 
 def make_solver(solver: str, backend: str, casadi_solver: str, qp: CondensedQP) -> QPSolver:
