@@ -73,7 +73,11 @@ It is a starting position only: the run records NaN for that setting
 
 def equilibrium_gap_m(config: ControllerConfig, speed_mps: float) -> float:
     """Steady-following bumper gap of a constant-time-gap law: d_min + h·v [m] (d_min =
-    :data:`PLACEMENT_STANDSTILL_GAP_M` for a config without one)."""
+    :data:`PLACEMENT_STANDSTILL_GAP_M` for a config without one), or the config's own
+    ``equilibrium_gap_m(speed_mps)`` where it has one."""
+    own = getattr(config, "equilibrium_gap_m", None)
+    if callable(own):  # a law that settles elsewhere than its policy says (the MPC's planning gap)
+        return float(own(speed_mps))
     h, standstill = spacing_policy(config)
     if math.isnan(standstill):
         standstill = PLACEMENT_STANDSTILL_GAP_M

@@ -175,6 +175,15 @@ class MPCConfig(CruiseSettings, V2VSettings, SpacingSettings):
     backend: str = "native"
     """``"native"``: our QP matrices for ``solver``; ``"casadi"``: the same problem written
     in CasADi (solved by ``casadi_solver``), the readable reference."""
+    keep_safe_gap: bool = True
+    """Plan on the gap a stop needs where it exceeds d_min + h v: the cost's spacing policy is
+    d_q + h_q v with h_q = max(h, τ̂ + t_r + T_s + ½ t_rise (1 + a_max/|a_e|) + 0.1 s) (the
+    braking rows' dead time with one sample period for the age of the newest message, and
+    the lag) and d_q = d_min + ½ b_e τ̂² + β²/(2 b_e) + 0.5 m (:func:`planning_time_gap_s`), so
+    that in steady following the braking rows are slack and the loop is the linear one at
+    h_q; results still measure the spacing error against d_min + h v. False: the cost keeps
+    d_min + h v and the braking rows hold the car back wherever that is closer than a stop
+    needs (measured: a limit cycle of the command on the active rows in the oscillations)."""
     model_lag_s: float | None = None
     """τ̂ [s], the lower-level lag of the MPC's prediction model; None: the plant's nominal lag
     (``ControllerContext.lag_s``). Set it to study a model mismatch (a plant slower or faster
@@ -205,6 +214,7 @@ class MPCConfig(CruiseSettings, V2VSettings, SpacingSettings):
         "linearisation_band_mps": POSITIVE,
         "degraded_time_gap_s": OrNone(POSITIVE),
         "model_lag_s": OrNone(POSITIVE),
+        "keep_safe_gap": BOOLEAN,
         "preview_extrapolation": Options(EXTRAPOLATIONS),
         "preview_decay_s": POSITIVE,
         "use_leading_vehicle": BOOLEAN,
@@ -220,9 +230,20 @@ class MPCConfig(CruiseSettings, V2VSettings, SpacingSettings):
         check_solver_name(f"{type(self).__name__}.solver", self.solver, self.backend, self.casadi_solver)
 
     def string_transfer_function(self, lag_s: float, delay_s: float) -> FrequencyResponse:
-        """The sampled-data Γ of the MPC's unconstrained law
+        """The sampled-data Γ of the MPC's unconstrained law at the time gap it plans on
         (:class:`~cacc_mpc.controllers.mpc.linear.SampledStringResponse`)."""
-        return _IMPLEMENTATION["string_response"](self, lag_s, delay_s)
+        return _IMPLEMENTATION["string_response"](planning_config(self, lag_s), lag_s, delay_s)
+
+    def equilibrium_gap_m(self, speed_mps: float, lag_s: float = 0.5) -> float:
+        """The gap the MPC settles at behind a predecessor at constant ``speed_mps`` on a dry
+        road (b_e = |a_e|), its plant's lag ``lag_s``: d_q + h_q v [m]."""
+        h_q = planning_time_gap_s(self, lag_s)
+        if not self.keep_safe_gap:
+            return self.standstill_gap_m + h_q * speed_mps
+        tau, b = model_lag_of(self, lag_s), abs(self.emergency_accel_min_mps2)
+        beta = self.linearisation_band_mps
+        offset = 0.5 * b * tau * tau + beta * beta / (2.0 * b) + SAFE_STANDSTILL_MARGIN_M
+        return self.standstill_gap_m + offset + h_q * speed_mps
 
     def build(self, context: ControllerContext) -> Controller:
         """The :class:`~cacc_mpc.controllers.mpc.controller.MPCController` of one vehicle."""
@@ -251,6 +272,30 @@ def model_lag_of(config: MPCConfig, plant_lag_s: float) -> float:
     return plant_lag_s if config.model_lag_s is None else config.model_lag_s
 
 
+SAFE_GAP_MARGIN_S = 0.1
+"""Added to the planning time gap h_q [s] (:attr:`MPCConfig.keep_safe_gap`)."""
+SAFE_STANDSTILL_MARGIN_M = 0.5
+"""Added to the planning standstill gap d_q [m]."""
+
+
+def planning_time_gap_s(config: MPCConfig, plant_lag_s: float) -> float:
+    """h_q, the time gap the MPC plans on (:attr:`MPCConfig.keep_safe_gap`) [s]."""
+    if not config.keep_safe_gap:
+        return config.time_gap_s
+    brake = abs(config.emergency_accel_min_mps2)
+    ramp_s = config.brake_rise_time_s * (1.0 + max(config.accel_max_mps2, 0.0) / brake)
+    dead_time = config.reaction_time_s + config.sample_period_s + 0.5 * ramp_s
+    return max(config.time_gap_s, model_lag_of(config, plant_lag_s) + dead_time + SAFE_GAP_MARGIN_S)
+
+
+def planning_config(config: MPCConfig, plant_lag_s: float) -> MPCConfig:
+    """``config`` with the time gap it plans on (:func:`planning_time_gap_s`)."""
+    planned = config.replace(time_gap_s=planning_time_gap_s(config, plant_lag_s))
+    if not isinstance(planned, MPCConfig):  # replace keeps the class; for the type checker
+        raise TypeError(type(planned).__name__)
+    return planned
+
+
 def build_qp(config: MPCConfig, lag_s: float) -> CondensedQP:
     """The condensed QP of ``config`` for a vehicle with lower-level lag ``lag_s`` (the
     model's lag wins when ``config.model_lag_s`` is set)."""
@@ -263,4 +308,5 @@ def build_qp(config: MPCConfig, lag_s: float) -> CondensedQP:
         standstill_gap_m=config.standstill_gap_m,
         reaction_time_s=config.reaction_time_s,
         speed_band_mps=config.linearisation_band_mps,
+        reference_margin_m=SAFE_STANDSTILL_MARGIN_M if config.keep_safe_gap else None,
     )

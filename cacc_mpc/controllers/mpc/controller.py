@@ -77,7 +77,7 @@ from ...constants import GRAVITY_MPS2, grip_accel_limits_mps2
 from ..base import Command, ControllerContext, Mode, Observation, SolverStatus, clip
 from ..degraded import RADAR_HELD, RADAR_MEASURED, TARGET_LOST_COAST_S, RadarHold
 from ..prediction import Plan, message_is_fresh, preview_accel_mps2, stop_at_standstill
-from .config import MPCConfig, build_qp, model_lag_of
+from .config import MPCConfig, build_qp, model_lag_of, planning_config
 from .config import weights_of as weights_of  # re-exported: it moved to the config with build_qp
 from .linear import LinearMPCLaw, linear_law
 from .model import FAILED_SLACKS, CondensedQP, StepData, stopping_distance_m
@@ -89,7 +89,7 @@ EMERGENCY_GRIP_SHARE = 0.5
 that is below ``emergency_decel_mps2`` (at μ = 0.2 full braking is 1.96 m/s²: an absolute
 2 m/s² would never see it)."""
 """A previous solve that needed more slack than this [m] marks an emergency (wider jerk)."""
-DEAD_TIME_BAND_S = 0.05
+DEAD_TIME_BAND_S = 0.02
 """The braking rows keep their dead time while the step's is at most this much below it [s]."""
 MAX_FALLBACK_STEPS = 10
 """A previous plan older than this many samples is not reused as a fallback (1 s at 10 Hz)."""
@@ -198,11 +198,12 @@ class MPCController:
         self.lag_s = context.lag_s
         self.model_lag_s = model_lag_of(config, context.lag_s)
         """τ̂ of the prediction model and the braking rows."""
-        degraded_gap = max(config.time_gap_s, config.degraded_time_gap_s or config.time_gap_s)
-        radar_only = config.replace(time_gap_s=degraded_gap)
+        planned = planning_config(config, context.lag_s)
+        degraded_gap = max(planned.time_gap_s, config.degraded_time_gap_s or planned.time_gap_s)
+        radar_only = planned.replace(time_gap_s=degraded_gap)
         if not isinstance(radar_only, MPCConfig):  # replace keeps the class; for the type checker
             raise TypeError(type(radar_only).__name__)
-        self._configs: dict[bool, MPCConfig] = {True: config, False: radar_only}
+        self._configs: dict[bool, MPCConfig] = {True: planned, False: radar_only}
         """The MPC with V2V (True) and without (False, radar only at the larger gap)."""
         self._lead_shift = max(0, round(context.lag_s / config.sample_period_s))
         self.reset()
@@ -344,7 +345,8 @@ class MPCController:
         u_start, (lo, hi), relaxation = first_move_bounds(
             u_applied, (a_e if emergency else a_lo, a_hi), (j_lo, j_hi), ts, grip_min
         )
-        state = np.array([r - c.standstill_gap_m - qp.time_gap_s * v, rdot, v, a])
+        reference_gap = c.standstill_gap_m + qp.reference_offset_m(b_e) + qp.time_gap_s * v
+        state = np.array([r - reference_gap, rdot, v, a])
         points = self._points(qp, state, dead_time)
         data = StepData(state, preview, u_start, (lo, hi), (j_lo, j_hi), float(points[0]), b_e, points, b_p, dead_time)
         rebuilt = qp.update(data)

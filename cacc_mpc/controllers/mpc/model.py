@@ -280,8 +280,14 @@ class CondensedQP:
         standstill_gap_m: float,
         reaction_time_s: float,
         speed_band_mps: float,
+        reference_margin_m: float | None = None,
     ) -> None:
         n = horizon
+        self.reference_margin_m = reference_margin_m
+        """None: e is measured from d_min + h v; a number: from the planning standstill gap
+        d_q = d_min + ½ b_e τ² + β²/(2 b_e) + this (:meth:`reference_offset_m`)."""
+        self.reference_offset = 0.0
+        """d_q − d_min of the operating point in force [m]."""
         self.horizon = n
         self.step_s = step_s
         self.time_gap_s = time_gap_s
@@ -405,6 +411,15 @@ class CondensedQP:
         self.step = StepData(np.zeros(N_STATES), np.zeros(n), 0.0, (-INF, INF), (-INF, INF), np.nan, np.nan)
         """The data of the current step (:meth:`update`)."""
 
+    def reference_offset_m(self, brake_decel_mps2: float) -> float:
+        """d_q − d_min [m] for b_e: the spacing error's reference lies this far behind
+        d_min + h v (0 without a ``reference_margin_m``), so that the braking rows are slack at
+        the reference in steady following (the secant's β²/(2 b_e) and the lag's ½ b_e τ²)."""
+        if self.reference_margin_m is None:
+            return 0.0
+        b, beta = brake_decel_mps2, self.speed_band_mps
+        return 0.5 * b * self.lag_s * self.lag_s + beta * beta / (2.0 * b) + self.reference_margin_m
+
     @property
     def linear_speed_mps(self) -> float:
         """w̄_1, the first braking row's linearisation point (the earlier single v̄)."""
@@ -446,9 +461,14 @@ class CondensedQP:
         cv, ca = coef_v[:, None], coef_a[:, None]
         g_brake = g_e + cv * g_v + ca * g_a
         self.constraints[2 * n : 3 * n, :n] = g_brake
+        offset = self.reference_offset_m(b_e)  # R − d_min = e + offset + h v
+        self.reference_offset = offset
+        self._vec_map[n : 2 * n, -1] = -offset
+        self._fill_map[:n, -1] = -offset
+        self._check_map[5 * n : 6 * n, -1] = offset
         brake = self._vec_map[2 * n : 3 * n]
         np.add(v_e, cv * v_v + ca * v_a, out=brake)
-        brake[:, -1] = const
+        brake[:, -1] = const - offset
         self._vec_map[4 * n :] = self._pred_speed / math.sqrt(2.0 * b_p)
         self._fill_map[n : 2 * n] = brake
         self._fill_map[-n:] = self._vec_map[4 * n :]
