@@ -272,7 +272,7 @@ def model_lag_of(config: MPCConfig, plant_lag_s: float) -> float:
     return plant_lag_s if config.model_lag_s is None else config.model_lag_s
 
 
-SAFE_GAP_MARGIN_S = 0.1
+SAFE_GAP_MARGIN_S = 0.15
 """Added to the planning time gap h_q [s] (:attr:`MPCConfig.keep_safe_gap`)."""
 SAFE_STANDSTILL_MARGIN_M = 0.5
 """Added to the planning standstill gap d_q [m]."""

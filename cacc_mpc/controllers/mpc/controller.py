@@ -80,7 +80,7 @@ from ..prediction import Plan, message_is_fresh, preview_accel_mps2, stop_at_sta
 from .config import MPCConfig, build_qp, model_lag_of, planning_config
 from .config import weights_of as weights_of  # re-exported: it moved to the config with build_qp
 from .linear import LinearMPCLaw, linear_law
-from .model import FAILED_SLACKS, CondensedQP, StepData, stopping_distance_m
+from .model import FAILED_SLACKS, GAP_SLACK, CondensedQP, StepData, stopping_distance_m
 from .solvers import QPSolver, make_solver
 
 EMERGENCY_SLACK_M = 0.01
@@ -231,6 +231,7 @@ class MPCController:
         self.last_inputs: np.ndarray | None = None
         """The solver's inputs of the last solve (None after a failure or an injected fault), for replays."""
         self.last_slack_m = math.nan
+        """ε_gap of the last solve [m]: a plan that could not keep d_min marks an emergency."""
         c = self.config
         self._radar_hold = RadarHold(
             c.radar_hold_s, TARGET_LOST_COAST_S, c.max_message_age_s, hold_predecessor_speed=True
@@ -266,14 +267,18 @@ class MPCController:
                 np.minimum(preview[m:], lead_preview[: n - m], out=preview[m:])
         return preview, True, max(t - msg.send_time_s, 0.0)
 
-    def _dead_time_s(self, qp: CondensedQP, age_s: float, accel_max_mps2: float, brake_decel_mps2: float) -> float:
-        """t_d of the braking rows (``MPCConfig.reaction_time_s``): the step's own value, or the
-        one in force while that is no more than :data:`DEAD_TIME_BAND_S` above it (fewer
-        matrix rebuilds; a longer dead time only adds margin)."""
+    def _dead_time_s(
+        self, qp: CondensedQP, age_s: float, accel_max_mps2: float, brake_decel_mps2: float, exact: bool = False
+    ) -> float:
+        """t_d of the braking rows (``MPCConfig.reaction_time_s``): the step's own value
+        (``exact``), or the one in force while that is no more than :data:`DEAD_TIME_BAND_S`
+        above it (fewer matrix rebuilds; a longer dead time only adds margin)."""
         c = self.config
         ramp_s = c.brake_rise_time_s * (1.0 + max(accel_max_mps2, 0.0) / brake_decel_mps2)
         t_d = c.reaction_time_s + age_s + 0.5 * ramp_s
         in_force = qp.dead_time_s
+        if exact:
+            return t_d
         if t_d <= in_force <= t_d + DEAD_TIME_BAND_S:
             return float(in_force)
         return t_d + 0.5 * DEAD_TIME_BAND_S
@@ -318,12 +323,12 @@ class MPCController:
         b_e, b_p = -a_e, max(mu * GRAVITY_MPS2, -a_e)
         dead_time = self._dead_time_s(qp, age, a_hi, b_e)
         tau = self.model_lag_s
-        margin = stopping_margin_m(
+        margin = stopping_margin_m(  # what the radar sees now: no message age in its dead time
             r,
             v,
             a,
             v + rdot,
-            dead_time_s=dead_time,
+            dead_time_s=self._dead_time_s(qp, 0.0, a_hi, b_e, exact=True),
             lag_s=tau,
             decel_mps2=b_e,
             pred_decel_mps2=b_p,
@@ -371,7 +376,7 @@ class MPCController:
         # an injected failure (cacc_mpc.faults.SolverFault): inject_solver_fault, or the flag of earlier releases
         failed = self._solver_fault or observation.solver_fault
         if outcome.inputs is not None and not failed and np.all(np.isfinite(outcome.inputs)):
-            self.last_inputs, self.last_slack_m = outcome.inputs, outcome.slack_m
+            self.last_inputs, self.last_slack_m = outcome.inputs, outcome.slacks[GAP_SLACK]
             inputs = np.clip(outcome.inputs, lo, hi)
             self._plan_age, self._plan_in_emergency = 0, emergency
             slack, slacks = outcome.slack_m, outcome.slacks
