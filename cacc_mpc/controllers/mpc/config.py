@@ -177,13 +177,22 @@ class MPCConfig(CruiseSettings, V2VSettings, SpacingSettings):
     in CasADi (solved by ``casadi_solver``), the readable reference."""
     keep_safe_gap: bool = True
     """Plan on the gap a stop needs where it exceeds d_min + h v: the cost's spacing policy is
-    d_q + h_q v with h_q = max(h, τ̂ + t_r + T_s + ½ t_rise (1 + a_max/|a_e|) + 0.1 s) (the
-    braking rows' dead time with one sample period for the age of the newest message, and
-    the lag) and d_q = d_min + ½ b_e τ̂² + β²/(2 b_e) + 0.5 m (:func:`planning_time_gap_s`), so
+    d_q + h_q v with h_q = max(h, τ̂ + t_r + ½ t_rise (1 + a_max/|a_e|) + 0.1 s) (the
+    braking rows' dead time and the lag, plus one sample period with
+    ``message_age_margin``; 0.82 s at the defaults) and d_q = d_min + ½ b_e τ̂² + β²/(2 b_e) + 0.5 m (:func:`planning_time_gap_s`), so
     that in steady following the braking rows are slack and the loop is the linear one at
     h_q; results still measure the spacing error against d_min + h v. False: the cost keeps
     d_min + h v and the braking rows hold the car back wherever that is closer than a stop
     needs (measured: a limit cycle of the command on the active rows in the oscillations)."""
+    message_age_margin: bool = False
+    """Add the age δ of the predecessor's newest message to the braking rows' dead time (and
+    one sample period for it to the planning gap). Off by default: the rows take the
+    predecessor's speed from the radar, which is current, so a braking the preview has not
+    shown yet is seen at the ego's next sample, within the fixed dead time T_s; a message's
+    age makes only the preview older, which the extrapolation discounts already (its decay
+    runs from the send time). With it on, every late or lost message (δ ≈ 0.2 s) raises the
+    required gap by about δ·v at once and the car backs off: in the paper's oscillations a
+    follower's L∞ string gain rose to 1.3 (measured, default channel, seed 0)."""
     model_lag_s: float | None = None
     """τ̂ [s], the lower-level lag of the MPC's prediction model; None: the plant's nominal lag
     (``ControllerContext.lag_s``). Set it to study a model mismatch (a plant slower or faster
@@ -215,6 +224,7 @@ class MPCConfig(CruiseSettings, V2VSettings, SpacingSettings):
         "degraded_time_gap_s": OrNone(POSITIVE),
         "model_lag_s": OrNone(POSITIVE),
         "keep_safe_gap": BOOLEAN,
+        "message_age_margin": BOOLEAN,
         "preview_extrapolation": Options(EXTRAPOLATIONS),
         "preview_decay_s": POSITIVE,
         "use_leading_vehicle": BOOLEAN,
@@ -272,7 +282,7 @@ def model_lag_of(config: MPCConfig, plant_lag_s: float) -> float:
     return plant_lag_s if config.model_lag_s is None else config.model_lag_s
 
 
-SAFE_GAP_MARGIN_S = 0.15
+SAFE_GAP_MARGIN_S = 0.1
 """Added to the planning time gap h_q [s] (:attr:`MPCConfig.keep_safe_gap`)."""
 SAFE_STANDSTILL_MARGIN_M = 0.5
 """Added to the planning standstill gap d_q [m]."""
@@ -284,7 +294,8 @@ def planning_time_gap_s(config: MPCConfig, plant_lag_s: float) -> float:
         return config.time_gap_s
     brake = abs(config.emergency_accel_min_mps2)
     ramp_s = config.brake_rise_time_s * (1.0 + max(config.accel_max_mps2, 0.0) / brake)
-    dead_time = config.reaction_time_s + config.sample_period_s + 0.5 * ramp_s
+    age_allowance = config.sample_period_s if config.message_age_margin else 0.0
+    dead_time = config.reaction_time_s + age_allowance + 0.5 * ramp_s
     return max(config.time_gap_s, model_lag_of(config, plant_lag_s) + dead_time + SAFE_GAP_MARGIN_S)
 
 

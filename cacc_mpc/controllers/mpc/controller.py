@@ -79,7 +79,7 @@ from ..degraded import RADAR_HELD, RADAR_MEASURED, TARGET_LOST_COAST_S, RadarHol
 from ..prediction import Plan, message_is_fresh, preview_accel_mps2, stop_at_standstill
 from .config import MPCConfig, build_qp, model_lag_of, planning_config
 from .config import weights_of as weights_of  # re-exported: it moved to the config with build_qp
-from .linear import LinearMPCLaw, linear_law
+from .linear import LinearMPCLaw, law_of
 from .model import FAILED_SLACKS, GAP_SLACK, CondensedQP, StepData, stopping_distance_m
 from .solvers import QPSolver, make_solver
 
@@ -89,8 +89,6 @@ EMERGENCY_GRIP_SHARE = 0.5
 that is below ``emergency_decel_mps2`` (at μ = 0.2 full braking is 1.96 m/s²: an absolute
 2 m/s² would never see it)."""
 """A previous solve that needed more slack than this [m] marks an emergency (wider jerk)."""
-DEAD_TIME_BAND_S = 0.02
-"""The braking rows keep their dead time while the step's is at most this much below it [s]."""
 MAX_FALLBACK_STEPS = 10
 """A previous plan older than this many samples is not reused as a fallback (1 s at 10 Hz)."""
 
@@ -243,11 +241,7 @@ class MPCController:
         c = self._configs[connected]
         if c.time_gap_s not in self._workspaces:
             qp = build_qp(c, self.lag_s)
-            self._workspaces[c.time_gap_s] = (
-                qp,
-                make_solver(c.solver, c.backend, c.casadi_solver, qp),
-                linear_law(c, self.lag_s),
-            )
+            self._workspaces[c.time_gap_s] = (qp, make_solver(c.solver, c.backend, c.casadi_solver, qp), law_of(qp))
         return self._workspaces[c.time_gap_s]
 
     def _preview(self, observation: Observation) -> tuple[np.ndarray, bool, float]:
@@ -267,21 +261,13 @@ class MPCController:
                 np.minimum(preview[m:], lead_preview[: n - m], out=preview[m:])
         return preview, True, max(t - msg.send_time_s, 0.0)
 
-    def _dead_time_s(
-        self, qp: CondensedQP, age_s: float, accel_max_mps2: float, brake_decel_mps2: float, exact: bool = False
-    ) -> float:
-        """t_d of the braking rows (``MPCConfig.reaction_time_s``): the step's own value
-        (``exact``), or the one in force while that is no more than :data:`DEAD_TIME_BAND_S`
-        above it (fewer matrix rebuilds; a longer dead time only adds margin)."""
+    def _dead_time_s(self, accel_max_mps2: float, brake_decel_mps2: float) -> float:
+        """t_d of the braking rows' matrix (``MPCConfig.reaction_time_s``) [s]: the fixed part
+        and half the ramp to the emergency limit; the message age is added per step on the
+        rows' right-hand side (:meth:`~.model.CondensedQP.age_margin_m`)."""
         c = self.config
         ramp_s = c.brake_rise_time_s * (1.0 + max(accel_max_mps2, 0.0) / brake_decel_mps2)
-        t_d = c.reaction_time_s + age_s + 0.5 * ramp_s
-        in_force = qp.dead_time_s
-        if exact:
-            return t_d
-        if t_d <= in_force <= t_d + DEAD_TIME_BAND_S:
-            return float(in_force)
-        return t_d + 0.5 * DEAD_TIME_BAND_S
+        return c.reaction_time_s + 0.5 * ramp_s
 
     def _points(self, qp: CondensedQP, state: np.ndarray, dead_time_s: float) -> np.ndarray:
         """w̄_1 … w̄_N for this step: those in force while the previous plan, shifted by one
@@ -318,17 +304,19 @@ class MPCController:
             return self._speed_step(observation, speed_cmd, u_applied, (a_lo, a_hi), grip_min)
         update_start = time.perf_counter()
         preview, connected, age = self._preview(observation)
+        if not c.message_age_margin:
+            age = 0.0
         qp, solver, law = self._workspace(connected)
         self.qp = qp
         b_e, b_p = -a_e, max(mu * GRAVITY_MPS2, -a_e)
-        dead_time = self._dead_time_s(qp, age, a_hi, b_e)
+        dead_time = self._dead_time_s(a_hi, b_e)
         tau = self.model_lag_s
         margin = stopping_margin_m(  # what the radar sees now: no message age in its dead time
             r,
             v,
             a,
             v + rdot,
-            dead_time_s=self._dead_time_s(qp, 0.0, a_hi, b_e, exact=True),
+            dead_time_s=dead_time,
             lag_s=tau,
             decel_mps2=b_e,
             pred_decel_mps2=b_p,
@@ -353,7 +341,9 @@ class MPCController:
         reference_gap = c.standstill_gap_m + qp.reference_offset_m(b_e) + qp.time_gap_s * v
         state = np.array([r - reference_gap, rdot, v, a])
         points = self._points(qp, state, dead_time)
-        data = StepData(state, preview, u_start, (lo, hi), (j_lo, j_hi), float(points[0]), b_e, points, b_p, dead_time)
+        data = StepData(
+            state, preview, u_start, (lo, hi), (j_lo, j_hi), float(points[0]), b_e, points, b_p, dead_time, age
+        )
         rebuilt = qp.update(data)
         self.n_matrix_builds += rebuilt
         solve_start = time.perf_counter()
@@ -419,7 +409,7 @@ class MPCController:
                 slack,
                 float(preview[0]) if connected else math.nan,
                 *slacks,
-                dead_time,
+                dead_time + age,
                 relaxation,
                 float(emergency),
             ),

@@ -44,7 +44,7 @@ import scipy.linalg
 
 from ...freqresp import peak_gain_of
 from .config import MPCConfig, build_qp
-from .model import A_, DV_, E_, continuous_model
+from .model import A_, DV_, E_, CondensedQP, continuous_model
 
 _REDUCED = [E_, DV_, A_]
 
@@ -60,10 +60,15 @@ class LinearMPCLaw:
     """K_d, one entry per preview sample."""
 
 
+def law_of(qp: CondensedQP) -> LinearMPCLaw:
+    """The unconstrained first-input law of the QP ``qp``."""
+    state_gain, previous_cmd_gain, preview_gain = qp.unconstrained_first_input_gains()
+    return LinearMPCLaw(state_gain=state_gain, previous_cmd_gain=previous_cmd_gain, preview_gain=preview_gain)
+
+
 def linear_law(config: MPCConfig, lag_s: float) -> LinearMPCLaw:
     """The unconstrained first-input law of ``config`` for a vehicle with lag ``lag_s``."""
-    state_gain, previous_cmd_gain, preview_gain = build_qp(config, lag_s).unconstrained_first_input_gains()
-    return LinearMPCLaw(state_gain=state_gain, previous_cmd_gain=previous_cmd_gain, preview_gain=preview_gain)
+    return law_of(build_qp(config, lag_s))
 
 
 def preview_weights(config: MPCConfig, delay_s: float) -> np.ndarray:

@@ -230,7 +230,11 @@ class StepData(NamedTuple):
     pred_brake_decel_mps2: float | None = None
     """b_p, the predecessor's braking assumed in the braking rows; None: b_e."""
     dead_time_s: float | None = None
-    """t_d of the braking rows [s]; None: the QP's ``reaction_time_s``."""
+    """t_d of the braking rows' matrix [s]; None: the QP's ``reaction_time_s``."""
+    message_age_s: float = 0.0
+    """δ [s], the age of the V2V message the preview comes from: the braking rows' dead time
+    is t_d + δ, its extra stopping distance bounded per row on the right-hand side
+    (:meth:`CondensedQP.age_margin_m`), so the matrix does not change with it."""
 
     def pred_speed_mps(self, step_s: float) -> np.ndarray:
         """v_p,k = max(v + Δv + T_s Σ_{j≤k} a_p,j, 0), the predecessor's speed at x_{k+1}."""
@@ -397,6 +401,8 @@ class CondensedQP:
         self._jerk: tuple[float, float] | None = None
         self._jerk_step = (-INF, INF)
         self._stale = False
+        self._age_margin: np.ndarray | None = None
+        """:meth:`age_margin_m` of the current step, None without a message age."""
         self._zeros = np.zeros(n)
         self.linear_points_mps = np.full(n, np.nan)
         """w̄_1 … w̄_N of the braking rows in force."""
@@ -487,7 +493,7 @@ class CondensedQP:
     def update(self, step: StepData) -> bool:
         """Make ``step`` the current step (the braking rows rebuilt if its operating point is
         not the one in force); True when the constraint matrix changed."""
-        state, preview, u_prev, accel, jerk, _, decel, points, pred_decel, dead_time = step
+        state, preview, u_prev, accel, jerk, _, decel, points, pred_decel, dead_time, age = step
         points = step.points(self.horizon)
         pred_decel = decel if pred_decel is None else pred_decel
         dead_time = self.reaction_time_s if dead_time is None else dead_time
@@ -505,9 +511,22 @@ class CondensedQP:
         p[:N_STATES] = state
         p[N_STATES:-2] = preview
         p[-2] = u_prev
+        self._age_margin = self.age_margin_m(age, accel[1]) if age > 0.0 else None
         self.step = step
         self._stale = True
         return rebuilt
+
+    def age_margin_m(self, age_s: float, accel_max_mps2: float) -> np.ndarray:
+        """The extra stopping distance of a dead time longer by δ = ``age_s``, bounded per
+        braking row for |w_k − w̄_k| ≤ β and a_k ≤ a_max [m].
+
+        ∂D/∂t_d = w (1 + a/b) (:func:`stopping_distance_m`), and w grows with t_d by a, so
+        D(t_d + δ) − D(t_d) ≤ δ (w̄_k + β + δ a_max)(1 + a_max/b_e) (a_max ≥ 0): exact to
+        first order in steady following up to the factor (1 + a_max/b_e), about 1.2.
+        """
+        a_max = max(accel_max_mps2, 0.0)
+        w_top = np.maximum(self.linear_points_mps + self.speed_band_mps, 0.0) + age_s * a_max
+        return age_s * w_top * (1.0 + a_max / self.brake_decel_mps2)
 
     def _set_bounds(self, accel: tuple[float, float], jerk: tuple[float, float]) -> None:
         n, m, ts = self.horizon, self.n_vars, self.step_s
@@ -541,6 +560,7 @@ class CondensedQP:
                 self.linear_points_mps,
                 self.pred_brake_decel_mps2,
                 self.dead_time_s,
+                self.step.message_age_s,
             )
         )
 
@@ -551,6 +571,8 @@ class CondensedQP:
         np.maximum(speeds, self._zeros, out=speeds)
         np.multiply(speeds, speeds, out=speeds)
         np.subtract(brake, speeds, out=brake)
+        if self._age_margin is not None:
+            np.add(brake, self._age_margin, out=brake)
         u_prev, (jerk_lo, jerk_hi), m = self._p[-2], self._jerk_step, self.n_vars
         self._lower[m] = jerk_lo + u_prev  # u_0 − u_{−1} within the jerk bounds
         self._upper[m] = jerk_hi + u_prev
@@ -588,6 +610,9 @@ class CondensedQP:
         :data:`FEASIBILITY_TOL` (then it is the QP's solution), else None."""
         n = self.horizon
         r = self._check_map @ self._p
+        age = self._age_margin
+        if age is not None:
+            r[7 * n :] -= age
         tol = -FEASIBILITY_TOL
         if r[n:].min() >= tol:
             return r[:n]
@@ -595,7 +620,8 @@ class CondensedQP:
             return None
         speeds = self._vec_map[4 * n :] @ self._p  # the braking rows with their exact v_p² term
         np.maximum(speeds, 0.0, out=speeds)
-        if (self._brake_check @ self._p + speeds * speeds).min() < tol:
+        exact = self._brake_check @ self._p + speeds * speeds
+        if (exact if age is None else exact - age).min() < tol:
             return None
         return r[:n]
 
@@ -609,7 +635,10 @@ class CondensedQP:
         """rhs_k of braking row k without the state terms [m]:
         −v_p,k²/(2 b_p) + ½ b_e τ² + (β² − w̄_k²)/(2 b_e), for the operating point in force."""
         speeds = step.pred_speed_mps(self.step_s)
-        return self.brake_const_m - speeds * speeds / (2.0 * self.pred_brake_decel_mps2)
+        rhs = self.brake_const_m - speeds * speeds / (2.0 * self.pred_brake_decel_mps2)
+        if step.message_age_s > 0.0:
+            rhs = rhs + self.age_margin_m(step.message_age_s, step.accel_bounds_mps2[1])
+        return rhs
 
     @property
     def brake_rhs_m(self) -> np.ndarray:
@@ -641,19 +670,23 @@ class CondensedQP:
 
     def braking_margins_m(self, state: np.ndarray, preview_mps2: np.ndarray, inputs: np.ndarray) -> np.ndarray:
         """The exact braking condition R_k − D_e(v_k, a_k) + v_p,k²/(2 b_p) − d_min of the
-        plan U at x_1 … x_N [m] (no secant), for the operating point in force."""
+        plan U at x_1 … x_N [m] (no secant, dead time t_d + δ), for the operating point and
+        the message age of the current step."""
         x = self.phi @ state + self.gamma @ inputs + self.psi @ preview_mps2
         x = x.reshape(self.horizon, N_STATES)
         v, a = x[:, V_], x[:, A_]
         vp = np.maximum(state[DV_] + state[V_] + self.step_s * np.cumsum(preview_mps2), 0.0)
         gap_minus_dmin = x[:, E_] + self.time_gap_s * v
-        stop = stopping_distance_m(v, a, self.dead_time_s, self.lag_s, self.brake_decel_mps2)
+        dead_time = self.dead_time_s + self.step.message_age_s
+        stop = stopping_distance_m(v, a, dead_time, self.lag_s, self.brake_decel_mps2)
         return gap_minus_dmin - stop + vp * vp / (2.0 * self.pred_brake_decel_mps2)
 
     def plan_points_mps(self, state: np.ndarray, inputs: np.ndarray) -> np.ndarray:
         """w_1 … w_N = v_k + (t_d + τ) a_k of the plan U (the braking rows' variable)."""
-        return self._phi_v @ state + self._gamma_v @ inputs + (self.dead_time_s + self.lag_s) * (
-            self._phi_a @ state + self._gamma_a @ inputs
+        return (
+            self._phi_v @ state
+            + self._gamma_v @ inputs
+            + (self.dead_time_s + self.lag_s) * (self._phi_a @ state + self._gamma_a @ inputs)
         )
 
 
