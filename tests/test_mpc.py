@@ -14,6 +14,7 @@ from cacc_mpc import metrics, scenarios, stability
 from cacc_mpc.channel import ChannelConfig
 from cacc_mpc.controllers import Mode, MPCConfig, SolverStatus
 from cacc_mpc.controllers.mpc import controller as mpc_controller
+from cacc_mpc.controllers.mpc.config import planning_config
 from cacc_mpc.controllers.mpc.linear import SampledStringResponse, linear_law
 from cacc_mpc.controllers.mpc.model import discrete_model
 from cacc_mpc.controllers.mpc.replay import record_steps, replay
@@ -59,13 +60,43 @@ def test_limit_and_jerk_laws_by_hand():
     assert mpc_controller.accel_limits_mps2(cfg, 0.3) == pytest.approx((-0.3 * G, 2.0))
     assert mpc_controller.accel_limits_mps2(cfg, 0.1) == pytest.approx((-0.981, 0.981))
     assert mpc_controller.jerk_limits_mps3(cfg, -5.0, False) == (-2.5, 2.5)
-    # emergency: reach the grip limit within 0.2 s → −5/0.2 = −25, −2.943/0.2 = −14.715 m/s³
+    # comfort jerk scaled with the grip: μ = 0.3 → 2.5·2.943/5 = 1.4715 m/s³ both ways
+    assert mpc_controller.jerk_limits_mps3(cfg, -0.3 * G, False) == pytest.approx((-1.4715, 1.4715))
+    # emergency: reach the limit within 0.2 s → −5/0.2 = −25, −2.943/0.2 = −14.715 m/s³
     assert mpc_controller.jerk_limits_mps3(cfg, -5.0, True) == (-25.0, 2.5)
-    assert mpc_controller.jerk_limits_mps3(cfg, -0.3 * G, True)[0] == pytest.approx(-14.715)
-    assert mpc_controller.jerk_limits_mps3(cfg, -0.04 * G, True)[0] == -2.5  # never below comfort
-    # braking margin: R = 20 m, v = 20 m/s behind v_p = 15 m/s, b = 5 m/s², t_r = 0.2 s:
-    # 20 − 0.2·20 − (400 − 225)/10 − 2 = −3.5 m
-    assert mpc_controller.braking_margin_m(20.0, 20.0, 15.0, 5.0, cfg) == pytest.approx(-3.5)
+    assert mpc_controller.jerk_limits_mps3(cfg, -0.3 * G, True) == pytest.approx((-14.715, 1.4715))
+    # μ = 0.04: a_min = −0.3924, comfort 2.5·0.3924/5 = 0.1962, emergency 0.3924/0.2 = 1.962
+    assert mpc_controller.jerk_limits_mps3(cfg, -0.04 * G, True)[0] == pytest.approx(-1.962)
+    # the emergency limit on a dry road (μ = 0.8): max(−9.81, −7.848) = −7.848 → −39.24 m/s³
+    a_e = mpc_controller.emergency_accel_min_mps2(cfg, 0.8)
+    assert a_e == pytest.approx(-0.8 * G)
+    assert mpc_controller.emergency_accel_min_mps2(cfg, 1.2) == -9.81
+    assert mpc_controller.jerk_limits_mps3(cfg, -5.0, True, a_e)[0] == pytest.approx(-39.24)
+    # the first iteration's margin (t_r = 0.1 s now): 20 − 0.1·20 − (400 − 225)/10 − 2 = −1.5 m
+    assert mpc_controller.braking_margin_m(20.0, 20.0, 15.0, 5.0, cfg) == pytest.approx(-1.5)
+    # the stopping margin: R = 30, v = v_p = 20, a = 0, t_d = 0.3, τ = 0.5, b_e = b_p = 8:
+    # D = 0.3·20 + 0.5·20 + 400/16 + ½·8·0.25 = 42; 30 − 42 + 400/16 − 2 = 11 m
+    margin = mpc_controller.stopping_margin_m(
+        30.0, 20.0, 0.0, 20.0, dead_time_s=0.3, lag_s=0.5, decel_mps2=8.0, pred_decel_mps2=8.0, standstill_gap_m=2.0
+    )
+    assert margin == pytest.approx(11.0)
+    # accelerating at 1 m/s²: w = 20 + 0.8 = 20.8, D = 6 + 0.045 + 10.4 + 27.04 + 1 = 44.485
+    assert mpc_controller.stopping_distance_m(20.0, 1.0, 0.3, 0.5, 8.0) == pytest.approx(44.485)
+
+
+def test_first_move_bounds_by_hand():
+    """The jerk rows start from the applied command; what does not fit is relaxed least."""
+    ts = 0.1
+    # fits: nothing moves
+    assert mpc_controller.first_move_bounds(0.5, (-5.0, 2.0), (-2.5, 2.5), ts, -7.8) == (0.5, (-5.0, 2.0), 0.0)
+    # μ̂ dropped to 0.1 (a_max 0.981) under a command of 2.0: the first move must reach 0.981 at
+    # −2.5 m/s³: it starts from 0.981 + 0.25 = 1.231, a relaxation of 0.769/0.1 = 7.69 m/s³
+    start, bounds, relax = mpc_controller.first_move_bounds(2.0, (-0.981, 0.981), (-2.5, 2.5), ts, -0.981)
+    assert start == pytest.approx(1.231) and bounds == (-0.981, 0.981) and relax == pytest.approx(7.69)
+    # an emergency ended at −7.0 with the normal −5 back: the lower bound widens to −6.75 (within
+    # the tyre's −7.848), the jerk bound holds
+    start, bounds, relax = mpc_controller.first_move_bounds(-7.0, (-5.0, 2.0), (-2.5, 2.5), ts, -7.848)
+    assert start == -7.0 and bounds == pytest.approx((-6.75, 2.0)) and relax == 0.0
 
 
 def _unconstrained_record():
@@ -75,7 +106,8 @@ def _unconstrained_record():
 
 
 def test_unconstrained_solution_is_the_linear_law():
-    cfg = MPCConfig()
+    cfg = planning_config(MPCConfig(), 0.5)  # the time gap the controller plans on
+    assert cfg.time_gap_s == pytest.approx(0.5 + 0.1 + 0.5 * 0.2 * (1 + 2 / 9.81) + 0.1)
     law = linear_law(cfg, 0.5)
     for rec in _unconstrained_record()[:20]:
         expected = law.state_gain @ rec.state + law.previous_cmd_gain * rec.previous_cmd_mps2
@@ -93,7 +125,8 @@ def braking_records():
 def test_recorded_steps_have_active_constraints(braking_records):
     active = [r for r in braking_records if r.active()]
     assert len(active) > 100
-    assert any(r.slack_m > 1e-3 for r in braking_records)  # the soft rows were needed too
+    # the braking rows keep a plan feasible all through the wet braking: no slack was needed
+    assert max(r.slack_m for r in braking_records) < 1e-6
 
 
 def test_osqp_sparse_form_agrees_on_recorded_steps(braking_records):
@@ -148,13 +181,15 @@ def test_osqp_is_set_up_once_per_vehicle_and_run(monkeypatch):
 
 
 class _FailingSolver:
-    """Fails every third solve, otherwise delegates."""
+    """Fails every solve of every third step (a step that solves again after its plan left
+    the linearisation band calls twice with the same state), otherwise delegates."""
 
     def __init__(self, inner):
-        self.inner, self.count = inner, 0
+        self.inner, self.count, self.state = inner, 0, None
 
     def solve(self, qp, matrices_changed):
-        self.count += 1
+        if qp.step.state is not self.state:
+            self.state, self.count = qp.step.state, self.count + 1
         outcome = self.inner.solve(qp, matrices_changed)
         return QPOutcome(None, math.nan, 0) if self.count % 3 == 0 else outcome
 
@@ -182,8 +217,34 @@ def test_a_solver_that_always_fails_still_brakes_safely(monkeypatch, mu):
     result = cacc_mpc.simulate(scenarios.paper_braking(mu=mu, controller="mpc"))
     assert not result.collided
     assert (result.solver_status[1:, ::10] == SolverStatus.FALLBACK).all()
-    cmd = result.accel_cmd_mps2[1:, ::10]
-    assert cmd.min() >= max(-5.0, -mu * G) - 1e-9 and cmd.max() <= 2.0 + 1e-9
+    _assert_limits(result, mu)
+
+
+def _assert_limits(r, mu):
+    """Every recorded command of every follower within the laws, from the records (no
+    clipping): a_max(μ) above; below, a_min(μ) = max(−5, −μg), or a_e(μ) = max(−9.81, −μg) on a
+    step flagged an emergency (or the widened bound of a first move after one); jerk within
+    ±j_c(μ) = 2.5·|a_min(μ)|/5, downwards −max(j_c(μ), |a_e(μ)|/0.2) in an emergency, plus the
+    recorded relaxation of the first move."""
+    a_lo, a_hi = max(-5.0, -mu * G), min(2.0, mu * G)
+    a_e = max(-9.81, -mu * G)
+    j_c = 2.5 * abs(a_lo) / 5.0
+    cmd = r.accel_cmd_mps2[1:, ::10]
+    kept = np.isfinite(cmd).all(axis=0)  # a run ends at a collision (NaN after it)
+    cmd = cmd[:, kept]
+    emergency = r["emergency"][1:, ::10][:, kept] == 1.0
+    relax = np.nan_to_num(r["jerk_relaxation_mps3"][1:, ::10][:, kept])
+    assert cmd.max() <= a_hi + 1e-9
+    assert cmd.min() >= a_e - 1e-9
+    below_normal = cmd < a_lo - 1e-9
+    previous = np.concatenate([cmd[:, :1], cmd[:, :-1]], axis=1)
+    widened = previous + j_c * 0.1 >= cmd - 1e-9  # the first move after an emergency: at most j_c up
+    assert (~below_normal | emergency | widened).all()
+    jerk = np.diff(cmd, axis=1) / 0.1
+    up = j_c + relax[:, 1:] + 1e-6
+    down = np.where(emergency[:, 1:], max(j_c, abs(a_e) / 0.2), j_c) + relax[:, 1:] + 1e-6
+    assert (jerk <= up).all(), jerk.max()
+    assert (jerk >= -down).all(), jerk.min()
 
 
 class _AlwaysFail:
@@ -225,13 +286,7 @@ def test_limits_hold_on_every_step(ic):
         channel=latency,
     )
     r = cacc_mpc.simulate(sc)
-    cmd = r.accel_cmd_mps2[1:, ::10]
-    cmd = cmd[:, np.isfinite(cmd).all(axis=0)]
-    lo, hi = max(-5.0, -ic["mu"] * G), min(2.0, ic["mu"] * G)
-    assert cmd.min() >= lo - 1e-6 and cmd.max() <= hi + 1e-6
-    jerk = np.diff(cmd, axis=1) / 0.1
-    emergency_bound = max(2.5, abs(lo) / 0.2)
-    assert jerk.max() <= 2.5 + 1e-4 and jerk.min() >= -emergency_bound - 1e-4
+    _assert_limits(r, ic["mu"])
 
 
 @pytest.mark.parametrize("mu", [0.8, 0.5])
@@ -239,12 +294,7 @@ def test_paper_braking_every_follower_safe_within_limits(mu):
     r = cacc_mpc.simulate(scenarios.paper_braking(mu=mu, controller="mpc"))
     assert not r.collided
     assert np.nanmin(r.gap_m[1:]) > 2.0  # every follower stays beyond d_min
-    cmd = r.accel_cmd_mps2[1:, ::10]
-    assert cmd.min() >= max(-5.0, -mu * G) - 1e-6
-    jerk = np.diff(cmd, axis=1) / 0.1
-    assert jerk.max() <= 2.5 + 1e-4
-    assert jerk.min() >= -max(2.5, min(5.0, mu * G) / 0.2) - 1e-4
-    assert cmd.max() <= 2.0 + 1e-9
+    _assert_limits(r, mu)
     # every sample instant solved: by the unconstrained check (0 iterations) or by DAQP
     assert (r.solver_status[1:, ::10] == SolverStatus.OPTIMAL).mean() > 0.9
     assert 0.0 < (r.iterations[1:, ::10] > 0).mean() < 0.9
@@ -286,17 +336,21 @@ def test_sampled_string_response_matches_the_harness(period_s):
     measured = abs(_amplitude(r.accel_mps2[1, keep][:-1], t, omega)) / abs(
         _amplitude(r.accel_mps2[0, keep][:-1], t, omega)
     )
-    analytic = abs(SampledStringResponse(MPCConfig(), 0.5, 0.1).frequency_response(omega))
+    analytic = abs(SampledStringResponse(planning_config(MPCConfig(), 0.5), 0.5, 0.1).frequency_response(omega))
     assert measured == pytest.approx(analytic, rel=0.01)
+    # the config's own Γ is the same: it analyses the time gap the controller plans on
+    assert abs(MPCConfig().string_transfer_function(0.5, 0.1).frequency_response(omega)) == pytest.approx(analytic)
 
 
 def test_stability_module_knows_the_mpc():
     peak = stability.peak_string_gain("mpc", lag_s=0.5, delay_s=0.1)
     assert peak <= 1.0 + stability.PEAK_TOLERANCE
-    h_min = stability.min_stable_time_gap("mpc", lag_s=0.5, delay_s=0.1, time_gap_bounds_s=(0.05, 3.0))
+    # the law itself, on the time gap it is given (keep_safe_gap=False: no planning gap)
+    bare = MPCConfig(keep_safe_gap=False)
+    h_min = stability.min_stable_time_gap(bare, lag_s=0.5, delay_s=0.1, time_gap_bounds_s=(0.05, 3.0))
     assert h_min <= 0.6
     # and a large V2V delay needs a larger gap
-    assert stability.min_stable_time_gap("mpc", lag_s=0.5, delay_s=0.4, time_gap_bounds_s=(0.05, 3.0)) > h_min
+    assert stability.min_stable_time_gap(bare, lag_s=0.5, delay_s=0.4, time_gap_bounds_s=(0.05, 3.0)) > h_min
 
 
 def test_two_predecessor_preview_is_the_samplewise_minimum():
@@ -308,8 +362,8 @@ def test_two_predecessor_preview_is_the_samplewise_minimum():
     obs = Observation(time_s=10.0, speed_mps=20.0, range_m=14.0, range_rate_mps=0.0)
     obs.preceding_msg = V2VMessage(1, 9.95, 30.0, 20.0, -0.5, -0.5, 4.1)
     obs.leading_msg = V2VMessage(0, 9.95, 50.0, 20.0, -4.0, -4.0, 4.1)
-    preview, connected = controller._preview(obs)
-    assert connected
+    preview, connected, age = controller._preview(obs)
+    assert connected and age == pytest.approx(0.05)
     # the leader's −4 m/s² reaches the predecessor τ/T = 5 samples later; before, its own −0.5
     np.testing.assert_allclose(preview[:5], -0.5)
     assert preview[5] == pytest.approx(-4.0)
@@ -325,8 +379,10 @@ def test_without_v2v_the_mpc_degrades_to_the_larger_gap():
     assert not r.collided
     following = r.mode[1:, :14000] == Mode.SPACING_DEGRADED
     assert following.any() and not (r.mode[1:] == Mode.MPC).any()
-    # steady following before the braking at the radar-only gap d_min + 1.1 s·v (25 m/s → 29.5 m)
-    assert r.gap_m[2, 14900] == pytest.approx(2.0 + 1.1 * r.speed_mps[2, 14900], abs=0.5)
+    # steady following before the braking at the radar-only gap d_q + 1.1 s·v, d_q at μ = 0.5:
+    # 2 + ½·4.905·0.25 + 4/9.81 + 0.5 = 3.52 m (25 m/s → 31.02 m)
+    d_q = 2.0 + 0.5 * 0.5 * G * 0.25 + 4.0 / (2 * 0.5 * G) + 0.5
+    assert r.gap_m[2, 14900] == pytest.approx(d_q + 1.1 * r.speed_mps[2, 14900], abs=0.5)
     assert np.nanmin(r.gap_m[1:]) > 2.0
 
 
@@ -356,9 +412,10 @@ def test_approach_to_a_stopped_car_from_30_mps():
     )
     r = cacc_mpc.simulate(sc)
     assert not r.collided
-    # it stops and then creeps up to d_min = 2 m
-    assert np.nanmin(r.gap_m[1]) > 1.5
-    assert r.speed_mps[1, -1] < 0.1 and r.gap_m[1, -1] == pytest.approx(2.0, abs=0.5)
+    # it stops and then creeps up to its planning standstill gap d_q (μ = 0.8: 3.74 m), never
+    # closer than d_min = 2 m
+    assert np.nanmin(r.gap_m[1]) > 2.0
+    assert r.speed_mps[1, -1] < 0.1 and r.gap_m[1, -1] == pytest.approx(_steady_gap_m(0.0), abs=0.5)
 
 
 def test_braking_at_the_grip_limit_at_mu_0p4():
@@ -415,18 +472,27 @@ def test_radar_hold_ends_after_half_a_second_then_no_acceleration(v2v):
 # --------------------------------------------------------------------------- a safe fallback
 
 
+def _steady_gap_m(speed_mps, mu=0.8, lag_s=0.5):
+    """The MPC's planning gap by hand: d_q + h_q v with b_e = μg (μ ≤ 1),
+    d_q = 2 + ½ b_e τ² + β²/(2 b_e) + 0.5 m, h_q = τ + 0.1 + ½·0.2·(1 + 2/9.81) + 0.1 s."""
+    b = min(mu * G, 9.81)
+    d_q = 2.0 + 0.5 * b * lag_s**2 + 2.0**2 / (2 * b) + 0.5
+    return d_q + (lag_s + 0.1 + 0.1 * (1 + 2 / 9.81) + 0.1) * speed_mps
+
+
 def _mpc_observation(time_s, msg_accel_mps2, solver_fault, speed_mps=25.0):
     from cacc_mpc.channel import V2VMessage
     from cacc_mpc.controllers import Observation
 
-    # steady following at h = 0.6 s (R = 2 + 0.6·25 = 17 m), the predecessor's fresh message
-    # says it brakes at msg_accel_mps2 (no plan)
+    # steady following at the MPC's planning gap (25 m/s, μ̂ = 0.8: 24.25 m), the predecessor's
+    # fresh message says it brakes at msg_accel_mps2 (no plan)
+    gap = _steady_gap_m(speed_mps)
     msg = V2VMessage(0, time_s - 0.02, 1000.0, speed_mps, msg_accel_mps2, msg_accel_mps2, 4.1)
     return Observation(
         time_s=time_s,
-        position_m=1000.0 - 4.1 - 17.0,
+        position_m=1000.0 - 4.1 - gap,
         speed_mps=speed_mps,
-        range_m=17.0,
+        range_m=gap,
         range_rate_mps=0.0,
         target_id=0,
         preceding_msg=msg,
@@ -439,16 +505,16 @@ def _mpc_observation(time_s, msg_accel_mps2, solver_fault, speed_mps=25.0):
 def test_fallback_in_an_emergency_brakes_to_the_grip_limit_at_the_jerk_bound():
     # a plan made while the predecessor cruised (≈ 0 m/s² over the horizon), then the
     # predecessor brakes at 4.5 m/s² (beyond the 2 m/s² emergency threshold) and the solver
-    # fails: not the stale plan but u = max(a_min, u_prev + j_min T_s) with the emergency
-    # jerk bound j_min = −|a_min|/t_rise = −5/0.2 = −25 m/s³: −2.5, then −5.0 m/s²
+    # fails: not the stale plan but u = max(a_e, u_prev + j_min T_s) with the emergency limit
+    # a_e = max(−9.81, −0.8 g) = −7.848 and jerk −|a_e|/t_rise = −39.24 m/s³: −3.924, then −7.848
     ctrl = MPCConfig().build(mpc_controller.ControllerContext(1, 4.1, 0.5, 0.01))
     cruising = ctrl.step(_mpc_observation(10.0, 0.0, False))
     assert cruising.status == SolverStatus.OPTIMAL and abs(cruising.accel_mps2) < 1e-6
     first = ctrl.step(_mpc_observation(10.1, -4.5, True))
     second = ctrl.step(_mpc_observation(10.2, -4.5, True))
     assert first.status == second.status == SolverStatus.FALLBACK
-    assert first.accel_mps2 == pytest.approx(cruising.accel_mps2 - 2.5, abs=1e-12)
-    assert second.accel_mps2 == -5.0
+    assert first.accel_mps2 == pytest.approx(cruising.accel_mps2 - 3.924, abs=1e-9)
+    assert second.accel_mps2 == pytest.approx(-0.8 * G, abs=1e-12)
     assert first.plan is not None and min(first.plan.accel_mps2) < -4.0  # the plan says it brakes
     assert math.isnan(ctrl.last_slack_m) and ctrl.last_inputs is None
 
@@ -463,7 +529,7 @@ def test_fallback_in_an_emergency_reuses_a_plan_made_in_the_emergency():
     plan = ctrl._plan_inputs.copy()
     cmd = ctrl.step(_mpc_observation(10.2, -4.5, True))
     assert cmd.status == SolverStatus.FALLBACK
-    assert cmd.accel_mps2 == pytest.approx(float(plan[1]), abs=1e-12) and cmd.accel_mps2 > -5.0
+    assert cmd.accel_mps2 == pytest.approx(float(plan[1]), abs=1e-12) and cmd.accel_mps2 > -0.8 * G
 
 
 def test_fallback_outside_an_emergency_keeps_the_shifted_plan():
@@ -476,28 +542,14 @@ def test_fallback_outside_an_emergency_keeps_the_shifted_plan():
     assert cmd.accel_mps2 == pytest.approx(float(plan[1]), abs=1e-12)
 
 
-def _limits_hold_on_every_step(result, mu, vehicle):
-    """Input, jerk and tyre limits on every controller sample of ``vehicle``."""
-    ran = np.isfinite(result.speed_mps[vehicle])
-    u = result.accel_cmd_mps2[vehicle, ran][::10]  # the MPC's 10 Hz samples (commands are held)
-    mu_hat = result.mu_estimate[vehicle, ran][::10]
-    a_min = np.maximum(-5.0, -mu_hat * G)
-    assert (u >= a_min - 1e-9).all() and (u <= np.minimum(2.0, mu_hat * G) + 1e-9).all()
-    jerk = np.diff(u) / 0.1
-    assert jerk.max() <= 2.5 + 1e-6  # up: the comfort bound
-    assert (jerk >= -np.maximum(2.5, -a_min[1:] / 0.2) - 1e-6).all()  # down: the emergency bound
-    assert np.abs(result.accel_mps2[vehicle, ran]).max() <= mu * G + 1e-9
-
-
 @pytest.mark.parametrize("vehicle", [1, 2])
 @pytest.mark.parametrize("mu", [0.2, 0.3, 0.5, 0.8])
 def test_a_solver_failing_through_the_whole_braking_does_not_collide(mu, vehicle):
     # every solve of one follower fails from the leader's braking at 150 s on (full braking
     # at μ ≤ 0.45, the paper's 4.5 m/s² above). Before the fix the first follower drove 1 s
     # on the plan made while the leader cruised and collided at every μ (153.4–156.5 s); the
-    # second kept 2.5, 2.0, 0.4, 0.9 m. Measured now (smallest gap of either car to 175 s):
-    # 4.75, 4.87, 5.97, 5.65 m with car 1 failing, 5.05, 5.15, 7.27, 7.19 m with car 2 failing
-    # (the exact solution: 5.05, 5.15, 7.20, 7.15 m).
+    # second kept 2.5, 2.0, 0.4, 0.9 m. The smallest gap of either car to 175 s stays above
+    # 4 m with either car failing.
     from cacc_mpc.faults import SolverFault
 
     sc = scenarios.paper_braking(
@@ -512,15 +564,15 @@ def test_a_solver_failing_through_the_whole_braking_does_not_collide(mu, vehicle
     assert np.nanmin(result.gap_m[1:]) > 4.0
     failing = (result.time_s >= 150.0) & (result.time_s < 175.0)
     assert (result.solver_status[vehicle, failing] == SolverStatus.FALLBACK).all()
-    for i in (1, 2):
-        _limits_hold_on_every_step(result, mu, i)
+    _assert_limits(result, mu)
+    assert np.nanmax(np.abs(result.accel_mps2[1:])) <= mu * G + 1e-9
     # the fallback releases the brake when the predecessor stops braking and follows again.
-    # It brakes harder than the exact solution: behind car 1 (the exact MPC, which itself
-    # dips to 3.3 m/s below the leader's 8.3 m/s) a failing car 2 stood still for 1.5 s at
-    # μ = 0.5 and 0.8 (measured), a failing car 1 dipped to 2.3 m/s at most
+    # It brakes harder than the exact solution, to the emergency limit max(−9.81, −μg): at
+    # μ = 0.8 a failing car stood still for 3.6 s (car 1) and 4.6 s (car 2), measured; at
+    # 175 s it is still catching up (car 2 at μ = 0.2: 9.6 m/s behind the leader's 8.3)
     standing_s = np.count_nonzero(result.speed_mps[vehicle, failing] < 0.1) * result.step_s
-    assert standing_s < 2.0
-    assert result.speed_mps[vehicle, -1] == pytest.approx(30 / 3.6, abs=1.0)
+    assert standing_s < 5.0
+    assert result.speed_mps[vehicle, -1] > 30 / 3.6 - 1.5  # driving again (catching up: 11.1 m/s at μ = 0.8)
 
 
 @pytest.mark.slow
@@ -564,7 +616,7 @@ def test_vectors_from_the_step_data_are_the_definitions():
     # model (free response X₀ = Φ x + Ψ d at U = 0) against the QP's one affine map
     from cacc_mpc.controllers.mpc.config import build_qp
 
-    cfg = MPCConfig(horizon=10)
+    cfg = MPCConfig(horizon=10, terminal_cost="diagonal", keep_safe_gap=False)
     qp = build_qp(cfg, 0.5)
     n, ts, h = 10, 0.1, 0.6
     preview = -1.0 * np.exp(-0.1 * np.arange(n))
@@ -572,21 +624,26 @@ def test_vectors_from_the_step_data_are_the_definitions():
     assert qp.update(step) is True  # the first step builds the braking rows (v̄ = 20, b = 4)
     assert qp.step is step and qp.step.jerk_bounds_mps3 == (-2.5, 2.5)
     free = (qp.phi @ step.state + qp.psi @ preview).reshape(n, 4)
-    e, v = free[:, 0], free[:, 2]
+    e, v, a = free[:, 0], free[:, 2], free[:, 3]
     qbar = np.tile([0.3, 3.0, 0.0, 5.0], n)
     qbar[-4:] += [1.0, 1.0, 0.0, 0.0]
     f = qp.gamma.T @ (qbar * free.reshape(-1))
     f[0] -= 0.03 / ts**2 * 0.3  # the jerk cost's −r_j/T² u₋₁ u₀
     np.testing.assert_allclose(qp.linear[:n], f, rtol=1e-12, atol=1e-9)
-    assert qp.linear[n] == 1.0e3
-    m = n + 1
+    np.testing.assert_array_equal(qp.linear[n:], [1.0e3, 1.0e3, 1.0e3])  # ε_gap, ε_brake, ε_stand
+    m = n + 3
     assert qp.lower[m] == pytest.approx(-0.25 + 0.3, abs=1e-15) and qp.upper[m] == pytest.approx(0.25 + 0.3)
     np.testing.assert_allclose(qp.lower[m + n : m + 2 * n], -(e + h * v), atol=1e-9)  # R ≥ d_min
     np.testing.assert_allclose(qp.lower[m + 3 * n :], -v, atol=1e-9)  # v ≥ 0
     v_p = np.maximum(-2.0 + 20.0 + ts * np.cumsum(preview), 0.0)
-    coef = h - 0.2 - 20.0 / 4.0
-    rhs = -(v_p**2 + 20.0**2 - 2.0**2) / (2 * 4.0)
-    np.testing.assert_allclose(qp.lower[m + 2 * n : m + 3 * n], rhs - (e + coef * v), atol=1e-9)
+    # braking rows at w̄ = 20, b = 4, t_d = 0.1, τ = 0.5: s = 0.5 + 20/4 = 5.5,
+    # c_v = 0.6 − 0.1 − 5.5 = −5.0, c_a = −(½·0.01 + 0.6·5.5) = −3.305,
+    # rhs = ½·4·0.25 + (4 − 400)/8 − v_p²/8 = −49 − v_p²/8
+    coef_v, coef_a = -5.0, -3.305
+    rhs = -49.0 - v_p**2 / 8.0
+    np.testing.assert_allclose(qp.brake_coef_v, coef_v, atol=1e-12)
+    np.testing.assert_allclose(qp.brake_coef_a, coef_a, atol=1e-12)
+    np.testing.assert_allclose(qp.lower[m + 2 * n : m + 3 * n], rhs - (e + coef_v * v + coef_a * a), atol=1e-9)
     np.testing.assert_allclose(qp.brake_rhs(step), rhs, atol=1e-12)
     np.testing.assert_allclose(step.pred_speed_mps(ts), v_p, atol=1e-12)
     # the earlier per-step call still works and keeps the braking rows in force
@@ -706,3 +763,25 @@ def test_model_lag_sets_the_prediction_model_not_the_plant():
     matched = MPCConfig(model_lag_s=0.8).string_transfer_function(0.8, 0.05)
     slow_plant = MPCConfig(model_lag_s=0.5).string_transfer_function(0.8, 0.05)
     assert abs(matched.magnitude(0.5) - slow_plant.magnitude(0.5)) > 1e-3
+
+
+def test_terminal_weight_solves_the_riccati_equation():
+    """P of ξ = [e, Δv, a, u₋₁] with the jerk as input: P = Q + ĀᵀPĀ − ĀᵀPB̄(R + B̄ᵀPB̄)⁻¹B̄ᵀPĀ,
+    P ⪰ Q, and the closed loop Ā − B̄K it implies is stable; "diagonal" is the earlier q + p."""
+    from cacc_mpc.controllers.mpc.config import build_qp
+
+    qp = build_qp(MPCConfig(), 0.5)
+    p = qp.terminal_weight
+    r = [0, 1, 3]
+    a_bar = np.zeros((4, 4))
+    a_bar[:3, :3], a_bar[:3, 3], a_bar[3, 3] = qp.a[np.ix_(r, r)], qp.b[r], 1.0
+    b_bar = np.append(qp.b[r], 1.0)[:, None]
+    q = np.diag([0.3, 3.0, 5.0, 0.0])
+    rj = np.array([[0.03 / 0.1**2]])
+    gain = np.linalg.solve(rj + b_bar.T @ p @ b_bar, b_bar.T @ p @ a_bar)
+    residual = q + a_bar.T @ p @ a_bar - a_bar.T @ p @ b_bar @ gain - p
+    assert np.abs(residual).max() < 1e-8 * np.abs(p).max()
+    assert np.linalg.eigvalsh(p - q).min() > -1e-9
+    assert np.abs(np.linalg.eigvals(a_bar - b_bar @ gain)).max() < 1.0
+    diagonal = build_qp(MPCConfig(terminal_cost="diagonal"), 0.5).terminal_weight
+    np.testing.assert_allclose(diagonal, np.diag([1.3, 4.0, 5.0, 0.0]))
