@@ -785,3 +785,102 @@ def test_terminal_weight_solves_the_riccati_equation():
     assert np.abs(np.linalg.eigvals(a_bar - b_bar @ gain)).max() < 1.0
     diagonal = build_qp(MPCConfig(terminal_cost="diagonal"), 0.5).terminal_weight
     np.testing.assert_allclose(diagonal, np.diag([1.3, 4.0, 5.0, 0.0]))
+
+
+# --- the second iteration's findings, each reproduced on the first iteration's code -----------
+
+
+def _leader_stop(mu, decel_mps2, speed_kmh, n_vehicles=3, **fields):
+    """Steady following at ``speed_kmh``, then the leader brakes to a standstill at 100 s."""
+    import dataclasses
+
+    from cacc_mpc.leader import PiecewiseSpeed, SpeedChange
+    from cacc_mpc.road import RoadFriction
+    from cacc_mpc.scenario import LeaderSpec
+
+    base = scenarios.paper_oscillation(40.0, "mpc", n_vehicles=n_vehicles, **fields)
+    v0 = speed_kmh / 3.6
+    gap = scenarios.equilibrium_gap_m(base.followers[0].controller, v0)
+    leader = LeaderSpec(PiecewiseSpeed(v0, (SpeedChange(100.0, 0.0, decel_mps2),)))
+    followers = tuple(dataclasses.replace(f, initial_gap_m=gap, initial_speed_mps=v0) for f in base.followers)
+    return dataclasses.replace(base, leader=leader, followers=followers, road=RoadFriction(mu=mu), duration_s=130.0)
+
+
+@pytest.mark.parametrize(("mu", "decel", "speed_kmh"), [(0.5, 0.5 * G, 90.0), (1.0, 5.0, 90.0), (1.0, G, 130.0)])
+def test_a_leader_braking_to_a_standstill_at_the_road_limit_is_not_hit(mu, decel, speed_kmh):
+    # the first iteration: car 1 hit a lag-free leader braking from 90 km/h to 0 at μg (its
+    # braking row left out the ego's lag and its secant was optimistic at low predicted speeds)
+    r = cacc_mpc.simulate(_leader_stop(mu, decel, speed_kmh))
+    assert not r.collided
+    assert np.nanmin(r.gap_m[1:]) > 2.0  # every follower stops beyond d_min
+    _assert_limits(r, mu)
+
+
+def test_each_soft_row_class_has_its_own_slack():
+    # a step whose gap rows are feasible but whose braking rows are not (17 m = d_min + 0.6 s·v at
+    # 25 m/s behind a car at 25 m/s: R ≥ d_min holds; a stop with t_d = 0.1 s, τ = 0.5 s,
+    # b = 7.848 m/s² needs 2 + 0.1·25 + 0.5·25 + ½·7.848·0.25 = 17.98 m plus the secant's
+    # β²/(2b) = 0.25 m): only ε_brake is positive, in metres
+    from cacc_mpc.controllers.mpc.config import build_qp
+    from cacc_mpc.controllers.mpc.model import BRAKE_SLACK, GAP_SLACK, STAND_SLACK, StepData
+    from cacc_mpc.controllers.mpc.solvers import DaqpSolver
+
+    qp = build_qp(MPCConfig(keep_safe_gap=False), 0.5)
+    state = np.array([0.0, 0.0, 25.0, 0.0])
+    qp.update(StepData(state, np.zeros(50), 0.0, (-5.0, 2.0), (-2.5, 2.5), 25.0, 7.848))
+    outcome = DaqpSolver().solve(qp, True)
+    assert outcome.slacks[GAP_SLACK] == pytest.approx(0.0, abs=1e-7)
+    assert outcome.slacks[STAND_SLACK] == pytest.approx(0.0, abs=1e-7)
+    assert 0.5 < outcome.slacks[BRAKE_SLACK] < 1.3 and outcome.slack_m == outcome.slacks[BRAKE_SLACK]
+    # the plan keeps every predicted gap at d_min or beyond
+    x = (qp.phi @ state + qp.gamma @ outcome.inputs).reshape(50, 4)
+    assert (x[:, 0] + 0.6 * x[:, 2] >= -1e-6).all()
+
+
+def test_jerk_after_a_drop_of_the_grip_estimate_is_within_the_law():
+    # the first iteration clipped the previous command into the new limits and built the jerk
+    # row from the clipped value: +4.05 m/s³ against +2.5 for car 1 near 60.9 s
+    r = cacc_mpc.simulate(scenarios.wet_patch(controller="mpc", patch_mu=0.3))
+    assert not r.collided
+    cmd = r.accel_cmd_mps2[1:, ::10]
+    mu_hat = r.mu_estimate[1:, ::10]
+    relax = np.nan_to_num(r["jerk_relaxation_mps3"][1:, ::10])
+    a_lo = np.maximum(-5.0, -mu_hat * G)
+    j_c = 2.5 * np.abs(a_lo) / 5.0
+    jerk = np.diff(cmd, axis=1) / 0.1
+    assert (jerk <= j_c[:, 1:] + relax[:, 1:] + 1e-6).all(), jerk.max()
+
+
+def test_an_emergency_is_seen_from_the_whole_preview_in_the_same_sample():
+    # the predecessor cruises now but its plan brakes at −5 m/s² from 0.3 s on: the first
+    # iteration looked at the first preview sample only and saw it one sample late
+    from cacc_mpc.channel import Plan, V2VMessage
+    from cacc_mpc.controllers.base import ControllerContext
+
+    ctrl = MPCConfig().build(ControllerContext(1, 4.1, 0.5, 0.01))
+    obs = _mpc_observation(10.0, 0.0, False)
+    plan = Plan(9.98, 0.1, (0.0, 0.0, 0.0, -5.0, -5.0, -5.0, -5.0))
+    obs.preceding_msg = V2VMessage(0, 9.98, 1000.0, 25.0, 0.0, 0.0, 4.1, plan)
+    command = ctrl.step(obs)
+    names = MPCConfig.diagnostic_signals
+    assert command.diagnostics[names.index("emergency")] == 1.0
+    assert command.diagnostics[names.index("preview_accel_mps2")] == pytest.approx(0.0, abs=1e-9)
+
+
+def test_the_broadcast_plan_starts_with_the_applied_command():
+    # a far target below the set speed: the speed law asks for less than the MPC and is
+    # applied (Mode.SPEED); the plan's first predicted acceleration is that command through the
+    # lag, a₁ = a₀ e^{−T/τ} + u (1 − e^{−T/τ}) (the first iteration broadcast the MPC's own u)
+    from cacc_mpc.controllers import Observation
+    from cacc_mpc.controllers.base import ControllerContext
+
+    ctrl = MPCConfig().build(ControllerContext(1, 4.1, 0.5, 0.01))
+    obs = Observation(time_s=5.0, speed_mps=29.9, range_m=150.0, range_rate_mps=0.0, target_id=0,
+                      mu_estimate=0.8, set_speed_mps=30.0)  # fmt: skip
+    first = ctrl.step(obs)
+    command = ctrl.step(Observation(time_s=5.1, speed_mps=29.9, range_m=150.0, range_rate_mps=0.0, target_id=0,
+                                    mu_estimate=0.8, set_speed_mps=30.0))  # fmt: skip
+    assert Mode.SPEED in (first.mode, command.mode)
+    decay = math.exp(-0.1 / 0.5)
+    for cmd in (first, command):
+        assert cmd.plan.accel_mps2[1] == pytest.approx(0.0 * decay + cmd.accel_mps2 * (1 - decay), abs=1e-9)
