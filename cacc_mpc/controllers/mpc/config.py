@@ -176,14 +176,14 @@ class MPCConfig(CruiseSettings, V2VSettings, SpacingSettings):
     """``"native"``: our QP matrices for ``solver``; ``"casadi"``: the same problem written
     in CasADi (solved by ``casadi_solver``), the readable reference."""
     keep_safe_gap: bool = True
-    """Plan on the gap a stop needs where it exceeds d_min + h v: the cost's spacing policy is
-    d_q + h_q v with h_q = max(h, τ̂ + t_r + ½ t_rise (1 + a_max/|a_e|) + 0.1 s) (the
-    braking rows' dead time and the lag, plus one sample period with
-    ``message_age_margin``; 0.82 s at the defaults) and d_q = d_min + ½ b_e τ̂² + β²/(2 b_e)
-    + 0.5 m (:func:`planning_time_gap_s`), so that in steady following the braking rows are
-    slack and the loop is the linear one at h_q; results still measure the spacing error against d_min + h v. False: the cost keeps
-    d_min + h v and the braking rows hold the car back wherever that is closer than a stop
-    needs (measured: a limit cycle of the command on the active rows in the oscillations)."""
+    """Plan on the gap a stop needs where it exceeds d_min + h v: the cost's spacing policy is d_q +
+    h_q v with h_q = max(h, τ̂ + t_r + ½ t_rise (1 + a_max/|a_e|) + 0.1 s) (the braking rows'
+    dead time and the lag, plus one sample period with ``message_age_margin``; 0.82 s at the
+    defaults) and d_q = d_min + ½ b_e τ̂² + β²/(2 b_e) + 0.5 m (:func:`planning_time_gap_s`), so
+    that in steady following the braking rows are slack and the loop is the linear one at h_q;
+    results still measure the spacing error against d_min + h v. False: the cost keeps d_min + h
+    v and the braking rows hold the car back wherever that is closer than a stop needs
+    (measured: a limit cycle of the command on the active rows in the oscillations)."""
     message_age_margin: bool = False
     """Add the age δ of the predecessor's newest message to the braking rows' dead time (and
     one sample period for it to the planning gap). Off by default: the rows take the
