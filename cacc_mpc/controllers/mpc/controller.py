@@ -2,11 +2,13 @@
 
 At each sample instant t (every ``sample_period_s``):
 
-1. **limits** from the grip estimate μ̂: a_min = max(−5, −μ̂ g), a_max = min(2, μ̂ g); the
-   previous command u_{−1} is clipped into them (after a drop of μ̂ the jerk bound is
-   relative to the clipped value); jerk bounds from μ̂ and the emergency flag
-   (:class:`~cacc_mpc.controllers.mpc.config.MPCConfig`).
-2. **state** x_0 = [e, Δv, v, a] from the radar (R, Ṙ) and the INS (v, a); without a radar
+1. **limits** from the grip estimate μ̂: a_min = max(−5, −μ̂ g), a_max = min(2, μ̂ g), in an
+   emergency a_e = max(``emergency_accel_min_mps2``, −μ̂ g) below; jerk bounds from μ̂ and the
+   emergency flag (:class:`~cacc_mpc.controllers.mpc.config.MPCConfig`). The jerk rows start
+   from the command applied last; where no first move fits both the jerk and the input
+   bounds, :func:`first_move_bounds` relaxes the least (recorded as ``jerk_relaxation_mps3``).
+2. **state** x_0 = [e, Δv, v, a] from the radar (R, Ṙ) and the INS (v, a), e measured from
+   the planning policy d_q + h_q v (:attr:`MPCConfig.keep_safe_gap`); without a radar
    target the MPC has nothing to follow and a speed controller u = k(v_set − v) runs
    (``Mode.SPEED``, jerk-limited). Dropouts go through the radar hold the other laws use
    (:class:`~cacc_mpc.controllers.degraded.RadarHold`, with ``hold_predecessor_speed``: the
@@ -24,28 +26,34 @@ At each sample instant t (every ``sample_period_s``):
    cars ahead is anticipated and never cancels one of the predecessor's. No fresh message:
    a constant-speed predecessor (a_p = 0) and the larger time gap
    max(h, ``degraded_time_gap_s``) (a QP of its own), recorded as ``Mode.SPACING_DEGRADED``.
-   In an emergency (``MPCConfig.emergency_decel_mps2``, or half the grip limit where that is
-   lower) a braking predecessor is assumed to keep its current deceleration until it stops
+   An **emergency** is flagged in the same sample from the whole preview: its lowest sample
+   below −``emergency_decel_mps2`` (or half the grip limit where that is lower), a closing
+   that needs more, a negative :func:`stopping_margin_m` now (the radar's R and Ṙ, the
+   braking rows' exact condition at x_0), or a previous plan that needed gap slack. In an
+   emergency a braking predecessor is assumed to keep its current deceleration until it stops
    wherever the preview would relax it sooner (:func:`emergency_preview`): the decaying
    extrapolation suits string stability, not a full stop on a slippery road.
 4. **QP**: the step's :class:`~.model.StepData` (state, preview, u_{−1}, input and jerk
-   bounds, the braking rows' v̄ and b: v̄ is the current speed when the speed left the
-   linearisation band or μ̂ changed, which rebuilds the braking rows) into the QP, then
-   solve: with DAQP the unconstrained minimiser first, DAQP (warm started) only when that
-   violates a row (:mod:`.solvers`; such a step reports 0 iterations and
-   ``SolverStatus.OPTIMAL``, it is the QP's exact solution).
+   bounds, the braking rows' operating point: linearisation points w̄_k, b_e = |a_e|,
+   b_p = μ̂ g, dead time t_d) into the QP, then solve: with DAQP the unconstrained minimiser
+   first, DAQP (warm started) only when that violates a row (:mod:`.solvers`; such a step
+   reports 0 iterations and ``SolverStatus.OPTIMAL``, it is the QP's exact solution). The
+   points w̄_k follow the previous plan shifted by one sample and are moved (a matrix
+   rebuild) when it leaves their ±β band; a solution whose own w_k leave the band is solved
+   once more on its own points, so the secant never overstates a margin
+   (``n_resolves``).
 5. **command** u_0, or the speed controller's if that asks for less (a far target: no
    faster than the set speed). **Fallback** when the solver fails (``SolverStatus.FALLBACK``),
    whatever the solver returned:
 
-   - *brake* towards the grip limit a_min(μ̂) at the emergency jerk bound,
-     u = max(a_min, u_{−1} + j_min T_s), planning a_min over the horizon, while the
+   - *brake* towards the emergency limit a_e(μ̂) at the emergency jerk bound,
+     u = max(a_e, u_{−1} + j_min T_s), planning a_e over the horizon, while the
      braking-distance margin is negative, and in an emergency (the flag of step 3: a
      predecessor braking beyond the threshold, a closing that needs more than it, a
-     negative margin, or a previous solve that needed slack) unless a plan made in an
-     emergency is at hand. That is the braking the braking-distance row assumes the ego can
-     do (b = |a_min(μ̂)|): a predecessor braking at no more than the ego's own limit cannot
-     be hit from a margin ≥ 0, and the exact solution cannot brake harder. A plan made
+     negative margin, or a previous solve that needed gap slack) unless a plan made in an
+     emergency is at hand. That is the braking the braking rows assume the ego can do
+     (b_e = |a_e(μ̂)|): a predecessor braking at no more than μ̂ g cannot be hit from a
+     margin ≥ 0, and the exact solution cannot brake harder. A plan made
      before the emergency is no fallback: planned while the predecessor still cruised, it
      holds the speed while the predecessor brakes (a solver failing through the paper's
      braking from its first sample drove 1 s on such a plan and collided at every μ,
@@ -58,12 +66,16 @@ At each sample instant t (every ``sample_period_s``):
      Neither sees the braking row; the step at which the margin turns negative, or the
      predecessor or the closing asks for hard braking, brakes.
 
-   Always clipped to the input and jerk bounds (a_min(μ̂) ≥ −μ̂ g).
-6. **plan**: the predicted acceleration a_0 … a_N, stamped with t, broadcast by the loop.
+   Always clipped to the input and jerk bounds (a_e(μ̂) ≥ −μ̂ g).
+6. **plan**: the predicted acceleration a_0 … a_N of the inputs with the command actually
+   applied first (in every mode: a speed-law step broadcasts what it does), stamped with t,
+   broadcast by the loop; without a radar target, that command held through the lag.
 
-Diagnostics: ``qp_update_time_s`` (the step's data into the QP and matrix rebuilds; f and
-the bounds are filled within the solve, when DAQP needs them), ``max_slack_m`` (ε),
-``preview_accel_mps2`` (the previewed predecessor acceleration now).
+Diagnostics (:class:`MPCConfig`): ``qp_update_time_s`` (the step's data into the QP and
+matrix rebuilds; f and the bounds are filled within the solve, when DAQP needs them),
+``max_slack_m``, ``preview_accel_mps2`` (the previewed predecessor acceleration now), the
+three slacks, the braking rows' dead time, the first move's jerk relaxation, the emergency
+flag.
 """
 
 from __future__ import annotations
