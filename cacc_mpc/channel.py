@@ -19,6 +19,17 @@ Packet loss, three models (``loss_model``):
 - ``"none"`` — latency only.
 
 Every message carries its sender and send time, so a receiver knows its age.
+
+Random draws (common random numbers, :mod:`cacc_mpc.streams`): every link sender → receiver
+has its own latency stream and its own loss stream, keyed by the seed and the link,
+``(Stream.LINK_LATENCY, sender, receiver)`` and ``(Stream.LINK_LOSS, sender, receiver)``, and
+every sender its own phase stream ``(Stream.BROADCAST_PHASE, sender)``. The k-th broadcast of
+a link takes the k-th value of each of its streams: the latency is the truncated normal's
+inverse CDF of one uniform (monotone, so a sweep over the latency moves every draw the same
+way), the loss one uniform compared with the loss rate (Gilbert–Elliott: the k-th uniform
+decides the state of message k from that of message k − 1, the first one the start in the
+stationary distribution). A longer run, more vehicles, or another config on another link
+changes no draw of a link; all are made before the run, one vectorised draw per stream.
 """
 
 from __future__ import annotations
@@ -41,6 +52,7 @@ from .errors import (
     check_whole_multiple,
     normalise_numbers,
 )
+from .streams import RandomStreams, Stream
 
 if TYPE_CHECKING:
     from .faults import V2VOutage
@@ -189,37 +201,59 @@ class ChannelConfig:
         return self.broadcast_period_s if self.loss_delay_s is None else self.loss_delay_s
 
     def draw_latencies_s(self, count: int, rng: np.random.Generator) -> np.ndarray:
-        """``count`` latencies [s] from the normal distribution truncated to [min, max]."""
+        """``count`` latencies [s] from the normal distribution truncated to [min, max].
+
+        Drawn by inversion, ``mean + std·F⁻¹(u)`` with one uniform u per message and F the
+        standard normal truncated to [a, b] = [(min − mean)/std, (max − mean)/std]: the first
+        m latencies never depend on ``count`` (no rejection step, whatever scipy's sampler
+        does), and the same uniforms under another latency setting give latencies in the
+        same order (common random numbers). No draw is made when the latency is fixed."""
         if self.latency_std_s == 0.0 or self.latency_min_s == self.latency_max_s:
             return np.full(count, self.latency_mean_s)
         a = (self.latency_min_s - self.latency_mean_s) / self.latency_std_s
         b = (self.latency_max_s - self.latency_mean_s) / self.latency_std_s
-        return truncnorm.rvs(a, b, loc=self.latency_mean_s, scale=self.latency_std_s, size=count, random_state=rng)
+        latency = self.latency_mean_s + self.latency_std_s * truncnorm.ppf(rng.random(count), a, b)
+        return np.clip(latency, self.latency_min_s, self.latency_max_s)  # rounding never leaves [min, max]
 
     def draw_losses(self, count: int, rng: np.random.Generator) -> np.ndarray:
-        """``count`` booleans, True where the message is lost (for any loss model but none)."""
+        """``count`` booleans, True where the message is lost (for any loss model but none).
+
+        One uniform u_k per message, in order, whatever the model, so that the first m
+        losses never depend on ``count``. The paper's and Bernoulli's: lost when
+        u_k > 1 − PL. Gilbert–Elliott: message 0 is sent in the Bad state when u_0 < PL (the
+        stationary distribution); message k in the Bad state when u_k ≥ p(Bad→Good) after a
+        Bad message k − 1, or when u_k < p(Good→Bad) after a Good one."""
         pl = self.loss_probability
         if self.loss_model == "none" or pl == 0.0:
             return np.zeros(count, dtype=bool)
+        u = rng.random(count)
         if self.loss_model in ("delay", "bernoulli"):
             # The paper: a uniform draw N is compared with 1 − PL; N > 1 − PL means loss.
-            return rng.uniform(size=count) > 1.0 - pl
+            return u > 1.0 - pl
         # Gilbert–Elliott: every message sent in the Bad state is lost.
-        p_bg = 1.0 / self.burst_mean_length
-        p_gb = self._good_to_bad_probability()
-        u = rng.uniform(size=count)
-        lost = np.empty(count, dtype=bool)
-        bad = rng.uniform() < pl  # start in the stationary distribution
-        for k in range(count):
+        if count == 0:
+            return np.zeros(0, dtype=bool)
+        stay_bad = (u >= 1.0 / self.burst_mean_length).tolist()
+        go_bad = (u < self._good_to_bad_probability()).tolist()
+        lost = [False] * count
+        bad = bool(u[0] < pl)
+        lost[0] = bad
+        for k in range(1, count):
+            bad = stay_bad[k] if bad else go_bad[k]
             lost[k] = bad
-            bad = (u[k] >= p_bg) if bad else (u[k] < p_gb)
-        return lost
+        return np.array(lost, dtype=bool)
 
-    def arrival_times_s(self, send_times_s: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        """Arrival time of each message [s]; ``inf`` where the message is lost for good."""
+    def arrival_times_s(
+        self, send_times_s: np.ndarray, rng: np.random.Generator, loss_rng: np.random.Generator | None = None
+    ) -> np.ndarray:
+        """Arrival time of each message [s]; ``inf`` where the message is lost for good.
+
+        Latencies are drawn from ``rng``, losses from ``loss_rng`` (None: ``rng`` too, after
+        the latencies); a link of a run has one stream for each
+        (:class:`DeliverySchedule`)."""
         count = len(send_times_s)
         arrival = send_times_s + self.draw_latencies_s(count, rng)
-        lost = self.draw_losses(count, rng)
+        lost = self.draw_losses(count, rng if loss_rng is None else loss_rng)
         if self.loss_model == "delay":
             arrival[lost] += self.effective_loss_delay_s
         else:
@@ -263,7 +297,9 @@ class DeliverySchedule:
     Senders broadcast at plant steps ``phase + k·period_steps`` (period and phase from
     ``config``). For every link (sender → receiver) the arrival step of each broadcast is
     drawn from the link's channel model (``link_configs[k]``, default ``config``), each link
-    with its own draws (none for a link whose channel is disabled: it delivers nothing);
+    with its own latency and loss streams and each sender with its own phase stream
+    (``rng``: the run's :class:`~cacc_mpc.streams.RandomStreams`, or a generator that stands
+    for them through its one draw; none for a link whose channel is disabled: it delivers nothing);
     messages sent in one of the link's outage windows
     (``link_outages_s[k]``, [start, end) in seconds) are lost. The simulation loop then only
     walks a sorted array of (arrival step, link, broadcast).
@@ -276,11 +312,12 @@ class DeliverySchedule:
         n_vehicles: int,
         n_steps: int,
         step_s: float,
-        rng: np.random.Generator,
+        rng: np.random.Generator | RandomStreams,
         link_configs: list[ChannelConfig] | None = None,
         link_outages_s: list[list[tuple[float, float]]] | None = None,
     ) -> None:
         self.links = links
+        streams = RandomStreams.of(rng)
         if link_configs is None:
             link_configs = [config] * len(links)
         if links:
@@ -289,17 +326,22 @@ class DeliverySchedule:
             period_steps = 1
         self.period_steps = period_steps
         if config.random_phase:
-            self.phase_steps = rng.integers(0, period_steps, size=n_vehicles)
+            self.phase_steps = np.array(
+                [streams.generator(Stream.BROADCAST_PHASE, v).integers(period_steps) for v in range(n_vehicles)],
+                dtype=np.int64,
+            )
         else:
             self.phase_steps = np.zeros(n_vehicles, dtype=int)
         arrival_steps: list[np.ndarray] = []
         link_ids: list[np.ndarray] = []
         bcast_ids: list[np.ndarray] = []
-        for link_id, (sender, _receiver) in enumerate(links):
+        for link_id, (sender, receiver) in enumerate(links):
             send_steps = np.arange(self.phase_steps[sender], n_steps, period_steps)
             link_config = link_configs[link_id]
             if link_config.enabled:
-                arrival_s = link_config.arrival_times_s(send_steps * step_s, rng)
+                latency_rng = streams.generator(Stream.LINK_LATENCY, sender, receiver)
+                loss_rng = streams.generator(Stream.LINK_LOSS, sender, receiver)
+                arrival_s = link_config.arrival_times_s(send_steps * step_s, latency_rng, loss_rng)
             else:  # a link switched off: nothing arrives (and nothing is drawn for it)
                 arrival_s = np.full(len(send_steps), np.inf)
             for start_s, end_s in link_outages_s[link_id] if link_outages_s else ():
@@ -342,7 +384,7 @@ class V2VNetwork:
         n_vehicles: int,
         n_steps: int,
         step_s: float,
-        rng: np.random.Generator,
+        rng: np.random.Generator | RandomStreams,
         outages: tuple[V2VOutage, ...] = (),
     ) -> None:
         links: list[tuple[int, int]] = []

@@ -9,6 +9,13 @@
   ``"reference_until_braking"`` — μ̂ starts at ``reference_mu`` and is replaced by the
   road's μ whenever the vehicle brakes harder than ``decel_threshold_mps2`` (the paper's
   description of how a commercial system updates it).
+
+Random draws (common random numbers, :mod:`cacc_mpc.streams`): the radar of each vehicle
+has three streams of its own, keyed by the seed and the vehicle (leader = 0),
+``(Stream.RADAR_RANGE_NOISE, i)``, ``(Stream.RADAR_RANGE_RATE_NOISE, i)`` and
+``(Stream.RADAR_DROPOUT, i)``, each drawn once before the run, one value per plant step from
+t = 0. Another platoon size, a longer run or another noise setting of one quantity changes
+no draw of another vehicle or quantity, so runs that differ in a setting see the same noise.
 """
 
 from __future__ import annotations
@@ -21,6 +28,7 @@ import numpy as np
 from .errors import ConfigError, check_mu, check_nonnegative, check_positive, check_range, normalise_numbers
 from .faults import Fault, RadarDropout, RadarReadingNaN, WrongGripEstimate
 from .road import RoadFriction
+from .streams import RandomStreams, Stream
 
 GRIP_MODES = ("known", "reference_until_braking")
 
@@ -72,7 +80,9 @@ class GripEstimatorConfig:
 class SensorSuite:
     """The radar and grip sensing of one run (the ego INS is exact and needs no model).
 
-    Every random draw (radar noise, dropouts) is made once, before the run, from ``rng``.
+    Every random draw (radar noise, dropouts) is made once, before the run, from the
+    vehicle's own streams of ``rng`` (the run's :class:`~cacc_mpc.streams.RandomStreams`,
+    or a generator that stands for them through its one draw).
     """
 
     def __init__(
@@ -83,7 +93,7 @@ class SensorSuite:
         n_vehicles: int,
         n_steps: int,
         step_s: float,
-        rng: np.random.Generator,
+        rng: np.random.Generator | RandomStreams,
         faults: tuple[Fault, ...] = (),
         in_lane_from_s: tuple[float, ...] = (),
     ) -> None:
@@ -94,11 +104,17 @@ class SensorSuite:
         """First step each vehicle is in the lane (``Scenario.in_lane_from_s``)."""
         shape = (n_steps, nf)
         self.range_m = radar.range_m
-        self._range_noise = rng.normal(0.0, radar.range_noise_std_m, shape) if radar.range_noise_std_m > 0 else None
-        self._rate_noise = (
-            rng.normal(0.0, radar.range_rate_noise_std_mps, shape) if radar.range_rate_noise_std_mps > 0 else None
-        )
-        self._dropout = rng.uniform(size=shape) < radar.dropout_probability if radar.dropout_probability > 0 else None
+        streams = RandomStreams.of(rng)
+
+        def per_vehicle(stream: Stream, draw: str, *args: float) -> np.ndarray:
+            """(step, follower) array of each follower's own stream, one value per step."""
+            columns = [getattr(streams.generator(stream, j), draw)(*args, n_steps) for j in range(1, n_vehicles)]
+            return np.stack(columns, axis=1) if columns else np.empty(shape)
+
+        std, rate_std, p_drop = radar.range_noise_std_m, radar.range_rate_noise_std_mps, radar.dropout_probability
+        self._range_noise = per_vehicle(Stream.RADAR_RANGE_NOISE, "normal", 0.0, std) if std > 0 else None
+        self._rate_noise = per_vehicle(Stream.RADAR_RANGE_RATE_NOISE, "normal", 0.0, rate_std) if rate_std > 0 else None
+        self._dropout = per_vehicle(Stream.RADAR_DROPOUT, "random") < p_drop if p_drop > 0 else None
         time_s = np.arange(n_steps) * step_s
         self._corrupt: dict[str, np.ndarray] = {}
         for fault in faults:

@@ -20,8 +20,14 @@ For every plant step k (t_k = k·Δt, Δt = ``scenario.step_s``):
    the leader takes its imposed state at t_{k+1}; a gap ≤ 0 to a vehicle in the lane is a
    collision: it is recorded (time, vehicles) and the run stops there (later samples stay NaN).
 
-All randomness comes from one ``numpy.random.Generator`` seeded by ``scenario.seed`` (or the
-``rng`` passed in): the same seed gives the same run, bit for bit.
+Randomness (:mod:`cacc_mpc.streams`): every random quantity has its own stream, keyed by
+``scenario.seed`` and what it belongs to — each link's latency and loss, each sender's
+broadcast phase, each radar's range noise, range-rate noise and dropouts — all drawn before
+the run (none in the loop). The same seed gives the same run, bit for bit; and because no
+stream depends on another or on how much of it is drawn, runs that differ in the platoon's
+size, the duration or one link's channel share every other draw (common random numbers, for
+paired comparisons of settings). An explicit ``rng`` stands for the seed it draws once,
+``rng.integers(2**63)``, recorded as ``metadata["seed"]``.
 
 The loop knows no controller, plant or scenario by name. What a scenario adds (a car cutting
 in) lives in the sensors (:attr:`~cacc_mpc.scenario.Scenario.in_lane_from_s`); an injected
@@ -58,6 +64,7 @@ from .plants import PlantGroups
 from .result import Collision, Recorder, Result
 from .scenario import Scenario
 from .sensors import SensorSuite
+from .streams import RandomStreams
 
 NAN = math.nan
 MODE_CODES = frozenset(int(m) for m in Mode)
@@ -181,9 +188,9 @@ def _fault_injectors(
 class _Run:
     """The state of one run and its six phases (one method each, called once per step)."""
 
-    def __init__(self, scenario: Scenario, rng: np.random.Generator) -> None:
-        channel_rng, radar_rng = rng.spawn(2)
+    def __init__(self, scenario: Scenario, streams: RandomStreams) -> None:
         self.scenario = scenario
+        self.streams = streams
         self.dt = dt = scenario.step_s
         self.n_steps = n_steps = scenario.n_steps
         followers = scenario.followers
@@ -231,11 +238,11 @@ class _Run:
             n,
             n_steps,
             dt,
-            channel_rng,
+            streams,
             tuple(f for f in scenario.faults if isinstance(f, V2VOutage)),
         )
         self.sensors = SensorSuite(
-            scenario.radar, scenario.grip, scenario.road, n, n_steps, dt, radar_rng, scenario.faults,
+            scenario.radar, scenario.grip, scenario.road, n, n_steps, dt, streams, scenario.faults,
             scenario.in_lane_from_s,
         )  # fmt: skip
         diagnostic_signals = [type(f.controller).diagnostic_signals for f in followers]
@@ -414,7 +421,7 @@ class _Run:
             time_gap_s=time_gap_s,
             standstill_gap_m=standstill_gap_m,
             metadata={
-                "seed": scenario.seed,
+                "seed": self.streams.entropy,
                 "step_s": self.dt,
                 "time_gap_s": time_gap_s.tolist(),
                 "standstill_gap_m": standstill_gap_m.tolist(),
@@ -432,7 +439,9 @@ def simulate(
 ) -> Result:
     """Run ``scenario`` and return its :class:`~cacc_mpc.result.Result`.
 
-    ``rng`` replaces the generator seeded by ``scenario.seed``; ``progress=True`` (or a text
+    ``rng`` replaces ``scenario.seed`` by its one draw ``rng.integers(2**63)`` (the root of
+    every random stream, :mod:`cacc_mpc.streams`; recorded as ``metadata["seed"]``, so that
+    ``replace(scenario, seed=result.metadata["seed"])`` repeats the run); ``progress=True`` (or a text
     stream) prints a progress bar to stderr (or that stream). A controller that returns a
     non-finite command, or a state that turns non-finite, stops the run with a
     :class:`~cacc_mpc.errors.SimulationError` naming the vehicle, the time and the controller.
@@ -452,7 +461,7 @@ def simulate(
     if not isinstance(progress, bool) and not callable(getattr(progress, "write", None)):
         raise ConfigTypeError(f"simulate(progress=...) must be a bool or a text stream, got {progress!r}")
     wall_start = time.perf_counter()
-    run = _Run(scenario, np.random.default_rng(scenario.seed) if rng is None else rng)
+    run = _Run(scenario, RandomStreams(scenario.seed) if rng is None else RandomStreams.from_generator(rng))
     out: TextIO | None = (sys.stderr if progress is True else progress) or None
     every = max(1, run.n_steps // 50)
     sense, deliver, control, broadcast, record, integrate = (

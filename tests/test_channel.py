@@ -262,3 +262,88 @@ def test_with_latency_scales_the_default_distribution():
         ChannelConfig().with_latency(30)
     with pytest.raises(ConfigError, match="mean_s"):
         ChannelConfig().with_latency(-0.01)
+
+
+# --- common random numbers: one stream per link and quantity --------------------------------
+
+_LOSSY = {
+    "bernoulli": ChannelConfig(loss_model="bernoulli", loss_probability=0.2),
+    "gilbert_elliott": ChannelConfig(loss_model="gilbert_elliott", loss_probability=0.2, burst_mean_length=3.0),
+    "delay": ChannelConfig(loss_model="delay", loss_probability=0.2),
+}
+
+
+@pytest.mark.parametrize("model", sorted(_LOSSY))
+def test_the_first_draws_of_a_stream_do_not_depend_on_how_many_are_drawn(model):
+    # a longer run draws more of each stream; its first m draws must be those of a shorter run
+    cfg = _LOSSY[model]
+    long_lat, short_lat = (cfg.draw_latencies_s(n, np.random.default_rng(11)) for n in (5000, 300))
+    np.testing.assert_array_equal(long_lat[:300], short_lat)
+    for seed in range(10):  # Gilbert–Elliott's start state, too, is drawn first
+        long_loss, short_loss = (cfg.draw_losses(n, np.random.default_rng(seed)) for n in (5000, 300))
+        np.testing.assert_array_equal(long_loss[:300], short_loss)
+
+
+def test_a_latency_sweep_with_one_seed_moves_every_draw_monotonically():
+    # latencies are the truncated normal's inverse CDF of one uniform each: with_latency keeps
+    # a = (min − mean)/std and b = (max − mean)/std, so doubling the mean doubles every draw
+    base = ChannelConfig().draw_latencies_s(2000, np.random.default_rng(3))
+    doubled = ChannelConfig().with_latency(0.04).draw_latencies_s(2000, np.random.default_rng(3))
+    np.testing.assert_allclose(doubled, 2.0 * base, rtol=1e-12)
+
+
+def _arrivals_by_link(schedule: DeliverySchedule) -> dict[tuple[int, int], list[tuple[int, int]]]:
+    """(broadcast, arrival step) of every delivery, per link."""
+    out: dict[tuple[int, int], list[tuple[int, int]]] = {link: [] for link in schedule.links}
+    for step, link, bcast in zip(schedule.arrival_step, schedule.link, schedule.broadcast, strict=True):
+        out[schedule.links[link]].append((bcast, step))
+    return {link: sorted(v) for link, v in out.items()}
+
+
+def _links(n_vehicles: int) -> list[tuple[int, int]]:
+    return [link for i in range(1, n_vehicles) for link in ([(i - 1, i)] + ([(i - 2, i)] if i >= 2 else []))]
+
+
+@pytest.mark.parametrize("model", sorted(_LOSSY))
+def test_more_vehicles_or_more_time_change_no_draw_of_a_link(model):
+    # the same seed with 20 cars instead of 8 and 1200 steps instead of 1000: every link of
+    # the 8-car platoon delivers the same broadcasts at the same steps over the first 1000
+    cfg = _LOSSY[model]
+    small = _arrivals_by_link(DeliverySchedule(cfg, _links(8), 8, 1000, 0.01, np.random.default_rng(5)))
+    big = _arrivals_by_link(DeliverySchedule(cfg, _links(20), 20, 1200, 0.01, np.random.default_rng(5)))
+    assert len(small) == 13 and all(len(v) > 50 for v in small.values())
+    for link, deliveries in small.items():
+        # a broadcast delivered at or after step 1000 exists only in the longer run
+        assert [d for d in big[link] if d[1] < 1000] == deliveries, link
+
+
+def test_another_links_config_changes_no_draw_of_a_link():
+    # a changed config of link 3 → 4 (no latency spread, Gilbert–Elliott) leaves link 1 → 2
+    # as it was, and a changed config of link 1 → 2 leaves link 3 → 4 as it was
+    cfg = ChannelConfig(loss_model="bernoulli", loss_probability=0.1)
+    other = ChannelConfig(latency_std_s=0.0, loss_model="gilbert_elliott", loss_probability=0.3)
+    links = _links(6)
+
+    def schedule(changed: tuple[int, int] | None) -> dict[tuple[int, int], list[tuple[int, int]]]:
+        configs = [other if link == changed else cfg for link in links]
+        return _arrivals_by_link(DeliverySchedule(cfg, links, 6, 2000, 0.01, np.random.default_rng(9), configs))
+
+    base, changed_34, changed_12 = schedule(None), schedule((3, 4)), schedule((1, 2))
+    assert changed_34[(3, 4)] != base[(3, 4)] and changed_12[(1, 2)] != base[(1, 2)]
+    for link in links:
+        if link != (3, 4):
+            assert changed_34[link] == base[link], link
+        if link != (1, 2):
+            assert changed_12[link] == base[link], link
+
+
+def test_links_and_seeds_get_different_draws():
+    cfg = _LOSSY["bernoulli"]
+    a = _arrivals_by_link(DeliverySchedule(cfg, _links(4), 4, 3000, 0.01, np.random.default_rng(1)))
+    b = _arrivals_by_link(DeliverySchedule(cfg, _links(4), 4, 3000, 0.01, np.random.default_rng(2)))
+    again = _arrivals_by_link(DeliverySchedule(cfg, _links(4), 4, 3000, 0.01, np.random.default_rng(1)))
+    assert a == again
+    assert all(a[link] != b[link] for link in a)
+    # the links of one run are not copies of each other (relative to each sender's phase)
+    rel = {link: [s - d[0] * 10 for d, s in zip(v, (d[1] for d in v), strict=True)] for link, v in a.items()}
+    assert len({tuple(r[:100]) for r in rel.values()}) == len(rel)

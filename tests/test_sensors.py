@@ -104,3 +104,45 @@ def test_bad_sensor_settings():
         RadarConfig(dropout_probability=1.0)
     with pytest.raises(ConfigError, match="reference_mu"):
         GripEstimatorConfig(reference_mu=0.0)
+
+
+# --- common random numbers: one stream per radar and quantity -------------------------------
+
+_NOISY = RadarConfig(range_noise_std_m=0.5, range_rate_noise_std_mps=0.1, dropout_probability=0.2)
+
+
+def _readings(n_vehicles: int, n_steps: int, seed: int = 4, radar: RadarConfig = _NOISY) -> np.ndarray:
+    """What every follower's radar reads at every step of a true gap of 20 m closing at 0 m/s:
+    (step, follower, (range, range rate)); NaN where a sample drops out."""
+    from cacc_mpc.sensors import SensorSuite
+
+    road = scenarios.paper_oscillation(n_vehicles=2).road
+    sensors = SensorSuite(radar, GripEstimatorConfig(), road, n_vehicles, n_steps, 0.01, np.random.default_rng(seed))
+    return np.array([[sensors.radar(k, j, 20.0, 0.0) for j in range(n_vehicles - 1)] for k in range(n_steps)])
+
+
+def test_more_vehicles_or_more_time_change_no_radar_draw():
+    # the same seed with 20 cars instead of 8 and 1500 steps instead of 1000: cars 1..7 read
+    # the same noise and drop the same samples, bit for bit, over the first 1000 steps
+    small, big = _readings(8, 1000), _readings(20, 1500)
+    np.testing.assert_array_equal(big[:1000, :7], small)
+    assert 0.1 < np.isnan(small[:, :, 0]).mean() < 0.3
+
+
+def test_each_radar_and_quantity_has_its_own_draws():
+    readings = _readings(4, 2000)
+    seen = ~np.isnan(readings[:, :, 0])
+    noise = readings[:, :, 0] - 20.0
+    both = seen[:, 0] & seen[:, 1]
+    # car 1 and car 2, and one car's range and range-rate noise, are uncorrelated
+    limit = 4 / math.sqrt(both.sum())
+    assert abs(np.corrcoef(noise[both, 0], noise[both, 1])[0, 1]) < limit
+    assert abs(np.corrcoef(noise[seen[:, 0], 0], readings[seen[:, 0], 0, 1])[0, 1]) < limit
+    # switching the range noise off leaves the range-rate noise and the dropouts where they were
+    no_range_noise = _readings(4, 2000, radar=RadarConfig(range_rate_noise_std_mps=0.1, dropout_probability=0.2))
+    np.testing.assert_array_equal(np.isnan(no_range_noise[:, :, 0]), ~seen)
+    np.testing.assert_array_equal(no_range_noise[seen][:, 1], readings[seen][:, 1])
+    # switching the dropouts off leaves the noise where it was
+    no_dropout = _readings(4, 2000, radar=RadarConfig(range_noise_std_m=0.5, range_rate_noise_std_mps=0.1))
+    np.testing.assert_array_equal(no_dropout[seen], readings[seen])
+    assert not np.array_equal(np.nan_to_num(_readings(4, 2000, seed=5)), np.nan_to_num(readings))

@@ -383,3 +383,68 @@ def test_the_hidden_leader_is_a_sensor_matter():
     ranges, rates = sensors.radar_all(1000, [15.0, 200.0], [20.0, 21.0, 22.0])
     assert ranges[0] == 15.0 and rates[0] == -1.0 and np.isnan([ranges[1], rates[1]]).all()  # 200 m: beyond range
     assert not sensors.in_lane(0, 999) and sensors.in_lane(0, 1000)
+
+
+# --- common random numbers ------------------------------------------------------------------
+
+
+def _recorded(result: Result, vehicles: int, steps: int) -> dict[str, np.ndarray]:
+    """Every recorded signal of the first ``vehicles`` vehicles over the first ``steps`` steps
+    (but the solver's wall time, which no seed fixes)."""
+    out = {"time_s": result.time_s[:steps]}
+    arrays = {n: getattr(result, n) for n in vars(result) if isinstance(getattr(result, n), np.ndarray)}
+    arrays |= {f"diagnostics.{n}": a for n, a in result.diagnostics.items()}
+    arrays |= {f"plant.{n}": a for n, a in result.plant_signals.items()}
+    for name, a in arrays.items():
+        if name != "solve_time_s" and a.ndim == 2:
+            out[name] = a[:vehicles, :steps]
+    return out
+
+
+def _assert_same(a: dict[str, np.ndarray], b: dict[str, np.ndarray]) -> None:
+    assert a.keys() == b.keys()
+    for name in a:
+        np.testing.assert_array_equal(a[name], b[name], err_msg=name)
+
+
+def _stochastic(**kwargs) -> Scenario:
+    """The paper's CACC in the 40 s oscillation under a noisy, dropping radar and a bursty
+    channel with the latency spread of the default 5G model."""
+    from cacc_mpc.channel import ChannelConfig
+    from cacc_mpc.sensors import RadarConfig
+
+    radar = RadarConfig(range_noise_std_m=0.2, range_rate_noise_std_mps=0.05, dropout_probability=0.05)
+    channel = ChannelConfig(loss_model="gilbert_elliott", loss_probability=0.1, burst_mean_length=3.0)
+    return scenarios.paper_oscillation(controller="cacc", radar=radar, channel=channel, seed=3, **kwargs)
+
+
+def test_followers_change_no_draw_and_no_trajectory_of_the_cars_ahead():
+    # followers do not act on the cars ahead, and each link and radar has its own draws: the
+    # leader, car 1 and car 2 of a 3-car platoon do exactly what they do in an 8-car one
+    small = cacc_mpc.simulate(_stochastic(n_vehicles=3, duration_s=30.0))
+    big = cacc_mpc.simulate(_stochastic(n_vehicles=8, duration_s=30.0))
+    assert np.isnan(small.msg_age_s[1:]).any() and np.nanmax(small.msg_age_s) > 0.2  # losses happened
+    _assert_same(_recorded(small, 3, small.time_s.size), _recorded(big, 3, small.time_s.size))
+
+
+def test_a_longer_run_repeats_the_shorter_one():
+    # 17 s and 20 s with one seed: every recorded signal is the same over the common 17 s
+    short = cacc_mpc.simulate(_stochastic(n_vehicles=4, duration_s=17.0))
+    long = cacc_mpc.simulate(_stochastic(n_vehicles=4, duration_s=20.0))
+    assert short.time_s.size == 1701
+    _assert_same(_recorded(short, 4, 1701), _recorded(long, 4, 1701))
+
+
+def test_an_explicit_generator_stands_for_the_seed_it_draws():
+    # simulate(sc, rng=g) is simulate(sc with seed = g.integers(2**63)): reproducible, and a
+    # different seed gives a different run
+    import dataclasses
+
+    sc = _stochastic(n_vehicles=3, duration_s=10.0)
+    signals = lambda result: _recorded(result, 3, sc.n_steps)  # noqa: E731
+    with_rng = cacc_mpc.simulate(sc, rng=np.random.default_rng(5))
+    seed = int(np.random.default_rng(5).integers(2**63))
+    assert with_rng.metadata["seed"] == seed
+    _assert_same(signals(with_rng), signals(cacc_mpc.simulate(dataclasses.replace(sc, seed=seed))))
+    _assert_same(signals(with_rng), signals(cacc_mpc.simulate(sc, rng=np.random.default_rng(5))))
+    assert not np.array_equal(with_rng.position_m, cacc_mpc.simulate(sc).position_m)
