@@ -257,7 +257,9 @@ def test_with_latency_scales_the_default_distribution():
     assert ChannelConfig().with_latency(0.02) == ChannelConfig()
     assert ChannelConfig().with_latency(0).latency_max_s == 0.0
     # the same channel as the paper's latency grid uses
-    assert ChannelConfig(loss_probability=0.02).with_latency(0.05) == cacc_mpc.paper.channel_for(0.05, 0.02)
+    from cacc_mpc import paper
+
+    assert ChannelConfig(loss_probability=0.02).with_latency(0.05) == paper.channel_for(0.05, 0.02)
     with pytest.raises(ConfigError, match=r"with_latency mean_s must be in \[0.0, 20.0\], got 30"):
         ChannelConfig().with_latency(30)
     with pytest.raises(ConfigError, match="mean_s"):
