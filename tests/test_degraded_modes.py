@@ -393,15 +393,19 @@ def test_cacc_without_v2v_is_the_acc_at_the_degraded_gap_and_says_so():
 
 @pytest.mark.parametrize("controller", ["cacc", "ploeg"])
 def test_v2v_outage_changes_the_gap_at_the_rate_limit_and_back_bumplessly(controller):
-    # car 1 hears nothing from 5 s to 15 s in steady following at 80 km/h: degraded from
-    # 5.5 s (messages older than 0.5 s), connected again 0.5 s after the first fresh one
+    # car 1 hears nothing from 5 s to 15 s in steady following at 80 km/h: degraded once the
+    # last message sent before 5 s (at the leader's last broadcast instant, 4.9–5.0 s with its
+    # random phase) is older than 0.5 s, connected again 0.5 s after the first fresh one
     sc = scenarios.paper_oscillation(
         controller=controller, n_vehicles=3, duration_s=30.0, faults=(V2VOutage(0, 5.0, 15.0, receiver=1),)
     )
     result = cacc_mpc.simulate(sc)
     t, mode, u = result.time_s, result.mode[1], result.accel_cmd_mps2[1]
-    assert (mode[(t > 5.6) & (t < 15.0)] == Mode.SPACING_DEGRADED).all()
-    assert (mode[(t > 5.0) & (t < 5.45)] == Mode.SPACING).all()
+    last_send_s = np.nanmax((t - result.msg_age_s[1])[t < 5.3])
+    assert 4.9 - 1e-9 <= last_send_s < 5.0
+    degraded_from_s = last_send_s + 0.5
+    assert (mode[(t > degraded_from_s + 0.015) & (t < 15.0)] == Mode.SPACING_DEGRADED).all()
+    assert (mode[(t > 5.0) & (t < degraded_from_s - 1e-6)] == Mode.SPACING).all()
     assert (mode[t > 15.7] == Mode.SPACING).all()
     jerk = np.abs(np.diff(u)) / result.step_s
     assert jerk.max() < 0.6  # measured 0.14 (CACC) and 0.49 m/s³ (Ploeg): no step anywhere
@@ -410,7 +414,7 @@ def test_v2v_outage_changes_the_gap_at_the_rate_limit_and_back_bumplessly(contro
     if controller == "cacc":
         h = result["time_gap_mod_s"][1]
         assert np.abs(np.diff(h)).max() <= 0.1 * result.step_s + 1e-12  # ρ = 0.1 s/s
-        assert h[round(10.0 / result.step_s)] == pytest.approx(0.6 + 0.1 * (10.0 - 5.5), abs=0.02)
+        assert h[round(10.0 / result.step_s)] == pytest.approx(0.6 + 0.1 * (10.0 - degraded_from_s), abs=0.02)
 
 
 @pytest.mark.parametrize("controller", ["ploeg", "cacc", "acc", "ctg"])

@@ -102,8 +102,10 @@ def test_osqp_sparse_form_agrees_on_recorded_steps(braking_records):
     reference = np.array([r.first_input_mps2 for r in records])
     got = replay(records, MPCConfig(solver="osqp")).first_input_mps2
     ok = np.isfinite(got)
-    # measured: OSQP stops at its iteration limit on 6 of these 242 steps (the fallback's business)
-    assert ok.mean() > 0.95
+    # measured: OSQP stops at its iteration limit on 20 of these 242 steps with the default
+    # seed's channel (2 with the realisation before each link had its own random stream): the
+    # fallback's business, and an OSQP setting left to the MPC's own work
+    assert ok.mean() > 0.9
     np.testing.assert_allclose(got[ok], reference[ok], atol=1e-4)
 
 
@@ -118,7 +120,11 @@ def test_qpsolvers_backends_agree_on_recorded_steps(braking_records, name):
     got = replay(records, MPCConfig(solver=name)).first_input_mps2  # through qpsolvers.solve_problem
     ok = np.isfinite(got)
     assert ok.mean() > 0.95
-    np.testing.assert_allclose(got[ok], reference[ok], atol=1e-4)
+    # measured with the default seed's channel: within 1e-4 but on one step (car 1 at 152.9 s,
+    # DAQP at the grip bound −μg = −4.905 m/s²), where Clarabel stops 1.4e-4 and PIQP 2.2e-4
+    # inside the bound (interior-point tolerance)
+    np.testing.assert_allclose(got[ok], reference[ok], atol=3e-4)
+    assert (np.abs(got[ok] - reference[ok]) > 1e-4).sum() <= 1
 
 
 def test_casadi_formulation_agrees_on_active_steps(braking_records):

@@ -88,8 +88,10 @@ def test_receiver_reads_the_senders_plan_at_the_same_absolute_times():
     heard = np.isfinite(error)
     assert heard.sum() > 300
     np.testing.assert_allclose(error[heard], 0.0, atol=1e-9)
-    # the message ages spread over a broadcast period: shifting by the age would be off by them
-    assert np.nanmax(age) - np.nanmin(age) > 0.05
+    # the sender broadcasts between its planner instants (random phase), so a message is sent
+    # (t − age) off the plan's start time: shifting the plan by the age would be off by that
+    sent_after_plan_s = np.remainder(-age[heard], _PLANNER_PERIOD_S)
+    assert (np.minimum(sent_after_plan_s, _PLANNER_PERIOD_S - sent_after_plan_s) > 0.005).all()
     # a controller without the signal records NaN; the leader too
     assert np.isnan(result["preview_clock_error_s"][0]).all()
 
