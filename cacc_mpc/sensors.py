@@ -21,6 +21,7 @@ no draw of another vehicle or quantity, so runs that differ in a setting see the
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -106,15 +107,21 @@ class SensorSuite:
         self.range_m = radar.range_m
         streams = RandomStreams.of(rng)
 
-        def per_vehicle(stream: Stream, draw: str, *args: float) -> np.ndarray:
-            """(step, follower) array of each follower's own stream, one value per step."""
-            columns = [getattr(streams.generator(stream, j), draw)(*args, n_steps) for j in range(1, n_vehicles)]
+        def per_vehicle(stream: Stream, draw: Callable[[np.random.Generator], np.ndarray]) -> np.ndarray:
+            """(step, follower) array: column j − 1 is ``draw`` from vehicle j's own stream."""
+            columns = [draw(streams.generator(stream, j)) for j in range(1, n_vehicles)]
             return np.stack(columns, axis=1) if columns else np.empty(shape)
 
         std, rate_std, p_drop = radar.range_noise_std_m, radar.range_rate_noise_std_mps, radar.dropout_probability
-        self._range_noise = per_vehicle(Stream.RADAR_RANGE_NOISE, "normal", 0.0, std) if std > 0 else None
-        self._rate_noise = per_vehicle(Stream.RADAR_RANGE_RATE_NOISE, "normal", 0.0, rate_std) if rate_std > 0 else None
-        self._dropout = per_vehicle(Stream.RADAR_DROPOUT, "random") < p_drop if p_drop > 0 else None
+        self._range_noise = (
+            per_vehicle(Stream.RADAR_RANGE_NOISE, lambda g: g.normal(0.0, std, n_steps)) if std > 0 else None
+        )
+        self._rate_noise = (
+            per_vehicle(Stream.RADAR_RANGE_RATE_NOISE, lambda g: g.normal(0.0, rate_std, n_steps))
+            if rate_std > 0
+            else None
+        )
+        self._dropout = per_vehicle(Stream.RADAR_DROPOUT, lambda g: g.random(n_steps) < p_drop) if p_drop > 0 else None
         time_s = np.arange(n_steps) * step_s
         self._corrupt: dict[str, np.ndarray] = {}
         for fault in faults:
