@@ -6,6 +6,8 @@
 - :func:`paper_oscillation` — "Oscillatory movement of the leading vehicle" (8 vehicles,
   leader 80 ± 4 km/h sine, T = 40 s or 20 s, μ = 0.8; RMS window [130, 210] s).
 - :func:`cut_in`, :func:`stop_and_go`, :func:`wet_patch` — further standard tests.
+- :func:`braking_to_standstill` — the leader brakes from cruising speed to a standstill at a
+  fraction of the road's grip limit μg (8 vehicles; the MPC's out-of-sample braking).
 
 Every factory takes ``controller`` (a registered name or a config object), ``time_gap_s``
 (None: that controller's default), ``plant`` (``"lag"``, ``"detailed"`` or a plant config,
@@ -20,9 +22,17 @@ from collections.abc import Callable
 from dataclasses import fields
 from typing import Any
 
-from .constants import kmh_to_mps
+from .constants import GRAVITY_MPS2, kmh_to_mps
 from .controllers.base import ControllerConfig, controller_config, spacing_policy
-from .errors import ConfigError, check_finite, check_int, check_mu, check_positive, reject_unknown_keys
+from .errors import (
+    ConfigError,
+    check_finite,
+    check_int,
+    check_mu,
+    check_positive,
+    check_range,
+    reject_unknown_keys,
+)
 from .leader import ConstantSpeed, PiecewiseSpeed, SineSpeed, SpeedChange
 from .plants import PlantConfig, plant_config
 from .road import MU_DRY, FrictionPatch, RoadFriction
@@ -267,12 +277,71 @@ def wet_patch(
     )
 
 
+STANDSTILL_BRAKING_START_S = 60.0
+"""The leader's braking instant in :func:`braking_to_standstill` [s]."""
+STANDSTILL_SETTLE_S = 30.0
+"""Time :func:`braking_to_standstill` runs on after the leader has stopped [s]."""
+
+
+def braking_to_standstill(
+    controller: str | ControllerConfig = "acc",
+    time_gap_s: float | None = None,
+    n_vehicles: int = 8,
+    *,
+    mu: float = MU_DRY,
+    decel_fraction: float = 1.0,
+    initial_speed_kmh: float = 90.0,
+    plant: str | PlantConfig = "lag",
+    **scenario_fields: Any,
+) -> Scenario:
+    """The leader brakes from ``initial_speed_kmh`` to a standstill at ``decel_fraction``·μ·g
+    and stays stopped: the emergency stop the paper's braking (which ends at 30 km/h) does not
+    test, and the case a controller that is "safe" must survive for every follower.
+
+    ``n_vehicles`` cars in all, leader included, on a uniform road of friction ``mu``. The
+    followers start in steady following at their controller's equilibrium gap at the initial
+    speed, with v_user 10 km/h above it (the paper's 90 → 100 km/h). The leader holds its
+    speed until :data:`STANDSTILL_BRAKING_START_S` (60 s: any start-up transient of the
+    controllers and the channel has died out), then brakes at a = ``decel_fraction``·μ·g
+    (``decel_fraction`` in (0, 1]: a tyre cannot carry more than μg) for v₀/a seconds, a
+    stopping distance of v₀²/(2a), and stands still. The run ends
+    :data:`STANDSTILL_SETTLE_S` after the leader's stop, so every follower has settled at its
+    standstill gap (or collided).
+    """
+    check_mu("mu", mu)
+    fraction = check_range(
+        "decel_fraction (of the grip limit mu*g)", decel_fraction, 0.0, 1.0, low_open=True,
+        reason="a tyre cannot brake harder than mu*g",
+    )  # fmt: skip
+    v0 = kmh_to_mps(check_positive("initial_speed_kmh", initial_speed_kmh))
+    n_vehicles = _n_vehicles(n_vehicles)
+    config = _controller(controller, time_gap_s)
+    decel = fraction * mu * GRAVITY_MPS2
+    stop_s = STANDSTILL_BRAKING_START_S + v0 / decel
+    leader = LeaderSpec(PiecewiseSpeed(v0, (SpeedChange(STANDSTILL_BRAKING_START_S, 0.0, decel),)))
+    gap = equilibrium_gap_m(config, v0)
+    set_speed = v0 + kmh_to_mps(10.0)
+    followers = [VehicleSpec(config, gap, v0, set_speed, plant=_plant(plant)) for _ in range(n_vehicles - 1)]
+    return _scenario(
+        "braking_to_standstill",
+        leader,
+        followers,
+        {
+            "duration_s": float(math.ceil(stop_s + STANDSTILL_SETTLE_S)),
+            "road": RoadFriction(mu=mu),
+            "description": f"braking to a standstill from {initial_speed_kmh:g} km/h at {fraction:g}*mu*g, mu={mu}",
+        },
+        scenario_fields,
+    )
+
+
 SCENARIOS: dict[str, Callable[..., Scenario]] = {
     "paper_braking": paper_braking,
     "paper_oscillation": paper_oscillation,
     "cut_in": cut_in,
     "stop_and_go": stop_and_go,
     "wet_patch": wet_patch,
+    "braking_to_standstill": braking_to_standstill,
 }
 """Factories by name (the CLI's SCENARIO argument)."""
 

@@ -171,3 +171,46 @@ def test_a_leader_that_appears_after_any_finite_time_runs():
     sc = Scenario("late", lead, (_follower(controller=CTGConfig(sample_period_s=0.001)),), 0.5, 0.001)
     r = cacc_mpc.simulate(sc)
     assert np.isnan(r.gap_m[1]).all() and (r.mode[1] == Mode.SPEED).all()  # speed control all along, no target
+
+
+def test_braking_to_standstill_stops_the_leader_where_the_formula_says():
+    # 90 km/h = 25 m/s at 1.0 * 0.5 * 9.81 = 4.905 m/s² from t = 60 s: stopped after
+    # 25 / 4.905 = 5.0968 s (t = 65.0968 s), having braked 25² / (2 * 4.905) = 63.710 m;
+    # the run ends 30 s after the stop, rounded up to a whole second: 96 s
+    sc = scenarios.make_scenario("braking_to_standstill", controller="ctg", time_gap_s=1.0, mu=0.5)
+    assert sc.name == "braking_to_standstill" and sc.n_vehicles == 8 and sc.duration_s == 96.0
+    assert sc.road.mu == 0.5 and sc.road.patches == ()
+    # steady following at d_min + h·v = 2 + 1.0·25 = 27 m, v_user = 100 km/h
+    assert all(f.initial_gap_m == pytest.approx(27.0) and f.initial_speed_mps == 25.0 for f in sc.followers)
+    assert all(f.set_speed_mps == pytest.approx(100 / 3.6) for f in sc.followers)
+    t = np.arange(0, 9601) * 0.01
+    x, v, a = leader_trajectory(sc.leader.profile, 0.0, t)
+    assert v[6000] == 25.0 and a[6050] == pytest.approx(-4.905)
+    assert v[6509] == pytest.approx(25.0 - 4.905 * 5.09, abs=1e-9) and v[6510] == 0.0 and v[-1] == 0.0
+    # the trapezoidal rule is exact but over the one step that holds the stop (< 0.01 m/s · 0.01 s)
+    assert x[-1] - x[6000] == pytest.approx(25.0**2 / (2 * 4.905), abs=1e-4)
+    assert a[6600:].max() == 0.0  # stays stopped
+
+
+def test_braking_to_standstill_from_130_kmh_at_half_the_grip_of_a_dry_road():
+    # 130 km/h = 36.111 m/s at 0.5 * 0.8 * 9.81 = 3.924 m/s²: 9.2027 s and 166.16 m to the stop
+    sc = scenarios.braking_to_standstill("ctg", n_vehicles=3, decel_fraction=0.5, initial_speed_kmh=130.0)
+    assert len(sc.followers) == 2 and sc.duration_s == math.ceil(60.0 + 9.2027 + 30.0)
+    t = np.arange(0, round(sc.duration_s / 0.01) + 1) * 0.01
+    x, v, _ = leader_trajectory(sc.leader.profile, 0.0, t)
+    v0 = 130 / 3.6
+    assert v[6000] == pytest.approx(v0) and v[6921] == 0.0 and v[6920] > 0.0
+    assert x[-1] - x[6000] == pytest.approx(v0**2 / (2 * 0.5 * 0.8 * 9.81), abs=1e-4)
+    assert x[-1] - x[6000] == pytest.approx(166.16, abs=0.01)
+
+
+@pytest.mark.parametrize("fraction", [1.01, 0.0, -0.5, math.nan])
+def test_braking_to_standstill_rejects_a_deceleration_beyond_the_grip_limit(fraction):
+    with pytest.raises(ConfigError, match=r"decel_fraction .*mu\*g"):
+        scenarios.braking_to_standstill("ctg", decel_fraction=fraction)
+
+
+@pytest.mark.parametrize(("name", "value"), [("initial_speed_kmh", 0.0), ("mu", 0.0), ("n_vehicles", 1)])
+def test_braking_to_standstill_names_its_bad_field(name, value):
+    with pytest.raises(ConfigError, match=name):
+        scenarios.braking_to_standstill("ctg", **{name: value})
