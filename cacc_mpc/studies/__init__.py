@@ -6,7 +6,9 @@
 - :mod:`.measures` — the named metrics a sweep records;
 - :mod:`.plots` — heatmaps and line plots of a sweep table;
 - built-in studies with their figures: :func:`min_stable_time_gap_vs_latency`,
-  :func:`braking_vs_mu_and_h`, :func:`tradeoff`.
+  :func:`braking_vs_mu_and_h`, :func:`tradeoff`;
+- :mod:`.ensemble` — statistics over seeds of a sweep table: collision counts with their
+  Clopper–Pearson interval, gap percentiles, worst and mean string gains.
 """
 
 from .builtin import (
@@ -18,6 +20,7 @@ from .builtin import (
     oscillation_at_latency,
     tradeoff,
 )
+from .ensemble import clopper_pearson, ensemble_table
 from .grid import GridSpec, parse_values
 from .measures import METRICS, MetricContractError, MetricSpec, default_metrics
 from .runner import EXECUTORS, STATUSES, SweepInterrupted, run_task, sweep
@@ -37,7 +40,9 @@ __all__ = [
     "StudyResult",
     "SweepInterrupted",
     "braking_vs_mu_and_h",
+    "clopper_pearson",
     "default_metrics",
+    "ensemble_table",
     "min_stable_time_gap_vs_latency",
     "oscillation_at_latency",
     "parse_values",
