@@ -8,7 +8,10 @@
 - built-in studies with their figures: :func:`min_stable_time_gap_vs_latency`,
   :func:`braking_vs_mu_and_h`, :func:`tradeoff`;
 - :mod:`.ensemble` — statistics over seeds of a sweep table: collision counts with their
-  Clopper–Pearson interval, gap percentiles, worst and mean string gains.
+  Clopper–Pearson interval, gap percentiles, worst and mean string gains;
+- :mod:`.search` — the one smallest-passing search (grid rule or bisection, many searches per
+  sweep) and :func:`run_scenarios`, a sweep over a list of scenarios;
+- :mod:`.validation_runs` — the MPC's tuning set (the paper's runs) and its validation set.
 """
 
 from .builtin import (
@@ -25,6 +28,8 @@ from .grid import GridSpec, parse_values
 from .measures import METRICS, MetricContractError, MetricSpec, default_metrics
 from .runner import EXECUTORS, STATUSES, SweepInterrupted, run_task, sweep
 from .scheduler import DEFAULT_CONNECT_TIMEOUT_S, SchedulerError
+from .search import run_scenarios, smallest_passing, smallest_passing_search
+from .validation_runs import TUNING_RUNS, VALIDATION_RUNS, NamedRun
 
 __all__ = [
     "DEFAULT_CONNECT_TIMEOUT_S",
@@ -33,9 +38,12 @@ __all__ = [
     "QUICK",
     "STATUSES",
     "STUDIES",
+    "TUNING_RUNS",
+    "VALIDATION_RUNS",
     "GridSpec",
     "MetricContractError",
     "MetricSpec",
+    "NamedRun",
     "SchedulerError",
     "StudyResult",
     "SweepInterrupted",
@@ -46,7 +54,10 @@ __all__ = [
     "min_stable_time_gap_vs_latency",
     "oscillation_at_latency",
     "parse_values",
+    "run_scenarios",
     "run_task",
+    "smallest_passing",
+    "smallest_passing_search",
     "sweep",
     "tradeoff",
 ]

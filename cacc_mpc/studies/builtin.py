@@ -39,6 +39,8 @@ from ..scenario import Scenario
 from . import plots
 from .runner import sweep
 from .scheduler import DEFAULT_CONNECT_TIMEOUT_S
+from .search import smallest_passing as smallest_passing  # the grid rule, kept under its old home
+from .search import smallest_passing_search
 
 DEFAULT_LATENCIES_S = paper.LATENCIES_S
 """20, 50, 100 and 200 ms: the MPC report's latencies."""
@@ -144,20 +146,6 @@ def _save(result: StudyResult, out_dir: str | os.PathLike[str] | None, stem: str
 # --- smallest passing time gap against latency ---------------------------------------
 
 
-def smallest_passing(values: Sequence[float], passed: Sequence[bool]) -> float:
-    """The smallest value from which every larger one passes; inf when the largest fails.
-
-    ``values`` sorted ascending, ``passed`` aligned with them. This needs no monotonicity
-    (unlike a bisection): a pass below a failure does not count.
-    """
-    best = math.inf
-    for value, ok in sorted(zip(values, passed, strict=True), reverse=True):
-        if not ok:
-            break
-        best = value
-    return best
-
-
 def min_stable_time_gap_vs_latency(
     latencies_s: Sequence[float] = DEFAULT_LATENCIES_S,
     controllers: Sequence[str] = STABILITY_CONTROLLERS,
@@ -220,19 +208,20 @@ def min_stable_time_gap_vs_latency(
     runs["passes"] = runs["status"].eq("ok").to_numpy() & gains_ok
 
     lag_s = float(getattr(factory().followers[0].plant, "lag_s", 0.5))  # the lag plant's τ
-    rows = []
-    for controller in controllers:
-        for latency in latencies_s:
-            sel = runs[(runs["controller"] == controller) & (runs["latency_s"] == latency)]
-            per_h = sel.groupby("time_gap_s")["passes"].all()
-            rows.append(
-                {
-                    "controller": controller,
-                    "latency_s": latency,
-                    "min_stable_time_gap_s": smallest_passing(per_h.index.tolist(), per_h.tolist()),
-                    "analytic_min_time_gap_s": _analytic(controller, lag_s, latency),
-                }
-            )
+    passed = runs.groupby(["controller", "latency_s", "time_gap_s"])["passes"].all()  # every seed
+    keys = [(c, lat) for c in controllers for lat in latencies_s]
+    found = smallest_passing_search(  # the grid is swept already: the exact rule, no bisection
+        keys, time_gaps, lambda points: [(bool(passed[(c, lat, h)]), "") for (c, lat), h in points], bisect=False
+    )
+    rows = [
+        {
+            "controller": controller,
+            "latency_s": latency,
+            "min_stable_time_gap_s": found[(controller, latency)][0],
+            "analytic_min_time_gap_s": _analytic(controller, lag_s, latency),
+        }
+        for controller, latency in keys
+    ]
     summary = pd.DataFrame(rows)
     analytic = _analytic_curve(controllers, lag_s, latencies_s, analytic_points)
     figure = _stability_figure(summary, analytic, time_gaps, norms, period_s, include_first_follower)
