@@ -232,3 +232,115 @@ def test_degraded_modes_through_the_sweep_keep_the_collision_record(monkeypatch)
     )
     assert swept == direct
     assert dm.cell(swept) == "**collision** (car 1, 27.6 s)"  # as in docs/degraded_modes.md
+
+
+# --- the MPC report's ensembles, steady time gap, comfort–spacing and time-gap search --------
+
+
+def test_mpc_ensemble_tables_match_direct_runs():
+    import dataclasses
+
+    import numpy as np
+
+    from cacc_mpc import metrics, simulate
+    from cacc_mpc.reports import mpc
+    from cacc_mpc.studies import NamedRun
+
+    runs = {
+        "stop": NamedRun("stop", "braking_to_standstill", "braking", (("n_vehicles", 3), ("mu", 0.3))),
+        "osc": NamedRun("osc", "paper_oscillation", "oscillation", (("period_s", 10.0), ("n_vehicles", 3))),
+    }
+    table = mpc.ensemble_runs(
+        runs, ("ploeg",), 2, scenario_fields={"duration_s": 170.0}, window_s=(130.0, 170.0), executor="serial",
+        progress=False,
+    )  # fmt: skip
+    assert table["run"].tolist() == ["stop", "stop", "osc", "osc"] and table["seed"].tolist() == [0, 1, 0, 1]
+    safety, string = mpc.safety_table(table), mpc.string_table(table)
+    gaps, l2, hits = [], [], 0
+    for seed in (0, 1):
+        r = simulate(dataclasses.replace(runs["stop"].scenario("ploeg", 0.6, duration_s=170.0), seed=seed))
+        gaps.append(float(np.nanmin(r.gap_m[1:])))
+        hits += r.collided
+        o = simulate(dataclasses.replace(runs["osc"].scenario("ploeg", 0.6, duration_s=170.0), seed=seed))
+        l2.append(float(np.nanmax(metrics.string_gain(o, window_s=(130.0, 170.0)))))
+    row = safety.iloc[0]
+    assert row["min_gap_min_m"] == min(gaps)
+    assert row["min_gap_p5_m"] == pytest.approx(min(gaps) + 0.05 * (max(gaps) - min(gaps)))
+    # Ploeg at h = 0.6 s does not stop behind a full braking at μ = 0.3: 2 of 2 collide, the
+    # interval [0.025^(1/2), 1] = [0.158, 1]
+    assert hits == 2 and row["collisions [95 % CI]"] == "2/2 [0.158, 1.000]"
+    assert string.iloc[0]["l2_worst"] == max(l2) and string.iloc[0]["l2_mean"] == pytest.approx(np.mean(l2))
+    assert "ploeg: collisions [95 % CI]" in mpc._safety_markdown(safety)
+
+
+def test_mpc_effective_time_gap_of_a_constant_time_gap_law_is_its_h():
+    from cacc_mpc import simulate
+    from cacc_mpc.reports import mpc
+
+    table = mpc.effective_time_gap_table((90.0,), (0.5,), controller="ctg", executor="serial", progress=False)
+    direct = mpc._steady_gap(simulate(mpc.steady_following("ctg", speed_kmh=90.0, mu=0.5)))
+    assert table.loc[0, "effective_h_s"] == direct["effective_time_gap_s"]
+    # started at its equilibrium behind a constant-speed leader the CTG law stays there
+    assert table.loc[0, "nominal_h_s"] == 1.1
+    assert table.loc[0, "effective_h_s"] == pytest.approx(1.1, abs=1e-3)
+
+
+def test_mpc_comfort_spacing_point_and_figure(tmp_path):
+    import numpy as np
+
+    from cacc_mpc import metrics, scenarios, simulate
+    from cacc_mpc.controllers import MPCConfig
+    from cacc_mpc.reports import mpc
+
+    fields = {"n_vehicles": 3, "duration_s": 215.0}
+    table = mpc.comfort_spacing_table(
+        (5.0,), (3.0,), (20.0,), others=("ploeg",), scenario_fields=fields, executor="serial", progress=False
+    )
+    assert table["controller"].tolist() == ["mpc", "ploeg"] and table["default"].tolist() == [True, False]
+    r = simulate(scenarios.paper_oscillation(20.0, MPCConfig(), **fields))
+    mask = r.window_mask((130.0, 210.0))
+    error = metrics.spacing_error_m(r)[-1, mask]
+    assert table.loc[0, "rms_accel_mps2"] == pytest.approx(np.sqrt(np.mean(r.accel_mps2[-1, mask] ** 2)), rel=1e-12)
+    assert table.loc[0, "rms_spacing_error_m"] == pytest.approx(np.std(error), rel=1e-12)
+    assert table.loc[0, "mean_spacing_error_m"] == pytest.approx(np.mean(error), rel=1e-12)
+    figure = mpc.comfort_spacing_figure(table)
+    assert figure.axes[0].get_xlabel().endswith("[m]") and figure.axes[0].get_ylabel().endswith("[m/s²]")
+    figure.savefig(tmp_path / "f.png")
+
+
+def test_mpc_study_markdown_puts_bursts_beside_the_papers_loss():
+    import pandas as pd
+
+    from cacc_mpc.reports import mpc
+
+    study = pd.DataFrame(
+        {
+            "controller": ["mpc", "mpc"],
+            "latency_s": [0.02, 0.02],
+            "loss": [0.1, 0.1],
+            "loss_model": ["delay", "gilbert_elliott"],
+            "time_gap_s": [0.5, 0.7],
+            "why": ["l2 gain 1.01 at T=20 s", "collision at mu=0.8"],
+        }
+    )
+    text = mpc.study_markdown(study)
+    assert text.splitlines()[0] == (
+        "| latency_ms | loss_pct | mpc | mpc bursts | mpc: fails below by | mpc bursts: fails below by |"
+    )
+    assert "| 20 | 10 | 0.5 | 0.7 | l2 gain 1.01 at T=20 s | collision at mu=0.8 |" in text
+    assert "| mpc |" in mpc.study_markdown(study.iloc[:1].drop(columns="loss_model"))  # an old cached table
+
+
+@pytest.mark.slow
+def test_mpc_smallest_passing_time_gap_through_the_sweep_agrees_with_passes(tmp_path):
+    from cacc_mpc.reports import mpc
+
+    grid = (0.3, 1.2)
+    found = mpc.smallest_passing_time_gap("ploeg", 0.02, 0.01, grid, cache_dir=tmp_path)
+    channel = mpc.study_channel(0.02, 0.01)
+    verdicts = [mpc.passes("ploeg", h, channel) for h in grid]
+    expected = 0.3 if verdicts[0][0] else (1.2 if verdicts[1][0] else float("inf"))
+    assert found["time_gap_s"] == expected
+    assert found["why"] == (
+        "below the grid" if verdicts[0][0] else verdicts[0][1] if verdicts[1][0] else verdicts[1][1]
+    )

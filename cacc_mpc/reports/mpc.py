@@ -1,40 +1,54 @@
-"""The MPC's results on the paper's runs, its linear analysis, its speed and the smallest safe
-and string-stable time gap under 5G latency and loss, written into ``docs/mpc.md``.
+"""The MPC's results on the paper's runs, its validation out of sample, its linear analysis,
+its speed and the smallest safe and string-stable time gap under 5G latency and loss, written
+into ``docs/mpc.md``.
 
 - :func:`braking_table`, :func:`oscillation_table`: the MPC at its default h = 0.6 s on
   the paper's braking (μ = 0.8, 0.5) and oscillation (T = 40 s, 20 s) runs, every follower;
+- :func:`ensemble_runs` and :func:`safety_table` / :func:`string_table`: the MPC beside the
+  CACC with Add-Ons and Ploeg over ``seeds`` seeds on the tuning set and the validation set
+  (:mod:`cacc_mpc.studies.validation_runs`), summarised by
+  :func:`cacc_mpc.studies.ensemble_table` (collision count with its Clopper–Pearson
+  interval, min gap's minimum and 5th percentile, worst and mean string gains);
+- :func:`effective_time_gap_table`: the time gap (gap − d_min)/v the MPC keeps in steady
+  following at several speeds and road μ;
+- :func:`comfort_spacing_table` and :func:`comfort_spacing_figure`: the 8th car's RMS
+  acceleration against its RMS spacing error over a grid of the MPC's weights, with the
+  CACC and Ploeg on the same axes;
 - :func:`analysis_table`: peak |Γ| and the smallest string-stable h of the unconstrained
   MPC law against the V2V delay (:mod:`cacc_mpc.stability`);
-- :func:`time_gap_study`: for each latency and packet loss, the smallest time gap on a grid
-  at which a controller passes :func:`passes` (no collision in both braking runs, every
-  follower's L2 and L∞ acceleration string gain ≤ 1 in both oscillations);
+- :func:`time_gap_study`: for each latency, packet loss and loss model (the paper's and
+  Gilbert–Elliott bursts), the smallest time gap on a grid at which a controller passes
+  :func:`passes` (no collision in both braking runs, every follower's L2 and L∞
+  acceleration string gain ≤ 1 in both oscillations), by the one search of
+  :func:`cacc_mpc.studies.smallest_passing_search`;
 - :func:`write_report`: fills the shipped template ``mpc.md``; :func:`write` puts it into a
   folder (``cacc-mpc docs mpc``).
 
-Its runs do not go through :func:`cacc_mpc.studies.sweep`: the time-gap search is a
-bisection (each run decided by the one before, not a grid), the oscillation table needs the
-whole results (per-step solve times, the spacing error of every car) and times the runs, and
-the solver table replays recorded QP steps rather than simulating. The search keeps its own
-process pool; its table is cached as a CSV beside the document.
+Every many-run part goes through :func:`cacc_mpc.studies.sweep` (its run cache, process
+executor and progress): a re-run with the same cache folder computes nothing again. The
+single-run tables (every follower's jerk and commands, the per-step solve times and the wall
+time of a run) need whole results and call :func:`~cacc_mpc.simulation.simulate` directly;
+the solver table replays recorded QP steps rather than simulating.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
-from collections.abc import Callable, Iterable
-from concurrent.futures import ProcessPoolExecutor
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pandas as pd
 
-from .. import metrics, scenarios, stability
+from .. import metrics, plotting, scenarios, stability
 from ..channel import ChannelConfig
 from ..constants import GRAVITY_MPS2 as GRAVITY_MPS2  # re-exported by mpc_report
 from ..constants import grip_accel_limits_mps2
 from ..controllers import MPCConfig, controller_config
+from ..leader import ConstantSpeed
 from ..paper import (
     GAIN_WINDOW_S,
     LATENCIES_S,
@@ -45,13 +59,34 @@ from ..paper import (
     channel_for,
 )
 from ..result import Result
+from ..road import RoadFriction
+from ..scenario import LeaderSpec, Scenario, VehicleSpec
 from ..simulation import simulate
+from ..studies import (
+    TUNING_RUNS,
+    VALIDATION_RUNS,
+    NamedRun,
+    clopper_pearson,
+    ensemble_table,
+    run_scenarios,
+    smallest_passing_search,
+)
 from .markdown import fill, markdown_table, read_template, template_path, write_text
 
 NAME = "mpc.md"
 TEMPLATE = template_path(NAME)
 """The report's prose with ``${name}`` placeholders (package data of :mod:`cacc_mpc.reports`)."""
 STUDY_CONTROLLERS = ("mpc", "cacc", "ploeg")
+ENSEMBLE_TIME_GAP_S = 0.6
+"""The time gap of every controller in the ensemble tables [s]: the MPC's and the paper's CACC's."""
+DEFAULT_SEEDS = 20
+"""Seeds of the ensemble tables: 0 collisions in 20 runs bound the collision probability by
+0.168 at 95 % (Clopper–Pearson)."""
+LOSS_MODELS = ("delay", "gilbert_elliott")
+"""The time-gap study's loss models: the paper's (a lost message arrives one broadcast period
+late) and Gilbert–Elliott bursts (mean burst length ``ChannelConfig.burst_mean_length``)."""
+FIGURE = "figures/mpc_comfort_spacing.png"
+"""The comfort–spacing figure, relative to the document's folder."""
 
 
 def _jerk_mps3(result: Result, period_s: float) -> np.ndarray:
@@ -210,35 +245,76 @@ def passes(controller: str, time_gap_s: float, channel: ChannelConfig) -> tuple[
     return True, ""
 
 
-def smallest_passing_time_gap(
-    controller: str, latency_s: float, loss: float, grid_s: tuple[float, ...] = TIME_GAP_GRID_S
-) -> dict[str, Any]:
-    """Bisection on ``grid_s`` for the smallest h that :func:`passes` (assumes that a larger
-    gap passes whenever a smaller one does); inf when even the largest fails."""
+def study_channel(latency_s: float, loss: float, loss_model: str = "delay") -> ChannelConfig:
+    """:func:`cacc_mpc.paper.channel_for` with ``loss_model`` (``"delay"``: the paper's,
+    ``"gilbert_elliott"``: bursts of the channel's default mean length at the same loss rate)."""
     channel = channel_for(latency_s, loss)
-    lo, hi = -1, len(grid_s) - 1  # grid_s[lo] fails (virtual), grid_s[hi] to be checked
-    ok, why = passes(controller, grid_s[hi], channel)
-    if not ok:
-        return {"controller": controller, "latency_s": latency_s, "loss": loss, "time_gap_s": math.inf, "why": why}
-    reason_below = "below the grid"
-    while hi - lo > 1:
-        mid = (lo + hi) // 2
-        ok, why = passes(controller, grid_s[mid], channel)
-        if ok:
-            hi = mid
-        else:
-            lo, reason_below = mid, why
+    return channel if loss_model == channel.loss_model else dataclasses.replace(channel, loss_model=loss_model)
+
+
+StudyKey = tuple[str, float, float, str]
+"""(controller, latency_s, loss, loss_model) of one search."""
+
+
+def _gain_metrics(result: Result) -> dict[str, float]:
+    """Every follower's largest L2 and L∞ gain in the gain window, NaN kept (a NaN fails, as
+    in :func:`passes`)."""
     return {
-        "controller": controller,
-        "latency_s": latency_s,
-        "loss": loss,
-        "time_gap_s": grid_s[hi],
-        "why": reason_below,
+        f"{norm}_gain": float(np.max(metrics.string_gain(result, norm=norm, window_s=GAIN_WINDOW_S)))
+        for norm in ("l2", "linf")
     }
 
 
-def _study_job(args: tuple[str, float, float]) -> dict[str, Any]:
-    return smallest_passing_time_gap(*args)
+def passes_batch(points: Sequence[tuple[StudyKey, float]], **sweep_options: Any) -> list[tuple[bool, str]]:
+    """:func:`passes` of every (search key, time gap) in ``points``, their runs in two sweeps
+    (``sweep_options``: executor, workers, cache_dir, progress); the same verdicts and reasons."""
+    brakings, oscillations = [], []
+    for (controller, latency, loss, model), h in points:
+        config = controller_config(controller, time_gap_s=h)
+        channel = study_channel(latency, loss, model)
+        brakings += [scenarios.paper_braking(mu=mu, controller=config, channel=channel) for mu in (0.8, 0.5)]
+        oscillations += [
+            scenarios.paper_oscillation(period_s=p, controller=config, channel=channel) for p in (40.0, 20.0)
+        ]
+    brk = run_scenarios(brakings, metrics=["collided"], **sweep_options)
+    osc = run_scenarios(oscillations, metrics=["collided", _gain_metrics], **sweep_options)
+    verdicts = []
+    for k in range(len(points)):
+        why = ""
+        for j, mu in enumerate((0.8, 0.5)):
+            if not why and brk.loc[2 * k + j, "status"] != "ok":
+                why = f"collision at mu={mu}" if brk.loc[2 * k + j, "status"] == "collision" else "error"
+        for j, period in enumerate((40.0, 20.0)):
+            row = osc.loc[2 * k + j]
+            if why:
+                break
+            if row["status"] != "ok":
+                why = f"collision in the T={period:g} s oscillation" if row["status"] == "collision" else "error"
+            for norm in ("l2", "linf"):
+                if not why and not float(row[f"{norm}_gain"]) <= 1.0:
+                    why = f"{norm} gain {float(row[f'{norm}_gain']):.4f} at T={period:g} s"
+        verdicts.append((not why, why))
+    return verdicts
+
+
+def smallest_passing_time_gap(
+    controller: str,
+    latency_s: float,
+    loss: float,
+    grid_s: tuple[float, ...] = TIME_GAP_GRID_S,
+    *,
+    loss_model: str = "delay",
+    **sweep_options: Any,
+) -> dict[str, Any]:
+    """Bisection on ``grid_s`` for the smallest h that :func:`passes` (assumes that a larger
+    gap passes whenever a smaller one does; :func:`cacc_mpc.studies.smallest_passing_search`);
+    inf when even the largest fails. ``sweep_options`` go to :func:`cacc_mpc.studies.sweep`
+    (default: serial, no progress bar)."""
+    options = {"executor": "serial", "progress": False, **sweep_options}
+    key = (controller, latency_s, loss, loss_model)
+    found = smallest_passing_search([key], grid_s, lambda pts: passes_batch(pts, **options))
+    h, why = found[key]
+    return {"controller": controller, "latency_s": latency_s, "loss": loss, "time_gap_s": h, "why": why}
 
 
 def time_gap_study(
@@ -247,36 +323,379 @@ def time_gap_study(
     losses: Iterable[float] = LOSSES,
     workers: int = 2,
     progress: Callable[[str], None] | None = None,
+    *,
+    loss_models: Iterable[str] = ("delay",),
+    grid_s: Sequence[float] = TIME_GAP_GRID_S,
+    cache_dir: str | Path | None = None,
+    executor: str = "processes",
 ) -> pd.DataFrame:
-    """:func:`smallest_passing_time_gap` for every controller, latency and loss, on
-    ``workers`` processes. Columns: controller, latency_s, loss, time_gap_s, why (the
-    failure just below it)."""
-    jobs = [(c, lat, loss) for c in controllers for lat in latencies_s for loss in losses]
-    rows = []
-    with ProcessPoolExecutor(max_workers=workers) as pool:
-        for k, row in enumerate(pool.map(_study_job, jobs), start=1):
-            rows.append(row)
-            if progress is not None:
-                progress(
-                    f"time-gap study {k}/{len(jobs)}: {row['controller']} {row['latency_s'] * 1e3:g} ms "
-                    f"{row['loss'] * 100:g} % -> {row['time_gap_s']}"
-                )
+    """:func:`smallest_passing_time_gap` for every controller, latency, loss and loss model,
+    all searches bisected together: each round's runs are one sweep on ``workers`` processes
+    (cached in ``cache_dir``). Columns: controller, latency_s, loss, loss_model, time_gap_s,
+    why (the failure just below it)."""
+    keys = [(c, lat, loss, m) for m in loss_models for c in controllers for lat in latencies_s for loss in losses]
+    say = progress or (lambda _m: None)
+    rounds = [0]
+    options = {"executor": executor, "workers": workers, "cache_dir": cache_dir, "progress": False}
+
+    def evaluate(points: list[tuple[StudyKey, float]]) -> list[tuple[bool, str]]:
+        rounds[0] += 1
+        say(f"time-gap study, round {rounds[0]}: {len(points)} time gaps, {4 * len(points)} runs")
+        return passes_batch(points, **options)
+
+    found = smallest_passing_search(keys, grid_s, evaluate)
+    rows = [
+        {
+            "controller": c,
+            "latency_s": lat,
+            "loss": loss,
+            "loss_model": m,
+            "time_gap_s": found[key][0],
+            "why": found[key][1],
+        }
+        for key in keys
+        for c, lat, loss, m in [key]
+    ]
     return pd.DataFrame(rows)
 
 
+def _study_column(controller: str, loss_model: str) -> str:
+    return controller if loss_model == "delay" else f"{controller} bursts"
+
+
 def study_markdown(study: pd.DataFrame) -> str:
-    """Rows latency × loss, one column per controller: the smallest passing h [s], and what
-    failed one grid step below it."""
-    table = study.pivot_table(index=["latency_s", "loss"], columns="controller", values="time_gap_s")
-    reasons = study.pivot_table(index=["latency_s", "loss"], columns="controller", values="why", aggfunc="first")
+    """Rows latency × loss, one column per controller and loss model (the paper's; "bursts":
+    Gilbert–Elliott): the smallest passing h [s], and what failed one grid step below it."""
+    study = study.copy()
+    if "loss_model" not in study:  # a table cached before the loss model was a column
+        study["loss_model"] = "delay"
+    study["column"] = [_study_column(c, m) for c, m in zip(study["controller"], study["loss_model"], strict=True)]
+    table = study.pivot_table(index=["latency_s", "loss"], columns="column", values="time_gap_s")
+    reasons = study.pivot_table(index=["latency_s", "loss"], columns="column", values="why", aggfunc="first")
     for name in reasons.columns:
         table[f"{name}: fails below by"] = reasons[name]
     table = table.reset_index()
     table["latency_ms"] = (table.pop("latency_s") * 1e3).round().astype(int)
     table["loss_pct"] = (table.pop("loss") * 100).round().astype(int)
-    names = [c for c in STUDY_CONTROLLERS if c in table.columns]
+    names = [_study_column(c, m) for m in LOSS_MODELS for c in STUDY_CONTROLLERS]
+    names = [n for n in names if n in table.columns]
     cols = ["latency_ms", "loss_pct", *names, *[f"{c}: fails below by" for c in names]]
     return markdown_table(table[cols])
+
+
+# --- ensembles over seeds on the tuning and validation sets -----------------------------------
+
+BRAKING_METRICS = ("collided", "min_gap_m", "min_gap_vehicle")
+OSCILLATION_METRICS = ("collided", "min_gap_m", "min_gap_vehicle", "string_gain_l2_max", "string_gain_linf_max")
+
+
+def ensemble_runs(
+    runs: Mapping[str, NamedRun],
+    controllers: Sequence[str] = STUDY_CONTROLLERS,
+    seeds: int = DEFAULT_SEEDS,
+    *,
+    time_gap_s: float = ENSEMBLE_TIME_GAP_S,
+    scenario_fields: Mapping[str, Any] | None = None,
+    window_s: tuple[float, float] | None = GAIN_WINDOW_S,
+    **sweep_options: Any,
+) -> pd.DataFrame:
+    """Every named run × controller (at ``time_gap_s``) × seed 0 … ``seeds`` − 1 through the
+    sweep: one row per run with columns run, set ("tuning" or "validation"), kind,
+    controller, seed and the metrics (a braking's over the whole run, an oscillation's in
+    ``window_s``, the paper's gain window). ``scenario_fields`` go to every scenario (the
+    tests shorten the runs with them)."""
+    fields = dict(scenario_fields or {})
+    frames = []
+    for kind, names, window in (("braking", BRAKING_METRICS, None), ("oscillation", OSCILLATION_METRICS, window_s)):
+        cases = [(n, r, c) for n, r in runs.items() if r.kind == kind for c in controllers]
+        if not cases:
+            continue
+        built = [r.scenario(c, time_gap_s, **fields) for _, r, c in cases]
+        table = run_scenarios(built, seeds=range(seeds), metrics=list(names), window_s=window, **sweep_options)
+        labels = pd.DataFrame(
+            {
+                "run": [n for n, _, _ in cases],
+                "set": ["tuning" if n in TUNING_RUNS else "validation" for n, _, _ in cases],
+                "kind": kind,
+                "controller": [c for _, _, c in cases],
+            }
+        )
+        frames.append(labels.iloc[table.pop("case").to_numpy()].reset_index(drop=True).join(table))
+    return pd.concat(frames, ignore_index=True)
+
+
+def _interval(row: pd.Series) -> str:
+    runs = int(row["n_seeds"] - row["n_errors"])
+    return f"{int(row['collisions'])}/{runs} [{row['collision_ci_low']:.3f}, {row['collision_ci_high']:.3f}]"
+
+
+def safety_table(runs: pd.DataFrame) -> pd.DataFrame:
+    """Per braking run and controller over the seeds: collisions with the 95 % interval of
+    their probability, min gap's minimum and 5th percentile, the worst follower."""
+    stats = ensemble_table(runs[runs["kind"] == "braking"], by=["set", "run", "controller"])
+    return pd.DataFrame(
+        {
+            "set": stats["set"],
+            "run": stats["run"],
+            "controller": stats["controller"],
+            "collisions [95 % CI]": stats.apply(_interval, axis=1),
+            "min_gap_min_m": stats["min_gap_min_m"],
+            "min_gap_p5_m": stats["min_gap_p5_m"],
+            "worst_follower": stats["worst_follower"],
+        }
+    )
+
+
+def string_table(runs: pd.DataFrame) -> pd.DataFrame:
+    """Per oscillation run and controller over the seeds: collisions, the largest L2 and L∞
+    gain over every follower on the worst seed and their means over the seeds."""
+    stats = ensemble_table(runs[runs["kind"] == "oscillation"], by=["set", "run", "controller"])
+    return pd.DataFrame(
+        {
+            "set": stats["set"],
+            "run": stats["run"],
+            "controller": stats["controller"],
+            "collisions": stats["collisions"],
+            "l2_worst": stats["string_gain_l2_max_worst"],
+            "l2_mean": stats["string_gain_l2_max_mean"],
+            "linf_worst": stats["string_gain_linf_max_worst"],
+            "linf_mean": stats["string_gain_linf_max_mean"],
+        }
+    )
+
+
+# --- the effective time gap in steady following ------------------------------------------------
+
+STEADY_SPEEDS_KMH = (50.0, 90.0, 130.0)
+STEADY_MUS = (0.3, 0.5, 0.8, 1.0)
+STEADY_DURATION_S = 120.0
+STEADY_WINDOW_S = 20.0
+"""The steady-following run [s] and its last stretch over which the time gap is averaged [s]."""
+
+
+def steady_following(
+    controller: str | Any = "mpc", time_gap_s: float | None = None, *, speed_kmh: float = 90.0, mu: float = 0.8
+) -> Scenario:
+    """Two followers behind a leader at a constant ``speed_kmh`` on a road of friction ``mu``,
+    started at their controller's equilibrium gap d_min + h·v, run :data:`STEADY_DURATION_S`:
+    where a controller keeps a larger gap than its time gap asks for, it drifts back to it."""
+    config = controller_config(controller, time_gap_s=time_gap_s)
+    v = speed_kmh / 3.6
+    gap = scenarios.equilibrium_gap_m(config, v)
+    followers = tuple(VehicleSpec(config, gap, v, v + 10.0 / 3.6) for _ in range(2))
+    return Scenario(
+        "steady_following",
+        LeaderSpec(ConstantSpeed(v)),
+        followers,
+        STEADY_DURATION_S,
+        road=RoadFriction(mu=mu),
+        description=f"steady following at {speed_kmh:g} km/h, mu={mu}",
+    )
+
+
+def _steady_gap(result: Result) -> dict[str, float]:
+    """Follower 1's (gap − d_min)/v and its gap − (d_min + h·v), averaged over the last
+    :data:`STEADY_WINDOW_S` of the run."""
+    mask = result.time_s >= result.time_s[-1] - STEADY_WINDOW_S
+    gap, v = result.gap_m[1, mask], result.speed_mps[1, mask]
+    d_min = float(result.standstill_gap_m[1])
+    return {
+        "effective_time_gap_s": float(np.mean((gap - d_min) / v)),
+        "spacing_offset_m": float(np.mean(gap - d_min - result.time_gap_s[1] * v)),
+    }
+
+
+def effective_time_gap_table(
+    speeds_kmh: Sequence[float] = STEADY_SPEEDS_KMH,
+    mus: Sequence[float] = STEADY_MUS,
+    controller: str | Any = "mpc",
+    **sweep_options: Any,
+) -> pd.DataFrame:
+    """The time gap (gap − d_min)/v [s] a controller keeps in :func:`steady_following` at each
+    speed and μ (its nominal h beside it), and the offset of the gap over d_min + h·v [m]."""
+    cases = [(v, mu) for v in speeds_kmh for mu in mus]
+    table = run_scenarios(
+        [steady_following(controller, speed_kmh=v, mu=mu) for v, mu in cases], metrics=[_steady_gap], **sweep_options
+    )
+    h = controller_config(controller).time_gap_s
+    return pd.DataFrame(
+        {
+            "speed_kmh": [v for v, _ in cases],
+            "mu": [mu for _, mu in cases],
+            "nominal_h_s": h,
+            "effective_h_s": table["effective_time_gap_s"].to_numpy(float),
+            "offset_m": table["spacing_offset_m"].to_numpy(float),
+        }
+    )
+
+
+# --- comfort against spacing over the MPC's weights ---------------------------------------------
+
+ACCEL_WEIGHTS = (1.0, 5.0, 20.0)
+RELATIVE_SPEED_WEIGHTS = (1.0, 3.0, 10.0)
+"""The weight grid of the comfort–spacing trade-off (the defaults 5 and 3 in it)."""
+
+
+def _last_car(result: Result) -> dict[str, float]:
+    """The last car's RMS acceleration, RMS spacing error about its mean and mean spacing
+    error in the paper's window [130, 210] s."""
+    mask = result.window_mask(PAPER_WINDOW_S)
+    accel = result.accel_mps2[-1, mask]
+    error = metrics.spacing_error_m(result)[-1, mask]
+    return {
+        "rms_accel_mps2": float(np.sqrt(np.mean(accel**2))),
+        "rms_spacing_error_m": float(np.std(error)),
+        "mean_spacing_error_m": float(np.mean(error)),
+    }
+
+
+def comfort_spacing_table(
+    accel_weights: Sequence[float] = ACCEL_WEIGHTS,
+    relative_speed_weights: Sequence[float] = RELATIVE_SPEED_WEIGHTS,
+    periods_s: Sequence[float] = (20.0, 40.0),
+    *,
+    time_gap_s: float = ENSEMBLE_TIME_GAP_S,
+    others: Sequence[str] = ("cacc", "ploeg"),
+    scenario_fields: Mapping[str, Any] | None = None,
+    **sweep_options: Any,
+) -> pd.DataFrame:
+    """The 8th car's comfort and spacing (:func:`_last_car`) in the paper's oscillations for
+    the MPC on the grid ``accel_weights`` × ``relative_speed_weights`` and for ``others``, all
+    at ``time_gap_s``: one row per controller, weights and period."""
+    fields = dict(scenario_fields or {})
+    base = MPCConfig(time_gap_s=time_gap_s)
+    rows, cases = [], []
+    for period in periods_s:
+        for wa in accel_weights:
+            for wv in relative_speed_weights:
+                config = base.replace(accel_weight=wa, relative_speed_weight=wv)
+                rows.append({"controller": "mpc", "period_s": period, "accel_weight": wa, "relative_speed_weight": wv})
+                cases.append(scenarios.paper_oscillation(period, config, **fields))
+        for name in others:
+            rows.append(
+                {"controller": name, "period_s": period, "accel_weight": math.nan, "relative_speed_weight": math.nan}
+            )
+            cases.append(scenarios.paper_oscillation(period, name, time_gap_s, **fields))
+    table = run_scenarios(cases, metrics=[_last_car], **sweep_options)
+    out = pd.DataFrame(rows)
+    for col in ("rms_accel_mps2", "rms_spacing_error_m", "mean_spacing_error_m"):
+        out[col] = table[col].to_numpy(float)
+    out["default"] = (out["accel_weight"] == base.accel_weight) & (
+        out["relative_speed_weight"] == base.relative_speed_weight
+    )
+    return out
+
+
+def comfort_spacing_figure(table: pd.DataFrame, time_gap_s: float = ENSEMBLE_TIME_GAP_S) -> Any:
+    """One panel per period: RMS acceleration of the 8th car against its RMS spacing error,
+    the MPC's weight grid (circles, the default a filled star), the CACC (squares) and Ploeg
+    (triangles) in their :data:`cacc_mpc.plotting.CONTROLLER_STYLES` colours, the paper's
+    CACC RMS acceleration as a dashed line (*reference*)."""
+    import matplotlib.pyplot as plt
+
+    periods = sorted(table["period_s"].unique(), reverse=True)
+    fig, axes = plt.subplots(1, len(periods), figsize=(5.2 * len(periods), 4.6), squeeze=False)
+    markers = {"mpc": "o", "cacc": "s", "ploeg": "^"}
+    for ax, period in zip(axes[0], periods, strict=True):
+        sel = table[table["period_s"] == period]
+        for controller in dict.fromkeys(sel["controller"]):
+            rows = sel[sel["controller"] == controller]
+            colour = plotting.controller_style(plotting.controller_label(controller, time_gap_s))["color"]
+            label = plotting.controller_label(controller, time_gap_s)
+            plain = rows[~rows["default"]] if controller == "mpc" else rows
+            ax.plot(plain["rms_spacing_error_m"], plain["rms_accel_mps2"], markers.get(controller, "D"), color=colour,
+                    mfc="none" if controller == "mpc" else colour, ms=8, linestyle="",
+                    label=f"{label} (weight grid)" if controller == "mpc" else label)  # fmt: skip
+            if controller == "mpc":
+                for r in rows.itertuples(index=False):
+                    text = f"{r.accel_weight:g}/{r.relative_speed_weight:g}"
+                    at = (r.rms_spacing_error_m, r.rms_accel_mps2)
+                    ax.annotate(text, at, fontsize=7, xytext=(4, 3), textcoords="offset points")
+                best = rows[rows["default"]]
+                ax.plot(best["rms_spacing_error_m"], best["rms_accel_mps2"], "*", color=colour, ms=14, linestyle="",
+                        markeredgecolor="black", label=f"{label} (default weights)")  # fmt: skip
+        if period in PAPER_CACC_RMS_MPS2:
+            ax.axhline(PAPER_CACC_RMS_MPS2[period], color="black", linestyle="--", linewidth=1.0,
+                       label="paper's CACC RMS accel. (reference)")  # fmt: skip
+        ax.set_xlabel("8th car: RMS spacing error about its mean [m]")
+        ax.set_ylabel("8th car: RMS acceleration [m/s²]")
+        ax.set_title(f"oscillation T = {period:g} s, h = {time_gap_s:g} s, window [130, 210] s", fontsize=10)
+        ax.grid(True, alpha=0.3)
+    handles, labels = axes[0][0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=3, fontsize=8,
+               title="labels: MPC accel_weight / relative_speed_weight", title_fontsize=8)  # fmt: skip
+    fig.tight_layout(rect=(0.0, 0.12, 1.0, 1.0))
+    return fig
+
+
+def _by_controller(table: pd.DataFrame, cells: Mapping[str, Callable[[pd.Series], str]]) -> pd.DataFrame:
+    """One row per (set, run), for every controller a column per entry of ``cells``."""
+    rows = []
+    for (set_name, run), group in table.groupby(["set", "run"], sort=False):
+        row: dict[str, Any] = {"set": set_name, "run": run}
+        for _, r in group.iterrows():
+            row.update({f"{r['controller']}: {name}": f(r) for name, f in cells.items()})
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def _num(x: float, digits: int = 2) -> str:
+    return f"{x:.{digits}f}" if math.isfinite(x) else "–"
+
+
+def _safety_markdown(safety: pd.DataFrame) -> str:
+    return markdown_table(
+        _by_controller(
+            safety,
+            {
+                "collisions [95 % CI]": lambda r: r["collisions [95 % CI]"],
+                "min gap min / p5 [m]": lambda r: f"{_num(r['min_gap_min_m'])} / {_num(r['min_gap_p5_m'])}",
+                "worst car": lambda r: str(int(r["worst_follower"])) if math.isfinite(r["worst_follower"]) else "–",
+            },
+        )
+    )
+
+
+def _string_markdown(string: pd.DataFrame) -> str:
+    return markdown_table(
+        _by_controller(
+            string,
+            {
+                "L2 worst / mean": lambda r: f"{_num(r['l2_worst'], 4)} / {_num(r['l2_mean'], 4)}",
+                "L∞ worst / mean": lambda r: f"{_num(r['linf_worst'], 4)} / {_num(r['linf_mean'], 4)}",
+                "collisions": lambda r: str(int(r["collisions"])),
+            },
+        )
+    )
+
+
+def _study(csv: Path | None, say: Callable[[str], None], **options: Any) -> pd.DataFrame:
+    """The time-gap study, read from ``csv`` when it holds every loss model, else computed
+    (and written there)."""
+    if csv is not None and csv.exists():
+        study = pd.read_csv(csv)
+        if "loss_model" in study and set(LOSS_MODELS) <= set(study["loss_model"]):
+            return study
+    study = time_gap_study(progress=say, loss_models=LOSS_MODELS, **options)
+    if csv is not None:
+        csv.parent.mkdir(parents=True, exist_ok=True)
+        study.to_csv(csv, index=False)
+    return study
+
+
+def run_count(seeds: int = DEFAULT_SEEDS, controllers: Sequence[str] = STUDY_CONTROLLERS) -> dict[str, int]:
+    """How many simulations each part of the report runs (the time-gap study's bisection:
+    at most ⌈log₂(n + 1)⌉ + 1 rounds of 4 runs per search, n the grid's size)."""
+    named = len(TUNING_RUNS) + len(VALIDATION_RUNS)
+    searches = len(STUDY_CONTROLLERS) * len(LATENCIES_S) * len(LOSSES) * len(LOSS_MODELS)
+    rounds = math.ceil(math.log2(len(TIME_GAP_GRID_S) + 1)) + 1
+    return {
+        "ensemble": named * len(controllers) * seeds,
+        "comfort_spacing": 2 * (len(ACCEL_WEIGHTS) * len(RELATIVE_SPEED_WEIGHTS) + 2),
+        "effective_time_gap": len(STEADY_SPEEDS_KMH) * len(STEADY_MUS),
+        "time_gap_study_at_most": 4 * searches * rounds,
+        "single_runs": 2 + 2 + 2,
+    }
 
 
 def write_report(
@@ -284,13 +703,28 @@ def write_report(
     *,
     study_csv: str | Path | None = None,
     progress: Callable[[str], None] | None = None,
+    seeds: int = DEFAULT_SEEDS,
+    workers: int = 2,
+    cache_dir: str | Path | None = None,
+    executor: str = "processes",
 ) -> Path:
-    """Compute every table and fill the template into ``doc_path``.
+    """Compute every table and the comfort–spacing figure (:data:`FIGURE`, beside
+    ``doc_path``) and fill the template into ``doc_path``.
 
     ``study_csv``: where the time-gap study is cached (read if it exists, else computed and
-    written); None computes it without caching.
+    written); None computes it without caching. ``seeds``: seeds of the ensemble tables.
+    ``cache_dir``: the sweeps' run cache (:func:`cacc_mpc.studies.sweep`; None: no cache),
+    ``workers`` and ``executor`` their processes.
     """
     say = progress or (lambda _m: None)
+    sweep_options: dict[str, Any] = {
+        "executor": executor,
+        "workers": workers,
+        "cache_dir": cache_dir,
+        "progress": progress is not None,
+    }
+    counts = run_count(seeds)
+    say(f"runs: {counts}")
     config = MPCConfig()
     say("braking runs")
     braking = braking_table(config)
@@ -301,13 +735,22 @@ def write_report(
     say("solvers on recorded steps")
     solvers = solver_table()
     degraded = degraded_table(config)
+    say(f"ensembles: {counts['ensemble']} runs")
+    ensemble = ensemble_runs({**TUNING_RUNS, **VALIDATION_RUNS}, seeds=seeds, **sweep_options)
+    safety, string = safety_table(ensemble), string_table(ensemble)
+    say("effective time gap")
+    effective = effective_time_gap_table(**sweep_options)
+    say("comfort against spacing")
+    comfort = comfort_spacing_table(**sweep_options)
+    figure = comfort_spacing_figure(comfort)
+    figure_path = Path(doc_path).parent / FIGURE
+    figure_path.parent.mkdir(parents=True, exist_ok=True)
+    figure.savefig(figure_path, dpi=120)
+    import matplotlib.pyplot as plt
+
+    plt.close(figure)
     csv = Path(study_csv) if study_csv is not None else None
-    if csv is not None and csv.exists():
-        study = pd.read_csv(csv)
-    else:
-        study = time_gap_study(progress=say)
-        if csv is not None:
-            study.to_csv(csv, index=False)
+    study = _study(csv, say, workers=workers, cache_dir=cache_dir, executor=executor)
     solve_us, setup_us = {}, {}
     for period, r in results.items():
         per_car = [row[np.isfinite(row)] * 1e6 for row in r.solve_time_s[1:]]
@@ -332,7 +775,24 @@ def write_report(
         "braking_worst_car": int(braking.loc[braking["min_gap_m"].idxmin(), "car"]),
         "braking_worst_mu": braking.loc[braking["min_gap_m"].idxmin(), "mu"],
         "any_collision": "a collision" if braking["collided"].any() else "no collision",
+        "seeds": seeds,
+        "tuning_runs": ", ".join(f"`{n}`" for n in TUNING_RUNS),
+        "validation_runs": ", ".join(f"`{n}`" for n in VALIDATION_RUNS),
+        "n_validation": len(VALIDATION_RUNS),
+        "safety_table": _safety_markdown(safety),
+        "string_table": _string_markdown(string),
+        "effective_table": markdown_table(effective.round(3)),
+        "comfort_table": markdown_table(
+            comfort.drop(columns="default").round(
+                {"rms_accel_mps2": 4, "rms_spacing_error_m": 3, "mean_spacing_error_m": 3}
+            )
+        ),
+        "figure": FIGURE,
+        "burst_length": f"{study_channel(0.02, 0.1, 'gilbert_elliott').burst_mean_length:g}",
+        "runs_total": sum(counts.values()),
+        "ensemble_runs": counts["ensemble"],
     }
+    values.update(_ensemble_values(safety, string, effective, comfort, seeds))
     for period, tag in ((40.0, "40"), (20.0, "20")):
         rows = oscillation[oscillation["period_s"] == period]
         last = rows.iloc[-1]
@@ -350,9 +810,57 @@ def write_report(
     return write_text(Path(doc_path), fill(read_template(NAME), values, NAME))
 
 
-def write(out_dir: Path, progress: Callable[[str], None] | None = None) -> Path:
-    """Write ``out_dir/mpc.md``; the time-gap study is read from (or cached into)
-    ``out_dir/mpc_time_gap_study.csv``: delete that file to search again (about 15 minutes on
-    two cores)."""
+def _ensemble_values(
+    safety: pd.DataFrame, string: pd.DataFrame, effective: pd.DataFrame, comfort: pd.DataFrame, seeds: int
+) -> dict[str, Any]:
+    """The numbers the prose around the ensemble tables quotes."""
+    values: dict[str, Any] = {}
+    for name in STUDY_CONTROLLERS:
+        brk = safety[safety["controller"] == name]
+        hits = brk[~brk["collisions [95 % CI]"].str.startswith("0/")]
+        values[f"{name}_collision_runs"] = len(hits)
+        values[f"{name}_braking_runs"] = len(brk)
+        values[f"{name}_collision_list"] = ", ".join(f"`{r}`" for r in hits["run"]) or "none"
+        osc = string[string["controller"] == name]
+        values[f"{name}_l2_above_1"] = ", ".join(f"`{r}`" for r in osc.loc[osc["l2_worst"] > 1.0, "run"]) or "none"
+        values[f"{name}_linf_above_1"] = ", ".join(f"`{r}`" for r in osc.loc[osc["linf_worst"] > 1.0, "run"]) or "none"
+        values[f"{name}_l2_worst"] = _num(float(osc["l2_worst"].max()), 4)
+        values[f"{name}_linf_worst"] = _num(float(osc["linf_worst"].max()), 4)
+
+    values["ci_zero"] = f"{clopper_pearson(0, seeds)[1]:.3f}"
+    values["effective_min"] = _num(float(effective["effective_h_s"].min()), 3)
+    values["effective_max"] = _num(float(effective["effective_h_s"].max()), 3)
+    mpc = comfort[(comfort["controller"] == "mpc") & comfort["default"]].set_index("period_s")
+    for period, tag in ((40.0, "40"), (20.0, "20")):
+        if period in mpc.index:
+            values[f"tradeoff_rms_{tag}"] = f"{mpc.loc[period, 'rms_accel_mps2']:.4f}"
+            values[f"tradeoff_se_{tag}"] = f"{mpc.loc[period, 'rms_spacing_error_m']:.3f}"
+            values[f"tradeoff_offset_{tag}"] = f"{mpc.loc[period, 'mean_spacing_error_m']:.3f}"
+    return values
+
+
+def write(
+    out_dir: Path,
+    progress: Callable[[str], None] | None = None,
+    *,
+    seeds: int = DEFAULT_SEEDS,
+    workers: int = 2,
+    cache_dir: str | Path | None = None,
+) -> Path:
+    """Write ``out_dir/mpc.md`` and ``out_dir/figures/mpc_comfort_spacing.png``.
+
+    The time-gap study is read from (or cached into) ``out_dir/mpc_time_gap_study.csv``
+    (delete it to search again); every sweep's runs are cached in ``cache_dir`` (default
+    ``out_dir/.mpc_run_cache``), so a second call computes only the single-run tables.
+    ``seeds``: seeds of the ensemble tables (see :func:`run_count` for the number of runs).
+    """
     out_dir = Path(out_dir)
-    return write_report(out_dir / NAME, study_csv=out_dir / "mpc_time_gap_study.csv", progress=progress)
+    cache = out_dir / ".mpc_run_cache" if cache_dir is None else Path(cache_dir)
+    return write_report(
+        out_dir / NAME,
+        study_csv=out_dir / "mpc_time_gap_study.csv",
+        progress=progress,
+        seeds=seeds,
+        workers=workers,
+        cache_dir=cache,
+    )
