@@ -361,3 +361,34 @@ def test_mpc_report_counts_its_runs():
         "single_runs": 6,
     }
     assert mpc.run_count(2)["ensemble"] == 300
+
+
+def test_mpc_passes_batch_gives_the_reasons_of_passes_in_its_order(monkeypatch):
+    import math
+
+    import pandas as pd
+
+    from cacc_mpc.reports import mpc
+
+    # per point: braking 0.8, braking 0.5, oscillation T = 40 s, T = 20 s
+    statuses = ["ok"] * 4 + ["ok", "collision", "collision", "ok"] + ["ok"] * 4
+    l2 = [math.nan, math.nan, 0.99, 1.0] * 2 + [math.nan, math.nan, 0.98, 0.97]
+    linf = [math.nan, math.nan, 0.99, 1.0] * 2 + [math.nan, math.nan, 0.99, 1.0213]
+    seen = {}
+
+    def fake(cases, **options):
+        seen["cases"] = cases
+        return pd.DataFrame({"case": range(12), "status": statuses, "l2_gain": l2, "linf_gain": linf})
+
+    monkeypatch.setattr(mpc, "run_scenarios", fake)
+    points = [(("mpc", 0.02, 0.01, "delay"), h) for h in (0.4, 0.5)] + [(("mpc", 0.02, 0.01, "gilbert_elliott"), 0.6)]
+    assert mpc.passes_batch(points) == [
+        (True, ""),
+        (False, "collision at mu=0.5"),
+        (False, "linf gain 1.0213 at T=20 s"),
+    ]
+    cases = seen["cases"]
+    assert [c.name for c in cases[:4]] == ["paper_braking", "paper_braking", "paper_oscillation", "paper_oscillation"]
+    assert cases[1].road.mu == 0.5 and cases[3].leader.profile.period_s == 20.0
+    assert cases[4].followers[0].controller.time_gap_s == 0.5
+    assert cases[8].channel.loss_model == "gilbert_elliott" and cases[0].channel.loss_model == "delay"

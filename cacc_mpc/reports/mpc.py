@@ -258,7 +258,9 @@ StudyKey = tuple[str, float, float, str]
 
 def _gain_metrics(result: Result) -> dict[str, float]:
     """Every follower's largest L2 and L∞ gain in the gain window, NaN kept (a NaN fails, as
-    in :func:`passes`)."""
+    in :func:`passes`); NaN for a run that ends before the window does (a braking)."""
+    if result.time_s[-1] < GAIN_WINDOW_S[1] - 1e-9:
+        return {"l2_gain": math.nan, "linf_gain": math.nan}
     return {
         f"{norm}_gain": float(np.max(metrics.string_gain(result, norm=norm, window_s=GAIN_WINDOW_S)))
         for norm in ("l2", "linf")
@@ -266,26 +268,24 @@ def _gain_metrics(result: Result) -> dict[str, float]:
 
 
 def passes_batch(points: Sequence[tuple[StudyKey, float]], **sweep_options: Any) -> list[tuple[bool, str]]:
-    """:func:`passes` of every (search key, time gap) in ``points``, their runs in two sweeps
+    """:func:`passes` of every (search key, time gap) in ``points``, their runs in one sweep
     (``sweep_options``: executor, workers, cache_dir, progress); the same verdicts and reasons."""
-    brakings, oscillations = [], []
+    cases = []
     for (controller, latency, loss, model), h in points:
         config = controller_config(controller, time_gap_s=h)
         channel = study_channel(latency, loss, model)
-        brakings += [scenarios.paper_braking(mu=mu, controller=config, channel=channel) for mu in (0.8, 0.5)]
-        oscillations += [
-            scenarios.paper_oscillation(period_s=p, controller=config, channel=channel) for p in (40.0, 20.0)
-        ]
-    brk = run_scenarios(brakings, metrics=["collided"], **sweep_options)
-    osc = run_scenarios(oscillations, metrics=["collided", _gain_metrics], **sweep_options)
+        cases += [scenarios.paper_braking(mu=mu, controller=config, channel=channel) for mu in (0.8, 0.5)]
+        cases += [scenarios.paper_oscillation(period_s=p, controller=config, channel=channel) for p in (40.0, 20.0)]
+    runs = run_scenarios(cases, metrics=["collided", _gain_metrics], **sweep_options)
     verdicts = []
     for k in range(len(points)):
         why = ""
         for j, mu in enumerate((0.8, 0.5)):
-            if not why and brk.loc[2 * k + j, "status"] != "ok":
-                why = f"collision at mu={mu}" if brk.loc[2 * k + j, "status"] == "collision" else "error"
+            status = runs.loc[4 * k + j, "status"]
+            if not why and status != "ok":
+                why = f"collision at mu={mu}" if status == "collision" else "error"
         for j, period in enumerate((40.0, 20.0)):
-            row = osc.loc[2 * k + j]
+            row = runs.loc[4 * k + 2 + j]
             if why:
                 break
             if row["status"] != "ok":
