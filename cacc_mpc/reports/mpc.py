@@ -379,6 +379,8 @@ def study_markdown(study: pd.DataFrame) -> str:
     table["loss_pct"] = (table.pop("loss") * 100).round().astype(int)
     names = [_study_column(c, m) for m in LOSS_MODELS for c in STUDY_CONTROLLERS]
     names = [n for n in names if n in table.columns]
+    for name in names:  # inf: even the grid's largest h fails
+        table[name] = [f"{h:g}" if math.isfinite(h) else "none on the grid" for h in table[name]]
     cols = ["latency_ms", "loss_pct", *names, *[f"{c}: fails below by" for c in names]]
     return markdown_table(table[cols])
 
@@ -781,7 +783,7 @@ def write_report(
         "n_validation": len(VALIDATION_RUNS),
         "safety_table": _safety_markdown(safety),
         "string_table": _string_markdown(string),
-        "effective_table": markdown_table(effective.round(3)),
+        "effective_table": markdown_table(effective.round(3) + 0.0),  # + 0.0: no "-0" of a tiny negative
         "comfort_table": markdown_table(
             comfort.drop(columns="default").round(
                 {"rms_accel_mps2": 4, "rms_spacing_error_m": 3, "mean_spacing_error_m": 3}
