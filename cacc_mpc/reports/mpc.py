@@ -854,6 +854,8 @@ def write(
     The time-gap study is read from (or cached into) ``out_dir/mpc_time_gap_study.csv``
     (delete it to search again); every sweep's runs are cached in ``cache_dir`` (default
     ``out_dir/.mpc_run_cache``), so a second call computes only the single-run tables.
+    A run's cache key is its scenario (every config's fields) and the package version, not
+    the controllers' code: after changing a controller, delete the cache folder and the CSV.
     ``seeds``: seeds of the ensemble tables (see :func:`run_count` for the number of runs).
     """
     out_dir = Path(out_dir)
