@@ -341,8 +341,10 @@ def commands_within_limits(result, controller):
 
 
 def positive_commands_into_a_stopped_car(result):
-    """Samples where the car ahead stands (< 0.01 m/s), the gap is < 10 m and the command > 0.1 m/s²."""
-    stopped_ahead = result.speed_mps[:-1] < 0.01
+    """Samples where the car ahead stands (< 0.01 m/s, not starting: acceleration ≤ 0.01 m/s²),
+    the gap is < 10 m and the command > 0.1 m/s². A car ahead that is pulling away is no
+    stopped car: the MPC, previewing its plan, starts within the same 0.1 s (measured)."""
+    stopped_ahead = (result.speed_mps[:-1] < 0.01) & (result.accel_mps2[:-1] <= 0.01)
     close = result.gap_m[1:] < 10.0
     return int(np.sum(stopped_ahead & close & (result.accel_cmd_mps2[1:] > 0.1)))
 

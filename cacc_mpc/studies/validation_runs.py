@@ -93,7 +93,7 @@ def _validation() -> dict[str, NamedRun]:
     for period in (10.0, 30.0, 60.0):
         runs.append(NamedRun(f"oscillation_T{period:g}", "paper_oscillation", "oscillation", (("period_s", period),)))
     for period in (20.0, 40.0):
-        params = (("period_s", period), ("n_vehicles", 20))
+        params: tuple[tuple[str, Any], ...] = (("period_s", period), ("n_vehicles", 20))
         runs.append(NamedRun(f"platoon20_T{period:g}", "paper_oscillation", "oscillation", params))
     for speed in (90.0, 130.0):
         for mu in (0.3, 0.5, 0.8, 1.0):
