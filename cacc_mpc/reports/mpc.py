@@ -48,6 +48,8 @@ from ..channel import ChannelConfig
 from ..constants import GRAVITY_MPS2 as GRAVITY_MPS2  # re-exported by mpc_report
 from ..constants import grip_accel_limits_mps2
 from ..controllers import MPCConfig, controller_config
+from ..controllers.mpc.config import build_qp, planning_config
+from ..controllers.mpc.linear import SampledStringResponse
 from ..leader import ConstantSpeed
 from ..paper import (
     GAIN_WINDOW_S,
@@ -700,6 +702,28 @@ def run_count(seeds: int = DEFAULT_SEEDS, controllers: Sequence[str] = STUDY_CON
     }
 
 
+def _design_values(config: MPCConfig, lag_s: float = 0.5) -> dict[str, str]:
+    """The planning gap, the planning standstill offsets, the dead time and the eigenvalues of
+    the nominal closed loop of ``config``'s unconstrained law (lag ``lag_s``, no preview)."""
+    planned = planning_config(config, lag_s)
+    qp = build_qp(planned, lag_s)
+    b_dry, b_wet = grip_accel_limits_mps2(0.8, config.emergency_accel_min_mps2), grip_accel_limits_mps2(
+        0.3, config.emergency_accel_min_mps2
+    )
+    ramp_s = config.brake_rise_time_s * (1.0 + config.accel_max_mps2 / abs(config.emergency_accel_min_mps2))
+    eigen = np.linalg.eigvals(SampledStringResponse(planned, lag_s, 0.0).closed_loop_matrix())
+    eigen = eigen[np.argsort(-np.abs(eigen))]
+    text = ", ".join(f"{z.real:.3f}{z.imag:+.3f}j" if abs(z.imag) > 5e-4 else f"{z.real:.3f}" for z in eigen)
+    return {
+        "planning_time_gap_s": f"{planned.time_gap_s:.2f}",
+        "planning_offset_08_m": f"{qp.reference_offset_m(-b_dry[0]):.2f}",
+        "planning_offset_03_m": f"{qp.reference_offset_m(-b_wet[0]):.2f}",
+        "dead_time_s": f"{config.reaction_time_s + 0.5 * ramp_s:.2f}",
+        "eigenvalues": text,
+        "eigen_max": f"{np.abs(eigen).max():.3f}",
+    }
+
+
 def write_report(
     doc_path: str | Path,
     *,
@@ -771,6 +795,7 @@ def write_report(
         "osqp_solves": int(solvers.loc[solvers["solver"].str.startswith("osqp"), "solves"].iloc[0]),
         "horizon": config.horizon,
         "time_gap_s": config.time_gap_s,
+        **_design_values(config),
         "sample_hz": round(1.0 / config.sample_period_s),
         "solver": config.solver,
         "braking_min_gap_m": f"{braking['min_gap_m'].min():.2f}",

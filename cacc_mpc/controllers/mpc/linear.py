@@ -110,6 +110,11 @@ class SampledStringResponse:
         m[3, 3] = law.previous_cmd_gain
         return m, bd[r], kx[r], law.previous_cmd_gain, kp
 
+    def closed_loop_matrix(self) -> np.ndarray:
+        """M of ξ_{k+1} = M ξ_k, ξ = [e, Δv, a, u₋₁] (module docstring): the sampled loop of
+        the unconstrained law without the preview; its eigenvalues are the nominal poles."""
+        return self._loop[0].copy()
+
     def is_internally_stable(self) -> bool:
         """True when the sampled loop's eigenvalues lie inside the unit circle."""
         m = self._loop[0]
