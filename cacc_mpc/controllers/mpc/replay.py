@@ -43,6 +43,14 @@ class StepRecord(NamedTuple):
     step_s: float
     time_gap_s: float
     """h of the QP used (the radar-only gap when no fresh message was held)."""
+    linear_points_mps: np.ndarray | None = None
+    """w̄_1 … w̄_N of the braking rows in force (None: ``linear_speed_mps`` for every row)."""
+    pred_brake_decel_mps2: float | None = None
+    """b_p of the braking rows (None: ``brake_decel_mps2``)."""
+    dead_time_s: float | None = None
+    """t_d of the braking rows [s] (None: the QP's ``reaction_time_s``)."""
+    slacks: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    """(ε_gap [m], ε_brake [m], ε_stand [m/s]) of the run's solution (NaN on a fallback)."""
 
     def step_data(self, fresh: bool = False) -> StepData:
         """The :class:`~.model.StepData` the run's QP had at this step (``fresh``: on copies
@@ -55,15 +63,22 @@ class StepRecord(NamedTuple):
             self.jerk_bounds_mps3,
             self.linear_speed_mps,
             self.brake_decel_mps2,
+            None if self.linear_points_mps is None else self.linear_points_mps.copy(),
+            self.pred_brake_decel_mps2,
+            self.dead_time_s,
         )
 
     def active(self, tol: float = 1e-6) -> bool:
-        """True when an input or jerk bound holds u_0, or the slack is positive."""
+        """True when an input or jerk bound holds u_0, or a slack is positive."""
         u, (lo, hi), (jlo, jhi) = self.first_input_mps2, self.accel_bounds_mps2, self.jerk_bounds_mps3
         du = u - self.previous_cmd_mps2
         at_input = min(abs(u - lo), abs(u - hi)) < tol
         at_jerk = min(abs(du - jlo * self.step_s), abs(du - jhi * self.step_s)) < tol
-        return bool(at_input or at_jerk or self.slack_m > tol)
+        return bool(at_input or at_jerk or self.slack_m > tol or self.slacks[2] > tol)
+
+
+_SLACK_SIGNALS = ("gap_slack_m", "braking_slack_m", "standstill_slack_mps")
+"""The controller's diagnostics of ε_gap, ε_brake, ε_stand."""
 
 
 class _RecordingController(MPCController):
@@ -77,6 +92,9 @@ class _RecordingController(MPCController):
         command = super().step(observation)
         qp = self.qp
         if qp is not None and command.solve_time_s == command.solve_time_s:  # a QP was solved
+            names = self.config.diagnostic_signals
+            values = dict(zip(names, command.diagnostic_values(names), strict=True))
+            gap, brake, stand = (float(values[name]) for name in _SLACK_SIGNALS)
             step = qp.step
             _RecordingController.log.append(
                 StepRecord(
@@ -93,6 +111,10 @@ class _RecordingController(MPCController):
                     self.last_slack_m,
                     qp.step_s,
                     qp.time_gap_s,
+                    step.points(qp.horizon).copy(),
+                    step.pred_brake_decel_mps2,
+                    step.dead_time_s,
+                    (gap, brake, stand),
                 )
             )
         return command
