@@ -1,14 +1,33 @@
-"""The MPC's QP in sparse form (states, inputs and slack as variables) for OSQP.
+"""The MPC's QP in sparse form (states, inputs and slacks as variables) for OSQP.
 
-Variables w = (x_1 … x_N, u_0 … u_{N−1}, ε), x_k = [e, Δv, v, a]. The dynamics are
-equality rows x_{k+1} − A x_k − B u_k = E d_k (for k = 0 the known A x_0 moves to the right
-side); the cost, the input, jerk, gap and braking rows are those of
-:mod:`cacc_mpc.controllers.mpc.model`, written on the states instead of the condensed
-inputs. OSQP is set up once (``setups`` counts it); per step only q, l and u are updated,
-and when the braking rows' speed coefficient changes, only those entries of A (same sparsity,
-so OSQP refactors its KKT matrix without a new symbolic analysis). Tolerances 1e-6 with
-solution polishing, so the first input agrees with the exact active-set solution within
-1e-4 m/s²; at most 4000 iterations (beyond that the controller falls back).
+Variables w = (x_1 … x_N, u_0 … u_{N−1}, ε_gap, ε_brake, ε_stand), x_k = [e, Δv, v, a]. The
+dynamics are equality rows x_{k+1} − A x_k − B u_k = E d_k (for k = 0 the known A x_0 moves
+to the right side); the cost and the input, jerk, gap, braking and standstill rows are those
+of :mod:`cacc_mpc.controllers.mpc.model`, written on the states instead of the condensed
+inputs:
+
+- cost ½ Σ_{k=1}^{N−1} x_kᵀ Q x_k + ½ ξ_Nᵀ P ξ_N + ½ r_j Σ_k ((u_k − u_{k−1})/T_s)²
+  + Σ_c (w₁,c ε_c + ½ w₂,c ε_c²), ξ_N = [e_N, Δv_N, a_N, u_{N−1}]: P couples x_N with the
+  last input, so it sits in the Hessian on those four columns (upper triangle for OSQP);
+- gap e_k + h v_k + ε_gap ≥ −(d_q − d_min); braking e_k + c_v,k v_k + c_a,k a_k + ε_brake
+  ≥ rhs_k (:func:`braking_rhs_m`); standstill v_k + ε_stand ≥ 0; ε ≥ 0.
+
+OSQP is set up once (``setups`` counts it); per step q, l and u are updated, and when the
+braking rows' coefficients change only those entries of A (the pattern holds e, v and a of
+every braking row, so OSQP refactors its KKT matrix without a new symbolic analysis).
+
+**Accuracy** (OSQP is a first-order method: its iterate meets ``eps_abs``/``eps_rel`` on the
+scaled residuals, not the active set). The first input must agree with the exact active-set
+solution within 1e-4 m/s², so:
+
+- the slacks are scaled (w = S w̃, ε = s ε̃): metres of slack against m/s² of input would
+  otherwise leave the ε columns orders of magnitude away from the others in the KKT matrix;
+- every solve starts from the previous solution, primal and dual, shifted by one sample (the
+  receding horizon's own guess: the plan of the previous step is where this step's plan
+  starts), the previous plan unshifted when the controller re-solves the same step;
+- polishing (Stellato et al. 2020, sec. 4): from the active set the iterate indicates, one
+  equality-constrained QP solved exactly; when it succeeds the solution is the active-set one;
+- tight tolerances and a large iteration limit (``OSQP_SETTINGS``), adaptive ρ on.
 """
 
 from __future__ import annotations
@@ -18,10 +37,53 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import scipy.sparse as sp
 
-from .model import A_, DV_, E_, N_STATES, V_, QPOutcome
+from .model import A_, BRAKE_SLACK, DV_, E_, GAP_SLACK, N_SLACKS, N_STATES, STAND_SLACK, V_, QPOutcome, outcome_from
 
 if TYPE_CHECKING:
-    from .model import CondensedQP
+    from .model import CondensedQP, StepData
+
+OSQP_SETTINGS: dict[str, Any] = {
+    "eps_abs": 1e-7,
+    "eps_rel": 1e-7,
+    "eps_prim_inf": 1e-9,
+    "eps_dual_inf": 1e-9,
+    "max_iter": 20000,
+    "polishing": True,
+    "polish_refine_iter": 10,
+    "delta": 1e-9,
+    "adaptive_rho": True,
+    "warm_starting": True,
+    "verbose": False,
+}
+"""OSQP's settings for the MPC (module docstring)."""
+SLACK_SCALE = (1.0, 1.0, 1.0)
+"""s of ε_gap, ε_brake, ε_stand: the solver's variable is ε/s."""
+
+
+def braking_rhs_m(qp: CondensedQP, step: StepData) -> np.ndarray:
+    """rhs_k of braking row k, e_k + c_v,k v_k + c_a,k a_k + ε_brake ≥ rhs_k, for the operating
+    point in force [m]: ½ b_e τ² + (β² − w̄_k²)/(2 b_e) − v_p,k²/(2 b_p) − (d_q − d_min).
+
+    From the definitions (:meth:`~.model.CondensedQP.braking_rows`): R − d_min = e + (d_q −
+    d_min) + h v, so the reference offset moves to the right side."""
+    b_e, b_p, tau, beta = qp.brake_decel_mps2, qp.pred_brake_decel_mps2, qp.lag_s, qp.speed_band_mps
+    points = qp.linear_points_mps
+    vp = step.pred_speed_mps(qp.step_s)
+    return (
+        0.5 * b_e * tau * tau
+        + (beta * beta - points * points) / (2.0 * b_e)
+        - vp * vp / (2.0 * b_p)
+        - qp.reference_offset
+    )
+
+
+def _entry_positions(a: sp.csc_matrix, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+    """Positions in ``a.data`` of the entries (rows[i], cols[i]) (they must be in the pattern)."""
+    out = np.empty(rows.size, dtype=np.int64)
+    for i, (r, c) in enumerate(zip(rows, cols, strict=True)):
+        start, end = a.indptr[c], a.indptr[c + 1]
+        out[i] = start + np.flatnonzero(a.indices[start:end] == r)[0]
+    return out
 
 
 class OsqpSolver:
@@ -33,19 +95,30 @@ class OsqpSolver:
         n, nx = qp.horizon, N_STATES
         self._n_x = n * nx
         self._u0 = self._n_x  # index of u_0
-        self._eps = self._n_x + n
-        n_var = self._eps + 1
+        self._eps = self._n_x + n  # index of ε_gap; ε_brake, ε_stand follow
+        n_var = self._eps + N_SLACKS
+        self._n_var = n_var
         w = qp.weights
+        scale = np.ones(n_var)
+        scale[self._eps :] = SLACK_SCALE
+        self._scale = scale
+        """w = S w̃: OSQP solves for w̃ (the slacks scaled, module docstring)."""
+        # cost: stage weights on x_1 … x_{N−1}, P on (e_N, Δv_N, a_N, u_{N−1}), jerk, slacks
         q_state = np.zeros(nx)
         q_state[E_], q_state[DV_], q_state[A_] = w.spacing_error, w.relative_speed, w.accel
         qbar = np.tile(q_state, n)
-        qbar[(n - 1) * nx + E_] += w.terminal_spacing_error
-        qbar[(n - 1) * nx + DV_] += w.terminal_relative_speed
+        qbar[(n - 1) * nx :] = 0.0
+        hess = np.diag(np.concatenate([qbar, np.zeros(n + N_SLACKS)]))  # small: built dense, stored sparse
         diff = sp.eye(n) - sp.eye(n, k=-1)
-        jerk = (w.jerk / qp.step_s**2) * (diff.T @ diff)
-        p = sp.block_diag([sp.diags(qbar), jerk, sp.csc_matrix([[w.slack_quadratic]])], format="csc")
-        self._p = sp.triu(p, format="csc")
-        # rows: dynamics (n·nx), inputs (n), slack (1), jerk (n), gap (n), braking (n), standstill (n)
+        u = slice(self._u0, self._u0 + n)
+        hess[u, u] += (w.jerk / qp.step_s**2) * (diff.T @ diff).toarray()
+        ix = [(n - 1) * nx + E_, (n - 1) * nx + DV_, (n - 1) * nx + A_, self._u0 + n - 1]
+        hess[np.ix_(ix, ix)] += qp.terminal_weight
+        slack_quadratic = (w.slack_quadratic, w.slack_quadratic, w.standstill_slack_quadratic)
+        hess[self._eps :, self._eps :] += np.diag(slack_quadratic)
+        self._p = sp.triu(sp.csc_matrix(scale[:, None] * hess * scale[None, :]), format="csc")
+        self._slack_linear = np.array([w.slack_linear, w.slack_linear, w.standstill_slack_linear])
+        # rows: dynamics (n·nx), inputs (n), slacks (3), jerk (n), gap (n), braking (n), standstill (n)
         a, b = qp.a, qp.b
         dyn = sp.lil_matrix((n * nx, n_var))
         for k in range(n):
@@ -53,100 +126,121 @@ class OsqpSolver:
             if k > 0:
                 dyn[k * nx : (k + 1) * nx, (k - 1) * nx : k * nx] = -a
             dyn[k * nx : (k + 1) * nx, self._u0 + k] = -b.reshape(-1, 1)
-        inputs = sp.hstack([sp.csc_matrix((n, self._n_x)), sp.eye(n), sp.csc_matrix((n, 1))])
-        slack = sp.csc_matrix(([1.0], ([0], [self._eps])), shape=(1, n_var))
-        jerk_rows = sp.hstack([sp.csc_matrix((n, self._n_x)), diff, sp.csc_matrix((n, 1))])
+        inputs = sp.hstack([sp.csc_matrix((n, self._n_x)), sp.eye(n), sp.csc_matrix((n, N_SLACKS))])
+        slacks = sp.hstack([sp.csc_matrix((N_SLACKS, self._n_x + n)), sp.eye(N_SLACKS)])
+        jerk_rows = sp.hstack([sp.csc_matrix((n, self._n_x)), diff, sp.csc_matrix((n, N_SLACKS))])
         gap = sp.lil_matrix((n, n_var))
         brake = sp.lil_matrix((n, n_var))
         standstill = sp.lil_matrix((n, n_var))
         for k in range(n):
-            standstill[k, k * nx + V_] = 1.0
-            standstill[k, self._eps] = 1.0
-            gap[k, k * nx + E_] = 1.0
-            gap[k, k * nx + V_] = qp.time_gap_s
-            gap[k, self._eps] = 1.0
-            brake[k, k * nx + E_] = 1.0
-            brake[k, k * nx + V_] = 1.0  # placeholder, set by _brake_values (keeps the pattern)
-            brake[k, self._eps] = 1.0
-        self._a = sp.vstack([dyn, inputs, slack, jerk_rows, gap, brake, standstill], format="csc")
+            gap[k, k * nx + E_], gap[k, k * nx + V_], gap[k, self._eps + GAP_SLACK] = 1.0, qp.time_gap_s, 1.0
+            # v and a: placeholders (kept in the pattern), their values set from the QP's coefficients
+            brake[k, k * nx + E_], brake[k, k * nx + V_], brake[k, k * nx + A_] = 1.0, 1.0, 1.0
+            brake[k, self._eps + BRAKE_SLACK] = 1.0
+            standstill[k, k * nx + V_], standstill[k, self._eps + STAND_SLACK] = 1.0, 1.0
+        unscaled = sp.vstack([dyn, inputs, slacks, jerk_rows, gap, brake, standstill], format="csc")
+        self._a = (unscaled @ sp.diags(scale)).tocsc()
         self._a.sort_indices()
-        first_brake = n * nx + n + 1 + 2 * n
-        self._brake_row0 = first_brake
-        cols = np.arange(n) * nx + V_
-        rows = first_brake + np.arange(n)
-        self._brake_idx = np.array(
-            [
-                self._a.indptr[c] + np.flatnonzero(self._a.indices[self._a.indptr[c] : self._a.indptr[c + 1]] == r)[0]
-                for c, r in zip(cols, rows, strict=True)
-            ]
-        )
         self._m = self._a.shape[0]
-        self._coef = np.nan
+        self._rows = {
+            "inputs": n * nx,
+            "slacks": n * nx + n,
+            "jerk": n * nx + n + N_SLACKS,
+            "gap": n * nx + 2 * n + N_SLACKS,
+            "brake": n * nx + 3 * n + N_SLACKS,
+            "standstill": n * nx + 4 * n + N_SLACKS,
+        }
+        brake_rows = self._rows["brake"] + np.arange(n)
+        self._brake_v = _entry_positions(self._a, brake_rows, np.arange(n) * nx + V_)
+        self._brake_a = _entry_positions(self._a, brake_rows, np.arange(n) * nx + A_)
+        self._coef_v = np.full(n, np.nan)
+        self._coef_a = np.full(n, np.nan)
         self._solver: Any = None
+        self._previous: tuple[np.ndarray, np.ndarray, Any] | None = None
+        """(w̃, y, the step) of the last successful solve, for the warm start."""
 
     def _vectors(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """q, l and u of the current step (``qp.step``)."""
+        """q, l and u of the current step (``qp.step``), in the scaled variables."""
         qp = self.qp
         step = qp.step
         n, nx, ts = qp.horizon, N_STATES, qp.step_s
         state, preview, u_prev = step.state, step.preview_mps2, step.previous_cmd_mps2
         (a_lo, a_hi), (j_lo, j_hi) = step.accel_bounds_mps2, step.jerk_bounds_mps3
-        q = np.zeros(self._eps + 1)
+        q = np.zeros(self._n_var)
         q[self._u0] = -(qp.weights.jerk / ts**2) * u_prev
-        q[self._eps] = qp.weights.slack_linear
+        q[self._eps :] = self._slack_linear
+        q *= self._scale
         lo = np.empty(self._m)
-        hi = np.empty(self._m)
+        hi = np.full(self._m, np.inf)
         rhs = (qp.e[None, :] * preview[:, None]).reshape(-1)
         rhs[:nx] += qp.a @ state
         lo[: n * nx] = rhs
         hi[: n * nx] = rhs
-        m = n * nx
-        lo[m : m + n] = a_lo
-        hi[m : m + n] = a_hi
-        lo[m + n], hi[m + n] = 0.0, np.inf
-        j = m + n + 1
+        r = self._rows
+        lo[r["inputs"] : r["slacks"]] = a_lo
+        hi[r["inputs"] : r["slacks"]] = a_hi
+        lo[r["slacks"] : r["jerk"]] = 0.0
+        j = r["jerk"]
         lo[j : j + n] = j_lo * ts
         hi[j : j + n] = j_hi * ts
         lo[j] += u_prev  # u_0 − u_{−1}
         hi[j] += u_prev
-        lo[j + n : j + 2 * n] = 0.0
-        hi[j + n : j + 2 * n] = np.inf
-        lo[j + 2 * n : j + 3 * n] = qp.brake_rhs(step)
-        lo[j + 3 * n :] = 0.0
-        hi[j + 2 * n :] = np.inf
+        lo[r["gap"] : r["brake"]] = -qp.reference_offset
+        lo[r["brake"] : r["standstill"]] = braking_rhs_m(qp, step)
+        lo[r["standstill"] :] = 0.0
         return q, lo, hi
+
+    def _set_brake_coefficients(self) -> bool:
+        """Put the QP's braking-row coefficients into A's values; True when they changed."""
+        qp = self.qp
+        if np.array_equal(qp.brake_coef_v, self._coef_v) and np.array_equal(qp.brake_coef_a, self._coef_a):
+            return False
+        self._coef_v, self._coef_a = qp.brake_coef_v.copy(), qp.brake_coef_a.copy()
+        self._a.data[self._brake_v] = self._coef_v  # the state columns are not scaled
+        self._a.data[self._brake_a] = self._coef_a
+        return True
+
+    def _warm_start_point(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """(w̃, y) to start from: the previous solution, shifted by one sample unless the
+        controller solves the same step again (the same state)."""
+        if self._previous is None:
+            return None
+        x, y, step = self._previous
+        if step is self.qp.step or np.array_equal(step.state, self.qp.step.state):
+            return x, y
+        n, nx = self.qp.horizon, N_STATES
+        xs, ys = x.copy(), y.copy()
+        xs[: (n - 1) * nx] = x[nx : n * nx]  # x_{k+1} ← x_{k+2}, the last one kept
+        u = slice(self._u0, self._u0 + n)
+        xs[u][:-1] = x[u][1:]
+        ys[: (n - 1) * nx] = y[nx : n * nx]
+        for name, size in (("inputs", n), ("jerk", n), ("gap", n), ("brake", n), ("standstill", n)):
+            start = self._rows[name]
+            ys[start : start + size - 1] = y[start + 1 : start + size]
+        return xs, ys
 
     def solve(self, qp: CondensedQP, matrices_changed: bool) -> QPOutcome:
         import osqp
 
         q, lo, hi = self._vectors()
-        coef = qp.brake_coef_v
         if self._solver is None:
-            self._a.data[self._brake_idx] = coef
+            self._set_brake_coefficients()
             self._solver = osqp.OSQP()
-            self._solver.setup(
-                self._p,
-                q,
-                self._a,
-                lo,
-                hi,
-                verbose=False,
-                eps_abs=1e-6,
-                eps_rel=1e-6,
-                polishing=True,
-                warm_starting=True,
-                max_iter=4000,
-            )
+            self._solver.setup(self._p, q, self._a, lo, hi, **OSQP_SETTINGS)
             self.setups += 1
-            self._coef = coef
         else:
-            if coef != self._coef:
-                self._a.data[self._brake_idx] = coef
-                self._solver.update(Ax=self._a.data[self._brake_idx], Ax_idx=self._brake_idx)
-                self._coef = coef
+            if self._set_brake_coefficients():
+                idx = np.concatenate([self._brake_v, self._brake_a])
+                self._solver.update(Ax=self._a.data[idx], Ax_idx=idx)
             self._solver.update(q=q, l=lo, u=hi)
+        start = self._warm_start_point()
+        if start is not None:
+            self._solver.warm_start(x=start[0], y=start[1])
         res = self._solver.solve(raise_error=False)
+        iterations = int(res.info.iter)
         if res.info.status_val not in (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE):
-            return QPOutcome(None, np.nan, int(res.info.iter))
-        n = qp.horizon
-        return QPOutcome(res.x[self._u0 : self._u0 + n], float(res.x[self._eps]), int(res.info.iter))
+            self._previous = None
+            return QPOutcome(None, np.nan, iterations, False, (np.nan, np.nan, np.nan))
+        self._previous = (res.x.copy(), res.y.copy(), qp.step)
+        z = np.concatenate([res.x[self._u0 : self._u0 + qp.horizon], res.x[self._eps :]]) * self._scale[self._u0 :]
+        return outcome_from(z, qp.horizon, iterations)
