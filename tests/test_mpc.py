@@ -122,7 +122,8 @@ def test_qpsolvers_backends_agree_on_recorded_steps(braking_records, name):
 
 
 def test_casadi_formulation_agrees_on_active_steps(braking_records):
-    vehicle2 = [r for r in braking_records if r.vehicle == 2 and 150.0 <= r.time_s <= 152.0]
+    # car 2 at 155–157 s: braking rows active in DAQP's solution at every step (measured), bounds on some
+    vehicle2 = [r for r in braking_records if r.vehicle == 2 and 155.0 <= r.time_s <= 157.0]
     picked = [r for r in vehicle2 if r.active()][:4] + [r for r in vehicle2 if not r.active()][:2]
     assert len(picked) == 6
     got = replay(picked, MPCConfig(backend="casadi")).first_input_mps2
@@ -371,7 +372,7 @@ def test_braking_at_the_grip_limit_at_mu_0p4():
 
 
 def test_casadi_conic_plugin_solves(braking_records):
-    picked = [r for r in braking_records if r.vehicle == 2 and 150.0 <= r.time_s <= 151.0][:5]
+    picked = [r for r in braking_records if r.vehicle == 2 and 156.25 <= r.time_s <= 157.0][:5]  # braking rows active
     got = replay(picked, MPCConfig(backend="casadi", casadi_solver="qpoases")).first_input_mps2
     np.testing.assert_allclose(got, [r.first_input_mps2 for r in picked], atol=1e-6)
 
