@@ -93,7 +93,7 @@ class CasadiSolver:
 
     def solve(self, qp: CondensedQP, matrices_changed: bool) -> QPOutcome:
         opti, p, step = self._opti, self._p, qp.step
-        values = {
+        values: dict[str, Any] = {
             "x0": step.state,
             "d": step.preview_mps2,
             "u_prev": step.previous_cmd_mps2,

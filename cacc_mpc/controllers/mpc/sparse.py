@@ -16,18 +16,18 @@ OSQP is set up once (``setups`` counts it); per step q, l and u are updated, and
 braking rows' coefficients change only those entries of A (the pattern holds e, v and a of
 every braking row, so OSQP refactors its KKT matrix without a new symbolic analysis).
 
-**Accuracy** (OSQP is a first-order method: its iterate meets ``eps_abs``/``eps_rel`` on the
-scaled residuals, not the active set). The first input must agree with the exact active-set
-solution within 1e-4 m/s², so:
-
-- the slacks are scaled (w = S w̃, ε = s ε̃): metres of slack against m/s² of input would
-  otherwise leave the ε columns orders of magnitude away from the others in the KKT matrix;
-- every solve starts from the previous solution, primal and dual, shifted by one sample (the
-  receding horizon's own guess: the plan of the previous step is where this step's plan
-  starts), the previous plan unshifted when the controller re-solves the same step;
-- polishing (Stellato et al. 2020, sec. 4): from the active set the iterate indicates, one
-  equality-constrained QP solved exactly; when it succeeds the solution is the active-set one;
-- tight tolerances and a large iteration limit (``OSQP_SETTINGS``), adaptive ρ on.
+**Accuracy.** OSQP is a first-order method: its iterate meets ``eps_abs``/``eps_rel`` on the
+(Ruiz-scaled) residuals, not the active set, while the first input must agree with the exact
+active-set solution (DAQP) within 1e-4 m/s². Polishing (Stellato et al., "OSQP: an operator
+splitting solver for quadratic programs", Math. Prog. Comp. 2020, sec. 5.2) solves the
+equality-constrained QP of the active set the iterate indicates; when it succeeds the result
+is that solution to rounding. So each solve runs to 1e-5 and polishes; only where polishing
+does not succeed (a wrong or degenerate active-set guess) it goes on from its last iterate to
+:data:`TIGHT_TOL`. Every solve starts from the previous solution, primal and dual
+(``warm_start``): the controller re-solves the same step after moving the braking rows'
+points, and successive steps differ little. Adaptive ρ is iteration-based (OSQP's default
+``adaptive_rho=1``, every 50 iterations), so that a replay and its iteration counts are
+deterministic, unlike the time-based rule.
 """
 
 from __future__ import annotations
@@ -43,21 +43,22 @@ if TYPE_CHECKING:
     from .model import CondensedQP, StepData
 
 OSQP_SETTINGS: dict[str, Any] = {
-    "eps_abs": 1e-7,
-    "eps_rel": 1e-7,
+    "eps_abs": 1e-5,
+    "eps_rel": 1e-5,
     "eps_prim_inf": 1e-9,
     "eps_dual_inf": 1e-9,
     "max_iter": 20000,
     "polishing": True,
-    "polish_refine_iter": 10,
-    "delta": 1e-9,
-    "adaptive_rho": True,
+    "adaptive_rho": 1,
+    "adaptive_rho_interval": 50,
     "warm_starting": True,
     "verbose": False,
 }
-"""OSQP's settings for the MPC (module docstring)."""
-SLACK_SCALE = (1.0, 1.0, 1.0)
-"""s of ε_gap, ε_brake, ε_stand: the solver's variable is ε/s."""
+"""OSQP's settings for the MPC's first pass (module docstring); ``max_iter`` per pass."""
+TIGHT_TOL = 1e-7
+"""eps_abs and eps_rel of the second pass, when polishing did not succeed on the first."""
+POLISH_SUCCESS = 1
+"""OSQP's ``info.status_polish`` of a successful polish (0: not performed, −1: unsuccessful)."""
 
 
 def braking_rhs_m(qp: CondensedQP, step: StepData) -> np.ndarray:
@@ -99,10 +100,6 @@ class OsqpSolver:
         n_var = self._eps + N_SLACKS
         self._n_var = n_var
         w = qp.weights
-        scale = np.ones(n_var)
-        scale[self._eps :] = SLACK_SCALE
-        self._scale = scale
-        """w = S w̃: OSQP solves for w̃ (the slacks scaled, module docstring)."""
         # cost: stage weights on x_1 … x_{N−1}, P on (e_N, Δv_N, a_N, u_{N−1}), jerk, slacks
         q_state = np.zeros(nx)
         q_state[E_], q_state[DV_], q_state[A_] = w.spacing_error, w.relative_speed, w.accel
@@ -116,7 +113,7 @@ class OsqpSolver:
         hess[np.ix_(ix, ix)] += qp.terminal_weight
         slack_quadratic = (w.slack_quadratic, w.slack_quadratic, w.standstill_slack_quadratic)
         hess[self._eps :, self._eps :] += np.diag(slack_quadratic)
-        self._p = sp.triu(sp.csc_matrix(scale[:, None] * hess * scale[None, :]), format="csc")
+        self._p = sp.triu(sp.csc_matrix(hess), format="csc")
         self._slack_linear = np.array([w.slack_linear, w.slack_linear, w.standstill_slack_linear])
         # rows: dynamics (n·nx), inputs (n), slacks (3), jerk (n), gap (n), braking (n), standstill (n)
         a, b = qp.a, qp.b
@@ -138,8 +135,7 @@ class OsqpSolver:
             brake[k, k * nx + E_], brake[k, k * nx + V_], brake[k, k * nx + A_] = 1.0, 1.0, 1.0
             brake[k, self._eps + BRAKE_SLACK] = 1.0
             standstill[k, k * nx + V_], standstill[k, self._eps + STAND_SLACK] = 1.0, 1.0
-        unscaled = sp.vstack([dyn, inputs, slacks, jerk_rows, gap, brake, standstill], format="csc")
-        self._a = (unscaled @ sp.diags(scale)).tocsc()
+        self._a = sp.vstack([dyn, inputs, slacks, jerk_rows, gap, brake, standstill], format="csc")
         self._a.sort_indices()
         self._m = self._a.shape[0]
         self._rows = {
@@ -156,11 +152,13 @@ class OsqpSolver:
         self._coef_v = np.full(n, np.nan)
         self._coef_a = np.full(n, np.nan)
         self._solver: Any = None
-        self._previous: tuple[np.ndarray, np.ndarray, Any] | None = None
-        """(w̃, y, the step) of the last successful solve, for the warm start."""
+        self.last_polished = False
+        """The last solution is the polished one (the exact solution of its active set)."""
+        self._previous: tuple[np.ndarray, np.ndarray] | None = None
+        """(w, y) of the last successful solve, the next one's start."""
 
     def _vectors(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """q, l and u of the current step (``qp.step``), in the scaled variables."""
+        """q, l and u of the current step (``qp.step``)."""
         qp = self.qp
         step = qp.step
         n, nx, ts = qp.horizon, N_STATES, qp.step_s
@@ -169,7 +167,6 @@ class OsqpSolver:
         q = np.zeros(self._n_var)
         q[self._u0] = -(qp.weights.jerk / ts**2) * u_prev
         q[self._eps :] = self._slack_linear
-        q *= self._scale
         lo = np.empty(self._m)
         hi = np.full(self._m, np.inf)
         rhs = (qp.e[None, :] * preview[:, None]).reshape(-1)
@@ -196,28 +193,9 @@ class OsqpSolver:
         if np.array_equal(qp.brake_coef_v, self._coef_v) and np.array_equal(qp.brake_coef_a, self._coef_a):
             return False
         self._coef_v, self._coef_a = qp.brake_coef_v.copy(), qp.brake_coef_a.copy()
-        self._a.data[self._brake_v] = self._coef_v  # the state columns are not scaled
+        self._a.data[self._brake_v] = self._coef_v
         self._a.data[self._brake_a] = self._coef_a
         return True
-
-    def _warm_start_point(self) -> tuple[np.ndarray, np.ndarray] | None:
-        """(w̃, y) to start from: the previous solution, shifted by one sample unless the
-        controller solves the same step again (the same state)."""
-        if self._previous is None:
-            return None
-        x, y, step = self._previous
-        if step is self.qp.step or np.array_equal(step.state, self.qp.step.state):
-            return x, y
-        n, nx = self.qp.horizon, N_STATES
-        xs, ys = x.copy(), y.copy()
-        xs[: (n - 1) * nx] = x[nx : n * nx]  # x_{k+1} ← x_{k+2}, the last one kept
-        u = slice(self._u0, self._u0 + n)
-        xs[u][:-1] = x[u][1:]
-        ys[: (n - 1) * nx] = y[nx : n * nx]
-        for name, size in (("inputs", n), ("jerk", n), ("gap", n), ("brake", n), ("standstill", n)):
-            start = self._rows[name]
-            ys[start : start + size - 1] = y[start + 1 : start + size]
-        return xs, ys
 
     def solve(self, qp: CondensedQP, matrices_changed: bool) -> QPOutcome:
         import osqp
@@ -233,14 +211,19 @@ class OsqpSolver:
                 idx = np.concatenate([self._brake_v, self._brake_a])
                 self._solver.update(Ax=self._a.data[idx], Ax_idx=idx)
             self._solver.update(q=q, l=lo, u=hi)
-        start = self._warm_start_point()
-        if start is not None:
-            self._solver.warm_start(x=start[0], y=start[1])
+        if self._previous is not None:
+            self._solver.warm_start(x=self._previous[0], y=self._previous[1])
         res = self._solver.solve(raise_error=False)
         iterations = int(res.info.iter)
+        if res.info.status_polish != POLISH_SUCCESS:  # not the active-set solution yet: on to the tight tolerances
+            self._solver.update_settings(eps_abs=TIGHT_TOL, eps_rel=TIGHT_TOL)
+            res = self._solver.solve(raise_error=False)  # from the last iterate (warm_starting)
+            iterations += int(res.info.iter)
+            self._solver.update_settings(eps_abs=OSQP_SETTINGS["eps_abs"], eps_rel=OSQP_SETTINGS["eps_rel"])
+        self.last_polished = res.info.status_polish == POLISH_SUCCESS
         if res.info.status_val not in (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE):
             self._previous = None
             return QPOutcome(None, np.nan, iterations, False, (np.nan, np.nan, np.nan))
-        self._previous = (res.x.copy(), res.y.copy(), qp.step)
-        z = np.concatenate([res.x[self._u0 : self._u0 + qp.horizon], res.x[self._eps :]]) * self._scale[self._u0 :]
+        self._previous = (res.x.copy(), res.y.copy())
+        z = res.x[self._u0 :].copy()  # (U, ε_gap, ε_brake, ε_stand)
         return outcome_from(z, qp.horizon, iterations)
