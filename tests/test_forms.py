@@ -1,12 +1,14 @@
-"""The reference formulations (do-mpc) solve the QP the controller solved (recorded steps)."""
+"""The other formulations (do-mpc, OSQP's sparse form) solve the QP the controller solved:
+on recorded steps and in closed loop."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
+import cacc_mpc
 from cacc_mpc import scenarios
-from cacc_mpc.controllers import MPCConfig
+from cacc_mpc.controllers import MPCConfig, SolverStatus
 from cacc_mpc.controllers.mpc.replay import record_steps, replay
 
 
@@ -26,3 +28,28 @@ def test_do_mpc_form_agrees_on_steps_with_active_braking_rows(wet_braking_tail):
     got = replay(picked, MPCConfig(), make=DoMpcSolver).first_input_mps2
     # IPOPT at tol 1e-10 against DAQP's active-set solution: measured 1e-8 m/s²
     np.testing.assert_allclose(got, [r.first_input_mps2 for r in picked], atol=1e-6)
+
+
+def test_osqp_closed_loop_is_the_default_one_in_the_wet_braking():
+    # the same run with the sparse form in OSQP and with the default (unconstrained check, DAQP):
+    # measured 5e-12 m/s² at most, no fallback; about 16 s (OSQP's run 13 s)
+    runs = [
+        cacc_mpc.simulate(scenarios.paper_braking(mu=0.5, controller=MPCConfig(solver=solver)))
+        for solver in ("daqp", "osqp")
+    ]
+    default, osqp = runs
+    assert not (osqp.solver_status[1:] == SolverStatus.FALLBACK).any()
+    assert not osqp.collided
+    np.testing.assert_allclose(osqp.accel_cmd_mps2[1:], default.accel_cmd_mps2[1:], rtol=0.0, atol=1e-3)
+
+
+@pytest.mark.slow
+def test_osqp_solves_every_recorded_step_of_the_wet_and_dry_braking():
+    # measured: worst first input 1.4e-12 (wet) and 2.4e-6 m/s² (dry) from DAQP's, no failure;
+    # iterations median 75, p99 975 and 600, max 11075 and 3075; about 30 s
+    for mu in (0.5, 0.8):
+        records = record_steps(scenarios.paper_braking(mu=mu, controller="mpc", duration_s=165.0))
+        records = [r for r in records if np.isfinite(r.first_input_mps2)]
+        got = replay(records, MPCConfig(solver="osqp")).first_input_mps2
+        assert np.isfinite(got).all()
+        np.testing.assert_allclose(got, [r.first_input_mps2 for r in records], rtol=0.0, atol=1e-4)

@@ -101,10 +101,9 @@ def test_osqp_sparse_form_agrees_on_recorded_steps(braking_records):
     assert sum(r.active() for r in records) > 30
     reference = np.array([r.first_input_mps2 for r in records])
     got = replay(records, MPCConfig(solver="osqp")).first_input_mps2
-    ok = np.isfinite(got)
-    # measured: OSQP stops at its iteration limit on 6 of these 242 steps (the fallback's business)
-    assert ok.mean() > 0.95
-    np.testing.assert_allclose(got[ok], reference[ok], atol=1e-4)
+    # every step solved (measured: 1e-12 m/s² from DAQP where polishing succeeds, all of these)
+    assert np.isfinite(got).all()
+    np.testing.assert_allclose(got, reference, atol=1e-4)
 
 
 _QPSOLVERS = [name for name in installed_qpsolvers() if name not in ("osqp", "daqp")]
