@@ -134,12 +134,9 @@ def test_osqp_sparse_form_agrees_on_recorded_steps(braking_records):
     assert sum(r.active() for r in records) > 30
     reference = np.array([r.first_input_mps2 for r in records])
     got = replay(records, MPCConfig(solver="osqp")).first_input_mps2
-    ok = np.isfinite(got)
-    # measured: OSQP stops at its iteration limit on 20 of these 242 steps with the default
-    # seed's channel (2 with the realisation before each link had its own random stream): the
-    # fallback's business, and an OSQP setting left to the MPC's own work
-    assert ok.mean() > 0.9
-    np.testing.assert_allclose(got[ok], reference[ok], atol=1e-4)
+    # every step solved (measured: 1e-12 m/s² from DAQP where polishing succeeds, all of these)
+    assert np.isfinite(got).all()
+    np.testing.assert_allclose(got, reference, atol=1e-4)
 
 
 _QPSOLVERS = [name for name in installed_qpsolvers() if name not in ("osqp", "daqp")]
@@ -161,7 +158,8 @@ def test_qpsolvers_backends_agree_on_recorded_steps(braking_records, name):
 
 
 def test_casadi_formulation_agrees_on_active_steps(braking_records):
-    vehicle2 = [r for r in braking_records if r.vehicle == 2 and 150.0 <= r.time_s <= 152.0]
+    # car 2 at 155–157 s: braking rows active in DAQP's solution at every step (measured), bounds on some
+    vehicle2 = [r for r in braking_records if r.vehicle == 2 and 155.0 <= r.time_s <= 157.0]
     picked = [r for r in vehicle2 if r.active()][:4] + [r for r in vehicle2 if not r.active()][:2]
     assert len(picked) == 6
     got = replay(picked, MPCConfig(backend="casadi")).first_input_mps2
@@ -434,7 +432,7 @@ def test_braking_at_the_grip_limit_at_mu_0p4():
 
 
 def test_casadi_conic_plugin_solves(braking_records):
-    picked = [r for r in braking_records if r.vehicle == 2 and 150.0 <= r.time_s <= 151.0][:5]
+    picked = [r for r in braking_records if r.vehicle == 2 and 156.25 <= r.time_s <= 157.0][:5]  # braking rows active
     got = replay(picked, MPCConfig(backend="casadi", casadi_solver="qpoases")).first_input_mps2
     np.testing.assert_allclose(got, [r.first_input_mps2 for r in picked], atol=1e-6)
 
