@@ -35,7 +35,7 @@ class StepRecord(NamedTuple):
     accel_bounds_mps2: tuple[float, float]
     jerk_bounds_mps3: tuple[float, float]
     linear_speed_mps: float
-    """v̄ of the braking rows in force at this step."""
+    """w̄_1 of the braking rows in force at this step (all of them: ``linear_points_mps``)."""
     brake_decel_mps2: float
     first_input_mps2: float
     """u_0 the run's solver returned (NaN on a fallback)."""

@@ -27,7 +27,7 @@ does not succeed (a wrong or degenerate active-set guess) it goes on from its la
 (``warm_start``): the controller re-solves the same step after moving the braking rows'
 points, and successive steps differ little. Adaptive ρ is iteration-based (OSQP's default
 ``adaptive_rho=1``, every 50 iterations), so that a replay and its iteration counts are
-deterministic, unlike the time-based rule.
+deterministic, unlike the time-based rule. The slacks enter scaled by :data:`SLACK_SCALE`.
 """
 
 from __future__ import annotations
@@ -57,6 +57,10 @@ OSQP_SETTINGS: dict[str, Any] = {
 """OSQP's settings for the MPC's first pass (module docstring); ``max_iter`` per pass."""
 TIGHT_TOL = 1e-7
 """eps_abs and eps_rel of the second pass, when polishing did not succeed on the first."""
+SLACK_SCALE = 10.0
+"""s of the slacks [m or m/s per unit of OSQP's variable ε/s]: OSQP's Ruiz equilibration starts
+from the slack columns as given, and a slack that many braking rows share at once converged
+in fewer iterations so than unscaled (measured; the numbers are in the docs)."""
 POLISH_SUCCESS = 1
 """OSQP's ``info.status_polish`` of a successful polish (0: not performed, −1: unsuccessful)."""
 
@@ -100,6 +104,9 @@ class OsqpSolver:
         n_var = self._eps + N_SLACKS
         self._n_var = n_var
         w = qp.weights
+        scale = np.ones(n_var)
+        scale[self._eps :] = SLACK_SCALE
+        self._scale = scale
         # cost: stage weights on x_1 … x_{N−1}, P on (e_N, Δv_N, a_N, u_{N−1}), jerk, slacks
         q_state = np.zeros(nx)
         q_state[E_], q_state[DV_], q_state[A_] = w.spacing_error, w.relative_speed, w.accel
@@ -113,7 +120,7 @@ class OsqpSolver:
         hess[np.ix_(ix, ix)] += qp.terminal_weight
         slack_quadratic = (w.slack_quadratic, w.slack_quadratic, w.standstill_slack_quadratic)
         hess[self._eps :, self._eps :] += np.diag(slack_quadratic)
-        self._p = sp.triu(sp.csc_matrix(hess), format="csc")
+        self._p = sp.triu(sp.csc_matrix(scale[:, None] * hess * scale[None, :]), format="csc")
         self._slack_linear = np.array([w.slack_linear, w.slack_linear, w.standstill_slack_linear])
         # rows: dynamics (n·nx), inputs (n), slacks (3), jerk (n), gap (n), braking (n), standstill (n)
         a, b = qp.a, qp.b
@@ -135,7 +142,7 @@ class OsqpSolver:
             brake[k, k * nx + E_], brake[k, k * nx + V_], brake[k, k * nx + A_] = 1.0, 1.0, 1.0
             brake[k, self._eps + BRAKE_SLACK] = 1.0
             standstill[k, k * nx + V_], standstill[k, self._eps + STAND_SLACK] = 1.0, 1.0
-        self._a = sp.vstack([dyn, inputs, slacks, jerk_rows, gap, brake, standstill], format="csc")
+        self._a = (sp.vstack([dyn, inputs, slacks, jerk_rows, gap, brake, standstill]) @ sp.diags(scale)).tocsc()
         self._a.sort_indices()
         self._m = self._a.shape[0]
         self._rows = {
@@ -167,6 +174,7 @@ class OsqpSolver:
         q = np.zeros(self._n_var)
         q[self._u0] = -(qp.weights.jerk / ts**2) * u_prev
         q[self._eps :] = self._slack_linear
+        q *= self._scale
         lo = np.empty(self._m)
         hi = np.full(self._m, np.inf)
         rhs = (qp.e[None, :] * preview[:, None]).reshape(-1)
@@ -225,5 +233,5 @@ class OsqpSolver:
             self._previous = None
             return QPOutcome(None, np.nan, iterations, False, (np.nan, np.nan, np.nan))
         self._previous = (res.x.copy(), res.y.copy())
-        z = res.x[self._u0 :].copy()  # (U, ε_gap, ε_brake, ε_stand)
+        z = res.x[self._u0 :] * self._scale[self._u0 :]  # (U, ε_gap, ε_brake, ε_stand)
         return outcome_from(z, qp.horizon, iterations)
