@@ -53,3 +53,16 @@ def test_osqp_solves_every_recorded_step_of_the_wet_and_dry_braking():
         got = replay(records, MPCConfig(solver="osqp")).first_input_mps2
         assert np.isfinite(got).all()
         np.testing.assert_allclose(got, [r.first_input_mps2 for r in records], rtol=0.0, atol=1e-4)
+
+
+def test_a_replay_rebuilds_the_qp_of_a_plant_with_another_lag():
+    # the plant's lag 0.8 s is the MPC's model lag (model_lag_s=None): the records carry it, so
+    # a replay with the default lag_s = 0.5 s still rebuilds τ̂ = 0.8 s and the run's braking rows
+    from cacc_mpc.plants.lag import LagPlantConfig
+
+    sc = scenarios.paper_braking(mu=0.5, controller="mpc", plant=LagPlantConfig(lag_s=0.8), duration_s=153.0)
+    records = [r for r in record_steps(sc) if r.time_s >= 148.0]
+    assert {r.model_lag_s for r in records} == {0.8}
+    assert sum(r.active() for r in records) > 10
+    got = replay(records, MPCConfig()).first_input_mps2
+    np.testing.assert_allclose(got, [r.first_input_mps2 for r in records], rtol=0.0, atol=1e-9)

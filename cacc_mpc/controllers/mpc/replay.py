@@ -51,6 +51,8 @@ class StepRecord(NamedTuple):
     """t_d of the braking rows [s] (None: the QP's ``reaction_time_s``)."""
     slacks: tuple[float, float, float] = (0.0, 0.0, 0.0)
     """(ε_gap [m], ε_brake [m], ε_stand [m/s]) of the run's solution (NaN on a fallback)."""
+    model_lag_s: float | None = None
+    """τ̂ of the QP used [s] (None: the ``lag_s`` the replay is given)."""
 
     def step_data(self, fresh: bool = False) -> StepData:
         """The :class:`~.model.StepData` the run's QP had at this step (``fresh``: on copies
@@ -115,6 +117,7 @@ class _RecordingController(MPCController):
                     step.pred_brake_decel_mps2,
                     step.dead_time_s,
                     (gap, brake, stand),
+                    qp.lag_s,
                 )
             )
         return command
@@ -170,12 +173,14 @@ def prepare_step(qp: CondensedQP, record: StepRecord | StepData) -> bool:
 def workspaces(
     records: list[StepRecord], config: MPCConfig, make: Callable[[CondensedQP], Any], lag_s: float = 0.5
 ) -> dict[tuple[int, float], tuple[CondensedQP, Any]]:
-    """One (QP, ``make(qp)``) per vehicle and time gap of ``records``, as the run had them."""
+    """One (QP, ``make(qp)``) per vehicle and time gap of ``records``, as the run had them (its
+    model lag where the records carry it, else ``lag_s``)."""
     spaces: dict[tuple[int, float], tuple[CondensedQP, Any]] = {}
     for rec in records:
         key = (rec.vehicle, rec.time_gap_s)
         if key not in spaces:
-            qp = build_qp(config_with_time_gap(config, rec.time_gap_s), lag_s)
+            lag = lag_s if rec.model_lag_s is None else rec.model_lag_s  # a config's own model_lag_s wins in build_qp
+            qp = build_qp(config_with_time_gap(config, rec.time_gap_s), lag)
             spaces[key] = (qp, make(qp))
     return spaces
 
