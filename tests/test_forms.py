@@ -32,7 +32,8 @@ def test_do_mpc_form_agrees_on_steps_with_active_braking_rows(wet_braking_tail):
 
 def test_osqp_closed_loop_is_the_default_one_in_the_wet_braking():
     # the same run with the sparse form in OSQP and with the default (unconstrained check, DAQP):
-    # measured 5e-12 m/s² at most, no fallback; about 16 s (OSQP's run 13 s)
+    # measured 4.4e-12 m/s² at most, no fallback, at most 6975 OSQP iterations; about 12–16 s
+    # (OSQP's run 10–13 s)
     runs = [
         cacc_mpc.simulate(scenarios.paper_braking(mu=0.5, controller=MPCConfig(solver=solver)))
         for solver in ("daqp", "osqp")
@@ -45,8 +46,8 @@ def test_osqp_closed_loop_is_the_default_one_in_the_wet_braking():
 
 @pytest.mark.slow
 def test_osqp_solves_every_recorded_step_of_the_wet_and_dry_braking():
-    # measured: worst first input 1.4e-12 (wet) and 2.4e-6 m/s² (dry) from DAQP's, no failure;
-    # iterations median 75, p99 975 and 600, max 11075 and 3075; about 30 s
+    # measured: worst first input 4.7e-12 (wet) and 3.6e-6 m/s² (dry) from DAQP's, no failure;
+    # iterations median 100, p99 850 and 650, max 9300 and 2025; about 30 s
     for mu in (0.5, 0.8):
         records = record_steps(scenarios.paper_braking(mu=mu, controller="mpc", duration_s=165.0))
         records = [r for r in records if np.isfinite(r.first_input_mps2)]
