@@ -30,10 +30,11 @@ def test_do_mpc_form_agrees_on_steps_with_active_braking_rows(wet_braking_tail):
     np.testing.assert_allclose(got, [r.first_input_mps2 for r in picked], atol=1e-6)
 
 
+@pytest.mark.slow
 def test_osqp_closed_loop_is_the_default_one_in_the_wet_braking():
     # the same run with the sparse form in OSQP and with the default (unconstrained check, DAQP):
-    # measured 4.4e-12 m/s² at most, no fallback, at most 6975 OSQP iterations; about 12–16 s
-    # (OSQP's run 10–13 s)
+    # measured 4.4e-12 m/s² at most, no fallback, at most 6975 OSQP iterations; 12 s on an idle
+    # machine (OSQP's run 10 s), 28 s on a loaded one
     runs = [
         cacc_mpc.simulate(scenarios.paper_braking(mu=0.5, controller=MPCConfig(solver=solver)))
         for solver in ("daqp", "osqp")
