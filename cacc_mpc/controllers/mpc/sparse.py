@@ -19,7 +19,7 @@ every braking row, so OSQP refactors its KKT matrix without a new symbolic analy
 **Accuracy.** OSQP is a first-order method: its iterate meets ``eps_abs``/``eps_rel`` on the
 (Ruiz-scaled) residuals, not the active set, while the first input must agree with the exact
 active-set solution (DAQP) within 1e-4 m/s². Polishing (Stellato et al., "OSQP: an operator
-splitting solver for quadratic programs", Math. Prog. Comp. 2020, sec. 5.2) solves the
+splitting solver for quadratic programs", Math. Prog. Comp. 2020) solves the
 equality-constrained QP of the active set the iterate indicates; when it succeeds the result
 is that solution to rounding. So each solve runs to 1e-5 and polishes; only where polishing
 does not succeed (a wrong or degenerate active-set guess) it goes on from its last iterate to
@@ -54,13 +54,17 @@ OSQP_SETTINGS: dict[str, Any] = {
     "warm_starting": True,
     "verbose": False,
 }
-"""OSQP's settings for the MPC's first pass (module docstring); ``max_iter`` per pass."""
+"""OSQP's settings for the MPC's first pass (module docstring); ``max_iter`` per pass. The QP is
+feasible by construction (soft rows with slacks; the hard input and jerk rows made consistent
+by the controller's first-move rule), so the infeasibility tolerances are tight: a
+certificate at OSQP's default 1e-4 would end a slow solve as "infeasible" that is not."""
 TIGHT_TOL = 1e-7
 """eps_abs and eps_rel of the second pass, when polishing did not succeed on the first."""
 SLACK_SCALE = 10.0
-"""s of the slacks [m or m/s per unit of OSQP's variable ε/s]: OSQP's Ruiz equilibration starts
-from the slack columns as given, and a slack that many braking rows share at once converged
-in fewer iterations so than unscaled (measured; the numbers are in the docs)."""
+"""s of the slacks (OSQP's variable is ε/s). OSQP's Ruiz equilibration starts from the columns
+as given; with s = 10 the steps on which one slack is shared by many active braking rows at
+once (low μ) reach the iteration limit less often than with s = 1, the paper's runs alike
+(measured; the numbers are in the docs)."""
 POLISH_SUCCESS = 1
 """OSQP's ``info.status_polish`` of a successful polish (0: not performed, −1: unsuccessful)."""
 
