@@ -707,8 +707,9 @@ def _design_values(config: MPCConfig, lag_s: float = 0.5) -> dict[str, str]:
     the nominal closed loop of ``config``'s unconstrained law (lag ``lag_s``, no preview)."""
     planned = planning_config(config, lag_s)
     qp = build_qp(planned, lag_s)
-    b_dry, b_wet = grip_accel_limits_mps2(0.8, config.emergency_accel_min_mps2), grip_accel_limits_mps2(
-        0.3, config.emergency_accel_min_mps2
+    b_dry, b_wet = (
+        grip_accel_limits_mps2(0.8, config.emergency_accel_min_mps2),
+        grip_accel_limits_mps2(0.3, config.emergency_accel_min_mps2),
     )
     ramp_s = config.brake_rise_time_s * (1.0 + config.accel_max_mps2 / abs(config.emergency_accel_min_mps2))
     eigen = np.linalg.eigvals(SampledStringResponse(planned, lag_s, 0.0).closed_loop_matrix())

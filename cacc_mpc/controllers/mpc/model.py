@@ -632,10 +632,11 @@ class CondensedQP:
 
     # -- the current step's data, for formulations that do not use the condensed rows ---------
     def brake_rhs(self, step: StepData) -> np.ndarray:
-        """rhs_k of braking row k without the state terms [m]:
-        −v_p,k²/(2 b_p) + ½ b_e τ² + (β² − w̄_k²)/(2 b_e), for the operating point in force."""
+        """rhs_k of braking row k without the state terms [m]: −v_p,k²/(2 b_p) + ½ b_e τ²
+        + (β² − w̄_k²)/(2 b_e) − (d_q − d_min) (the reference offset, :meth:`reference_offset_m`)
+        + the message age's margin, for the operating point in force."""
         speeds = step.pred_speed_mps(self.step_s)
-        rhs = self.brake_const_m - speeds * speeds / (2.0 * self.pred_brake_decel_mps2)
+        rhs = self.brake_const_m - self.reference_offset - speeds * speeds / (2.0 * self.pred_brake_decel_mps2)
         if step.message_age_s > 0.0:
             rhs = rhs + self.age_margin_m(step.message_age_s, step.accel_bounds_mps2[1])
         return rhs
