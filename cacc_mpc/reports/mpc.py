@@ -47,7 +47,7 @@ from .. import metrics, plotting, scenarios, stability
 from ..channel import ChannelConfig
 from ..constants import GRAVITY_MPS2 as GRAVITY_MPS2  # re-exported by mpc_report
 from ..constants import grip_accel_limits_mps2
-from ..controllers import MPCConfig, controller_config
+from ..controllers import MPCConfig, SolverStatus, controller_config
 from ..controllers.mpc.config import build_qp, planning_config
 from ..controllers.mpc.linear import SampledStringResponse
 from ..leader import ConstantSpeed
@@ -153,6 +153,20 @@ def oscillation_table(config: MPCConfig | None = None) -> tuple[pd.DataFrame, di
                 }
             )
     return pd.DataFrame(rows), results
+
+
+def osqp_closed_loop(mu: float = 0.5) -> dict[str, float]:
+    """The paper's braking at ``mu`` with ``solver="osqp"`` beside the default (DAQP): the
+    largest difference of any follower's command over the whole run [m/s²] and OSQP's
+    fallbacks (10 Hz samples)."""
+    sc = scenarios.paper_braking(mu=mu, controller="mpc")
+    osqp_run = simulate(dataclasses.replace(sc, followers=tuple(
+        dataclasses.replace(f, controller=MPCConfig(solver="osqp")) for f in sc.followers
+    )))  # fmt: skip
+    default = simulate(sc)
+    diff = np.abs(osqp_run.accel_cmd_mps2[1:] - default.accel_cmd_mps2[1:])
+    fallbacks = int((osqp_run.solver_status[1:, ::10] == SolverStatus.FALLBACK).sum())
+    return {"max_cmd_diff_mps2": float(np.nanmax(diff)), "fallbacks": fallbacks}
 
 
 def solver_table(window_s: tuple[float, float] = (148.0, 160.0)) -> pd.DataFrame:
@@ -761,6 +775,7 @@ def write_report(
     analysis = analysis_table()
     say("solvers on recorded steps")
     solvers = solver_table()
+    osqp_loop = osqp_closed_loop(0.5)
     degraded = degraded_table(config)
     say(f"ensembles: {counts['ensemble']} runs")
     ensemble = ensemble_runs({**TUNING_RUNS, **VALIDATION_RUNS}, seeds=seeds, **sweep_options)
@@ -791,6 +806,8 @@ def write_report(
         "study_rows": len(study),
         "linf40_binding": int(study["why"].astype(str).str.match(r"linf gain .* at T=40 s").sum()),
         "solver_table": markdown_table(solvers.round(6)),
+        "osqp_loop_diff": f"{osqp_loop['max_cmd_diff_mps2']:.1e}",
+        "osqp_loop_fallbacks": osqp_loop["fallbacks"],
         "degraded_table": markdown_table(degraded.round(2)),
         "osqp_failed": int(solvers.loc[solvers["solver"].str.startswith("osqp"), "failed"].iloc[0]),
         "osqp_solves": int(solvers.loc[solvers["solver"].str.startswith("osqp"), "solves"].iloc[0]),
