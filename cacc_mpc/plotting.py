@@ -88,9 +88,10 @@ def plot_overview(result: Result, fig: Figure | None = None) -> Figure:
 # --------------------------------------------------------------------------- labelled results
 # Every function below takes one or several labelled results (a ``dict[str, Result]`` or a
 # sequence of ``(label, Result)``) and an optional ``ax``, and returns the axes. A label keeps
-# its colour and line style in every figure (:func:`controller_style`); line styles differ, so
-# the lines can be told apart in grayscale too; curves that coincide are drawn once and the
-# legend names them together ("A = B", or "A ≈ B" with the largest difference).
+# its colour, line style and marker in every figure (:func:`controller_style`); styles and
+# markers differ, so the lines can be told apart in grayscale too; curves that coincide are
+# drawn once and the legend names them together ("A = B", or "A ≈ B" with the largest
+# difference).
 
 LabelledResults = Mapping[str, Result] | Sequence[tuple[str, Result]]
 
@@ -107,23 +108,44 @@ _DASHES: tuple[Any, ...] = (
     (0, (6, 2, 1, 2, 1, 2)),
     (0, (2, 3)),
 )
-CONTROLLER_STYLES: dict[str, tuple[str, Any]] = {
-    LEADER_LABEL: ("black", "-"),
-    "acc h=1.1 s": ("#1f77b4", "-"),
-    "acc h=0.6 s": ("#ff7f0e", "--"),
-    "cacc h=0.6 s": ("#2ca02c", "-."),
-    "cacc_h_mod_gains h=0.6 s": ("#d62728", ":"),
-    "ploeg h=0.6 s": ("#9467bd", (0, (5, 1, 1, 1))),
-    "mpc h=0.6 s": ("#8c564b", (0, (8, 2))),
-    "ctg h=1.1 s": ("#e377c2", (0, (1, 1))),
-    "acc_spacing_to_parabolic h=1.1 s": ("#bcbd22", (0, (3, 1, 1, 1, 1, 1))),
-    "acc_spacing_to_parabolic h=0.6 s": ("#7f7f7f", (0, (6, 2, 1, 2, 1, 2))),
-    "cacc_spacing_to_parabolic h=0.6 s": ("#17becf", (0, (2, 3))),
+CONTROLLER_STYLES: dict[str, tuple[str, Any, str]] = {
+    LEADER_LABEL: ("black", "-", ""),
+    "acc h=1.1 s": ("#1f77b4", "-", "o"),
+    "acc h=0.6 s": ("#ff7f0e", "--", "s"),
+    "cacc h=0.6 s": ("#2ca02c", "-.", "^"),
+    "cacc_h_mod_gains h=0.6 s": ("#d62728", ":", "v"),
+    "ploeg h=0.6 s": ("#9467bd", (0, (5, 1, 1, 1)), "D"),
+    "mpc h=0.6 s": ("#8c564b", (0, (8, 2)), "P"),
+    "ctg h=1.1 s": ("#e377c2", (0, (1, 1)), "X"),
+    "acc_spacing_to_parabolic h=1.1 s": ("#bcbd22", (0, (3, 1, 1, 1, 1, 1)), "<"),
+    "acc_spacing_to_parabolic h=0.6 s": ("#7f7f7f", (0, (6, 2, 1, 2, 1, 2)), ">"),
+    "cacc_spacing_to_parabolic h=0.6 s": ("#17becf", (0, (2, 3)), "*"),
 }
-"""(colour, line style) of each controller label of the paper's comparison, the one place
-that fixes them: ``"<controller> h=<time gap> s"`` as :func:`controller_label` writes it.
-Other labels get a colour and a style from the label's CRC-32 (the same in every figure)."""
+"""(colour, line style, marker) of each controller label of the paper's comparison, the one
+place that fixes them: ``"<controller> h=<time gap> s"`` as :func:`controller_label` writes it.
+Style and marker differ from label to label, so that the lines can be told apart in a
+grayscale print too. A bare controller name (a study's ``"cacc"``) takes the style of its
+label in :data:`CONTROLLER_NAMES`; other labels get colour, style and marker from the
+label's CRC-32 (the same in every figure)."""
+CONTROLLER_NAMES: dict[str, str] = {
+    "acc": "acc h=1.1 s",
+    "cacc": "cacc h=0.6 s",
+    "cacc_h_mod_gains": "cacc_h_mod_gains h=0.6 s",
+    "ploeg": "ploeg h=0.6 s",
+    "mpc": "mpc h=0.6 s",
+    "ctg": "ctg h=1.1 s",
+    "acc_spacing_to_parabolic": "acc_spacing_to_parabolic h=1.1 s",
+    "cacc_spacing_to_parabolic": "cacc_spacing_to_parabolic h=0.6 s",
+}
+"""Registered controller name → the label of :data:`CONTROLLER_STYLES` whose style it takes
+(the paper's time gap of that controller): a study that varies h draws one controller in one
+style whatever h."""
 _PALETTE = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#17becf", "#bcbd22")
+_MARKERS = ("o", "s", "^", "v", "D", "P", "X", "<", ">", "*", "h")
+MARKER_SPACING = 0.12
+"""Markers on a line drawn by :func:`draw_curves` are this fraction of the axes' diagonal
+apart (matplotlib's float ``markevery``), each label's offset staggered so that the markers
+of lines that run close together do not hide one another."""
 SAME_CURVE_FRACTION = 0.005
 """Curves whose largest difference is below this fraction of the plotted range are drawn once
 ("A ≈ B" in the legend): at the figures' scale (a panel a few hundred pixels tall) they lie
@@ -156,13 +178,25 @@ def controller_label(controller: str, time_gap_s: float) -> str:
 
 
 def controller_style(label: str) -> dict[str, Any]:
-    """``color`` and ``linestyle`` of ``label`` (:data:`CONTROLLER_STYLES`, else from its CRC-32)."""
-    if label in CONTROLLER_STYLES:
-        color, dash = CONTROLLER_STYLES[label]
+    """``color``, ``linestyle`` and ``marker`` of ``label``: :data:`CONTROLLER_STYLES`, a bare
+    controller name by :data:`CONTROLLER_NAMES`, else from the label's CRC-32. The marker is
+    what a line keeps in grayscale besides its dashes; draw it sparsely on long series
+    (:func:`marker_every`)."""
+    key = CONTROLLER_NAMES.get(label, label)
+    if key in CONTROLLER_STYLES:
+        color, dash, marker = CONTROLLER_STYLES[key]
     else:
         code = zlib.crc32(label.encode("utf-8"))
         color, dash = _PALETTE[code % len(_PALETTE)], _DASHES[(code // len(_PALETTE)) % len(_DASHES)]
-    return {"color": color, "linestyle": dash}
+        marker = _MARKERS[(code // (len(_PALETTE) * len(_DASHES))) % len(_MARKERS)]
+    return {"color": color, "linestyle": dash, "marker": marker or "None"}
+
+
+def marker_every(label: str) -> tuple[float, float]:
+    """matplotlib ``markevery`` for ``label``'s line: a marker every :data:`MARKER_SPACING` of
+    the axes' diagonal, starting at an offset that depends on the label."""
+    code = zlib.crc32(label.encode("utf-8"))
+    return ((code % 6) * MARKER_SPACING / 6, MARKER_SPACING)
 
 
 def signal_label(signal: str, scale: float = 1.0) -> str:
@@ -226,6 +260,7 @@ def draw_curves(ax: Axes, curves: Sequence[tuple[str, np.ndarray, np.ndarray]], 
         else:
             groups.append([[label], x, y, 0.0])
     lines = []
+    used: set[tuple[str, str]] = set()
     for labels, x, y, diff in groups:
         if len(labels) == 1:
             text = labels[0]
@@ -234,7 +269,8 @@ def draw_curves(ax: Axes, curves: Sequence[tuple[str, np.ndarray, np.ndarray]], 
         else:
             text = " ≈ ".join(labels) + f" (differ ≤ {diff:.2g}{' ' + unit if unit not in ('', '–') else ''})"
         width = 1.6 if labels[0] == LEADER_LABEL else 1.2
-        (line,) = ax.plot(x, y, label=text, lw=width, **controller_style(labels[0]))
+        style = _distinct(controller_style(labels[0]), used)
+        (line,) = ax.plot(x, y, label=text, lw=width, ms=5, markevery=marker_every(labels[0]), **style)
         if len(labels) > 1:  # read back by legend_below
             line.set_gid(_GROUP_GID + _GROUP_SEP.join(labels))
         lines.append(line)
@@ -242,6 +278,24 @@ def draw_curves(ax: Axes, curves: Sequence[tuple[str, np.ndarray, np.ndarray]], 
 
 
 _GROUP_GID, _GROUP_SEP = "cacc-mpc-group:", "\x1f"
+
+
+def _key(dash: Any, marker: Any) -> tuple[str, str]:
+    return (str(dash), str(marker or "None"))
+
+
+def _distinct(style: dict[str, Any], used: set[tuple[str, str]]) -> dict[str, Any]:
+    """``style`` with its marker moved along the marker list until (line style, marker) is
+    not among ``used`` (two labels whose CRC-32 styles clash stay apart in grayscale); the
+    chosen pair is added to ``used``."""
+    out = dict(style)
+    start = _MARKERS.index(out["marker"]) if out["marker"] in _MARKERS else 0
+    for k in range(len(_MARKERS) + 1):
+        if _key(out["linestyle"], out["marker"]) not in used:
+            break
+        out["marker"] = _MARKERS[(start + k) % len(_MARKERS)]
+    used.add(_key(out["linestyle"], out["marker"]))
+    return out
 
 
 def group_members(line: Any) -> list[str]:
@@ -313,8 +367,7 @@ def plot_along_string(
         curves.append((text, table["vehicle"].to_numpy(float), table[column].to_numpy(float)))
     ylabel = signal_label(column)
     for line in draw_curves(ax, curves, _unit(ylabel)):
-        line.set_marker("o")
-        line.set_markersize(4)
+        line.set_markevery(None)  # a marker on every vehicle
     ax.set_xlabel("vehicle index (0 = leader) [–]")
     ax.set_ylabel(ylabel)
     from matplotlib.ticker import MaxNLocator
@@ -365,7 +418,9 @@ def plot_range_plane(
     span = np.array([lowest, 0.0])
     for (rh, slope), owners in lines.items():
         text = f"switching line R = RH − T·Ṙ of {', '.join(owners)} (RH = {rh:.1f} m, T = {slope:.2f} s)"
-        ax.plot(span, rh - slope * span, ls=":", lw=1.0, color=controller_style(owners[0])["color"], label=text)
+        style = controller_style(owners[0])
+        ax.plot(span, rh - slope * span, ls=":", lw=1.0, color=style["color"], marker=style["marker"], mfc="none",
+                markevery=marker_every(text), label=text)  # fmt: skip
     if entry is not None:
         rdot0, r0, why = entry
         vertex = parabola_vertex_m(r0, rdot0, decel_mps2)
@@ -397,7 +452,7 @@ def plot_solve_time(results: LabelledResults | Result, ax: Axes | None = None, *
     """Share of controller steps solved within t against t [ms] (log axis), one line per label
     over every follower that reports a solve time, with the budget (the MPC's sample period)
     drawn; the legend gives each label's 99th percentile and largest time. The labels are
-    usually runs of one controller, so colour and line style follow their order here."""
+    usually runs of one controller, so colour, line style and marker follow their order here."""
     ax = _axes(ax)
     k = 0
     for label, res in labelled(results):
@@ -408,7 +463,8 @@ def plot_solve_time(results: LabelledResults | Result, ax: Axes | None = None, *
         share = np.arange(1, times.size + 1) / times.size
         text = f"{label}: p99 {np.percentile(times, 99):.2g} ms, max {times[-1]:.2g} ms"
         ax.plot(times, share, drawstyle="steps-post", lw=1.2, label=text,
-                color=_PALETTE[k % len(_PALETTE)], linestyle=_DASHES[k % len(_DASHES)])  # fmt: skip
+                color=_PALETTE[k % len(_PALETTE)], linestyle=_DASHES[k % len(_DASHES)],
+                marker=_MARKERS[k % len(_MARKERS)], ms=5, markevery=marker_every(label))  # fmt: skip
         k += 1
     ax.axvline(1000.0 * budget_s, color="black", lw=1.5, label=f"budget {1000 * budget_s:g} ms (sample period)")
     ax.set_xscale("log")
@@ -459,7 +515,7 @@ def legend_below(fig: Figure, axes: Any, ncol: int = 2, target: Axes | None = No
                 continue
             groups.append((handle, label))
             for m in members:
-                handles.setdefault(m, Line2D([], [], lw=1.2, **controller_style(m)))
+                handles.setdefault(m, Line2D([], [], lw=1.2, ms=5, **controller_style(m)))
         if groups:
             ax.legend(*zip(*groups, strict=True), fontsize="x-small", title="drawn as one line",
                       title_fontsize="x-small", loc="best")  # fmt: skip

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import matplotlib.colors as mcolors
 import matplotlib.pyplot as plt
 
@@ -108,7 +110,7 @@ def test_same_controller_same_colour_across_two_figures_and_styles_differ(short_
     # every fixed style is unique in colour and in dash pattern (the leader is black and
     # thicker); unknown labels are stable
     fixed = [v for k, v in plotting.CONTROLLER_STYLES.items() if k != plotting.LEADER_LABEL]
-    assert len({c for c, _ in fixed}) == len(fixed) and len({str(d) for _, d in fixed}) == len(fixed)
+    assert len({c for c, _, _ in fixed}) == len(fixed) and len({str(d) for _, d, _ in fixed}) == len(fixed)
     assert plotting.controller_style("my law h=0.9 s") == plotting.controller_style("my law h=0.9 s")
 
 
@@ -157,3 +159,128 @@ def test_plot_signal_tells_the_cars_apart_in_grayscale_and_labels_units():
     styles = [str(line.get_linestyle()) for line in ax.get_lines()]
     assert len(set(styles)) == len(styles) == 3
     assert (ax.get_xlabel(), ax.get_ylabel()) == ("time [s]", "speed [km/h]")
+
+
+# --------------------------------------------------------------------------- grayscale
+
+from matplotlib.lines import Line2D  # noqa: E402
+
+from cacc_mpc.reports import detailed_plant, main_job  # noqa: E402
+from cacc_mpc.studies import builtin  # noqa: E402
+
+
+def _gray_key(line):
+    """What a line keeps in a grayscale print: its dash pattern and its marker (not its colour)."""
+    _offset, dashes = line._unscaled_dash_pattern  # the pattern whatever the line width
+    return (tuple(dashes) if dashes else None, line.get_marker() or "None")
+
+
+def _scopes(fig):
+    """Groups of (label, line) a reader compares: each axes' lines with its legend, and each
+    figure legend (whose entries stand for lines in several panels)."""
+    scopes = []
+    for ax in fig.axes:
+        lines = [(line.get_label(), line) for line in ax.get_lines() if not line.get_label().startswith("_")]
+        scopes.append(lines + (_legend_lines(ax.get_legend()) if ax.get_legend() else []))
+    return scopes + [_legend_lines(legend) for legend in fig.legends]
+
+
+def _legend_lines(legend):
+    texts = [t.get_text() for t in legend.get_texts()]
+    return [(t, h) for t, h in zip(texts, legend.legend_handles, strict=True) if isinstance(h, Line2D)]
+
+
+def assert_told_apart_in_grayscale(fig, at_least=2):
+    """Lines of different labels differ in (dash pattern, marker) — not only in colour — in
+    every panel and legend, and a label keeps its pair in every panel of the figure."""
+    keys = {}
+    for scope in _scopes(fig):
+        for label, line in scope:
+            keys.setdefault(label, set()).add(_gray_key(line))
+    assert len(keys) >= at_least, sorted(keys)
+    for label, seen in keys.items():
+        assert len(seen) == 1, (label, seen)
+    for scope in _scopes(fig):
+        owners = {}
+        for label in dict(scope):
+            owners.setdefault(next(iter(keys[label])), []).append(label)
+        clashes = {key: labels for key, labels in owners.items() if len(labels) > 1}
+        assert not clashes, clashes
+
+
+def test_every_controller_has_its_own_line_style_and_marker():
+    styles = {k: v for k, v in plotting.CONTROLLER_STYLES.items() if k != plotting.LEADER_LABEL}
+    assert len({(str(dash), marker) for _, dash, marker in styles.values()}) == len(styles)
+    assert len({marker for _, _, marker in styles.values()}) == len(styles)
+    assert all(marker for _, _, marker in styles.values())
+    # a bare controller name (a study's) draws like its paper label; unknown labels are stable
+    assert plotting.controller_style("ploeg") == plotting.controller_style("ploeg h=0.6 s")
+    assert plotting.controller_style("my law h=0.9 s") == plotting.controller_style("my law h=0.9 s")
+    # two unknown labels whose CRC-32 styles clash still get different markers in one axes
+    x = np.linspace(0.0, 1.0, 50)
+    _fig, ax = plt.subplots()
+    lines = plotting.draw_curves(ax, [(f"law {k}", x, x * k) for k in range(1, 40)], "m")
+    assert len({_gray_key(line) for line in lines}) == len(lines) == 39
+
+
+@pytest.fixture(scope="module")
+def short_main_job():
+    return main_job.run_main_job(workers=1, duration_s=6.0)
+
+
+@pytest.mark.parametrize(
+    "make",
+    [
+        lambda job: main_job.braking_figure(job.runs, "braking_mu0.8"),
+        lambda job: main_job.oscillation_figure(job.runs, "oscillation_T20"),
+        lambda job: main_job.pedal_figure(job.detailed),
+        lambda job: main_job.tfc_figure(job.runs),
+        lambda job: main_job.string_figure(job.runs),
+        lambda job: main_job.range_plane_figure(job.runs),
+        lambda job: main_job.solve_time_figure([*job.runs, dataclasses.replace(job.runs[-1], run="again")]),
+    ],
+    ids=["braking", "oscillation", "pedals", "tfc", "along_string", "range_plane", "solve_time"],
+)
+def test_main_job_figures_tell_the_controllers_apart_in_grayscale(short_main_job, make):
+    assert_told_apart_in_grayscale(make(short_main_job))
+
+
+def test_study_figures_tell_the_controllers_apart_in_grayscale():
+    summary = pd.DataFrame(
+        {"controller": ["cacc", "cacc", "ploeg", "ploeg", "mpc", "mpc"], "latency_s": [0.02, 0.1] * 3,
+         "min_stable_time_gap_s": [0.9, np.inf, 0.4, 0.6, 0.3, 0.5]}
+    )  # fmt: skip
+    analytic = pd.DataFrame(
+        {"controller": ["cacc", "cacc", "ploeg", "ploeg", "mpc", "mpc"], "delay_s": [0.02, 0.1] * 3,
+         "analytic_min_time_gap_s": [1.0, 1.0, 0.2, 0.45, 0.1, 0.3]}
+    )  # fmt: skip
+    fig = builtin._stability_figure(summary, analytic, [0.2, 1.6], ("l2",), 20.0, False)
+    assert_told_apart_in_grayscale(fig, at_least=6)
+    # the markers at the top (no grid value passes) are the controller's own, open
+    unlabelled = [line for line in fig.axes[0].get_lines() if line.get_label().startswith("_")]
+    (top,) = [line for line in unlabelled if line.get_ydata()[0] == 1.6]
+    assert top.get_marker() == plotting.controller_style("cacc")["marker"] and top.get_markerfacecolor() == "none"
+    trade = pd.DataFrame(
+        {"controller": ["acc", "acc", "ploeg", "ploeg"], "time_gap_s": [0.6, 1.1] * 2,
+         "max_ttc_inv_1ps": [0.2, 0.1, 0.3, 0.2], "rms_accel_mps2": [0.3, 0.2, 0.2, 0.1],
+         "tfc_vph": [2500.0, 2000.0] * 2, "collided_braking": 0.0, "collided_oscillation": 0.0}
+    )  # fmt: skip
+    fig = builtin._tradeoff_figure(trade, 0.8, 20.0)
+    assert_told_apart_in_grayscale(fig)
+    markers = [c.get_paths()[0] for c in fig.axes[0].collections]
+    assert len(markers) == 2 and not np.array_equal(markers[0].vertices, markers[1].vertices)
+
+
+def test_detailed_plant_figures_tell_their_lines_apart_in_grayscale(tmp_path, monkeypatch):
+    saved = []
+    monkeypatch.setattr(plt.Figure, "savefig", lambda fig, *a, **k: saved.append(fig))
+    monkeypatch.setattr(plt, "close", lambda fig=None: None)
+    detailed_plant.traction_figure([(1, 10.0, 6000.0)], tmp_path)
+    response = detailed_plant.step_response(detailed_plant.CFG, step_mps2=1.0)
+    fit = detailed_plant.identify_lag(response.time_s, response.accel_cmd_mps2, response.accel_mps2)
+    dead = detailed_plant.identify_lag(response.time_s, response.accel_cmd_mps2, response.accel_mps2,
+                                       fit_dead_time=True)  # fmt: skip
+    detailed_plant.step_figure(response, fit, dead, tmp_path)
+    assert len(saved) == 2
+    for fig in saved:
+        assert_told_apart_in_grayscale(fig)

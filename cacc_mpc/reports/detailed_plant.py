@@ -225,15 +225,16 @@ def step_figure(r: StepResponse, pure: LagFit, dead: LagFit, figures: Path) -> N
         ax = axes[0, col]
         ax.plot(s.time_s, s.accel_cmd_mps2, "k--", lw=1, label="a_des")
         ax.plot(s.time_s, s.accel_mps2, lw=2, label="a (detailed plant)")
-        if col == 0:
-            ax.plot(s.time_s, simulate_lag(s.time_s, s.accel_cmd_mps2, pure.lag_s), label=f"lag τ = {pure.lag_s:.3f} s")
+        if col == 0:  # line styles as well as colours: the fits read apart in grayscale
+            ax.plot(s.time_s, simulate_lag(s.time_s, s.accel_cmd_mps2, pure.lag_s), ls="-.", lw=1.5,
+                    label=f"lag τ = {pure.lag_s:.3f} s")  # fmt: skip
             fit = simulate_lag(s.time_s, s.accel_cmd_mps2, dead.lag_s, dead.dead_time_s)
-            ax.plot(s.time_s, fit, label=f"lag {dead.lag_s:.3f} s + dead time {dead.dead_time_s:.3f} s")
+            ax.plot(s.time_s, fit, ls=":", lw=2, label=f"lag {dead.lag_s:.3f} s + dead time {dead.dead_time_s:.3f} s")
         ax.set_title(title)
         ax.set_ylabel("acceleration [m/s²]")
         ax.legend(fontsize=8)
         axes[1, col].plot(s.time_s, s.signals["gas_pedal"], label="gas")
-        axes[1, col].plot(s.time_s, s.signals["brake_pedal"], label="brake")
+        axes[1, col].plot(s.time_s, s.signals["brake_pedal"], ls="--", label="brake")
         axes[1, col].set_ylabel("pedal [-]")
         axes[1, col].legend(fontsize=8)
         axes[2, col].step(s.time_s, s.signals["gear"], where="post")
@@ -248,6 +249,10 @@ def step_figure(r: StepResponse, pure: LagFit, dead: LagFit, figures: Path) -> N
     plt.close(fig)
 
 
+GEAR_STYLES = ("-", "--", "-.", ":", (0, (5, 1, 1, 1)), (0, (8, 2)), (0, (1, 1)), (0, (3, 1, 1, 1, 1, 1)))
+"""Line style of each gear's curve (with its colour): the gears read apart in grayscale."""
+
+
 def traction_figure(shifts: list[tuple[int, float, float]], figures: Path) -> None:
     import matplotlib.pyplot as plt
 
@@ -256,11 +261,11 @@ def traction_figure(shifts: list[tuple[int, float, float]], figures: Path) -> No
     fig, ax = plt.subplots(figsize=(8, 4.5))
     for g in range(CFG.n_gears):
         ok = CFG.engine_rpm_per_mps(g + 1) * speed <= CFG.redline_rpm
-        ax.plot(speed[ok] * 3.6, force[g, ok], label=f"gear {g + 1}")
+        ax.plot(speed[ok] * 3.6, force[g, ok], ls=GEAR_STYLES[g % len(GEAR_STYLES)], label=f"gear {g + 1}")
     c = CFG
     resist = 0.5 * c.air_density_kgpm3 * c.drag_coefficient * c.frontal_area_m2 * speed**2
     resist += c.rolling_resistance * c.mass_kg * GRAVITY_MPS2
-    ax.plot(speed * 3.6, resist, "k--", label="drag + rolling resistance")
+    ax.plot(speed * 3.6, resist, "k-", lw=2.5, marker="o", ms=4, markevery=0.08, label="drag + rolling resistance")
     for _, v, _ in shifts:
         ax.axvline(v * 3.6, color="grey", lw=0.8, ls=":")
     ax.set_xlabel("speed [km/h]")
@@ -312,11 +317,11 @@ def paper_runs(figures: Path, log: Callable[[str], None] = _quiet) -> str:
         ax = axes[0, col]
         ax.plot(t, res.accel_cmd_mps2[last], "k--", lw=0.8, label="a_des")
         ax.plot(t, res.accel_mps2[last], lw=1.5, label="a (detailed)")
-        ax.plot(t, results["lag"].accel_mps2[last], lw=1, alpha=0.7, label="a (lag plant)")
+        ax.plot(t, results["lag"].accel_mps2[last], ls="-.", lw=1, label="a (lag plant)")
         ax.set_title(f"{name}: car {last}")
         ax.legend(fontsize=7)
         axes[1, col].plot(t, res["gas_pedal"][last], label="gas")
-        axes[1, col].plot(t, res["brake_pedal"][last], label="brake")
+        axes[1, col].plot(t, res["brake_pedal"][last], ls="--", label="brake")
         axes[1, col].legend(fontsize=7)
         axes[2, col].step(t, res["gear"][last], where="post")
         axes[2, col].set_ylim(0.5, 6.5)

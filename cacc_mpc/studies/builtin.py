@@ -269,29 +269,36 @@ def _stability_figure(
 ) -> Any:
     import matplotlib.pyplot as plt
 
+    from ..plotting import controller_style
+
     fig, ax = plt.subplots(figsize=(7.0, 5.6))
     top = max(grid_s)
     which = "every follower" if include_first_follower else "from the 2nd follower"
-    for k, controller in enumerate(summary["controller"].unique()):
-        colour = f"C{k}"
+    for controller in summary["controller"].unique():
+        style = controller_style(controller)  # one colour, marker and line style per controller
+        colour, marker = style["color"], style["marker"]
         sim = summary[summary["controller"] == controller]
         finite = sim[np.isfinite(sim["min_stable_time_gap_s"])]
         above = sim[~np.isfinite(sim["min_stable_time_gap_s"])]
         ax.plot(
             finite["latency_s"] * 1e3,
             finite["min_stable_time_gap_s"],
-            "o",
+            ls="none",
+            marker=marker,
+            ms=7,
             color=colour,
             label=f"{controller} simulated",
         )
-        if not above.empty:
-            ax.plot(above["latency_s"] * 1e3, [top] * len(above), "^", mfc="none", color=colour, ms=9)
+        if not above.empty:  # open markers at the top of the grid: no grid value passes
+            ax.plot(above["latency_s"] * 1e3, [top] * len(above), ls="none", marker=marker, mfc="none", color=colour,
+                    ms=10, mew=1.5)  # fmt: skip
         curve = analytic[analytic["controller"] == controller]
         if curve["analytic_min_time_gap_s"].notna().any():
             ax.plot(
                 curve["delay_s"] * 1e3,
                 curve["analytic_min_time_gap_s"],
-                "-",
+                ls=style["linestyle"],
+                lw=1.5,
                 color=colour,
                 label=f"{controller} analytic",
             )
@@ -300,7 +307,8 @@ def _stability_figure(
     gains = " and ".join(n.upper().replace("LINF", "L∞") for n in norms)
     behind = "" if include_first_follower else " behind car 1"
     ax.set_title(
-        f"paper oscillation T = {period_s:g} s: no collision, {gains} gains{behind} ≤ 1 (△: none on the grid)",
+        f"paper oscillation T = {period_s:g} s: no collision, {gains} gains{behind} ≤ 1\n"
+        "(open marker at the top: no time gap of the grid passes)",
         fontsize=10,
     )
     ax.grid(True, alpha=0.3)
@@ -418,16 +426,23 @@ def tradeoff(
 
 def _tradeoff_figure(summary: pd.DataFrame, mu: float, period_s: float) -> Any:
     import matplotlib.pyplot as plt
+    from matplotlib.lines import Line2D
+
+    from ..plotting import controller_style
 
     fig, ax = plt.subplots(figsize=(7.2, 4.8))
-    markers = "osD^vP*X"
     tfc = summary["tfc_vph"].to_numpy(float)
     finite = tfc[np.isfinite(tfc)]
     vmin, vmax = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
     scatter = None
-    for k, controller in enumerate(summary["controller"].unique()):
-        sel = summary[summary["controller"] == controller]
+    handles = []
+    for controller in summary["controller"].unique():
+        style = controller_style(controller)  # marker and line style tell the controllers apart
+        sel = summary[summary["controller"] == controller].sort_values("time_gap_s")
         hit = (sel["collided_braking"] > 0) | (sel["collided_oscillation"] > 0)
+        # a thin line in the controller's colour and style joins its time gaps in order of h
+        ax.plot(sel["max_ttc_inv_1ps"], sel["rms_accel_mps2"], color=style["color"], ls=style["linestyle"], lw=0.9,
+                zorder=1)  # fmt: skip
         scatter = ax.scatter(
             sel["max_ttc_inv_1ps"],
             sel["rms_accel_mps2"],
@@ -435,28 +450,24 @@ def _tradeoff_figure(summary: pd.DataFrame, mu: float, period_s: float) -> Any:
             cmap="plasma",
             vmin=vmin,
             vmax=vmax if vmax > vmin else vmin + 1.0,
-            marker=markers[k % len(markers)],
+            marker=style["marker"],
             s=70,
             edgecolors=["red" if h else "black" for h in hit],
             linewidths=[2.0 if h else 0.6 for h in hit],
-            label=controller,
+            zorder=2,
         )
         for row in sel.itertuples(index=False):
             ax.annotate(f"{row.time_gap_s:g}", (row.max_ttc_inv_1ps, row.rms_accel_mps2), fontsize=7,
                         xytext=(4, 3), textcoords="offset points")  # fmt: skip
+        handles.append(Line2D([], [], marker=style["marker"], mfc="grey", mec="black", ms=7, color=style["color"],
+                              ls=style["linestyle"], lw=0.9, label=controller))  # fmt: skip
     if scatter is not None:
         fig.colorbar(scatter, ax=ax, label="traffic-flow capacity [veh/h/lane]")
     ax.set_xlabel(f"max TTC⁻¹ of the worst follower, paper braking μ = {mu:g} [1/s] (right: less safe)")
     ax.set_ylabel(f"largest follower RMS accel., oscillation T = {period_s:g} s [m/s²]")
     ax.set_title("comfort / safety / capacity (labels: h [s]; red edge: a collision)")
     ax.grid(True, alpha=0.3)
-    from matplotlib.lines import Line2D
-
-    handles = [
-        Line2D([], [], marker=markers[k % len(markers)], color="grey", linestyle="", label=c)
-        for k, c in enumerate(summary["controller"].unique())
-    ]
-    ax.legend(handles=handles, fontsize=8)
+    ax.legend(handles=handles, fontsize=8, title="controller (its h joined in order)", title_fontsize=8)
     fig.tight_layout()
     return fig
 
