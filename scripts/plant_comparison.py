@@ -1,25 +1,11 @@
-"""Write docs/plant_comparison.md: every factory and controller on the lag and on the
-detailed plant (:mod:`cacc_mpc.reports.plant_comparison`); about 5 min on two cores.
+"""Write docs/plant_comparison.md: every factory and controller on the lag and on the detailed
+plant (:mod:`cacc_mpc.reports.plant_comparison`; about 5 min on two cores). Same as ``cacc-
+mpc docs plant_comparison --out docs``; the module's ``write`` takes the run's options."""
 
-Run: ``python scripts/plant_comparison.py [--out docs/plant_comparison.md]``."""
-
-from __future__ import annotations
-
-import argparse
+import sys
 from pathlib import Path
 
-from cacc_mpc.reports.markdown import write_text
-from cacc_mpc.reports.plant_comparison import comparison_table, document
+from cacc_mpc.cli import main
 
-
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--out", default="docs/plant_comparison.md")
-    args = parser.parse_args()
-    text = document(comparison_table())
-    write_text(Path(args.out), text)
-    print(text)
-
-
-if __name__ == "__main__":
-    main()
+root = Path(__file__).resolve().parent.parent
+sys.exit(main(["docs", "plant_comparison", "--out", str(root / "docs")]))

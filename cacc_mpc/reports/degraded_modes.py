@@ -398,7 +398,7 @@ def write(
 DOC = """# Degraded modes
 
 What each controller does when its radar loses the target or its V2V link fails, and what
-it records. Written by `scripts/degraded_modes_doc.py` from the code (do not edit by hand);
+it records. Written by `cacc-mpc docs degraded_modes --out docs` from the code (do not edit by hand);
 the shared pieces are in `cacc_mpc/controllers/degraded.py`, the laws' docstrings give the
 equations and their sources, `tests/test_degraded_modes.py` checks every row.
 

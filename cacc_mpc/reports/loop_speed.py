@@ -7,8 +7,8 @@ lag discretisation: ``cacc_mpc.simulate`` against the vectorised reference
 both alike); the ratio reported is the median of the per-round ratios, next to the median
 time of each. The speeds of the two must agree (checked) before anything is timed.
 
-    cacc-mpc docs loop_speed --out docs
-    python scripts/loop_speed.py [--duration-s 300] [--rounds 9] [--doc docs/loop_speed.md]
+    cacc-mpc docs loop_speed --out docs        (or python scripts/loop_speed.py)
+    loop_speed.write(Path("docs"), duration_s=300.0, rounds=9)
 
 A timing: the runs are timed here, in this process, never through a sweep's pool or cache.
 """
@@ -148,13 +148,20 @@ def measure(duration_s: float, rounds: int) -> dict[str, float]:
     }
 
 
+def _command(duration_s: float, rounds: int) -> str:
+    """How the page was made: the docs command for the defaults, else the call with its options."""
+    if (duration_s, rounds) == (300.0, 9):
+        return "`cacc-mpc docs loop_speed --out docs` (300 s, 9 rounds)"
+    return f"`cacc_mpc.reports.loop_speed.write(out_dir, duration_s={duration_s:g}, rounds={rounds})`"
+
+
 def document(numbers: dict[str, float], duration_s: float, rounds: int) -> str:
     steps = int(numbers["n_steps"])
     per_step = {name: 1e6 * numbers[f"{name}_s"] / steps for name in ("harness", "bare", "plant", "laws")}
     rest = numbers["harness_s"] - numbers["plant_s"] - numbers["laws_s"]
     return f"""# Cost of the harness over a bare NumPy loop
 
-Written by `python scripts/loop_speed.py --duration-s {duration_s:g} --rounds {rounds}`;
+Written by {_command(duration_s, rounds)};
 measured on {machine()}. Other work may have shared the machine: the two loops take turns,
 the order alternating from round to round, and the ratio is the median of the {rounds}
 per-round ratios.

@@ -2,7 +2,7 @@
 controller that is safe on the first-order lag stay safe on the detailed plant (engine,
 gearbox, brake actuator, tyre slip)? ``comparison_table()`` runs them all (70 runs, about
 5 minutes on two cores); :func:`write` writes ``docs/plant_comparison.md``
-(``cacc-mpc docs plant_comparison``, ``scripts/plant_comparison.py``).
+(``cacc-mpc docs plant_comparison --out docs``).
 
 The 70 runs go through :func:`cacc_mpc.studies.sweep` over (case, controller, plant) of
 :func:`case_scenario`, with :func:`safety` as the metric: its executors, its progress bar and
@@ -120,7 +120,7 @@ def document(table: pd.DataFrame) -> str:
     lines = [
         "# The controllers on the lag plant and on the detailed plant",
         "",
-        "Written by `scripts/plant_comparison.py`. Every scenario factory with every controller, on",
+        "Written by `cacc-mpc docs plant_comparison --out docs`. Every scenario factory with every controller, on",
         'the first-order lag (τ = 0.5 s) and on the detailed plant (`plant="detailed"`, see',
         "`docs/detailed_plant.md`); the smallest gap and the largest deceleration over every",
         "follower (`worst_vehicle`: the follower with the smallest gap, 1 = the first behind the leader).",

@@ -22,9 +22,8 @@ gets the section appended.
 A timing of the executors themselves, so it calls :func:`cacc_mpc.studies.sweep` with the
 cache off: a cached run would be read, not timed.
 
-    cacc-mpc docs studies_throughput --out docs
-    python scripts/sweep_throughput.py [--duration-s 200] [--workers 2] [--max-others 0.1] [--tries 6]
-                                       [--doc docs/studies.md]
+    cacc-mpc docs studies_throughput --out docs     (or python scripts/sweep_throughput.py)
+    studies_throughput.write(Path("docs"), duration_s=200.0, workers=2, max_others=0.1, tries=6)
 """
 
 from __future__ import annotations
