@@ -46,3 +46,28 @@ def test_example_runs_on_its_own(code, tmp_path, monkeypatch, request):
         exec(compile(code, where, "exec"), {"__name__": "__main__"})
     finally:
         plt.close("all")
+
+
+# --------------------------------------------------------------------------- the three time gaps
+
+NAMED = [
+    *DOCUMENTS,
+    *sorted((ROOT / "cacc_mpc" / "reports" / "templates").glob("*.md")),
+    *sorted((ROOT / "notebooks").glob("*.ipynb")),
+]
+"""Where a reader meets the three time gaps (the MPC's page, rewritten on its own, aside)."""
+VARIANT = re.compile(
+    r"\b(?:min(?:imum)?|smallest)\s+stable\s+(?:time\s+)?gap"  # "min stable gap", "smallest stable gap"
+    r"|(?<!analytic )\b(?:min(?:imum)?|smallest)\s+string[- ]stable\s+(?:time\s+)?gap"  # the analytic one says so
+    r"|\bsmallest passing time gap(?! in simulation \((?:from the 2nd follower|strict)\))",
+    re.I,
+)
+
+
+@pytest.mark.parametrize("path", [p for p in NAMED if p.name != "mpc.md"], ids=lambda p: p.name)
+def test_the_three_time_gaps_go_by_their_names(path):
+    # the names of cacc_mpc.stability: "analytic minimum string-stable time gap", "smallest
+    # passing time gap in simulation (from the 2nd follower)" and "... (strict)"
+    text = " ".join(path.read_text(encoding="utf-8").replace("\\n", " ").replace("*", "").split())
+    found = [text[max(0, m.start() - 40) : m.end() + 40] for m in VARIANT.finditer(text)]
+    assert not found, found
