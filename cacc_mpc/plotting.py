@@ -496,6 +496,42 @@ def plot_tfc(
     return ax
 
 
+def plot_table(
+    table: Any,
+    x: str,
+    y: str,
+    ax: Axes | None = None,
+    *,
+    by: str = "controller",
+    xlabel: str | None = None,
+    ylabel: str | None = None,
+) -> Axes:
+    """Column ``y`` of a table (a sweep's, :func:`cacc_mpc.studies.sweep`) against column
+    ``x``, one line per value of ``by`` in that value's :func:`controller_style` (a marker on
+    every point), the mean over the other columns (seeds, a grid name held) where a pair
+    (``by``, ``x``) has several rows. The axis labels default to :func:`signal_label`."""
+    import pandas as pd
+
+    ax = _axes(ax)
+    for name in (x, y, by):
+        if name not in table.columns:
+            raise ConfigError(f"table has no column {name!r}; its columns: {', '.join(map(str, table.columns))}")
+    frame = table[[by, x]].copy()
+    frame["value"] = pd.to_numeric(table[y], errors="coerce")
+    means = frame.groupby([by, x], sort=False)["value"].mean()
+    curves = []
+    for label in dict.fromkeys(frame[by]):
+        line = means.loc[label].sort_index()
+        curves.append((str(label), line.index.to_numpy(float), line.to_numpy(float)))
+    ylabel = ylabel or signal_label(y)
+    for line in draw_curves(ax, curves, _unit(ylabel)):
+        line.set_markevery(None)  # a marker on every grid point
+    ax.set_xlabel(xlabel or signal_label(x))
+    ax.set_ylabel(ylabel)
+    ax.grid(True, alpha=0.3)
+    return ax
+
+
 def legend_below(fig: Figure, axes: Any, ncol: int = 2, target: Axes | None = None) -> None:
     """One legend for the figure, from the labels of ``axes`` (first seen wins): below the
     panels, or in the (empty) axes ``target``. Every controller of a coinciding group gets its

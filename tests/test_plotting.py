@@ -284,3 +284,21 @@ def test_detailed_plant_figures_tell_their_lines_apart_in_grayscale(tmp_path, mo
     assert len(saved) == 2
     for fig in saved:
         assert_told_apart_in_grayscale(fig)
+
+
+def test_plot_table_draws_one_line_per_controller_in_its_style_and_averages_the_seeds():
+    # two seeds per point: the line is their mean, worked out by hand
+    table = pd.DataFrame(
+        {"controller": ["acc"] * 4 + ["ploeg"] * 4, "mu": [0.5, 0.5, 0.8, 0.8] * 2, "seed": [0, 1] * 4,
+         "min_gap_m": [4.0, 6.0, 8.0, 10.0, 1.0, 3.0, 2.0, 2.0]}
+    )  # fmt: skip
+    _fig, ax = plt.subplots()
+    assert plotting.plot_table(table, "mu", "min_gap_m", ax) is ax
+    lines = {line.get_label(): line for line in ax.get_lines()}
+    assert list(lines) == ["acc", "ploeg"]
+    assert lines["acc"].get_ydata().tolist() == [5.0, 9.0] and lines["ploeg"].get_ydata().tolist() == [2.0, 2.0]
+    assert lines["ploeg"].get_marker() == plotting.controller_style("ploeg h=0.6 s")["marker"]
+    assert (ax.get_xlabel(), ax.get_ylabel()) == ("mu [–]", "smallest gap [m]")
+    assert_told_apart_in_grayscale(ax.figure)
+    with pytest.raises(cacc_mpc.errors.ConfigError, match="no column 'max_gap_m'"):
+        plotting.plot_table(table, "mu", "max_gap_m")

@@ -379,6 +379,17 @@ def write(
         sweep=", ".join(f"{gap:.1f} m at {rate:g} s/s" for rate, gap in sweep.items()),
         cacc_deficit=cacc_stop_and_go_deficit_m(),
         ramp_s=(cacc.degraded_time_gap_s - cacc.time_gap_s) / cacc.time_gap_rate_s_per_s,
+        cacc_h=cacc.time_gap_s,
+        cacc_degraded_h=cacc.degraded_time_gap_s,
+        age_s=cacc.max_message_age_s,
+        age_ms=1000.0 * cacc.max_message_age_s,
+        age_broadcasts=round(cacc.max_message_age_s / ChannelConfig().broadcast_period_s, 6),
+        broadcast_hz=round(1.0 / ChannelConfig().broadcast_period_s, 6),
+        hold_s=cacc.radar_hold_s,
+        hold_error_m=5.0 * cacc.radar_hold_s**2 / 2.0,
+        rate=cacc.time_gap_rate_s_per_s,
+        rate_speed=round(cacc.time_gap_rate_s_per_s * 25.0, 6),
+        recovery_s=cacc.v2v_recovery_s,
         behaviour=behaviour_table(),
         parameters=parameter_table(),
         results=results_table,
@@ -403,9 +414,10 @@ the shared pieces are in `cacc_mpc/controllers/degraded.py`, the laws' docstring
 equations and their sources, `tests/test_degraded_modes.py` checks every row.
 
 A radar dropout reads as "no target" (R = NaN). A V2V message counts as missing when it is
-older than the controller's `max_message_age_s` (0.5 s, five missed 10 Hz broadcasts). With
-ideal sensors and a working channel none of the degraded modes acts: the paper's ACC and
-CACC and Ploeg's law give the same commands, bit for bit, as without them
+older than the controller's `max_message_age_s` ({age_s:g} s, {age_broadcasts:g} missed
+{broadcast_hz:g} Hz broadcasts). With ideal sensors and a working channel none of the
+degraded modes acts: the paper's ACC and CACC and Ploeg's law give the same commands, bit
+for bit, as without them
 (`tests/test_reproduction.py`, `tests/test_acc.py`, `tests/test_cacc.py`).
 
 ## Behaviour
@@ -415,8 +427,8 @@ CACC and Ploeg's law give the same commands, bit for bit, as without them
 Why these choices (ours unless a source is named):
 
 - **Radar hold.** A tracking radar coasts a track through a few missed detections; so do
-  the laws, on the held range, for 0.5 s (as the MPC's `radar_hold_s`). Within 0.5 s a
-  predecessor braking unseen at 5 m/s² is off the held estimate by 5·0.5²/2 = 0.6 m.
+  the laws, on the held range, for {hold_s:g} s (as the MPC's `radar_hold_s`). Within {hold_s:g} s a
+  predecessor braking unseen at 5 m/s² is off the held estimate by 5·{hold_s:g}²/2 = {hold_error_m:.1f} m.
 - **No speed control into a car that was just there.** Without the ceiling one 10 ms
   dropout at standstill made Ploeg command +2 m/s² into the stopped car, and the CACC and
   the ACC accelerated too (the CACC collided in stop-and-go with 1 % dropouts).
@@ -430,14 +442,14 @@ Why these choices (ours unless a source is named):
   h ≥ 2τ (Rajamani 2012, §7.5), hence 1.1 s, the paper's ACC gap.
 - **The CACC without V2V: the ACC at 1.1 s.** Its Winner law with τ_v = h is the CTG law
   with λ = h/γ, string stable iff h ≥ 2τ; at the CACC's 0.6 s it is not.
-- **Rate-limited gap, 0.1 s/s.** The desired distance moves at 0.1·v (2.5 m/s at 25 m/s):
+- **Rate-limited gap, {rate:g} s/s.** The desired distance moves at {rate:g}·v ({rate_speed:g} m/s at 25 m/s):
   with car 1 deaf from 5 s to 15 s at 80 km/h the command changes at most at
   {cacc_jerk:.2f} m/s³ (CACC) and {ploeg_jerk:.2f} m/s³ (Ploeg), its lowest value is
   {cacc_min:.2f} and {ploeg_min:.2f} m/s², in and out of the degraded mode. A faster ramp
   opens the gap sooner (the Winner gains keep the nominal τ_v, so a growing gap never softens
   a braking); the CACC's smallest gap in the paper braking (μ = 0.8) with every link lost
   from 148 s: {sweep}.
-- **Recovery after 0.5 s of fresh messages**, so that a channel at the age limit (500 ms
+- **Recovery after {recovery_s:g} s of fresh messages**, so that a channel at the age limit ({age_ms:g} ms
   latency: fresh only at the instant of arrival) does not toggle the law.
 
 ## Settings
@@ -468,7 +480,7 @@ Deterministic fault windows (`cacc_mpc.faults`), smallest gap over every followe
   assistance (ISO 15622): here the driver has to brake. With V2V, the CACC and Ploeg keep
   braking for the predecessor and stop behind it.
 - The CACC's followers come to {cacc_sg_off:.2f} m in the stop-and-go without V2V (no
-  collision): the run starts at the CACC's 0.6 s gap, the gap reaches 1.1 s {ramp_s:g} s after
+  collision): the run starts at the CACC's {cacc_h:g} s gap, the gap reaches {cacc_degraded_h:g} s {ramp_s:g} s after
   the loss, but the Winner law's position gain 1/γ = 0.05 s⁻² closes the 7 m to the ACC's desired distance
   only slowly: when the leader starts braking at 20 s car 1 is still {cacc_deficit:.1f} m
   inside it.
