@@ -114,10 +114,10 @@ CONTROLLER_STYLES: dict[str, tuple[str, Any, str]] = {
     "acc h=0.6 s": ("#ff7f0e", "--", "s"),
     "cacc h=0.6 s": ("#2ca02c", "-.", "^"),
     "cacc_h_mod_gains h=0.6 s": ("#d62728", ":", "v"),
-    "ploeg h=0.6 s": ("#9467bd", (0, (5, 1, 1, 1)), "D"),
+    "ploeg h=0.6 s": ("#9467bd", (0, (3, 1, 1, 1, 1, 1)), "D"),
     "mpc h=0.6 s": ("#8c564b", (0, (8, 2)), "P"),
     "ctg h=1.1 s": ("#e377c2", (0, (1, 1)), "X"),
-    "acc_spacing_to_parabolic h=1.1 s": ("#bcbd22", (0, (3, 1, 1, 1, 1, 1)), "<"),
+    "acc_spacing_to_parabolic h=1.1 s": ("#bcbd22", (0, (5, 1, 1, 1)), "<"),
     "acc_spacing_to_parabolic h=0.6 s": ("#7f7f7f", (0, (6, 2, 1, 2, 1, 2)), ">"),
     "cacc_spacing_to_parabolic h=0.6 s": ("#17becf", (0, (2, 3)), "*"),
 }

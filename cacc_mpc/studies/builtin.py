@@ -300,6 +300,10 @@ def _stability_figure(
                 ls=style["linestyle"],
                 lw=1.5,
                 color=colour,
+                marker=marker,  # small and open: the line, not a simulated point
+                mfc="none",
+                ms=4,
+                markevery=0.12,
                 label=f"{controller} analytic",
             )
     ax.set_xlabel("mean V2V latency [ms] (analytic: delay θ)")
