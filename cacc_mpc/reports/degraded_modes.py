@@ -414,10 +414,9 @@ the shared pieces are in `cacc_mpc/controllers/degraded.py`, the laws' docstring
 equations and their sources, `tests/test_degraded_modes.py` checks every row.
 
 A radar dropout reads as "no target" (R = NaN). A V2V message counts as missing when it is
-older than the controller's `max_message_age_s` ({age_s:g} s, {age_broadcasts:g} missed
-{broadcast_hz:g} Hz broadcasts). With ideal sensors and a working channel none of the
-degraded modes acts: the paper's ACC and CACC and Ploeg's law give the same commands, bit
-for bit, as without them
+older than the controller's `max_message_age_s` ({age_s:g} s, {age_broadcasts:g} missed {broadcast_hz:g} Hz
+broadcasts). With ideal sensors and a working channel none of the degraded modes acts: the
+paper's ACC and CACC and Ploeg's law give the same commands, bit for bit, as without them
 (`tests/test_reproduction.py`, `tests/test_acc.py`, `tests/test_cacc.py`).
 
 ## Behaviour
