@@ -52,8 +52,11 @@ def executed(request):
         if getattr(item, "originalname", "") == "test_notebook_executes_and_shows_its_figures"
     }
     order = sorted(NOTEBOOKS, key=lambda p: (LONGEST_FIRST.index(p.name) if p.name in LONGEST_FIRST else 99, p.name))
-    with ThreadPoolExecutor(max_workers=WORKERS, thread_name_prefix="notebook") as pool:
+    pool = ThreadPoolExecutor(max_workers=WORKERS, thread_name_prefix="notebook")
+    try:
         yield {path.name: pool.submit(_execute, path) for path in order if path.name in wanted}
+    finally:  # an interrupted or failed session does not start the notebooks still waiting
+        pool.shutdown(wait=True, cancel_futures=True)
 
 
 def test_there_are_the_notebooks():
