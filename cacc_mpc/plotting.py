@@ -39,9 +39,16 @@ def vehicle_linestyle(vehicle: int) -> Any:
     return _DASHES[vehicle % len(_DASHES)]
 
 
+def vehicle_marker(vehicle: int) -> str:
+    """The marker of ``vehicle`` in :func:`plot_signal` (none for the leader), drawn sparsely
+    (:func:`marker_every`): with :func:`vehicle_linestyle` what tells the cars apart in grayscale."""
+    return "None" if vehicle == 0 else _MARKERS[(vehicle - 1) % len(_MARKERS)]
+
+
 def plot_signal(result: Result, signal: str, ax: Axes | None = None, scale: float = 1.0, ylabel: str = "") -> Axes:
-    """One line per vehicle of ``result[signal]`` × ``scale`` over time, in :func:`vehicle_color`
-    and :func:`vehicle_linestyle`; the axis label defaults to :func:`signal_label` (with unit).
+    """One line per vehicle of ``result[signal]`` × ``scale`` over time, in :func:`vehicle_color`,
+    :func:`vehicle_linestyle` and :func:`vehicle_marker`; the axis label defaults to
+    :func:`signal_label` (with unit).
 
     ``signal`` is any name ``result[...]`` accepts, the controllers' diagnostics included
     (e.g. ``"ttc_inv_lead_1ps"`` of the CACC). Vehicles without a finite value are skipped;
@@ -53,9 +60,8 @@ def plot_signal(result: Result, signal: str, ax: Axes | None = None, scale: floa
     for i in range(result.n_vehicles):
         if np.isfinite(values[i]).any():
             label = "leader" if i == 0 else f"{i}: {result.controller_names[i]}"
-            ax.plot(
-                result.time_s, values[i] * scale, label=label, lw=1.0, color=vehicle_color(i), ls=vehicle_linestyle(i)
-            )
+            ax.plot(result.time_s, values[i] * scale, label=label, lw=1.0, color=vehicle_color(i),
+                    ls=vehicle_linestyle(i), marker=vehicle_marker(i), ms=4, markevery=marker_every(label))  # fmt: skip
     ax.set_ylabel(ylabel or signal_label(signal, scale))
     ax.set_xlabel("time [s]")
     ax.grid(True, alpha=0.3)

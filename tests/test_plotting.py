@@ -159,6 +159,12 @@ def test_plot_signal_tells_the_cars_apart_in_grayscale_and_labels_units():
     styles = [str(line.get_linestyle()) for line in ax.get_lines()]
     assert len(set(styles)) == len(styles) == 3
     assert (ax.get_xlabel(), ax.get_ylabel()) == ("time [s]", "speed [km/h]")
+    # eight cars: dashes and markers differ from car to car in every panel of the overview (two
+    # dash-dot patterns alone, "-." and (5, 1, 1, 1), look alike in print: the markers tell)
+    fig = plot_overview(cacc_mpc.simulate(scenarios.paper_oscillation(20.0, "ctg", duration_s=2.0)))
+    assert_told_apart_in_grayscale(fig, at_least=8)
+    followers = [line.get_marker() for line in fig.axes[0].get_lines()[1:]]
+    assert len(set(followers)) == len(followers) == 7 and "None" not in followers
 
 
 # --------------------------------------------------------------------------- grayscale
