@@ -50,6 +50,7 @@ def executed(request):
         item.callspec.params["path"].name
         for item in request.session.items
         if getattr(item, "originalname", "") == "test_notebook_executes_and_shows_its_figures"
+        and Path(str(item.path)).resolve() == Path(__file__).resolve()
     }
     order = sorted(NOTEBOOKS, key=lambda p: (LONGEST_FIRST.index(p.name) if p.name in LONGEST_FIRST else 99, p.name))
     pool = ThreadPoolExecutor(max_workers=WORKERS, thread_name_prefix="notebook")
