@@ -279,8 +279,7 @@ def test_study_figures_tell_the_controllers_apart_in_grayscale():
 
 def test_detailed_plant_figures_tell_their_lines_apart_in_grayscale(tmp_path, monkeypatch):
     saved = []
-    monkeypatch.setattr(plt.Figure, "savefig", lambda fig, *a, **k: saved.append(fig))
-    monkeypatch.setattr(plt, "close", lambda fig=None: None)
+    monkeypatch.setattr(plt.Figure, "savefig", lambda fig, *a, **k: saved.append(fig))  # closed, still whole
     detailed_plant.traction_figure([(1, 10.0, 6000.0)], tmp_path)
     response = detailed_plant.step_response(detailed_plant.CFG, step_mps2=1.0)
     fit = detailed_plant.identify_lag(response.time_s, response.accel_cmd_mps2, response.accel_mps2)
