@@ -307,3 +307,10 @@ def test_plot_table_draws_one_line_per_controller_in_its_style_and_averages_the_
     assert_told_apart_in_grayscale(ax.figure)
     with pytest.raises(cacc_mpc.errors.ConfigError, match="no column 'max_gap_m'"):
         plotting.plot_table(table, "mu", "max_gap_m")
+
+
+def test_the_braking_study_labels_its_axes_with_units():
+    result = builtin.braking_vs_mu_and_h(mus=(0.5, 0.8), time_gaps_s=(1.1,), controllers=("acc",), duration_s=2.0,
+                                         executor="serial", progress=False)  # fmt: skip
+    for ax in result.figure.axes[:2]:
+        assert (ax.get_xlabel(), ax.get_ylabel()) == ("time gap h [s]", "road friction μ [–]")

@@ -366,6 +366,8 @@ def braking_vs_mu_and_h(
         sel = runs[runs["controller"] == controller]
         for j, metric in enumerate(metrics):
             plots.heatmap(sel, "time_gap_s", "mu", metric, ax=axes[i, j], title=f"{controller}: {metric}")
+            axes[i, j].set_xlabel("time gap h [s]")  # the grid names with their units
+            axes[i, j].set_ylabel("road friction μ [–]")
     fig.suptitle("paper braking: worst follower, mean over seeds (× collision)")
     fig.tight_layout(rect=(0.0, 0.0, 1.0, 0.97))
     return _save(StudyResult("braking_vs_mu_and_h", runs, summary, fig), out_dir)
