@@ -888,3 +888,17 @@ def test_the_broadcast_plan_starts_with_the_applied_command():
     decay = math.exp(-0.1 / 0.5)
     for cmd in (first, command):
         assert cmd.plan.accel_mps2[1] == pytest.approx(0.0 * decay + cmd.accel_mps2 * (1 - decay), abs=1e-9)
+
+
+def test_without_v2v_a_plan_that_needs_braking_slack_brakes_at_once():
+    # radar only, the leader brakes from 90 km/h to a standstill at 0.8 g: the QP's finite
+    # slack penalty let car 1 brake at −4.9 … −7.3 m/s² with up to 4.9 m of braking slack and
+    # it hit the leader at 63.8 s; now a plan needing slack brakes as fast as the jerk allows.
+    # Not d_min, though: the smallest gap is 1.9 m (measured), the radar-only dead time is
+    # longer than the rows assume (the braking is seen through Ṙ only)
+    sc = scenarios.braking_to_standstill("mpc", mu=0.8, decel_fraction=1.0, initial_speed_kmh=90.0,
+                                         channel=ChannelConfig(enabled=False))  # fmt: skip
+    r = cacc_mpc.simulate(sc)
+    assert not r.collided
+    assert np.nanmin(r.gap_m[1:]) > 1.0
+    _assert_limits(r, 0.8)

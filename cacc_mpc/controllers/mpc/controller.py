@@ -92,7 +92,7 @@ from ..prediction import Plan, message_is_fresh, preview_accel_mps2, stop_at_sta
 from .config import MPCConfig, build_qp, model_lag_of, planning_config
 from .config import weights_of as weights_of  # re-exported: it moved to the config with build_qp
 from .linear import LinearMPCLaw, law_of
-from .model import FAILED_SLACKS, GAP_SLACK, CondensedQP, StepData, stopping_distance_m
+from .model import FAILED_SLACKS, CondensedQP, StepData, stopping_distance_m
 from .solvers import QPSolver, make_solver
 
 EMERGENCY_SLACK_M = 0.01
@@ -241,7 +241,8 @@ class MPCController:
         self.last_inputs: np.ndarray | None = None
         """The solver's inputs of the last solve (None after a failure or an injected fault), for replays."""
         self.last_slack_m = math.nan
-        """ε_gap of the last solve [m]: a plan that could not keep d_min marks an emergency."""
+        """max(ε_gap, ε_brake) of the last solve [m]: a plan that could not keep d_min or the gap
+        a stop needs marks an emergency (the wider jerk bound then lets the brake catch up)."""
         c = self.config
         self._radar_hold = RadarHold(
             c.radar_hold_s, TARGET_LOST_COAST_S, c.max_message_age_s, hold_predecessor_speed=True
@@ -378,8 +379,12 @@ class MPCController:
         # an injected failure (cacc_mpc.faults.SolverFault): inject_solver_fault, or the flag of earlier releases
         failed = self._solver_fault or observation.solver_fault
         if outcome.inputs is not None and not failed and np.all(np.isfinite(outcome.inputs)):
-            self.last_inputs, self.last_slack_m = outcome.inputs, outcome.slacks[GAP_SLACK]
+            self.last_inputs, self.last_slack_m = outcome.inputs, outcome.slack_m
             inputs = np.clip(outcome.inputs, lo, hi)
+            if outcome.slack_m > EMERGENCY_SLACK_M:
+                # no plan keeps the gap a stop needs: the stop itself, as fast as the jerk allows
+                # (the penalty of the slack is finite, the stop's need is not)
+                inputs[0] = min(inputs[0], clip(u_start + j_lo * ts, lo, hi))
             self._plan_age, self._plan_in_emergency = 0, emergency
             slack, slacks = outcome.slack_m, outcome.slacks
             self._plan_points = plan_points
