@@ -221,6 +221,31 @@ def degraded_table(config: MPCConfig | None = None) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+def radar_only_stops(degraded_time_gaps_s: Sequence[float | None] = (None, 1.2)) -> pd.DataFrame:
+    """V2V switched off, the leader braking from 90 and 130 km/h to a standstill at μg for
+    μ ∈ {0.3, 0.5, 0.8, 1.0} (seed 0): the smallest gap of any follower and whether one
+    collided, for each radar-only time gap (``degraded_time_gap_s``; None: the default)."""
+    rows = []
+    for gap in degraded_time_gaps_s:
+        config = MPCConfig(degraded_time_gap_s=gap)
+        for mu in (0.3, 0.5, 0.8, 1.0):
+            for speed in (90.0, 130.0):
+                sc = scenarios.braking_to_standstill(
+                    config, mu=mu, decel_fraction=1.0, initial_speed_kmh=speed, channel=ChannelConfig(enabled=False)
+                )
+                result = simulate(sc)
+                rows.append(
+                    {
+                        "degraded_time_gap_s": "default" if gap is None else gap,
+                        "mu": mu,
+                        "speed_kmh": speed,
+                        "collided": result.collided,
+                        "min_gap_m": float(np.nanmin(result.gap_m[1:])),
+                    }
+                )
+    return pd.DataFrame(rows)
+
+
 def analysis_table(delays_s: Iterable[float] = (0.0, 0.02, 0.05, 0.1, 0.2, 0.4), lag_s: float = 0.5) -> pd.DataFrame:
     """Peak |Γ| at h = 0.6 s and the smallest string-stable h of the linear MPC law, with the
     default decaying extrapolation of the broadcast acceleration and with it held over the
@@ -777,6 +802,7 @@ def write_report(
     solvers = solver_table()
     osqp_loop = osqp_closed_loop(0.5)
     degraded = degraded_table(config)
+    radar_only = radar_only_stops()
     say(f"ensembles: {counts['ensemble']} runs")
     ensemble = ensemble_runs({**TUNING_RUNS, **VALIDATION_RUNS}, seeds=seeds, **sweep_options)
     safety, string = safety_table(ensemble), string_table(ensemble)
@@ -809,6 +835,10 @@ def write_report(
         "osqp_loop_diff": f"{osqp_loop['max_cmd_diff_mps2']:.1e}",
         "osqp_loop_fallbacks": osqp_loop["fallbacks"],
         "degraded_table": markdown_table(degraded.round(2)),
+        "radar_only_table": markdown_table(radar_only.round(2)),
+        "radar_only_collisions": int(radar_only["collided"].sum()),
+        "radar_only_runs": len(radar_only),
+        "radar_only_below_dmin": int((radar_only["min_gap_m"] < config.standstill_gap_m).sum()),
         "osqp_failed": int(solvers.loc[solvers["solver"].str.startswith("osqp"), "failed"].iloc[0]),
         "osqp_solves": int(solvers.loc[solvers["solver"].str.startswith("osqp"), "solves"].iloc[0]),
         "horizon": config.horizon,
