@@ -26,7 +26,6 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from .model import A_, BRAKE_SLACK, DV_, E_, GAP_SLACK, N_SLACKS, N_STATES, STAND_SLACK, V_, QPOutcome, outcome_from
-from .sparse import braking_rhs_m
 
 if TYPE_CHECKING:
     from .model import CondensedQP
@@ -108,7 +107,7 @@ class DoMpcSolver:
         step = qp.step
         n = qp.horizon
         (lo, hi), (j_lo, j_hi) = step.accel_bounds_mps2, step.jerk_bounds_mps3
-        brake_rhs = braking_rhs_m(qp, step)
+        brake_rhs = qp.brake_rhs(step)
         template = self._template
         for k in range(n + 1):  # stage N is the terminal one: its values enter no row
             i = min(k, n - 1)

@@ -71,19 +71,9 @@ POLISH_SUCCESS = 1
 
 def braking_rhs_m(qp: CondensedQP, step: StepData) -> np.ndarray:
     """rhs_k of braking row k, e_k + c_v,k v_k + c_a,k a_k + ε_brake ≥ rhs_k, for the operating
-    point in force [m]: ½ b_e τ² + (β² − w̄_k²)/(2 b_e) − v_p,k²/(2 b_p) − (d_q − d_min).
-
-    From the definitions (:meth:`~.model.CondensedQP.braking_rows`): R − d_min = e + (d_q −
-    d_min) + h v, so the reference offset moves to the right side."""
-    b_e, b_p, tau, beta = qp.brake_decel_mps2, qp.pred_brake_decel_mps2, qp.lag_s, qp.speed_band_mps
-    points = qp.linear_points_mps
-    vp = step.pred_speed_mps(qp.step_s)
-    return (
-        0.5 * b_e * tau * tau
-        + (beta * beta - points * points) / (2.0 * b_e)
-        - vp * vp / (2.0 * b_p)
-        - qp.reference_offset
-    )
+    point in force [m] (:meth:`~.model.CondensedQP.brake_rhs`: ½ b_e τ² + (β² − w̄_k²)/(2 b_e)
+    − v_p,k²/(2 b_p) − (d_q − d_min), plus the message age's margin)."""
+    return qp.brake_rhs(step)
 
 
 def _entry_positions(a: sp.csc_matrix, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
