@@ -24,6 +24,7 @@ import pytest
 import cacc_mpc
 from cacc_mpc import scenarios
 from cacc_mpc.channel import ChannelConfig, V2VMessage
+from cacc_mpc.constants import GRAVITY_MPS2
 from cacc_mpc.controllers import (
     CACCAddOnsConfig,
     CommercialACC,
@@ -336,7 +337,10 @@ def commands_within_limits(result, controller):
     ran = np.isfinite(result.speed_mps[1])
     cmd = result.accel_cmd_mps2[1:, ran]
     assert np.isfinite(cmd).all()
-    assert (cmd >= config.accel_min_mps2 - 1e-12).all() and (cmd <= config.accel_max_mps2 + 1e-12).all()  # type: ignore[attr-defined]
+    # the MPC may brake beyond accel_min_mps2 in an emergency, to max(emergency_accel_min_mps2, −μ̂ g)
+    lowest = getattr(config, "emergency_accel_min_mps2", config.accel_min_mps2)  # type: ignore[attr-defined]
+    lowest = np.maximum(lowest, -result.mu_estimate[1:, ran] * GRAVITY_MPS2)
+    assert (cmd >= lowest - 1e-12).all() and (cmd <= config.accel_max_mps2 + 1e-12).all()  # type: ignore[attr-defined]
     assert np.isin(result.mode[1:, ran], [int(m) for m in Mode if m != Mode.IMPOSED]).all()
 
 
