@@ -333,7 +333,6 @@ class CondensedQP:
         self._rows_e, self._rows_v = rows_e, rows_v
         self._phi_a, self._gamma_a = phi[rows_a], gamma[rows_a]
         self._phi_v, self._gamma_v = phi[rows_v], gamma[rows_v]
-        self._psi_v = psi[rows_v]
         self.constraints = np.zeros((4 * n, self.n_vars))
         self.constraints[:n, :n] = diff
         self.constraints[n : 2 * n, :n] = gamma[rows_e] + time_gap_s * gamma[rows_v]
