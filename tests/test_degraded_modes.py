@@ -338,8 +338,9 @@ def commands_within_limits(result, controller):
     cmd = result.accel_cmd_mps2[1:, ran]
     assert np.isfinite(cmd).all()
     # the MPC may brake beyond accel_min_mps2 in an emergency, to max(emergency_accel_min_mps2, −μ̂ g)
-    lowest = getattr(config, "emergency_accel_min_mps2", config.accel_min_mps2)  # type: ignore[attr-defined]
-    lowest = np.maximum(lowest, -result.mu_estimate[1:, ran] * GRAVITY_MPS2)
+    lowest = config.accel_min_mps2  # type: ignore[attr-defined]
+    if hasattr(config, "emergency_accel_min_mps2"):
+        lowest = np.maximum(config.emergency_accel_min_mps2, -result.mu_estimate[1:, ran] * GRAVITY_MPS2)
     assert (cmd >= lowest - 1e-12).all() and (cmd <= config.accel_max_mps2 + 1e-12).all()  # type: ignore[attr-defined]
     assert np.isin(result.mode[1:, ran], [int(m) for m in Mode if m != Mode.IMPOSED]).all()
 

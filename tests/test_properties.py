@@ -86,7 +86,9 @@ def test_results_are_finite_and_within_limits(s):
         assert np.isfinite(r[name][:, ran]).all(), name
     config = controller_config(s["controller"], time_gap_s=s["time_gap_s"])
     cmd = r.accel_cmd_mps2[1:, ran]
-    assert cmd.min() >= getattr(config, "accel_min_mps2", -np.inf) - 1e-9
+    # the MPC may brake beyond accel_min_mps2 in an emergency, to its emergency limit (≥ −μ̂ g)
+    lowest = getattr(config, "emergency_accel_min_mps2", getattr(config, "accel_min_mps2", -np.inf))
+    assert cmd.min() >= lowest - 1e-9
     assert cmd.max() <= getattr(config, "accel_max_mps2", np.inf) + 1e-9
     assert np.abs(r.accel_mps2[1:, ran]).max() <= s["mu"] * GRAVITY_MPS2 + 1e-9  # the tyre
     assert (r.speed_mps[:, ran] >= 0.0).all()
