@@ -245,7 +245,7 @@ def step_figure(r: StepResponse, pure: LagFit, dead: LagFit, figures: Path) -> N
         ax.set_xlim(-0.5, 3.0)
         ax.grid(alpha=0.3)
     fig.tight_layout()
-    fig.savefig(figures / "detailed_plant_step_response.png", dpi=110)
+    fig.savefig(figures / "detailed_plant_step_response.png", dpi=110, bbox_inches="tight")
     plt.close(fig)
 
 
@@ -274,7 +274,7 @@ def traction_figure(shifts: list[tuple[int, float, float]], figures: Path) -> No
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(figures / "detailed_plant_traction.png", dpi=110)
+    fig.savefig(figures / "detailed_plant_traction.png", dpi=110, bbox_inches="tight")
     plt.close(fig)
 
 
@@ -344,7 +344,7 @@ def paper_runs(figures: Path, log: Callable[[str], None] = _quiet) -> str:
     axes[1, 0].set_ylabel("pedal [-]")
     axes[2, 0].set_ylabel("gear")
     fig.tight_layout()
-    fig.savefig(figures / "detailed_plant_paper_runs.png", dpi=100)
+    fig.savefig(figures / "detailed_plant_paper_runs.png", dpi=100, bbox_inches="tight")
     plt.close(fig)
     return markdown_rows(
         ["run (CACC, h = 0.6 s)", "plant", "RMS a, last car [m/s²]", "max decel, last car [m/s²]",
