@@ -904,3 +904,28 @@ def test_without_v2v_a_plan_that_needs_braking_slack_brakes_at_once():
     assert not r.collided
     assert np.nanmin(r.gap_m[1:]) > 1.0
     _assert_limits(r, 0.8)
+
+
+def test_the_secant_never_states_more_margin_than_the_exact_braking_condition():
+    # a closing at 25 m/s on a car at 20 m/s (braking rows active): the plan DAQP returns, with
+    # its speeds inside the rows' ±β bands, keeps the exact condition R − D_e + v_p²/(2b) − d_min
+    # at least −ε_brake at every horizon step
+    from cacc_mpc.controllers.mpc.config import build_qp
+    from cacc_mpc.controllers.mpc.model import BRAKE_SLACK, StepData
+    from cacc_mpc.controllers.mpc.solvers import DaqpSolver
+
+    qp = build_qp(MPCConfig(keep_safe_gap=False), 0.5)
+    state = np.array([30.0 - 2.0 - 0.6 * 25.0, -5.0, 25.0, 0.0])
+    solver = DaqpSolver()
+    points = np.full(50, 25.0)
+    for _ in range(3):  # move the points onto the plan, as the controller does
+        step = StepData(state, np.zeros(50), 0.0, (-7.848, 2.0), (-39.24, 2.5), float(points[0]), 7.848, points)
+        qp.update(step)
+        outcome = solver.solve(qp, True)
+        new_points = qp.plan_points_mps(state, outcome.inputs)
+        if np.all(np.abs(new_points - points) <= qp.speed_band_mps):
+            break
+        points = new_points
+    assert np.all(np.abs(qp.plan_points_mps(state, outcome.inputs) - points) <= qp.speed_band_mps)
+    exact = qp.braking_margins_m(state, np.zeros(50), outcome.inputs)
+    assert exact.min() >= -outcome.slacks[BRAKE_SLACK] - 1e-6

@@ -664,10 +664,6 @@ class CondensedQP:
         """a_1 … a_N for the inputs U (the acceleration does not depend on the preview)."""
         return self._phi_a @ state + self._gamma_a @ inputs
 
-    def predicted_speed_mps(self, state: np.ndarray, preview_mps2: np.ndarray, inputs: np.ndarray) -> np.ndarray:
-        """v_1 … v_N for the inputs U."""
-        return self._phi_v @ state + self._gamma_v @ inputs
-
     def braking_margins_m(self, state: np.ndarray, preview_mps2: np.ndarray, inputs: np.ndarray) -> np.ndarray:
         """The exact braking condition R_k − D_e(v_k, a_k) + v_p,k²/(2 b_p) − d_min of the
         plan U at x_1 … x_N [m] (no secant, dead time t_d + δ), for the operating point and
