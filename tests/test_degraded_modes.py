@@ -338,9 +338,16 @@ def commands_within_limits(result, controller):
     cmd = result.accel_cmd_mps2[1:, ran]
     assert np.isfinite(cmd).all()
     # the MPC may brake beyond accel_min_mps2 in an emergency, to max(emergency_accel_min_mps2, −μ̂ g)
+    # with the μ̂ of its sample instant: a command is held for one controller sample, during
+    # which μ̂ may fall (the wet patch's edge), so the bound is that of the largest μ̂ of the
+    # last sample period
     lowest = config.accel_min_mps2  # type: ignore[attr-defined]
     if hasattr(config, "emergency_accel_min_mps2"):
-        lowest = np.maximum(config.emergency_accel_min_mps2, -result.mu_estimate[1:, ran] * GRAVITY_MPS2)
+        ticks = round(config.sample_period_s / float(result.time_s[1] - result.time_s[0]))  # type: ignore[attr-defined]
+        mu_hat = result.mu_estimate[1:, ran]
+        held = np.max([np.roll(mu_hat, k, axis=1) for k in range(ticks)], axis=0)
+        held[:, :ticks] = mu_hat[:, :ticks]
+        lowest = np.maximum(config.emergency_accel_min_mps2, -held * GRAVITY_MPS2)
     assert (cmd >= lowest - 1e-12).all() and (cmd <= config.accel_max_mps2 + 1e-12).all()  # type: ignore[attr-defined]
     assert np.isin(result.mode[1:, ran], [int(m) for m in Mode if m != Mode.IMPOSED]).all()
 

@@ -44,6 +44,12 @@ def test_the_validation_set_holds_what_the_defaults_were_not_chosen_on():
     assert VALIDATION_RUNS["cut_in_7m"].scenario("cacc").duration_s == 90.0
     assert VALIDATION_RUNS["detailed_T20"].scenario("mpc").followers[0].plant.name == "detailed"
     assert pickle.loads(pickle.dumps(VALIDATION_RUNS)) == VALIDATION_RUNS
+    radar_only = [n for n in names if n.startswith("radar_only_")]
+    assert len(radar_only) == 2 * 4 + 3
+    for name in radar_only:
+        assert not VALIDATION_RUNS[name].scenario("ploeg", 0.6).channel.enabled
+    stop = VALIDATION_RUNS["radar_only_standstill_90kmh_mu0.5"].scenario("mpc")
+    assert stop.leader.profile.changes[0].accel_mps2 == pytest.approx(0.5 * 9.81) and stop.road.mu == 0.5
 
 
 def test_model_mismatch_sets_the_plant_lag_and_only_the_mpcs_model():

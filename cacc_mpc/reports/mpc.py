@@ -839,6 +839,8 @@ def write_report(
         "radar_only_collisions": int(radar_only["collided"].sum()),
         "radar_only_runs": len(radar_only),
         "radar_only_below_dmin": int((radar_only["min_gap_m"] < config.standstill_gap_m).sum()),
+        "radar_only_min_gap_m": f"{radar_only['min_gap_m'].min():.2f}",
+        "standstill_gap_m": f"{config.standstill_gap_m:g}",
         "osqp_failed": int(solvers.loc[solvers["solver"].str.startswith("osqp"), "failed"].iloc[0]),
         "osqp_solves": int(solvers.loc[solvers["solver"].str.startswith("osqp"), "solves"].iloc[0]),
         "horizon": config.horizon,
@@ -902,6 +904,10 @@ def _ensemble_values(
         values[f"{name}_l2_worst"] = _num(float(osc["l2_worst"].max()), 4)
         values[f"{name}_linf_worst"] = _num(float(osc["linf_worst"].max()), 4)
 
+    radar = safety[(safety["controller"] == "mpc") & safety["run"].str.startswith("radar_only_")]
+    values["mpc_radar_only_runs"] = len(radar)
+    values["mpc_radar_only_collision_runs"] = int((~radar["collisions [95 % CI]"].str.startswith("0/")).sum())
+    values["mpc_radar_only_min_gap_m"] = _num(float(radar["min_gap_min_m"].min())) if len(radar) else "n/a"
     values["ci_zero"] = f"{clopper_pearson(0, seeds)[1]:.3f}"
     values["effective_min"] = _num(float(effective["effective_h_s"].min()), 3)
     values["effective_max"] = _num(float(effective["effective_h_s"].max()), 3)

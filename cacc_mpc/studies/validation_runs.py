@@ -13,7 +13,12 @@ is in-sample; :data:`VALIDATION_RUNS` are runs none of those choices looked at:
 - model mismatch: the lag plant's τ at 0.3, 0.4, 0.6, 0.7 and 0.8 s while the MPC plans with
   τ̂ = 0.5 s (``MPCConfig(model_lag_s=0.5)``), in the T = 20 s and 40 s oscillations;
 - the detailed plant (engine map, gearbox, brake actuator, tyre slip) in the T = 20 s
-  oscillation and the μ = 0.8 braking: a vehicle that no controller's model describes.
+  oscillation and the μ = 0.8 braking: a vehicle that no controller's model describes;
+- radar only (V2V switched off for every car, each law in its degraded mode): the leader
+  braking to a standstill at μg for μ ∈ {0.3, 0.5, 0.8, 1.0} from 90 and 130 km/h, the cut-in
+  10 m ahead, stop and go and the wet patch. The MPC's worst-case preview of a radar-only
+  emergency (:func:`cacc_mpc.controllers.mpc.controller.worst_case_preview`) was designed
+  after its seed-0 runs of the standstill brakings collided; the other three were not looked at.
 
 Each entry is a :class:`NamedRun`, small frozen data (picklable, cheap to build); its
 :meth:`NamedRun.scenario` takes a controller and a time gap like every factory, so an entry's
@@ -26,6 +31,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from .. import paper, scenarios
+from ..channel import ChannelConfig
 from ..controllers.base import ControllerConfig, controller_config
 from ..controllers.mpc import MPCConfig
 from ..errors import ConfigError
@@ -121,6 +127,14 @@ def _validation() -> dict[str, NamedRun]:
         NamedRun("detailed_T20", "paper_oscillation", "oscillation", (("period_s", 20.0), ("plant", "detailed")))
     )
     runs.append(NamedRun("detailed_braking_mu0.8", "paper_braking", "braking", (("mu", 0.8), ("plant", "detailed"))))
+    radar_only: tuple[tuple[str, Any], ...] = (("channel", ChannelConfig(enabled=False)),)
+    for speed in (90.0, 130.0):
+        for mu in (0.3, 0.5, 0.8, 1.0):
+            params = (("initial_speed_kmh", speed), ("mu", mu), ("decel_fraction", 1.0), *radar_only)
+            runs.append(NamedRun(f"radar_only_standstill_{speed:g}kmh_mu{mu:g}", "braking_to_standstill", "braking", params))
+    runs.append(NamedRun("radar_only_cut_in_10m", "cut_in", "braking", (("cut_in_gap_m", 10.0), *radar_only)))
+    runs.append(NamedRun("radar_only_stop_and_go", "stop_and_go", "braking", radar_only))
+    runs.append(NamedRun("radar_only_wet_patch", "wet_patch", "braking", radar_only))
     return {r.name: r for r in runs}
 
 

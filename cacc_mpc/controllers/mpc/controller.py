@@ -32,7 +32,9 @@ At each sample instant t (every ``sample_period_s``):
    braking rows' exact condition at x_0), or a previous plan that needed gap slack. In an
    emergency a braking predecessor is assumed to keep its current deceleration until it stops
    wherever the preview would relax it sooner (:func:`emergency_preview`): the decaying
-   extrapolation suits string stability, not a full stop on a slippery road.
+   extrapolation suits string stability, not a full stop on a slippery road. Without a fresh
+   message the preview in an emergency is the worst case the rows assume, the predecessor
+   braking at μ̂ g from now (:func:`worst_case_preview`).
 4. **QP**: the step's :class:`~.model.StepData` (state, preview, u_{−1}, input and jerk
    bounds, the braking rows' operating point: linearisation points w̄_k, b_e = |a_e|,
    b_p = μ̂ g, dead time t_d) into the QP, then solve: with DAQP the unconstrained minimiser
@@ -191,6 +193,21 @@ def emergency_preview(preview_mps2: np.ndarray, pred_speed_mps: float, step_s: f
     return stop_at_standstill(np.minimum(preview_mps2, now), max(pred_speed_mps, 0.0), step_s)
 
 
+def worst_case_preview(horizon: int, pred_speed_mps: float, pred_decel_mps2: float, step_s: float) -> np.ndarray:
+    """The preview in a radar-only emergency: the predecessor braking at b_p = μ̂ g from now
+    until it stops, the braking the rows' stopping condition assumes.
+
+    The radar gives the predecessor's speed v + Ṙ but not its plan. With the constant-speed
+    preview of radar-only following, row k credits the predecessor with the v_p·k·T_s it would
+    cover at constant speed, so a negative stopping margin now (the rows' exact condition
+    at x_0) was met by a mild plan while the predecessor braked at μg (measured: −2.05 m/s²
+    commanded behind a leader at −2.94 m/s² from 130 km/h at μ = 0.3, and a collision at
+    the standstill). Under this preview the predecessor's stopping point
+    x_p + v_p²/(2 b_p) is the same at every row, the worst case of a predecessor that
+    brakes no harder than b_p."""
+    return stop_at_standstill(np.full(horizon, -pred_decel_mps2), max(pred_speed_mps, 0.0), step_s)
+
+
 class MPCController:
     """The MPC of one vehicle (see the module docstring for one step)."""
 
@@ -347,7 +364,10 @@ class MPCController:
         )
         j_lo, j_hi = jerk_limits_mps3(c, a_lo, emergency, a_e)
         if emergency:
-            preview = emergency_preview(preview, v + rdot, ts)
+            if connected:
+                preview = emergency_preview(preview, v + rdot, ts)
+            else:
+                preview = worst_case_preview(c.horizon, v + rdot, b_p, ts)
         u_start, (lo, hi), relaxation = first_move_bounds(
             u_applied, (a_e if emergency else a_lo, a_hi), (j_lo, j_hi), ts, grip_min
         )
