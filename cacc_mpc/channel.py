@@ -35,6 +35,7 @@ changes no draw of a link; all are made before the run, one vectorised draw per 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, NamedTuple
@@ -92,8 +93,17 @@ class Plan(NamedTuple):
 
     def sample(self, times_s: np.ndarray) -> np.ndarray:
         """The plan at absolute ``times_s`` [s]: linear between samples, held past both ends."""
-        grid = self.start_time_s + self.step_s * np.arange(len(self.accel_mps2))
+        grid = self.start_time_s + self.step_s * sample_indices(len(self.accel_mps2))
         return np.interp(times_s, grid, self.accel_mps2)
+
+
+@functools.lru_cache(maxsize=8)
+def sample_indices(n: int) -> np.ndarray:
+    """0, 1, … n − 1 (read-only, shared: every plan and preview of one horizon samples at the
+    same indices, and a fresh ``np.arange`` per call costs more than the interpolation)."""
+    indices = np.arange(n)
+    indices.setflags(write=False)
+    return indices
 
 
 class V2VMessage(NamedTuple):

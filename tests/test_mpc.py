@@ -452,6 +452,34 @@ def test_emergency_preview_holds_a_braking_predecessor_until_it_stops():
     np.testing.assert_allclose(mpc_controller.emergency_preview(later, 10.0, 0.1), [-1.0, -3.0, -1.0])
 
 
+def test_worst_case_preview_brakes_at_the_road_limit_until_the_stop():
+    # from 1 m/s at b_p = 3 m/s², 0.1 s steps: 0.7, 0.4, 0.1 m/s, then the last 0.1 m/s in
+    # one step (−1 m/s²), then standing
+    got = mpc_controller.worst_case_preview(6, 1.0, 3.0, 0.1)
+    np.testing.assert_allclose(got, [-3.0, -3.0, -3.0, -1.0, 0.0, 0.0], atol=1e-12)
+    # the predecessor's stopping point x_p + v_p²/(2 b_p) is the same at every row
+    vp = 1.0 + 0.1 * np.cumsum(got)
+    assert vp.min() >= -1e-12 and vp[-1] == pytest.approx(0.0, abs=1e-12)
+
+
+@pytest.mark.parametrize("speed_kmh", [90.0, 130.0])
+def test_radar_only_stop_at_the_road_limit_keeps_every_car_apart(speed_kmh):
+    # V2V off, the leader brakes at μg = 2.94 m/s² to a standstill on μ = 0.3: with the
+    # constant-speed preview in an emergency, car 1 braked at −2.05 m/s² for the first
+    # 0.4 s and hit the leader from 130 km/h (gap −0.01 m at 72.8 s); with the rows' worst
+    # case it brakes at the road's limit within 0.3 s of the leader
+    sc = scenarios.braking_to_standstill(
+        "mpc", mu=0.3, decel_fraction=1.0, initial_speed_kmh=speed_kmh, channel=ChannelConfig(enabled=False)
+    )
+    r = cacc_mpc.simulate(sc)
+    assert not r.collided
+    assert np.nanmin(r.gap_m[1:]) > 1.5  # d_min 2 m less the radar's share of the lag
+    start = int(np.argmax(r.accel_mps2[0] < -0.5))
+    within = slice(start, start + 30)  # 0.3 s at 100 Hz
+    assert r.accel_cmd_mps2[1, within].min() == pytest.approx(-0.3 * G, abs=1e-9)
+    assert (r.mode[1:, np.isfinite(r.speed_mps[1])] == int(Mode.SPACING_DEGRADED)).mean() > 0.9
+
+
 @pytest.mark.parametrize("v2v", [True, False])
 def test_radar_hold_ends_after_half_a_second_then_no_acceleration(v2v):
     # car 1's radar is blind from 20 s to 22 s in steady following behind a constant-speed

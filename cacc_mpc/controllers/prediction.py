@@ -33,6 +33,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..channel import Plan as Plan  # re-exported: the plan lives beside the message that carries it
+from ..channel import sample_indices
 
 if TYPE_CHECKING:
     from ..channel import V2VMessage
@@ -60,6 +61,9 @@ def stop_at_standstill(accel_mps2: np.ndarray, speed_mps: float, step_s: float) 
     exactly at v = 0, so the integrated speed is never negative.
     """
     out = np.array(accel_mps2, dtype=float)
+    lowest = float(out.min())
+    if lowest >= 0.0 or speed_mps + step_s * out.size * lowest >= 0.0:
+        return out  # even the lowest sample held throughout leaves a speed ≥ 0
     speed_after = speed_mps + step_s * np.cumsum(out)
     below = np.flatnonzero(speed_after < 0.0)
     if below.size:
@@ -87,13 +91,13 @@ def preview_accel_mps2(
     ``time_s``.
     """
     age = max(time_s - msg.send_time_s, 0.0)
-    times = time_s + step_s * np.arange(horizon)
+    steps = sample_indices(horizon)
     if msg.plan is not None:
-        accel = msg.plan.sample(times)
+        accel = msg.plan.sample(time_s + step_s * steps)
     elif extrapolation == "hold":
         accel = np.full(horizon, msg.accel_mps2)
     else:
-        accel = msg.accel_mps2 * np.exp(-(age + step_s * np.arange(horizon)) / decay_time_s)
+        accel = msg.accel_mps2 * np.exp(-(age + step_s * steps) / decay_time_s)
     _, speed_now = dead_reckon(msg.position_m, msg.speed_mps, msg.accel_mps2, age)
     return stop_at_standstill(accel, speed_now, step_s)
 

@@ -309,7 +309,7 @@ class MPCController:
         else:
             shifted = np.concatenate([plan[1:], plan[-1:]])
         in_force = qp.linear_points_mps
-        if dead_time_s == qp.dead_time_s and np.all(np.abs(shifted - in_force) <= qp.speed_band_mps):
+        if dead_time_s == qp.dead_time_s and np.abs(shifted - in_force).max() <= qp.speed_band_mps:
             return in_force
         return shifted
 
@@ -352,12 +352,13 @@ class MPCController:
             pred_decel_mps2=b_p,
             standstill_gap_m=c.standstill_gap_m,
         )
-        closing_decel = min(float(preview.min()), 0.0) - (rdot * rdot if rdot < 0.0 else 0.0) / (
+        preview_min = float(preview.min())
+        closing_decel = min(preview_min, 0.0) - (rdot * rdot if rdot < 0.0 else 0.0) / (
             2.0 * max(r - c.standstill_gap_m, 0.1)
         )
         threshold = min(c.emergency_decel_mps2, EMERGENCY_GRIP_SHARE * -a_lo)
         emergency = (
-            preview.min() < -threshold
+            preview_min < -threshold
             or margin < 0.0
             or closing_decel < -threshold
             or self.last_slack_m > EMERGENCY_SLACK_M
@@ -382,14 +383,14 @@ class MPCController:
         solve_start = time.perf_counter()
         outcome = solver.solve(qp, rebuilt)
         plan_points = None
-        if outcome.inputs is not None and np.all(np.isfinite(outcome.inputs)):
+        if outcome.inputs is not None and np.isfinite(outcome.inputs).all():
             plan_points = qp.plan_points_mps(state, outcome.inputs)
-            if np.any(np.abs(plan_points - points) > qp.speed_band_mps):  # the secant may overstate: again on the plan
+            if np.abs(plan_points - points).max() > qp.speed_band_mps:  # the secant may overstate: again on the plan
                 self.n_resolves += 1
                 again = data._replace(linear_speed_mps=float(plan_points[0]), linear_points_mps=plan_points)
                 self.n_matrix_builds += qp.update(again)
                 outcome = solver.solve(qp, True)
-                if outcome.inputs is not None and np.all(np.isfinite(outcome.inputs)):
+                if outcome.inputs is not None and np.isfinite(outcome.inputs).all():
                     plan_points = qp.plan_points_mps(state, outcome.inputs)
         solve_end = time.perf_counter()
         self.n_solves += 1
@@ -398,7 +399,7 @@ class MPCController:
         status = SolverStatus.OPTIMAL
         # an injected failure (cacc_mpc.faults.SolverFault): inject_solver_fault, or the flag of earlier releases
         failed = self._solver_fault or observation.solver_fault
-        if outcome.inputs is not None and not failed and np.all(np.isfinite(outcome.inputs)):
+        if outcome.inputs is not None and not failed and np.isfinite(outcome.inputs).all():
             self.last_inputs, self.last_slack_m = outcome.inputs, outcome.slack_m
             inputs = np.clip(outcome.inputs, lo, hi)
             if outcome.slack_m > EMERGENCY_SLACK_M:
