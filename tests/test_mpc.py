@@ -462,6 +462,75 @@ def test_worst_case_preview_brakes_at_the_road_limit_until_the_stop():
     assert vp.min() >= -1e-12 and vp[-1] == pytest.approx(0.0, abs=1e-12)
 
 
+def test_under_bursty_loss_an_old_plan_keeps_the_string_stable():
+    # Gilbert–Elliott bursts (20 ms, 10 % loss, mean burst 2 messages), T = 40 s, h = 0.6 s:
+    # with the plan dropped at 0.5 s the followers fall to the radar-only preview and back
+    # (L∞ gain 1.106, seed 0); with plans used up to 2 s every gain stays ≤ 1 (0.993). The
+    # 2 s were chosen at h = 1.0 s, 30 % loss; this is another point.
+    from cacc_mpc.reports.mpc import study_channel
+
+    channel = study_channel(0.02, 0.1, "gilbert_elliott")
+
+    def worst_linf(config):
+        r = cacc_mpc.simulate(scenarios.paper_oscillation(period_s=40.0, controller=config, channel=channel))
+        return float(np.max(metrics.string_gain(r, norm="linf", window_s=(130.0, 300.0))))
+
+    assert worst_linf(MPCConfig()) <= 1.0
+    assert worst_linf(MPCConfig(preview_max_age_s=0.5)) > 1.05
+
+
+def test_preview_max_age_is_at_least_the_message_age_limit():
+    with pytest.raises(ConfigError, match=r"preview_max_age_s.*0\.3"):
+        MPCConfig(preview_max_age_s=0.3)
+    assert MPCConfig(preview_max_age_s=0.5).preview_max_age_s == 0.5
+
+
+def _closing_observation(time_s, message_age_s, with_plan):
+    from cacc_mpc.channel import Plan, V2VMessage
+    from cacc_mpc.controllers import Observation
+
+    # 25 m/s at 24.25 m, closing at 1.5 m/s: the stopping margin now is negative (an
+    # emergency); the predecessor's newest message, message_age_s old, plans to cruise
+    sent = time_s - message_age_s
+    plan = Plan(sent, 0.1, (0.0,) * 51) if with_plan else None
+    front = 1000.0 + 23.5 * message_age_s
+    msg = V2VMessage(0, sent, 1000.0, 23.5, 0.0, 0.0, 4.1, plan)
+    return Observation(
+        time_s=time_s,
+        position_m=front - 4.1 - 24.25,
+        speed_mps=25.0,
+        range_m=24.25,
+        range_rate_mps=-1.5,
+        target_id=0,
+        preceding_msg=msg,
+        mu_estimate=0.8,
+        set_speed_mps=30.0,
+    )
+
+
+def test_an_old_message_feeds_the_preview_but_an_emergency_takes_the_worst_case():
+    # a message is used up to preview_max_age_s = 2 s (Mode.MPC), then the step is radar only;
+    # in an emergency a message older than max_message_age_s = 0.5 s is not trusted: the
+    # predecessor may have braked since, so the step brakes as radar only does, at the
+    # emergency jerk −|a_e|/t_rise = −39.24 m/s³ (−3.924 m/s² per sample) to a_e = −0.8 g
+    def first_two(age, with_plan):
+        ctrl = MPCConfig().build(mpc_controller.ControllerContext(1, 4.1, 0.5, 0.01))
+        return [ctrl.step(_closing_observation(10.0 + 0.1 * k, age, with_plan)) for k in range(2)]
+
+    fresh, old, old_no_plan, gone = (
+        first_two(0.1, True),
+        first_two(1.0, True),
+        first_two(1.0, False),
+        first_two(2.5, True),
+    )
+    assert [c.mode for c in fresh + old + old_no_plan] == [Mode.MPC] * 6
+    assert [c.mode for c in gone] == [Mode.SPACING_DEGRADED] * 2
+    for cmds in (old, old_no_plan, gone):
+        assert [c.accel_mps2 for c in cmds] == pytest.approx([-3.924, -0.8 * G], abs=1e-9)
+    assert min(c.accel_mps2 for c in fresh) > -3.924 + 0.1  # a fresh plan is trusted: less braking
+    assert all(c.diagnostics[-1] == 1.0 for c in fresh + old)  # every step an emergency
+
+
 @pytest.mark.parametrize("speed_kmh", [90.0, 130.0])
 def test_radar_only_stop_at_the_road_limit_keeps_every_car_apart(speed_kmh):
     # V2V off, the leader brakes at μg = 2.94 m/s² to a standstill on μ = 0.3: with the

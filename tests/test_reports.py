@@ -350,17 +350,17 @@ def test_mpc_report_counts_its_runs():
     from cacc_mpc.reports import mpc
 
     counts = mpc.run_count(20)
-    # (4 tuning + 46 validation runs) × 3 controllers × 20 seeds; the weight grid 3 × 3 and two
+    # (4 tuning + 57 validation runs) × 3 controllers × 20 seeds; the weight grid 3 × 3 and two
     # other laws in two oscillations; 3 speeds × 4 μ; 3 controllers × 4 latencies × 3 losses ×
     # 2 loss models = 72 searches of at most ⌈log2(19 + 1)⌉ + 1 = 6 rounds of 4 runs
     assert counts == {
-        "ensemble": 3000,
+        "ensemble": 3660,
         "comfort_spacing": 22,
         "effective_time_gap": 12,
         "time_gap_study_at_most": 1728,
         "single_runs": 6,
     }
-    assert mpc.run_count(2)["ensemble"] == 300
+    assert mpc.run_count(2)["ensemble"] == 366
 
 
 def test_mpc_passes_batch_gives_the_reasons_of_passes_in_its_order(monkeypatch):

@@ -131,7 +131,9 @@ def _validation() -> dict[str, NamedRun]:
     for speed in (90.0, 130.0):
         for mu in (0.3, 0.5, 0.8, 1.0):
             params = (("initial_speed_kmh", speed), ("mu", mu), ("decel_fraction", 1.0), *radar_only)
-            runs.append(NamedRun(f"radar_only_standstill_{speed:g}kmh_mu{mu:g}", "braking_to_standstill", "braking", params))
+            runs.append(
+                NamedRun(f"radar_only_standstill_{speed:g}kmh_mu{mu:g}", "braking_to_standstill", "braking", params)
+            )
     runs.append(NamedRun("radar_only_cut_in_10m", "cut_in", "braking", (("cut_in_gap_m", 10.0), *radar_only)))
     runs.append(NamedRun("radar_only_stop_and_go", "stop_and_go", "braking", radar_only))
     runs.append(NamedRun("radar_only_wet_patch", "wet_patch", "braking", radar_only))

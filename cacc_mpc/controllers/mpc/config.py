@@ -138,10 +138,11 @@ class MPCConfig(CruiseSettings, V2VSettings, SpacingSettings):
     or a previous solve that needed slack."""
     reaction_time_s: float = 0.1
     """The fixed part of the braking rows' dead time t_d [s]: the ego acts on what it measures
-    at its next sample (T_s). The age of the newest V2V message whose preview the step uses is
-    added at every step (the predecessor may have begun braking just after sending it), and
-    half the time the command needs to ramp to the emergency limit at the emergency jerk
-    (a linear ramp loses the speed a step delayed by half of it would). The lower-level lag
+    at its next sample (T_s). With ``message_age_margin`` the age of the newest V2V message
+    whose preview the step uses is added at every step (the predecessor may have begun braking
+    just after sending it). Always added: half the time the command needs to ramp to the
+    emergency limit at the emergency jerk (a linear ramp loses the speed a step delayed by half
+    of it would). The lower-level lag
     is a separate term of the stopping distance (:func:`~.model.stopping_distance_m`)."""
     emergency_accel_min_mps2: float = -9.81
     """Lowest command in an emergency [m/s²]; the grip limit −μ̂ g bounds it further. Normal
@@ -158,6 +159,18 @@ class MPCConfig(CruiseSettings, V2VSettings, SpacingSettings):
     radar-only gap is safer in a braking without V2V, but the switch is a step in the
     set-point, which under bursty loss (Gilbert–Elliott) raises the string gains of the
     oscillations several-fold, so it is off by default."""
+    preview_max_age_s: float = 2.0
+    """A V2V message feeds the preview until it is this old [s] (``max_message_age_s``, 0.5 s,
+    is the age up to which it is trusted in an emergency): a plan covers the whole horizon
+    N·T_s (past its end its last value is held), and an extrapolated acceleration decays from
+    its send time, so an old message counts less by itself. Under Gilbert–Elliott bursts a
+    predecessor's newest message is often 0.5–1.4 s old; dropping it at 0.5 s switched the
+    follower to the radar-only preview and back within a second, a step that raised car 1's
+    L∞ string gain to 1.23 at h = 1.0 s (T = 40 s oscillation, 20 ms latency, 30 % bursty
+    loss, seed 0; 1.05 with 1 s, 0.998 with 2 s: the run this value was chosen on). In an
+    emergency a message older than ``max_message_age_s`` is replaced by the worst case of the
+    radar-only step (the predecessor braking at μ̂ g from now): a braking after it was sent is
+    not in it."""
     preview_extrapolation: str = "decay"
     """How a broadcast acceleration without a plan is extended over the horizon:
     ``"hold"`` or ``"decay"`` (see :mod:`cacc_mpc.controllers.prediction`)."""
@@ -225,6 +238,7 @@ class MPCConfig(CruiseSettings, V2VSettings, SpacingSettings):
         "model_lag_s": OrNone(POSITIVE),
         "keep_safe_gap": BOOLEAN,
         "message_age_margin": BOOLEAN,
+        "preview_max_age_s": Interval(low="max_message_age_s", reason="at least max_message_age_s"),
         "preview_extrapolation": Options(EXTRAPOLATIONS),
         "preview_decay_s": POSITIVE,
         "use_leading_vehicle": BOOLEAN,

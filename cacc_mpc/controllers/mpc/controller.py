@@ -20,7 +20,8 @@ At each sample instant t (every ``sample_period_s``):
    accelerated into: the command has the hold's target-loss ceiling (0 m/s² for 2 s, then
    rising at 2.5 m/s³; 0 at standstill).
 3. **preview** of the predecessor's acceleration over the horizon from its newest V2V
-   message (its plan, or its acceleration extrapolated; :mod:`..prediction`); with a fresh
+   message up to ``preview_max_age_s`` old (its plan, or its acceleration extrapolated;
+   :mod:`..prediction`); with a fresh
    message from the vehicle two ahead and ``use_leading_vehicle``, the sample-wise minimum
    of the two (the leading car's shifted by the predecessor's lag), so that a braking two
    cars ahead is anticipated and never cancels one of the predecessor's. No fresh message:
@@ -32,9 +33,10 @@ At each sample instant t (every ``sample_period_s``):
    braking rows' exact condition at x_0), or a previous plan that needed gap slack. In an
    emergency a braking predecessor is assumed to keep its current deceleration until it stops
    wherever the preview would relax it sooner (:func:`emergency_preview`): the decaying
-   extrapolation suits string stability, not a full stop on a slippery road. Without a fresh
-   message the preview in an emergency is the worst case the rows assume, the predecessor
-   braking at μ̂ g from now (:func:`worst_case_preview`).
+   extrapolation suits string stability, not a full stop on a slippery road. Without a
+   message, or with one older than ``max_message_age_s``, the preview in an emergency is
+   the worst case the rows assume, the predecessor braking at μ̂ g from now
+   (:func:`worst_case_preview`).
 4. **QP**: the step's :class:`~.model.StepData` (state, preview, u_{−1}, input and jerk
    bounds, the braking rows' operating point: linearisation points w̄_k, b_e = |a_e|,
    b_p = μ̂ g, dead time t_d) into the QP, then solve: with DAQP the unconstrained minimiser
@@ -275,11 +277,13 @@ class MPCController:
         return self._workspaces[c.time_gap_s]
 
     def _preview(self, observation: Observation) -> tuple[np.ndarray, bool, float]:
-        """(preview, fresh V2V, age of the predecessor's message [s], 0 without one)."""
+        """(preview, V2V in use, age of the predecessor's message [s], 0 without one).
+
+        A message is used up to ``preview_max_age_s`` (:class:`MPCConfig`)."""
         c = self.config
         n, ts, t = c.horizon, c.sample_period_s, observation.time_s
         msg = observation.preceding_msg
-        if msg is None or not message_is_fresh(msg, t, c.max_message_age_s):
+        if msg is None or not message_is_fresh(msg, t, c.preview_max_age_s):
             return np.zeros(n), False, 0.0
         extrapolation, decay_s = c.preview_extrapolation, c.preview_decay_s
         preview = preview_accel_mps2(msg, t, n, ts, extrapolation=extrapolation, decay_time_s=decay_s)
@@ -333,9 +337,8 @@ class MPCController:
         else:  # no radar target (for longer than the hold): speed control under the target-loss ceiling
             return self._speed_step(observation, speed_cmd, u_applied, (a_lo, a_hi), grip_min)
         update_start = time.perf_counter()
-        preview, connected, age = self._preview(observation)
-        if not c.message_age_margin:
-            age = 0.0
+        preview, connected, message_age = self._preview(observation)
+        age = message_age if c.message_age_margin else 0.0
         qp, solver, law = self._workspace(connected)
         self.qp = qp
         b_e, b_p = -a_e, max(mu * GRAVITY_MPS2, -a_e)
@@ -365,9 +368,9 @@ class MPCController:
         )
         j_lo, j_hi = jerk_limits_mps3(c, a_lo, emergency, a_e)
         if emergency:
-            if connected:
+            if connected and message_age <= c.max_message_age_s:
                 preview = emergency_preview(preview, v + rdot, ts)
-            else:
+            else:  # radar only, or a message sent before the braking may have begun
                 preview = worst_case_preview(c.horizon, v + rdot, b_p, ts)
         u_start, (lo, hi), relaxation = first_move_bounds(
             u_applied, (a_e if emergency else a_lo, a_hi), (j_lo, j_hi), ts, grip_min
