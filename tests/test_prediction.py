@@ -43,6 +43,9 @@ def test_extrapolations_hold_decay_and_stop():
     np.testing.assert_allclose(decay, [-2.0 * math.exp(-t / 1.5) for t in (0.5, 0.6, 0.7)])
     # 1 m/s at −4 m/s²: stops after 0.25 s, i.e. in the third 0.1 s step (−1 m/s² then)
     np.testing.assert_allclose(stop_at_standstill(np.full(5, -4.0), 1.0, 0.1), [-4, -4, -2, 0, 0], atol=1e-12)
+    # 1 − 5·0.1·2 = 0: the speed just reaches 0 at the end, nothing to cut; an empty preview stays empty
+    np.testing.assert_array_equal(stop_at_standstill(np.full(5, -2.0), 1.0, 0.1), np.full(5, -2.0))
+    assert stop_at_standstill(np.zeros(0), 1.0, 0.1).size == 0
 
 
 _PLANNER_PERIOD_S = 0.1

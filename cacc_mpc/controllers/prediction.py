@@ -61,6 +61,8 @@ def stop_at_standstill(accel_mps2: np.ndarray, speed_mps: float, step_s: float) 
     exactly at v = 0, so the integrated speed is never negative.
     """
     out = np.array(accel_mps2, dtype=float)
+    if out.size == 0:
+        return out
     lowest = float(out.min())
     if lowest >= 0.0 or speed_mps + step_s * out.size * lowest >= 0.0:
         return out  # even the lowest sample held throughout leaves a speed ≥ 0

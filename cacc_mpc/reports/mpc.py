@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
@@ -87,6 +88,8 @@ DEFAULT_SEEDS = 20
 LOSS_MODELS = ("delay", "gilbert_elliott")
 """The time-gap study's loss models: the paper's (a lost message arrives one broadcast period
 late) and Gilbert–Elliott bursts (mean burst length ``ChannelConfig.burst_mean_length``)."""
+CPU_ROUNDS = 3
+"""Interleaved runs of the MPC and the CTG law whose best CPU times are compared."""
 FIGURE = "figures/mpc_comfort_spacing.png"
 """The comfort–spacing figure, relative to the document's folder."""
 
@@ -244,6 +247,23 @@ def radar_only_stops(degraded_time_gaps_s: Sequence[float | None] = (None, 1.2))
                     }
                 )
     return pd.DataFrame(rows)
+
+
+def cpu_time_ratio(rounds: int = 3) -> dict[str, float]:
+    """CPU time of the 8-car T = 20 s oscillation with the MPC and with the CTG law
+    (h = 1.2 s), the best of ``rounds`` interleaved runs each [s], and their ratio."""
+    runs = {
+        "mpc": scenarios.paper_oscillation(period_s=20.0, controller="mpc"),
+        "ctg": scenarios.paper_oscillation(period_s=20.0, controller="ctg", time_gap_s=1.2),
+    }
+    simulate(scenarios.paper_oscillation(period_s=20.0, controller="mpc", duration_s=10.0))  # imports, caches
+    best = dict.fromkeys(runs, math.inf)
+    for _ in range(rounds):
+        for name, scenario in runs.items():
+            start = time.process_time()
+            simulate(scenario)
+            best[name] = min(best[name], time.process_time() - start)
+    return {"mpc_cpu_s": best["mpc"], "ctg_cpu_s": best["ctg"], "ratio": best["mpc"] / best["ctg"]}
 
 
 def analysis_table(delays_s: Iterable[float] = (0.0, 0.02, 0.05, 0.1, 0.2, 0.4), lag_s: float = 0.5) -> pd.DataFrame:
@@ -738,6 +758,8 @@ def run_count(seeds: int = DEFAULT_SEEDS, controllers: Sequence[str] = STUDY_CON
         "effective_time_gap": len(STEADY_SPEEDS_KMH) * len(STEADY_MUS),
         "time_gap_study_at_most": 4 * searches * rounds,
         "single_runs": 2 + 2 + 2,
+        "radar_only_stops": 2 * 4 * 2,
+        "cpu_time": 2 * CPU_ROUNDS + 1,
     }
 
 
@@ -819,6 +841,9 @@ def write_report(
     plt.close(figure)
     csv = Path(study_csv) if study_csv is not None else None
     study = _study(csv, say, workers=workers, cache_dir=cache_dir, executor=executor)
+    say("CPU time against the CTG law")
+    cpu = cpu_time_ratio(CPU_ROUNDS)
+    load_avg = os.getloadavg()[0] if hasattr(os, "getloadavg") else math.nan
     solve_us, setup_us = {}, {}
     for period, r in results.items():
         per_car = [row[np.isfinite(row)] * 1e6 for row in r.solve_time_s[1:]]
@@ -867,6 +892,15 @@ def write_report(
         "figure": FIGURE,
         "burst_length": f"{study_channel(0.02, 0.1, 'gilbert_elliott').burst_mean_length:g}",
         "runs_total": sum(counts.values()),
+        "ctg_ratio": f"{cpu['ratio']:.2f}",
+        "mpc_cpu_s": f"{cpu['mpc_cpu_s']:.2f}",
+        "ctg_cpu_s": f"{cpu['ctg_cpu_s']:.2f}",
+        "cpu_rounds": CPU_ROUNDS,
+        "load_avg": f"{load_avg:.1f}",
+        "cpu_count": os.cpu_count(),
+        "preview_max_age_s": f"{config.preview_max_age_s:g}",
+        "max_message_age_s": f"{config.max_message_age_s:g}",
+        "preview_decay_s": f"{config.preview_decay_s:g}",
         "ensemble_runs": counts["ensemble"],
     }
     values.update(_ensemble_values(safety, string, effective, comfort, seeds))

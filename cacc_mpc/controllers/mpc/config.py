@@ -142,8 +142,8 @@ class MPCConfig(CruiseSettings, V2VSettings, SpacingSettings):
     whose preview the step uses is added at every step (the predecessor may have begun braking
     just after sending it). Always added: half the time the command needs to ramp to the
     emergency limit at the emergency jerk (a linear ramp loses the speed a step delayed by half
-    of it would). The lower-level lag
-    is a separate term of the stopping distance (:func:`~.model.stopping_distance_m`)."""
+    of it would). The lower-level lag is a separate term of the stopping distance
+    (:func:`~.model.stopping_distance_m`)."""
     emergency_accel_min_mps2: float = -9.81
     """Lowest command in an emergency [m/s²]; the grip limit −μ̂ g bounds it further. Normal
     driving keeps the paper's −5 m/s²; an emergency (a braking predecessor, a closing that

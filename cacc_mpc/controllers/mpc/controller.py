@@ -24,7 +24,7 @@ At each sample instant t (every ``sample_period_s``):
    :mod:`..prediction`); with a fresh
    message from the vehicle two ahead and ``use_leading_vehicle``, the sample-wise minimum
    of the two (the leading car's shifted by the predecessor's lag), so that a braking two
-   cars ahead is anticipated and never cancels one of the predecessor's. No fresh message:
+   cars ahead is anticipated and never cancels one of the predecessor's. No message that young:
    a constant-speed predecessor (a_p = 0) and the larger time gap
    max(h, ``degraded_time_gap_s``) (a QP of its own), recorded as ``Mode.SPACING_DEGRADED``.
    An **emergency** is flagged in the same sample from the whole preview: its lowest sample
