@@ -452,16 +452,6 @@ def test_emergency_preview_holds_a_braking_predecessor_until_it_stops():
     np.testing.assert_allclose(mpc_controller.emergency_preview(later, 10.0, 0.1), [-1.0, -3.0, -1.0])
 
 
-def test_worst_case_preview_brakes_at_the_road_limit_until_the_stop():
-    # from 1 m/s at b_p = 3 m/s², 0.1 s steps: 0.7, 0.4, 0.1 m/s, then the last 0.1 m/s in
-    # one step (−1 m/s²), then standing
-    got = mpc_controller.worst_case_preview(6, 1.0, 3.0, 0.1)
-    np.testing.assert_allclose(got, [-3.0, -3.0, -3.0, -1.0, 0.0, 0.0], atol=1e-12)
-    # the predecessor's stopping point x_p + v_p²/(2 b_p) is the same at every row
-    vp = 1.0 + 0.1 * np.cumsum(got)
-    assert vp.min() >= -1e-12 and vp[-1] == pytest.approx(0.0, abs=1e-12)
-
-
 def test_under_bursty_loss_an_old_plan_keeps_the_string_stable():
     # Gilbert–Elliott bursts (20 ms, 10 % loss, mean burst 2 messages), T = 40 s, h = 0.6 s:
     # with the plan dropped at 0.5 s the followers fall to the radar-only preview and back
@@ -485,22 +475,21 @@ def test_preview_max_age_is_at_least_the_message_age_limit():
     assert MPCConfig(preview_max_age_s=0.5).preview_max_age_s == 0.5
 
 
-def _closing_observation(time_s, message_age_s, with_plan):
+def _closing_observation(time_s, message_age_s, with_plan, range_rate_mps):
     from cacc_mpc.channel import Plan, V2VMessage
     from cacc_mpc.controllers import Observation
 
-    # 25 m/s at 24.25 m, closing at 1.5 m/s: the stopping margin now is negative (an
-    # emergency); the predecessor's newest message, message_age_s old, plans to cruise
+    # 25 m/s at 24.25 m, closing: the stopping margin now is negative (an emergency); the
+    # predecessor's newest message, message_age_s old, plans to cruise at 23.5 m/s
     sent = time_s - message_age_s
     plan = Plan(sent, 0.1, (0.0,) * 51) if with_plan else None
-    front = 1000.0 + 23.5 * message_age_s
     msg = V2VMessage(0, sent, 1000.0, 23.5, 0.0, 0.0, 4.1, plan)
     return Observation(
         time_s=time_s,
-        position_m=front - 4.1 - 24.25,
+        position_m=1000.0 + 23.5 * message_age_s - 4.1 - 24.25,
         speed_mps=25.0,
         range_m=24.25,
-        range_rate_mps=-1.5,
+        range_rate_mps=range_rate_mps,
         target_id=0,
         preceding_msg=msg,
         mu_estimate=0.8,
@@ -508,27 +497,82 @@ def _closing_observation(time_s, message_age_s, with_plan):
     )
 
 
-def test_an_old_message_feeds_the_preview_but_an_emergency_takes_the_worst_case():
-    # a message is used up to preview_max_age_s = 2 s (Mode.MPC), then the step is radar only;
-    # in an emergency a message older than max_message_age_s = 0.5 s is not trusted: the
-    # predecessor may have braked since, so the step brakes as radar only does, at the
-    # emergency jerk −|a_e|/t_rise = −39.24 m/s³ (−3.924 m/s² per sample) to a_e = −0.8 g
-    def first_two(age, with_plan):
+def test_an_old_message_feeds_the_preview_but_in_an_emergency_the_radar_decides():
+    # a message is used up to preview_max_age_s = 2 s, trusted up to max_message_age_s =
+    # 0.5 s (Mode.MPC); between the two the link is degraded (Mode.SPACING_DEGRADED) and in an
+    # emergency the preview is the deceleration the radar measures, held until the stop:
+    # Ṙ −1.5 then −1.8 m/s at 25 m/s is a_p = (23.2 − 23.5)/0.1 = −3 m/s², as with no message
+    def two_steps(age, with_plan):
         ctrl = MPCConfig().build(mpc_controller.ControllerContext(1, 4.1, 0.5, 0.01))
-        return [ctrl.step(_closing_observation(10.0 + 0.1 * k, age, with_plan)) for k in range(2)]
+        return [
+            ctrl.step(_closing_observation(10.0 + 0.1 * k, age, with_plan, rdot)) for k, rdot in enumerate((-1.5, -1.8))
+        ]
 
     fresh, old, old_no_plan, gone = (
-        first_two(0.1, True),
-        first_two(1.0, True),
-        first_two(1.0, False),
-        first_two(2.5, True),
+        two_steps(0.1, True),
+        two_steps(1.0, True),
+        two_steps(1.0, False),
+        two_steps(2.5, True),
     )
-    assert [c.mode for c in fresh + old + old_no_plan] == [Mode.MPC] * 6
-    assert [c.mode for c in gone] == [Mode.SPACING_DEGRADED] * 2
-    for cmds in (old, old_no_plan, gone):
-        assert [c.accel_mps2 for c in cmds] == pytest.approx([-3.924, -0.8 * G], abs=1e-9)
-    assert min(c.accel_mps2 for c in fresh) > -3.924 + 0.1  # a fresh plan is trusted: less braking
-    assert all(c.diagnostics[-1] == 1.0 for c in fresh + old)  # every step an emergency
+    assert all(c.diagnostics[-1] == 1.0 for c in fresh + old + old_no_plan + gone)  # every step an emergency
+    assert [c.mode for c in fresh] == [Mode.MPC] * 2
+    assert [c.mode for c in old + old_no_plan + gone] == [Mode.SPACING_DEGRADED] * 6
+    assert fresh[1].diagnostics[2] == 0.0  # a trusted plan: the predecessor cruises
+    assert old[1].diagnostics[2] == pytest.approx(-3.0, abs=1e-9)  # the radar's deceleration
+    assert old[0].diagnostics[2] == 0.0  # no earlier radar sample: not braking
+    assert math.isnan(gone[1].diagnostics[2])  # no message at all
+    for cmds in (old, old_no_plan):  # an old message in an emergency acts as none does
+        assert [c.accel_mps2 for c in cmds] == pytest.approx([c.accel_mps2 for c in gone], abs=1e-12)
+
+
+def _brief_braking(controllers, **fields):
+    # steady following at 130 km/h on a dry road (μ = 1.0); at 60 s the leader brakes at
+    # −3 m/s² for one second and drives on at 33.1 m/s
+    import dataclasses
+
+    from cacc_mpc.leader import PiecewiseSpeed, SpeedChange
+
+    v0 = 130.0 / 3.6
+    built = [
+        scenarios.braking_to_standstill(c, mu=1.0, initial_speed_kmh=130.0, n_vehicles=3, **fields) for c in controllers
+    ]
+    followers = tuple(sc.followers[i] for i, sc in enumerate(built))
+    leader = dataclasses.replace(built[0].leader, profile=PiecewiseSpeed(v0, (SpeedChange(60.0, v0 - 3.0, 3.0),)))
+    return dataclasses.replace(built[0], leader=leader, followers=followers, duration_s=90.0)
+
+
+def test_a_brief_braking_without_v2v_is_answered_by_a_brief_braking():
+    # radar only, every car an MPC: each keeps above 32 m/s. With the worst case −μ̂ g as the
+    # emergency preview (an earlier version) the first follower braked to 15.8 m/s
+    r = cacc_mpc.simulate(_brief_braking(["mpc", "mpc"], channel=ChannelConfig(enabled=False)))
+    assert not r.collided
+    assert np.nanmin(r.speed_mps[1:]) > 32.0
+    assert np.nanmin(r.accel_cmd_mps2[1:]) > -5.0  # no emergency authority needed
+
+
+def test_a_lost_message_during_a_brief_braking_does_not_reach_the_car_behind():
+    # the leader's messages are lost from 60.3 s: its last message (braking at −3 m/s²,
+    # extrapolated) ages past 0.5 s while the radar sees the gap open. The MPC must not
+    # brake harder than without the fault (an earlier version flagged the emergency from the
+    # old message, braked at −9.81 m/s² to 12.2 m/s, and the ACC at h = 0.8 s behind it hit it)
+    from cacc_mpc.controllers import controller_config
+    from cacc_mpc.faults import V2VOutage
+
+    acc = controller_config("acc", time_gap_s=0.8)
+    outage = (V2VOutage(sender=0, start_s=60.3, end_s=500.0),)
+    lost = cacc_mpc.simulate(_brief_braking(["mpc", acc], faults=outage))
+    clean = cacc_mpc.simulate(_brief_braking(["mpc", acc]))
+    assert not lost.collided and not clean.collided
+    assert np.nanmin(lost.accel_cmd_mps2[1]) >= np.nanmin(clean.accel_cmd_mps2[1]) - 0.1
+    assert np.nanmin(lost.gap_m[2]) > 0.9 * np.nanmin(clean.gap_m[2])
+
+
+def test_radar_emergency_preview_holds_the_measured_deceleration_until_the_stop():
+    # from 1 m/s at −3 m/s², 0.1 s steps: 0.7, 0.4, 0.1 m/s, then the last 0.1 m/s in one step
+    got = mpc_controller.radar_emergency_preview(6, 1.0, -3.0, 0.1)
+    np.testing.assert_allclose(got, [-3.0, -3.0, -3.0, -1.0, 0.0, 0.0], atol=1e-12)
+    # a predecessor that is not braking (a slower car cut in) keeps its speed
+    np.testing.assert_array_equal(mpc_controller.radar_emergency_preview(3, 10.0, 0.4, 0.1), np.zeros(3))
 
 
 @pytest.mark.parametrize("speed_kmh", [90.0, 130.0])

@@ -16,9 +16,9 @@ is in-sample; :data:`VALIDATION_RUNS` are runs none of those choices looked at:
   oscillation and the μ = 0.8 braking: a vehicle that no controller's model describes;
 - radar only (V2V switched off for every car, each law in its degraded mode): the leader
   braking to a standstill at μg for μ ∈ {0.3, 0.5, 0.8, 1.0} from 90 and 130 km/h, the cut-in
-  10 m ahead, stop and go and the wet patch. The MPC's worst-case preview of a radar-only
-  emergency (:func:`cacc_mpc.controllers.mpc.controller.worst_case_preview`) was designed
-  after its seed-0 runs of the standstill brakings collided; the other three were not looked at.
+  10 m ahead, stop and go and the wet patch. The MPC's preview of a radar-only emergency
+  (:func:`cacc_mpc.controllers.mpc.controller.radar_emergency_preview`) was designed after its
+  seed-0 runs of the standstill brakings collided; the other three were not looked at.
 
 Each entry is a :class:`NamedRun`, small frozen data (picklable, cheap to build); its
 :meth:`NamedRun.scenario` takes a controller and a time gap like every factory, so an entry's

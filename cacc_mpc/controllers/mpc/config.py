@@ -154,7 +154,8 @@ class MPCConfig(CruiseSettings, V2VSettings, SpacingSettings):
     """β [m/s]: the braking row is exact-conservative for ego speeds within ±β of the
     linearisation speed and rebuilt when the speed leaves the band."""
     degraded_time_gap_s: float | None = None
-    """Time gap [s] without fresh V2V data (radar only, ``Mode.SPACING_DEGRADED``), in a QP
+    """Time gap [s] without a trusted V2V message (none younger than ``max_message_age_s``:
+    radar only, ``Mode.SPACING_DEGRADED``), in a QP
     of its own; the larger of it and ``time_gap_s`` is used; None: ``time_gap_s``. A larger
     radar-only gap is safer in a braking without V2V, but the switch is a step in the
     set-point, which under bursty loss (Gilbert–Elliott) raises the string gains of the
@@ -167,10 +168,11 @@ class MPCConfig(CruiseSettings, V2VSettings, SpacingSettings):
     predecessor's newest message is often 0.5–1.4 s old; dropping it at 0.5 s switched the
     follower to the radar-only preview and back within a second, a step that raised car 1's
     L∞ string gain to 1.23 at h = 1.0 s (T = 40 s oscillation, 20 ms latency, 30 % bursty
-    loss, seed 0; 1.05 with 1 s, 0.998 with 2 s: the run this value was chosen on). In an
-    emergency a message older than ``max_message_age_s`` is replaced by the worst case of the
-    radar-only step (the predecessor braking at μ̂ g from now): a braking after it was sent is
-    not in it."""
+    loss, seed 0; 1.05 with 1 s, 0.998 with 2 s: the run this value was chosen on). A message
+    older than ``max_message_age_s`` is not trusted: the step is radar only but for the
+    preview of normal driving (``Mode.SPACING_DEGRADED``, the radar-only QP), the message
+    raises no emergency, and in an emergency the radar's measured deceleration replaces it
+    (a braking after it was sent is not in it)."""
     preview_extrapolation: str = "decay"
     """How a broadcast acceleration without a plan is extended over the horizon:
     ``"hold"`` or ``"decay"`` (see :mod:`cacc_mpc.controllers.prediction`)."""

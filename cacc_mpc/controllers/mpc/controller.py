@@ -33,10 +33,11 @@ At each sample instant t (every ``sample_period_s``):
    braking rows' exact condition at x_0), or a previous plan that needed gap slack. In an
    emergency a braking predecessor is assumed to keep its current deceleration until it stops
    wherever the preview would relax it sooner (:func:`emergency_preview`): the decaying
-   extrapolation suits string stability, not a full stop on a slippery road. Without a
-   message, or with one older than ``max_message_age_s``, the preview in an emergency is
-   the worst case the rows assume, the predecessor braking at μ̂ g from now
-   (:func:`worst_case_preview`).
+   extrapolation suits string stability, not a full stop on a slippery road. A message
+   older than ``max_message_age_s`` still feeds the preview but is not trusted: the step is
+   recorded as ``Mode.SPACING_DEGRADED``, uses the radar-only QP, its preview raises no
+   emergency, and in an emergency the preview is the deceleration the radar measures, held
+   until the stop (:func:`radar_emergency_preview`), as without any message.
 4. **QP**: the step's :class:`~.model.StepData` (state, preview, u_{−1}, input and jerk
    bounds, the braking rows' operating point: linearisation points w̄_k, b_e = |a_e|,
    b_p = μ̂ g, dead time t_d) into the QP, then solve: with DAQP the unconstrained minimiser
@@ -195,19 +196,20 @@ def emergency_preview(preview_mps2: np.ndarray, pred_speed_mps: float, step_s: f
     return stop_at_standstill(np.minimum(preview_mps2, now), max(pred_speed_mps, 0.0), step_s)
 
 
-def worst_case_preview(horizon: int, pred_speed_mps: float, pred_decel_mps2: float, step_s: float) -> np.ndarray:
-    """The preview in a radar-only emergency: the predecessor braking at b_p = μ̂ g from now
-    until it stops, the braking the rows' stopping condition assumes.
+def radar_emergency_preview(horizon: int, pred_speed_mps: float, pred_accel_mps2: float, step_s: float) -> np.ndarray:
+    """The preview in an emergency without a trusted message: the predecessor keeps the
+    deceleration the radar measures, a_p = Δ(v + Ṙ)/T_s over the last sample, until it stops
+    (0 when it is not braking: a slower car cut in, a closing at constant speed).
 
-    The radar gives the predecessor's speed v + Ṙ but not its plan. With the constant-speed
-    preview of radar-only following, row k credits the predecessor with the v_p·k·T_s it would
-    cover at constant speed, so a negative stopping margin now (the rows' exact condition
-    at x_0) was met by a mild plan while the predecessor braked at μg (measured: −2.05 m/s²
-    commanded behind a leader at −2.94 m/s² from 130 km/h at μ = 0.3, and a collision at
-    the standstill). Under this preview the predecessor's stopping point
-    x_p + v_p²/(2 b_p) is the same at every row, the worst case of a predecessor that
-    brakes no harder than b_p."""
-    return stop_at_standstill(np.full(horizon, -pred_decel_mps2), max(pred_speed_mps, 0.0), step_s)
+    Without it the constant-speed preview of radar-only following credits the predecessor at
+    row k with the v_p·k·T_s it would cover at that speed, so a negative stopping margin now
+    was met by a mild plan while the predecessor braked at μg (measured: −2.05 m/s² commanded
+    behind a leader at −2.94 m/s² from 130 km/h at μ = 0.3, and a collision at the
+    standstill). The worst case, −μ̂ g whatever the radar sees, is safe too, but it brakes a
+    car to a third of its speed behind a predecessor that brakes at −3 m/s² for a second (a
+    car behind it at a short gap then collides, measured); the measured deceleration is the
+    braking that is happening, a harder one is seen one sample later."""
+    return stop_at_standstill(np.full(horizon, min(pred_accel_mps2, 0.0)), max(pred_speed_mps, 0.0), step_s)
 
 
 class MPCController:
@@ -257,6 +259,8 @@ class MPCController:
         self.n_resolves = 0
         """Second solves of a step whose plan left its braking rows' linearisation band."""
         self._started = False
+        self._radar_pred_speed: tuple[float, float] | None = None
+        """(time [s], v + Ṙ [m/s]) of the last step with a measured radar target."""
         self.last_inputs: np.ndarray | None = None
         """The solver's inputs of the last solve (None after a failure or an injected fault), for replays."""
         self.last_slack_m = math.nan
@@ -294,6 +298,17 @@ class MPCController:
             if m < n:
                 np.minimum(preview[m:], lead_preview[: n - m], out=preview[m:])
         return preview, True, max(t - msg.send_time_s, 0.0)
+
+    def _radar_pred_accel_mps2(self, time_s: float, pred_speed_mps: float, radar_held: bool) -> float:
+        """a_p = Δ(v + Ṙ)/Δt since the last step with a measured target [m/s²]; 0 without one
+        (the first step, a held estimate, a gap of more than two samples)."""
+        last, self._radar_pred_speed = self._radar_pred_speed, None if radar_held else (time_s, pred_speed_mps)
+        if radar_held or last is None:
+            return 0.0
+        dt = time_s - last[0]
+        if not 0.0 < dt <= 2.0 * self.config.sample_period_s + 1e-9:
+            return 0.0
+        return (pred_speed_mps - last[1]) / dt
 
     def _dead_time_s(self, accel_max_mps2: float, brake_decel_mps2: float) -> float:
         """t_d of the braking rows' matrix (``MPCConfig.reaction_time_s``) [s]: the fixed part
@@ -338,8 +353,10 @@ class MPCController:
             return self._speed_step(observation, speed_cmd, u_applied, (a_lo, a_hi), grip_min)
         update_start = time.perf_counter()
         preview, connected, message_age = self._preview(observation)
+        trusted = connected and message_age <= c.max_message_age_s  # else a degraded link: radar decides
         age = message_age if c.message_age_margin else 0.0
-        qp, solver, law = self._workspace(connected)
+        pred_accel = self._radar_pred_accel_mps2(observation.time_s, v + rdot, radar_held)
+        qp, solver, law = self._workspace(trusted)
         self.qp = qp
         b_e, b_p = -a_e, max(mu * GRAVITY_MPS2, -a_e)
         dead_time = self._dead_time_s(a_hi, b_e)
@@ -355,7 +372,7 @@ class MPCController:
             pred_decel_mps2=b_p,
             standstill_gap_m=c.standstill_gap_m,
         )
-        preview_min = float(preview.min())
+        preview_min = float(preview.min()) if trusted else 0.0
         closing_decel = min(preview_min, 0.0) - (rdot * rdot if rdot < 0.0 else 0.0) / (
             2.0 * max(r - c.standstill_gap_m, 0.1)
         )
@@ -368,10 +385,10 @@ class MPCController:
         )
         j_lo, j_hi = jerk_limits_mps3(c, a_lo, emergency, a_e)
         if emergency:
-            if connected and message_age <= c.max_message_age_s:
+            if trusted:
                 preview = emergency_preview(preview, v + rdot, ts)
             else:  # radar only, or a message sent before the braking may have begun
-                preview = worst_case_preview(c.horizon, v + rdot, b_p, ts)
+                preview = radar_emergency_preview(c.horizon, v + rdot, pred_accel, ts)
         u_start, (lo, hi), relaxation = first_move_bounds(
             u_applied, (a_e if emergency else a_lo, a_hi), (j_lo, j_hi), ts, grip_min
         )
@@ -398,7 +415,7 @@ class MPCController:
         solve_end = time.perf_counter()
         self.n_solves += 1
         self.n_unconstrained += outcome.unconstrained
-        mode = Mode.MPC if connected and not radar_held else Mode.SPACING_DEGRADED
+        mode = Mode.MPC if trusted and not radar_held else Mode.SPACING_DEGRADED
         status = SolverStatus.OPTIMAL
         # an injected failure (cacc_mpc.faults.SolverFault): inject_solver_fault, or the flag of earlier releases
         failed = self._solver_fault or observation.solver_fault
