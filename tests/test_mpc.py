@@ -567,6 +567,23 @@ def test_a_lost_message_during_a_brief_braking_does_not_reach_the_car_behind():
     assert np.nanmin(lost.gap_m[2]) > 0.9 * np.nanmin(clean.gap_m[2])
 
 
+def test_the_radar_deceleration_ignores_a_new_target_and_stops_at_the_grip_limit():
+    # an old message (1 s) in an emergency: the preview is the radar's Δ(v + Ṙ)/T_s; a new
+    # target (a cut-in) is a jump of v + Ṙ, not a braking (0); a jump of −2 m/s in a sample of
+    # the same target reads −20 m/s², beyond what the tyres allow: −μ̂ g = −7.848 m/s²
+    import dataclasses
+
+    def second_preview(rdot, target):
+        ctrl = MPCConfig().build(mpc_controller.ControllerContext(1, 4.1, 0.5, 0.01))
+        ctrl.step(_closing_observation(10.0, 1.0, True, -1.5))
+        obs = dataclasses.replace(_closing_observation(10.1, 1.0, True, rdot), target_id=target)
+        return ctrl.step(obs).diagnostics[2]
+
+    assert second_preview(-1.8, 0) == pytest.approx(-3.0, abs=1e-9)
+    assert second_preview(-1.8, 1) == 0.0
+    assert second_preview(-3.5, 0) == pytest.approx(-0.8 * G, abs=1e-12)
+
+
 def test_radar_emergency_preview_holds_the_measured_deceleration_until_the_stop():
     # from 1 m/s at −3 m/s², 0.1 s steps: 0.7, 0.4, 0.1 m/s, then the last 0.1 m/s in one step
     got = mpc_controller.radar_emergency_preview(6, 1.0, -3.0, 0.1)

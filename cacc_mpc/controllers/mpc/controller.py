@@ -259,8 +259,8 @@ class MPCController:
         self.n_resolves = 0
         """Second solves of a step whose plan left its braking rows' linearisation band."""
         self._started = False
-        self._radar_pred_speed: tuple[float, float] | None = None
-        """(time [s], v + Ṙ [m/s]) of the last step with a measured radar target."""
+        self._radar_pred_speed: tuple[float, float, int] | None = None
+        """(time [s], v + Ṙ [m/s], target id) of the last step with a measured radar target."""
         self.last_inputs: np.ndarray | None = None
         """The solver's inputs of the last solve (None after a failure or an injected fault), for replays."""
         self.last_slack_m = math.nan
@@ -299,11 +299,13 @@ class MPCController:
                 np.minimum(preview[m:], lead_preview[: n - m], out=preview[m:])
         return preview, True, max(t - msg.send_time_s, 0.0)
 
-    def _radar_pred_accel_mps2(self, time_s: float, pred_speed_mps: float, radar_held: bool) -> float:
+    def _radar_pred_accel_mps2(self, time_s: float, pred_speed_mps: float, target_id: int, radar_held: bool) -> float:
         """a_p = Δ(v + Ṙ)/Δt since the last step with a measured target [m/s²]; 0 without one
-        (the first step, a held estimate, a gap of more than two samples)."""
-        last, self._radar_pred_speed = self._radar_pred_speed, None if radar_held else (time_s, pred_speed_mps)
-        if radar_held or last is None:
+        (the first step, a held estimate, another target than last time: a cut-in is a jump
+        of v + Ṙ, no braking; a gap of more than two samples)."""
+        last = self._radar_pred_speed
+        self._radar_pred_speed = None if radar_held else (time_s, pred_speed_mps, target_id)
+        if radar_held or last is None or last[2] != target_id:
             return 0.0
         dt = time_s - last[0]
         if not 0.0 < dt <= 2.0 * self.config.sample_period_s + 1e-9:
@@ -355,7 +357,7 @@ class MPCController:
         preview, connected, message_age = self._preview(observation)
         trusted = connected and message_age <= c.max_message_age_s  # else a degraded link: radar decides
         age = message_age if c.message_age_margin else 0.0
-        pred_accel = self._radar_pred_accel_mps2(observation.time_s, v + rdot, radar_held)
+        pred_accel = self._radar_pred_accel_mps2(observation.time_s, v + rdot, observation.target_id, radar_held)
         qp, solver, law = self._workspace(trusted)
         self.qp = qp
         b_e, b_p = -a_e, max(mu * GRAVITY_MPS2, -a_e)
@@ -388,7 +390,7 @@ class MPCController:
             if trusted:
                 preview = emergency_preview(preview, v + rdot, ts)
             else:  # radar only, or a message sent before the braking may have begun
-                preview = radar_emergency_preview(c.horizon, v + rdot, pred_accel, ts)
+                preview = radar_emergency_preview(c.horizon, v + rdot, max(pred_accel, -b_p), ts)
         u_start, (lo, hi), relaxation = first_move_bounds(
             u_applied, (a_e if emergency else a_lo, a_hi), (j_lo, j_hi), ts, grip_min
         )
