@@ -542,11 +542,12 @@ def _brief_braking(controllers, **fields):
 
 
 def test_a_brief_braking_without_v2v_is_answered_by_a_brief_braking():
-    # radar only, every car an MPC: each keeps above 32 m/s. With the worst case −μ̂ g as the
-    # emergency preview (an earlier version) the first follower braked to 15.8 m/s
+    # radar only, every car an MPC: each keeps above 30 m/s, within about 3 m/s of the
+    # leader's lowest speed (31.7 m/s with V2V). With the worst case −μ̂ g as the emergency
+    # preview (an earlier version) the first follower braked to 15.8 m/s
     r = cacc_mpc.simulate(_brief_braking(["mpc", "mpc"], channel=ChannelConfig(enabled=False)))
     assert not r.collided
-    assert np.nanmin(r.speed_mps[1:]) > 32.0
+    assert np.nanmin(r.speed_mps[1:]) > 30.0
     assert np.nanmin(r.accel_cmd_mps2[1:]) > -5.0  # no emergency authority needed
 
 
@@ -584,6 +585,34 @@ def test_the_radar_deceleration_ignores_a_new_target_and_stops_at_the_grip_limit
     assert second_preview(-3.5, 0) == pytest.approx(-0.8 * G, abs=1e-12)
 
 
+@pytest.mark.parametrize(
+    "radar",
+    [{"dropout_probability": 0.3}, {"range_rate_noise_std_mps": 0.3, "range_noise_std_m": 0.1}],
+    ids=["dropouts_30pct", "noise_0.3mps"],
+)
+def test_a_lost_message_and_a_poor_radar_still_stop_behind_the_leader(radar):
+    # the leader brakes at μg = 2.94 m/s² from 130 km/h to a standstill on μ = 0.3 and its
+    # messages are lost from 60.2 s: the radar decides, one sample in three missing or with
+    # 0.3 m/s of range-rate noise. The braking it measured is held through the emergency
+    # (a reading of the last sample alone collided in both, at 1.2 and 1.4 m/s)
+    from cacc_mpc.faults import V2VOutage
+    from cacc_mpc.sensors import RadarConfig
+
+    sc = scenarios.braking_to_standstill(
+        "mpc",
+        mu=0.3,
+        decel_fraction=1.0,
+        initial_speed_kmh=130.0,
+        n_vehicles=4,
+        seed=1,
+        radar=RadarConfig(**radar),
+        faults=(V2VOutage(sender=0, start_s=60.2, end_s=300.0),),
+    )
+    r = cacc_mpc.simulate(sc)
+    assert not r.collided
+    assert np.nanmin(r.gap_m[1:]) > 2.0  # d_min
+
+
 def test_radar_emergency_preview_holds_the_measured_deceleration_until_the_stop():
     # from 1 m/s at −3 m/s², 0.1 s steps: 0.7, 0.4, 0.1 m/s, then the last 0.1 m/s in one step
     got = mpc_controller.radar_emergency_preview(6, 1.0, -3.0, 0.1)
@@ -606,7 +635,7 @@ def test_radar_only_stop_at_the_road_limit_keeps_every_car_apart(speed_kmh):
     assert np.nanmin(r.gap_m[1:]) > 1.5  # d_min 2 m less the radar's share of the lag
     start = int(np.argmax(r.accel_mps2[0] < -0.5))
     within = slice(start, start + 30)  # 0.3 s at 100 Hz
-    assert r.accel_cmd_mps2[1, within].min() == pytest.approx(-0.3 * G, abs=1e-9)
+    assert r.accel_cmd_mps2[1, within].min() < -0.95 * 0.3 * G  # at the road's limit, −2.94 m/s²
     assert (r.mode[1:, np.isfinite(r.speed_mps[1])] == int(Mode.SPACING_DEGRADED)).mean() > 0.9
 
 

@@ -196,10 +196,18 @@ def emergency_preview(preview_mps2: np.ndarray, pred_speed_mps: float, step_s: f
     return stop_at_standstill(np.minimum(preview_mps2, now), max(pred_speed_mps, 0.0), step_s)
 
 
+RADAR_ACCEL_SAMPLES = 3
+"""Measured radar samples whose v + Ṙ slope is the predecessor's acceleration in an untrusted
+emergency (0.2 s at 10 Hz: a range-rate noise σ becomes about 7σ/s of acceleration noise)."""
+
+
 def radar_emergency_preview(horizon: int, pred_speed_mps: float, pred_accel_mps2: float, step_s: float) -> np.ndarray:
-    """The preview in an emergency without a trusted message: the predecessor keeps the
-    deceleration the radar measures, a_p = Δ(v + Ṙ)/T_s over the last sample, until it stops
-    (0 when it is not braking: a slower car cut in, a closing at constant speed).
+    """The preview in an emergency without a trusted message: the predecessor keeps braking
+    at ``pred_accel_mps2`` until it stops (0 when it is not braking: a slower car cut in, a
+    closing at constant speed). The controller passes the hardest braking the radar has
+    measured since the emergency began (the slope of v + Ṙ over the last
+    :data:`RADAR_ACCEL_SAMPLES` samples; a dropout's held estimate adds none), bounded by
+    −μ̂ g: a noisy or missing reading never relaxes it within the emergency.
 
     Without it the constant-speed preview of radar-only following credits the predecessor at
     row k with the v_p·k·T_s it would cover at that speed, so a negative stopping margin now
@@ -207,8 +215,9 @@ def radar_emergency_preview(horizon: int, pred_speed_mps: float, pred_accel_mps2
     behind a leader at −2.94 m/s² from 130 km/h at μ = 0.3, and a collision at the
     standstill). The worst case, −μ̂ g whatever the radar sees, is safe too, but it brakes a
     car to a third of its speed behind a predecessor that brakes at −3 m/s² for a second (a
-    car behind it at a short gap then collides, measured); the measured deceleration is the
-    braking that is happening, a harder one is seen one sample later."""
+    car behind it at a short gap then collides, measured). A reading of the last sample alone,
+    not held, let radar dropouts (each a zero) and range-rate noise relax the stop until
+    the car collided (measured: μ = 0.3 from 130 km/h, V2V lost, one dropout in ten)."""
     return stop_at_standstill(np.full(horizon, min(pred_accel_mps2, 0.0)), max(pred_speed_mps, 0.0), step_s)
 
 
@@ -259,8 +268,11 @@ class MPCController:
         self.n_resolves = 0
         """Second solves of a step whose plan left its braking rows' linearisation band."""
         self._started = False
-        self._radar_pred_speed: tuple[float, float, int] | None = None
-        """(time [s], v + Ṙ [m/s], target id) of the last step with a measured radar target."""
+        self._radar_track: list[tuple[float, float]] = []
+        """(time [s], v + Ṙ [m/s]) of the last measured radar samples of the current target."""
+        self._radar_track_target = -1
+        self._emergency_pred_accel_mps2 = 0.0
+        """The hardest braking the radar measured in the current untrusted emergency [m/s²]."""
         self.last_inputs: np.ndarray | None = None
         """The solver's inputs of the last solve (None after a failure or an injected fault), for replays."""
         self.last_slack_m = math.nan
@@ -300,17 +312,24 @@ class MPCController:
         return preview, True, max(t - msg.send_time_s, 0.0)
 
     def _radar_pred_accel_mps2(self, time_s: float, pred_speed_mps: float, target_id: int, radar_held: bool) -> float:
-        """a_p = Δ(v + Ṙ)/Δt since the last step with a measured target [m/s²]; 0 without one
-        (the first step, a held estimate, another target than last time: a cut-in is a jump
-        of v + Ṙ, no braking; a gap of more than two samples)."""
-        last = self._radar_pred_speed
-        self._radar_pred_speed = None if radar_held else (time_s, pred_speed_mps, target_id)
-        if radar_held or last is None or last[2] != target_id:
-            return 0.0
-        dt = time_s - last[0]
-        if not 0.0 < dt <= 2.0 * self.config.sample_period_s + 1e-9:
-            return 0.0
-        return (pred_speed_mps - last[1]) / dt
+        """The predecessor's acceleration the radar measures [m/s²]: the least-squares slope of
+        v + Ṙ over its last :data:`RADAR_ACCEL_SAMPLES` measured samples (a held estimate adds
+        none and clears none), NaN with fewer than two. A new target, or a track older than
+        ``radar_hold_s``, starts again: a cut-in is a jump of v + Ṙ, no braking."""
+        track = self._radar_track
+        if not radar_held:  # a held step's target id is the dropout's, not the track's
+            stale = bool(track) and time_s - track[-1][0] > self.config.radar_hold_s + 1e-9
+            if target_id != self._radar_track_target or stale:
+                track.clear()
+                self._radar_track_target = target_id
+            track.append((time_s, pred_speed_mps))
+            del track[:-RADAR_ACCEL_SAMPLES]
+        if len(track) < 2:
+            return math.nan
+        t = np.array([p[0] for p in track])
+        speed = np.array([p[1] for p in track])
+        t -= t.mean()
+        return float(t @ (speed - speed.mean()) / (t @ t))
 
     def _dead_time_s(self, accel_max_mps2: float, brake_decel_mps2: float) -> float:
         """t_d of the braking rows' matrix (``MPCConfig.reaction_time_s``) [s]: the fixed part
@@ -374,7 +393,8 @@ class MPCController:
             pred_decel_mps2=b_p,
             standstill_gap_m=c.standstill_gap_m,
         )
-        preview_min = float(preview.min()) if trusted else 0.0
+        # the braking ahead: the trusted preview's lowest sample, else what the radar measures now
+        preview_min = float(preview.min()) if trusted else (min(pred_accel, 0.0) if math.isfinite(pred_accel) else 0.0)
         closing_decel = min(preview_min, 0.0) - (rdot * rdot if rdot < 0.0 else 0.0) / (
             2.0 * max(r - c.standstill_gap_m, 0.1)
         )
@@ -386,11 +406,15 @@ class MPCController:
             or self.last_slack_m > EMERGENCY_SLACK_M
         )
         j_lo, j_hi = jerk_limits_mps3(c, a_lo, emergency, a_e)
-        if emergency:
-            if trusted:
+        if emergency and not trusted:  # radar only, or a message sent before the braking may have begun
+            if math.isfinite(pred_accel):
+                self._emergency_pred_accel_mps2 = min(self._emergency_pred_accel_mps2, pred_accel)
+            held_accel = max(self._emergency_pred_accel_mps2, -b_p)
+            preview = radar_emergency_preview(c.horizon, v + rdot, held_accel, ts)
+        else:
+            self._emergency_pred_accel_mps2 = 0.0
+            if emergency:
                 preview = emergency_preview(preview, v + rdot, ts)
-            else:  # radar only, or a message sent before the braking may have begun
-                preview = radar_emergency_preview(c.horizon, v + rdot, max(pred_accel, -b_p), ts)
         u_start, (lo, hi), relaxation = first_move_bounds(
             u_applied, (a_e if emergency else a_lo, a_hi), (j_lo, j_hi), ts, grip_min
         )
