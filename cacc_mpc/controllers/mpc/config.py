@@ -170,9 +170,9 @@ class MPCConfig(CruiseSettings, V2VSettings, SpacingSettings):
     L∞ string gain to 1.23 at h = 1.0 s (T = 40 s oscillation, 20 ms latency, 30 % bursty
     loss, seed 0; 1.05 with 1 s, 0.998 with 2 s: the run this value was chosen on). A message
     older than ``max_message_age_s`` is not trusted: the step is radar only but for the
-    preview of normal driving (``Mode.SPACING_DEGRADED``, the radar-only QP), the message
-    raises no emergency, and in an emergency the radar's measured deceleration replaces it
-    (a braking after it was sent is not in it)."""
+    preview of normal driving (``Mode.SPACING_DEGRADED``, the radar-only QP), and the braking
+    the radar measures, not the message, raises an emergency and is held in it (a braking
+    after the message was sent is not in it)."""
     preview_extrapolation: str = "decay"
     """How a broadcast acceleration without a plan is extended over the horizon:
     ``"hold"`` or ``"decay"`` (see :mod:`cacc_mpc.controllers.prediction`)."""

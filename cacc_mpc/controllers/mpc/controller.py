@@ -35,9 +35,11 @@ At each sample instant t (every ``sample_period_s``):
    wherever the preview would relax it sooner (:func:`emergency_preview`): the decaying
    extrapolation suits string stability, not a full stop on a slippery road. A message
    older than ``max_message_age_s`` still feeds the preview but is not trusted: the step is
-   recorded as ``Mode.SPACING_DEGRADED``, uses the radar-only QP, its preview raises no
-   emergency, and in an emergency the preview is the deceleration the radar measures, held
-   until the stop (:func:`radar_emergency_preview`), as without any message.
+   recorded as ``Mode.SPACING_DEGRADED`` and uses the radar-only QP; as without any message,
+   the braking ahead for the emergency test is the predecessor's acceleration the radar
+   measures (the slope of v + Ṙ over :data:`RADAR_ACCEL_SAMPLES` samples), and in an
+   emergency its hardest value since the emergency began is held until the predecessor stops
+   (:func:`radar_emergency_preview`).
 4. **QP**: the step's :class:`~.model.StepData` (state, preview, u_{−1}, input and jerk
    bounds, the braking rows' operating point: linearisation points w̄_k, b_e = |a_e|,
    b_p = μ̂ g, dead time t_d) into the QP, then solve: with DAQP the unconstrained minimiser
