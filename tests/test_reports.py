@@ -360,6 +360,7 @@ def test_mpc_report_counts_its_runs():
         "time_gap_study_at_most": 1728,
         "single_runs": 6,
         "radar_only_stops": 16,  # 2 radar-only gaps × 4 μ × 2 speeds
+        "radar_noise": 6,  # V2V on/off × 3 range-rate noises
         "cpu_time": 7,  # 3 rounds of the MPC and the CTG run, one warm-up
     }
     assert mpc.run_count(2)["ensemble"] == 366

@@ -64,6 +64,7 @@ from ..paper import (
 from ..result import Result
 from ..road import RoadFriction
 from ..scenario import LeaderSpec, Scenario, VehicleSpec
+from ..sensors import RadarConfig
 from ..simulation import simulate
 from ..studies import (
     TUNING_RUNS,
@@ -246,6 +247,37 @@ def radar_only_stops(degraded_time_gaps_s: Sequence[float | None] = (None, 1.2))
                         "min_gap_m": float(np.nanmin(result.gap_m[1:])),
                     }
                 )
+    return pd.DataFrame(rows)
+
+
+def radar_noise_table(noise_stds_mps: Sequence[float] = (0.0, 0.1, 0.3)) -> pd.DataFrame:
+    """Steady following at 80 km/h (the first 120 s of the paper's oscillation, 4 cars) with
+    the radar's range-rate noise σ, V2V on and off: the time any follower spends in an
+    emergency, its lowest command and its lowest speed. Without V2V the emergency test reads
+    the predecessor's braking from the noisy radar, so this is where false emergencies show."""
+    rows = []
+    for v2v in (True, False):
+        for std in noise_stds_mps:
+            sc = scenarios.paper_oscillation(
+                period_s=20.0,
+                controller="mpc",
+                n_vehicles=4,
+                duration_s=120.0,
+                radar=RadarConfig(range_rate_noise_std_mps=std),
+                channel=ChannelConfig(enabled=v2v),
+            )
+            r = simulate(sc)
+            emergency_s = np.nansum(r.diagnostics["emergency"][1:], axis=1) * float(r.time_s[1] - r.time_s[0])
+            rows.append(
+                {
+                    "v2v": "on" if v2v else "off",
+                    "range_rate_noise_mps": std,
+                    "max_emergency_s": float(emergency_s.max()),
+                    "min_cmd_mps2": float(np.nanmin(r.accel_cmd_mps2[1:])),
+                    "min_speed_mps": float(np.nanmin(r.speed_mps[1:])),
+                    "collided": r.collided,
+                }
+            )
     return pd.DataFrame(rows)
 
 
@@ -759,6 +791,7 @@ def run_count(seeds: int = DEFAULT_SEEDS, controllers: Sequence[str] = STUDY_CON
         "time_gap_study_at_most": 4 * searches * rounds,
         "single_runs": 2 + 2 + 2,
         "radar_only_stops": 2 * 4 * 2,
+        "radar_noise": 2 * 3,
         "cpu_time": 2 * CPU_ROUNDS + 1,
     }
 
@@ -825,6 +858,7 @@ def write_report(
     osqp_loop = osqp_closed_loop(0.5)
     degraded = degraded_table(config)
     radar_only = radar_only_stops()
+    radar_noise = radar_noise_table()
     say(f"ensembles: {counts['ensemble']} runs")
     ensemble = ensemble_runs({**TUNING_RUNS, **VALIDATION_RUNS}, seeds=seeds, **sweep_options)
     safety, string = safety_table(ensemble), string_table(ensemble)
@@ -865,6 +899,7 @@ def write_report(
         "radar_only_runs": len(radar_only),
         "radar_only_below_dmin": int((radar_only["min_gap_m"] < config.standstill_gap_m).sum()),
         "radar_only_min_gap_m": f"{radar_only['min_gap_m'].min():.2f}",
+        "radar_noise_table": markdown_table(radar_noise.round(2)),
         "standstill_gap_m": f"{config.standstill_gap_m:g}",
         "osqp_failed": int(solvers.loc[solvers["solver"].str.startswith("osqp"), "failed"].iloc[0]),
         "osqp_solves": int(solvers.loc[solvers["solver"].str.startswith("osqp"), "solves"].iloc[0]),
