@@ -24,7 +24,6 @@ import pytest
 import cacc_mpc
 from cacc_mpc import scenarios
 from cacc_mpc.channel import ChannelConfig, V2VMessage
-from cacc_mpc.constants import GRAVITY_MPS2
 from cacc_mpc.controllers import (
     CACCAddOnsConfig,
     CommercialACC,
@@ -49,6 +48,7 @@ from cacc_mpc.controllers.degraded import (
 )
 from cacc_mpc.errors import ConfigError, ConfigTypeError
 from cacc_mpc.faults import RadarDropout, V2VOutage
+from cacc_mpc.reports.degraded_modes import command_floor_mps2
 from cacc_mpc.sensors import RadarConfig
 
 DT_S = 0.01
@@ -337,17 +337,9 @@ def commands_within_limits(result, controller):
     ran = np.isfinite(result.speed_mps[1])
     cmd = result.accel_cmd_mps2[1:, ran]
     assert np.isfinite(cmd).all()
-    # the MPC may brake beyond accel_min_mps2 in an emergency, to max(emergency_accel_min_mps2, −μ̂ g)
-    # with the μ̂ of its sample instant: a command is held for one controller sample, during
-    # which μ̂ may fall (the wet patch's edge), so the bound is that of the largest μ̂ of the
-    # last sample period
-    lowest = config.accel_min_mps2  # type: ignore[attr-defined]
-    if hasattr(config, "emergency_accel_min_mps2"):
-        ticks = round(config.sample_period_s / float(result.time_s[1] - result.time_s[0]))  # type: ignore[attr-defined]
-        mu_hat = result.mu_estimate[1:, ran]
-        held = np.max([np.roll(mu_hat, k, axis=1) for k in range(ticks)], axis=0)
-        held[:, :ticks] = mu_hat[:, :ticks]
-        lowest = np.maximum(config.emergency_accel_min_mps2, -held * GRAVITY_MPS2)
+    # the MPC may brake beyond accel_min_mps2 in an emergency, to max(emergency_accel_min_mps2,
+    # −μ̂ g) with the μ̂ of its sample instant (a command is held for one controller sample)
+    lowest = command_floor_mps2(config, result.mu_estimate[1:, ran], float(result.time_s[1] - result.time_s[0]))
     assert (cmd >= lowest - 1e-12).all() and (cmd <= config.accel_max_mps2 + 1e-12).all()  # type: ignore[attr-defined]
     assert np.isin(result.mode[1:, ran], [int(m) for m in Mode if m != Mode.IMPOSED]).all()
 
@@ -470,3 +462,14 @@ def test_v2v_outage_while_braking_to_a_stop_is_no_worse_than_no_v2v(controller, 
     off = cacc_mpc.simulate(scenarios.stop_and_go(controller=controller, channel=ChannelConfig(enabled=False)))
     assert not off.collided and not lost.collided
     assert np.nanmin(lost.gap_m[1:]) > 1.5
+
+
+def test_the_command_floor_is_the_grip_of_the_last_sample():
+    # the MPC (10 Hz) on a plant at 100 Hz: μ̂ falls from 0.8 to 0.3 at step 3; a command set
+    # at step 0 under μ̂ = 0.8 holds until step 10, so its floor stays −0.8 g until then
+    mpc, cacc = controller_config("mpc"), controller_config("cacc")
+    mu_hat = np.array([[0.8] * 3 + [0.3] * 12])
+    floor = command_floor_mps2(mpc, mu_hat, 0.01)
+    np.testing.assert_allclose(floor[0, :12], -0.8 * 9.81)
+    np.testing.assert_allclose(floor[0, 12:], -0.3 * 9.81)
+    assert command_floor_mps2(cacc, mu_hat, 0.01) == cacc.accel_min_mps2

@@ -23,6 +23,7 @@ import numpy as np
 
 from .. import scenarios
 from ..channel import ChannelConfig
+from ..constants import GRAVITY_MPS2
 from ..controllers import controller_config
 from ..controllers.degraded import RESUME_JERK_MPS3, V2V_TRACK_MARGIN_M
 from ..errors import SimulationError
@@ -84,17 +85,31 @@ def window_run(controller: str = "acc", window: str | None = None) -> Scenario:
     return SCENARIOS[case](controller, **fields)
 
 
+def command_floor_mps2(config: Any, mu_estimate: np.ndarray, step_s: float) -> np.ndarray | float:
+    """The lowest command ``config`` allows at each plant step [m/s²]: ``accel_min_mps2``, or
+    for a law with an emergency authority (the MPC) max(``emergency_accel_min_mps2``, −μ̂ g)
+    with the largest μ̂ (``mu_estimate``, vehicle × step) of the last controller sample
+    period: a command is held for one sample, during which μ̂ may fall (a wet patch's edge)."""
+    if not hasattr(config, "emergency_accel_min_mps2"):
+        return float(config.accel_min_mps2)
+    ticks = max(1, round(config.sample_period_s / step_s))
+    held = np.array(mu_estimate, dtype=float)
+    for k in range(1, ticks):
+        held[:, k:] = np.maximum(held[:, k:], mu_estimate[:, :-k])
+    return np.maximum(config.emergency_accel_min_mps2, -held * GRAVITY_MPS2)
+
+
 def fault_measures(result: Result) -> dict[str, Any]:
     """Smallest gap over every follower, the first collision (car, its predecessor, time; 0,
     0 and NaN without one), the largest command behind a stopped car (gap < 10 m, car ahead
-    < 0.01 m/s) and whether every command was finite and within the config's limits."""
+    < 0.01 m/s) and whether every command was finite and within the config's limits
+    (:func:`command_floor_mps2` below)."""
     config = _config(result.controller_names[1])
     ran = np.isfinite(result.speed_mps[1])
     cmd = result.accel_cmd_mps2[1:, ran]
+    floor = command_floor_mps2(config, result.mu_estimate[1:, ran], float(result.time_s[1] - result.time_s[0]))
     within = bool(
-        np.isfinite(cmd).all()
-        and (cmd >= config.accel_min_mps2 - 1e-12).all()
-        and (cmd <= config.accel_max_mps2 + 1e-12).all()
+        np.isfinite(cmd).all() and (cmd >= floor - 1e-12).all() and (cmd <= config.accel_max_mps2 + 1e-12).all()
     )
     behind_stopped = (result.speed_mps[:-1] < 0.01) & (result.gap_m[1:] < 10.0)
     cmd_stopped = result.accel_cmd_mps2[1:][behind_stopped]
