@@ -2,8 +2,10 @@
 
 - ``cacc-mpc run SCENARIO --controller NAME [--time-gap-s H] [--mu MU] [--seed N]
   [--period-s T] [--n-vehicles N] [--latency-s S] [--loss-probability P] [--loss-model M]
-  [--window-s START END] --out DIR`` (or ``run --scenario FILE.toml``) writes ``result.csv``
-  (one row per vehicle and sample, the controllers' diagnostics included), ``metrics.csv``
+  [--window-s START END] [--format npz|parquet|csv|mat ...] --out DIR`` (or ``run --scenario
+  FILE.toml``) writes ``result.npz`` (:meth:`Result.save <cacc_mpc.result.Result.save>`) and,
+  with pyarrow, ``result.parquet`` (one row per vehicle and sample, the controllers'
+  diagnostics included; ``--format`` chooses, ``csv`` and ``mat`` on request), ``metrics.csv``
   (one row per vehicle, :func:`cacc_mpc.metrics.summarize` over the window, plus the string
   gains), ``overview.png`` and ``scenario.toml`` (the run's exact setup).
 - ``cacc-mpc reproduce --out DIR [--doc FILE]`` runs the paper's four runs for the paper's
@@ -63,9 +65,30 @@ EXIT_COLLISION = 3
 """Exit status of ``cacc-mpc run`` when a vehicle collided."""
 EXIT_INTERRUPTED = 130
 """Exit status after Ctrl-C (128 + SIGINT, as shells report a command stopped by it)."""
-RUN_OUTPUTS = ("result.csv", "metrics.csv", "overview.png", "scenario.toml")
-"""What ``run`` writes into ``--out``; ``scenario.toml`` is the run's exact setup
-(:meth:`Scenario.to_toml <cacc_mpc.scenario.Scenario.to_toml>`: ``run --scenario`` repeats it)."""
+RUN_TABLES = ("metrics.csv", "overview.png", "scenario.toml")
+"""What ``run`` writes into ``--out`` beside the result files; ``scenario.toml`` is the run's
+exact setup (:meth:`Scenario.to_toml <cacc_mpc.scenario.Scenario.to_toml>`: ``run --scenario``
+repeats it)."""
+RESULT_FORMATS = ("npz", "parquet", "csv", "mat")
+"""The result files ``run --format`` writes (:data:`cacc_mpc.result.RESULT_FORMATS`, spelled out
+here so that ``--help`` does not import pandas)."""
+RUN_OUTPUTS = tuple(f"result.{fmt}" for fmt in RESULT_FORMATS) + RUN_TABLES
+"""Every file ``run`` may write into ``--out``: ``result.npz`` (:meth:`Result.save
+<cacc_mpc.result.Result.save>`, loads back with ``Result.load``), ``result.parquet``,
+``result.csv``, ``result.mat`` (``--format``) and :data:`RUN_TABLES`."""
+
+
+def run_formats(asked: list[str] | None) -> list[str]:
+    """The result files ``run`` writes: those ``--format`` asked for, in the order of
+    :data:`~cacc_mpc.result.RESULT_FORMATS`; by default ``npz`` and, where pyarrow is installed,
+    ``parquet``. ``parquet`` asked for without pyarrow is refused before the run."""
+    from .result import parquet_available
+
+    if not asked:
+        return ["npz", "parquet"] if parquet_available() else ["npz"]
+    if "parquet" in asked and not parquet_available():
+        raise ConfigError("--format parquet needs pyarrow, which is not installed (pip install 'cacc-mpc[studies]')")
+    return [fmt for fmt in RESULT_FORMATS if fmt in asked]
 
 
 def _run_scenario(args: argparse.Namespace) -> Scenario:
@@ -129,6 +152,7 @@ def _run(args: argparse.Namespace) -> int:
         raise ConfigError(
             f"--window-s {window[0]:g} {window[1]:g} must lie within the run's 0 … {scenario.duration_s:g} s"
         )
+    formats = run_formats(args.format)
     out = _writable_dir(Path(args.out), "--out")
     _fresh_outputs(out, list(RUN_OUTPUTS), args.force)
 
@@ -145,8 +169,11 @@ def _run(args: argparse.Namespace) -> int:
     table = metrics.summarize(result, window_s=window)
     gains = metrics.string_gain(result, window_s=window)
     table["string_gain_accel_l2"] = [float("nan"), *gains.tolist()]
-    with staged_outputs(out, order=RUN_OUTPUTS, prefix=".cacc-mpc-run-") as stage:
-        result.to_csv(stage / "result.csv")
+    written = [f"result.{fmt}" for fmt in formats]
+    with staged_outputs(out, order=RUN_TABLES, replaces=RUN_OUTPUTS, prefix=".cacc-mpc-run-") as stage:
+        writers = {"npz": result.save, "parquet": result.to_parquet, "csv": result.to_csv, "mat": result.to_mat}
+        for fmt, name in zip(formats, written, strict=True):
+            writers[fmt](stage / name)
         table.to_csv(stage / "metrics.csv", index=False)
         (stage / "scenario.toml").write_text(scenario.to_toml(), encoding="utf-8")
         fig = plot_overview(result)
@@ -155,7 +182,7 @@ def _run(args: argparse.Namespace) -> int:
     span = "the whole run" if window is None else f"{window[0]:g}–{window[1]:g} s"
     print(f"{scenario.name}: {scenario.description} (metrics over {span}; seed {scenario.seed})")
     print(table.to_string(index=False, float_format=lambda v: f"{v:.4g}"))
-    print(f"wall time {result.wall_time_s:.2f} s; wrote {out}/result.csv, metrics.csv, overview.png, scenario.toml")
+    print(f"wall time {result.wall_time_s:.2f} s; wrote {out}/{', '.join((*written, *RUN_TABLES))}")
     if result.collisions:
         hits = metrics.collision_table(result)
         print(
@@ -363,6 +390,11 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument(
         "--window-s", type=float, nargs=2, metavar=("START", "END"), default=None,
         help="metrics window [s] (default: the paper's 130-210 s for paper_oscillation, else the whole run)",
+    )  # fmt: skip
+    run.add_argument(
+        "--format", action="append", choices=RESULT_FORMATS, default=None,
+        help="result file(s) to write, repeatable: npz (loads back with Result.load), parquet (needs pyarrow), "
+        "csv (large: ~5 MB per car-minute), mat (MATLAB); default: npz and, with pyarrow, parquet",
     )  # fmt: skip
     run.add_argument("--out", required=True, help="output folder")
     run.add_argument("--force", action="store_true", help="overwrite the files of an earlier run in --out")

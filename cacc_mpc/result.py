@@ -28,6 +28,17 @@ from .controllers.base import Command, Mode, SolverStatus, spacing_policy  # noq
 from .errors import ConfigError, ConfigTypeError, ResultFileError, check_finite
 from .signals import INTEGER_SIGNALS, SIGNALS
 
+MODE_NAMES = tuple(m.name.lower() for m in Mode)
+"""The names of the :class:`~cacc_mpc.controllers.base.Mode` codes, code k at index k
+(``mode_name`` in the tables and exports)."""
+SOLVER_STATUS_NAMES = tuple(s.name.lower() for s in SolverStatus)
+"""The names of the :class:`~cacc_mpc.controllers.base.SolverStatus` codes, code k at index k
+(``solver_status_name`` in the tables and exports)."""
+RESULT_FORMATS = ("npz", "parquet", "csv", "mat")
+"""The files a result can be written as: ``npz`` (:meth:`Result.save`, lossless, loads back),
+``parquet`` (:meth:`Result.to_parquet`, the long table, needs pyarrow), ``csv``
+(:meth:`Result.to_csv`) and ``mat`` (:meth:`Result.to_mat`, for MATLAB)."""
+
 
 @dataclass(frozen=True)
 class Collision:
@@ -195,15 +206,60 @@ class Result:
         for name, values in (*self.diagnostics.items(), *self.plant_signals.items()):
             data[name] = values.reshape(-1)
         frame = pd.DataFrame(data)
-        frame["mode_name"] = pd.Categorical.from_codes(
-            frame["mode"].to_numpy(), categories=[m.name.lower() for m in Mode]
+        frame["mode_name"] = pd.Categorical.from_codes(frame["mode"].to_numpy(), categories=MODE_NAMES)
+        frame["solver_status_name"] = pd.Categorical.from_codes(
+            frame["solver_status"].to_numpy(), categories=SOLVER_STATUS_NAMES
         )
         return frame
 
     def to_csv(self, path: str | Path) -> Path:
-        """Write :meth:`to_dataframe` as CSV; returns the path."""
-        path = Path(path)
-        self.to_dataframe().to_csv(path, index=False)
+        """Write :meth:`to_dataframe` as CSV (the largest of the formats: ~5 MB per car-minute);
+        returns the path."""
+        path = _export_path(path, ".csv", "Result.to_csv")
+        _write_atomically(path, lambda stream: self.to_dataframe().to_csv(stream, index=False))
+        return path
+
+    def to_parquet(self, path: str | Path) -> Path:
+        """Write :meth:`to_dataframe` as Parquet (pyarrow, zstd-compressed; ``mode_name`` and
+        ``solver_status_name`` as dictionary-encoded text); returns the path. Needs pyarrow
+        (``pip install "cacc-mpc[studies]"``), refused with a one-line
+        :class:`~cacc_mpc.errors.ConfigError` before anything is written otherwise. The table
+        holds the signals only: the file that loads back into a :class:`Result` is :meth:`save`'s."""
+        if not parquet_available():
+            raise ConfigError(
+                "Result.to_parquet needs pyarrow, which is not installed (pip install 'cacc-mpc[studies]'); "
+                "Result.save writes a compressed .npz without it"
+            )
+        path = _export_path(path, ".parquet", "Result.to_parquet")
+        frame = self.to_dataframe()
+        _write_atomically(path, lambda stream: frame.to_parquet(stream, index=False, compression="zstd"))
+        return path
+
+    def to_mat(self, path: str | Path) -> Path:
+        """Write a MATLAB ``.mat`` file (level 5, compressed, :func:`scipy.io.savemat`): every
+        signal as a vehicle × step matrix under its own name (``time_s`` a row), the
+        controllers' diagnostics and the plant's signals in the structs ``diagnostics`` and
+        ``plant``, the integer codes' names in the cell arrays ``mode_names`` and
+        ``solver_status_names`` (MATLAB indexes them as ``mode_names{mode + 1}``), and
+        ``scenario_name``, ``controller_names``, ``collisions`` (rows of time [s], follower,
+        the row it hit). Returns the path."""
+        from scipy.io import savemat
+
+        path = _export_path(path, ".mat", "Result.to_mat")
+        contents: dict[str, Any] = {"time_s": self.time_s, "vehicle_length_m": self.vehicle_length_m}
+        contents.update({name: getattr(self, name) for name in (*SIGNALS, *VEHICLE_SETTINGS)})
+        contents["diagnostics"] = dict(self.diagnostics)
+        contents["plant"] = dict(self.plant_signals)
+        contents["mode_names"] = np.array(MODE_NAMES, dtype=object)
+        contents["solver_status_names"] = np.array(SOLVER_STATUS_NAMES, dtype=object)
+        contents["scenario_name"] = self.scenario_name
+        contents["controller_names"] = np.array(list(self.controller_names), dtype=object)
+        contents["collisions"] = np.array(
+            [[c.time_s, c.follower, c.leader_index] for c in self.collisions], dtype=float
+        ).reshape(-1, 3)
+        _write_atomically(
+            path, lambda stream: savemat(stream, contents, do_compression=True, long_field_names=True, oned_as="row")
+        )
         return path
 
     def save(self, path: str | Path) -> Path:
@@ -234,19 +290,12 @@ class Result:
         arrays.update({f"diagnostic__{name}": values for name, values in self.diagnostics.items()})
         arrays.update({f"plant__{name}": values for name, values in self.plant_signals.items()})
         meta_json = json.dumps(meta, default=_json_scalar)
-        fd, partial = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".partial", dir=path.parent)
-        try:
-            with os.fdopen(fd, "wb") as stream:
-                np.savez_compressed(
-                    stream, time_s=self.time_s, vehicle_length_m=self.vehicle_length_m, meta=meta_json, **arrays
-                )
-                stream.flush()
-                os.fsync(stream.fileno())
-            os.chmod(partial, 0o666 & ~_umask())
-            os.replace(partial, path)
-        except BaseException:
-            Path(partial).unlink(missing_ok=True)
-            raise
+        _write_atomically(
+            path,
+            lambda stream: np.savez_compressed(
+                stream, time_s=self.time_s, vehicle_length_m=self.vehicle_length_m, meta=meta_json, **arrays
+            ),
+        )
         return path
 
     @classmethod
@@ -347,6 +396,48 @@ def _save_path(path: Any) -> Path:
     if file.is_dir():
         raise ConfigError(f"Result.save path {str(file)!r} is a folder; give the name of a file")
     return file
+
+
+def _export_path(path: Any, suffix: str, owner: str) -> Path:
+    """The file an export writes for ``path`` (``suffix`` appended when missing), or a
+    :class:`ConfigError` naming the owner and the path."""
+    if not isinstance(path, str | os.PathLike):
+        raise ConfigTypeError(f"{owner} path must be a str or os.PathLike, got {path!r} ({type(path).__name__})")
+    raw = os.fspath(path)
+    if not isinstance(raw, str) or not raw or Path(raw).name in ("", ".", "..") or raw.endswith(("/", os.sep)):
+        raise ConfigError(f"{owner} path must name a file (e.g. 'run{suffix}'), got {raw!r}")
+    file = Path(raw)
+    if file.suffix != suffix:
+        file = file.with_name(file.name + suffix)
+    if file.exists() and not file.is_file():
+        raise ConfigError(f"{owner} path {str(file)!r} is not a regular file; give the name of a file")
+    return file
+
+
+def _write_atomically(path: Path, write: Any) -> None:
+    """Call ``write(stream)`` on a temporary file created in ``path``'s folder by
+    :func:`tempfile.mkstemp` (a random name opened with ``O_CREAT | O_EXCL``, so a symlink
+    planted there is never followed and two writers never share one), flush it to disk and
+    rename it over ``path`` with :func:`os.replace`: a crash or a failed write leaves the old
+    file. The file gets the mode a newly created file would (``0o666`` less the umask)."""
+    fd, partial = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".partial", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as stream:
+            write(stream)
+            stream.flush()
+            os.fsync(stream.fileno())
+        os.chmod(partial, 0o666 & ~_umask())
+        os.replace(partial, path)
+    except BaseException:
+        Path(partial).unlink(missing_ok=True)
+        raise
+
+
+def parquet_available() -> bool:
+    """Whether pyarrow, which :meth:`Result.to_parquet` needs, is importable (not imported)."""
+    import importlib.util
+
+    return importlib.util.find_spec("pyarrow") is not None
 
 
 def _umask() -> int:

@@ -40,8 +40,11 @@ def test_run_writes_the_library_metrics_and_plot(tmp_path, capsys):
     np.testing.assert_allclose(table["min_gap_m"].iloc[1:], expected["min_gap_m"].iloc[1:], rtol=1e-12)
     np.testing.assert_allclose(table["max_decel_mps2"], expected["max_decel_mps2"], rtol=1e-12)
     assert (tmp_path / "overview.png").stat().st_size > 10_000
-    frame = pd.read_csv(tmp_path / "result.csv", nrows=5)
+    frame = pd.read_parquet(tmp_path / "result.parquet")  # the default files: result.npz and result.parquet
     assert "gap_m" in frame.columns
+    loaded = cacc_mpc.Result.load(tmp_path / "result.npz")
+    np.testing.assert_array_equal(loaded.gap_m, cacc_mpc.simulate(scenarios.paper_braking(0.5, "ctg", 1.2)).gap_m)
+    assert not (tmp_path / "result.csv").exists()
     assert "wall time" in capsys.readouterr().out
 
 
@@ -56,8 +59,8 @@ def test_variant_controller_and_its_collision(tmp_path, capsys):
     table = pd.read_csv(tmp_path / "metrics.csv")
     assert table["collided"].tolist() == [False, True, False]
     assert not table["complete"].any()
-    # the CACC's diagnostics are columns of result.csv
-    frame = pd.read_csv(tmp_path / "result.csv", nrows=5)
+    # the CACC's diagnostics are columns of result.parquet
+    frame = pd.read_parquet(tmp_path / "result.parquet")
     assert {"ttc_inv_lead_1ps", "range_rate_mod_mps", "braking_distance_m", "time_gap_mod_s"} <= set(frame.columns)
 
 
@@ -69,12 +72,12 @@ def test_existing_outputs_need_force_and_plant_option(tmp_path, capsys, monkeypa
     monkeypatch.setattr(scenarios, "make_scenario", lambda name, **kw: short(name, duration_s=5.0, **kw))
     argv = ["run", "paper_braking", "--controller", "acc", "--plant", "detailed", "--out", str(tmp_path)]
     assert main(argv) == 0
-    assert pd.read_csv(tmp_path / "result.csv")["gear"].notna().any()
+    assert np.isfinite(cacc_mpc.Result.load(tmp_path / "result.npz")["gear"]).any()
     before = (tmp_path / "metrics.csv").stat().st_mtime_ns
     capsys.readouterr()
     assert main(argv) == 2
     err = capsys.readouterr().err
-    assert "already holds result.csv, metrics.csv, overview.png, scenario.toml; pass --force" in err
+    assert "already holds result.npz, result.parquet, metrics.csv, overview.png, scenario.toml; pass --force" in err
     assert (tmp_path / "metrics.csv").stat().st_mtime_ns == before  # nothing overwritten
     assert main([*argv, "--force"]) == 0
     assert main(["run", "paper_braking", "--plant", "beetle", "--out", str(tmp_path / "b")]) == 2
@@ -86,7 +89,8 @@ def test_period_reaches_the_oscillation(tmp_path, monkeypatch):
     # 80 + 4 km/h, with T = 10 s (with the default T = 40 s it would be 80 + 4 sin(π/8))
     short = lambda **kw: scenarios.paper_oscillation(n_vehicles=2, duration_s=210.0, **kw)  # noqa: E731
     monkeypatch.setitem(scenarios.SCENARIOS, "paper_oscillation", short)
-    argv = ["run", "paper_oscillation", "--controller", "ctg", "--period-s", "10", "--out", str(tmp_path)]
+    argv = ["run", "paper_oscillation", "--controller", "ctg", "--period-s", "10", "--format", "csv"]
+    argv += ["--out", str(tmp_path)]
     assert main(argv) == 0
     frame = pd.read_csv(tmp_path / "result.csv")
     leader = frame[(frame["vehicle"] == 0) & np.isclose(frame["time_s"], 132.5)]
@@ -348,7 +352,7 @@ def test_force_with_a_failing_output_leaves_the_earlier_run_whole(tmp_path, caps
     argv = ["run", "paper_braking", "--controller", "acc", "--out", str(tmp_path)]
     assert main(argv) == 0
     earlier = {p.name: p.read_bytes() for p in tmp_path.iterdir()}
-    assert sorted(earlier) == ["metrics.csv", "overview.png", "result.csv", "scenario.toml"]
+    assert sorted(earlier) == ["metrics.csv", "overview.png", "result.npz", "result.parquet", "scenario.toml"]
 
     def disk_full(result):
         raise OSError(errno.ENOSPC, "No space left on device")
@@ -430,7 +434,10 @@ def test_a_failed_move_says_which_files_are_from_which_run(tmp_path, capsys, mon
     capsys.readouterr()
     assert main([*argv, "--force"]) == 2
     err = _one_line(capsys, "moving metrics.csv into place failed (Input/output error)")
-    assert "from this run: result.csv; still from the earlier run: metrics.csv, overview.png, scenario.toml" in err
+    assert (
+        "from this run: result.npz, result.parquet; still from the earlier run: metrics.csv, overview.png, "
+        "scenario.toml" in err
+    )
     (stage,) = tmp_path.glob(".cacc-mpc-run-*")
     assert sorted(p.name for p in stage.iterdir()) == ["metrics.csv", "overview.png", "scenario.toml"]
 
