@@ -172,3 +172,27 @@ def test_the_full_main_job_writes_every_output(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted(main_job.OUTPUTS)
     table = pd.read_csv(tmp_path / "metrics.csv")
     assert len(table) == sum(len(paper.controllers_for(r, paper.COMPARED)) for r in paper.PAPER_RUNS)
+
+
+def test_metrics_table_names_its_windows_and_the_detailed_plant(short_job):
+    table = main_job.metrics_table(short_job.runs, short_job.detailed)
+    detailed = table[table["plant"] == "detailed"]
+    assert len(detailed) == len(short_job.detailed) and set(detailed["run"]) == {main_job.DETAILED_RUN}
+    assert set(table.loc[table["plant"] == "lag", "run"]) == set(paper.PAPER_RUNS)
+    # a 6 s check run: the paper's window 130–210 s starts after its end, so it becomes the second half
+    assert set(table["comfort_window_s"]) == {"3–6"}
+    assert set(table.loc[table["run"].str.startswith("braking"), "steady_window_s"]) == {"–"}
+
+
+def test_the_accs_steady_window_reproduces_the_paper_and_its_window_falls_short():
+    # the paper's T = 40 s oscillation with the commercial ACC at h = 1.1 s, whole: in the
+    # steady window (210–290 s) the 8th car's RMS acceleration is within 5 % of the published
+    # 0.121 m/s²; in the paper's own window (130–210 s) the oscillation has not yet grown to
+    # the tail, and the value falls short of it
+    (run,) = paper_runs.run_jobs([("oscillation_T40", "acc", "acc", 1.1, {}, {})])
+    row = main_job.metrics_row(run)
+    assert (row["comfort_window_s"], row["steady_window_s"]) == ("130–210", "210–290")
+    assert row["paper_rms_accel_last_mps2"] == 0.121
+    assert abs(row["delta_steady_pct"]) < 5.0
+    assert row["delta_window_pct"] < row["delta_steady_pct"]
+    assert row["delta_window_pct"] == pytest.approx(100 * (row["rms_accel_last_mps2"] / 0.121 - 1), rel=1e-12)

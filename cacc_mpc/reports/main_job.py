@@ -104,58 +104,90 @@ def _clip_window(result: Any, window: tuple[float, float]) -> tuple[float, float
     return (window[0], min(window[1], end)) if window[0] < end else (end / 2, end)
 
 
-def metrics_row(run: Run) -> dict[str, object]:
-    """One row of :func:`metrics_table`."""
+def _span(window: tuple[float, float]) -> str:
+    return f"{window[0]:g}–{window[1]:g}"
+
+
+def _delta_pct(value: float, published: float) -> float:
+    """(value / published − 1) · 100 [%]; NaN where either is missing."""
+    return 100.0 * (value / published - 1.0) if math.isfinite(value) and math.isfinite(published) else math.nan
+
+
+def metrics_row(run: Run, plant: str = "lag") -> dict[str, object]:
+    """One row of :func:`metrics_table` (``plant``: the plant the run's followers drive on)."""
     res = run.result
     whole = metrics.summarize(res)
     gap_car, gap = metrics.worst_follower(whole, "min_gap_m")
     ttc_car, ttc = metrics.worst_follower(whole, "max_ttc_inv_1ps", largest=True)
+    oscillation = run.run.startswith("oscillation")
+    window = _clip_window(res, comfort_window_s(run.run))
+    steady = _clip_window(res, paper.STEADY_OSCILLATION_WINDOW_S) if oscillation else None
+    published = paper.PAPER_RMS_LAST_CAR_MPS2.get((run.run, run.controller, run.time_gap_s), math.nan)
     row: dict[str, object] = {
         "run": run.run,
         "controller": run.controller,
         "time_gap_s": run.time_gap_s,
+        "plant": plant,
         "outcome": paper_reproduction.collision_text(res) or "complete",
         "collisions": len(res.collisions),
         "min_gap_m": gap,
         "min_gap_car": gap_car,
         "max_ttc_inv_1ps": ttc,
         "max_ttc_inv_car": ttc_car,
+        "comfort_window_s": _span(window),
         "rms_accel_last_mps2": math.nan,
         "rms_jerk_last_mps3": math.nan,
-        "paper_rms_accel_last_mps2": paper.PAPER_RMS_LAST_CAR_MPS2.get(
-            (run.run, run.controller, run.time_gap_s), math.nan
-        ),
+        "steady_window_s": _span(steady) if steady else "–",
+        "rms_accel_last_steady_mps2": math.nan,
+        "paper_rms_accel_last_mps2": published,
+        "delta_window_pct": math.nan,
+        "delta_steady_pct": math.nan,
     }
     if not res.collided:  # a run cut short has less time in the window: no comfort figures
-        last = metrics.summarize(res, window_s=_clip_window(res, comfort_window_s(run.run))).iloc[-1]
+        last = metrics.summarize(res, window_s=window).iloc[-1]
         row["rms_accel_last_mps2"] = float(last["rms_accel_mps2"])
         row["rms_jerk_last_mps3"] = float(last["rms_jerk_mps3"])
+        row["delta_window_pct"] = _delta_pct(float(last["rms_accel_mps2"]), published)
+        if steady is not None:
+            held = float(metrics.summarize(res, window_s=steady)["rms_accel_mps2"].iloc[-1])
+            row["rms_accel_last_steady_mps2"] = held
+            row["delta_steady_pct"] = _delta_pct(held, published)
     return row
 
 
-def metrics_table(runs: Sequence[Run]) -> pd.DataFrame:
-    """One row per (run, controller, time gap).
+def metrics_table(runs: Sequence[Run], detailed: Sequence[Run] = ()) -> pd.DataFrame:
+    """One row per (run, controller, time gap, plant): ``runs`` on the lag plant, then
+    ``detailed`` (the same runs with every follower on the detailed plant).
 
     Safety over every follower and the whole run: ``min_gap_m`` (smallest bumper gap),
     ``max_ttc_inv_1ps`` (largest closing TTC⁻¹), each with the car that has it
     (``*_car``, car 1 follows the leader), ``collisions`` and ``outcome`` (who hit whom,
-    when, how fast). Comfort of the last car in :func:`comfort_window_s`:
-    ``rms_accel_last_mps2``, ``rms_jerk_last_mps3`` (NaN in a run cut short by a collision).
-    ``paper_rms_accel_last_mps2``: the paper's published value where it has one.
+    when, how fast). Comfort of the last car in the paper's window ``comfort_window_s``
+    (:func:`comfort_window_s`): ``rms_accel_last_mps2``, ``rms_jerk_last_mps3``; in the
+    oscillations also in the steady window ``steady_window_s``
+    (:data:`cacc_mpc.paper.STEADY_OSCILLATION_WINDOW_S`, the oscillation settled over the whole
+    string): ``rms_accel_last_steady_mps2`` (NaN in a run cut short by a collision).
+    ``paper_rms_accel_last_mps2``: the paper's published value where it has one, and
+    ``delta_window_pct`` / ``delta_steady_pct`` the deviation of each window's value from it [%].
     """
-    return pd.DataFrame([metrics_row(r) for r in runs])
+    rows = [metrics_row(r) for r in runs] + [metrics_row(r, "detailed") for r in detailed]
+    return pd.DataFrame(rows)
 
 
 def metrics_markdown(table: pd.DataFrame) -> str:
     """``metrics.md``: a heading, what the columns cover, the table (4 significant digits)."""
     spans = {name: comfort_window_s(name) for name in paper.PAPER_RUNS}
     windows = ", ".join(f"{name}: {a:g}–{b:g} s" for name, (a, b) in spans.items())
+    steady = _span(paper.STEADY_OSCILLATION_WINDOW_S)
     lines = [
         "# Paper runs: safety and comfort per controller",
         "",
         "Safety over every follower and the whole run; `*_car` names the worst follower (car 1 follows the leader).",
-        f"RMS acceleration and jerk of the last car in the paper's window ({windows}).",
-        "`paper_rms_accel_last_mps2` is the paper's published value; – where the paper has none.",
+        f"RMS acceleration and jerk of the last car in the paper's window `comfort_window_s` ({windows}),",
+        f"and in the oscillations in the steady window `steady_window_s` ({steady} s, after the paper's window).",
+        "`paper_rms_accel_last_mps2` is the paper's published value (– where the paper has none);",
+        "`delta_window_pct` and `delta_steady_pct` are each window's deviation from it [%]. `plant`: the",
+        "followers' plant (`detailed`: the same run on the detailed plant).",
         "A run cut short by a collision has no comfort figures.",
         "",
         markdown_table(table),
@@ -365,7 +397,7 @@ def write_outputs(job: MainJob, out: Path) -> tuple[pd.DataFrame, list[Path]]:
     out.mkdir(parents=True, exist_ok=True)
     paper_reproduction.reproduction_table(job.runs).to_csv(out / "reproduction.csv", index=False)
     paper_reproduction.follower_table(job.runs).to_csv(out / "followers.csv", index=False)
-    table = metrics_table(job.runs)
+    table = metrics_table(job.runs, job.detailed)
     table.to_csv(out / "metrics.csv", index=False)
     (out / "metrics.md").write_text(metrics_markdown(table), encoding="utf-8")
     return table, save_figures(job, out)

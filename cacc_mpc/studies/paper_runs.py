@@ -79,7 +79,8 @@ def run_jobs(
     built = [job_scenario(job) for job in jobs]
 
     def done(n: int, total: int, k: int) -> None:
-        say(f"[{n}/{total}] done {jobs[k][0]} {jobs[k][1]} h={jobs[k][3]} s")
+        plant = jobs[k][5].get("plant")
+        say(f"[{n}/{total}] done {jobs[k][0]} {jobs[k][1]} h={jobs[k][3]} s" + (f", {plant} plant" if plant else ""))
 
     results = simulate_all(built, executor=chosen, workers=None if chosen == "serial" else workers, progress=done)
     return [Run(job[0], job[1], job[3], res) for job, res in zip(jobs, results, strict=True)]
