@@ -381,7 +381,11 @@ def test_cli_sweep_writes_tables_and_heatmaps(tmp_path, capsys):
     assert main(argv) == 2  # the tables are there: not overwritten without --force
     assert "pass --force" in capsys.readouterr().err
     assert main([*argv, "--force"]) == 0  # again: everything from the cache in OUT/cache
-    assert "(0 computed, 8 from the cache)" in capsys.readouterr().out
+    assert "(0 computed, 8 from the cache; metrics over the whole run)" in capsys.readouterr().out
+    assert set(pd.read_csv(out / "sweep.csv")["metric_window"]) == {"the whole run"}
+    assert main([*argv, "--force", "--window-s", "1", "4"]) == 0  # another window: other metrics, recomputed
+    assert "(8 computed, 0 from the cache; metrics over 1–4 s)" in capsys.readouterr().out
+    assert set(pd.read_parquet(out / "sweep.parquet")["metric_window"]) == {"1–4 s"}
 
 
 def test_cli_sweep_one_varying_name_draws_lines(tmp_path):

@@ -107,12 +107,18 @@ def write_tables(table: pd.DataFrame, out: Path, stem: str) -> tuple[list[Path],
     return files, notes
 
 
+def window_text(window_s: tuple[float, float] | None) -> str:
+    """How a table names its metric window: ``"the whole run"`` or ``"130–210 s"``."""
+    return "the whole run" if window_s is None else f"{window_s[0]:g}–{window_s[1]:g} s"
+
+
 def _status_line(table: pd.DataFrame) -> str:
     counts = table["status"].value_counts()
     parts = [f"{int(counts.get(s, 0))} {s}" for s in ("ok", "collision", "error")]
     return (
         f"{len(table)} runs: {', '.join(parts)} "
-        f"({table.attrs.get('computed', 0)} computed, {table.attrs.get('cached', 0)} from the cache)"
+        f"({table.attrs.get('computed', 0)} computed, {table.attrs.get('cached', 0)} from the cache; "
+        f"metrics over {window_text(table.attrs.get('window_s'))})"
     )
 
 
@@ -169,6 +175,7 @@ def _sweep(args: argparse.Namespace) -> int:
     # disk, a file-size limit) leaves --out as it was, with no truncated file and no table that
     # would refuse the rerun (the runs themselves are in the cache)
     tables = ["sweep.csv", "sweep.parquet"]
+    table.insert(len(table.columns), "metric_window", window_text(window))  # the window, in the table itself
     with staged_outputs(out, order=tables, replaces=[*tables, *figures], prefix=".cacc-mpc-sweep-") as stage:
         staged, notes = write_tables(table, stage, "sweep")
         figure_paths, plot_notes = plot_sweep(table, list(grid), args.metric, stage)

@@ -580,7 +580,12 @@ def sweep(
 
     table = _table(runs, records, spec)
     table.attrs.update(
-        {"computed": computed, "cached": cached, "cache_dir": None if cache is None else str(cache.path)}
+        {
+            "computed": computed,
+            "cached": cached,
+            "cache_dir": None if cache is None else str(cache.path),
+            "window_s": spec.window_s,
+        }
     )
     return table
 
