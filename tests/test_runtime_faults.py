@@ -446,7 +446,8 @@ def test_a_sweep_started_with_stdout_or_stderr_closed_is_no_traceback(tmp_path, 
     assert (tmp_path / "out" / "sweep.csv").is_file()
     if closed == "2>&-":
         assert (
-            done.stdout.decode().splitlines()[0] == "1 runs: 1 ok, 0 collision, 0 error (1 computed, 0 from the cache; metrics over the whole run)"
+            done.stdout.decode().splitlines()[0]
+            == "1 runs: 1 ok, 0 collision, 0 error (1 computed, 0 from the cache; metrics over the whole run)"
         )
 
 
