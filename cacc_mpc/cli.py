@@ -182,7 +182,7 @@ def _run(args: argparse.Namespace) -> int:
     span = "the whole run" if window is None else f"{window[0]:g}–{window[1]:g} s"
     print(f"{scenario.name}: {scenario.description} (metrics over {span}; seed {scenario.seed})")
     print(table.to_string(index=False, float_format=lambda v: f"{v:.4g}"))
-    print(f"wall time {result.wall_time_s:.2f} s; wrote {out}/{', '.join((*written, *RUN_TABLES))}")
+    print(f"wall time {result.wall_time_s:.2f} s ({load_text()}); wrote {out}/{', '.join((*written, *RUN_TABLES))}")
     if result.collisions:
         hits = metrics.collision_table(result)
         print(
@@ -194,6 +194,16 @@ def _run(args: argparse.Namespace) -> int:
         )
         return EXIT_COLLISION
     return 0
+
+
+def load_text() -> str:
+    """The machine's load for a timing line: ``"load average 1.3 on 2 CPUs"`` (the 1-minute
+    average of :func:`os.getloadavg`; ``"load unknown"`` where the system has none)."""
+    try:
+        load = os.getloadavg()[0]
+    except (AttributeError, OSError):
+        return "load unknown"
+    return f"load average {load:.1f} on {os.cpu_count() or 1} CPUs"
 
 
 def _cpu_s() -> float:
@@ -244,7 +254,10 @@ def _reproduce(args: argparse.Namespace) -> int:
             paper_reproduction.reproduction_table(job.runs), doc, job.runs, template_path=template, progress=say
         )
         print(f"wrote {doc}")
-    say(f"done in {time.perf_counter() - start:.0f} s wall, {_cpu_s() - cpu:.0f} s CPU (worker processes included)")
+    say(
+        f"done in {time.perf_counter() - start:.0f} s wall, {_cpu_s() - cpu:.0f} s CPU (worker processes included; "
+        f"{load_text()})"
+    )
     return 0
 
 

@@ -83,9 +83,19 @@ class Result:
     range_rate_mps: np.ndarray
     ttc_inv_1ps: np.ndarray
     mode: np.ndarray
+    """:class:`~cacc_mpc.controllers.Mode` code per vehicle and step (int8): 0 imposed (the
+    leader), 1 speed (cruise), 2 linear and 3 parabolic transitional manoeuvre, 4 spacing,
+    5 spacing on degraded inputs, 6 MPC; :data:`MODE_NAMES` names them (``mode_name`` in the
+    long tables)."""
     msg_age_s: np.ndarray
     solve_time_s: np.ndarray
+    """Wall-clock time of the controller's computation at its instants [s] (NaN between
+    them and for closed-form laws)."""
     solver_status: np.ndarray
+    """:class:`~cacc_mpc.controllers.SolverStatus` code per vehicle and step (int8): 0 none
+    (a closed-form law, nothing solved), 1 optimal, 2 fallback (the solver failed or was
+    infeasible and the controller's fallback command was applied); :data:`SOLVER_STATUS_NAMES`
+    names them (``solver_status_name`` in the long tables)."""
     mu: np.ndarray
     mu_estimate: np.ndarray
     vehicle_length_m: np.ndarray
