@@ -37,7 +37,7 @@ from typing import Any
 import numpy as np
 
 from ..controllers.base import ControllerConfig, controller_config
-from ..errors import CaccError, ConfigError
+from ..errors import CaccError, ConfigError, did_you_mean
 from ..scenario import Scenario, VehicleSpec
 
 ScenarioSource = Scenario | Callable[..., Scenario]
@@ -161,6 +161,19 @@ def apply_name(scenario: Scenario, name: str, value: Any) -> Scenario:
     return _replace_path(scenario, parts, value, name)
 
 
+def names_summary(names: Iterable[str]) -> str:
+    """A short list of grid names: the undotted ones, then each dotted group as
+    ``prefix.* (n fields)`` (``controller.* (22 fields)``), so an error stays a line."""
+    names = sorted(set(names))
+    groups: dict[str, int] = {}
+    for name in names:
+        if "." in name:
+            prefix = name.split(".", 1)[0]
+            groups[prefix] = groups.get(prefix, 0) + 1
+    plain = [n for n in names if "." not in n]
+    return ", ".join(plain) + "; and the fields " + ", ".join(f"{p}.* ({n})" for p, n in groups.items())
+
+
 class GridSpec:
     """A validated grid over a scenario or a factory.
 
@@ -194,8 +207,11 @@ class GridSpec:
         self.valid_names = self._valid_names()
         unknown = [n for n in self.values if n not in self.valid_names]
         if unknown:
-            valid = ", ".join(sorted(self.valid_names))
-            raise ConfigError(f"unknown grid name(s) {', '.join(map(repr, unknown))}; valid names: {valid}")
+            raise ConfigError(
+                f"unknown grid name(s) {', '.join(map(repr, unknown))}{did_you_mean(unknown[0], self.valid_names)}; "
+                f"valid names ({len(self.valid_names)}): {names_summary(self.valid_names)} "
+                "(GridSpec(scenario, {}).valid_names lists every one)"
+            )
 
     @property
     def names(self) -> list[str]:
