@@ -323,6 +323,14 @@ def test_a_reloaded_scenario_runs_bit_identically(label, tmp_path):
     _assert_same_run(cacc_mpc.simulate(sc), cacc_mpc.simulate(back))
 
 
+@pytest.mark.parametrize("name", sorted(scenarios.SCENARIOS))
+def test_every_built_in_scenario_reloaded_gives_the_same_run(name):
+    # each factory at its defaults (its first 12 s: every car, channel and sensor is drawn)
+    sc = dataclasses.replace(scenarios.SCENARIOS[name](), duration_s=12.0)
+    back = Scenario.from_toml(sc.to_toml())
+    _assert_same_run(cacc_mpc.simulate(sc), cacc_mpc.simulate(back))
+
+
 # --------------------------------------------------------------------------- sources and files
 
 
