@@ -54,6 +54,8 @@ import numpy as np
 
 from .channel import V2VMessage, V2VNetwork
 from .controllers.base import (
+    BatchInputs,
+    BatchLaw,
     Command,
     Controller,
     ControllerContext,
@@ -164,13 +166,62 @@ observation, its controller's ``step``, whether a solver fault is scheduled for 
 it declares diagnostics."""
 
 
-def _sample_schedule(periods: list[int], members: list[_Member]) -> tuple[int, list[list[_Member]]] | None:
-    """(cycle, followers due at each step of the cycle) for sample periods in steps; None if
+class _Batch:
+    """A run of consecutive followers ``lo ≤ j < hi`` of one controller class and one sample
+    period whose class steps them at once (:class:`~cacc_mpc.controllers.base.BatchLaw`)."""
+
+    def __init__(self, law: BatchLaw, members: list[_Member], period: int) -> None:
+        self.law = law
+        self.members = members
+        self.period = period
+        self.lo, self.hi = members[0][0], members[-1][0] + 1
+        self.vehicles = slice(self.lo + 1, self.hi + 1)
+        self.zeros = [0] * len(members)
+        self.trues, self.falses = [True] * len(members), [False] * len(members)
+
+
+def _batches(
+    controllers: list[Controller], observations: list[Observation], members: list[_Member], periods: list[int]
+) -> list[_Batch]:
+    """The batches of a run: each maximal run of consecutive followers with the same
+    controller class and sample period, none of them with a solver fault or declared
+    diagnostics, whose class offers ``batch`` and accepts them (two or more followers)."""
+    out: list[_Batch] = []
+    j, nf = 0, len(controllers)
+    while j < nf:
+        cls, period = type(controllers[j]), periods[j]
+        end = j + 1
+        while end < nf and type(controllers[end]) is cls and periods[end] == period:
+            end += 1
+        run = [m for m in members[j:end] if not (m[4] or m[5])]
+        make = getattr(cls, "batch", None)
+        if callable(make) and len(run) == end - j and end - j >= 2:
+            law = make(controllers[j:end], observations[j:end])
+            if law is not None:
+                out.append(_Batch(law, run, period))
+        j = end
+    return out
+
+
+_Due = tuple[list[_Member], list[_Batch]]
+"""The followers due at a step that step on their own, and the batches due."""
+
+
+def _due_at(step: int, members: list[_Member], periods: list[int], batches: list[_Batch]) -> _Due:
+    batched = {m[0] for b in batches for m in b.members}
+    alone = [m for m, p in zip(members, periods, strict=True) if step % p == 0 and m[0] not in batched]
+    return alone, [b for b in batches if step % b.period == 0]
+
+
+def _sample_schedule(
+    periods: list[int], members: list[_Member], batches: list[_Batch]
+) -> tuple[int, list[_Due]] | None:
+    """(cycle, what is due at each step of the cycle) for sample periods in steps; None if
     the cycle would exceed :data:`MAX_SCHEDULE_STEPS`."""
     cycle = math.lcm(*periods)
     if cycle > MAX_SCHEDULE_STEPS:
         return None
-    return cycle, [[m for m, p in zip(members, periods, strict=True) if r % p == 0] for r in range(cycle)]
+    return cycle, [_due_at(r, members, periods, batches) for r in range(cycle)]
 
 
 def _fault_injectors(
@@ -274,7 +325,11 @@ class _Run:
             (j, j + 1, self.observations[j], self.steps[j], self.injectors[j] is not None, self.logs_more[j])
             for j in range(nf)
         ]
-        self.schedule = _sample_schedule(self.periods, self.members)
+        self.batches = _batches(self.controllers, self.observations, self.members, self.periods)
+        self.batched = [False] * n
+        """Whether vehicle i's held command came from its batch (then it is ``cmd[i]``, with no plan)."""
+        self.schedule = _sample_schedule(self.periods, self.members, self.batches)
+        self._targets = np.arange(nf)
         self.collisions: list[Collision] = []
         self.mode = [int(Mode.IMPOSED)] + [0] * nf
         self.status = [0] * n
@@ -302,14 +357,48 @@ class _Run:
         self.network.deliver(k)
 
     # 3. control -------------------------------------------------------------------------
-    def due(self, k: int) -> list[_Member]:
-        """The followers whose sample instant step ``k`` is."""
+    def due(self, k: int) -> _Due:
+        """The followers whose sample instant step ``k`` is: those that step on their own,
+        and the batches."""
         if self.schedule is not None:
             cycle, due = self.schedule
             return due[k % cycle]
-        return [self.members[j] for j, p in enumerate(self.periods) if k % p == 0]
+        return _due_at(k, self.members, self.periods, self.batches)
 
     def control(self, k: int, t: float) -> None:
+        alone, batches = self.due(k)
+        if batches:
+            alone = self._control_batches(batches, t, alone)
+        if alone:
+            self._control_each(alone, k, t)
+
+    def _control_batches(self, batches: list[_Batch], t: float, alone: list[_Member]) -> list[_Member]:
+        """Step every due batch; the members of a batch that declined this instant join
+        ``alone`` (returned) to step on their own."""
+        ranges, rates = np.array(self.ranges), np.array(self.rates)
+        ahead = self.lane.ahead
+        targets = self._targets if self.lane.chain else np.array(ahead[1:])
+        speeds = self.v[1:]
+        cmd, mode, status, batched = self.cmd, self.mode, self.status, self.batched
+        for batch in batches:
+            lo, hi, vehicles = batch.lo, batch.hi, batch.vehicles
+            out = batch.law.step(BatchInputs(t, speeds[lo:hi], ranges[lo:hi], rates[lo:hi], targets[lo:hi]))
+            if out is None:
+                batched[vehicles] = batch.falses
+                alone = sorted(alone + batch.members)
+                continue
+            accel, modes = out
+            if not np.isfinite(accel).all():
+                m = int(np.flatnonzero(~np.isfinite(accel))[0])
+                raise _nonfinite_command(self.scenario, lo + m + 1, t, Command(float(accel[m]), int(modes[m])))
+            cmd[vehicles] = accel
+            mode[vehicles] = modes.tolist()
+            status[vehicles] = batch.zeros
+            batched[vehicles] = batch.trues
+        return alone
+
+    def _control_each(self, due: list[_Member], k: int, t: float) -> None:
+        """Each due follower's own ``step`` on its observation."""
         xl, vl, al, _ = self.lists
         ranges, rates = self.ranges, self.rates
         muh = self.sensors.mu_estimate_list()
@@ -318,8 +407,8 @@ class _Run:
         platoon_leader = network.platoon_leader_inbox
         held, cmd, mode, status = self.held, self.cmd, self.mode, self.status
         isnan, isfinite = math.isnan, math.isfinite
-        schedule = self.schedule
-        for j, i, obs, step, faulted, logs_more in schedule[1][k % schedule[0]] if schedule else self.due(k):
+        batched = self.batched
+        for j, i, obs, step, faulted, logs_more in due:
             obs.time_s = t
             obs.position_m = xl[i]
             obs.speed_mps = vl[i]
@@ -340,6 +429,7 @@ class _Run:
             except (AttributeError, TypeError):
                 raise _broken_contract(self.scenario, i, t, self.controllers[j], command) from None
             held[j] = command
+            batched[i] = False
             cmd[i] = command.accel_mps2
             mode[i] = command.mode
             status[i] = command.status
@@ -376,16 +466,23 @@ class _Run:
         """State, held command and plan of every connected vehicle whose broadcast instant it
         is (the leader's command is its acceleration; a vehicle is silent until it enters the
         lane and keeps sending after it has left it)."""
-        xl, vl, al, _ = self.lists
-        entry = self.lane.entry_step
         for s in self.network.broadcasting(k):
-            if k < entry[s]:
-                self.network.send(s, None)
-            elif s == 0:
-                self.network.send(0, V2VMessage(0, t, xl[0], vl[0], al[0], al[0], self.length_list[0]))
-            else:
-                hc = self.held[s - 1]
-                self.network.send(s, V2VMessage(s, t, xl[s], vl[s], al[s], hc.accel_mps2, self.length_list[s], hc.plan))
+            self.network.send(s, self._message(s, k, t))
+
+    def _message(self, s: int, k: int, t: float) -> V2VMessage | None:
+        """What vehicle ``s`` broadcasts at step ``k`` (None: silent, not yet in the lane):
+        the one place a message is built."""
+        if k < self.lane.entry_step[s]:
+            return None
+        xl, vl, al, _ = self.lists
+        if s == 0:
+            accel_cmd, plan = al[0], None
+        elif self.batched[s]:
+            accel_cmd, plan = float(self.cmd[s]), None
+        else:
+            held = self.held[s - 1]
+            accel_cmd, plan = held.accel_mps2, held.plan
+        return V2VMessage(s, t, xl[s], vl[s], al[s], accel_cmd, self.length_list[s], plan)
 
     # 5. record --------------------------------------------------------------------------
     def record(self, k: int, t: float) -> None:

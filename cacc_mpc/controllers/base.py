@@ -20,6 +20,8 @@ from dataclasses import dataclass
 from enum import IntEnum
 from typing import TYPE_CHECKING, Any, ClassVar, NamedTuple, Protocol, TypeVar
 
+import numpy as np
+
 from ..errors import ConfigError, did_you_mean
 from ..registry import Registry
 from ..validation import POSITIVE, Constraints, Settings
@@ -143,6 +145,38 @@ class SolverFaultTarget(Protocol):
     not have the method and never hear of the fault."""
 
     def inject_solver_fault(self, active: bool) -> None: ...
+
+
+class BatchInputs(NamedTuple):
+    """What a :class:`BatchLaw` sees at one sample instant: one entry per member of its group,
+    in the order the group was built (the fields of :class:`Observation` of the same names)."""
+
+    time_s: float
+    speed_mps: np.ndarray
+    range_m: np.ndarray
+    """Radar range R [m] (NaN: no target)."""
+    range_rate_mps: np.ndarray
+    target_id: np.ndarray
+    """Vehicle index of each member's radar target (meaningful where R is not NaN)."""
+
+
+class BatchLaw(Protocol):
+    """Optional: the members of a group stepped at once, for a law that is a few array
+    operations over vehicles (a closed-form law: status :attr:`SolverStatus.NONE`, no solve
+    time, no iterations, no plan, no diagnostics).
+
+    A controller class offers it by a classmethod ``batch(controllers, observations) ->
+    BatchLaw | None``: its objects of one run with the same sample period, and their
+    observations (for fields that stay the same all run, such as ``set_speed_mps``); None
+    when they cannot be batched. The per-car :meth:`Controller.step` stays the contract: the
+    batch gives, to the last bit, the commands the members' ``step`` would give.
+    """
+
+    def step(self, inputs: BatchInputs) -> tuple[np.ndarray, np.ndarray] | None:
+        """(a_des [m/s²], :class:`Mode` codes) of every member at this instant; or None when
+        this instant needs each member's own ``step`` (e.g. a radar without a target), in
+        which case the members' own state has been brought up to date first."""
+        ...
 
 
 class ControllerContext(NamedTuple):

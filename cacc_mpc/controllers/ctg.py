@@ -47,11 +47,14 @@ measures and the set-speed cap does not act, the law is eq. controller_CTH exact
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
+import numpy as np
+
 from ..validation import POSITIVE, Constraints
-from .base import Command, ControllerContext, Mode, Observation, clip, register
+from .base import BatchInputs, Command, ControllerContext, Mode, Observation, clip, register
 from .degraded import RADAR_HELD, RADAR_MEASURED, RadarHold
 from .settings import SetSpeedCapSettings, SpacingSettings, TargetLossSettings
 
@@ -113,6 +116,14 @@ class CTGController:
         """Forget the last radar measurement."""
         self.radar.reset()
 
+    @classmethod
+    def batch(cls, controllers: Sequence[CTGController], observations: Sequence[Observation]) -> CTGBatch | None:
+        """The law of all ``controllers`` at once (:class:`~cacc_mpc.controllers.base.BatchLaw`);
+        None if one of them is of a subclass with a law of its own."""
+        if any(type(c).step is not CTGController.step for c in controllers):
+            return None
+        return CTGBatch(controllers, observations)
+
     def step(self, observation: Observation) -> Command:
         c = self.config
         radar = self.radar.update(observation)
@@ -130,3 +141,59 @@ class CTGController:
             if cruise < a:
                 a, mode = cruise, Mode.SPEED
         return Command(clip(a, c.accel_min_mps2, c.accel_max_mps2), mode)
+
+
+class CTGBatch:
+    """Eq. controller_CTH with the set-speed cap for a group of :class:`CTGController` at once
+    (:class:`~cacc_mpc.controllers.base.BatchLaw`): while every member's radar measures, the
+    command of member m is
+
+    .. math::
+        a_m = \\mathrm{clip}\\left(\\min\\left(\\frac{\\dot R_m - \\lambda_m (d_{min,m} + h_m v_m - R_m)}{h_m},\\;
+              k_m (v_{set,m} - v_m)\\right), a_{min,m}, a_{max,m}\\right)
+
+    (the minimum only where ``cap_at_set_speed``), by the same floating-point operations in
+    the same order as :meth:`CTGController.step`, so the same values to the last bit. An
+    instant at which a member has no radar target (a dropout, nobody ahead, out of range)
+    goes to the members' own ``step`` (the radar hold and the target-loss schedule), after
+    each member's hold has been told of its last sample measured here."""
+
+    def __init__(self, controllers: Sequence[CTGController], observations: Sequence[Observation]) -> None:
+        configs = [c.config for c in controllers]
+        self._holds = [c.radar for c in controllers]
+        self._time_gap_s = np.array([c.time_gap_s for c in configs])
+        self._gain_lambda_1ps = np.array([c.gain_lambda_1ps for c in configs])
+        self._standstill_gap_m = np.array([c.standstill_gap_m for c in configs])
+        self._speed_gain_1ps = np.array([c.speed_gain_1ps for c in configs])
+        self._set_speed_mps = np.array([o.set_speed_mps for o in observations])
+        self._capped = np.array([c.cap_at_set_speed for c in configs])
+        self._accel_min_mps2 = np.array([c.accel_min_mps2 for c in configs])
+        self._accel_max_mps2 = np.array([c.accel_max_mps2 for c in configs])
+        self._last: tuple[float, np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
+        """(t, R, Ṙ, target, v) of the last instant stepped here, not yet told to the holds."""
+
+    def step(self, inputs: BatchInputs) -> tuple[np.ndarray, np.ndarray] | None:
+        """(a_des, mode codes) of every member, or None (some radar without a target)."""
+        range_m = inputs.range_m
+        if np.isnan(range_m).any():
+            self._tell_holds()
+            return None
+        speed = inputs.speed_mps
+        h = self._time_gap_s
+        accel = (inputs.range_rate_mps - self._gain_lambda_1ps * (self._standstill_gap_m + h * speed - range_m)) / h
+        cruise = self._speed_gain_1ps * (self._set_speed_mps - speed)
+        speed_control = self._capped & (cruise < accel)
+        accel = np.where(speed_control, cruise, accel)
+        np.minimum(np.maximum(accel, self._accel_min_mps2, out=accel), self._accel_max_mps2, out=accel)
+        self._last = (inputs.time_s, range_m, inputs.range_rate_mps, inputs.target_id, speed.copy())
+        return accel, np.where(speed_control, int(Mode.SPEED), int(Mode.SPACING))
+
+    def _tell_holds(self) -> None:
+        """Give every member's radar hold the last sample measured here (what its own
+        ``update`` would have remembered)."""
+        if self._last is None:
+            return
+        time_s, *columns = self._last
+        for hold, r, rdot, target, v in zip(self._holds, *(c.tolist() for c in columns), strict=True):
+            hold.measured(time_s, r, rdot, target, v)
+        self._last = None

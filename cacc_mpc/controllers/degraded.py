@@ -180,15 +180,9 @@ class RadarHold:
         """Classify this sample and, when HELD or LOST, compute the estimate or the ceiling."""
         r = observation.range_m
         if r == r:  # measured: remember it, nothing else to do
-            self._time0_s, self._range0_m = observation.time_s, r
-            self._range_rate0_mps, self._target0 = observation.range_rate_mps, observation.target_id
-            if self.hold_predecessor_speed:
-                self._speed0_mps = observation.speed_mps
-                self._track = (observation.time_s, r, observation.range_rate_mps)
-            if self.state is not RADAR_MEASURED:
-                self.state, self.accel_ceiling_mps2 = RADAR_MEASURED, math.inf
-                self._v2v_tracking = self.max_message_age_s is not None and self.hold_s > 0.0
-            return RADAR_MEASURED
+            return self.measured(
+                observation.time_s, r, observation.range_rate_mps, observation.target_id, observation.speed_mps
+            )
         t0 = self._time0_s
         if t0 != t0:
             self.state = RADAR_NONE
@@ -206,6 +200,22 @@ class RadarHold:
             return self._held(t, v2v, 0.0)
         self._v2v_tracking = False
         return self._lose(t - max(t0 + self.hold_s, self._held_until_s), observation.speed_mps)
+
+    def measured(
+        self, time_s: float, range_m: float, range_rate_mps: float, target_id: int, speed_mps: float
+    ) -> RadarState:
+        """Remember a valid radar sample (t₀, R₀, Ṙ₀, its target, the ego speed): what
+        :meth:`update` does with one, and what a batch of laws (:class:`~cacc_mpc.controllers.base.BatchLaw`)
+        replays for its members' last sample before they step on their own again."""
+        self._time0_s, self._range0_m = time_s, range_m
+        self._range_rate0_mps, self._target0 = range_rate_mps, target_id
+        if self.hold_predecessor_speed:
+            self._speed0_mps = speed_mps
+            self._track = (time_s, range_m, range_rate_mps)
+        if self.state is not RADAR_MEASURED:
+            self.state, self.accel_ceiling_mps2 = RADAR_MEASURED, math.inf
+            self._v2v_tracking = self.max_message_age_s is not None and self.hold_s > 0.0
+        return RADAR_MEASURED
 
     def _v2v_estimate(self, observation: Observation) -> tuple[float, float] | None:
         """(R̂, Ṙ̂) from a fresh message of the predecessor (dead-reckoned), else None."""

@@ -16,11 +16,13 @@ A timing: the runs are timed here, in this process, never through a sweep's pool
 from __future__ import annotations
 
 import contextlib
+import functools
 import math
 import os
 import platform
 import statistics
 import time
+import tracemalloc
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -32,6 +34,7 @@ from ..controllers.base import ControllerContext, Observation
 from ..errors import SimulationError
 from ..leader import leader_trajectory
 from ..plants import PlantGroups
+from ..result import Result
 from ..scenario import Scenario
 from ..simulation import simulate
 from .markdown import write_text
@@ -39,12 +42,18 @@ from .markdown import write_text
 NAME = "loop_speed.md"
 N_VEHICLES = 8
 TIME_GAP_S = 1.2
+FLEET_SIZES = (4, 8, 16, 32, 64)
+"""Platoon sizes (cars, leader included) of the scaling table."""
+TARGET_OVER_PLAIN = 2.0
+"""Budget: the harness at most this many times the plain Python loop's CPU time, at every size."""
+TARGET_OVER_BARE_64 = 4.0
+"""Budget: the harness at most this many times the vectorised loop's CPU time at 64 cars."""
 
 
-def oscillation(duration_s: float = 300.0) -> Scenario:
-    """The run both loops integrate."""
+def oscillation(duration_s: float = 300.0, n_vehicles: int = N_VEHICLES) -> Scenario:
+    """The run the loops integrate (``n_vehicles`` cars, leader included)."""
     return scenarios.paper_oscillation(
-        n_vehicles=N_VEHICLES, controller="ctg", time_gap_s=TIME_GAP_S, duration_s=duration_s
+        n_vehicles=n_vehicles, controller="ctg", time_gap_s=TIME_GAP_S, duration_s=duration_s
     )
 
 
@@ -82,6 +91,58 @@ def bare_ctg_loop(scenario: Scenario) -> np.ndarray:
             x[0], v[0], a[0] = lx[k + 1], lv[k + 1], la[k + 1]
     if not math.isfinite(speeds.sum()):
         raise SimulationError("the bare NumPy loop diverged (non-finite speeds)")
+    return speeds
+
+
+def plain_ctg_loop(scenario: Scenario) -> np.ndarray:
+    """Integrate ``scenario`` (CTG followers, lag plant) car by car in plain Python floats and
+    return the speeds (vehicles × steps): the same law and the same exact lag discretisation
+    as :func:`bare_ctg_loop`, a ``for`` loop over the vehicles instead of array operations
+    (what a researcher writes first), keeping the state it computes (position, speed,
+    acceleration and command of every car at every step, as the harness records them). The
+    cars are visited from the back of the platoon, so that each law reads the state of the
+    car ahead before that car is advanced."""
+    dt, n_steps = scenario.step_s, scenario.n_steps
+    t = np.arange(n_steps) * dt
+    lx, lv, la = (
+        row.tolist() for row in leader_trajectory(scenario.leader.profile, scenario.leader.initial_position_m, t)
+    )
+    f = scenario.followers
+    laws: list[Any] = [c.controller for c in f]
+    h = [0.0] + [law.time_gap_s for law in laws]
+    lam = [0.0] + [law.gain_lambda_1ps for law in laws]
+    d0 = [0.0] + [law.standstill_gap_m for law in laws]
+    length = [scenario.leader.length_m] + [c.length_m for c in f]
+    decay = [0.0] + [math.exp(-dt / c.plant.lag_s) for c in f]
+    c_v = [0.0] + [c.plant.lag_s * (1 - d) for c, d in zip(f, decay[1:], strict=True)]
+    c_x = [0.0] + [c.plant.lag_s * (dt - c.plant.lag_s * (1 - d)) for c, d in zip(f, decay[1:], strict=True)]
+    x = [lx[0]]
+    for i, c in enumerate(f, 1):
+        x.append(x[i - 1] - length[i - 1] - c.initial_gap_m)
+    v = [lv[0]] + [c.initial_speed_mps for c in f]
+    a = [0.0] * (len(f) + 1)
+    tyre = scenario.road.mu * 9.81
+    low, high = -min(5.0, tyre), min(2.0, tyre)
+    half_dt2 = 0.5 * dt * dt
+    rows = []
+    u_all = [la[0]] + [0.0] * len(f)
+    back = range(len(f), 0, -1)
+    for k in range(n_steps):
+        state = (x[:], v[:], a[:])
+        for i in back:
+            u = ((v[i - 1] - v[i]) - lam[i] * (d0[i] + h[i] * v[i] - (x[i - 1] - length[i - 1] - x[i]))) / h[i]
+            u_all[i] = u = low if u < low else high if u > high else u
+            da = a[i] - u
+            x[i] += v[i] * dt + half_dt2 * u + da * c_x[i]
+            v[i] += u * dt + da * c_v[i]
+            a[i] = u + da * decay[i]
+        rows.append((*state, u_all[:]))
+        if k + 1 < n_steps:
+            x[0], v[0], a[0] = lx[k + 1], lv[k + 1], la[k + 1]
+            u_all[0] = a[0]
+    speeds = np.array([row[1] for row in rows]).T
+    if not math.isfinite(speeds.sum()):
+        raise SimulationError("the plain Python loop diverged (non-finite speeds)")
     return speeds
 
 
@@ -146,6 +207,97 @@ def measure(duration_s: float, rounds: int) -> dict[str, float]:
         "ratio_max": max(ratios),
         "n_steps": scenario.n_steps,
     }
+
+
+def _cpu_s(run: Callable[[], object]) -> float:
+    """CPU time [s] of ``run()`` in this process (``time.process_time``: the machine's other
+    work does not count, as wall time would on a shared machine)."""
+    start = time.process_time()
+    run()
+    return time.process_time() - start
+
+
+def measure_sizes(duration_s: float, rounds: int, sizes: tuple[int, ...] = FLEET_SIZES) -> list[dict[str, float]]:
+    """Per platoon size: median CPU times [s] of the harness, the vectorised loop and the plain
+    Python loop over the same run, and the medians of the per-round ratios harness / loop.
+    The three take turns within each round, the order rotating from round to round; the
+    loops' speeds are checked against the harness's (1e-9 m/s) before anything is timed."""
+    rows = []
+    for n in sizes:
+        scenario = oscillation(duration_s, n)
+        speeds = simulate(scenario).speed_mps
+        np.testing.assert_allclose(bare_ctg_loop(scenario), speeds, atol=1e-9)
+        np.testing.assert_allclose(plain_ctg_loop(scenario), speeds, atol=1e-9)
+        runs: dict[str, Callable[[], object]] = {
+            "harness": functools.partial(simulate, scenario),
+            "bare": functools.partial(bare_ctg_loop, scenario),
+            "plain": functools.partial(plain_ctg_loop, scenario),
+        }
+        names = list(runs)
+        times: dict[str, list[float]] = {name: [] for name in names}
+        for k in range(rounds):
+            for name in names[k % 3 :] + names[: k % 3]:
+                times[name].append(_cpu_s(runs[name]))
+        rows.append(
+            {
+                "n_vehicles": n,
+                "n_steps": scenario.n_steps,
+                **{f"{name}_s": statistics.median(values) for name, values in times.items()},
+                "over_bare": statistics.median(h / b for h, b in zip(times["harness"], times["bare"], strict=True)),
+                "over_plain": statistics.median(h / p for h, p in zip(times["harness"], times["plain"], strict=True)),
+            }
+        )
+    return rows
+
+
+def recorded_bytes_per_car_step(result: Result) -> float:
+    """Bytes of the vehicle × step arrays a :class:`~cacc_mpc.result.Result` holds, per car and
+    step (every signal, diagnostic and plant signal): the constant of a run's memory, which
+    grows as cars × steps."""
+    n, steps = result.position_m.shape
+    arrays = [v for v in vars(result).values() if isinstance(v, np.ndarray) and v.shape == (n, steps)]
+    arrays += [v for d in (result.diagnostics, result.plant_signals) for v in d.values()]
+    return sum(a.nbytes for a in arrays) / (n * steps)
+
+
+def traced_peak_bytes(scenario: Scenario) -> int:
+    """Peak bytes allocated through Python's allocator (:mod:`tracemalloc`, NumPy's arrays
+    included) while ``scenario`` runs and its result is built."""
+    tracemalloc.start()
+    try:
+        tracemalloc.reset_peak()
+        simulate(scenario)
+        return tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+
+
+def measure_memory(n_vehicles: int = 64, durations_s: tuple[float, float] = (10.0, 20.0)) -> dict[str, Any]:
+    """The recorded bytes per car-step and the peak memory of two runs of ``n_vehicles`` cars
+    that differ in duration only, with the slope between them per car-step (the memory a
+    further car-step costs) and, for linearity in cars, the peak of a run of half the cars."""
+    short, long = (oscillation(d, n_vehicles) for d in durations_s)
+    half = oscillation(durations_s[1], n_vehicles // 2)
+    peaks = [traced_peak_bytes(s) for s in (short, long, half)]
+    slope = (peaks[1] - peaks[0]) / (n_vehicles * (long.n_steps - short.n_steps))
+    return {
+        "n_vehicles": n_vehicles,
+        "durations_s": durations_s,
+        "recorded": recorded_bytes_per_car_step(simulate(short)),
+        "peak_short": peaks[0],
+        "peak_long": peaks[1],
+        "peak_half": peaks[2],
+        "slope": slope,
+        "per_car_step_long": peaks[1] / (n_vehicles * long.n_steps),
+        "per_car_step_half": peaks[2] / (n_vehicles // 2 * half.n_steps),
+    }
+
+
+def load() -> str:
+    """The machine's load averages over 1, 5 and 15 minutes (``os.getloadavg``)."""
+    with contextlib.suppress(OSError, AttributeError):
+        return ", ".join(f"{x:.2f}" for x in os.getloadavg())
+    return "not available"
 
 
 def _command(duration_s: float, rounds: int) -> str:
