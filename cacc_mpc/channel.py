@@ -500,17 +500,22 @@ class V2VNetwork:
 
     def deliver(self, step: int) -> None:
         """Put every message whose arrival step has come into its receiver's inbox."""
-        arrival, n = self._arrival_step, len(self._arrival_step)
-        while self._next < n and arrival[self._next] <= step:
-            sender, receiver = self.links[self._link_of[self._next]]
-            bcast = self._bcast_of[self._next]
-            self._next += 1
-            left = self._deliveries_left[sender]
+        arrival, nxt = self._arrival_step, self._next
+        n = len(arrival)
+        if nxt >= n or arrival[nxt] > step:  # most steps: nothing arrives
+            return
+        links, link_of, bcast_of, pending = self.links, self._link_of, self._bcast_of, self._pending
+        deliveries_left, route, ahead = self._deliveries_left, self._route, self._ahead
+        while nxt < n and arrival[nxt] <= step:
+            sender, receiver = links[link_of[nxt]]
+            bcast = bcast_of[nxt]
+            nxt += 1
+            left = deliveries_left[sender]
             left[bcast] -= 1
-            msg = self._pending[(sender, bcast)] if left[bcast] else self._pending.pop((sender, bcast))
-            if msg is None:
-                continue
-            self._route(sender, receiver, msg, self._ahead)
+            msg = pending[(sender, bcast)] if left[bcast] else pending.pop((sender, bcast))
+            if msg is not None:
+                route(sender, receiver, msg, ahead)
+        self._next = nxt
 
     def _route(self, sender: int, receiver: int, msg: V2VMessage, ahead: list[int]) -> None:
         """A delivered message: kept as the newest of its link (a late one never replaces a

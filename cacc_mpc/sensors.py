@@ -221,6 +221,28 @@ class SensorSuite:
             ]
         return [r for r, _ in readings], [rate for _, rate in readings]
 
+    def radar_arrays(
+        self, step: int, gaps_m: np.ndarray | list[float], speeds_mps: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`radar_all` as arrays over the followers (the same values, to the last bit),
+        for a loop that steps laws in batches: an ideal radar with the lane in the rows'
+        order measures R = the true gap and Ṙ = v_{i−1} − v_i wherever 0 < R ≤ R_s, by a few
+        array operations on the gaps (an array) and the speeds (leader first)."""
+        lane = self.lane
+        rows_ok = lane.chain or (self._rows and step >= self._all_in_lane_step)
+        if isinstance(gaps_m, np.ndarray) and self._simple and rows_ok:
+            rates = speeds_mps[:-1] - speeds_mps[1:]
+            limit = self.range_m
+            if (
+                np.minimum.reduce(gaps_m) > 0.0 and np.maximum.reduce(gaps_m) <= limit
+            ):  # every car in range (a NaN fails the test)
+                return gaps_m, rates
+            seen = (gaps_m > 0.0) & (gaps_m <= limit)
+            return np.where(seen, gaps_m, math.nan), np.where(seen, rates, math.nan)
+        gaps = gaps_m.tolist() if isinstance(gaps_m, np.ndarray) else gaps_m
+        ranges, range_rates = self.radar_all(step, gaps, speeds_mps.tolist())
+        return np.array(ranges), np.array(range_rates)
+
     def in_lane(self, vehicle: int, step: int) -> bool:
         """Whether ``vehicle`` is in the lane at ``step`` (seen, heard and hittable)."""
         return self.lane.in_lane(vehicle, step)

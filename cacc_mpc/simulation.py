@@ -81,6 +81,11 @@ STATUS_CODES = frozenset(int(s) for s in SolverStatus)
 MAX_ITERATIONS = 2**31 - 1
 """Largest iteration count a command may report (``Result.iterations`` is int32; a larger
 count overflows the recorder, which the loop turns into a contract error)."""
+BATCH_MIN_FOLLOWERS = 8
+"""Fewest consecutive followers the loop steps as one batch (:class:`~cacc_mpc.controllers.base.BatchLaw`):
+a batch costs a fixed dozen NumPy calls per instant, which beats calling each follower's
+``step`` from about seven or eight followers on (CTG, measured side by side in one process,
+``docs/loop_speed.md``); smaller runs step each follower, with the same commands."""
 MAX_SCHEDULE_STEPS = 10_000
 """Longest cycle of sample instants precomputed (the least common multiple of the
 controllers' periods in steps); a longer one is worked out step by step."""
@@ -177,6 +182,8 @@ class _Batch:
         self.lo, self.hi = members[0][0], members[-1][0] + 1
         self.vehicles = slice(self.lo + 1, self.hi + 1)
         self.zeros = [0] * len(members)
+        self.whole = False
+        """Whether the batch is every follower of the run (its inputs need no slicing)."""
         self.trues, self.falses = [True] * len(members), [False] * len(members)
 
 
@@ -185,7 +192,8 @@ def _batches(
 ) -> list[_Batch]:
     """The batches of a run: each maximal run of consecutive followers with the same
     controller class and sample period, none of them with a solver fault or declared
-    diagnostics, whose class offers ``batch`` and accepts them (two or more followers)."""
+    diagnostics, whose class offers ``batch`` and accepts them (at least
+    :data:`BATCH_MIN_FOLLOWERS`)."""
     out: list[_Batch] = []
     j, nf = 0, len(controllers)
     while j < nf:
@@ -195,10 +203,11 @@ def _batches(
             end += 1
         run = [m for m in members[j:end] if not (m[4] or m[5])]
         make = getattr(cls, "batch", None)
-        if callable(make) and len(run) == end - j and end - j >= 2:
+        if callable(make) and len(run) == end - j and end - j >= BATCH_MIN_FOLLOWERS:
             law = make(controllers[j:end], observations[j:end])
             if law is not None:
                 out.append(_Batch(law, run, period))
+                out[-1].whole = end - j == nf
         j = end
     return out
 
@@ -285,9 +294,10 @@ class _Run:
             n_steps,
             initial_positions_m(scenario),
         )
-        self.gaps = self._gaps()
         self.ranges: list[float] = []
         self.rates: list[float] = []
+        self.range_array = self.rate_array = np.empty(0)
+        """The radar readings as arrays, when the run has batches (:meth:`sense`)."""
 
         self.plants = PlantGroups([f.plant for f in followers], dt, self.v[1:], self.a[1:])
         self.controllers: list[Controller] = [
@@ -334,13 +344,22 @@ class _Run:
         self.mode = [int(Mode.IMPOSED)] + [0] * nf
         self.status = [0] * n
         self._followers = (self.x[1:], self.v[1:], self.a[1:], self.cmd[1:])
+        self.in_arrays = bool(self.batches)
+        """Whether the gaps and the radar readings are worked out as arrays (for the batches;
+        the followers that step on their own get them as floats)."""
+        self._chain_gap_parts = (self.x[:-1], self.length[:-1], self.x[1:])
+        self.gaps: list[float] | np.ndarray = self._gaps()
         self._mu = self.sensors.mu
         self._mu_followers = self._mu[1:]
 
-    def _gaps(self) -> list[float]:
+    def _gaps(self) -> list[float] | np.ndarray:
         """True bumper gaps x_a − L_a − x_i of the followers to the vehicle a ahead of each in
-        the lane (∞: none, or not in the lane), from the state as floats."""
+        the lane (∞: none, or not in the lane), from the state as floats (an array when
+        :attr:`in_arrays` and the lane is in the rows' order: the same operations)."""
         x, length, lane = self.lists[0], self.length_list, self.lane
+        if lane.chain and self.in_arrays:
+            front, front_length, behind = self._chain_gap_parts
+            return front - front_length - behind
         if lane.chain:  # vehicle i behind i − 1 for every follower
             return [x[j] - length[j] - x[j + 1] for j in range(self.nf)]
         return [INF if a == NONE else x[a] - length[a] - x[i] for i, a in enumerate(lane.ahead[1:], start=1)]
@@ -350,7 +369,10 @@ class _Run:
         """The grip under each car and every follower's radar reading, from the state and the
         true gaps the integration left (as floats)."""
         self.sensors.sense_grip(self.x, self.a, t)
-        self.ranges, self.rates = self.sensors.radar_all(k, self.gaps, self.lists[1])
+        if self.in_arrays:
+            self.range_array, self.rate_array = self.sensors.radar_arrays(k, self.gaps, self.v)
+        else:
+            self.ranges, self.rates = self.sensors.radar_all(k, self.gaps, self.lists[1])  # type: ignore[arg-type]
 
     # 2. deliver messages ------------------------------------------------------------------
     def deliver(self, k: int) -> None:
@@ -370,25 +392,30 @@ class _Run:
         if batches:
             alone = self._control_batches(batches, t, alone)
         if alone:
+            if self.in_arrays:
+                self.ranges, self.rates = self.range_array.tolist(), self.rate_array.tolist()
             self._control_each(alone, k, t)
 
     def _control_batches(self, batches: list[_Batch], t: float, alone: list[_Member]) -> list[_Member]:
         """Step every due batch; the members of a batch that declined this instant join
         ``alone`` (returned) to step on their own."""
-        ranges, rates = np.array(self.ranges), np.array(self.rates)
-        ahead = self.lane.ahead
-        targets = self._targets if self.lane.chain else np.array(ahead[1:])
-        speeds = self.v[1:]
+        ranges, rates = self.range_array, self.rate_array
+        targets = self._targets if self.lane.chain else np.array(self.lane.ahead[1:])
+        speeds = self._followers[1]
         cmd, mode, status, batched = self.cmd, self.mode, self.status, self.batched
         for batch in batches:
             lo, hi, vehicles = batch.lo, batch.hi, batch.vehicles
-            out = batch.law.step(BatchInputs(t, speeds[lo:hi], ranges[lo:hi], rates[lo:hi], targets[lo:hi]))
+            if batch.whole:
+                inputs = BatchInputs(t, speeds, ranges, rates, targets)
+            else:
+                inputs = BatchInputs(t, speeds[lo:hi], ranges[lo:hi], rates[lo:hi], targets[lo:hi])
+            out = batch.law.step(inputs)
             if out is None:
                 batched[vehicles] = batch.falses
                 alone = sorted(alone + batch.members)
                 continue
             accel, modes = out
-            if not np.isfinite(accel).all():
+            if not math.isfinite(np.add.reduce(accel)) and not np.isfinite(accel).all():  # one reduction if all finite
                 m = int(np.flatnonzero(~np.isfinite(accel))[0])
                 raise _nonfinite_command(self.scenario, lo + m + 1, t, Command(float(accel[m]), int(modes[m])))
             cmd[vehicles] = accel
@@ -516,7 +543,10 @@ class _Run:
             self.network.retarget(lane.ahead)
         self.gaps = gaps = self._gaps()
         lead_ahead = lane.ahead[0]
-        if min(gaps) > 0.0 and not math.isnan(sum(gaps)) and lead_ahead == NONE:  # min() may pass over a NaN
+        if isinstance(gaps, np.ndarray):
+            if np.minimum.reduce(gaps) > 0.0 and lead_ahead == NONE:  # a NaN gap fails the test
+                return True
+        elif min(gaps) > 0.0 and not math.isnan(sum(gaps)) and lead_ahead == NONE:  # min() may pass over a NaN
             return True
         # a collision, or a non-finite state
         if not (np.isfinite(x).all() and np.isfinite(v).all() and np.isfinite(a).all()):

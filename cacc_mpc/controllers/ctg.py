@@ -167,6 +167,7 @@ class CTGBatch:
         self._speed_gain_1ps = np.array([c.speed_gain_1ps for c in configs])
         self._set_speed_mps = np.array([o.set_speed_mps for o in observations])
         self._capped = np.array([c.cap_at_set_speed for c in configs])
+        self._all_capped = bool(self._capped.all())
         self._accel_min_mps2 = np.array([c.accel_min_mps2 for c in configs])
         self._accel_max_mps2 = np.array([c.accel_max_mps2 for c in configs])
         self._last: tuple[float, np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
@@ -174,17 +175,19 @@ class CTGBatch:
 
     def step(self, inputs: BatchInputs) -> tuple[np.ndarray, np.ndarray] | None:
         """(a_des, mode codes) of every member, or None (some radar without a target)."""
-        range_m = inputs.range_m
-        if np.isnan(range_m).any():
-            self._tell_holds()
-            return None
-        speed = inputs.speed_mps
+        range_m, speed = inputs.range_m, inputs.speed_mps
         h = self._time_gap_s
         accel = (inputs.range_rate_mps - self._gain_lambda_1ps * (self._standstill_gap_m + h * speed - range_m)) / h
         cruise = self._speed_gain_1ps * (self._set_speed_mps - speed)
-        speed_control = self._capped & (cruise < accel)
+        speed_control = cruise < accel
+        if not self._all_capped:
+            speed_control &= self._capped
         accel = np.where(speed_control, cruise, accel)
         np.minimum(np.maximum(accel, self._accel_min_mps2, out=accel), self._accel_max_mps2, out=accel)
+        total = np.add.reduce(accel)
+        if total != total:  # a NaN: some radar without a target (the law of finite inputs is finite, and clipped)
+            self._tell_holds()
+            return None
         self._last = (inputs.time_s, range_m, inputs.range_rate_mps, inputs.target_id, speed.copy())
         return accel, np.where(speed_control, int(Mode.SPEED), int(Mode.SPACING))
 
