@@ -1,11 +1,13 @@
-"""The harness against a bare NumPy loop of the same cars, side by side in one run.
+"""The harness against the loops of the same cars, side by side in one run.
 
-Both integrate the 8-car ``paper_oscillation`` (300 s at 100 Hz) with the CTG law (h = 1.2 s)
-on the exact lag discretisation: the harness through :func:`cacc_mpc.simulate` (sensors,
-V2V channel, one controller object per car, recording of every signal), the reference as
-the vectorised loop of :func:`benchmarks.numpy_floor.bare_ctg_loop` (the law and the plant
-for all cars in a few array operations, no channel: the CTG law needs none). The ratio of
-their medians is what ``scripts/loop_speed.py`` writes into ``docs/loop_speed.md``.
+All integrate the CTG ``paper_oscillation`` (h = 1.2 s, 300 s at 100 Hz when timed) on the
+exact lag discretisation: the harness through :func:`cacc_mpc.simulate` (sensors, V2V
+channel, one controller object per car or a batch of them, recording of every signal), the
+references as the vectorised loop :func:`benchmarks.numpy_floor.bare_ctg_loop` and the plain
+Python loop :func:`benchmarks.numpy_floor.plain_ctg_loop` (the law and the plant, no channel:
+the CTG law needs none), at 4 to 64 cars. pytest-benchmark times wall clock; the ratios of
+CPU time that ``cacc-mpc docs loop_speed`` writes into ``docs/loop_speed.md`` come from the
+same three functions (:mod:`cacc_mpc.reports.loop_speed`).
 
     pytest benchmarks/bench_loop.py --benchmark-enable
 """
@@ -16,9 +18,9 @@ import numpy as np
 import pytest
 
 import cacc_mpc
-from cacc_mpc.reports.loop_speed import N_VEHICLES, oscillation  # the run both loops integrate
+from cacc_mpc.reports.loop_speed import FLEET_SIZES, N_VEHICLES, oscillation  # the run the loops integrate
 
-from .numpy_floor import bare_ctg_loop
+from .numpy_floor import bare_ctg_loop, plain_ctg_loop
 
 
 @pytest.fixture(scope="module")
@@ -38,3 +40,20 @@ def test_loop_bare_numpy(benchmark, scenario):
     speeds = benchmark.pedantic(bare_ctg_loop, args=(scenario,), rounds=5, iterations=1, warmup_rounds=1)
     # the same physics: the reference must agree with the harness
     np.testing.assert_allclose(speeds, cacc_mpc.simulate(scenario).speed_mps, atol=1e-9)
+
+
+@pytest.fixture(scope="module", params=FLEET_SIZES, ids=lambda n: f"{n}cars")
+def sized(request):
+    # 60 s when timed; 2 s when the bodies only have to run (default suite)
+    return oscillation(2.0 if request.config.getoption("benchmark_disable") else 60.0, request.param)
+
+
+@pytest.mark.parametrize("loop", ["harness", "bare_numpy", "plain_python"])
+def test_loop_by_size(benchmark, sized, loop):
+    benchmark.group = f"loop, {sized.n_vehicles} cars"
+    run = {"harness": cacc_mpc.simulate, "bare_numpy": bare_ctg_loop, "plain_python": plain_ctg_loop}[loop]
+    out = benchmark.pedantic(run, args=(sized,), rounds=3, iterations=1, warmup_rounds=1)
+    speeds = out.speed_mps if loop == "harness" else out
+    assert speeds.shape == (sized.n_vehicles, sized.n_steps)
+    if loop != "harness":
+        np.testing.assert_allclose(speeds, cacc_mpc.simulate(sized).speed_mps, atol=1e-9)

@@ -499,13 +499,18 @@ class V2VNetwork:
             self.leading_inbox[r] = newest.get((r, second)) if second >= 0 else None
 
     def deliver(self, step: int) -> None:
-        """Put every message whose arrival step has come into its receiver's inbox."""
+        """Put every message whose arrival step has come into its receiver's inbox: each is
+        kept as the newest of its link (a late one never replaces a newer one) and put in the
+        inbox of the role its sender has for the receiver now (the car ahead, the car two
+        ahead, the platoon's leader)."""
         arrival, nxt = self._arrival_step, self._next
         n = len(arrival)
         if nxt >= n or arrival[nxt] > step:  # most steps: nothing arrives
             return
         links, link_of, bcast_of, pending = self.links, self._link_of, self._bcast_of, self._pending
-        deliveries_left, route, ahead = self._deliveries_left, self._route, self._ahead
+        deliveries_left, newest, ahead = self._deliveries_left, self._newest, self._ahead
+        preceding, send_time_s = self.preceding_inbox, self.preceding_send_time_s
+        two, to_leader = self.topology == "two_predecessors", self.topology == "predecessor_leader"
         while nxt < n and arrival[nxt] <= step:
             sender, receiver = links[link_of[nxt]]
             bcast = bcast_of[nxt]
@@ -513,26 +518,22 @@ class V2VNetwork:
             left = deliveries_left[sender]
             left[bcast] -= 1
             msg = pending[(sender, bcast)] if left[bcast] else pending.pop((sender, bcast))
-            if msg is not None:
-                route(sender, receiver, msg, ahead)
+            if msg is None:
+                continue
+            key = (receiver, sender)
+            old = newest.get(key)
+            if old is not None and msg.send_time_s <= old.send_time_s:
+                continue
+            newest[key] = msg
+            front = ahead[receiver]
+            if sender == front:
+                preceding[receiver] = msg
+                send_time_s[receiver] = msg.send_time_s
+            elif two and front >= 0 and sender == ahead[front]:
+                self.leading_inbox[receiver] = msg
+            if to_leader and sender == 0:
+                self.platoon_leader_inbox[receiver] = msg
         self._next = nxt
-
-    def _route(self, sender: int, receiver: int, msg: V2VMessage, ahead: list[int]) -> None:
-        """A delivered message: kept as the newest of its link (a late one never replaces a
-        newer one), and put in the inbox of the role its sender has for the receiver now."""
-        key = (receiver, sender)
-        old = self._newest.get(key)
-        if old is not None and msg.send_time_s <= old.send_time_s:
-            return
-        self._newest[key] = msg
-        front = ahead[receiver]
-        if sender == front:
-            self.preceding_inbox[receiver] = msg
-            self.preceding_send_time_s[receiver] = msg.send_time_s
-        elif self.topology == "two_predecessors" and front >= 0 and sender == ahead[front]:
-            self.leading_inbox[receiver] = msg
-        if sender == 0 and self.topology == "predecessor_leader":
-            self.platoon_leader_inbox[receiver] = msg
 
     def broadcasting(self, step: int) -> list[int]:
         """The senders whose broadcast instant ``step`` is."""

@@ -156,7 +156,7 @@ def machine() -> str:
 
 
 def _parts(scenario: Scenario) -> dict[str, float]:
-    """Wall times [s] of what the harness cannot do without, run alone for as many steps: the
+    """CPU times [s] (``time.process_time``) of what the harness cannot do without, run alone for as many steps: the
     plants' integration (:class:`~cacc_mpc.plants.PlantGroups`, all followers per step) and
     the control laws (each follower's ``step`` on a fixed observation in steady following, which may
     take a shorter path through a law than live inputs do)."""
@@ -164,35 +164,36 @@ def _parts(scenario: Scenario) -> dict[str, float]:
     n = len(followers)
     v, a, x, u, mu = np.full(n, 20.0), np.zeros(n), np.zeros(n), np.zeros(n), np.full(n, scenario.road.mu)
     plants = PlantGroups([f.plant for f in followers], dt, v, a)
-    start = time.perf_counter()
+    start = time.process_time()
     for _ in range(n_steps):
         plants.step(x, v, a, u, mu)
-    plant_s = time.perf_counter() - start
+    plant_s = time.process_time() - start
     steps = []
     for i, f in enumerate(followers, start=1):
         controller = f.controller.build(ControllerContext(i, f.length_m, f.plant.lag_s, dt))
         controller.reset()
         steps.append(controller.step)
     obs = Observation(speed_mps=20.0, range_m=26.0, range_rate_mps=0.0, target_id=0, set_speed_mps=f.set_speed_mps)
-    start = time.perf_counter()
+    start = time.process_time()
     for k in range(n_steps):
         obs.time_s = k * dt
         for step in steps:
             step(obs)
-    return {"plant_s": plant_s, "laws_s": time.perf_counter() - start}
+    return {"plant_s": plant_s, "laws_s": time.process_time() - start}
 
 
 def measure(duration_s: float, rounds: int) -> dict[str, float]:
-    """Median wall times [s] of the harness and the bare loop and the median of their ratios."""
+    """Median CPU times [s] (``time.process_time``) of the harness and the bare loop (the
+    8-car run) and the median of their per-round ratios."""
     scenario = oscillation(duration_s)
     np.testing.assert_allclose(bare_ctg_loop(scenario), simulate(scenario).speed_mps, atol=1e-9)
     runs = {"harness": lambda: simulate(scenario), "bare": lambda: bare_ctg_loop(scenario)}
     times: dict[str, list[float]] = {"harness": [], "bare": [], "plant": [], "laws": []}
     for k in range(rounds):
         for name in ("harness", "bare") if k % 2 == 0 else ("bare", "harness"):
-            start = time.perf_counter()
+            start = time.process_time()
             runs[name]()
-            times[name].append(time.perf_counter() - start)
+            times[name].append(time.process_time() - start)
         parts = _parts(scenario)
         times["plant"].append(parts["plant_s"])
         times["laws"].append(parts["laws_s"])
@@ -307,36 +308,75 @@ def _command(duration_s: float, rounds: int) -> str:
     return f"`cacc_mpc.reports.loop_speed.write(out_dir, duration_s={duration_s:g}, rounds={rounds})`"
 
 
-def document(numbers: dict[str, float], duration_s: float, rounds: int) -> str:
+SCALING_DURATION_S = 60.0
+"""Longest run [s] of the scaling table and of the memory runs' longer one (shorter when the page is
+made with a shorter ``duration_s``)."""
+SCALING_ROUNDS = 5
+"""Most rounds per size of the scaling table."""
+
+
+def _verdict(ok: bool) -> str:
+    return "met" if ok else "**not met**"
+
+
+def _scaling_table(rows: list[dict[str, float]]) -> str:
+    lines = [
+        "| cars | harness [µs/step] | vectorised NumPy [µs/step] | plain Python [µs/step] | "
+        f"harness / vectorised | harness / plain Python (budget ≤ {TARGET_OVER_PLAIN:g}) |",
+        "|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        steps = r["n_steps"]
+        lines.append(
+            f"| {int(r['n_vehicles'])} | {1e6 * r['harness_s'] / steps:.1f} | {1e6 * r['bare_s'] / steps:.1f} | "
+            f"{1e6 * r['plain_s'] / steps:.1f} | {r['over_bare']:.2f} | {r['over_plain']:.2f} "
+            f"({_verdict(r['over_plain'] <= TARGET_OVER_PLAIN)}) |"
+        )
+    return "\n".join(lines)
+
+
+def document(
+    numbers: dict[str, float],
+    duration_s: float,
+    rounds: int,
+    scaling: list[dict[str, float]] | None = None,
+    memory: dict[str, Any] | None = None,
+    loads: tuple[str, str] = ("not measured", "not measured"),
+) -> str:
+    """The page: the 8-car comparison and its breakdown, and (when given) the scaling table
+    over :data:`FLEET_SIZES` and the memory per car-step."""
     steps = int(numbers["n_steps"])
     per_step = {name: 1e6 * numbers[f"{name}_s"] / steps for name in ("harness", "bare", "plant", "laws")}
     rest = numbers["harness_s"] - numbers["plant_s"] - numbers["laws_s"]
-    return f"""# Cost of the harness over a bare NumPy loop
+    text = f"""# Cost of the harness over a bare NumPy loop
 
 Written by {_command(duration_s, rounds)};
-measured on {machine()}. Other work may have shared the machine: the two loops take turns,
-the order alternating from round to round, and the ratio is the median of the {rounds}
-per-round ratios.
+measured on {machine()}. **Clock: CPU time of this process** (`time.process_time`), not wall
+time. The machine's load (`os.getloadavg`, 1, 5 and 15 min) was {loads[0]} when the
+measurements started and {loads[1]} when they ended: other work shared the two cores, and
+even CPU time grows on a loaded machine (shared caches, frequency), so the loops take turns,
+the order changing from round to round, and each ratio is the median of the per-round
+ratios.
 
 The run: the {N_VEHICLES}-car `paper_oscillation` ({duration_s:g} s, {steps} steps of
 10 ms), CTG law with h = {TIME_GAP_S} s on the lag plant. The harness is
-`cacc_mpc.simulate` (sensors, V2V channel, one controller object per car, every signal
-recorded); the bare loop (`benchmarks/numpy_floor.py`) computes the same law and the same
+`cacc_mpc.simulate` (sensors, V2V channel, one controller object per car or a batch of
+them, every signal recorded); the bare loop (`benchmarks/numpy_floor.py`) computes the same law and the same
 exact lag discretisation for all cars in a few NumPy operations per step, without a channel
 (the CTG law uses none). Their speeds agree within 1e-9 m/s (checked before timing). The
 same pair runs side by side in `pytest benchmarks/bench_loop.py --benchmark-enable`.
 
-| loop | median wall time [s] | per step [µs] |
+| loop | median CPU time [s] | per step [µs] |
 |---|---|---|
 | harness (`cacc_mpc.simulate`) | {numbers["harness_s"]:.3f} | {per_step["harness"]:.1f} |
 | bare NumPy loop | {numbers["bare_s"]:.3f} | {per_step["bare"]:.1f} |
 
-**Ratio harness / bare: {numbers["ratio"]:.2f}** (median; the rounds ranged from
+**Ratio harness / bare: {numbers["ratio"]:.2f}** (median of {rounds} rounds; they ranged from
 {numbers["ratio_min"]:.2f} to {numbers["ratio_max"]:.2f}).
 
-Where the harness's time goes, each part run alone for as many steps (medians):
+Where the harness's time goes, each part run alone for as many steps (medians, CPU time):
 
-| part | wall time [s] | per step [µs] | share of the harness |
+| part | CPU time [s] | per step [µs] | share of the harness |
 |---|---|---|---|
 | plant integration (`PlantGroups.step`, all followers) | {numbers["plant_s"]:.3f} | {per_step["plant"]:.1f} | \
 {numbers["plant_s"] / numbers["harness_s"]:.0%} |
@@ -345,12 +385,60 @@ Where the harness's time goes, each part run alone for as many steps (medians):
 | the rest: the loop (sensing, V2V channel, observations, contract checks, recording), setup and result | {rest:.3f} | \
 {1e6 * rest / steps:.1f} | {rest / numbers["harness_s"]:.0%} |
 """
+    if scaling:
+        largest = scaling[-1]
+        bare_ok = largest["over_bare"] <= TARGET_OVER_BARE_64
+        text += f"""
+## Against the number of cars
+
+The same oscillation with {", ".join(str(int(r["n_vehicles"])) for r in scaling)} cars (leader
+included), {scaling[0]["n_steps"] - 1:g} steps each, {min(rounds, SCALING_ROUNDS)} rounds, the
+three loops taking turns (medians of CPU time per step and of the per-round ratios). The plain
+Python loop (`plain_ctg_loop`, `benchmarks/numpy_floor.py`) is the same law and plant as a
+`for` loop over the cars in Python floats, keeping each car's position, speed, acceleration
+and command at every step; the vectorised loop is `bare_ctg_loop`. From
+`BATCH_MIN_FOLLOWERS` consecutive followers of one law (`cacc_mpc.simulation`) the harness
+steps a law that offers it (`BatchLaw`: CTG) for all of them in array operations, with the
+same commands to the last bit; below that it calls each follower's `step`.
+
+{_scaling_table(scaling)}
+
+At {int(largest["n_vehicles"])} cars the harness takes {largest["over_bare"]:.2f} times the
+vectorised loop (budget ≤ {TARGET_OVER_BARE_64:g}: {_verdict(bare_ok)}).
+"""
+    if memory:
+        text += f"""
+## Memory
+
+A result holds {memory["recorded"]:.0f} bytes per car and step recorded (every vehicle × step
+array of `Result`: the float64 signals, the int8 mode and status, the int32 iterations), so
+{memory["recorded"] * 6000 / 2**20:.1f} MiB per car-minute at 100 Hz. The peak of a whole
+run, traced with `tracemalloc` (NumPy's arrays included; the recorder's step-major buffers
+and the result's vehicle-major arrays coexist at the end), for {memory["n_vehicles"]} cars:
+{memory["peak_short"] / 2**20:.1f} MiB over {memory["durations_s"][0]:g} s and
+{memory["peak_long"] / 2**20:.1f} MiB over {memory["durations_s"][1]:g} s, i.e.
+{memory["per_car_step_long"]:.0f} bytes per car-step, and {memory["slope"]:.0f} bytes for
+each further car-step (the slope between the two); {memory["n_vehicles"] // 2} cars over
+{memory["durations_s"][1]:g} s peak at {memory["peak_half"] / 2**20:.1f} MiB
+({memory["per_car_step_half"]:.0f} bytes per car-step): linear in cars × steps.
+"""
+    return text
 
 
 def write(
     out_dir: Path, progress: Callable[[str], None] | None = None, duration_s: float = 300.0, rounds: int = 9
 ) -> Path:
-    """Time both loops ``rounds`` times over ``duration_s`` and write ``out_dir/loop_speed.md``."""
+    """Time the loops and write ``out_dir/loop_speed.md``: the 8-car pair ``rounds`` times
+    over ``duration_s``, the scaling table over at most :data:`SCALING_DURATION_S` and
+    :data:`SCALING_ROUNDS` rounds, and the memory of the largest size."""
     if progress is not None:
         progress(f"harness against the bare loop, {rounds} rounds of {duration_s:g} s")
-    return write_text(Path(out_dir) / NAME, document(measure(duration_s, rounds), duration_s, rounds))
+    start_load = load()
+    numbers = measure(duration_s, rounds)
+    scaling_s = min(duration_s, SCALING_DURATION_S)
+    if progress is not None:
+        progress(f"harness, vectorised and plain loops at {FLEET_SIZES} cars, {scaling_s:g} s")
+    scaling = measure_sizes(scaling_s, min(rounds, SCALING_ROUNDS))
+    memory = measure_memory(FLEET_SIZES[-1], (scaling_s / 2, scaling_s))
+    loads = (start_load, load())
+    return write_text(Path(out_dir) / NAME, document(numbers, duration_s, rounds, scaling, memory, loads))
