@@ -135,6 +135,30 @@ def test_the_bare_loop_is_the_harness_physics():
     np.testing.assert_allclose(bare, simulate(scenario).speed_mps, atol=1e-9)
 
 
+def test_the_plain_loop_is_the_harness_physics():
+    import numpy as np
+
+    from cacc_mpc import simulate
+    from cacc_mpc.reports import loop_speed
+
+    scenario = loop_speed.oscillation(duration_s=5.0, n_vehicles=5)
+    plain = loop_speed.plain_ctg_loop(scenario)
+    assert plain.shape == (5, scenario.n_steps)
+    np.testing.assert_allclose(plain, simulate(scenario).speed_mps, atol=1e-9)
+    np.testing.assert_allclose(plain, loop_speed.bare_ctg_loop(scenario), atol=1e-12)
+
+
+def test_a_result_records_94_bytes_per_car_step():
+    # 11 float64 signals (position, speed, acceleration, command, gap, range rate, TTC⁻¹,
+    # message age, solve time, μ, μ̂) = 88 B, int8 mode and status = 2 B, int32 iterations
+    # = 4 B: 94 B per car and step for a law without diagnostics on a plant without signals
+    from cacc_mpc import simulate
+    from cacc_mpc.reports import loop_speed
+
+    result = simulate(loop_speed.oscillation(duration_s=1.0, n_vehicles=3))
+    assert loop_speed.recorded_bytes_per_car_step(result) == 11 * 8 + 2 * 1 + 4
+
+
 def test_studies_throughput_splices_between_its_markers(tmp_path):
     from cacc_mpc.reports.studies_throughput import BEGIN, END, splice
 

@@ -1,11 +1,16 @@
-"""``docs/loop_speed.md``: how much the harness costs over a bare NumPy loop of the same cars.
+"""``docs/loop_speed.md``: how much the harness costs over loops of the same cars that do
+nothing but the law and the plant.
 
-Both integrate the 8-car ``paper_oscillation`` with the CTG law (h = 1.2 s) and the exact
-lag discretisation: ``cacc_mpc.simulate`` against the vectorised reference
-:func:`bare_ctg_loop` (the speed floor; ``benchmarks/bench_loop.py`` times the same pair). The two take turns
-(the order alternates from round to round, so that other work on a shared machine weighs on
-both alike); the ratio reported is the median of the per-round ratios, next to the median
-time of each. The speeds of the two must agree (checked) before anything is timed.
+All integrate the CTG ``paper_oscillation`` (h = 1.2 s) on the exact lag discretisation:
+``cacc_mpc.simulate`` against the vectorised reference :func:`bare_ctg_loop` (the speed
+floor) and the plain Python loop over the vehicles :func:`plain_ctg_loop`, at 8 cars over
+the whole run and at :data:`FLEET_SIZES` cars over a shorter one (``benchmarks/bench_loop.py``
+times the same functions). The loops take turns (the order changes from round to round, so
+that other work on a shared machine weighs on all alike); each ratio reported is the median
+of the per-round ratios, next to the median time of each. Every time is CPU time of this
+process (``time.process_time``), and the page states the machine's load before and after.
+The speeds of the loops must agree (checked) before anything is timed. The memory of a run
+is stated per car and step: the bytes of the recorded arrays and the traced peak.
 
     cacc-mpc docs loop_speed --out docs
     loop_speed.write(Path("docs"), duration_s=300.0, rounds=9)
@@ -156,10 +161,11 @@ def machine() -> str:
 
 
 def _parts(scenario: Scenario) -> dict[str, float]:
-    """CPU times [s] (``time.process_time``) of what the harness cannot do without, run alone for as many steps: the
-    plants' integration (:class:`~cacc_mpc.plants.PlantGroups`, all followers per step) and
-    the control laws (each follower's ``step`` on a fixed observation in steady following, which may
-    take a shorter path through a law than live inputs do)."""
+    """CPU times [s] (``time.process_time``) of what the harness cannot do without, run alone
+    for as many steps: the plants' integration (:class:`~cacc_mpc.plants.PlantGroups`, all
+    followers per step) and the control laws (each follower's ``step`` on a fixed
+    observation in steady following, which may take a shorter path through a law than live
+    inputs do)."""
     followers, n_steps, dt = scenario.followers, scenario.n_steps, scenario.step_s
     n = len(followers)
     v, a, x, u, mu = np.full(n, 20.0), np.zeros(n), np.zeros(n), np.zeros(n), np.full(n, scenario.road.mu)
