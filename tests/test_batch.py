@@ -85,6 +85,14 @@ def test_a_subclass_with_its_own_law_is_not_batched():
     assert Other.batch([Other(CTGConfig())] * 2, [Observation()] * 2) is None
 
 
+def test_a_step_replaced_on_the_class_or_the_object_is_not_batched(monkeypatch):
+    controllers = [CTGController(CTGConfig()) for _ in range(2)]
+    controllers[1].step = lambda observation: None
+    assert CTGController.batch(controllers, [Observation()] * 2) is None
+    monkeypatch.setattr(CTGController, "step", lambda self, observation: None)
+    assert CTGController.batch([CTGController(CTGConfig())] * 2, [Observation()] * 2) is None
+
+
 def _arrays(result):
     out = {k: v for k, v in vars(result).items() if isinstance(v, np.ndarray) and k != "solve_time_s"}
     out.update({f"d.{k}": v for k, v in result.diagnostics.items()})

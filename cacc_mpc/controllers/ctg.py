@@ -119,8 +119,9 @@ class CTGController:
     @classmethod
     def batch(cls, controllers: Sequence[CTGController], observations: Sequence[Observation]) -> CTGBatch | None:
         """The law of all ``controllers`` at once (:class:`~cacc_mpc.controllers.base.BatchLaw`);
-        None if one of them is of a subclass with a law of its own."""
-        if any(type(c).step is not CTGController.step for c in controllers):
+        None if one of them steps by another law than this module's (a subclass with a law
+        of its own, a ``step`` replaced on the class or on the object)."""
+        if any(type(c).step is not _CTG_STEP or "step" in vars(c) for c in controllers):
             return None
         return CTGBatch(controllers, observations)
 
@@ -141,6 +142,10 @@ class CTGController:
             if cruise < a:
                 a, mode = cruise, Mode.SPEED
         return Command(clip(a, c.accel_min_mps2, c.accel_max_mps2), mode)
+
+
+_CTG_STEP = CTGController.step
+"""The per-car law :class:`CTGBatch` reproduces (a ``step`` replaced later is not batched)."""
 
 
 class CTGBatch:
