@@ -54,6 +54,8 @@ import numpy as np
 
 from .channel import V2VMessage, V2VNetwork
 from .controllers.base import (
+    BatchInputs,
+    BatchLaw,
     Command,
     Controller,
     ControllerContext,
@@ -79,6 +81,11 @@ STATUS_CODES = frozenset(int(s) for s in SolverStatus)
 MAX_ITERATIONS = 2**31 - 1
 """Largest iteration count a command may report (``Result.iterations`` is int32; a larger
 count overflows the recorder, which the loop turns into a contract error)."""
+BATCH_MIN_FOLLOWERS = 8
+"""Fewest consecutive followers the loop steps as one batch (:class:`~cacc_mpc.controllers.base.BatchLaw`):
+a batch costs a fixed dozen NumPy calls per instant, which beats calling each follower's
+``step`` from about seven or eight followers on (CTG, measured side by side in one process,
+``docs/loop_speed.md``); smaller runs step each follower, with the same commands."""
 MAX_SCHEDULE_STEPS = 10_000
 """Longest cycle of sample instants precomputed (the least common multiple of the
 controllers' periods in steps); a longer one is worked out step by step."""
@@ -164,13 +171,66 @@ observation, its controller's ``step``, whether a solver fault is scheduled for 
 it declares diagnostics."""
 
 
-def _sample_schedule(periods: list[int], members: list[_Member]) -> tuple[int, list[list[_Member]]] | None:
-    """(cycle, followers due at each step of the cycle) for sample periods in steps; None if
+class _Batch:
+    """A run of consecutive followers ``lo ≤ j < hi`` of one controller class and one sample
+    period whose class steps them at once (:class:`~cacc_mpc.controllers.base.BatchLaw`)."""
+
+    def __init__(self, law: BatchLaw, members: list[_Member], period: int) -> None:
+        self.law = law
+        self.members = members
+        self.period = period
+        self.lo, self.hi = members[0][0], members[-1][0] + 1
+        self.vehicles = slice(self.lo + 1, self.hi + 1)
+        self.zeros = [0] * len(members)
+        self.whole = False
+        """Whether the batch is every follower of the run (its inputs need no slicing)."""
+        self.trues, self.falses = [True] * len(members), [False] * len(members)
+
+
+def _batches(
+    controllers: list[Controller], observations: list[Observation], members: list[_Member], periods: list[int]
+) -> list[_Batch]:
+    """The batches of a run: each maximal run of consecutive followers with the same
+    controller class and sample period, none of them with a solver fault or declared
+    diagnostics, whose class offers ``batch`` and accepts them (at least
+    :data:`BATCH_MIN_FOLLOWERS`)."""
+    out: list[_Batch] = []
+    j, nf = 0, len(controllers)
+    while j < nf:
+        cls, period = type(controllers[j]), periods[j]
+        end = j + 1
+        while end < nf and type(controllers[end]) is cls and periods[end] == period:
+            end += 1
+        run = [m for m in members[j:end] if not (m[4] or m[5])]
+        make = getattr(cls, "batch", None)
+        if callable(make) and len(run) == end - j and end - j >= BATCH_MIN_FOLLOWERS:
+            law = make(controllers[j:end], observations[j:end])
+            if law is not None:
+                out.append(_Batch(law, run, period))
+                out[-1].whole = end - j == nf
+        j = end
+    return out
+
+
+_Due = tuple[list[_Member], list[_Batch]]
+"""The followers due at a step that step on their own, and the batches due."""
+
+
+def _due_at(step: int, members: list[_Member], periods: list[int], batches: list[_Batch]) -> _Due:
+    batched = {m[0] for b in batches for m in b.members}
+    alone = [m for m, p in zip(members, periods, strict=True) if step % p == 0 and m[0] not in batched]
+    return alone, [b for b in batches if step % b.period == 0]
+
+
+def _sample_schedule(
+    periods: list[int], members: list[_Member], batches: list[_Batch]
+) -> tuple[int, list[_Due]] | None:
+    """(cycle, what is due at each step of the cycle) for sample periods in steps; None if
     the cycle would exceed :data:`MAX_SCHEDULE_STEPS`."""
     cycle = math.lcm(*periods)
     if cycle > MAX_SCHEDULE_STEPS:
         return None
-    return cycle, [[m for m, p in zip(members, periods, strict=True) if r % p == 0] for r in range(cycle)]
+    return cycle, [_due_at(r, members, periods, batches) for r in range(cycle)]
 
 
 def _fault_injectors(
@@ -234,9 +294,10 @@ class _Run:
             n_steps,
             initial_positions_m(scenario),
         )
-        self.gaps = self._gaps()
         self.ranges: list[float] = []
         self.rates: list[float] = []
+        self.range_array = self.rate_array = np.empty(0)
+        """The radar readings as arrays, when the run has batches (:meth:`sense`)."""
 
         self.plants = PlantGroups([f.plant for f in followers], dt, self.v[1:], self.a[1:])
         self.controllers: list[Controller] = [
@@ -274,18 +335,31 @@ class _Run:
             (j, j + 1, self.observations[j], self.steps[j], self.injectors[j] is not None, self.logs_more[j])
             for j in range(nf)
         ]
-        self.schedule = _sample_schedule(self.periods, self.members)
+        self.batches = _batches(self.controllers, self.observations, self.members, self.periods)
+        self.batched = [False] * n
+        """Whether vehicle i's held command came from its batch (then it is ``cmd[i]``, with no plan)."""
+        self.schedule = _sample_schedule(self.periods, self.members, self.batches)
+        self._targets = np.arange(nf)
         self.collisions: list[Collision] = []
         self.mode = [int(Mode.IMPOSED)] + [0] * nf
         self.status = [0] * n
         self._followers = (self.x[1:], self.v[1:], self.a[1:], self.cmd[1:])
+        self.in_arrays = bool(self.batches)
+        """Whether the gaps and the radar readings are worked out as arrays (for the batches;
+        the followers that step on their own get them as floats)."""
+        self._chain_gap_parts = (self.x[:-1], self.length[:-1], self.x[1:])
+        self.gaps: list[float] | np.ndarray = self._gaps()
         self._mu = self.sensors.mu
         self._mu_followers = self._mu[1:]
 
-    def _gaps(self) -> list[float]:
+    def _gaps(self) -> list[float] | np.ndarray:
         """True bumper gaps x_a − L_a − x_i of the followers to the vehicle a ahead of each in
-        the lane (∞: none, or not in the lane), from the state as floats."""
+        the lane (∞: none, or not in the lane), from the state as floats (an array when
+        :attr:`in_arrays` and the lane is in the rows' order: the same operations)."""
         x, length, lane = self.lists[0], self.length_list, self.lane
+        if lane.chain and self.in_arrays:
+            front, front_length, behind = self._chain_gap_parts
+            return front - front_length - behind
         if lane.chain:  # vehicle i behind i − 1 for every follower
             return [x[j] - length[j] - x[j + 1] for j in range(self.nf)]
         return [INF if a == NONE else x[a] - length[a] - x[i] for i, a in enumerate(lane.ahead[1:], start=1)]
@@ -295,21 +369,63 @@ class _Run:
         """The grip under each car and every follower's radar reading, from the state and the
         true gaps the integration left (as floats)."""
         self.sensors.sense_grip(self.x, self.a, t)
-        self.ranges, self.rates = self.sensors.radar_all(k, self.gaps, self.lists[1])
+        if self.in_arrays:
+            self.range_array, self.rate_array = self.sensors.radar_arrays(k, self.gaps, self.v)
+        else:
+            self.ranges, self.rates = self.sensors.radar_all(k, self.gaps, self.lists[1])  # type: ignore[arg-type]
 
     # 2. deliver messages ------------------------------------------------------------------
     def deliver(self, k: int) -> None:
         self.network.deliver(k)
 
     # 3. control -------------------------------------------------------------------------
-    def due(self, k: int) -> list[_Member]:
-        """The followers whose sample instant step ``k`` is."""
+    def due(self, k: int) -> _Due:
+        """The followers whose sample instant step ``k`` is: those that step on their own,
+        and the batches."""
         if self.schedule is not None:
             cycle, due = self.schedule
             return due[k % cycle]
-        return [self.members[j] for j, p in enumerate(self.periods) if k % p == 0]
+        return _due_at(k, self.members, self.periods, self.batches)
 
     def control(self, k: int, t: float) -> None:
+        alone, batches = self.due(k)
+        if batches:
+            alone = self._control_batches(batches, t, alone)
+        if alone:
+            if self.in_arrays:
+                self.ranges, self.rates = self.range_array.tolist(), self.rate_array.tolist()
+            self._control_each(alone, k, t)
+
+    def _control_batches(self, batches: list[_Batch], t: float, alone: list[_Member]) -> list[_Member]:
+        """Step every due batch; the members of a batch that declined this instant join
+        ``alone`` (returned) to step on their own."""
+        ranges, rates = self.range_array, self.rate_array
+        targets = self._targets if self.lane.chain else np.array(self.lane.ahead[1:])
+        speeds = self._followers[1]
+        cmd, mode, status, batched = self.cmd, self.mode, self.status, self.batched
+        for batch in batches:
+            lo, hi, vehicles = batch.lo, batch.hi, batch.vehicles
+            if batch.whole:
+                inputs = BatchInputs(t, speeds, ranges, rates, targets)
+            else:
+                inputs = BatchInputs(t, speeds[lo:hi], ranges[lo:hi], rates[lo:hi], targets[lo:hi])
+            out = batch.law.step(inputs)
+            if out is None:
+                batched[vehicles] = batch.falses
+                alone = sorted(alone + batch.members)
+                continue
+            accel, modes = out
+            if not math.isfinite(np.add.reduce(accel)) and not np.isfinite(accel).all():  # one reduction if all finite
+                m = int(np.flatnonzero(~np.isfinite(accel))[0])
+                raise _nonfinite_command(self.scenario, lo + m + 1, t, Command(float(accel[m]), int(modes[m])))
+            cmd[vehicles] = accel
+            mode[vehicles] = modes.tolist()
+            status[vehicles] = batch.zeros
+            batched[vehicles] = batch.trues
+        return alone
+
+    def _control_each(self, due: list[_Member], k: int, t: float) -> None:
+        """Each due follower's own ``step`` on its observation."""
         xl, vl, al, _ = self.lists
         ranges, rates = self.ranges, self.rates
         muh = self.sensors.mu_estimate_list()
@@ -318,8 +434,8 @@ class _Run:
         platoon_leader = network.platoon_leader_inbox
         held, cmd, mode, status = self.held, self.cmd, self.mode, self.status
         isnan, isfinite = math.isnan, math.isfinite
-        schedule = self.schedule
-        for j, i, obs, step, faulted, logs_more in schedule[1][k % schedule[0]] if schedule else self.due(k):
+        batched = self.batched
+        for j, i, obs, step, faulted, logs_more in due:
             obs.time_s = t
             obs.position_m = xl[i]
             obs.speed_mps = vl[i]
@@ -340,6 +456,7 @@ class _Run:
             except (AttributeError, TypeError):
                 raise _broken_contract(self.scenario, i, t, self.controllers[j], command) from None
             held[j] = command
+            batched[i] = False
             cmd[i] = command.accel_mps2
             mode[i] = command.mode
             status[i] = command.status
@@ -376,16 +493,23 @@ class _Run:
         """State, held command and plan of every connected vehicle whose broadcast instant it
         is (the leader's command is its acceleration; a vehicle is silent until it enters the
         lane and keeps sending after it has left it)."""
-        xl, vl, al, _ = self.lists
-        entry = self.lane.entry_step
         for s in self.network.broadcasting(k):
-            if k < entry[s]:
-                self.network.send(s, None)
-            elif s == 0:
-                self.network.send(0, V2VMessage(0, t, xl[0], vl[0], al[0], al[0], self.length_list[0]))
-            else:
-                hc = self.held[s - 1]
-                self.network.send(s, V2VMessage(s, t, xl[s], vl[s], al[s], hc.accel_mps2, self.length_list[s], hc.plan))
+            self.network.send(s, self._message(s, k, t))
+
+    def _message(self, s: int, k: int, t: float) -> V2VMessage | None:
+        """What vehicle ``s`` broadcasts at step ``k`` (None: silent, not yet in the lane):
+        the one place a message is built."""
+        if k < self.lane.entry_step[s]:
+            return None
+        xl, vl, al, _ = self.lists
+        if s == 0:
+            accel_cmd, plan = al[0], None
+        elif self.batched[s]:
+            accel_cmd, plan = float(self.cmd[s]), None
+        else:
+            held = self.held[s - 1]
+            accel_cmd, plan = held.accel_mps2, held.plan
+        return V2VMessage(s, t, xl[s], vl[s], al[s], accel_cmd, self.length_list[s], plan)
 
     # 5. record --------------------------------------------------------------------------
     def record(self, k: int, t: float) -> None:
@@ -419,7 +543,10 @@ class _Run:
             self.network.retarget(lane.ahead)
         self.gaps = gaps = self._gaps()
         lead_ahead = lane.ahead[0]
-        if min(gaps) > 0.0 and not math.isnan(sum(gaps)) and lead_ahead == NONE:  # min() may pass over a NaN
+        if isinstance(gaps, np.ndarray):
+            if np.minimum.reduce(gaps) > 0.0 and lead_ahead == NONE:  # a NaN gap fails the test
+                return True
+        elif min(gaps) > 0.0 and not math.isnan(sum(gaps)) and lead_ahead == NONE:  # min() may pass over a NaN
             return True
         # a collision, or a non-finite state
         if not (np.isfinite(x).all() and np.isfinite(v).all() and np.isfinite(a).all()):
