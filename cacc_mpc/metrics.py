@@ -18,7 +18,7 @@ import numpy as np
 import pandas as pd
 
 from .errors import ConfigError, check_instance, check_nonnegative, check_positive
-from .result import Collision, Result
+from .result import Collision, Mode, Result
 from .safety import (  # noqa: F401 (the oracles, available from metrics)
     DEFAULT_RSS,
     TTC_THRESHOLD_S,
@@ -199,6 +199,64 @@ def string_gain(result: Result, signal: str = "accel", norm: str = "l2", window_
     before = np.where(ahead >= 0, norms[np.maximum(ahead, 0)], math.nan)
     with np.errstate(divide="ignore", invalid="ignore"):
         return norms[1:] / before
+
+
+FOLLOWING_MIN_SPEED_MPS = 5.0
+"""Below this speed [m/s] a sample is no following at speed: gap/v grows without bound as
+v → 0 (the standstill gap d₀ over a vanishing speed), so crawling samples would swamp the
+median of :func:`effective_time_gap_s`."""
+FOLLOWING_MAX_RANGE_RATE_MPS = 0.5
+"""A sample with |Ṙ| above this [m/s] is closing in or falling back, not following: the
+steady gap of a spacing policy holds only at Ṙ ≈ 0."""
+
+
+def effective_time_gaps_s(result: Result, window_s: Window = None) -> np.ndarray:
+    """Each vehicle's measured time gap [s]: the median of gap/v over its steady-following
+    samples in ``window_s`` (NaN for the leader and for a car with no such sample).
+
+    A sample is steady following when the car is in the lane behind another (finite gap),
+    drives at v ≥ :data:`FOLLOWING_MIN_SPEED_MPS`, |Ṙ| ≤ :data:`FOLLOWING_MAX_RANGE_RATE_MPS`
+    and its controller is not in speed (cruise) control. It is the time headway of traffic
+    engineering without the car length: a law whose steady spacing is d = d₀ + h·v keeps
+
+        gap/v = h + d₀/v,
+
+    e.g. 1 s + 2 m/25 m/s = 1.08 s for the CTG law at h = 1 s, 90 km/h (Rajamani, *Vehicle
+    Dynamics and Control*, 2nd ed., 2012, §7.5, constant-time-gap spacing).
+    """
+    check_instance("metrics.effective_time_gaps_s(result)", result, Result)
+
+    mask = result.window_mask(window_s)
+    v, gap = result.speed_mps[:, mask], result.gap_m[:, mask]
+    rate, mode = result.range_rate_mps[:, mask], result.mode[:, mask]
+    with np.errstate(invalid="ignore"):
+        steady = (
+            np.isfinite(gap)
+            & (v >= FOLLOWING_MIN_SPEED_MPS)
+            & (np.abs(rate) <= FOLLOWING_MAX_RANGE_RATE_MPS)
+            & (mode != Mode.SPEED)
+            & (mode != Mode.IMPOSED)
+        )
+    out = np.full(result.n_vehicles, math.nan)
+    for i in range(1, result.n_vehicles):
+        if steady[i].any():
+            out[i] = float(np.median(gap[i, steady[i]] / v[i, steady[i]]))
+    return out
+
+
+def effective_time_gap_s(result: Result, window_s: Window = None) -> float:
+    """The run's measured time gap [s]: the median over the followers of
+    :func:`effective_time_gaps_s` (each the median of gap/v over its steady-following
+    samples in ``window_s``), NaN when no follower follows steadily at speed.
+
+        h_eff = median_i median_k { gap_i(t_k) / v_i(t_k) : car i follows steadily at t_k }
+
+    What a law keeps, beside the h it is given: a constant-time-gap law at steady state has
+    h_eff = h + d₀/v; a law that plans on a larger gap (the MPC's safety policy) shows it here.
+    """
+    gaps = effective_time_gaps_s(result, window_s)[1:]
+    gaps = gaps[np.isfinite(gaps)]
+    return float(np.median(gaps)) if gaps.size else math.nan
 
 
 def traffic_flow_capacity(

@@ -4,6 +4,8 @@ several labelled ones and an optional ``ax`` (or ``fig``) and returns it; none c
 
 from __future__ import annotations
 
+import math
+import weakref
 import zlib
 from collections.abc import Mapping, Sequence
 from typing import TYPE_CHECKING, Any
@@ -11,8 +13,9 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from . import metrics
+from .channel import ChannelConfig
 from .constants import KMH_PER_MPS
-from .errors import ConfigError
+from .errors import ConfigError, check_instance
 from .result import Result
 
 if TYPE_CHECKING:
@@ -28,9 +31,20 @@ def _axes(ax: Axes | None) -> Axes:
     return plt.figure().add_subplot()
 
 
+CAR_PALETTE = ("#000000", "#0d0887", "#5302a3", "#8b0aa5", "#b83289", "#db5c68", "#f48849", "#febd2a", "#c2df23",
+               "#2a788e")  # fmt: skip
+"""The colours of the cars (by row, the leader black) in the per-car plots (:func:`plot_signal`,
+:func:`plot_overview`, :func:`plot_space_time`): the plasma colour map from front to tail
+(Smith & van der Walt, matplotlib 1.5), so the order in the string reads off the colour, and
+no colour of a controller's (:data:`NAME_STYLES`): a car is never mistaken for a law."""
+
+
 def vehicle_color(vehicle: int) -> str:
-    """The colour of ``vehicle`` in every plot of this module (matplotlib's cycle, C0 the leader)."""
-    return f"C{vehicle % 10}"
+    """The colour of ``vehicle`` in every per-car plot of this module (:data:`CAR_PALETTE`,
+    black the leader; cars beyond the tenth repeat the followers' colours)."""
+    if vehicle <= 0:
+        return CAR_PALETTE[0]
+    return CAR_PALETTE[1 + (vehicle - 1) % (len(CAR_PALETTE) - 1)]
 
 
 def vehicle_linestyle(vehicle: int) -> Any:
@@ -127,12 +141,30 @@ CONTROLLER_STYLES: dict[str, tuple[str, Any, str]] = {
     "acc_spacing_to_parabolic h=0.6 s": ("#7f7f7f", (0, (6, 2, 1, 2, 1, 2)), ">"),
     "cacc_spacing_to_parabolic h=0.6 s": ("#17becf", (0, (2, 3)), "*"),
 }
-"""(colour, line style, marker) of each controller label of the paper's comparison, the one
-place that fixes them: ``"<controller> h=<time gap> s"`` as :func:`controller_label` writes it.
-Style and marker differ from label to label, so that the lines can be told apart in a
-grayscale print too. A bare controller name (a study's ``"cacc"``) takes the style of its
-label in :data:`CONTROLLER_NAMES`; other labels get colour, style and marker from the
-label's CRC-32 (the same in every figure)."""
+"""(colour, line style, marker) of each controller label of the paper's comparison as
+:func:`controller_label` writes it, kept for code that looks a label up; the figures take a
+controller's style from its registered name and h (:func:`controller_style`): the same
+entries as :data:`NAME_STYLES` and :data:`TIME_GAP_STYLES`."""
+NAME_STYLES: dict[str, tuple[str, Any, str]] = {
+    "acc": CONTROLLER_STYLES["acc h=1.1 s"],
+    "cacc": CONTROLLER_STYLES["cacc h=0.6 s"],
+    "cacc_h_mod_gains": CONTROLLER_STYLES["cacc_h_mod_gains h=0.6 s"],
+    "ploeg": CONTROLLER_STYLES["ploeg h=0.6 s"],
+    "mpc": CONTROLLER_STYLES["mpc h=0.6 s"],
+    "ctg": CONTROLLER_STYLES["ctg h=1.1 s"],
+    "acc_spacing_to_parabolic": CONTROLLER_STYLES["acc_spacing_to_parabolic h=1.1 s"],
+    "cacc_spacing_to_parabolic": CONTROLLER_STYLES["cacc_spacing_to_parabolic h=0.6 s"],
+    "idm": ("#393b79", (0, (4, 1, 1, 1, 1, 1, 1, 1)), "h"),
+}
+"""(colour, line style, marker) of each registered controller name: a controller keeps it at
+every h (a study that varies h draws one controller in one style; two h of one controller in
+one axes differ in marker, :func:`draw_curves`)."""
+TIME_GAP_STYLES: dict[tuple[str, float], tuple[str, Any, str]] = {
+    ("acc", 0.6): CONTROLLER_STYLES["acc h=0.6 s"],
+    ("acc_spacing_to_parabolic", 0.6): CONTROLLER_STYLES["acc_spacing_to_parabolic h=0.6 s"],
+}
+"""The paper's comparison runs the ACC and its variant at two time gaps side by side: the
+second h of each has a style of its own (name, h [s]) → (colour, line style, marker)."""
 CONTROLLER_NAMES: dict[str, str] = {
     "acc": "acc h=1.1 s",
     "cacc": "cacc h=0.6 s",
@@ -143,9 +175,11 @@ CONTROLLER_NAMES: dict[str, str] = {
     "acc_spacing_to_parabolic": "acc_spacing_to_parabolic h=1.1 s",
     "cacc_spacing_to_parabolic": "cacc_spacing_to_parabolic h=0.6 s",
 }
-"""Registered controller name → the label of :data:`CONTROLLER_STYLES` whose style it takes
-(the paper's time gap of that controller): a study that varies h draws one controller in one
-style whatever h."""
+"""Registered controller name → its label at the paper's time gap (kept for code that looks it
+up; :data:`NAME_STYLES` is what the figures use)."""
+_OTHER_PALETTE = ("#637939", "#8c6d31", "#843c39", "#7b4173", "#3182bd", "#e6550d", "#31a354", "#756bb1", "#636363")
+"""Colours of names without a style of their own (by CRC-32): none is a colour of
+:data:`NAME_STYLES`, so an unknown law is never drawn in a known law's colour."""
 _PALETTE = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#17becf", "#bcbd22")
 _MARKERS = ("o", "s", "^", "v", "D", "P", "X", "<", ">", "*", "h")
 MARKER_SPACING = 0.12
@@ -178,24 +212,73 @@ SIGNAL_LABELS = {
 the name's suffix (``_mps2`` → m/s², ``_m`` → m, ...) or "[–]"."""
 
 
-def controller_label(controller: str, time_gap_s: float) -> str:
-    """``"acc h=1.1 s"``: the label :data:`CONTROLLER_STYLES` is keyed by."""
-    return f"{controller} h={time_gap_s:g} s"
+def controller_label(controller: str, time_gap_s: float, *, effective_time_gap_s: float | None = None) -> str:
+    """``"acc h=1.1 s"``: a controller and its nominal time gap; with ``effective_time_gap_s``
+    (the gap the run kept, :func:`cacc_mpc.metrics.effective_time_gap_s`) beside it,
+    ``"mpc h=0.6 s (eff. 0.99 s)"``, so that no legend shows an h the law does not keep."""
+    text = f"{controller} h={time_gap_s:g} s"
+    if effective_time_gap_s is not None and math.isfinite(effective_time_gap_s):
+        text += f" (eff. {effective_time_gap_s:.2f} s)"
+    return text
 
 
-def controller_style(label: str) -> dict[str, Any]:
-    """``color``, ``linestyle`` and ``marker`` of ``label``: :data:`CONTROLLER_STYLES`, a bare
-    controller name by :data:`CONTROLLER_NAMES`, else from the label's CRC-32. The marker is
-    what a line keeps in grayscale besides its dashes; draw it sparsely on long series
-    (:func:`marker_every`)."""
-    key = CONTROLLER_NAMES.get(label, label)
-    if key in CONTROLLER_STYLES:
-        color, dash, marker = CONTROLLER_STYLES[key]
+def result_label(
+    controller: str, time_gap_s: float, result: Result, window_s: tuple[float, float] | None = None
+) -> str:
+    """:func:`controller_label` with the effective gap measured on ``result`` in ``window_s``
+    (:func:`cacc_mpc.metrics.effective_time_gap_s`): the label of a run in every figure."""
+    measured = metrics.effective_time_gap_s(result, window_s)
+    return controller_label(controller, time_gap_s, effective_time_gap_s=measured)
+
+
+def loss_label(channel: ChannelConfig) -> str:
+    """The loss of ``channel`` by its model, for a legend or title: ``"30 % loss (delay model:
+    late by 0.1 s, never dropped)"``, ``"30 % loss (bernoulli model: dropped)"``, ``"30 % loss
+    (gilbert_elliott model: dropped in bursts of 2 messages on average)"``, ``"no loss"``, or
+    ``"no V2V"`` (:mod:`cacc_mpc.channel` defines the models)."""
+    check_instance("plotting.loss_label(channel)", channel, ChannelConfig)
+    if not channel.enabled:
+        return "no V2V"
+    pl = channel.loss_probability
+    if channel.loss_model == "none" or pl == 0.0:
+        return "no loss"
+    share = f"{100 * pl:g} % loss"
+    if channel.loss_model == "delay":
+        return f"{share} (delay model: late by {channel.effective_loss_delay_s:g} s, never dropped)"
+    if channel.loss_model == "bernoulli":
+        return f"{share} (bernoulli model: dropped, each message independently)"
+    return (
+        f"{share} ({channel.loss_model} model: dropped in bursts of {channel.burst_mean_length:g} messages on average)"
+    )
+
+
+def controller_style(name: str, time_gap_s: float | None = None) -> dict[str, Any]:
+    """``color``, ``linestyle`` and ``marker`` of the controller registered as ``name`` (at
+    ``time_gap_s``): :data:`TIME_GAP_STYLES` for the paper's second h of the ACC, else
+    :data:`NAME_STYLES`; a name without a style of its own (or a label such as "cacc h=1.0 s",
+    which is not parsed) gets them from its CRC-32 in colours no known controller has. The
+    marker is what a line keeps in grayscale besides its dashes; draw it sparsely on long
+    series (:func:`marker_every`)."""
+    h = None if time_gap_s is None or not math.isfinite(time_gap_s) else round(float(time_gap_s), 3)
+    if h is not None and (name, h) in TIME_GAP_STYLES:
+        color, dash, marker = TIME_GAP_STYLES[(name, h)]
+    elif name in NAME_STYLES:
+        color, dash, marker = NAME_STYLES[name]
+    elif name == LEADER_LABEL:
+        color, dash, marker = CONTROLLER_STYLES[LEADER_LABEL]
     else:
-        code = zlib.crc32(label.encode("utf-8"))
-        color, dash = _PALETTE[code % len(_PALETTE)], _DASHES[(code // len(_PALETTE)) % len(_DASHES)]
-        marker = _MARKERS[(code // (len(_PALETTE) * len(_DASHES))) % len(_MARKERS)]
+        code = zlib.crc32(name.encode("utf-8"))
+        color = _OTHER_PALETTE[code % len(_OTHER_PALETTE)]
+        dash = _DASHES[(code // len(_OTHER_PALETTE)) % len(_DASHES)]
+        marker = _MARKERS[(code // (len(_OTHER_PALETTE) * len(_DASHES))) % len(_MARKERS)]
     return {"color": color, "linestyle": dash, "marker": marker or "None"}
+
+
+def result_style(result: Result, vehicle: int = -1) -> dict[str, Any]:
+    """:func:`controller_style` of car ``vehicle``'s controller in ``result`` (its registered
+    name and h as the run recorded them), whatever the run's label says."""
+    i = _vehicle(result, vehicle)
+    return controller_style(result.controller_names[i], float(result.time_gap_s[i]))
 
 
 def marker_every(label: str) -> tuple[float, float]:
@@ -242,13 +325,23 @@ def _vehicle(result: Result, vehicle: int) -> int:
     return vehicle % n
 
 
-def draw_curves(ax: Axes, curves: Sequence[tuple[str, np.ndarray, np.ndarray]], unit: str = "") -> list[Any]:
-    """Draw (label, x, y) curves in their :func:`controller_style`, each coinciding group once.
+def draw_curves(
+    ax: Axes,
+    curves: Sequence[tuple[str, np.ndarray, np.ndarray]],
+    unit: str = "",
+    styles: Mapping[str, dict[str, Any]] | None = None,
+) -> list[Any]:
+    """Draw (label, x, y) curves, each coinciding group once, each label in its style:
+    ``styles[label]`` (a :func:`controller_style`, from the run's controller), else
+    :func:`controller_style` of the label taken as a name.
 
     Curves equal sample by sample get one line labelled "A = B"; curves whose largest
     difference is below :data:`SAME_CURVE_FRACTION` of the plotted range one line labelled
-    "A ≈ B (≤ d unit)". Returns the lines drawn.
+    "A ≈ B (≤ d unit)". Returns the lines drawn; the style of every label is kept with the
+    axes (:func:`label_style`) for a figure legend.
     """
+    given = dict(styles or {})
+    kept = _AXES_STYLES.setdefault(ax, {})
     finite = [y[np.isfinite(y)] for _, _, y in curves]
     values = np.concatenate(finite) if finite else np.array([])
     span = float(values.max() - values.min()) if values.size else 0.0
@@ -275,7 +368,10 @@ def draw_curves(ax: Axes, curves: Sequence[tuple[str, np.ndarray, np.ndarray]], 
         else:
             text = " ≈ ".join(labels) + f" (differ ≤ {diff:.2g}{' ' + unit if unit not in ('', '–') else ''})"
         width = 1.6 if labels[0] == LEADER_LABEL else 1.2
-        style = _distinct(controller_style(labels[0]), used)
+        style = _distinct(given.get(labels[0]) or controller_style(labels[0]), used)
+        for member in labels:
+            kept[member] = {**(given.get(member) or controller_style(member)), **({"marker": style["marker"]}
+                            if member == labels[0] else {})}  # fmt: skip
         (line,) = ax.plot(x, y, label=text, lw=width, ms=5, markevery=marker_every(labels[0]), **style)
         if len(labels) > 1:  # read back by legend_below
             line.set_gid(_GROUP_GID + _GROUP_SEP.join(labels))
@@ -284,6 +380,14 @@ def draw_curves(ax: Axes, curves: Sequence[tuple[str, np.ndarray, np.ndarray]], 
 
 
 _GROUP_GID, _GROUP_SEP = "cacc-mpc-group:", "\x1f"
+_AXES_STYLES: weakref.WeakKeyDictionary[Any, dict[str, dict[str, Any]]] = weakref.WeakKeyDictionary()
+"""axes → label → the style :func:`draw_curves` drew it in."""
+
+
+def label_style(ax: Axes, label: str) -> dict[str, Any]:
+    """The style ``label`` was drawn in by :func:`draw_curves` on ``ax`` (else
+    :func:`controller_style` of the label taken as a name)."""
+    return _AXES_STYLES.get(ax, {}).get(label) or controller_style(label)
 
 
 def _key(dash: Any, marker: Any) -> tuple[str, str]:
@@ -336,6 +440,7 @@ def plot_compare(
     ax = _axes(ax)
     items = labelled(results)
     curves = []
+    styles = {label: result_style(res, vehicle) for label, res in items}
     if leader and items:
         res = items[0][1]
         keep = res.window_mask(window_s)
@@ -344,11 +449,11 @@ def plot_compare(
         keep = res.window_mask(window_s)
         curves.append((label, res.time_s[keep], _signal(res, signal)[_vehicle(res, vehicle), keep] * scale))
     ylabel = ylabel or signal_label(signal, scale)
-    draw_curves(ax, curves, _unit(ylabel))
+    draw_curves(ax, curves, _unit(ylabel), styles)
     for (label, res), (_, t, y) in zip(items, curves[1:] if leader and items else curves, strict=True):
         if res.collided and np.isfinite(y).any():  # the run stops there: mark where its line ends
             k = int(np.flatnonzero(np.isfinite(y))[-1])
-            ax.plot([t[k]], [y[k]], "x", ms=9, mew=2, color=controller_style(label)["color"])
+            ax.plot([t[k]], [y[k]], "x", ms=9, mew=2, color=styles[label]["color"])
     ax.set_xlabel("time [s]")
     ax.set_ylabel(ylabel)
     ax.grid(True, alpha=0.3)
@@ -366,13 +471,14 @@ def plot_along_string(
     the vehicle index (0 the leader), one line per label. A run with a collision is drawn up
     to its end (its figures cover less than the window; the legend says so)."""
     ax = _axes(ax)
-    curves = []
+    curves, styles = [], {}
     for label, res in labelled(results):
         table = metrics.summarize(res, window_s=window_s)
         text = label + (" (collided: up to the collision)" if res.collided else "")
         curves.append((text, table["vehicle"].to_numpy(float), table[column].to_numpy(float)))
+        styles[text] = result_style(res, -1)
     ylabel = signal_label(column)
-    for line in draw_curves(ax, curves, _unit(ylabel)):
+    for line in draw_curves(ax, curves, _unit(ylabel), styles):
         line.set_markevery(None)  # a marker on every vehicle
     ax.set_xlabel("vehicle index (0 = leader) [–]")
     ax.set_ylabel(ylabel)
@@ -402,6 +508,7 @@ def plot_range_plane(
     ax = _axes(ax)
     items = labelled(results)
     curves, entry = [], None
+    styles = {label: result_style(res, vehicle) for label, res in items}
     lines: dict[tuple[float, float], list[str]] = {}
     for label, res in items:
         i, keep = _vehicle(res, vehicle), res.window_mask(window_s)
@@ -419,14 +526,14 @@ def plot_range_plane(
             elif entry is None and np.isfinite(below).any():
                 k = int(np.nanargmin(below))
                 entry = (rdot[k], r[k], f"through {label}'s point furthest below R_line")
-    draw_curves(ax, curves, "m")
+    draw_curves(ax, curves, "m", styles)
     lowest = min([float(np.nanmin(x)) for _, x, _ in curves if np.isfinite(x).any()] + [0.0])
     span = np.array([lowest, 0.0])
     for (rh, slope), owners in lines.items():
         text = f"switching line R = RH − T·Ṙ of {', '.join(owners)} (RH = {rh:.1f} m, T = {slope:.2f} s)"
-        style = controller_style(owners[0])
+        style = styles[owners[0]]
         ax.plot(span, rh - slope * span, ls=":", lw=1.0, color=style["color"], marker=style["marker"], mfc="none",
-                markevery=marker_every(text), label=text)  # fmt: skip
+                markevery=[0, span.size - 1], label=text)  # fmt: skip
     if entry is not None:
         rdot0, r0, why = entry
         vertex = parabola_vertex_m(r0, rdot0, decel_mps2)
@@ -486,20 +593,44 @@ def plot_tfc(
     *,
     speeds_kmh: np.ndarray | None = None,
     standstill_gap_m: float = 2.0,
+    styles: Mapping[str, dict[str, Any]] | None = None,
 ) -> Axes:
     """Traffic-flow capacity 3600·v/(d₀ + h·v + L_c) [vehicles/lane/h] against speed [km/h]
-    (:func:`cacc_mpc.metrics.traffic_flow_capacity`), one line per (label, time gap h)."""
+    (:func:`cacc_mpc.metrics.traffic_flow_capacity`), one line per (label, time gap h);
+    ``styles`` maps a label to its :func:`controller_style`. Give each law the gap it keeps
+    (:func:`cacc_mpc.metrics.effective_time_gap_s` less d₀/v) to place it where it drives."""
     ax = _axes(ax)
     speeds = np.linspace(0.0, 150.0, 301) if speeds_kmh is None else np.asarray(speeds_kmh, dtype=float)
     curves = [
         (label, speeds, np.asarray(metrics.traffic_flow_capacity(speeds / KMH_PER_MPS, h, standstill_gap_m)))
         for label, h in time_gaps_s.items()
     ]
-    draw_curves(ax, curves, "veh/h")
+    draw_curves(ax, curves, "veh/h", styles)
     ax.set_xlabel("speed [km/h]")
     ax.set_ylabel("traffic-flow capacity [vehicles/lane/h]")
     ax.grid(True, alpha=0.3)
     return ax
+
+
+CONFIDENCE = 0.95
+"""The two-sided confidence of the interval :func:`plot_table` draws about a mean over seeds."""
+
+
+def mean_interval(values: np.ndarray, confidence: float = CONFIDENCE) -> tuple[float, float]:
+    """(mean, half-width) of the ``confidence`` interval of the mean of the finite ``values``:
+    x̄ ± t_{n−1, (1+c)/2} · s/√n with s the sample standard deviation (Student's t, for a
+    few seeds whose spread is unknown; Student, *Biometrika* 6, 1908). Half-width 0 for
+    one value, NaN mean for none."""
+    from scipy import stats
+
+    x = np.asarray(values, dtype=float)
+    x = x[np.isfinite(x)]
+    if not x.size:
+        return math.nan, math.nan
+    if x.size == 1:
+        return float(x[0]), 0.0
+    t = float(stats.t.ppf(0.5 + confidence / 2.0, x.size - 1))
+    return float(x.mean()), t * float(x.std(ddof=1)) / math.sqrt(x.size)
 
 
 def plot_table(
@@ -511,11 +642,14 @@ def plot_table(
     by: str = "controller",
     xlabel: str | None = None,
     ylabel: str | None = None,
+    legend: bool = True,
 ) -> Axes:
     """Column ``y`` of a table (a sweep's, :func:`cacc_mpc.studies.sweep`) against column
     ``x``, one line per value of ``by`` in that value's :func:`controller_style` (a marker on
     every point), the mean over the other columns (seeds, a grid name held) where a pair
-    (``by``, ``x``) has several rows. The axis labels default to :func:`signal_label`."""
+    (``by``, ``x``) has several rows, with a band of its 95 % interval (:func:`mean_interval`,
+    Student's t over the n rows; the legend gives the largest n). With ``legend`` the axes
+    get a legend. The axis labels default to :func:`signal_label`."""
     import pandas as pd
 
     ax = _axes(ax)
@@ -524,17 +658,31 @@ def plot_table(
             raise ConfigError(f"table has no column {name!r}; its columns: {', '.join(map(str, table.columns))}")
     frame = table[[by, x]].copy()
     frame["value"] = pd.to_numeric(table[y], errors="coerce")
-    means = frame.groupby([by, x], sort=False)["value"].mean()
-    curves = []
+    curves, bands, counts = [], {}, {}
     for label in dict.fromkeys(frame[by]):
-        line = means.loc[label].sort_index()
-        curves.append((str(label), line.index.to_numpy(float), line.to_numpy(float)))
+        rows = frame[frame[by] == label]
+        points = sorted(dict.fromkeys(rows[x]))
+        stats = [mean_interval(rows.loc[rows[x] == p, "value"].to_numpy(float)) for p in points]
+        xs = np.asarray(points, dtype=float)
+        mean = np.array([m for m, _ in stats])
+        half = np.array([w for _, w in stats])
+        curves.append((str(label), xs, mean))
+        bands[str(label)] = (xs, mean - half, mean + half)
+        counts[str(label)] = int(rows.groupby(x)["value"].count().max()) if len(rows) else 0
     ylabel = ylabel or signal_label(y)
     for line in draw_curves(ax, curves, _unit(ylabel)):
         line.set_markevery(None)  # a marker on every grid point
+        for member in group_members(line):
+            xs, lo, hi = bands[member]
+            if np.any(hi > lo):
+                ax.fill_between(xs, lo, hi, color=line.get_color(), alpha=0.15, lw=0)
     ax.set_xlabel(xlabel or signal_label(x))
     ax.set_ylabel(ylabel)
     ax.grid(True, alpha=0.3)
+    if legend:
+        n = max(counts.values(), default=0)
+        title = f"mean ± {100 * CONFIDENCE:g} % interval (Student t), n ≤ {n}" if n > 1 else None
+        ax.legend(fontsize="small", title=title, title_fontsize="small")
     return ax
 
 
@@ -557,7 +705,7 @@ def legend_below(fig: Figure, axes: Any, ncol: int = 2, target: Axes | None = No
                 continue
             groups.append((handle, label))
             for m in members:
-                handles.setdefault(m, Line2D([], [], lw=1.2, ms=5, **controller_style(m)))
+                handles.setdefault(m, Line2D([], [], lw=1.2, ms=5, **label_style(ax, m)))
         if groups:
             ax.legend(*zip(*groups, strict=True), fontsize="x-small", title="drawn as one line",
                       title_fontsize="x-small", loc="best")  # fmt: skip

@@ -219,8 +219,8 @@ def test_every_controller_has_its_own_line_style_and_marker():
     assert len({(str(dash), marker) for _, dash, marker in styles.values()}) == len(styles)
     assert len({marker for _, _, marker in styles.values()}) == len(styles)
     assert all(marker for _, _, marker in styles.values())
-    # a bare controller name (a study's) draws like its paper label; unknown labels are stable
-    assert plotting.controller_style("ploeg") == plotting.controller_style("ploeg h=0.6 s")
+    # a controller draws by its registered name at any h; unknown names are stable
+    assert plotting.controller_style("ploeg") == plotting.controller_style("ploeg", 1.4)
     assert plotting.controller_style("my law h=0.9 s") == plotting.controller_style("my law h=0.9 s")
     # two unknown labels whose CRC-32 styles clash still get different markers in one axes
     x = np.linspace(0.0, 1.0, 50)
@@ -302,7 +302,7 @@ def test_plot_table_draws_one_line_per_controller_in_its_style_and_averages_the_
     lines = {line.get_label(): line for line in ax.get_lines()}
     assert list(lines) == ["acc", "ploeg"]
     assert lines["acc"].get_ydata().tolist() == [5.0, 9.0] and lines["ploeg"].get_ydata().tolist() == [2.0, 2.0]
-    assert lines["ploeg"].get_marker() == plotting.controller_style("ploeg h=0.6 s")["marker"]
+    assert lines["ploeg"].get_marker() == plotting.controller_style("ploeg")["marker"]
     assert (ax.get_xlabel(), ax.get_ylabel()) == ("mu [–]", "smallest gap [m]")
     assert_told_apart_in_grayscale(ax.figure)
     with pytest.raises(cacc_mpc.errors.ConfigError, match="no column 'max_gap_m'"):
