@@ -717,3 +717,100 @@ def legend_below(fig: Figure, axes: Any, ncol: int = 2, target: Axes | None = No
     fig.legend(list(handles.values()), list(handles), loc="lower center", ncol=ncol, fontsize="small", frameon=False)
     rows = math.ceil(len(handles) / ncol)
     fig.tight_layout(rect=(0.0, min(0.5, 0.03 * rows + 0.02), 1.0, 1.0))
+
+
+# --------------------------------------------------------------------------- views of one run
+
+
+def plot_space_time(result: Result, ax: Axes | None = None, *, cmap: str = "viridis") -> Axes:
+    """Space–time diagram of the run: each vehicle's (front-bumper) position [m] against time
+    [s], coloured by its speed [km/h] on one colour bar (the trajectory view of traffic flow
+    theory, a shock wave a band of slow colour running back through the string; Treiber &
+    Kesting, *Traffic Flow Dynamics*, 2013, ch. 2). A vehicle is drawn only while it is in
+    the lane (:meth:`~cacc_mpc.result.Result.in_lane`: NaN before its entry and after it
+    leaves), up to a collision (marked ×)."""
+    from matplotlib.collections import LineCollection
+    from matplotlib.colors import Normalize
+
+    ax = _axes(ax)
+    inside = result.in_lane()
+    x = np.where(inside, result.position_m, np.nan)
+    v = np.where(inside, result.speed_mps, np.nan) * KMH_PER_MPS
+    finite = v[np.isfinite(v) & np.isfinite(x)]
+    lo, hi = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
+    norm = Normalize(lo, hi if hi > lo else lo + 1.0)
+    t = result.time_s
+    for i in range(result.n_vehicles):
+        points = np.column_stack([t, x[i]])
+        segments = np.stack([points[:-1], points[1:]], axis=1)
+        keep = np.isfinite(segments).all(axis=(1, 2))
+        speed = 0.5 * (v[i, :-1] + v[i, 1:])
+        lines = LineCollection(segments[keep], cmap=cmap, norm=norm, lw=1.2 if i else 1.8, label=f"car {i}")
+        lines.set_array(speed[keep])
+        ax.add_collection(lines)
+    for c in result.collisions:
+        k = round(c.time_s / result.step_s)
+        ax.plot([c.time_s], [result.position_m[c.follower, k]], "x", color="red", ms=9, mew=2)
+    if np.isfinite(x).any():
+        ax.set_xlim(float(t[0]), float(t[-1]))
+        ax.set_ylim(float(np.nanmin(x)), float(np.nanmax(x)))
+    ax.figure.colorbar(ax.collections[0], ax=ax, label="speed [km/h]")
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("position of the front bumper [m]")
+    ax.grid(True, alpha=0.3)
+    return ax
+
+
+def plot_mpc_plan(result: Result, vehicle: int, times_s: Sequence[float], ax: Axes | None = None) -> Axes:
+    """The plans car ``vehicle``'s controller had made at the instants ``times_s`` [s] (for
+    each, the latest plan computed at or before it: :attr:`Result.plans`, recorded by
+    ``simulate(..., record_plans=True)``) against what happened: the commanded and the actual
+    acceleration [m/s²]. A plan is the predicted acceleration a_0 … a_N from its computation
+    time on, its first move the command applied (:mod:`cacc_mpc.controllers.mpc.controller`);
+    the actual acceleration follows the command through the plant's lag."""
+    i = _vehicle(result, vehicle)
+    plans = result.plans.get(i, ())
+    if not plans:
+        raise ConfigError(
+            f"car {i} of {result.scenario_name} has no recorded plans: run simulate(..., record_plans=True) "
+            f"with a planning controller (its controller: {result.controller_names[i]})"
+        )
+    times = [check_finite_time(t, result) for t in times_s]
+    if not times:
+        raise ConfigError("times_s must name at least one instant")
+    starts = np.array([p.start_time_s for p in plans])
+    ax = _axes(ax)
+    chosen = []
+    for t in times:
+        k = int(np.searchsorted(starts, t + 1e-9, side="right")) - 1
+        if k < 0:
+            raise ConfigError(f"times_s: car {i} made its first plan at {starts[0]:g} s, after {t:g} s")
+        chosen.append(plans[k])
+    first = min(p.start_time_s for p in chosen)
+    last = max(p.start_time_s + p.step_s * (len(p.accel_mps2) - 1) for p in chosen)
+    span = (first - 0.1 * (last - first), last)
+    keep = (result.time_s >= span[0]) & (result.time_s <= span[1])
+    ax.plot(result.time_s[keep], result.accel_mps2[i, keep], color="black", lw=1.6, label="actual acceleration")
+    ax.plot(result.time_s[keep], result.accel_cmd_mps2[i, keep], color="0.45", lw=1.0, ls="--",
+            label="commanded acceleration")  # fmt: skip
+    for n, plan in enumerate(chosen):
+        grid = plan.start_time_s + plan.step_s * np.arange(len(plan.accel_mps2))
+        colour = CAR_PALETTE[1 + n % (len(CAR_PALETTE) - 1)]
+        ax.plot(grid, plan.accel_mps2, color=colour, ls=_DASHES[(n + 1) % len(_DASHES)],
+                marker=_MARKERS[n % len(_MARKERS)], ms=4, lw=1.2,
+                label=f"plan made at {plan.start_time_s:g} s ({len(plan.accel_mps2)} × {plan.step_s:g} s)")  # fmt: skip
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("acceleration [m/s²]")
+    ax.grid(True, alpha=0.3)
+    return ax
+
+
+def check_finite_time(time_s: Any, result: Result) -> float:
+    """``time_s`` as a float within the run's time axis, else a ConfigError naming it."""
+    try:
+        t = float(time_s)
+    except (TypeError, ValueError):
+        raise ConfigError(f"times_s must be numbers of seconds, got {time_s!r}") from None
+    if not (math.isfinite(t) and result.time_s[0] <= t <= result.time_s[-1]):
+        raise ConfigError(f"times_s must lie in [{result.time_s[0]:g}, {result.time_s[-1]:g}] s, got {time_s!r}")
+    return t

@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from .channel import Plan
 from .controllers.base import Command, Mode, SolverStatus, spacing_policy  # noqa: F401 (re-exported)
 from .errors import ConfigError, ConfigTypeError, ResultFileError, check_finite
 from .signals import INTEGER_SIGNALS, SIGNALS
@@ -95,6 +96,11 @@ class Result:
     """Time gap h [s] of each vehicle's controller (NaN for the leader and for configs without one)."""
     standstill_gap_m: np.ndarray = field(default_factory=lambda: _UNSET_ROW.copy())
     """Standstill gap d₀ [m] of each vehicle's controller (NaN for the leader and for configs without one)."""
+    plans: dict[int, tuple[Plan, ...]] = field(default_factory=dict)
+    """Vehicle row → every new plan its controller returned, in time order (each a
+    :class:`~cacc_mpc.channel.Plan` stamped with the time it was computed, the one broadcast
+    over V2V): kept only by ``simulate(..., record_plans=True)``, and not written to result
+    files."""
 
     def __post_init__(self) -> None:
         n = self.position_m.shape[0]
@@ -120,6 +126,8 @@ class Result:
         for name, unset in (("iterations", _UNSET), ("time_gap_s", _UNSET_ROW), ("standstill_gap_m", _UNSET_ROW)):
             if name not in state:
                 setattr(self, name, unset.copy())
+        if "plans" not in state:
+            self.plans = {}
         self.__post_init__()
 
     @property
@@ -167,6 +175,20 @@ class Result:
             f"Result({self.scenario_name!r}: {n} vehicles × {steps} samples ({span:g} s at {1000 * self.step_s:g} ms), "
             f"controllers {', '.join(self.controller_names)}; collisions: {hits})"
         )
+
+    def in_lane(self) -> np.ndarray:
+        """Boolean (vehicle × step): the vehicle is in the lane at t_k, from its entry
+        (``Scenario.in_lane_from_s``) until it leaves (``in_lane_until_s``) as the run
+        recorded them (``metadata["in_lane_s"]``, [from, until or None] per vehicle, kept for
+        runs where cars enter or leave); every sample without that record."""
+        spans = self.metadata.get("in_lane_s")
+        shape = self.position_m.shape
+        if not spans:
+            return np.ones(shape, dtype=bool)
+        t = self.time_s[None, :]
+        start = np.array([a for a, _ in spans], dtype=float)[:, None]
+        end = np.array([math.inf if b is None else b for _, b in spans], dtype=float)[:, None]
+        return (t >= start - 1e-9) & (t < end - 1e-9)
 
     def lane_predecessors(self, window_s: tuple[float, float] | None = None) -> list[int]:
         """Row of the vehicle ahead of each vehicle in the lane over the whole window, as the
@@ -490,7 +512,7 @@ def _result_from_zip(cls: type[Result], data: _Archive, path: Path) -> Result:
             )
     if (arrays["iterations"] < 0).any():
         raise bad(f"iterations must be >= 0, got {int(arrays['iterations'].min())}")
-    per_vehicle = {name: data.read(name, (n_vehicles,), "f") for name in settings}
+    per_vehicle: dict[str, Any] = {name: data.read(name, (n_vehicles,), "f") for name in settings}
     for name in VEHICLE_SETTINGS:
         if name in per_vehicle:
             continue
@@ -502,6 +524,7 @@ def _result_from_zip(cls: type[Result], data: _Archive, path: Path) -> Result:
         per_vehicle[name] = np.array([math.nan if v is None else v for v in old or [math.nan] * n_vehicles], float)
     lane_segments = _read_lane_segments(bad, meta["metadata"].get("lane_segments"), *arrays["gap_m"].shape)
     collisions = _read_collisions(bad, meta["collisions"], time_s, arrays["gap_m"], lane_segments)
+    signals: dict[str, Any] = {name: arrays[name] for name in SIGNALS}
     return cls(
         scenario_name=meta["scenario_name"],
         time_s=time_s,
@@ -512,7 +535,7 @@ def _result_from_zip(cls: type[Result], data: _Archive, path: Path) -> Result:
         metadata=meta["metadata"],
         diagnostics={n: arrays[f"diagnostic__{n}"] for n in diagnostics_names},
         plant_signals={n: arrays[f"plant__{n}"] for n in plant_names},
-        **{name: arrays[name] for name in SIGNALS},
+        **signals,
         **per_vehicle,
     )
 

@@ -52,7 +52,7 @@ from typing import Any, TextIO
 
 import numpy as np
 
-from .channel import V2VMessage, V2VNetwork
+from .channel import Plan, V2VMessage, V2VNetwork
 from .controllers.base import (
     Command,
     Controller,
@@ -440,8 +440,13 @@ class _Run:
         policy = [(NAN, NAN)] + [spacing_policy(f.controller) for f in scenario.followers]
         time_gap_s, standstill_gap_m = (np.array(column) for column in zip(*policy, strict=True))
         segments = self.lane.segments(recorder.last_step)
-        arrays = recorder.arrays(self.length, segments)
-        dynamic = {} if self.lane.static and self.lane.chain else {"lane_segments": [list(s) for s in segments]}
+        arrays: dict[str, Any] = recorder.arrays(self.length, segments)
+        dynamic: dict[str, Any] = (
+            {} if self.lane.static and self.lane.chain else {"lane_segments": [list(s) for s in segments]}
+        )
+        spans = list(zip(scenario.in_lane_from_s, scenario.in_lane_until_s, strict=True))
+        if any(a > 0.0 or math.isfinite(b) for a, b in spans):  # JSON has no ∞: None for "never leaves"
+            dynamic["in_lane_s"] = [[a, b if math.isfinite(b) else None] for a, b in spans]
         return Result(
             scenario_name=scenario.name,
             time_s=self.time_s,
@@ -474,6 +479,7 @@ def simulate(
     *,
     rng: np.random.Generator | None = None,
     progress: bool | TextIO = False,
+    record_plans: bool = False,
 ) -> Result:
     """Run ``scenario`` and return its :class:`~cacc_mpc.result.Result`.
 
@@ -493,7 +499,15 @@ def simulate(
     or a negative iteration count, is found in the recorded columns after the run (one
     vectorised check instead of one per command) and reported with the time of its first
     sample.
+
+    ``record_plans=True`` keeps every new plan a controller returns (an MPC's predicted
+    accelerations, :class:`~cacc_mpc.channel.Plan`, the one it broadcasts over V2V) in
+    ``Result.plans`` (vehicle → its plans in time order), for
+    :func:`cacc_mpc.plotting.plot_mpc_plan`; off by default (an 8-car MPC run holds 24 000
+    plans).
     """
+    if not isinstance(record_plans, bool):
+        raise ConfigTypeError(f"simulate(record_plans=...) must be a bool, got {record_plans!r}")
     if not isinstance(scenario, Scenario):
         raise ConfigTypeError(f"simulate() needs a Scenario, got {type(scenario).__name__}")
     if rng is not None and not isinstance(rng, np.random.Generator):
@@ -510,11 +524,14 @@ def simulate(
         run.sense, run.deliver, run.control, run.broadcast, run.record, run.integrate,
     )  # fmt: skip
     dt, last = run.dt, run.n_steps - 1
+    plans: dict[int, list[Plan]] = {}
     for k in range(run.n_steps):
         t = k * dt
         sense(k, t)
         deliver(k)
         control(k, t)
+        if record_plans:
+            _keep_new_plans(plans, run.held)
         broadcast(k, t)
         record(k, t)
         if out is not None and k % every == 0:
@@ -524,4 +541,16 @@ def simulate(
     if out is not None:
         out.write("\n")
         out.flush()
-    return run.result(wall_start)
+    result = run.result(wall_start)
+    result.plans = {i: tuple(p) for i, p in plans.items()}
+    return result
+
+
+def _keep_new_plans(plans: dict[int, list[Plan]], held: list[Command]) -> None:
+    """Append each follower's held plan to ``plans`` (row → plans) when it is a new one."""
+    for j, command in enumerate(held):
+        plan = command.plan
+        if plan is not None:
+            kept = plans.setdefault(j + 1, [])
+            if not kept or kept[-1] is not plan:
+                kept.append(plan)
