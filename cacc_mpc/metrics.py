@@ -210,53 +210,86 @@ FOLLOWING_MAX_RANGE_RATE_MPS = 0.5
 steady gap of a spacing policy holds only at Ṙ ≈ 0."""
 
 
-def effective_time_gaps_s(result: Result, window_s: Window = None) -> np.ndarray:
-    """Each vehicle's measured time gap [s]: the median of gap/v over its steady-following
-    samples in ``window_s`` (NaN for the leader and for a car with no such sample).
+def steady_following(result: Result, window_s: Window = None) -> np.ndarray:
+    """Boolean (vehicle × samples of ``window_s``): the car follows another steadily at speed.
 
-    A sample is steady following when the car is in the lane behind another (finite gap),
-    drives at v ≥ :data:`FOLLOWING_MIN_SPEED_MPS`, |Ṙ| ≤ :data:`FOLLOWING_MAX_RANGE_RATE_MPS`
-    and its controller is not in speed (cruise) control. It is the time headway of traffic
-    engineering without the car length: a law whose steady spacing is d = d₀ + h·v keeps
-
-        gap/v = h + d₀/v,
-
-    e.g. 1 s + 2 m/25 m/s = 1.08 s for the CTG law at h = 1 s, 90 km/h (Rajamani, *Vehicle
-    Dynamics and Control*, 2nd ed., 2012, §7.5, constant-time-gap spacing).
+    True where the car is in the lane behind another (finite gap), drives at
+    v ≥ :data:`FOLLOWING_MIN_SPEED_MPS`, |Ṙ| ≤ :data:`FOLLOWING_MAX_RANGE_RATE_MPS` and its
+    controller is in neither speed (cruise) control nor the leader's imposed motion.
     """
-    check_instance("metrics.effective_time_gaps_s(result)", result, Result)
-
+    check_instance("metrics.steady_following(result)", result, Result)
     mask = result.window_mask(window_s)
     v, gap = result.speed_mps[:, mask], result.gap_m[:, mask]
     rate, mode = result.range_rate_mps[:, mask], result.mode[:, mask]
     with np.errstate(invalid="ignore"):
-        steady = (
+        return (
             np.isfinite(gap)
             & (v >= FOLLOWING_MIN_SPEED_MPS)
             & (np.abs(rate) <= FOLLOWING_MAX_RANGE_RATE_MPS)
             & (mode != Mode.SPEED)
             & (mode != Mode.IMPOSED)
         )
+
+
+def _median_per_follower(result: Result, window_s: Window, values: np.ndarray) -> np.ndarray:
+    """Each vehicle's median of ``values`` (vehicle × window samples) over its steady-following samples."""
+    steady = steady_following(result, window_s)
     out = np.full(result.n_vehicles, math.nan)
     for i in range(1, result.n_vehicles):
         if steady[i].any():
-            out[i] = float(np.median(gap[i, steady[i]] / v[i, steady[i]]))
+            out[i] = float(np.median(values[i, steady[i]]))
     return out
+
+
+def _median_of_followers(per_vehicle: np.ndarray) -> float:
+    finite = per_vehicle[1:][np.isfinite(per_vehicle[1:])]
+    return float(np.median(finite)) if finite.size else math.nan
+
+
+def effective_time_gaps_s(result: Result, window_s: Window = None) -> np.ndarray:
+    """Each vehicle's measured time gap [s]: the median of gap/v over its steady-following
+    samples in ``window_s`` (:func:`steady_following`); NaN for the leader and for a car with
+    no such sample.
+
+    It is the time headway of traffic engineering without the car length: a law whose steady
+    spacing is d = d₀ + h·v keeps
+
+        gap/v = h + d₀/v,
+
+    e.g. 1 s + 2 m/(22.2 m/s) = 1.09 s for the CTG law at h = 1 s, 80 km/h (Rajamani,
+    *Vehicle Dynamics and Control*, 2nd ed., 2012, §7.5, constant-time-gap spacing).
+    """
+    mask = result.window_mask(window_s)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = result.gap_m[:, mask] / result.speed_mps[:, mask]
+    return _median_per_follower(result, window_s, ratio)
 
 
 def effective_time_gap_s(result: Result, window_s: Window = None) -> float:
     """The run's measured time gap [s]: the median over the followers of
     :func:`effective_time_gaps_s` (each the median of gap/v over its steady-following
-    samples in ``window_s``), NaN when no follower follows steadily at speed.
+    samples in ``window_s``), NaN when no follower follows steadily at speed:
 
-        h_eff = median_i median_k { gap_i(t_k) / v_i(t_k) : car i follows steadily at t_k }
+        h_eff = median_i median_k { gap_i(t_k) / v_i(t_k) : car i follows steadily at t_k }.
 
     What a law keeps, beside the h it is given: a constant-time-gap law at steady state has
     h_eff = h + d₀/v; a law that plans on a larger gap (the MPC's safety policy) shows it here.
     """
-    gaps = effective_time_gaps_s(result, window_s)[1:]
-    gaps = gaps[np.isfinite(gaps)]
-    return float(np.median(gaps)) if gaps.size else math.nan
+    return _median_of_followers(effective_time_gaps_s(result, window_s))
+
+
+def kept_time_gap_s(result: Result, window_s: Window = None) -> float:
+    """The h of the spacing policy d₀ + h·v that the run kept [s]: the median over the
+    followers of the median of (gap − d₀)/v over each one's steady-following samples, with
+    d₀ its controller's standstill gap (``Result.standstill_gap_m``; 0 for a law without
+    one). Equal to the nominal h for a constant-time-gap law at steady state (the d₀/v of
+    :func:`effective_time_gap_s` taken out); where a law sits on the capacity curve
+    3600·v/(d₀ + h·v + L) (:func:`traffic_flow_capacity`)."""
+    mask = result.window_mask(window_s)
+    d0 = np.nan_to_num(result.standstill_gap_m, nan=0.0)[:, None]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = (result.gap_m[:, mask] - d0) / result.speed_mps[:, mask]
+    return _median_of_followers(_median_per_follower(result, window_s, ratio))
 
 
 def traffic_flow_capacity(

@@ -82,8 +82,44 @@ def plot_signal(result: Result, signal: str, ax: Axes | None = None, scale: floa
     return ax
 
 
+def run_settings_text(result: Result) -> str:
+    """What a figure of one run must say about it: the road friction μ (its range when it
+    varies), each controller with its nominal and effective time gap
+    (:func:`result_label`) and the seed: "μ = 0.8; mpc h=0.6 s (eff. 0.99 s); seed 7"."""
+    mu = result.mu[np.isfinite(result.mu)]
+    lo, hi = (float(mu.min()), float(mu.max())) if mu.size else (math.nan, math.nan)
+    road = f"μ = {lo:g}" if lo == hi else f"μ = {lo:g}…{hi:g}"
+    laws: dict[tuple[str, float], None] = {}
+    for name, h in zip(result.controller_names[1:], result.time_gap_s[1:], strict=True):
+        laws.setdefault((name, float(h)), None)
+    names = []
+    for name, h in laws:
+        if math.isfinite(h):
+            names.append(result_label(name, h, _only(result, name, h)))
+        else:
+            names.append(name)
+    seed = result.metadata.get("seed")
+    return "; ".join([road, ", ".join(names), *([f"seed {seed}"] if seed is not None else [])])
+
+
+def _only(result: Result, name: str, time_gap_s: float) -> Result:
+    """``result`` with the gaps of the cars not running ``name`` at ``time_gap_s`` masked (for
+    the effective gap of one law in a mixed platoon)."""
+    import dataclasses
+
+    rows = [i for i, (n, h) in enumerate(zip(result.controller_names, result.time_gap_s, strict=True))
+            if n == name and h == time_gap_s]  # fmt: skip
+    if len(rows) == result.n_vehicles - 1:
+        return result
+    gap = np.full_like(result.gap_m, np.nan)
+    gap[rows] = result.gap_m[rows]
+    return dataclasses.replace(result, gap_m=gap)
+
+
 def plot_overview(result: Result, fig: Figure | None = None) -> Figure:
-    """Speed [km/h], acceleration [m/s²] and gap [m] of every vehicle, stacked."""
+    """Speed [km/h], acceleration [m/s²] and gap [m] of every vehicle, stacked; the title
+    names the run's μ, controllers with their nominal and effective h, and seed
+    (:func:`run_settings_text`)."""
     if fig is None:
         import matplotlib.pyplot as plt
 
@@ -100,7 +136,7 @@ def plot_overview(result: Result, fig: Figure | None = None) -> Figure:
             ax.axvline(c.time_s, color="black", ls="--", lw=1.0)
     hits = "; ".join(f"car {c.follower} hits car {c.leader_index} at {c.time_s:.2f} s" for c in result.collisions)
     title = f"{result.scenario_name}: car 0 is the leader, each colour and line style one car"
-    fig.suptitle(title + (f" — {hits}" if hits else ""))
+    fig.suptitle(title + (f" — {hits}" if hits else "") + "\n" + run_settings_text(result), fontsize="medium")
     fig.tight_layout()
     return fig
 
@@ -689,34 +725,42 @@ def plot_table(
 def legend_below(fig: Figure, axes: Any, ncol: int = 2, target: Axes | None = None) -> None:
     """One legend for the figure, from the labels of ``axes`` (first seen wins): below the
     panels, or in the (empty) axes ``target``. Every controller of a coinciding group gets its
-    own entry there; the group itself ("A = B") is noted in a small legend of the panel where
-    it occurs, since other panels may tell the same controllers apart."""
+    own entry there; the group itself ("A = B") is noted in the figure's text under the
+    legend, naming the panel (by its y label) where it occurs, since other panels may tell the
+    same controllers apart: no note is drawn inside a panel, over its data."""
     import math
 
     from matplotlib.lines import Line2D
 
     handles: dict[str, Any] = {}
+    notes: list[str] = []
     for ax in np.ravel(axes):
-        groups = []
         for handle, label in zip(*ax.get_legend_handles_labels(), strict=True):
             members = group_members(handle)
             if len(members) == 1:
                 handles.setdefault(label, handle)
                 continue
-            groups.append((handle, label))
+            panel = ax.get_ylabel().split(" [")[0] or ax.get_title() or "a panel"
+            notes.append(f"{panel}: {label} (drawn as one line)")
             for m in members:
                 handles.setdefault(m, Line2D([], [], lw=1.2, ms=5, **label_style(ax, m)))
-        if groups:
-            ax.legend(*zip(*groups, strict=True), fontsize="x-small", title="drawn as one line",
-                      title_fontsize="x-small", loc="best")  # fmt: skip
+        if ax.get_legend() is not None and ax.get_legend().get_title().get_text() == "drawn as one line":
+            ax.get_legend().remove()
+    text = "\n".join(notes)
     if target is not None:
         target.axis("off")
-        target.legend(list(handles.values()), list(handles), loc="center", fontsize="small", frameon=False)
+        target.legend(list(handles.values()), list(handles), loc="upper center", fontsize="small", frameon=False)
+        if text:
+            target.text(0.5, 0.0, text, transform=target.transAxes, ha="center", va="bottom", fontsize="x-small",
+                        wrap=True)  # fmt: skip
         fig.tight_layout()
         return
-    fig.legend(list(handles.values()), list(handles), loc="lower center", ncol=ncol, fontsize="small", frameon=False)
+    fig.legend(list(handles.values()), list(handles), loc="lower center", ncol=ncol, fontsize="small", frameon=False,
+               bbox_to_anchor=(0.5, 0.017 * len(notes)))  # fmt: skip
+    if text:
+        fig.text(0.5, 0.003, text, ha="center", va="bottom", fontsize="x-small")
     rows = math.ceil(len(handles) / ncol)
-    fig.tight_layout(rect=(0.0, min(0.5, 0.03 * rows + 0.02), 1.0, 1.0))
+    fig.tight_layout(rect=(0.0, min(0.6, 0.03 * rows + 0.02 + 0.017 * len(notes)), 1.0, 1.0))
 
 
 # --------------------------------------------------------------------------- views of one run

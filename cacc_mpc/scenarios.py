@@ -153,6 +153,7 @@ def paper_oscillation(
     *,
     plant: str | PlantConfig = "lag",
     amplitude_mps: float = kmh_to_mps(4.0),
+    last_plant: str | PlantConfig | None = None,
     **scenario_fields: Any,
 ) -> Scenario:
     """The paper's oscillatory runs ("Oscillatory 1": T = 40 s, "Oscillatory 2": T = 20 s).
@@ -161,6 +162,8 @@ def paper_oscillation(
     steady following at their controller's equilibrium gap at 80 km/h; the leader holds
     80 km/h until t = 130 s, then drives v = 80 + 4·sin(2π(t − 130 s)/T) km/h, so that the
     paper's window [130, 210] s starts with the oscillation. Runs 300 s; μ = 0.8.
+    ``last_plant``: the last car on this plant, the others on ``plant`` (the paper's pedal
+    figures: the 8th car on the detailed plant with pedals, the rest on the lag plant).
     """
     check_positive("period_s", period_s)
     n_vehicles = _n_vehicles(n_vehicles)
@@ -168,9 +171,8 @@ def paper_oscillation(
     speed = kmh_to_mps(80.0)
     leader = LeaderSpec(SineSpeed(speed, amplitude_mps, period_s, OSCILLATION_WINDOW_S[0]))
     gap = equilibrium_gap_m(config, speed, PAPER_SET_SPEED_MPS)
-    followers = [
-        VehicleSpec(config, gap, speed, PAPER_SET_SPEED_MPS, plant=_plant(plant)) for _ in range(n_vehicles - 1)
-    ]
+    plants = [_plant(plant)] * (n_vehicles - 2) + [_plant(plant if last_plant is None else last_plant)]
+    followers = [VehicleSpec(config, gap, speed, PAPER_SET_SPEED_MPS, plant=p) for p in plants]
     return _scenario(
         "paper_oscillation",
         leader,

@@ -156,6 +156,28 @@ def full_throttle() -> tuple[float, list[tuple[int, float, float]]]:
     return t, shifts
 
 
+TOP_GEAR_LIMIT_S = 120.0
+"""How long :func:`all_upshifts` drives at full throttle at most [s]: the car is within 1 km/h
+of its top speed after about a minute."""
+
+
+def all_upshifts() -> list[tuple[int, float, float]]:
+    """Every full-throttle upshift (gear, speed [m/s], engine speed [rpm]) from standstill
+    until the top gear or :data:`TOP_GEAR_LIMIT_S` (:func:`full_throttle` stops at 100 km/h,
+    after two of them). The car reaches its top speed in 5th gear (6th has less force than
+    the resistance needs there), so four upshifts, no 5→6."""
+    b, x, v, a = bank(0.0)
+    t, last, shifts = 0.0, 1.0, []
+    while last < CFG.n_gears and t < TOP_GEAR_LIMIT_S:
+        gear = b.step_pedals(x, v, a, np.ones(1), np.zeros(1), np.full(1, 0.8))[2]
+        t += DT
+        if gear[0] != last:
+            if gear[0] > last:
+                shifts.append((int(last), float(v[0]), float(CFG.engine_rpm_per_mps(int(last)) * v[0])))
+            last = gear[0]
+    return shifts
+
+
 def braking(mu: float) -> tuple[float, float]:
     b, x, v, a = bank(kmh_to_mps(100.0))
     t = 0.0
@@ -266,13 +288,21 @@ def traction_figure(shifts: list[tuple[int, float, float]], figures: Path) -> No
     resist = 0.5 * c.air_density_kgpm3 * c.drag_coefficient * c.frontal_area_m2 * speed**2
     resist += c.rolling_resistance * c.mass_kg * GRAVITY_MPS2
     ax.plot(speed * 3.6, resist, "k-", lw=2.5, marker="o", ms=4, markevery=0.08, label="drag + rolling resistance")
-    for _, v, _ in shifts:
+    top = ax.get_xaxis_transform()  # x in data, y in axes: the names sit above the panel
+    for g, v, _ in shifts:
         ax.axvline(v * 3.6, color="grey", lw=0.8, ls=":")
+        ax.text(v * 3.6, 1.01, f"{g}→{g + 1}", transform=top, ha="center", va="bottom", fontsize=7, color="0.3")
     ax.set_xlabel("speed [km/h]")
     ax.set_ylabel("full-load wheel force [N]")
-    ax.set_title("Full-load tractive force per gear (locked converter); dotted: full-throttle upshifts")
+    top_gear = shifts[-1][0] + 1 if shifts else 1
+    tail = "" if top_gear == CFG.n_gears else f" (top speed in gear {top_gear}: no {top_gear}→{top_gear + 1})"
+    ax.set_title(
+        "Full-load tractive force per gear (locked converter); dotted: every full-throttle\n"
+        f"upshift from standstill to top speed{tail}",
+        pad=14,
+    )
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     fig.tight_layout()
     fig.savefig(figures / "detailed_plant_traction.png", dpi=110, bbox_inches="tight")
     plt.close(fig)
@@ -367,7 +397,7 @@ def write(out_dir: Path, progress: Callable[[str], None] | None = None) -> Path:
     t100, shifts = full_throttle()
     values["t_0_100"] = f"{t100:.2f}"
     values["wot_shifts"] = ", ".join(f"{g}→{g + 1} at {v * 3.6:.0f} km/h ({n:.0f} rpm)" for g, v, n in shifts)
-    traction_figure(shifts, figures)
+    traction_figure(all_upshifts(), figures)
     brake_rows = []
     for mu in (0.8, 0.5):
         mean, dist = braking(mu)

@@ -5,7 +5,8 @@ Runs (:data:`cacc_mpc.paper.PAPER_RUNS`): braking at μ = 0.8 and 0.5, oscillati
 and 20 s, for the controllers of :data:`cacc_mpc.paper.CONTROLLERS` (ACC h = 1.1 s
 and 0.6 s, both readings of the CACC with Add-Ons, Ploeg), the spacing → parabolic variants
 in the brakings, and :data:`cacc_mpc.paper.COMPARED` (MPC h = 0.6 s, CTG h = 1.1 s),
-all on the lag plant; the dry braking once more on the detailed plant for the pedals.
+all on the lag plant; the T = 40 s oscillation once more with the 8th car on the detailed
+plant (the others on the lag plant) for the pedals, as the paper draws them.
 
 :func:`metrics_table` has one row per controller and run: the safety figures over every
 follower and the whole run (the worst follower named), the last car's comfort in the paper's
@@ -15,12 +16,12 @@ window, and the paper's published value where it has one.
 from __future__ import annotations
 
 import math
-import textwrap
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pandas as pd
 
 from .. import metrics, paper, plotting, scenarios
@@ -31,8 +32,12 @@ from ..studies.paper_runs import Job, Run
 from . import paper_reproduction
 from .markdown import markdown_table
 
-DETAILED_RUN = "braking_mu0.8"
-"""The run repeated on the detailed plant for the pedal figure (it brakes hard)."""
+DETAILED_RUN = "oscillation_T40"
+"""The run repeated with the last (8th) car on the detailed plant for the pedal figure, as the
+paper's pedal figures show it (:data:`DETAILED_FIELDS`)."""
+DETAILED_FIELDS: dict[str, Any] = {"last_plant": "detailed"}
+"""The scenario fields of the detailed-plant runs: only the last car on the detailed plant
+(:func:`cacc_mpc.scenarios.paper_oscillation`), the rest on the lag plant."""
 SOLVE_TIME_BUDGET_S = 0.1
 """The MPC's sample period [s]: a step must be solved within it."""
 FIGURES = (
@@ -72,7 +77,7 @@ def main_jobs(**scenario_fields: Any) -> tuple[list[Job], list[Job]]:
     pedals the lag plant does not have. ``scenario_fields`` go to every scenario."""
     lag = paper_runs.comparison_jobs(paper.COMPARED, **scenario_fields)
     detailed = [
-        (DETAILED_RUN, *spec, {**scenario_fields, "plant": "detailed"}) for spec in _main_controllers()
+        (DETAILED_RUN, *spec, {**scenario_fields, **DETAILED_FIELDS}) for spec in _main_controllers()
     ] if DETAILED_RUN in paper_runs.RUNS else []  # fmt: skip
     return lag, detailed
 
@@ -87,8 +92,10 @@ def run_main_job(progress: Callable[[str], None] | None = None, workers: int = 2
 
 
 def label(run: Run) -> str:
-    """The run's controller label, as :data:`cacc_mpc.plotting.CONTROLLER_STYLES` keys it."""
-    return plotting.controller_label(run.controller, run.time_gap_s)
+    """The run's controller label with the nominal h and the gap the run kept,
+    "mpc h=0.6 s (eff. 0.99 s)" (:func:`cacc_mpc.plotting.result_label`: gap/v in steady
+    following, :func:`cacc_mpc.metrics.effective_time_gap_s`)."""
+    return plotting.result_label(run.controller, run.time_gap_s, run.result)
 
 
 def comfort_window_s(run_name: str) -> tuple[float, float]:
@@ -114,6 +121,7 @@ def metrics_row(run: Run) -> dict[str, object]:
         "run": run.run,
         "controller": run.controller,
         "time_gap_s": run.time_gap_s,
+        "effective_time_gap_s": metrics.effective_time_gap_s(res),
         "outcome": paper_reproduction.collision_text(res) or "complete",
         "collisions": len(res.collisions),
         "min_gap_m": gap,
@@ -136,6 +144,8 @@ def metrics_row(run: Run) -> dict[str, object]:
 def metrics_table(runs: Sequence[Run]) -> pd.DataFrame:
     """One row per (run, controller, time gap).
 
+    ``effective_time_gap_s``: the gap the run kept beside the nominal ``time_gap_s``, the
+    median of gap/v in steady following (:func:`cacc_mpc.metrics.effective_time_gap_s`).
     Safety over every follower and the whole run: ``min_gap_m`` (smallest bumper gap),
     ``max_ttc_inv_1ps`` (largest closing TTC⁻¹), each with the car that has it
     (``*_car``, car 1 follows the leader), ``collisions`` and ``outcome`` (who hit whom,
@@ -154,6 +164,7 @@ def metrics_markdown(table: pd.DataFrame) -> str:
         "# Paper runs: safety and comfort per controller",
         "",
         "Safety over every follower and the whole run; `*_car` names the worst follower (car 1 follows the leader).",
+        "`effective_time_gap_s` is the gap the run kept (median of gap/v in steady following) beside the nominal h.",
         f"RMS acceleration and jerk of the last car in the paper's window ({windows}).",
         "`paper_rms_accel_last_mps2` is the paper's published value; – where the paper has none.",
         "A run cut short by a collision has no comfort figures.",
@@ -218,20 +229,25 @@ def braking_figure(runs: Sequence[Run], run_name: str) -> Any:
 
 
 def oscillation_figure(runs: Sequence[Run], run_name: str) -> Any:
-    """The last car's acceleration and speed over the paper's window, the leader beside it."""
+    """The last car's acceleration, speed and relative distance (its gap to the car ahead, the
+    paper's third panel) over the paper's window, the leader beside the first two."""
     import matplotlib.pyplot as plt
 
     chosen = _pick(runs, run_name)
     first = next(iter(chosen.values()))
     window = _clip_window(first, paper.PAPER_WINDOW_S)
-    fig, axes = plt.subplots(2, 1, figsize=(10, 8.5), sharex=True)
+    fig, axes = plt.subplots(3, 1, figsize=(10, 11.5), sharex=True)
     plotting.plot_compare(chosen, "accel_mps2", -1, axes[0], window_s=window, leader=True)
     plotting.plot_compare(chosen, "speed_mps", -1, axes[1], window_s=window, scale=KMH_PER_MPS, leader=True)
-    axes[0].set_xlabel("")
+    plotting.plot_compare(
+        chosen, "gap_m", -1, axes[2], window_s=window, ylabel="relative distance to the car ahead [m]"
+    )
+    for ax in axes[:2]:
+        ax.set_xlabel("")
     period = paper.PAPER_RUNS[run_name].period_s
     fig.suptitle(
         f"Oscillation of the leader, T = {period:g} s: car {first.n_vehicles - 1} (the last of "
-        f"{first.n_vehicles}) and the leader, {window[0]:g}–{window[1]:g} s",
+        f"{first.n_vehicles}) and the leader, {window[0]:g}–{window[1]:g} s, lag plant",
         fontsize="medium",
     )
     plotting.legend_below(fig, axes, ncol=3)
@@ -239,41 +255,63 @@ def oscillation_figure(runs: Sequence[Run], run_name: str) -> Any:
 
 
 def pedal_figure(detailed: Sequence[Run]) -> Any:
-    """Gas and brake pedal of the last car in the dry braking on the detailed plant."""
+    """Gas and brake pedal of the last car, the only one on the detailed plant, in the
+    oscillation :data:`DETAILED_RUN` over the paper's window, one line per controller, as
+    the paper's pedal figures show them (its acceleration beside them)."""
     import matplotlib.pyplot as plt
 
     chosen = _pick(detailed, DETAILED_RUN)
     first = next(iter(chosen.values()))
-    window = _clip_window(first, paper.BRAKING_WINDOW_S)
-    fig, axes = plt.subplots(2, 1, figsize=(10, 8), sharex=True)
+    window = _clip_window(first, paper.PAPER_WINDOW_S)
+    fig, axes = plt.subplots(3, 1, figsize=(10, 11), sharex=True)
     plotting.plot_compare(chosen, "gas_pedal", -1, axes[0], window_s=window)
     plotting.plot_compare(chosen, "brake_pedal", -1, axes[1], window_s=window)
-    axes[0].set_xlabel("")
+    plotting.plot_compare(chosen, "accel_mps2", -1, axes[2], window_s=window)
+    for ax in axes[:2]:
+        ax.set_xlabel("")
+    last = first.n_vehicles - 1
+    plants = first.metadata.get("plants", [])
     fig.suptitle(
-        f"Pedals of car {first.n_vehicles - 1} (Ego) on the detailed plant, hard braking of the leader at "
-        f"{scenarios.BRAKING_START_S:g} s, μ = {paper.PAPER_RUNS[DETAILED_RUN].mu:g}",
+        f"Pedals of car {last} (the last of {first.n_vehicles}) on the {plants[-1] if plants else 'detailed'} plant, "
+        f"cars 1–{last - 1} on the {plants[1] if len(plants) > 2 else 'lag'} plant: oscillation of the leader, "
+        f"T = {paper.PAPER_RUNS[DETAILED_RUN].period_s:g} s, {window[0]:g}–{window[1]:g} s",
         fontsize="medium",
     )
     plotting.legend_below(fig, axes, ncol=3)
     return fig
 
 
+def kept_time_gaps(runs: Sequence[Run]) -> dict[tuple[str, float], float]:
+    """(controller, nominal h) → the h it kept [s], the median over its runs of
+    :func:`cacc_mpc.metrics.kept_time_gap_s` ((gap − d₀)/v in steady following)."""
+    kept: dict[tuple[str, float], list[float]] = {}
+    for r in runs:
+        value = metrics.kept_time_gap_s(r.result)
+        if math.isfinite(value):
+            kept.setdefault((r.controller, r.time_gap_s), []).append(value)
+    return {key: float(pd.Series(values).median()) for key, values in kept.items()}
+
+
 def tfc_figure(runs: Sequence[Run]) -> Any:
-    """Traffic-flow capacity against speed for each time gap of the runs, the controllers named."""
+    """Traffic-flow capacity against speed of each main controller at the time gap it kept
+    (:func:`kept_time_gaps`, not the nominal h: the MPC plans on a larger gap), the
+    nominal time gaps thin grey for reference."""
     import matplotlib.pyplot as plt
 
-    by_gap: dict[float, list[str]] = {}
-    for _, _, h, _ in _main_controllers():
-        by_gap.setdefault(h, [])
-    for r in runs:
-        if r.time_gap_s in by_gap and r.controller not in by_gap[r.time_gap_s]:
-            by_gap[r.time_gap_s].append(r.controller)
-    fig, ax = plt.subplots(figsize=(9, 5.5))
-    labels = {f"h = {h:g} s: " + ", ".join(names): h for h, names in sorted(by_gap.items())}
-    plotting.plot_tfc({"\n   ".join(textwrap.wrap(k, 60)): h for k, h in labels.items()}, ax)
+    main = {(c[0], c[2]): c[1] for c in _main_controllers()}
+    kept = {key: h for key, h in kept_time_gaps(runs).items() if key in main}
+    fig, ax = plt.subplots(figsize=(9, 6))
+    speeds = np.linspace(0.0, 150.0, 301)
+    for k, h in enumerate(sorted({h for _, h in main})):  # thin grey, each its own dots
+        ax.plot(speeds, metrics.traffic_flow_capacity(speeds / KMH_PER_MPS, h), color="0.6", lw=0.8,
+                ls=(0, (1, 2 + 2 * k)), label=f"nominal h = {h:g} s (reference)")  # fmt: skip
+    labels = {f"{name} h={h:g} s: keeps {value:.2f} s": value for (name, h), value in kept.items()}
+    styles = {text: plotting.controller_style(main[key], key[1]) for text, key in zip(labels, kept, strict=True)}
+    plotting.plot_tfc(labels, ax, speeds_kmh=speeds, styles=styles)
     ax.legend(fontsize="small", loc="upper left")
     ax.set_title(
-        f"Traffic-flow capacity 3600·v / (d₀ + h·v + L) of one lane, d₀ = 2 m, car length L = {VEHICLE_LENGTH_M:g} m",
+        "Traffic-flow capacity 3600·v / (d₀ + h·v + L) of one lane at the h each law kept (median of (gap − d₀)/v\n"
+        f"in steady following over the paper runs), d₀ = 2 m, car length L = {VEHICLE_LENGTH_M:g} m",
         fontsize="medium",
     )
     fig.tight_layout()
@@ -289,7 +327,7 @@ def string_figure(runs: Sequence[Run], names: Sequence[str] = ("oscillation_T40"
         chosen = _pick(runs, name)
         first = next(iter(chosen.values()))
         plotting.plot_along_string(chosen, ax, window_s=_clip_window(first, paper.PAPER_WINDOW_S))
-        ax.set_title(f"T = {paper.PAPER_RUNS[name].period_s:g} s", fontsize="medium")
+        ax.set_title(f"T = {paper.PAPER_RUNS[name].period_s:g} s: every controller, lag plant", fontsize="medium")
     for ax in axes[0, 1:]:
         ax.set_ylabel("")
     fig.suptitle(
@@ -316,7 +354,9 @@ def range_plane_figure(runs: Sequence[Run], names: Sequence[str] = ("braking_mu0
             label(r): r.result for r in runs if r.run == name and r.time_gap_s == 1.1 and r.controller in _RANGE_PLANE
         }
         plotting.plot_range_plane(chosen, 1, ax)
-        ax.set_title(f"μ = {paper.PAPER_RUNS[name].mu:g}", fontsize="medium")
+        ax.set_title(
+            f"μ = {paper.PAPER_RUNS[name].mu:g}: {', '.join(_RANGE_PLANE)} h = 1.1 s, car 1", fontsize="medium"
+        )
     fig.suptitle(
         "Commercial ACC h = 1.1 s, car 1: approach from 140 m and the leader's braking in the R–Ṙ plane",
         fontsize="medium",

@@ -684,7 +684,7 @@ def comfort_spacing_table(
 def comfort_spacing_figure(table: pd.DataFrame, time_gap_s: float = ENSEMBLE_TIME_GAP_S) -> Any:
     """One panel per period: RMS acceleration of the 8th car against its RMS spacing error,
     the MPC's weight grid (circles, the default a filled star), the CACC (squares) and Ploeg
-    (triangles) in their :data:`cacc_mpc.plotting.CONTROLLER_STYLES` colours, the paper's
+    (triangles) in their :func:`cacc_mpc.plotting.controller_style` colours, the paper's
     CACC RMS acceleration as a dashed line (*reference*)."""
     import matplotlib.pyplot as plt
 
@@ -695,7 +695,7 @@ def comfort_spacing_figure(table: pd.DataFrame, time_gap_s: float = ENSEMBLE_TIM
         sel = table[table["period_s"] == period]
         for controller in dict.fromkeys(sel["controller"]):
             rows = sel[sel["controller"] == controller]
-            colour = plotting.controller_style(plotting.controller_label(controller, time_gap_s))["color"]
+            colour = plotting.controller_style(controller, time_gap_s)["color"]
             label = plotting.controller_label(controller, time_gap_s)
             plain = rows[~rows["default"]] if controller == "mpc" else rows
             ax.plot(plain["rms_spacing_error_m"], plain["rms_accel_mps2"], markers.get(controller, "D"), color=colour,

@@ -366,7 +366,8 @@ def braking_vs_mu_and_h(
             plots.heatmap(sel, "time_gap_s", "mu", metric, ax=axes[i, j], title=f"{controller}: {metric}")
             axes[i, j].set_xlabel("time gap h [s]")  # the grid names with their units
             axes[i, j].set_ylabel("road friction μ [–]")
-    fig.suptitle("paper braking: worst follower, mean over seeds (× collision)")
+    hits = bool(runs["status"].eq("collision").any()) if "status" in runs.columns else False
+    fig.suptitle("paper braking: worst follower, mean over seeds" + (" (× collision)" if hits else ""))
     fig.tight_layout(rect=(0.0, 0.0, 1.0, 0.97))
     return _save(StudyResult("braking_vs_mu_and_h", runs, summary, fig), out_dir)
 
@@ -441,6 +442,7 @@ def _tradeoff_figure(summary: pd.DataFrame, mu: float, period_s: float) -> Any:
     vmin, vmax = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
     scatter = None
     handles = []
+    labels: list[tuple[str, float, float]] = []
     for controller in summary["controller"].unique():
         style = controller_style(controller)  # marker and line style tell the controllers apart
         sel = summary[summary["controller"] == controller].sort_values("time_gap_s")
@@ -461,9 +463,7 @@ def _tradeoff_figure(summary: pd.DataFrame, mu: float, period_s: float) -> Any:
             linewidths=[2.0 if h else 0.6 for h in hit],
             zorder=2,
         )
-        for row in sel.itertuples(index=False):
-            ax.annotate(f"{row.time_gap_s:g}", (row.max_ttc_inv_1ps, row.rms_accel_mps2), fontsize=7,
-                        xytext=(4, 3), textcoords="offset points")  # fmt: skip
+        labels += [(f"{r.time_gap_s:g}", r.max_ttc_inv_1ps, r.rms_accel_mps2) for r in sel.itertuples(index=False)]
         handles.append(Line2D([], [], marker=style["marker"], mfc="grey", mec="black", ms=7, color=style["color"],
                               ls=style["linestyle"], lw=0.9, label=controller))  # fmt: skip
     if scatter is not None:
@@ -474,7 +474,49 @@ def _tradeoff_figure(summary: pd.DataFrame, mu: float, period_s: float) -> Any:
     ax.grid(True, alpha=0.3)
     ax.legend(handles=handles, fontsize=8, title="controller (its h joined in order)", title_fontsize=8)
     fig.tight_layout()
+    place_labels(ax, labels)
     return fig
+
+
+_LABEL_OFFSETS_PT = (
+    (4, 3),
+    (4, -10),
+    (-12, 3),
+    (-12, -10),
+    (6, 11),
+    (-16, 11),
+    (6, -18),
+    (-16, -18),
+    (14, -4),
+    (-22, -4),
+)
+"""Offsets [points] tried in turn for a point's label by :func:`place_labels`."""
+
+
+def place_labels(ax: Any, labels: Sequence[tuple[str, float, float]], fontsize: float = 7) -> list[Any]:
+    """Annotate each (text, x, y) beside its point at the first offset of
+    :data:`_LABEL_OFFSETS_PT` where it overlaps no label placed before it, nor the axes'
+    legend (the last offset tried if none is free): labels of points that lie close together
+    do not print over one another."""
+    renderer = ax.figure.canvas.get_renderer()
+    legend = ax.get_legend()
+    taken = [legend.get_window_extent(renderer)] if legend is not None else []
+    placed = []
+    for text, x, y in labels:
+        if not (np.isfinite(x) and np.isfinite(y)):
+            continue
+        for dx, dy in _LABEL_OFFSETS_PT:
+            note = ax.annotate(text, (x, y), fontsize=fontsize, xytext=(dx, dy), textcoords="offset points")
+            box = note.get_window_extent(renderer)
+            if not any(box.overlaps(other) for other in taken):
+                break
+            note.remove()
+        else:
+            note = ax.annotate(text, (x, y), fontsize=fontsize, xytext=_LABEL_OFFSETS_PT[0], textcoords="offset points")
+            box = note.get_window_extent(renderer)
+        taken.append(box)
+        placed.append(note)
+    return placed
 
 
 STUDIES: dict[str, Callable[..., StudyResult]] = {

@@ -48,6 +48,19 @@ DEFAULT_PLOTTED = (
     "string_gain_linf_max",
 )
 """The metrics :func:`plot_sweep` draws when none are chosen."""
+GAIN_METRICS = (
+    "string_gain_l2_max",
+    "string_gain_linf_max",
+    "string_gain_l2_max_from_car2",
+    "string_gain_linf_max_from_car2",
+)
+"""String gains: drawn on a diverging colour map centred on 1 (growth along the string above,
+damping below: the threshold of string stability, Ploeg et al. 2014, IEEE T-ITS 15(2))."""
+
+
+def is_gain(metric: str) -> bool:
+    """A string-gain metric (:data:`GAIN_METRICS`, or any name starting ``string_gain``)."""
+    return metric in GAIN_METRICS or metric.startswith("string_gain")
 
 
 def varying_names(table: pd.DataFrame, names: Sequence[str]) -> list[str]:
@@ -105,7 +118,10 @@ def heatmap(
 
     ``vmin``/``vmax`` fix the colour scale. Otherwise, with ``share``, the heatmaps of the
     same ``metric`` in one figure share one scale (the range over all their cells, widened as
-    panels are added), so that a colour means the same value in every panel compared.
+    panels are added), so that a colour means the same value in every panel compared. A
+    string gain (:func:`is_gain`) is drawn on a diverging map centred on 1
+    (:class:`matplotlib.colors.TwoSlopeNorm`); the default title says "(× collision)" only
+    when a cell has one.
     """
     import matplotlib.pyplot as plt
 
@@ -118,7 +134,9 @@ def heatmap(
     for row in agg.itertuples(index=False):
         i, j = ys.index(row[0]), xs.index(row[1])
         grid[i, j], hit[i, j] = row.mean, row.collided
-    image = ax.imshow(np.ma.masked_invalid(grid), origin="lower", aspect="auto", cmap="viridis", vmin=vmin, vmax=vmax)
+    gain = is_gain(metric)
+    cmap = "RdBu_r" if gain else "viridis"
+    image = ax.imshow(np.ma.masked_invalid(grid), origin="lower", aspect="auto", cmap=cmap, vmin=vmin, vmax=vmax)
     ax.set_xticks(range(len(xs)), [_fmt(v) for v in xs], rotation=45 if len(xs) > 8 else 0)
     ax.set_yticks(range(len(ys)), [_fmt(v) for v in ys])
     ax.set_xlabel(x)
@@ -135,11 +153,11 @@ def heatmap(
         ax.scatter(ix, iy, marker="x", color="red", s=12)
     unit = UNITS.get(metric, "")
     ax.figure.colorbar(image, ax=ax, label=f"{metric} [{unit}]" if unit else metric)
-    ax.set_title(title or f"{metric}, mean over seeds (× collision)")
+    ax.set_title(title or f"{metric}, mean over seeds" + (" (× collision)" if hit.any() else ""))
     shared = share and vmin is None and vmax is None
     panels = _SHARED.setdefault(ax.figure, {}).setdefault(metric, []) if shared else []
     panels.append((image, grid, cells))
-    _rescale(panels, vmin, vmax)
+    _rescale(panels, vmin, vmax, centre=1.0 if gain else None)
     return ax
 
 
@@ -149,13 +167,29 @@ _SHARED = weakref.WeakKeyDictionary()
 
 
 def _rescale(
-    panels: list[tuple[Any, np.ndarray, list[tuple[Any, float]]]], vmin: float | None, vmax: float | None
+    panels: list[tuple[Any, np.ndarray, list[tuple[Any, float]]]],
+    vmin: float | None,
+    vmax: float | None,
+    centre: float | None = None,
 ) -> None:
     """One colour scale over ``panels`` (their finite values, unless ``vmin``/``vmax`` fix it),
-    and the cell labels black on the bright half of it, white on the dark half."""
+    and the cell labels black on the bright half of it, white on the dark half. With
+    ``centre`` a diverging scale whose middle colour is that value (a
+    :class:`~matplotlib.colors.TwoSlopeNorm`, widened to hold it): white near the centre,
+    so the labels are black within half a slope of it, white beyond."""
+    from matplotlib.colors import TwoSlopeNorm
+
     values = np.concatenate([grid[np.isfinite(grid)] for _, grid, _ in panels])
     lo = vmin if vmin is not None else (float(values.min()) if values.size else 0.0)
     hi = vmax if vmax is not None else (float(values.max()) if values.size else 1.0)
+    if centre is not None:
+        lo, hi = min(lo, centre - 1e-3), max(hi, centre + 1e-3)
+        for image, _, cells in panels:
+            image.set_norm(TwoSlopeNorm(centre, lo, hi))
+            for text, value in cells:
+                near = (value - centre) / ((hi if value > centre else lo) - centre)
+                text.set_color("black" if abs(near) < 0.6 else "white")
+        return
     mid = 0.5 * (lo + hi)
     for image, _, cells in panels:
         image.set_clim(lo, hi)
