@@ -746,7 +746,10 @@ def legend_below(fig: Figure, axes: Any, ncol: int = 2, target: Axes | None = No
                 handles.setdefault(m, Line2D([], [], lw=1.2, ms=5, **label_style(ax, m)))
         if ax.get_legend() is not None and ax.get_legend().get_title().get_text() == "drawn as one line":
             ax.get_legend().remove()
-    text = "\n".join(notes)
+    import textwrap
+
+    text = "\n".join(textwrap.fill(note, 150, subsequent_indent="    ") for note in notes)
+    lines = text.count("\n") + 1 if text else 0
     if target is not None:
         target.axis("off")
         target.legend(list(handles.values()), list(handles), loc="upper center", fontsize="small", frameon=False)
@@ -756,11 +759,11 @@ def legend_below(fig: Figure, axes: Any, ncol: int = 2, target: Axes | None = No
         fig.tight_layout()
         return
     fig.legend(list(handles.values()), list(handles), loc="lower center", ncol=ncol, fontsize="small", frameon=False,
-               bbox_to_anchor=(0.5, 0.017 * len(notes)))  # fmt: skip
+               bbox_to_anchor=(0.5, 0.017 * lines))  # fmt: skip
     if text:
         fig.text(0.5, 0.003, text, ha="center", va="bottom", fontsize="x-small")
     rows = math.ceil(len(handles) / ncol)
-    fig.tight_layout(rect=(0.0, min(0.6, 0.03 * rows + 0.02 + 0.017 * len(notes)), 1.0, 1.0))
+    fig.tight_layout(rect=(0.0, min(0.6, 0.03 * rows + 0.02 + 0.017 * lines), 1.0, 1.0))
 
 
 # --------------------------------------------------------------------------- views of one run

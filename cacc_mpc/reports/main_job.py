@@ -300,7 +300,7 @@ def tfc_figure(runs: Sequence[Run]) -> Any:
 
     main = {(c[0], c[2]): c[1] for c in _main_controllers()}
     kept = {key: h for key, h in kept_time_gaps(runs).items() if key in main}
-    fig, ax = plt.subplots(figsize=(9, 6))
+    fig, ax = plt.subplots(figsize=(9, 7.5))
     speeds = np.linspace(0.0, 150.0, 301)
     for k, h in enumerate(sorted({h for _, h in main})):  # thin grey, each its own dots
         ax.plot(speeds, metrics.traffic_flow_capacity(speeds / KMH_PER_MPS, h), color="0.6", lw=0.8,
@@ -308,7 +308,7 @@ def tfc_figure(runs: Sequence[Run]) -> Any:
     labels = {f"{name} h={h:g} s: keeps {value:.2f} s": value for (name, h), value in kept.items()}
     styles = {text: plotting.controller_style(main[key], key[1]) for text, key in zip(labels, kept, strict=True)}
     plotting.plot_tfc(labels, ax, speeds_kmh=speeds, styles=styles)
-    ax.legend(fontsize="small", loc="upper left")
+    ax.legend(fontsize="small", loc="upper center", bbox_to_anchor=(0.5, -0.12), frameon=False)  # off the curves
     ax.set_title(
         "Traffic-flow capacity 3600·v / (d₀ + h·v + L) of one lane at the h each law kept (median of (gap − d₀)/v\n"
         f"in steady following over the paper runs), d₀ = 2 m, car length L = {VEHICLE_LENGTH_M:g} m",
