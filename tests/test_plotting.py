@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import matplotlib.colors as mcolors
 import matplotlib.pyplot as plt
@@ -314,3 +315,163 @@ def test_the_braking_study_labels_its_axes_with_units():
                                          executor="serial", progress=False)  # fmt: skip
     for ax in result.figure.axes[:2]:
         assert (ax.get_xlabel(), ax.get_ylabel()) == ("time gap h [s]", "road friction μ [–]")
+
+
+# --------------------------------------------------------------------------- what a label says
+
+from cacc_mpc import metrics  # noqa: E402
+from cacc_mpc.channel import ChannelConfig  # noqa: E402
+from cacc_mpc.studies import plots as study_plots_module  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def steady_ctg():
+    # CTG h = 1 s, d0 = 2 m, 4 cars in steady following at 80 km/h (the oscillation starts at 130 s)
+    return cacc_mpc.simulate(scenarios.paper_oscillation(40.0, "ctg", 1.0, n_vehicles=4, duration_s=60.0))
+
+
+def test_effective_time_gap_of_a_steady_ctg_run_is_h_plus_d0_over_v(steady_ctg):
+    # steady spacing d0 + h·v: gap/v = h + d0/v = 1 s + 2 m/(80/3.6 m/s) = 1.09 s exactly
+    v = 80.0 / 3.6
+    assert steady_ctg.standstill_gap_m[1:].tolist() == [2.0, 2.0, 2.0]
+    assert metrics.effective_time_gap_s(steady_ctg) == pytest.approx(1.0 + 2.0 / v, abs=1e-6)
+    assert metrics.effective_time_gaps_s(steady_ctg)[1:] == pytest.approx([1.09] * 3, abs=1e-6)
+    assert np.isnan(metrics.effective_time_gaps_s(steady_ctg)[0])  # the leader follows no one
+    assert metrics.kept_time_gap_s(steady_ctg) == pytest.approx(1.0, abs=1e-6)  # d0/v taken out
+    # the label names both: the nominal h and the measured gap
+    assert plotting.controller_label("ctg", 1.0, effective_time_gap_s=1.09) == "ctg h=1 s (eff. 1.09 s)"
+    assert plotting.controller_label("ctg", 1.0) == "ctg h=1 s"
+    assert plotting.result_label("ctg", 1.0, steady_ctg) == "ctg h=1 s (eff. 1.09 s)"
+    # a window with no steady following at speed: no number
+    crawl = dataclasses.replace(steady_ctg, speed_mps=np.full_like(steady_ctg.speed_mps, 3.0))
+    assert np.isnan(metrics.effective_time_gap_s(crawl))
+    assert plotting.controller_label("ctg", 1.0, effective_time_gap_s=math.nan) == "ctg h=1 s"
+
+
+def test_the_mpc_label_carries_the_larger_gap_it_keeps():
+    # the MPC plans on its safety policy: at h = 0.6 s it keeps more than 0.6 s + d0/v = 0.69 s
+    result = cacc_mpc.simulate(scenarios.paper_oscillation(40.0, "mpc", 0.6, n_vehicles=3, duration_s=30.0))
+    measured = metrics.effective_time_gap_s(result)
+    assert measured > 0.6 + 2.0 / (80 / 3.6) + 0.1
+    assert plotting.result_label("mpc", 0.6, result) == f"mpc h=0.6 s (eff. {measured:.2f} s)"
+    # the run overview's title says μ, the law with both gaps and the seed
+    assert plotting.run_settings_text(result) == f"μ = 0.8; mpc h=0.6 s (eff. {measured:.2f} s); seed 0"
+
+
+def test_loss_label_names_the_loss_model():
+    assert plotting.loss_label(ChannelConfig(loss_probability=0.3)) == (
+        "30 % loss (delay model: late by 0.1 s, never dropped)"
+    )
+    assert plotting.loss_label(ChannelConfig(loss_probability=0.3, loss_delay_s=0.2)).endswith(
+        "late by 0.2 s, never dropped)"
+    )
+    assert plotting.loss_label(ChannelConfig(loss_probability=0.3, loss_model="bernoulli")) == (
+        "30 % loss (bernoulli model: dropped, each message independently)"
+    )
+    ge = ChannelConfig(loss_probability=0.1, loss_model="gilbert_elliott", burst_mean_length=3.0)
+    assert plotting.loss_label(ge) == "10 % loss (gilbert_elliott model: dropped in bursts of 3 messages on average)"
+    assert plotting.loss_label(ChannelConfig(loss_model="none")) == "no loss"
+    assert plotting.loss_label(ChannelConfig(enabled=False)) == "no V2V"
+    with pytest.raises(cacc_mpc.errors.ConfigTypeError, match="loss_label"):
+        plotting.loss_label("delay")
+
+
+def test_styles_follow_the_registered_name_not_the_label_text():
+    known = {plotting.controller_style(name)["color"] for name in plotting.NAME_STYLES}
+    # a label is not parsed: "cacc h=1.0 s" as a name is unknown, in a colour no known law has
+    assert plotting.controller_style("cacc h=1.0 s")["color"] not in known
+    # the CACC at any h keeps the CACC's style; the MPC at 1 s keeps the MPC's marker
+    assert plotting.controller_style("cacc", 1.0) == plotting.controller_style("cacc", 0.6)
+    assert plotting.controller_style("cacc", 1.0)["color"] != plotting.controller_style("ctg")["color"]
+    assert plotting.controller_style("mpc", 1.0)["marker"] == plotting.controller_style("mpc")["marker"] == "P"
+    assert plotting.controller_style("mpc", 1.0)["marker"] != plotting.controller_style("cacc")["marker"]
+    # the paper's ACC at its two gaps: two styles
+    assert plotting.controller_style("acc", 0.6) != plotting.controller_style("acc", 1.1)
+    # a run is drawn in its controller's style whatever its label says
+    cacc = cacc_mpc.simulate(scenarios.paper_braking(0.8, "cacc", 1.0, duration_s=2.0))
+    ax = plotting.plot_compare({"cacc h=1.0 s": cacc}, "gap_m", 2)
+    assert mcolors.to_hex(ax.get_lines()[0].get_color()) == plotting.controller_style("cacc")["color"]
+    # the cars' colours are none of the controllers'
+    assert not {mcolors.to_hex(vehicle_color(i)) for i in range(12)} & {mcolors.to_hex(c) for c in known}
+
+
+def test_plot_table_draws_a_students_t_interval_over_the_seeds_and_a_legend():
+    # two seeds 4 and 6: mean 5, s = √2, half-width t(0.975, 1)·s/√2 = 12.706 (Student's t, 1 dof)
+    table = pd.DataFrame({"controller": ["acc"] * 4, "mu": [0.5, 0.5, 0.8, 0.8], "seed": [0, 1] * 2,
+                          "min_gap_m": [4.0, 6.0, 8.0, 8.0]})  # fmt: skip
+    _fig, ax = plt.subplots()
+    plotting.plot_table(table, "mu", "min_gap_m", ax)
+    assert ax.get_lines()[0].get_ydata().tolist() == [5.0, 8.0]
+    (band,) = ax.collections
+    ys = band.get_paths()[0].vertices[:, 1]
+    assert ys.max() == pytest.approx(5.0 + 12.7062, abs=1e-3) or ys.max() == pytest.approx(8.0, abs=1e-9)
+    assert ys.min() == pytest.approx(5.0 - 12.7062, abs=1e-3)
+    assert plotting.mean_interval(np.array([4.0, 6.0])) == pytest.approx((5.0, 12.7062), abs=1e-4)
+    assert plotting.mean_interval(np.array([3.0])) == (3.0, 0.0)
+    legend = ax.get_legend()
+    assert [t.get_text() for t in legend.get_texts()] == ["acc"]
+    assert legend.get_title().get_text() == "mean ± 95 % interval (Student t), n ≤ 2"
+
+
+def test_space_time_diagram_draws_each_position_while_the_car_is_in_the_lane():
+    result = cacc_mpc.simulate(scenarios.merge(duration_s=20.0))
+    entry = result.metadata["in_lane_s"][-1][0]  # the merging car enters the lane at 10 s
+    assert entry == 10.0
+    ax = plotting.plot_space_time(result)
+    lines = ax.collections[: result.n_vehicles]
+    for i, lines_i in enumerate(lines):
+        segments = np.asarray(lines_i.get_segments())
+        starts = segments[:, 0, :]
+        inside = result.time_s[:-1] >= (entry if i == result.n_vehicles - 1 else 0.0) - 1e-9
+        assert starts[:, 0] == pytest.approx(result.time_s[:-1][inside])
+        assert starts[:, 1] == pytest.approx(result.position_m[i, :-1][inside])
+        speed = lines_i.get_array()  # coloured by the mean speed of each segment, km/h
+        k = int(np.flatnonzero(inside)[0])
+        assert speed[0] == pytest.approx(1.8 * (result.speed_mps[i, k] + result.speed_mps[i, k + 1]))
+    assert ax.figure.axes[-1].get_ylabel() == "speed [km/h]"
+
+
+def test_mpc_plan_plot_draws_the_recorded_plans():
+    scenario = scenarios.paper_braking(0.8, "mpc", duration_s=3.0)
+    result = cacc_mpc.simulate(scenario, record_plans=True)
+    plans = result.plans[2]
+    assert [p.start_time_s for p in plans[:3]] == pytest.approx([0.0, 0.1, 0.2])  # one per 0.1 s sample
+    ax = plotting.plot_mpc_plan(result, 2, [1.0, 2.05])
+    drawn = [line for line in ax.get_lines() if line.get_label().startswith("plan made at")]
+    assert [line.get_label().split(" s ")[0] for line in drawn] == ["plan made at 1", "plan made at 2"]
+    at_2 = next(p for p in plans if p.start_time_s == pytest.approx(2.0))  # the latest plan before 2.05 s
+    assert drawn[1].get_ydata().tolist() == list(at_2.accel_mps2)
+    assert drawn[1].get_xdata() == pytest.approx(2.0 + 0.1 * np.arange(len(at_2.accel_mps2)))
+    assert plotting.plot_mpc_plan(result, 2, [1.0]).get_ylabel() == "acceleration [m/s²]"
+    with pytest.raises(cacc_mpc.errors.ConfigError, match="record_plans=True"):
+        plotting.plot_mpc_plan(cacc_mpc.simulate(scenario), 2, [1.0])
+    with pytest.raises(cacc_mpc.errors.ConfigError, match="times_s must lie"):
+        plotting.plot_mpc_plan(result, 2, [9.0])
+    assert not cacc_mpc.simulate(scenario).plans  # off by default
+
+
+def test_string_gain_heatmaps_diverge_about_one_and_say_collision_only_when_drawn():
+    table = pd.DataFrame({"mu": [0.5, 0.5, 0.8, 0.8], "h": [0.6, 1.1, 0.6, 1.1],
+                          "string_gain_l2_max": [0.8, 0.95, 1.2, 1.0], "status": ["ok"] * 4})  # fmt: skip
+    ax = study_plots_module.heatmap(table, "h", "mu", "string_gain_l2_max")
+    norm = ax.images[0].norm
+    assert isinstance(norm, mcolors.TwoSlopeNorm) and norm.vcenter == 1.0
+    assert (norm.vmin, norm.vmax) == (0.8, 1.2)
+    assert ax.get_title() == "string_gain_l2_max, mean over seeds"
+    hit = table.assign(status=["ok", "ok", "collision", "ok"])
+    assert study_plots_module.heatmap(hit, "h", "mu", "string_gain_l2_max").get_title().endswith("(× collision)")
+    # other metrics keep the sequential map
+    other = table.rename(columns={"string_gain_l2_max": "min_gap_m"})
+    assert not isinstance(
+        study_plots_module.heatmap(other, "h", "mu", "min_gap_m").images[0].norm, mcolors.TwoSlopeNorm
+    )
+
+
+def test_point_labels_are_placed_without_overlap():
+    _fig, ax = plt.subplots()
+    ax.scatter([0.0, 0.0, 0.01], [1.0, 1.0, 1.0])
+    notes = builtin.place_labels(ax, [("0.4", 0.0, 1.0), ("0.6", 0.0, 1.0), ("0.8", 0.01, 1.0)])
+    renderer = ax.figure.canvas.get_renderer()
+    boxes = [n.get_window_extent(renderer) for n in notes]
+    assert len(boxes) == 3
+    assert not any(a.overlaps(b) for k, a in enumerate(boxes) for b in boxes[k + 1 :])
