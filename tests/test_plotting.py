@@ -404,7 +404,7 @@ def test_plot_table_draws_a_students_t_interval_over_the_seeds_and_a_legend():
     assert ax.get_lines()[0].get_ydata().tolist() == [5.0, 8.0]
     (band,) = ax.collections
     ys = band.get_paths()[0].vertices[:, 1]
-    assert ys.max() == pytest.approx(5.0 + 12.7062, abs=1e-3) or ys.max() == pytest.approx(8.0, abs=1e-9)
+    assert ys.max() == pytest.approx(5.0 + 12.7062, abs=1e-3)  # the second point (8, 8) has no spread
     assert ys.min() == pytest.approx(5.0 - 12.7062, abs=1e-3)
     assert plotting.mean_interval(np.array([4.0, 6.0])) == pytest.approx((5.0, 12.7062), abs=1e-4)
     assert plotting.mean_interval(np.array([3.0])) == (3.0, 0.0)
