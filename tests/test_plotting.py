@@ -475,3 +475,24 @@ def test_point_labels_are_placed_without_overlap():
     boxes = [n.get_window_extent(renderer) for n in notes]
     assert len(boxes) == 3
     assert not any(a.overlaps(b) for k, a in enumerate(boxes) for b in boxes[k + 1 :])
+
+
+def test_main_job_labels_and_capacity_curves_use_the_measured_gap(short_main_job):
+    osc = [r for r in short_main_job.runs if r.run == "oscillation_T40"]
+    mpc = next(r for r in osc if r.controller == "mpc")
+    measured = metrics.effective_time_gap_s(mpc.result)
+    assert main_job.label(mpc) == f"mpc h=0.6 s (eff. {measured:.2f} s)"
+    # the capacity figure places the MPC at the h it kept, the median over its runs
+    kept = [metrics.kept_time_gap_s(r.result) for r in short_main_job.runs if r.controller == "mpc"]
+    value = float(np.median([k for k in kept if np.isfinite(k)]))
+    assert value > 0.75  # well above its nominal 0.6 s
+    ax = main_job.tfc_figure(short_main_job.runs).axes[0]
+    line = next(line for line in ax.get_lines() if line.get_label().startswith("mpc h=0.6 s: keeps"))
+    assert line.get_label() == f"mpc h=0.6 s: keeps {value:.2f} s"
+    speed_kmh = line.get_xdata()[100]
+    v = speed_kmh / 3.6
+    assert line.get_ydata()[100] == pytest.approx(3600 * v / (2.0 + value * v + 4.1))
+    # the metrics table has the measured gap beside the nominal one
+    table = main_job.metrics_table(osc)
+    assert table.columns.tolist()[2:4] == ["time_gap_s", "effective_time_gap_s"]
+    assert table.set_index("controller").loc["mpc", "effective_time_gap_s"] == pytest.approx(measured)
