@@ -232,7 +232,10 @@ def min_stable_time_gap_vs_latency(
     ]
     summary = pd.DataFrame(rows)
     analytic = _analytic_curve(controllers, lag_s, latencies_s, analytic_points)
-    figure = _stability_figure(summary, analytic, time_gaps, norms, period_s, include_first_follower)
+    from ..plotting import loss_label
+
+    loss_text = loss_label(paper.channel_for(min(latencies_s), loss))
+    figure = _stability_figure(summary, analytic, time_gaps, norms, period_s, include_first_follower, loss_text)
     return _save(StudyResult("min_stable_time_gap_vs_latency", runs, summary, figure), out_dir)
 
 
@@ -263,6 +266,7 @@ def _stability_figure(
     norms: Sequence[str],
     period_s: float,
     include_first_follower: bool,
+    loss_text: str = "",
 ) -> Any:
     import matplotlib.pyplot as plt
 
@@ -309,7 +313,8 @@ def _stability_figure(
     behind = "" if include_first_follower else " behind car 1"
     ax.set_title(
         f"paper oscillation T = {period_s:g} s: no collision, {gains} gains{behind} ≤ 1\n"
-        "(open marker at the top: no time gap of the grid passes)",
+        + (f"V2V {loss_text}\n" if loss_text else "")
+        + "(open marker at the top: no time gap of the grid passes)",
         fontsize=10,
     )
     ax.grid(True, alpha=0.3)
