@@ -176,7 +176,7 @@ def test_the_full_main_job_writes_every_output(tmp_path):
 
 def test_metrics_table_names_its_windows_and_the_detailed_plant(short_job):
     table = main_job.metrics_table(short_job.runs, short_job.detailed)
-    detailed = table[table["plant"] == "detailed"]
+    detailed = table[table["plant"] == main_job.DETAILED_PLANT]
     assert len(detailed) == len(short_job.detailed) and set(detailed["run"]) == {main_job.DETAILED_RUN}
     assert set(table.loc[table["plant"] == "lag", "run"]) == set(paper.PAPER_RUNS)
     # a 6 s check run: the paper's window 130–210 s starts after its end, so it becomes the second half
