@@ -504,6 +504,16 @@ def simulate(
         raise ConfigError(f"simulate(progress=...) is a closed stream: {progress!r}")
     wall_start = time.perf_counter()
     run = _Run(scenario, RandomStreams(scenario.seed) if rng is None else RandomStreams.from_generator(rng))
+    return run_loop(run, progress, wall_start)
+
+
+def run_loop(run: _Run, progress: bool | TextIO, wall_start: float) -> Result:
+    """Step ``run`` through its six phases to the end (or a collision) and return its result.
+
+    The one loop of the package: :func:`simulate` runs it on a :class:`_Run`; a co-simulation
+    backend (:mod:`cacc_mpc.cosim`) runs it on a subclass whose ``_gaps`` asks the other
+    simulator who is ahead of each car and at what gap (every phase stays the same)."""
+    scenario = run.scenario
     out: TextIO | None = (sys.stderr if progress is True else progress) or None
     every = max(1, run.n_steps // 50)
     sense, deliver, control, broadcast, record, integrate = (
