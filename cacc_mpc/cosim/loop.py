@@ -32,8 +32,10 @@ moving): SUMO time t + Δt is our t. Positions: SUMO lane position = x + ``offse
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
+import shutil
 import tempfile
 import time
 from collections.abc import Callable
@@ -43,7 +45,7 @@ from typing import Any, TextIO
 
 import numpy as np
 
-from ..errors import ConfigError, ConfigTypeError, SimulationError, check_nonnegative
+from ..errors import ConfigError, ConfigTypeError, SimulationError, check_nonnegative, check_positive
 from ..lane import NONE
 from ..leader import leader_trajectory
 from ..result import Result
@@ -85,6 +87,7 @@ class CosimResult:
     foreign_targets: dict[str, int] = field(default_factory=dict)
     sumo_cpu_s: float = math.nan
     workdir: Path | None = None
+    """Where SUMO's files are (None: a temporary folder, removed)."""
 
 
 def _sumo_id(i: int) -> str:
@@ -164,6 +167,7 @@ class _Session:
         self.lookahead_m = lookahead_m
         self.step_hook: Callable[[Any], None] | None = None
         self.cpu_s = 0.0
+        self.moves_pending = False
         self._v: list[float] = []
         self._a: list[float] = []
 
@@ -188,13 +192,15 @@ class _Session:
         ls, offset, xy = self.ls, self.offset_m, self.path.xy
         started = time.process_time()
         try:
+            if self.step_hook is not None:
+                self.step_hook(ls)
             move, set_speed = ls.vehicle.moveToXY, ls.vehicle.setPreviousSpeed
             for sid, xi in zip(self.ids, x, strict=True):
                 px, py = xy(xi + offset)
+                self.moves_pending = True
                 move(sid, "", -1, px, py, 90.0, 1)
-            if self.step_hook is not None:
-                self.step_hook(ls)
             ls.simulationStep()
+            self.moves_pending = False
             for sid, vi, ai in zip(self.ids, v, a, strict=True):
                 set_speed(sid, vi, ai)
         except Exception as err:
@@ -308,6 +314,7 @@ def cosimulate(
     traffic: HumanTraffic | None = None,
     workdir: str | Path | None = None,
     fcd: bool = True,
+    fcd_period_s: float = 0.1,
     progress: bool | TextIO = False,
     upstream_m: float = UPSTREAM_M,
     sumo_seed: int | None = None,
@@ -318,7 +325,8 @@ def cosimulate(
     :class:`CosimResult`.
 
     ``workdir`` keeps SUMO's files (network, routes, FCD output; default a temporary folder,
-    removed unless ``fcd``); ``sumo_seed`` is SUMO's ``--seed`` (default: drawn from
+    removed unless ``fcd``; FCD every ``fcd_period_s``: at 10 ms steps every step would
+    write ~1.7 MB a simulated second for 200 cars); ``sumo_seed`` is SUMO's ``--seed`` (default: drawn from
     ``scenario.seed``, so that the same scenario gives the same traffic). ``step_hook(libsumo)``
     runs before each SUMO step (for studies that act on SUMO's vehicles; tests use it to make
     SUMO fail). A SUMO that fails or loses one of our vehicles mid-run raises
@@ -332,9 +340,11 @@ def cosimulate(
     if traffic is not None and not isinstance(traffic, HumanTraffic):
         raise ConfigTypeError(f"cosimulate(traffic=...) must be a HumanTraffic or None, got {traffic!r}")
     check_nonnegative("cosimulate(upstream_m)", upstream_m)
+    check_positive("cosimulate(fcd_period_s)", fcd_period_s)
     _check_scenario(scenario)
     network, offset = prepare_network(scenario, network, upstream_m)
     libsumo = load_libsumo()
+    folder: Path | None
     if workdir is None:
         folder = Path(tempfile.mkdtemp(prefix="cacc_cosim_"))
     else:
@@ -352,11 +362,15 @@ def cosimulate(
         "--collision.action", "warn", "--error-log", str(folder / "sumo_errors.log"),
     ]  # fmt: skip
     if fcd_path is not None:
-        arguments += ["--fcd-output", str(fcd_path), "--fcd-output.acceleration", "true"]
+        arguments += [
+            "--fcd-output", str(fcd_path), "--fcd-output.acceleration", "true",
+            "--device.fcd.period", repr(fcd_period_s),
+        ]  # fmt: skip
     start(libsumo, arguments)
     n = len(scenario.followers) + 1
     session = _Session(libsumo, network.platoon_path(), offset, n, max(scenario.radar.range_m, 1.0) + 50.0)  # type: ignore[union-attr]
     wall_start = time.perf_counter()
+    run: _CoRun | None = None
     try:
         lead = scenario.leader
         v0 = [float(leader_trajectory(lead.profile, lead.initial_position_m, np.zeros(1))[1][0])]
@@ -369,7 +383,15 @@ def cosimulate(
         run = _CoRun(scenario, RandomStreams(scenario.seed), session)
         result = run_loop(run, progress, wall_start)
     finally:
+        if session.moves_pending:
+            # a move ordered but not stepped stays in libsumo's list of remote-controlled
+            # vehicles past close() and crashes the next start: let SUMO take it first
+            with contextlib.suppress(Exception):
+                libsumo.simulationStep()
         close(libsumo)
+        if workdir is None and not fcd:
+            shutil.rmtree(folder, ignore_errors=True)
+            folder = None
     result = _with_sumo_gaps(result, run)
     out = CosimResult(
         result, fcd_path, _sumo_gap_rows(run, result.time_s.size), dict(run.foreign), session.cpu_s, folder

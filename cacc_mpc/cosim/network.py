@@ -28,6 +28,7 @@ import math
 import subprocess
 from dataclasses import dataclass
 from pathlib import Path
+from xml.etree import ElementTree
 from xml.sax.saxutils import quoteattr
 
 from ..errors import ConfigError, SimulationError, check_int, check_positive
@@ -220,4 +221,17 @@ def build_network(network: Network, directory: Path) -> Path:
         lines = [line for line in (done.stderr + done.stdout).splitlines() if line.strip()]
         first = next((line for line in lines if "rror" in line), lines[0] if lines else "no output")
         raise SimulationError(f"netconvert could not build the {type(network).__name__} network: {first.strip()}")
+    check_net_file(out)
     return out
+
+
+def check_net_file(path: Path) -> None:
+    """A :class:`SimulationError` unless ``path`` is a well-formed SUMO network (root ``<net>``
+    with at least one ``<edge>``): checked before SUMO reads it, because libsumo, which runs
+    in this process, crashes the interpreter on some malformed networks instead of raising."""
+    try:
+        root = ElementTree.parse(path).getroot()
+    except (OSError, ElementTree.ParseError) as err:
+        raise SimulationError(f"the SUMO network {str(path)!r} does not parse: {err}") from None
+    if root.tag != "net" or root.find("edge") is None:
+        raise SimulationError(f"{str(path)!r} is no SUMO network (root <{root.tag}>, no <edge>)")
