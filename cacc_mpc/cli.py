@@ -12,6 +12,12 @@
   ``metrics.csv``/``metrics.md`` (safety over every follower, comfort of the last car, the
   paper's values) and the figures (and, with ``--doc``, the Markdown report of the paper's
   controllers).
+- ``cacc-mpc cosim SCENARIO [--controller NAME] [--network straight|on_ramp] [--lanes N]
+  [--traffic-veh-h F] [--ramp-veh-h F] [--reference MODEL] --out DIR`` runs the scenario's
+  platoon inside SUMO (:mod:`cacc_mpc.cosim`, the ``sumo`` extra) with SUMO traffic around
+  it, or with a SUMO/Plexe model as the followers' law, and writes ``result.csv``,
+  ``metrics.csv``, ``scenario.toml`` and SUMO's ``fcd.xml``; a SUMO that stops early leaves
+  the partial result and ``incomplete.txt``.
 - ``cacc-mpc controllers`` lists the controller names ``--controller`` accepts.
 
 Every input is checked before anything runs: output folders and files (writable, UTF-8
@@ -167,6 +173,67 @@ def _run(args: argparse.Namespace) -> int:
         )
         return EXIT_COLLISION
     return 0
+
+
+COSIM_OUTPUTS = ("result.csv", "metrics.csv", "scenario.toml", "fcd.xml", "incomplete.txt")
+"""What ``cosim`` writes into ``--out`` (``fcd.xml``: SUMO's floating-car data, for sumo-gui;
+``incomplete.txt``: only when SUMO stopped early, the reason; the result is then partial)."""
+
+
+def _cosim(args: argparse.Namespace) -> int:
+    import shutil
+
+    from . import metrics
+    from .cosim import HumanTraffic, OnRamp, StraightRoad, cosimulate
+    from .cosim.loop import CosimError
+    from .cosim.reference import REFERENCE_MODELS, run_reference
+
+    scenario = _run_scenario(args)
+    if args.reference is not None and args.reference not in REFERENCE_MODELS:
+        raise ConfigError(f"--reference must be one of {sorted(REFERENCE_MODELS)}, got {args.reference!r}")
+    flows = {"main": args.traffic_veh_h}
+    if args.network == "on_ramp":
+        network: StraightRoad | OnRamp = OnRamp(n_lanes=args.lanes, length_m=args.length_m)
+        flows["ramp"] = args.ramp_veh_h
+    else:
+        if args.ramp_veh_h:
+            raise ConfigError("--ramp-veh-h needs --network on_ramp")
+        network = StraightRoad(n_lanes=args.lanes)
+    traffic = HumanTraffic(flows) if any(flows.values()) else None
+    out = _writable_dir(Path(args.out), "--out")
+    _fresh_outputs(out, list(COSIM_OUTPUTS), args.force)
+    failure: CosimError | None = None
+    fcd = None
+    if args.reference is not None:
+        if traffic is not None:
+            raise ConfigError("--reference runs the platoon alone (the reference models in SUMO): drop the traffic")
+        result = run_reference(scenario, args.reference)
+    else:
+        work = out / ".cacc-mpc-cosim-sumo"
+        try:
+            co = cosimulate(scenario, network, traffic=traffic, workdir=work, progress=args.progress)
+            result, fcd = co.result, co.fcd_path
+        except CosimError as err:
+            if err.partial is None:
+                raise
+            failure, result, fcd = err, err.partial, work / "fcd.xml"
+    table = metrics.summarize(result)
+    table["string_gain_accel_l2"] = [float("nan"), *metrics.string_gain(result).tolist()]
+    with staged_outputs(out, order=COSIM_OUTPUTS, prefix=".cacc-mpc-cosim-") as stage:
+        result.to_csv(stage / "result.csv")
+        table.to_csv(stage / "metrics.csv", index=False)
+        (stage / "scenario.toml").write_text(scenario.to_toml(), encoding="utf-8")
+        if fcd is not None and fcd.exists():
+            shutil.move(str(fcd), stage / "fcd.xml")
+        if failure is not None:
+            (stage / "incomplete.txt").write_text(str(failure) + "\n", encoding="utf-8")
+    shutil.rmtree(out / ".cacc-mpc-cosim-sumo", ignore_errors=True)
+    if failure is not None:
+        raise CosimError(f"{failure} (the partial result is in {out}, marked by incomplete.txt)")
+    print(f"{scenario.name}: {scenario.description} in SUMO ({args.reference or type(network).__name__})")
+    print(table.to_string(index=False, float_format=lambda v: f"{v:.4g}"))
+    print(f"wrote {out}/result.csv, metrics.csv, scenario.toml" + (", fcd.xml" if fcd is not None else ""))
+    return EXIT_COLLISION if result.collisions else 0
 
 
 def _cpu_s() -> float:
@@ -368,6 +435,29 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--force", action="store_true", help="overwrite the files of an earlier run in --out")
     run.add_argument("--progress", action="store_true", help="show a progress bar")
     run.set_defaults(func=_run)
+    cos = sub.add_parser("cosim", help="run one scenario's platoon inside SUMO, with SUMO traffic around it")
+    cos.add_argument("scenario", nargs="?", choices=sorted(SCENARIOS), help="a built-in scenario (or --scenario)")
+    cos.add_argument("--scenario", dest="scenario_file", default=None, metavar="FILE.toml", help="a scenario file")
+    cos.add_argument("--controller", default=None, help="our controller of the followers (default: acc)")
+    cos.add_argument("--time-gap-s", type=float, default=None, help="time gap h [s] (default: the controller's)")
+    cos.add_argument("--seed", type=int, default=None, help="random seed (SUMO's seed is drawn from it)")
+    cos.add_argument("--n-vehicles", type=int, default=None, help="cars of the platoon, leader included")
+    cos.add_argument("--period-s", type=float, default=None, help="period of the leader's oscillation [s]")
+    cos.add_argument(
+        "--network", choices=("straight", "on_ramp"), default="straight", help="the road (default straight)"
+    )
+    cos.add_argument("--lanes", type=int, default=1, help="lanes of the road (default 1)")
+    cos.add_argument("--length-m", type=float, default=5000.0, help="length of the on-ramp road [m]")
+    cos.add_argument("--traffic-veh-h", type=float, default=0.0, help="SUMO traffic entering the main road [veh/h]")
+    cos.add_argument("--ramp-veh-h", type=float, default=0.0, help="SUMO traffic entering from the ramp [veh/h]")
+    cos.add_argument(
+        "--reference", default=None,
+        help="run the platoon with a SUMO/Plexe model instead of ours: plexe_ploeg, plexe_path, sumo_cacc, sumo_acc",
+    )  # fmt: skip
+    cos.add_argument("--out", required=True, help="output folder")
+    cos.add_argument("--force", action="store_true", help="overwrite the files of an earlier run in --out")
+    cos.add_argument("--progress", action="store_true", help="show a progress bar")
+    cos.set_defaults(func=_cosim, mu=None, plant=None, latency_s=None, loss_probability=None, loss_model=None)
     rep = sub.add_parser("reproduce", help="the paper's runs with the MPC and CTG: figures, tables")
     rep.add_argument("--out", required=True, help="output folder for the tables and figures")
     rep.add_argument("--doc", default=None, help="also write the Markdown report to this file")
