@@ -126,12 +126,38 @@ def _measures(result: Result) -> tuple[float, tuple[float, ...], tuple[tuple[int
     return peak, min_gaps, hits
 
 
-def compare(kind: str, model: str, n_cars: int = PLEXE_CARS) -> Comparison:
+def compare(kind: str, model: str, n_cars: int = PLEXE_CARS, leader_through_engine: bool = False) -> Comparison:
     """Run Plexe scenario ``kind`` with reference ``model`` in SUMO and, where we have its
-    law (:data:`OURS_FOR`), with ours in our harness."""
+    law (:data:`OURS_FOR`), with ours in our harness (``leader_through_engine``: the
+    reference's leader as in Plexe's examples, :func:`~cacc_mpc.cosim.reference.run_reference`;
+    ours keeps the imposed leader)."""
     scenario = plexe_scenario(kind, model, n_cars)
-    ref = _measures(run_reference(scenario, model))
+    ref = _measures(run_reference(scenario, model, leader_through_engine=leader_through_engine))
     if model not in OURS_FOR:
         return Comparison(kind, model, *ref)
     ours = _measures(simulate(scenario))
     return Comparison(kind, model, *ref, *ours)
+
+
+def exactness_scenario(controller: str, duration_s: float = 6.0, n_vehicles: int = 4) -> Scenario:
+    """The exactness check's run: :func:`~cacc_mpc.scenarios.stop_and_go`'s platoon (steady
+    following at 50 km/h, ``controller``'s equilibrium gap) with the leader braking at
+    3 m/s² to 5 m/s from t = 0.5 s, so that every gap changes by metres within the run."""
+    from dataclasses import replace
+
+    from ..scenarios import stop_and_go
+
+    base = stop_and_go(controller=controller, n_vehicles=n_vehicles)
+    leader = LeaderSpec(PiecewiseSpeed(kmh_to_mps(50.0), (SpeedChange(0.5, 5.0, 3.0),)))
+    return replace(base, leader=leader, duration_s=duration_s)
+
+
+def exactness(controller: str) -> float:
+    """Largest |gap SUMO reported − gap of :func:`~cacc_mpc.simulation.simulate`| [m] over
+    every follower and step of :func:`exactness_scenario` on a one-lane straight road."""
+    from .loop import cosimulate
+
+    scenario = exactness_scenario(controller)
+    ours = simulate(scenario)
+    co = cosimulate(scenario, fcd=False)
+    return float(np.nanmax(np.abs(co.sumo_gap_m[1:] - ours.gap_m[1:])))

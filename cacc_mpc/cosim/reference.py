@@ -127,11 +127,17 @@ def run_reference(
     engine_lag_s: float = 0.5,
     beacon_period_s: float = 0.1,
     workdir: str | Path | None = None,
+    leader_through_engine: bool = False,
 ) -> Result:
     """``scenario``'s platoon with SUMO model ``model`` as every follower's controller; a
     :class:`~cacc_mpc.result.Result` of the SUMO vehicles' states (gaps from SUMO, the
     commands NaN) with ``controller_names`` the model's name; a gap ≤ 0 is a collision
-    (recorded, the run goes on: SUMO's models do not stop at a touch)."""
+    (recorded, the run goes on: SUMO's models do not stop at a touch).
+
+    ``leader_through_engine``: the leader is a Plexe vehicle too, commanded the scenario
+    leader's acceleration as a fixed acceleration (``ccfa``) through Plexe's engine lag, as
+    Plexe's examples drive their leader (its motion is then the lagged response, not the
+    scenario's imposed one; only with the Plexe models)."""
     m = reference_model(model)
     check_positive("run_reference(engine_lag_s)", engine_lag_s)
     check_positive("run_reference(beacon_period_s)", beacon_period_s)
@@ -155,6 +161,8 @@ def run_reference(
     road = StraightRoad(length_m=float(math.ceil(lx.max() + offset + 300.0)))
     net = build_network(road, folder)
     routes = folder / "routes.rou.xml"
+    if leader_through_engine and m.active_controller is None:
+        raise ConfigError(f"run_reference(leader_through_engine=True) needs a Plexe model, got {m.name!r}")
     routes.write_text(_routes(scenario, m, offset, engine_lag_s))
     start(libsumo, [
         "--net-file", str(net), "--route-files", str(routes), "--step-length", repr(dt),
@@ -172,8 +180,14 @@ def run_reference(
         missing = [i for i, vid in enumerate(ids) if vid not in set(veh.getIDList())]
         if missing:
             raise SimulationError(f"SUMO did not insert vehicle(s) {missing} of the reference platoon")
-        veh.setSpeedMode("p0", 0)
-        veh.setPreviousSpeed("p0", float(lv[0]), float(la[0]))
+        if leader_through_engine:
+            veh.setParameter("p0", "carFollowModel.cctau", repr(engine_lag_s))
+            veh.setParameter("p0", "carFollowModel.ccds", repr(CRUISE_SPEED_MPS))
+            veh.setParameter("p0", "carFollowModel.ccac", "1")
+            veh.setParameter("p0", "carFollowModel.ccfa", f"1:{float(la[0])!r}")
+        else:
+            veh.setSpeedMode("p0", 0)
+            veh.setPreviousSpeed("p0", float(lv[0]), float(la[0]))
         for vid in ids[1:]:
             if m.active_controller is not None:
                 veh.setParameter(vid, "carFollowModel.cctau", repr(engine_lag_s))
@@ -184,13 +198,17 @@ def run_reference(
                 veh.setParameter(vid, "carFollowModel.ccac", str(m.active_controller))
         for k in range(scenario.n_steps):
             if k > 0:
-                pending = True
-                veh.moveToXY("p0", "", -1, float(lx[k]) + offset, y_lane, 90.0, 1)
+                if leader_through_engine:
+                    veh.setParameter("p0", "carFollowModel.ccfa", f"1:{float(la[k - 1])!r}")
+                else:
+                    pending = True
+                    veh.moveToXY("p0", "", -1, float(lx[k]) + offset, y_lane, 90.0, 1)
                 if m.active_controller is not None and k % beacon_every == 0:
-                    _beacons(veh, ids, k * dt, float(lv[k - 1]), float(la[k - 1]))
+                    _beacons(veh, ids, k * dt, float(v[0, k - 1]), float(a[0, k - 1]))
                 libsumo.simulationStep()
                 pending = False
-                veh.setPreviousSpeed("p0", float(lv[k]), float(la[k]))
+                if not leader_through_engine:
+                    veh.setPreviousSpeed("p0", float(lv[k]), float(la[k]))
             for i, vid in enumerate(ids):
                 x[i, k] = veh.getLanePosition(vid) - offset
                 v[i, k] = veh.getSpeed(vid)
@@ -207,7 +225,8 @@ def run_reference(
             with contextlib.suppress(Exception):
                 libsumo.simulationStep()
         close(libsumo)
-    x[0], v[0], a[0] = lx, lv, la
+    if not leader_through_engine:
+        x[0], v[0], a[0] = lx, lv, la
     collisions = []
     for i in range(1, n):
         hit = np.flatnonzero(gap[i] <= 0.0)

@@ -25,6 +25,7 @@ from . import (
     safety_oracles,
     solve_time,
     studies_throughput,
+    sumo,
     traffic,
 )
 
@@ -65,6 +66,7 @@ DOCUMENTS: dict[str, Document] = {
             3,
         ),
         Document("loop_speed", loop_speed, ("loop_speed.md",), None, 3),
+        Document("sumo", sumo, ("sumo.md",), None, 3),
         Document("plant_comparison", plant_comparison, ("plant_comparison.md",), None, 5),
         Document("studies_throughput", studies_throughput, ("studies.md",), None, 10),
         Document("solve_time", solve_time, ("solve_time_bench.md", "solve_time_bench.json"), None, 5),
