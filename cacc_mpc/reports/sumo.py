@@ -49,6 +49,10 @@ def speed() -> dict[str, float]:
     return out
 
 
+def _number(value: float) -> str:
+    return f"{value:.4f}" if math.isfinite(value) else "–"
+
+
 def _gaps(values: tuple[float, ...]) -> str:
     return " ".join(f"{v:.2f}" for v in values) if values else "–"
 
@@ -62,7 +66,7 @@ def crosscheck_rows(rows: list[Comparison]) -> str:
     for c in rows:
         diff = "–" if math.isnan(c.ours_peak_gain) else f"{100 * c.gain_difference:+.2f} %"
         body.append([
-            c.kind, c.model, f"{c.reference_peak_gain:.4f}", f"{c.ours_peak_gain:.4f}", diff,
+            c.kind, c.model, _number(c.reference_peak_gain), _number(c.ours_peak_gain), diff,
             _gaps(c.reference_min_gap_m), _gaps(c.ours_min_gap_m),
             "–" if math.isnan(c.max_min_gap_difference_m) else f"{c.max_min_gap_difference_m:.2f}",
             _hits(c.reference_collisions), _hits(c.ours_collisions) if c.ours_min_gap_m else "–",
@@ -172,7 +176,14 @@ What agrees and what does not:
   implementations (the law's 0.5 s gap is too short for that stop with a 0.5 s lag). Our
   run stops at the collision, so its string gain over the whole run is undefined (–).
 - SUMO's CACC and ACC apply their acceleration with no lag at a 1 s time gap: their gains
-  show what SUMO's default platooning model does on the same leader, not a law of ours.
+  show what SUMO's default models do on the same leader, not a law of ours. SUMO's CACC
+  stops every car at its 2 m minGap; SUMO's ACC at its default gains starts braking late
+  (about −2.4 m/s² one second into the leader's −6 m/s²) and ends with every car
+  overlapping the one ahead ("touching cars" above; the reference run lets SUMO keep
+  overlaps, `--collision.action none`), the kind of ACC/CACC collision SUMO's users report
+  (eclipse-sumo/sumo issues #4839, #11653).
+- A "–" for ours: no law of ours with that model's settings, or (a gain) a run of ours
+  that stopped at a collision.
 
 ## Cost
 
