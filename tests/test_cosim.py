@@ -17,6 +17,7 @@ from cacc_mpc.cosim import (
     CosimError,
     HumanTraffic,
     OnRamp,
+    RingRoad,
     StraightRoad,
     backend,
     build_network,
@@ -168,6 +169,13 @@ def test_generated_networks(tmp_path):
     for lane_id in ("up_0", "accel_1", "down_0"):  # netconvert puts that lane's centre line there
         ys = [float(point.split(",")[1]) for point in shapes[lane_id].split()]
         assert ys == pytest.approx([-4.8] * len(ys), abs=1e-6)
+    # ring: four quarter edges; lane 0 runs 1.6 m inside the node circle of circumference C,
+    # so the lanes add up to 2π(C/2π − 1.6) = C − 10.05 m (less the junctions' internal lanes)
+    (tmp_path / "o").mkdir()
+    ring = lanes(build_network(RingRoad(circumference_m=230.0), tmp_path / "o"))
+    assert sorted(ring) == ["q0", "q1", "q2", "q3"]
+    total = sum(length[0] for length in ring.values())
+    assert 230.0 - 2 * math.pi * 1.6 - 12.0 < total < 230.0 - 2 * math.pi * 1.6
 
 
 def test_bad_input_before_the_run():

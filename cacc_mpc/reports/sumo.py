@@ -15,6 +15,8 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+import numpy as np
+
 from ..controllers import available_controllers
 from ..cosim import HumanTraffic, StraightRoad, cosimulate
 from ..cosim.backend import SUMO_VERSION
@@ -110,6 +112,7 @@ def write(out_dir: Path, progress: Callable[[str], None] | None = None) -> Path:
         touch_ours_gap=touch.ours_min_gap_m[0],
         sine_gain=f"{100 * sine.gain_difference:+.2f} %",
         sine_gap=sine.max_min_gap_difference_m,
+        sine_car=int(np.argmax(np.abs(np.subtract(sine.ours_min_gap_m, sine.reference_min_gap_m)))) + 2,
         harness=t["harness_s"],
         cosim=t["cosim_s"],
         cosim_sumo=t["cosim_sumo_s"],
@@ -158,8 +161,8 @@ reference alone. Peak gain: the largest L2 string gain of the acceleration over 
 What agrees and what does not:
 
 - `sinusoidal`, Ploeg: the peak string gain differs by {sine_gain} (target 2 %), the
-  per-car minimum gaps by up to {sine_gap:.2f} m (target 0.1 m; the first follower carries
-  the difference). Plexe integrates Ploeg's u̇ and its engine lag by forward Euler
+  per-car minimum gaps by up to {sine_gap:.2f} m (target 0.1 m; the largest at car
+  {sine_car}). Plexe integrates Ploeg's u̇ and its engine lag by forward Euler
   (a_{{k+1}} = a_k + Δt/(τ + Δt)(u − a_k)), ours exactly; SUMO's CC model also reads the
   leader's speed through its radar at SUMO's update order.
 - `braking6`, Ploeg (the touch at standstill reported for cars 7 and 8): not reproduced.
@@ -177,10 +180,9 @@ What agrees and what does not:
   run stops at the collision, so its string gain over the whole run is undefined (–).
 - SUMO's CACC and ACC apply their acceleration with no lag at a 1 s time gap: their gains
   show what SUMO's default models do on the same leader, not a law of ours. SUMO's CACC
-  stops every car at its 2 m minGap; SUMO's ACC at its default gains starts braking late
-  (about −2.4 m/s² one second into the leader's −6 m/s²) and ends with every car
-  overlapping the one ahead ("touching cars" above; the reference run lets SUMO keep
-  overlaps, `--collision.action none`), the kind of ACC/CACC collision SUMO's users report
+  stops the cars at its 2 m minGap; SUMO's ACC at its default gains stops with the
+  touching cars of the table (the reference run lets SUMO keep overlaps,
+  `--collision.action none`), the kind of ACC/CACC collision SUMO's users report
   (eclipse-sumo/sumo issues #4839, #11653).
 - A "–" for ours: no law of ours with that model's settings, or (a gain) a run of ours
   that stopped at a collision.
@@ -191,7 +193,8 @@ What agrees and what does not:
 our harness {harness:.2f} s; co-simulated on a one-lane road {cosim:.2f} s ({cosim_ratio:.2f}×,
 of which {cosim_sumo:.2f} s in SUMO calls); with SUMO traffic of {flow:.0f} veh/h on a
 three-lane road {traffic:.2f} s ({traffic_ratio:.2f}×, {traffic_sumo:.2f} s in SUMO). The
-target of 1.5× is not met: SUMO's share grows with the number of its own vehicles (hundreds
-on a road the platoon needs for 300 s at 80 km/h), and each of our cars costs four libsumo
-calls a step (place, speed, leader, plus SUMO's step).
+target of 1.5× is not met: SUMO's share grows with the number of its own vehicles (the
+road is as long as the platoon's 300 s at 80 km/h, and SUMO moves every car on it), and
+each of our cars costs three libsumo calls a step (place, speed, leader) besides SUMO's
+own step.
 """
