@@ -25,20 +25,19 @@ from cacc_mpc.cosim import (
     loop,
     network,
 )
+from cacc_mpc.cosim.crosscheck import exactness_scenario
 from cacc_mpc.errors import ConfigError, SimulationError
-from cacc_mpc.leader import PiecewiseSpeed, SpeedChange
+from cacc_mpc.leader import PiecewiseSpeed
 from cacc_mpc.scenario import LeaderSpec
 from cacc_mpc.simulation import simulate
 
 pytest.importorskip("libsumo", reason="SUMO is not installed (pip install 'cacc-mpc[sumo]')")
 
 
-def _braking(controller: str, duration_s: float = 6.0, n_vehicles: int = 4):
-    """stop_and_go's platoon (steady following at 50 km/h), the leader braking at 3 m/s² to
-    5 m/s from t = 0.5 s: every gap changes by metres within the run."""
-    base = scenarios.stop_and_go(controller=controller, n_vehicles=n_vehicles)
-    leader = LeaderSpec(PiecewiseSpeed(50 / 3.6, (SpeedChange(0.5, 5.0, 3.0),)))
-    return dataclasses.replace(base, leader=leader, duration_s=duration_s)
+def _braking(controller: str, duration_s: float = 4.0, n_vehicles: int = 4):
+    """The exactness run (stop_and_go's platoon, the leader braking at 3 m/s² to 5 m/s from
+    t = 0.5 s: every gap changes by metres within the run)."""
+    return exactness_scenario(controller, duration_s, n_vehicles)
 
 
 @pytest.mark.parametrize("controller", available_controllers())
