@@ -411,9 +411,9 @@ def _sumo_gap_rows(run: _CoRun, n_steps: int) -> np.ndarray:
 
 
 def _with_sumo_gaps(result: Result, run: _CoRun) -> Result:
-    """``result`` with gap, range rate and TTC⁻¹ as SUMO reported them when a SUMO vehicle was
-    ever ahead of one of ours (the recorder's are to the row ahead), and SUMO's facts in the
-    metadata."""
+    """``result`` with the gap SUMO reported when a SUMO vehicle was ever ahead of one of ours
+    (the recorder's gap is to the row ahead; its range rate and TTC⁻¹ stay to the row ahead
+    too), and SUMO's facts in the metadata."""
     metadata = {**result.metadata, "cosim": {"sumo_targets": sorted(run.foreign), "offset_m": run.session.offset_m}}
     if not run.foreign:
         return dataclasses.replace(result, metadata=metadata)
