@@ -10,6 +10,7 @@ runs in SUMO and 6 of our harness, and 3 timed runs of the 8-car paper oscillati
 from __future__ import annotations
 
 import math
+import os
 import platform
 import time
 from collections.abc import Callable
@@ -122,6 +123,7 @@ def write(out_dir: Path, progress: Callable[[str], None] | None = None) -> Path:
         traffic_ratio=t["traffic_s"] / t["harness_s"],
         flow=SPEED_FLOW_VEH_H,
         machine=f"{platform.processor() or platform.machine()}, Python {platform.python_version()}",
+        load=os.getloadavg()[0] if hasattr(os, "getloadavg") else math.nan,
     )
     return write_text(Path(out_dir) / NAME, text)
 
@@ -189,7 +191,8 @@ What agrees and what does not:
 
 ## Cost
 
-8-car paper oscillation with the paper's CACC, 300 s at 10 ms, CPU time on {machine}:
+8-car paper oscillation with the paper's CACC, 300 s at 10 ms, CPU time on {machine}
+(one measurement each, load average {load:.1f} when written: a shared machine slows both sides):
 our harness {harness:.2f} s; co-simulated on a one-lane road {cosim:.2f} s ({cosim_ratio:.2f}×,
 of which {cosim_sumo:.2f} s in SUMO calls); with SUMO traffic of {flow:.0f} veh/h on a
 three-lane road {traffic:.2f} s ({traffic_ratio:.2f}×, {traffic_sumo:.2f} s in SUMO). The
