@@ -213,3 +213,6 @@ def test_sumo_car_cutting_in_is_a_radar_target_without_v2v():
     # before the cut-in p2 follows p1 at 40 m; after it, the intruder's rear: ~40 − 18 − 5 = 17 m
     assert co.sumo_gap_m[2, 10] == pytest.approx(40.0, abs=0.5)
     assert math.isfinite(co.sumo_gap_m[2, -1]) and co.sumo_gap_m[2, -1] < 30.0
+    # the intruder sends nothing: p2 has p1's message before the cut-in (t = 0.4 s), none after
+    assert math.isfinite(co.result.msg_age_s[2, 40]) and math.isnan(co.result.msg_age_s[2, -1])
+    assert co.result.gap_m[2, -1] == co.sumo_gap_m[2, -1]  # the result's gap is SUMO's
