@@ -134,19 +134,6 @@ def string_transfer_function(
 ) -> StringTransferFunction:
     r"""Γ(s) from the predecessor's acceleration to the follower's, identical vehicles.
 
-    Parameters
-    ----------
-    controller:
-        A registered name or a config object. The config provides its own Γ
-        (``ControllerConfig.string_transfer_function``); the laws below and the MPC
-        (:class:`cacc_mpc.controllers.mpc.linear.SampledStringResponse`) do, others raise
-        :class:`ConfigError`.
-    lag_s:
-        Lower-level lag τ [s], > 0 (ȧ = (a_des − a)/τ).
-    delay_s:
-        V2V delay θ [s], ≥ 0. Ignored (Γ has no delay) for the radar-only laws ``"ctg"``,
-        ``"acc"`` and ``"cacc"``: a radar-only law has no communication delay.
-
     Derivations (linearised about steady following, R = x_{i−1} − x_i − L, Ṙ = v_{i−1} −
     v_i, d_min drops out; X_i = A_des,i / (s²(τs + 1))):
 
@@ -183,6 +170,19 @@ def string_transfer_function(
                          {(hs+1)\,(s^2(\tau s+1) + k_d s + k_p)}
 
     At θ = 0 this reduces to 1/(hs + 1): string stable for every h > 0.
+
+    Parameters
+    ----------
+    controller:
+        A registered name or a config object. The config provides its own Γ
+        (``ControllerConfig.string_transfer_function``); the laws below and the MPC
+        (:class:`cacc_mpc.controllers.mpc.linear.SampledStringResponse`) do, others raise
+        :class:`ConfigError`.
+    lag_s:
+        Lower-level lag τ [s], > 0 (ȧ = (a_des − a)/τ).
+    delay_s:
+        V2V delay θ [s], ≥ 0. Ignored (Γ has no delay) for the radar-only laws ``"ctg"``,
+        ``"acc"`` and ``"cacc"``: a radar-only law has no communication delay.
     """
     config = _resolve(controller)
     tau = check_positive("lag_s", lag_s)

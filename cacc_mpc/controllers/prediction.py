@@ -85,7 +85,7 @@ def preview_accel_mps2(
     extrapolation: str = "decay",
     decay_time_s: float = 1.5,
 ) -> np.ndarray:
-    """The sender's acceleration at ``time_s + j·step_s``, j = 0 … ``horizon``−1 [m/s²].
+    """The sender's acceleration at ``time_s + j·step_s``, j = 0 … ``horizon`` − 1 [m/s²].
 
     From ``msg.plan`` when it carries one (shifted by ``time_s − plan.start_time_s``),
     otherwise from ``msg.accel_mps2`` extrapolated as ``extrapolation`` says (module

@@ -3,29 +3,30 @@
 The named metrics (:data:`METRICS`) are computed from :mod:`cacc_mpc.metrics` over the
 followers of one run (the leader is left out) in the study's window (None: the whole run):
 
-========================  =====================================================================
-``collided``              any follower hit the vehicle ahead (bool)
-``n_collisions``          number of collisions
-``first_collision_s``     time of the first collision [s] (NaN without)
-``min_gap_m``             smallest bumper gap of any follower [m] (the worst follower)
-``min_gap_vehicle``       the follower with that gap (vehicle index, leader = 0)
-``max_ttc_inv_1ps``       largest closing TTC⁻¹ = (v − v_ahead)/gap of any follower [1/s]
-``min_ttc_s``             1/``max_ttc_inv_1ps`` [s] (inf when no follower ever closes in)
-``max_decel_mps2``        largest deceleration of any follower, positive [m/s²]
-``rms_accel_mps2``        largest RMS acceleration of any follower [m/s²] (worst comfort)
-``rms_accel_last_mps2``   RMS acceleration of the last follower [m/s²] (the paper's 8th car)
-``rms_jerk_mps3``         largest RMS jerk of any follower [m/s³]
-``min_spacing_error_m``   most negative gap − (d_min + h·v) of any follower [m]
-``string_gain_l2_max``    largest L2 acceleration string gain over the followers [–]
-``string_gain_linf_max``  largest L∞ acceleration string gain over the followers [–]
-``string_gain_l2_max_from_car2``, ``string_gain_linf_max_from_car2``
-                          the same over followers 2 … n (NaN with one follower): the first
-                          follows the imposed leader, which has no lag, so its gain is not
-                          that of a string of identical vehicles
-``tfc_vph``               traffic-flow capacity 3600·v/(h·v + d_min + L) of the first
-                          follower's h, d_min and length at the leader's mean speed in the
-                          window [vehicles/lane/h] (paper, eq. lane_capac2)
-========================  =====================================================================
+==================================  =====================================================================
+``collided``                        any follower hit the vehicle ahead (bool)
+``n_collisions``                    number of collisions
+``first_collision_s``               time of the first collision [s] (NaN without)
+``min_gap_m``                       smallest bumper gap of any follower [m] (the worst follower)
+``min_gap_vehicle``                 the follower with that gap (vehicle index, leader = 0)
+``max_ttc_inv_1ps``                 largest closing TTC⁻¹ = (v − v_ahead)/gap of any follower [1/s]
+``min_ttc_s``                       1/``max_ttc_inv_1ps`` [s] (inf when no follower ever closes in)
+``max_decel_mps2``                  largest deceleration of any follower, positive [m/s²]
+``rms_accel_mps2``                  largest RMS acceleration of any follower [m/s²] (worst comfort)
+``rms_accel_last_mps2``             RMS acceleration of the last follower [m/s²] (the paper's 8th car)
+``rms_jerk_mps3``                   largest RMS jerk of any follower [m/s³]
+``min_spacing_error_m``             most negative gap − (d_min + h·v) of any follower [m]
+``string_gain_l2_max``              largest L2 acceleration string gain over the followers [–]
+``string_gain_linf_max``            largest L∞ acceleration string gain over the followers [–]
+``string_gain_l2_max_from_car2``    the same as ``string_gain_l2_max`` over followers 2 … n (NaN
+                                    with one follower): the first follows the imposed leader,
+                                    which has no lag, so its gain is not that of a string of
+                                    identical vehicles
+``string_gain_linf_max_from_car2``  the same for the L∞ gain
+``tfc_vph``                         traffic-flow capacity 3600·v/(h·v + d_min + L) of the first
+                                    follower's h, d_min and length at the leader's mean speed in the
+                                    window [vehicles/lane/h] (paper, eq. lane_capac2)
+==================================  =====================================================================
 
 A string gain > 1 means the disturbance grows along the string (string instability); the
 gains use :func:`cacc_mpc.metrics.string_gain`, so a follower's gain is its norm over its
