@@ -127,7 +127,28 @@ class V2VMessage(NamedTuple):
 
 @dataclass(frozen=True)
 class ChannelConfig(Settings):
-    """Settings of one V2V link (every link of a scenario uses them, with its own draws)."""
+    """Settings of one V2V link (every link of a scenario uses them, with its own draws).
+
+    Latency: a normal distribution (``latency_mean_s``, ``latency_std_s``) truncated to
+    [``latency_min_s``, ``latency_max_s``], one draw per message.
+
+    Packet loss, ``loss_model`` (one of :data:`LOSS_MODELS`) with PL = ``loss_probability``:
+
+    - ``"delay"`` (the default, the paper's): **nothing is dropped.** A message is "lost"
+      when a uniform draw N > 1 − PL, and a lost message arrives ``loss_delay_s`` (None: one
+      broadcast period, 0.1 s) later than its latency, as if its next repetition got
+      through. A PL of 0.3 here means 30 % of the messages a period late, not 30 % dropped.
+    - ``"bernoulli"``: each message is dropped for good, independently, with probability PL.
+    - ``"gilbert_elliott"``: drops in bursts. A two-state Markov chain per link; every
+      message sent in the Bad state is dropped and none in the Good state (Gilbert, "Capacity
+      of a burst-noise channel", Bell Syst. Tech. J. 39, 1960; Elliott 1963 generalised the
+      per-state loss rates to other values than 1 and 0). PL is the stationary loss rate and
+      L = ``burst_mean_length`` the mean burst length in messages: p(Bad→Good) = 1/L,
+      p(Good→Bad) = PL·p(Bad→Good)/(1 − PL).
+    - ``"none"``: latency only, nothing late or dropped (``loss_probability`` is ignored).
+
+    :meth:`arrival_times_s` gives each message's arrival time, ``inf`` for a dropped one.
+    """
 
     enabled: bool = True
     """False: no V2V at all (the paper's configuration A, radar only). In a per-link override
@@ -142,6 +163,9 @@ class ChannelConfig(Settings):
     latency_min_s: float = 0.005
     latency_max_s: float = 0.060
     loss_model: str = "delay"
+    """How a lost message is treated, one of :data:`LOSS_MODELS` (the class docstring gives
+    the models): ``"delay"``, the paper's, delays it by ``loss_delay_s`` and drops nothing;
+    ``"bernoulli"`` and ``"gilbert_elliott"`` drop it; ``"none"`` loses nothing."""
     loss_probability: float = 0.01
     """PL: the probability that a message is lost (stationary rate for Gilbert–Elliott)."""
     loss_delay_s: float | None = None

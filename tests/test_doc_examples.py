@@ -4,7 +4,9 @@ Each block is executed alone (a fresh namespace, so a README snippet must import
 uses) in a temporary working directory (``out/cache`` and the like land there) with
 matplotlib's Agg backend (set by ``conftest.py``). A block preceded by the HTML comment
 ``<!-- example: slow -->`` is a genuinely long run and is marked slow (``pytest -m slow``);
-every other block runs in the default suite as written.
+every other block runs in the default suite as written. A block of the README, the tutorial
+and the extension page prints what it computed (pasted into a script, a bare expression
+shows nothing); the pages written by ``cacc-mpc docs`` are exempt.
 """
 
 from __future__ import annotations
@@ -17,6 +19,9 @@ import pytest
 
 ROOT = Path(__file__).parent.parent
 DOCUMENTS = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+PRINTING = {"README.md", "tutorial.md", "extending.md"}
+"""The hand-written pages, whose every example prints what it computed."""
+TUTORIAL_STEPS = ("install", "first run", "compare", "study", "extend")
 BLOCK = re.compile(r"(?P<mark><!-- example: slow -->\s*\n)?^```python\n(?P<code>.*?)^```", re.M | re.S)
 
 
@@ -38,14 +43,37 @@ def test_the_readme_has_examples():
     assert sum(p.id.startswith("README.md:") for p in EXAMPLES) >= 5
 
 
+def test_the_tutorial_walks_the_whole_path():
+    # install → first run → compare controllers → a study → extend, in that order
+    headings = [h.lower() for h in re.findall(r"^## (.+)$", (ROOT / "docs" / "tutorial.md").read_text("utf-8"), re.M)]
+    first = [next((i for i, h in enumerate(headings) if step in h), None) for step in TUTORIAL_STEPS]
+    assert None not in first and first == sorted(first), headings
+    assert sum(p.id.startswith("tutorial.md:") for p in EXAMPLES) >= 5
+
+
 @pytest.mark.parametrize("code", EXAMPLES)
-def test_example_runs_on_its_own(code, tmp_path, monkeypatch, request):
+def test_example_runs_on_its_own(code, tmp_path, monkeypatch, request, capsys):
     monkeypatch.chdir(tmp_path)
     where = request.node.callspec.id
     try:
         exec(compile(code, where, "exec"), {"__name__": "__main__"})
     finally:
         plt.close("all")
+    if where.split(":")[0] in PRINTING:
+        assert capsys.readouterr().out.strip(), f"{where} prints nothing when pasted into a script"
+
+
+def test_the_loss_models_are_named_where_a_reader_looks():
+    from cacc_mpc.channel import LOSS_MODELS, ChannelConfig
+
+    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    for model in LOSS_MODELS:
+        assert f'``"{model}"``' in (ChannelConfig.__doc__ or ""), model
+        assert f'`"{model}"`' in readme, model
+    # the default is the paper's delay model, and both texts say that it drops nothing
+    assert ChannelConfig().loss_model == "delay"
+    assert "nothing is dropped" in " ".join((ChannelConfig.__doc__ or "").split())
+    assert "drops nothing" in " ".join(readme.split())
 
 
 # --------------------------------------------------------------------------- the three time gaps
