@@ -6,7 +6,10 @@ matplotlib's Agg backend (set by ``conftest.py``). A block preceded by the HTML 
 ``<!-- example: slow -->`` is a genuinely long run and is marked slow (``pytest -m slow``);
 every other block runs in the default suite as written. A block of the README, the tutorial
 and the extension page prints what it computed (pasted into a script, a bare expression
-shows nothing); the pages written by ``cacc-mpc docs`` are exempt.
+shows nothing); the pages written by ``cacc-mpc docs`` are exempt. Blocks with more than a
+language in their info string (```` ```python file=... ````, ```` ```python recipe ````, on
+``docs/extending.md``) are steps of a recipe that ``tests/test_extending.py`` follows on a
+copy of the package, not examples to run here.
 """
 
 from __future__ import annotations
