@@ -102,3 +102,62 @@ def test_the_three_time_gaps_go_by_their_names(path):
     text = " ".join(path.read_text(encoding="utf-8").replace("\\n", " ").replace("*", "").split())
     found = [text[max(0, m.start() - 40) : m.end() + 40] for m in VARIANT.finditer(text)]
     assert not found, found
+
+
+# --------------------------------------------------------------------------- the notebooks' texts
+
+OWN_NOTEBOOKS = (
+    "quickstart.ipynb",
+    "01_paper_reproduction.ipynb",
+    "02_mpc_vs_rule_based.ipynb",
+    "04_parameter_study.ipynb",
+)
+"""The notebooks whose conclusions are printed by cells tagged ``conclusion`` (03 has its own tests)."""
+FORMATTED = re.compile(r"print\(\s*f[\"'][^\"']*\{")
+
+
+def _notebook(name: str):
+    import nbformat
+
+    return nbformat.read(ROOT / "notebooks" / name, as_version=4)
+
+
+@pytest.mark.parametrize("name", OWN_NOTEBOOKS)
+def test_notebook_conclusions_are_printed_from_their_numbers(name):
+    # a cell tagged "conclusion" prints sentences formatted from computed values, and every
+    # conclusion cell comes after the cell that computes what it reads
+    cells = [c for c in _notebook(name).cells if c.cell_type == "code"]
+    conclusions = [i for i, c in enumerate(cells) if "conclusion" in c.metadata.get("tags", [])]
+    assert conclusions, f"{name} has no conclusion cell"
+    for i in conclusions:
+        assert FORMATTED.search(cells[i].source), cells[i].source
+        assert i > 0
+    # the texts send the reader to the printed sentences instead of typing a verdict
+    typed = ["None collides", "stay below 1", "overlap", "never acts", "matches the published", "moves to larger h"]
+    for cell in _notebook(name).cells:
+        if cell.cell_type == "markdown":
+            assert not [t for t in typed if t in cell.source], cell.source
+
+
+def test_the_quickstart_runs_the_mpc():
+    code = "\n".join(c.source for c in _notebook("quickstart.ipynb").cells if c.cell_type == "code")
+    assert "('mpc', 0.6)" in code and "measured gap" in code
+
+
+def test_notebook_02_drops_messages_and_says_so():
+    import numpy as np
+
+    from cacc_mpc.channel import ChannelConfig
+
+    nb = _notebook("02_mpc_vs_rule_based.ipynb")
+    code = "\n".join(c.source for c in nb.cells if c.cell_type == "code")
+    model = re.search(r"^LOSS_MODEL = \"(\w+)\"", code, re.M)
+    assert model and "loss_model=LOSS_MODEL" in code
+    # the model drops: at PL = 0.3 about 30 % of 10 000 messages never arrive
+    send_s = np.arange(10_000) * 0.1
+    arrival_s = ChannelConfig(loss_model=model[1], loss_probability=0.3).arrival_times_s(
+        send_s, np.random.default_rng(0)
+    )
+    assert 0.27 < np.isinf(arrival_s).mean() < 0.33
+    text = " ".join(c.source for c in nb.cells if c.cell_type == "markdown")
+    assert f'`"{model[1]}"`: a lost message is dropped for good' in text and '`"delay"`, drops nothing' in text
