@@ -41,7 +41,6 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, ClassVar, NamedTuple
 
 import numpy as np
-from scipy.stats import truncnorm
 
 from .errors import ConfigError, check_range, check_whole_multiple
 from .streams import RandomStreams, Stream
@@ -227,6 +226,8 @@ class ChannelConfig(Settings):
         same order (common random numbers). No draw is made when the latency is fixed."""
         if self.latency_std_s == 0.0 or self.latency_min_s == self.latency_max_s:
             return np.full(count, self.latency_mean_s)
+        from scipy.stats import truncnorm  # 0.8 s of import: only where a latency is drawn
+
         a = (self.latency_min_s - self.latency_mean_s) / self.latency_std_s
         b = (self.latency_max_s - self.latency_mean_s) / self.latency_std_s
         latency = self.latency_mean_s + self.latency_std_s * truncnorm.ppf(rng.random(count), a, b)

@@ -29,14 +29,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
-import control
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.optimize import minimize_scalar
 
 from .errors import ConfigError, check_positive
+
+if TYPE_CHECKING:
+    import control  # python-control (0.6 s of import, matplotlib with it): imported where a Γ is built
 
 __all__ = [
     "FrequencyResponse",
@@ -161,6 +162,8 @@ def peak_gain_of(response: FrequencyResponse, omega_max_rps: float = float(_OMEG
     peak = max(abs(response.dc_gain()), float(mags[i]))
     lo = grid[max(i - 1, 0)]
     hi = grid[min(i + 1, grid.size - 1)]
+    from scipy.optimize import minimize_scalar
+
     res = minimize_scalar(
         lambda w: -float(np.abs(response.frequency_response(w))),
         bounds=(float(lo), float(hi)),
@@ -200,14 +203,14 @@ def winner_string_transfer_function(
     tv = check_positive("tau_v_s", tau_v_s)
     td = check_positive("tau_d_s", tau_d_s)
     tau = check_positive("lag_s", lag_s)
-    return control.tf([td, 1.0], [tv * td * tau, tv * td, td + h, 1.0])
+    return _tf([td, 1.0], [tv * td * tau, tv * td, td + h, 1.0])
 
 
 def _ctg_tf(time_gap_s: float, gain_lambda_1ps: float, lag_s: float) -> control.TransferFunction:
     """Γ(s) = (s + λ)/(hτ s³ + h s² + (1 + λh) s + λ) of the CTG law (derivation in
     :func:`cacc_mpc.stability.string_transfer_function`)."""
     h, lam, tau = time_gap_s, gain_lambda_1ps, lag_s
-    return control.tf([1.0, lam], [h * tau, h, 1.0 + lam * h, lam])
+    return _tf([1.0, lam], [h * tau, h, 1.0 + lam * h, lam])
 
 
 def _ploeg_parts(
@@ -219,7 +222,7 @@ def _ploeg_parts(
     plant_den = [tau, 1.0, 0.0, 0.0]  # s²(τ s + 1)
     loop = np.polyadd(plant_den, [kd, kp])  # s²(τ s + 1) + k_d s + k_p
     den = np.polymul([h, 1.0], loop)
-    return control.tf([kd, kp], den), control.tf(plant_den, den)
+    return _tf([kd, kp], den), _tf(plant_den, den)
 
 
 def _field(config: LawConfig, field: str) -> float:
@@ -231,7 +234,16 @@ def _field(config: LawConfig, field: str) -> float:
 
 
 def _zero_tf() -> control.TransferFunction:
-    return control.tf([0.0], [1.0])
+    return _tf([0.0], [1.0])
+
+
+def _tf(num: ArrayLike, den: ArrayLike) -> control.TransferFunction:
+    """The rational transfer function num(s)/den(s) (coefficients highest power first), by
+    python-control, imported here: its import (with matplotlib) is most of what
+    ``import cacc_mpc`` would otherwise cost, and only the frequency-domain analysis needs it."""
+    import control
+
+    return control.tf(num, den)
 
 
 def ctg_string_transfer_function(config: LawConfig, lag_s: float) -> StringTransferFunction:

@@ -13,9 +13,9 @@ complete run: :func:`summarize` marks such rows (``complete`` is False) and
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
 
 from .errors import ConfigError, check_instance, check_nonnegative, check_positive
 from .result import Collision, Result
@@ -32,6 +32,9 @@ from .safety import (  # noqa: F401 (the oracles, available from metrics)
     ttc_s,
 )
 from .scenario import VEHICLE_LENGTH_M
+
+if TYPE_CHECKING:
+    import pandas as pd  # imported where a table is made: 0.3 s that `import cacc_mpc` need not pay
 
 Window = tuple[float, float] | None
 
@@ -108,6 +111,8 @@ def summarize(result: Result, window_s: Window = None) -> pd.DataFrame:
                 "complete": not result.collided and coverage == 1.0,
             }
         )
+    import pandas as pd
+
     return pd.DataFrame(rows)
 
 
@@ -120,6 +125,8 @@ def impact_speed_mps(result: Result, collision: Collision) -> float:
 def collision_table(result: Result) -> pd.DataFrame:
     """One row per collision: ``time_s, follower, leader_index, impact_speed_mps``."""
     check_instance("metrics.collision_table(result)", result, Result)
+    import pandas as pd
+
     return pd.DataFrame(
         [
             {
@@ -256,6 +263,8 @@ def safety_summary(
                 "collided": i in collided,
             }
         )
+    import pandas as pd
+
     return pd.DataFrame(rows)
 
 

@@ -19,14 +19,16 @@ from array import array
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import pandas as pd
 
 from .controllers.base import Command, Mode, SolverStatus, spacing_policy  # noqa: F401 (re-exported)
 from .errors import ConfigError, ConfigTypeError, ResultFileError, check_finite
 from .signals import INTEGER_SIGNALS, SIGNALS
+
+if TYPE_CHECKING:
+    import pandas as pd  # imported by to_dataframe, the one method that needs it
 
 
 @dataclass(frozen=True)
@@ -185,6 +187,8 @@ class Result:
 
     def to_dataframe(self) -> pd.DataFrame:
         """Long table: one row per (vehicle, sample) with ``vehicle``, ``time_s`` and every signal."""
+        import pandas as pd
+
         n, m = self.position_m.shape
         data: dict[str, Any] = {
             "vehicle": np.repeat(np.arange(n), m),

@@ -19,7 +19,6 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from ..constants import KMH_PER_MPS
 from ..errors import ConfigError, check_nonnegative, check_positive
@@ -90,6 +89,8 @@ def identify_lag(
     x0 = [max(0.1 * span, 2.0 * step), 0.5 * step] if fit_dead_time else [max(0.1 * span, 2.0 * step)]
     lower = [0.2 * step, 0.0] if fit_dead_time else [0.2 * step]
     upper = [10.0 * span, 0.5 * span] if fit_dead_time else [10.0 * span]
+    from scipy.optimize import least_squares  # imported where a lag is fitted
+
     fit = least_squares(residual, x0, bounds=(lower, upper), x_scale=[0.1] * len(x0))
     rms = float(np.sqrt(np.mean(fit.fun**2)))
     return LagFit(float(fit.x[0]), float(fit.x[1]) if fit_dead_time else 0.0, rms)

@@ -9,24 +9,11 @@ cores (the MPC's time-gap study is cached beside its document, else about 15 min
 
 from __future__ import annotations
 
+import importlib
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from types import ModuleType
-
-from . import (
-    degraded_modes,
-    detailed_plant,
-    loop_speed,
-    maneuvers,
-    mpc,
-    paper_reproduction,
-    plant_comparison,
-    safety_oracles,
-    solve_time,
-    studies_throughput,
-    traffic,
-)
 
 
 @dataclass(frozen=True)
@@ -34,10 +21,15 @@ class Document:
     """One page of ``docs/`` and the module that writes it."""
 
     name: str
-    module: ModuleType
     outputs: tuple[str, ...]
     template: str | None
     minutes: float
+
+    @property
+    def module(self) -> ModuleType:
+        """The module of this package named ``name`` that writes the page, imported when first
+        asked for: listing the documents (``cacc-mpc --help``) imports none of their runs."""
+        return importlib.import_module(f"{__package__}.{self.name}")
 
     def write(self, out_dir: Path, progress: Callable[[str], None] | None = None) -> Path:
         """Compute the document and write it into ``out_dir``; returns the Markdown file."""
@@ -47,14 +39,13 @@ class Document:
 DOCUMENTS: dict[str, Document] = {
     d.name: d
     for d in (
-        Document("paper_reproduction", paper_reproduction, ("paper_reproduction.md",), "paper_reproduction.md", 1),
-        Document("maneuvers", maneuvers, ("maneuvers.md",), "maneuvers.md", 1),
-        Document("safety_oracles", safety_oracles, ("safety_oracles.md",), None, 1),
-        Document("traffic", traffic, ("traffic.md",), None, 1),
-        Document("degraded_modes", degraded_modes, ("degraded_modes.md",), None, 3),
+        Document("paper_reproduction", ("paper_reproduction.md",), "paper_reproduction.md", 1),
+        Document("maneuvers", ("maneuvers.md",), "maneuvers.md", 1),
+        Document("safety_oracles", ("safety_oracles.md",), None, 1),
+        Document("traffic", ("traffic.md",), None, 1),
+        Document("degraded_modes", ("degraded_modes.md",), None, 3),
         Document(
             "detailed_plant",
-            detailed_plant,
             (
                 "detailed_plant.md",
                 "figures/detailed_plant_step_response.png",
@@ -64,11 +55,11 @@ DOCUMENTS: dict[str, Document] = {
             "detailed_plant.md",
             3,
         ),
-        Document("loop_speed", loop_speed, ("loop_speed.md",), None, 3),
-        Document("plant_comparison", plant_comparison, ("plant_comparison.md",), None, 5),
-        Document("studies_throughput", studies_throughput, ("studies.md",), None, 10),
-        Document("solve_time", solve_time, ("solve_time_bench.md", "solve_time_bench.json"), None, 5),
-        Document("mpc", mpc, ("mpc.md", "mpc_time_gap_study.csv"), "mpc.md", 10),
+        Document("loop_speed", ("loop_speed.md",), None, 3),
+        Document("plant_comparison", ("plant_comparison.md",), None, 5),
+        Document("studies_throughput", ("studies.md",), None, 10),
+        Document("solve_time", ("solve_time_bench.md", "solve_time_bench.json"), None, 5),
+        Document("mpc", ("mpc.md", "mpc_time_gap_study.csv"), "mpc.md", 10),
     )
 }
 """Document name → :class:`Document`, cheapest first."""

@@ -28,10 +28,9 @@ import os
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import pandas as pd
 
 from .. import paper, scenarios, stability
 from ..errors import CaccError, ConfigError, check_file_stem
@@ -41,6 +40,9 @@ from .runner import sweep
 from .scheduler import DEFAULT_CONNECT_TIMEOUT_S
 from .search import smallest_passing as smallest_passing  # the grid rule, kept under its old home
 from .search import smallest_passing_search
+
+if TYPE_CHECKING:
+    import pandas as pd  # imported where a table is made: listing the studies (`cacc-mpc --help`) need not pay it
 
 DEFAULT_LATENCIES_S = paper.LATENCIES_S
 """20, 50, 100 and 200 ms: the MPC report's latencies."""
@@ -192,6 +194,8 @@ def min_stable_time_gap_vs_latency(
     Columns of ``summary``: controller, latency_s, min_stable_time_gap_s (simulated),
     analytic_min_time_gap_s.
     """
+    import pandas as pd
+
     options = _sweep_options(sweep_options)
     _check_out_dir(out_dir)
     for norm in norms:
@@ -246,6 +250,8 @@ def _analytic(controller: str, lag_s: float, delay_s: float) -> float:
 def _analytic_curve(
     controllers: Sequence[str], lag_s: float, latencies_s: Sequence[float], points: int
 ) -> pd.DataFrame:
+    import pandas as pd
+
     lo, hi = min(latencies_s), max(latencies_s)
     delays = sorted({*np.linspace(lo, hi, max(points, 2)).round(6).tolist(), *latencies_s}) if points else []
     rows = [
@@ -345,6 +351,8 @@ def braking_vs_mu_and_h(
     ``max_decel_mps2`` and ``collided`` (share of runs). Figure: one heatmap per controller
     (rows) and metric (columns), h across and μ up, × where a run collided.
     """
+    import pandas as pd
+
     options = _sweep_options(sweep_options)
     _check_out_dir(out_dir)
     factory = _with(scenarios.paper_braking, duration_s=duration_s)
@@ -397,6 +405,8 @@ def tradeoff(
     ``runs`` holds both sweeps (column ``scenario``), ``summary`` one row per controller and
     h. Figure: RMS acceleration against max TTC⁻¹, colour TFC, one marker per controller.
     """
+    import pandas as pd
+
     options = _sweep_options(sweep_options)
     _check_out_dir(out_dir)
     osc = _with(scenarios.paper_oscillation, period_s=period_s, n_vehicles=n_vehicles, duration_s=duration_s)

@@ -22,15 +22,16 @@ from __future__ import annotations
 import argparse
 import functools
 from pathlib import Path
-from typing import Any
-
-import pandas as pd
+from typing import TYPE_CHECKING, Any
 
 from ..errors import ConfigError
 from .grid import parse_grid_option, parse_values
 from .measures import METRICS
 from .runner import EXECUTORS
 from .scheduler import DEFAULT_CONNECT_TIMEOUT_S, check_timeout
+
+if TYPE_CHECKING:
+    import pandas as pd  # imported where a table is written: `cacc-mpc --help` need not pay it
 
 
 def _seeds(text: str) -> list[int]:
@@ -78,6 +79,8 @@ def _utf8_path(text: str, option: str) -> Path:
 def parquet_ready(table: pd.DataFrame) -> pd.DataFrame:
     """``table`` with object columns Parquet can store: booleans with gaps as the nullable
     ``boolean`` dtype, numbers with gaps as float, any other mix as text."""
+    import pandas as pd
+
     out = table.copy()
     for col in out.columns:
         if out[col].dtype != object:

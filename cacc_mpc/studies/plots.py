@@ -11,12 +11,14 @@ from __future__ import annotations
 import weakref
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import pandas as pd
 
 from ..errors import check_file_stem
+
+if TYPE_CHECKING:
+    import pandas as pd  # imported where a table is read
 
 UNITS = {
     "collided": "share of runs",
@@ -57,6 +59,8 @@ def varying_names(table: pd.DataFrame, names: Sequence[str]) -> list[str]:
 
 def numeric_metrics(table: pd.DataFrame, candidates: Sequence[str]) -> list[str]:
     """The columns of ``candidates`` that hold numbers or booleans (plottable)."""
+    import pandas as pd
+
     out = []
     for c in candidates:
         if c not in table.columns:
@@ -68,6 +72,8 @@ def numeric_metrics(table: pd.DataFrame, candidates: Sequence[str]) -> list[str]
 
 
 def _numbers(series: pd.Series) -> pd.Series:
+    import pandas as pd
+
     return pd.to_numeric(series.map(lambda v: float(v) if isinstance(v, bool) else v), errors="coerce")
 
 

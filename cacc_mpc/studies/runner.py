@@ -40,10 +40,9 @@ from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures import as_completed as futures_completed
 from concurrent.futures.process import BrokenProcessPool
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import pandas as pd
 
 from .._version import __version__
 from ..errors import CaccError, ConfigError, check_bool
@@ -54,6 +53,9 @@ from .cache import STATUSES, CacheWarning, RunCache, run_key
 from .grid import GridSpec, ScenarioSource
 from .measures import MetricContractError, MetricSpec, Window
 from .scheduler import DEFAULT_CONNECT_TIMEOUT_S, check_address, check_timeout, dask_client
+
+if TYPE_CHECKING:
+    import pandas as pd  # imported where a table is made: a worker process that only runs never pays it
 
 __all__ = ["EXECUTORS", "STATUSES", "SweepInterrupted", "run_task", "simulate_all", "sweep"]
 
@@ -400,6 +402,8 @@ def _table(runs: list[tuple[dict[str, Any], int, str]], records: dict[str, Recor
         row.update(rec["metrics"])
         row.update({"status": rec["status"], "error": rec["error"], "wall_time_s": rec["wall_time_s"]})
         rows.append(row)
+    import pandas as pd
+
     front = [*runs[0][0], "seed"] if runs else ["seed"]
     frame = pd.DataFrame(rows)
     if frame.empty:
@@ -627,6 +631,8 @@ def simulate_all(
     tasks: dict[str, Any] = {str(k): (sc, None) for k, sc in enumerate(scenarios)}  # (scenario, no metric spec)
     options = {"workers": workers, "address": address, "connect_timeout_s": timeout_s, "work": _simulate_task}
     results: dict[int, Result] = {}
+    import pandas as pd  # for the (empty) table of an interrupted run
+
     try:
         for key, record in _RUNNERS[executor](tasks, options):
             if not isinstance(record, Result):  # a Dask run lost by the infrastructure

@@ -22,13 +22,14 @@ from __future__ import annotations
 import functools
 import math
 from collections.abc import Callable, Hashable, Sequence
-from typing import Any, TypeVar
-
-import pandas as pd
+from typing import TYPE_CHECKING, Any, TypeVar
 
 from ..errors import ConfigError
 from ..scenario import Scenario
 from .runner import sweep
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 __all__ = ["run_scenarios", "smallest_passing", "smallest_passing_search"]
 

@@ -40,7 +40,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg
 
 from ...freqresp import peak_gain_of
 from .config import MPCConfig, build_qp
@@ -96,6 +95,8 @@ class SampledStringResponse:
         law = linear_law(self.config, self.lag_s)
         qp_step = self.config.sample_period_s
         ac, bc, _ = continuous_model(self.config.time_gap_s, self.lag_s)
+        import scipy.linalg  # imported where used: 0.4 s of import that `import cacc_mpc` need not pay
+
         ad = scipy.linalg.expm(ac * qp_step)
         aug = np.zeros((5, 5))
         aug[:4, :4], aug[:4, 4] = ac, bc
@@ -131,6 +132,8 @@ class SampledStringResponse:
         jw = 1j * w[:, None, None]
         eye = np.eye(4)
         # E(ω) = (jωI − A_c)⁻¹ (e^{jωT} I − e^{A_c T}) E_c, the closed form of the integral
+        import scipy.linalg
+
         exp_a = scipy.linalg.expm(ac * ts)
         rhs_e = (np.exp(1j * w * ts)[:, None, None] * eye - exp_a) @ ec
         e_w = np.linalg.solve(jw * eye - ac, rhs_e[..., None])[..., 0][:, _REDUCED]

@@ -65,7 +65,6 @@ from dataclasses import dataclass
 from typing import NamedTuple, Protocol
 
 import numpy as np
-import scipy.linalg
 
 INF = 1.0e30
 """An absent bound: DAQP and OSQP treat ±1e30 as infinite, so no clipping per step."""
@@ -95,6 +94,8 @@ def discrete_model(time_gap_s: float, lag_s: float, step_s: float) -> tuple[np.n
     aug[:N_STATES, :N_STATES] = ac
     aug[:N_STATES, N_STATES] = bc
     aug[:N_STATES, N_STATES + 1] = ec
+    import scipy.linalg  # imported where used: 0.4 s of import that `import cacc_mpc` need not pay
+
     m = scipy.linalg.expm(aug * step_s)
     return m[:N_STATES, :N_STATES], m[:N_STATES, N_STATES], m[:N_STATES, N_STATES + 1]
 
@@ -164,6 +165,8 @@ def terminal_weight(a: np.ndarray, b: np.ndarray, weights: Weights, step_s: floa
     a_aug = np.zeros((4, 4))
     a_aug[:3, :3], a_aug[:3, 3], a_aug[3, 3] = a[np.ix_(r, r)], b[r], 1.0
     b_aug = np.append(b[r], 1.0)[:, None]
+    import scipy.linalg
+
     return scipy.linalg.solve_discrete_are(a_aug, b_aug, q, np.array([[w.jerk / step_s**2]]))
 
 
@@ -363,6 +366,8 @@ class CondensedQP:
         self._pred_speed = np.zeros((n, size))  # v_p,k = v + Δv + T Σ_{j≤k} a_p,j
         self._pred_speed[:, DV_] = self._pred_speed[:, V_] = 1.0
         self._pred_speed[:, self.p_preview] = step_s * np.tril(np.ones((n, n)))
+        import scipy.linalg
+
         self.unconstrained_map = -scipy.linalg.cho_solve(scipy.linalg.cho_factor(h[:n, :n]), vec[:n])
         """K with U* = K p: the minimiser without constraints (its first row is the linear law)."""
         k_map = self.unconstrained_map
