@@ -180,8 +180,18 @@ def _cpu_s() -> float:
     return time.process_time() + children.ru_utime + children.ru_stime
 
 
+def _cache_choice(args: argparse.Namespace) -> Path | bool | None:
+    """What ``--cache-dir`` / ``--no-cache`` ask for, as :func:`cacc_mpc.studies.paper_runs.cache_folder` takes it."""
+    if args.no_cache:
+        if args.cache_dir is not None:
+            raise ConfigError(f"--no-cache and --cache-dir {args.cache_dir!r} contradict each other: give one")
+        return False
+    return None if args.cache_dir is None else _printable_path(Path(args.cache_dir), "--cache-dir")
+
+
 def _reproduce(args: argparse.Namespace) -> int:
     from .reports import main_job, paper_reproduction
+    from .studies.paper_runs import cache_folder
 
     if args.workers < 1:
         raise ConfigError(f"--workers must be an integer >= 1 (1 runs everything in this process), got {args.workers}")
@@ -203,20 +213,24 @@ def _reproduce(args: argparse.Namespace) -> int:
 
     matplotlib.use("Agg")
 
+    cache_choice = _cache_choice(args)
     start, cpu = time.perf_counter(), _cpu_s()
     say = _say if not args.quiet else (lambda line: None)
-    job = main_job.run_main_job(progress=say, workers=args.workers)
-    say("tables and figures")
-    # every file into a staging folder first, moved in whole: a failed write changes nothing in --out
-    with staged_outputs(out, order=main_job.TABLES, replaces=main_job.OUTPUTS, prefix=".cacc-mpc-reproduce-") as stage:
-        table, figures = main_job.write_outputs(job, stage)
-    print(main_job.metrics_markdown(table))
-    print(f"wrote {out}/reproduction.csv, followers.csv, metrics.csv, metrics.md and {len(figures)} figures")
-    if doc is not None:
-        paper_reproduction.write_report(
-            paper_reproduction.reproduction_table(job.runs), doc, job.runs, template_path=template, progress=say
-        )
-        print(f"wrote {doc}")
+    with cache_folder(cache_choice) as cache:  # a temporary folder with --no-cache, removed at the end
+        job = main_job.run_main_job(progress=say, workers=args.workers, cache_dir=cache)
+        say("tables and figures")
+        # every file into a staging folder first, moved in whole: a failed write changes nothing in --out
+        with staged_outputs(
+            out, order=main_job.TABLES, replaces=main_job.OUTPUTS, prefix=".cacc-mpc-reproduce-"
+        ) as stage:
+            table, figures = main_job.write_outputs(job, stage)
+        print(main_job.metrics_markdown(table))
+        print(f"wrote {out}/reproduction.csv, followers.csv, metrics.csv, metrics.md and {len(figures)} figures")
+        if doc is not None:
+            paper_reproduction.write_report(
+                paper_reproduction.reproduction_table(job.runs), doc, job.runs, template_path=template, progress=say
+            )
+            print(f"wrote {doc}")
     say(f"done in {time.perf_counter() - start:.0f} s wall, {_cpu_s() - cpu:.0f} s CPU (worker processes included)")
     return 0
 
@@ -267,19 +281,22 @@ def _bench(args: argparse.Namespace) -> int:
 
 def _docs(args: argparse.Namespace) -> int:
     from .reports.documents import DOCUMENTS
+    from .studies.paper_runs import cache_folder
 
     names = list(DOCUMENTS) if "all" in args.name else list(dict.fromkeys(args.name))
     out = _writable_dir(Path(args.out), "--out")  # before the runs, which take minutes
+    cache_choice = _cache_choice(args)
     say = _say if not args.quiet else (lambda line: None)
 
     import matplotlib
 
     matplotlib.use("Agg")  # figures go to files; no display needed
-    for name in names:
-        start = time.perf_counter()
-        say(f"{name}: about {DOCUMENTS[name].minutes:g} min on two cores")
-        path = DOCUMENTS[name].write(out, progress=say)
-        print(f"wrote {path} ({time.perf_counter() - start:.0f} s)")
+    with cache_folder(cache_choice) as cache:
+        for name in names:
+            start = time.perf_counter()
+            say(f"{name}: about {DOCUMENTS[name].minutes:g} min on two cores")
+            path = DOCUMENTS[name].write(out, progress=say, cache_dir=cache)
+            print(f"wrote {path} ({time.perf_counter() - start:.0f} s)")
     return 0
 
 
@@ -304,6 +321,21 @@ def _controllers(args: argparse.Namespace) -> int:
         steady = equilibrium_gap_m(config, TRAFFIC_SPEED_MPS, PAPER_SET_SPEED_MPS) / TRAFFIC_SPEED_MPS
         print(f"{name:<{width}}  h = {config.time_gap_s:<4g} s  steady gap/v at 90 km/h {steady:.2f} s  {doc}")
     return 0
+
+
+def _cache_options(parser: argparse.ArgumentParser) -> None:
+    """``--cache-dir`` and ``--no-cache`` of ``reproduce`` and ``docs`` (the result cache of the paper's runs)."""
+    from .studies.cache import CACHE_DIR_ENV
+
+    parser.add_argument(
+        "--cache-dir", default=None, metavar="DIR",
+        help="keep each run's whole result here and reuse it while the scenario and the package's code "
+        f"(a hash of its source files) are unchanged (default: ${CACHE_DIR_ENV}, else "
+        "$XDG_CACHE_HOME/cacc_mpc/results, else ~/.cache/cacc_mpc/results; about 8 MB a run)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--no-cache", action="store_true", help="compute every run (results go through a temporary folder)"
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -375,6 +407,7 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
     rep.add_argument("--force", action="store_true", help="overwrite the tables of an earlier run in --out")
     rep.add_argument("--workers", type=int, default=2, help="processes for the runs (default: 2; 1 runs them here)")
+    _cache_options(rep)
     rep.set_defaults(func=_reproduce)
     ben = sub.add_parser("bench", help="per-step solve-time table of the MPC against the alternatives")
     ben.add_argument("--horizon", type=int, nargs="+", default=[50], help="horizon(s) N (default: 50)")
@@ -394,6 +427,7 @@ def build_parser() -> argparse.ArgumentParser:
     doc.add_argument("name", nargs="+", choices=["all", *DOCUMENTS], help="document(s) to write, or all (slow)")
     doc.add_argument("--out", required=True, help="output folder (docs/ rewrites the shipped documents)")
     doc.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+    _cache_options(doc)
     doc.set_defaults(func=_docs)
     ctl = sub.add_parser(
         "controllers", help="list the controllers --controller accepts: name, default time gap, what it is"
@@ -406,7 +440,7 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-PATH_OPTIONS = ("out", "doc", "template", "json", "markdown", "cache")
+PATH_OPTIONS = ("out", "doc", "template", "json", "markdown", "cache", "cache_dir")
 """``args`` attributes that name a file or folder: an empty one is refused (:func:`_no_empty_paths`)."""
 
 

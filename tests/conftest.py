@@ -35,3 +35,19 @@ def pytest_generate_tests(metafunc):
     """A test that takes ``registered_controller`` runs once per registered controller."""
     if "registered_controller" in metafunc.fixturenames:
         metafunc.parametrize("registered_controller", _registered_controllers())
+
+
+def _own_result_cache():
+    """Every test gets an empty result cache of its own (``CACC_MPC_CACHE_DIR``): ``cacc-mpc
+    reproduce`` and ``docs`` cache the paper's runs in the user's cache folder by default,
+    which a test must neither fill nor read from."""
+    import pytest
+
+    @pytest.fixture(autouse=True)
+    def own_result_cache(tmp_path_factory, monkeypatch):
+        monkeypatch.setenv("CACC_MPC_CACHE_DIR", str(tmp_path_factory.mktemp("result-cache")))
+
+    return own_result_cache
+
+
+own_result_cache = _own_result_cache()

@@ -10,6 +10,7 @@ cores (the MPC's time-gap study is cached beside its document, else about 15 min
 from __future__ import annotations
 
 import importlib
+import inspect
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -31,9 +32,16 @@ class Document:
         asked for: listing the documents (``cacc-mpc --help``) imports none of their runs."""
         return importlib.import_module(f"{__package__}.{self.name}")
 
-    def write(self, out_dir: Path, progress: Callable[[str], None] | None = None) -> Path:
-        """Compute the document and write it into ``out_dir``; returns the Markdown file."""
-        return Path(self.module.write(Path(out_dir), progress=progress))
+    def write(
+        self, out_dir: Path, progress: Callable[[str], None] | None = None, cache_dir: Path | None = None
+    ) -> Path:
+        """Compute the document and write it into ``out_dir``; returns the Markdown file.
+        ``cache_dir``: the result cache of the paper's runs, for the modules whose ``write``
+        takes one (:func:`cacc_mpc.studies.paper_runs.run_jobs`); the others compute as ever."""
+        write = self.module.write
+        if cache_dir is not None and "cache_dir" in inspect.signature(write).parameters:
+            return Path(write(Path(out_dir), progress=progress, cache_dir=cache_dir))
+        return Path(write(Path(out_dir), progress=progress))
 
 
 DOCUMENTS: dict[str, Document] = {

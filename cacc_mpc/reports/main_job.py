@@ -15,6 +15,7 @@ window, and the paper's published value where it has one.
 from __future__ import annotations
 
 import math
+import os
 import textwrap
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -77,12 +78,20 @@ def main_jobs(**scenario_fields: Any) -> tuple[list[Job], list[Job]]:
     return lag, detailed
 
 
-def run_main_job(progress: Callable[[str], None] | None = None, workers: int = 2, **scenario_fields: Any) -> MainJob:
+def run_main_job(
+    progress: Callable[[str], None] | None = None,
+    workers: int = 2,
+    cache_dir: str | os.PathLike[str] | None = None,
+    **scenario_fields: Any,
+) -> MainJob:
     """Run every job of :func:`main_jobs` (in ``workers`` processes through the sweep's
     executors, see :func:`cacc_mpc.studies.paper_runs.run_jobs`); ``scenario_fields`` go to
-    every scenario (``duration_s`` for a short check)."""
+    every scenario (``duration_s`` for a short check). With ``cache_dir`` the results are
+    saved there and reused by a later call with the same code (the runs are
+    :class:`~cacc_mpc.studies.paper_runs.StoredRun` runs, their results read when a table or
+    figure needs them); None keeps them in memory."""
     lag, detailed = main_jobs(**scenario_fields)
-    runs = paper_runs.run_jobs(lag + detailed, progress, workers)
+    runs = paper_runs.run_jobs(lag + detailed, progress, workers, cache_dir=cache_dir)
     return MainJob(runs[: len(lag)], runs[len(lag) :])
 
 
@@ -358,14 +367,28 @@ def save_figures(job: MainJob, out: Path) -> list[Path]:
     return paths
 
 
+def run_tables(runs: Sequence[Run]) -> tuple[pd.DataFrame, pd.DataFrame, pd.DataFrame]:
+    """(:func:`~cacc_mpc.reports.paper_reproduction.reproduction_table`,
+    :func:`~cacc_mpc.reports.paper_reproduction.follower_table`, :func:`metrics_table`) of
+    ``runs``, the same tables in one pass: each result is taken once (read once from its file
+    for a stored run) and dropped before the next."""
+    reproduction, followers, rows = [], [], []
+    for run in runs:
+        one = Run(run.run, run.controller, run.time_gap_s, run.result)
+        reproduction.append(paper_reproduction.reproduction_row(one))
+        followers += paper_reproduction.follower_rows(one)
+        rows.append(metrics_row(one))
+    return pd.DataFrame(reproduction), pd.DataFrame(followers), pd.DataFrame(rows)
+
+
 def write_outputs(job: MainJob, out: Path) -> tuple[pd.DataFrame, list[Path]]:
     """Write every file of :data:`OUTPUTS` into ``out``: the reproduction tables of all runs,
     ``metrics.csv``/``metrics.md`` (:func:`metrics_table`) and the figures. Returns the
     metrics table and the figure paths."""
     out.mkdir(parents=True, exist_ok=True)
-    paper_reproduction.reproduction_table(job.runs).to_csv(out / "reproduction.csv", index=False)
-    paper_reproduction.follower_table(job.runs).to_csv(out / "followers.csv", index=False)
-    table = metrics_table(job.runs)
+    reproduction, followers, table = run_tables(job.runs)
+    reproduction.to_csv(out / "reproduction.csv", index=False)
+    followers.to_csv(out / "followers.csv", index=False)
     table.to_csv(out / "metrics.csv", index=False)
     (out / "metrics.md").write_text(metrics_markdown(table), encoding="utf-8")
     return table, save_figures(job, out)

@@ -190,57 +190,66 @@ def follower_table(runs: list[Run]) -> pd.DataFrame:
     :func:`reproduction_table`. In a run cut short by a collision the figures are NaN and the
     outcome names the collision.
     """
+    return pd.DataFrame([row for run in runs for row in follower_rows(run)])
+
+
+def reproduction_row(run: Run) -> dict[str, object]:
+    """The row of ``run`` in :func:`reproduction_table`."""
+    return _row(run)
+
+
+def follower_rows(run: Run) -> list[dict[str, object]]:
+    """The rows of ``run`` in :func:`follower_table`, one per follower car (its result read once)."""
     rows = []
-    for run in runs:
-        res = run.result
-        collided = {c.follower: c for c in res.collisions}
-        table = None if res.collided else metrics.summarize(res, window_s=_window(run))
-        gains = None
-        if not res.collided:
-            gains = metrics.string_gain(
-                res, window_s=paper.GAIN_WINDOW_S if _is_oscillation(run) else paper.BRAKING_WINDOW_S
+    res = run.result
+    collided = {c.follower: c for c in res.collisions}
+    table = None if res.collided else metrics.summarize(res, window_s=_window(run))
+    gains = None
+    if not res.collided:
+        gains = metrics.string_gain(
+            res, window_s=paper.GAIN_WINDOW_S if _is_oscillation(run) else paper.BRAKING_WINDOW_S
+        )
+    for car in range(1, res.n_vehicles):
+        row: dict[str, object] = {
+            "run": run.run,
+            "controller": run.controller,
+            "time_gap_s": run.time_gap_s,
+            "car": car,
+        }
+        if table is None or gains is None:
+            row.update(
+                dict.fromkeys(
+                    (
+                        "min_gap_m",
+                        "max_decel_mps2",
+                        "min_spacing_error_m",
+                        "brake_reaction_s",
+                        "rms_accel_mps2",
+                        "string_gain_l2",
+                    ),
+                    math.nan,
+                )
             )
-        for car in range(1, res.n_vehicles):
-            row: dict[str, object] = {
-                "run": run.run,
-                "controller": run.controller,
-                "time_gap_s": run.time_gap_s,
-                "car": car,
-            }
-            if table is None or gains is None:
-                row.update(
-                    dict.fromkeys(
-                        (
-                            "min_gap_m",
-                            "max_decel_mps2",
-                            "min_spacing_error_m",
-                            "brake_reaction_s",
-                            "rms_accel_mps2",
-                            "string_gain_l2",
-                        ),
-                        math.nan,
-                    )
-                )
-                if car in collided:
-                    c = collided[car]
-                    speed = metrics.impact_speed_mps(res, c)
-                    row["outcome"] = f"hits car {c.leader_index} at {c.time_s:.2f} s at {speed:.2f} m/s"
-                else:
-                    row["outcome"] = f"run stopped at {res.collisions[0].time_s:.2f} s"
+            if car in collided:
+                c = collided[car]
+                speed = metrics.impact_speed_mps(res, c)
+                row["outcome"] = f"hits car {c.leader_index} at {c.time_s:.2f} s at {speed:.2f} m/s"
             else:
-                row.update(
-                    {
-                        "min_gap_m": float(table.loc[car, "min_gap_m"]),
-                        "max_decel_mps2": float(table.loc[car, "max_decel_mps2"]),
-                        "min_spacing_error_m": float(table.loc[car, "min_spacing_error_m"]),
-                        "brake_reaction_s": math.nan if _is_oscillation(run) else reaction_time_s(res, car),
-                        "rms_accel_mps2": float(table.loc[car, "rms_accel_mps2"]),
-                        "string_gain_l2": float(gains[car - 1]),
-                        "outcome": "complete",
-                    }
-                )
-            rows.append(row)
-    return pd.DataFrame(rows)
+                row["outcome"] = f"run stopped at {res.collisions[0].time_s:.2f} s"
+        else:
+            row.update(
+                {
+                    "min_gap_m": float(table.loc[car, "min_gap_m"]),
+                    "max_decel_mps2": float(table.loc[car, "max_decel_mps2"]),
+                    "min_spacing_error_m": float(table.loc[car, "min_spacing_error_m"]),
+                    "brake_reaction_s": math.nan if _is_oscillation(run) else reaction_time_s(res, car),
+                    "rms_accel_mps2": float(table.loc[car, "rms_accel_mps2"]),
+                    "string_gain_l2": float(gains[car - 1]),
+                    "outcome": "complete",
+                }
+            )
+        rows.append(row)
+    return rows
 
 
 def _pick(table: pd.DataFrame, run: str, controller: str, column: str, time_gap_s: float | None = None) -> Any:
@@ -725,10 +734,13 @@ def check_template(template_path: Path) -> set[str]:
     return names
 
 
-def write(out_dir: Path, progress: Callable[[str], None] | None = None, workers: int = 1) -> Path:
+def write(
+    out_dir: Path, progress: Callable[[str], None] | None = None, workers: int = 1, cache_dir: Path | None = None
+) -> Path:
     """Run the paper's runs for the reference controllers (on ``workers`` processes) and write
-    ``out_dir/paper_reproduction.md``."""
+    ``out_dir/paper_reproduction.md``; ``cache_dir``: reuse the results cached there by an
+    earlier ``reproduce`` or ``docs`` of the same code (:func:`cacc_mpc.studies.paper_runs.run_jobs`)."""
     check_template(REPORT_TEMPLATE)  # before the runs
-    runs = paper_runs.run_all(progress, workers=workers)
+    runs = paper_runs.run_all(progress, workers=workers, cache_dir=cache_dir)
     table = reproduction_table(runs)
     return write_report(table, Path(out_dir) / NAME, runs, progress=progress)

@@ -17,19 +17,33 @@ have the shape :meth:`RunCache.store` writes (a ``metrics`` object of scalars, a
 ``status``, an ``error`` text or null, a number of seconds), that is larger than
 :data:`MAX_RECORD_BYTES` or nested too deep to parse counts as missing, so the run is
 computed again and the record rewritten.
+
+Whole results (the main job's runs, whose figures need every signal) are cached the same
+way by :class:`ResultCache`: one checked ``.npz`` per run (:meth:`Result.save
+<cacc_mpc.result.Result.save>`, read back by :meth:`Result.load <cacc_mpc.result.Result.load>`),
+keyed by the scenario's repr (its controller settings and seed included) and
+:func:`code_hash`, a hash of every source file of the package rather than its version: a
+result is reused only by the very code that computed it, so an edit of any module, a
+release or not, recomputes the runs. A file that cannot be read as a result counts as
+missing and is computed again.
 """
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import os
 import stat
 import tempfile
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from ..errors import ConfigError, ConfigTypeError
+from ..errors import ConfigError, ConfigTypeError, ResultFileError
+
+if TYPE_CHECKING:
+    from ..result import Result
+    from ..scenario import Scenario
 
 PREFIX = "run-"
 SUFFIX = ".json"
@@ -139,3 +153,90 @@ class RunCache:
     def keys(self) -> set[str]:
         """Keys of every complete record in the folder."""
         return {p.name[len(PREFIX) : -len(SUFFIX)] for p in self.path.glob(f"{PREFIX}*{SUFFIX}")}
+
+
+PACKAGE_DIR = Path(__file__).resolve().parents[1]
+"""The folder of the ``cacc_mpc`` package whose files :func:`code_hash` reads."""
+CACHE_DIR_ENV = "CACC_MPC_CACHE_DIR"
+"""Environment variable naming the default folder of the result cache (:func:`default_cache_dir`)."""
+RESULT_PREFIX = "result-"
+RESULT_SUFFIX = ".npz"
+
+
+def code_hash(package_dir: str | os.PathLike[str] | None = None) -> str:
+    """Hex SHA-256 of the package's source: every file under ``package_dir`` (the installed
+    ``cacc_mpc`` by default) but compiled bytecode, by path relative to it and content, in
+    sorted order. Any edit of a module, a template or the packaged data changes it, whatever
+    the version says; the same files give the same hash on any machine. The default is
+    computed once per process (about 1 MB of files)."""
+    if package_dir is None:
+        return _own_code_hash()
+    return _hash_tree(Path(package_dir))
+
+
+@functools.cache
+def _own_code_hash() -> str:
+    return _hash_tree(PACKAGE_DIR)
+
+
+def _hash_tree(root: Path) -> str:
+    digest = hashlib.sha256()
+    files = sorted(
+        p for p in root.rglob("*") if p.is_file() and "__pycache__" not in p.parts and p.suffix not in (".pyc", ".pyo")
+    )
+    for path in files:
+        rel = path.relative_to(root).as_posix().encode("utf-8")
+        data = path.read_bytes()
+        digest.update(b"%d:%s%d:" % (len(rel), rel, len(data)))  # lengths first: no two trees hash alike
+        digest.update(data)
+    return digest.hexdigest()
+
+
+def result_key(scenario: Scenario) -> str:
+    """The key of ``scenario``'s whole result: :func:`run_key` of its repr under
+    :func:`code_hash` (``"result"`` in place of a metric spec)."""
+    return run_key(repr(scenario), "result", code_hash())
+
+
+def default_cache_dir() -> Path:
+    """Where the main job caches its results unless told otherwise: ``$CACC_MPC_CACHE_DIR``,
+    else ``$XDG_CACHE_HOME/cacc_mpc/results``, else ``~/.cache/cacc_mpc/results`` (the XDG
+    base directory convention; a user's cache, never the output folder, so ``docs/`` and
+    ``--out`` hold only what they publish)."""
+    named = os.environ.get(CACHE_DIR_ENV)
+    if named:
+        return Path(named)
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "cacc_mpc" / "results"
+
+
+class ResultCache:
+    """The folder ``path`` of one ``result-<key>.npz`` per run (created if needed); the
+    key is :func:`result_key`."""
+
+    def __init__(self, path: str | os.PathLike[str]) -> None:
+        self._folder = RunCache(path)  # the same checks of the folder
+        self.path = self._folder.path
+
+    def file(self, key: str) -> Path:
+        return self.path / f"{RESULT_PREFIX}{key}{RESULT_SUFFIX}"
+
+    def has(self, key: str) -> bool:
+        """Whether a result file of ``key`` is there (it is checked when loaded)."""
+        path = self.file(key)
+        return path.is_file() and stat.S_ISREG(path.stat().st_mode)
+
+    def load(self, key: str) -> Result | None:
+        """The result of ``key``, None when there is none or its file is not a readable result."""
+        from ..result import Result
+
+        if not self.has(key):
+            return None
+        try:
+            return Result.load(self.file(key))
+        except ResultFileError:
+            return None
+
+    def store(self, key: str, result: Result) -> Path:
+        """Save ``result`` as the file of ``key`` (written whole, renamed into place); returns it."""
+        return result.save(self.file(key))

@@ -5,13 +5,22 @@ each of the paper's named runs (:data:`cacc_mpc.paper.PAPER_RUNS`) for each of i
 
 A :class:`Run` keeps the whole result, since the figures, the reaction times and the traces
 behind the report's claims need every signal, not only the scalar metrics of a sweep row.
+With a ``cache_dir`` the results go to a :class:`~cacc_mpc.studies.cache.ResultCache`
+instead (the process that runs a scenario saves it) and the runs are :class:`StoredRun` runs,
+which read their result from its file when asked: a second call with unchanged code
+computes nothing, and no process holds all the results at once (a result of the paper's
+8-car, 300 s runs is about 40 MB in memory).
 """
 
 from __future__ import annotations
 
 import functools
-from collections.abc import Callable, Iterable
+import os
+import tempfile
+from collections.abc import Callable, Iterable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 from .. import paper, scenarios
@@ -19,9 +28,21 @@ from ..controllers import controller_config
 from ..errors import ConfigError
 from ..result import Result
 from ..scenario import Scenario
-from .runner import simulate_all
+from .cache import ResultCache, default_cache_dir, result_key
+from .runner import simulate_all, simulate_to_files
 
-__all__ = ["RUNS", "Job", "Run", "comparison_jobs", "job_scenario", "paper_scenario", "run_all", "run_jobs"]
+__all__ = [
+    "RUNS",
+    "Job",
+    "Run",
+    "StoredRun",
+    "cache_folder",
+    "comparison_jobs",
+    "job_scenario",
+    "paper_scenario",
+    "run_all",
+    "run_jobs",
+]
 
 
 @dataclass(frozen=True)
@@ -33,6 +54,51 @@ class Run:
     controller: str
     time_gap_s: float
     result: Result
+
+
+class StoredRun(Run):
+    """A :class:`Run` whose result is the file ``path`` (written by
+    :meth:`Result.save <cacc_mpc.result.Result.save>`), read again at every access of
+    ``result`` and never kept: take ``run.result`` once where it is used several times."""
+
+    path: Path
+
+    def __init__(self, run: str, controller: str, time_gap_s: float, path: str | os.PathLike[str]) -> None:
+        for name, value in (("run", run), ("controller", controller), ("time_gap_s", time_gap_s), ("path", Path(path))):
+            object.__setattr__(self, name, value)
+
+    @property
+    def result(self) -> Result:
+        """The run's result, loaded from :attr:`path` (checked as every result file is)."""
+        return Result.load(self.path)
+
+    def __repr__(self) -> str:
+        fields = f"run={self.run!r}, controller={self.controller!r}, time_gap_s={self.time_gap_s!r}"
+        return f"StoredRun({fields}, path={str(self.path)!r})"
+
+    def __eq__(self, other: object) -> bool:
+        if isinstance(other, StoredRun):
+            return (self.run, self.controller, self.time_gap_s, self.path) == (
+                other.run, other.controller, other.time_gap_s, other.path
+            )  # fmt: skip
+        return NotImplemented
+
+    def __hash__(self) -> int:
+        return hash((self.run, self.controller, self.time_gap_s, self.path))
+
+
+@contextmanager
+def cache_folder(cache_dir: str | os.PathLike[str] | bool | None = None) -> Iterator[Path]:
+    """The folder of the result cache for :func:`run_jobs`: ``cache_dir`` itself; None for
+    :func:`~cacc_mpc.studies.cache.default_cache_dir`; False for a temporary folder removed
+    on leaving (nothing is reused, but the results still go through files, one at a time)."""
+    if cache_dir is False:
+        with tempfile.TemporaryDirectory(prefix="cacc-mpc-runs-") as tmp:
+            yield Path(tmp)
+        return
+    if cache_dir is True:
+        cache_dir = None
+    yield Path(default_cache_dir() if cache_dir is None else cache_dir)
 
 
 def paper_scenario(run_name: str, controller: Any, time_gap_s: float | None = None, **fields: Any) -> Scenario:
@@ -64,7 +130,11 @@ def job_scenario(job: Job) -> Scenario:
 
 
 def run_jobs(
-    jobs: list[Job], progress: Callable[[str], None] | None = None, workers: int = 1, executor: str | None = None
+    jobs: list[Job],
+    progress: Callable[[str], None] | None = None,
+    workers: int = 1,
+    executor: str | None = None,
+    cache_dir: str | os.PathLike[str] | None = None,
 ) -> list[Run]:
     """Simulate ``jobs`` and return their runs in the same order.
 
@@ -73,16 +143,48 @@ def run_jobs(
     deterministic: the results are the same). Every scenario is built before any run starts
     (a bad job is a :class:`~cacc_mpc.errors.ConfigError` at once). ``progress``, if given, is
     called with one line per run as it ends ("[3/26] done braking_mu0.8 cacc h=0.6 s").
+
+    ``cache_dir`` (a folder, see :func:`cache_folder`): the results are saved there
+    (:class:`~cacc_mpc.studies.cache.ResultCache`, keyed by the scenario and the package's
+    code) and the runs returned are :class:`StoredRun` runs; a job whose result is there
+    already is not run again ("[3/26] cached ..."). None: the results are kept in memory.
     """
     say = progress or (lambda line: None)
     chosen = executor or ("serial" if workers <= 1 else "processes")
     built = [job_scenario(job) for job in jobs]
+    if cache_dir is None:
 
-    def done(n: int, total: int, k: int) -> None:
-        say(f"[{n}/{total}] done {jobs[k][0]} {jobs[k][1]} h={jobs[k][3]} s")
+        def done(n: int, total: int, k: int) -> None:
+            say(f"[{n}/{total}] done {jobs[k][0]} {jobs[k][1]} h={jobs[k][3]} s")
 
-    results = simulate_all(built, executor=chosen, workers=None if chosen == "serial" else workers, progress=done)
-    return [Run(job[0], job[1], job[3], res) for job, res in zip(jobs, results, strict=True)]
+        results = simulate_all(built, executor=chosen, workers=None if chosen == "serial" else workers, progress=done)
+        return [Run(job[0], job[1], job[3], res) for job, res in zip(jobs, results, strict=True)]
+    cache = ResultCache(cache_dir)
+    keys = [result_key(sc) for sc in built]
+    files = [cache.file(key) for key in keys]
+    missing = [k for k, key in enumerate(keys) if not cache.has(key)]
+    cached = len(jobs) - len(missing)
+    if cached:
+        say(f"[{cached}/{len(jobs)}] cached in {cache.path} (same scenario, same code)")
+
+    def saved(n: int, total: int, i: int) -> None:
+        job = jobs[missing[i]]
+        say(f"[{cached + n}/{len(jobs)}] done {job[0]} {job[1]} h={job[3]} s")
+
+    outcomes = simulate_to_files(
+        [built[k] for k in missing],
+        [files[k] for k in missing],
+        executor=chosen,
+        workers=None if chosen == "serial" else workers,
+        progress=saved,
+    )
+    kept = {k: res for k, res in zip(missing, outcomes, strict=True) if isinstance(res, Result)}
+    if kept:
+        say(f"{len(kept)} results could not be written to {cache.path}: kept in memory")
+    return [
+        Run(job[0], job[1], job[3], kept[k]) if k in kept else StoredRun(job[0], job[1], job[3], files[k])
+        for k, job in enumerate(jobs)
+    ]
 
 
 def comparison_jobs(
@@ -103,6 +205,7 @@ def run_all(
     extra: tuple[paper.ControllerSpec, ...] = (),
     run_names: Iterable[str] | None = None,
     workers: int = 1,
+    cache_dir: str | os.PathLike[str] | None = None,
     **scenario_fields: Any,
 ) -> list[Run]:
     """Simulate every (run, controller, time gap) of the comparison, in that order.
@@ -110,6 +213,6 @@ def run_all(
     ``extra``: further (label, controller, h, fields) run in every run (e.g.
     :data:`cacc_mpc.paper.COMPARED`); ``run_names``: a subset of :data:`RUNS`;
     ``scenario_fields`` go to every scenario (e.g. ``plant="detailed"``, ``duration_s`` for a
-    short check); ``progress`` and ``workers`` as in :func:`run_jobs`.
+    short check); ``progress``, ``workers`` and ``cache_dir`` as in :func:`run_jobs`.
     """
-    return run_jobs(comparison_jobs(extra, run_names, **scenario_fields), progress, workers)
+    return run_jobs(comparison_jobs(extra, run_names, **scenario_fields), progress, workers, cache_dir=cache_dir)

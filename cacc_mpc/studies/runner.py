@@ -40,6 +40,7 @@ from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures import as_completed as futures_completed
 from concurrent.futures.process import BrokenProcessPool
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -597,6 +598,55 @@ def _simulate_task(task: tuple[Scenario, None]) -> Result:
     return simulate(task[0])
 
 
+def _simulate_and_save_task(task: tuple[Scenario, str]) -> str | Result:
+    """What a worker runs for :func:`simulate_to_files`: simulate, save the result to the
+    task's file (compressed, in the worker, so the parent never holds it) and return the path;
+    the result itself when the file cannot be written (a full disk, a file-size limit)."""
+    result = simulate(task[0])
+    try:
+        return str(result.save(task[1]))
+    except OSError:  # Result.save leaves no partial file
+        return result
+
+
+def _checked_options(
+    scenarios: Sequence[Scenario], executor: str, workers: Any, address: Any, connect_timeout_s: float
+) -> dict[str, Any]:
+    if executor not in EXECUTORS:
+        raise ConfigError(f"executor must be one of {', '.join(EXECUTORS)}, got {executor!r}")
+    checked_workers = _workers(workers)
+    timeout_s = check_timeout(connect_timeout_s)
+    if address is not None:
+        _check_dask_address(executor, address)
+    for k, sc in enumerate(scenarios):
+        if not isinstance(sc, Scenario):
+            raise ConfigError(f"scenarios[{k}] must be a Scenario, got {type(sc).__name__}")
+    return {"workers": checked_workers, "address": address, "connect_timeout_s": timeout_s}
+
+
+def _each_run(
+    tasks: dict[str, Any], executor: str, options: dict[str, Any], progress: Callable[[int, int, int], None] | None
+) -> Iterator[tuple[int, Any]]:
+    """(index, what the work returned) of every task as it ends, on ``executor``; a run
+    lost by the infrastructure stops it with :class:`SweepInterrupted`."""
+    import pandas as pd  # for the (empty) table of an interrupted run
+
+    done = 0
+    try:
+        for key, record in _RUNNERS[executor](tasks, options):
+            if isinstance(record, dict) and record.get("lost"):  # a Dask run lost by the infrastructure
+                raise SweepInterrupted(f"run {key} was lost: {record.get('error')}", pd.DataFrame())
+            done += 1
+            if progress is not None:
+                progress(done, len(tasks), int(key))
+            yield int(key), record
+    except BrokenProcessPool as err:
+        raise SweepInterrupted(
+            f"a worker process died ({err}); {done} of {len(tasks)} runs finished. {_broken_pool_advice()}",
+            pd.DataFrame(),
+        ) from err
+
+
 def simulate_all(
     scenarios: Sequence[Scenario],
     *,
@@ -617,32 +667,36 @@ def simulate_all(
     stops at once: the runs not started are dropped (the executors' own handling, as in
     :func:`sweep`). An exception of a run is raised here; a run lost by the infrastructure
     (a process worker died: :class:`SweepInterrupted`; a Dask worker killed again and again)
-    stops the whole call.
+    stops the whole call. :func:`simulate_to_files` holds none of the results.
     """
-    if executor not in EXECUTORS:
-        raise ConfigError(f"executor must be one of {', '.join(EXECUTORS)}, got {executor!r}")
-    workers = _workers(workers)
-    timeout_s = check_timeout(connect_timeout_s)
-    if address is not None:
-        _check_dask_address(executor, address)
-    for k, sc in enumerate(scenarios):
-        if not isinstance(sc, Scenario):
-            raise ConfigError(f"scenarios[{k}] must be a Scenario, got {type(sc).__name__}")
+    options = _checked_options(scenarios, executor, workers, address, connect_timeout_s)
     tasks: dict[str, Any] = {str(k): (sc, None) for k, sc in enumerate(scenarios)}  # (scenario, no metric spec)
-    options = {"workers": workers, "address": address, "connect_timeout_s": timeout_s, "work": _simulate_task}
-    results: dict[int, Result] = {}
-    import pandas as pd  # for the (empty) table of an interrupted run
-
-    try:
-        for key, record in _RUNNERS[executor](tasks, options):
-            if not isinstance(record, Result):  # a Dask run lost by the infrastructure
-                raise SweepInterrupted(f"run {key} was lost: {record.get('error')}", pd.DataFrame())
-            results[int(key)] = record
-            if progress is not None:
-                progress(len(results), len(tasks), int(key))
-    except BrokenProcessPool as err:
-        raise SweepInterrupted(
-            f"a worker process died ({err}); {len(results)} of {len(tasks)} runs finished. {_broken_pool_advice()}",
-            pd.DataFrame(),
-        ) from err
+    results = dict(_each_run(tasks, executor, {**options, "work": _simulate_task}, progress))
     return [results[k] for k in range(len(tasks))]
+
+
+def simulate_to_files(
+    scenarios: Sequence[Scenario],
+    paths: Sequence[str | os.PathLike[str]],
+    *,
+    executor: str = "processes",
+    workers: int | None = None,
+    address: Any = None,
+    connect_timeout_s: float = DEFAULT_CONNECT_TIMEOUT_S,
+    progress: Callable[[int, int, int], None] | None = None,
+) -> list[Path | Result]:
+    """Simulate every scenario once, as :func:`simulate_all` does, and save its result to the
+    path of the same index (:meth:`Result.save <cacc_mpc.result.Result.save>`, by the process
+    that ran it). Only paths travel back, so no process holds more than the one result it
+    computes: the memory of a call does not grow with the number of runs (a result of the
+    paper's 8-car, 300 s runs is 40 MB). Returns, in the order of ``scenarios``, the path
+    written, or the result itself where its file could not be written (a full disk, a
+    file-size limit: the run is not lost). The options as in :func:`simulate_all`."""
+    if len(paths) != len(scenarios):
+        raise ConfigError(f"simulate_to_files needs one path per scenario, got {len(paths)} for {len(scenarios)}")
+    options = _checked_options(scenarios, executor, workers, address, connect_timeout_s)
+    tasks: dict[str, Any] = {
+        str(k): (sc, os.fspath(path)) for k, (sc, path) in enumerate(zip(scenarios, paths, strict=True))
+    }
+    done = dict(_each_run(tasks, executor, {**options, "work": _simulate_and_save_task}, progress))
+    return [Path(done[k]) if isinstance(done[k], str) else done[k] for k in range(len(tasks))]
