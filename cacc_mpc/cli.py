@@ -6,8 +6,10 @@
   (one row per vehicle and sample, the controllers' diagnostics included), ``metrics.csv``
   (one row per vehicle, :func:`cacc_mpc.metrics.summarize` over the window, plus the string
   gains), ``overview.png`` and ``scenario.toml`` (the run's exact setup).
-- ``cacc-mpc reproduce --out DIR [--doc FILE]`` runs the paper's four runs for the paper's
-  controllers, the MPC and the CTG law (:mod:`cacc_mpc.reports.main_job`) and writes
+- ``cacc-mpc reproduce --out DIR [--doc FILE] [--cache-dir DIR | --no-cache]`` runs the
+  paper's four runs for the paper's controllers, the MPC and the CTG law
+  (:mod:`cacc_mpc.reports.main_job`; each result cached by scenario and code hash,
+  :class:`cacc_mpc.studies.cache.ResultCache`, so a rerun of unchanged code simulates nothing) and writes
   ``reproduction.csv`` (one row per run), ``followers.csv`` (one row per run and follower),
   ``metrics.csv``/``metrics.md`` (safety over every follower, comfort of the last car, the
   paper's values) and the figures (and, with ``--doc``, the Markdown report of the paper's

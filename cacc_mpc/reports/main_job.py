@@ -178,14 +178,28 @@ def metrics_markdown(table: pd.DataFrame) -> str:
 
 def _pick(runs: Sequence[Run], run_name: str) -> dict[str, Any]:
     main = {(c[0], c[2]) for c in _main_controllers()}
-    return {label(r): r.result for r in runs if r.run == run_name and (r.controller, r.time_gap_s) in main}
+    return {label(r): _figure_result(r) for r in runs if r.run == run_name and (r.controller, r.time_gap_s) in main}
+
+
+def _figure_result(run: Run) -> Any:
+    """``run``'s result for the figures of :func:`_pick`, which draw recorded signals and plant
+    signals only: a stored run's result is read from its file without the controllers'
+    diagnostics (a third of an 8-car result), so a figure of 8 such runs stays well below
+    the memory of all of them."""
+    res = run.result
+    if isinstance(run, paper_runs.StoredRun):  # a fresh copy read from the file: nothing else holds it
+        res.diagnostics = {}
+    return res
 
 
 def _save(fig: Any, path: Path) -> Path:
+    import gc
+
     import matplotlib.pyplot as plt
 
     fig.savefig(path, dpi=110)
     plt.close(fig)
+    gc.collect()  # a figure is a cycle of objects: free its copies of the signals before the next one
     return path
 
 
@@ -299,6 +313,7 @@ def string_figure(runs: Sequence[Run], names: Sequence[str] = ("oscillation_T40"
         first = next(iter(chosen.values()))
         plotting.plot_along_string(chosen, ax, window_s=_clip_window(first, paper.PAPER_WINDOW_S))
         ax.set_title(f"T = {paper.PAPER_RUNS[name].period_s:g} s", fontsize="medium")
+        del chosen, first  # one oscillation's results at a time (each 8-car run is ~40 MB)
     for ax in axes[0, 1:]:
         ax.set_ylabel("")
     fig.suptitle(
