@@ -11,6 +11,7 @@ import pytest
 
 from cacc_mpc import paper, scenarios
 from cacc_mpc.cli import main
+from cacc_mpc.errors import ConfigError
 from cacc_mpc.result import Result
 from cacc_mpc.signals import SIGNALS
 from cacc_mpc.studies import cache, paper_runs, runner
@@ -169,3 +170,18 @@ def test_the_default_cache_folder_follows_the_environment(monkeypatch, tmp_path)
     monkeypatch.delenv("XDG_CACHE_HOME")
     monkeypatch.setenv("HOME", str(tmp_path / "home"))
     assert cache.default_cache_dir() == tmp_path / "home" / ".cache" / "cacc_mpc" / "results"
+
+
+def test_a_result_saved_at_the_fastest_level_reads_back_bit_for_bit(tmp_path):
+    from cacc_mpc import simulate
+
+    res = simulate(scenarios.paper_braking(0.5, "cacc", duration_s=3.0))
+    fast = Result.load(res.save(tmp_path / "fast.npz", compresslevel=cache.CACHE_COMPRESSLEVEL))
+    default = Result.load(res.save(tmp_path / "default.npz"))
+    _same_result(fast, res)
+    _same_result(default, res)
+    assert repr(fast.metadata) == repr(default.metadata) and fast.collisions == res.collisions  # NaN != NaN: by repr
+    for bad in (0, 10, True, 1.0):
+        with pytest.raises(ConfigError, match="compresslevel"):
+            res.save(tmp_path / "bad.npz", compresslevel=bad)
+    assert not (tmp_path / "bad.npz").exists()

@@ -159,6 +159,9 @@ PACKAGE_DIR = Path(__file__).resolve().parents[1]
 """The folder of the ``cacc_mpc`` package whose files :func:`code_hash` reads."""
 CACHE_DIR_ENV = "CACC_MPC_CACHE_DIR"
 """Environment variable naming the default folder of the result cache (:func:`default_cache_dir`)."""
+CACHE_COMPRESSLEVEL = 1
+"""zlib level of the cached result files: the fastest, 0.28 s against 0.64 s at the default
+level for an 8-car, 300 s MPC run (40 MB in memory), 8.2 MB against 8.0 MB on disk."""
 RESULT_PREFIX = "result-"
 RESULT_SUFFIX = ".npz"
 
@@ -239,4 +242,4 @@ class ResultCache:
 
     def store(self, key: str, result: Result) -> Path:
         """Save ``result`` as the file of ``key`` (written whole, renamed into place); returns it."""
-        return result.save(self.file(key))
+        return result.save(self.file(key), compresslevel=CACHE_COMPRESSLEVEL)

@@ -50,7 +50,7 @@ from ..errors import CaccError, ConfigError, check_bool
 from ..result import Result
 from ..scenario import Scenario
 from ..simulation import simulate
-from .cache import STATUSES, CacheWarning, RunCache, run_key
+from .cache import CACHE_COMPRESSLEVEL, STATUSES, CacheWarning, RunCache, run_key
 from .grid import GridSpec, ScenarioSource
 from .measures import MetricContractError, MetricSpec, Window
 from .scheduler import DEFAULT_CONNECT_TIMEOUT_S, check_address, check_timeout, dask_client
@@ -604,7 +604,7 @@ def _simulate_and_save_task(task: tuple[Scenario, str]) -> str | Result:
     the result itself when the file cannot be written (a full disk, a file-size limit)."""
     result = simulate(task[0])
     try:
-        return str(result.save(task[1]))
+        return str(result.save(task[1], compresslevel=CACHE_COMPRESSLEVEL))
     except OSError:  # Result.save leaves no partial file
         return result
 
