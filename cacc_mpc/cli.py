@@ -8,8 +8,10 @@
   diagnostics included; ``--format`` chooses, ``csv`` and ``mat`` on request), ``metrics.csv``
   (one row per vehicle, :func:`cacc_mpc.metrics.summarize` over the window, plus the string
   gains), ``overview.png`` and ``scenario.toml`` (the run's exact setup).
-- ``cacc-mpc reproduce --out DIR [--doc FILE]`` runs the paper's four runs for the paper's
-  controllers, the MPC and the CTG law (:mod:`cacc_mpc.reports.main_job`) and writes
+- ``cacc-mpc reproduce --out DIR [--doc FILE] [--cache-dir DIR | --no-cache]`` runs the
+  paper's four runs for the paper's controllers, the MPC and the CTG law
+  (:mod:`cacc_mpc.reports.main_job`; each result cached by scenario and code hash,
+  :class:`cacc_mpc.studies.cache.ResultCache`, so a rerun of unchanged code simulates nothing) and writes
   ``reproduction.csv`` (one row per run), ``followers.csv`` (one row per run and follower),
   ``metrics.csv``/``metrics.md`` (safety over every follower, comfort of the last car, the
   paper's values) and the figures (and, with ``--doc``, the Markdown report of the paper's
@@ -295,8 +297,18 @@ def _cpu_s() -> float:
     return time.process_time() + children.ru_utime + children.ru_stime
 
 
+def _cache_choice(args: argparse.Namespace) -> Path | bool | None:
+    """What ``--cache-dir`` / ``--no-cache`` ask for, as :func:`cacc_mpc.studies.paper_runs.cache_folder` takes it."""
+    if args.no_cache:
+        if args.cache_dir is not None:
+            raise ConfigError(f"--no-cache and --cache-dir {args.cache_dir!r} contradict each other: give one")
+        return False
+    return None if args.cache_dir is None else _printable_path(Path(args.cache_dir), "--cache-dir")
+
+
 def _reproduce(args: argparse.Namespace) -> int:
     from .reports import main_job, paper_reproduction
+    from .studies.paper_runs import cache_folder
 
     if args.workers < 1:
         raise ConfigError(f"--workers must be an integer >= 1 (1 runs everything in this process), got {args.workers}")
@@ -318,20 +330,24 @@ def _reproduce(args: argparse.Namespace) -> int:
 
     matplotlib.use("Agg")
 
+    cache_choice = _cache_choice(args)
     start, cpu = time.perf_counter(), _cpu_s()
     say = _say if not args.quiet else (lambda line: None)
-    job = main_job.run_main_job(progress=say, workers=args.workers)
-    say("tables and figures")
-    # every file into a staging folder first, moved in whole: a failed write changes nothing in --out
-    with staged_outputs(out, order=main_job.TABLES, replaces=main_job.OUTPUTS, prefix=".cacc-mpc-reproduce-") as stage:
-        table, figures = main_job.write_outputs(job, stage)
-    print(main_job.metrics_markdown(table))
-    print(f"wrote {out}/reproduction.csv, followers.csv, metrics.csv, metrics.md and {len(figures)} figures")
-    if doc is not None:
-        paper_reproduction.write_report(
-            paper_reproduction.reproduction_table(job.runs), doc, job.runs, template_path=template, progress=say
-        )
-        print(f"wrote {doc}")
+    with cache_folder(cache_choice) as cache:  # a temporary folder with --no-cache, removed at the end
+        job = main_job.run_main_job(progress=say, workers=args.workers, cache_dir=cache)
+        say("tables and figures")
+        # every file into a staging folder first, moved in whole: a failed write changes nothing in --out
+        with staged_outputs(
+            out, order=main_job.TABLES, replaces=main_job.OUTPUTS, prefix=".cacc-mpc-reproduce-"
+        ) as stage:
+            table, figures = main_job.write_outputs(job, stage)
+        print(main_job.metrics_markdown(table))
+        print(f"wrote {out}/reproduction.csv, followers.csv, metrics.csv, metrics.md and {len(figures)} figures")
+        if doc is not None:
+            paper_reproduction.write_report(
+                paper_reproduction.reproduction_table(job.runs), doc, job.runs, template_path=template, progress=say
+            )
+            print(f"wrote {doc}")
     say(
         f"done in {time.perf_counter() - start:.0f} s wall, {_cpu_s() - cpu:.0f} s CPU (worker processes included; "
         f"{load_text()})"
@@ -385,19 +401,22 @@ def _bench(args: argparse.Namespace) -> int:
 
 def _docs(args: argparse.Namespace) -> int:
     from .reports.documents import DOCUMENTS
+    from .studies.paper_runs import cache_folder
 
     names = list(DOCUMENTS) if "all" in args.name else list(dict.fromkeys(args.name))
     out = _writable_dir(Path(args.out), "--out")  # before the runs, which take minutes
+    cache_choice = _cache_choice(args)
     say = _say if not args.quiet else (lambda line: None)
 
     import matplotlib
 
     matplotlib.use("Agg")  # figures go to files; no display needed
-    for name in names:
-        start = time.perf_counter()
-        say(f"{name}: about {DOCUMENTS[name].minutes:g} min on two cores")
-        path = DOCUMENTS[name].write(out, progress=say)
-        print(f"wrote {path} ({time.perf_counter() - start:.0f} s)")
+    with cache_folder(cache_choice) as cache:
+        for name in names:
+            start = time.perf_counter()
+            say(f"{name}: about {DOCUMENTS[name].minutes:g} min on two cores")
+            path = DOCUMENTS[name].write(out, progress=say, cache_dir=cache)
+            print(f"wrote {path} ({time.perf_counter() - start:.0f} s)")
     return 0
 
 
@@ -422,6 +441,21 @@ def _controllers(args: argparse.Namespace) -> int:
         steady = equilibrium_gap_m(config, TRAFFIC_SPEED_MPS, PAPER_SET_SPEED_MPS) / TRAFFIC_SPEED_MPS
         print(f"{name:<{width}}  h = {config.time_gap_s:<4g} s  steady gap/v at 90 km/h {steady:.2f} s  {doc}")
     return 0
+
+
+def _cache_options(parser: argparse.ArgumentParser) -> None:
+    """``--cache-dir`` and ``--no-cache`` of ``reproduce`` and ``docs`` (the result cache of the paper's runs)."""
+    from .studies.cache import CACHE_DIR_ENV
+
+    parser.add_argument(
+        "--cache-dir", default=None, metavar="DIR",
+        help="keep each run's whole result here and reuse it while the scenario and the package's code "
+        f"(a hash of its source files) are unchanged (default: ${CACHE_DIR_ENV}, else "
+        "$XDG_CACHE_HOME/cacc_mpc/results, else ~/.cache/cacc_mpc/results; about 8 MB a run)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--no-cache", action="store_true", help="compute every run (results go through a temporary folder)"
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -525,6 +559,7 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
     rep.add_argument("--force", action="store_true", help="overwrite the tables of an earlier run in --out")
     rep.add_argument("--workers", type=int, default=2, help="processes for the runs (default: 2; 1 runs them here)")
+    _cache_options(rep)
     rep.set_defaults(func=_reproduce)
     ben = sub.add_parser("bench", help="per-step solve-time table of the MPC against the alternatives")
     ben.add_argument("--horizon", type=int, nargs="+", default=[50], help="horizon(s) N (default: 50)")
@@ -544,6 +579,7 @@ def build_parser() -> argparse.ArgumentParser:
     doc.add_argument("name", nargs="+", choices=["all", *DOCUMENTS], help="document(s) to write, or all (slow)")
     doc.add_argument("--out", required=True, help="output folder (docs/ rewrites the shipped documents)")
     doc.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+    _cache_options(doc)
     doc.set_defaults(func=_docs)
     ctl = sub.add_parser(
         "controllers", help="list the controllers --controller accepts: name, default time gap, what it is"
@@ -556,7 +592,7 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-PATH_OPTIONS = ("out", "doc", "template", "json", "markdown", "cache")
+PATH_OPTIONS = ("out", "doc", "template", "json", "markdown", "cache", "cache_dir")
 """``args`` attributes that name a file or folder: an empty one is refused (:func:`_no_empty_paths`)."""
 
 

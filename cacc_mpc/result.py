@@ -19,15 +19,17 @@ from array import array
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import pandas as pd
 
 from .channel import Plan
 from .controllers.base import Command, Mode, SolverStatus, spacing_policy  # noqa: F401 (re-exported)
 from .errors import ConfigError, ConfigTypeError, ResultFileError, check_finite
 from .signals import INTEGER_SIGNALS, SIGNALS
+
+if TYPE_CHECKING:
+    import pandas as pd  # imported by to_dataframe, the one method that needs it
 
 MODE_NAMES = tuple(m.name.lower() for m in Mode)
 """The names of the :class:`~cacc_mpc.controllers.base.Mode` codes, code k at index k
@@ -228,6 +230,8 @@ class Result:
 
     def to_dataframe(self) -> pd.DataFrame:
         """Long table: one row per (vehicle, sample) with ``vehicle``, ``time_s`` and every signal."""
+        import pandas as pd
+
         n, m = self.position_m.shape
         data: dict[str, Any] = {
             "vehicle": np.repeat(np.arange(n), m),
@@ -294,9 +298,13 @@ class Result:
         )
         return path
 
-    def save(self, path: str | Path) -> Path:
+    def save(self, path: str | Path, *, compresslevel: int | None = None) -> Path:
         """Save to a compressed ``.npz`` (arrays plus JSON metadata, no pickle); returns the
         path written (``.npz`` is appended when missing, as numpy does). See :meth:`load`.
+        ``compresslevel``: the zlib level 1 (fastest) … 9 of the archive's members; None
+        writes it with :func:`numpy.savez_compressed` (zlib's default, 6). Level 1 takes about
+        half the time of 6 for a file 2 % larger (recorded signals compress 5:1 either way);
+        the file is read the same way.
 
         The file is written to a temporary file created in the target's folder by
         :func:`tempfile.mkstemp` (a random name opened with ``O_CREAT | O_EXCL``, so a
@@ -306,6 +314,10 @@ class Result:
         file gets the mode a newly created file would (``0o666`` less the umask), not
         ``mkstemp``'s ``0o600``. A target that is itself a symlink is replaced, not followed."""
         path = _save_path(path)
+        if compresslevel is not None and (
+            isinstance(compresslevel, bool) or not isinstance(compresslevel, int) or not 1 <= compresslevel <= 9
+        ):
+            raise ConfigError(f"compresslevel must be an integer 1 … 9 or None, got {compresslevel!r}")
         meta = {
             "format": FILE_FORMAT,
             "format_version": FILE_FORMAT_VERSION,
@@ -322,12 +334,15 @@ class Result:
         arrays.update({f"diagnostic__{name}": values for name, values in self.diagnostics.items()})
         arrays.update({f"plant__{name}": values for name, values in self.plant_signals.items()})
         meta_json = json.dumps(meta, default=_json_scalar)
-        _write_atomically(
-            path,
-            lambda stream: np.savez_compressed(
-                stream, time_s=self.time_s, vehicle_length_m=self.vehicle_length_m, meta=meta_json, **arrays
-            ),
-        )
+        members = {"time_s": self.time_s, "vehicle_length_m": self.vehicle_length_m, "meta": meta_json, **arrays}
+
+        def write(stream: Any) -> None:
+            if compresslevel is None:
+                np.savez_compressed(stream, **members)
+            else:
+                _write_npz(stream, members, compresslevel)
+
+        _write_atomically(path, write)
         return path
 
     @classmethod
@@ -378,6 +393,15 @@ class Result:
             zlib.error,
         ) as err:
             raise ResultFileError(f"{str(path)!r} is not a readable cacc_mpc result file ({err})") from None
+
+
+def _write_npz(stream: Any, members: dict[str, Any], compresslevel: int) -> None:
+    """The ``.npz`` layout :func:`numpy.savez_compressed` writes (one ``NAME.npy`` member per
+    array, deflated), at zlib level ``compresslevel``."""
+    with zipfile.ZipFile(stream, "w", zipfile.ZIP_DEFLATED, allowZip64=True, compresslevel=compresslevel) as archive:
+        for name, value in members.items():
+            with archive.open(f"{name}.npy", "w", force_zip64=True) as member:
+                np.lib.format.write_array(member, np.asanyarray(value), allow_pickle=False)
 
 
 FILE_FORMAT = "cacc_mpc.result"

@@ -123,7 +123,8 @@ def test_unknown_names_are_rejected_with_the_valid_list_before_any_run():
         sweep(scenarios.paper_braking, {"controller.time_gap": [1.0], "mu": [0.5]}, metrics=counting, progress=False)
     message = str(err.value)
     assert "'controller.time_gap'" in message
-    for name in ("controller.time_gap_s", "channel.latency_mean_s", "road.mu", "plant.lag_s", "time_gap_s", "mu"):
+    assert "(did you mean 'controller.time_gap_s'?)" in message
+    for name in ("channel.* (13)", "road.* (3)", "plant.* (3)", "time_gap_s", "mu"):  # grouped, one short line
         assert name in message
     assert CALLS == []
     with pytest.raises(ConfigError, match="seeds="):

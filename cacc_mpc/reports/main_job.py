@@ -16,6 +16,7 @@ window, and the paper's published value where it has one.
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -84,12 +85,20 @@ def main_jobs(**scenario_fields: Any) -> tuple[list[Job], list[Job]]:
     return lag, detailed
 
 
-def run_main_job(progress: Callable[[str], None] | None = None, workers: int = 2, **scenario_fields: Any) -> MainJob:
+def run_main_job(
+    progress: Callable[[str], None] | None = None,
+    workers: int = 2,
+    cache_dir: str | os.PathLike[str] | None = None,
+    **scenario_fields: Any,
+) -> MainJob:
     """Run every job of :func:`main_jobs` (in ``workers`` processes through the sweep's
     executors, see :func:`cacc_mpc.studies.paper_runs.run_jobs`); ``scenario_fields`` go to
-    every scenario (``duration_s`` for a short check)."""
+    every scenario (``duration_s`` for a short check). With ``cache_dir`` the results are
+    saved there and reused by a later call with the same code (the runs are
+    :class:`~cacc_mpc.studies.paper_runs.StoredRun` runs, their results read when a table or
+    figure needs them); None keeps them in memory."""
     lag, detailed = main_jobs(**scenario_fields)
-    runs = paper_runs.run_jobs(lag + detailed, progress, workers)
+    runs = paper_runs.run_jobs(lag + detailed, progress, workers, cache_dir=cache_dir)
     return MainJob(runs[: len(lag)], runs[len(lag) :])
 
 
@@ -215,14 +224,28 @@ def metrics_markdown(table: pd.DataFrame) -> str:
 
 def _pick(runs: Sequence[Run], run_name: str) -> dict[str, Any]:
     main = {(c[0], c[2]) for c in _main_controllers()}
-    return {label(r): r.result for r in runs if r.run == run_name and (r.controller, r.time_gap_s) in main}
+    return {label(r): _figure_result(r) for r in runs if r.run == run_name and (r.controller, r.time_gap_s) in main}
+
+
+def _figure_result(run: Run) -> Any:
+    """``run``'s result for the figures of :func:`_pick`, which draw recorded signals and plant
+    signals only: a stored run's result is read from its file without the controllers'
+    diagnostics (a third of an 8-car result), so a figure of 8 such runs stays well below
+    the memory of all of them."""
+    res = run.result
+    if isinstance(run, paper_runs.StoredRun):  # a fresh copy read from the file: nothing else holds it
+        res.diagnostics = {}
+    return res
 
 
 def _save(fig: Any, path: Path) -> Path:
+    import gc
+
     import matplotlib.pyplot as plt
 
     fig.savefig(path, dpi=110)
     plt.close(fig)
+    gc.collect()  # a figure is a cycle of objects: free its copies of the signals before the next one
     return path
 
 
@@ -363,6 +386,7 @@ def string_figure(runs: Sequence[Run], names: Sequence[str] = ("oscillation_T40"
         first = next(iter(chosen.values()))
         plotting.plot_along_string(chosen, ax, window_s=_clip_window(first, paper.PAPER_WINDOW_S))
         ax.set_title(f"T = {paper.PAPER_RUNS[name].period_s:g} s: every controller, lag plant", fontsize="medium")
+        del chosen, first  # one oscillation's results at a time (each 8-car run is ~40 MB)
     for ax in axes[0, 1:]:
         ax.set_ylabel("")
     fig.suptitle(
@@ -433,14 +457,30 @@ def save_figures(job: MainJob, out: Path) -> list[Path]:
     return paths
 
 
+def run_tables(runs: Sequence[Run]) -> tuple[pd.DataFrame, pd.DataFrame, pd.DataFrame]:
+    """(:func:`~cacc_mpc.reports.paper_reproduction.reproduction_table`,
+    :func:`~cacc_mpc.reports.paper_reproduction.follower_table`, :func:`metrics_table`) of
+    ``runs``, the same tables in one pass: each result is taken once (read once from its file
+    for a stored run) and dropped before the next."""
+    reproduction, followers, rows = [], [], []
+    for run in runs:
+        one = Run(run.run, run.controller, run.time_gap_s, run.result)
+        reproduction.append(paper_reproduction.reproduction_row(one))
+        followers += paper_reproduction.follower_rows(one)
+        rows.append(metrics_row(one))
+    return pd.DataFrame(reproduction), pd.DataFrame(followers), pd.DataFrame(rows)
+
+
 def write_outputs(job: MainJob, out: Path) -> tuple[pd.DataFrame, list[Path]]:
     """Write every file of :data:`OUTPUTS` into ``out``: the reproduction tables of all runs,
     ``metrics.csv``/``metrics.md`` (:func:`metrics_table`) and the figures. Returns the
     metrics table and the figure paths."""
     out.mkdir(parents=True, exist_ok=True)
-    paper_reproduction.reproduction_table(job.runs).to_csv(out / "reproduction.csv", index=False)
-    paper_reproduction.follower_table(job.runs).to_csv(out / "followers.csv", index=False)
-    table = metrics_table(job.runs, job.detailed)
+    reproduction, followers, table = run_tables(job.runs)
+    reproduction.to_csv(out / "reproduction.csv", index=False)
+    followers.to_csv(out / "followers.csv", index=False)
+    if job.detailed:
+        table = pd.concat([table, metrics_table((), job.detailed)], ignore_index=True)
     table.to_csv(out / "metrics.csv", index=False)
     (out / "metrics.md").write_text(metrics_markdown(table), encoding="utf-8")
     return table, save_figures(job, out)
