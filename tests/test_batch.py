@@ -14,6 +14,7 @@ from cacc_mpc import scenarios, simulate, simulation
 from cacc_mpc.controllers import controller_config
 from cacc_mpc.controllers.base import BatchInputs, ControllerContext, Mode, Observation
 from cacc_mpc.controllers.ctg import CTGBatch, CTGConfig, CTGController
+from cacc_mpc.controllers.degraded import RadarHold
 from cacc_mpc.faults import RadarDropout
 from cacc_mpc.sensors import RadarConfig
 from cacc_mpc.streams import RandomStreams
@@ -91,6 +92,18 @@ def test_a_step_replaced_on_the_class_or_the_object_is_not_batched(monkeypatch):
     assert CTGController.batch(controllers, [Observation()] * 2) is None
     monkeypatch.setattr(CTGController, "step", lambda self, observation: None)
     assert CTGController.batch([CTGController(CTGConfig())] * 2, [Observation()] * 2) is None
+
+
+def test_a_radar_hold_with_its_own_update_is_not_batched():
+    # a hold that filters its readings: the batch, which replays RadarHold's own rules, would bypass it
+    class FilteringHold(RadarHold):
+        def update(self, observation):
+            return super().update(observation)
+
+    controllers = [CTGController(CTGConfig()) for _ in range(2)]
+    assert CTGController.batch(controllers, [Observation()] * 2) is not None
+    controllers[1].radar = FilteringHold(1.0, 2.0, None)
+    assert CTGController.batch(controllers, [Observation()] * 2) is None
 
 
 def _arrays(result):

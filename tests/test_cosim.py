@@ -11,7 +11,7 @@ import sys
 import numpy as np
 import pytest
 
-from cacc_mpc import scenarios
+from cacc_mpc import scenarios, simulation
 from cacc_mpc.controllers import available_controllers
 from cacc_mpc.cosim import (
     CosimError,
@@ -190,25 +190,38 @@ def test_bad_input_before_the_run():
         cosimulate(cut_in)
 
 
-def test_sumo_car_cutting_in_is_a_radar_target_without_v2v():
-    # a SUMO car placed 30 m ahead of the second follower's... : the platoon on lane 0 of a
-    # two-lane road; a SUMO car in lane 1 is told to change into lane 0 between p1 and p2
-    base = scenarios.stop_and_go(controller="cacc", n_vehicles=3)
+def _cut_in_scenario(controller: str, n_vehicles: int):
+    base = scenarios.stop_and_go(controller=controller, n_vehicles=n_vehicles)
     followers = tuple(dataclasses.replace(f, initial_gap_m=40.0) for f in base.followers)
-    scenario = dataclasses.replace(
-        base, followers=followers, duration_s=6.0, leader=LeaderSpec(PiecewiseSpeed(50 / 3.6))
-    )
+    return dataclasses.replace(base, followers=followers, duration_s=6.0, leader=LeaderSpec(PiecewiseSpeed(50 / 3.6)))
 
-    def cut_in(ls):
-        t = ls.simulation.getTime()
-        if abs(t - 0.5) < 1e-9:
-            pos = ls.vehicle.getLanePosition("p1") - 4.0 - 18.0  # 18 m behind p1's rear
-            ls.vehicle.add("intruder", "platoon", departLane="1", departPos=repr(pos), departSpeed=repr(50 / 3.6))
-        if abs(t - 0.6) < 1e-9:
-            ls.vehicle.setLaneChangeMode("intruder", 0)
-            ls.vehicle.changeLane("intruder", 0, 5.0)
 
-    co = cosimulate(scenario, StraightRoad(n_lanes=2), fcd=False, step_hook=cut_in)
+def _cut_in(ls):
+    # a SUMO car in lane 1, 18 m behind p1's rear, told to change into lane 0 between p1 and p2
+    t = ls.simulation.getTime()
+    if abs(t - 0.5) < 1e-9:
+        pos = ls.vehicle.getLanePosition("p1") - 4.0 - 18.0
+        ls.vehicle.add("intruder", "platoon", departLane="1", departPos=repr(pos), departSpeed=repr(50 / 3.6))
+    if abs(t - 0.6) < 1e-9:
+        ls.vehicle.setLaneChangeMode("intruder", 0)
+        ls.vehicle.changeLane("intruder", 0, 5.0)
+
+
+def test_a_sumo_car_ahead_of_a_batch_is_measured_as_car_by_car(monkeypatch):
+    # 8 CTG followers are stepped as one batch, which reads the radar as arrays: the SUMO car
+    # cutting in ahead of p2 must reach it there too (the same run car by car, to the bit)
+    scenario = _cut_in_scenario("ctg", 9)
+    batched = cosimulate(scenario, StraightRoad(n_lanes=2), fcd=False, step_hook=_cut_in).result
+    monkeypatch.setattr(simulation, "BATCH_MIN_FOLLOWERS", 10**9)
+    each = cosimulate(scenario, StraightRoad(n_lanes=2), fcd=False, step_hook=_cut_in).result
+    for name in ("position_m", "speed_mps", "accel_cmd_mps2", "gap_m"):
+        np.testing.assert_array_equal(getattr(batched, name), getattr(each, name), err_msg=name)
+
+
+def test_sumo_car_cutting_in_is_a_radar_target_without_v2v():
+    # the platoon on lane 0 of a two-lane road; a SUMO car cuts in between p1 and p2
+    scenario = _cut_in_scenario("cacc", 3)
+    co = cosimulate(scenario, StraightRoad(n_lanes=2), fcd=False, step_hook=_cut_in)
     assert "intruder" in co.foreign_targets
     # before the cut-in p2 follows p1 at 40 m; after it, the intruder's rear: ~40 − 18 − 5 = 17 m
     assert co.sumo_gap_m[2, 10] == pytest.approx(40.0, abs=0.5)

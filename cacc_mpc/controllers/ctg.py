@@ -120,8 +120,12 @@ class CTGController:
     def batch(cls, controllers: Sequence[CTGController], observations: Sequence[Observation]) -> CTGBatch | None:
         """The law of all ``controllers`` at once (:class:`~cacc_mpc.controllers.base.BatchLaw`);
         None if one of them steps by another law than this module's (a subclass with a law
-        of its own, a ``step`` replaced on the class or on the object)."""
-        if any(type(c).step is not _CTG_STEP or "step" in vars(c) for c in controllers):
+        of its own, a ``step`` replaced on the class or on the object, a radar hold whose
+        ``update`` is not :class:`~cacc_mpc.controllers.degraded.RadarHold`'s)."""
+        if any(
+            type(c).step is not _CTG_STEP or "step" in vars(c) or type(c.radar).update is not _HOLD_UPDATE
+            for c in controllers
+        ):
             return None
         return CTGBatch(controllers, observations)
 
@@ -145,6 +149,8 @@ class CTGController:
 
 
 _CTG_STEP = CTGController.step
+_HOLD_UPDATE = RadarHold.update
+"""The radar hold's own update: a batch replays it (CTGBatch), a hold with another is stepped car by car."""
 """The per-car law :class:`CTGBatch` reproduces (a ``step`` replaced later is not batched)."""
 
 

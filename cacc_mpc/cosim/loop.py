@@ -141,6 +141,8 @@ class _CoRun(_Run):
             ranges.append(r)
             rates.append(rate)
         self.ranges, self.rates = ranges, rates
+        if self.in_arrays:  # the batched laws read the readings as arrays (simulation._Run.sense)
+            self.range_array, self.rate_array = np.array(ranges), np.array(rates)
 
     def integrate(self, k: int) -> bool:
         try:
