@@ -530,3 +530,553 @@ def write_json(table: pd.DataFrame, path: str | Path) -> Path:
     path = Path(path)
     path.write_text(json_text(table), encoding="utf-8")
     return path
+
+
+# --- what runs do: per-step QP time in the run, the same steps replayed on a cold cache ---
+
+CLOCKS = {
+    "cpu": "CPU time of the thread (time.thread_time_ns)",
+    "wall": "wall time (time.perf_counter_ns)",
+}
+"""The two clocks every per-step time of the in-run and cold-cache rows is read on."""
+COLD_WORKSPACES = 7
+"""MPC followers of the paper's 8-car oscillation: the workspaces a run interleaves per step."""
+
+
+def load_text() -> str:
+    """The machine's load for a timing's caption: ``os.getloadavg`` (1, 5, 15 min) and cores."""
+    import os
+
+    one, five, fifteen = os.getloadavg()
+    return f"load average {one:.2f} / {five:.2f} / {fifteen:.2f} (1 / 5 / 15 min) on {os.cpu_count()} cores"
+
+
+class StepClock:
+    """Per-step time of the QP's calls on both clocks of :data:`CLOCKS` [ns].
+
+    :meth:`wrap_update` and :class:`TimedSolver` add the time of every ``qp.update`` and
+    solver call to the open step; :meth:`close` ends it. A step's time is the sum over its
+    calls: the data in, the solve, and on a re-solve the second update and solve (the
+    controller's bookkeeping between the calls is outside both clocks, in the run as in the
+    replay, so the two measure the same code).
+    """
+
+    def __init__(self) -> None:
+        self.cpu_ns = 0
+        self.wall_ns = 0
+        self.updates: list[Any] = []
+        """The :class:`~cacc_mpc.controllers.mpc.model.StepData` of each update of the open step."""
+        self.outcomes: list[Any] = []
+        """The solver's outcome of each solve of the open step."""
+
+    def wrap_update(self, qp: Any) -> None:
+        """Time ``qp.update`` (an instance attribute over the method) and keep its data."""
+        inner = qp.update
+
+        def update(step: Any) -> bool:
+            c0, w0 = time.thread_time_ns(), time.perf_counter_ns()
+            rebuilt = inner(step)
+            w1, c1 = time.perf_counter_ns(), time.thread_time_ns()
+            self.cpu_ns += c1 - c0
+            self.wall_ns += w1 - w0
+            self.updates.append(step)
+            return bool(rebuilt)
+
+        qp.update = update
+
+    def close(self) -> tuple[int, int, list[Any], list[Any]]:
+        """(CPU ns, wall ns, updates, outcomes) of the open step; opens the next."""
+        out = (self.cpu_ns, self.wall_ns, self.updates, self.outcomes)
+        self.cpu_ns = self.wall_ns = 0
+        self.updates, self.outcomes = [], []
+        return out
+
+
+class TimedSolver:
+    """A solver whose ``solve`` calls :class:`StepClock` times (everything else is ``inner``'s)."""
+
+    def __init__(self, inner: Any, clock: StepClock) -> None:
+        self.inner = inner
+        self.clock = clock
+
+    def solve(self, qp: Any, matrices_changed: bool) -> Any:
+        clock = self.clock
+        c0, w0 = time.thread_time_ns(), time.perf_counter_ns()
+        outcome = self.inner.solve(qp, matrices_changed)
+        w1, c1 = time.perf_counter_ns(), time.thread_time_ns()
+        clock.cpu_ns += c1 - c0
+        clock.wall_ns += w1 - w0
+        clock.outcomes.append(outcome)
+        return outcome
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.inner, name)
+
+
+@dataclass
+class RunStep:
+    """One QP step of a run as the timed controller saw it."""
+
+    time_s: float
+    vehicle: int
+    data: Any
+    """The step's first :class:`~cacc_mpc.controllers.mpc.model.StepData` (before a re-solve)."""
+    config: MPCConfig
+    """The QP's config (the controller's planning config for the gap in use)."""
+    lag_s: float
+    """The lag the controller built its QP with."""
+    first_input_mps2: float
+    """u_0 of the step's last solve (NaN on a failure)."""
+    solves: int
+    """Solver calls of the step (2: re-solved on the plan's own linearisation points)."""
+    unconstrained: bool
+    """The last solve was the unconstrained minimiser (no solver call)."""
+    cpu_ns: int
+    wall_ns: int
+    record: StepRecord
+    """The step as :func:`summarize` reads it (active rows, the run's first input)."""
+
+
+class _TimedController(MPCController):
+    """The MPC with :class:`StepClock` on its QP's updates and solves (the run is unchanged)."""
+
+    sink: ClassVar[list[RunStep]] = []
+
+    def __init__(self, config: MPCConfig, context: ControllerContext) -> None:
+        self.clock = StepClock()
+        super().__init__(config, context)
+        self.vehicle = context.vehicle_index
+
+    def _workspace(self, connected: bool) -> Any:
+        qp, solver, law = super()._workspace(connected)
+        if not isinstance(solver, TimedSolver):
+            self.clock.wrap_update(qp)
+            solver = TimedSolver(solver, self.clock)
+            key = next(k for k, v in self._workspaces.items() if v[0] is qp)
+            self._workspaces[key] = (qp, solver, law)
+        return qp, solver, law
+
+    def step(self, observation: Observation) -> Command:
+        command = super().step(observation)
+        cpu, wall, updates, outcomes = self.clock.close()
+        qp = self.qp
+        if not outcomes or qp is None:  # no QP this step (speed mode)
+            return command
+        first = updates[0]
+        data = first._replace(
+            state=first.state.copy(),
+            preview_mps2=first.preview_mps2.copy(),
+            linear_points_mps=None if first.linear_points_mps is None else first.linear_points_mps.copy(),
+        )
+        last = outcomes[-1]
+        u0 = float(last.inputs[0]) if last.inputs is not None else float("nan")
+        slacks = tuple(last.slacks) if last.inputs is not None else (np.nan, np.nan, np.nan)
+        record = StepRecord(
+            observation.time_s, self.vehicle, data.state, data.preview_mps2, data.previous_cmd_mps2,
+            data.accel_bounds_mps2, data.jerk_bounds_mps3, data.linear_speed_mps, data.brake_decel_mps2,
+            u0, float(last.slack_m), qp.step_s, qp.time_gap_s, data.linear_points_mps,
+            data.pred_brake_decel_mps2, data.dead_time_s, slacks, qp.lag_s,
+        )  # fmt: skip
+        config = next(c for c in self._configs.values() if c.time_gap_s == qp.time_gap_s)
+        _TimedController.sink.append(
+            RunStep(
+                observation.time_s,
+                self.vehicle,
+                data,
+                config,
+                self.lag_s,
+                u0,
+                len(outcomes),
+                bool(last.unconstrained),
+                cpu,
+                wall,
+                record,
+            )
+        )
+        return command
+
+
+@dataclass(frozen=True)
+class _TimedMPCConfig(MPCConfig):
+    def build(self, context: ControllerContext) -> MPCController:
+        return _TimedController(self, context)
+
+
+def timed_run(scenario: Scenario) -> tuple[Any, list[RunStep]]:
+    """Run ``scenario`` with every MPC follower timed (:class:`StepClock`); (result, steps in
+    the run's order: per sample instant the followers in order, as the loop calls them)."""
+    followers = tuple(
+        replace(f, controller=_TimedMPCConfig(**_fields(f.controller))) if isinstance(f.controller, MPCConfig) else f
+        for f in scenario.followers
+    )
+    _TimedController.sink = []
+    result = simulate(replace(scenario, followers=followers))
+    steps, _TimedController.sink = _TimedController.sink, []
+    return result, steps
+
+
+@dataclass
+class ReplayTimes:
+    """Per-step times of a replay of :class:`RunStep` s (both clocks) and what each step did."""
+
+    cpu_s: np.ndarray
+    wall_s: np.ndarray
+    first_input_mps2: np.ndarray
+    solves: np.ndarray
+    unconstrained: np.ndarray
+    workspaces_visited: list[tuple[int, float]]
+    """The workspace (vehicle, h) of each step, in the order the replay visited them."""
+    update_data: list[Any] = field(default_factory=list)
+    """Every StepData given to ``qp.update``, in order (for checks of what a row loads)."""
+
+    def row_times(self, steps: list[RunStep], clock: str = "cpu") -> RowTimes:
+        seconds = self.cpu_s if clock == "cpu" else self.wall_s
+        return RowTimes(seconds, self.first_input_mps2, self.solves, [s.record for s in steps])
+
+
+def replay_run_steps(
+    steps: list[RunStep], make: Callable[[Any], Any] | None = None, *, resolve: bool = True
+) -> ReplayTimes:
+    """Solve ``steps`` in their order, each vehicle on its own fresh QP and solver workspace
+    built as the run's controller built it (with 7 MPC followers: 7 workspaces interleaved,
+    each step's data cold in the cache as in the run), as the controller does: update, solve,
+    and where the plan's own speeds leave the braking rows' band ±β, update on them and solve
+    again (a re-solve, counted; ``resolve=False``: never). ``make(qp)`` the solver (default:
+    the run's, DAQP behind the unconstrained check). Timed by :class:`StepClock`."""
+    from .controllers.mpc.config import build_qp as build
+    from .controllers.mpc.solvers import make_solver
+
+    clock = StepClock()
+    spaces: dict[tuple[int, float], tuple[Any, TimedSolver]] = {}
+    for s in steps:
+        key = (s.vehicle, s.config.time_gap_s)
+        if key not in spaces:
+            c = s.config
+            qp = build(c, s.lag_s)
+            clock.wrap_update(qp)
+            solver = make(qp) if make is not None else make_solver(c.solver, c.backend, c.casadi_solver, qp)
+            spaces[key] = (qp, TimedSolver(solver, clock))
+    n = len(steps)
+    cpu, wall, first = np.zeros(n), np.zeros(n), np.full(n, np.nan)
+    solves, unconstrained = np.zeros(n, dtype=int), np.zeros(n, dtype=bool)
+    visited: list[tuple[int, float]] = []
+    data_log: list[Any] = []
+    clock.close()
+    for k, s in enumerate(steps):
+        key = (s.vehicle, s.config.time_gap_s)
+        qp, solver = spaces[key]
+        visited.append(key)
+        data = _fresh(s.data)
+        outcome = solver.solve(qp, qp.update(data))
+        if resolve and outcome.inputs is not None and np.isfinite(outcome.inputs).all():
+            plan = qp.plan_points_mps(data.state, outcome.inputs)
+            points = data.linear_points_mps
+            if points is not None and np.abs(plan - points).max() > qp.speed_band_mps:
+                qp.update(data._replace(linear_speed_mps=float(plan[0]), linear_points_mps=plan))
+                outcome = solver.solve(qp, True)
+        cpu_ns, wall_ns, updates, outcomes = clock.close()
+        data_log += updates
+        cpu[k], wall[k] = cpu_ns * 1e-9, wall_ns * 1e-9
+        solves[k], unconstrained[k] = len(outcomes), bool(outcome.unconstrained)
+        if outcome.inputs is not None:
+            first[k] = float(outcome.inputs[0])
+    return ReplayTimes(cpu, wall, first, solves, unconstrained, visited, data_log)
+
+
+def _fresh(data: Any) -> Any:
+    """``data`` on new copies of its arrays, as a controller computes them each step."""
+    points = data.linear_points_mps
+    return data._replace(
+        state=data.state.copy(),
+        preview_mps2=data.preview_mps2.copy(),
+        linear_points_mps=None if points is None else points.copy(),
+    )
+
+
+class LoadedFloor:
+    """The unconstrained law u₀ = K_x x + K_u u₋₁ + K_d·preview of a QP (gains computed once)
+    as a solver: replayed with :func:`replay_run_steps` (``resolve=False``) the floor gets
+    the step's data through ``qp.update`` as the checked path does, then three products."""
+
+    def __init__(self, qp: Any) -> None:
+        from .controllers.mpc.linear import law_of
+
+        law = law_of(qp)
+        self.kx, self.ku, self.kd = law.state_gain, law.previous_cmd_gain, law.preview_gain
+
+    def solve(self, qp: Any, matrices_changed: bool) -> Any:
+        from .controllers.mpc.model import QPOutcome
+
+        step = qp.step
+        u0 = float(self.kx @ step.state + self.ku * step.previous_cmd_mps2 + self.kd @ step.preview_mps2)
+        return QPOutcome(np.array([u0]), 0.0, 0, True)
+
+
+def shortcut_share(result: Any) -> float:
+    """Share of a run's QP steps the unconstrained minimiser answered, from what the run
+    recorded: a QP step has a finite solve time; the shortcut reports ``SolverStatus.OPTIMAL``
+    with 0 iterations (:class:`~cacc_mpc.controllers.mpc.solvers.UnconstrainedCheck`). Over
+    every follower and instant of the run (NaN without a QP step)."""
+    from .controllers.base import SolverStatus
+
+    times = np.asarray(result.solve_time_s)[1:]
+    status = np.asarray(result.solver_status)[1:]
+    iterations = np.asarray(result.iterations)[1:]
+    qp = np.isfinite(times)
+    if not qp.any():
+        return float("nan")
+    shortcut = qp & (status == int(SolverStatus.OPTIMAL)) & (iterations == 0)
+    return float(shortcut.sum() / qp.sum())
+
+
+def clock_overhead_ns(samples: int = 2000) -> tuple[float, float]:
+    """Median (CPU, wall) [ns] that :class:`StepClock` reads around an empty call: the part of
+    every per-step time that is the clocks themselves (reading the thread's CPU clock is a
+    system call)."""
+    clock = StepClock()
+
+    class _Empty:
+        def solve(self, qp: Any, matrices_changed: bool) -> None:
+            return None
+
+    solver = TimedSolver(_Empty(), clock)
+    cpu, wall = np.zeros(samples), np.zeros(samples)
+    for k in range(samples):
+        solver.solve(None, False)
+        cpu[k], wall[k], _, _ = clock.close()
+    return float(np.median(cpu)), float(np.median(wall))
+
+
+IN_RUN_EMERGENCY_STOP = "emergency stop"
+
+
+def emergency_stop(controller: Any = "mpc", time_gap_s: float | None = 0.6) -> Scenario:
+    """20 s towards a stopped car from 30 m/s at 130 m on a wet road (μ = 0.5): an emergency
+    stop the MPC's braking rows and jerk bounds shape from its first steps."""
+    from .controllers import controller_config
+    from .leader import ConstantSpeed
+    from .road import RoadFriction
+    from .scenario import LeaderSpec, VehicleSpec
+
+    config = controller_config(controller, time_gap_s=time_gap_s) if isinstance(controller, str) else controller
+    return Scenario(
+        name="emergency_stop",
+        leader=LeaderSpec(ConstantSpeed(0.0), initial_position_m=200.0),
+        followers=(VehicleSpec(config, 130.0, 30.0, 30.0),),
+        duration_s=20.0,
+        road=RoadFriction(mu=0.5),
+    )
+
+
+def paper_mpc_runs(config: Any = None, duration_s: float | None = None) -> dict[str, Scenario]:
+    """The MPC runs of the main job (``cacc-mpc reproduce``: the paper's four runs with the MPC
+    at h = 0.6 s, :data:`cacc_mpc.paper.COMPARED`) and the emergency stop, by name; ``config``
+    another MPC config for all of them, ``duration_s`` shorter runs (the paper's: None)."""
+    from . import paper
+    from .controllers import controller_config
+
+    _label, name, h, extra = next(spec for spec in paper.COMPARED if spec[1] == "mpc")
+    config = controller_config(name, time_gap_s=h, **extra) if config is None else config
+    fields: dict[str, Any] = {} if duration_s is None else {"duration_s": duration_s}
+    out: dict[str, Scenario] = {}
+    for run, spec in paper.PAPER_RUNS.items():
+        if spec.period_s is None:
+            out[run] = scenarios.paper_braking(spec.mu, config, **fields)
+        else:
+            out[run] = scenarios.paper_oscillation(spec.period_s, config, **fields)
+    out[IN_RUN_EMERGENCY_STOP] = emergency_stop(config)
+    return out
+
+
+def _us(seconds: np.ndarray) -> np.ndarray:
+    return np.asarray(seconds, dtype=float) * 1e6
+
+
+def in_run_table(
+    runs: dict[str, Scenario] | None = None, progress: Callable[[str], None] | None = None
+) -> pd.DataFrame:
+    """Per run (:func:`paper_mpc_runs`): the MPC's per-step QP time in the run (its
+    ``qp.update`` and solver calls, :class:`StepClock`) on both clocks beside the same steps
+    replayed cold (:func:`replay_run_steps`: fresh workspaces, interleaved as the run has
+    them), the re-solves, the floor given the same data (:class:`LoadedFloor`) and the
+    unconstrained-shortcut share of the whole run from its recorded statuses."""
+    say = progress or (lambda _m: None)
+    rows = []
+    for name, scenario in (paper_mpc_runs() if runs is None else runs).items():
+        say(f"in-run timing: {name}")
+        result, steps = timed_run(scenario)
+        rows.append(_in_run_row(name, result, steps))
+    return pd.DataFrame(rows)
+
+
+def _in_run_row(name: str, result: Any, steps: list[RunStep]) -> dict[str, Any]:
+    cpu = np.array([s.cpu_ns for s in steps]) * 1e-3
+    wall = np.array([s.wall_ns for s in steps]) * 1e-3
+    solves = np.array([s.solves for s in steps])
+    cold = replay_run_steps(steps)
+    floor = replay_run_steps(steps, LoadedFloor, resolve=False)
+    exact = np.array([s.first_input_mps2 for s in steps])
+    cold_cpu = float(np.median(_us(cold.cpu_s)))
+    return {
+        "run": name,
+        "horizon": steps[0].config.horizon if steps else np.nan,
+        "workspaces": len({(s.vehicle, s.config.time_gap_s) for s in steps}),
+        "steps": len(steps),
+        "resolves": int((solves > 1).sum()),
+        "resolve_share": float((solves > 1).mean()),
+        "shortcut_share": shortcut_share(result),
+        "in_run_cpu_median_us": float(np.median(cpu)),
+        "in_run_cpu_p99_us": float(np.percentile(cpu, 99)),
+        "in_run_wall_median_us": float(np.median(wall)),
+        "in_run_wall_p99_us": float(np.percentile(wall, 99)),
+        "in_run_resolve_cpu_median_us": float(np.median(cpu[solves > 1])) if (solves > 1).any() else np.nan,
+        "cold_cpu_median_us": cold_cpu,
+        "cold_wall_median_us": float(np.median(_us(cold.wall_s))),
+        "cold_resolves": int((cold.solves > 1).sum()),
+        "in_run_over_cold_cpu": float(np.median(cpu)) / cold_cpu,
+        "floor_cpu_median_us": float(np.median(_us(floor.cpu_s))),
+        "cold_over_floor_cpu": cold_cpu / float(np.median(_us(floor.cpu_s))),
+        "max_first_input_error_mps2": float(np.nanmax(np.abs(cold.first_input_mps2 - exact))) if steps else np.nan,
+    }
+
+
+COLD_ROWS = ("cold checked daqp", "cold mpc daqp", "cold loaded floor")
+"""The cold-cache rows: the default path, DAQP at every step, the floor given the same data."""
+COLD_HORIZONS = (10, 20, 50, 100, 200)
+
+
+def cold_records(horizon: int, duration_s: float | None = None) -> list[RunStep]:
+    """The timed steps of the paper's 8-car T = 20 s oscillation with the MPC at horizon N
+    (7 MPC followers: 7 workspaces interleaved, every step of the run)."""
+    from .controllers import controller_config
+
+    config = controller_config("mpc", time_gap_s=0.6, horizon=horizon)
+    fields: dict[str, Any] = {} if duration_s is None else {"duration_s": duration_s}
+    return timed_run(scenarios.paper_oscillation(20.0, config, **fields))[1]
+
+
+def cold_rows(steps: list[RunStep], horizon: int) -> list[dict[str, Any]]:
+    """The rows of :data:`COLD_ROWS` on ``steps`` (both clocks; :func:`summarize` on the CPU
+    clock, the wall medians and the re-solves beside)."""
+    from .controllers.mpc.solvers import DaqpSolver
+
+    makers: dict[str, tuple[Callable[[Any], Any] | None, bool]] = {
+        "cold checked daqp": (None, True),
+        "cold mpc daqp": (lambda qp: DaqpSolver(), True),
+        "cold loaded floor": (LoadedFloor, False),
+    }
+    out = []
+    for name, (make, resolve) in makers.items():
+        times = replay_run_steps(steps, make, resolve=resolve)
+        row = summarize("floor" if name.endswith("floor") else name, horizon, times.row_times(steps))
+        row["row"] = name
+        resolved = times.solves > 1
+        row.update(
+            {
+                "clock": "cpu",
+                "workspaces": len(set(times.workspaces_visited)),
+                "wall_median_us": float(np.median(_us(times.wall_s))),
+                "resolves": int(resolved.sum()),
+                "resolve_median_us": float(np.median(_us(times.cpu_s[resolved]))) if resolved.any() else np.nan,
+                "shortcut_share": float(times.unconstrained.mean()) if make is None else np.nan,
+            }
+        )
+        out.append(row)
+    return out
+
+
+def cold_table(
+    horizons: Iterable[int] = COLD_HORIZONS,
+    progress: Callable[[str], None] | None = None,
+    duration_s: float | None = None,
+) -> pd.DataFrame:
+    """:func:`cold_rows` per horizon, with the in-run median of the same steps (CPU clock)."""
+    say = progress or (lambda _m: None)
+    out = []
+    for horizon in horizons:
+        say(f"N = {horizon}: the timed 8-car oscillation (cold-cache rows)")
+        steps = cold_records(horizon, duration_s)
+        in_run = float(np.median([s.cpu_ns for s in steps])) * 1e-3
+        for row in cold_rows(steps, horizon):
+            row["in_run_cpu_median_us"] = in_run
+            out.append(row)
+    return pd.DataFrame(out)
+
+
+def growth_exponent(horizons: Iterable[float], medians: Iterable[float]) -> float:
+    """p of t ≈ c N^p: the least-squares slope of log t against log N."""
+    x, y = np.log(np.asarray(list(horizons), dtype=float)), np.log(np.asarray(list(medians), dtype=float))
+    keep = np.isfinite(x) & np.isfinite(y)
+    if keep.sum() < 2:
+        return float("nan")
+    return float(np.polyfit(x[keep], y[keep], 1)[0])
+
+
+def growth_table(table: pd.DataFrame, column: str = "median_us", min_horizon: int = 0) -> pd.DataFrame:
+    """Per row name of ``table``: the growth exponent of ``column`` over its horizons ≥
+    ``min_horizon`` (:func:`growth_exponent`) and the horizons it is fitted on."""
+    rows = []
+    for name, block in table[table["horizon"] >= min_horizon].groupby("row", sort=False):
+        rows.append(
+            {
+                "row": name,
+                "horizons": ", ".join(str(int(h)) for h in block["horizon"]),
+                "growth_exponent": growth_exponent(block["horizon"], block[column]),
+            }
+        )
+    return pd.DataFrame(rows)
+
+
+IMPORT_COMMANDS = {
+    "python (nothing imported)": "pass",
+    "import cacc_mpc": "import cacc_mpc",
+    "cacc-mpc --help": (
+        "import runpy, sys; sys.argv = ['cacc-mpc', '--help']; runpy.run_module('cacc_mpc', run_name='__main__')"
+    ),
+}
+"""What :func:`import_costs` runs, each in its own interpreter (``sys.executable -c``);
+``cacc-mpc --help`` as ``python -m cacc_mpc --help`` does it."""
+
+_PEAK_RSS = (
+    "\nimport sys\nwith open('/proc/self/status') as f:\n"
+    "    sys.stderr.write('VmHWM ' + next(l for l in f if l.startswith('VmHWM')).split()[1] + '\\n')"
+)
+"""Appended to each child: its peak resident set (VmHWM, kB; ``ru_maxrss`` of a child counts
+the parent's pages it was forked with)."""
+
+
+def import_cost(code: str) -> dict[str, float]:
+    """CPU time (user + system of the child, :func:`os.wait4`) [s], peak RSS [MB] and wall
+    time [s] of one interpreter ``sys.executable -c code``."""
+    import os
+    import subprocess
+    import sys
+
+    body = f"try:\n    {code}\nexcept SystemExit:\n    pass{_PEAK_RSS}"
+    start = time.perf_counter()
+    child = subprocess.Popen([sys.executable, "-c", body], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    assert child.stderr is not None
+    err = child.stderr.read().decode()
+    _, status, usage = os.wait4(child.pid, 0)
+    child.returncode = os.waitstatus_to_exitcode(status)
+    wall = time.perf_counter() - start
+    peak = [line.split()[1] for line in err.splitlines() if line.startswith("VmHWM ")]
+    if child.returncode != 0 or not peak:
+        raise RuntimeError(f"{sys.executable} -c {code!r} exited with {child.returncode}: {err[-500:]}")
+    return {"cpu_s": usage.ru_utime + usage.ru_stime, "peak_rss_mb": int(peak[-1]) / 1024.0, "wall_s": wall}
+
+
+def import_costs(repeats: int = 3) -> pd.DataFrame:
+    """:func:`import_cost` of each of :data:`IMPORT_COMMANDS`, medians of ``repeats`` children
+    run interleaved (the whole interpreter: subtract the first row for the import alone)."""
+    samples: dict[str, list[dict[str, float]]] = {name: [] for name in IMPORT_COMMANDS}
+    for _ in range(repeats):
+        for name, args in IMPORT_COMMANDS.items():
+            samples[name].append(import_cost(args))
+    rows = []
+    for name, runs in samples.items():
+        row: dict[str, Any] = {"command": name, "runs": len(runs)}
+        for key in ("cpu_s", "peak_rss_mb", "wall_s"):
+            row[f"{key}_median"] = float(np.median([r[key] for r in runs]))
+        rows.append(row)
+    return pd.DataFrame(rows)
