@@ -735,14 +735,16 @@ class ReplayTimes:
 
 
 def replay_run_steps(
-    steps: list[RunStep], make: Callable[[Any], Any] | None = None, *, resolve: bool = True
+    steps: list[RunStep], make: Callable[[Any], Any] | None = None, *, resolve: bool = True, evict_bytes: int = 0
 ) -> ReplayTimes:
     """Solve ``steps`` in their order, each vehicle on its own fresh QP and solver workspace
     built as the run's controller built it (with 7 MPC followers: 7 workspaces interleaved,
     each step's data cold in the cache as in the run), as the controller does: update, solve,
     and where the plan's own speeds leave the braking rows' band ±β, update on them and solve
     again (a re-solve, counted; ``resolve=False``: never). ``make(qp)`` the solver (default:
-    the run's, DAQP behind the unconstrained check). Timed by :class:`StepClock`."""
+    the run's, DAQP behind the unconstrained check). Timed by :class:`StepClock`.
+    ``evict_bytes`` > 0: before each step (untimed) a buffer of that size is written once, as
+    the loop's other work between two MPC steps displaces the caches."""
     from .controllers.mpc.config import build_qp as build
     from .controllers.mpc.solvers import make_solver
 
@@ -762,7 +764,10 @@ def replay_run_steps(
     visited: list[tuple[int, float]] = []
     data_log: list[Any] = []
     clock.close()
+    scratch = np.zeros(max(evict_bytes // 8, 1))
     for k, s in enumerate(steps):
+        if evict_bytes:
+            scratch += 1.0
         key = (s.vehicle, s.config.time_gap_s)
         qp, solver = spaces[key]
         visited.append(key)
@@ -940,8 +945,14 @@ def _in_run_row(name: str, result: Any, steps: list[RunStep]) -> dict[str, Any]:
     }
 
 
-COLD_ROWS = ("cold checked daqp", "cold mpc daqp", "cold loaded floor")
-"""The cold-cache rows: the default path, DAQP at every step, the floor given the same data."""
+EVICT_BYTES = 4 << 20
+"""Buffer [bytes] the ``evicted`` cold row writes before each step (untimed): several times
+a core's L2, as the loop's own work between two MPC steps of a vehicle (the other six MPC
+steps, ten 10 ms steps of the plants, sensors, channel and recorder of eight cars) displaces
+the caches the replay alone would keep."""
+COLD_ROWS = ("cold checked daqp", "cold checked daqp, evicted", "cold mpc daqp", "cold loaded floor")
+"""The cold-cache rows: the default path (also with :data:`EVICT_BYTES` written between
+steps), DAQP at every step, the floor given the same data."""
 COLD_HORIZONS = (10, 20, 50, 100, 200)
 
 
@@ -960,14 +971,15 @@ def cold_rows(steps: list[RunStep], horizon: int) -> list[dict[str, Any]]:
     clock, the wall medians and the re-solves beside)."""
     from .controllers.mpc.solvers import DaqpSolver
 
-    makers: dict[str, tuple[Callable[[Any], Any] | None, bool]] = {
-        "cold checked daqp": (None, True),
-        "cold mpc daqp": (lambda qp: DaqpSolver(), True),
-        "cold loaded floor": (LoadedFloor, False),
+    makers: dict[str, tuple[Callable[[Any], Any] | None, bool, int]] = {
+        "cold checked daqp": (None, True, 0),
+        "cold checked daqp, evicted": (None, True, EVICT_BYTES),
+        "cold mpc daqp": (lambda qp: DaqpSolver(), True, 0),
+        "cold loaded floor": (LoadedFloor, False, 0),
     }
     out = []
-    for name, (make, resolve) in makers.items():
-        times = replay_run_steps(steps, make, resolve=resolve)
+    for name, (make, resolve, evict) in makers.items():
+        times = replay_run_steps(steps, make, resolve=resolve, evict_bytes=evict)
         row = summarize("floor" if name.endswith("floor") else name, horizon, times.row_times(steps))
         row["row"] = name
         resolved = times.solves > 1
@@ -975,6 +987,7 @@ def cold_rows(steps: list[RunStep], horizon: int) -> list[dict[str, Any]]:
             {
                 "clock": "cpu",
                 "workspaces": len(set(times.workspaces_visited)),
+                "evicted_bytes": evict,
                 "wall_median_us": float(np.median(_us(times.wall_s))),
                 "resolves": int(resolved.sum()),
                 "resolve_median_us": float(np.median(_us(times.cpu_s[resolved]))) if resolved.any() else np.nan,

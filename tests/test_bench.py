@@ -101,3 +101,131 @@ def test_bench_command(tmp_path, capsys, monkeypatch, short_records):
 def test_bench_command_rejects_a_bad_horizon(capsys):
     assert main(["bench", "--horizon", "1"]) == 2
     assert "--horizon" in capsys.readouterr().err
+
+
+# --- what runs do: in-run timing, cold-cache replay, re-solves, the loaded floor, the shortcut share
+
+
+@pytest.fixture(scope="module")
+def oscillation_steps():
+    """3 s of the paper's 8-car oscillation with the MPC (7 MPC followers), timed."""
+    sc = scenarios.paper_oscillation(period_s=20.0, controller="mpc", duration_s=3.0)
+    return bench.timed_run(sc)
+
+
+@pytest.fixture(scope="module")
+def stop_steps():
+    """The 20 s emergency stop, timed: brakes hard, needs a re-solve (measured: one)."""
+    return bench.timed_run(bench.emergency_stop())
+
+
+def test_timing_leaves_the_run_unchanged(oscillation_steps):
+    from cacc_mpc import simulate
+
+    timed, _ = oscillation_steps
+    plain = simulate(scenarios.paper_oscillation(period_s=20.0, controller="mpc", duration_s=3.0))
+    for name in (
+        "position_m",
+        "speed_mps",
+        "accel_mps2",
+        "accel_cmd_mps2",
+        "gap_m",
+        "mode",
+        "solver_status",
+        "iterations",
+    ):
+        np.testing.assert_array_equal(getattr(timed, name), getattr(plain, name), err_msg=name)
+
+
+def test_cold_replay_interleaves_seven_workspaces(oscillation_steps):
+    _, steps = oscillation_steps
+    # 3 s at 10 Hz: 31 sample instants, each of the 7 followers once per instant, in car order
+    assert len(steps) == 31 * 7
+    assert [s.vehicle for s in steps[:14]] == [1, 2, 3, 4, 5, 6, 7] * 2
+    times = bench.replay_run_steps(steps)
+    assert len(set(times.workspaces_visited)) == bench.COLD_WORKSPACES == 7
+    # every window of 7 consecutive steps visits 7 different workspaces: none is reused warm
+    for k in range(0, len(steps) - 7):
+        assert len(set(times.workspaces_visited[k : k + 7])) == 7
+    # the replay solves the run's problem: the same first inputs, to the last bit
+    np.testing.assert_array_equal(times.first_input_mps2, [s.first_input_mps2 for s in steps])
+    assert (times.cpu_s > 0).all() and (times.wall_s > 0).all()
+
+
+def test_resolves_are_counted_as_the_run_made_them(stop_steps):
+    _, steps = stop_steps
+    run_solves = np.array([s.solves for s in steps])
+    assert (run_solves > 1).sum() >= 1  # the emergency stop leaves the ±β band once (measured)
+    times = bench.replay_run_steps(steps)
+    np.testing.assert_array_equal(times.solves, run_solves)
+    np.testing.assert_allclose(times.first_input_mps2, [s.first_input_mps2 for s in steps], rtol=0, atol=1e-12)
+    # a re-solved step updates twice: the second time on the plan's own points
+    assert len(times.update_data) == run_solves.sum()
+    no_resolve = bench.replay_run_steps(steps, resolve=False)
+    assert (no_resolve.solves == 1).all()
+
+
+def test_the_floor_loads_the_same_data_as_the_checked_path(oscillation_steps):
+    _, steps = oscillation_steps
+    checked = bench.replay_run_steps(steps)
+    floor = bench.replay_run_steps(steps, bench.LoadedFloor, resolve=False)
+    assert (checked.solves == 1).all()  # no re-solve in these steps: one update each on both paths
+    assert len(floor.update_data) == len(checked.update_data) == len(steps)
+    for a, b in zip(floor.update_data, checked.update_data, strict=True):
+        np.testing.assert_array_equal(a.state, b.state)
+        np.testing.assert_array_equal(a.preview_mps2, b.preview_mps2)
+        assert a.previous_cmd_mps2 == b.previous_cmd_mps2 and a.accel_bounds_mps2 == b.accel_bounds_mps2
+    # the floor is u0 = K_x x + K_u u_-1 + K_d.p with the QP's gains: by hand, from the law of
+    # each step's own QP (lag and time gap as the run's)
+    from cacc_mpc.controllers.mpc.config import build_qp
+    from cacc_mpc.controllers.mpc.linear import law_of
+
+    s = steps[-1]
+    law = law_of(build_qp(s.config, s.lag_s))
+    by_hand = law.state_gain @ s.data.state + law.previous_cmd_gain * s.data.previous_cmd_mps2
+    by_hand += law.preview_gain @ s.data.preview_mps2
+    assert floor.first_input_mps2[-1] == pytest.approx(by_hand, abs=1e-12)
+    # where the unconstrained minimiser answered, its first input is the floor's
+    shortcut = checked.unconstrained
+    assert shortcut.all()
+    np.testing.assert_allclose(floor.first_input_mps2, checked.first_input_mps2, rtol=0, atol=1e-9)
+
+
+def test_shortcut_share_from_recorded_statuses_is_a_hand_count(stop_steps):
+    from types import SimpleNamespace
+
+    from cacc_mpc.controllers.base import SolverStatus
+
+    ok, fb, none = int(SolverStatus.OPTIMAL), int(SolverStatus.FALLBACK), int(SolverStatus.NONE)
+    nan = np.nan
+    # row 0 is the leader; per follower: QP steps have a finite solve time
+    tiny = SimpleNamespace(
+        solve_time_s=np.array([[nan] * 4, [1e-5, 1e-5, nan, 1e-5], [1e-5, 1e-5, 1e-5, nan]]),
+        solver_status=np.array([[none] * 4, [ok, ok, none, fb], [ok, ok, ok, none]]),
+        iterations=np.array([[0] * 4, [0, 3, 0, 0], [0, 0, 2, 0]]),
+    )
+    # QP steps: 3 + 3 = 6; shortcut (OPTIMAL, 0 iterations): (1,0), (2,0), (2,1) = 3
+    assert bench.shortcut_share(tiny) == 3 / 6
+    # on a real run the recorded statuses count what the solver itself says it did
+    result, steps = stop_steps
+    assert bench.shortcut_share(result) == pytest.approx(np.mean([s.unconstrained for s in steps]), abs=1e-15)
+    assert 0.0 < bench.shortcut_share(result) < 1.0
+
+
+def test_growth_exponent_of_a_power_law():
+    horizons = np.array([10, 20, 50, 100, 200])
+    assert bench.growth_exponent(horizons, 3.0 * horizons**1.9) == pytest.approx(1.9, abs=1e-12)
+    table = pd.DataFrame({"row": ["a"] * 5, "horizon": horizons, "median_us": 2.0 * horizons**0.5})
+    growth = bench.growth_table(table, min_horizon=50)
+    assert growth.iloc[0]["horizons"] == "50, 100, 200"
+    assert growth.iloc[0]["growth_exponent"] == pytest.approx(0.5, abs=1e-12)
+
+
+def test_import_cost_measures_the_child_alone():
+    # a child that holds 64 MiB more peaks at least 64 MiB above one that holds nothing
+    base = bench.import_cost("pass")
+    held = bench.import_cost("x = bytearray(64 * 2**20)")
+    assert held["peak_rss_mb"] - base["peak_rss_mb"] >= 64.0
+    assert base["peak_rss_mb"] < 64.0  # not the parent's pages (ru_maxrss of a child would be)
+    with pytest.raises(RuntimeError, match="exited with 1"):
+        bench.import_cost("raise ValueError('no')")

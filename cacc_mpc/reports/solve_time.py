@@ -35,7 +35,7 @@ COLUMNS = [
 
 
 COLD_COLUMNS = [
-    "row", "clock", "workspaces", "steps", "median_us", "wall_median_us", "p90_us", "p99_us", "max_us",
+    "row", "clock", "workspaces", "evicted_bytes", "steps", "median_us", "wall_median_us", "p90_us", "p99_us", "max_us",
     "resolves", "resolve_median_us", "shortcut_share", "active_share", "max_first_input_error_mps2",
     "in_run_cpu_median_us",
 ]  # fmt: skip
@@ -62,6 +62,12 @@ def findings(cold: pd.DataFrame, in_run: pd.DataFrame, imports: pd.DataFrame, ho
             f"N = {horizon}, 8-car T = 20 s oscillation: in-run median / cold-cache median (CPU) = "
             + _verdict(checked["in_run_cpu_median_us"] / checked["median_us"], IN_RUN_TARGET)
         )
+        if "cold checked daqp, evicted" in at.index:
+            evicted = at.loc["cold checked daqp, evicted"]
+            lines.append(
+                f"N = {horizon}: in-run median / cold median with {evicted['evicted_bytes'] / 2**20:g} MiB written "
+                f"between steps = {checked['in_run_cpu_median_us'] / evicted['median_us']:.2f}"
+            )
         lines.append(
             f"N = {horizon}: checked path / floor given the same data (cold, CPU medians) = "
             + _verdict(checked["median_us"] / floor["median_us"], FLOOR_TARGET)
@@ -127,7 +133,9 @@ def document(
     if cold is not None:
         parts.append(
             "Cold cache: every step of the 8-car T = 20 s oscillation (7 MPC followers, so 7 workspaces "
-            "interleaved per sample instant) replayed on fresh workspaces with the controller's re-solve; "
+            "interleaved per sample instant) replayed on fresh workspaces with the controller's re-solve "
+            "(the `evicted` row also writes a buffer of `evicted_bytes` before each step, untimed, as the "
+            "loop's other work between two MPC steps displaces the caches); "
             "clock: thread CPU time (`median_us` … `max_us`), `wall_median_us` on the wall clock; "
             "`in_run_cpu_median_us` the same steps timed in the run."
         )
