@@ -148,6 +148,12 @@ def document(
     )
     for horizon, block in table.groupby("horizon"):
         parts += [f"N = {horizon}", markdown_table(block[COLUMNS].round(4))]
+    counts = table.groupby("row")["horizon"].transform("count")
+    widest = table[counts == counts.max()]
+    parts += [
+        "Growth with N (warm, wall-clock medians; the rows timed at every horizon)",
+        markdown_table(bench.growth_table(widest).round(3)),
+    ]
     if controllers is not None:
         parts += [
             "Controller step times",
