@@ -454,15 +454,40 @@ def _switching_line(rdot: np.ndarray, line: np.ndarray, rh: np.ndarray, mode: np
     return float(rh[k]), float((rh[k] - line[k]) / rdot[k])
 
 
-def plot_solve_time(results: LabelledResults | Result, ax: Axes | None = None, *, budget_s: float = 0.1) -> Axes:
+def plot_solve_time(
+    results: LabelledResults | Result,
+    ax: Axes | None = None,
+    *,
+    budget_s: float = 0.1,
+    load: str | None = None,
+) -> Axes:
     """Share of controller steps solved within t against t [ms] (log axis), one line per label
     over every follower that reports a solve time, with the budget (the MPC's sample period)
     drawn; the legend gives each label's 99th percentile and largest time. The labels are
-    usually runs of one controller, so colour, line style and marker follow their order here."""
+    usually runs of one controller, so colour, line style and marker follow their order here.
+    The recorded ``solve_time_s`` is wall-clock time (:func:`time.perf_counter` in the
+    controller); the axis says so, with the machine's ``load`` when given
+    (:func:`plot_step_times`)."""
+    times = {label: res.solve_time_s[1:] for label, res in labelled(results)}
+    return plot_step_times(times, ax, budget_s=budget_s, clock="wall clock", what="solve time", load=load)
+
+
+def plot_step_times(
+    times_s: Mapping[str, np.ndarray],
+    ax: Axes | None = None,
+    *,
+    budget_s: float = 0.1,
+    clock: str = "wall clock",
+    what: str = "solve time",
+    load: str | None = None,
+) -> Axes:
+    """Share of steps done within t against t [ms] (log axis), one line per label of per-step
+    times [s] (NaN and non-positive entries are no step), the budget drawn; the x label names
+    ``what`` is timed, the ``clock`` it is read on and the machine's ``load``."""
     ax = _axes(ax)
     k = 0
-    for label, res in labelled(results):
-        times = res.solve_time_s[1:]
+    for label, raw in times_s.items():
+        times = np.asarray(raw, dtype=float).ravel()
         times = np.sort(times[np.isfinite(times) & (times > 0)]) * 1000.0
         if not times.size:
             continue
@@ -474,7 +499,7 @@ def plot_solve_time(results: LabelledResults | Result, ax: Axes | None = None, *
         k += 1
     ax.axvline(1000.0 * budget_s, color="black", lw=1.5, label=f"budget {1000 * budget_s:g} ms (sample period)")
     ax.set_xscale("log")
-    ax.set_xlabel("per-step solve time [ms]")
+    ax.set_xlabel(f"per-step {what} [ms], {clock}" + (f"; {load}" if load else ""))
     ax.set_ylabel("share of steps solved within it [–]")
     ax.grid(True, which="both", alpha=0.3)
     return ax

@@ -314,3 +314,24 @@ def test_the_braking_study_labels_its_axes_with_units():
                                          executor="serial", progress=False)  # fmt: skip
     for ax in result.figure.axes[:2]:
         assert (ax.get_xlabel(), ax.get_ylabel()) == ("time gap h [s]", "road friction μ [–]")
+
+
+def test_step_times_plot_names_what_the_clock_and_the_load():
+    _fig, ax = plt.subplots()
+    plotting.plot_step_times({"run": np.array([1e-3, 2e-3, np.nan, 0.0, 4e-3])}, ax, clock="thread CPU time",
+                             what="QP time", load="load average 1.00")  # fmt: skip
+    line = ax.get_lines()[0]
+    np.testing.assert_array_equal(line.get_xdata(), [1.0, 2.0, 4.0])  # ms; NaN and 0 are no step
+    np.testing.assert_allclose(line.get_ydata(), [1 / 3, 2 / 3, 1.0])
+    assert ax.get_xlabel() == "per-step QP time [ms], thread CPU time; load average 1.00"
+
+
+def test_solve_time_figure_shows_cpu_time_with_clock_and_load(short_main_job):
+    fig = main_job.solve_time_figure(short_main_job.runs)
+    ax = fig.axes[0]
+    assert "thread CPU time" in ax.get_title() and "load average" in ax.get_xlabel()
+    # one point per QP step of every MPC follower: the steps with a recorded solve time
+    for run, line in zip([r for r in short_main_job.runs if r.controller == "mpc"], ax.get_lines(), strict=False):
+        assert len(line.get_xdata()) == np.isfinite(run.result.solve_time_s[1:]).sum(), run.run
+    wall = main_job.solve_time_figure(short_main_job.runs, cpu=False).axes[0]
+    assert "wall clock" in wall.get_xlabel() and "wall-clock" in wall.get_title()

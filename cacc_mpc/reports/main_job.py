@@ -325,15 +325,55 @@ def range_plane_figure(runs: Sequence[Run], names: Sequence[str] = ("braking_mu0
     return fig
 
 
-def solve_time_figure(runs: Sequence[Run]) -> Any:
-    """The MPC's per-step solve times in each run against the budget."""
+def mpc_cpu_step_times(runs: Sequence[Run]) -> dict[str, Any] | None:
+    """Per MPC run of ``runs``: the per-step QP time (``qp.update`` and solver calls) on the
+    thread's CPU clock [s], from the run simulated again here with the bench's clock on it
+    (:func:`cacc_mpc.bench.timed_run`; the runs record only wall-clock solve times). None when
+    a run so repeated is not the run given (its positions differ), as for a run with fields
+    the paper's scenario does not have."""
+    import numpy as np
+
+    from .. import bench
+    from ..controllers import controller_config
+
+    out: dict[str, Any] = {}
+    for r in runs:
+        if r.controller != "mpc":
+            continue
+        config = controller_config("mpc", time_gap_s=r.time_gap_s)
+        scenario = paper_runs.paper_scenario(r.run, config, duration_s=float(r.result.time_s[-1]))
+        again, steps = bench.timed_run(scenario)
+        if again.position_m.shape != r.result.position_m.shape or not np.array_equal(
+            again.position_m, r.result.position_m
+        ):
+            return None
+        out[r.run] = np.array([s.cpu_ns for s in steps]) * 1e-9
+    return out
+
+
+def solve_time_figure(runs: Sequence[Run], cpu: bool = True) -> Any:
+    """The MPC's per-step times in each run against the budget, on the thread's CPU clock
+    (``cpu``, :func:`mpc_cpu_step_times`: the per-step QP time) or the wall clock (the runs'
+    recorded solve times; also where the runs cannot be repeated), with the machine's load
+    (:func:`os.getloadavg`) in the axis label and the clock in the title."""
     import matplotlib.pyplot as plt
 
+    from .. import bench
+
     chosen = {r.run: r.result for r in runs if r.controller == "mpc"}
+    times = mpc_cpu_step_times(runs) if cpu else None
     fig, ax = plt.subplots(figsize=(9, 5.5))
-    plotting.plot_solve_time(chosen, ax, budget_s=SOLVE_TIME_BUDGET_S)
+    load = bench.load_text()
+    if times is not None:
+        plotting.plot_step_times(
+            times, ax, budget_s=SOLVE_TIME_BUDGET_S, clock="thread CPU time", what="QP time", load=load
+        )
+        clock = "thread CPU time (time.thread_time_ns) of qp.update and the solver calls"
+    else:
+        plotting.plot_solve_time(chosen, ax, budget_s=SOLVE_TIME_BUDGET_S, load=load)
+        clock = "wall-clock solve time as recorded"
     ax.legend(fontsize="small", loc="lower right")
-    ax.set_title("MPC h = 0.6 s: per-step solve time of every follower, each paper run", fontsize="medium")
+    ax.set_title(f"MPC h = 0.6 s, every follower, each paper run\nclock: {clock}", fontsize="medium")
     fig.tight_layout()
     return fig
 
