@@ -10,6 +10,12 @@ takes seconds). ``test_bench_speed_ratios`` times, side by side in one body on t
 the four rows of the two speed ratios (bare DAQP call, our vector update + DAQP, the default
 path with the unconstrained check, the floor) and keeps the ratios in ``extra_info``. In the
 default test run each body runs once, untimed, on a few steps of a 20 s emergency stop.
+
+``test_bench_mpc_cold_cache`` times what a run does: every step of the 8-car oscillation (7
+MPC followers, their workspaces interleaved as in the run) with the controller's re-solve,
+DAQP at every step and the floor given the same data, on the thread's CPU clock and the wall
+clock, at N = 10 … 200; ``test_bench_mpc_in_run`` the same per-step time inside the main
+job's MPC runs beside their steps replayed cold (:func:`cacc_mpc.bench.in_run_table`).
 """
 
 from __future__ import annotations
@@ -116,3 +122,42 @@ def test_bench_speed_ratios(benchmark, wet_braking_records):
     error = table.set_index("row")["max_first_input_error_mps2"]
     assert error["checked daqp"] < 1e-4 and error["mpc daqp"] < 1e-4
     assert np.isfinite(ratios["update_over_bare_daqp"]) and np.isfinite(ratios["step_over_floor"])
+
+
+COLD_HORIZONS = (10, 20, 50, 100, 200)
+
+
+@pytest.mark.parametrize("horizon", COLD_HORIZONS)
+def test_bench_mpc_cold_cache(benchmark, horizon):
+    # every step of the 8-car T = 20 s oscillation (7 MPC followers: 7 workspaces interleaved),
+    # re-solves as the controller makes them, every row of bench.COLD_ROWS side by side;
+    # extra_info: per row the CPU-clock and wall medians and the re-solves, the in-run CPU
+    # median of the same steps, the machine's load. Untimed: 1 s of the run, N <= 50 only
+    # (building seven workspaces at N = 200 takes most of a minute on a loaded machine).
+    if benchmark.disabled and horizon > 50:
+        pytest.skip("N > 50 is run with --benchmark-enable only")
+    steps = bench.cold_records(horizon, 1.0 if benchmark.disabled else None)
+    rounds, warmup = (1, 0) if benchmark.disabled else (3, 1)
+    rows = benchmark.pedantic(bench.cold_rows, args=(steps, horizon), rounds=rounds, warmup_rounds=warmup)
+    for row in rows:
+        for key in ("median_us", "wall_median_us", "resolves"):
+            benchmark.extra_info[f"{row['row']} {key}"] = row[key]
+    benchmark.extra_info["clock"] = "thread CPU (median_us), wall (wall_median_us)"
+    benchmark.extra_info["in_run_cpu_median_us"] = float(np.median([s.cpu_ns for s in steps])) * 1e-3
+    benchmark.extra_info["load"] = bench.load_text()
+    assert {row["row"] for row in rows} == set(bench.COLD_ROWS)
+    for row in rows:
+        assert row["workspaces"] == 7
+        if row["row"] != "cold loaded floor":
+            assert row["max_first_input_error_mps2"] < 1e-9  # the run's own solutions, replayed
+
+
+@pytest.mark.parametrize("run", list(bench.paper_mpc_runs(duration_s=1.0)))
+def test_bench_mpc_in_run(benchmark, run):
+    # the main job's MPC runs (and the emergency stop) with the per-step QP time on both clocks,
+    # beside the same steps replayed cold; 2 s of each when the body only has to run
+    scenario = bench.paper_mpc_runs(duration_s=2.0 if benchmark.disabled else None)[run]
+    row = benchmark.pedantic(lambda: bench.in_run_table({run: scenario}).iloc[0], rounds=1, iterations=1)
+    benchmark.extra_info.update({k: (v if isinstance(v, str) else float(v)) for k, v in row.items()})
+    benchmark.extra_info["load"] = bench.load_text()
+    assert row["max_first_input_error_mps2"] < 1e-9
