@@ -246,13 +246,19 @@ def _bench(args: argparse.Namespace) -> int:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # solver back ends warn about matrix conversions
         table = bench.bench_table(args.horizon, args.solver, progress=say)
-    parts = [f"Measured on {bench.machine_description()} with `cacc-mpc {' '.join(sys.argv[1:]) or 'bench'}`."]
+    parts = [
+        f"Measured on {bench.machine_description()} with `cacc-mpc {' '.join(sys.argv[1:]) or 'bench'}`; "
+        f"{bench.load_text()}. Clock: wall time (time.perf_counter), recorded steps replayed on a warm cache."
+    ]
     for horizon, block in table.groupby("horizon"):
         parts += [f"N = {horizon}", markdown_table(block[BENCH_COLUMNS].round(4))]
     parts.append(bench.ratio_text(table))
     if args.controllers:
         say("controller step times in the paper runs")
-        parts += ["Controller step times", markdown_table(bench.controller_table().round(2))]
+        parts += [
+            "Controller step times (wall clock)",
+            markdown_table(bench.controller_table().round(2)),
+        ]
     text = "\n\n".join(parts)
     print(text)
     if markdown_path is not None:
