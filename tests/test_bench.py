@@ -229,3 +229,35 @@ def test_import_cost_measures_the_child_alone():
     assert base["peak_rss_mb"] < 64.0  # not the parent's pages (ru_maxrss of a child would be)
     with pytest.raises(RuntimeError, match="exited with 1"):
         bench.import_cost("raise ValueError('no')")
+
+
+def test_solve_time_findings_are_computed_from_the_tables():
+    from cacc_mpc.reports import solve_time
+
+    rows = {
+        "cold checked daqp": 20.0,
+        "cold checked daqp, evicted": 25.0,
+        "cold mpc daqp": 40.0,
+        "cold loaded floor": 16.0,
+    }
+    cold = pd.DataFrame(
+        [{"horizon": n, "row": r, "median_us": m * (n / 50) ** 1.5, "in_run_cpu_median_us": 27.0 * (n / 50) ** 1.5,
+          "evicted_bytes": 4 << 20 if "evicted" in r else 0} for n in (10, 50, 200) for r, m in rows.items()]
+    )  # fmt: skip
+    in_run = pd.DataFrame(
+        [{"run": "braking_mu0.5", "horizon": 50, "workspaces": 2, "steps": 2002, "resolves": 7,
+          "in_run_over_cold_cpu": 1.25, "shortcut_share": 0.6875}]
+    )  # fmt: skip
+    imports = pd.DataFrame(
+        [{"command": "import cacc_mpc", "cpu_s_median": 0.4, "peak_rss_mb_median": 120.0},
+         {"command": "cacc-mpc --help", "cpu_s_median": 0.75, "peak_rss_mb_median": 130.0}]
+    )  # fmt: skip
+    text = "\n".join(solve_time.findings(cold, in_run, imports))
+    # 27 / 20 = 1.35 > 1.3; 27 / 25 = 1.08; 20 / 16 = 1.25 <= 4
+    assert "in-run median / cold-cache median (CPU) = 1.35 (target ≤ 1.3: not met)" in text
+    assert "with 4 MiB written between steps = 1.08" in text
+    assert "floor given the same data (cold, CPU medians) = 1.25 (target ≤ 4: met)" in text
+    assert "7 re-solves in 2002 steps; unconstrained shortcut on 68.8 %" in text
+    assert "cold checked daqp: median (CPU) grows as N^1.50 over N = 10, 50, 200" in text
+    assert "`import cacc_mpc`: CPU 0.40 (target ≤ 0.5: met) s, peak RSS 120 MB (target ≤ 100 MB)" in text
+    assert "`cacc-mpc --help`: CPU 0.75 (target ≤ 0.5: not met) s, peak RSS 130 MB" in text
