@@ -222,10 +222,11 @@ def test_growth_exponent_of_a_power_law():
 
 
 def test_import_cost_measures_the_child_alone():
-    # a child that holds 64 MiB more peaks at least 64 MiB above one that holds nothing
+    # a child that holds 64 MiB more peaks about 64 MiB above one that holds nothing (within
+    # 1 MiB: the bare interpreter's peak holds start-up pages the other may have freed)
     base = bench.import_cost("pass")
     held = bench.import_cost("x = bytearray(64 * 2**20)")
-    assert held["peak_rss_mb"] - base["peak_rss_mb"] >= 64.0
+    assert 63.0 <= held["peak_rss_mb"] - base["peak_rss_mb"] <= 66.0
     assert base["peak_rss_mb"] < 64.0  # not the parent's pages (ru_maxrss of a child would be)
     with pytest.raises(RuntimeError, match="exited with 1"):
         bench.import_cost("raise ValueError('no')")
