@@ -56,6 +56,13 @@ def _number(value: float) -> str:
     return f"{value:.4f}" if math.isfinite(value) else "–"
 
 
+REPORTED_TOUCH = (6, 7)
+"""Cars 7 and 8 (0-based followers 6, 7): the touch at standstill reported for Plexe's Ploeg
+in a −6 m/s² stop from 100 km/h with ideal 10 Hz beacons."""
+SPEED_TARGET = 1.5
+"""The co-simulation's cost with SUMO traffic around, over our own harness's, that we aim for."""
+
+
 def _gaps(values: tuple[float, ...]) -> str:
     return " ".join(f"{v:.2f}" for v in values) if values else "–"
 
@@ -100,7 +107,27 @@ def write(out_dir: Path, progress: Callable[[str], None] | None = None) -> Path:
     by = {(c.kind, c.model): c for c in rows}
     touch = by[("braking6", "plexe_ploeg")]
     sine = by[("sinusoidal", "plexe_ploeg")]
+    hard = by[("braking", "plexe_ploeg")]
+    cacc_stop = by[("braking6", "sumo_cacc")]
+    reproduced = REPORTED_TOUCH in touch.reference_collisions or REPORTED_TOUCH in engine.reference_collisions
+    ratio = t["traffic_s"] / t["harness_s"]
     text = DOC.format(
+        touch_verdict="reproduced" if reproduced else "not reproduced",
+        ours_touch="ours stops without a touch"
+        if not touch.ours_collisions
+        else f"ours touches ({_hits(touch.ours_collisions)})",
+        hard_ref=_hits(hard.reference_collisions),
+        hard_ours=_hits(hard.ours_collisions),
+        cacc_hits=_hits(cacc_stop.reference_collisions),
+        cacc_gap=min(cacc_stop.reference_min_gap_m, default=math.nan),
+        target_verdict=(
+            "met"
+            if ratio <= SPEED_TARGET
+            else "not met: SUMO's share grows with the number of its own vehicles (the road is as long as "
+            "the platoon's 300 s at 80 km/h, and SUMO moves every car on it), and each of our cars costs three "
+            "libsumo calls a step (place, speed, leader) besides SUMO's own step"
+        ),
+        target=SPEED_TARGET,
         version=SUMO_VERSION,
         exact=markdown_rows(["controller", "max |gap SUMO − gap harness| [m]"], [[n, f"{d:.1e}"] for n, d in exact]),
         worst=max(d for _, d in exact),
@@ -164,26 +191,22 @@ What agrees and what does not:
 
 - `sinusoidal`, Ploeg: the peak string gain differs by {sine_gain} (target 2 %), the
   per-car minimum gaps by up to {sine_gap:.2f} m (target 0.1 m; the largest at car
-  {sine_car}). Plexe integrates Ploeg's u̇ and its engine lag by forward Euler
-  (a_{{k+1}} = a_k + Δt/(τ + Δt)(u − a_k)), ours exactly; SUMO's CC model also reads the
-  leader's speed through its radar at SUMO's update order.
-- `braking6`, Ploeg (the touch at standstill reported for cars 7 and 8): not reproduced.
+  {sine_car}). That difference is not explained here. The two differ in how they integrate
+  (Plexe: Ploeg's u̇ and its engine lag by forward Euler, a_{{k+1}} = a_k + Δt/(τ + Δt)(u − a_k);
+  ours exactly) and in when the leader's beacon is stamped; neither has been isolated.
+- `braking6`, Ploeg (the touch at standstill reported for cars 7 and 8): {touch_verdict}.
   With the leader's −6 m/s² imposed as a step on its motion, Plexe's Ploeg in SUMO stops
-  with touching cars {touch_ref} (min gaps {touch_ref_gaps} m): the first follower, not the
-  tail, meets the hardest demand; ours stops without a touch (first follower
+  with touching cars {touch_ref} (min gaps {touch_ref_gaps} m); {ours_touch} (first follower
   {touch_ours_gap:.2f} m). With the leader braking through Plexe's engine lag as in
   Plexe's examples (`leader_through_engine`), touching cars: {engine_hits} (min gaps
-  {engine_gaps} m). In both, the tail settles slightly above the 2 m standstill gap of
-  Ploeg's policy (2 m + h·0), as ours does; a touch of cars 7 and 8 needs something these
-  runs do not have (Plexe's radio with its beacon losses and delays, or other vehicle
-  parameters).
-- `braking`: at −8 m/s² the first follower hits the leader with both Ploeg
-  implementations (the law's 0.5 s gap is too short for that stop with a 0.5 s lag). Our
-  run stops at the collision, so its string gain over the whole run is undefined (–).
+  {engine_gaps} m).
+- `braking`: at −8 m/s², touching cars with Plexe's Ploeg: {hard_ref}; with ours: {hard_ours}
+  (a run of ours stops at its first collision, so its string gain over the whole run is
+  undefined, –).
 - SUMO's CACC and ACC apply their acceleration with no lag at a 1 s time gap: their gains
-  show what SUMO's default models do on the same leader, not a law of ours. SUMO's CACC
-  stops the cars at its 2 m minGap; SUMO's ACC at its default gains stops with the
-  touching cars of the table (the reference run lets SUMO keep overlaps,
+  show what SUMO's default models do on the same leader, not a law of ours. In `braking6`
+  SUMO's CACC has touching cars: {cacc_hits} (smallest gap {cacc_gap:.2f} m); SUMO's ACC at
+  its default gains stops with the touching cars of the table (the reference run lets SUMO keep overlaps,
   `--collision.action none`), the kind of ACC/CACC collision SUMO's users report
   (eclipse-sumo/sumo issues #4839, #11653).
 - A "–" for ours: no law of ours with that model's settings, or (a gain) a run of ours
@@ -196,8 +219,5 @@ What agrees and what does not:
 our harness {harness:.2f} s; co-simulated on a one-lane road {cosim:.2f} s ({cosim_ratio:.2f}×,
 of which {cosim_sumo:.2f} s in SUMO calls); with SUMO traffic of {flow:.0f} veh/h on a
 three-lane road {traffic:.2f} s ({traffic_ratio:.2f}×, {traffic_sumo:.2f} s in SUMO). The
-target of 1.5× is not met: SUMO's share grows with the number of its own vehicles (the
-road is as long as the platoon's 300 s at 80 km/h, and SUMO moves every car on it), and
-each of our cars costs three libsumo calls a step (place, speed, leader) besides SUMO's
-own step.
+target of {target:g}× with traffic is {target_verdict}.
 """
