@@ -240,7 +240,8 @@ class _Run:
 
         self.plants = PlantGroups([f.plant for f in followers], dt, self.v[1:], self.a[1:])
         self.controllers: list[Controller] = [
-            f.controller.build(ControllerContext(i, f.length_m, f.plant.lag_s, dt)) for i, f in enumerate(followers, 1)
+            f.controller.build(ControllerContext(i, f.length_m, f.plant.lag_s, dt, scenario.radar))
+            for i, f in enumerate(followers, 1)
         ]
         for c in self.controllers:
             c.reset()

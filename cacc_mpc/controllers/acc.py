@@ -153,15 +153,16 @@ from typing import Any, ClassVar
 
 from ..constants import GRAVITY_MPS2
 from ..validation import BOOLEAN, NONNEGATIVE, POSITIVE, Constraints, Interval
+from .aeb import EmergencyBrake, emergency_brake_of
 from .base import Command, ControllerContext, Mode, Observation, clip, register
 from .degraded import RADAR_HELD, RadarHold, degraded_mode
-from .settings import SpacingSettings, TargetLossSettings
+from .settings import EmergencyBrakeSettings, SpacingSettings, TargetLossSettings
 
 NAN = math.nan
 
 
 @dataclass(frozen=True, kw_only=True)
-class CommercialACCSettings(TargetLossSettings, SpacingSettings):
+class CommercialACCSettings(EmergencyBrakeSettings, TargetLossSettings, SpacingSettings):
     """The fields of the paper's commercial ACC, shared by its config and the CACC's (which
     runs this ACC unchanged, the paper's Add-On architecture).
 
@@ -234,7 +235,7 @@ class CommercialACCConfig(CommercialACCSettings):
     (R_line NaN without a radar target); R − R_line is what the mode switching compares."""
 
     def build(self, context: ControllerContext) -> CommercialACC:
-        return CommercialACC(self)
+        return CommercialACC(self, aeb=emergency_brake_of(self, context.radar))
 
 
 @register
@@ -298,10 +299,15 @@ class CommercialACC:
     R_line also in ``Command.diagnostics`` (``CommercialACCConfig.diagnostic_signals``).
     """
 
-    def __init__(self, config: CommercialACCSettings, v2v_max_age_s: float | None = None) -> None:
+    def __init__(
+        self, config: CommercialACCSettings, v2v_max_age_s: float | None = None, aeb: EmergencyBrake | None = None
+    ) -> None:
         """``v2v_max_age_s``: a connected user (the CACC) lets the radar hold take the
-        predecessor's position from V2V messages up to this old; None (the ACC): radar only."""
+        predecessor's position from V2V messages up to this old; None (the ACC): radar only.
+        ``aeb``: the emergency brake after :meth:`step`'s command (:mod:`.aeb`; the CACC
+        applies its own after its Add-Ons)."""
         self.config = config
+        self.aeb = aeb
         self.sample_period_s = config.sample_period_s
         self.radar = RadarHold(config.radar_hold_s, config.target_lost_coast_s, v2v_max_age_s)
         self.reset()
@@ -309,6 +315,8 @@ class CommercialACC:
     def reset(self) -> None:
         """Back to SPEED with an empty integral, no target and a zero previous command."""
         self.radar.reset()
+        if self.aeb is not None:
+            self.aeb.reset()
         self.mode = Mode.SPEED
         self._integral_mps2 = 0.0
         self._last_accel_mps2 = 0.0
@@ -322,6 +330,7 @@ class CommercialACC:
         """The ACC command with the configured time gap and limits and the radar Ṙ (or the
         radar hold's estimate, module docstring)."""
         c = self.config
+        raw = observation
         observation, ceiling_mps2, held = self.sense(observation)
         command = self.command(
             observation,
@@ -330,6 +339,8 @@ class CommercialACC:
             accel_max_mps2=min(c.accel_max_mps2, ceiling_mps2),
             spacing_range_rate_mps=observation.range_rate_mps,
         )
+        if self.aeb is not None:
+            command = command._replace(accel_mps2=self.aeb.apply(raw, command.accel_mps2))
         return command._replace(mode=degraded_mode(command.mode, True, False)) if held else command
 
     def sense(self, observation: Observation) -> tuple[Observation, float, bool]:

@@ -26,6 +26,7 @@ from ..validation import POSITIVE, Constraints, Settings
 
 if TYPE_CHECKING:
     from ..channel import V2VMessage
+    from ..sensors import RadarConfig
     from .prediction import Plan
 
 NAN = math.nan
@@ -153,6 +154,9 @@ class ControllerContext(NamedTuple):
     lag_s: float
     """Nominal lower-level lag τ of the vehicle [s] (what a model-based law may assume)."""
     plant_step_s: float
+    radar: RadarConfig | None = None
+    """The vehicle's radar settings, its data sheet (the noise a filter of its readings
+    assumes); None: an ideal radar."""
 
 
 class Controller(Protocol):

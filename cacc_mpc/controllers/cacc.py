@@ -115,6 +115,7 @@ from ..constants import grip_accel_limits_mps2  # importable from here as before
 from ..errors import SimulationError
 from ..validation import BOOLEAN, NONNEGATIVE, POSITIVE, Constraints, Interval
 from .acc import CommercialACC, CommercialACCConfig, CommercialACCSettings, desired_range_m
+from .aeb import emergency_brake_of
 from .base import Command, ControllerContext, Observation, register
 from .degraded import LINK_CONNECTED, LINK_LOST, DegradedTimeGap, V2VLink, degraded_mode
 from .prediction import dead_reckon, message_is_fresh
@@ -122,6 +123,7 @@ from .settings import DegradedGapSettings
 
 if TYPE_CHECKING:
     from ..channel import V2VMessage
+    from ..sensors import RadarConfig
 
 _MIN_GAP_FOR_TTC_M = 0.1
 """Floor of Δx_E,L [m] in TTC⁻¹ (keeps it finite on inconsistent data)."""
@@ -183,7 +185,7 @@ class CACCAddOnsConfig(DegradedGapSettings, CommercialACCSettings):
     }
 
     def build(self, context: ControllerContext) -> CACCAddOns:
-        return CACCAddOns(self)
+        return CACCAddOns(self, context.radar)
 
 
 @register
@@ -279,8 +281,10 @@ class CACCAddOns:
     same values go into ``Command.diagnostics`` (``CACCAddOnsConfig.diagnostic_signals``).
     """
 
-    def __init__(self, config: CACCAddOnsConfig) -> None:
+    def __init__(self, config: CACCAddOnsConfig, radar: RadarConfig | None = None) -> None:
         self.config = config
+        self.aeb = emergency_brake_of(config, radar)
+        """The optional emergency brake after the Add-Ons' command (:mod:`.aeb`)."""
         self.sample_period_s = config.sample_period_s
         self.acc = CommercialACC(config, v2v_max_age_s=config.max_message_age_s)
         self.link = V2VLink(config.max_message_age_s, config.v2v_recovery_s)
@@ -294,6 +298,8 @@ class CACCAddOns:
         self.acc.reset()
         self.link.reset()
         self.time_gap.reset()
+        if self.aeb is not None:
+            self.aeb.reset()
         self.inverse_ttc_1ps = math.nan
         self.range_rate_mod_mps = math.nan
         self.brake_distance_m = math.nan
@@ -314,6 +320,7 @@ class CACCAddOns:
         else:
             accel_min, accel_max = c.accel_min_mps2, c.accel_max_mps2
             scale = 1.0
+        raw = observation
         observation, ceiling_mps2, radar_held = self.acc.sense(observation)
         has_target = observation.range_m == observation.range_m
         if has_target:  # the V2V link and the gap only matter with a predecessor
@@ -364,6 +371,5 @@ class CACCAddOns:
         mode = command.mode
         if radar_held or link != LINK_CONNECTED:
             mode = degraded_mode(mode, radar_held, True)
-        return Command(
-            command.accel_mps2, mode, diagnostics=(rh, r_line, inverse_ttc, range_rate_mod, brake_distance, time_gap)
-        )
+        accel = command.accel_mps2 if self.aeb is None else self.aeb.apply(raw, command.accel_mps2)
+        return Command(accel, mode, diagnostics=(rh, r_line, inverse_ttc, range_rate_mod, brake_distance, time_gap))

@@ -48,17 +48,21 @@ measures and the set-speed cap does not act, the law is eq. controller_CTH exact
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 from ..validation import POSITIVE, Constraints
+from .aeb import emergency_brake_of
 from .base import Command, ControllerContext, Mode, Observation, clip, register
 from .degraded import RADAR_HELD, RADAR_MEASURED, RadarHold
-from .settings import SetSpeedCapSettings, SpacingSettings, TargetLossSettings
+from .settings import EmergencyBrakeSettings, SetSpeedCapSettings, SpacingSettings, TargetLossSettings
+
+if TYPE_CHECKING:
+    from ..sensors import RadarConfig
 
 
 @register
 @dataclass(frozen=True, kw_only=True)
-class CTGConfig(SetSpeedCapSettings, TargetLossSettings, SpacingSettings):
+class CTGConfig(EmergencyBrakeSettings, SetSpeedCapSettings, TargetLossSettings, SpacingSettings):
     """Settings of the linear CTG law (registered as ``"ctg"``).
 
     Default time gap h = 1.1 s, as the paper's commercial ACC (string stable for τ = 0.5 s).
@@ -79,7 +83,7 @@ class CTGConfig(SetSpeedCapSettings, TargetLossSettings, SpacingSettings):
         return ctg_string_transfer_function(self, lag_s)
 
     def build(self, context: ControllerContext) -> CTGController:
-        return CTGController(self)
+        return CTGController(self, context.radar)
 
 
 def ctg_accel_mps2(
@@ -104,16 +108,26 @@ def cruise_accel_mps2(set_speed_mps: float, speed_mps: float, gain_1ps: float) -
 class CTGController:
     """CTG controller: a static law; its only state is the radar hold (module docstring)."""
 
-    def __init__(self, config: CTGConfig) -> None:
+    def __init__(self, config: CTGConfig, radar: RadarConfig | None = None) -> None:
         self.config = config
         self.sample_period_s = config.sample_period_s
         self.radar = RadarHold(config.radar_hold_s, config.target_lost_coast_s, None)
+        self.aeb = emergency_brake_of(config, radar)
+        """The optional emergency brake after the law (:mod:`.aeb`)."""
 
     def reset(self) -> None:
         """Forget the last radar measurement."""
         self.radar.reset()
+        if self.aeb is not None:
+            self.aeb.reset()
 
     def step(self, observation: Observation) -> Command:
+        command = self._law(observation)
+        if self.aeb is None:
+            return command
+        return command._replace(accel_mps2=self.aeb.apply(observation, command.accel_mps2))
+
+    def _law(self, observation: Observation) -> Command:
         c = self.config
         radar = self.radar.update(observation)
         if radar == RADAR_MEASURED:

@@ -84,18 +84,30 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 from ..validation import POSITIVE, Constraints
+from .aeb import emergency_brake_of
 from .base import Command, ControllerContext, Mode, Observation, clip, register
 from .ctg import cruise_accel_mps2, ctg_accel_mps2
 from .degraded import LINK_CONNECTED, LINK_LOST, RADAR_HELD, RADAR_MEASURED, DegradedTimeGap, RadarHold, V2VLink
-from .settings import DegradedGapSettings, SetSpeedCapSettings, SpacingSettings, TargetLossSettings
+from .settings import (
+    DegradedGapSettings,
+    EmergencyBrakeSettings,
+    SetSpeedCapSettings,
+    SpacingSettings,
+    TargetLossSettings,
+)
+
+if TYPE_CHECKING:
+    from ..sensors import RadarConfig
 
 
 @register
 @dataclass(frozen=True, kw_only=True)
-class PloegConfig(SetSpeedCapSettings, DegradedGapSettings, TargetLossSettings, SpacingSettings):
+class PloegConfig(
+    EmergencyBrakeSettings, SetSpeedCapSettings, DegradedGapSettings, TargetLossSettings, SpacingSettings
+):
     """Settings of the Ploeg 2011 CACC (registered as ``"ploeg"``).
 
     Default time gap h = 0.7 s, Ploeg et al. 2011 experiments; the standstill gap r is the
@@ -125,15 +137,17 @@ class PloegConfig(SetSpeedCapSettings, DegradedGapSettings, TargetLossSettings, 
         return ploeg_string_transfer_function(self, lag_s, delay_s)
 
     def build(self, context: ControllerContext) -> PloegCACC:
-        return PloegCACC(self)
+        return PloegCACC(self, context.radar)
 
 
 class PloegCACC:
     """The Ploeg controller for one vehicle (state: its own desired acceleration u, the
     radar hold, the V2V link, the degraded gap and the fallback's bumpless offset)."""
 
-    def __init__(self, config: PloegConfig) -> None:
+    def __init__(self, config: PloegConfig, radar: RadarConfig | None = None) -> None:
         self.config = config
+        self.aeb = emergency_brake_of(config, radar)
+        """The optional emergency brake after the law (:mod:`.aeb`)."""
         self.sample_period_s = config.sample_period_s
         self._decay = math.exp(-config.sample_period_s / config.time_gap_s)
         self.radar = RadarHold(config.radar_hold_s, config.target_lost_coast_s, config.max_message_age_s)
@@ -149,8 +163,16 @@ class PloegCACC:
         self.radar.reset()
         self.link.reset()
         self.time_gap.reset()
+        if self.aeb is not None:
+            self.aeb.reset()
 
     def step(self, observation: Observation) -> Command:
+        command = self._law(observation)
+        if self.aeb is None:
+            return command
+        return command._replace(accel_mps2=self.aeb.apply(observation, command.accel_mps2))
+
+    def _law(self, observation: Observation) -> Command:
         c = self.config
         radar = self.radar.update(observation)
         if radar == RADAR_HELD:

@@ -17,6 +17,7 @@ mixin                         fields                                            
                               ``v2v_recovery_s``
 :class:`CruiseSettings`       ``speed_gain_1ps``                                        ploeg, ctg, mpc
 :class:`SetSpeedCapSettings`  ``cap_at_set_speed``                                      ploeg, ctg
+:class:`EmergencyBrakeSettings` ``emergency_accel_min_mps2``                            acc, cacc, ploeg, ctg
 ============================  ========================================================  ===============================
 
 The defaults and the reasoning behind the degraded-mode ones are those of
@@ -29,7 +30,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import ClassVar
 
-from ..validation import BOOLEAN, NONNEGATIVE, POSITIVE, Constraints, Interval
+from ..validation import BOOLEAN, NONNEGATIVE, POSITIVE, Constraints, Interval, OrNone
 from .base import ControllerConfig
 from .degraded import RADAR_HOLD_S, TARGET_LOST_COAST_S, TIME_GAP_RATE_S_PER_S, V2V_RECOVERY_S
 
@@ -130,3 +131,18 @@ class SetSpeedCapSettings(CruiseSettings):
     behind a distant target (ours; the law's module docstring); False: the law as printed."""
 
     constraints: ClassVar[Constraints] = {"cap_at_set_speed": BOOLEAN}
+
+
+@dataclass(frozen=True, kw_only=True)
+class EmergencyBrakeSettings(ControllerConfig):
+    """The optional automatic emergency brake beneath a reference law (:mod:`cacc_mpc.controllers.aeb`)."""
+
+    emergency_accel_min_mps2: float | None = None
+    """a_AEB [m/s²], the authority of the law's emergency brake, which may command below
+    ``accel_min_mps2`` once the required deceleration says the law cannot avoid a collision
+    (an AEB's 1 g: −9.81; the tyres limit what the plant gets); None: no emergency brake, the
+    law as printed."""
+
+    constraints: ClassVar[Constraints] = {
+        "emergency_accel_min_mps2": OrNone(Interval(high="accel_min_mps2", reason="at most accel_min_mps2"))
+    }

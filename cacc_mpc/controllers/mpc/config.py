@@ -7,6 +7,7 @@ from typing import TYPE_CHECKING, ClassVar
 
 from ...validation import BOOLEAN, NONNEGATIVE, POSITIVE, Constraints, Instance, Integer, Interval, Options, OrNone
 from ..base import ControllerContext, register
+from ..lead_estimator import DEFAULT_JERK_PSD_M2PS5
 from ..prediction import EXTRAPOLATIONS
 from ..settings import CruiseSettings, SpacingSettings, V2VSettings
 from .model import CondensedQP, Weights
@@ -215,6 +216,15 @@ class MPCConfig(CruiseSettings, V2VSettings, SpacingSettings):
     casadi_solver: str = "ipopt"
     """CasADi plugin for ``backend="casadi"`` (``"ipopt"`` or a conic plugin such as
     ``"qpoases"``, ``"osqp"``)."""
+    lead_jerk_psd_m2ps5: float = DEFAULT_JERK_PSD_M2PS5
+    """q [m²/s⁵], the white-noise jerk density of the radar target's Kalman filter
+    (:mod:`cacc_mpc.controllers.lead_estimator`, where the value is reasoned), which gives the
+    predecessor's acceleration without a trusted message; its measurement noise is the
+    radar's (``ControllerContext.radar``, with a floor under an ideal radar's zeros)."""
+    lead_accel_confidence_sigmas: float = 2.0
+    """k: without a trusted message the braking ahead is the filter's confident one,
+    min(â_p + k σ_a, 0): an emergency is raised by a braking the estimate is sure of at k
+    standard deviations (one-sided 97.7 % at k = 2), not by its noise."""
 
     constraints: ClassVar[Constraints] = {
         "radar_hold_s": POSITIVE,
@@ -247,6 +257,8 @@ class MPCConfig(CruiseSettings, V2VSettings, SpacingSettings):
         "backend": Options(BACKENDS),
         "solver": Instance(str, "solver name"),
         "casadi_solver": Instance(str, "CasADi plugin name"),
+        "lead_jerk_psd_m2ps5": POSITIVE,
+        "lead_accel_confidence_sigmas": NONNEGATIVE,
     }
 
     def __post_init__(self) -> None:

@@ -95,6 +95,7 @@ import numpy as np
 from ...constants import GRAVITY_MPS2, grip_accel_limits_mps2
 from ..base import Command, ControllerContext, Mode, Observation, SolverStatus, clip
 from ..degraded import RADAR_HELD, RADAR_MEASURED, TARGET_LOST_COAST_S, RadarHold
+from ..lead_estimator import LeadEstimator
 from ..prediction import Plan, message_is_fresh, preview_accel_mps2, stop_at_standstill
 from .config import MPCConfig, build_qp, model_lag_of, planning_config
 from .config import weights_of as weights_of  # re-exported: it moved to the config with build_qp
@@ -248,6 +249,8 @@ class MPCController:
         self._configs: dict[bool, MPCConfig] = {True: planned, False: radar_only}
         """The MPC with V2V (True) and without (False, radar only at the larger gap)."""
         self._lead_shift = max(0, round(context.lag_s / config.sample_period_s))
+        self._lead_estimator = LeadEstimator.for_radar(context.radar, config.lead_jerk_psd_m2ps5)
+        """The Kalman filter of the radar target (the braking ahead without a trusted message)."""
         self.reset()
 
     def reset(self) -> None:
@@ -270,9 +273,7 @@ class MPCController:
         self.n_resolves = 0
         """Second solves of a step whose plan left its braking rows' linearisation band."""
         self._started = False
-        self._radar_track: list[tuple[float, float]] = []
-        """(time [s], v + Ṙ [m/s]) of the last measured radar samples of the current target."""
-        self._radar_track_target = -1
+        self._lead_estimator.reset()
         self._emergency_pred_accel_mps2 = 0.0
         """The hardest braking the radar measured in the current untrusted emergency [m/s²]."""
         self.last_inputs: np.ndarray | None = None
@@ -314,24 +315,17 @@ class MPCController:
         return preview, True, max(t - msg.send_time_s, 0.0)
 
     def _radar_pred_accel_mps2(self, time_s: float, pred_speed_mps: float, target_id: int, radar_held: bool) -> float:
-        """The predecessor's acceleration the radar measures [m/s²]: the least-squares slope of
-        v + Ṙ over its last :data:`RADAR_ACCEL_SAMPLES` measured samples (a held estimate adds
-        none and clears none), NaN with fewer than two. A new target, or a track older than
-        ``radar_hold_s``, starts again: a cut-in is a jump of v + Ṙ, no braking."""
-        track = self._radar_track
-        if not radar_held:  # a held step's target id is the dropout's, not the track's
-            stale = bool(track) and time_s - track[-1][0] > self.config.radar_hold_s + 1e-9
-            if target_id != self._radar_track_target or stale:
-                track.clear()
-                self._radar_track_target = target_id
-            track.append((time_s, pred_speed_mps))
-            del track[:-RADAR_ACCEL_SAMPLES]
-        if len(track) < 2:
+        """The predecessor's braking the radar measures with confidence [m/s²]: from the
+        Kalman filter of v + Ṙ (:class:`~cacc_mpc.controllers.lead_estimator.LeadEstimator`,
+        the radar's noise, a new track on a new target), min(â_p + k σ_a, 0) with k =
+        ``lead_accel_confidence_sigmas``; a held estimate is a prediction only (no reading).
+        NaN before the track's second reading (one reading says nothing of an acceleration)."""
+        speed = math.nan if radar_held else pred_speed_mps  # a held step's target id is the dropout's
+        target = self._lead_estimator.target_id if radar_held else target_id
+        estimate = self._lead_estimator.step(time_s, target, math.nan, speed)
+        if estimate.n_updates < 2:
             return math.nan
-        t = np.array([p[0] for p in track])
-        speed = np.array([p[1] for p in track])
-        t -= t.mean()
-        return float(t @ (speed - speed.mean()) / (t @ t))
+        return estimate.confident_braking_mps2(self.config.lead_accel_confidence_sigmas)
 
     def _dead_time_s(self, accel_max_mps2: float, brake_decel_mps2: float) -> float:
         """t_d of the braking rows' matrix (``MPCConfig.reaction_time_s``) [s]: the fixed part

@@ -1,0 +1,115 @@
+"""The radar target's Kalman filter (cacc_mpc.controllers.lead_estimator), by hand."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from cacc_mpc.controllers.lead_estimator import (
+    RANGE_NOISE_FLOOR_M,
+    RANGE_RATE_NOISE_FLOOR_MPS,
+    LeadEstimator,
+)
+from cacc_mpc.errors import ConfigError
+from cacc_mpc.sensors import RadarConfig
+
+T = 0.1
+
+
+def test_a_constant_acceleration_lead_is_tracked_exactly_after_convergence():
+    # lead at 25 m/s braking at −3 m/s², ego at a constant 20 m/s, gap 30 m at t = 0; exact
+    # readings: R(t) = 30 + 5 t − 1.5 t², v + Ṙ = 25 − 3 t. The model is the lead's motion
+    # (constant acceleration) and the ego's displacement is exact (constant speed), so after
+    # the prior's influence has died out (4 s) the estimate is the truth to rounding
+    kf = LeadEstimator(0.1, 0.2, jerk_psd_m2ps5=1.0)
+    for k in range(41):
+        t = k * T
+        est = kf.step(t, 7, 30.0 + 5.0 * t - 1.5 * t * t, 25.0 - 3.0 * t, 20.0)
+    t = 4.0
+    assert est.accel_mps2 == pytest.approx(-3.0, abs=1e-3)
+    assert est.speed_mps == pytest.approx(25.0 - 3.0 * t, abs=1e-4)
+    assert est.gap_m == pytest.approx(30.0 + 5.0 * t - 1.5 * t * t, abs=1e-4)
+    assert est.n_updates == 41
+
+
+def test_the_speed_variance_of_a_static_lead_shrinks_as_one_over_n():
+    # no jerk and an acceleration known to be 0 (σ_a0 = 0): the filter estimates a constant
+    # speed from n readings of std σ, P_n = σ²/n (the mean of n readings; the first reading
+    # starts the track with variance σ²)
+    sigma = 0.2
+    kf = LeadEstimator(0.1, sigma, jerk_psd_m2ps5=0.0, initial_accel_std_mps2=0.0)
+    rng = np.random.default_rng(3)
+    readings = 27.0 + rng.normal(0.0, sigma, 50)
+    for n, z in enumerate(readings, 1):
+        kf.step(n * T, 1, math.nan, float(z))
+        assert kf.p[1][1] == pytest.approx(sigma**2 / n, rel=1e-12)
+        assert kf.x[1] == pytest.approx(float(readings[:n].mean()), rel=1e-12)
+    assert kf.estimate.accel_var_m2ps4 == 0.0
+
+
+def test_the_acceleration_variance_of_a_static_lead_is_the_least_squares_slopes():
+    # no jerk and a diffuse prior on the acceleration: the filter is the least-squares line
+    # through the n speed readings, Var(slope) = σ²/Σ(t − t̄)² = 12 σ² / (T² n (n² − 1))
+    sigma = 0.2
+    kf = LeadEstimator(0.1, sigma, jerk_psd_m2ps5=0.0, initial_accel_std_mps2=1e5)
+    for n in range(1, 31):
+        est = kf.step(n * T, 1, math.nan, 27.0)
+        if n >= 3:
+            assert est.accel_var_m2ps4 == pytest.approx(12.0 * sigma**2 / (T * T * n * (n * n - 1)), rel=1e-6)
+
+
+def test_a_target_change_starts_a_new_track():
+    kf = LeadEstimator(0.1, 0.05)
+    for k in range(30):  # braking at −4 m/s²: the track learns it
+        est = kf.step(k * T, 1, math.nan, 30.0 - 4.0 * k * T)
+    assert est.accel_mps2 == pytest.approx(-4.0, abs=0.05)
+    # a car cuts in, 3 m/s slower: a jump of v + Ṙ, no braking; the new track starts at the
+    # reading with the prior's acceleration 0 and variance σ_a0² = 25
+    est = kf.step(3.0, 2, math.nan, 20.0)
+    assert (est.speed_mps, est.accel_mps2, est.accel_var_m2ps4, est.n_updates) == (20.0, 0.0, 25.0, 1)
+    assert kf.target_id == 2
+    assert est.confident_braking_mps2(2.0) == 0.0
+
+
+def test_a_dropout_predicts_only_and_a_long_one_starts_a_new_track():
+    kf = LeadEstimator(0.1, 0.05, jerk_psd_m2ps5=3.0)
+    for k in range(20):
+        kf.step(k * T, 1, math.nan, 30.0 - 2.0 * k * T)
+    before = kf.estimate
+    blind = kf.step(2.0, 1, math.nan, math.nan)  # a dropout: x ← F x, P ← F P Fᵀ + Q
+    assert blind.speed_mps == pytest.approx(before.speed_mps + T * before.accel_mps2, abs=1e-12)
+    assert blind.accel_mps2 == before.accel_mps2
+    assert blind.accel_var_m2ps4 == pytest.approx(before.accel_var_m2ps4 + 3.0 * T, abs=1e-12)
+    assert blind.n_updates == before.n_updates
+    # seen again after more than MAX_COAST_S = 1 s: a new track
+    assert kf.step(3.5, 1, math.nan, 25.0).n_updates == 1
+
+
+def test_two_readings_by_hand():
+    # one step of the filter written out: start x = [v₀, 0], P = diag(σ², σ_a0²); predict
+    # over T: P_vv = σ² + T² σ_a0² + q T³/3, P_va = T σ_a0² + q T²/2, P_aa = σ_a0² + q T;
+    # update with z: â = P_va/(P_vv + σ²)·(z − v₀), P_aa ← P_aa − P_va²/(P_vv + σ²)
+    sigma, q, s0 = 0.2, 3.0, 5.0
+    kf = LeadEstimator(0.1, sigma, jerk_psd_m2ps5=q)
+    kf.step(0.0, 1, math.nan, 23.5)
+    est = kf.step(T, 1, math.nan, 23.2)
+    p_vv = sigma**2 + T * T * s0**2 + q * T**3 / 3.0
+    p_va, p_aa = T * s0**2 + q * T * T / 2.0, s0**2 + q * T
+    s = p_vv + sigma**2
+    assert est.accel_mps2 == pytest.approx(p_va / s * -0.3, rel=1e-12)
+    assert est.accel_var_m2ps4 == pytest.approx(p_aa - p_va * p_va / s, rel=1e-12)
+    k2 = est.accel_mps2 + 2.0 * math.sqrt(est.accel_var_m2ps4)
+    assert est.confident_braking_mps2(2.0) == pytest.approx(min(k2, 0.0), rel=1e-12)
+
+
+def test_the_noise_comes_from_the_radar_with_a_floor():
+    noisy = LeadEstimator.for_radar(RadarConfig(range_noise_std_m=0.5, range_rate_noise_std_mps=0.2))
+    assert (noisy.range_var_m2, noisy.rate_var_m2ps2) == pytest.approx((0.25, 0.04))
+    ideal = LeadEstimator.for_radar(None)
+    assert (ideal.range_var_m2, ideal.rate_var_m2ps2) == (RANGE_NOISE_FLOOR_M**2, RANGE_RATE_NOISE_FLOOR_MPS**2)
+    with pytest.raises(ConfigError, match="range_rate_noise_std_mps"):
+        LeadEstimator(0.1, 0.0)
+    with pytest.raises(ConfigError, match="jerk_psd_m2ps5"):
+        LeadEstimator(0.1, 0.1, jerk_psd_m2ps5=-1.0)
