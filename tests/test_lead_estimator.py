@@ -100,8 +100,10 @@ def test_two_readings_by_hand():
     s = p_vv + sigma**2
     assert est.accel_mps2 == pytest.approx(p_va / s * -0.3, rel=1e-12)
     assert est.accel_var_m2ps4 == pytest.approx(p_aa - p_va * p_va / s, rel=1e-12)
-    k2 = est.accel_mps2 + 2.0 * math.sqrt(est.accel_var_m2ps4)
-    assert est.confident_braking_mps2(2.0) == pytest.approx(min(k2, 0.0), rel=1e-12)
+    # â = −2.279, σ_a = 2.488 (σ = 0.2): not sure at 2σ that it brakes, sure at 0.3σ
+    assert est.accel_mps2 + 2.0 * math.sqrt(est.accel_var_m2ps4) > 0.0
+    assert est.confident_braking_mps2(2.0) == 0.0
+    assert est.confident_braking_mps2(0.3) == est.accel_mps2
 
 
 def test_the_noise_comes_from_the_radar_with_a_floor():

@@ -498,11 +498,22 @@ def _closing_observation(time_s, message_age_s, with_plan, range_rate_mps):
     )
 
 
+def _two_reading_accel_mps2(speed_change_mps):
+    """The radar's Kalman filter after two readings of v + Ṙ a sample apart (an ideal radar:
+    the floor σ = 0.03 m/s; q = 3 m²/s⁵, σ_a0 = 5 m/s², T = 0.1 s): â = P_va/(P_vv + σ²)·Δ
+    with P_vv = σ² + T² σ_a0² + q T³/3, P_va = T σ_a0² + q T²/2; its σ_a ≈ 0.53 m/s², so a
+    braking of a few m/s² is sure at 2σ (the controller acts on â itself)."""
+    sigma, q, s0, t = 0.03, 3.0, 5.0, 0.1
+    p_vv, p_va = sigma**2 + t * t * s0**2 + q * t**3 / 3.0, t * s0**2 + q * t * t / 2.0
+    return p_va / (p_vv + sigma**2) * speed_change_mps
+
+
 def test_an_old_message_feeds_the_preview_but_in_an_emergency_the_radar_decides():
     # a message is used up to preview_max_age_s = 2 s, trusted up to max_message_age_s =
     # 0.5 s (Mode.MPC); between the two the link is degraded (Mode.SPACING_DEGRADED) and in an
     # emergency the preview is the deceleration the radar measures, held until the stop:
-    # Ṙ −1.5 then −1.8 m/s at 25 m/s is a_p = (23.2 − 23.5)/0.1 = −3 m/s², as with no message
+    # Ṙ −1.5 then −1.8 m/s at 25 m/s, Δ(v + Ṙ) = −0.3 m/s in 0.1 s: the radar's filter
+    # reads â = −2.985 m/s² (−3 m/s² is the difference quotient), as with no message
     def two_steps(age, with_plan):
         ctrl = MPCConfig().build(mpc_controller.ControllerContext(1, 4.1, 0.5, 0.01))
         return [
@@ -519,7 +530,7 @@ def test_an_old_message_feeds_the_preview_but_in_an_emergency_the_radar_decides(
     assert [c.mode for c in fresh] == [Mode.MPC] * 2
     assert [c.mode for c in old + old_no_plan + gone] == [Mode.SPACING_DEGRADED] * 6
     assert fresh[1].diagnostics[2] == 0.0  # a trusted plan: the predecessor cruises
-    assert old[1].diagnostics[2] == pytest.approx(-3.0, abs=1e-9)  # the radar's deceleration
+    assert old[1].diagnostics[2] == pytest.approx(_two_reading_accel_mps2(-0.3), abs=1e-9)  # the radar's
     assert old[0].diagnostics[2] == 0.0  # no earlier radar sample: not braking
     assert math.isnan(gone[1].diagnostics[2])  # no message at all
     for cmds in (old, old_no_plan):  # an old message in an emergency acts as none does
@@ -570,9 +581,10 @@ def test_a_lost_message_during_a_brief_braking_does_not_reach_the_car_behind():
 
 
 def test_the_radar_deceleration_ignores_a_new_target_and_stops_at_the_grip_limit():
-    # an old message (1 s) in an emergency: the preview is the radar's Δ(v + Ṙ)/T_s; a new
-    # target (a cut-in) is a jump of v + Ṙ, not a braking (0); a jump of −2 m/s in a sample of
-    # the same target reads −20 m/s², beyond what the tyres allow: −μ̂ g = −7.848 m/s²
+    # an old message (1 s) in an emergency: the preview is the radar filter's â (−2.985 m/s²
+    # for Δ(v + Ṙ) = −0.3 m/s in a sample); a new target (a cut-in) is a jump of v + Ṙ, not a
+    # braking (0); a jump of −2 m/s in a sample of the same target reads â = −19.9 m/s², beyond
+    # what the tyres allow: −μ̂ g = −7.848 m/s²
     import dataclasses
 
     def second_preview(rdot, target):
@@ -581,7 +593,7 @@ def test_the_radar_deceleration_ignores_a_new_target_and_stops_at_the_grip_limit
         obs = dataclasses.replace(_closing_observation(10.1, 1.0, True, rdot), target_id=target)
         return ctrl.step(obs).diagnostics[2]
 
-    assert second_preview(-1.8, 0) == pytest.approx(-3.0, abs=1e-9)
+    assert second_preview(-1.8, 0) == pytest.approx(_two_reading_accel_mps2(-0.3), abs=1e-9)
     assert second_preview(-1.8, 1) == 0.0
     assert second_preview(-3.5, 0) == pytest.approx(-0.8 * G, abs=1e-12)
 

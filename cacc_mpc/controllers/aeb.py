@@ -11,8 +11,8 @@ off by default (``emergency_accel_min_mps2 = None``: the laws as printed, bit-id
 et al. 1999, NHTSA DOT HS 808 964): the constant deceleration b_req of the ego that ends the
 approach at the standstill gap d_min, with the radar's R and Ṙ = v_p − v, the ego's speed v,
 the lead's speed v_p = v + Ṙ and its acceleration a_p (the radar's Kalman estimate,
-:mod:`cacc_mpc.controllers.lead_estimator`, at its confident braking min(â_p + kσ_a, 0), so
-that range-rate noise does not trigger a brake), D = R − d_min:
+:mod:`cacc_mpc.controllers.lead_estimator`: â_p where â_p + kσ_a < 0, else 0, so that
+range-rate noise does not trigger a brake), D = R − d_min:
 
 - *the closing ends while the lead still moves*: relative motion at the relative
   acceleration a_p − a, the smallest gap R − Ṙ²/(2(a_p − a)) ≥ d_min gives
@@ -44,7 +44,7 @@ if TYPE_CHECKING:
 AEB_RELEASE_SHARE = 0.5
 """The brake releases once the required deceleration is below this share of |a_min| (ours)."""
 AEB_CONFIDENCE_SIGMAS = 2.0
-"""k of the lead's confident braking min(â_p + kσ_a, 0) in the criterion (one-sided 97.7 %)."""
+"""k of the lead's confident braking (â_p where â_p + kσ_a < 0) in the criterion (one-sided 97.7 %)."""
 
 
 def required_decel_mps2(

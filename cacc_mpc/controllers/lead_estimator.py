@@ -94,9 +94,12 @@ class LeadEstimate(NamedTuple):
         return math.sqrt(self.accel_var_m2ps4)
 
     def confident_braking_mps2(self, sigmas: float) -> float:
-        """min(â_p + k σ_a, 0) [m/s²] with k = ``sigmas``: the braking the estimate is
-        confident of at k standard deviations (0 when it cannot exclude no braking)."""
-        return min(self.accel_mps2 + sigmas * self.accel_std_mps2, 0.0)
+        """â_p [m/s²] where the estimate is sure at k = ``sigmas`` standard deviations that
+        the lead brakes (â_p + k σ_a < 0), else 0: a braking is acted on only once it is
+        told from the noise, and then at its best estimate (the bound â_p + k σ_a itself
+        would understate every braking by k σ_a)."""
+        a = self.accel_mps2
+        return a if a + sigmas * self.accel_std_mps2 < 0.0 else 0.0
 
 
 NO_ESTIMATE = LeadEstimate(math.nan, math.nan, math.nan, math.inf, 0)

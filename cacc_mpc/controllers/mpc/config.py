@@ -222,9 +222,9 @@ class MPCConfig(CruiseSettings, V2VSettings, SpacingSettings):
     predecessor's acceleration without a trusted message; its measurement noise is the
     radar's (``ControllerContext.radar``, with a floor under an ideal radar's zeros)."""
     lead_accel_confidence_sigmas: float = 2.0
-    """k: without a trusted message the braking ahead is the filter's confident one,
-    min(â_p + k σ_a, 0): an emergency is raised by a braking the estimate is sure of at k
-    standard deviations (one-sided 97.7 % at k = 2), not by its noise."""
+    """k: without a trusted message the braking ahead is the filter's estimate â_p where it is
+    sure at k standard deviations that the predecessor brakes (â_p + k σ_a < 0; one-sided
+    97.7 % at k = 2), else 0: an emergency is raised by a braking told from the noise."""
 
     constraints: ClassVar[Constraints] = {
         "radar_hold_s": POSITIVE,

@@ -317,8 +317,10 @@ class MPCController:
     def _radar_pred_accel_mps2(self, time_s: float, pred_speed_mps: float, target_id: int, radar_held: bool) -> float:
         """The predecessor's braking the radar measures with confidence [m/s²]: from the
         Kalman filter of v + Ṙ (:class:`~cacc_mpc.controllers.lead_estimator.LeadEstimator`,
-        the radar's noise, a new track on a new target), min(â_p + k σ_a, 0) with k =
-        ``lead_accel_confidence_sigmas``; a held estimate is a prediction only (no reading).
+        the radar's noise, a new track on a new target), its estimate â_p where â_p + k σ_a
+        < 0 with k = ``lead_accel_confidence_sigmas``, else 0
+        (:meth:`~cacc_mpc.controllers.lead_estimator.LeadEstimate.confident_braking_mps2`);
+        a held estimate is a prediction only (no reading).
         NaN before the track's second reading (one reading says nothing of an acceleration)."""
         speed = math.nan if radar_held else pred_speed_mps  # a held step's target id is the dropout's
         target = self._lead_estimator.target_id if radar_held else target_id
