@@ -115,3 +115,49 @@ def test_the_noise_comes_from_the_radar_with_a_floor():
         LeadEstimator(0.1, 0.0)
     with pytest.raises(ConfigError, match="jerk_psd_m2ps5"):
         LeadEstimator(0.1, 0.1, jerk_psd_m2ps5=-1.0)
+
+
+def _radar_only(controller, radar, scenario=None, **fields):
+    import cacc_mpc
+    from cacc_mpc import scenarios
+    from cacc_mpc.channel import ChannelConfig
+
+    return cacc_mpc.simulate(
+        (scenario or scenarios.braking_to_standstill)(
+            controller, n_vehicles=4, radar=radar, channel=ChannelConfig(enabled=False), **fields
+        )
+    )
+
+
+def test_radar_only_steady_following_with_an_ordinary_radar_raises_no_false_emergency():
+    # σ_Ṙ = 0.2 m/s, V2V off, 150 s behind a leader at a constant 100 km/h, 3 MPC followers.
+    # The unfiltered three-sample slope of v + Ṙ (σ√(1/0.02) = 1.4 m/s² of noise) read noise
+    # as brakings: 11.3-17.5 s of emergency per car, −6.81 m/s², 12 m/s lost. The filter's
+    # σ_a ≈ 0.8 m/s² keeps a braking beyond 2 m/s² from being read into noise
+    import dataclasses
+
+    from cacc_mpc import scenarios
+    from cacc_mpc.leader import ConstantSpeed
+
+    def steady(controller, *args, **fields):
+        sc = scenarios.braking_to_standstill(controller, *args, initial_speed_kmh=100.0, **fields)
+        leader = dataclasses.replace(sc.leader, profile=ConstantSpeed(sc.leader.profile.initial_speed_mps))
+        return dataclasses.replace(sc, leader=leader, duration_s=150.0)
+
+    radar = RadarConfig(range_rate_noise_std_mps=0.2)
+    mpc, cacc = _radar_only("mpc", radar, steady), _radar_only("cacc", radar, steady)
+    assert np.nansum(mpc.diagnostics["emergency"][1:]) == 0.0
+    assert np.nanmin(mpc.accel_cmd_mps2[1:]) > -1.0
+    rms = {name: np.sqrt(np.nanmean(r.accel_mps2[1:] ** 2, axis=1)) for name, r in (("mpc", mpc), ("cacc", cacc))}
+    assert (rms["mpc"] <= 2.0 * rms["cacc"]).all()  # measured 0.067/0.073/0.074 against 0.038/0.048/0.063
+
+
+def test_radar_only_stop_with_an_ordinary_radar_keeps_every_car_apart():
+    # held out: from 150 km/h at 0.95 μg on μ = 0.7, radar only with σ_Ṙ = 0.2 m/s: the filter
+    # raises the emergency from the braking it is sure of; every car stops beyond d_min = 2 m
+    # (measured 3.47 m; 3.67 m with the slope, which over-braked on its noise)
+    r = _radar_only(
+        "mpc", RadarConfig(range_rate_noise_std_mps=0.2), mu=0.7, decel_fraction=0.95, initial_speed_kmh=150.0
+    )
+    assert not r.collided
+    assert np.nanmin(r.gap_m[1:]) > 2.0
