@@ -62,9 +62,10 @@ def test_off_by_default_for_every_reference_law():
         config = controller_config(name)
         assert config.emergency_accel_min_mps2 is None
         assert emergency_brake_of(config, None) is None
+        assert config.build(ctx).aeb is None
         on = controller_config(name, emergency_accel_min_mps2=-9.81)
         assert isinstance(emergency_brake_of(on, None), EmergencyBrake)
-        assert on.build(ctx) is not None
+        assert isinstance(on.build(ctx).aeb, EmergencyBrake)
     with pytest.raises(ConfigError, match="emergency_accel_min_mps2"):
         controller_config("cacc", emergency_accel_min_mps2=-3.0)  # above the law's −5 m/s²
 

@@ -89,7 +89,8 @@ def test_results_are_finite_and_within_limits(registered_controller, data):
     config = controller_config(s["controller"], time_gap_s=s["time_gap_s"])
     cmd = r.accel_cmd_mps2[1:, ran]
     # the MPC may brake beyond accel_min_mps2 in an emergency, to its emergency limit (≥ −μ̂ g)
-    lowest = getattr(config, "emergency_accel_min_mps2", getattr(config, "accel_min_mps2", -np.inf))
+    lowest = getattr(config, "emergency_accel_min_mps2", None)  # None: a law without an emergency brake
+    lowest = getattr(config, "accel_min_mps2", -np.inf) if lowest is None else lowest
     assert cmd.min() >= lowest - 1e-9
     assert cmd.max() <= getattr(config, "accel_max_mps2", np.inf) + 1e-9
     assert np.abs(r.accel_mps2[1:, ran]).max() <= s["mu"] * GRAVITY_MPS2 + 1e-9  # the tyre

@@ -139,6 +139,10 @@ expired with no target the speed control runs with an acceleration ceiling of 0 
 PI as its a_max so that its anti-windup sees it. While the radar measures, nothing of this
 acts.
 
+**Emergency brake** (ours, off by default): with ``emergency_accel_min_mps2`` set, the
+shared stage of :mod:`cacc_mpc.controllers.aeb` may command below ``accel_min_mps2`` once the
+required deceleration says the law cannot avoid a collision.
+
 The core law is :meth:`CommercialACC.command`, which takes the time gap, the limits and
 the range rate of the spacing law as inputs: the CACC with Add-Ons
 (:mod:`cacc_mpc.controllers.cacc`) reuses it unchanged and only modifies these inputs
@@ -235,7 +239,7 @@ class CommercialACCConfig(CommercialACCSettings):
     (R_line NaN without a radar target); R − R_line is what the mode switching compares."""
 
     def build(self, context: ControllerContext) -> CommercialACC:
-        return CommercialACC(self, aeb=emergency_brake_of(self, context.radar))
+        return CommercialACC(self, aeb=emergency_brake_of(self, context))
 
 
 @register

@@ -33,13 +33,13 @@ radar has lost it. The law's own command is used whenever it asks for more braki
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from .lead_estimator import LeadEstimator
 
 if TYPE_CHECKING:
     from ..sensors import RadarConfig
-    from .base import Observation
+    from .base import ControllerContext, Observation
 
 AEB_RELEASE_SHARE = 0.5
 """The brake releases once the required deceleration is below this share of |a_min| (ours)."""
@@ -113,10 +113,12 @@ class EmergencyBrake:
         return accel_cmd_mps2
 
 
-def emergency_brake_of(config: object, radar: RadarConfig | None) -> EmergencyBrake | None:
+def emergency_brake_of(config: Any, context: ControllerContext | None) -> EmergencyBrake | None:
     """The stage a law's config asks for (its ``emergency_accel_min_mps2``, ``accel_min_mps2``
-    and ``standstill_gap_m``), None when it has none (the default: the law as printed)."""
+    and ``standstill_gap_m``; the radar's noise from ``context``), None when it has none (the
+    default: the law as printed, ``context`` not read)."""
     authority = getattr(config, "emergency_accel_min_mps2", None)
     if authority is None:
         return None
-    return EmergencyBrake(float(authority), float(config.accel_min_mps2), float(config.standstill_gap_m), radar)  # type: ignore[attr-defined]
+    radar = None if context is None else context.radar
+    return EmergencyBrake(float(authority), float(config.accel_min_mps2), float(config.standstill_gap_m), radar)

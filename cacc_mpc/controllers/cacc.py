@@ -103,6 +103,10 @@ Leading vehicle closing in fast (TTC⁻¹ ≥ TTC⁻¹_lim) and the Preceding ve
 (Ṙ > 0), it *amplifies* the positive Ṙ, i.e. commands more acceleration, while the text
 argues that the term mitigates the risk of collision (true only for Ṙ < 0). Implemented as
 printed.
+
+**Emergency brake** (ours, off by default): with ``emergency_accel_min_mps2`` set, the
+shared stage of :mod:`cacc_mpc.controllers.aeb` may command below ``accel_min_mps2`` once the
+required deceleration says the CACC cannot avoid a collision.
 """
 
 from __future__ import annotations
@@ -115,7 +119,7 @@ from ..constants import grip_accel_limits_mps2  # importable from here as before
 from ..errors import SimulationError
 from ..validation import BOOLEAN, NONNEGATIVE, POSITIVE, Constraints, Interval
 from .acc import CommercialACC, CommercialACCConfig, CommercialACCSettings, desired_range_m
-from .aeb import emergency_brake_of
+from .aeb import EmergencyBrake, emergency_brake_of
 from .base import Command, ControllerContext, Observation, register
 from .degraded import LINK_CONNECTED, LINK_LOST, DegradedTimeGap, V2VLink, degraded_mode
 from .prediction import dead_reckon, message_is_fresh
@@ -123,7 +127,6 @@ from .settings import DegradedGapSettings
 
 if TYPE_CHECKING:
     from ..channel import V2VMessage
-    from ..sensors import RadarConfig
 
 _MIN_GAP_FOR_TTC_M = 0.1
 """Floor of Δx_E,L [m] in TTC⁻¹ (keeps it finite on inconsistent data)."""
@@ -185,7 +188,7 @@ class CACCAddOnsConfig(DegradedGapSettings, CommercialACCSettings):
     }
 
     def build(self, context: ControllerContext) -> CACCAddOns:
-        return CACCAddOns(self, context.radar)
+        return CACCAddOns(self, emergency_brake_of(self, context))
 
 
 @register
@@ -281,9 +284,9 @@ class CACCAddOns:
     same values go into ``Command.diagnostics`` (``CACCAddOnsConfig.diagnostic_signals``).
     """
 
-    def __init__(self, config: CACCAddOnsConfig, radar: RadarConfig | None = None) -> None:
+    def __init__(self, config: CACCAddOnsConfig, aeb: EmergencyBrake | None = None) -> None:
         self.config = config
-        self.aeb = emergency_brake_of(config, radar)
+        self.aeb = aeb
         """The optional emergency brake after the Add-Ons' command (:mod:`.aeb`)."""
         self.sample_period_s = config.sample_period_s
         self.acc = CommercialACC(config, v2v_max_age_s=config.max_message_age_s)

@@ -43,21 +43,22 @@ the last valid sample the law runs on the held range R₀ + Ṙ₀ (t − t₀) 
 controller's command is capped at 0 m/s² for ``target_lost_coast_s`` (for good at
 standstill), so that a car that was just there is not driven into. While the radar
 measures and the set-speed cap does not act, the law is eq. controller_CTH exactly.
+
+**Emergency brake** (ours, off by default): with ``emergency_accel_min_mps2`` set, the
+shared stage of :mod:`cacc_mpc.controllers.aeb` may command below ``accel_min_mps2`` once the
+required deceleration says the law cannot avoid a collision.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, ClassVar
+from typing import Any, ClassVar
 
 from ..validation import POSITIVE, Constraints
-from .aeb import emergency_brake_of
+from .aeb import EmergencyBrake, emergency_brake_of
 from .base import Command, ControllerContext, Mode, Observation, clip, register
 from .degraded import RADAR_HELD, RADAR_MEASURED, RadarHold
 from .settings import EmergencyBrakeSettings, SetSpeedCapSettings, SpacingSettings, TargetLossSettings
-
-if TYPE_CHECKING:
-    from ..sensors import RadarConfig
 
 
 @register
@@ -83,7 +84,7 @@ class CTGConfig(EmergencyBrakeSettings, SetSpeedCapSettings, TargetLossSettings,
         return ctg_string_transfer_function(self, lag_s)
 
     def build(self, context: ControllerContext) -> CTGController:
-        return CTGController(self, context.radar)
+        return CTGController(self, emergency_brake_of(self, context))
 
 
 def ctg_accel_mps2(
@@ -108,11 +109,11 @@ def cruise_accel_mps2(set_speed_mps: float, speed_mps: float, gain_1ps: float) -
 class CTGController:
     """CTG controller: a static law; its only state is the radar hold (module docstring)."""
 
-    def __init__(self, config: CTGConfig, radar: RadarConfig | None = None) -> None:
+    def __init__(self, config: CTGConfig, aeb: EmergencyBrake | None = None) -> None:
         self.config = config
         self.sample_period_s = config.sample_period_s
         self.radar = RadarHold(config.radar_hold_s, config.target_lost_coast_s, None)
-        self.aeb = emergency_brake_of(config, radar)
+        self.aeb = aeb
         """The optional emergency brake after the law (:mod:`.aeb`)."""
 
     def reset(self) -> None:

@@ -78,16 +78,20 @@ than k (v_set − v), e.g. at the end of a drive-off close to the set speed.
 
 With ideal radar, fresh messages and the cap not acting (following below the set speed)
 none of this acts: the law is eq. (8) exactly.
+
+**Emergency brake** (ours, off by default): with ``emergency_accel_min_mps2`` set, the
+shared stage of :mod:`cacc_mpc.controllers.aeb` may command below ``accel_min_mps2`` once the
+required deceleration says the law cannot avoid a collision.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, ClassVar
+from typing import Any, ClassVar
 
 from ..validation import POSITIVE, Constraints
-from .aeb import emergency_brake_of
+from .aeb import EmergencyBrake, emergency_brake_of
 from .base import Command, ControllerContext, Mode, Observation, clip, register
 from .ctg import cruise_accel_mps2, ctg_accel_mps2
 from .degraded import LINK_CONNECTED, LINK_LOST, RADAR_HELD, RADAR_MEASURED, DegradedTimeGap, RadarHold, V2VLink
@@ -98,9 +102,6 @@ from .settings import (
     SpacingSettings,
     TargetLossSettings,
 )
-
-if TYPE_CHECKING:
-    from ..sensors import RadarConfig
 
 
 @register
@@ -137,16 +138,16 @@ class PloegConfig(
         return ploeg_string_transfer_function(self, lag_s, delay_s)
 
     def build(self, context: ControllerContext) -> PloegCACC:
-        return PloegCACC(self, context.radar)
+        return PloegCACC(self, emergency_brake_of(self, context))
 
 
 class PloegCACC:
     """The Ploeg controller for one vehicle (state: its own desired acceleration u, the
     radar hold, the V2V link, the degraded gap and the fallback's bumpless offset)."""
 
-    def __init__(self, config: PloegConfig, radar: RadarConfig | None = None) -> None:
+    def __init__(self, config: PloegConfig, aeb: EmergencyBrake | None = None) -> None:
         self.config = config
-        self.aeb = emergency_brake_of(config, radar)
+        self.aeb = aeb
         """The optional emergency brake after the law (:mod:`.aeb`)."""
         self.sample_period_s = config.sample_period_s
         self._decay = math.exp(-config.sample_period_s / config.time_gap_s)

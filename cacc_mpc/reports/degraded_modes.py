@@ -26,6 +26,7 @@ from ..channel import ChannelConfig
 from ..constants import GRAVITY_MPS2
 from ..controllers import controller_config
 from ..controllers.degraded import RESUME_JERK_MPS3, V2V_TRACK_MARGIN_M
+from ..controllers.settings import EmergencyBrakeSettings
 from ..errors import SimulationError
 from ..faults import RadarDropout, V2VOutage
 from ..result import Collision, Result
@@ -89,9 +90,14 @@ def command_floor_mps2(config: Any, mu_estimate: np.ndarray, step_s: float) -> n
     """The lowest command ``config`` allows at each plant step [m/s²]: ``accel_min_mps2``, or
     for a law with an emergency authority (the MPC) max(``emergency_accel_min_mps2``, −μ̂ g)
     with the largest μ̂ (``mu_estimate``, vehicle × step) of the last controller sample
-    period: a command is held for one sample, during which μ̂ may fall (a wet patch's edge)."""
-    if not hasattr(config, "emergency_accel_min_mps2"):
+    period: a command is held for one sample, during which μ̂ may fall (a wet patch's edge).
+    A reference law's emergency brake (:mod:`cacc_mpc.controllers.aeb`) has its authority,
+    whatever μ̂; without one (None, the default) the floor is ``accel_min_mps2``."""
+    authority = getattr(config, "emergency_accel_min_mps2", None)
+    if authority is None:
         return float(config.accel_min_mps2)
+    if isinstance(config, EmergencyBrakeSettings):
+        return float(authority)
     ticks = max(1, round(config.sample_period_s / step_s))
     held = np.array(mu_estimate, dtype=float)
     for k in range(1, ticks):

@@ -109,7 +109,7 @@ def _parts(scenario: Scenario) -> dict[str, float]:
     plant_s = time.perf_counter() - start
     steps = []
     for i, f in enumerate(followers, start=1):
-        controller = f.controller.build(ControllerContext(i, f.length_m, f.plant.lag_s, dt))
+        controller = f.controller.build(ControllerContext(i, f.length_m, f.plant.lag_s, dt, scenario.radar))
         controller.reset()
         steps.append(controller.step)
     obs = Observation(speed_mps=20.0, range_m=26.0, range_rate_mps=0.0, target_id=0, set_speed_mps=f.set_speed_mps)

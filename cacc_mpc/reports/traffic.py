@@ -86,9 +86,11 @@ CASES = (
 
 def braking_floor_mps2(controller: str) -> float:
     """The lowest command the law may give [m/s²]: its emergency limit where it has one (the
-    MPC's, before the tyres limit it), else ``accel_min_mps2``."""
+    MPC's, before the tyres limit it; a reference law's emergency brake when it is on), else
+    ``accel_min_mps2``."""
     config: Any = controller_config(controller)
-    return float(getattr(config, "emergency_accel_min_mps2", config.accel_min_mps2))
+    emergency = getattr(config, "emergency_accel_min_mps2", None)
+    return float(config.accel_min_mps2 if emergency is None else emergency)
 
 
 def measure(case: Case, result: Result) -> dict[str, Any]:
