@@ -85,6 +85,24 @@ def test_the_paper_braking_on_a_wet_road_is_unchanged_with_the_brake_on():
     assert not runs[1].collided
 
 
+def test_the_paper_braking_on_a_dry_road_engages_the_brake_of_the_second_car_only():
+    # μ = 0.8: car 1 behind the leader's −4.5 m/s² never needs more than −5 m/s² (a_req
+    # −4.64 m/s² at 151 s: 15.2 m, Ṙ = −3.1 m/s, the lead taken to a standstill); car 2
+    # behind car 1's −5 m/s² does, brakes at the authority (the tyres give 7.7 m/s²) and keeps
+    # a larger gap than without (6.37 m): the law alone did not collide, the brake only adds
+    # margin, at the cost of 0.2 m/s more speed lost
+    def run(aeb):
+        config = controller_config("cacc", time_gap_s=0.6, emergency_accel_min_mps2=aeb)
+        return cacc_mpc.simulate(scenarios.paper_braking(0.8, config))
+
+    off, on = run(None), run(-9.81)
+    np.testing.assert_array_equal(off.accel_cmd_mps2[1], on.accel_cmd_mps2[1])
+    assert np.nanmin(off.accel_cmd_mps2[2]) == pytest.approx(-5.0)
+    assert np.nanmin(on.accel_cmd_mps2[2]) == pytest.approx(-9.81)
+    assert np.nanmin(on.gap_m[2]) > np.nanmin(off.gap_m[2]) + 1.0
+    assert not off.collided and not on.collided
+
+
 def test_the_brake_turns_a_cacc_collision_into_a_stop():
     # the leader brakes at μg = 7.85 m/s² from 90 km/h to a standstill on μ = 0.8, four cars
     # at h = 0.6 s: capped at −5 m/s² the CACC collides; with the emergency brake (1 g, the
