@@ -222,7 +222,8 @@ def registered_user_law(monkeypatch):
 def test_a_field_with_a_number_default_set_to_none_reads_back_as_none(registered_user_law):
     sc = scenarios.paper_braking(controller=registered_user_law(extra_gap_m=None))
     table = tomllib.loads(sc.to_toml())
-    assert table["followers"][0]["controller"]["none"] == ["extra_gap_m"]
+    # every None field is listed: the user's, and the CTG's emergency brake (off by default)
+    assert table["followers"][0]["controller"]["none"] == ["emergency_accel_min_mps2", "extra_gap_m"]
     back = round_trip(sc)
     assert back.followers[0].controller.extra_gap_m is None  # not the default 1.5
     assert back == sc
