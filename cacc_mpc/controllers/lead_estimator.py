@@ -41,8 +41,11 @@ and its variance are those of the speed-only filter openpilot runs.
 0.5–1 times the largest change of the acceleration in one sample. A car's brake builds up
 through its lower-level lag τ: a step to −μg = −7.8 m/s² through τ = 0.5 s changes a_p by
 up to 1.6 m/s² in the first 0.1 s, typical brakings far less; q = 3 m²/s⁵ (√(qT) = 0.55 m/s²)
-is the lower end of the rule and keeps the steady estimate's σ_a near 0.6 m/s² behind a
-σ_Ṙ = 0.2 m/s radar (:data:`DEFAULT_JERK_PSD_M2PS5`).
+is the lower end of the rule; the steady estimate's σ_a is then 0.82 m/s² behind a
+σ_Ṙ = 0.2 m/s radar and 0.46 m/s² at the floor σ_Ṙ = 0.03 m/s, where a step of the lead's
+acceleration to −2.94 m/s² reads −2.07 m/s² one sample later and −2.99 m/s² two samples
+later (the three-sample slope it replaces: −1.47 and −2.94); 10 m²/s⁵ would follow a braking
+faster but double the noise's share behind a noisy radar (:data:`DEFAULT_JERK_PSD_M2PS5`).
 """
 
 from __future__ import annotations
