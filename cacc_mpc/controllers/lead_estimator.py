@@ -45,7 +45,7 @@ is the lower end of the rule; the steady estimate's σ_a is then 0.82 m/s² behi
 σ_Ṙ = 0.2 m/s radar and 0.46 m/s² at the floor σ_Ṙ = 0.03 m/s, where a step of the lead's
 acceleration to −2.94 m/s² reads −2.07 m/s² one sample later and −2.99 m/s² two samples
 later (the three-sample slope it replaces: −1.47 and −2.94); 10 m²/s⁵ would follow a braking
-faster but double the noise's share behind a noisy radar (:data:`DEFAULT_JERK_PSD_M2PS5`).
+faster but raise σ_a by half (1.26 m/s² at σ_Ṙ = 0.2 m/s) (:data:`DEFAULT_JERK_PSD_M2PS5`).
 """
 
 from __future__ import annotations
