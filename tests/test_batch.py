@@ -160,3 +160,18 @@ def test_a_run_with_batches_records_what_the_car_by_car_run_records(name, monkey
     for key in a:
         np.testing.assert_array_equal(a[key], b[key], err_msg=key)  # NaN == NaN here, nothing else
     assert batched.collisions == each.collisions
+
+
+def test_a_law_with_its_emergency_brake_is_stepped_car_by_car(monkeypatch):
+    # the CTG law with the AEB stage on: the batch has no emergency brake, so it must decline;
+    # a stop at the full grip from 100 km/h where the brake engages, batched and car by car
+    config = CTGConfig(time_gap_s=0.6, emergency_accel_min_mps2=-9.81)
+    scenario = scenarios.braking_to_standstill(controller=config, n_vehicles=10)
+    context = ControllerContext(vehicle_index=1, length_m=4.1, lag_s=0.5, plant_step_s=0.01)
+    assert CTGController.batch([config.build(context)] * 2, [Observation()] * 2) is None
+    default = simulate(scenario)
+    monkeypatch.setattr(simulation, "BATCH_MIN_FOLLOWERS", 10**9)
+    each = simulate(scenario)
+    for name, values in _arrays(default).items():
+        np.testing.assert_array_equal(values, _arrays(each)[name], err_msg=name)
+    assert (default.accel_cmd_mps2[1:] < config.accel_min_mps2 - 1e-9).any()  # the brake did engage

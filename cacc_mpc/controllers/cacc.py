@@ -103,6 +103,10 @@ Leading vehicle closing in fast (TTC⁻¹ ≥ TTC⁻¹_lim) and the Preceding ve
 (Ṙ > 0), it *amplifies* the positive Ṙ, i.e. commands more acceleration, while the text
 argues that the term mitigates the risk of collision (true only for Ṙ < 0). Implemented as
 printed.
+
+**Emergency brake** (ours, off by default): with ``emergency_accel_min_mps2`` set, the
+shared stage of :mod:`cacc_mpc.controllers.aeb` may command below ``accel_min_mps2`` once the
+required deceleration says the CACC cannot avoid a collision.
 """
 
 from __future__ import annotations
@@ -115,6 +119,7 @@ from ..constants import grip_accel_limits_mps2  # importable from here as before
 from ..errors import SimulationError
 from ..validation import BOOLEAN, NONNEGATIVE, POSITIVE, Constraints, Interval
 from .acc import CommercialACC, CommercialACCConfig, CommercialACCSettings, desired_range_m
+from .aeb import EmergencyBrake, emergency_brake_of
 from .base import Command, ControllerContext, Observation, register
 from .degraded import LINK_CONNECTED, LINK_LOST, DegradedTimeGap, V2VLink, degraded_mode
 from .prediction import dead_reckon, message_is_fresh
@@ -183,7 +188,7 @@ class CACCAddOnsConfig(DegradedGapSettings, CommercialACCSettings):
     }
 
     def build(self, context: ControllerContext) -> CACCAddOns:
-        return CACCAddOns(self)
+        return CACCAddOns(self, emergency_brake_of(self, context))
 
 
 @register
@@ -279,8 +284,10 @@ class CACCAddOns:
     same values go into ``Command.diagnostics`` (``CACCAddOnsConfig.diagnostic_signals``).
     """
 
-    def __init__(self, config: CACCAddOnsConfig) -> None:
+    def __init__(self, config: CACCAddOnsConfig, aeb: EmergencyBrake | None = None) -> None:
         self.config = config
+        self.aeb = aeb
+        """The optional emergency brake after the Add-Ons' command (:mod:`.aeb`)."""
         self.sample_period_s = config.sample_period_s
         self.acc = CommercialACC(config, v2v_max_age_s=config.max_message_age_s)
         self.link = V2VLink(config.max_message_age_s, config.v2v_recovery_s)
@@ -294,6 +301,8 @@ class CACCAddOns:
         self.acc.reset()
         self.link.reset()
         self.time_gap.reset()
+        if self.aeb is not None:
+            self.aeb.reset()
         self.inverse_ttc_1ps = math.nan
         self.range_rate_mod_mps = math.nan
         self.brake_distance_m = math.nan
@@ -314,6 +323,7 @@ class CACCAddOns:
         else:
             accel_min, accel_max = c.accel_min_mps2, c.accel_max_mps2
             scale = 1.0
+        raw = observation
         observation, ceiling_mps2, radar_held = self.acc.sense(observation)
         has_target = observation.range_m == observation.range_m
         if has_target:  # the V2V link and the gap only matter with a predecessor
@@ -364,6 +374,5 @@ class CACCAddOns:
         mode = command.mode
         if radar_held or link != LINK_CONNECTED:
             mode = degraded_mode(mode, radar_held, True)
-        return Command(
-            command.accel_mps2, mode, diagnostics=(rh, r_line, inverse_ttc, range_rate_mod, brake_distance, time_gap)
-        )
+        accel = command.accel_mps2 if self.aeb is None else self.aeb.apply(raw, command.accel_mps2)
+        return Command(accel, mode, diagnostics=(rh, r_line, inverse_ttc, range_rate_mod, brake_distance, time_gap))

@@ -43,6 +43,10 @@ the last valid sample the law runs on the held range R₀ + Ṙ₀ (t − t₀) 
 controller's command is capped at 0 m/s² for ``target_lost_coast_s`` (for good at
 standstill), so that a car that was just there is not driven into. While the radar
 measures and the set-speed cap does not act, the law is eq. controller_CTH exactly.
+
+**Emergency brake** (ours, off by default): with ``emergency_accel_min_mps2`` set, the
+shared stage of :mod:`cacc_mpc.controllers.aeb` may command below ``accel_min_mps2`` once the
+required deceleration says the law cannot avoid a collision.
 """
 
 from __future__ import annotations
@@ -54,14 +58,15 @@ from typing import Any, ClassVar
 import numpy as np
 
 from ..validation import POSITIVE, Constraints
+from .aeb import EmergencyBrake, emergency_brake_of
 from .base import BatchInputs, Command, ControllerContext, Mode, Observation, clip, register
 from .degraded import RADAR_HELD, RADAR_MEASURED, RadarHold
-from .settings import SetSpeedCapSettings, SpacingSettings, TargetLossSettings
+from .settings import EmergencyBrakeSettings, SetSpeedCapSettings, SpacingSettings, TargetLossSettings
 
 
 @register
 @dataclass(frozen=True, kw_only=True)
-class CTGConfig(SetSpeedCapSettings, TargetLossSettings, SpacingSettings):
+class CTGConfig(EmergencyBrakeSettings, SetSpeedCapSettings, TargetLossSettings, SpacingSettings):
     """Settings of the linear CTG law (registered as ``"ctg"``).
 
     Default time gap h = 1.1 s, as the paper's commercial ACC (string stable for τ = 0.5 s).
@@ -82,7 +87,7 @@ class CTGConfig(SetSpeedCapSettings, TargetLossSettings, SpacingSettings):
         return ctg_string_transfer_function(self, lag_s)
 
     def build(self, context: ControllerContext) -> CTGController:
-        return CTGController(self)
+        return CTGController(self, emergency_brake_of(self, context))
 
 
 def ctg_accel_mps2(
@@ -107,29 +112,43 @@ def cruise_accel_mps2(set_speed_mps: float, speed_mps: float, gain_1ps: float) -
 class CTGController:
     """CTG controller: a static law; its only state is the radar hold (module docstring)."""
 
-    def __init__(self, config: CTGConfig) -> None:
+    def __init__(self, config: CTGConfig, aeb: EmergencyBrake | None = None) -> None:
         self.config = config
         self.sample_period_s = config.sample_period_s
         self.radar = RadarHold(config.radar_hold_s, config.target_lost_coast_s, None)
+        self.aeb = aeb
+        """The optional emergency brake after the law (:mod:`.aeb`)."""
 
     def reset(self) -> None:
         """Forget the last radar measurement."""
         self.radar.reset()
+        if self.aeb is not None:
+            self.aeb.reset()
 
     @classmethod
     def batch(cls, controllers: Sequence[CTGController], observations: Sequence[Observation]) -> CTGBatch | None:
         """The law of all ``controllers`` at once (:class:`~cacc_mpc.controllers.base.BatchLaw`);
         None if one of them steps by another law than this module's (a subclass with a law
         of its own, a ``step`` replaced on the class or on the object, a radar hold whose
-        ``update`` is not :class:`~cacc_mpc.controllers.degraded.RadarHold`'s)."""
+        ``update`` is not :class:`~cacc_mpc.controllers.degraded.RadarHold`'s, an emergency
+        brake after the law)."""
         if any(
-            type(c).step is not _CTG_STEP or "step" in vars(c) or type(c.radar).update is not _HOLD_UPDATE
+            type(c).step is not _CTG_STEP
+            or "step" in vars(c)
+            or type(c.radar).update is not _HOLD_UPDATE
+            or c.aeb is not None
             for c in controllers
         ):
             return None
         return CTGBatch(controllers, observations)
 
     def step(self, observation: Observation) -> Command:
+        command = self._law(observation)
+        if self.aeb is None:
+            return command
+        return command._replace(accel_mps2=self.aeb.apply(observation, command.accel_mps2))
+
+    def _law(self, observation: Observation) -> Command:
         c = self.config
         radar = self.radar.update(observation)
         if radar == RADAR_MEASURED:
