@@ -87,4 +87,7 @@ def test_the_reference_builds_without_warnings(tmp_path):
     page = (out / "analysis.html").read_text(encoding="utf-8")
     assert 'id="module-cacc_mpc.stability"' in page
     assert r"\Gamma(s) = \frac{s+\lambda}" in page
-    assert (out / "controllers.html").read_text(encoding="utf-8").count('id="module-') == 11
+    listed = (Path(__file__).parents[1] / "docs" / "api" / "controllers.rst").read_text(encoding="utf-8")
+    assert (out / "controllers.html").read_text(encoding="utf-8").count('id="module-') == listed.count(
+        ".. automodule::"
+    )

@@ -6,19 +6,19 @@ do-mpc's ``MPCSettings`` inherits its ``ControllerSettings``. A law that wants a
 default for a shared field re-declares only the default (``time_gap_s: float = 0.6``); the
 field's meaning and constraint stay here.
 
-===============================  ========================================================  ===============================
-mixin                            fields                                                    used by
-===============================  ========================================================  ===============================
-:class:`SpacingSettings`         ``standstill_gap_m``, ``accel_min_mps2``,                 acc, cacc, ploeg, ctg, mpc, idm
+===============================  ======================================================  ===============================
+mixin                            fields                                                  used by
+===============================  ======================================================  ===============================
+:class:`SpacingSettings`         ``standstill_gap_m``, ``accel_min_mps2``,               acc, cacc, ploeg, ctg, mpc, idm
                                  ``accel_max_mps2``, ``radar_hold_s``
-:class:`TargetLossSettings`      ``target_lost_coast_s``                                   acc, cacc, ploeg, ctg, idm
-:class:`V2VSettings`             ``max_message_age_s``                                     cacc, ploeg, mpc
-:class:`DegradedGapSettings`     ``degraded_time_gap_s``, ``time_gap_rate_s_per_s``,       cacc, ploeg
+:class:`TargetLossSettings`      ``target_lost_coast_s``                                 acc, cacc, ploeg, ctg, idm
+:class:`V2VSettings`             ``max_message_age_s``                                   cacc, ploeg, mpc
+:class:`DegradedGapSettings`     ``degraded_time_gap_s``, ``time_gap_rate_s_per_s``,     cacc, ploeg
                                  ``v2v_recovery_s``
-:class:`CruiseSettings`          ``speed_gain_1ps``                                        ploeg, ctg, mpc
-:class:`SetSpeedCapSettings`     ``cap_at_set_speed``                                      ploeg, ctg
-:class:`EmergencyBrakeSettings`  ``emergency_accel_min_mps2``                              acc, cacc, ploeg, ctg
-===============================  ========================================================  ===============================
+:class:`CruiseSettings`          ``speed_gain_1ps``                                      ploeg, ctg, mpc
+:class:`SetSpeedCapSettings`     ``cap_at_set_speed``                                    ploeg, ctg
+:class:`EmergencyBrakeSettings`  ``emergency_accel_min_mps2``                            acc, cacc, ploeg, ctg
+===============================  ======================================================  ===============================
 
 The defaults and the reasoning behind the degraded-mode ones are those of
 :mod:`cacc_mpc.controllers.degraded` (``RADAR_HOLD_S``, ``TARGET_LOST_COAST_S``,
