@@ -123,6 +123,16 @@ class V2VMessage(NamedTuple):
     """The sender's desired acceleration (its controller's output) at send time."""
     length_m: float
     plan: Plan | None = None
+    brake_limit_mps2: float = math.nan
+    """The hardest acceleration [m/s², negative] the sender may command on this road (its
+    controller's emergency floor within its brakes' limit); NaN: not declared. A receiver
+    assumes the predecessor may brake at least this hard (SAE J3216 cooperation class B,
+    "status-sharing": a vehicle shares what it may still do, not only what it does)."""
+    decel_lag_s: float = math.nan
+    """τ_p [s], the first-order lag through which the sender's deceleration builds up towards
+    a command (ȧ = (u − a)/τ_p); NaN: not declared, a receiver then assumes a lag-free step
+    (no credit). A receiver that credits it bounds the sender's acceleration from below by
+    a(t) ≥ −b_p + (a_msg + b_p) e^{−(t − t_send)/τ_p}."""
 
 
 @dataclass(frozen=True)

@@ -21,6 +21,8 @@ SPEED = Interval(0.0, MAX_SPEED_MPS, reason="3600 km/h; faster, float64 position
 """A speed [m/s] in [0, :data:`~cacc_mpc.constants.MAX_SPEED_MPS`] (finite: NaN and inf are
 refused); the bound keeps positions, and the gaps computed from them, at nanometre
 resolution over an hour (see its docstring)."""
+ACCEL_LAG = Interval(0.0, 10.0, low_open=True, reason="a lower-level lag of a car, at most seconds")
+"""A leader's lower-level lag τ [s] (:func:`lagged_profile`)."""
 ACCEL = Interval(0.0, MAX_ACCEL_MPS2, low_open=True, reason="mu·g of the grippiest road, mu = 1.5")
 """An acceleration magnitude [m/s²] in (0, :data:`~cacc_mpc.constants.MAX_ACCEL_MPS2`]: beyond
 μ·g of the grippiest road no tyre carries it."""
@@ -176,13 +178,51 @@ LeaderProfile = ConstantSpeed | PiecewiseSpeed | SineSpeed
 
 
 def leader_trajectory(
-    profile: LeaderProfile, initial_position_m: float, time_s: np.ndarray
+    profile: LeaderProfile, initial_position_m: float, time_s: np.ndarray, lag_s: float | None = None
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Position [m], speed [m/s] and acceleration [m/s²] of the leader on the grid ``time_s``."""
+    """Position [m], speed [m/s] and acceleration [m/s²] of the leader on the grid ``time_s``.
+
+    ``lag_s`` None: the profile exactly (its acceleration may step, a lag-free leader). A
+    number τ: the profile's acceleration is the command of a first-order lag, as the
+    followers' lower level (:func:`lagged_profile`), so that the leader's deceleration builds
+    up as a car's does and it may declare that lag honestly."""
     check_finite("initial_position_m", initial_position_m)
     speed, accel = profile.speed_accel(time_s)
+    if lag_s is not None:
+        speed, accel = lagged_profile(speed, accel, time_s, lag_s)
     position = np.empty_like(speed)
     position[0] = initial_position_m
     np.cumsum(0.5 * (speed[1:] + speed[:-1]) * np.diff(time_s), out=position[1:])
     position[1:] += initial_position_m
     return position, speed, accel
+
+
+def lagged_profile(
+    speed_mps: np.ndarray, accel_mps2: np.ndarray, time_s: np.ndarray, lag_s: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """(speed, acceleration) of a car whose acceleration follows the profile's through a
+    first-order lag τ = ``lag_s``: ȧ = (a_ref − a)/τ, a_ref held over each grid step (exact
+    step a_{k+1} = a_ref,k + (a_k − a_ref,k) e^{−Δt/τ}), v by the trapezoidal rule from the
+    profile's first speed, never below 0 (a car stops, it does not reverse: its acceleration is
+    0 at standstill). The first-order lag is the usual model of a car's lower-level
+    acceleration loop (R. Rajamani, *Vehicle Dynamics and Control*, 2nd ed., 2012, sec. 5.3).
+    The speed follows the profile's to within |Δv_ref|·τ·(1 − e^{−T/τ})/T after a ramp of
+    length T and joins it once the ramp's acceleration has died out."""
+    tau = float(ACCEL_LAG.check(None, "lag_s", lag_s))
+    n = len(time_s)
+    accel = np.empty(n)
+    speed = np.empty(n)
+    a, v = float(accel_mps2[0]), float(speed_mps[0])
+    dt = np.diff(time_s).tolist()
+    ref = accel_mps2.tolist()
+    for k in range(n):
+        accel[k], speed[k] = a, v
+        if k == n - 1:
+            break
+        decay = math.exp(-dt[k] / tau)
+        a_next = ref[k] + (a - ref[k]) * decay
+        v_next = v + 0.5 * (a + a_next) * dt[k]
+        if v_next <= 0.0:
+            v_next, a_next = 0.0, max(a_next, 0.0)
+        a, v = a_next, v_next
+    return speed, accel

@@ -36,12 +36,12 @@ from .errors import (
 )
 from .faults import Fault, check_faults
 from .lane import steps_of
-from .leader import SPEED, ConstantSpeed, LeaderProfile, PiecewiseSpeed, SineSpeed, leader_trajectory
+from .leader import ACCEL_LAG, SPEED, ConstantSpeed, LeaderProfile, PiecewiseSpeed, SineSpeed, leader_trajectory
 from .plants import LagPlantConfig, PlantConfig
 from .road import RoadFriction
 from .sensors import GripEstimatorConfig, RadarConfig
 from .signals import INTEGER_SIGNALS, SIGNALS
-from .validation import BOOLEAN, FINITE, NONNEGATIVE, POSITIVE, Constraints, Interval, Settings
+from .validation import BOOLEAN, FINITE, NONNEGATIVE, POSITIVE, Constraints, Interval, OrNone, Settings
 
 VEHICLE_LENGTH_M = 4.1
 """Car length [m]: a 2012 VW New Beetle is 4.28 m long; we take 4.1 m, a compact car."""
@@ -68,8 +68,15 @@ class LeaderSpec(Settings):
     """From this time on the leader is in another lane (it changed lanes: a cut-out); ∞: never."""
     connected: bool = True
     """Whether the leader has V2V (a car without it sends nothing)."""
+    lag_s: float | None = None
+    """None: the profile is followed exactly (a lag-free leader, the paper's runs) and its
+    messages declare no lag (a receiver gets no credit for one). A number τ [s]: the profile's
+    acceleration passes through a first-order lag of that time constant
+    (:func:`~cacc_mpc.leader.lagged_profile`), as a car's lower level does, and the leader's
+    messages declare it (``V2VMessage.decel_lag_s``)."""
 
     constraints: ClassVar[Constraints] = {
+        "lag_s": OrNone(ACCEL_LAG),
         "initial_position_m": Interval(-MAX_POSITION_M, MAX_POSITION_M),
         "length_m": POSITIVE,
         "visible_from_s": NONNEGATIVE,
@@ -460,3 +467,32 @@ def _check_initial_states(scenario: Scenario) -> None:
                 f"Scenario.followers[{k}].initial_accel_mps2={f.initial_accel_mps2!r} is beyond the tyre limit "
                 f"mu·g = {limit:.3g} m/s² of the road under the vehicle at t = 0 (mu = {float(mu[k + 1]):.3g})"
             )
+
+
+def declarations(scenario: Scenario) -> list[tuple[float, float, bool]]:
+    """(braking limit [m/s²], lag [s], limit within −μ̂ g) each vehicle of ``scenario``
+    declares in its V2V messages (:class:`~cacc_mpc.channel.V2VMessage`; the leader first),
+    NaN where it cannot honestly declare one.
+
+    - The **braking limit** of a follower is the lowest command its controller may give
+      (``emergency_accel_min_mps2`` where the law has an emergency stage, else
+      ``accel_min_mps2``), within its plant's brake limit where the plant has one. A law with
+      an emergency stage (the MPC) bounds that command by its own −μ̂ g as well, so its limit
+      on this road is max(limit, −μ̂ g) at the time of each message (the third entry True).
+      An imposed leader declares none.
+    - The **lag** is the plant's first-order lag for a lag plant (its lower level is exactly
+      that, :class:`~cacc_mpc.plants.LagPlantConfig`); another plant's equivalent lag is only
+      identified, not a bound, and is not declared. The leader declares ``LeaderSpec.lag_s``.
+    """
+    lead = scenario.leader
+    out = [(math.nan, math.nan if lead.lag_s is None else float(lead.lag_s), False)]
+    for f in scenario.followers:
+        controller = f.controller
+        emergency_floor = getattr(controller, "emergency_accel_min_mps2", None)
+        floor = getattr(controller, "accel_min_mps2", math.nan) if emergency_floor is None else emergency_floor
+        plant_floor = getattr(f.plant, "accel_min_mps2", None)
+        if plant_floor is not None and math.isfinite(floor):
+            floor = max(floor, plant_floor)
+        lag = float(f.plant.lag_s) if isinstance(f.plant, LagPlantConfig) else math.nan
+        out.append((float(floor), lag, emergency_floor is not None))
+    return out

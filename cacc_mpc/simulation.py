@@ -43,6 +43,7 @@ solver, which says so by its method ``inject_solver_fault(active)``
 
 from __future__ import annotations
 
+import functools
 import math
 import operator
 import sys
@@ -53,6 +54,7 @@ from typing import Any, TextIO
 import numpy as np
 
 from .channel import V2VMessage, V2VNetwork
+from .constants import GRAVITY_MPS2
 from .controllers.base import (
     Command,
     Controller,
@@ -68,7 +70,7 @@ from .lane import NONE, Lane, steps_of
 from .leader import leader_trajectory
 from .plants import PlantGroups
 from .result import Collision, Recorder, Result
-from .scenario import Scenario, initial_positions_m
+from .scenario import Scenario, declarations, initial_positions_m
 from .sensors import SensorSuite
 from .streams import RandomStreams
 
@@ -212,7 +214,7 @@ class _Run:
 
         # the leader's trajectory, imposed exactly
         lead = scenario.leader
-        lead_x, lead_v, lead_a = leader_trajectory(lead.profile, lead.initial_position_m, self.time_s)
+        lead_x, lead_v, lead_a = leader_trajectory(lead.profile, lead.initial_position_m, self.time_s, lead.lag_s)
         self.lead_x, self.lead_v, self.lead_a = lead_x.tolist(), lead_v.tolist(), lead_a.tolist()
 
         # the state (rows x, v, a, command; column 0 the leader): x, v, a and cmd are views
@@ -378,14 +380,25 @@ class _Run:
         lane and keeps sending after it has left it)."""
         xl, vl, al, _ = self.lists
         entry = self.lane.entry_step
+        declared = self.declared
         for s in self.network.broadcasting(k):
             if k < entry[s]:
                 self.network.send(s, None)
             elif s == 0:
-                self.network.send(0, V2VMessage(0, t, xl[0], vl[0], al[0], al[0], self.length_list[0]))
+                lag = declared[0][1]
+                self.network.send(0, V2VMessage(0, t, xl[0], vl[0], al[0], al[0], self.length_list[0], None, NAN, lag))
             else:
                 hc = self.held[s - 1]
-                self.network.send(s, V2VMessage(s, t, xl[s], vl[s], al[s], hc.accel_mps2, self.length_list[s], hc.plan))
+                floor, lag, road_limited = declared[s]
+                limit = max(floor, -GRAVITY_MPS2 * self.sensors.mu_estimate_list()[s]) if road_limited else floor
+                msg = V2VMessage(s, t, xl[s], vl[s], al[s], hc.accel_mps2, self.length_list[s], hc.plan, limit, lag)
+                self.network.send(s, msg)
+
+    @functools.cached_property
+    def declared(self) -> list[tuple[float, float, bool]]:
+        """(braking limit [m/s²], lag [s], limit within −μ̂ g) of every vehicle's messages
+        (:func:`~cacc_mpc.scenario.declarations`)."""
+        return declarations(self.scenario)
 
     # 5. record --------------------------------------------------------------------------
     def record(self, k: int, t: float) -> None:

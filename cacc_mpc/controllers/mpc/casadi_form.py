@@ -51,9 +51,10 @@ class CasadiSolver:
             "t_d": opti.parameter(),
             "offset": opti.parameter(),  # d_q − d_min
             "v_pred": opti.parameter(n),
+            "credit": opti.parameter(n),  # the connected credit C_k of the predecessor's lag
         }
         a_d, b_d, e_d = (ca.DM(m) for m in (qp.a, qp.b, qp.e))
-        h, d_min, tau, beta = qp.time_gap_s, qp.standstill_gap_m, qp.lag_s, qp.speed_band_mps
+        h, d_min, tau, beta = qp.time_gap_s, qp.standstill_gap_m, qp.brake_lag_s, qp.speed_band_mps
         t_d, b_e, b_p = p["t_d"], p["b_e"], p["b_p"]
         opti.subject_to(x[:, 0] == p["x0"])
         eps_gap, eps_brake, eps_stand = eps[GAP_SLACK], eps[BRAKE_SLACK], eps[STAND_SLACK]
@@ -72,7 +73,8 @@ class CasadiSolver:
             w_next, w_bar = v_next + (t_d + tau) * acc_next, p["w_bar"][k]
             w_sq_bound = 2.0 * w_bar * w_next - w_bar**2 + beta**2
             stop = t_d * v_next + 0.5 * acc_next * t_d**2 + tau * w_next + w_sq_bound / (2.0 * b_e) + 0.5 * b_e * tau**2
-            opti.subject_to(gap - stop + p["v_pred"][k] ** 2 / (2.0 * b_p) >= d_min - eps_brake)
+            margin = gap - stop + p["v_pred"][k] ** 2 / (2.0 * b_p) + p["credit"][k]
+            opti.subject_to(margin >= d_min - eps_brake)
             cost += 0.5 * w.jerk * (du / qp.step_s) ** 2
             if k < n - 1:  # the last stage is in the terminal cost
                 cost += 0.5 * (w.spacing_error * e_next**2 + w.relative_speed * dv_next**2 + w.accel * acc_next**2)
@@ -108,6 +110,7 @@ class CasadiSolver:
             "t_d": qp.dead_time_s,
             "offset": qp.reference_offset,
             "v_pred": step.pred_speed_mps(qp.step_s),
+            "credit": np.zeros(qp.horizon) if step.pred_credit_m is None else step.pred_credit_m,
         }
         for name, value in values.items():
             opti.set_value(p[name], value)

@@ -5,11 +5,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, ClassVar
 
+from ...errors import ConfigError
 from ...validation import BOOLEAN, NONNEGATIVE, POSITIVE, Constraints, Instance, Integer, Interval, Options, OrNone
 from ..base import ControllerContext, register
 from ..prediction import EXTRAPOLATIONS
 from ..settings import CruiseSettings, SpacingSettings, V2VSettings
-from .model import CondensedQP, Weights
+from .connected import credit_rate_mps2, lag_credit_m
+from .model import CondensedQP, Weights, stopping_distance_m
 
 if TYPE_CHECKING:
     from collections.abc import Callable
@@ -86,6 +88,9 @@ class MPCConfig(CruiseSettings, V2VSettings, SpacingSettings):
         "dead_time_s",
         "jerk_relaxation_mps3",
         "emergency",
+        "lag_credit_m",
+        "exposure_m",
+        "credit_withdrawn",
     )
     time_gap_s: float = 0.6
     sample_period_s: float = 0.1
@@ -212,6 +217,37 @@ class MPCConfig(CruiseSettings, V2VSettings, SpacingSettings):
     """τ̂ [s], the lower-level lag of the MPC's prediction model; None: the plant's nominal lag
     (``ControllerContext.lag_s``). Set it to study a model mismatch (a plant slower or faster
     than the model the MPC plans with)."""
+    model_lag_max_s: float | None = None
+    """τ_e [s], the upper end of the lag interval [τ̂, τ_e] the braking rows and the planning
+    gap take for the ego's own slowest stop (the prediction model keeps τ̂); None: 1.2 τ̂.
+    A lower level's lag is identified from step responses and varies with speed, gear and
+    load; 20 % covers the spread of a lag identified on one car across its operating points
+    (the detailed plant's identified lag: :func:`cacc_mpc.plants.identify_lag`) and costs
+    (τ_e − τ̂)·v of gap (0.1 s at τ̂ = 0.5 s). A plant slower than τ_e is outside what the
+    rows guarantee."""
+    v2v_credit: bool = True
+    """Credit the predecessor's declared lag and braking limit in the braking rows
+    (:mod:`.connected`) while its message agrees with the radar, and plan on the gap those
+    connected rows need (:func:`connected_time_gap_s`). False: the rows of the second
+    iteration (a lag-free predecessor at μ̂ g) and the radar-only planning gap always."""
+    v2v_speed_tolerance_mps: float = 0.6
+    """How far the message's speed, carried to now, may differ from the radar's v + Ṙ before
+    the credit is withdrawn [m/s]: three standard deviations of an ordinary automotive
+    radar's range-rate noise (σ ≈ 0.2 m/s), on top of what the predecessor may have changed
+    since sending (:func:`~.connected.message_disagrees`)."""
+    v2v_accel_tolerance_mps2: float = 3.0
+    """How much harder than the message allows the radar may measure the predecessor braking
+    before the credit is withdrawn [m/s²]: about two standard deviations of the three-sample
+    slope of v + Ṙ at σ_Ṙ = 0.2 m/s (7σ/s ≈ 1.4 m/s²)."""
+    credit_release_rate_mps: float = 1.0
+    """When the honest credit shrinks (an ageing message, an outage) the credit the rows use
+    falls at most this fast [m/s], so that the car opens its gap at a comfortable rate instead
+    of an emergency braking; the honest shortfall meanwhile is the exposure (diagnostic
+    ``exposure_m``). A withdrawn credit (the radar contradicts the message) goes at once."""
+    connected_age_allowance_s: float = 0.1
+    """The message age δ the connected planning gap allows for [s]: one broadcast period
+    (10 Hz CAM, ETSI EN 302 637-2); with a 5G latency of tens of ms the newest message is
+    mostly younger. Older messages shrink the credit and the rows hold the car back."""
     casadi_solver: str = "ipopt"
     """CasADi plugin for ``backend="casadi"`` (``"ipopt"`` or a conic plugin such as
     ``"qpoases"``, ``"osqp"``)."""
@@ -238,6 +274,12 @@ class MPCConfig(CruiseSettings, V2VSettings, SpacingSettings):
         "linearisation_band_mps": POSITIVE,
         "degraded_time_gap_s": OrNone(POSITIVE),
         "model_lag_s": OrNone(POSITIVE),
+        "model_lag_max_s": OrNone(POSITIVE),
+        "v2v_credit": BOOLEAN,
+        "v2v_speed_tolerance_mps": POSITIVE,
+        "v2v_accel_tolerance_mps2": POSITIVE,
+        "credit_release_rate_mps": POSITIVE,
+        "connected_age_allowance_s": NONNEGATIVE,
         "keep_safe_gap": BOOLEAN,
         "message_age_margin": BOOLEAN,
         "preview_max_age_s": Interval(low="max_message_age_s", reason="at least max_message_age_s"),
@@ -258,15 +300,21 @@ class MPCConfig(CruiseSettings, V2VSettings, SpacingSettings):
     def string_transfer_function(self, lag_s: float, delay_s: float) -> FrequencyResponse:
         """The sampled-data Γ of the MPC's unconstrained law at the time gap it plans on
         (:class:`~cacc_mpc.controllers.mpc.linear.SampledStringResponse`)."""
-        return _IMPLEMENTATION["string_response"](planning_config(self, lag_s), lag_s, delay_s)
+        return _IMPLEMENTATION["string_response"](connected_config(self, lag_s), lag_s, delay_s)
 
     def equilibrium_gap_m(self, speed_mps: float, lag_s: float = 0.5) -> float:
         """The gap the MPC settles at behind a predecessor at constant ``speed_mps`` on a dry
-        road (b_e = |a_e|), its plant's lag ``lag_s``: d_q + h_q v [m]."""
+        road (b_e = |a_e|), its plant's lag ``lag_s``. With ``v2v_credit`` (a connected
+        predecessor declaring the same lag, messages ``connected_age_allowance_s`` old): the
+        larger of d_min + h_c v (:func:`connected_time_gap_s`) and what the connected rows need
+        there (:func:`connected_rows_gap_m`); else d_q + h_q v [m]."""
+        if self.v2v_credit and self.keep_safe_gap:
+            h_c = connected_time_gap_s(self, lag_s)
+            return max(self.standstill_gap_m + h_c * speed_mps, connected_rows_gap_m(self, speed_mps, lag_s))
         h_q = planning_time_gap_s(self, lag_s)
         if not self.keep_safe_gap:
             return self.standstill_gap_m + h_q * speed_mps
-        tau, b = model_lag_of(self, lag_s), abs(self.emergency_accel_min_mps2)
+        tau, b = model_lag_max_of(self, lag_s), abs(self.emergency_accel_min_mps2)
         beta = self.linearisation_band_mps
         offset = 0.5 * b * tau * tau + beta * beta / (2.0 * b) + SAFE_STANDSTILL_MARGIN_M
         return self.standstill_gap_m + offset + h_q * speed_mps
@@ -298,6 +346,24 @@ def model_lag_of(config: MPCConfig, plant_lag_s: float) -> float:
     return plant_lag_s if config.model_lag_s is None else config.model_lag_s
 
 
+LAG_INTERVAL_FACTOR = 1.2
+"""τ_e = this × τ̂ when ``model_lag_max_s`` is None (see that field)."""
+
+
+def model_lag_max_of(config: MPCConfig, plant_lag_s: float) -> float:
+    """τ_e, the upper end of the lag interval: ``model_lag_max_s`` or 1.2 τ̂; a
+    :class:`~cacc_mpc.errors.ConfigError` when it is below τ̂."""
+    tau = model_lag_of(config, plant_lag_s)
+    if config.model_lag_max_s is None:
+        return LAG_INTERVAL_FACTOR * tau
+    if config.model_lag_max_s < tau:
+        raise ConfigError(
+            f"MPCConfig.model_lag_max_s={config.model_lag_max_s!r} is below the model's lag {tau!r} s "
+            "(the upper end of the lag interval [model_lag_s, model_lag_max_s])"
+        )
+    return float(config.model_lag_max_s)
+
+
 SAFE_GAP_MARGIN_S = 0.1
 """Added to the planning time gap h_q [s] (:attr:`MPCConfig.keep_safe_gap`)."""
 SAFE_STANDSTILL_MARGIN_M = 0.5
@@ -312,7 +378,56 @@ def planning_time_gap_s(config: MPCConfig, plant_lag_s: float) -> float:
     ramp_s = config.brake_rise_time_s * (1.0 + max(config.accel_max_mps2, 0.0) / brake)
     age_allowance = config.sample_period_s if config.message_age_margin else 0.0
     dead_time = config.reaction_time_s + age_allowance + 0.5 * ramp_s
-    return max(config.time_gap_s, model_lag_of(config, plant_lag_s) + dead_time + SAFE_GAP_MARGIN_S)
+    return max(config.time_gap_s, model_lag_max_of(config, plant_lag_s) + dead_time + SAFE_GAP_MARGIN_S)
+
+
+def connected_time_gap_s(config: MPCConfig, plant_lag_s: float) -> float:
+    """h_c, the time gap the MPC plans on with a fresh, trusted message [s]:
+    max(h, t_d + δ_a + (τ_e − τ̂) + 0.1 s) with t_d = t_r + ½ t_rise (1 + a_max/|a_e|) the
+    rows' dead time, δ_a = ``connected_age_allowance_s`` and τ_e − τ̂ the lag interval's width.
+
+    Behind a predecessor declaring the ego's lag τ̂ the rows need about
+    R − d_min ≥ (t_d + δ)·v + (τ_e − τ̂)·v + ½ b_e τ_e² + ½ b_p τ̂² + β²/(2 b_e) in steady
+    following (:mod:`.connected`: the lag delays the predecessor's stop as it delays the ego's,
+    and a message δ old shrinks that credit by about δ·v); the constant ≈ 3 m is left to the
+    rows (they hold the car back below ≈ 10 m/s at h = 0.6 s), so that the gap follows h
+    where h is enough (0.42 s at the defaults). ``v2v_credit`` False: the radar-only gap."""
+    if not config.v2v_credit or not config.keep_safe_gap:
+        return planning_time_gap_s(config, plant_lag_s)
+    brake = abs(config.emergency_accel_min_mps2)
+    ramp_s = config.brake_rise_time_s * (1.0 + max(config.accel_max_mps2, 0.0) / brake)
+    dead_time = config.reaction_time_s + 0.5 * ramp_s + config.connected_age_allowance_s
+    width = model_lag_max_of(config, plant_lag_s) - model_lag_of(config, plant_lag_s)
+    return max(config.time_gap_s, dead_time + width + SAFE_GAP_MARGIN_S)
+
+
+def connected_rows_gap_m(config: MPCConfig, speed_mps: float, plant_lag_s: float) -> float:
+    """The gap [m] the connected braking rows need in steady following at ``speed_mps`` on a
+    dry road behind a predecessor declaring the ego's lag τ̂ and braking b = |a_e|, its
+    message ``connected_age_allowance_s`` old: d_min + D_e(v, 0) − v²/(2b) − C(v) + β²/(2b),
+    D_e with the rows' dead time and τ_e (:func:`~.model.stopping_distance_m`), C the lag
+    credit (:func:`~.connected.lag_credit_m`), plus :data:`SAFE_STANDSTILL_MARGIN_M`."""
+    b = abs(config.emergency_accel_min_mps2)
+    ramp_s = config.brake_rise_time_s * (1.0 + max(config.accel_max_mps2, 0.0) / b)
+    dead_time = config.reaction_time_s + 0.5 * ramp_s
+    tau, tau_e, beta = model_lag_of(config, plant_lag_s), model_lag_max_of(config, plant_lag_s), config.linearisation_band_mps
+    stop = float(stopping_distance_m(speed_mps, 0.0, dead_time, tau_e, b))
+    rate = credit_rate_mps2(0.0, config.connected_age_allowance_s, tau, b)
+    credit = float(lag_credit_m(speed_mps, rate, tau, b))
+    need = stop - speed_mps * speed_mps / (2.0 * b) - credit + beta * beta / (2.0 * b)
+    return config.standstill_gap_m + need + SAFE_STANDSTILL_MARGIN_M
+
+
+def connected_config(config: MPCConfig, plant_lag_s: float) -> MPCConfig:
+    """``config`` as the MPC plans with a trusted message: the time gap of
+    :func:`connected_time_gap_s`, e measured from d_min + h_c v (its QP is built without the
+    planning offset, ``reference_offset=False``); ``v2v_credit`` False: :func:`planning_config`."""
+    if not config.v2v_credit or not config.keep_safe_gap:
+        return planning_config(config, plant_lag_s)
+    planned = config.replace(time_gap_s=connected_time_gap_s(config, plant_lag_s))
+    if not isinstance(planned, MPCConfig):  # replace keeps the class; for the type checker
+        raise TypeError(type(planned).__name__)
+    return planned
 
 
 def planning_config(config: MPCConfig, plant_lag_s: float) -> MPCConfig:
@@ -323,9 +438,12 @@ def planning_config(config: MPCConfig, plant_lag_s: float) -> MPCConfig:
     return planned
 
 
-def build_qp(config: MPCConfig, lag_s: float) -> CondensedQP:
+def build_qp(config: MPCConfig, lag_s: float, *, reference_offset: bool | None = None) -> CondensedQP:
     """The condensed QP of ``config`` for a vehicle with lower-level lag ``lag_s`` (the
-    model's lag wins when ``config.model_lag_s`` is set)."""
+    model's lag wins when ``config.model_lag_s`` is set); its braking rows take the lag
+    interval's upper end (:func:`model_lag_max_of`). ``reference_offset``: measure e from
+    d_q + h v (True) or d_min + h v (False); None: ``config.keep_safe_gap``."""
+    offset = config.keep_safe_gap if reference_offset is None else reference_offset
     return CondensedQP(
         time_gap_s=config.time_gap_s,
         lag_s=model_lag_of(config, lag_s),
@@ -335,5 +453,6 @@ def build_qp(config: MPCConfig, lag_s: float) -> CondensedQP:
         standstill_gap_m=config.standstill_gap_m,
         reaction_time_s=config.reaction_time_s,
         speed_band_mps=config.linearisation_band_mps,
-        reference_margin_m=SAFE_STANDSTILL_MARGIN_M if config.keep_safe_gap else None,
+        reference_margin_m=SAFE_STANDSTILL_MARGIN_M if offset else None,
+        brake_lag_s=model_lag_max_of(config, lag_s),
     )

@@ -96,7 +96,8 @@ from ...constants import GRAVITY_MPS2, grip_accel_limits_mps2
 from ..base import Command, ControllerContext, Mode, Observation, SolverStatus, clip
 from ..degraded import RADAR_HELD, RADAR_MEASURED, TARGET_LOST_COAST_S, RadarHold
 from ..prediction import Plan, message_is_fresh, preview_accel_mps2, stop_at_standstill
-from .config import MPCConfig, build_qp, model_lag_of, planning_config
+from .config import MPCConfig, build_qp, connected_config, model_lag_max_of, model_lag_of, planning_config
+from .connected import declared_brake_mps2, declared_lag_s, lag_credit_m, message_disagrees
 from .config import weights_of as weights_of  # re-exported: it moved to the config with build_qp
 from .linear import LinearMPCLaw, law_of
 from .model import FAILED_SLACKS, CondensedQP, StepData, stopping_distance_m
@@ -108,6 +109,9 @@ EMERGENCY_GRIP_SHARE = 0.5
 that is below ``emergency_decel_mps2`` (at μ = 0.2 full braking is 1.96 m/s²: an absolute
 2 m/s² would never see it)."""
 """A previous solve that needed more slack than this [m] marks an emergency (wider jerk)."""
+DISTRUST_HOLD_S = 1.0
+"""After the radar contradicted the predecessor's message, its messages get no credit for this
+long [s] (ten messages at 10 Hz): a lying sender is not trusted again at its next message."""
 MAX_FALLBACK_STEPS = 10
 """A previous plan older than this many samples is not reused as a fallback (1 s at 10 Hz)."""
 
@@ -239,14 +243,19 @@ class MPCController:
         self.sample_period_s = config.sample_period_s
         self.lag_s = context.lag_s
         self.model_lag_s = model_lag_of(config, context.lag_s)
-        """τ̂ of the prediction model and the braking rows."""
+        """τ̂ of the prediction model."""
+        self.brake_lag_s = model_lag_max_of(config, context.lag_s)
+        """τ_e, the upper end of the lag interval: the ego's slowest stop in the braking rows."""
         planned = planning_config(config, context.lag_s)
         degraded_gap = max(planned.time_gap_s, config.degraded_time_gap_s or planned.time_gap_s)
         radar_only = planned.replace(time_gap_s=degraded_gap)
         if not isinstance(radar_only, MPCConfig):  # replace keeps the class; for the type checker
             raise TypeError(type(radar_only).__name__)
-        self._configs: dict[bool, MPCConfig] = {True: planned, False: radar_only}
-        """The MPC with V2V (True) and without (False, radar only at the larger gap)."""
+        self._credit_mode = config.v2v_credit and config.keep_safe_gap
+        """The connected rows and their planning gap are in use (:mod:`.connected`)."""
+        self._configs: dict[bool, MPCConfig] = {True: connected_config(config, context.lag_s), False: radar_only}
+        """The MPC with a trusted message (True: the connected gap, or the planning gap without
+        ``v2v_credit``) and without (False, radar only at the larger gap)."""
         self._lead_shift = max(0, round(context.lag_s / config.sample_period_s))
         self.reset()
 
@@ -273,6 +282,15 @@ class MPCController:
         self._radar_track: list[tuple[float, float]] = []
         """(time [s], v + Ṙ [m/s]) of the last measured radar samples of the current target."""
         self._radar_track_target = -1
+        self._credit_in_force_m = 0.0
+        """The credit the rows used at the last step now [m] (it falls at most at
+        ``credit_release_rate_mps``)."""
+        self._distrust_until_s = -math.inf
+        """Until when the radar's contradiction of the predecessor's messages withholds credit."""
+        self._reference_shift_m = 0.0
+        """Extra gap [m] added to the QP's reference, moved to 0 at ``credit_release_rate_mps``:
+        a switch between the connected and the radar-only gap is a ramp, not a step."""
+        self._last_connected: bool | None = None
         self._emergency_pred_accel_mps2 = 0.0
         """The hardest braking the radar measured in the current untrusted emergency [m/s²]."""
         self.last_inputs: np.ndarray | None = None
@@ -289,10 +307,58 @@ class MPCController:
     def _workspace(self, connected: bool) -> tuple[CondensedQP, QPSolver, LinearMPCLaw]:
         """QP, solver and linear law for the connected or the radar-only gap, built on first use."""
         c = self._configs[connected]
-        if c.time_gap_s not in self._workspaces:
-            qp = build_qp(c, self.lag_s)
-            self._workspaces[c.time_gap_s] = (qp, make_solver(c.solver, c.backend, c.casadi_solver, qp), law_of(qp))
-        return self._workspaces[c.time_gap_s]
+        if connected not in self._workspaces:
+            offset = False if (connected and self._credit_mode) else None
+            qp = build_qp(c, self.lag_s, reference_offset=offset)
+            self._workspaces[connected] = (qp, make_solver(c.solver, c.backend, c.casadi_solver, qp), law_of(qp))
+        return self._workspaces[connected]
+
+    def _credit(
+        self,
+        observation: Observation,
+        preview: np.ndarray,
+        pred_speed_mps: float,
+        pred_accel_mps2: float,
+        pred_brake_mps2: float,
+        accel_max_mps2: float,
+    ) -> tuple[float, np.ndarray | None, float, bool]:
+        """(honest credit now [m], honest credit of braking rows 1 … N [m] or None, the lag
+        credited τ_c [s], withdrawn) from the predecessor's newest message (:mod:`.connected`).
+
+        No credit without ``v2v_credit``, without a message young enough for the preview, or
+        without a declared lag; none while the radar contradicts the messages (and for
+        :data:`DISTRUST_HOLD_S` after)."""
+        c, t = self.config, observation.time_s
+        msg = observation.preceding_msg
+        if not self._credit_mode or msg is None or not message_is_fresh(msg, t, c.preview_max_age_s):
+            return 0.0, None, 0.0, False
+        tau = min(declared_lag_s(msg), self.brake_lag_s)
+        if tau <= 0.0:
+            return 0.0, None, 0.0, False
+        reason = message_disagrees(
+            msg,
+            t,
+            pred_speed_mps,
+            pred_accel_mps2,
+            pred_brake_mps2=pred_brake_mps2,
+            lag_s=declared_lag_s(msg),
+            accel_max_mps2=accel_max_mps2,
+            speed_tolerance_mps=c.v2v_speed_tolerance_mps,
+            accel_tolerance_mps2=c.v2v_accel_tolerance_mps2,
+        )
+        if reason:
+            self._distrust_until_s = t + DISTRUST_HOLD_S
+        if t < self._distrust_until_s:
+            return 0.0, None, tau, True
+        age = max(t - msg.send_time_s, 0.0)
+        decay = math.exp(-age / tau)
+        now = float(lag_credit_m(pred_speed_mps, max(msg.accel_mps2 + pred_brake_mps2, 0.0) * decay, tau, pred_brake_mps2))
+        ahead = np.empty_like(preview)  # a_p at x_1 … x_N
+        ahead[:-1], ahead[-1] = preview[1:], preview[-1]
+        rates = np.maximum(ahead + pred_brake_mps2, 0.0) * decay
+        speeds = np.maximum(pred_speed_mps + self.sample_period_s * np.cumsum(preview), 0.0)
+        rows = lag_credit_m(speeds, rates, tau, pred_brake_mps2)
+        return now, np.asarray(rows, dtype=float), tau, False
 
     def _preview(self, observation: Observation) -> tuple[np.ndarray, bool, float]:
         """(preview, V2V in use, age of the predecessor's message [s], 0 without one).
@@ -346,7 +412,7 @@ class MPCController:
         sample, stays within ±β of them; else that shifted plan (the current w without one)."""
         plan = self._plan_points
         if plan is None:
-            w0 = state[2] + (dead_time_s + self.model_lag_s) * state[3]
+            w0 = state[2] + (dead_time_s + self.brake_lag_s) * state[3]
             shifted = np.full(qp.horizon, w0)
         else:
             shifted = np.concatenate([plan[1:], plan[-1:]])
@@ -379,12 +445,24 @@ class MPCController:
         trusted = connected and message_age <= c.max_message_age_s  # else a degraded link: radar decides
         age = message_age if c.message_age_margin else 0.0
         pred_accel = self._radar_pred_accel_mps2(observation.time_s, v + rdot, observation.target_id, radar_held)
-        qp, solver, law = self._workspace(trusted)
+        # the predecessor's braking: the largest of μ̂ g, the ego's own limit and its declared one
+        b_e = -a_e
+        b_p = max(mu * GRAVITY_MPS2, b_e, declared_brake_mps2(observation.preceding_msg))
+        credit_now, credit_rows, _, withdrawn = self._credit(observation, preview, v + rdot, pred_accel, b_p, a_hi)
+        # the credit in force falls at most at the release rate (withdrawn: at once)
+        force = 0.0 if withdrawn else max(credit_now, self._credit_in_force_m - c.credit_release_rate_mps * ts)
+        self._credit_in_force_m = force
+        bonus = force - credit_now
+        if credit_rows is not None:
+            rows_credit: np.ndarray | None = credit_rows + bonus
+        else:
+            rows_credit = np.full(c.horizon, bonus) if bonus > 0.0 else None
+        use_connected = (trusted and credit_rows is not None) if self._credit_mode else trusted
+        qp, solver, law = self._workspace(use_connected)
         self.qp = qp
-        b_e, b_p = -a_e, max(mu * GRAVITY_MPS2, -a_e)
         dead_time = self._dead_time_s(a_hi, b_e)
-        tau = self.model_lag_s
-        margin = stopping_margin_m(  # what the radar sees now: no message age in its dead time
+        tau = self.brake_lag_s
+        margin = force + stopping_margin_m(  # what the radar sees now: no message age in its dead time
             r,
             v,
             a,
@@ -395,6 +473,7 @@ class MPCController:
             pred_decel_mps2=b_p,
             standstill_gap_m=c.standstill_gap_m,
         )
+        exposure = max(0.0, bonus - margin)  # the honest margin is margin − bonus: its shortfall
         # the braking ahead: the trusted preview's lowest sample, else what the radar measures now
         preview_min = float(preview.min()) if trusted else (min(pred_accel, 0.0) if math.isfinite(pred_accel) else 0.0)
         closing_decel = min(preview_min, 0.0) - (rdot * rdot if rdot < 0.0 else 0.0) / (
@@ -421,10 +500,28 @@ class MPCController:
             u_applied, (a_e if emergency else a_lo, a_hi), (j_lo, j_hi), ts, grip_min
         )
         reference_gap = c.standstill_gap_m + qp.reference_offset_m(b_e) + qp.time_gap_s * v
-        state = np.array([r - reference_gap, rdot, v, a])
+        if self._last_connected is not None and use_connected != self._last_connected:
+            old, _, _ = self._workspace(self._last_connected)  # the reference is continuous across the switch
+            self._reference_shift_m += c.standstill_gap_m + old.reference_offset_m(b_e) + old.time_gap_s * v - reference_gap
+        self._last_connected = use_connected
+        shift, step_m = self._reference_shift_m, c.credit_release_rate_mps * ts
+        shift = max(shift - step_m, 0.0) if shift > 0.0 else min(shift + step_m, 0.0)
+        self._reference_shift_m = shift
+        state = np.array([r - reference_gap - shift, rdot, v, a])
         points = self._points(qp, state, dead_time)
         data = StepData(
-            state, preview, u_start, (lo, hi), (j_lo, j_hi), float(points[0]), b_e, points, b_p, dead_time, age
+            state=state,
+            preview_mps2=preview,
+            previous_cmd_mps2=u_start,
+            accel_bounds_mps2=(lo, hi),
+            jerk_bounds_mps3=(j_lo, j_hi),
+            linear_speed_mps=float(points[0]),
+            brake_decel_mps2=b_e,
+            linear_points_mps=points,
+            pred_brake_decel_mps2=b_p,
+            dead_time_s=dead_time,
+            message_age_s=age,
+            pred_credit_m=rows_credit,
         )
         rebuilt = qp.update(data)
         self.n_matrix_builds += rebuilt
@@ -497,6 +594,9 @@ class MPCController:
                 dead_time + age,
                 relaxation,
                 float(emergency),
+                force,
+                exposure,
+                float(withdrawn),
             ),
         )
 
@@ -521,7 +621,8 @@ class MPCController:
         decay = np.exp(-ts * np.arange(1, c.horizon + 1) / self.model_lag_s)
         plan = Plan(observation.time_s, ts, (a, *(u + (a - u) * decay).tolist()))
         nan = math.nan
-        return Command(u, Mode.SPEED, plan=plan, diagnostics=(nan, nan, nan, nan, nan, nan, nan, relaxation, 0.0))
+        diagnostics = (nan, nan, nan, nan, nan, nan, nan, relaxation, 0.0, nan, nan, 0.0)
+        return Command(u, Mode.SPEED, plan=plan, diagnostics=diagnostics)
 
     def _fallback_inputs(
         self,

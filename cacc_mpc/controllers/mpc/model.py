@@ -235,6 +235,11 @@ class StepData(NamedTuple):
     """δ [s], the age of the V2V message the preview comes from: the braking rows' dead time
     is t_d + δ, its extra stopping distance bounded per row on the right-hand side
     (:meth:`CondensedQP.age_margin_m`), so the matrix does not change with it."""
+    pred_credit_m: np.ndarray | None = None
+    """C_k ≥ 0 [m], k = 1 … N: the distance the predecessor's fastest stop from row k covers
+    beyond v_p,k²/(2 b_p) because its deceleration builds up through a declared lag (the
+    connected credit, :func:`lag_credit_m`); added to braking row k's margin on its
+    right-hand side (the matrix does not change with it). None: no credit (radar only)."""
 
     def pred_speed_mps(self, step_s: float) -> np.ndarray:
         """v_p,k = max(v + Δv + T_s Σ_{j≤k} a_p,j, 0), the predecessor's speed at x_{k+1}."""
@@ -285,8 +290,12 @@ class CondensedQP:
         reaction_time_s: float,
         speed_band_mps: float,
         reference_margin_m: float | None = None,
+        brake_lag_s: float | None = None,
     ) -> None:
         n = horizon
+        self.brake_lag_s = lag_s if brake_lag_s is None else brake_lag_s
+        """τ_e of the braking rows [s]: the ego's slowest stop takes the upper end of its lag
+        interval (``MPCConfig.model_lag_max_s``); the prediction model keeps ``lag_s``."""
         self.reference_margin_m = reference_margin_m
         """None: e is measured from d_min + h v; a number: from the planning standstill gap
         d_q = d_min + ½ b_e τ² + β²/(2 b_e) + this (:meth:`reference_offset_m`)."""
@@ -401,7 +410,8 @@ class CondensedQP:
         self._jerk_step = (-INF, INF)
         self._stale = False
         self._age_margin: np.ndarray | None = None
-        """:meth:`age_margin_m` of the current step, None without a message age."""
+        """:meth:`age_margin_m` minus the connected credit of the current step (what the
+        braking rows' lower bounds move by) [m], None without either."""
         self._zeros = np.zeros(n)
         self.linear_points_mps = np.full(n, np.nan)
         """w̄_1 … w̄_N of the braking rows in force."""
@@ -423,7 +433,7 @@ class CondensedQP:
         if self.reference_margin_m is None:
             return 0.0
         b, beta = brake_decel_mps2, self.speed_band_mps
-        return 0.5 * b * self.lag_s * self.lag_s + beta * beta / (2.0 * b) + self.reference_margin_m
+        return 0.5 * b * self.brake_lag_s * self.brake_lag_s + beta * beta / (2.0 * b) + self.reference_margin_m
 
     @property
     def linear_speed_mps(self) -> float:
@@ -457,7 +467,7 @@ class CondensedQP:
         b_p = b_e if pred_brake_decel_mps2 is None else pred_brake_decel_mps2
         t_d = self.reaction_time_s if dead_time_s is None else dead_time_s
         points = np.broadcast_to(np.asarray(speed_mps, dtype=float), (n,)).copy()
-        tau, beta = self.lag_s, self.speed_band_mps
+        tau, beta = self.brake_lag_s, self.speed_band_mps
         s = tau + points / b_e
         coef_v = self.time_gap_s - t_d - s
         coef_a = -(0.5 * t_d * t_d + (t_d + tau) * s)
@@ -492,7 +502,7 @@ class CondensedQP:
     def update(self, step: StepData) -> bool:
         """Make ``step`` the current step (the braking rows rebuilt if its operating point is
         not the one in force); True when the constraint matrix changed."""
-        state, preview, u_prev, accel, jerk, _, decel, points, pred_decel, dead_time, age = step
+        state, preview, u_prev, accel, jerk, _, decel, points, pred_decel, dead_time, age, credit = step
         points = step.points(self.horizon)
         pred_decel = decel if pred_decel is None else pred_decel
         dead_time = self.reaction_time_s if dead_time is None else dead_time
@@ -510,7 +520,10 @@ class CondensedQP:
         p[:N_STATES] = state
         p[N_STATES:-2] = preview
         p[-2] = u_prev
-        self._age_margin = self.age_margin_m(age, accel[1]) if age > 0.0 else None
+        shift = self.age_margin_m(age, accel[1]) if age > 0.0 else None
+        if credit is not None:
+            shift = -credit if shift is None else shift - credit
+        self._age_margin = shift
         self.step = step
         self._stale = True
         return rebuilt
@@ -560,6 +573,7 @@ class CondensedQP:
                 self.pred_brake_decel_mps2,
                 self.dead_time_s,
                 self.step.message_age_s,
+                self.step.pred_credit_m,
             )
         )
 
@@ -638,6 +652,8 @@ class CondensedQP:
         rhs = self.brake_const_m - self.reference_offset - speeds * speeds / (2.0 * self.pred_brake_decel_mps2)
         if step.message_age_s > 0.0:
             rhs = rhs + self.age_margin_m(step.message_age_s, step.accel_bounds_mps2[1])
+        if step.pred_credit_m is not None:
+            rhs = rhs - step.pred_credit_m
         return rhs
 
     @property
@@ -674,15 +690,16 @@ class CondensedQP:
         vp = np.maximum(state[DV_] + state[V_] + self.step_s * np.cumsum(preview_mps2), 0.0)
         gap_minus_dmin = x[:, E_] + self.time_gap_s * v
         dead_time = self.dead_time_s + self.step.message_age_s
-        stop = stopping_distance_m(v, a, dead_time, self.lag_s, self.brake_decel_mps2)
-        return gap_minus_dmin - stop + vp * vp / (2.0 * self.pred_brake_decel_mps2)
+        stop = stopping_distance_m(v, a, dead_time, self.brake_lag_s, self.brake_decel_mps2)
+        credit = 0.0 if self.step.pred_credit_m is None else self.step.pred_credit_m
+        return gap_minus_dmin - stop + vp * vp / (2.0 * self.pred_brake_decel_mps2) + credit
 
     def plan_points_mps(self, state: np.ndarray, inputs: np.ndarray) -> np.ndarray:
         """w_1 … w_N = v_k + (t_d + τ) a_k of the plan U (the braking rows' variable)."""
         return (
             self._phi_v @ state
             + self._gamma_v @ inputs
-            + (self.dead_time_s + self.lag_s) * (self._phi_a @ state + self._gamma_a @ inputs)
+            + (self.dead_time_s + self.brake_lag_s) * (self._phi_a @ state + self._gamma_a @ inputs)
         )
 
 
