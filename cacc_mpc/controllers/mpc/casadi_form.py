@@ -49,7 +49,7 @@ class CasadiSolver:
             "b_e": opti.parameter(),
             "b_p": opti.parameter(),
             "t_d": opti.parameter(),
-            "offset": opti.parameter(),  # d_q − d_min
+            "offset": opti.parameter(),  # d_q − d_min, plus the step's reference shift
             "v_pred": opti.parameter(n),
             "credit": opti.parameter(n),  # the connected credit C_k of the predecessor's lag
         }
@@ -108,7 +108,7 @@ class CasadiSolver:
             "b_e": qp.brake_decel_mps2,
             "b_p": qp.pred_brake_decel_mps2,
             "t_d": qp.dead_time_s,
-            "offset": qp.reference_offset,
+            "offset": qp.reference_offset + step.reference_shift_m,
             "v_pred": step.pred_speed_mps(qp.step_s),
             "credit": np.zeros(qp.horizon) if step.pred_credit_m is None else step.pred_credit_m,
         }

@@ -169,18 +169,19 @@ def worst_case_min_gap_m(
     the predecessor commands −b_p from now through its lag τ_p (0: a step), the ego keeps
     its acceleration for t_d, then commands −b_e through its lag τ_e. Neither reverses. The
     reference the braking rows are checked against (exact lag solutions per step)."""
-    r, ve, ae, vp, ap, t = gap_m, speed_mps, accel_mps2, max(pred_speed_mps, 0.0), pred_accel_mps2, 0.0
+    r, ve, ae, vp, ap = gap_m, speed_mps, accel_mps2, max(pred_speed_mps, 0.0), pred_accel_mps2
+    dead_steps, k = round(dead_time_s / step_s), 0
     decay_p = math.exp(-step_s / pred_lag_s) if pred_lag_s > 0.0 else 0.0
     decay_e = math.exp(-step_s / lag_s) if lag_s > 0.0 else 0.0
     smallest = r
     while ve > 0.0 or vp > 0.0:
         ap_next = -pred_decel_mps2 + (ap + pred_decel_mps2) * decay_p if vp > 0.0 else 0.0
-        ae_next = ae if t + step_s <= dead_time_s else -decel_mps2 + (ae + decel_mps2) * decay_e
+        ae_next = ae if k < dead_steps else -decel_mps2 + (ae + decel_mps2) * decay_e
         vp_next = max(vp + 0.5 * (ap + ap_next) * step_s, 0.0) if vp > 0.0 else 0.0
         ve_next = max(ve + 0.5 * (ae + ae_next) * step_s, 0.0) if ve > 0.0 else 0.0
         r += 0.5 * ((vp - ve) + (vp_next - ve_next)) * step_s
         smallest = min(smallest, r)
-        ap, ae, vp, ve, t = ap_next, ae_next, vp_next, ve_next, t + step_s
-        if t > 600.0:  # a car that never stops (b ≤ 0) is refused above; this is a guard
+        ap, ae, vp, ve, k = ap_next, ae_next, vp_next, ve_next, k + 1
+        if k * step_s > 600.0:  # a car that never stops (b ≤ 0): a guard
             break
     return smallest

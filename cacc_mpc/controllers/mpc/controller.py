@@ -282,9 +282,12 @@ class MPCController:
         self._radar_track: list[tuple[float, float]] = []
         """(time [s], v + Ṙ [m/s]) of the last measured radar samples of the current target."""
         self._radar_track_target = -1
-        self._credit_in_force_m = 0.0
-        """The credit the rows used at the last step now [m] (it falls at most at
-        ``credit_release_rate_mps``)."""
+        self._credit_in_force_m: float | None = None
+        """The credit the rows used at the last step [m] (it falls at most at
+        ``credit_release_rate_mps``). None before the first step, which starts it at the
+        credit of a fresh message from a predecessor with the ego's own lag: a run starts in
+        steady following at the gap a connected car keeps, and its first message arrives
+        within one broadcast period (a real car reaches that gap only while connected)."""
         self._distrust_until_s = -math.inf
         """Until when the radar's contradiction of the predecessor's messages withholds credit."""
         self._reference_shift_m = 0.0
@@ -449,6 +452,8 @@ class MPCController:
         b_e = -a_e
         b_p = max(mu * GRAVITY_MPS2, b_e, declared_brake_mps2(observation.preceding_msg))
         credit_now, credit_rows, _, withdrawn = self._credit(observation, preview, v + rdot, pred_accel, b_p, a_hi)
+        if self._credit_in_force_m is None:  # the first step: a run starts in steady following (see reset)
+            self._credit_in_force_m = float(lag_credit_m(v + rdot, b_p, self.model_lag_s, b_p)) if self._credit_mode else 0.0
         # the credit in force falls at most at the release rate (withdrawn: at once)
         force = 0.0 if withdrawn else max(credit_now, self._credit_in_force_m - c.credit_release_rate_mps * ts)
         self._credit_in_force_m = force
@@ -458,6 +463,8 @@ class MPCController:
         else:
             rows_credit = np.full(c.horizon, bonus) if bonus > 0.0 else None
         use_connected = (trusted and credit_rows is not None) if self._credit_mode else trusted
+        if self._last_connected is None and self._credit_mode and observation.preceding_msg is None:
+            use_connected = True  # the first step of a run, in connected steady following (see reset)
         qp, solver, law = self._workspace(use_connected)
         self.qp = qp
         dead_time = self._dead_time_s(a_hi, b_e)
@@ -522,6 +529,7 @@ class MPCController:
             dead_time_s=dead_time,
             message_age_s=age,
             pred_credit_m=rows_credit,
+            reference_shift_m=shift,
         )
         rebuilt = qp.update(data)
         self.n_matrix_builds += rebuilt

@@ -120,7 +120,7 @@ class DoMpcSolver:
                 qp.brake_coef_v[i],
                 qp.brake_coef_a[i],
                 brake_rhs[i],
-                -qp.reference_offset,
+                -qp.reference_offset - step.reference_shift_m,
                 1.0 if k >= 1 else 0.0,
             )
             for name, value in zip(_TVP_NAMES, values, strict=True):

@@ -240,6 +240,10 @@ class StepData(NamedTuple):
     beyond v_p,k²/(2 b_p) because its deceleration builds up through a declared lag (the
     connected credit, :func:`lag_credit_m`); added to braking row k's margin on its
     right-hand side (the matrix does not change with it). None: no credit (radar only)."""
+    reference_shift_m: float = 0.0
+    """s [m]: the state's e is measured from a reference s farther back than the QP's own
+    (d_q + h v + s; the controller ramps a switch between two QPs' references), so the gap
+    is e + s + d_q + h v: the gap and braking rows' bounds move by −s."""
 
     def pred_speed_mps(self, step_s: float) -> np.ndarray:
         """v_p,k = max(v + Δv + T_s Σ_{j≤k} a_p,j, 0), the predecessor's speed at x_{k+1}."""
@@ -412,6 +416,8 @@ class CondensedQP:
         self._age_margin: np.ndarray | None = None
         """:meth:`age_margin_m` minus the connected credit of the current step (what the
         braking rows' lower bounds move by) [m], None without either."""
+        self._gap_shift = 0.0
+        """s of the current step (:attr:`StepData.reference_shift_m`) [m]."""
         self._zeros = np.zeros(n)
         self.linear_points_mps = np.full(n, np.nan)
         """w̄_1 … w̄_N of the braking rows in force."""
@@ -502,7 +508,7 @@ class CondensedQP:
     def update(self, step: StepData) -> bool:
         """Make ``step`` the current step (the braking rows rebuilt if its operating point is
         not the one in force); True when the constraint matrix changed."""
-        state, preview, u_prev, accel, jerk, _, decel, points, pred_decel, dead_time, age, credit = step
+        state, preview, u_prev, accel, jerk, _, decel, points, pred_decel, dead_time, age, credit, ref_shift = step
         points = step.points(self.horizon)
         pred_decel = decel if pred_decel is None else pred_decel
         dead_time = self.reaction_time_s if dead_time is None else dead_time
@@ -523,7 +529,10 @@ class CondensedQP:
         shift = self.age_margin_m(age, accel[1]) if age > 0.0 else None
         if credit is not None:
             shift = -credit if shift is None else shift - credit
+        if ref_shift != 0.0:
+            shift = np.full(self.horizon, -ref_shift) if shift is None else shift - ref_shift
         self._age_margin = shift
+        self._gap_shift = ref_shift
         self.step = step
         self._stale = True
         return rebuilt
@@ -574,6 +583,7 @@ class CondensedQP:
                 self.dead_time_s,
                 self.step.message_age_s,
                 self.step.pred_credit_m,
+                self.step.reference_shift_m,
             )
         )
 
@@ -584,9 +594,12 @@ class CondensedQP:
         np.maximum(speeds, self._zeros, out=speeds)
         np.multiply(speeds, speeds, out=speeds)
         np.subtract(brake, speeds, out=brake)
+        u_prev, (jerk_lo, jerk_hi), m = self._p[-2], self._jerk_step, self.n_vars
         if self._age_margin is not None:
             np.add(brake, self._age_margin, out=brake)
-        u_prev, (jerk_lo, jerk_hi), m = self._p[-2], self._jerk_step, self.n_vars
+        if self._gap_shift != 0.0:
+            gap_lower = self._lower[m + self.horizon : m + 2 * self.horizon]
+            np.subtract(gap_lower, self._gap_shift, out=gap_lower)
         self._lower[m] = jerk_lo + u_prev  # u_0 − u_{−1} within the jerk bounds
         self._upper[m] = jerk_hi + u_prev
         self._stale = False
@@ -626,6 +639,8 @@ class CondensedQP:
         age = self._age_margin
         if age is not None:
             r[7 * n :] -= age
+        if self._gap_shift != 0.0:
+            r[5 * n : 6 * n] += self._gap_shift
         tol = -FEASIBILITY_TOL
         if r[n:].min() >= tol:
             return r[:n]
@@ -654,7 +669,7 @@ class CondensedQP:
             rhs = rhs + self.age_margin_m(step.message_age_s, step.accel_bounds_mps2[1])
         if step.pred_credit_m is not None:
             rhs = rhs - step.pred_credit_m
-        return rhs
+        return rhs - step.reference_shift_m
 
     @property
     def brake_rhs_m(self) -> np.ndarray:
@@ -688,7 +703,7 @@ class CondensedQP:
         x = x.reshape(self.horizon, N_STATES)
         v, a = x[:, V_], x[:, A_]
         vp = np.maximum(state[DV_] + state[V_] + self.step_s * np.cumsum(preview_mps2), 0.0)
-        gap_minus_dmin = x[:, E_] + self.time_gap_s * v
+        gap_minus_dmin = x[:, E_] + self.reference_offset + self.step.reference_shift_m + self.time_gap_s * v
         dead_time = self.dead_time_s + self.step.message_age_s
         stop = stopping_distance_m(v, a, dead_time, self.brake_lag_s, self.brake_decel_mps2)
         credit = 0.0 if self.step.pred_credit_m is None else self.step.pred_credit_m

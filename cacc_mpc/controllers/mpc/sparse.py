@@ -184,7 +184,7 @@ class OsqpSolver:
         hi[j : j + n] = j_hi * ts
         lo[j] += u_prev  # u_0 − u_{−1}
         hi[j] += u_prev
-        lo[r["gap"] : r["brake"]] = -qp.reference_offset
+        lo[r["gap"] : r["brake"]] = -qp.reference_offset - step.reference_shift_m
         lo[r["brake"] : r["standstill"]] = braking_rhs_m(qp, step)
         lo[r["standstill"] :] = 0.0
         return q, lo, hi

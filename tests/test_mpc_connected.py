@@ -1,0 +1,220 @@
+"""The MPC's connected safety: declared braking limits and lags, the credit the braking rows
+give them, its trust against the radar, and the gap that follows h."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from cacc_mpc import scenarios
+from cacc_mpc.channel import V2VMessage
+from cacc_mpc.controllers.mpc.config import (
+    MPCConfig,
+    connected_rows_gap_m,
+    connected_time_gap_s,
+    model_lag_max_of,
+    planning_time_gap_s,
+)
+from cacc_mpc.controllers.mpc.connected import (
+    credit_rate_mps2,
+    lag_credit_m,
+    message_disagrees,
+    worst_case_min_gap_m,
+)
+from cacc_mpc.errors import ConfigError
+from cacc_mpc.leader import ConstantSpeed, lagged_profile, leader_trajectory
+from cacc_mpc.scenario import LeaderSpec, declarations
+from cacc_mpc.simulation import simulate
+
+G = 9.81
+V80 = 80 / 3.6
+T_D = 0.22  # the rows' dead time at the defaults: 0.1 + ½·0.2·(1 + 2/9.81) = 0.2204 s
+
+
+# --- the worst cases, by hand -------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("gap_m", [15.33, 10.0, 6.9, 6.0])
+def test_equal_lags_lose_exactly_the_dead_time(gap_m):
+    # Equal lags and limits: the ego's worst case is the predecessor's delayed by t_d, so the
+    # final (and smallest) gap is R − v·t_d (80 km/h, t_d = 0.22 s: 4.89 m lost)
+    got = worst_case_min_gap_m(
+        gap_m, V80, 0.0, V80, 0.0, dead_time_s=T_D, lag_s=0.5, decel_mps2=7.85, pred_lag_s=0.5, pred_decel_mps2=7.85
+    )
+    assert got == pytest.approx(gap_m - V80 * T_D, abs=0.01)
+
+
+def test_no_credit_is_the_lag_free_step():
+    # τ_p = 0 from 15.33 m (d_min + 0.6 s·v): the ego also loses its own lag's delay,
+    # v·τ − b τ²·(1 − ...) ≈ 11.1 − 1.0 m more: 0.32 m left, below d_min (a 1 ms integration)
+    got = worst_case_min_gap_m(
+        15.33, V80, 0.0, V80, 0.0, dead_time_s=T_D, lag_s=0.5, decel_mps2=7.85, pred_lag_s=0.0, pred_decel_mps2=7.85
+    )
+    assert got == pytest.approx(0.32, abs=0.02)
+    slower = worst_case_min_gap_m(
+        15.33, V80, 0.0, V80, 0.0, dead_time_s=T_D, lag_s=1.0, decel_mps2=7.85, pred_lag_s=0.5, pred_decel_mps2=7.85
+    )
+    assert slower == pytest.approx(2.1, abs=0.02)
+
+
+def test_an_ego_braking_harder_meets_the_predecessor_before_the_stops():
+    # Closing at 3 m/s and already braking at −6 m/s² behind a cruising predecessor that may
+    # brake at 6 m/s² only: the speeds meet early and the gap's minimum is there, not at the
+    # stopping points (whose gap is larger)
+    v, vp = 25.0, 22.0
+    kw = dict(dead_time_s=0.1, lag_s=0.5, decel_mps2=9.81, pred_lag_s=0.5, pred_decel_mps2=6.0)
+    smallest = worst_case_min_gap_m(10.0, v, -6.0, vp, 0.0, **kw)
+    stop_e = v * v / (2 * 9.81)  # a lower bound of the ego's stop; the predecessor's ≥ vp²/(2·6)
+    assert 10.0 + vp * vp / 12.0 - stop_e > 10.0  # the stopping points say: the gap grows
+    assert smallest < 10.0 - 1.0  # but the gap first shrinks by more than a metre
+
+
+@pytest.mark.parametrize("speed", [5.0, 15.0, 25.0, 36.0])
+@pytest.mark.parametrize("accel", [0.0, -3.0, 1.5])
+@pytest.mark.parametrize("lag", [0.3, 0.5, 1.0])
+def test_lag_credit_is_a_lower_bound_of_the_fastest_stop(speed, accel, lag):
+    b = 8.0
+    c = credit_rate_mps2(accel, 0.0, lag, b)
+    assert c == pytest.approx(accel + b)
+    credit = float(lag_credit_m(speed, c, lag, b))
+    # D_p ≥ v²/(2b) + C, D_p the predecessor's fastest stop from (v, a) through its lag
+    assert speed * speed / (2 * b) + credit <= _stopping_distance(speed, accel, lag, b) + 1e-6
+
+
+def _stopping_distance(v, a, tau, b, dt=1e-4):
+    x = 0.0
+    while v > 0.0:
+        a += (-b - a) * (1 - math.exp(-dt / tau))
+        v_next = max(v + a * dt, 0.0)
+        x += 0.5 * (v + v_next) * dt
+        v = v_next
+    return x
+
+
+def test_lag_credit_at_full_rate_is_the_lags_delay():
+    # c = b_p (a cruising predecessor, a fresh message): C = v τ − ½ b τ² = 25·0.5 − ½·9.81·0.25
+    assert lag_credit_m(25.0, 9.81, 0.5, 9.81) == pytest.approx(12.5 - 1.22625)
+    assert lag_credit_m(0.5, 9.81, 0.5, 9.81) == 0.0  # never below the lag-free stop
+
+
+def test_credit_shrinks_continuously_with_the_messages_age():
+    # a(t) + b ≥ (a_msg + b) e^{−δ/τ}: 9.81·e^{−0.1/0.5} = 8.032 m/s² after 0.1 s
+    assert credit_rate_mps2(0.0, 0.1, 0.5, 9.81) == pytest.approx(9.81 * math.exp(-0.2))
+    ages = np.linspace(0.0, 2.0, 41)
+    rates = [credit_rate_mps2(0.0, a, 0.5, 9.81) for a in ages]
+    assert np.all(np.diff(rates) < 0.0)
+    assert rates[-1] == pytest.approx(9.81 * math.exp(-4.0))
+    assert credit_rate_mps2(-9.81, 0.0, 0.5, 9.81) == 0.0  # already at the limit: nothing left
+    assert credit_rate_mps2(0.0, 0.0, 0.0, 9.81) == 0.0  # no declared lag: no credit
+
+
+def test_connected_rows_hold_d_min_in_the_worst_case():
+    # Steady following at the gap the connected rows need (their margin 0.5 m taken off),
+    # behind a predecessor declaring the ego's lag whose message is δ_a = 0.1 s old: the
+    # predecessor may have begun its fastest stop when it sent, so from the send time its
+    # worst case runs against the ego's dead time t_d + δ_a, through the ego's largest lag
+    config = MPCConfig()
+    for v in (10.0, 25.0, 36.0):
+        gap = connected_rows_gap_m(config, v, 0.5) - 0.5
+        smallest = worst_case_min_gap_m(
+            gap, v, 0.0, v, 0.0, dead_time_s=0.2204 + 0.1, lag_s=0.6, decel_mps2=G, pred_lag_s=0.5, pred_decel_mps2=G
+        )
+        assert smallest >= config.standstill_gap_m - 1e-3
+
+
+def test_connected_time_gap_at_the_defaults():
+    config = MPCConfig()
+    # t_d + δ_a + (τ_e − τ̂) + 0.1 s = 0.2204 + 0.1 + 0.1 + 0.1 = 0.52 s < h = 0.6 s
+    assert connected_time_gap_s(config.replace(time_gap_s=0.3), 0.5) == pytest.approx(0.5204, abs=1e-3)
+    assert connected_time_gap_s(config, 0.5) == 0.6
+    # the radar-only planning gap takes the lag interval's upper end: 0.6 + 0.2204 + 0.1
+    assert planning_time_gap_s(config, 0.5) == pytest.approx(0.9204, abs=1e-3)
+    assert connected_time_gap_s(config.replace(v2v_credit=False), 0.5) == planning_time_gap_s(config, 0.5)
+
+
+def test_lag_interval_default_and_checks():
+    assert model_lag_max_of(MPCConfig(), 0.5) == pytest.approx(0.6)
+    assert model_lag_max_of(MPCConfig(model_lag_max_s=1.0), 0.5) == 1.0
+    with pytest.raises(ConfigError, match=r"model_lag_max_s=0\.3"):
+        model_lag_max_of(MPCConfig(model_lag_max_s=0.3), 0.5)
+
+
+# --- trust --------------------------------------------------------------------------------------
+
+
+def _msg(speed=25.0, accel=0.0, limit=-9.81, lag=0.5, sent=10.0):
+    return V2VMessage(1, sent, 100.0, speed, accel, accel, 4.1, None, limit, lag)
+
+
+_TRUST = dict(pred_brake_mps2=9.81, lag_s=0.5, accel_max_mps2=2.0, speed_tolerance_mps=0.6, accel_tolerance_mps2=3.0)
+
+
+def test_a_message_the_radar_confirms_keeps_its_credit():
+    # 50 ms old, speed carried to now within (b + a_max)·(δ − τ(1 − e^{−δ/τ})) = 11.81·0.00246
+    assert message_disagrees(_msg(), 10.05, 25.3, -0.5, **_TRUST) == ""
+
+
+def test_the_radar_withdraws_the_credit():
+    assert message_disagrees(_msg(), 10.05, 24.0, 0.0, **_TRUST) == "speed"  # 1 m/s off
+    # the radar sees −5 m/s²; since the message the lag allows −9.81 + 9.81 e^{−0.1} = −0.93
+    assert message_disagrees(_msg(), 10.05, 25.0, -5.0, **_TRUST) == "braking"
+    assert message_disagrees(_msg(), 10.05, 25.0, -3.5, **_TRUST) == ""  # within 3 m/s² of it
+    assert message_disagrees(_msg(accel=-6.0, limit=-5.0), 10.0, 25.0, math.nan, **_TRUST) == "limit"
+
+
+# --- declarations and the lagged leader ----------------------------------------------------------
+
+
+def test_every_vehicle_declares_what_it_may_do():
+    sc = scenarios.braking_to_standstill("mpc", 0.6, n_vehicles=3)
+    lead, first, _ = declarations(sc)
+    assert math.isnan(lead[0]) and math.isnan(lead[1])  # the paper's lag-free leader: nothing
+    assert first == (-9.81, 0.5, True)  # the MPC's emergency floor, within the plant's −10
+    acc = declarations(scenarios.braking_to_standstill("acc", 1.0, n_vehicles=2))[1]
+    assert acc == (-5.0, 0.5, False)  # the paper's ACC: its −5 m/s² floor
+    lagged = dataclasses.replace(sc, leader=dataclasses.replace(sc.leader, lag_s=0.5))
+    assert declarations(lagged)[0][1] == 0.5
+
+
+def test_the_lagged_leader_builds_its_deceleration_up_through_its_lag():
+    t = np.arange(0.0, 10.0, 0.01)
+    ref_v = np.where(t < 1.0, 25.0, np.maximum(25.0 - 5.0 * (t - 1.0), 0.0))
+    ref_a = np.where((t >= 1.0) & (ref_v > 0.0), -5.0, 0.0)
+    v, a = lagged_profile(ref_v, ref_a, t, 0.5)
+    k = int(round(1.5 / 0.01))  # 0.5 s into the braking: −5·(1 − e^{−1}) = −3.16 m/s²
+    assert a[k] == pytest.approx(-5.0 * (1 - math.exp(-1.0)), abs=0.01)
+    assert v.min() == 0.0 and a[-1] == 0.0
+    x, _, _ = leader_trajectory(ConstantSpeed(20.0), 0.0, t, 0.5)
+    assert x[-1] == pytest.approx(20.0 * t[-1])
+    with pytest.raises(ConfigError, match="lag_s"):
+        LeaderSpec(ConstantSpeed(20.0), lag_s=0.0)
+
+
+# --- the gap follows h --------------------------------------------------------------------------
+
+
+def _steady(lag_s, h=0.6, speed_kmh=90.0, n=4):
+    sc = scenarios.braking_to_standstill("mpc", h, n_vehicles=n, initial_speed_kmh=speed_kmh)
+    leader = dataclasses.replace(sc.leader, profile=ConstantSpeed(speed_kmh / 3.6), lag_s=lag_s)
+    return simulate(dataclasses.replace(sc, leader=leader, duration_s=30.0))
+
+
+def _effective_gaps(result):
+    mask = result.time_s >= 20.0
+    return np.mean((result.gap_m[1:, mask] - 2.0) / result.speed_mps[1:, mask], axis=1)
+
+
+def test_the_gap_follows_h_behind_a_leader_declaring_its_lag():
+    # default 5G channel, h = 0.6 s: every follower holds 0.6 s (the second iteration: 0.86–0.96)
+    gaps = _effective_gaps(_steady(0.5))
+    assert np.all(gaps <= 0.65) and np.all(gaps >= 0.59)
+
+
+def test_a_lag_free_leader_gives_car_1_no_credit():
+    gaps = _effective_gaps(_steady(None))
+    # car 1: the radar-only planning gap h_q = 0.92 s plus its offset over 25 m/s
+    assert gaps[0] > 0.9
+    assert np.all(gaps[1:] <= 0.65)  # behind an MPC on a lag plant: credited
