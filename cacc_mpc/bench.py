@@ -108,6 +108,10 @@ class _RecordingController(MPCController):
                     step.dead_time_s,
                     (gap, brake, stand),
                     qp.lag_s,
+                    None if step.pred_credit_m is None else step.pred_credit_m.copy(),
+                    step.reference_shift_m,
+                    qp.reference_margin_m is not None,
+                    step.message_age_s,
                 )
             )
         return command

@@ -112,6 +112,9 @@ that is below ``emergency_decel_mps2`` (at μ = 0.2 full braking is 1.96 m/s²: 
 DISTRUST_HOLD_S = 1.0
 """After the radar contradicted the predecessor's message, its messages get no credit for this
 long [s] (ten messages at 10 Hz): a lying sender is not trusted again at its next message."""
+RELEASE_MARGIN_MPS2 = 0.5
+"""The ego's command must lie this far below the predecessor's broadcast acceleration for the
+fast release of its brake [m/s²] (the oscillations' small differences keep the comfort jerk)."""
 MAX_FALLBACK_STEPS = 10
 """A previous plan older than this many samples is not reused as a fallback (1 s at 10 Hz)."""
 
@@ -494,6 +497,12 @@ class MPCController:
             or self.last_slack_m > EMERGENCY_SLACK_M
         )
         j_lo, j_hi = jerk_limits_mps3(c, a_lo, emergency, a_e)
+        credited = credit_rows is not None and use_connected
+        if credited and u_applied < min(float(preview[0]), 0.0) - RELEASE_MARGIN_MPS2:
+            # braking harder than the predecessor now does, whose braking a trusted message
+            # shows: released as fast as the rows let it (the braking rows and the cost decide;
+            # at the comfort jerk a −4 m/s² brake would stay on for 1.6 s more)
+            j_hi = max(j_hi, -a_e / c.brake_rise_time_s)
         if emergency and not trusted:  # radar only, or a message sent before the braking may have begun
             if math.isfinite(pred_accel):
                 self._emergency_pred_accel_mps2 = min(self._emergency_pred_accel_mps2, pred_accel)
@@ -501,7 +510,11 @@ class MPCController:
             preview = radar_emergency_preview(c.horizon, v + rdot, held_accel, ts)
         else:
             self._emergency_pred_accel_mps2 = 0.0
-            if emergency:
+            if emergency and credited:
+                # the message is current and the rows bound the worst case: follow the
+                # predecessor's actual braking (held while it lasts), release when it ends
+                preview = stop_at_standstill(np.full(c.horizon, min(float(preview[0]), 0.0)), max(v + rdot, 0.0), ts)
+            elif emergency:
                 preview = emergency_preview(preview, v + rdot, ts)
         u_start, (lo, hi), relaxation = first_move_bounds(
             u_applied, (a_e if emergency else a_lo, a_hi), (j_lo, j_hi), ts, grip_min

@@ -51,6 +51,15 @@ class StepRecord(NamedTuple):
     """(ε_gap [m], ε_brake [m], ε_stand [m/s]) of the run's solution (NaN on a fallback)."""
     model_lag_s: float | None = None
     """τ̂ of the QP used [s] (None: the ``lag_s`` the replay is given)."""
+    pred_credit_m: np.ndarray | None = None
+    """The connected credit C_k of the braking rows [m] (None: none)."""
+    reference_shift_m: float = 0.0
+    """The step's reference shift s [m] (:attr:`~.model.StepData.reference_shift_m`)."""
+    reference_offset: bool | None = None
+    """Whether the QP measured e from the planning standstill gap d_q (None: the config's
+    ``keep_safe_gap``; the connected QP measures it from d_min)."""
+    message_age_s: float = 0.0
+    """δ of the braking rows' dead time [s] (with ``message_age_margin``)."""
 
     def step_data(self, fresh: bool = False) -> StepData:
         """The :class:`~.model.StepData` the run's QP had at this step (``fresh``: on copies
@@ -66,6 +75,9 @@ class StepRecord(NamedTuple):
             None if self.linear_points_mps is None else self.linear_points_mps.copy(),
             self.pred_brake_decel_mps2,
             self.dead_time_s,
+            self.message_age_s,
+            None if self.pred_credit_m is None else self.pred_credit_m.copy(),
+            self.reference_shift_m,
         )
 
     def active(self, tol: float = 1e-6) -> bool:
@@ -105,7 +117,7 @@ def workspaces(
         key = (rec.vehicle, rec.time_gap_s)
         if key not in spaces:
             lag = lag_s if rec.model_lag_s is None else rec.model_lag_s  # a config's own model_lag_s wins in build_qp
-            qp = build_qp(config_with_time_gap(config, rec.time_gap_s), lag)
+            qp = build_qp(config_with_time_gap(config, rec.time_gap_s), lag, reference_offset=rec.reference_offset)
             spaces[key] = (qp, make(qp))
     return spaces
 
