@@ -465,7 +465,10 @@ class MPCController:
             rows_credit: np.ndarray | None = credit_rows + bonus
         else:
             rows_credit = np.full(c.horizon, bonus) if bonus > 0.0 else None
-        use_connected = (trusted and credit_rows is not None) if self._credit_mode else trusted
+        # the connected gap while a message young enough for the preview credits a lag (an
+        # older message's credit has shrunk with its age, and the rows hold the car back); a
+        # switch of QP under bursty loss raised a follower's L∞ gain to 1.29 (measured)
+        use_connected = credit_rows is not None if self._credit_mode else trusted
         if self._last_connected is None and self._credit_mode and observation.preceding_msg is None:
             use_connected = True  # the first step of a run, in connected steady following (see reset)
         qp, solver, law = self._workspace(use_connected)
