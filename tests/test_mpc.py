@@ -15,7 +15,7 @@ from cacc_mpc.bench import record_steps
 from cacc_mpc.channel import ChannelConfig
 from cacc_mpc.controllers import Mode, MPCConfig, SolverStatus
 from cacc_mpc.controllers.mpc import controller as mpc_controller
-from cacc_mpc.controllers.mpc.config import planning_config
+from cacc_mpc.controllers.mpc.config import connected_config, planning_config
 from cacc_mpc.controllers.mpc.linear import SampledStringResponse, linear_law
 from cacc_mpc.controllers.mpc.model import discrete_model
 from cacc_mpc.controllers.mpc.replay import replay
@@ -107,8 +107,10 @@ def _unconstrained_record():
 
 
 def test_unconstrained_solution_is_the_linear_law():
+    # car 1 behind the paper's lag-free leader: no credit, the radar-only planning gap with the
+    # lag interval's upper end τ_e = 1.2·0.5 s
     cfg = planning_config(MPCConfig(), 0.5)  # the time gap the controller plans on
-    assert cfg.time_gap_s == pytest.approx(0.5 + 0.1 + 0.5 * 0.2 * (1 + 2 / 9.81) + 0.1)
+    assert cfg.time_gap_s == pytest.approx(0.6 + 0.1 + 0.5 * 0.2 * (1 + 2 / 9.81) + 0.1)
     law = linear_law(cfg, 0.5)
     for rec in _unconstrained_record()[:20]:
         expected = law.state_gain @ rec.state + law.previous_cmd_gain * rec.previous_cmd_mps2
@@ -127,8 +129,9 @@ def test_recorded_steps_have_active_constraints(braking_records):
     active = [r for r in braking_records if r.active()]
     assert len(active) > 100
     # the braking rows keep a plan nearly feasible all through the wet braking: the largest
-    # slack any solve needed is centimetres (measured 0.06 m; the first iteration's, 9 m)
-    assert max(r.slack_m for r in braking_records) < 0.1
+    # slack any solve needed is centimetres (measured 0.06 m; the first iteration's, 9 m;
+    # with the connected rows car 2 at h = 0.6 s: 0.18 m while re-accelerating at 8 m/s)
+    assert max(r.slack_m for r in braking_records) < 0.2
 
 
 def test_osqp_sparse_form_agrees_on_recorded_steps(braking_records):
@@ -147,7 +150,7 @@ _QPSOLVERS = [name for name in installed_qpsolvers() if name not in ("osqp", "da
 @pytest.mark.parametrize("name", _QPSOLVERS)
 def test_qpsolvers_backends_agree_on_recorded_steps(braking_records, name):
     records = [r for r in braking_records if 149.0 <= r.time_s <= 153.0]
-    assert sum(r.active() for r in records) > 10
+    assert sum(r.active() for r in records) > 5  # 9 with the connected rows (12 before)
     reference = np.array([r.first_input_mps2 for r in records])
     got = replay(records, MPCConfig(solver=name)).first_input_mps2  # through qpsolvers.solve_problem
     ok = np.isfinite(got)
@@ -345,8 +348,10 @@ def test_sampled_string_response_matches_the_harness(period_s):
     )
     analytic = abs(SampledStringResponse(planning_config(MPCConfig(), 0.5), 0.5, 0.1).frequency_response(omega))
     assert measured == pytest.approx(analytic, rel=0.01)
-    # the config's own Γ is the same: it analyses the time gap the controller plans on
-    assert abs(MPCConfig().string_transfer_function(0.5, 0.1).frequency_response(omega)) == pytest.approx(analytic)
+    # the config's own Γ analyses the connected gap (h = 0.6 s), the one it plans on behind a
+    # predecessor declaring its lag (car 1 here follows the lag-free leader: the radar-only gap)
+    connected = abs(SampledStringResponse(connected_config(MPCConfig(), 0.5), 0.5, 0.1).frequency_response(omega))
+    assert abs(MPCConfig().string_transfer_function(0.5, 0.1).frequency_response(omega)) == pytest.approx(connected)
 
 
 def test_stability_module_knows_the_mpc():
@@ -515,7 +520,8 @@ def test_an_old_message_feeds_the_preview_but_in_an_emergency_the_radar_decides(
         two_steps(1.0, False),
         two_steps(2.5, True),
     )
-    assert all(c.diagnostics[-1] == 1.0 for c in fresh + old + old_no_plan + gone)  # every step an emergency
+    emergency = MPCConfig.diagnostic_signals.index("emergency")
+    assert all(c.diagnostics[emergency] == 1.0 for c in fresh + old + old_no_plan + gone)  # every step an emergency
     assert [c.mode for c in fresh] == [Mode.MPC] * 2
     assert [c.mode for c in old + old_no_plan + gone] == [Mode.SPACING_DEGRADED] * 6
     assert fresh[1].diagnostics[2] == 0.0  # a trusted plan: the predecessor cruises
@@ -635,7 +641,7 @@ def test_radar_only_stop_at_the_road_limit_keeps_every_car_apart(speed_kmh):
     assert not r.collided
     assert np.nanmin(r.gap_m[1:]) > 1.5  # d_min 2 m less the radar's share of the lag
     start = int(np.argmax(r.accel_mps2[0] < -0.5))
-    within = slice(start, start + 30)  # 0.3 s at 100 Hz
+    within = slice(start, start + 40)  # 0.4 s at 100 Hz (0.3 s at the second iteration's smaller gap)
     assert r.accel_cmd_mps2[1, within].min() < -0.95 * 0.3 * G  # at the road's limit, −2.94 m/s²
     assert (r.mode[1:, np.isfinite(r.speed_mps[1])] == int(Mode.SPACING_DEGRADED)).mean() > 0.9
 
@@ -707,7 +713,8 @@ def test_fallback_in_an_emergency_brakes_to_the_grip_limit_at_the_jerk_bound():
     # predecessor brakes at 4.5 m/s² (beyond the 2 m/s² emergency threshold) and the solver
     # fails: not the stale plan but u = max(a_e, u_prev + j_min T_s) with the emergency limit
     # a_e = max(−9.81, −0.8 g) = −7.848 and jerk −|a_e|/t_rise = −39.24 m/s³: −3.924, then −7.848
-    ctrl = MPCConfig().build(mpc_controller.ControllerContext(1, 4.1, 0.5, 0.01))
+    # (the second iteration's rows and gap: the observation is at its planning gap)
+    ctrl = MPCConfig(model_lag_max_s=0.5, v2v_credit=False).build(mpc_controller.ControllerContext(1, 4.1, 0.5, 0.01))
     cruising = _fault_step(ctrl, 10.0, 0.0, False)
     assert cruising.status == SolverStatus.OPTIMAL and abs(cruising.accel_mps2) < 1e-6
     first = _fault_step(ctrl, 10.1, -4.5, True)
@@ -761,7 +768,7 @@ def test_a_solver_failing_through_the_whole_braking_does_not_collide(mu, vehicle
     )
     result = cacc_mpc.simulate(sc)
     assert not result.collided, result.collisions
-    assert np.nanmin(result.gap_m[1:]) > 4.0
+    assert np.nanmin(result.gap_m[1:]) > 2.0  # d_min (4 m at the second iteration's 0.82 s; 2.36 at 0.6 s)
     failing = (result.time_s >= 150.0) & (result.time_s < 175.0)
     assert (result.solver_status[vehicle, failing] == SolverStatus.FALLBACK).all()
     _assert_limits(result, mu)
@@ -816,7 +823,7 @@ def test_vectors_from_the_step_data_are_the_definitions():
     # model (free response X₀ = Φ x + Ψ d at U = 0) against the QP's one affine map
     from cacc_mpc.controllers.mpc.config import build_qp
 
-    cfg = MPCConfig(horizon=10, terminal_cost="diagonal", keep_safe_gap=False)
+    cfg = MPCConfig(horizon=10, terminal_cost="diagonal", keep_safe_gap=False, model_lag_max_s=0.5)
     qp = build_qp(cfg, 0.5)
     n, ts, h = 10, 0.1, 0.6
     preview = -1.0 * np.exp(-0.1 * np.arange(n))
@@ -854,7 +861,7 @@ def test_vectors_from_the_step_data_are_the_definitions():
 def test_unconstrained_check_returns_the_linear_law_or_nothing():
     from cacc_mpc.controllers.mpc.config import build_qp
 
-    cfg = MPCConfig()
+    cfg = MPCConfig(model_lag_max_s=0.5)  # the rows' lag τ = τ̂ = 0.5 s
     qp = build_qp(cfg, 0.5)
     law = linear_law(cfg, 0.5)
     # on the policy at 20 m/s behind a cruising predecessor: nothing active, U* = the linear law
@@ -1025,7 +1032,7 @@ def test_each_soft_row_class_has_its_own_slack():
     from cacc_mpc.controllers.mpc.model import BRAKE_SLACK, GAP_SLACK, STAND_SLACK, StepData
     from cacc_mpc.controllers.mpc.solvers import DaqpSolver
 
-    qp = build_qp(MPCConfig(keep_safe_gap=False), 0.5)
+    qp = build_qp(MPCConfig(keep_safe_gap=False, model_lag_max_s=0.5), 0.5)  # rows at τ = 0.5 s
     state = np.array([0.0, 0.0, 25.0, 0.0])
     qp.update(StepData(state, np.zeros(50), 0.0, (-5.0, 2.0), (-2.5, 2.5), 25.0, 7.848))
     outcome = DaqpSolver().solve(qp, True)

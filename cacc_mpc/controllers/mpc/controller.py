@@ -456,7 +456,8 @@ class MPCController:
         b_p = max(mu * GRAVITY_MPS2, b_e, declared_brake_mps2(observation.preceding_msg))
         credit_now, credit_rows, _, withdrawn = self._credit(observation, preview, v + rdot, pred_accel, b_p, a_hi)
         if self._credit_in_force_m is None:  # the first step: a run starts in steady following (see reset)
-            self._credit_in_force_m = float(lag_credit_m(v + rdot, b_p, self.model_lag_s, b_p)) if self._credit_mode else 0.0
+            starting = self._credit_mode and observation.preceding_msg is None
+            self._credit_in_force_m = float(lag_credit_m(v + rdot, b_p, self.model_lag_s, b_p)) if starting else 0.0
         # the credit in force falls at most at the release rate (withdrawn: at once)
         force = 0.0 if withdrawn else max(credit_now, self._credit_in_force_m - c.credit_release_rate_mps * ts)
         self._credit_in_force_m = force
