@@ -81,7 +81,8 @@ def test_lag_credit_is_a_lower_bound_of_the_fastest_stop(speed, accel, lag):
     assert c == pytest.approx(accel + b)
     credit = float(lag_credit_m(speed, c, lag, b))
     # D_p ≥ v²/(2b) + C, D_p the predecessor's fastest stop from (v, a) through its lag
-    assert speed * speed / (2 * b) + credit <= _stopping_distance(speed, accel, lag, b) + 1e-6
+    # (the Euler integration below understates D_p by millimetres)
+    assert speed * speed / (2 * b) + credit <= _stopping_distance(speed, accel, lag, b) + 0.01
 
 
 def _stopping_distance(v, a, tau, b, dt=1e-4):
@@ -184,9 +185,10 @@ def test_the_lagged_leader_builds_its_deceleration_up_through_its_lag():
     ref_v = np.where(t < 1.0, 25.0, np.maximum(25.0 - 5.0 * (t - 1.0), 0.0))
     ref_a = np.where((t >= 1.0) & (ref_v > 0.0), -5.0, 0.0)
     v, a = lagged_profile(ref_v, ref_a, t, 0.5)
-    k = int(round(1.5 / 0.01))  # 0.5 s into the braking: −5·(1 − e^{−1}) = −3.16 m/s²
+    k = round(1.5 / 0.01)  # 0.5 s into the braking: −5·(1 − e^{−1}) = −3.16 m/s²
     assert a[k] == pytest.approx(-5.0 * (1 - math.exp(-1.0)), abs=0.01)
-    assert v.min() == 0.0 and a[-1] == 0.0
+    # it stops later than the profile and creeps to a standstill (∫a_lag = ∫a_ref): ≥ 0 always
+    assert v.min() >= 0.0 and v[-1] < 0.01 and abs(a[-1]) < 0.01
     x, _, _ = leader_trajectory(ConstantSpeed(20.0), 0.0, t, 0.5)
     assert x[-1] == pytest.approx(20.0 * t[-1])
     with pytest.raises(ConfigError, match="lag_s"):

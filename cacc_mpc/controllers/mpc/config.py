@@ -410,7 +410,11 @@ def connected_rows_gap_m(config: MPCConfig, speed_mps: float, plant_lag_s: float
     b = abs(config.emergency_accel_min_mps2)
     ramp_s = config.brake_rise_time_s * (1.0 + max(config.accel_max_mps2, 0.0) / b)
     dead_time = config.reaction_time_s + 0.5 * ramp_s
-    tau, tau_e, beta = model_lag_of(config, plant_lag_s), model_lag_max_of(config, plant_lag_s), config.linearisation_band_mps
+    tau, tau_e, beta = (
+        model_lag_of(config, plant_lag_s),
+        model_lag_max_of(config, plant_lag_s),
+        config.linearisation_band_mps,
+    )
     stop = float(stopping_distance_m(speed_mps, 0.0, dead_time, tau_e, b))
     rate = credit_rate_mps2(0.0, config.connected_age_allowance_s, tau, b)
     credit = float(lag_credit_m(speed_mps, rate, tau, b))

@@ -97,8 +97,8 @@ from ..base import Command, ControllerContext, Mode, Observation, SolverStatus, 
 from ..degraded import RADAR_HELD, RADAR_MEASURED, TARGET_LOST_COAST_S, RadarHold
 from ..prediction import Plan, message_is_fresh, preview_accel_mps2, stop_at_standstill
 from .config import MPCConfig, build_qp, connected_config, model_lag_max_of, model_lag_of, planning_config
-from .connected import declared_brake_mps2, declared_lag_s, lag_credit_m, message_disagrees
 from .config import weights_of as weights_of  # re-exported: it moved to the config with build_qp
+from .connected import declared_brake_mps2, declared_lag_s, lag_credit_m, message_disagrees
 from .linear import LinearMPCLaw, law_of
 from .model import FAILED_SLACKS, CondensedQP, StepData, stopping_distance_m
 from .solvers import QPSolver, make_solver
@@ -358,7 +358,9 @@ class MPCController:
             return 0.0, None, tau, True
         age = max(t - msg.send_time_s, 0.0)
         decay = math.exp(-age / tau)
-        now = float(lag_credit_m(pred_speed_mps, max(msg.accel_mps2 + pred_brake_mps2, 0.0) * decay, tau, pred_brake_mps2))
+        now = float(
+            lag_credit_m(pred_speed_mps, max(msg.accel_mps2 + pred_brake_mps2, 0.0) * decay, tau, pred_brake_mps2)
+        )
         ahead = np.empty_like(preview)  # a_p at x_1 … x_N
         ahead[:-1], ahead[-1] = preview[1:], preview[-1]
         rates = np.maximum(ahead + pred_brake_mps2, 0.0) * decay
@@ -526,7 +528,9 @@ class MPCController:
         reference_gap = c.standstill_gap_m + qp.reference_offset_m(b_e) + qp.time_gap_s * v
         if self._last_connected is not None and use_connected != self._last_connected:
             old, _, _ = self._workspace(self._last_connected)  # the reference is continuous across the switch
-            self._reference_shift_m += c.standstill_gap_m + old.reference_offset_m(b_e) + old.time_gap_s * v - reference_gap
+            self._reference_shift_m += (
+                c.standstill_gap_m + old.reference_offset_m(b_e) + old.time_gap_s * v - reference_gap
+            )
         self._last_connected = use_connected
         shift, step_m = self._reference_shift_m, c.credit_release_rate_mps * ts
         shift = max(shift - step_m, 0.0) if shift > 0.0 else min(shift + step_m, 0.0)
