@@ -74,7 +74,13 @@ class MPCConfig(CruiseSettings, V2VSettings, SpacingSettings):
     **Diagnostics** per step: ``qp_update_time_s``; ``max_slack_m`` (the larger of the gap and
     the braking slack); ``preview_accel_mps2``; ``gap_slack_m``, ``braking_slack_m``,
     ``standstill_slack_mps`` (each row class's slack); ``dead_time_s`` (the braking rows' t_d);
-    ``jerk_relaxation_mps3``; ``emergency`` (1 in an emergency, else 0).
+    ``jerk_relaxation_mps3``; ``emergency`` (1 in an emergency, else 0); ``lag_credit_m`` (the
+    connected credit the braking rows use now, :mod:`.connected`); ``exposure_m`` (how far the
+    honest margin, with the credit the newest message still gives, falls short while the
+    credit in force is released: the gap the car lacks against the worst case);
+    ``credit_withdrawn`` (1 while the radar contradicts the predecessor's messages);
+    ``jerk_max_mps3`` (the upward jerk bound in force: the comfort jerk, or the fast release of
+    a brake harder than a credited predecessor's broadcast braking).
     """
 
     name = "mpc"
@@ -91,6 +97,7 @@ class MPCConfig(CruiseSettings, V2VSettings, SpacingSettings):
         "lag_credit_m",
         "exposure_m",
         "credit_withdrawn",
+        "jerk_max_mps3",
     )
     time_gap_s: float = 0.6
     sample_period_s: float = 0.1

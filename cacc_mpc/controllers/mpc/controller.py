@@ -626,6 +626,7 @@ class MPCController:
                 force,
                 exposure,
                 float(withdrawn),
+                j_hi,
             ),
         )
 
@@ -650,7 +651,7 @@ class MPCController:
         decay = np.exp(-ts * np.arange(1, c.horizon + 1) / self.model_lag_s)
         plan = Plan(observation.time_s, ts, (a, *(u + (a - u) * decay).tolist()))
         nan = math.nan
-        diagnostics = (nan, nan, nan, nan, nan, nan, nan, relaxation, 0.0, nan, nan, 0.0)
+        diagnostics = (nan, nan, nan, nan, nan, nan, nan, relaxation, 0.0, nan, nan, 0.0, j_hi)
         return Command(u, Mode.SPEED, plan=plan, diagnostics=diagnostics)
 
     def _fallback_inputs(
