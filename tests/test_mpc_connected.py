@@ -25,7 +25,7 @@ from cacc_mpc.controllers.mpc.connected import (
     worst_case_min_gap_m,
 )
 from cacc_mpc.errors import ConfigError
-from cacc_mpc.leader import ConstantSpeed, lagged_profile, leader_trajectory
+from cacc_mpc.leader import ConstantSpeed, PiecewiseSpeed, SpeedChange, lagged_profile, leader_trajectory
 from cacc_mpc.scenario import LeaderSpec, declarations
 from cacc_mpc.simulation import simulate
 
@@ -69,7 +69,9 @@ def test_an_ego_braking_harder_meets_the_predecessor_before_the_stops():
     smallest = worst_case_min_gap_m(10.0, v, -6.0, vp, 0.0, **kw)
     stop_e = v * v / (2 * 9.81)  # a lower bound of the ego's stop; the predecessor's ≥ vp²/(2·6)
     assert 10.0 + vp * vp / 12.0 - stop_e > 10.0  # the stopping points say: the gap grows
-    assert smallest < 10.0 - 1.0  # but the gap first shrinks by more than a metre
+    # but the gap first shrinks: while a_p ≤ 0 the closing speed falls at most at |a_e| = 6 m/s²,
+    # so the speeds meet only after the gap has lost at least 3²/(2·6) = 0.75 m (0.93 m exactly)
+    assert smallest < 10.0 - 0.75
 
 
 @pytest.mark.parametrize("speed", [5.0, 15.0, 25.0, 36.0])
@@ -220,3 +222,33 @@ def test_a_lag_free_leader_gives_car_1_no_credit():
     # car 1: the radar-only planning gap h_q = 0.92 s plus its offset over 25 m/s
     assert gaps[0] > 0.9
     assert np.all(gaps[1:] <= 0.65)  # behind an MPC on a lag plant: credited
+
+
+# --- braking that ends when the danger ends ------------------------------------------------------
+
+
+def _pulse(decel_mps2):
+    """The leader (declaring its 0.5 s lag) brakes at ``decel_mps2`` for 1 s from 90 km/h and
+    drives on; car 1's lowest speed and how long after the pulse it stays > 0.5 m/s off."""
+    v0 = 25.0
+    sc = scenarios.braking_to_standstill("mpc", 0.6, n_vehicles=2, initial_speed_kmh=90.0)
+    profile = PiecewiseSpeed(v0, (SpeedChange(60.0, v0 - decel_mps2, decel_mps2),))
+    r = simulate(
+        dataclasses.replace(sc, leader=dataclasses.replace(sc.leader, profile=profile, lag_s=0.5), duration_s=75.0)
+    )
+    assert not r.collided
+    lead, car = r.speed_mps[0], r.speed_mps[1]
+    during = r.time_s >= 60.0
+    off = np.flatnonzero((r.time_s >= 61.0) & (np.abs(car - lead) > 0.5))
+    return float(lead[during].min() - car[during].min()), float(r.time_s[off[-1]] - 61.0) if len(off) else 0.0
+
+
+@pytest.mark.parametrize(("decel", "within"), [(7.0, 1.5), (5.0, 1.0)])
+def test_a_brief_braking_ahead_is_followed_and_released(decel, within):
+    # the second iteration held the predecessor's braking until it stopped and released at
+    # +2.5 m/s³: car 1 fell to 5.9 m/s behind the leader's 18 (−7 m/s²), 15.0 behind 20 (−5)
+    # and needed 11 s to recover; measured now 0.34 and 0.04 m/s below the leader, back
+    # within 0.5 m/s 0.8 s after the pulse
+    shortfall, recovery_s = _pulse(decel)
+    assert shortfall <= within
+    assert recovery_s <= 5.0
