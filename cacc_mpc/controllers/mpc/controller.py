@@ -40,9 +40,22 @@ At each sample instant t (every ``sample_period_s``):
    measures (the slope of v + Ṙ over :data:`RADAR_ACCEL_SAMPLES` samples), and in an
    emergency its hardest value since the emergency began is held until the predecessor stops
    (:func:`radar_emergency_preview`).
+   **Connected credit** (:mod:`.connected`): from the predecessor's newest message young
+   enough for the preview, its declared lag τ_p credits the braking rows with the distance
+   its fastest stop covers beyond v_p²/(2 b_p), shrinking with the message's age; the radar
+   checks the message (its speed, a braking it does not show, a braking beyond its declared
+   limit) and a contradiction withdraws the credit at once (and for
+   :data:`DISTRUST_HOLD_S`). The credit the rows use falls at most at
+   ``credit_release_rate_mps`` otherwise (an outage, an ageing message): the car opens its gap
+   at that rate and records its ``exposure_m``. While a lag is credited the QP plans on the
+   connected gap (:func:`~.config.connected_time_gap_s`, h itself at the defaults), else on
+   the radar-only one; a switch between the two moves the reference at the same rate. In an
+   emergency behind a credited message the preview is the predecessor's broadcast braking
+   held while it lasts, and a brake harder than it is released at the emergency jerk.
 4. **QP**: the step's :class:`~.model.StepData` (state, preview, u_{−1}, input and jerk
    bounds, the braking rows' operating point: linearisation points w̄_k, b_e = |a_e|,
-   b_p = μ̂ g, dead time t_d) into the QP, then solve: with DAQP the unconstrained minimiser
+   b_p = max(μ̂ g, b_e, the declared limit), dead time t_d, the connected credit, the
+   reference shift; built by keyword) into the QP, then solve: with DAQP the unconstrained minimiser
    first, DAQP (warm started) only when that violates a row (:mod:`.solvers`; such a step
    reports 0 iterations and ``SolverStatus.OPTIMAL``, it is the QP's exact solution). The
    points w̄_k follow the previous plan shifted by one sample and are moved (a matrix

@@ -56,6 +56,11 @@ is again a plan every braking row accepts, and the controller's emergency fallba
 (:mod:`.controller`) is exactly that braking. Nothing here holds if the predecessor brakes
 harder than μ̂ g (a grip estimate below the road's), or the plant's lag or dead time exceed
 the model's.
+
+With the **connected credit** (:attr:`StepData.pred_credit_m`, :mod:`.connected`) the
+predecessor's stop is its fastest one through its declared lag, and the ego's slowest stop
+takes the upper end τ_e of its lag interval (``brake_lag_s``): the same argument holds for a
+predecessor that keeps its declarations and a plant whose lag lies in [τ̂, τ_e].
 """
 
 from __future__ import annotations
