@@ -109,8 +109,8 @@ NAME_KEY = "name"
 """Which registered config (a controller, a plant) a table holds: its registered name."""
 MAX_FILE_BYTES = 2**20
 """Largest scenario file or text read [bytes], 1 MiB. A follower with every field written
-takes about 1.3 kB with the MPC and the lag plant and 2.9 kB with the detailed plant's engine
-maps, so a platoon of 350 such cars fits (measured in tests/test_scenario_files.py); a
+takes about 1.4 kB with the MPC and the lag plant and 3.1 kB with the detailed plant's engine
+maps, so a platoon of 340 such cars fits (measured in tests/test_scenario_files.py); a
 bigger file is not a scenario of this package and is refused before it is parsed."""
 
 UNREGISTERED_CONTROLLERS: tuple[type[ControllerConfig], ...] = (CruiseConfig,)
