@@ -1058,7 +1058,10 @@ def test_jerk_after_a_drop_of_the_grip_estimate_is_within_the_law():
     a_lo = np.maximum(-5.0, -mu_hat * G)
     j_c = 2.5 * np.abs(a_lo) / 5.0
     jerk = np.diff(cmd, axis=1) / 0.1
-    assert (jerk <= j_c[:, 1:] + relax[:, 1:] + 1e-6).all(), jerk.max()
+    # or the fast release of a brake harder than a credited predecessor's broadcast braking,
+    # |a_e(μ̂)|/t_rise (measured 13.9 m/s³ at μ̂ = 0.3), whose bound the MPC records
+    release = np.nan_to_num(r["jerk_max_mps3"][1:, ::10])
+    assert (jerk <= np.maximum(j_c, release)[:, 1:] + relax[:, 1:] + 1e-6).all(), jerk.max()
 
 
 def test_an_emergency_is_seen_from_the_whole_preview_in_the_same_sample():
