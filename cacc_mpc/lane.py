@@ -103,6 +103,16 @@ class Lane:
         self._order(step, positions_m)
         return self.ahead != before
 
+    def take_ahead(self, ahead: list[int]) -> bool:
+        """Take :attr:`ahead` from another simulator that answers who is ahead of whom (a
+        co-simulation, :mod:`cacc_mpc.cosim`: rows beyond this lane's vehicles are that
+        simulator's own); True when it changed. The segments are not recorded."""
+        if ahead == self.ahead:
+            return False
+        self.ahead = list(ahead)
+        self.chain = self.ahead[1:] == list(range(self.n_vehicles - 1))
+        return True
+
     def _order(self, step: int, positions_m: Sequence[float]) -> None:
         members = sorted(self.members(step), key=lambda i: (-positions_m[i], i))
         ahead = [NONE] * self.n_vehicles

@@ -43,6 +43,7 @@ solver, which says so by its method ``inject_solver_fault(active)``
 
 from __future__ import annotations
 
+import functools
 import math
 import operator
 import sys
@@ -53,6 +54,7 @@ from typing import Any, TextIO
 import numpy as np
 
 from .channel import Plan, V2VMessage, V2VNetwork
+from .constants import GRAVITY_MPS2
 from .controllers.base import (
     BatchInputs,
     BatchLaw,
@@ -70,7 +72,7 @@ from .lane import NONE, Lane, steps_of
 from .leader import leader_trajectory
 from .plants import PlantGroups
 from .result import Collision, Recorder, Result
-from .scenario import Scenario, initial_positions_m
+from .scenario import Scenario, declarations, initial_positions_m
 from .sensors import SensorSuite
 from .streams import RandomStreams
 
@@ -272,7 +274,7 @@ class _Run:
 
         # the leader's trajectory, imposed exactly
         lead = scenario.leader
-        lead_x, lead_v, lead_a = leader_trajectory(lead.profile, lead.initial_position_m, self.time_s)
+        lead_x, lead_v, lead_a = leader_trajectory(lead.profile, lead.initial_position_m, self.time_s, lead.lag_s)
         self.lead_x, self.lead_v, self.lead_a = lead_x.tolist(), lead_v.tolist(), lead_a.tolist()
 
         # the state (rows x, v, a, command; column 0 the leader): x, v, a and cmd are views
@@ -499,18 +501,28 @@ class _Run:
 
     def _message(self, s: int, k: int, t: float) -> V2VMessage | None:
         """What vehicle ``s`` broadcasts at step ``k`` (None: silent, not yet in the lane):
-        the one place a message is built."""
+        the one place a message is built, with what the sender declares it may still do
+        (:attr:`declared`: its braking limit on this road, within −μ̂ g where its controller's
+        limit follows the grip, and its lag)."""
         if k < self.lane.entry_step[s]:
             return None
         xl, vl, al, _ = self.lists
         if s == 0:
-            accel_cmd, plan = al[0], None
-        elif self.batched[s]:
+            return V2VMessage(0, t, xl[0], vl[0], al[0], al[0], self.length_list[0], None, NAN, self.declared[0][1])
+        if self.batched[s]:
             accel_cmd, plan = float(self.cmd[s]), None
         else:
             held = self.held[s - 1]
             accel_cmd, plan = held.accel_mps2, held.plan
-        return V2VMessage(s, t, xl[s], vl[s], al[s], accel_cmd, self.length_list[s], plan)
+        floor, lag, road_limited = self.declared[s]
+        limit = max(floor, -GRAVITY_MPS2 * self.sensors.mu_estimate_list()[s]) if road_limited else floor
+        return V2VMessage(s, t, xl[s], vl[s], al[s], accel_cmd, self.length_list[s], plan, limit, lag)
+
+    @functools.cached_property
+    def declared(self) -> list[tuple[float, float, bool]]:
+        """(braking limit [m/s²], lag [s], limit within −μ̂ g) of every vehicle's messages
+        (:func:`~cacc_mpc.scenario.declarations`)."""
+        return declarations(self.scenario)
 
     # 5. record --------------------------------------------------------------------------
     def record(self, k: int, t: float) -> None:

@@ -148,8 +148,13 @@ def test_radar_only_steady_following_with_an_ordinary_radar_raises_no_false_emer
     mpc, cacc = _radar_only("mpc", radar, steady), _radar_only("cacc", radar, steady)
     assert np.nansum(mpc.diagnostics["emergency"][1:]) == 0.0
     assert np.nanmin(mpc.accel_cmd_mps2[1:]) > -1.0
-    rms = {name: np.sqrt(np.nanmean(r.accel_mps2[1:] ** 2, axis=1)) for name, r in (("mpc", mpc), ("cacc", cacc))}
-    assert (rms["mpc"] <= 2.0 * rms["cacc"]).all()  # measured 0.067/0.073/0.074 against 0.038/0.048/0.063
+    # steady following from 30 s: the run starts at the connected gap, and without V2V the MPC
+    # first opens it to its radar-only planning gap (≈ 1.07 s of gap/v here) at the comfort rate
+    steady_s = mpc.time_s >= 30.0
+    rms = {
+        name: np.sqrt(np.nanmean(r.accel_mps2[1:, steady_s] ** 2, axis=1)) for name, r in (("mpc", mpc), ("cacc", cacc))
+    }
+    assert (rms["mpc"] <= 2.0 * rms["cacc"]).all()  # measured 0.067/0.071/0.074 against 0.035/0.038/0.049
 
 
 def test_radar_only_stop_with_an_ordinary_radar_keeps_every_car_apart():

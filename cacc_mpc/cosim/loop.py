@@ -114,9 +114,7 @@ class _CoRun(_Run):
         self.foreign_speed = speeds
         lane = self.lane
         lane_ahead = [NONE, *ahead]
-        if lane_ahead != lane.ahead:
-            lane.ahead = lane_ahead
-            lane.chain = lane_ahead[1:] == list(range(self.nf))
+        if lane.take_ahead(lane_ahead):
             if hasattr(self, "network"):  # V2V: only our vehicles send (a SUMO car is heard by nobody)
                 self.network.retarget([a if a < len(lane_ahead) else NONE for a in lane_ahead])
         self.sumo_gaps.append(gaps)
