@@ -79,7 +79,7 @@ def test_every_document_has_a_writer_and_its_template():
 
     assert set(DOCUMENTS) == {
         "paper_reproduction", "mpc", "degraded_modes", "detailed_plant", "plant_comparison", "solve_time",
-        "studies_throughput", "loop_speed", "maneuvers", "safety_oracles", "traffic", "sumo",
+        "studies_throughput", "loop_speed", "maneuvers", "safety_oracles", "traffic", "sumo", "mpc_connected",
     }  # fmt: skip
     for name, doc in DOCUMENTS.items():
         assert doc.module.__name__ == f"cacc_mpc.reports.{name}"
