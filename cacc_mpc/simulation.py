@@ -49,7 +49,7 @@ import operator
 import sys
 import time
 from collections.abc import Callable
-from typing import Any, TextIO
+from typing import Any, TextIO, cast
 
 import numpy as np
 
@@ -375,7 +375,7 @@ class _Run:
         if self.in_arrays:
             self.range_array, self.rate_array = self.sensors.radar_arrays(k, self.gaps, self.v)
         else:
-            self.ranges, self.rates = self.sensors.radar_all(k, self.gaps, self.lists[1])  # type: ignore[arg-type]
+            self.ranges, self.rates = self.sensors.radar_all(k, cast(list[float], self.gaps), self.lists[1])
 
     # 2. deliver messages ------------------------------------------------------------------
     def deliver(self, k: int) -> None:

@@ -401,7 +401,7 @@ def test_cli_sweep_one_varying_name_draws_lines(tmp_path):
     [
         (["--grid", "controller.time_gap_s=0.3:1.2:0"], "--grid controller.time_gap_s '0.3:1.2:0': step must be > 0"),
         (["--grid", "controller.time_gap_s"], "--grid 'controller.time_gap_s': expected NAME=VALUES"),
-        (["--grid", "nope=1"], "unknown grid name(s) 'nope'; valid names (77): channel, controller,"),
+        (["--grid", "nope=1"], "unknown grid name(s) 'nope'; valid names ("),
         (["--grid", "controller.time_gapp_s=1"], "'controller.time_gapp_s' (did you mean 'controller.time_gap_s'?)"),
         (["--grid", "mu=0.5", "--seeds", "a:b"], "--seeds 'a:b': start, stop and step must be numbers"),
         (["--grid", "mu=0.5", "--controller", "foo"], "--controller must be one of"),
@@ -529,8 +529,11 @@ def test_unguarded_script_under_spawn_is_told_to_use_the_main_guard(tmp_path):
 
 
 def test_an_unknown_grid_name_gets_a_short_line(tmp_path, capsys):
-    # 77 valid names for paper_braking: grouped by their table, the line stays short
+    # the valid names for paper_braking (dozens): grouped by their table, the line stays short
     assert main(["sweep", "paper_braking", "--grid", "nope=1", "--out", str(tmp_path)]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and len(err) < 500, err
-    assert "controller.* (20)" in err and "controller.time_gap_s" not in err
+    names = GridSpec(scenarios.paper_braking, {}).valid_names
+    n_controller = sum(name.startswith("controller.") for name in names)
+    assert f"valid names ({len(names)}):" in err
+    assert f"controller.* ({n_controller})" in err and "controller.time_gap_s" not in err

@@ -34,7 +34,7 @@ def load_libsumo() -> ModuleType:
     Arrow, which the co-simulation does not use): that print is swallowed here."""
     try:
         with contextlib.redirect_stdout(io.StringIO()):
-            import libsumo  # type: ignore[import-not-found,unused-ignore]
+            import libsumo
     except ImportError as err:
         raise SimulationError(f"SUMO is not installed ({err}): {INSTALL_HINT}") from None
     check_version(installed_version(libsumo))
@@ -59,7 +59,7 @@ def binary(name: str) -> str:
     """Path of SUMO's program ``name`` (``sumo``, ``netconvert``): from the ``eclipse-sumo``
     package, else the PATH; a :class:`SimulationError` if neither has it."""
     try:
-        import sumo  # type: ignore[import-not-found,unused-ignore]
+        import sumo
 
         candidate = Path(sumo.SUMO_HOME) / "bin" / name
         if candidate.exists():

@@ -243,8 +243,10 @@ class _Session:
         return {sid: i for i, sid in enumerate(self.ids)}
 
 
-def _routes_xml(scenario: Scenario, network: Network, offset_m: float, traffic: HumanTraffic | None) -> str:
-    path = network.platoon_path()  # type: ignore[union-attr]
+def _routes_xml(
+    scenario: Scenario, network: StraightRoad | OnRamp, offset_m: float, traffic: HumanTraffic | None
+) -> str:
+    path = network.platoon_path()
     x0 = initial_positions_m(scenario)
     lead = scenario.leader
     vehicles = [(lead.length_m, scenario.leader.profile)] + [(f.length_m, None) for f in scenario.followers]
@@ -281,7 +283,7 @@ def _check_scenario(scenario: Scenario) -> None:
         )
 
 
-def prepare_network(scenario: Scenario, network: Network, upstream_m: float) -> tuple[Network, float]:
+def prepare_network(scenario: Scenario, network: Network, upstream_m: float) -> tuple[StraightRoad | OnRamp, float]:
     """The network sized for ``scenario`` (a straight road as long as the run needs) and the
     offset x → SUMO lane position [m]; a road too short is a :class:`ConfigError`."""
     x0 = initial_positions_m(scenario)
@@ -342,7 +344,7 @@ def cosimulate(
     check_nonnegative("cosimulate(upstream_m)", upstream_m)
     check_positive("cosimulate(fcd_period_s)", fcd_period_s)
     _check_scenario(scenario)
-    network, offset = prepare_network(scenario, network, upstream_m)
+    road, offset = prepare_network(scenario, network, upstream_m)
     libsumo = load_libsumo()
     folder: Path | None
     if workdir is None:
@@ -350,9 +352,9 @@ def cosimulate(
     else:
         folder = Path(workdir)
         folder.mkdir(parents=True, exist_ok=True)
-    net_file = build_network(network, folder)
+    net_file = build_network(road, folder)
     routes = folder / "routes.rou.xml"
-    routes.write_text(_routes_xml(scenario, network, offset, traffic))
+    routes.write_text(_routes_xml(scenario, road, offset, traffic))
     seed = int(np.random.default_rng([scenario.seed, 0x5D40]).integers(2**31 - 1)) if sumo_seed is None else sumo_seed
     fcd_path = folder / "fcd.xml" if fcd else None
     arguments = [
@@ -368,7 +370,7 @@ def cosimulate(
         ]  # fmt: skip
     start(libsumo, arguments)
     n = len(scenario.followers) + 1
-    session = _Session(libsumo, network.platoon_path(), offset, n, max(scenario.radar.range_m, 1.0) + 50.0)  # type: ignore[union-attr]
+    session = _Session(libsumo, road.platoon_path(), offset, n, max(scenario.radar.range_m, 1.0) + 50.0)
     wall_start = time.perf_counter()
     run: _CoRun | None = None
     try:
