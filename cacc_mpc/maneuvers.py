@@ -189,7 +189,8 @@ def lead_brakes_to_stop(decel_mps2: float, speed_mps: float = 20.0, label: str |
 
     def build(config: ControllerConfig) -> Scenario:
         lead = PiecewiseSpeed(speed_mps, (SpeedChange(LEAD_BRAKE_START_S, 0.0, decel_mps2),))
-        gap = equilibrium_gap_m(config, speed_mps, speed_mps + 5.0)
+        # the imposed lead of _run declares no lag: the MPC follows it without connected credit
+        gap = equilibrium_gap_m(config, speed_mps, speed_mps + 5.0, predecessor_declares_lag=False)
         return _run(config, name, lead, gap, speed_mps, speed_mps + 5.0, duration)
 
     how = "at the road limit μg = " if label == "road_limit" else "at "
@@ -236,7 +237,9 @@ def creeping_lead() -> Maneuver:
 
     def build(config: ControllerConfig) -> Scenario:
         lead = PiecewiseSpeed(0.0, (SpeedChange(CREEP_START_S, CREEP_SPEED_MPS, 0.5),))
-        return _run(config, name, lead, equilibrium_gap_m(config, 0.0), 0.0, 15.0, duration)
+        return _run(
+            config, name, lead, equilibrium_gap_m(config, 0.0, predecessor_declares_lag=False), 0.0, 15.0, duration
+        )
 
     return Maneuver(
         name,
@@ -258,7 +261,9 @@ def resume_from_stop() -> Maneuver:
 
     def build(config: ControllerConfig) -> Scenario:
         lead = PiecewiseSpeed(0.0, (SpeedChange(RESUME_TIME_S, RESUME_SPEED_MPS, RESUME_ACCEL_MPS2),))
-        return _run(config, name, lead, equilibrium_gap_m(config, 0.0), 0.0, 15.0, duration)
+        return _run(
+            config, name, lead, equilibrium_gap_m(config, 0.0, predecessor_declares_lag=False), 0.0, 15.0, duration
+        )
 
     return Maneuver(
         name,
@@ -278,7 +283,15 @@ def invalid_set_speed(value: float) -> Maneuver:
     name = f"set_speed_{value!r}"
 
     def build(config: ControllerConfig) -> Scenario:
-        return _run(config, name, ConstantSpeed(20.0), equilibrium_gap_m(config, 20.0), 20.0, value, 20.0)
+        return _run(
+            config,
+            name,
+            ConstantSpeed(20.0),
+            equilibrium_gap_m(config, 20.0, predecessor_declares_lag=False),
+            20.0,
+            value,
+            20.0,
+        )
 
     return Maneuver(
         name,
@@ -422,7 +435,11 @@ def run_maneuver(controller: str | ControllerConfig, m: Maneuver | str) -> Maneu
     if m.final_lead_speed_mps is not None:
         window = time_s >= time_s[-1] - SETTLE_WINDOW_S
         steady = float(np.mean(gap[window]))  # NaN after a collision
-        policy = equilibrium_gap_m(config, m.final_lead_speed_mps, scenario.followers[0].set_speed_mps)
+        lead = scenario.leader  # the lag its messages declare credits the MPC a shorter gap
+        declares = lead.connected and scenario.channel.enabled and (lead.lag_s or 0.0) > 0.0
+        policy = equilibrium_gap_m(
+            config, m.final_lead_speed_mps, scenario.followers[0].set_speed_mps, predecessor_declares_lag=declares
+        )
         error = 100.0 * (steady - policy) / policy
         criteria["steady_gap"] = bool(abs(error) <= 100.0 * STEADY_GAP_TOLERANCE)
     delay = math.nan

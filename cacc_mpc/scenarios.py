@@ -91,17 +91,29 @@ It is a starting position only: the run records NaN for that setting
 (:attr:`~cacc_mpc.result.Result.standstill_gap_m`), not this value."""
 
 
-def equilibrium_gap_m(config: ControllerConfig, speed_mps: float, set_speed_mps: float | None = None) -> float:
+def equilibrium_gap_m(
+    config: ControllerConfig,
+    speed_mps: float,
+    set_speed_mps: float | None = None,
+    *,
+    predecessor_declares_lag: bool = True,
+) -> float:
     """Steady-following bumper gap of a constant-time-gap law: d_min + h·v [m] (d_min =
     :data:`PLACEMENT_STANDSTILL_GAP_M` for a config without one), or the config's own
     ``equilibrium_gap_m(speed_mps)`` where it has one; one whose equilibrium depends on the
     driver's set speed (the IDM's: its method takes ``desired_speed_mps``) is given
-    ``set_speed_mps``."""
+    ``set_speed_mps``, and one whose equilibrium depends on what the predecessor's V2V
+    messages declare (the MPC's connected credit) is given ``predecessor_declares_lag``
+    (False behind an imposed leader without ``LeaderSpec.lag_s``)."""
     own = getattr(config, "equilibrium_gap_m", None)
     if callable(own):  # a law that settles elsewhere than its policy says (the MPC's planning gap)
-        if set_speed_mps is not None and "desired_speed_mps" in inspect.signature(own).parameters:
-            return float(own(speed_mps, desired_speed_mps=set_speed_mps))
-        return float(own(speed_mps))
+        parameters = inspect.signature(own).parameters
+        keywords: dict[str, Any] = {}
+        if set_speed_mps is not None and "desired_speed_mps" in parameters:
+            keywords["desired_speed_mps"] = set_speed_mps
+        if "predecessor_declares_lag" in parameters:
+            keywords["predecessor_declares_lag"] = predecessor_declares_lag
+        return float(own(speed_mps, **keywords))
     h, standstill = spacing_policy(config)
     if math.isnan(standstill):
         standstill = PLACEMENT_STANDSTILL_GAP_M

@@ -104,8 +104,11 @@ def test_lead_brakes_to_a_stop(law, name, decel, stop_s, stop_m):
     m = mv.maneuver(name)
     sc = m.build(config)
     ego = sc.followers[0]
-    # steady following at 20 m/s at the law's own equilibrium gap, no closing speed
-    assert ego.initial_gap_m == equilibrium_gap_m(config, 20.0, 25.0) and ego.initial_speed_mps == 20.0
+    # steady following at 20 m/s at the law's own equilibrium gap behind a lead that declares no lag
+    assert (
+        ego.initial_gap_m == equilibrium_gap_m(config, 20.0, 25.0, predecessor_declares_lag=False)
+        and ego.initial_speed_mps == 20.0
+    )
     time_s, x, v, a = lead_motion(sc)
     assert v[0] == 20.0 and ego.set_speed_mps == 25.0
     braking = (time_s >= 5.0) & (time_s < stop_s - 1e-9)
@@ -146,7 +149,9 @@ def test_creep_and_resume_start_at_the_standstill_gap(law):
         m = mv.maneuver(name)
         sc = m.build(config)
         ego = sc.followers[0]
-        assert ego.initial_speed_mps == 0.0 and ego.initial_gap_m == equilibrium_gap_m(config, 0.0)
+        assert ego.initial_speed_mps == 0.0 and ego.initial_gap_m == equilibrium_gap_m(
+            config, 0.0, predecessor_declares_lag=False
+        )
         _, _, v, _ = lead_motion(sc)
         assert v[0] == 0.0 and v[-1] == pytest.approx(final) and m.final_lead_speed_mps == final
         assert m.last_event_s == pytest.approx(at_speed_s)
@@ -155,14 +160,17 @@ def test_creep_and_resume_start_at_the_standstill_gap(law):
 
 
 def test_policy_gaps_by_hand():
-    # d₀ + h·v_end of the laws at their defaults (the MPC: its planning gap d_q + h_q v)
+    # d₀ + h·v_end of the laws at their defaults (the MPC: its planning gap d_q + h_q v, as the
+    # imposed lead declares no lag to credit)
     assert record("acc", "cut_in_50m").policy_gap_m == pytest.approx(2.0 + 1.1 * 15.0)  # 18.5 m
     assert record("ploeg", "late_lead_40m").policy_gap_m == pytest.approx(2.0 + 0.7 * 15.0)  # 12.5 m
     assert record("ctg", "creeping_lead").policy_gap_m == pytest.approx(2.0 + 1.1 * 0.5)  # 2.55 m
     assert record("cacc", "resume_from_stop").policy_gap_m == pytest.approx(2.0 + 0.6 * 10.0)  # 8 m
     assert record("ctg", "lead_brakes_1mps2").policy_gap_m == 2.0
     mpc = controller_config("mpc")
-    assert record("mpc", "cut_in_15m").policy_gap_m == pytest.approx(mpc.equilibrium_gap_m(15.0))
+    uncredited = mpc.equilibrium_gap_m(15.0, predecessor_declares_lag=False)
+    assert record("mpc", "cut_in_15m").policy_gap_m == pytest.approx(uncredited)
+    assert uncredited > mpc.equilibrium_gap_m(15.0) + 5.0  # 18.3 m, not the 11.8 m behind a declaring car
 
 
 @pytest.mark.parametrize("law", LAWS)

@@ -325,13 +325,18 @@ class MPCConfig(CruiseSettings, V2VSettings, SpacingSettings):
         (:class:`~cacc_mpc.controllers.mpc.linear.SampledStringResponse`)."""
         return _IMPLEMENTATION["string_response"](connected_config(self, lag_s), lag_s, delay_s)
 
-    def equilibrium_gap_m(self, speed_mps: float, lag_s: float = 0.5) -> float:
+    def equilibrium_gap_m(
+        self, speed_mps: float, lag_s: float = 0.5, *, predecessor_declares_lag: bool = True
+    ) -> float:
         """The gap the MPC settles at behind a predecessor at constant ``speed_mps`` on a dry
-        road (b_e = |a_e|), its plant's lag ``lag_s``. With ``v2v_credit`` (a connected
-        predecessor declaring the same lag, messages ``connected_age_allowance_s`` old): the
-        larger of d_min + h_c v (:func:`connected_time_gap_s`) and what the connected rows need
-        there (:func:`connected_rows_gap_m`); else d_q + h_q v [m]."""
-        if self.v2v_credit and self.keep_safe_gap:
+        road (b_e = |a_e|), its plant's lag ``lag_s``. With ``v2v_credit`` and a predecessor
+        that declares its lag (``predecessor_declares_lag``: a connected follower on a lag
+        plant; an imposed leader declares one only with ``LeaderSpec.lag_s``), messages
+        ``connected_age_allowance_s`` old: the larger of d_min + h_c v
+        (:func:`connected_time_gap_s`) and what the connected rows need there
+        (:func:`connected_rows_gap_m`); else, with no lag to credit, d_q + h_q v [m] plus the
+        standstill offset of the planning gap."""
+        if self.v2v_credit and self.keep_safe_gap and predecessor_declares_lag:
             h_c = connected_time_gap_s(self, lag_s)
             return max(self.standstill_gap_m + h_c * speed_mps, connected_rows_gap_m(self, speed_mps, lag_s))
         h_q = planning_time_gap_s(self, lag_s)
