@@ -276,3 +276,29 @@ def test_a_start_that_closes_in_assumes_no_credit():
     assert not r.collided
     assert np.nanmin(r.gap_m[1]) > 2.0
     assert r.diagnostics["lag_credit_m"][1, 0] == 0.0
+
+
+def test_the_predecessors_braking_spends_its_credit_at_once():
+    # found by the property test: car 2 arrives at 24 m/s, 54 m behind car 1 (21 m/s), which
+    # must brake at μ g = 2.45 m/s² (μ = 0.25) to stop behind a leader at 1 m/s. Car 1's first
+    # message (a = 0, lag 0.5 s) credits car 2 with c τ v_p / b_p ≈ 2.45·0.5·21/2.45 ≈ 10 m;
+    # as car 1 brakes its messages' credit falls to ≈ 0.2·0.5·18.3/2.45 ≈ 0.75 m by t = 2 s.
+    # Released at 1 m/s the rows kept ~7 m of spent credit and car 2 hit car 1 at 11.3 s (the
+    # same car without the credit stopped 3.8 m behind)
+    import cacc_mpc
+    from cacc_mpc.channel import ChannelConfig
+    from cacc_mpc.controllers import MPCConfig
+    from cacc_mpc.road import RoadFriction
+    from cacc_mpc.scenario import Scenario, VehicleSpec
+
+    config = MPCConfig(time_gap_s=0.5)
+    leader = LeaderSpec(PiecewiseSpeed(1.0, (SpeedChange(0.0, 0.0, 0.25 * 9.81),)), initial_position_m=300.0)
+    channel = ChannelConfig(latency_mean_s=0.0625, latency_std_s=0.0125, latency_min_s=0.03125, latency_max_s=0.09375)
+    followers = (VehicleSpec(config, 113.573, 21.0, 30.0), VehicleSpec(config, 54.373, 24.0, 30.0))
+    sc = Scenario("arriving behind a braking car", leader, followers, duration_s=30.0, road=RoadFriction(mu=0.25),
+                  channel=channel)  # fmt: skip
+    r = cacc_mpc.simulate(sc)
+    assert not r.collided
+    assert np.nanmin(r.gap_m[2]) > 2.0
+    k = round(2.0 / sc.step_s)
+    assert r.diagnostics["lag_credit_m"][2, k] < 1.0

@@ -485,7 +485,9 @@ def test_main_job_labels_and_capacity_curves_use_the_measured_gap(short_main_job
     # the capacity figure places the MPC at the h it kept, the median over its runs
     kept = [metrics.kept_time_gap_s(r.result) for r in short_main_job.runs if r.controller == "mpc"]
     value = float(np.median([k for k in kept if np.isfinite(k)]))
-    assert value > 0.75  # well above its nominal 0.6 s
+    # behind declaring predecessors the connected credit lets it keep its nominal h (without the
+    # credit it kept 0.87–0.96 s)
+    assert value == pytest.approx(0.6, abs=0.05)
     ax = main_job.tfc_figure(short_main_job.runs).axes[0]
     line = next(line for line in ax.get_lines() if line.get_label().startswith("mpc h=0.6 s: keeps"))
     assert line.get_label() == f"mpc h=0.6 s: keeps {value:.2f} s"

@@ -45,9 +45,10 @@ At each sample instant t (every ``sample_period_s``):
    its fastest stop covers beyond v_p²/(2 b_p), shrinking with the message's age; the radar
    checks the message (its speed, a braking it does not show, a braking beyond its declared
    limit) and a contradiction withdraws the credit at once (and for
-   :data:`DISTRUST_HOLD_S`). The credit the rows use falls at most at
-   ``credit_release_rate_mps`` otherwise (an outage, an ageing message): the car opens its gap
-   at that rate and records its ``exposure_m``. While a lag is credited the QP plans on the
+   :data:`DISTRUST_HOLD_S`). The credit the predecessor's own braking spends (its newest
+   message's credit at age 0 for its speed now) goes at once; what an ageing message or an
+   outage takes falls at most at ``credit_release_rate_mps``: the car opens its gap at that
+   rate and records its ``exposure_m``. While a lag is credited the QP plans on the
    connected gap (:func:`~.config.connected_time_gap_s`, h itself at the defaults), else on
    the radar-only one; a switch between the two moves the reference at the same rate. In an
    emergency behind a credited message the preview is the predecessor's broadcast braking
@@ -320,6 +321,11 @@ class MPCController:
         credit of a fresh message from a predecessor with the ego's own lag: a run starts in
         steady following at the gap a connected car keeps, and its first message arrives
         within one broadcast period (a real car reaches that gap only while connected)."""
+        self._cap_accel_lag: tuple[float, float] | None = None
+        """(a_msg [m/s²], τ_c [s]) of the newest message that earned a credit: the credit in
+        force never exceeds that message's credit at age 0 for the predecessor's speed now (a
+        credit its own braking consumed is gone at once; only the part an ageing message or an
+        outage takes is released at ``credit_release_rate_mps``)."""
         self._distrust_until_s = -math.inf
         """Until when the radar's contradiction of the predecessor's messages withholds credit."""
         self._reference_shift_m = 0.0
@@ -385,6 +391,7 @@ class MPCController:
             self._distrust_until_s = t + DISTRUST_HOLD_S
         if t < self._distrust_until_s:
             return 0.0, None, tau, True
+        self._cap_accel_lag = (msg.accel_mps2, tau)
         age = max(t - msg.send_time_s, 0.0)
         decay = math.exp(-age / tau)
         now = float(
@@ -484,8 +491,16 @@ class MPCController:
         if self._credit_in_force_m is None:  # the first step: a run starts in steady following (see reset)
             starting = self._credit_mode and observation.preceding_msg is None and abs(rdot) <= STEADY_START_MPS
             self._credit_in_force_m = float(lag_credit_m(v + rdot, b_p, self.model_lag_s, b_p)) if starting else 0.0
-        # the credit in force falls at most at the release rate (withdrawn: at once)
-        force = 0.0 if withdrawn else max(credit_now, self._credit_in_force_m - c.credit_release_rate_mps * ts)
+            self._cap_accel_lag = (0.0, self.model_lag_s) if starting else None
+        # the credit in force falls at most at the release rate (withdrawn: at once), and never
+        # above the newest message's credit at age 0: the predecessor's braking spends it at once
+        # (a property test found a car arriving behind a braking one that collided otherwise)
+        cap = 0.0
+        if self._cap_accel_lag is not None:
+            cap_accel, cap_lag = self._cap_accel_lag
+            cap = float(lag_credit_m(v + rdot, max(cap_accel + b_p, 0.0), cap_lag, b_p))
+        released = min(self._credit_in_force_m - c.credit_release_rate_mps * ts, cap)
+        force = 0.0 if withdrawn else max(credit_now, released)
         self._credit_in_force_m = force
         bonus = force - credit_now
         if credit_rows is not None:
