@@ -302,3 +302,30 @@ def test_the_predecessors_braking_spends_its_credit_at_once():
     assert np.nanmin(r.gap_m[2]) > 2.0
     k = round(2.0 / sc.step_s)
     assert r.diagnostics["lag_credit_m"][2, k] < 1.0
+
+
+def test_a_message_that_declares_no_lag_ends_the_assumed_start_credit():
+    # found by the property test: car 1 starts in steady following at 16 m/s, 23.4 m behind a
+    # lag-free leader that brakes at μ g = 2.45 m/s² (μ = 0.25) from t = 0, over a 250 ms link.
+    # The start assumes a connected predecessor with the ego's lag (≈ v τ = 8 m of credit); the
+    # leader's first message declares no lag, which ends that credit at once (released at
+    # 1 m/s it let car 1 hit the leader at 7.5 s)
+    import cacc_mpc
+    from cacc_mpc.channel import ChannelConfig
+    from cacc_mpc.controllers import MPCConfig
+    from cacc_mpc.road import RoadFriction
+    from cacc_mpc.scenario import Scenario, VehicleSpec
+
+    config = MPCConfig(time_gap_s=0.5)
+    leader = LeaderSpec(PiecewiseSpeed(16.0, (SpeedChange(0.0, 0.0, 0.25 * 9.81),)), initial_position_m=300.0)
+    channel = ChannelConfig(latency_mean_s=0.25, latency_std_s=0.05, latency_min_s=0.125, latency_max_s=0.375)
+    followers = (VehicleSpec(config, 23.4, 16.0, 30.0), VehicleSpec(config, 1.0, 0.0, 30.0))
+    sc = Scenario("steady start behind a lag-free leader", leader, followers, duration_s=30.0,
+                  road=RoadFriction(mu=0.25), channel=channel)  # fmt: skip
+    r = cacc_mpc.simulate(sc)
+    assert not r.collided
+    assert np.nanmin(r.gap_m[1]) > 2.0
+    credit = r.diagnostics["lag_credit_m"][1]
+    assert credit[0] > 5.0  # assumed at the start
+    first_message = np.flatnonzero(r.time_s >= 0.5)[0]  # latency ≤ 0.375 s plus one broadcast period
+    assert np.all(credit[first_message:] == 0.0)

@@ -374,7 +374,8 @@ class MPCController:
         if not self._credit_mode or msg is None or not message_is_fresh(msg, t, c.preview_max_age_s):
             return 0.0, None, 0.0, False
         tau = min(declared_lag_s(msg), self.brake_lag_s)
-        if tau <= 0.0:
+        if tau <= 0.0:  # a predecessor that declares no lag: nothing to credit, nor to release
+            self._cap_accel_lag = None
             return 0.0, None, 0.0, False
         reason = message_disagrees(
             msg,
