@@ -129,12 +129,11 @@ COLD_HORIZONS = (10, 20, 50, 100, 200)
 
 @pytest.mark.parametrize("horizon", COLD_HORIZONS)
 def test_bench_mpc_cold_cache(benchmark, horizon):
-    # every step of the 8-car T = 20 s oscillation (7 MPC followers: 8 workspaces interleaved,
-    # car 1 also its radar-only one behind the leader that declares no lag),
+    # every step of the 8-car T = 20 s oscillation (7 MPC followers: 7 workspaces interleaved),
     # re-solves as the controller makes them, every row of bench.COLD_ROWS side by side;
     # extra_info: per row the CPU-clock and wall medians and the re-solves, the in-run CPU
     # median of the same steps, the machine's load. Untimed: 1 s of the run, N <= 50 only
-    # (building eight workspaces at N = 200 takes most of a minute on a loaded machine).
+    # (building seven workspaces at N = 200 takes most of a minute on a loaded machine).
     if benchmark.disabled and horizon > 50:
         pytest.skip("N > 50 is run with --benchmark-enable only")
     steps = bench.cold_records(horizon, 1.0 if benchmark.disabled else None)
@@ -148,7 +147,7 @@ def test_bench_mpc_cold_cache(benchmark, horizon):
     benchmark.extra_info["load"] = bench.load_text()
     assert {row["row"] for row in rows} == set(bench.COLD_ROWS)
     for row in rows:
-        assert row["workspaces"] == bench.COLD_WORKSPACES + 1  # car 1's radar-only workspace
+        assert row["workspaces"] == bench.COLD_WORKSPACES
         if row["row"] != "cold loaded floor":
             assert row["max_first_input_error_mps2"] < 1e-9  # the run's own solutions, replayed
 

@@ -240,7 +240,8 @@ def time_naive_qpsolvers(records: list[StepRecord], config: MPCConfig, solver: s
     secs, first = np.zeros(n), np.full(n, np.nan)
     for k, rec in enumerate(records):
         t0 = time.perf_counter()
-        qp = build_qp(config_with_time_gap(config, rec.time_gap_s), LAG_S)
+        lag = LAG_S if rec.model_lag_s is None else rec.model_lag_s  # as replay.workspaces builds it
+        qp = build_qp(config_with_time_gap(config, rec.time_gap_s), lag, reference_offset=rec.reference_offset)
         prepare_step(qp, rec)
         m = qp.n_vars
         rows_u, rows_l = qp.upper[m:], qp.lower[m:]

@@ -75,7 +75,38 @@ def _scenario(
     mu = kwargs.pop("mu", None)
     if mu is not None:  # a uniform road of this μ (the CLI's --mu)
         kwargs["road"] = RoadFriction(mu=check_mu("mu", mu))
-    return Scenario(name=kwargs.pop("name", name), leader=leader, followers=tuple(followers), **kwargs)
+    channel = kwargs.get("channel")
+    linked = channel is None or channel.enabled
+    return Scenario(
+        name=kwargs.pop("name", name), leader=leader, followers=_honest_gaps(leader, followers, linked), **kwargs
+    )
+
+
+def _honest_gaps(leader: LeaderSpec, followers: list[VehicleSpec], linked: bool) -> tuple[VehicleSpec, ...]:
+    """``followers`` with each car that a builder placed at its law's connected equilibrium
+    (:func:`equilibrium_gap_m`) moved to the equilibrium without credit where its predecessor
+    declares no lag: the leader without ``LeaderSpec.lag_s``, a car on a plant other than the
+    lag plant (:func:`cacc_mpc.scenario.declarations`), a car off the V2V link. A car placed
+    closer than its law holds behind such a predecessor would start with a credit nothing
+    earns (only the MPC's equilibrium depends on it; other laws are left as they are)."""
+    out = []
+    for i, f in enumerate(followers):
+        if i == 0:
+            declares = leader.connected and (leader.lag_s or 0.0) > 0.0
+        else:
+            ahead = followers[i - 1]
+            declares = ahead.connected and isinstance(ahead.plant, LagPlantConfig)
+        own = getattr(f.controller, "equilibrium_gap_m", None)
+        takes = callable(own) and "predecessor_declares_lag" in inspect.signature(own).parameters
+        if takes and not (declares and linked and f.connected):
+            credited = equilibrium_gap_m(f.controller, f.initial_speed_mps, f.set_speed_mps)
+            if f.initial_gap_m == credited:
+                honest = equilibrium_gap_m(
+                    f.controller, f.initial_speed_mps, f.set_speed_mps, predecessor_declares_lag=False
+                )
+                f = f.replace(initial_gap_m=honest)
+        out.append(f)
+    return tuple(out)
 
 
 def _controller(controller: str | ControllerConfig, time_gap_s: float | None) -> ControllerConfig:

@@ -143,10 +143,10 @@ def test_cold_replay_interleaves_seven_workspaces(oscillation_steps):
     assert len(steps) == 31 * 7
     assert [s.vehicle for s in steps[:14]] == [1, 2, 3, 4, 5, 6, 7] * 2
     times = bench.replay_run_steps(steps)
-    # one workspace per follower, car 1 also its radar-only one (the paper's lag-free leader
-    # declares no lag: the connected start gives way to the radar-only gap)
+    # one workspace per follower: car 1 starts at its radar-only gap behind the paper's
+    # lag-free leader (it declares no lag) and stays on that workspace
     assert len({vehicle for vehicle, _ in times.workspaces_visited}) == bench.COLD_WORKSPACES == 7
-    assert len(set(times.workspaces_visited)) == 8
+    assert len(set(times.workspaces_visited)) == 7
     # every window of 7 consecutive steps visits 7 different workspaces: none is reused warm
     for k in range(0, len(steps) - 7):
         assert len(set(times.workspaces_visited[k : k + 7])) == 7

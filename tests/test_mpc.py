@@ -130,8 +130,10 @@ def test_recorded_steps_have_active_constraints(braking_records):
     assert len(active) > 100
     # the braking rows keep a plan nearly feasible all through the wet braking: the largest
     # slack any solve needed is centimetres (measured 0.06 m; the first iteration's, 9 m;
-    # with the connected rows car 2 at h = 0.6 s: 0.18 m while re-accelerating at 8 m/s)
-    assert max(r.slack_m for r in braking_records) < 0.2
+    # with the connected rows car 2 at h = 0.6 s: 0.18 m while re-accelerating at 8 m/s; since
+    # the credit in force is capped by the newest message's: 0.23 m at 157.3 s, one step, which
+    # marks an emergency and eases the command)
+    assert max(r.slack_m for r in braking_records) < 0.3
 
 
 def test_osqp_sparse_form_agrees_on_recorded_steps(braking_records):
@@ -425,10 +427,11 @@ def test_approach_to_a_stopped_car_from_30_mps():
     )
     r = cacc_mpc.simulate(sc)
     assert not r.collided
-    # it stops and then creeps up to its planning standstill gap d_q (μ = 0.8: 3.74 m), never
-    # closer than d_min = 2 m
+    # it stops and then creeps up to its planning standstill gap d_q, never closer than
+    # d_min = 2 m; its braking rows take the top of the lag interval, τ_e = 1.2·0.5 = 0.6 s
+    # (μ = 0.8: d_q = 2 + ½·7.85·0.36 + 4/15.7 + 0.5 = 4.17 m)
     assert np.nanmin(r.gap_m[1]) > 2.0
-    assert r.speed_mps[1, -1] < 0.1 and r.gap_m[1, -1] == pytest.approx(_steady_gap_m(0.0), abs=0.5)
+    assert r.speed_mps[1, -1] < 0.1 and r.gap_m[1, -1] == pytest.approx(_steady_gap_m(0.0, lag_s=0.6), abs=0.5)
 
 
 def test_braking_at_the_grip_limit_at_mu_0p4():
@@ -1148,3 +1151,42 @@ def test_the_secant_never_states_more_margin_than_the_exact_braking_condition():
     assert np.all(np.abs(qp.plan_points_mps(state, outcome.inputs) - points) <= qp.speed_band_mps)
     exact = qp.braking_margins_m(state, np.zeros(50), outcome.inputs)
     assert exact.min() >= -outcome.slacks[BRAKE_SLACK] - 1e-6
+
+
+def test_sight_speed_by_hand():
+    from cacc_mpc.controllers.mpc.model import sight_speed_mps, stopping_distance_m
+
+    # μ̂ g = 1.9728 m/s² (μ̂ = 0.2012), t_d = 0.1 + ½·0.2·(1 + 1) = 0.3 s, τ_e = 0.6 s, range
+    # 150 m, d_min 2 m: room = 150 − 2 − ½·1.9728·0.36 = 147.645 m and
+    # v = 1.9728 (√(0.81 + 2·147.645/1.9728) − 0.9) = 22.43 m/s
+    v = sight_speed_mps(150.0, 0.3, 0.6, 1.9728, 2.0)
+    assert v == pytest.approx(22.43, abs=0.01)
+    assert stopping_distance_m(v, 0.0, 0.3, 0.6, 1.9728) + 2.0 == pytest.approx(150.0)
+    assert sight_speed_mps(math.inf, 0.3, 0.6, 1.9728, 2.0) == math.inf
+    assert sight_speed_mps(2.1, 0.3, 0.6, 1.9728, 2.0) == 0.0
+
+
+def test_without_a_target_the_mpc_does_not_outdrive_its_radar():
+    # found by the property test: on μ = 0.2 the leader drives away at 35 m/s and brakes at μ g
+    # to a stop; car 1, standing 1 m behind it, loses it beyond the radar's 150 m and sped up
+    # towards its 30 m/s set speed (22.8 m/s when the stopped leader reappeared at 147 m,
+    # where 22.8²/(2·1.97) = 132 m of braking and its dead time and lag leave no room): it hit
+    # the leader at 26.2 s. Now its speed without a target stays below the sight speed
+    # (22.43 m/s, test above) and it stops behind d_min
+    from cacc_mpc.leader import PiecewiseSpeed, SpeedChange
+    from cacc_mpc.road import RoadFriction
+    from cacc_mpc.scenario import LeaderSpec, Scenario, VehicleSpec
+
+    mu = 0.201171875
+    config = MPCConfig(time_gap_s=1.0)
+    leader = LeaderSpec(PiecewiseSpeed(35.0, (SpeedChange(0.0, 0.0, mu * 9.80665),)), initial_position_m=300.0)
+    channel = ChannelConfig(latency_mean_s=0.25, latency_std_s=0.05, latency_min_s=0.125, latency_max_s=0.375)
+    followers = (VehicleSpec(config, 1.0, 0.0, 30.0), VehicleSpec(config, 3.0, 0.0, 30.0))
+    sc = Scenario("a leader lost beyond the radar's range", leader, followers, duration_s=30.0,
+                  road=RoadFriction(mu=mu), channel=channel)  # fmt: skip
+    r = cacc_mpc.simulate(sc)
+    assert not r.collided
+    lost = r.mode[1] == Mode.SPEED
+    assert lost.sum() > 500  # more than 5 s without a target
+    assert r.speed_mps[1][lost].max() <= 22.43
+    assert r.gap_m[1, -1] > 2.0 and r.speed_mps[1, -1] == pytest.approx(0.0, abs=0.05)

@@ -305,27 +305,33 @@ def test_the_predecessors_braking_spends_its_credit_at_once():
 
 
 def test_a_message_that_declares_no_lag_ends_the_assumed_start_credit():
-    # found by the property test: car 1 starts in steady following at 16 m/s, 23.4 m behind a
-    # lag-free leader that brakes at μ g = 2.45 m/s² (μ = 0.25) from t = 0, over a 250 ms link.
-    # The start assumes a connected predecessor with the ego's lag (≈ v τ = 8 m of credit); the
-    # leader's first message declares no lag, which ends that credit at once (released at
-    # 1 m/s it let car 1 hit the leader at 7.5 s)
+    # found by the property test: car 1 starts at 16 m/s, 23.4 m behind a lag-free leader that
+    # brakes at μ g = 2.45 m/s² (μ = 0.25) from t = 0, over a 250 ms link. Taken for connected
+    # steady following the start assumed ≈ v τ = 8 m of credit, released at 1 m/s, and car 1 hit
+    # the leader at 7.5 s. That gap is beyond the radar-only one less 1 m: no credit assumed
     import cacc_mpc
     from cacc_mpc.channel import ChannelConfig
     from cacc_mpc.controllers import MPCConfig
+    from cacc_mpc.leader import ConstantSpeed
     from cacc_mpc.road import RoadFriction
     from cacc_mpc.scenario import Scenario, VehicleSpec
 
     config = MPCConfig(time_gap_s=0.5)
-    leader = LeaderSpec(PiecewiseSpeed(16.0, (SpeedChange(0.0, 0.0, 0.25 * 9.81),)), initial_position_m=300.0)
+    braking = LeaderSpec(PiecewiseSpeed(16.0, (SpeedChange(0.0, 0.0, 0.25 * 9.81),)), initial_position_m=300.0)
     channel = ChannelConfig(latency_mean_s=0.25, latency_std_s=0.05, latency_min_s=0.125, latency_max_s=0.375)
     followers = (VehicleSpec(config, 23.4, 16.0, 30.0), VehicleSpec(config, 1.0, 0.0, 30.0))
-    sc = Scenario("steady start behind a lag-free leader", leader, followers, duration_s=30.0,
+    sc = Scenario("steady start behind a lag-free leader", braking, followers, duration_s=30.0,
                   road=RoadFriction(mu=0.25), channel=channel)  # fmt: skip
     r = cacc_mpc.simulate(sc)
-    assert not r.collided
-    assert np.nanmin(r.gap_m[1]) > 2.0
-    credit = r.diagnostics["lag_credit_m"][1]
-    assert credit[0] > 5.0  # assumed at the start
-    first_message = np.flatnonzero(r.time_s >= 0.5)[0]  # latency ≤ 0.375 s plus one broadcast period
-    assert np.all(credit[first_message:] == 0.0)
+    assert not r.collided and np.nanmin(r.gap_m[1]) > 2.0
+    assert 23.4 > config.equilibrium_gap_m(16.0, predecessor_declares_lag=False) - 1.0
+    assert r.diagnostics["lag_credit_m"][1, 0] == 0.0
+    # placed at the connected gap behind a cruising lag-free leader, it assumes the credit, and
+    # the leader's first message (latency ≤ 0.375 s plus a broadcast period) ends it at once
+    gap = config.equilibrium_gap_m(16.0)
+    cruising = LeaderSpec(ConstantSpeed(16.0), initial_position_m=300.0)
+    close = Scenario("connected start behind a lag-free leader", cruising, (VehicleSpec(config, gap, 16.0, 16.0),),
+                     duration_s=5.0, road=RoadFriction(mu=0.25), channel=channel)  # fmt: skip
+    credit = cacc_mpc.simulate(close).diagnostics["lag_credit_m"][1]
+    assert credit[0] > 5.0
+    assert np.all(credit[np.flatnonzero(close.step_s * np.arange(credit.size) >= 0.5)[0] :] == 0.0)

@@ -489,11 +489,11 @@ def test_main_job_labels_and_capacity_curves_use_the_measured_gap(short_main_job
     # credit it kept 0.87–0.96 s)
     assert value == pytest.approx(0.6, abs=0.05)
     ax = main_job.tfc_figure(short_main_job.runs).axes[0]
-    line = next(line for line in ax.get_lines() if line.get_label().startswith("mpc h=0.6 s: keeps"))
-    assert line.get_label() == f"mpc h=0.6 s: keeps {value:.2f} s"
+    # (at 0.60 s its curve coincides with the 0.6 s laws': one line labelled "A ≈ B ≈ …")
+    line = next(line for line in ax.get_lines() if f"mpc h=0.6 s: keeps {value:.2f} s" in line.get_label())
     speed_kmh = line.get_xdata()[100]
     v = speed_kmh / 3.6
-    assert line.get_ydata()[100] == pytest.approx(3600 * v / (2.0 + value * v + 4.1))
+    assert line.get_ydata()[100] == pytest.approx(3600 * v / (2.0 + value * v + 4.1), rel=1e-3)
     # the metrics table has the measured gap beside the nominal one
     table = main_job.metrics_table(osc)
     assert table.columns.tolist()[2:4] == ["time_gap_s", "effective_time_gap_s"]

@@ -18,7 +18,13 @@ At each sample instant t (every ``sample_period_s``):
    dead-reckoned position, while no farther than the radar last saw it), to brake for only:
    the command is capped at 0 m/s². Without one, a target that was there a moment ago is not
    accelerated into: the command has the hold's target-loss ceiling (0 m/s² for 2 s, then
-   rising at 2.5 m/s³; 0 at standstill).
+   rising at 2.5 m/s³; 0 at standstill). Without a target the car does not outdrive its
+   radar either: the speed law aims at no more than the **sight speed**
+   (:func:`~.model.sight_speed_mps`, the speed from which a stop at b_e = |a_e| within the
+   radar's range keeps d_min) and its command keeps v + (t_d + τ_e) u at or below it, so a
+   stopped car appearing at the edge of the range can still be stopped for (a property test
+   found a car that lost a leader driving away on μ = 0.2, sped up to 22.8 m/s and hit it
+   after it had stopped).
 3. **preview** of the predecessor's acceleration over the horizon from its newest V2V
    message up to ``preview_max_age_s`` old (its plan, or its acceleration extrapolated;
    :mod:`..prediction`); with a fresh
@@ -115,7 +121,7 @@ from .config import MPCConfig, build_qp, connected_config, model_lag_max_of, mod
 from .config import weights_of as weights_of  # re-exported: it moved to the config with build_qp
 from .connected import declared_brake_mps2, declared_lag_s, lag_credit_m, message_disagrees
 from .linear import LinearMPCLaw, law_of
-from .model import FAILED_SLACKS, CondensedQP, StepData, stopping_distance_m
+from .model import FAILED_SLACKS, CondensedQP, StepData, sight_speed_mps, stopping_distance_m
 from .solvers import QPSolver, make_solver
 
 EMERGENCY_SLACK_M = 0.01
@@ -131,6 +137,10 @@ at ``credit_release_rate_mps`` if no message earns it). A start that closes in f
 car arriving behind a braking one) gets no assumed credit: it had no margin to release
 (found by the property test of a follower arriving at 23 m/s behind a leader braking at
 μ g = 2.45 m/s² from 16 m/s, which the ramped credit let collide)."""
+START_GAP_TOLERANCE_M = 1.0
+"""A start within this of the radar-only equilibrium gap [m] (or beyond it) is taken for
+radar-only following: no credit is assumed (the radar's range noise does not make a car placed
+at that gap look connected)."""
 TRUST_NOISE_SIGMAS = 4.0
 """The speed check of a message against the radar tolerates at least this many standard
 deviations of the radar's range-rate noise: a Gaussian reading falls outside ±4σ with
@@ -288,6 +298,8 @@ class MPCController:
         ``v2v_credit``) and without (False, radar only at the larger gap)."""
         self._lead_shift = max(0, round(context.lag_s / config.sample_period_s))
         self._lead_estimator = LeadEstimator.for_radar(context.radar, config.lead_jerk_psd_m2ps5)
+        self._sight_m = math.inf if context.radar is None else float(context.radar.range_m)
+        """How far the radar sees [m]: the speed without a target stays one it can stop from."""
         noise = 0.0 if context.radar is None else context.radar.range_rate_noise_std_mps
         self._speed_tolerance_mps = max(config.v2v_speed_tolerance_mps, TRUST_NOISE_SIGMAS * noise)
         """The speed tolerance of the trust check [m/s] for this vehicle's radar."""
@@ -321,6 +333,8 @@ class MPCController:
         credit of a fresh message from a predecessor with the ego's own lag: a run starts in
         steady following at the gap a connected car keeps, and its first message arrives
         within one broadcast period (a real car reaches that gap only while connected)."""
+        self._start_assumes_credit = False
+        """The first step took the start for connected steady following (see above)."""
         self._cap_accel_lag: tuple[float, float] | None = None
         """(a_msg [m/s²], τ_c [s]) of the newest message that earned a credit: the credit in
         force never exceeds that message's credit at age 0 for the predecessor's speed now (a
@@ -491,6 +505,10 @@ class MPCController:
         credit_now, credit_rows, _, withdrawn = self._credit(observation, preview, v + rdot, pred_accel, b_p, a_hi)
         if self._credit_in_force_m is None:  # the first step: a run starts in steady following (see reset)
             starting = self._credit_mode and observation.preceding_msg is None and abs(rdot) <= STEADY_START_MPS
+            # a car at its radar-only gap needs no credit to start from (it is not that close)
+            radar_only_gap = c.equilibrium_gap_m(v, self.lag_s, predecessor_declares_lag=False)
+            starting = starting and r < radar_only_gap - START_GAP_TOLERANCE_M
+            self._start_assumes_credit = starting
             self._credit_in_force_m = float(lag_credit_m(v + rdot, b_p, self.model_lag_s, b_p)) if starting else 0.0
             self._cap_accel_lag = (0.0, self.model_lag_s) if starting else None
         # the credit in force falls at most at the release rate (withdrawn: at once), and never
@@ -512,7 +530,7 @@ class MPCController:
         # older message's credit has shrunk with its age, and the rows hold the car back); a
         # switch of QP under bursty loss raised a follower's L∞ gain to 1.29 (measured)
         use_connected = credit_rows is not None if self._credit_mode else trusted
-        if self._last_connected is None and self._credit_mode and observation.preceding_msg is None:
+        if self._last_connected is None and self._start_assumes_credit:
             use_connected = True  # the first step of a run, in connected steady following (see reset)
         qp, solver, law = self._workspace(use_connected)
         self.qp = qp
@@ -684,6 +702,11 @@ class MPCController:
         j_lo, j_hi = jerk_limits_mps3(c, accel_bounds[0], False)
         u_start, (lo, hi), relaxation = first_move_bounds(u_applied, accel_bounds, (j_lo, j_hi), ts, grip_min)
         ceiling = self._radar_hold.accel_ceiling_mps2
+        b_e = -emergency_accel_min_mps2(c, observation.mu_estimate)
+        dead_time, v = self._dead_time_s(accel_bounds[1], b_e), observation.speed_mps
+        sight = sight_speed_mps(self._sight_m, dead_time, self.brake_lag_s, b_e, c.standstill_gap_m)
+        if sight < observation.set_speed_mps:  # the sight speed as the target, and w = v + (t_d + τ) u ≤ it
+            speed_cmd = min(speed_cmd, c.speed_gain_1ps * (sight - v), (sight - v) / (dead_time + self.brake_lag_s))
         u = clip(clip(min(speed_cmd, ceiling), u_start + j_lo * ts, u_start + j_hi * ts), lo, hi)
         self.previous_cmd_mps2 = u
         self._plan_inputs = self._plan_points = None

@@ -204,6 +204,25 @@ def stopping_distance_m(
     )
 
 
+def sight_speed_mps(
+    sight_m: float, dead_time_s: float, lag_s: float, decel_mps2: float, standstill_gap_m: float
+) -> float:
+    """The highest speed [m/s] from which a car at constant speed stops d_min short of an
+    obstacle first seen ``sight_m`` ahead (the radar's range): the root v ≥ 0 of
+    :func:`stopping_distance_m` (a = 0) + d_min = sight,
+
+        v = b (√((t_d + τ)² + 2 (sight − d_min − ½ b τ²)/b) − (t_d + τ)),
+
+    0 where even a standing car is too close; inf for an unlimited sight."""
+    if not math.isfinite(sight_m):
+        return math.inf
+    reach = dead_time_s + lag_s
+    room = sight_m - standstill_gap_m - 0.5 * decel_mps2 * lag_s**2
+    if room <= 0.0:
+        return 0.0
+    return decel_mps2 * (math.sqrt(reach * reach + 2.0 * room / decel_mps2) - reach)
+
+
 FEASIBILITY_TOL = 1e-9
 """A row counts as satisfied by the unconstrained minimiser when its residual is ≥ −this (m,
 m/s² or m/s, per row). DAQP accepts primal violations up to its ``primal_tol`` (1e-6), so a
