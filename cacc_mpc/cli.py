@@ -153,6 +153,7 @@ def _run(args: argparse.Namespace) -> int:
     from .scenarios import OSCILLATION_WINDOW_S
 
     scenario = _run_scenario(args)
+    seeds = _run_seeds(args)
     window: tuple[float, float] | None = OSCILLATION_WINDOW_S if scenario.name == "paper_oscillation" else None
     if args.window_s:
         window = (float(args.window_s[0]), float(args.window_s[1]))
@@ -162,8 +163,38 @@ def _run(args: argparse.Namespace) -> int:
         )
     formats = run_formats(args.format)
     out = _writable_dir(Path(args.out), "--out")
-    _fresh_outputs(out, list(RUN_OUTPUTS), args.force)
+    if seeds is None:
+        _fresh_outputs(out, list(RUN_OUTPUTS), args.force)
+        return _run_one(scenario, window, formats, out, args.progress)
+    names = [seed_result_name(seed, fmt) for seed in seeds for fmt in formats]
+    _fresh_outputs(out, [*names, *RUN_TABLES], args.force)
+    return _run_seeds_of(scenario, seeds, window, formats, out, args.progress)
 
+
+def _run_seeds(args: argparse.Namespace) -> list[int] | None:
+    """The seeds of ``run --seeds START:STOP[:STEP]`` (or a list, as ``sweep --seeds``), None without it."""
+    if args.seeds is None:
+        return None
+    if args.seed is not None:
+        raise ConfigError(f"run takes --seed {args.seed} or --seeds {args.seeds!r}, not both")
+    from .studies.cli import _seeds
+
+    return _seeds(args.seeds)
+
+
+def seed_stem(seed: int) -> str:
+    """The result files' stem of one seed of ``run --seeds``: ``result_seed<k>``."""
+    return f"result_seed{seed}"
+
+
+def seed_result_name(seed: int, fmt: str) -> str:
+    """The result file of one seed of ``run --seeds``: ``result_seed<k>.<format>``."""
+    return f"{seed_stem(seed)}.{fmt}"
+
+
+def _run_one(
+    scenario: Scenario, window: tuple[float, float] | None, formats: list[str], out: Path, progress: bool
+) -> int:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -173,10 +204,8 @@ def _run(args: argparse.Namespace) -> int:
     from .plotting import plot_overview
     from .simulation import simulate
 
-    result = simulate(scenario, progress=args.progress)
-    table = metrics.summarize(result, window_s=window)
-    gains = metrics.string_gain(result, window_s=window)
-    table["string_gain_accel_l2"] = [float("nan"), *gains.tolist()]
+    result = simulate(scenario, progress=progress)
+    table = _run_table(result, window)
     with staged_outputs(out, order=RUN_TABLES, replaces=RUN_OUTPUTS, prefix=".cacc-mpc-run-") as stage:
         written = write_result_files(result, stage, formats)
         table.to_csv(stage / "metrics.csv", index=False)
@@ -201,11 +230,93 @@ def _run(args: argparse.Namespace) -> int:
     return 0
 
 
-def write_result_files(result: Any, folder: Path, formats: list[str]) -> list[str]:
-    """Write ``result`` into ``folder`` as ``result.<format>`` for each of ``formats``
+def _run_table(result: Any, window: tuple[float, float] | None) -> Any:
+    """``metrics.summarize`` of ``result`` in ``window`` with each follower's L2 string gain."""
+    from . import metrics
+
+    table = metrics.summarize(result, window_s=window)
+    gains = metrics.string_gain(result, window_s=window)
+    table["string_gain_accel_l2"] = [float("nan"), *gains.tolist()]
+    return table
+
+
+def _run_seeds_of(
+    scenario: Scenario,
+    seeds: list[int],
+    window: tuple[float, float] | None,
+    formats: list[str],
+    out: Path,
+    progress: bool,
+) -> int:
+    """``run --seeds``: the scenario once per seed, a result file per seed
+    (:func:`seed_result_name`), one ``metrics.csv`` with a ``seed`` column, the scenario file
+    and overview of the first seed; printed: per seed the worst follower's smallest gap and
+    largest RMS acceleration, and their mean ± 95 % interval over the seeds
+    (:func:`cacc_mpc.plotting.mean_interval`)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import pandas as pd
+
+    from .plotting import mean_interval, plot_overview
+    from .simulation import simulate
+
+    tables, lines, collided, wall = [], [], [], 0.0
+    earlier = [p.name for p in out.glob("result_seed*.*") if p.is_file()]
+    with staged_outputs(out, order=RUN_TABLES, replaces=[*RUN_OUTPUTS, *earlier], prefix=".cacc-mpc-run-") as stage:
+        for k, seed in enumerate(seeds):
+            seeded = scenario.replace(seed=seed)
+            result = simulate(seeded, progress=progress)
+            wall += result.wall_time_s
+            write_result_files(result, stage, formats, stem=seed_stem(seed))
+            table = _run_table(result, window)
+            table.insert(0, "seed", seed)
+            tables.append(table)
+            followers = table[table["vehicle"] > 0]
+            worst_gap = followers.loc[followers["min_gap_m"].idxmin()] if followers["min_gap_m"].notna().any() else None
+            hits = sorted({int(c.follower) for c in result.collisions})
+            collided.append(bool(hits))
+            lines.append(
+                f"seed {seed}: smallest gap "
+                + (
+                    f"{worst_gap['min_gap_m']:.2f} m (vehicle {int(worst_gap['vehicle'])})"
+                    if worst_gap is not None
+                    else "–"
+                )
+                + f", largest RMS acceleration {followers['rms_accel_mps2'].max():.4g} m/s²"
+                + (f", collision of vehicle(s) {', '.join(map(str, hits))}" if hits else "")
+            )
+            if k == 0:
+                (stage / "scenario.toml").write_text(seeded.to_toml(), encoding="utf-8")
+                fig = plot_overview(result)
+                fig.savefig(stage / "overview.png", dpi=110)
+                plt.close(fig)
+        everything = pd.concat(tables, ignore_index=True)
+        everything.to_csv(stage / "metrics.csv", index=False)
+    span = "the whole run" if window is None else f"{window[0]:g}–{window[1]:g} s"
+    print(f"{scenario.name}: {scenario.description} (metrics over {span}; {len(seeds)} seeds)")
+    print("\n".join(lines))
+    followers = everything[everything["vehicle"] > 0]
+    per_seed = followers.groupby("seed")
+    for column, what in (
+        ("min_gap_m", "smallest gap of any follower [m]"),
+        ("rms_accel_mps2", "largest RMS acceleration of any follower [m/s²]"),
+    ):
+        values = (per_seed[column].min() if column == "min_gap_m" else per_seed[column].max()).to_numpy(dtype=float)
+        mean, half = mean_interval(values)
+        print(f"{what}: mean {mean:.4g} ± {half:.2g} (95 % interval of the mean over {len(values)} seeds)")
+    print(f"collisions in {sum(collided)} of {len(seeds)} seeds")
+    files = f"result_seed<k> ({', '.join(formats)}), {', '.join(RUN_TABLES)}"
+    print(f"wall time {wall:.2f} s ({load_text()}); wrote {out}/ {files}")
+    return EXIT_COLLISION if any(collided) else 0
+
+
+def write_result_files(result: Any, folder: Path, formats: list[str], stem: str = "result") -> list[str]:
+    """Write ``result`` into ``folder`` as ``<stem>.<format>`` for each of ``formats``
     (:func:`run_formats`); returns the file names."""
     writers = {"npz": result.save, "parquet": result.to_parquet, "csv": result.to_csv, "mat": result.to_mat}
-    names = [f"result.{fmt}" for fmt in formats]
+    names = [f"{stem}.{fmt}" for fmt in formats]
     for fmt, name in zip(formats, names, strict=True):
         writers[fmt](folder / name)
     return names
@@ -501,6 +612,11 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--time-gap-s", type=float, default=None, help="time gap h [s] (default: the controller's)")
     run.add_argument("--mu", type=float, default=None, help="road friction coefficient (uniform road)")
     run.add_argument("--seed", type=int, default=None, help="random seed of the channel and sensors")
+    run.add_argument(
+        "--seeds", default=None, metavar="START:STOP[:STEP]",
+        help="run once per seed of this range (or a list a,b,c; stop included, as sweep --seeds): "
+        "result_seed<k>.<format> each, metrics.csv with a seed column, the spread over seeds printed",
+    )  # fmt: skip
     run.add_argument(
         "--period-s", type=float, default=None, help="period of the leader's oscillation [s] (paper_oscillation)"
     )

@@ -569,6 +569,8 @@ def test_run_takes_the_channel_the_platoon_and_the_window_and_its_scenario_file_
         (["run", "cut_in", "--window-s", "80", "100"], r"--window-s 80 100 must lie within the run's 0 … 90 s"),
         (["run", "paper_braking", "--n-vehicles", "5"], "n_vehicles"),
         (["run", "cut_in", "--loss-probability", "1.5"], r"ChannelConfig.loss_probability must be in \[0.0, 1.0\)"),
+        (["run", "cut_in", "--seed", "1", "--seeds", "0:2"], "run takes --seed 1 or --seeds '0:2', not both"),
+        (["run", "cut_in", "--seeds", "a:b"], "--seeds 'a:b'"),
     ],
 )
 def test_run_options_are_checked_before_the_run(tmp_path, capsys, argv, message):
@@ -583,3 +585,32 @@ def test_a_scenario_file_fixes_the_setup(tmp_path, capsys):
     assert main(["run", "--scenario", str(path), "--mu", "0.5", "--out", str(tmp_path / "o")]) == 2
     assert "fixes the whole setup: drop --mu" in capsys.readouterr().err
     assert main(["run", "cut_in", "--scenario", str(path), "--out", str(tmp_path / "o")]) == 2
+
+
+def test_run_over_a_seed_range_writes_each_seed_and_the_spread(tmp_path, capsys):
+    path = tmp_path / "s.toml"
+    path.write_text(scenarios.cut_in("ctg", duration_s=12.0).to_toml(), encoding="utf-8")
+    out = tmp_path / "o"
+    assert main(["run", "--scenario", str(path), "--seeds", "3:5", "--format", "npz", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "(metrics over the whole run; 3 seeds)" in printed and "collisions in 0 of 3 seeds" in printed
+    table = pd.read_csv(out / "metrics.csv")
+    assert table["seed"].unique().tolist() == [3, 4, 5]
+    from cacc_mpc.result import Result
+    from cacc_mpc.scenario import Scenario
+
+    sc = Scenario.from_toml(path)
+    gaps = []
+    for seed in (3, 4, 5):
+        # each seed's file is the run of that seed, and its rows its metrics
+        result = cacc_mpc.simulate(sc.replace(seed=seed))
+        np.testing.assert_array_equal(Result.load(out / f"result_seed{seed}.npz").gap_m, result.gap_m)
+        rows = table[table["seed"] == seed].reset_index(drop=True)
+        np.testing.assert_allclose(rows["rms_accel_mps2"], metrics.summarize(result)["rms_accel_mps2"], rtol=1e-12)
+        gaps.append(float(np.nanmin(result.gap_m[1:])))
+        assert f"seed {seed}: smallest gap {gaps[-1]:.2f} m" in printed
+    from cacc_mpc.plotting import mean_interval
+
+    mean, half = mean_interval(np.array(gaps))
+    assert f"smallest gap of any follower [m]: mean {mean:.4g} ± {half:.2g}" in printed
+    assert Scenario.from_toml(out / "scenario.toml").seed == 3
