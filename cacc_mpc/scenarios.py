@@ -75,8 +75,7 @@ def _scenario(
     mu = kwargs.pop("mu", None)
     if mu is not None:  # a uniform road of this μ (the CLI's --mu)
         kwargs["road"] = RoadFriction(mu=check_mu("mu", mu))
-    channel = kwargs.get("channel")
-    linked = channel is None or channel.enabled
+    linked = bool(getattr(kwargs.get("channel"), "enabled", True))  # a wrong type: Scenario names it
     return Scenario(
         name=kwargs.pop("name", name), leader=leader, followers=_honest_gaps(leader, followers, linked), **kwargs
     )

@@ -21,7 +21,7 @@ At each sample instant t (every ``sample_period_s``):
    rising at 2.5 m/s³; 0 at standstill). Without a target the car does not outdrive its
    radar either: the speed law aims at no more than the **sight speed**
    (:func:`~.model.sight_speed_mps`, the speed from which a stop at b_e = |a_e| within the
-   radar's range keeps d_min) and its command keeps v + (t_d + τ_e) u at or below it, so a
+   radar's range keeps d_min) and an acceleration keeps v + (t_d + τ_e) u at or below it, so a
    stopped car appearing at the edge of the range can still be stopped for (a property test
    found a car that lost a leader driving away on μ = 0.2, sped up to 22.8 m/s and hit it
    after it had stopped).
@@ -705,8 +705,10 @@ class MPCController:
         b_e = -emergency_accel_min_mps2(c, observation.mu_estimate)
         dead_time, v = self._dead_time_s(accel_bounds[1], b_e), observation.speed_mps
         sight = sight_speed_mps(self._sight_m, dead_time, self.brake_lag_s, b_e, c.standstill_gap_m)
-        if sight < observation.set_speed_mps:  # the sight speed as the target, and w = v + (t_d + τ) u ≤ it
-            speed_cmd = min(speed_cmd, c.speed_gain_1ps * (sight - v), (sight - v) / (dead_time + self.brake_lag_s))
+        if sight < observation.set_speed_mps:  # the sight speed as the target (above it: the speed law's easing)
+            speed_cmd = min(speed_cmd, c.speed_gain_1ps * (sight - v))
+            if speed_cmd > 0.0:  # and an acceleration that keeps w = v + (t_d + τ) u at or below it
+                speed_cmd = min(speed_cmd, max(sight - v, 0.0) / (dead_time + self.brake_lag_s))
         u = clip(clip(min(speed_cmd, ceiling), u_start + j_lo * ts, u_start + j_hi * ts), lo, hi)
         self.previous_cmd_mps2 = u
         self._plan_inputs = self._plan_points = None
