@@ -1073,7 +1073,8 @@ def import_cost(code: str) -> dict[str, float]:
     body = f"try:\n    {code}\nexcept SystemExit:\n    pass{_PEAK_RSS}"
     start = time.perf_counter()
     child = subprocess.Popen([sys.executable, "-c", body], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    assert child.stderr is not None
+    if child.stderr is None:  # cannot happen with stderr=PIPE; a clear error rather than an assert
+        raise RuntimeError("import_cost: the child's stderr pipe is missing")
     err = child.stderr.read().decode()
     _, status, usage = os.wait4(child.pid, 0)
     child.returncode = os.waitstatus_to_exitcode(status)

@@ -58,14 +58,12 @@ def check_version(version: str) -> None:
 def binary(name: str) -> str:
     """Path of SUMO's program ``name`` (``sumo``, ``netconvert``): from the ``eclipse-sumo``
     package, else the PATH; a :class:`SimulationError` if neither has it."""
-    try:
+    with contextlib.suppress(ImportError):  # no eclipse-sumo package: the PATH's
         import sumo
 
         candidate = Path(sumo.SUMO_HOME) / "bin" / name
         if candidate.exists():
             return str(candidate)
-    except ImportError:
-        pass
     found = shutil.which(name)
     if found is None:
         raise SimulationError(f"SUMO's {name} was not found: {INSTALL_HINT}")
