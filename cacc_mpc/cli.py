@@ -163,12 +163,19 @@ def _run(args: argparse.Namespace) -> int:
         )
     formats = run_formats(args.format)
     out = _writable_dir(Path(args.out), "--out")
+    earlier = _seed_files(out)  # an earlier run --seeds: overwritten or removed, so --force
     if seeds is None:
-        _fresh_outputs(out, list(RUN_OUTPUTS), args.force)
-        return _run_one(scenario, window, formats, out, args.progress)
+        _fresh_outputs(out, [*RUN_OUTPUTS, *earlier], args.force)
+        return _run_one(scenario, window, formats, out, args.progress, earlier)
     names = [seed_result_name(seed, fmt) for seed in seeds for fmt in formats]
-    _fresh_outputs(out, [*names, *RUN_TABLES], args.force)
-    return _run_seeds_of(scenario, seeds, window, formats, out, args.progress)
+    _fresh_outputs(out, sorted({*names, *RUN_OUTPUTS, *earlier}), args.force)
+    return _run_seeds_of(scenario, seeds, window, formats, out, args.progress, earlier)
+
+
+def _seed_files(out: Path) -> list[str]:
+    """The result files of an earlier ``run --seeds`` in ``out`` (:func:`seed_result_name`)."""
+    pattern = re.compile(rf"result_seed\d+\.({'|'.join(RESULT_FORMATS)})")
+    return sorted(p.name for p in out.iterdir() if pattern.fullmatch(p.name) and p.is_file()) if out.is_dir() else []
 
 
 def _run_seeds(args: argparse.Namespace) -> list[int] | None:
@@ -179,7 +186,11 @@ def _run_seeds(args: argparse.Namespace) -> list[int] | None:
         raise ConfigError(f"run takes --seed {args.seed} or --seeds {args.seeds!r}, not both")
     from .studies.cli import _seeds
 
-    return _seeds(args.seeds)
+    seeds = _seeds(args.seeds)
+    twice = sorted({seed for seed in seeds if seeds.count(seed) > 1})
+    if twice:
+        raise ConfigError(f"--seeds {args.seeds!r}: seed {twice[0]} is given more than once")
+    return seeds
 
 
 def seed_stem(seed: int) -> str:
@@ -193,7 +204,12 @@ def seed_result_name(seed: int, fmt: str) -> str:
 
 
 def _run_one(
-    scenario: Scenario, window: tuple[float, float] | None, formats: list[str], out: Path, progress: bool
+    scenario: Scenario,
+    window: tuple[float, float] | None,
+    formats: list[str],
+    out: Path,
+    progress: bool,
+    earlier: list[str],
 ) -> int:
     import matplotlib
 
@@ -206,7 +222,7 @@ def _run_one(
 
     result = simulate(scenario, progress=progress)
     table = _run_table(result, window)
-    with staged_outputs(out, order=RUN_TABLES, replaces=RUN_OUTPUTS, prefix=".cacc-mpc-run-") as stage:
+    with staged_outputs(out, order=RUN_TABLES, replaces=[*RUN_OUTPUTS, *earlier], prefix=".cacc-mpc-run-") as stage:
         written = write_result_files(result, stage, formats)
         table.to_csv(stage / "metrics.csv", index=False)
         (stage / "scenario.toml").write_text(scenario.to_toml(), encoding="utf-8")
@@ -247,6 +263,7 @@ def _run_seeds_of(
     formats: list[str],
     out: Path,
     progress: bool,
+    earlier: list[str],
 ) -> int:
     """``run --seeds``: the scenario once per seed, a result file per seed
     (:func:`seed_result_name`), one ``metrics.csv`` with a ``seed`` column, the scenario file
@@ -263,7 +280,6 @@ def _run_seeds_of(
     from .simulation import simulate
 
     tables, lines, collided, wall = [], [], [], 0.0
-    earlier = [p.name for p in out.glob("result_seed*.*") if p.is_file()]
     with staged_outputs(out, order=RUN_TABLES, replaces=[*RUN_OUTPUTS, *earlier], prefix=".cacc-mpc-run-") as stage:
         for k, seed in enumerate(seeds):
             seeded = scenario.replace(seed=seed)

@@ -571,6 +571,7 @@ def test_run_takes_the_channel_the_platoon_and_the_window_and_its_scenario_file_
         (["run", "cut_in", "--loss-probability", "1.5"], r"ChannelConfig.loss_probability must be in \[0.0, 1.0\)"),
         (["run", "cut_in", "--seed", "1", "--seeds", "0:2"], "run takes --seed 1 or --seeds '0:2', not both"),
         (["run", "cut_in", "--seeds", "a:b"], "--seeds 'a:b'"),
+        (["run", "cut_in", "--seeds", "1,1"], "--seeds '1,1': seed 1 is given more than once"),
     ],
 )
 def test_run_options_are_checked_before_the_run(tmp_path, capsys, argv, message):
@@ -614,3 +615,21 @@ def test_run_over_a_seed_range_writes_each_seed_and_the_spread(tmp_path, capsys)
     mean, half = mean_interval(np.array(gaps))
     assert f"smallest gap of any follower [m]: mean {mean:.4g} ± {half:.2g}" in printed
     assert Scenario.from_toml(out / "scenario.toml").seed == 3
+
+
+def test_run_and_run_seeds_refuse_each_others_files_without_force(tmp_path, capsys):
+    path = tmp_path / "s.toml"
+    path.write_text(scenarios.cut_in("ctg", duration_s=12.0).to_toml(), encoding="utf-8")
+    out = tmp_path / "o"
+    seeded = ["run", "--scenario", str(path), "--seeds", "0:1", "--format", "npz", "--out", str(out)]
+    single = ["run", "--scenario", str(path), "--format", "npz", "--out", str(out)]
+    assert main(single) == 0
+    (out / "result_seed_notes.txt").write_text("mine", encoding="utf-8")  # not a result file
+    assert main(seeded) == 2  # it would remove the single run's result.npz
+    assert "result.npz" in capsys.readouterr().err and (out / "result.npz").exists()
+    assert main([*seeded, "--force"]) == 0
+    assert not (out / "result.npz").exists() and (out / "result_seed1.npz").exists()
+    assert main(single) == 2  # it would remove result_seed0/1.npz
+    assert main([*single, "--force"]) == 0
+    assert not list(out.glob("result_seed[0-9]*")) and (out / "result.npz").exists()
+    assert (out / "result_seed_notes.txt").read_text(encoding="utf-8") == "mine"

@@ -335,3 +335,50 @@ def test_a_message_that_declares_no_lag_ends_the_assumed_start_credit():
     credit = cacc_mpc.simulate(close).diagnostics["lag_credit_m"][1]
     assert credit[0] > 5.0
     assert np.all(credit[np.flatnonzero(close.step_s * np.arange(credit.size) >= 0.5)[0] :] == 0.0)
+
+
+def test_a_new_predecessor_gets_no_credit_its_messages_did_not_earn():
+    # a car without V2V cuts in at 10 s, 15 m ahead of the ego at the same 35 m/s, and brakes
+    # at 0.95 μ g from 10.5 s. Found by review: the ego's first target appeared at 10 s and its
+    # "start" assumed ≈ 16 m of credit that no message would earn, and it hit the car; without
+    # the credit it stops 0.88 m short of it. A target found after the first step assumes none
+    import cacc_mpc
+    from cacc_mpc.controllers import MPCConfig
+    from cacc_mpc.road import RoadFriction
+    from cacc_mpc.scenario import Scenario, VehicleSpec
+
+    def cut_in(credit):
+        braking = PiecewiseSpeed(35.0, (SpeedChange(10.5, 0.0, 0.95 * 0.8 * 9.80665),))
+        lead = LeaderSpec(braking, initial_position_m=19.1, visible_from_s=10.0, connected=False)
+        sc = Scenario("cut-in without V2V", lead, (VehicleSpec(MPCConfig(v2v_credit=credit), 15.0, 35.0, 35.0),),
+                      duration_s=25.0, road=RoadFriction(mu=0.8))  # fmt: skip
+        return cacc_mpc.simulate(sc)
+
+    with_credit, without = cut_in(True), cut_in(False)
+    assert not with_credit.collided
+    k = round(10.0 / 0.01)
+    assert np.nanmax(with_credit.diagnostics["lag_credit_m"][1, k:]) == 0.0
+    assert np.nanmin(with_credit.gap_m[1, k:]) == pytest.approx(np.nanmin(without.gap_m[1, k:]), abs=1e-9)
+
+
+def test_a_car_merging_in_ends_the_old_predecessors_credit():
+    # car 1 follows a declaring leader at its connected gap; an unconnected car merges in
+    # between at 10 s. The credit car 1's old predecessor earned is not the new one's: it is 0
+    # from the first radar sample of the new target (it kept 13 m before, released at 1 m/s)
+    import cacc_mpc
+    from cacc_mpc.controllers import MPCConfig
+    from cacc_mpc.leader import ConstantSpeed
+    from cacc_mpc.road import RoadFriction
+    from cacc_mpc.scenario import Scenario, VehicleSpec
+
+    config = MPCConfig()
+    v = 25.0
+    gap = config.equilibrium_gap_m(v)
+    lead = LeaderSpec(ConstantSpeed(v), lag_s=0.5)
+    merger = VehicleSpec(config, 0.5 * (gap - 4.1), v, v, in_lane_from_s=10.0, connected=False)
+    ego = VehicleSpec(config, 0.5 * (gap - 4.1), v, v)
+    sc = Scenario("merge in", lead, (merger, ego), duration_s=14.0, road=RoadFriction(mu=0.8))
+    r = cacc_mpc.simulate(sc)
+    credit = r.diagnostics["lag_credit_m"][2]
+    assert credit[round(9.9 / 0.01)] > 5.0
+    assert np.nanmax(credit[round(10.2 / 0.01) :]) == 0.0

@@ -333,6 +333,8 @@ class MPCController:
         credit of a fresh message from a predecessor with the ego's own lag: a run starts in
         steady following at the gap a connected car keeps, and its first message arrives
         within one broadcast period (a real car reaches that gap only while connected)."""
+        self._credit_target_id: int | None = None
+        """The radar target whose messages the credit in force came from."""
         self._start_assumes_credit = False
         """The first step took the start for connected steady following (see above)."""
         self._cap_accel_lag: tuple[float, float] | None = None
@@ -367,6 +369,18 @@ class MPCController:
             qp = build_qp(c, self.lag_s, reference_offset=offset)
             self._workspaces[connected] = (qp, make_solver(c.solver, c.backend, c.casadi_solver, qp), law_of(qp))
         return self._workspaces[connected]
+
+    def _new_predecessor(self, target_id: int) -> None:
+        """A radar target other than the last one (a cut-in, a cut-out): the credit the old
+        predecessor's messages earned is not the new one's, so none is in force until the new
+        one's messages earn it."""
+        if target_id < 0:
+            return
+        if self._credit_target_id is not None and target_id != self._credit_target_id:
+            if self._credit_in_force_m is not None:
+                self._credit_in_force_m = 0.0
+            self._cap_accel_lag = None
+        self._credit_target_id = target_id
 
     def _credit(
         self,
@@ -483,13 +497,14 @@ class MPCController:
         a_e = emergency_accel_min_mps2(c, mu)
         grip_min = -mu * GRAVITY_MPS2
         u_applied = self.previous_cmd_mps2 if self._started else clip(observation.accel_mps2, a_lo, a_hi)
-        self._started = True
+        first_step, self._started = not self._started, True
         v, a = observation.speed_mps, observation.accel_mps2
         speed_cmd = c.speed_gain_1ps * (observation.set_speed_mps - v)
         hold = self._radar_hold
         radar = hold.update(observation)
         if radar is RADAR_MEASURED:
             r, rdot, radar_held = observation.range_m, observation.range_rate_mps, False
+            self._new_predecessor(observation.target_id)
         elif radar is RADAR_HELD:
             r, rdot, radar_held = hold.range_m, hold.range_rate_mps, True
         else:  # no radar target (for longer than the hold): speed control under the target-loss ceiling
@@ -504,7 +519,8 @@ class MPCController:
         b_p = max(mu * GRAVITY_MPS2, b_e, declared_brake_mps2(observation.preceding_msg))
         credit_now, credit_rows, _, withdrawn = self._credit(observation, preview, v + rdot, pred_accel, b_p, a_hi)
         if self._credit_in_force_m is None:  # the first step: a run starts in steady following (see reset)
-            starting = self._credit_mode and observation.preceding_msg is None and abs(rdot) <= STEADY_START_MPS
+            starting = first_step and self._credit_mode and observation.preceding_msg is None
+            starting = starting and abs(rdot) <= STEADY_START_MPS  # a target found later earns its credit
             # a car at its radar-only gap needs no credit to start from (it is not that close)
             radar_only_gap = c.equilibrium_gap_m(v, self.lag_s, predecessor_declares_lag=False)
             starting = starting and r < radar_only_gap - START_GAP_TOLERANCE_M
@@ -702,9 +718,11 @@ class MPCController:
         j_lo, j_hi = jerk_limits_mps3(c, accel_bounds[0], False)
         u_start, (lo, hi), relaxation = first_move_bounds(u_applied, accel_bounds, (j_lo, j_hi), ts, grip_min)
         ceiling = self._radar_hold.accel_ceiling_mps2
-        b_e = -emergency_accel_min_mps2(c, observation.mu_estimate)
-        dead_time, v = self._dead_time_s(accel_bounds[1], b_e), observation.speed_mps
-        sight = sight_speed_mps(self._sight_m, dead_time, self.brake_lag_s, b_e, c.standstill_gap_m)
+        b_e, v = -emergency_accel_min_mps2(c, observation.mu_estimate), observation.speed_mps
+        sight = math.inf
+        if b_e > 0.0:  # (no grip at all: no stop to plan for)
+            dead_time = self._dead_time_s(accel_bounds[1], b_e)
+            sight = sight_speed_mps(self._sight_m, dead_time, self.brake_lag_s, b_e, c.standstill_gap_m)
         if sight < observation.set_speed_mps:  # the sight speed as the target (above it: the speed law's easing)
             speed_cmd = min(speed_cmd, c.speed_gain_1ps * (sight - v))
             if speed_cmd > 0.0:  # and an acceleration that keeps w = v + (t_d + τ) u at or below it
