@@ -75,10 +75,13 @@ def _scenario(
     mu = kwargs.pop("mu", None)
     if mu is not None:  # a uniform road of this μ (the CLI's --mu)
         kwargs["road"] = RoadFriction(mu=check_mu("mu", mu))
-    linked = bool(getattr(kwargs.get("channel"), "enabled", True))  # a wrong type: Scenario names it
-    return Scenario(
-        name=kwargs.pop("name", name), leader=leader, followers=_honest_gaps(leader, followers, linked), **kwargs
-    )
+    followers = list(_honest_gaps(leader, followers, _linked(kwargs)))
+    return Scenario(name=kwargs.pop("name", name), leader=leader, followers=tuple(followers), **kwargs)
+
+
+def _linked(fields: dict[str, Any]) -> bool:
+    """Whether the scenario fields leave V2V on (a wrong type: :class:`Scenario` names it)."""
+    return bool(getattr(fields.get("channel"), "enabled", True))
 
 
 def _honest_gaps(leader: LeaderSpec, followers: list[VehicleSpec], linked: bool) -> tuple[VehicleSpec, ...]:
@@ -423,7 +426,8 @@ def cut_out(
     speed (v_user 100 km/h). At ``cut_out_time_s`` vehicle 1 leaves the lane, and the first
     follower's radar target becomes the leader, a car at ``revealed_speed_mps`` (0: stopped)
     at the bumper gap ``revealed_gap_m`` — placed at t = 0 so that, the first follower
-    keeping its law's gap d₀ + h·v behind vehicle 1 until then, the gap at that instant is
+    keeping its law's gap behind vehicle 1 until then (d₀ + h·v; the MPC's without a connected
+    credit, vehicle 1 has no V2V), the gap at that instant is
     exactly this (the test protocol of Euro NCAP's AEB car-to-car "cut-out"; the transitional
     logic and the Fancher parabola of the paper's ACC are made for such a target). A
     connected law that opens its gap behind a car without V2V (the CACC's and Ploeg's
@@ -441,11 +445,13 @@ def cut_out(
     config = _controller(controller, time_gap_s)
     v, lead_len = speed_mps, VEHICLE_LENGTH_M
     follow_gap = equilibrium_gap_m(config, v, PAPER_SET_SPEED_MPS)
-    free = revealed_gap_m - follow_gap - lead_len  # the cut-out car's own gap to the revealed car then
+    # the first follower follows a car without V2V: the gap it keeps without a connected credit
+    first_gap = equilibrium_gap_m(config, v, PAPER_SET_SPEED_MPS, predecessor_declares_lag=False)
+    free = revealed_gap_m - first_gap - lead_len  # the cut-out car's own gap to the revealed car then
     if free <= 0.0:
         raise ConfigError(
             f"revealed_gap_m={revealed_gap_m!r} must exceed the gap the first follower keeps to the car that leaves "
-            f"plus that car's length ({follow_gap:.2f} + {lead_len} m), or the leaving car would hit the revealed one"
+            f"plus that car's length ({first_gap:.2f} + {lead_len} m), or the leaving car would hit the revealed one"
         )
     leader = LeaderSpec(
         ConstantSpeed(revealed_speed_mps), connected=check_bool("revealed_connected", revealed_connected)
@@ -455,7 +461,8 @@ def cut_out(
         in_lane_until_s=cut_out_time_s, connected=False,
     )  # fmt: skip
     followers = [leaving] + [
-        VehicleSpec(config, follow_gap, v, PAPER_SET_SPEED_MPS, plant=_plant(plant)) for _ in range(n_vehicles - 2)
+        VehicleSpec(config, gap, v, PAPER_SET_SPEED_MPS, plant=_plant(plant))
+        for gap in [first_gap] + [follow_gap] * (n_vehicles - 3)
     ]
     return _scenario(
         "cut_out",
@@ -491,7 +498,8 @@ def merge(
     slower, it starts where that brings it to its place) with nothing ahead and enters the
     lane at ``merge_time_s`` in front of member ``merge_ahead_of``, with the bumper gap
     ``merge_gap_m`` to the member ahead of that one (default: in the middle of the gap,
-    (d − L)/2 with d the platoon's gap). Member ``merge_ahead_of`` then has d − L −
+    (d − L)/2 with d the gap member ``merge_ahead_of`` keeps: the MPC's
+    first member keeps its uncredited gap behind the lag-free leader). Member ``merge_ahead_of`` then has d − L −
     ``merge_gap_m`` and opens its gap. The merger is by
     default a car on cruise control without V2V (``merger``: any controller, connected if
     it is not the cruise control); its set speed is the ramp speed, which it holds with
@@ -516,7 +524,14 @@ def merge(
             f"merge_speed_mps={merge_speed_mps!r} above the platoon's {v:g} m/s with a merger on cruise control (it "
             "sees nothing ahead) would drive into the car it merges behind; give merger= a following law"
         )
-    gap = equilibrium_gap_m(config, v, PAPER_SET_SPEED_MPS)
+    leader = LeaderSpec(ConstantSpeed(v))
+    policy_gap = equilibrium_gap_m(config, v, PAPER_SET_SPEED_MPS)
+    members = [
+        VehicleSpec(config, policy_gap, v, PAPER_SET_SPEED_MPS, plant=_plant(plant)) for _ in range(n_vehicles - 2)
+    ]
+    members = list(_honest_gaps(leader, members, _linked(scenario_fields)))  # where each member really settles
+    gaps = [f.initial_gap_m for f in members]
+    gap = gaps[m - 1]  # the gap the merger enters: member m's, behind member m - 1
     length = VEHICLE_LENGTH_M
     if gap <= length:
         raise ConfigError(
@@ -529,12 +544,11 @@ def merge(
             f"merge_gap_m={merge_gap_m!r} leaves no room behind the merging car in the platoon's gap of {gap:.2f} m "
             f"(a car is {length} m): it must be below {gap - length:.2f} m"
         )
-    members = [VehicleSpec(config, gap, v, PAPER_SET_SPEED_MPS, plant=_plant(plant)) for _ in range(n_vehicles - 2)]
     # the merger is the last row, in the ramp lane until it merges: its gap to the last member at
     # t = 0 is what puts it front_gap behind member m - 1 at the merge, the platoon at v, it at v_ramp
-    # (rows k >= 1 at x_0 - k (L + d)); ahead of, beside or behind the last member then
-    front_of_it = (m - 1) * (length + gap)  # member m - 1's distance behind the leader
-    last = (n_vehicles - 2) * (length + gap)
+    # (row k >= 1 at x_0 - Σ_{j ≤ k} (L + d_j)); ahead of, beside or behind the last member then
+    front_of_it = sum(length + d for d in gaps[: m - 1])  # member m - 1's distance behind the leader
+    last = sum(length + d for d in gaps)
     start_gap = front_of_it - last + front_gap - (v - v_ramp) * t_merge  # x_last - L - x_merger at t = 0
     # the merger holds the ramp speed with nothing ahead: its set speed is that speed
     merging = VehicleSpec(
@@ -544,7 +558,7 @@ def merge(
     followers = [*members, merging]
     return _scenario(
         "merge",
-        LeaderSpec(ConstantSpeed(v)),
+        leader,
         followers,
         {"duration_s": t_merge + 60.0, "description": f"merge ahead of vehicle {m} at {front_gap:.1f} m"},
         scenario_fields,

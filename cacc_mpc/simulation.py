@@ -259,6 +259,15 @@ def _fault_injectors(
     return out
 
 
+def _hears_predecessor_at_start(scenario: Scenario, ahead: list[int]) -> list[bool]:
+    """For each follower: whether a V2V link from the vehicle ahead of it at the first step
+    reaches it (a link of :attr:`~cacc_mpc.scenario.Scenario.v2v_links` that no
+    ``link_channels`` override switches off)."""
+    off = {(lc.sender, lc.receiver) for lc in scenario.link_channels if not lc.channel.enabled}
+    links = set(scenario.v2v_links) - off
+    return [(ahead[i], i) in links for i in range(1, len(ahead))]
+
+
 class _Run:
     """The state of one run and its six phases (one method each, called once per step)."""
 
@@ -302,8 +311,9 @@ class _Run:
         """The radar readings as arrays, when the run has batches (:meth:`sense`)."""
 
         self.plants = PlantGroups([f.plant for f in followers], dt, self.v[1:], self.a[1:])
+        hears = _hears_predecessor_at_start(scenario, lane.ahead)
         self.controllers: list[Controller] = [
-            f.controller.build(ControllerContext(i, f.length_m, f.plant.lag_s, dt, scenario.radar))
+            f.controller.build(ControllerContext(i, f.length_m, f.plant.lag_s, dt, scenario.radar, hears[i - 1]))
             for i, f in enumerate(followers, 1)
         ]
         for c in self.controllers:

@@ -18,7 +18,7 @@ from cacc_mpc.controllers.cruise import CruiseConfig
 from cacc_mpc.errors import ConfigError
 from cacc_mpc.lane import NONE, Lane
 from cacc_mpc.leader import ConstantSpeed
-from cacc_mpc.scenario import LeaderSpec, Scenario, VehicleSpec
+from cacc_mpc.scenario import VEHICLE_LENGTH_M, LeaderSpec, Scenario, VehicleSpec
 
 L = 4.1  # car length [m]
 V = 25.0  # 90 km/h
@@ -445,3 +445,24 @@ def test_a_result_prints_as_one_line():
     assert "\n" not in text and len(text) < 300
     assert text.startswith("Result('cut_out': 4 vehicles × ") and "(40 s at 10 ms)" in text
     assert "controllers imposed, cruise, idm, idm; collisions: 2 into 0 at" in text
+
+
+def test_the_mpc_cut_out_and_merge_are_laid_out_from_the_gaps_the_cars_really_keep():
+    # found by review: the MPC's gap depends on whether its predecessor declares a lag; the
+    # factories laid the geometry out from the credited gap (17.0 m at 25 m/s) and then moved
+    # car 1, which follows a car without V2V or a lag-free leader, to its uncredited 27.5 m: the
+    # revealed car was met at 89 m instead of 80, and the merger was not in mid-gap
+    from cacc_mpc.controllers import MPCConfig
+
+    config = MPCConfig()
+    credited, honest = config.equilibrium_gap_m(V), config.equilibrium_gap_m(V, predecessor_declares_lag=False)
+    assert honest - credited > 10.0
+    sc = scenarios.cut_out("mpc", revealed_gap_m=80.0)
+    assert [f.initial_gap_m for f in sc.followers[1:]] == [honest, credited]
+    r = cacc_mpc.simulate(sc)
+    assert r.gap_m[2, 1001] == pytest.approx(80.0, abs=1.0)  # the MPC drifts < 1 m from its placement in 10 s
+    sc = scenarios.merge("mpc", n_vehicles=5, merge_ahead_of=2)
+    assert [f.initial_gap_m for f in sc.followers[:3]] == [honest, credited, credited]
+    r = cacc_mpc.simulate(sc)
+    mid = (credited - VEHICLE_LENGTH_M) / 2.0
+    assert r.gap_m[4, 1000] == pytest.approx(mid, abs=0.5) and r.gap_m[2, 1000] == pytest.approx(mid, abs=0.5)

@@ -382,3 +382,40 @@ def test_a_car_merging_in_ends_the_old_predecessors_credit():
     credit = r.diagnostics["lag_credit_m"][2]
     assert credit[round(9.9 / 0.01)] > 5.0
     assert np.nanmax(credit[round(10.2 / 0.01) :]) == 0.0
+
+
+def _steady_behind_declaring_leader(**fields):
+    """Two MPC cars at the connected gap behind a cruising leader declaring its 0.5 s lag."""
+    from cacc_mpc.controllers import MPCConfig
+    from cacc_mpc.road import RoadFriction
+    from cacc_mpc.scenario import Scenario, VehicleSpec
+
+    config, v = MPCConfig(), 25.0
+    gap = config.equilibrium_gap_m(v)
+    lead = LeaderSpec(ConstantSpeed(v), lag_s=0.5)
+    cars = (VehicleSpec(config, gap, v, v), VehicleSpec(config, gap, v, v))
+    return Scenario("steady, connected gap", lead, cars, duration_s=3.0, road=RoadFriction(mu=0.8), **fields)
+
+
+@pytest.mark.parametrize("cut", ["channel", "link"])
+def test_a_car_without_a_link_to_its_predecessor_assumes_no_start_credit(cut):
+    # found by review: V2V switched off after the factory placed the cars (a sweep's
+    # channel.enabled=False, a link_channels override) left them at the connected gap, where
+    # each took its start for connected following and assumed ≈ v τ of credit that no message
+    # could earn (released at 1 m/s). A car that no link reaches assumes none
+    from cacc_mpc.channel import ChannelConfig, LinkChannel
+
+    connected = simulate(_steady_behind_declaring_leader()).diagnostics["lag_credit_m"]
+    assert connected[1, 0] > 5.0 and connected[2, 0] > 5.0  # with the links: the start credit (then earned)
+    if cut == "channel":
+        sc = _steady_behind_declaring_leader(channel=ChannelConfig(enabled=False))
+        cut_off = [1, 2]
+    else:
+        sc = _steady_behind_declaring_leader(link_channels=(LinkChannel(1, 2, ChannelConfig(enabled=False)),))
+        cut_off = [2]
+    credit = simulate(sc).diagnostics["lag_credit_m"]
+    for car in cut_off:
+        assert credit[car, 0] == 0.0
+        assert np.nanmax(credit[car]) == 0.0
+    if cut == "link":
+        assert credit[1, 0] > 5.0  # car 1 still hears the leader

@@ -191,6 +191,10 @@ class ControllerContext(NamedTuple):
     radar: RadarConfig | None = None
     """The vehicle's radar settings, its data sheet (the noise a filter of its readings
     assumes); None: an ideal radar."""
+    hears_predecessor: bool = True
+    """Whether a V2V link from the vehicle ahead of it at the start reaches this vehicle (the
+    scenario's channel enabled, both cars connected, the link not switched off): a car with
+    no such link cannot take its start for connected following."""
 
 
 class Controller(Protocol):

@@ -296,6 +296,8 @@ class MPCController:
         self._configs: dict[bool, MPCConfig] = {True: connected_config(config, context.lag_s), False: radar_only}
         """The MPC with a trusted message (True: the connected gap, or the planning gap without
         ``v2v_credit``) and without (False, radar only at the larger gap)."""
+        self._hears_predecessor = context.hears_predecessor
+        """A V2V link from the car ahead at the start exists (else no start credit is assumed)."""
         self._lead_shift = max(0, round(context.lag_s / config.sample_period_s))
         self._lead_estimator = LeadEstimator.for_radar(context.radar, config.lead_jerk_psd_m2ps5)
         self._sight_m = math.inf if context.radar is None else float(context.radar.range_m)
@@ -330,7 +332,8 @@ class MPCController:
         self._credit_in_force_m: float | None = None
         """The credit the rows used at the last step [m] (it falls at most at
         ``credit_release_rate_mps``). None before the first step, which starts it at the
-        credit of a fresh message from a predecessor with the ego's own lag: a run starts in
+        credit of a fresh message from a predecessor with the ego's own lag, where a V2V link
+        from the car ahead exists (``ControllerContext.hears_predecessor``): a run starts in
         steady following at the gap a connected car keeps, and its first message arrives
         within one broadcast period (a real car reaches that gap only while connected)."""
         self._credit_target_id: int | None = None
@@ -519,7 +522,8 @@ class MPCController:
         b_p = max(mu * GRAVITY_MPS2, b_e, declared_brake_mps2(observation.preceding_msg))
         credit_now, credit_rows, _, withdrawn = self._credit(observation, preview, v + rdot, pred_accel, b_p, a_hi)
         if self._credit_in_force_m is None:  # the first step: a run starts in steady following (see reset)
-            starting = first_step and self._credit_mode and observation.preceding_msg is None
+            starting = first_step and self._credit_mode and self._hears_predecessor
+            starting = starting and observation.preceding_msg is None
             starting = starting and abs(rdot) <= STEADY_START_MPS  # a target found later earns its credit
             # a car at its radar-only gap needs no credit to start from (it is not that close)
             radar_only_gap = c.equilibrium_gap_m(v, self.lag_s, predecessor_declares_lag=False)
