@@ -477,8 +477,11 @@ def declarations(scenario: Scenario) -> list[tuple[float, float, bool]]:
     - The **braking limit** of a follower is the lowest command its controller may give
       (``emergency_accel_min_mps2`` where the law has an emergency stage, else
       ``accel_min_mps2``), within its plant's brake limit where the plant has one. A law with
-      an emergency stage (the MPC) bounds that command by its own −μ̂ g as well, so its limit
-      on this road is max(limit, −μ̂ g) at the time of each message (the third entry True).
+      an emergency stage (the MPC) commands that authority in full braking and lets the tyres
+      limit it, so what it may do on this road is max(limit, −μ g); it declares its estimate
+      max(limit, −μ̂ g) at the time of each message (the third entry True). A μ̂ below the true
+      μ makes that understate: its braking then exceeds the declared limit, which the
+      receiver's trust check reads as a contradiction and answers by withdrawing the credit.
       An imposed leader declares none.
     - The **lag** is the plant's first-order lag for a lag plant (its lower level is exactly
       that, :class:`~cacc_mpc.plants.LagPlantConfig`); another plant's equivalent lag is only

@@ -337,8 +337,7 @@ def commands_within_limits(result, controller):
     ran = np.isfinite(result.speed_mps[1])
     cmd = result.accel_cmd_mps2[1:, ran]
     assert np.isfinite(cmd).all()
-    # the MPC may brake beyond accel_min_mps2 in an emergency, to max(emergency_accel_min_mps2,
-    # −μ̂ g) with the μ̂ of its sample instant (a command is held for one controller sample)
+    # the MPC may brake beyond accel_min_mps2 in an emergency, to emergency_accel_min_mps2
     lowest = command_floor_mps2(config, result.mu_estimate[1:, ran], float(result.time_s[1] - result.time_s[0]))
     assert (cmd >= lowest - 1e-12).all() and (cmd <= config.accel_max_mps2 + 1e-12).all()  # type: ignore[attr-defined]
     assert np.isin(result.mode[1:, ran], [int(m) for m in Mode if m != Mode.IMPOSED]).all()
@@ -464,12 +463,11 @@ def test_v2v_outage_while_braking_to_a_stop_is_no_worse_than_no_v2v(controller, 
     assert np.nanmin(lost.gap_m[1:]) > 1.5
 
 
-def test_the_command_floor_is_the_grip_of_the_last_sample():
-    # the MPC (10 Hz) on a plant at 100 Hz: μ̂ falls from 0.8 to 0.3 at step 3; a command set
-    # at step 0 under μ̂ = 0.8 holds until step 10, so its floor stays −0.8 g until then
+def test_the_command_floor_is_the_authority_whatever_the_grip_estimate():
+    # the MPC's full braking commands its emergency authority −9.81 m/s² and lets the tyres
+    # limit it (an AEB's 1 g): μ̂ falling from 0.8 to 0.3 does not raise its floor; a law
+    # without an emergency stage keeps its accel_min_mps2
     mpc, cacc = controller_config("mpc"), controller_config("cacc")
     mu_hat = np.array([[0.8] * 3 + [0.3] * 12])
-    floor = command_floor_mps2(mpc, mu_hat, 0.01)
-    np.testing.assert_allclose(floor[0, :12], -0.8 * 9.81)
-    np.testing.assert_allclose(floor[0, 12:], -0.3 * 9.81)
+    assert command_floor_mps2(mpc, mu_hat, 0.01) == -9.81
     assert command_floor_mps2(cacc, mu_hat, 0.01) == cacc.accel_min_mps2

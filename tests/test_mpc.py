@@ -234,7 +234,7 @@ def test_a_solver_that_always_fails_still_brakes_safely(monkeypatch, mu):
 def _assert_limits(r, mu):
     """Every recorded command of every follower within the laws, from the records (no
     clipping): a_max(μ) above; below, a_min(μ) = max(−5, −μg), or a_e(μ) = max(−9.81, −μg) on a
-    step flagged an emergency (or the widened bound of a first move after one); jerk within
+    step flagged an emergency (full braking there commands −9.81 m/s², the tyres' to limit) (or the widened bound of a first move after one); jerk within
     ±j_c(μ) = 2.5·|a_min(μ)|/5, downwards −max(j_c(μ), |a_e(μ)|/0.2) in an emergency, plus the
     recorded relaxation of the first move."""
     a_lo, a_hi = max(-5.0, -mu * G), min(2.0, mu * G)
@@ -246,7 +246,12 @@ def _assert_limits(r, mu):
     emergency = r["emergency"][1:, ::10][:, kept] == 1.0
     relax = np.nan_to_num(r["jerk_relaxation_mps3"][1:, ::10][:, kept])
     assert cmd.max() <= a_hi + 1e-9
-    assert cmd.min() >= a_e - 1e-9
+    # full braking in an emergency commands the authority −9.81 m/s², which the tyres limit: as
+    # the model sees it, that is a_e(μ); the jerk bounds hold for that command
+    assert cmd.min() >= -9.81 - 1e-9
+    authority = cmd < a_e - 1e-9
+    assert (~authority | emergency).all() and np.all(cmd[authority] == -9.81)
+    cmd = np.maximum(cmd, a_e)
     below_normal = cmd < a_lo - 1e-9
     previous = np.concatenate([cmd[:, :1], cmd[:, :-1]], axis=1)
     widened = previous + j_c * 0.1 >= cmd - 1e-9  # the first move after an emergency: at most j_c up
@@ -596,7 +601,8 @@ def test_the_radar_deceleration_ignores_a_new_target_and_stops_at_the_grip_limit
     # an old message (1 s) in an emergency: the preview is the radar filter's â (−2.985 m/s²
     # for Δ(v + Ṙ) = −0.3 m/s in a sample); a new target (a cut-in) is a jump of v + Ṙ, not a
     # braking (0); a jump of −2 m/s in a sample of the same target reads â = −19.9 m/s², beyond
-    # what the tyres allow: −μ̂ g = −7.848 m/s²
+    # what a tyre gives: held at the ego's own authority, −9.81 m/s² (a braking measured beyond
+    # −μ̂ g = −7.848 says the grip is better than μ̂; beyond 1 g it is a misreading)
     import dataclasses
 
     def second_preview(rdot, target):
@@ -607,7 +613,7 @@ def test_the_radar_deceleration_ignores_a_new_target_and_stops_at_the_grip_limit
 
     assert second_preview(-1.8, 0) == pytest.approx(_two_reading_accel_mps2(-0.3), abs=1e-9)
     assert second_preview(-1.8, 1) == 0.0
-    assert second_preview(-3.5, 0) == pytest.approx(-0.8 * G, abs=1e-12)
+    assert second_preview(-3.5, 0) == -9.81
 
 
 @pytest.mark.parametrize(
@@ -739,7 +745,8 @@ def test_fallback_in_an_emergency_brakes_to_the_grip_limit_at_the_jerk_bound():
     second = _fault_step(ctrl, 10.2, -4.5, True)
     assert first.status == second.status == SolverStatus.FALLBACK
     assert first.accel_mps2 == pytest.approx(cruising.accel_mps2 - 3.924, abs=1e-9)
-    assert second.accel_mps2 == pytest.approx(-0.8 * G, abs=1e-12)
+    # −7.848 is full braking as the model sees it: the command is the authority, the tyres limit it
+    assert second.accel_mps2 == -9.81
     assert first.plan is not None and min(first.plan.accel_mps2) < -4.0  # the plan says it brakes
     assert math.isnan(ctrl.last_slack_m) and ctrl.last_inputs is None
 
@@ -1072,7 +1079,8 @@ def test_jerk_after_a_drop_of_the_grip_estimate_is_within_the_law():
     relax = np.nan_to_num(r["jerk_relaxation_mps3"][1:, ::10])
     a_lo = np.maximum(-5.0, -mu_hat * G)
     j_c = 2.5 * np.abs(a_lo) / 5.0
-    jerk = np.diff(cmd, axis=1) / 0.1
+    # full braking commands −9.81 m/s², which the tyres limit: the jerk rows see a_e(μ̂)
+    jerk = np.diff(np.maximum(cmd, np.maximum(-9.81, -mu_hat * G)), axis=1) / 0.1
     # or the fast release of a brake harder than a credited predecessor's broadcast braking,
     # |a_e(μ̂)|/t_rise (measured 13.9 m/s³ at μ̂ = 0.3), whose bound the MPC records
     release = np.nan_to_num(r["jerk_max_mps3"][1:, ::10])

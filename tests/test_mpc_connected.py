@@ -419,3 +419,27 @@ def test_a_car_without_a_link_to_its_predecessor_assumes_no_start_credit(cut):
         assert np.nanmax(credit[car]) == 0.0
     if cut == "link":
         assert credit[1, 0] > 5.0  # car 1 still hears the leader
+
+
+# --- authority and grip ----------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("kmh", [90.0, 130.0])
+@pytest.mark.parametrize("mu", [0.6, 0.8, 1.0])
+def test_a_grip_estimate_0_2_low_does_not_cap_the_emergency_brake(kmh, mu):
+    # μ̂ = μ − 0.2 for every follower, the leader stops at 0.95 μ g. The second iteration
+    # bounded the predecessor's braking by μ̂ g and its own command by −μ̂ g although the tyres
+    # give μ g: car 1 collided in 5 of these 6 (and in all 6 with n = 8 behind a declaring
+    # leader but 90 km/h on μ = 1). Full braking now commands the authority −9.81 m/s², the
+    # tyres limit it, and the predecessor is assumed to brake at least as hard as it is seen to
+    from cacc_mpc.faults import WrongGripEstimate
+
+    sc = scenarios.braking_to_standstill(
+        "mpc", 0.6, 3, mu=mu, decel_fraction=0.95, initial_speed_kmh=kmh, faults=(WrongGripEstimate(mu - 0.2),)
+    )
+    r = simulate(sc)
+    assert not r.collided
+    assert np.nanmin(r.gap_m[1:]) > 2.0  # d_min kept
+    assert np.nanmin(r.accel_cmd_mps2[1:]) == -9.81  # the authority commanded ...
+    assert np.nanmin(r.accel_mps2[1:]) >= -mu * G - 1e-9  # ... and the tyres' μ g delivered
+    assert np.nanmin(r.accel_mps2[1]) < -(mu - 0.2) * G - 0.5  # beyond what μ̂ g allowed

@@ -23,10 +23,8 @@ import numpy as np
 
 from .. import scenarios
 from ..channel import ChannelConfig
-from ..constants import GRAVITY_MPS2
 from ..controllers import controller_config
 from ..controllers.degraded import RESUME_JERK_MPS3, V2V_TRACK_MARGIN_M
-from ..controllers.settings import EmergencyBrakeSettings
 from ..errors import SimulationError
 from ..faults import RadarDropout, V2VOutage
 from ..result import Collision, Result
@@ -87,22 +85,14 @@ def window_run(controller: str = "acc", window: str | None = None) -> Scenario:
 
 
 def command_floor_mps2(config: Any, mu_estimate: np.ndarray, step_s: float) -> np.ndarray | float:
-    """The lowest command ``config`` allows at each plant step [m/s²]: ``accel_min_mps2``, or
-    for a law with an emergency authority (the MPC) max(``emergency_accel_min_mps2``, −μ̂ g)
-    with the largest μ̂ (``mu_estimate``, vehicle × step) of the last controller sample
-    period: a command is held for one sample, during which μ̂ may fall (a wet patch's edge).
-    A reference law's emergency brake (:mod:`cacc_mpc.controllers.aeb`) has its authority,
-    whatever μ̂; without one (None, the default) the floor is ``accel_min_mps2``."""
+    """The lowest command ``config`` allows [m/s²]: ``accel_min_mps2``, or for a law with an
+    emergency authority its ``emergency_accel_min_mps2`` whatever μ̂: the MPC's full braking in
+    an emergency and a reference law's emergency brake (:mod:`cacc_mpc.controllers.aeb`) command
+    that authority and let the tyres limit it. ``mu_estimate`` (vehicle × step) and ``step_s``
+    are kept for callers of the earlier floor max(authority, −μ̂ g); they no longer change it."""
+    del mu_estimate, step_s
     authority = getattr(config, "emergency_accel_min_mps2", None)
-    if authority is None:
-        return float(config.accel_min_mps2)
-    if isinstance(config, EmergencyBrakeSettings):
-        return float(authority)
-    ticks = max(1, round(config.sample_period_s / step_s))
-    held = np.array(mu_estimate, dtype=float)
-    for k in range(1, ticks):
-        held[:, k:] = np.maximum(held[:, k:], mu_estimate[:, :-k])
-    return np.maximum(config.emergency_accel_min_mps2, -held * GRAVITY_MPS2)
+    return float(config.accel_min_mps2 if authority is None else authority)
 
 
 def fault_measures(result: Result) -> dict[str, Any]:

@@ -99,9 +99,9 @@ def numbers_table(records: Sequence[mv.ManeuverRecord]) -> str:
 
 
 def _lowest_command_mps2(name: str) -> float:
-    """The deepest command a law's config allows on a dry road [m/s²]: its emergency
-    authority where it has one (the MPC: max(emergency_accel_min_mps2, −μg)), else
-    accel_min_mps2."""
+    """The deepest deceleration a law's config reaches on a dry road [m/s²]: its emergency
+    authority where it has one, within what the tyres give (the MPC commands
+    emergency_accel_min_mps2 and gets max(that, −μg)), else accel_min_mps2."""
     config: Any = controller_config(name)
     floor = float(config.accel_min_mps2)
     emergency = getattr(config, "emergency_accel_min_mps2", None)

@@ -158,11 +158,16 @@ class MPCConfig(CruiseSettings, V2VSettings, SpacingSettings):
     of it would). The lower-level lag is a separate term of the stopping distance
     (:func:`~.model.stopping_distance_m`)."""
     emergency_accel_min_mps2: float = -9.81
-    """Lowest command in an emergency [m/s²]; the grip limit −μ̂ g bounds it further. Normal
-    driving keeps the paper's −5 m/s²; an emergency (a braking predecessor, a closing that
-    needs more than the comfort deceleration, a negative braking margin) may brake to the
-    tyre limit as an automatic emergency brake does (1 g on dry asphalt). The braking rows
-    assume this braking of the ego, and b_p = μ̂ g of the predecessor."""
+    """Lowest command in an emergency [m/s²], the emergency authority. Normal driving keeps
+    the paper's −5 m/s²; an emergency (a braking predecessor, a closing that needs more than
+    the comfort deceleration, a negative braking margin) may brake to the tyre limit as an
+    automatic emergency brake does (1 g on dry asphalt). The prediction model and the braking
+    rows take the ego's braking as b_e = |a_e(μ̂)|, a_e(μ̂) = max(this, −μ̂ g), the least the
+    tyres give if μ̂ does not overrate the grip; full braking as the model sees it (a command
+    at a_e(μ̂)) commands this authority itself and the tyres (ABS) limit it, so a μ̂ below the
+    true μ does not cap the brake (the recorded command shows the authority, the acceleration
+    what the tyres gave). The predecessor is assumed to brake at b_p = max(μ̂ g, b_e, its
+    declared limit, the braking it is broadcast or measured doing)."""
     linearisation_band_mps: float = 2.0
     """β [m/s]: the braking row is exact-conservative for ego speeds within ±β of the
     linearisation speed and rebuilt when the speed leaves the band."""

@@ -33,7 +33,7 @@ interval τ_e = ``model_lag_max_s``.
 **Why the stopping points suffice, and when they do not.** Let h(t) = v_e(t) − v_p(t), both
 cars in their worst case, R(t) = R_0 − ∫h. The rows credit a lag τ_c = min(τ_p, τ_e) (a smaller
 lag is a faster stop, so crediting less than declared is safe) and assume b_p ≥ b_e (the
-controller takes b_p = max(μ̂ g, |a_e|, the declared limit)). While both move,
+controller takes b_p = max(μ̂ g, |a_e|, the declared limit, the braking it is seen doing)). While both move,
 h′ = a_e − a_p. During the dead time a_e is constant and a_p decreases, so h′ increases.
 After it, a_e − a_p = (b_p − b_e) + e^{−t/τ_c} φ(t) with
 φ(t) = (a_e(t_d) + b_e) e^{t_d/τ_e} e^{t (1/τ_c − 1/τ_e)} − (a_0 + b_p), non-decreasing since

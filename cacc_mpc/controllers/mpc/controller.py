@@ -3,7 +3,8 @@
 At each sample instant t (every ``sample_period_s``):
 
 1. **limits** from the grip estimate μ̂: a_min = max(−5, −μ̂ g), a_max = min(2, μ̂ g), in an
-   emergency a_e = max(``emergency_accel_min_mps2``, −μ̂ g) below; jerk bounds from μ̂ and the
+   emergency a_e = max(``emergency_accel_min_mps2``, −μ̂ g) below (full braking at a_e
+   commands ``emergency_accel_min_mps2`` itself, step 5); jerk bounds from μ̂ and the
    emergency flag (:class:`~cacc_mpc.controllers.mpc.config.MPCConfig`). The jerk rows start
    from the command applied last; where no first move fits both the jerk and the input
    bounds, :func:`first_move_bounds` relaxes the least (recorded as ``jerk_relaxation_mps3``).
@@ -61,7 +62,8 @@ At each sample instant t (every ``sample_period_s``):
    held while it lasts, and a brake harder than it is released at the emergency jerk.
 4. **QP**: the step's :class:`~.model.StepData` (state, preview, u_{−1}, input and jerk
    bounds, the braking rows' operating point: linearisation points w̄_k, b_e = |a_e|,
-   b_p = max(μ̂ g, b_e, the declared limit), dead time t_d, the connected credit, the
+   b_p = max(μ̂ g, b_e, the declared limit, the braking a trusted message broadcasts or the
+   radar measures with confidence, the latter no more than the ego's authority), dead time t_d, the connected credit, the
    reference shift; built by keyword) into the QP, then solve: with DAQP the unconstrained minimiser
    first, DAQP (warm started) only when that violates a row (:mod:`.solvers`; such a step
    reports 0 iterations and ``SolverStatus.OPTIMAL``, it is the QP's exact solution). The
@@ -93,7 +95,13 @@ At each sample instant t (every ``sample_period_s``):
      Neither sees the braking row; the step at which the margin turns negative, or the
      predecessor or the closing asks for hard braking, brakes.
 
-   Always clipped to the input and jerk bounds (a_e(μ̂) ≥ −μ̂ g).
+   Always clipped to the input and jerk bounds (a_e(μ̂) ≥ −μ̂ g). **Full braking**: in an
+   emergency a command at a_e(μ̂) (within :data:`FULL_BRAKING_TOLERANCE_MPS2`) goes to the
+   authority ``emergency_accel_min_mps2``, which the tyres limit (an automatic emergency brake
+   commands its full authority and lets ABS hold the slip): with μ̂ = μ − 0.2 for every
+   follower, the leader stopping at 0.95 μ g, the model's −μ̂ g made car 1 collide in 5 of 6
+   stops (90/130 km/h, μ 0.6/0.8/1.0). The next step's jerk rows start from a_e(μ̂), the
+   command as the model sees it.
 6. **plan**: the predicted acceleration a_0 … a_N of the inputs with the command actually
    applied first (in every mode: a speed-law step broadcasts what it does), stamped with t,
    broadcast by the loop; without a radar target, that command held through the lag.
@@ -152,6 +160,10 @@ long [s] (ten messages at 10 Hz): a lying sender is not trusted again at its nex
 RELEASE_MARGIN_MPS2 = 0.5
 """The ego's command must lie this far below the predecessor's broadcast acceleration for the
 fast release of its brake [m/s²] (the oscillations' small differences keep the comfort jerk)."""
+FULL_BRAKING_TOLERANCE_MPS2 = 1e-3
+"""A command in an emergency within this of the lowest the model allows, a_e(μ̂) [m/s²], is
+full braking: the command goes to ``emergency_accel_min_mps2`` (the QP's solution at its bound,
+to the solver's precision)."""
 MAX_FALLBACK_STEPS = 10
 """A previous plan older than this many samples is not reused as a fallback (1 s at 10 Hz)."""
 
@@ -517,9 +529,15 @@ class MPCController:
         trusted = connected and message_age <= c.max_message_age_s  # else a degraded link: radar decides
         age = message_age if c.message_age_margin else 0.0
         pred_accel = self._radar_pred_accel_mps2(observation.time_s, v + rdot, observation.target_id, radar_held)
-        # the predecessor's braking: the largest of μ̂ g, the ego's own limit and its declared one
+        # the predecessor's braking: the largest of μ̂ g, the ego's own limit, its declared one and
+        # what it is doing (broadcast in a trusted message, or measured by the radar): a grip
+        # under-estimated by μ̂ does not make a predecessor braking harder than μ̂ g look slower
         b_e = -a_e
-        b_p = max(mu * GRAVITY_MPS2, b_e, declared_brake_mps2(observation.preceding_msg))
+        msg = observation.preceding_msg
+        doing = -msg.accel_mps2 if trusted and msg is not None else 0.0
+        if math.isfinite(pred_accel):  # no more than the ego's authority: beyond it, a misreading
+            doing = max(doing, min(-pred_accel, -c.emergency_accel_min_mps2))
+        b_p = max(mu * GRAVITY_MPS2, b_e, declared_brake_mps2(msg), doing)
         credit_now, credit_rows, _, withdrawn = self._credit(observation, preview, v + rdot, pred_accel, b_p, a_hi)
         if self._credit_in_force_m is None:  # the first step: a run starts in steady following (see reset)
             starting = first_step and self._credit_mode and self._hears_predecessor
@@ -679,6 +697,10 @@ class MPCController:
         if u > ceiling:
             u = max(ceiling, u_start + j_lo * ts)
         self.previous_cmd_mps2 = u
+        if emergency and u <= a_e + FULL_BRAKING_TOLERANCE_MPS2:
+            # full braking as the model sees it (−μ̂ g, or the authority): the authority itself,
+            # which the tyres limit (the plant, ABS); the next step's jerk rows start from a_e
+            u = min(u, c.emergency_accel_min_mps2)
         inputs = inputs.copy()
         inputs[0] = u  # the broadcast plan starts with the command applied, in every mode
         if status is SolverStatus.OPTIMAL:
