@@ -234,7 +234,8 @@ def test_a_solver_that_always_fails_still_brakes_safely(monkeypatch, mu):
 def _assert_limits(r, mu):
     """Every recorded command of every follower within the laws, from the records (no
     clipping): a_max(μ) above; below, a_min(μ) = max(−5, −μg), or a_e(μ) = max(−9.81, −μg) on a
-    step flagged an emergency (full braking there commands −9.81 m/s², the tyres' to limit) (or the widened bound of a first move after one); jerk within
+    step flagged an emergency (full braking there commands −9.81 m/s², the tyres' to limit)
+    (or the widened bound of a first move after one); jerk within
     ±j_c(μ) = 2.5·|a_min(μ)|/5, downwards −max(j_c(μ), |a_e(μ)|/0.2) in an emergency, plus the
     recorded relaxation of the first move."""
     a_lo, a_hi = max(-5.0, -mu * G), min(2.0, mu * G)

@@ -63,10 +63,11 @@ At each sample instant t (every ``sample_period_s``):
 4. **QP**: the step's :class:`~.model.StepData` (state, preview, u_{−1}, input and jerk
    bounds, the braking rows' operating point: linearisation points w̄_k, b_e = |a_e|,
    b_p = max(μ̂ g, b_e, the declared limit, the braking a trusted message broadcasts or the
-   radar measures with confidence, the latter no more than the ego's authority), dead time t_d, the connected credit, the
-   reference shift; built by keyword) into the QP, then solve: with DAQP the unconstrained minimiser
-   first, DAQP (warm started) only when that violates a row (:mod:`.solvers`; such a step
-   reports 0 iterations and ``SolverStatus.OPTIMAL``, it is the QP's exact solution). The
+   radar measures with confidence, the latter no more than the ego's authority), dead time
+   t_d, the connected credit, the reference shift; built by keyword) into the QP, then solve:
+   with DAQP the unconstrained minimiser first, DAQP (warm started) only when that violates
+   a row (:mod:`.solvers`; such a step reports 0 iterations and ``SolverStatus.OPTIMAL``, it
+   is the QP's exact solution). The
    points w̄_k follow the previous plan shifted by one sample and are moved (a matrix
    rebuild) when it leaves their ±β band; a solution whose own w_k leave the band is solved
    once more on its own points, so the secant never overstates a margin
