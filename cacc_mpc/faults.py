@@ -15,7 +15,10 @@ controller does in exactly that situation. Each acts over ``[start_s, end_s)``:
   (e.g. 0.8 on a 0.5 road);
 - :class:`SolverFault` — the controller is told that this sample's optimisation failed; a
   controller that solves one (the MPC) must apply its fallback and record
-  ``SolverStatus.FALLBACK``; closed-form laws ignore it.
+  ``SolverStatus.FALLBACK``; closed-form laws ignore it;
+- :class:`LyingMessages` — a sender's messages understate its braking, overstate its lag or
+  declare a braking limit it then exceeds (a faulty or forged status, the case a receiver's
+  plausibility check against its own radar is for).
 
 Vehicles are indexed as in a result: the leader is 0, followers 1, 2, …
 """
@@ -24,12 +27,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
 
 from .errors import ConfigError, ConfigTypeError, check_instance
-from .validation import MU, NONNEGATIVE, Constraints, Integer, Options, OrNone, Settings
+from .validation import MU, NONNEGATIVE, POSITIVE, Constraints, Integer, Interval, Options, OrNone, Settings
+
+if TYPE_CHECKING:
+    from .channel import V2VMessage
 
 RADAR_SIGNALS = ("range_m", "range_rate_mps")
 
@@ -153,8 +159,55 @@ class SolverFault(Settings):
         _check_end(self, self.start_s, self.end_s)
 
 
-Fault = V2VOutage | RadarDropout | RadarReadingNaN | WrongGripEstimate | SolverFault
-FAULT_TYPES = (V2VOutage, RadarDropout, RadarReadingNaN, WrongGripEstimate, SolverFault)
+@dataclass(frozen=True)
+class LyingMessages(Settings):
+    """Vehicle ``sender``'s messages sent in the window lie about what it does and may do.
+
+    - ``braking_shown``: a braking (a negative acceleration, its command and every negative
+      sample of its plan) is reported at this fraction of its value (0: hidden, the sender
+      seems to cruise; 1: the truth);
+    - ``declared_lag_s``: the lag it declares instead of its own (a larger one claims a slower
+      build-up of its deceleration than it has, which a receiver would credit);
+    - ``declared_brake_limit_mps2``: the braking limit it declares (above its real one: it
+      then brakes harder than it said it could).
+
+    Position and speed stay true: a lie there the receiver's radar contradicts at once. None
+    keeps the honest declaration."""
+
+    sender: int
+    start_s: float
+    end_s: float = math.inf
+    braking_shown: float = 1.0
+    declared_lag_s: float | None = None
+    declared_brake_limit_mps2: float | None = None
+
+    constraints: ClassVar[Constraints] = {
+        "sender": Integer(0),
+        "start_s": NONNEGATIVE,
+        "braking_shown": Interval(0.0, 1.0, reason="the fraction of its braking the message shows"),
+        "declared_lag_s": OrNone(POSITIVE),
+        "declared_brake_limit_mps2": OrNone(Interval(high=0.0, high_open=True, reason="a deceleration")),
+    }
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        _check_end(self, self.start_s, self.end_s)
+
+    def distort(self, msg: V2VMessage) -> V2VMessage:
+        """``msg`` as this fault has its sender broadcast it (the window is the caller's)."""
+        shown = self.braking_shown
+        accel, cmd, plan = msg.accel_mps2, msg.accel_cmd_mps2, msg.plan
+        if shown != 1.0:
+            accel, cmd = (a * shown if a < 0.0 else a for a in (accel, cmd))
+            if plan is not None:
+                plan = plan._replace(accel_mps2=tuple(a * shown if a < 0.0 else a for a in plan.accel_mps2))
+        lag = msg.decel_lag_s if self.declared_lag_s is None else self.declared_lag_s
+        limit = msg.brake_limit_mps2 if self.declared_brake_limit_mps2 is None else self.declared_brake_limit_mps2
+        return msg._replace(accel_mps2=accel, accel_cmd_mps2=cmd, plan=plan, decel_lag_s=lag, brake_limit_mps2=limit)
+
+
+Fault = V2VOutage | RadarDropout | RadarReadingNaN | WrongGripEstimate | SolverFault | LyingMessages
+FAULT_TYPES = (V2VOutage, RadarDropout, RadarReadingNaN, WrongGripEstimate, SolverFault, LyingMessages)
 
 
 def check_faults(

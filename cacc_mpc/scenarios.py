@@ -104,7 +104,11 @@ def _honest_gaps(leader: LeaderSpec, followers: list[VehicleSpec], linked: bool)
             credited = equilibrium_gap_m(f.controller, f.initial_speed_mps, f.set_speed_mps)
             if f.initial_gap_m == credited:
                 honest = equilibrium_gap_m(
-                    f.controller, f.initial_speed_mps, f.set_speed_mps, predecessor_declares_lag=False
+                    f.controller,
+                    f.initial_speed_mps,
+                    f.set_speed_mps,
+                    predecessor_declares_lag=False,
+                    lag_s=f.plant.lag_s,
                 )
                 f = f.replace(initial_gap_m=honest)
         out.append(f)
@@ -130,14 +134,17 @@ def equilibrium_gap_m(
     set_speed_mps: float | None = None,
     *,
     predecessor_declares_lag: bool = True,
+    lag_s: float | None = None,
 ) -> float:
     """Steady-following bumper gap of a constant-time-gap law: d_min + h·v [m] (d_min =
     :data:`PLACEMENT_STANDSTILL_GAP_M` for a config without one), or the config's own
     ``equilibrium_gap_m(speed_mps)`` where it has one; one whose equilibrium depends on the
     driver's set speed (the IDM's: its method takes ``desired_speed_mps``) is given
-    ``set_speed_mps``, and one whose equilibrium depends on what the predecessor's V2V
+    ``set_speed_mps``, one whose equilibrium depends on what the predecessor's V2V
     messages declare (the MPC's connected credit) is given ``predecessor_declares_lag``
-    (False behind an imposed leader without ``LeaderSpec.lag_s``)."""
+    (False behind an imposed leader without ``LeaderSpec.lag_s``), and one whose equilibrium
+    depends on its plant's lag (the MPC's, through its model) is given ``lag_s`` (None: its
+    own default)."""
     own = getattr(config, "equilibrium_gap_m", None)
     if callable(own):  # a law that settles elsewhere than its policy says (the MPC's planning gap)
         parameters = inspect.signature(own).parameters
@@ -146,6 +153,8 @@ def equilibrium_gap_m(
             keywords["desired_speed_mps"] = set_speed_mps
         if "predecessor_declares_lag" in parameters:
             keywords["predecessor_declares_lag"] = predecessor_declares_lag
+        if lag_s is not None and "lag_s" in parameters:
+            keywords["lag_s"] = lag_s
         return float(own(speed_mps, **keywords))
     h, standstill = spacing_policy(config)
     if math.isnan(standstill):
@@ -446,7 +455,9 @@ def cut_out(
     v, lead_len = speed_mps, VEHICLE_LENGTH_M
     follow_gap = equilibrium_gap_m(config, v, PAPER_SET_SPEED_MPS)
     # the first follower follows a car without V2V: the gap it keeps without a connected credit
-    first_gap = equilibrium_gap_m(config, v, PAPER_SET_SPEED_MPS, predecessor_declares_lag=False)
+    first_gap = equilibrium_gap_m(
+        config, v, PAPER_SET_SPEED_MPS, predecessor_declares_lag=False, lag_s=_plant(plant).lag_s
+    )
     free = revealed_gap_m - first_gap - lead_len  # the cut-out car's own gap to the revealed car then
     if free <= 0.0:
         raise ConfigError(

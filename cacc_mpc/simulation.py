@@ -67,7 +67,7 @@ from .controllers.base import (
     spacing_policy,
 )
 from .errors import ConfigError, ConfigTypeError, SimulationError
-from .faults import SolverFault, V2VOutage
+from .faults import LyingMessages, SolverFault, V2VOutage
 from .lane import NONE, Lane, steps_of
 from .leader import leader_trajectory
 from .plants import PlantGroups
@@ -323,6 +323,10 @@ class _Run:
         self.observations = [Observation(set_speed_mps=f.set_speed_mps) for f in followers]
         self.held = [Command(float(f.initial_accel_mps2), Mode.SPEED) for f in followers]
         self.injectors = _fault_injectors(scenario, self.controllers, self.time_s)
+        self.lies: list[list[LyingMessages]] = [
+            [f for f in scenario.faults if isinstance(f, LyingMessages) and f.sender == s] for s in range(n)
+        ]
+        """Each vehicle's :class:`~cacc_mpc.faults.LyingMessages` faults (its broadcasts distorted)."""
         self.injected = [False] * nf
         self.network = V2VNetwork(
             scenario.channel,
@@ -518,15 +522,20 @@ class _Run:
             return None
         xl, vl, al, _ = self.lists
         if s == 0:
-            return V2VMessage(0, t, xl[0], vl[0], al[0], al[0], self.length_list[0], None, NAN, self.declared[0][1])
-        if self.batched[s]:
-            accel_cmd, plan = float(self.cmd[s]), None
+            msg = V2VMessage(0, t, xl[0], vl[0], al[0], al[0], self.length_list[0], None, NAN, self.declared[0][1])
         else:
-            held = self.held[s - 1]
-            accel_cmd, plan = held.accel_mps2, held.plan
-        floor, lag, road_limited = self.declared[s]
-        limit = max(floor, -GRAVITY_MPS2 * self.sensors.mu_estimate_list()[s]) if road_limited else floor
-        return V2VMessage(s, t, xl[s], vl[s], al[s], accel_cmd, self.length_list[s], plan, limit, lag)
+            if self.batched[s]:
+                accel_cmd, plan = float(self.cmd[s]), None
+            else:
+                held = self.held[s - 1]
+                accel_cmd, plan = held.accel_mps2, held.plan
+            floor, lag, road_limited = self.declared[s]
+            limit = max(floor, -GRAVITY_MPS2 * self.sensors.mu_estimate_list()[s]) if road_limited else floor
+            msg = V2VMessage(s, t, xl[s], vl[s], al[s], accel_cmd, self.length_list[s], plan, limit, lag)
+        for lie in self.lies[s]:  # a LyingMessages fault of this sender
+            if lie.start_s <= t < lie.end_s:
+                msg = lie.distort(msg)
+        return msg
 
     @functools.cached_property
     def declared(self) -> list[tuple[float, float, bool]]:

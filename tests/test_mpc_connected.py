@@ -443,3 +443,66 @@ def test_a_grip_estimate_0_2_low_does_not_cap_the_emergency_brake(kmh, mu):
     assert np.nanmin(r.accel_cmd_mps2[1:]) == -9.81  # the authority commanded ...
     assert np.nanmin(r.accel_mps2[1:]) >= -mu * G - 1e-9  # ... and the tyres' μ g delivered
     assert np.nanmin(r.accel_mps2[1]) < -(mu - 0.2) * G - 0.5  # beyond what μ̂ g allowed
+
+
+# --- a message that lies -------------------------------------------------------------------------
+
+
+def test_a_lying_message_is_what_the_fault_says():
+    from cacc_mpc.channel import Plan
+    from cacc_mpc.faults import LyingMessages
+
+    msg = V2VMessage(0, 1.0, 100.0, 20.0, -4.0, -5.0, 4.1, Plan(1.0, 0.1, (-4.0, -5.0, 0.5)), -7.8, 0.5)
+    hidden = LyingMessages(0, 0.0, braking_shown=0.0).distort(msg)
+    assert (hidden.accel_mps2, hidden.accel_cmd_mps2, hidden.plan.accel_mps2) == (0.0, 0.0, (0.0, 0.0, 0.5))
+    truth = (hidden.speed_mps, hidden.position_m, hidden.brake_limit_mps2, hidden.decel_lag_s)
+    assert truth == (20.0, 100.0, -7.8, 0.5)
+    half = LyingMessages(0, 0.0, braking_shown=0.5, declared_lag_s=1.5, declared_brake_limit_mps2=-3.0).distort(msg)
+    lies = (half.accel_mps2, half.plan.accel_mps2[1], half.decel_lag_s, half.brake_limit_mps2)
+    assert lies == (-2.0, -2.5, 1.5, -3.0)
+    with pytest.raises(ConfigError, match=r"braking_shown.*1\.5"):
+        LyingMessages(0, 0.0, braking_shown=1.5)
+    with pytest.raises(ConfigError, match=r"declared_brake_limit_mps2.*2\.0"):
+        LyingMessages(0, 0.0, declared_brake_limit_mps2=2.0)
+
+
+def _lying_leader_stop(mu, leader_lag_s=0.5, radar=None, **lie):
+    from cacc_mpc.faults import LyingMessages
+
+    sc = scenarios.braking_to_standstill("mpc", 0.6, 3, mu=mu, decel_fraction=0.95, initial_speed_kmh=90.0)
+    sc = dataclasses.replace(sc, leader=dataclasses.replace(sc.leader, lag_s=leader_lag_s))
+    faults = (LyingMessages(0, 0.0, **lie),) if lie else ()
+    return simulate(dataclasses.replace(sc, faults=faults, **({"radar": radar} if radar else {})))
+
+
+@pytest.mark.parametrize(
+    ("leader_lag_s", "lie"),
+    [
+        (0.5, {"braking_shown": 0.0}),  # it hides its stop
+        (0.5, {"declared_lag_s": 1.0}),  # it claims a slower build-up than its 0.5 s
+        (0.5, {"declared_brake_limit_mps2": -3.0}),  # it then brakes at 3.7 m/s²
+        (None, {"braking_shown": 0.0, "declared_lag_s": 0.5}),  # a lag-free stop, hidden, a lag claimed
+    ],
+    ids=["hidden", "lag", "limit", "lag_free_hidden"],
+)
+def test_the_radar_reveals_a_lying_leader_in_time(leader_lag_s, lie):
+    # the leader stops at 0.95 μ g on μ = 0.4 (3.73 m/s², the followers' tyres give 3.92). A
+    # message hiding the stop kept car 1's credit for 2 s (the radar test's 3 m/s² tolerance on
+    # a three-sample slope) and still said "cruising" to the emergency test: car 1 hit the
+    # leader at 66.4 s. The radar filter's bound â + 2σ now withdraws the credit and the
+    # radar decides; its confident braking spends the credit at once
+    r = _lying_leader_stop(0.4, leader_lag_s, **lie)
+    assert not r.collided
+    assert np.nanmin(r.gap_m[1:]) > 2.0
+    if lie.get("braking_shown") == 0.0:
+        k = round(60.0 / r.step_s)
+        withdrawn = np.flatnonzero(r.diagnostics["credit_withdrawn"][1, k:] == 1.0)
+        assert withdrawn.size and withdrawn[0] * r.step_s < 1.0
+
+
+def test_an_ordinary_radar_does_not_withdraw_an_honest_credit():
+    # σ_Ṙ = 0.2 m/s, σ_R = 0.1 m, the honest leader's stop: its message is never contradicted
+    from cacc_mpc.sensors import RadarConfig
+
+    r = _lying_leader_stop(0.8, radar=RadarConfig(range_rate_noise_std_mps=0.2, range_noise_std_m=0.1))
+    assert not r.collided and np.nansum(r.diagnostics["credit_withdrawn"][1:]) == 0.0

@@ -238,7 +238,7 @@ def test_forced_solver_failure_falls_back_and_stays_safe():
     assert (r.solver_status[2, window] == SolverStatus.FALLBACK).all()
     assert (r.solver_status[2, (r.time_s > 100.0) & (r.time_s < 150.0)] == SolverStatus.OPTIMAL).all()
     assert not r.collided
-    assert np.isfinite(r.accel_cmd_mps2).all() and (r.accel_cmd_mps2[1:] >= -0.8 * 9.81 - 1e-9).all()
+    assert np.isfinite(r.accel_cmd_mps2).all() and (r.accel_cmd_mps2[1:] >= -9.81 - 1e-9).all()
 
 
 # --- result files ----------------------------------------------------------------------------

@@ -12,7 +12,11 @@ measures, on the lag plant with the default 5G channel and h = 0.6 s:
 - the L2 and L∞ string gains of every follower over seeds;
 - standstill stops the defaults were not tuned on (other speeds, μ and fractions of μ g),
   behind the declared-lag leader: collisions and the smallest gap of every follower;
-- a 1-s braking pulse of the leader from 90 km/h: car 1's lowest speed against the leader's.
+- a 1-s braking pulse of the leader from 90 km/h: car 1's lowest speed against the leader's;
+- stops with every follower's grip estimate 0.2 too low (the emergency authority whatever μ̂);
+- a leader whose messages lie (hide or understate its braking, claim a lag or a braking limit
+  it does not have), with an ideal and an ordinary radar;
+- an outage of every link at phases around the leader's stop, the MPC beside the CACC.
 
 Usage::
 
@@ -23,6 +27,7 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+import math
 import os
 from collections.abc import Callable
 from pathlib import Path
@@ -30,9 +35,11 @@ from pathlib import Path
 import numpy as np
 
 from .. import metrics, paper, scenarios
+from ..faults import LyingMessages, V2VOutage, WrongGripEstimate
 from ..leader import ConstantSpeed, PiecewiseSpeed, SpeedChange
 from ..result import Result
 from ..scenario import Scenario
+from ..sensors import RadarConfig
 from ..studies.runner import simulate_all
 from .markdown import markdown_rows, write_text
 
@@ -101,6 +108,79 @@ def steady_run(speed_kmh: float) -> Scenario:
     return dataclasses.replace(sc, leader=leader, duration_s=60.0)
 
 
+GRIP_SPEEDS_KMH = (90.0, 130.0)
+GRIP_MUS = (0.6, 0.8, 1.0)
+GRIP_ERROR = 0.2
+"""The grip runs: μ̂ = μ − this for every follower, the leader stopping at 0.95 μ g."""
+
+
+def grip_runs() -> dict[tuple[float, float, str], Scenario]:
+    """(speed [km/h], μ, leader) → 4 cars whose μ̂ reads μ − :data:`GRIP_ERROR` (a
+    :class:`~cacc_mpc.faults.WrongGripEstimate` of every follower), the leader (``"lag-free"``,
+    the paper's, or ``"declared"``) stopping at 0.95 μ g."""
+    out = {}
+    for v, mu, leader in itertools.product(GRIP_SPEEDS_KMH, GRIP_MUS, ("lag-free", "declared")):
+        sc = scenarios.braking_to_standstill(
+            "mpc", TIME_GAP_S, n_vehicles=4, mu=mu, decel_fraction=0.95, initial_speed_kmh=v,
+            faults=(WrongGripEstimate(mu - GRIP_ERROR),),
+        )  # fmt: skip
+        out[(v, mu, leader)] = _declaring(sc, LEADER_LAG_S if leader == "declared" else None)
+    return out
+
+
+LIES: dict[str, tuple[float | None, dict[str, float]]] = {
+    "hides its braking": (LEADER_LAG_S, {"braking_shown": 0.0}),
+    "shows half its braking": (LEADER_LAG_S, {"braking_shown": 0.5}),
+    "claims a 1.0 s lag": (LEADER_LAG_S, {"declared_lag_s": 1.0}),
+    "declares −3 m/s², brakes harder": (LEADER_LAG_S, {"declared_brake_limit_mps2": -3.0}),
+    "lag-free, claims 0.5 s, hides its braking": (None, {"declared_lag_s": 0.5, "braking_shown": 0.0}),
+}
+"""Each lie of the leader's messages (:class:`~cacc_mpc.faults.LyingMessages`): (the lag the
+leader really has, None: none; the fault's fields)."""
+LIE_SPEEDS_KMH = (90.0, 130.0)
+LIE_MUS = (0.4, 0.8)
+ORDINARY_RADAR = RadarConfig(range_rate_noise_std_mps=0.2, range_noise_std_m=0.1)
+"""An ordinary automotive radar's noise (σ_Ṙ = 0.2 m/s, σ_R = 0.1 m)."""
+
+
+def lie_runs() -> dict[tuple[str, float, float, str], Scenario]:
+    """(lie, speed [km/h], μ, radar) → 3 cars behind a leader whose messages lie from the start
+    and which stops at 0.95 μ g; radar ``"ideal"`` or ``"ordinary"`` (:data:`ORDINARY_RADAR`)."""
+    out = {}
+    for (lie, (lag, fields)), v, mu, radar in itertools.product(
+        LIES.items(), LIE_SPEEDS_KMH, LIE_MUS, ("ideal", "ordinary")
+    ):
+        sc = scenarios.braking_to_standstill(
+            "mpc", TIME_GAP_S, n_vehicles=3, mu=mu, decel_fraction=0.95, initial_speed_kmh=v,
+            faults=(LyingMessages(0, 0.0, **fields),), seed=1,
+            **({"radar": ORDINARY_RADAR} if radar == "ordinary" else {}),
+        )  # fmt: skip
+        out[(lie, v, mu, radar)] = _declaring(sc, lag)
+    return out
+
+
+OUTAGE_PHASES_S = tuple(round(-1.0 + 0.1 * k, 1) for k in range(15))
+"""When every V2V link goes down, relative to the start of the leader's stop [s] (−1.0 … +0.4)."""
+OUTAGE_MU = 0.5
+"""The outage runs' road: the leader's 0.95 μ g = 4.66 m/s² lies within every law's authority
+(the reference laws' −5 m/s²), so the comparison is of the gap, not of the brakes."""
+
+
+def outage_runs() -> dict[tuple[str, float | None], Scenario]:
+    """(law, phase [s] or None for no outage) → 4 cars of ``"mpc"`` or ``"cacc"`` at h = 0.6 s
+    behind the declaring leader, which stops at 0.95 μ g from 90 km/h on μ = :data:`OUTAGE_MU`;
+    every link lost from :data:`scenarios.STANDSTILL_BRAKING_START_S` + phase to the end."""
+    start = scenarios.STANDSTILL_BRAKING_START_S
+    out = {}
+    for law, phase in itertools.product(("mpc", "cacc"), (None, *OUTAGE_PHASES_S)):
+        faults = () if phase is None else tuple(V2VOutage(s, start + phase, math.inf) for s in range(3))
+        sc = scenarios.braking_to_standstill(
+            law, TIME_GAP_S, n_vehicles=4, mu=OUTAGE_MU, decel_fraction=0.95, initial_speed_kmh=90.0, faults=faults
+        )
+        out[(law, phase)] = _declaring(sc)
+    return out
+
+
 def pulse_response(result: Result) -> tuple[float, float]:
     """(how far car 1's lowest speed falls below the leader's [m/s], the time after the pulse's
     end until car 1 stays within 0.5 m/s of the leader [s])."""
@@ -120,14 +200,13 @@ def write(out_dir: Path, progress: Callable[[str], None] | None = None, workers:
     say = progress or (lambda _line: None)
     osc, stops, pulses = oscillation_runs(), stop_runs(), pulse_runs()
     steady = {v: steady_run(v) for v in (50.0, 90.0, 130.0)}
-    named = [*osc.values(), *stops.values(), *pulses.values(), *steady.values()]
+    grips, lies, outages = grip_runs(), lie_runs(), outage_runs()
+    groups = [osc, stops, pulses, steady, grips, lies, outages]
+    named = [sc for group in groups for sc in group.values()]
     say(f"{len(named)} runs")
     results = simulate_all(named, executor="processes" if workers > 1 else "serial", workers=workers)
     it = iter(results)
-    osc_r = {k: next(it) for k in osc}
-    stop_r = {k: next(it) for k in stops}
-    pulse_r = {k: next(it) for k in pulses}
-    steady_r = {k: next(it) for k in steady}
+    osc_r, stop_r, pulse_r, steady_r, grip_r, lie_r, outage_r = ({k: next(it) for k in group} for group in groups)
 
     gap_rows, gain_rows = [], []
     for (period, leader, seed), res in osc_r.items():
@@ -164,6 +243,36 @@ def write(out_dir: Path, progress: Callable[[str], None] | None = None, workers:
         shortfall, recovery = pulse_response(res)
         lowest = (_fmt(float(res.speed_mps[0].min()), 2), _fmt(float(res.speed_mps[1].min()), 2))
         pulse_rows.append([f"−{decel:g}", *lowest, _fmt(shortfall, 2), _fmt(recovery, 1)])
+    grip_rows, grip_hits = [], 0
+    for (v, mu, leader), res in grip_r.items():
+        per_car = np.nanmin(res.gap_m[1:], axis=1)
+        grip_hits += bool(res.collided)
+        grip_rows.append([
+            f"{v:g}", f"{mu:g}", f"{mu - GRIP_ERROR:.1f}", leader, "yes" if res.collided else "no",
+            _fmt(float(per_car.min()), 2), str(int(np.argmin(per_car)) + 1),
+            _fmt(float(np.nanmin(res.accel_cmd_mps2[1:])), 2), _fmt(float(np.nanmin(res.accel_mps2[1:])), 2),
+        ])  # fmt: skip
+    lie_rows, lie_hits, lie_short = [], 0, []
+    for (lie, v, mu, radar), res in lie_r.items():
+        per_car = np.nanmin(res.gap_m[1:], axis=1)
+        lie_hits += bool(res.collided)
+        start = round(scenarios.STANDSTILL_BRAKING_START_S / res.step_s)
+        withdrawn = np.flatnonzero(res.diagnostics["credit_withdrawn"][1, start:] == 1.0)
+        caught = _fmt(float(withdrawn[0] * res.step_s), 2) if withdrawn.size else "never"
+        if per_car.min() < 2.0:
+            lie_short.append(f"{lie} ({v:g} km/h, μ {mu:g}, {radar} radar: {per_car.min():.2f} m)")
+        lie_rows.append([
+            lie, f"{v:g}", f"{mu:g}", radar, "yes" if res.collided else "no", _fmt(float(per_car.min()), 2), caught,
+        ])  # fmt: skip
+    outage_rows = []
+    for phase in (None, *OUTAGE_PHASES_S):
+        mpc_r, cacc_r = outage_r[("mpc", phase)], outage_r[("cacc", phase)]
+        exposure = float(np.nanmax(mpc_r.diagnostics["exposure_m"][1:]))
+        outage_rows.append([
+            "none" if phase is None else f"{phase:+.1f}",
+            _fmt(float(np.nanmin(mpc_r.gap_m[1:])), 2), "yes" if mpc_r.collided else "no", _fmt(exposure, 2),
+            _fmt(float(np.nanmin(cacc_r.gap_m[1:])), 2), "yes" if cacc_r.collided else "no",
+        ])  # fmt: skip
     worst_l2 = max(float(r[2]) for r in gain_rows)
     worst_linf = max(float(r[4]) for r in gain_rows)
     declared_gaps = [float(r[4]) for r in gap_rows if r[1] == "declared"]
@@ -218,5 +327,40 @@ The declaring leader brakes for 1 s from 90 km/h and drives on: car 1's lowest s
 leader's, and the time after the pulse until it stays within 0.5 m/s of the leader.
 
 {markdown_rows(["pulse [m/s²]", "leader lowest [m/s]", "car 1 lowest [m/s]", "below the leader [m/s]", "back within 0.5 m/s after [s]"], pulse_rows)}
+
+## A grip estimate that is too low
+
+Every follower's μ̂ reads μ − {GRIP_ERROR:g} (`faults.WrongGripEstimate`), 4 cars, the leader
+stops at 0.95 μ g. Full braking commands the MPC's authority `emergency_accel_min_mps2` whatever
+μ̂ and the tyres limit it (the lag plant clips the command at −μ g); the predecessor is assumed
+to brake at least as hard as it is broadcast or measured doing. {grip_hits} of {len(grip_rows)}
+collide. The lowest command and the lowest acceleration of any follower show the authority
+commanded and what the tyres gave.
+
+{markdown_rows(["speed [km/h]", "μ", "μ̂", "leader", "collision", "smallest gap [m]", "car", "lowest command [m/s²]", "lowest acceleration [m/s²]"], grip_rows)}
+
+## A message that lies
+
+The leader's messages lie from the start (`faults.LyingMessages`; position and speed stay
+true), 3 cars, the leader stops at 0.95 μ g; an ideal radar and an ordinary one (σ_Ṙ =
+{ORDINARY_RADAR.range_rate_noise_std_mps:g} m/s, σ_R = {ORDINARY_RADAR.range_noise_std_m:g} m).
+The radar checks every message: its filter's bound â + kσ below what the message allows
+withdraws the credit ("caught after": from the start of the stop), and its confident braking
+spends the credit even before. {lie_hits} of {len(lie_rows)} collide. Below d_min = 2 m: {"; ".join(lie_short) or "none"}
+— a lie the radar cannot tell from the truth in time (half the braking shown reads as a
+plausible, milder braking), on a road where the follower's tyres give little more than the
+leader's braking: that is the exposure a lying message leaves.
+
+{markdown_rows(["lie", "speed [km/h]", "μ", "radar", "collision", "smallest gap [m]", "caught after [s]"], lie_rows)}
+
+## An outage just before the stop
+
+Every V2V link goes down at a phase relative to the start of the leader's stop (0.95 μ g from
+90 km/h on μ = {OUTAGE_MU:g}, within both laws' braking authority), 4 cars at h = {TIME_GAP_S:g} s, the
+MPC beside the CACC with Add-Ons. The MPC's credit then falls at `credit_release_rate_mps`
+and its recorded `exposure_m` is how far its margin fell short of the honest one while it
+opened its gap; the smallest gap is over every follower.
+
+{markdown_rows(["outage from [s]", "MPC smallest gap [m]", "MPC collision", "MPC largest exposure [m]", "CACC smallest gap [m]", "CACC collision"], outage_rows)}
 """  # noqa: E501
     return write_text(Path(out_dir) / NAME, text)

@@ -252,10 +252,15 @@ class MPCConfig(CruiseSettings, V2VSettings, SpacingSettings):
     :data:`~.controller.TRUST_NOISE_SIGMAS` of its σ: at 0.6 m/s behind a radar of σ 0.3 m/s
     the credit was withdrawn at 43 % of the steps (a 2σ test), and the switching cost the last
     car 0.12 m of its d_min in a radar-and-V2V stop on μ = 0.3."""
-    v2v_accel_tolerance_mps2: float = 3.0
-    """How much harder than the message allows the radar may measure the predecessor braking
-    before the credit is withdrawn [m/s²]: about two standard deviations of the three-sample
-    slope of v + Ṙ at σ_Ṙ = 0.2 m/s (7σ/s ≈ 1.4 m/s²)."""
+    v2v_accel_tolerance_mps2: float = 1.0
+    """How much harder than the message allows the radar must be sure the predecessor brakes
+    before the credit is withdrawn [m/s²]: the radar filter's upper bound â_p + k σ_a
+    (``lead_accel_confidence_sigmas``) below the message's floor by this much. The bound
+    carries the radar's noise, so this margin covers only what the filter's lag and model
+    miss: at 1 m/s² a leader hiding its stop at 0.95 μ g on μ = 0.4 is caught in 0.3 s and
+    stopped for; 3 m/s² on the three-sample slope of v + Ṙ (the earlier test) let it hide
+    for 2 s and the car collided. No withdrawal in the oscillations at σ_Ṙ = 0.2 m/s
+    (measured)."""
     credit_release_rate_mps: float = 1.0
     """When the honest credit shrinks (an ageing message, an outage) the credit the rows use
     falls at most this fast [m/s], so that the car opens its gap at a comfortable rate instead

@@ -358,6 +358,8 @@ class MPCController:
         force never exceeds that message's credit at age 0 for the predecessor's speed now (a
         credit its own braking consumed is gone at once; only the part an ageing message or an
         outage takes is released at ``credit_release_rate_mps``)."""
+        self._radar_accel_bound_mps2 = math.nan
+        """â_p + k σ_a of the radar's filter at this step [m/s²] (NaN: no estimate yet)."""
         self._distrust_until_s = -math.inf
         """Until when the radar's contradiction of the predecessor's messages withholds credit."""
         self._reference_shift_m = 0.0
@@ -425,7 +427,7 @@ class MPCController:
             msg,
             t,
             pred_speed_mps,
-            pred_accel_mps2,
+            self._radar_accel_bound_mps2,  # a braking the radar is sure of, not its noise
             pred_brake_mps2=pred_brake_mps2,
             lag_s=declared_lag_s(msg),
             accel_max_mps2=accel_max_mps2,
@@ -436,12 +438,13 @@ class MPCController:
             self._distrust_until_s = t + DISTRUST_HOLD_S
         if t < self._distrust_until_s:
             return 0.0, None, tau, True
-        self._cap_accel_lag = (msg.accel_mps2, tau)
+        # the worse of the message and the radar: a braking the radar sees with confidence
+        # spends the credit even where the message does not show it (a message hiding a stop)
+        accel = min(msg.accel_mps2, pred_accel_mps2) if math.isfinite(pred_accel_mps2) else msg.accel_mps2
+        self._cap_accel_lag = (accel, tau)
         age = max(t - msg.send_time_s, 0.0)
         decay = math.exp(-age / tau)
-        now = float(
-            lag_credit_m(pred_speed_mps, max(msg.accel_mps2 + pred_brake_mps2, 0.0) * decay, tau, pred_brake_mps2)
-        )
+        now = float(lag_credit_m(pred_speed_mps, max(accel + pred_brake_mps2, 0.0) * decay, tau, pred_brake_mps2))
         ahead = np.empty_like(preview)  # a_p at x_1 … x_N
         ahead[:-1], ahead[-1] = preview[1:], preview[-1]
         rates = np.maximum(ahead + pred_brake_mps2, 0.0) * decay
@@ -475,13 +478,18 @@ class MPCController:
         < 0 with k = ``lead_accel_confidence_sigmas``, else 0
         (:meth:`~cacc_mpc.controllers.lead_estimator.LeadEstimate.confident_braking_mps2`);
         a held estimate is a prediction only (no reading).
-        NaN before the track's second reading (one reading says nothing of an acceleration)."""
+        NaN before the track's second reading (one reading says nothing of an acceleration).
+        Sets :attr:`_radar_accel_bound_mps2`, â_p + k σ_a: the radar is sure at k σ that the
+        predecessor's acceleration is below it (the trust check's braking test)."""
         speed = math.nan if radar_held else pred_speed_mps  # a held step's target id is the dropout's
         target = self._lead_estimator.target_id if radar_held else target_id
         estimate = self._lead_estimator.step(time_s, target, math.nan, speed)
         if estimate.n_updates < 2:
+            self._radar_accel_bound_mps2 = math.nan
             return math.nan
-        return estimate.confident_braking_mps2(self.config.lead_accel_confidence_sigmas)
+        k = self.config.lead_accel_confidence_sigmas
+        self._radar_accel_bound_mps2 = estimate.accel_mps2 + k * estimate.accel_std_mps2
+        return estimate.confident_braking_mps2(k)
 
     def _dead_time_s(self, accel_max_mps2: float, brake_decel_mps2: float) -> float:
         """t_d of the braking rows' matrix (``MPCConfig.reaction_time_s``) [s]: the fixed part
@@ -540,6 +548,10 @@ class MPCController:
             doing = max(doing, min(-pred_accel, -c.emergency_accel_min_mps2))
         b_p = max(mu * GRAVITY_MPS2, b_e, declared_brake_mps2(msg), doing)
         credit_now, credit_rows, _, withdrawn = self._credit(observation, preview, v + rdot, pred_accel, b_p, a_hi)
+        # a message the radar contradicts is not trusted for the emergency either: the radar
+        # decides, as the paper's CACC takes the worse of the two (a leader hiding its stop at
+        # 0.95 μ g on μ = 0.4 was hit while its message still said it cruised)
+        trusted = trusted and not withdrawn
         if self._credit_in_force_m is None:  # the first step: a run starts in steady following (see reset)
             starting = first_step and self._credit_mode and self._hears_predecessor
             starting = starting and observation.preceding_msg is None
