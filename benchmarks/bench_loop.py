@@ -9,7 +9,7 @@ the CTG law needs none), at 4 to 64 cars. pytest-benchmark times wall clock; the
 CPU time that ``cacc-mpc docs loop_speed`` writes into ``docs/loop_speed.md`` come from the
 same three functions (:mod:`cacc_mpc.reports.loop_speed`).
 
-    pytest benchmarks/bench_loop.py --benchmark-enable
+    pytest benchmarks/bench_loop.py -n 0 --benchmark-enable
 """
 
 from __future__ import annotations

@@ -3,7 +3,7 @@
 Every body replays the recorded MPC solves of ``cacc-mpc bench`` (both paper brakings from
 140 s on and the T = 20 s oscillation; input, jerk and soft rows active in part of the steps)
 through one row of :mod:`cacc_mpc.bench`, for N ∈ {10, 20, 50, 100}; ``extra_info`` holds the
-per-step median, p99 and active share, so ``pytest benchmarks --benchmark-enable
+per-step median, p99 and active share, so ``pytest benchmarks -n 0 --benchmark-enable
 --benchmark-json FILE`` keeps them. The rows without a workspace (naive qpsolvers, CasADi,
 do-mpc) solve an evenly spread subset; CasADi and do-mpc only at N = 50 (building their NLPs
 takes seconds). ``test_bench_speed_ratios`` times, side by side in one body on the same steps,

@@ -4,7 +4,7 @@ Measures the wall time and the resident memory along the run (sampled through th
 stream, 50 samples), and checks that memory stays flat (the result is allocated before the
 first step; nothing grows with simulated time) and that the same seed gives the same run.
 Not in the default suite (marked slow): ``python -m pytest benchmarks/bench_soak.py -m slow
---benchmark-enable -s``; ``python benchmarks/bench_soak.py`` prints the same figures.
+-n 0 --benchmark-enable -s``; ``python benchmarks/bench_soak.py`` prints the same figures.
 """
 
 from __future__ import annotations

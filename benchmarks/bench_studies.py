@@ -1,6 +1,6 @@
 """Throughput of parameter sweeps: runs per second on each executor, and a cache-only rerun.
 
-Timed (``pytest benchmarks/bench_studies.py --benchmark-enable``): 20 full 200 s runs of the
+Timed (``pytest benchmarks/bench_studies.py -n 0 --benchmark-enable``): 20 full 200 s runs of the
 3-vehicle paper braking with the ACC per executor (serial, 2 processes, a Dask LocalCluster
 of 2 worker processes started outside the timing); ``extra_info["runs_per_s"]`` holds the
 throughput. In the default test run each body runs once, untimed, on 5 s runs (and Dask on

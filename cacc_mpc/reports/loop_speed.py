@@ -370,7 +370,7 @@ The run: the {N_VEHICLES}-car `paper_oscillation` ({duration_s:g} s, {steps} ste
 them, every signal recorded); the bare loop (`benchmarks/numpy_floor.py`) computes the same law and the same
 exact lag discretisation for all cars in a few NumPy operations per step, without a channel
 (the CTG law uses none). Their speeds agree within 1e-9 m/s (checked before timing). The
-same pair runs side by side in `pytest benchmarks/bench_loop.py --benchmark-enable`.
+same pair runs side by side in `pytest benchmarks/bench_loop.py -n 0 --benchmark-enable`.
 
 | loop | median CPU time [s] | per step [µs] |
 |---|---|---|

@@ -265,9 +265,14 @@ def write(out_dir: Path, progress: Callable[[str], None] | None = None, workers:
             lie, f"{v:g}", f"{mu:g}", radar, "yes" if res.collided else "no", _fmt(float(per_car.min()), 2), caught,
         ])  # fmt: skip
     outage_rows = []
+    outage_gaps: dict[str, list[float]] = {"mpc": [], "cacc": []}
+    outage_none = {law: float(np.nanmin(outage_r[(law, None)].gap_m[1:])) for law in outage_gaps}
+    for law, phase in itertools.product(outage_gaps, OUTAGE_PHASES_S):
+        outage_gaps[law].append(float(np.nanmin(outage_r[(law, phase)].gap_m[1:])))
     for phase in (None, *OUTAGE_PHASES_S):
         mpc_r, cacc_r = outage_r[("mpc", phase)], outage_r[("cacc", phase)]
-        exposure = float(np.nanmax(mpc_r.diagnostics["exposure_m"][1:]))
+        since = mpc_r.time_s >= scenarios.STANDSTILL_BRAKING_START_S + OUTAGE_PHASES_S[0]  # not the start's
+        exposure = float(np.nanmax(mpc_r.diagnostics["exposure_m"][1:, since]))
         outage_rows.append([
             "none" if phase is None else f"{phase:+.1f}",
             _fmt(float(np.nanmin(mpc_r.gap_m[1:])), 2), "yes" if mpc_r.collided else "no", _fmt(exposure, 2),
@@ -359,7 +364,12 @@ Every V2V link goes down at a phase relative to the start of the leader's stop (
 90 km/h on μ = {OUTAGE_MU:g}, within both laws' braking authority), 4 cars at h = {TIME_GAP_S:g} s, the
 MPC beside the CACC with Add-Ons. The MPC's credit then falls at `credit_release_rate_mps`
 and its recorded `exposure_m` is how far its margin fell short of the honest one while it
-opened its gap; the smallest gap is over every follower.
+opened its gap (its largest value from {-OUTAGE_PHASES_S[0]:g} s before the stop on: the first
+step of a run also records the credit it assumes before the first message arrives); the
+smallest gap is over every follower. Over the phases the MPC's smallest gap is
+{min(outage_gaps["mpc"]):.2f}–{max(outage_gaps["mpc"]):.2f} m and the CACC's
+{min(outage_gaps["cacc"]):.2f}–{max(outage_gaps["cacc"]):.2f} m (without an outage
+{outage_none["mpc"]:.2f} and {outage_none["cacc"]:.2f} m).
 
 {markdown_rows(["outage from [s]", "MPC smallest gap [m]", "MPC collision", "MPC largest exposure [m]", "CACC smallest gap [m]", "CACC collision"], outage_rows)}
 """  # noqa: E501
