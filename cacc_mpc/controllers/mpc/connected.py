@@ -132,7 +132,9 @@ def message_disagrees(
       (δ = the message's age: how far the speed may have moved from the extrapolation through
       a lag τ = ``lag_s`` since, at most b_p + a_max of change of the acceleration; δ²/2 for
       τ = 0);
-    - **braking**: the radar's measured acceleration of the predecessor (NaN: none) below
+    - **braking**: the radar's bound of the predecessor's acceleration (the controller passes
+      its filter's â_p + k σ_a, what the radar is sure the predecessor brakes at least; NaN:
+      none) below
       −b_p + (a_msg + b_p) e^{−δ/τ} − ``accel_tolerance_mps2`` (harder than the declared lag
       allows since the message);
     - **limit**: the message reports a braking beyond its own declared limit.
