@@ -47,7 +47,7 @@ from .streams import RandomStreams, Stream
 from .validation import BOOLEAN, Constraints, Instance, Integer, Interval, Options, OrNone, Settings
 
 if TYPE_CHECKING:
-    from .faults import V2VOutage
+    from .faults import LyingMessages, V2VOutage
 
 LOSS_MODELS = ("none", "delay", "bernoulli", "gilbert_elliott")
 TOPOLOGIES = ("two_predecessors", "predecessor", "predecessor_leader")
@@ -132,6 +132,22 @@ class V2VMessage(NamedTuple):
     a command (ȧ = (u − a)/τ_p); NaN: not declared, a receiver then assumes a lag-free step
     (no credit). A receiver that credits it bounds the sender's acceleration from below by
     a(t) ≥ −b_p + (a_msg + b_p) e^{−(t − t_send)/τ_p}."""
+
+
+def lying_message(msg: V2VMessage, lie: LyingMessages) -> V2VMessage:
+    """``msg`` as a sender under the fault ``lie`` broadcasts it
+    (:class:`~cacc_mpc.faults.LyingMessages`): its negative accelerations (now, commanded,
+    planned) times ``braking_shown``, its declared lag and braking limit replaced where the
+    fault gives one; position and speed unchanged."""
+    shown = lie.braking_shown
+    accel, cmd, plan = msg.accel_mps2, msg.accel_cmd_mps2, msg.plan
+    if shown != 1.0:
+        accel, cmd = (a * shown if a < 0.0 else a for a in (accel, cmd))
+        if plan is not None:
+            plan = plan._replace(accel_mps2=tuple(a * shown if a < 0.0 else a for a in plan.accel_mps2))
+    lag = msg.decel_lag_s if lie.declared_lag_s is None else lie.declared_lag_s
+    limit = msg.brake_limit_mps2 if lie.declared_brake_limit_mps2 is None else lie.declared_brake_limit_mps2
+    return msg._replace(accel_mps2=accel, accel_cmd_mps2=cmd, plan=plan, decel_lag_s=lag, brake_limit_mps2=limit)
 
 
 @dataclass(frozen=True)

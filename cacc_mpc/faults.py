@@ -27,15 +27,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, ClassVar
+from typing import ClassVar
 
 import numpy as np
 
 from .errors import ConfigError, ConfigTypeError, check_instance
 from .validation import MU, NONNEGATIVE, POSITIVE, Constraints, Integer, Interval, Options, OrNone, Settings
-
-if TYPE_CHECKING:
-    from .channel import V2VMessage
 
 RADAR_SIGNALS = ("range_m", "range_rate_mps")
 
@@ -172,7 +169,8 @@ class LyingMessages(Settings):
       then brakes harder than it said it could).
 
     Position and speed stay true: a lie there the receiver's radar contradicts at once. None
-    keeps the honest declaration."""
+    keeps the honest declaration. The loop applies it to each broadcast in the window
+    (:func:`cacc_mpc.channel.lying_message`)."""
 
     sender: int
     start_s: float
@@ -192,18 +190,6 @@ class LyingMessages(Settings):
     def __post_init__(self) -> None:
         super().__post_init__()
         _check_end(self, self.start_s, self.end_s)
-
-    def distort(self, msg: V2VMessage) -> V2VMessage:
-        """``msg`` as this fault has its sender broadcast it (the window is the caller's)."""
-        shown = self.braking_shown
-        accel, cmd, plan = msg.accel_mps2, msg.accel_cmd_mps2, msg.plan
-        if shown != 1.0:
-            accel, cmd = (a * shown if a < 0.0 else a for a in (accel, cmd))
-            if plan is not None:
-                plan = plan._replace(accel_mps2=tuple(a * shown if a < 0.0 else a for a in plan.accel_mps2))
-        lag = msg.decel_lag_s if self.declared_lag_s is None else self.declared_lag_s
-        limit = msg.brake_limit_mps2 if self.declared_brake_limit_mps2 is None else self.declared_brake_limit_mps2
-        return msg._replace(accel_mps2=accel, accel_cmd_mps2=cmd, plan=plan, decel_lag_s=lag, brake_limit_mps2=limit)
 
 
 Fault = V2VOutage | RadarDropout | RadarReadingNaN | WrongGripEstimate | SolverFault | LyingMessages

@@ -53,7 +53,7 @@ from typing import Any, TextIO, cast
 
 import numpy as np
 
-from .channel import Plan, V2VMessage, V2VNetwork
+from .channel import Plan, V2VMessage, V2VNetwork, lying_message
 from .constants import GRAVITY_MPS2
 from .controllers.base import (
     BatchInputs,
@@ -534,7 +534,7 @@ class _Run:
             msg = V2VMessage(s, t, xl[s], vl[s], al[s], accel_cmd, self.length_list[s], plan, limit, lag)
         for lie in self.lies[s]:  # a LyingMessages fault of this sender
             if lie.start_s <= t < lie.end_s:
-                msg = lie.distort(msg)
+                msg = lying_message(msg, lie)
         return msg
 
     @functools.cached_property

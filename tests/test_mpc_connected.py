@@ -449,15 +449,17 @@ def test_a_grip_estimate_0_2_low_does_not_cap_the_emergency_brake(kmh, mu):
 
 
 def test_a_lying_message_is_what_the_fault_says():
-    from cacc_mpc.channel import Plan
+    from cacc_mpc.channel import Plan, lying_message
     from cacc_mpc.faults import LyingMessages
 
     msg = V2VMessage(0, 1.0, 100.0, 20.0, -4.0, -5.0, 4.1, Plan(1.0, 0.1, (-4.0, -5.0, 0.5)), -7.8, 0.5)
-    hidden = LyingMessages(0, 0.0, braking_shown=0.0).distort(msg)
+    hidden = lying_message(msg, LyingMessages(0, 0.0, braking_shown=0.0))
     assert (hidden.accel_mps2, hidden.accel_cmd_mps2, hidden.plan.accel_mps2) == (0.0, 0.0, (0.0, 0.0, 0.5))
     truth = (hidden.speed_mps, hidden.position_m, hidden.brake_limit_mps2, hidden.decel_lag_s)
     assert truth == (20.0, 100.0, -7.8, 0.5)
-    half = LyingMessages(0, 0.0, braking_shown=0.5, declared_lag_s=1.5, declared_brake_limit_mps2=-3.0).distort(msg)
+    half = lying_message(
+        msg, LyingMessages(0, 0.0, braking_shown=0.5, declared_lag_s=1.5, declared_brake_limit_mps2=-3.0)
+    )
     lies = (half.accel_mps2, half.plan.accel_mps2[1], half.decel_lag_s, half.brake_limit_mps2)
     assert lies == (-2.0, -2.5, 1.5, -3.0)
     with pytest.raises(ConfigError, match=r"braking_shown.*1\.5"):

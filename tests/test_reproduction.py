@@ -9,7 +9,8 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from cacc_mpc import paper
+import cacc_mpc
+from cacc_mpc import paper, scenarios
 from cacc_mpc.errors import ConfigError
 from cacc_mpc.reports import paper_reproduction as report
 from cacc_mpc.studies import paper_runs
@@ -196,3 +197,24 @@ def test_the_accs_steady_window_reproduces_the_paper_and_its_window_falls_short(
     assert abs(row["delta_steady_pct"]) < 5.0
     assert row["delta_window_pct"] < row["delta_steady_pct"]
     assert row["delta_window_pct"] == pytest.approx(100 * (row["rms_accel_last_mps2"] / 0.121 - 1), rel=1e-12)
+
+
+def test_the_metrics_table_states_each_laws_braking_authority_and_lane_capacity():
+    # equal gap and equal brakes are what a comparison needs: at h = 0.6 s every law keeps
+    # (gap − d₀)/v = 0.6 s, so its lane at 80 km/h carries 3600·v/(2 + 0.6 v + 4.1) = 4116.6
+    # veh/h; the MPC may command −9.81 m/s² (its authority, the tyres limit it), the
+    # reference laws −5 m/s² (the paper's limit, their emergency brake off)
+    from cacc_mpc.reports import main_job
+    from cacc_mpc.studies.paper_runs import Run
+
+    v = 80 / 3.6
+    import dataclasses
+
+    for law, authority in (("mpc", -9.81), ("cacc", -5.0)):
+        sc = scenarios.paper_oscillation(40.0, law, 0.6, n_vehicles=3, duration_s=150.0)
+        # a leader declaring its lag: the MPC's car 1 gets the connected credit too
+        sc = dataclasses.replace(sc, leader=dataclasses.replace(sc.leader, lag_s=0.5))
+        res = cacc_mpc.simulate(sc)
+        row = main_job.metrics_row(Run("oscillation_T40", law, 0.6, res))
+        assert row["braking_authority_mps2"] == authority
+        assert row["capacity_veh_h_lane"] == pytest.approx(3600 * v / (2 + 0.6 * v + 4.1), rel=1e-3)

@@ -65,7 +65,7 @@ DOCUMENTS: dict[str, Document] = {
         ),
         Document("loop_speed", ("loop_speed.md",), None, 3),
         Document("sumo", ("sumo.md",), None, 3),
-        Document("mpc_connected", ("mpc_connected.md",), None, 5),
+        Document("mpc_connected", ("mpc_connected.md",), None, 15),
         Document("plant_comparison", ("plant_comparison.md",), None, 5),
         Document("studies_throughput", ("studies.md",), None, 10),
         Document("solve_time", ("solve_time_bench.md", "solve_time_bench.json"), None, 5),

@@ -27,10 +27,13 @@ import pandas as pd
 
 from .. import metrics, paper, plotting, scenarios
 from ..constants import GRAVITY_MPS2, KMH_PER_MPS
+from ..controllers.base import controller_config
+from ..result import Result
 from ..scenario import VEHICLE_LENGTH_M
 from ..studies import paper_runs
 from ..studies.paper_runs import Job, Run
 from . import paper_reproduction
+from .degraded_modes import command_floor_mps2
 from .markdown import markdown_table
 
 DETAILED_RUN = "oscillation_T40"
@@ -131,6 +134,20 @@ def _delta_pct(value: float, published: float) -> float:
     return 100.0 * (value / published - 1.0) if math.isfinite(value) and math.isfinite(published) else math.nan
 
 
+CAPACITY_SPEED_KMH = 80.0
+"""The speed of the metrics table's lane capacity [km/h] (the paper's oscillations)."""
+
+
+def _capacity_veh_h(result: Result) -> float:
+    """Lane capacity 3600·v/(d₀ + h·v + L) [veh/h/lane] at :data:`CAPACITY_SPEED_KMH` with the
+    h the run kept (:func:`cacc_mpc.metrics.kept_time_gap_s`) and its d₀; NaN without one."""
+    kept = metrics.kept_time_gap_s(result)
+    d0 = float(np.nan_to_num(result.standstill_gap_m[1], nan=0.0))
+    if not math.isfinite(kept) or kept < 0.0:
+        return math.nan
+    return float(metrics.traffic_flow_capacity(CAPACITY_SPEED_KMH / KMH_PER_MPS, kept, d0))
+
+
 def metrics_row(run: Run, plant: str = "lag") -> dict[str, object]:
     """One row of :func:`metrics_table` (``plant``: the plant the run's followers drive on)."""
     res = run.result
@@ -146,6 +163,10 @@ def metrics_row(run: Run, plant: str = "lag") -> dict[str, object]:
         "controller": run.controller,
         "time_gap_s": run.time_gap_s,
         "effective_time_gap_s": metrics.effective_time_gap_s(res),
+        "braking_authority_mps2": command_floor_mps2(
+            controller_config(res.controller_names[1]), res.mu_estimate[1:], res.step_s
+        ),
+        "capacity_veh_h_lane": _capacity_veh_h(res),
         "plant": plant,
         "outcome": paper_reproduction.collision_text(res) or "complete",
         "collisions": len(res.collisions),
@@ -180,7 +201,11 @@ def metrics_table(runs: Sequence[Run], detailed: Sequence[Run] = ()) -> pd.DataF
     :data:`DETAILED_PLANT`).
 
     ``effective_time_gap_s``: the gap the run kept beside the nominal ``time_gap_s``, the
-    median of gap/v in steady following (:func:`cacc_mpc.metrics.effective_time_gap_s`).
+    median of gap/v in steady following (:func:`cacc_mpc.metrics.effective_time_gap_s`);
+    ``braking_authority_mps2``: the lowest command the law may give (its emergency authority
+    where it has one, which the tyres then limit; :func:`~.degraded_modes.command_floor_mps2`);
+    ``capacity_veh_h_lane``: the lane capacity at :data:`CAPACITY_SPEED_KMH` and the h the run
+    kept, so that laws are compared at the gap and the brakes they really have.
     Safety over every follower and the whole run: ``min_gap_m`` (smallest bumper gap),
     ``max_ttc_inv_1ps`` (largest closing TTC⁻¹), each with the car that has it
     (``*_car``, car 1 follows the leader), ``collisions`` and ``outcome`` (who hit whom,
@@ -205,7 +230,10 @@ def metrics_markdown(table: pd.DataFrame) -> str:
         "# Paper runs: safety and comfort per controller",
         "",
         "Safety over every follower and the whole run; `*_car` names the worst follower (car 1 follows the leader).",
-        "`effective_time_gap_s` is the gap the run kept (median of gap/v in steady following) beside the nominal h.",
+        "`effective_time_gap_s` is the gap the run kept (median of gap/v in steady following) beside the nominal h;",
+        "`braking_authority_mps2` the lowest command the law may give (the MPC's full braking: its",
+        f"authority, which the tyres limit); `capacity_veh_h_lane` the lane capacity at {CAPACITY_SPEED_KMH:g} km/h",
+        "and the h the run kept.",
         f"RMS acceleration and jerk of the last car in the paper's window `comfort_window_s` ({windows}),",
         f"and in the oscillations in the steady window `steady_window_s` ({steady} s, after the paper's window).",
         "`paper_rms_accel_last_mps2` is the paper's published value (– where the paper has none);",

@@ -9,7 +9,8 @@ measures, on the lag plant with the default 5G channel and h = 0.6 s:
   steady following) in the paper's oscillations, behind a leader that passes its profile
   through a 0.5 s lag and declares it (``LeaderSpec.lag_s``) and behind the paper's lag-free
   leader, which declares none (car 1 then gets no credit);
-- the L2 and L∞ string gains of every follower over seeds;
+- the L2 and L∞ string gains of every follower over seeds, and over 20 seeds at four periods,
+  for 20 cars, for a plant at the upper end of the lag interval and behind random speed steps;
 - standstill stops the defaults were not tuned on (other speeds, μ and fractions of μ g),
   behind the declared-lag leader: collisions and the smallest gap of every follower;
 - a 1-s braking pulse of the leader from 90 km/h: car 1's lowest speed against the leader's;
@@ -26,17 +27,22 @@ Usage::
 from __future__ import annotations
 
 import dataclasses
+import functools
 import itertools
 import math
 import os
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from .. import metrics, paper, scenarios
+from ..controllers.mpc.config import MPCConfig
 from ..faults import LyingMessages, V2VOutage, WrongGripEstimate
 from ..leader import ConstantSpeed, PiecewiseSpeed, SpeedChange
+from ..plants import LagPlantConfig
+from ..plotting import mean_interval
 from ..result import Result
 from ..scenario import Scenario
 from ..sensors import RadarConfig
@@ -153,7 +159,7 @@ def lie_runs() -> dict[tuple[str, float, float, str], Scenario]:
         sc = scenarios.braking_to_standstill(
             "mpc", TIME_GAP_S, n_vehicles=3, mu=mu, decel_fraction=0.95, initial_speed_kmh=v,
             faults=(LyingMessages(0, 0.0, **fields),), seed=1,
-            **({"radar": ORDINARY_RADAR} if radar == "ordinary" else {}),
+            radar=ORDINARY_RADAR if radar == "ordinary" else RadarConfig(),
         )  # fmt: skip
         out[(lie, v, mu, radar)] = _declaring(sc, lag)
     return out
@@ -181,6 +187,73 @@ def outage_runs() -> dict[tuple[str, float | None], Scenario]:
     return out
 
 
+STABILITY_SEEDS = tuple(range(20))
+"""Seeds of the string-stability ensemble (the channel's latency and loss draws; the random
+leader's steps)."""
+STABILITY_PERIODS_S = (10.0, 20.0, 40.0, 60.0)
+"""Oscillation periods of the ensemble [s]: the paper's 20 and 40 s and two it does not run."""
+SLOW_PLANT_LAG_S = 0.6
+"""The plant lag at the upper end of the MPC's lag interval (``model_lag_max_s`` = 1.2 τ̂ with
+the model's τ̂ = 0.5 s) [s]."""
+STEP_PERIOD_S = 15.0
+STEP_SPREAD_KMH = 10.0
+STEP_ACCEL_MPS2 = 1.0
+
+
+def random_speed_steps(seed: int, duration_s: float = 300.0) -> PiecewiseSpeed:
+    """A leader profile of random speed steps: from 80 km/h, every :data:`STEP_PERIOD_S` from
+    20 s on a new speed drawn uniformly in 80 ± :data:`STEP_SPREAD_KMH` km/h, reached at
+    :data:`STEP_ACCEL_MPS2` (a driver's ordinary speed changes, not a sine's single frequency)."""
+    rng = np.random.default_rng(seed)
+    v0 = 80.0 / 3.6
+    starts = np.arange(20.0, duration_s - STEP_PERIOD_S, STEP_PERIOD_S)
+    speeds = v0 + rng.uniform(-STEP_SPREAD_KMH, STEP_SPREAD_KMH, starts.size) / 3.6
+    return PiecewiseSpeed(
+        v0, tuple(SpeedChange(float(t), float(v), STEP_ACCEL_MPS2) for t, v in zip(starts, speeds, strict=True))
+    )
+
+
+def stability_runs() -> dict[tuple[str, int], Scenario]:
+    """(case, seed) → the MPC at h = 0.6 s behind the declaring leader over
+    :data:`STABILITY_SEEDS`: the 8-car oscillation at each of :data:`STABILITY_PERIODS_S`, 20
+    cars and a plant at :data:`SLOW_PLANT_LAG_S` (model τ̂ 0.5 s) at the paper's periods, and
+    8 cars behind :func:`random_speed_steps`."""
+    cases: dict[str, Callable[[int], Scenario]] = {}
+    for period in STABILITY_PERIODS_S:
+        cases[f"T = {period:g} s, 8 cars"] = functools.partial(_oscillation, period)
+    for period in PERIODS_S:
+        cases[f"T = {period:g} s, 20 cars"] = functools.partial(_oscillation, period, n_vehicles=20)
+        cases[f"T = {period:g} s, plant lag {SLOW_PLANT_LAG_S:g} s"] = functools.partial(
+            _oscillation, period, controller=MPCConfig(time_gap_s=TIME_GAP_S, model_lag_s=LEADER_LAG_S),
+            plant=LagPlantConfig(lag_s=SLOW_PLANT_LAG_S),
+        )  # fmt: skip
+    cases["random speed steps, 8 cars"] = _random_steps
+    return {(case, seed): make(seed) for case, make in cases.items() for seed in STABILITY_SEEDS}
+
+
+def _oscillation(
+    period_s: float,
+    seed: int,
+    *,
+    n_vehicles: int = 8,
+    controller: str | MPCConfig = "mpc",
+    plant: str | LagPlantConfig = "lag",
+) -> Scenario:
+    sc = scenarios.paper_oscillation(period_s, controller, TIME_GAP_S, n_vehicles, plant=plant)
+    return dataclasses.replace(_declaring(sc), seed=seed)
+
+
+def _random_steps(seed: int) -> Scenario:
+    sc = _oscillation(40.0, seed)
+    return dataclasses.replace(sc, leader=dataclasses.replace(sc.leader, profile=random_speed_steps(seed)))
+
+
+def stability_window_s(case: str) -> tuple[float, float]:
+    """The gains' window of a case [s]: the paper's for the oscillations, from the first step on
+    for the random leader."""
+    return (20.0, 300.0) if case.startswith("random") else paper.GAIN_WINDOW_S
+
+
 def pulse_response(result: Result) -> tuple[float, float]:
     """(how far car 1's lowest speed falls below the leader's [m/s], the time after the pulse's
     end until car 1 stays within 0.5 m/s of the leader [s])."""
@@ -200,13 +273,15 @@ def write(out_dir: Path, progress: Callable[[str], None] | None = None, workers:
     say = progress or (lambda _line: None)
     osc, stops, pulses = oscillation_runs(), stop_runs(), pulse_runs()
     steady = {v: steady_run(v) for v in (50.0, 90.0, 130.0)}
-    grips, lies, outages = grip_runs(), lie_runs(), outage_runs()
-    groups = [osc, stops, pulses, steady, grips, lies, outages]
+    grips, lies, outages, stability = grip_runs(), lie_runs(), outage_runs(), stability_runs()
+    groups: list[dict[Any, Scenario]] = [osc, stops, pulses, steady, grips, lies, outages, stability]
     named = [sc for group in groups for sc in group.values()]
     say(f"{len(named)} runs")
     results = simulate_all(named, executor="processes" if workers > 1 else "serial", workers=workers)
     it = iter(results)
-    osc_r, stop_r, pulse_r, steady_r, grip_r, lie_r, outage_r = ({k: next(it) for k in group} for group in groups)
+    osc_r, stop_r, pulse_r, steady_r, grip_r, lie_r, outage_r, stability_r = (
+        {k: next(it) for k in group} for group in groups
+    )
 
     gap_rows, gain_rows = [], []
     for (period, leader, seed), res in osc_r.items():
@@ -267,9 +342,10 @@ def write(out_dir: Path, progress: Callable[[str], None] | None = None, workers:
     outage_rows = []
     outage_gaps: dict[str, list[float]] = {"mpc": [], "cacc": []}
     outage_none = {law: float(np.nanmin(outage_r[(law, None)].gap_m[1:])) for law in outage_gaps}
-    for law, phase in itertools.product(outage_gaps, OUTAGE_PHASES_S):
-        outage_gaps[law].append(float(np.nanmin(outage_r[(law, phase)].gap_m[1:])))
-    for phase in (None, *OUTAGE_PHASES_S):
+    for law, at in itertools.product(outage_gaps, OUTAGE_PHASES_S):
+        outage_gaps[law].append(float(np.nanmin(outage_r[(law, at)].gap_m[1:])))
+    phases: tuple[float | None, ...] = (None, *OUTAGE_PHASES_S)
+    for phase in phases:
         mpc_r, cacc_r = outage_r[("mpc", phase)], outage_r[("cacc", phase)]
         since = mpc_r.time_s >= scenarios.STANDSTILL_BRAKING_START_S + OUTAGE_PHASES_S[0]  # not the start's
         exposure = float(np.nanmax(mpc_r.diagnostics["exposure_m"][1:, since]))
@@ -278,6 +354,23 @@ def write(out_dir: Path, progress: Callable[[str], None] | None = None, workers:
             _fmt(float(np.nanmin(mpc_r.gap_m[1:])), 2), "yes" if mpc_r.collided else "no", _fmt(exposure, 2),
             _fmt(float(np.nanmin(cacc_r.gap_m[1:])), 2), "yes" if cacc_r.collided else "no",
         ])  # fmt: skip
+    stability_rows, stability_all_below = [], True
+    for case in dict.fromkeys(case for case, _ in stability_r):
+        worst: dict[str, list[tuple[float, int, int]]] = {"l2": [], "linf": []}
+        collided = 0
+        for seed in STABILITY_SEEDS:
+            res = stability_r[(case, seed)]
+            collided += bool(res.collided)
+            for norm in worst:
+                gains = metrics.string_gain(res, norm=norm, window_s=stability_window_s(case))
+                worst[norm].append((float(np.nanmax(gains)), int(np.nanargmax(gains)) + 1, seed))
+        cells = [case, str(len(STABILITY_SEEDS)), str(collided)]
+        for norm in worst:
+            value, car, seed = max(worst[norm])
+            mean, half = mean_interval(np.array([w for w, _, _ in worst[norm]]))
+            stability_all_below &= value <= 1.0
+            cells += [f"{value:.3f} (car {car}, seed {seed})", f"{mean:.3f} ± {half:.3f}"]
+        stability_rows.append(cells)
     worst_l2 = max(float(r[2]) for r in gain_rows)
     worst_linf = max(float(r[4]) for r in gain_rows)
     declared_gaps = [float(r[4]) for r in gap_rows if r[1] == "declared"]
@@ -317,6 +410,20 @@ Largest L2 and L∞ gain of the acceleration over every follower in {paper.GAIN_
 behind the declaring leader: worst L2 {worst_l2:.3f}, worst L∞ {worst_linf:.3f} over {len(SEEDS)} seeds.
 
 {markdown_rows(["run", "seed", "max L2", "car", "max L∞", "car"], gain_rows)}
+
+### Over {len(STABILITY_SEEDS)} seeds, other periods, 20 cars, a slower plant, a random leader
+
+The same MPC (h = {TIME_GAP_S:g} s, behind the declaring leader) over seeds
+{STABILITY_SEEDS[0]}–{STABILITY_SEEDS[-1]} (the channel's latency and loss draws; the random leader's
+steps): every follower's gain, the worst over followers and seeds (its car and seed), and the
+mean ± 95 % interval (Student t) of each seed's worst follower. The paper's periods are 20 and
+40 s; the defaults were chosen on the paper's runs, so the other periods, the 20-car platoon,
+the plant at the lag interval's upper end ({SLOW_PLANT_LAG_S:g} s against the model's
+{LEADER_LAG_S:g} s) and the random speed steps (every {STEP_PERIOD_S:g} s a speed in 80 ± {STEP_SPREAD_KMH:g} km/h at
+{STEP_ACCEL_MPS2:g} m/s², gains over 20–300 s) are held out. Every worst gain ≤ 1:
+{"yes" if stability_all_below else "**no**"}.
+
+{markdown_rows(["case", "seeds", "collisions", "worst L2", "L2 per seed", "worst L∞", "L∞ per seed"], stability_rows)}
 
 ## Standstill stops it was not tuned on
 
