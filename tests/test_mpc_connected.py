@@ -508,3 +508,16 @@ def test_an_ordinary_radar_does_not_withdraw_an_honest_credit():
 
     r = _lying_leader_stop(0.8, radar=RadarConfig(range_rate_noise_std_mps=0.2, range_noise_std_m=0.1))
     assert not r.collided and np.nansum(r.diagnostics["credit_withdrawn"][1:]) == 0.0
+
+
+def test_the_step_records_its_diagnostics_by_name():
+    # the step's diagnostics are a named record whose fields are the config's signals, in order
+    from cacc_mpc.controllers.base import ControllerContext
+    from cacc_mpc.controllers.base import Observation as Obs
+    from cacc_mpc.controllers.mpc.controller import MPCDiagnostics
+
+    assert MPCDiagnostics._fields == MPCConfig.diagnostic_signals
+    ctrl = MPCConfig().build(ControllerContext(1, 4.1, 0.5, 0.01))
+    command = ctrl.step(Obs(time_s=0.0, speed_mps=20.0, range_m=30.0, range_rate_mps=0.0, target_id=0))
+    assert isinstance(command.diagnostics, MPCDiagnostics)
+    assert command.diagnostics.lag_credit_m == 0.0 and command.diagnostics.emergency == 0.0

@@ -1,6 +1,10 @@
 """The MPC step: measure, preview, update the QP vectors, solve, fall back, plan.
 
-At each sample instant t (every ``sample_period_s``):
+At each sample instant t (every ``sample_period_s``), in stages that are methods of
+:class:`MPCController` (sense ``_sense``; preview and credit ``_braking_ahead`` and
+``_credit_in_force``; emergency ``_emergency_stage``; rows ``_step_data``; solve ``_solve``;
+fallback and command ``_command``; then the plan), each handing the next a named record, and
+the step's diagnostics a :class:`MPCDiagnostics`:
 
 1. **limits** from the grip estimate μ̂: a_min = max(−5, −μ̂ g), a_max = min(2, μ̂ g), in an
    emergency a_e = max(``emergency_accel_min_mps2``, −μ̂ g) below (full braking at a_e
@@ -118,6 +122,7 @@ from __future__ import annotations
 
 import math
 import time
+from typing import NamedTuple
 
 import numpy as np
 
@@ -130,7 +135,7 @@ from .config import MPCConfig, build_qp, connected_config, model_lag_max_of, mod
 from .config import weights_of as weights_of  # re-exported: it moved to the config with build_qp
 from .connected import declared_brake_mps2, declared_lag_s, lag_credit_m, message_disagrees
 from .linear import LinearMPCLaw, law_of
-from .model import FAILED_SLACKS, CondensedQP, StepData, sight_speed_mps, stopping_distance_m
+from .model import FAILED_SLACKS, CondensedQP, QPOutcome, StepData, sight_speed_mps, stopping_distance_m
 from .solvers import QPSolver, make_solver
 
 EMERGENCY_SLACK_M = 0.01
@@ -278,6 +283,86 @@ def radar_emergency_preview(horizon: int, pred_speed_mps: float, pred_accel_mps2
     not held, let radar dropouts (each a zero) and range-rate noise relax the stop until
     the car collided (measured: μ = 0.3 from 130 km/h, V2V lost, one dropout in ten)."""
     return stop_at_standstill(np.full(horizon, min(pred_accel_mps2, 0.0)), max(pred_speed_mps, 0.0), step_s)
+
+
+class MPCDiagnostics(NamedTuple):
+    """What one step records beside its command (``MPCConfig.diagnostic_signals``, in order)."""
+
+    qp_update_time_s: float
+    """The step's data into the QP and matrix rebuilds [s] (wall clock)."""
+    max_slack_m: float
+    preview_accel_mps2: float
+    """The previewed predecessor acceleration now (NaN without a message young enough)."""
+    gap_slack_m: float
+    braking_slack_m: float
+    standstill_slack_mps: float
+    dead_time_s: float
+    """The braking rows' dead time, the message's age included."""
+    jerk_relaxation_mps3: float
+    emergency: float
+    lag_credit_m: float
+    """The connected credit in force."""
+    exposure_m: float
+    """How far the stopping margin falls short of the honest one while a credit is released."""
+    credit_withdrawn: float
+    jerk_max_mps3: float
+
+
+class _Limits(NamedTuple):
+    accel_min_mps2: float
+    accel_max_mps2: float
+    emergency_mps2: float
+    """a_e(μ̂) = max(``emergency_accel_min_mps2``, −μ̂ g)."""
+    grip_min_mps2: float
+    """−μ̂ g."""
+
+
+class _Sensed(NamedTuple):
+    range_m: float
+    range_rate_mps: float
+    held: bool
+    """The radar hold's estimate, not a reading."""
+
+
+class _Ahead(NamedTuple):
+    """What the predecessor does and may do (stages *preview* and *credit*)."""
+
+    preview: np.ndarray
+    connected: bool
+    trusted: bool
+    message_age_s: float
+    """The age the braking rows add to their dead time (0 without ``message_age_margin``)."""
+    pred_accel_mps2: float
+    """The radar's confident braking of the predecessor (NaN before two readings)."""
+    brake_decel_mps2: float
+    """b_e = |a_e(μ̂)|."""
+    pred_brake_mps2: float
+    """b_p."""
+    credit_now_m: float
+    credit_rows_m: np.ndarray | None
+    withdrawn: bool
+
+
+class _CreditInForce(NamedTuple):
+    force_m: float
+    bonus_m: float
+    """The credit in force beyond the honest one (released at ``credit_release_rate_mps``)."""
+    rows_credit_m: np.ndarray | None
+    use_connected: bool
+
+
+class _Emergency(NamedTuple):
+    """Stage *emergency*: the flag and what it changes."""
+
+    emergency: bool
+    margin_m: float
+    exposure_m: float
+    preview: np.ndarray
+    dead_time_s: float
+    u_start_mps2: float
+    accel_bounds_mps2: tuple[float, float]
+    jerk_bounds_mps3: tuple[float, float]
+    relaxation_mps3: float
 
 
 class MPCController:
@@ -514,44 +599,98 @@ class MPCController:
         return shifted
 
     def step(self, observation: Observation) -> Command:
+        """One sample instant, in the stages of the module docstring: sense, preview, the
+        braking ahead and the credit, emergency, QP data, solve, fallback and command, plan."""
         c = self.config
-        ts = c.sample_period_s
         mu = observation.mu_estimate
         a_lo, a_hi = accel_limits_mps2(c, mu)
-        a_e = emergency_accel_min_mps2(c, mu)
-        grip_min = -mu * GRAVITY_MPS2
+        limits = _Limits(a_lo, a_hi, emergency_accel_min_mps2(c, mu), -mu * GRAVITY_MPS2)
         u_applied = self.previous_cmd_mps2 if self._started else clip(observation.accel_mps2, a_lo, a_hi)
         first_step, self._started = not self._started, True
-        v, a = observation.speed_mps, observation.accel_mps2
-        speed_cmd = c.speed_gain_1ps * (observation.set_speed_mps - v)
+        speed_cmd = c.speed_gain_1ps * (observation.set_speed_mps - observation.speed_mps)
+        sensed = self._sense(observation)
+        if sensed is None:  # no radar target (for longer than the hold): speed control under the target-loss ceiling
+            return self._speed_step(observation, speed_cmd, u_applied, (a_lo, a_hi), limits.grip_min_mps2)
+        update_start = time.perf_counter()
+        ahead = self._braking_ahead(observation, sensed, limits)
+        credit = self._credit_in_force(observation, sensed, ahead, first_step)
+        qp, solver, law = self._workspace(credit.use_connected)
+        self.qp = qp
+        stage = self._emergency_stage(observation, sensed, ahead, credit, limits, u_applied)
+        data = self._step_data(observation, sensed, ahead, credit, stage, qp, limits)
+        solve_start = time.perf_counter()
+        outcome, plan_points = self._solve(qp, solver, data)
+        solve_end = time.perf_counter()
+        u, inputs, mode, status, slack, slacks = self._command(
+            observation, sensed, ahead, stage, data, law, outcome, plan_points, speed_cmd, limits
+        )
+        planned = qp.predicted_accel_mps2(data.state, data.preview_mps2, inputs)
+        plan = Plan(observation.time_s, c.sample_period_s, (observation.accel_mps2, *planned.tolist()))
+        diagnostics = MPCDiagnostics(
+            qp_update_time_s=solve_start - update_start,
+            max_slack_m=slack,
+            preview_accel_mps2=float(stage.preview[0]) if ahead.connected else math.nan,
+            gap_slack_m=slacks[0],
+            braking_slack_m=slacks[1],
+            standstill_slack_mps=slacks[2],
+            dead_time_s=stage.dead_time_s + ahead.message_age_s,
+            jerk_relaxation_mps3=stage.relaxation_mps3,
+            emergency=float(stage.emergency),
+            lag_credit_m=credit.force_m,
+            exposure_m=stage.exposure_m,
+            credit_withdrawn=float(ahead.withdrawn),
+            jerk_max_mps3=data.jerk_bounds_mps3[1],
+        )
+        return Command(u, mode, status, solve_end - solve_start, outcome.iterations, plan, diagnostics)
+
+    def _sense(self, observation: Observation) -> _Sensed | None:
+        """Stage *sense*: the radar's range and range rate through the radar hold (None: no
+        target for longer than the hold); a measured target other than the last one is a new
+        predecessor (:meth:`_new_predecessor`)."""
         hold = self._radar_hold
         radar = hold.update(observation)
         if radar is RADAR_MEASURED:
-            r, rdot, radar_held = observation.range_m, observation.range_rate_mps, False
             self._new_predecessor(observation.target_id)
-        elif radar is RADAR_HELD:
-            r, rdot, radar_held = hold.range_m, hold.range_rate_mps, True
-        else:  # no radar target (for longer than the hold): speed control under the target-loss ceiling
-            return self._speed_step(observation, speed_cmd, u_applied, (a_lo, a_hi), grip_min)
-        update_start = time.perf_counter()
+            return _Sensed(observation.range_m, observation.range_rate_mps, False)
+        if radar is RADAR_HELD:
+            return _Sensed(hold.range_m, hold.range_rate_mps, True)
+        return None
+
+    def _braking_ahead(self, observation: Observation, sensed: _Sensed, limits: _Limits) -> _Ahead:
+        """Stages *preview* and *credit*: the predecessor's previewed acceleration, whether its
+        message is trusted, its braking b_p and the credit its newest message earns."""
+        c = self.config
+        v, rdot = observation.speed_mps, sensed.range_rate_mps
         preview, connected, message_age = self._preview(observation)
         trusted = connected and message_age <= c.max_message_age_s  # else a degraded link: radar decides
-        age = message_age if c.message_age_margin else 0.0
-        pred_accel = self._radar_pred_accel_mps2(observation.time_s, v + rdot, observation.target_id, radar_held)
+        pred_accel = self._radar_pred_accel_mps2(observation.time_s, v + rdot, observation.target_id, sensed.held)
         # the predecessor's braking: the largest of μ̂ g, the ego's own limit, its declared one and
         # what it is doing (broadcast in a trusted message, or measured by the radar): a grip
         # under-estimated by μ̂ does not make a predecessor braking harder than μ̂ g look slower
-        b_e = -a_e
+        b_e = -limits.emergency_mps2
         msg = observation.preceding_msg
         doing = -msg.accel_mps2 if trusted and msg is not None else 0.0
         if math.isfinite(pred_accel):  # no more than the ego's authority: beyond it, a misreading
             doing = max(doing, min(-pred_accel, -c.emergency_accel_min_mps2))
-        b_p = max(mu * GRAVITY_MPS2, b_e, declared_brake_mps2(msg), doing)
-        credit_now, credit_rows, _, withdrawn = self._credit(observation, preview, v + rdot, pred_accel, b_p, a_hi)
+        b_p = max(observation.mu_estimate * GRAVITY_MPS2, b_e, declared_brake_mps2(msg), doing)
+        credit_now, credit_rows, _, withdrawn = self._credit(
+            observation, preview, v + rdot, pred_accel, b_p, limits.accel_max_mps2
+        )
         # a message the radar contradicts is not trusted for the emergency either: the radar
         # decides, as the paper's CACC takes the worse of the two (a leader hiding its stop at
         # 0.95 μ g on μ = 0.4 was hit while its message still said it cruised)
         trusted = trusted and not withdrawn
+        age = message_age if c.message_age_margin else 0.0
+        return _Ahead(preview, connected, trusted, age, pred_accel, b_e, b_p, credit_now, credit_rows, withdrawn)
+
+    def _credit_in_force(
+        self, observation: Observation, sensed: _Sensed, ahead: _Ahead, first_step: bool
+    ) -> _CreditInForce:
+        """The credit the rows use this step (it falls at most at ``credit_release_rate_mps``,
+        withdrawn at once, never above the newest message's credit at age 0), the rows' credit
+        and which QP (connected gap or radar-only) plans."""
+        c = self.config
+        v, r, rdot, b_p = observation.speed_mps, sensed.range_m, sensed.range_rate_mps, ahead.pred_brake_mps2
         if self._credit_in_force_m is None:  # the first step: a run starts in steady following (see reset)
             starting = first_step and self._credit_mode and self._hears_predecessor
             starting = starting and observation.preceding_msg is None
@@ -569,37 +708,58 @@ class MPCController:
         if self._cap_accel_lag is not None:
             cap_accel, cap_lag = self._cap_accel_lag
             cap = float(lag_credit_m(v + rdot, max(cap_accel + b_p, 0.0), cap_lag, b_p))
-        released = min(self._credit_in_force_m - c.credit_release_rate_mps * ts, cap)
-        force = 0.0 if withdrawn else max(credit_now, released)
+        released = min(self._credit_in_force_m - c.credit_release_rate_mps * c.sample_period_s, cap)
+        force = 0.0 if ahead.withdrawn else max(ahead.credit_now_m, released)
         self._credit_in_force_m = force
-        bonus = force - credit_now
-        if credit_rows is not None:
-            rows_credit: np.ndarray | None = credit_rows + bonus
+        bonus = force - ahead.credit_now_m
+        if ahead.credit_rows_m is not None:
+            rows_credit: np.ndarray | None = ahead.credit_rows_m + bonus
         else:
             rows_credit = np.full(c.horizon, bonus) if bonus > 0.0 else None
         # the connected gap while a message young enough for the preview credits a lag (an
         # older message's credit has shrunk with its age, and the rows hold the car back); a
         # switch of QP under bursty loss raised a follower's L∞ gain to 1.29 (measured)
-        use_connected = credit_rows is not None if self._credit_mode else trusted
+        use_connected = ahead.credit_rows_m is not None if self._credit_mode else ahead.trusted
         if self._last_connected is None and self._start_assumes_credit:
             use_connected = True  # the first step of a run, in connected steady following (see reset)
-        qp, solver, law = self._workspace(use_connected)
-        self.qp = qp
+        return _CreditInForce(force, bonus, rows_credit, use_connected)
+
+    def _emergency_stage(
+        self,
+        observation: Observation,
+        sensed: _Sensed,
+        ahead: _Ahead,
+        credit: _CreditInForce,
+        limits: _Limits,
+        u_applied: float,
+    ) -> _Emergency:
+        """Stage *emergency*: the stopping margin now, the emergency flag, the jerk and input
+        bounds of the first move and the preview an emergency plans on."""
+        c, ts = self.config, self.config.sample_period_s
+        v, a = observation.speed_mps, observation.accel_mps2
+        r, rdot = sensed.range_m, sensed.range_rate_mps
+        a_lo, a_hi, a_e = limits.accel_min_mps2, limits.accel_max_mps2, limits.emergency_mps2
+        b_e, b_p, pred_accel, preview = (
+            ahead.brake_decel_mps2,
+            ahead.pred_brake_mps2,
+            ahead.pred_accel_mps2,
+            ahead.preview,
+        )
         dead_time = self._dead_time_s(a_hi, b_e)
-        tau = self.brake_lag_s
-        margin = force + stopping_margin_m(  # what the radar sees now: no message age in its dead time
+        margin = credit.force_m + stopping_margin_m(  # what the radar sees now: no message age in its dead time
             r,
             v,
             a,
             v + rdot,
             dead_time_s=dead_time,
-            lag_s=tau,
+            lag_s=self.brake_lag_s,
             decel_mps2=b_e,
             pred_decel_mps2=b_p,
             standstill_gap_m=c.standstill_gap_m,
         )
-        exposure = max(0.0, bonus - margin)  # the honest margin is margin − bonus: its shortfall
+        exposure = max(0.0, credit.bonus_m - margin)  # the honest margin is margin − bonus: its shortfall
         # the braking ahead: the trusted preview's lowest sample, else what the radar measures now
+        trusted = ahead.trusted
         preview_min = float(preview.min()) if trusted else (min(pred_accel, 0.0) if math.isfinite(pred_accel) else 0.0)
         closing_decel = min(preview_min, 0.0) - (rdot * rdot if rdot < 0.0 else 0.0) / (
             2.0 * max(r - c.standstill_gap_m, 0.1)
@@ -612,7 +772,7 @@ class MPCController:
             or self.last_slack_m > EMERGENCY_SLACK_M
         )
         j_lo, j_hi = jerk_limits_mps3(c, a_lo, emergency, a_e)
-        credited = credit_rows is not None and use_connected
+        credited = ahead.credit_rows_m is not None and credit.use_connected
         if credited and u_applied < min(float(preview[0]), 0.0) - RELEASE_MARGIN_MPS2:
             # braking harder than the predecessor now does, whose braking a trusted message
             # shows: released as fast as the rows let it (the braking rows and the cost decide;
@@ -632,53 +792,93 @@ class MPCController:
             elif emergency:
                 preview = emergency_preview(preview, v + rdot, ts)
         u_start, (lo, hi), relaxation = first_move_bounds(
-            u_applied, (a_e if emergency else a_lo, a_hi), (j_lo, j_hi), ts, grip_min
+            u_applied, (a_e if emergency else a_lo, a_hi), (j_lo, j_hi), ts, limits.grip_min_mps2
         )
+        return _Emergency(emergency, margin, exposure, preview, dead_time, u_start, (lo, hi), (j_lo, j_hi), relaxation)
+
+    def _step_data(
+        self,
+        observation: Observation,
+        sensed: _Sensed,
+        ahead: _Ahead,
+        credit: _CreditInForce,
+        stage: _Emergency,
+        qp: CondensedQP,
+        limits: _Limits,
+    ) -> StepData:
+        """Stage *rows*: the QP's data of this step, the reference continuous across a switch
+        between the connected and the radar-only QP (moved back at ``credit_release_rate_mps``)."""
+        c = self.config
+        v, b_e = observation.speed_mps, ahead.brake_decel_mps2
         reference_gap = c.standstill_gap_m + qp.reference_offset_m(b_e) + qp.time_gap_s * v
-        if self._last_connected is not None and use_connected != self._last_connected:
+        if self._last_connected is not None and credit.use_connected != self._last_connected:
             old, _, _ = self._workspace(self._last_connected)  # the reference is continuous across the switch
             self._reference_shift_m += (
                 c.standstill_gap_m + old.reference_offset_m(b_e) + old.time_gap_s * v - reference_gap
             )
-        self._last_connected = use_connected
-        shift, step_m = self._reference_shift_m, c.credit_release_rate_mps * ts
+        self._last_connected = credit.use_connected
+        shift, step_m = self._reference_shift_m, c.credit_release_rate_mps * c.sample_period_s
         shift = max(shift - step_m, 0.0) if shift > 0.0 else min(shift + step_m, 0.0)
         self._reference_shift_m = shift
-        state = np.array([r - reference_gap - shift, rdot, v, a])
-        points = self._points(qp, state, dead_time)
-        data = StepData(
+        state = np.array([sensed.range_m - reference_gap - shift, sensed.range_rate_mps, v, observation.accel_mps2])
+        points = self._points(qp, state, stage.dead_time_s)
+        return StepData(
             state=state,
-            preview_mps2=preview,
-            previous_cmd_mps2=u_start,
-            accel_bounds_mps2=(lo, hi),
-            jerk_bounds_mps3=(j_lo, j_hi),
+            preview_mps2=stage.preview,
+            previous_cmd_mps2=stage.u_start_mps2,
+            accel_bounds_mps2=stage.accel_bounds_mps2,
+            jerk_bounds_mps3=stage.jerk_bounds_mps3,
             linear_speed_mps=float(points[0]),
             brake_decel_mps2=b_e,
             linear_points_mps=points,
-            pred_brake_decel_mps2=b_p,
-            dead_time_s=dead_time,
-            message_age_s=age,
-            pred_credit_m=rows_credit,
+            pred_brake_decel_mps2=ahead.pred_brake_mps2,
+            dead_time_s=stage.dead_time_s,
+            message_age_s=ahead.message_age_s,
+            pred_credit_m=credit.rows_credit_m,
             reference_shift_m=shift,
         )
+
+    def _solve(self, qp: CondensedQP, solver: QPSolver, data: StepData) -> tuple[QPOutcome, np.ndarray | None]:
+        """Stage *solve*: the QP of ``data`` and, when its plan leaves the braking rows'
+        linearisation band, once more on the plan's own points (the secant may overstate)."""
         rebuilt = qp.update(data)
         self.n_matrix_builds += rebuilt
-        solve_start = time.perf_counter()
         outcome = solver.solve(qp, rebuilt)
         plan_points = None
         if outcome.inputs is not None and np.isfinite(outcome.inputs).all():
-            plan_points = qp.plan_points_mps(state, outcome.inputs)
-            if np.abs(plan_points - points).max() > qp.speed_band_mps:  # the secant may overstate: again on the plan
+            plan_points = qp.plan_points_mps(data.state, outcome.inputs)
+            if np.abs(plan_points - data.linear_points_mps).max() > qp.speed_band_mps:
                 self.n_resolves += 1
                 again = data._replace(linear_speed_mps=float(plan_points[0]), linear_points_mps=plan_points)
                 self.n_matrix_builds += qp.update(again)
                 outcome = solver.solve(qp, True)
                 if outcome.inputs is not None and np.isfinite(outcome.inputs).all():
-                    plan_points = qp.plan_points_mps(state, outcome.inputs)
-        solve_end = time.perf_counter()
+                    plan_points = qp.plan_points_mps(data.state, outcome.inputs)
         self.n_solves += 1
         self.n_unconstrained += outcome.unconstrained
-        mode = Mode.MPC if trusted and not radar_held else Mode.SPACING_DEGRADED
+        return outcome, plan_points
+
+    def _command(
+        self,
+        observation: Observation,
+        sensed: _Sensed,
+        ahead: _Ahead,
+        stage: _Emergency,
+        data: StepData,
+        law: LinearMPCLaw,
+        outcome: QPOutcome,
+        plan_points: np.ndarray | None,
+        speed_cmd: float,
+        limits: _Limits,
+    ) -> tuple[float, np.ndarray, Mode, SolverStatus, float, tuple[float, float, float]]:
+        """Stages *fallback* and *command*: the solution or the fallback, the speed law's
+        command where it asks for less, the target-loss ceiling, full braking at the authority.
+        (u, the inputs broadcast, mode, status, max slack, the three slacks)."""
+        c, ts = self.config, self.config.sample_period_s
+        lo, hi = stage.accel_bounds_mps2
+        j_lo, j_hi = stage.jerk_bounds_mps3
+        u_start, emergency = stage.u_start_mps2, stage.emergency
+        mode = Mode.MPC if ahead.trusted and not sensed.held else Mode.SPACING_DEGRADED
         status = SolverStatus.OPTIMAL
         failed = self._solver_fault  # an injected failure (cacc_mpc.faults.SolverFault): inject_solver_fault
         if outcome.inputs is not None and not failed and np.isfinite(outcome.inputs).all():
@@ -698,7 +898,9 @@ class MPCController:
             # slack must not flag the next step an emergency
             self.last_inputs, self.last_slack_m = None, math.nan
             bounds = (lo, hi, j_lo, j_hi)
-            inputs = self._fallback_inputs(law, u_start, state, preview, margin, emergency, bounds)
+            inputs = self._fallback_inputs(
+                law, u_start, data.state, data.preview_mps2, stage.margin_m, emergency, bounds
+            )
             slack, slacks = math.nan, FAILED_SLACKS
             self._plan_points = None
         u = float(inputs[0])
@@ -706,11 +908,11 @@ class MPCController:
             u_speed = clip(clip(speed_cmd, u_start + j_lo * ts, u_start + j_hi * ts), lo, hi)
             if u_speed < u:
                 u, mode = u_speed, Mode.SPEED
-        ceiling = hold.accel_ceiling_mps2  # 0 on V2V alone: it locates the predecessor, not its lane
+        ceiling = self._radar_hold.accel_ceiling_mps2  # 0 on V2V alone: it locates the predecessor, not its lane
         if u > ceiling:
             u = max(ceiling, u_start + j_lo * ts)
         self.previous_cmd_mps2 = u
-        if emergency and u <= a_e + FULL_BRAKING_TOLERANCE_MPS2:
+        if emergency and u <= limits.emergency_mps2 + FULL_BRAKING_TOLERANCE_MPS2:
             # full braking as the model sees it (−μ̂ g, or the authority): the authority itself,
             # which the tyres limit (the plant, ABS); the next step's jerk rows start from a_e
             u = min(u, c.emergency_accel_min_mps2)
@@ -718,30 +920,7 @@ class MPCController:
         inputs[0] = u  # the broadcast plan starts with the command applied, in every mode
         if status is SolverStatus.OPTIMAL:
             self._plan_inputs = inputs
-        planned = qp.predicted_accel_mps2(state, preview, inputs)
-        plan = Plan(observation.time_s, ts, (a, *planned.tolist()))
-        update_time = solve_start - update_start
-        return Command(
-            u,
-            mode,
-            status,
-            solve_end - solve_start,
-            outcome.iterations,
-            plan,
-            (
-                update_time,
-                slack,
-                float(preview[0]) if connected else math.nan,
-                *slacks,
-                dead_time + age,
-                relaxation,
-                float(emergency),
-                force,
-                exposure,
-                float(withdrawn),
-                j_hi,
-            ),
-        )
+        return u, inputs, mode, status, slack, (float(slacks[0]), float(slacks[1]), float(slacks[2]))
 
     def _speed_step(
         self,
