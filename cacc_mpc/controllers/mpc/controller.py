@@ -1,7 +1,7 @@
 """The MPC step: measure, preview, update the QP vectors, solve, fall back, plan.
 
 At each sample instant t (every ``sample_period_s``), in stages that are methods of
-:class:`MPCController` (sense ``_sense``; preview and credit ``_braking_ahead`` and
+:class:`MPCController` (sense ``_sense``; preview and credit ``_predecessor_stage`` and
 ``_credit_in_force``; emergency ``_emergency_stage``; rows ``_step_data``; solve ``_solve``;
 fallback and command ``_command``; then the plan), each handing the next a named record, and
 the step's diagnostics a :class:`MPCDiagnostics`:
@@ -324,7 +324,7 @@ class _Sensed(NamedTuple):
     """The radar hold's estimate, not a reading."""
 
 
-class _Ahead(NamedTuple):
+class _Predecessor(NamedTuple):
     """What the predecessor does and may do (stages *preview* and *credit*)."""
 
     preview: np.ndarray
@@ -612,7 +612,7 @@ class MPCController:
         if sensed is None:  # no radar target (for longer than the hold): speed control under the target-loss ceiling
             return self._speed_step(observation, speed_cmd, u_applied, (a_lo, a_hi), limits.grip_min_mps2)
         update_start = time.perf_counter()
-        ahead = self._braking_ahead(observation, sensed, limits)
+        ahead = self._predecessor_stage(observation, sensed, limits)
         credit = self._credit_in_force(observation, sensed, ahead, first_step)
         qp, solver, law = self._workspace(credit.use_connected)
         self.qp = qp
@@ -656,7 +656,7 @@ class MPCController:
             return _Sensed(hold.range_m, hold.range_rate_mps, True)
         return None
 
-    def _braking_ahead(self, observation: Observation, sensed: _Sensed, limits: _Limits) -> _Ahead:
+    def _predecessor_stage(self, observation: Observation, sensed: _Sensed, limits: _Limits) -> _Predecessor:
         """Stages *preview* and *credit*: the predecessor's previewed acceleration, whether its
         message is trusted, its braking b_p and the credit its newest message earns."""
         c = self.config
@@ -681,10 +681,10 @@ class MPCController:
         # 0.95 μ g on μ = 0.4 was hit while its message still said it cruised)
         trusted = trusted and not withdrawn
         age = message_age if c.message_age_margin else 0.0
-        return _Ahead(preview, connected, trusted, age, pred_accel, b_e, b_p, credit_now, credit_rows, withdrawn)
+        return _Predecessor(preview, connected, trusted, age, pred_accel, b_e, b_p, credit_now, credit_rows, withdrawn)
 
     def _credit_in_force(
-        self, observation: Observation, sensed: _Sensed, ahead: _Ahead, first_step: bool
+        self, observation: Observation, sensed: _Sensed, ahead: _Predecessor, first_step: bool
     ) -> _CreditInForce:
         """The credit the rows use this step (it falls at most at ``credit_release_rate_mps``,
         withdrawn at once, never above the newest message's credit at age 0), the rows' credit
@@ -728,7 +728,7 @@ class MPCController:
         self,
         observation: Observation,
         sensed: _Sensed,
-        ahead: _Ahead,
+        ahead: _Predecessor,
         credit: _CreditInForce,
         limits: _Limits,
         u_applied: float,
@@ -800,7 +800,7 @@ class MPCController:
         self,
         observation: Observation,
         sensed: _Sensed,
-        ahead: _Ahead,
+        ahead: _Predecessor,
         credit: _CreditInForce,
         stage: _Emergency,
         qp: CondensedQP,
@@ -862,7 +862,7 @@ class MPCController:
         self,
         observation: Observation,
         sensed: _Sensed,
-        ahead: _Ahead,
+        ahead: _Predecessor,
         stage: _Emergency,
         data: StepData,
         law: LinearMPCLaw,
