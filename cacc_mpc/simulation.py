@@ -627,6 +627,7 @@ class _Run:
                 "time_gap_s": time_gap_s.tolist(),
                 "standstill_gap_m": standstill_gap_m.tolist(),
                 "plants": ["imposed", *(f.plant.name for f in scenario.followers)],
+                "leader_lag_s": None if scenario.leader.lag_s is None else float(scenario.leader.lag_s),
                 **dynamic,
             },
             **arrays,

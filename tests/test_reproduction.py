@@ -217,4 +217,5 @@ def test_the_metrics_table_states_each_laws_braking_authority_and_lane_capacity(
         res = cacc_mpc.simulate(sc)
         row = main_job.metrics_row(Run("oscillation_T40", law, 0.6, res))
         assert row["braking_authority_mps2"] == authority
+        assert row["leader"] == "lag 0.5 s, declared"
         assert row["capacity_veh_h_lane"] == pytest.approx(3600 * v / (2 + 0.6 * v + 4.1), rel=1e-3)

@@ -148,6 +148,14 @@ def _capacity_veh_h(result: Result) -> float:
     return float(metrics.traffic_flow_capacity(CAPACITY_SPEED_KMH / KMH_PER_MPS, kept, d0))
 
 
+def _leader_text(result: Result) -> str:
+    """How the run's imposed leader drives: its profile exactly and no lag declared (the
+    paper's; a follower that credits a declared lag gets none behind it), or through a lag it
+    declares (``LeaderSpec.lag_s``, recorded as ``metadata["leader_lag_s"]``)."""
+    lag = result.metadata.get("leader_lag_s")
+    return "lag-free, declares none" if lag is None else f"lag {lag:g} s, declared"
+
+
 def metrics_row(run: Run, plant: str = "lag") -> dict[str, object]:
     """One row of :func:`metrics_table` (``plant``: the plant the run's followers drive on)."""
     res = run.result
@@ -167,6 +175,7 @@ def metrics_row(run: Run, plant: str = "lag") -> dict[str, object]:
             controller_config(res.controller_names[1]), res.mu_estimate[1:], res.step_s
         ),
         "capacity_veh_h_lane": _capacity_veh_h(res),
+        "leader": _leader_text(res),
         "plant": plant,
         "outcome": paper_reproduction.collision_text(res) or "complete",
         "collisions": len(res.collisions),
@@ -205,7 +214,8 @@ def metrics_table(runs: Sequence[Run], detailed: Sequence[Run] = ()) -> pd.DataF
     ``braking_authority_mps2``: the lowest command the law may give (its emergency authority
     where it has one, which the tyres then limit; :func:`~.degraded_modes.command_floor_mps2`);
     ``capacity_veh_h_lane``: the lane capacity at :data:`CAPACITY_SPEED_KMH` and the h the run
-    kept, so that laws are compared at the gap and the brakes they really have.
+    kept, so that laws are compared at the gap and the brakes they really have; ``leader``: how
+    the imposed leader drives (:func:`_leader_text`).
     Safety over every follower and the whole run: ``min_gap_m`` (smallest bumper gap),
     ``max_ttc_inv_1ps`` (largest closing TTC⁻¹), each with the car that has it
     (``*_car``, car 1 follows the leader), ``collisions`` and ``outcome`` (who hit whom,
@@ -233,7 +243,8 @@ def metrics_markdown(table: pd.DataFrame) -> str:
         "`effective_time_gap_s` is the gap the run kept (median of gap/v in steady following) beside the nominal h;",
         "`braking_authority_mps2` the lowest command the law may give (the MPC's full braking: its",
         f"authority, which the tyres limit); `capacity_veh_h_lane` the lane capacity at {CAPACITY_SPEED_KMH:g} km/h",
-        "and the h the run kept.",
+        "and the h the run kept. `leader`: the paper's leader follows its profile exactly and declares no lag,",
+        "so the MPC's car 1 gets no connected credit behind it (it keeps its radar-only gap).",
         f"RMS acceleration and jerk of the last car in the paper's window `comfort_window_s` ({windows}),",
         f"and in the oscillations in the steady window `steady_window_s` ({steady} s, after the paper's window).",
         "`paper_rms_accel_last_mps2` is the paper's published value (– where the paper has none);",
