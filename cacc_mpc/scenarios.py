@@ -75,8 +75,8 @@ def _scenario(
     mu = kwargs.pop("mu", None)
     if mu is not None:  # a uniform road of this μ (the CLI's --mu)
         kwargs["road"] = RoadFriction(mu=check_mu("mu", mu))
-    followers = list(_honest_gaps(leader, followers, _linked(kwargs)))
-    return Scenario(name=kwargs.pop("name", name), leader=leader, followers=tuple(followers), **kwargs)
+    placed = _honest_gaps(leader, followers, _linked(kwargs))
+    return Scenario(name=kwargs.pop("name", name), leader=leader, followers=placed, **kwargs)
 
 
 def _linked(fields: dict[str, Any]) -> bool:
