@@ -113,7 +113,8 @@ def _run_scenario(args: argparse.Namespace) -> Scenario:
     }  # fmt: skip
     factory_options = {
         "--controller": args.controller, "--time-gap-s": args.time_gap_s, "--mu": args.mu,
-        "--period-s": args.period_s, "--plant": args.plant, "--n-vehicles": args.n_vehicles, **channel_options,
+        "--period-s": args.period_s, "--plant": args.plant, "--n-vehicles": args.n_vehicles,
+        "--leader-lag-s": args.leader_lag_s, **channel_options,
     }  # fmt: skip
     if (args.scenario is None) == (args.scenario_file is None):
         raise ConfigError("run needs a SCENARIO name or --scenario FILE.toml, not both and not neither")
@@ -139,6 +140,8 @@ def _run_scenario(args: argparse.Namespace) -> Scenario:
         kwargs["plant"] = args.plant
     if args.n_vehicles is not None:
         kwargs["n_vehicles"] = args.n_vehicles
+    if args.leader_lag_s is not None:
+        kwargs["leader_lag_s"] = _leader_lag(args.leader_lag_s)
     if any(value is not None for value in channel_options.values()):
         channel = ChannelConfig() if args.latency_s is None else ChannelConfig().with_latency(args.latency_s)
         if args.loss_probability is not None:
@@ -147,6 +150,20 @@ def _run_scenario(args: argparse.Namespace) -> Scenario:
             channel = replace(channel, loss_model=args.loss_model)
         kwargs["channel"] = channel
     return make_scenario(args.scenario, **kwargs)
+
+
+def _leader_lag(text: str) -> float | None:
+    """``--leader-lag-s``: ``none`` (a lag-free leader), ``plant`` (the followers' plant lag) or seconds."""
+    from .scenarios import PLANT_LAG
+
+    if text.lower() == "none":
+        return None
+    if text.lower() == PLANT_LAG:
+        return PLANT_LAG
+    try:
+        return float(text)
+    except ValueError:
+        raise ConfigError(f"--leader-lag-s must be none, plant or a lag in seconds, got {text!r}") from None
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -638,6 +655,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     run.add_argument("--plant", default=None, help="vehicle plant: lag (default) or detailed")
     run.add_argument("--n-vehicles", type=int, default=None, help="cars in all, leader included")
+    run.add_argument(
+        "--leader-lag-s", default=None, metavar="S|none|plant",
+        help="the leader's lag [s], declared over V2V; none: it follows its profile exactly and declares nothing "
+        "(default: none in the paper's runs, the followers' plant lag in the others)",
+    )  # fmt: skip
     run.add_argument(
         "--latency-s", type=float, default=None,
         help="mean V2V latency [s], its spread scaled with it (ChannelConfig.with_latency; default 0.02)",

@@ -201,27 +201,31 @@ def lagged_profile(
     speed_mps: np.ndarray, accel_mps2: np.ndarray, time_s: np.ndarray, lag_s: float
 ) -> tuple[np.ndarray, np.ndarray]:
     """(speed, acceleration) of a car whose acceleration follows the profile's through a
-    first-order lag τ = ``lag_s``: ȧ = (a_ref − a)/τ, a_ref held over each grid step (exact
-    step a_{k+1} = a_ref,k + (a_k − a_ref,k) e^{−Δt/τ}), v by the trapezoidal rule from the
-    profile's first speed, never below 0 (a car stops, it does not reverse: its acceleration is
-    0 at standstill). The first-order lag is the usual model of a car's lower-level
-    acceleration loop (R. Rajamani, *Vehicle Dynamics and Control*, 2nd ed., 2012, sec. 5.3).
-    The speed follows the profile's to within |Δv_ref|·τ·(1 − e^{−T/τ})/T after a ramp of
-    length T and joins it once the ramp's acceleration has died out."""
+    first-order lag τ = ``lag_s``: ȧ = (a_ref − a)/τ with a_ref,k = (v_ref,k+1 − v_ref,k)/Δt_k
+    held over each grid step (the profile's mean acceleration there: a ramp that ends inside a
+    step counts for the part of the step it covers), integrated exactly over the step:
+    a_{k+1} = a_ref,k + (a_k − a_ref,k) e^{−Δt/τ} and
+    v_{k+1} = v_k + a_ref,k Δt + (a_k − a_ref,k) τ (1 − e^{−Δt/τ}), from the profile's first
+    speed, never below 0 (a car stops, it does not reverse: its acceleration is 0 at
+    standstill). The first-order lag is the usual model of a car's lower-level acceleration
+    loop (R. Rajamani, *Vehicle Dynamics and Control*, 2nd ed., 2012, sec. 5.3). Summed over
+    the steps, v_n − v_0 = (v_ref,n − v_ref,0) + τ (a_0 − a_n): once the acceleration has died
+    out the car is at the profile's speed exactly (to rounding), and after a ramp of length T it
+    has followed it to within |Δv_ref|·τ·(1 − e^{−T/τ})/T."""
     tau = float(ACCEL_LAG.check(None, "lag_s", lag_s))
     n = len(time_s)
     accel = np.empty(n)
     speed = np.empty(n)
     a, v = float(accel_mps2[0]), float(speed_mps[0])
     dt = np.diff(time_s).tolist()
-    ref = accel_mps2.tolist()
+    ref = (np.diff(speed_mps) / np.diff(time_s)).tolist()
     for k in range(n):
         accel[k], speed[k] = a, v
         if k == n - 1:
             break
         decay = math.exp(-dt[k] / tau)
         a_next = ref[k] + (a - ref[k]) * decay
-        v_next = v + 0.5 * (a + a_next) * dt[k]
+        v_next = v + ref[k] * dt[k] + (a - ref[k]) * tau * (1.0 - decay)
         if v_next <= 0.0:
             v_next, a_next = 0.0, max(a_next, 0.0)
         a, v = a_next, v_next

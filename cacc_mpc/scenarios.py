@@ -17,7 +17,13 @@
 Every factory takes ``controller`` (a registered name or a config object), ``time_gap_s``
 (None: that controller's default), ``plant`` (``"lag"``, ``"detailed"`` or a plant config,
 see :mod:`cacc_mpc.plants`) and any :class:`Scenario` field as a keyword (``seed=3``,
-``channel=ChannelConfig(...)``, ``duration_s=...``).
+``channel=ChannelConfig(...)``, ``duration_s=...``), and ``leader_lag_s``: how the imposed
+leader drives. In the paper's two runs it follows its profile exactly and declares no lag
+(the paper's "leading vehicle with imposed motion"; ``leader_lag_s=None``, their default); in
+every other factory it is a car: its profile passes through the followers' plant lag
+(0.5 s on the lag plant) and its V2V messages declare that lag, so that a follower's credit
+for it is honest (:data:`PLANT_LAG`, their default). ``leader_lag_s=None`` gives any of them
+the lag-free leader, a number any lag.
 """
 
 from __future__ import annotations
@@ -115,6 +121,29 @@ def _honest_gaps(leader: LeaderSpec, followers: list[VehicleSpec], linked: bool)
     return tuple(out)
 
 
+PLANT_LAG: Any = "plant"
+"""``leader_lag_s`` default of the factories whose leader is a car: its imposed profile passes
+through the first-order lag of the followers' plant (:attr:`PlantConfig.lag_s`, 0.5 s on the
+lag plant) and its messages declare that lag (:attr:`LeaderSpec.lag_s`)."""
+
+
+def _leader_as_car(leader: LeaderSpec, plant: PlantConfig, fields: dict[str, Any], default: Any = PLANT_LAG) -> LeaderSpec:
+    """``leader`` with the lag a factory's ``leader_lag_s`` asks for (popped from ``fields``).
+
+    A real leader is a car: its acceleration cannot step, its lower level follows a demand
+    through a lag τ (Rajamani, *Vehicle Dynamics and Control*, 2nd ed., 2012, §5.3), and what
+    it declares over V2V is that τ, which lets a follower credit the time its braking takes to
+    build up. ``leader_lag_s`` absent: ``default`` (:data:`PLANT_LAG`, the followers' plant lag;
+    the paper's own runs pass None: the paper imposes the leader's motion exactly). None: a
+    lag-free leader that declares no lag (then no follower gets a credit behind it). A number:
+    that lag [s], checked by :class:`LeaderSpec`.
+    """
+    lag = fields.pop("leader_lag_s", default)
+    if lag is PLANT_LAG or (isinstance(lag, str) and lag == PLANT_LAG):
+        lag = plant.lag_s
+    return leader.replace(lag_s=lag)
+
+
 def _controller(controller: str | ControllerConfig, time_gap_s: float | None) -> ControllerConfig:
     if time_gap_s is not None:
         check_positive("time_gap_s", time_gap_s)
@@ -187,6 +216,7 @@ def paper_braking(
         PiecewiseSpeed(kmh_to_mps(90.0), (SpeedChange(BRAKING_START_S, kmh_to_mps(30.0), leader_decel_mps2),)),
         initial_position_m=2 * 140.0 + 2 * 4.1,
     )
+    leader = _leader_as_car(leader, _plant(plant), scenario_fields, default=None)
     followers = [
         VehicleSpec(config, 140.0, PAPER_SET_SPEED_MPS, PAPER_SET_SPEED_MPS, plant=_plant(plant)) for _ in range(2)
     ]
@@ -224,6 +254,7 @@ def paper_oscillation(
     config = _controller(controller, time_gap_s)
     speed = kmh_to_mps(80.0)
     leader = LeaderSpec(SineSpeed(speed, amplitude_mps, period_s, OSCILLATION_WINDOW_S[0]))
+    leader = _leader_as_car(leader, _plant(plant), scenario_fields, default=None)
     gap = equilibrium_gap_m(config, speed, PAPER_SET_SPEED_MPS)
     plants = [_plant(plant)] * (n_vehicles - 2) + [_plant(plant if last_plant is None else last_plant)]
     followers = [VehicleSpec(config, gap, speed, PAPER_SET_SPEED_MPS, plant=p) for p in plants]
@@ -265,6 +296,7 @@ def cut_in(
     # leader position at t = 0 such that its gap to follower 1 at the cut-in is cut_in_gap_m
     initial_gap = cut_in_gap_m + (v0 - cut_in_speed_mps) * cut_in_time_s
     leader = LeaderSpec(ConstantSpeed(cut_in_speed_mps), visible_from_s=cut_in_time_s)
+    leader = _leader_as_car(leader, _plant(plant), scenario_fields)
     followers = [VehicleSpec(config, initial_gap, v0, v0, plant=_plant(plant))]
     followers += [
         VehicleSpec(config, equilibrium_gap_m(config, v0, v0), v0, v0, plant=_plant(plant))
@@ -295,7 +327,7 @@ def stop_and_go(
     changes = []
     for k in range(cycles):
         changes += [SpeedChange(20.0 + 120.0 * k, 0.0, 2.0), SpeedChange(50.0 + 120.0 * k, v0, 1.5)]
-    leader = LeaderSpec(PiecewiseSpeed(v0, tuple(changes)))
+    leader = _leader_as_car(LeaderSpec(PiecewiseSpeed(v0, tuple(changes))), _plant(plant), scenario_fields)
     gap = equilibrium_gap_m(config, v0, kmh_to_mps(60.0))
     followers = [VehicleSpec(config, gap, v0, kmh_to_mps(60.0), plant=_plant(plant)) for _ in range(n_vehicles - 1)]
     return _scenario(
@@ -340,6 +372,7 @@ def wet_patch(
         PiecewiseSpeed(v0, (SpeedChange(brake_time_s, kmh_to_mps(40.0), 0.9 * patch_mu * 9.81),)),
         initial_position_m=patch_start_m - v0 * brake_time_s,
     )
+    leader = _leader_as_car(leader, _plant(plant), scenario_fields)
     gap = equilibrium_gap_m(config, v0, PAPER_SET_SPEED_MPS)
     followers = [VehicleSpec(config, gap, v0, PAPER_SET_SPEED_MPS, plant=_plant(plant)) for _ in range(n_vehicles - 1)]
     road = RoadFriction(mu=MU_DRY, patches=(FrictionPatch(patch_start_m, patch_start_m + patch_length_m, patch_mu),))
@@ -394,6 +427,7 @@ def braking_to_standstill(
     decel = fraction * mu * GRAVITY_MPS2
     stop_s = STANDSTILL_BRAKING_START_S + v0 / decel
     leader = LeaderSpec(PiecewiseSpeed(v0, (SpeedChange(STANDSTILL_BRAKING_START_S, 0.0, decel),)))
+    leader = _leader_as_car(leader, _plant(plant), scenario_fields)
     set_speed = v0 + kmh_to_mps(10.0)
     gap = equilibrium_gap_m(config, v0, set_speed)
     followers = [VehicleSpec(config, gap, v0, set_speed, plant=_plant(plant)) for _ in range(n_vehicles - 1)]
@@ -467,6 +501,7 @@ def cut_out(
     leader = LeaderSpec(
         ConstantSpeed(revealed_speed_mps), connected=check_bool("revealed_connected", revealed_connected)
     )
+    leader = _leader_as_car(leader, _plant(plant), scenario_fields)
     leaving = VehicleSpec(
         CruiseConfig(), free + (v - revealed_speed_mps) * cut_out_time_s, v, v, plant=_plant(plant),
         in_lane_until_s=cut_out_time_s, connected=False,
@@ -535,7 +570,7 @@ def merge(
             f"merge_speed_mps={merge_speed_mps!r} above the platoon's {v:g} m/s with a merger on cruise control (it "
             "sees nothing ahead) would drive into the car it merges behind; give merger= a following law"
         )
-    leader = LeaderSpec(ConstantSpeed(v))
+    leader = _leader_as_car(LeaderSpec(ConstantSpeed(v)), _plant(plant), scenario_fields)
     policy_gap = equilibrium_gap_m(config, v, PAPER_SET_SPEED_MPS)
     members = [
         VehicleSpec(config, policy_gap, v, PAPER_SET_SPEED_MPS, plant=_plant(plant)) for _ in range(n_vehicles - 2)
@@ -613,7 +648,7 @@ def join_tail(
     joining = VehicleSpec(config, start, v_join, v_join, plant=_plant(plant), in_lane_from_s=t_join)
     return _scenario(
         "join_tail",
-        LeaderSpec(ConstantSpeed(v)),
+        _leader_as_car(LeaderSpec(ConstantSpeed(v)), _plant(plant), scenario_fields),
         [*members, joining],
         {"duration_s": t_join + 60.0, "description": f"a car joins {join_gap_m:g} m behind the tail"},
         scenario_fields,
@@ -653,7 +688,7 @@ def leave_middle(
     followers[m - 1] = VehicleSpec(config, gap, v, PAPER_SET_SPEED_MPS, plant=_plant(plant), in_lane_until_s=t_leave)
     return _scenario(
         "leave_middle",
-        LeaderSpec(ConstantSpeed(v)),
+        _leader_as_car(LeaderSpec(ConstantSpeed(v)), _plant(plant), scenario_fields),
         followers,
         {"duration_s": t_leave + 60.0, "description": f"vehicle {m} leaves the lane at {t_leave:g} s"},
         scenario_fields,
@@ -717,6 +752,7 @@ def mixed_platoon(
         for c, p, on in zip(configs, plant_list, connected, strict=True)
     ]
     leader = LeaderSpec(PiecewiseSpeed(v, (SpeedChange(20.0, braking_to_mps, braking_mps2),)))
+    leader = _leader_as_car(leader, plant_list[0], scenario_fields)
     return _scenario(
         "mixed_platoon",
         leader,

@@ -633,3 +633,26 @@ def test_run_and_run_seeds_refuse_each_others_files_without_force(tmp_path, caps
     assert main([*single, "--force"]) == 0
     assert not list(out.glob("result_seed[0-9]*")) and (out / "result.npz").exists()
     assert (out / "result_seed_notes.txt").read_text(encoding="utf-8") == "mine"
+
+
+def test_leader_lag_option(tmp_path, capsys):
+    # --leader-lag-s none / plant / seconds reach the factory; anything else is refused by name
+    import argparse
+
+    from cacc_mpc.cli import _run_scenario
+
+    def scenario(value):
+        args = argparse.Namespace(
+            scenario="braking_to_standstill", scenario_file=None, controller="mpc", time_gap_s=None, mu=None,
+            seed=None, period_s=None, plant=None, n_vehicles=3, leader_lag_s=value, latency_s=None,
+            loss_probability=None, loss_model=None,
+        )  # fmt: skip
+        return _run_scenario(args)
+
+    assert scenario(None).leader.lag_s == 0.5  # the default: the followers' plant lag
+    assert scenario("none").leader.lag_s is None
+    assert scenario("plant").leader.lag_s == 0.5
+    assert scenario("0.8").leader.lag_s == 0.8
+    argv = ["run", "braking_to_standstill", "--leader-lag-s", "soon", "--out", str(tmp_path)]
+    assert main(argv) == 2
+    assert "--leader-lag-s must be none, plant or a lag in seconds, got 'soon'" in capsys.readouterr().err

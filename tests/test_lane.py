@@ -461,8 +461,10 @@ def test_the_mpc_cut_out_and_merge_are_laid_out_from_the_gaps_the_cars_really_ke
     assert [f.initial_gap_m for f in sc.followers[1:]] == [honest, credited]
     r = cacc_mpc.simulate(sc)
     assert r.gap_m[2, 1001] == pytest.approx(80.0, abs=1.0)  # the MPC drifts < 1 m from its placement in 10 s
-    sc = scenarios.merge("mpc", n_vehicles=5, merge_ahead_of=2)
-    assert [f.initial_gap_m for f in sc.followers[:3]] == [honest, credited, credited]
+    lag_free = scenarios.merge("mpc", n_vehicles=5, merge_ahead_of=2, leader_lag_s=None)
+    assert [f.initial_gap_m for f in lag_free.followers[:3]] == [honest, credited, credited]
+    sc = scenarios.merge("mpc", n_vehicles=5, merge_ahead_of=2)  # the leader a car declaring its lag
+    assert [f.initial_gap_m for f in sc.followers[:3]] == [credited, credited, credited]
     r = cacc_mpc.simulate(sc)
     mid = (credited - VEHICLE_LENGTH_M) / 2.0
     assert r.gap_m[4, 1000] == pytest.approx(mid, abs=0.5) and r.gap_m[2, 1000] == pytest.approx(mid, abs=0.5)

@@ -26,6 +26,7 @@ from cacc_mpc.controllers.mpc.connected import (
 )
 from cacc_mpc.errors import ConfigError
 from cacc_mpc.leader import ConstantSpeed, PiecewiseSpeed, SpeedChange, lagged_profile, leader_trajectory
+from cacc_mpc.plants import DetailedPlantConfig
 from cacc_mpc.scenario import LeaderSpec, declarations
 from cacc_mpc.simulation import simulate
 
@@ -172,9 +173,13 @@ def test_the_radar_withdraws_the_credit():
 
 
 def test_every_vehicle_declares_what_it_may_do():
-    sc = scenarios.braking_to_standstill("mpc", 0.6, n_vehicles=3)
+    sc = scenarios.braking_to_standstill("mpc", 0.6, n_vehicles=3, leader_lag_s=None)
     lead, first, _ = declarations(sc)
-    assert math.isnan(lead[0]) and math.isnan(lead[1])  # the paper's lag-free leader: nothing
+    assert math.isnan(lead[0]) and math.isnan(lead[1])  # a lag-free leader: nothing
+    # by default the leader is a car on the followers' plant: it declares the plant's lag
+    assert declarations(scenarios.braking_to_standstill("mpc", 0.6, n_vehicles=3))[0][1] == 0.5
+    assert declarations(scenarios.cut_in("mpc", plant="detailed"))[0][1] == DetailedPlantConfig().lag_s
+    assert math.isnan(declarations(scenarios.paper_oscillation(40.0, "mpc"))[0][1])  # the paper's imposed motion
     assert first == (-9.81, 0.5, True)  # the MPC's emergency floor, within the plant's −10
     acc = declarations(scenarios.braking_to_standstill("acc", 1.0, n_vehicles=2))[1]
     assert acc == (-5.0, 0.5, False)  # the paper's ACC: its −5 m/s² floor
@@ -197,11 +202,24 @@ def test_the_lagged_leader_builds_its_deceleration_up_through_its_lag():
         LeaderSpec(ConstantSpeed(20.0), lag_s=0.0)
 
 
+def test_the_lagged_leader_ends_at_the_profiles_speed():
+    # the wet patch's ramp, 25 → 11.11 m/s at 0.9·0.3·9.81 = 2.649 m/s², lasts 5.2437 s and
+    # ends inside a 10 ms step. Integrated exactly over each step, the lag keeps
+    # v_k − v_0 = (v_ref,k − v_ref,0) + τ (a_0 − a_k) at every k (summing
+    # v_{k+1} − v_k = a_ref,k Δt + τ (a_k − a_{k+1})), so the car ends at the profile's speed
+    # (an earlier version held the sampled a_ref over the whole last step and ended 0.017 m/s low)
+    t = np.arange(0.0, 20.0, 0.01)
+    v_ref, a_ref = PiecewiseSpeed(25.0, (SpeedChange(1.0, 100.0 / 9.0, 0.9 * 0.3 * 9.81),)).speed_accel(t)
+    v, a = lagged_profile(v_ref, a_ref, t, 0.5)
+    np.testing.assert_allclose(v - v[0], (v_ref - v_ref[0]) + 0.5 * (a[0] - a), atol=1e-9)
+    assert v[-1] == pytest.approx(100.0 / 9.0, abs=1e-9) and abs(a[-1]) < 1e-9
+
+
 # --- the gap follows h --------------------------------------------------------------------------
 
 
 def _steady(lag_s, h=0.6, speed_kmh=90.0, n=4):
-    sc = scenarios.braking_to_standstill("mpc", h, n_vehicles=n, initial_speed_kmh=speed_kmh)
+    sc = scenarios.braking_to_standstill("mpc", h, n_vehicles=n, initial_speed_kmh=speed_kmh, leader_lag_s=lag_s)
     leader = dataclasses.replace(sc.leader, profile=ConstantSpeed(speed_kmh / 3.6), lag_s=lag_s)
     return simulate(dataclasses.replace(sc, leader=leader, duration_s=30.0))
 

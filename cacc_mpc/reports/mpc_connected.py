@@ -68,6 +68,9 @@ PULSE_START_S = 60.0
 
 
 def _declaring(sc: Scenario, lag_s: float | None = LEADER_LAG_S) -> Scenario:
+    """``sc`` (built with a lag-free leader, ``leader_lag_s=None``) with its leader's lag set to
+    ``lag_s``: the followers start where they settle behind a leader that declares nothing
+    (car 1 without a credit) and close up to their credited gap before the leader's event."""
     return dataclasses.replace(sc, leader=dataclasses.replace(sc.leader, lag_s=lag_s))
 
 
@@ -88,7 +91,7 @@ def stop_runs() -> dict[tuple[float, float, float], Scenario]:
     return {
         (v, mu, f): _declaring(
             scenarios.braking_to_standstill(
-                "mpc", TIME_GAP_S, n_vehicles=4, mu=mu, decel_fraction=f, initial_speed_kmh=v
+                "mpc", TIME_GAP_S, n_vehicles=4, mu=mu, decel_fraction=f, initial_speed_kmh=v, leader_lag_s=None
             )
         )
         for v, mu, f in itertools.product(STOP_SPEEDS_KMH, STOP_MUS, STOP_FRACTIONS)
@@ -99,7 +102,7 @@ def pulse_runs() -> dict[float, Scenario]:
     """Deceleration → the leader (declaring its lag) brakes for 1 s from 90 km/h and drives on."""
     out = {}
     for decel in PULSES_MPS2:
-        sc = scenarios.braking_to_standstill("mpc", TIME_GAP_S, n_vehicles=2, initial_speed_kmh=90.0)
+        sc = scenarios.braking_to_standstill("mpc", TIME_GAP_S, n_vehicles=2, initial_speed_kmh=90.0, leader_lag_s=None)
         v0 = 90.0 / 3.6
         profile = PiecewiseSpeed(v0, (SpeedChange(PULSE_START_S, v0 - decel, decel),))
         leader = dataclasses.replace(sc.leader, profile=profile, lag_s=LEADER_LAG_S)
@@ -109,7 +112,9 @@ def pulse_runs() -> dict[float, Scenario]:
 
 def steady_run(speed_kmh: float) -> Scenario:
     """4 cars behind the declared-lag leader at a constant ``speed_kmh`` for 60 s."""
-    sc = scenarios.braking_to_standstill("mpc", TIME_GAP_S, n_vehicles=4, initial_speed_kmh=speed_kmh)
+    sc = scenarios.braking_to_standstill(
+        "mpc", TIME_GAP_S, n_vehicles=4, initial_speed_kmh=speed_kmh, leader_lag_s=None
+    )
     leader = dataclasses.replace(sc.leader, profile=ConstantSpeed(speed_kmh / 3.6), lag_s=LEADER_LAG_S)
     return dataclasses.replace(sc, leader=leader, duration_s=60.0)
 
@@ -128,7 +133,7 @@ def grip_runs() -> dict[tuple[float, float, str], Scenario]:
     for v, mu, leader in itertools.product(GRIP_SPEEDS_KMH, GRIP_MUS, ("lag-free", "declared")):
         sc = scenarios.braking_to_standstill(
             "mpc", TIME_GAP_S, n_vehicles=4, mu=mu, decel_fraction=0.95, initial_speed_kmh=v,
-            faults=(WrongGripEstimate(mu - GRIP_ERROR),),
+            faults=(WrongGripEstimate(mu - GRIP_ERROR),), leader_lag_s=None,
         )  # fmt: skip
         out[(v, mu, leader)] = _declaring(sc, LEADER_LAG_S if leader == "declared" else None)
     return out
@@ -159,7 +164,7 @@ def lie_runs() -> dict[tuple[str, float, float, str], Scenario]:
         sc = scenarios.braking_to_standstill(
             "mpc", TIME_GAP_S, n_vehicles=3, mu=mu, decel_fraction=0.95, initial_speed_kmh=v,
             faults=(LyingMessages(0, 0.0, **fields),), seed=1,
-            radar=ORDINARY_RADAR if radar == "ordinary" else RadarConfig(),
+            radar=ORDINARY_RADAR if radar == "ordinary" else RadarConfig(), leader_lag_s=None,
         )  # fmt: skip
         out[(lie, v, mu, radar)] = _declaring(sc, lag)
     return out
@@ -181,7 +186,8 @@ def outage_runs() -> dict[tuple[str, float | None], Scenario]:
     for law, phase in itertools.product(("mpc", "cacc"), (None, *OUTAGE_PHASES_S)):
         faults = () if phase is None else tuple(V2VOutage(s, start + phase, math.inf) for s in range(3))
         sc = scenarios.braking_to_standstill(
-            law, TIME_GAP_S, n_vehicles=4, mu=OUTAGE_MU, decel_fraction=0.95, initial_speed_kmh=90.0, faults=faults
+            law, TIME_GAP_S, n_vehicles=4, mu=OUTAGE_MU, decel_fraction=0.95, initial_speed_kmh=90.0, faults=faults,
+            leader_lag_s=None,
         )
         out[(law, phase)] = _declaring(sc)
     return out
