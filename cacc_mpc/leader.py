@@ -197,6 +197,19 @@ def leader_trajectory(
     return position, speed, accel
 
 
+def leader_command_mps2(profile: LeaderProfile, time_s: np.ndarray, lag_s: float | None = None) -> np.ndarray:
+    """The leader's acceleration command [m/s²] on the grid ``time_s``: what its lower level
+    follows, and what its V2V messages carry as ``accel_cmd_mps2`` (the desired acceleration a
+    CACC such as Ploeg et al.'s feeds forward). ``lag_s`` None: a lag-free leader, its
+    acceleration itself. A car (lag τ): the profile's mean acceleration over each step,
+    (v_ref,k+1 − v_ref,k)/Δt_k, which is the a_ref,k :func:`lagged_profile` passes through
+    the lag; the last sample the profile's acceleration there."""
+    speed, accel = profile.speed_accel(time_s)
+    if lag_s is None:
+        return accel
+    return np.append(np.diff(speed) / np.diff(time_s), accel[-1])
+
+
 def lagged_profile(
     speed_mps: np.ndarray, accel_mps2: np.ndarray, time_s: np.ndarray, lag_s: float
 ) -> tuple[np.ndarray, np.ndarray]:

@@ -127,7 +127,9 @@ through the first-order lag of the followers' plant (:attr:`PlantConfig.lag_s`, 
 lag plant) and its messages declare that lag (:attr:`LeaderSpec.lag_s`)."""
 
 
-def _leader_as_car(leader: LeaderSpec, plant: PlantConfig, fields: dict[str, Any], default: Any = PLANT_LAG) -> LeaderSpec:
+def _leader_as_car(
+    leader: LeaderSpec, plant: PlantConfig, fields: dict[str, Any], default: Any = PLANT_LAG
+) -> LeaderSpec:
     """``leader`` with the lag a factory's ``leader_lag_s`` asks for (popped from ``fields``).
 
     A real leader is a car: its acceleration cannot step, its lower level follows a demand

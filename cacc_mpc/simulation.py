@@ -69,7 +69,7 @@ from .controllers.base import (
 from .errors import ConfigError, ConfigTypeError, SimulationError
 from .faults import LyingMessages, SolverFault, V2VOutage
 from .lane import NONE, Lane, steps_of
-from .leader import leader_trajectory
+from .leader import leader_command_mps2, leader_trajectory
 from .plants import PlantGroups
 from .result import Collision, Recorder, Result
 from .scenario import Scenario, declarations, initial_positions_m
@@ -285,6 +285,9 @@ class _Run:
         lead = scenario.leader
         lead_x, lead_v, lead_a = leader_trajectory(lead.profile, lead.initial_position_m, self.time_s, lead.lag_s)
         self.lead_x, self.lead_v, self.lead_a = lead_x.tolist(), lead_v.tolist(), lead_a.tolist()
+        # its command: the acceleration itself (lag-free), or what a car's lower level follows
+        lead_cmd = lead_a if lead.lag_s is None else leader_command_mps2(lead.profile, self.time_s, lead.lag_s)
+        self.lead_cmd = lead_cmd.tolist()
 
         # the state (rows x, v, a, command; column 0 the leader): x, v, a and cmd are views
         self.length = np.array([lead.length_m] + [f.length_m for f in followers])
@@ -297,7 +300,7 @@ class _Run:
             self.v[i] = f.initial_speed_mps
             self.a[i] = f.initial_accel_mps2
         self.cmd[:] = 0.0
-        self.cmd[0] = lead_a[0]
+        self.cmd[0] = lead_cmd[0]
         self.lists: list[list[float]] = self.state.tolist()
         self.lane = lane = Lane(
             steps_of(scenario.in_lane_from_s, dt, n_steps),
@@ -568,7 +571,7 @@ class _Run:
         if signals:
             self.recorder.plant_sample(k, signals)
         x[0], v[0], a[0] = self.lead_x[k + 1], self.lead_v[k + 1], self.lead_a[k + 1]
-        self.cmd[0] = a[0]
+        self.cmd[0] = self.lead_cmd[k + 1]
         self.lists = lists = self.state.tolist()
         lane = self.lane
         if lane.events and lane.update(k + 1, lists[0]):

@@ -426,9 +426,7 @@ def test_v2v_outage_changes_the_gap_at_the_rate_limit_and_back_bumplessly(contro
 def test_long_radar_dropout_at_standstill_does_not_drive_off(controller):
     # car 1's radar is blind from 35 s to 55 s while it stands behind the stopped leader
     # (the lag-free leader: stopped from 26.9 s, drives off at 50 s): no drive-off without a target
-    sc = scenarios.stop_and_go(
-        controller, duration_s=70.0, faults=(RadarDropout(1, 35.0, 55.0),), leader_lag_s=None
-    )
+    sc = scenarios.stop_and_go(controller, duration_s=70.0, faults=(RadarDropout(1, 35.0, 55.0),), leader_lag_s=None)
     result = cacc_mpc.simulate(sc)
     blind = (result.time_s >= 35.0) & (result.time_s < 55.0)
     assert (result.accel_cmd_mps2[1, blind] <= 0.0).all()

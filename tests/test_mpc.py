@@ -678,7 +678,11 @@ def test_radar_only_stop_at_the_road_limit_keeps_every_car_apart(speed_kmh):
     # 0.4 s and hit the leader from 130 km/h (gap −0.01 m at 72.8 s); with the rows' worst
     # case it brakes at the road's limit within 0.3 s of the leader
     sc = scenarios.braking_to_standstill(
-        "mpc", mu=0.3, decel_fraction=1.0, initial_speed_kmh=speed_kmh, channel=ChannelConfig(enabled=False),
+        "mpc",
+        mu=0.3,
+        decel_fraction=1.0,
+        initial_speed_kmh=speed_kmh,
+        channel=ChannelConfig(enabled=False),
         leader_lag_s=None,  # a lag-free leader: its braking steps to μg, the radar's hardest case
     )
     r = cacc_mpc.simulate(sc)

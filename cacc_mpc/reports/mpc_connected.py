@@ -186,7 +186,13 @@ def outage_runs() -> dict[tuple[str, float | None], Scenario]:
     for law, phase in itertools.product(("mpc", "cacc"), (None, *OUTAGE_PHASES_S)):
         faults = () if phase is None else tuple(V2VOutage(s, start + phase, math.inf) for s in range(3))
         sc = scenarios.braking_to_standstill(
-            law, TIME_GAP_S, n_vehicles=4, mu=OUTAGE_MU, decel_fraction=0.95, initial_speed_kmh=90.0, faults=faults,
+            law,
+            TIME_GAP_S,
+            n_vehicles=4,
+            mu=OUTAGE_MU,
+            decel_fraction=0.95,
+            initial_speed_kmh=90.0,
+            faults=faults,
             leader_lag_s=None,
         )
         out[(law, phase)] = _declaring(sc)

@@ -357,7 +357,9 @@ def _stability_markdown(table: pd.DataFrame, floor_s: float) -> str:
 def report_extras(lag_s: float = 0.5, progress: Callable[[str], None] | None = None) -> dict[str, Any]:
     """The runs and tables the report needs besides the comparison: ``stability``
     (:func:`stability_table`), ``gain_check`` (:func:`gain_check_table`) and ``ctg_runs``
-    (8-car CTG oscillations at h = :data:`paper.CTG_BAND_TIME_GAP_S`, T = 40 and 20 s)."""
+    (8-car CTG oscillations at h = :data:`paper.CTG_BAND_TIME_GAP_S`, T = 40 and 20 s) and
+    ``car_leader`` (:func:`reproduction_table` of the same runs with the leader a car:
+    its profile through the plant lag ``lag_s``, declared over V2V)."""
     say = progress or (lambda line: None)
     say("report: minimum string-stable time gaps")
     stab = stability_table(lag_s)
@@ -365,7 +367,9 @@ def report_extras(lag_s: float = 0.5, progress: Callable[[str], None] | None = N
     check = gain_check_table(lag_s=lag_s)
     say(f"report: CTG at h = {paper.CTG_BAND_TIME_GAP_S:g} s, T = 40 and 20 s")
     ctg_runs = {T: simulate(scenarios.paper_oscillation(T, "ctg", paper.CTG_BAND_TIME_GAP_S)) for T in (40.0, 20.0)}
-    return {"stability": stab, "gain_check": check, "ctg_runs": ctg_runs}
+    say(f"report: the paper's runs with the leader a car (lag {lag_s:g} s, declared)")
+    car_leader = reproduction_table(paper_runs.run_all(leader_lag_s=lag_s))
+    return {"stability": stab, "gain_check": check, "ctg_runs": ctg_runs, "car_leader": car_leader}
 
 
 class _Facts:
@@ -647,6 +651,62 @@ def _braking_findings(f: _Facts) -> None:
         v[f"react_{key}"] = _f(float(f.car(dry, c, h, 2, "brake_reaction_s")), 2)
 
 
+CAR_LEADER_COLUMNS = {
+    "rms_accel_last_mps2": "rms_accel_last",
+    "max_string_gain_l2": "max_gain_l2",
+    "min_gap_worst_m": "min_gap_worst",
+    "max_decel_worst_mps2": "max_decel_worst",
+}
+"""The figures the car-leader comparison shows: column of :func:`reproduction_table` → its short name."""
+
+
+def car_leader_table(paper_leader: pd.DataFrame, car_leader: pd.DataFrame) -> pd.DataFrame:
+    """The figures of :data:`CAR_LEADER_COLUMNS` of every (run, controller, h) with the paper's
+    lag-free leader (``…_paper``) and with the leader a car (``…_car``), and each run's outcome."""
+    key = ["run", "controller", "time_gap_s"]
+    cols = [*key, "outcome", *CAR_LEADER_COLUMNS]
+    merged = paper_leader[cols].merge(car_leader[cols], on=key, suffixes=("_paper", "_car"), validate="one_to_one")
+    order = [*key]
+    for col, short in CAR_LEADER_COLUMNS.items():
+        merged = merged.rename(columns={f"{col}_paper": f"{short}_paper", f"{col}_car": f"{short}_car"})
+        order += [f"{short}_paper", f"{short}_car"]
+    return merged[[*order, "outcome_paper", "outcome_car"]]
+
+
+def _car_leader(f: _Facts) -> None:
+    table = car_leader_table(f.table, f.extras["car_leader"])
+    osc = table[table["run"].str.startswith("oscillation")]
+    brk = table[table["run"].str.startswith("braking")]
+    f.values["car_leader_oscillation_table"] = markdown_table(
+        osc[["run", "controller", "time_gap_s", "rms_accel_last_paper", "rms_accel_last_car",
+             "max_gain_l2_paper", "max_gain_l2_car"]]
+    )  # fmt: skip
+    f.values["car_leader_braking_table"] = markdown_table(
+        brk[["run", "controller", "time_gap_s", "min_gap_worst_paper", "min_gap_worst_car", "max_decel_worst_paper",
+             "max_decel_worst_car", "outcome_paper", "outcome_car"]]
+    )  # fmt: skip
+    change = (osc["rms_accel_last_car"] / osc["rms_accel_last_paper"] - 1.0).abs()
+    worst = osc.loc[change.idxmax()]
+    f.values["car_leader_rms_change_pct"] = _f(100.0 * float(change.max()), 2)
+    f.values["car_leader_rms_change_row"] = f"{worst['controller']}, h = {worst['time_gap_s']:g} s, {worst['run']}"
+    gap_shift = brk["min_gap_worst_car"] - brk["min_gap_worst_paper"]
+    f.values["car_leader_gap_shift_min_m"] = _f(float(np.nanmin(gap_shift)), 2)
+    f.values["car_leader_gap_shift_max_m"] = _f(float(np.nanmax(gap_shift)), 2)
+    collided = {side: int((brk[f"outcome_{side}"] != "complete").sum()) for side in ("paper", "car")}
+    f.values["car_leader_collisions_paper"] = str(collided["paper"])
+    f.values["car_leader_collisions_car"] = str(collided["car"])
+    f.values["car_leader_braking_runs"] = str(len(brk))
+    car = f.extras["car_leader"]
+    ploeg = car[(car["run"] == "oscillation_T20") & (car["controller"] == "ploeg")].iloc[0]
+    paper_gain = float(f.car("oscillation_T20", "ploeg", 0.6, 1, "string_gain_l2"))
+    f.values["car_leader_ploeg_gain_max"] = _f(float(ploeg["max_string_gain_l2"]), 3)
+    f.values["car_leader_ploeg_gain_car"] = str(int(ploeg["max_string_gain_car"]))
+    f.claim(
+        int(ploeg["max_string_gain_car"]) == 1 and abs(float(ploeg["max_string_gain_l2"]) - paper_gain) < 0.01,
+        "Ploeg's first follower keeps its gain above 1 (within 0.01) behind the car leader",
+    )
+
+
 def report_values(
     table: pd.DataFrame,
     followers: pd.DataFrame,
@@ -665,6 +725,7 @@ def report_values(
     _stability(facts, lag_s)
     _oscillation_findings(facts)
     _braking_findings(facts)
+    _car_leader(facts)
     facts.claims.check()
     return facts.values
 
