@@ -511,8 +511,9 @@ class _Run:
     # 4. broadcast -----------------------------------------------------------------------
     def broadcast(self, k: int, t: float) -> None:
         """State, held command and plan of every connected vehicle whose broadcast instant it
-        is (the leader's command is its acceleration; a vehicle is silent until it enters the
-        lane and keeps sending after it has left it)."""
+        is (the leader's command: its acceleration if it is lag-free, what its lower level
+        follows if it is a car, :func:`~cacc_mpc.leader.leader_command_mps2`; a vehicle is
+        silent until it enters the lane and keeps sending after it has left it)."""
         for s in self.network.broadcasting(k):
             self.network.send(s, self._message(s, k, t))
 
@@ -523,9 +524,9 @@ class _Run:
         limit follows the grip, and its lag)."""
         if k < self.lane.entry_step[s]:
             return None
-        xl, vl, al, _ = self.lists
+        xl, vl, al, cl = self.lists
         if s == 0:
-            msg = V2VMessage(0, t, xl[0], vl[0], al[0], al[0], self.length_list[0], None, NAN, self.declared[0][1])
+            msg = V2VMessage(0, t, xl[0], vl[0], al[0], cl[0], self.length_list[0], None, NAN, self.declared[0][1])
         else:
             if self.batched[s]:
                 accel_cmd, plan = float(self.cmd[s]), None

@@ -73,6 +73,25 @@ def test_ploeg_string_stable_at_short_gap_with_5g():
     assert np.isfinite(connected).all()
 
 
+def test_behind_a_car_leader_the_first_follower_is_string_stable_as_the_analysis_says():
+    # The leader a car (its profile through τ = 0.5 s, its command broadcast): car 1 then
+    # sees what every later car sees, and its gain over the steady window is Ploeg's
+    # |Γ(jω)| at ω = 2π/20 s with the feed-forward's mean age as the delay (0.990 at θ = 71 ms)
+    from cacc_mpc.stability import frequency_response
+
+    sc = scenarios.paper_oscillation(20.0, PloegConfig(time_gap_s=0.6), n_vehicles=3, leader_lag_s=0.5)
+    r = cacc_mpc.simulate(sc)
+    steady = r.time_s >= 210.0
+    gains = metrics.string_gain(r, window_s=(210.0, 300.0))
+    theta = float(np.nanmean(r.msg_age_s[1:, steady]))
+    analytic = abs(frequency_response(PloegConfig(time_gap_s=0.6), 0.5, theta, np.array([2 * math.pi / 20.0]))[0])
+    np.testing.assert_allclose(gains, analytic, atol=0.002)
+    # the leader broadcasts its command, (v_ref,k+1 − v_ref,k)/Δt, which leads its acceleration
+    k = np.arange(15000, 15100)
+    v_ref, _ = sc.leader.profile.speed_accel(r.time_s)
+    np.testing.assert_allclose(r.accel_cmd_mps2[0, k], (v_ref[k + 1] - v_ref[k]) / r.step_s, atol=1e-12)
+
+
 # --------------------------------------------------------------------------- set-speed cap
 
 

@@ -698,13 +698,9 @@ def _car_leader(f: _Facts) -> None:
     f.values["car_leader_braking_runs"] = str(len(brk))
     car = f.extras["car_leader"]
     ploeg = car[(car["run"] == "oscillation_T20") & (car["controller"] == "ploeg")].iloc[0]
-    paper_gain = float(f.car("oscillation_T20", "ploeg", 0.6, 1, "string_gain_l2"))
     f.values["car_leader_ploeg_gain_max"] = _f(float(ploeg["max_string_gain_l2"]), 3)
     f.values["car_leader_ploeg_gain_car"] = str(int(ploeg["max_string_gain_car"]))
-    f.claim(
-        int(ploeg["max_string_gain_car"]) == 1 and abs(float(ploeg["max_string_gain_l2"]) - paper_gain) < 0.01,
-        "Ploeg's first follower keeps its gain above 1 (within 0.01) behind the car leader",
-    )
+    f.claim(float(ploeg["max_string_gain_l2"]) < 1.0, "Ploeg is string stable for every car behind the car leader")
 
 
 def report_values(
