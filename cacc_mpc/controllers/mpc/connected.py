@@ -114,6 +114,17 @@ def lag_credit_m(
     return np.maximum(c * tau * vp / b + (c * tau) ** 2 / (2.0 * b) - c * tau * tau, 0.0)
 
 
+def lag_credit_scalar_m(pred_speed_mps: float, rate_mps2: float, lag_s: float, pred_brake_mps2: float) -> float:
+    """:func:`lag_credit_m` of one speed and one rate in float arithmetic [m]: the same
+    operations in the same order, C = max((c τ) v_p/b_p + (c τ)²/(2 b_p) − (c τ) τ, 0) with
+    v_p = max(v_p, 0) (a NaN stays NaN, as in NumPy), without NumPy's per-call cost. (c τ)²
+    is Python's ``** 2`` (the C library's pow), as :func:`lag_credit_m` computes it for a
+    float rate: pow and c τ·c τ differ in the last bit now and then."""
+    c_tau, b = rate_mps2 * lag_s, pred_brake_mps2
+    vp = max(pred_speed_mps, 0.0)
+    return max(c_tau * vp / b + c_tau**2 / (2.0 * b) - c_tau * lag_s, 0.0)
+
+
 def message_disagrees(
     msg: V2VMessage,
     time_s: float,

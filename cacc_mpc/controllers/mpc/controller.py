@@ -133,7 +133,7 @@ from ..lead_estimator import LeadEstimator
 from ..prediction import Plan, message_is_fresh, preview_accel_mps2, stop_at_standstill
 from .config import MPCConfig, build_qp, connected_config, model_lag_max_of, model_lag_of, planning_config
 from .config import weights_of as weights_of  # re-exported: it moved to the config with build_qp
-from .connected import declared_brake_mps2, declared_lag_s, lag_credit_m, message_disagrees
+from .connected import declared_brake_mps2, declared_lag_s, lag_credit_m, lag_credit_scalar_m, message_disagrees
 from .linear import LinearMPCLaw, law_of
 from .model import FAILED_SLACKS, CondensedQP, QPOutcome, StepData, sight_speed_mps, stopping_distance_m
 from .solvers import QPSolver, make_solver
@@ -529,7 +529,7 @@ class MPCController:
         self._cap_accel_lag = (accel, tau)
         age = max(t - msg.send_time_s, 0.0)
         decay = math.exp(-age / tau)
-        now = float(lag_credit_m(pred_speed_mps, max(accel + pred_brake_mps2, 0.0) * decay, tau, pred_brake_mps2))
+        now = float(lag_credit_scalar_m(pred_speed_mps, max(accel + pred_brake_mps2, 0.0) * decay, tau, pred_brake_mps2))
         ahead = np.empty_like(preview)  # a_p at x_1 … x_N
         ahead[:-1], ahead[-1] = preview[1:], preview[-1]
         rates = np.maximum(ahead + pred_brake_mps2, 0.0) * decay
@@ -699,7 +699,7 @@ class MPCController:
             radar_only_gap = c.equilibrium_gap_m(v, self.lag_s, predecessor_declares_lag=False)
             starting = starting and r < radar_only_gap - START_GAP_TOLERANCE_M
             self._start_assumes_credit = starting
-            self._credit_in_force_m = float(lag_credit_m(v + rdot, b_p, self.model_lag_s, b_p)) if starting else 0.0
+            self._credit_in_force_m = float(lag_credit_scalar_m(v + rdot, b_p, self.model_lag_s, b_p)) if starting else 0.0
             self._cap_accel_lag = (0.0, self.model_lag_s) if starting else None
         # the credit in force falls at most at the release rate (withdrawn: at once), and never
         # above the newest message's credit at age 0: the predecessor's braking spends it at once
@@ -707,7 +707,7 @@ class MPCController:
         cap = 0.0
         if self._cap_accel_lag is not None:
             cap_accel, cap_lag = self._cap_accel_lag
-            cap = float(lag_credit_m(v + rdot, max(cap_accel + b_p, 0.0), cap_lag, b_p))
+            cap = float(lag_credit_scalar_m(v + rdot, max(cap_accel + b_p, 0.0), cap_lag, b_p))
         released = min(self._credit_in_force_m - c.credit_release_rate_mps * c.sample_period_s, cap)
         force = 0.0 if ahead.withdrawn else max(ahead.credit_now_m, released)
         self._credit_in_force_m = force

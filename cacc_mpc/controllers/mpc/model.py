@@ -412,16 +412,17 @@ class CondensedQP:
         self._brake_parts = tuple(
             (gamma[rows], gamma[rows] @ k_map, -in_p(phi[rows], psi[rows])) for rows in (rows_e, rows_v, rows_a)
         )
-        jerk_map = diff @ k_map
-        jerk_map[0, self.p_previous_cmd] -= 1.0  # u_0 − u_{−1}
-        # C: U* (n), then the residuals at (U*, 0) of: u ≥ a_min, u ≤ a_max, jerk ≥ j_min T,
-        # jerk ≤ j_max T, gap, standstill, braking with the tangent of its v_p² term (n rows each)
-        check = np.zeros((8 * n, size))
-        check[:n], check[n : 2 * n], check[2 * n : 3 * n] = k_map, k_map, -k_map
-        check[3 * n : 4 * n], check[4 * n : 5 * n] = jerk_map, -jerk_map
-        check[5 * n : 6 * n] = self.constraints[n : 2 * n, :n] @ k_map - vec[n : 2 * n]
-        check[6 * n : 7 * n] = self.constraints[3 * n :, :n] @ k_map - vec[3 * n : 4 * n]
+        # C: U* = K p (n rows), then the residuals at (U*, 0) of the gap, the standstill and the
+        # braking rows with the tangent of its v_p² term (n rows each; 4n rows in all, so that
+        # BLAS computes every row, K's included, as it did in the earlier 8n-row C). The input
+        # and jerk rows need no rows of C: they are U* itself and its differences.
+        check = np.zeros((4 * n, size))
+        check[:n] = k_map
+        check[n : 2 * n] = self.constraints[n : 2 * n, :n] @ k_map - vec[n : 2 * n]
+        check[2 * n : 3 * n] = self.constraints[3 * n :, :n] @ k_map - vec[3 * n : 4 * n]
         self._check_map = check
+        self._jerk_residual = np.empty(n)
+        """u*_k − u*_{k−1} (u*_{−1} = u_{−1}) of the current check [m/s²]."""
         self._brake_check = np.zeros((n, size))
         # one buffer (lower | linear | v_p/√(2b_p)) whose varying part (the soft rows' lower
         # bounds, f_U, f_ε, the scaled speeds) is contiguous: the fill is one product into it
@@ -515,7 +516,7 @@ class CondensedQP:
         self.reference_offset = offset
         self._vec_map[n : 2 * n, -1] = -offset
         self._fill_map[:n, -1] = -offset
-        self._check_map[5 * n : 6 * n, -1] = offset
+        self._check_map[n : 2 * n, -1] = offset
         brake = self._vec_map[2 * n : 3 * n]
         np.add(v_e, cv * v_v + ca * v_a, out=brake)
         brake[:, -1] = const - offset
@@ -525,7 +526,7 @@ class CondensedQP:
         # residual without its max(v_p,k, 0)²/(2b_p); in C with that term's tangent at v₀,k
         self._brake_check = gk_e + cv * gk_v + ca * gk_a - brake
         v0 = np.maximum(points, 0.0)[:, None]
-        tangent = self._check_map[7 * n :]
+        tangent = self._check_map[3 * n :]
         np.add(self._brake_check, (v0 / b_p) * self._pred_speed, out=tangent)
         tangent[:, -1] -= (v0 * v0)[:, 0] / (2.0 * b_p)
         self.linear_points_mps = points
@@ -585,9 +586,6 @@ class CondensedQP:
         self._lower[:n], self._upper[:n] = accel
         self._lower[m + 1 : m + n] = jerk[0] * ts
         self._upper[m + 1 : m + n] = jerk[1] * ts
-        const = self._check_map[:, -1]
-        const[n : 2 * n], const[2 * n : 3 * n] = -accel[0], accel[1]
-        const[3 * n : 4 * n], const[4 * n : 5 * n] = -jerk[0] * ts, jerk[1] * ts
 
     def vectors(
         self,
@@ -662,25 +660,45 @@ class CondensedQP:
 
     def unconstrained_inputs(self) -> np.ndarray | None:
         """U* of the current step if (U*, ε = 0) satisfies every row within
-        :data:`FEASIBILITY_TOL` (then it is the QP's solution), else None."""
-        n = self.horizon
-        r = self._check_map @ self._p
+        :data:`FEASIBILITY_TOL` (then it is the QP's solution), else None.
+
+        One product C p gives U* = K p and the residuals of the gap, standstill and braking
+        rows (the braking rows with the tangent of their v_p² term); the input rows are
+        a_min ≤ min U*, max U* ≤ a_max, the jerk rows j_min T_s ≤ u*_k − u*_{k−1} ≤ j_max T_s
+        with u*_{−1} = u_{−1}. Only where the tangent alone fails is the exact term
+        max(v_p,k, 0)²/(2 b_p) computed, v_p,k = v + Δv + T_s Σ_{j≤k} a_p,j a cumulative sum."""
+        n, p = self.horizon, self._p
+        r = self._check_map @ p
+        inputs, brake = r[:n], r[3 * n :]
         age = self._age_margin
         if age is not None:
-            r[7 * n :] -= age
+            brake -= age
         if self._gap_shift != 0.0:
-            r[5 * n : 6 * n] += self._gap_shift
+            gap = r[n : 2 * n]
+            gap += self._gap_shift
+        jerk = self._jerk_residual
+        jerk[0] = inputs[0] - p[-2]
+        np.subtract(inputs[1:], inputs[:-1], out=jerk[1:])
         tol = -FEASIBILITY_TOL
-        if r[n:].min() >= tol:
-            return r[:n]
-        if r[n : 7 * n].min() < tol:
+        (accel_lo, accel_hi), (jerk_lo, jerk_hi) = self._accel, self._jerk_step  # type: ignore[misc]
+        hard_ok = (
+            inputs.min() - accel_lo >= tol
+            and accel_hi - inputs.max() >= tol
+            and jerk.min() - jerk_lo >= tol
+            and jerk_hi - jerk.max() >= tol
+            and r[n : 3 * n].min() >= tol
+        )
+        if not hard_ok:
             return None
-        speeds = self._vec_map[4 * n :] @ self._p  # the braking rows with their exact v_p² term
+        if brake.min() >= tol:
+            return inputs
+        state = p[self.p_state]  # the braking rows with their exact v_p² term
+        speeds = state[DV_] + state[V_] + self.step_s * np.cumsum(p[self.p_preview])
         np.maximum(speeds, 0.0, out=speeds)
-        exact = self._brake_check @ self._p + speeds * speeds
+        exact = self._brake_check @ p + speeds * speeds / (2.0 * self.pred_brake_decel_mps2)
         if (exact if age is None else exact - age).min() < tol:
             return None
-        return r[:n]
+        return inputs
 
     def unconstrained_first_input_gains(self) -> tuple[np.ndarray, float, np.ndarray]:
         """(K_x, K_u, K_d) of u_0* = K_x x_0 + K_u u_{−1} + K_d·preview (the linear law)."""
