@@ -125,6 +125,24 @@ def lag_credit_scalar_m(pred_speed_mps: float, rate_mps2: float, lag_s: float, p
     return max(c_tau * vp / b + c_tau**2 / (2.0 * b) - c_tau * lag_s, 0.0)
 
 
+def lag_credit_rows_m(
+    pred_speeds_mps: np.ndarray, rates_mps2: np.ndarray, lag_s: float, pred_brake_mps2: float
+) -> np.ndarray:
+    """:func:`lag_credit_m` of arrays of speeds v_p,k ≥ 0 (already clipped at 0) and rates
+    c_k, in fewer NumPy calls: the same operations in the same order,
+    C_k = max(((c τ) v_p/b_p + (c τ)²/(2 b_p)) − (c τ) τ, 0) with c τ computed once, in
+    place (``rates_mps2`` is left as it was)."""
+    c_tau = rates_mps2 * lag_s
+    credit = c_tau * pred_speeds_mps
+    credit /= pred_brake_mps2
+    square = np.multiply(c_tau, c_tau)
+    square /= 2.0 * pred_brake_mps2
+    credit += square
+    c_tau *= lag_s
+    credit -= c_tau
+    return np.maximum(credit, 0.0, out=credit)
+
+
 def message_disagrees(
     msg: V2VMessage,
     time_s: float,

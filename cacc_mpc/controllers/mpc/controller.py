@@ -133,9 +133,15 @@ from ..lead_estimator import LeadEstimator
 from ..prediction import Plan, message_is_fresh, preview_accel_mps2, stop_at_standstill
 from .config import MPCConfig, build_qp, connected_config, model_lag_max_of, model_lag_of, planning_config
 from .config import weights_of as weights_of  # re-exported: it moved to the config with build_qp
-from .connected import declared_brake_mps2, declared_lag_s, lag_credit_m, lag_credit_scalar_m, message_disagrees
+from .connected import (
+    declared_brake_mps2,
+    declared_lag_s,
+    lag_credit_rows_m,
+    lag_credit_scalar_m,
+    message_disagrees,
+)
 from .linear import LinearMPCLaw, law_of
-from .model import FAILED_SLACKS, CondensedQP, QPOutcome, StepData, sight_speed_mps, stopping_distance_m
+from .model import FAILED_SLACKS, CondensedQP, QPOutcome, StepData, all_finite, sight_speed_mps, stopping_distance_m
 from .solvers import QPSolver, make_solver
 
 EMERGENCY_SLACK_M = 0.01
@@ -530,12 +536,16 @@ class MPCController:
         age = max(t - msg.send_time_s, 0.0)
         decay = math.exp(-age / tau)
         now = float(lag_credit_scalar_m(pred_speed_mps, max(accel + pred_brake_mps2, 0.0) * decay, tau, pred_brake_mps2))
-        ahead = np.empty_like(preview)  # a_p at x_1 … x_N
-        ahead[:-1], ahead[-1] = preview[1:], preview[-1]
-        rates = np.maximum(ahead + pred_brake_mps2, 0.0) * decay
-        speeds = np.maximum(pred_speed_mps + self.sample_period_s * np.cumsum(preview), 0.0)
-        rows = lag_credit_m(speeds, rates, tau, pred_brake_mps2)
-        return now, np.asarray(rows, dtype=float), tau, False
+        rates = np.empty_like(preview)  # c_k from a_p at x_1 … x_N: max(a_p + b_p, 0) e^{−δ/τ}
+        rates[:-1], rates[-1] = preview[1:], preview[-1]
+        rates += pred_brake_mps2
+        np.maximum(rates, 0.0, out=rates)
+        rates *= decay
+        speeds = np.add.accumulate(preview)  # v_p,k = max(v_p + T_s Σ_{j≤k} a_p,j, 0)
+        speeds *= self.sample_period_s
+        speeds += pred_speed_mps
+        np.maximum(speeds, 0.0, out=speeds)
+        return now, lag_credit_rows_m(speeds, rates, tau, pred_brake_mps2), tau, False
 
     def _preview(self, observation: Observation) -> tuple[np.ndarray, bool, float]:
         """(preview, V2V in use, age of the predecessor's message [s], 0 without one).
@@ -592,7 +602,8 @@ class MPCController:
             w0 = state[2] + (dead_time_s + self.brake_lag_s) * state[3]
             shifted = np.full(qp.horizon, w0)
         else:
-            shifted = np.concatenate([plan[1:], plan[-1:]])
+            shifted = np.empty(qp.horizon)
+            shifted[:-1], shifted[-1] = plan[1:], plan[-1]
         in_force = qp.linear_points_mps
         if dead_time_s == qp.dead_time_s and np.abs(shifted - in_force).max() <= qp.speed_band_mps:
             return in_force
@@ -845,14 +856,14 @@ class MPCController:
         self.n_matrix_builds += rebuilt
         outcome = solver.solve(qp, rebuilt)
         plan_points = None
-        if outcome.inputs is not None and np.isfinite(outcome.inputs).all():
+        if all_finite(outcome.inputs):
             plan_points = qp.plan_points_mps(data.state, outcome.inputs)
             if np.abs(plan_points - data.linear_points_mps).max() > qp.speed_band_mps:
                 self.n_resolves += 1
                 again = data._replace(linear_speed_mps=float(plan_points[0]), linear_points_mps=plan_points)
                 self.n_matrix_builds += qp.update(again)
                 outcome = solver.solve(qp, True)
-                if outcome.inputs is not None and np.isfinite(outcome.inputs).all():
+                if all_finite(outcome.inputs):
                     plan_points = qp.plan_points_mps(data.state, outcome.inputs)
         self.n_solves += 1
         self.n_unconstrained += outcome.unconstrained
@@ -881,9 +892,10 @@ class MPCController:
         mode = Mode.MPC if ahead.trusted and not sensed.held else Mode.SPACING_DEGRADED
         status = SolverStatus.OPTIMAL
         failed = self._solver_fault  # an injected failure (cacc_mpc.faults.SolverFault): inject_solver_fault
-        if outcome.inputs is not None and not failed and np.isfinite(outcome.inputs).all():
+        if not failed and all_finite(outcome.inputs):
             self.last_inputs, self.last_slack_m = outcome.inputs, outcome.slack_m
-            inputs = np.clip(outcome.inputs, lo, hi)
+            inputs = np.maximum(outcome.inputs, lo)  # clipped to [lo, hi] in a new array
+            np.minimum(inputs, hi, out=inputs)
             if outcome.slack_m > EMERGENCY_SLACK_M:
                 # no plan keeps the gap a stop needs: the stop itself, as fast as the jerk allows
                 # (the penalty of the slack is finite, the stop's need is not)
@@ -916,8 +928,7 @@ class MPCController:
             # full braking as the model sees it (−μ̂ g, or the authority): the authority itself,
             # which the tyres limit (the plant, ABS); the next step's jerk rows start from a_e
             u = min(u, c.emergency_accel_min_mps2)
-        inputs = inputs.copy()
-        inputs[0] = u  # the broadcast plan starts with the command applied, in every mode
+        inputs[0] = u  # the broadcast plan starts with the command applied, in every mode (a new array in both branches)
         if status is SolverStatus.OPTIMAL:
             self._plan_inputs = inputs
         return u, inputs, mode, status, slack, (float(slacks[0]), float(slacks[1]), float(slacks[2]))

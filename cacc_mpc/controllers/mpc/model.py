@@ -546,7 +546,7 @@ class CondensedQP:
             decel != self.brake_decel_mps2
             or pred_decel != self.pred_brake_decel_mps2
             or dead_time != self.dead_time_s
-            or not np.array_equal(points, self.linear_points_mps)
+            or (points is not self.linear_points_mps and not np.array_equal(points, self.linear_points_mps))
         )
         if rebuilt:
             self.braking_rows(points, decel, pred_decel, dead_time)
@@ -681,16 +681,17 @@ class CondensedQP:
         np.subtract(inputs[1:], inputs[:-1], out=jerk[1:])
         tol = -FEASIBILITY_TOL
         (accel_lo, accel_hi), (jerk_lo, jerk_hi) = self._accel, self._jerk_step  # type: ignore[misc]
+        lowest, highest = np.minimum.reduce, np.maximum.reduce  # ndarray.min and .max without their wrapper
         hard_ok = (
-            inputs.min() - accel_lo >= tol
-            and accel_hi - inputs.max() >= tol
-            and jerk.min() - jerk_lo >= tol
-            and jerk_hi - jerk.max() >= tol
-            and r[n : 3 * n].min() >= tol
+            lowest(inputs) - accel_lo >= tol
+            and accel_hi - highest(inputs) >= tol
+            and lowest(jerk) - jerk_lo >= tol
+            and jerk_hi - highest(jerk) >= tol
+            and lowest(r[n : 3 * n]) >= tol
         )
         if not hard_ok:
             return None
-        if brake.min() >= tol:
+        if lowest(brake) >= tol:
             return inputs
         state = p[self.p_state]  # the braking rows with their exact v_p² term
         speeds = state[DV_] + state[V_] + self.step_s * np.cumsum(p[self.p_preview])
@@ -787,6 +788,14 @@ def outcome_from(z: np.ndarray, horizon: int, iterations: int) -> QPOutcome:
 
 
 FAILED_SLACKS = (math.nan, math.nan, math.nan)
+
+
+def all_finite(values: np.ndarray | None) -> bool:
+    """``values`` is not None and holds no inf or NaN: its sum is finite (an inf or a NaN
+    makes it inf or NaN), else (an overflowing sum) every entry is checked."""
+    if values is None:
+        return False
+    return math.isfinite(np.add.reduce(values)) or bool(np.isfinite(values).all())
 
 
 class QPSolver(Protocol):
