@@ -141,7 +141,16 @@ from .connected import (
     message_disagrees,
 )
 from .linear import LinearMPCLaw, law_of
-from .model import FAILED_SLACKS, CondensedQP, QPOutcome, StepData, all_finite, sight_speed_mps, stopping_distance_m
+from .model import (
+    FAILED_SLACKS,
+    CondensedQP,
+    QPOutcome,
+    StepData,
+    all_finite,
+    max_abs_difference,
+    sight_speed_mps,
+    stopping_distance_m,
+)
 from .solvers import QPSolver, make_solver
 
 EMERGENCY_SLACK_M = 0.01
@@ -464,6 +473,8 @@ class MPCController:
         self.last_slack_m = math.nan
         """max(ε_gap, ε_brake) of the last solve [m]: a plan that could not keep d_min or the gap
         a stop needs marks an emergency (the wider jerk bound then lets the brake catch up)."""
+        self._limits_of_mu: tuple[float, _Limits] | None = None
+        """(μ̂, its limits) of the last step."""
         c = self.config
         self._radar_hold = RadarHold(
             c.radar_hold_s, TARGET_LOST_COAST_S, c.max_message_age_s, hold_predecessor_speed=True
@@ -605,7 +616,7 @@ class MPCController:
             shifted = np.empty(qp.horizon)
             shifted[:-1], shifted[-1] = plan[1:], plan[-1]
         in_force = qp.linear_points_mps
-        if dead_time_s == qp.dead_time_s and np.abs(shifted - in_force).max() <= qp.speed_band_mps:
+        if dead_time_s == qp.dead_time_s and max_abs_difference(shifted, in_force) <= qp.speed_band_mps:
             return in_force
         return shifted
 
@@ -613,9 +624,8 @@ class MPCController:
         """One sample instant, in the stages of the module docstring: sense, preview, the
         braking ahead and the credit, emergency, QP data, solve, fallback and command, plan."""
         c = self.config
-        mu = observation.mu_estimate
-        a_lo, a_hi = accel_limits_mps2(c, mu)
-        limits = _Limits(a_lo, a_hi, emergency_accel_min_mps2(c, mu), -mu * GRAVITY_MPS2)
+        limits = self._limits(observation.mu_estimate)
+        a_lo, a_hi = limits.accel_min_mps2, limits.accel_max_mps2
         u_applied = self.previous_cmd_mps2 if self._started else clip(observation.accel_mps2, a_lo, a_hi)
         first_step, self._started = not self._started, True
         speed_cmd = c.speed_gain_1ps * (observation.set_speed_mps - observation.speed_mps)
@@ -653,6 +663,17 @@ class MPCController:
             jerk_max_mps3=data.jerk_bounds_mps3[1],
         )
         return Command(u, mode, status, solve_end - solve_start, outcome.iterations, plan, diagnostics)
+
+    def _limits(self, mu: float) -> _Limits:
+        """The step's :class:`_Limits` for the grip estimate μ̂ (kept while μ̂ stays the same)."""
+        cached = self._limits_of_mu
+        if cached is not None and cached[0] == mu:
+            return cached[1]
+        c = self.config
+        a_lo, a_hi = accel_limits_mps2(c, mu)
+        limits = _Limits(a_lo, a_hi, emergency_accel_min_mps2(c, mu), -mu * GRAVITY_MPS2)
+        self._limits_of_mu = (mu, limits)
+        return limits
 
     def _sense(self, observation: Observation) -> _Sensed | None:
         """Stage *sense*: the radar's range and range rate through the radar hold (None: no
@@ -771,7 +792,7 @@ class MPCController:
         exposure = max(0.0, credit.bonus_m - margin)  # the honest margin is margin − bonus: its shortfall
         # the braking ahead: the trusted preview's lowest sample, else what the radar measures now
         trusted = ahead.trusted
-        preview_min = float(preview.min()) if trusted else (min(pred_accel, 0.0) if math.isfinite(pred_accel) else 0.0)
+        preview_min = float(np.minimum.reduce(preview)) if trusted else (min(pred_accel, 0.0) if math.isfinite(pred_accel) else 0.0)
         closing_decel = min(preview_min, 0.0) - (rdot * rdot if rdot < 0.0 else 0.0) / (
             2.0 * max(r - c.standstill_gap_m, 0.1)
         )
@@ -858,7 +879,7 @@ class MPCController:
         plan_points = None
         if all_finite(outcome.inputs):
             plan_points = qp.plan_points_mps(data.state, outcome.inputs)
-            if np.abs(plan_points - data.linear_points_mps).max() > qp.speed_band_mps:
+            if max_abs_difference(plan_points, data.linear_points_mps) > qp.speed_band_mps:
                 self.n_resolves += 1
                 again = data._replace(linear_speed_mps=float(plan_points[0]), linear_points_mps=plan_points)
                 self.n_matrix_builds += qp.update(again)

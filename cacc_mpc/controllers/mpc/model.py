@@ -373,6 +373,13 @@ class CondensedQP:
         self._rows_e, self._rows_v = rows_e, rows_v
         self._phi_a, self._gamma_a = phi[rows_a], gamma[rows_a]
         self._phi_v, self._gamma_v = phi[rows_v], gamma[rows_v]
+        self._phi_va = np.vstack([self._phi_v, self._phi_a])
+        """[Φ_v; Φ_a]: v and a of the free response in one product (BLAS gives each row of a
+        4-column product the bits of its own block's product, measured for N = 7 … 100)."""
+        self._free_state: list[float] = []
+        self._free_va = np.zeros(2 * n)
+        """[Φ_v; Φ_a] x_0 for x_0 = ``_free_state`` [m/s, m/s²]: the plan points and the
+        predicted accelerations of one step share it."""
         self.constraints = np.zeros((4 * n, self.n_vars))
         self.constraints[:n, :n] = diff
         self.constraints[n : 2 * n, :n] = gamma[rows_e] + time_gap_s * gamma[rows_v]
@@ -739,9 +746,21 @@ class CondensedQP:
         """``step.previous_cmd_mps2`` (the earlier name)."""
         return self.step.previous_cmd_mps2
 
+    def _free_response(self, state: np.ndarray) -> np.ndarray:
+        """[Φ_v x_0; Φ_a x_0], the speeds and accelerations without inputs, computed once for
+        the x_0 of the last call (compared by value: four floats)."""
+        key = state.tolist()
+        if key != self._free_state:
+            np.dot(self._phi_va, state, out=self._free_va)
+            self._free_state = key
+        return self._free_va
+
     def predicted_accel_mps2(self, state: np.ndarray, preview_mps2: np.ndarray, inputs: np.ndarray) -> np.ndarray:
-        """a_1 … a_N for the inputs U (the acceleration does not depend on the preview)."""
-        return self._phi_a @ state + self._gamma_a @ inputs
+        """a_1 … a_N = Φ_a x_0 + Γ_a U for the inputs U (the acceleration does not depend on
+        the preview)."""
+        accel = self._gamma_a @ inputs
+        accel += self._free_response(state)[self.horizon :]
+        return accel
 
     def braking_margins_m(self, state: np.ndarray, preview_mps2: np.ndarray, inputs: np.ndarray) -> np.ndarray:
         """The exact braking condition R_k − D_e(v_k, a_k) + v_p,k²/(2 b_p) − d_min of the
@@ -758,12 +777,16 @@ class CondensedQP:
         return gap_minus_dmin - stop + vp * vp / (2.0 * self.pred_brake_decel_mps2) + credit
 
     def plan_points_mps(self, state: np.ndarray, inputs: np.ndarray) -> np.ndarray:
-        """w_1 … w_N = v_k + (t_d + τ) a_k of the plan U (the braking rows' variable)."""
-        return (
-            self._phi_v @ state
-            + self._gamma_v @ inputs
-            + (self.dead_time_s + self.brake_lag_s) * (self._phi_a @ state + self._gamma_a @ inputs)
-        )
+        """w_1 … w_N = v_k + (t_d + τ) a_k = (Φ_v x_0 + Γ_v U) + (t_d + τ)(Φ_a x_0 + Γ_a U) of
+        the plan U (the braking rows' variable) [m/s]."""
+        free, n = self._free_response(state), self.horizon
+        points = self._gamma_v @ inputs
+        points += free[:n]
+        accel = self._gamma_a @ inputs
+        accel += free[n:]
+        accel *= self.dead_time_s + self.brake_lag_s
+        points += accel
+        return points
 
 
 class QPOutcome(NamedTuple):
@@ -788,6 +811,12 @@ def outcome_from(z: np.ndarray, horizon: int, iterations: int) -> QPOutcome:
 
 
 FAILED_SLACKS = (math.nan, math.nan, math.nan)
+
+
+def max_abs_difference(a: np.ndarray, b: np.ndarray) -> float:
+    """max_k |a_k − b_k| (NaN if either holds a NaN), in three NumPy calls on one temporary."""
+    difference = np.subtract(a, b)
+    return float(np.maximum.reduce(np.abs(difference, out=difference)))
 
 
 def all_finite(values: np.ndarray | None) -> bool:
