@@ -17,10 +17,11 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .model import A_, BRAKE_SLACK, DV_, E_, GAP_SLACK, N_SLACKS, N_STATES, STAND_SLACK, V_, QPOutcome, outcome_from
+from .condensed import BRAKE_SLACK, GAP_SLACK, N_SLACKS, STAND_SLACK, QPOutcome, outcome_from
+from .model import A_, DV_, E_, N_STATES, V_
 
 if TYPE_CHECKING:
-    from .model import CondensedQP
+    from .condensed import CondensedQP
 
 
 class CasadiSolver:

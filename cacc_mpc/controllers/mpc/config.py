@@ -11,8 +11,9 @@ from ..base import ControllerContext, register
 from ..lead_estimator import DEFAULT_JERK_PSD_M2PS5
 from ..prediction import EXTRAPOLATIONS
 from ..settings import CruiseSettings, SpacingSettings, V2VSettings
+from .condensed import CondensedQP, Weights
 from .connected import credit_rate_mps2, lag_credit_m
-from .model import CondensedQP, Weights, stopping_distance_m
+from .model import stopping_distance_m
 
 if TYPE_CHECKING:
     from collections.abc import Callable

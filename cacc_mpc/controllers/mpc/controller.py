@@ -131,6 +131,7 @@ from ..base import Command, ControllerContext, Mode, Observation, SolverStatus, 
 from ..degraded import RADAR_HELD, RADAR_MEASURED, TARGET_LOST_COAST_S, RadarHold
 from ..lead_estimator import LeadEstimator
 from ..prediction import Plan, message_is_fresh, preview_accel_mps2, stop_at_standstill
+from .condensed import FAILED_SLACKS, CondensedQP, QPOutcome, StepData, all_finite, max_abs_difference
 from .config import MPCConfig, build_qp, connected_config, model_lag_max_of, model_lag_of, planning_config
 from .config import weights_of as weights_of  # re-exported: it moved to the config with build_qp
 from .connected import (
@@ -141,16 +142,7 @@ from .connected import (
     message_disagrees,
 )
 from .linear import LinearMPCLaw, law_of
-from .model import (
-    FAILED_SLACKS,
-    CondensedQP,
-    QPOutcome,
-    StepData,
-    all_finite,
-    max_abs_difference,
-    sight_speed_mps,
-    stopping_distance_m,
-)
+from .model import sight_speed_mps, stopping_distance_m
 from .solvers import QPSolver, make_solver
 
 EMERGENCY_SLACK_M = 0.01
@@ -546,7 +538,9 @@ class MPCController:
         self._cap_accel_lag = (accel, tau)
         age = max(t - msg.send_time_s, 0.0)
         decay = math.exp(-age / tau)
-        now = float(lag_credit_scalar_m(pred_speed_mps, max(accel + pred_brake_mps2, 0.0) * decay, tau, pred_brake_mps2))
+        now = float(
+            lag_credit_scalar_m(pred_speed_mps, max(accel + pred_brake_mps2, 0.0) * decay, tau, pred_brake_mps2)
+        )
         rates = np.empty_like(preview)  # c_k from a_p at x_1 … x_N: max(a_p + b_p, 0) e^{−δ/τ}
         rates[:-1], rates[-1] = preview[1:], preview[-1]
         rates += pred_brake_mps2
@@ -731,7 +725,9 @@ class MPCController:
             radar_only_gap = c.equilibrium_gap_m(v, self.lag_s, predecessor_declares_lag=False)
             starting = starting and r < radar_only_gap - START_GAP_TOLERANCE_M
             self._start_assumes_credit = starting
-            self._credit_in_force_m = float(lag_credit_scalar_m(v + rdot, b_p, self.model_lag_s, b_p)) if starting else 0.0
+            self._credit_in_force_m = (
+                float(lag_credit_scalar_m(v + rdot, b_p, self.model_lag_s, b_p)) if starting else 0.0
+            )
             self._cap_accel_lag = (0.0, self.model_lag_s) if starting else None
         # the credit in force falls at most at the release rate (withdrawn: at once), and never
         # above the newest message's credit at age 0: the predecessor's braking spends it at once
@@ -792,7 +788,11 @@ class MPCController:
         exposure = max(0.0, credit.bonus_m - margin)  # the honest margin is margin − bonus: its shortfall
         # the braking ahead: the trusted preview's lowest sample, else what the radar measures now
         trusted = ahead.trusted
-        preview_min = float(np.minimum.reduce(preview)) if trusted else (min(pred_accel, 0.0) if math.isfinite(pred_accel) else 0.0)
+        preview_min = (
+            float(np.minimum.reduce(preview))
+            if trusted
+            else (min(pred_accel, 0.0) if math.isfinite(pred_accel) else 0.0)
+        )
         closing_decel = min(preview_min, 0.0) - (rdot * rdot if rdot < 0.0 else 0.0) / (
             2.0 * max(r - c.standstill_gap_m, 0.1)
         )
@@ -879,7 +879,7 @@ class MPCController:
         plan_points = None
         if all_finite(outcome.inputs):
             plan_points = qp.plan_points_mps(data.state, outcome.inputs)
-            if max_abs_difference(plan_points, data.linear_points_mps) > qp.speed_band_mps:
+            if max_abs_difference(plan_points, data.points(qp.horizon)) > qp.speed_band_mps:
                 self.n_resolves += 1
                 again = data._replace(linear_speed_mps=float(plan_points[0]), linear_points_mps=plan_points)
                 self.n_matrix_builds += qp.update(again)
@@ -949,7 +949,9 @@ class MPCController:
             # full braking as the model sees it (−μ̂ g, or the authority): the authority itself,
             # which the tyres limit (the plant, ABS); the next step's jerk rows start from a_e
             u = min(u, c.emergency_accel_min_mps2)
-        inputs[0] = u  # the broadcast plan starts with the command applied, in every mode (a new array in both branches)
+        inputs[0] = (
+            u  # the broadcast plan starts with the command applied, in every mode (a new array in both branches)
+        )
         if status is SolverStatus.OPTIMAL:
             self._plan_inputs = inputs
         return u, inputs, mode, status, slack, (float(slacks[0]), float(slacks[1]), float(slacks[2]))

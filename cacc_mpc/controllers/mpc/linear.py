@@ -42,8 +42,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from ...freqresp import peak_gain_of
+from .condensed import CondensedQP
 from .config import MPCConfig, build_qp
-from .model import A_, DV_, E_, CondensedQP, continuous_model
+from .model import A_, DV_, E_, continuous_model
 
 _REDUCED = [E_, DV_, A_]
 

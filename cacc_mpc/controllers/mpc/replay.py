@@ -15,9 +15,9 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from .condensed import CondensedQP, StepData
 from .config import MPCConfig
 from .controller import build_qp
-from .model import CondensedQP, StepData
 from .solvers import QPSolver, make_solver
 
 

@@ -37,10 +37,10 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ...errors import ConfigError
-from .model import INF, QPOutcome, QPSolver, outcome_from
+from .condensed import INF, QPOutcome, QPSolver, outcome_from
 
 if TYPE_CHECKING:
-    from .model import CondensedQP
+    from .condensed import CondensedQP
 
 DAQP_INF = INF
 """DAQP (and OSQP) treat bounds beyond ±1e30 as absent; the QP stores absent bounds so."""
