@@ -318,8 +318,6 @@ class CondensedQP:
         check[n : 2 * n] = self.constraints[n : 2 * n, :n] @ k_map - vec[n : 2 * n]
         check[2 * n : 3 * n] = self.constraints[3 * n :, :n] @ k_map - vec[3 * n : 4 * n]
         self._check_map = check
-        self._jerk_residual = np.empty(n)
-        """u*_k − u*_{k−1} (u*_{−1} = u_{−1}) of the current check [m/s²]."""
         self._brake_check = np.zeros((n, size))
         # one buffer (lower | linear | v_p/√(2b_p)) whose varying part (the soft rows' lower
         # bounds, f_U, f_ε, the scaled speeds) is contiguous: the fill is one product into it
@@ -565,7 +563,10 @@ class CondensedQP:
         with u*_{−1} = u_{−1}. Only where the tangent alone fails is the exact term
         max(v_p,k, 0)²/(2 b_p) computed, v_p,k = v + Δv + T_s Σ_{j≤k} a_p,j a cumulative sum."""
         n, p = self.horizon, self._p
-        r = self._check_map @ p
+        extended = np.empty(4 * n + 1)  # (u_{−1}, C p): the jerk rows difference it
+        extended[0] = p[-2]
+        r = extended[1:]
+        np.dot(self._check_map, p, out=r)
         inputs, brake = r[:n], r[3 * n :]
         age = self._age_margin
         if age is not None:
@@ -573,23 +574,21 @@ class CondensedQP:
         if self._gap_shift != 0.0:
             gap = r[n : 2 * n]
             gap += self._gap_shift
-        jerk = self._jerk_residual
-        jerk[0] = inputs[0] - p[-2]
-        np.subtract(inputs[1:], inputs[:-1], out=jerk[1:])
+        jerk = np.subtract(inputs, extended[:n])  # u*_k − u*_{k−1}
         tol = -FEASIBILITY_TOL
         (accel_lo, accel_hi), (jerk_lo, jerk_hi) = self._accel, self._jerk_step  # type: ignore[misc]
         lowest, highest = np.minimum.reduce, np.maximum.reduce  # ndarray.min and .max without their wrapper
-        hard_ok = (
+        if not (
             lowest(inputs) - accel_lo >= tol
             and accel_hi - highest(inputs) >= tol
             and lowest(jerk) - jerk_lo >= tol
             and jerk_hi - highest(jerk) >= tol
-            and lowest(r[n : 3 * n]) >= tol
-        )
-        if not hard_ok:
+        ):
             return None
-        if lowest(brake) >= tol:
+        if lowest(r[n:]) >= tol:  # the gap, standstill and braking rows (tangent) at once
             return inputs
+        if lowest(r[n : 3 * n]) < tol:
+            return None
         state = p[self.p_state]  # the braking rows with their exact v_p² term
         speeds = state[DV_] + state[V_] + self.step_s * np.cumsum(p[self.p_preview])
         np.maximum(speeds, 0.0, out=speeds)
