@@ -21,6 +21,8 @@ from cacc_mpc.controllers.mpc.config import (
 from cacc_mpc.controllers.mpc.connected import (
     credit_rate_mps2,
     lag_credit_m,
+    lag_credit_rows_m,
+    lag_credit_scalar_m,
     message_disagrees,
     worst_case_min_gap_m,
 )
@@ -101,6 +103,22 @@ def test_lag_credit_at_full_rate_is_the_lags_delay():
     # c = b_p (a cruising predecessor, a fresh message): C = v τ − ½ b τ² = 25·0.5 − ½·9.81·0.25
     assert lag_credit_m(25.0, 9.81, 0.5, 9.81) == pytest.approx(12.5 - 1.22625)
     assert lag_credit_m(0.5, 9.81, 0.5, 9.81) == 0.0  # never below the lag-free stop
+
+
+def test_fast_lag_credits_are_bit_identical_to_lag_credit_m():
+    # the controller's float and in-place forms compute the same operations in the same order
+    rng = np.random.default_rng(3)
+    speeds = rng.uniform(-5.0, 40.0, 2000)
+    rates = rng.uniform(0.0, 10.0, 2000) * (rng.random(2000) < 0.9)
+    for lag, brake in ((0.5, 9.81), (0.23, 3.7), (1.1, 5.0)):
+        expected = lag_credit_m(speeds, rates, lag, brake)
+        kept = rates.copy()
+        assert np.array_equal(lag_credit_rows_m(np.maximum(speeds, 0.0), rates, lag, brake), expected)
+        assert np.array_equal(rates, kept)  # the rates are left as they were
+        scalar = [lag_credit_scalar_m(float(v), float(c), lag, brake) for v, c in zip(speeds, rates, strict=True)]
+        floats = [float(lag_credit_m(float(v), float(c), lag, brake)) for v, c in zip(speeds, rates, strict=True)]
+        assert scalar == floats
+    assert math.isnan(lag_credit_scalar_m(math.nan, 1.0, 0.5, 9.81))
 
 
 def test_credit_shrinks_continuously_with_the_messages_age():

@@ -1,9 +1,9 @@
 """Model predictive CACC: μ-dependent acceleration and jerk limits, delayed V2V previews.
 
 :class:`MPCConfig` (registered as ``"mpc"``) describes it; ``config.build(context)`` gives
-an :class:`MPCController` with the protocol's ``step``. The QP is built once per run
-(:mod:`.model`), solved by DAQP, OSQP, any qpsolvers backend or the CasADi formulation
-(:mod:`.solvers`).
+an :class:`MPCController` with the protocol's ``step``. The QP (:mod:`.condensed`) on the
+prediction model (:mod:`.model`) is built once per run, solved by DAQP, OSQP, any qpsolvers
+backend or the CasADi formulation (:mod:`.solvers`).
 """
 
 from .config import MPCConfig, implement_with

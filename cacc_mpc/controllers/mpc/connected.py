@@ -2,7 +2,7 @@
 
 Each broadcast declares the sender's braking limit b_p on this road (the hardest deceleration
 it may command) and the lag τ_p through which its deceleration builds up
-(:class:`~cacc_mpc.channel.V2VMessage`). The braking rows (:mod:`.model`) compare the
+(:class:`~cacc_mpc.channel.V2VMessage`). The braking rows (:mod:`.condensed`) compare the
 predecessor's **fastest possible stop** with the ego's **slowest** one.
 
 **The predecessor's fastest stop.** A first-order lag ȧ = (u − a)/τ_p with commands u ≥ −b_p

@@ -64,7 +64,7 @@ the step's diagnostics a :class:`MPCDiagnostics`:
    the radar-only one; a switch between the two moves the reference at the same rate. In an
    emergency behind a credited message the preview is the predecessor's broadcast braking
    held while it lasts, and a brake harder than it is released at the emergency jerk.
-4. **QP**: the step's :class:`~.model.StepData` (state, preview, u_{−1}, input and jerk
+4. **QP**: the step's :class:`~.condensed.StepData` (state, preview, u_{−1}, input and jerk
    bounds, the braking rows' operating point: linearisation points w̄_k, b_e = |a_e|,
    b_p = max(μ̂ g, b_e, the declared limit, the braking a trusted message broadcasts or the
    radar measures with confidence, the latter no more than the ego's authority), dead time
@@ -594,7 +594,7 @@ class MPCController:
     def _dead_time_s(self, accel_max_mps2: float, brake_decel_mps2: float) -> float:
         """t_d of the braking rows' matrix (``MPCConfig.reaction_time_s``) [s]: the fixed part
         and half the ramp to the emergency limit; the message age is added per step on the
-        rows' right-hand side (:meth:`~.model.CondensedQP.age_margin_m`)."""
+        rows' right-hand side (:meth:`~.condensed.CondensedQP.age_margin_m`)."""
         c = self.config
         ramp_s = c.brake_rise_time_s * (1.0 + max(accel_max_mps2, 0.0) / brake_decel_mps2)
         return c.reaction_time_s + 0.5 * ramp_s

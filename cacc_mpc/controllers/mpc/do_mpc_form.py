@@ -3,7 +3,7 @@ model predictive control", Control Engineering Practice 2023), for the solve-tim
 
 The same discrete model (states e, Δv, v, a and the previous command; input a_des; the
 previewed predecessor acceleration as a time-varying parameter), the same cost and rows as
-:class:`~.model.CondensedQP`: the stage cost on x_1 … x_{N−1} (do-mpc's stage k weighs x_k;
+:class:`~.condensed.CondensedQP`: the stage cost on x_1 … x_{N−1} (do-mpc's stage k weighs x_k;
 x_0's term is a constant), the terminal cost ξ_Nᵀ P ξ_N on ξ_N = [e_N, Δv_N, a_N, u_{N−1}]
 (u_{N−1} is the state ``u_prev`` at N), the input and jerk bounds on time-varying parameters
 (μ̂ and the emergency flag change them), and the gap, braking and standstill rows on the

@@ -54,7 +54,7 @@ class StepRecord(NamedTuple):
     pred_credit_m: np.ndarray | None = None
     """The connected credit C_k of the braking rows [m] (None: none)."""
     reference_shift_m: float = 0.0
-    """The step's reference shift s [m] (:attr:`~.model.StepData.reference_shift_m`)."""
+    """The step's reference shift s [m] (:attr:`~.condensed.StepData.reference_shift_m`)."""
     reference_offset: bool | None = None
     """Whether the QP measured e from the planning standstill gap d_q (None: the config's
     ``keep_safe_gap``; the connected QP measures it from d_min)."""
@@ -62,7 +62,7 @@ class StepRecord(NamedTuple):
     """δ of the braking rows' dead time [s] (with ``message_age_margin``)."""
 
     def step_data(self, fresh: bool = False) -> StepData:
-        """The :class:`~.model.StepData` the run's QP had at this step (``fresh``: on copies
+        """The :class:`~.condensed.StepData` the run's QP had at this step (``fresh``: on copies
         of the state and the preview, newly made as a controller makes them each step)."""
         return StepData(
             self.state.copy() if fresh else self.state,

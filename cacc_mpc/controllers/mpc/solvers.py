@@ -1,8 +1,8 @@
 """QP solvers of the MPC behind one small interface, chosen by name.
 
 Every solver is built once per controller (per vehicle and run) and then called once per
-step with the :class:`~cacc_mpc.controllers.mpc.model.CondensedQP` updated with that step's
-:class:`~cacc_mpc.controllers.mpc.model.StepData` (``qp.step``, read by name);
+step with the :class:`~cacc_mpc.controllers.mpc.condensed.CondensedQP` updated with that step's
+:class:`~cacc_mpc.controllers.mpc.condensed.StepData` (``qp.step``, read by name);
 ``matrices_changed`` says that the constraint matrix was rebuilt (μ̂ changed or the speed
 left the linearisation band). Each returns a :class:`QPOutcome`: the N planned inputs (None
 when the solver failed), the slack, the iteration count.
@@ -24,8 +24,8 @@ when the solver failed), the slack, the iteration count.
   converted each call, as a user of qpsolvers would write it).
 - ``backend="casadi"``: :mod:`.casadi_form`.
 
-The interface every formulation implements (:class:`~.model.QPSolver`, returning a
-:class:`~.model.QPOutcome`; both re-exported here) lives in :mod:`.model`, below the
+The interface every formulation implements (:class:`~.condensed.QPSolver`, returning a
+:class:`~.condensed.QPOutcome`; both re-exported here) lives in :mod:`.condensed`, below the
 formulations, and this module, which picks one by name (:func:`make_solver`), above them, so
 the dependency runs one way.
 """
@@ -102,8 +102,8 @@ class UnconstrainedCheck:
     """The unconstrained minimiser when it satisfies every row, else ``inner``'s solution.
 
     Exact: the minimiser (U*, ε = 0) without constraints, if feasible, is the QP's unique
-    solution (H ≻ 0), checked within :data:`~.model.FEASIBILITY_TOL`
-    (:meth:`~.model.CondensedQP.unconstrained_inputs`). ``skipped`` counts the steps that
+    solution (H ≻ 0), checked within :data:`~.condensed.FEASIBILITY_TOL`
+    (:meth:`~.condensed.CondensedQP.unconstrained_inputs`). ``skipped`` counts the steps that
     needed no solver call.
     """
 

@@ -72,7 +72,7 @@ POLISH_SUCCESS = 1
 
 def braking_rhs_m(qp: CondensedQP, step: StepData) -> np.ndarray:
     """rhs_k of braking row k, e_k + c_v,k v_k + c_a,k a_k + ε_brake ≥ rhs_k, for the operating
-    point in force [m] (:meth:`~.model.CondensedQP.brake_rhs`: ½ b_e τ² + (β² − w̄_k²)/(2 b_e)
+    point in force [m] (:meth:`~.condensed.CondensedQP.brake_rhs`: ½ b_e τ² + (β² − w̄_k²)/(2 b_e)
     − v_p,k²/(2 b_p) − (d_q − d_min), plus the message age's margin)."""
     return qp.brake_rhs(step)
 
