@@ -2,7 +2,7 @@
 
 Each broadcast declares the sender's braking limit b_p on this road (the hardest deceleration
 it may command) and the lag τ_p through which its deceleration builds up
-(:class:`~cacc_mpc.channel.V2VMessage`). The braking rows (:mod:`.model`) compare the
+(:class:`~cacc_mpc.channel.V2VMessage`). The braking rows (:mod:`.condensed`) compare the
 predecessor's **fastest possible stop** with the ego's **slowest** one.
 
 **The predecessor's fastest stop.** A first-order lag ȧ = (u − a)/τ_p with commands u ≥ −b_p
@@ -112,6 +112,35 @@ def lag_credit_m(
     c, tau, b = rate_mps2, lag_s, pred_brake_mps2
     vp = np.maximum(pred_speed_mps, 0.0)
     return np.maximum(c * tau * vp / b + (c * tau) ** 2 / (2.0 * b) - c * tau * tau, 0.0)
+
+
+def lag_credit_scalar_m(pred_speed_mps: float, rate_mps2: float, lag_s: float, pred_brake_mps2: float) -> float:
+    """:func:`lag_credit_m` of one speed and one rate in float arithmetic [m]: the same
+    operations in the same order, C = max((c τ) v_p/b_p + (c τ)²/(2 b_p) − (c τ) τ, 0) with
+    v_p = max(v_p, 0) (a NaN stays NaN, as in NumPy), without NumPy's per-call cost. (c τ)²
+    is Python's ``** 2`` (the C library's pow), as :func:`lag_credit_m` computes it for a
+    float rate: pow and c τ·c τ differ in the last bit now and then."""
+    c_tau, b = rate_mps2 * lag_s, pred_brake_mps2
+    vp = max(pred_speed_mps, 0.0)
+    return max(c_tau * vp / b + c_tau**2 / (2.0 * b) - c_tau * lag_s, 0.0)
+
+
+def lag_credit_rows_m(
+    pred_speeds_mps: np.ndarray, rates_mps2: np.ndarray, lag_s: float, pred_brake_mps2: float
+) -> np.ndarray:
+    """:func:`lag_credit_m` of arrays of speeds v_p,k ≥ 0 (already clipped at 0) and rates
+    c_k, in fewer NumPy calls: the same operations in the same order,
+    C_k = max(((c τ) v_p/b_p + (c τ)²/(2 b_p)) − (c τ) τ, 0) with c τ computed once, in
+    place (``rates_mps2`` is left as it was)."""
+    c_tau = rates_mps2 * lag_s
+    credit = c_tau * pred_speeds_mps
+    credit /= pred_brake_mps2
+    square = np.multiply(c_tau, c_tau)
+    square /= 2.0 * pred_brake_mps2
+    credit += square
+    c_tau *= lag_s
+    credit -= c_tau
+    return np.maximum(credit, 0.0, out=credit)
 
 
 def message_disagrees(

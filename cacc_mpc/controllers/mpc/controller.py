@@ -64,7 +64,7 @@ the step's diagnostics a :class:`MPCDiagnostics`:
    the radar-only one; a switch between the two moves the reference at the same rate. In an
    emergency behind a credited message the preview is the predecessor's broadcast braking
    held while it lasts, and a brake harder than it is released at the emergency jerk.
-4. **QP**: the step's :class:`~.model.StepData` (state, preview, u_{−1}, input and jerk
+4. **QP**: the step's :class:`~.condensed.StepData` (state, preview, u_{−1}, input and jerk
    bounds, the braking rows' operating point: linearisation points w̄_k, b_e = |a_e|,
    b_p = max(μ̂ g, b_e, the declared limit, the braking a trusted message broadcasts or the
    radar measures with confidence, the latter no more than the ego's authority), dead time
@@ -131,11 +131,18 @@ from ..base import Command, ControllerContext, Mode, Observation, SolverStatus, 
 from ..degraded import RADAR_HELD, RADAR_MEASURED, TARGET_LOST_COAST_S, RadarHold
 from ..lead_estimator import LeadEstimator
 from ..prediction import Plan, message_is_fresh, preview_accel_mps2, stop_at_standstill
+from .condensed import FAILED_SLACKS, CondensedQP, QPOutcome, StepData, all_finite, max_abs_difference
 from .config import MPCConfig, build_qp, connected_config, model_lag_max_of, model_lag_of, planning_config
 from .config import weights_of as weights_of  # re-exported: it moved to the config with build_qp
-from .connected import declared_brake_mps2, declared_lag_s, lag_credit_m, message_disagrees
+from .connected import (
+    declared_brake_mps2,
+    declared_lag_s,
+    lag_credit_rows_m,
+    lag_credit_scalar_m,
+    message_disagrees,
+)
 from .linear import LinearMPCLaw, law_of
-from .model import FAILED_SLACKS, CondensedQP, QPOutcome, StepData, sight_speed_mps, stopping_distance_m
+from .model import sight_speed_mps, stopping_distance_m
 from .solvers import QPSolver, make_solver
 
 EMERGENCY_SLACK_M = 0.01
@@ -458,6 +465,8 @@ class MPCController:
         self.last_slack_m = math.nan
         """max(ε_gap, ε_brake) of the last solve [m]: a plan that could not keep d_min or the gap
         a stop needs marks an emergency (the wider jerk bound then lets the brake catch up)."""
+        self._limits_of_mu: tuple[float, _Limits] | None = None
+        """(μ̂, its limits) of the last step."""
         c = self.config
         self._radar_hold = RadarHold(
             c.radar_hold_s, TARGET_LOST_COAST_S, c.max_message_age_s, hold_predecessor_speed=True
@@ -529,13 +538,19 @@ class MPCController:
         self._cap_accel_lag = (accel, tau)
         age = max(t - msg.send_time_s, 0.0)
         decay = math.exp(-age / tau)
-        now = float(lag_credit_m(pred_speed_mps, max(accel + pred_brake_mps2, 0.0) * decay, tau, pred_brake_mps2))
-        ahead = np.empty_like(preview)  # a_p at x_1 … x_N
-        ahead[:-1], ahead[-1] = preview[1:], preview[-1]
-        rates = np.maximum(ahead + pred_brake_mps2, 0.0) * decay
-        speeds = np.maximum(pred_speed_mps + self.sample_period_s * np.cumsum(preview), 0.0)
-        rows = lag_credit_m(speeds, rates, tau, pred_brake_mps2)
-        return now, np.asarray(rows, dtype=float), tau, False
+        now = float(
+            lag_credit_scalar_m(pred_speed_mps, max(accel + pred_brake_mps2, 0.0) * decay, tau, pred_brake_mps2)
+        )
+        rates = np.empty_like(preview)  # c_k from a_p at x_1 … x_N: max(a_p + b_p, 0) e^{−δ/τ}
+        rates[:-1], rates[-1] = preview[1:], preview[-1]
+        rates += pred_brake_mps2
+        np.maximum(rates, 0.0, out=rates)
+        rates *= decay
+        speeds = np.add.accumulate(preview)  # v_p,k = max(v_p + T_s Σ_{j≤k} a_p,j, 0)
+        speeds *= self.sample_period_s
+        speeds += pred_speed_mps
+        np.maximum(speeds, 0.0, out=speeds)
+        return now, lag_credit_rows_m(speeds, rates, tau, pred_brake_mps2), tau, False
 
     def _preview(self, observation: Observation) -> tuple[np.ndarray, bool, float]:
         """(preview, V2V in use, age of the predecessor's message [s], 0 without one).
@@ -579,7 +594,7 @@ class MPCController:
     def _dead_time_s(self, accel_max_mps2: float, brake_decel_mps2: float) -> float:
         """t_d of the braking rows' matrix (``MPCConfig.reaction_time_s``) [s]: the fixed part
         and half the ramp to the emergency limit; the message age is added per step on the
-        rows' right-hand side (:meth:`~.model.CondensedQP.age_margin_m`)."""
+        rows' right-hand side (:meth:`~.condensed.CondensedQP.age_margin_m`)."""
         c = self.config
         ramp_s = c.brake_rise_time_s * (1.0 + max(accel_max_mps2, 0.0) / brake_decel_mps2)
         return c.reaction_time_s + 0.5 * ramp_s
@@ -592,9 +607,10 @@ class MPCController:
             w0 = state[2] + (dead_time_s + self.brake_lag_s) * state[3]
             shifted = np.full(qp.horizon, w0)
         else:
-            shifted = np.concatenate([plan[1:], plan[-1:]])
+            shifted = np.empty(qp.horizon)
+            shifted[:-1], shifted[-1] = plan[1:], plan[-1]
         in_force = qp.linear_points_mps
-        if dead_time_s == qp.dead_time_s and np.abs(shifted - in_force).max() <= qp.speed_band_mps:
+        if dead_time_s == qp.dead_time_s and max_abs_difference(shifted, in_force) <= qp.speed_band_mps:
             return in_force
         return shifted
 
@@ -602,9 +618,8 @@ class MPCController:
         """One sample instant, in the stages of the module docstring: sense, preview, the
         braking ahead and the credit, emergency, QP data, solve, fallback and command, plan."""
         c = self.config
-        mu = observation.mu_estimate
-        a_lo, a_hi = accel_limits_mps2(c, mu)
-        limits = _Limits(a_lo, a_hi, emergency_accel_min_mps2(c, mu), -mu * GRAVITY_MPS2)
+        limits = self._limits(observation.mu_estimate)
+        a_lo, a_hi = limits.accel_min_mps2, limits.accel_max_mps2
         u_applied = self.previous_cmd_mps2 if self._started else clip(observation.accel_mps2, a_lo, a_hi)
         first_step, self._started = not self._started, True
         speed_cmd = c.speed_gain_1ps * (observation.set_speed_mps - observation.speed_mps)
@@ -642,6 +657,17 @@ class MPCController:
             jerk_max_mps3=data.jerk_bounds_mps3[1],
         )
         return Command(u, mode, status, solve_end - solve_start, outcome.iterations, plan, diagnostics)
+
+    def _limits(self, mu: float) -> _Limits:
+        """The step's :class:`_Limits` for the grip estimate μ̂ (kept while μ̂ stays the same)."""
+        cached = self._limits_of_mu
+        if cached is not None and cached[0] == mu:
+            return cached[1]
+        c = self.config
+        a_lo, a_hi = accel_limits_mps2(c, mu)
+        limits = _Limits(a_lo, a_hi, emergency_accel_min_mps2(c, mu), -mu * GRAVITY_MPS2)
+        self._limits_of_mu = (mu, limits)
+        return limits
 
     def _sense(self, observation: Observation) -> _Sensed | None:
         """Stage *sense*: the radar's range and range rate through the radar hold (None: no
@@ -699,7 +725,9 @@ class MPCController:
             radar_only_gap = c.equilibrium_gap_m(v, self.lag_s, predecessor_declares_lag=False)
             starting = starting and r < radar_only_gap - START_GAP_TOLERANCE_M
             self._start_assumes_credit = starting
-            self._credit_in_force_m = float(lag_credit_m(v + rdot, b_p, self.model_lag_s, b_p)) if starting else 0.0
+            self._credit_in_force_m = (
+                float(lag_credit_scalar_m(v + rdot, b_p, self.model_lag_s, b_p)) if starting else 0.0
+            )
             self._cap_accel_lag = (0.0, self.model_lag_s) if starting else None
         # the credit in force falls at most at the release rate (withdrawn: at once), and never
         # above the newest message's credit at age 0: the predecessor's braking spends it at once
@@ -707,7 +735,7 @@ class MPCController:
         cap = 0.0
         if self._cap_accel_lag is not None:
             cap_accel, cap_lag = self._cap_accel_lag
-            cap = float(lag_credit_m(v + rdot, max(cap_accel + b_p, 0.0), cap_lag, b_p))
+            cap = float(lag_credit_scalar_m(v + rdot, max(cap_accel + b_p, 0.0), cap_lag, b_p))
         released = min(self._credit_in_force_m - c.credit_release_rate_mps * c.sample_period_s, cap)
         force = 0.0 if ahead.withdrawn else max(ahead.credit_now_m, released)
         self._credit_in_force_m = force
@@ -760,7 +788,11 @@ class MPCController:
         exposure = max(0.0, credit.bonus_m - margin)  # the honest margin is margin − bonus: its shortfall
         # the braking ahead: the trusted preview's lowest sample, else what the radar measures now
         trusted = ahead.trusted
-        preview_min = float(preview.min()) if trusted else (min(pred_accel, 0.0) if math.isfinite(pred_accel) else 0.0)
+        preview_min = (
+            float(np.minimum.reduce(preview))
+            if trusted
+            else (min(pred_accel, 0.0) if math.isfinite(pred_accel) else 0.0)
+        )
         closing_decel = min(preview_min, 0.0) - (rdot * rdot if rdot < 0.0 else 0.0) / (
             2.0 * max(r - c.standstill_gap_m, 0.1)
         )
@@ -845,14 +877,14 @@ class MPCController:
         self.n_matrix_builds += rebuilt
         outcome = solver.solve(qp, rebuilt)
         plan_points = None
-        if outcome.inputs is not None and np.isfinite(outcome.inputs).all():
+        if all_finite(outcome.inputs):
             plan_points = qp.plan_points_mps(data.state, outcome.inputs)
-            if np.abs(plan_points - data.linear_points_mps).max() > qp.speed_band_mps:
+            if max_abs_difference(plan_points, data.points(qp.horizon)) > qp.speed_band_mps:
                 self.n_resolves += 1
                 again = data._replace(linear_speed_mps=float(plan_points[0]), linear_points_mps=plan_points)
                 self.n_matrix_builds += qp.update(again)
                 outcome = solver.solve(qp, True)
-                if outcome.inputs is not None and np.isfinite(outcome.inputs).all():
+                if all_finite(outcome.inputs):
                     plan_points = qp.plan_points_mps(data.state, outcome.inputs)
         self.n_solves += 1
         self.n_unconstrained += outcome.unconstrained
@@ -881,9 +913,10 @@ class MPCController:
         mode = Mode.MPC if ahead.trusted and not sensed.held else Mode.SPACING_DEGRADED
         status = SolverStatus.OPTIMAL
         failed = self._solver_fault  # an injected failure (cacc_mpc.faults.SolverFault): inject_solver_fault
-        if outcome.inputs is not None and not failed and np.isfinite(outcome.inputs).all():
+        if not failed and all_finite(outcome.inputs):
             self.last_inputs, self.last_slack_m = outcome.inputs, outcome.slack_m
-            inputs = np.clip(outcome.inputs, lo, hi)
+            inputs = np.maximum(outcome.inputs, lo)  # clipped to [lo, hi] in a new array
+            np.minimum(inputs, hi, out=inputs)
             if outcome.slack_m > EMERGENCY_SLACK_M:
                 # no plan keeps the gap a stop needs: the stop itself, as fast as the jerk allows
                 # (the penalty of the slack is finite, the stop's need is not)
@@ -916,8 +949,9 @@ class MPCController:
             # full braking as the model sees it (−μ̂ g, or the authority): the authority itself,
             # which the tyres limit (the plant, ABS); the next step's jerk rows start from a_e
             u = min(u, c.emergency_accel_min_mps2)
-        inputs = inputs.copy()
-        inputs[0] = u  # the broadcast plan starts with the command applied, in every mode
+        inputs[0] = (
+            u  # the broadcast plan starts with the command applied, in every mode (a new array in both branches)
+        )
         if status is SolverStatus.OPTIMAL:
             self._plan_inputs = inputs
         return u, inputs, mode, status, slack, (float(slacks[0]), float(slacks[1]), float(slacks[2]))
