@@ -131,8 +131,15 @@ def closing_speed_mps(result: Result) -> np.ndarray:
 def ttc_s(result: Result) -> np.ndarray:
     """TTC = gap/(v_r − v_f) [s] while closing, +inf otherwise, vehicle × step (NaN for the
     leader and after a collision; ≤ 0 at a collision sample)."""
-    closing = closing_speed_mps(result)
-    gap = result.gap_m
+    return ttc_of_s(result.gap_m, closing_speed_mps(result))
+
+
+def ttc_of_s(gap_m: np.ndarray, closing_mps: np.ndarray) -> np.ndarray:
+    """TTC = gap/closing speed [s] where closing (> 0), +inf otherwise, NaN where either is
+    NaN (arrays of any shape, broadcast): :func:`ttc_s` on arrays that are not a result's
+    (the SUMO drivers of a co-simulation)."""
+    closing = np.asarray(closing_mps, dtype=float)
+    gap = np.asarray(gap_m, dtype=float)
     with np.errstate(divide="ignore", invalid="ignore"):
         ttc = np.where(closing > 0.0, gap / closing, np.inf)
     return np.where(np.isnan(gap) | np.isnan(closing), np.nan, ttc)

@@ -53,6 +53,10 @@ class Stream(IntEnum):
     """Range-rate noise of the radar of (vehicle): one normal per plant step."""
     RADAR_DROPOUT = 6
     """Dropouts of the radar of (vehicle): one uniform per plant step."""
+    SUMO_SEED = 7
+    """SUMO's own ``--seed`` in a co-simulation (no identity): one integer
+    (:func:`cacc_mpc.cosim.loop.draw_sumo_seed`); SUMO draws its drivers' imperfection, speed factors
+    and flow departures from it."""
 
 
 class RandomStreams:

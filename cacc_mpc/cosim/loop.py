@@ -38,7 +38,7 @@ import math
 import shutil
 import tempfile
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TextIO
@@ -51,7 +51,7 @@ from ..leader import leader_trajectory
 from ..result import Result
 from ..scenario import Scenario, initial_positions_m
 from ..simulation import _Run, run_loop
-from ..streams import RandomStreams
+from ..streams import RandomStreams, Stream
 from .backend import close, first_line, load_libsumo, start
 from .network import Network, OnRamp, RingRoad, StraightRoad, build_network
 from .traffic import HumanTraffic, traffic_xml
@@ -90,8 +90,25 @@ class CosimResult:
     """Where SUMO's files are (None: a temporary folder, removed)."""
 
 
-def _sumo_id(i: int) -> str:
+SUMO_SEED_BOUND = 2**31 - 1
+"""SUMO's ``--seed`` is a non-negative C int: drawn below this bound."""
+
+
+def sumo_id(i: int) -> str:
+    """SUMO's id of row ``i`` of the platoon (0: the leader)."""
     return f"p{i}"
+
+
+def placed_id(j: int) -> str:
+    """SUMO's id of the ``j``-th human driver placed in the platoon's lane (``placed_humans``)."""
+    return f"s{j}"
+
+
+def draw_sumo_seed(seed: int) -> int:
+    """SUMO's ``--seed`` of a run of seed ``seed``: one draw of our stream
+    :attr:`~cacc_mpc.streams.Stream.SUMO_SEED` (so SUMO's traffic is as reproducible as our
+    channel and radar, and independent of them)."""
+    return int(RandomStreams(seed).generator(Stream.SUMO_SEED).integers(SUMO_SEED_BOUND))
 
 
 class _CoRun(_Run):
@@ -163,7 +180,7 @@ class _Session:
         self.path = path
         self.offset_m = offset_m
         self.n = n
-        self.ids = [_sumo_id(i) for i in range(n)]
+        self.ids = [sumo_id(i) for i in range(n)]
         self.lookahead_m = lookahead_m
         self.step_hook: Callable[[Any], None] | None = None
         self.cpu_s = 0.0
@@ -244,7 +261,11 @@ class _Session:
 
 
 def _routes_xml(
-    scenario: Scenario, network: StraightRoad | OnRamp, offset_m: float, traffic: HumanTraffic | None
+    scenario: Scenario,
+    network: StraightRoad | OnRamp,
+    offset_m: float,
+    traffic: HumanTraffic | None,
+    placed_humans: Sequence[tuple[float, float]] = (),
 ) -> str:
     path = network.platoon_path()
     x0 = initial_positions_m(scenario)
@@ -256,21 +277,45 @@ def _routes_xml(
     for i, (length, _) in enumerate(vehicles):
         colour = "1,0,0" if i == 0 else "0,0.4,1"
         lines.append(
-            f'  <vType id="{_sumo_id(i)}" length="{length!r}" minGap="{OUR_MIN_GAP_M!r}" maxSpeed="100" '
+            f'  <vType id="{sumo_id(i)}" length="{length!r}" minGap="{OUR_MIN_GAP_M!r}" maxSpeed="100" '
             f'accel="10" decel="12" emergencyDecel="12" speedFactor="1" sigma="0" color="{colour}"/>'
         )
     lines.append(f'  <route id="platoon" edges="{" ".join(path.edges)}"/>')
     if traffic is not None:
         lines += traffic_xml(traffic, network)
     for i, (xi, vi) in enumerate(zip(x0, v0, strict=True)):
-        sid = _sumo_id(i)
+        sid = sumo_id(i)
         lines.append(
             f'  <vehicle id="{sid}" type="{sid}" route="platoon" depart="0" departLane="{path.lane_index[0]}" '
             f'departPos="{xi + offset_m!r}" departSpeed="{vi!r}" insertionChecks="none"/>'
         )
+    for j, (xj, vj) in enumerate(placed_humans):  # SUMO's drivers placed among ours, as ours are
+        lines.append(
+            f'  <vehicle id="{placed_id(j)}" type="human" route="platoon" depart="0" departLane="{path.lane_index[0]}" '
+            f'departPos="{xj + offset_m!r}" departSpeed="{vj!r}" insertionChecks="none"/>'
+        )
     lines.append("</routes>")
     # SUMO wants the vehicles sorted by departure time: flows (depart 0 too) before ours is fine
     return "\n".join(lines) + "\n"
+
+
+def _check_placed(
+    placed_humans: Sequence[tuple[float, float]], traffic: HumanTraffic | None
+) -> list[tuple[float, float]]:
+    """``placed_humans`` as (x, v) floats, checked: finite positions, speeds ≥ 0, and a
+    ``traffic`` whose driver type they take."""
+    placed = []
+    for j, item in enumerate(placed_humans):
+        try:
+            x, v = (float(item[0]), float(item[1]))
+        except (TypeError, ValueError, IndexError):
+            raise ConfigError(f"cosimulate(placed_humans[{j}]) must be (x_m, speed_mps), got {item!r}") from None
+        if not math.isfinite(x) or not math.isfinite(v) or v < 0.0:
+            raise ConfigError(f"cosimulate(placed_humans[{j}]) needs a finite x_m and a speed_mps >= 0, got {item!r}")
+        placed.append((x, v))
+    if placed and traffic is None:
+        raise ConfigError("cosimulate(placed_humans=...) needs traffic=HumanTraffic(...): the drivers take its type")
+    return placed
 
 
 def _check_scenario(scenario: Scenario) -> None:
@@ -283,12 +328,15 @@ def _check_scenario(scenario: Scenario) -> None:
         )
 
 
-def prepare_network(scenario: Scenario, network: Network, upstream_m: float) -> tuple[StraightRoad | OnRamp, float]:
+def prepare_network(
+    scenario: Scenario, network: Network, upstream_m: float, other_rears_m: Sequence[float] = ()
+) -> tuple[StraightRoad | OnRamp, float]:
     """The network sized for ``scenario`` (a straight road as long as the run needs) and the
-    offset x → SUMO lane position [m]; a road too short is a :class:`ConfigError`."""
+    offset x → SUMO lane position [m]; a road too short is a :class:`ConfigError`.
+    ``other_rears_m``: rear bumpers [m] of other vehicles placed in the platoon's lane at t = 0."""
     x0 = initial_positions_m(scenario)
     lengths = [scenario.leader.length_m] + [f.length_m for f in scenario.followers]
-    rear = min(x - length for x, length in zip(x0, lengths, strict=True))
+    rear = min([x - length for x, length in zip(x0, lengths, strict=True)] + list(other_rears_m))
     offset = math.ceil(upstream_m - rear)
     times = np.arange(scenario.n_steps) * scenario.step_s
     lead_x = leader_trajectory(scenario.leader.profile, scenario.leader.initial_position_m, times)[0]
@@ -321,6 +369,7 @@ def cosimulate(
     upstream_m: float = UPSTREAM_M,
     sumo_seed: int | None = None,
     step_hook: Callable[[Any], None] | None = None,
+    placed_humans: Sequence[tuple[float, float]] = (),
 ) -> CosimResult:
     """Run ``scenario``'s platoon inside SUMO on ``network`` (default: a one-lane straight
     road) with ``traffic`` around it (None: our vehicles only) and return a
@@ -328,10 +377,13 @@ def cosimulate(
 
     ``workdir`` keeps SUMO's files (network, routes, FCD output; default a temporary folder,
     removed unless ``fcd``; FCD every ``fcd_period_s``: at 10 ms steps every step would
-    write ~1.7 MB a simulated second for 200 cars); ``sumo_seed`` is SUMO's ``--seed`` (default: drawn from
-    ``scenario.seed``, so that the same scenario gives the same traffic). ``step_hook(libsumo)``
-    runs before each SUMO step (for studies that act on SUMO's vehicles; tests use it to make
-    SUMO fail). A SUMO that fails or loses one of our vehicles mid-run raises
+    write ~1.7 MB a simulated second for 200 cars); ``sumo_seed`` is SUMO's ``--seed`` (default:
+    :func:`draw_sumo_seed` of ``scenario.seed``, so that the same scenario gives the same traffic).
+    ``step_hook(libsumo)`` runs before each SUMO step (for studies that act on SUMO's vehicles
+    or record them; tests use it to make SUMO fail). ``placed_humans``: SUMO drivers of
+    ``traffic``'s type placed in the platoon's lane at t = 0, each (front-bumper position x [m]
+    in the scenario's coordinates, speed [m/s]), SUMO ids :func:`placed_id` (a mixed stream:
+    our cars among SUMO's, :mod:`cacc_mpc.cosim.study`). A SUMO that fails or loses one of our vehicles mid-run raises
     :class:`CosimError` with the partial result (``metadata["incomplete"]``).
     """
     if not isinstance(scenario, Scenario):
@@ -344,7 +396,9 @@ def cosimulate(
     check_nonnegative("cosimulate(upstream_m)", upstream_m)
     check_positive("cosimulate(fcd_period_s)", fcd_period_s)
     _check_scenario(scenario)
-    road, offset = prepare_network(scenario, network, upstream_m)
+    placed = _check_placed(placed_humans, traffic)
+    human_length_m = traffic.length_m if traffic is not None else 0.0
+    road, offset = prepare_network(scenario, network, upstream_m, [x - human_length_m for x, _ in placed])
     libsumo = load_libsumo()
     folder: Path | None
     if workdir is None:
@@ -354,8 +408,8 @@ def cosimulate(
         folder.mkdir(parents=True, exist_ok=True)
     net_file = build_network(road, folder)
     routes = folder / "routes.rou.xml"
-    routes.write_text(_routes_xml(scenario, road, offset, traffic))
-    seed = int(np.random.default_rng([scenario.seed, 0x5D40]).integers(2**31 - 1)) if sumo_seed is None else sumo_seed
+    routes.write_text(_routes_xml(scenario, road, offset, traffic, placed))
+    seed = draw_sumo_seed(scenario.seed) if sumo_seed is None else sumo_seed
     fcd_path = folder / "fcd.xml" if fcd else None
     arguments = [
         "--net-file", str(net_file), "--route-files", str(routes),

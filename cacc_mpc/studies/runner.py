@@ -79,8 +79,15 @@ class SweepInterrupted(CaccError, RuntimeError):
         self.table = table
 
 
-def run_task(task: Task) -> Record:
-    """Simulate one resolved scenario and compute its metrics (what a worker runs).
+Runner = Callable[[Scenario], Result]
+"""What turns a resolved scenario into a result: :func:`~cacc_mpc.simulation.simulate` by
+default; another engine (e.g. :class:`cacc_mpc.cosim.study.MixedTrafficRun`, the scenario in
+SUMO) is a picklable callable passed as ``sweep(run=...)``."""
+
+
+def run_task(task: Task, run: Runner | None = None) -> Record:
+    """Simulate one resolved scenario (with ``run``, default :func:`simulate`) and compute
+    its metrics (what a worker runs).
 
     Returns ``{"metrics", "status", "error", "wall_time_s"}``; an exception of the run or of
     a metric becomes an ``"error"`` record, so one bad run does not stop a sweep; a metric
@@ -90,7 +97,7 @@ def run_task(task: Task) -> Record:
     scenario, spec = task
     start = time.perf_counter()
     try:
-        result = simulate(scenario)
+        result = (simulate if run is None else run)(scenario)
         values = spec.compute(result)
         status, error = ("collision" if result.collided else "ok"), None
     except MetricContractError:
@@ -442,6 +449,7 @@ def sweep(
     workers: int | None = None,
     retry_errors: bool = False,
     connect_timeout_s: float = DEFAULT_CONNECT_TIMEOUT_S,
+    run: Runner | None = None,
 ) -> pd.DataFrame:
     """Simulate every grid point × seed and return one row per run.
 
@@ -490,6 +498,11 @@ def sweep(
         that does not answer as a Dask scheduler within it raises
         :class:`~cacc_mpc.studies.scheduler.SchedulerError` (a ``ConfigError``) before any
         run is submitted.
+    run:
+        What runs each resolved scenario (:data:`Runner`; default
+        :func:`~cacc_mpc.simulation.simulate`): a picklable callable ``run(scenario) ->
+        Result`` with a deterministic repr (a frozen dataclass), which is part of every run's
+        cache key.
 
     Returns
     -------
@@ -525,12 +538,14 @@ def sweep(
         raise ConfigError(f"grid name(s) {clash} clash with the table's columns {RESERVED_COLUMNS}")
     seed_list = _seeds(seeds)
     spec = MetricSpec(metrics, window_s, reserved=[*spec_grid.names, *RESERVED_COLUMNS])
+    if run is not None and not callable(run):
+        raise ConfigError(f"run must be a callable run(scenario) -> Result, got {run!r}")
     if executor == "processes":
         try:
-            pickle.dumps(spec)
+            pickle.dumps((spec, run))
         except Exception as err:
             raise ConfigError(
-                f"metric callables must be picklable (module-level functions) for executor='processes': {err}"
+                f"metric callables and run must be picklable (module-level functions) for executor='processes': {err}"
             ) from None
 
     runs: list[tuple[dict[str, Any], int, str]] = []
@@ -538,11 +553,12 @@ def sweep(
     # the spec's key names its callables in the cache; without a cache it is not needed (and a
     # callable that cannot be keyed may still run)
     metric_key = spec.key() if cache_dir is not None else "uncached"
+    runner_key = "" if run is None else f" run by {run!r}"  # "": the caches of simulate() stay valid
     for point in spec_grid.points():
         for seed in seed_list:
             resolved = spec_grid.resolve(point, seed)
             _check_window(resolved, spec.window_s, point)
-            key = run_key(repr(resolved), metric_key, __version__)
+            key = run_key(repr(resolved) + runner_key, metric_key, __version__)
             runs.append((point, seed, key))
             tasks.setdefault(key, (resolved, spec))
 
@@ -562,7 +578,9 @@ def sweep(
     computed = 0
     try:
         if missing:
-            options = {"workers": workers, "address": address, "connect_timeout_s": timeout_s}
+            options: Options = {"workers": workers, "address": address, "connect_timeout_s": timeout_s}
+            if run is not None:
+                options["work"] = functools.partial(run_task, run=run)
             for key, record in _RUNNERS[executor](missing, options):
                 records[key] = record
                 if cache is not None and not record.get("lost"):
