@@ -22,6 +22,9 @@
   it, or with a SUMO/Plexe model as the followers' law, and writes the result files as ``run``
   does (``--format``), ``metrics.csv``, ``scenario.toml`` and SUMO's ``fcd.xml``; a SUMO that stops early leaves
   the partial result and ``incomplete.txt``.
+- ``cacc-mpc cosim-study --out DIR [--seeds N] [--rates 0,25,50,75,100] [--laws mpc,cacc,ploeg,acc]``
+  runs the mixed-traffic study in SUMO (:mod:`cacc_mpc.cosim.study`) and writes its per-run
+  and summary tables and its figures (:mod:`cacc_mpc.cosim.cli`).
 - ``cacc-mpc controllers`` lists the controller names ``--controller`` accepts.
 
 Every input is checked before anything runs: output folders and files (writable, UTF-8
@@ -727,6 +730,9 @@ def build_parser() -> argparse.ArgumentParser:
     from .studies.cli import add_study_commands
 
     add_study_commands(sub)  # sweep, study: cacc_mpc/studies/cli.py
+    from .cosim.cli import add_cosim_study_command
+
+    add_cosim_study_command(sub)  # cosim-study: cacc_mpc/cosim/cli.py
     return parser
 
 

@@ -274,11 +274,15 @@ def _routes_xml(
     v0 = [float(leader_trajectory(lead.profile, lead.initial_position_m, np.zeros(1))[1][0])]
     v0 += [float(f.initial_speed_mps) for f in scenario.followers]
     lines = ["<routes>"]
+    # SUMO's drivers behind one of ours expect it to brake at its apparentDecel (Krauss's safe
+    # speed takes the leader's; default: decel, here 12 m/s² so that SUMO never limits ours):
+    # they are told it brakes as one of them does, so they follow it as they follow each other
+    apparent = f' apparentDecel="{traffic.decel_mps2!r}"' if traffic is not None else ""
     for i, (length, _) in enumerate(vehicles):
         colour = "1,0,0" if i == 0 else "0,0.4,1"
         lines.append(
             f'  <vType id="{sumo_id(i)}" length="{length!r}" minGap="{OUR_MIN_GAP_M!r}" maxSpeed="100" '
-            f'accel="10" decel="12" emergencyDecel="12" speedFactor="1" sigma="0" color="{colour}"/>'
+            f'accel="10" decel="12" emergencyDecel="12"{apparent} speedFactor="1" sigma="0" color="{colour}"/>'
         )
     lines.append(f'  <route id="platoon" edges="{" ".join(path.edges)}"/>')
     if traffic is not None:

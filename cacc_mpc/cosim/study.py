@@ -49,9 +49,9 @@ records every SUMO step through ``cosimulate(step_hook=...)``):
 - ``min_rss_margin_m`` — the smallest gap − RSS safe distance
   (:func:`cacc_mpc.safety.rss_min_distance_m`, its default parameters);
 - ``cut_ins`` — vehicles not of the stream that were ever directly ahead of a stream car;
-- the wave: ``speed_drop_<i>_mps`` = v(t_b) − min v over t ≥ t_b of stream car i (0 the lead
-  car), and ``wave_amplification`` = drop of the last stream car / drop of the lead car (> 1:
-  the wave grows along the stream).
+- the wave: ``speed_drop_<i>_mps`` = v₀(t_b) − min v_i over t ≥ t_b of stream car i (0 the
+  lead car; v₀(t_b) its speed as it starts braking), and ``wave_amplification`` = drop of
+  the last stream car / drop of the lead car (> 1: the wave grows along the stream).
 """
 
 from __future__ import annotations
@@ -152,7 +152,7 @@ def mixed_stream(
     check_positive("duration_s", duration_s)
     if duration_s < BRAKE_AT_S:
         raise ConfigError(f"duration_s must be >= the braking time {BRAKE_AT_S} s, got {duration_s!r}")
-    controllers = tuple(law if on else HUMAN_DRIVER for on in split) + (TRAILER_LAW,)
+    controllers = (*(law if on else HUMAN_DRIVER for on in split), TRAILER_LAW)
     label = f"{rate_pct:g} % {law}" if any(split) else "0 % (all human)"
     base = mixed_platoon(
         controllers=controllers,
@@ -186,6 +186,8 @@ class _Monitor:
 
     stream: list[str]
     humans: list[str]
+    ours: set[str]
+    """SUMO ids of every car of ours (the stream's equipped cars, the lead car, the trailer)."""
     detector_edge: str
     detector_lane: str
     platoon_lanes: set[str]
@@ -223,7 +225,7 @@ class _Monitor:
             who, gap = found
             gaps.append(float(gap) + float(vehicle.getMinGap(sid)))
             fronts.append(float(vehicle.getSpeed(who)))
-            if who not in members and not who.startswith("p"):
+            if who not in members and who not in self.ours:
                 self.intruders.add(who)
         self.time_s.append(t)
         self.speed.append(speeds)
@@ -240,8 +242,8 @@ class _Monitor:
                 if vehicle.getLaneID(vid) in self.platoon_lanes:
                     self.space_time.append((t, float(vehicle.getPosition(vid)[0]), float(vehicle.getSpeed(vid))))
 
-    def summary(self, duration_s: float, throughput_from_s: float, stream_rows: list[str]) -> dict[str, Any]:
-        """The run's measures (module docstring); ``stream_rows``: which stream cars are ours."""
+    def summary(self, duration_s: float, throughput_from_s: float) -> dict[str, Any]:
+        """The run's measures (module docstring)."""
         t = np.array(self.time_s)
         v = np.array(self.speed).reshape(t.size, len(self.stream)).T
         gap = np.array(self.gap).reshape(t.size, len(self.stream)).T
@@ -254,7 +256,7 @@ class _Monitor:
         out["collisions_sumo"] = float(len(self.collisions))
         ttc = ttc_of_s(gap[1:], v[1:] - front[1:])
         ttc = np.where(np.isfinite(gap[1:]), ttc, np.inf)
-        ours = np.array([sid.startswith("p") for sid in self.stream[1:]])
+        ours = np.array([sid in self.ours for sid in self.stream[1:]])
         out["min_ttc_s"] = _min(ttc)
         out["min_ttc_equipped_s"] = _min(ttc[ours]) if ours.any() else math.nan
         out["min_ttc_human_s"] = _min(ttc[~ours]) if (~ours).any() else math.nan
@@ -262,13 +264,8 @@ class _Monitor:
         out["min_rss_margin_m"] = _min(np.where(np.isfinite(gap[1:]), margin, np.inf))
         out["cut_ins"] = float(len(self.intruders))
         after = t >= BRAKE_AT_S
-        drops = []
-        for i in range(len(self.stream)):
-            if after.any():
-                v_b = float(v[i, np.argmax(after)])
-                drops.append(v_b - float(np.nanmin(v[i, after])))
-            else:
-                drops.append(math.nan)
+        v_b = float(v[0, np.argmax(after)]) if after.any() else math.nan  # the lead car's, as it brakes
+        drops = [v_b - float(np.nanmin(v[i, after])) if after.any() else math.nan for i in range(len(self.stream))]
         for i, d in enumerate(drops):
             out[f"speed_drop_{i}_mps"] = d
         out["wave_amplification"] = drops[-1] / drops[0] if drops[0] and drops[0] > 0 else math.nan
@@ -321,7 +318,6 @@ class MixedTrafficRun:
         x0 = initial_positions_m(scenario)
         stream: list[str] = [sumo_id(0)]
         placed: list[tuple[float, float]] = []
-        ours = [sumo_id(0)]
         row = 0
         for k, f in enumerate(followers[:-1]):
             if is_human(f):
@@ -330,11 +326,11 @@ class MixedTrafficRun:
             else:
                 row += 1
                 stream.append(sumo_id(row))
-                ours.append(sumo_id(row))
         path = self.network.platoon_path()
         monitor = _Monitor(
             stream=stream,
             humans=[placed_id(j) for j in range(len(placed))],
+            ours={sumo_id(i) for i in range(row + 2)},  # the lead car, the equipped, the trailer
             detector_edge=path.edges[-1],
             detector_lane=f"{path.edges[-1]}_{path.lane_index[-1]}",
             platoon_lanes={f"{e}_{j}" for e, j in zip(path.edges, path.lane_index, strict=True)},
@@ -343,7 +339,7 @@ class MixedTrafficRun:
         )
         reduced = dataclasses.replace(scenario, followers=_ours_only(scenario, x0))
         co = cosimulate(reduced, self.network, traffic=self.traffic, placed_humans=placed, fcd=False, step_hook=monitor)
-        measures = monitor.summary(scenario.duration_s, self.throughput_from_s, ours)
+        measures = monitor.summary(scenario.duration_s, self.throughput_from_s)
         measures["collisions_ours"] = float(co.result.collided)
         return dataclasses.replace(co.result, metadata={**co.result.metadata, "mixed_traffic": measures})
 

@@ -64,7 +64,7 @@ DOCUMENTS: dict[str, Document] = {
             3,
         ),
         Document("loop_speed", ("loop_speed.md",), None, 3),
-        Document("sumo", ("sumo.md",), None, 3),
+        Document("sumo", ("sumo.md", "figures/sumo_study.png", "figures/sumo_space_time.png"), None, 11),
         Document("mpc_connected", ("mpc_connected.md",), None, 15),
         Document("plant_comparison", ("plant_comparison.md",), None, 5),
         Document("studies_throughput", ("studies.md",), None, 10),

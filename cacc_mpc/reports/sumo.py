@@ -4,7 +4,8 @@ cross-checks against Plexe's and SUMO's own models on Plexe's scenarios, and the
     cacc-mpc docs sumo --out docs
 
 About two minutes on two cores (needs the ``sumo`` extra): 9 exactness runs, 12 reference
-runs in SUMO and 6 of our harness, and 3 timed runs of the 8-car paper oscillation (300 s).
+runs in SUMO and 6 of our harness, and 3 timed runs of the 8-car paper oscillation (300 s);
+then the mixed-traffic study (:mod:`cacc_mpc.reports.sumo_study`), about 8 minutes more.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ from ..cosim.crosscheck import PLEXE_KINDS, Comparison, compare, exactness
 from ..cosim.reference import REFERENCE_MODELS
 from ..scenarios import paper_oscillation
 from ..simulation import simulate
+from . import sumo_study
 from .markdown import markdown_rows, write_text
 
 NAME = "sumo.md"
@@ -104,6 +106,7 @@ def write(out_dir: Path, progress: Callable[[str], None] | None = None) -> Path:
     engine = compare("braking6", "plexe_ploeg", leader_through_engine=True)
     say("timing the 8-car paper oscillation")
     t = speed()
+    mixed = sumo_study.section(Path(out_dir), say)
     by = {(c.kind, c.model): c for c in rows}
     touch = by[("braking6", "plexe_ploeg")]
     sine = by[("sinusoidal", "plexe_ploeg")]
@@ -151,6 +154,7 @@ def write(out_dir: Path, progress: Callable[[str], None] | None = None) -> Path:
         flow=SPEED_FLOW_VEH_H,
         machine=f"{platform.processor() or platform.machine()}, Python {platform.python_version()}",
         load=os.getloadavg()[0] if hasattr(os, "getloadavg") else math.nan,
+        study=mixed,
     )
     return write_text(Path(out_dir) / NAME, text)
 
@@ -220,4 +224,5 @@ our harness {harness:.2f} s; co-simulated on a one-lane road {cosim:.2f} s ({cos
 of which {cosim_sumo:.2f} s in SUMO calls); with SUMO traffic of {flow:.0f} veh/h on a
 three-lane road {traffic:.2f} s ({traffic_ratio:.2f}×, {traffic_sumo:.2f} s in SUMO). The
 target of {target:g}× with traffic is {target_verdict}.
-"""
+
+{study}"""

@@ -1,0 +1,202 @@
+"""The mixed-traffic section of ``docs/sumo.md``: :mod:`cacc_mpc.cosim.study` run through
+:func:`cacc_mpc.studies.sweep` at :data:`SEEDS` seeds, its tables and figures, every number
+computed here (:func:`section`, called by :mod:`cacc_mpc.reports.sumo`).
+
+Cost: 1 + 4·4 settings (0 % is one scenario for every law) × :data:`SEEDS` runs of 60 s,
+about 4 CPU-seconds each (the MPC's no slower in a 60 s run), on :data:`WORKERS` processes;
+about 8 minutes on two shared cores.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from ..cosim import study
+from ..cosim.study_figures import space_time_figure, study_figure
+from .markdown import markdown_rows
+
+SEEDS = 5
+"""Seeds per rate and law (0 … 4)."""
+WORKERS = 2
+FIGURES = ("figures/sumo_study.png", "figures/sumo_space_time.png")
+"""The section's figures, relative to the document's folder."""
+FIGURE_RUN = (50.0, "cacc", 0)
+"""(rate [%], law, seed) of the space–time figure."""
+
+
+def _fmt(value: float, digits: int = 0) -> str:
+    return f"{value:.{digits}f}" if math.isfinite(value) else "–"
+
+
+def _interval(row: Any, column: str, digits: int = 0) -> str:
+    mean, half = row[column], row[f"{column}_ci"]
+    return f"{_fmt(mean, digits)} ± {_fmt(half, digits)}" if math.isfinite(mean) else "–"
+
+
+def summary_rows(summary: Any) -> str:
+    """The per rate and law table of the section."""
+    body = []
+    for _, r in summary.iterrows():
+        body.append([
+            f"{r['rate_pct']:g}", r["law"], str(int(r["runs"] - r["errors"])),
+            _interval(r, "stream_flow_veh_h"), _interval(r, "road_throughput_veh_h"),
+            _fmt(r["min_ttc_s"], 2), _fmt(r["min_rss_margin_m"], 1),
+            f"{int(r['runs_with_collision'])} [{r['collision_p_low']:.2f}, {r['collision_p_high']:.2f}]",
+            _interval(r, "cut_ins", 1), _interval(r, "wave_amplification", 2),
+        ])  # fmt: skip
+    header = [
+        "rate [%]", "law", "runs", "stream lane flow [veh/h]", "road throughput [veh/h]", "min TTC [s]",
+        "min RSS margin [m]", "runs with a collision [95 % CI of p]", "cut-ins", "wave amplification",
+    ]  # fmt: skip
+    return markdown_rows(header, body)
+
+
+def headline(summary: Any, table: Any) -> str:
+    """The section's findings in words, from the numbers."""
+    full = summary[summary["rate_pct"] == summary["rate_pct"].max()]
+    human = summary[summary["law"] == "human"]
+    lines = []
+    if not full.empty:
+        ranked = full.sort_values("stream_flow_veh_h", ascending=False)
+        flows = ", ".join(f"{r['law']} {_fmt(r['stream_flow_veh_h'])}" for _, r in ranked.iterrows())
+        lines.append(
+            f"The stream's lane flow at {ranked.iloc[0]['rate_pct']:g} % [veh/h], highest first: {flows}"
+            + (f"; all human (0 %): {_fmt(human.iloc[0]['stream_flow_veh_h'])}." if not human.empty else ".")
+        )
+    collided = table[(table.get("collisions_ours", 0) > 0) | (table.get("collisions_sumo", 0) > 0)]
+    if collided.empty:
+        lines.append(
+            f"No run collided (ours or SUMO's), in {len(table.drop_duplicates(['rate_pct', 'law', 'seed']))} rows."
+        )
+    else:
+        where = sorted({f"{r.rate_pct:g} % {r.law} (seed {r.seed})" for r in collided.itertuples()})
+        lines.append(f"Runs with a collision ({len(where)}): {', '.join(where)}.")
+    low = summary.loc[summary["min_ttc_s"].idxmin()]
+    lines.append(
+        f"The smallest TTC of any stream car over all runs: {_fmt(low['min_ttc_s'], 2)} s "
+        f"({low['rate_pct']:g} % {low['law']})."
+    )
+    amp = summary.loc[summary["wave_amplification"].idxmax()]
+    lines.append(
+        f"The braking wave grows most along the stream at {amp['rate_pct']:g} % {amp['law']} "
+        f"(last car's speed drop {_fmt(amp['wave_amplification'], 2)}× the lead car's)"
+        + (f"; the all-human stream: {_fmt(human.iloc[0]['wave_amplification'], 2)}×." if not human.empty else ".")
+    )
+    margins = summary["min_rss_margin_m"].to_numpy(dtype=float)
+    if margins.size and (margins < 0).all():
+        lines.append(
+            "Every setting's smallest RSS margin is negative (largest of them "
+            f"{_fmt(float(margins.max()), 1)} m): RSS's worst case (the front car braking at 8 m/s², ρ = 0.5 s) "
+            "asks for more than any law's gap or SUMO's drivers' at 90 km/h."
+        )
+    errors = int(summary["errors"].sum())
+    if errors:
+        lines.append(f"{errors} run(s) raised (an error row each, left out of every statistic).")
+    return "\n".join(f"- {line}" for line in lines)
+
+
+def section(out_dir: Path, progress: Callable[[str], None] | None = None) -> str:
+    """Run the study, write its figures under ``out_dir`` and return the section's Markdown."""
+    say = progress or (lambda line: None)
+    say(f"mixed-traffic study: {len(study.RATES_PCT)} rates × {len(study.LAWS)} laws × {SEEDS} seeds")
+    started = time.perf_counter()
+    table = study.run_study(study.RATES_PCT, study.LAWS, SEEDS, workers=WORKERS, progress=False)
+    wall_s = time.perf_counter() - started
+    summary = study.summarize(table)
+    figures = Path(out_dir) / "figures"
+    figures.mkdir(parents=True, exist_ok=True)
+    study_figure(summary, Path(out_dir) / FIGURES[0])
+    rate, law, seed = FIGURE_RUN
+    say("mixed-traffic study: the space–time run")
+    traced = study.figure_run(rate, law, seed)
+    space_time_figure(traced, Path(out_dir) / FIGURES[1], f"{rate:g} % {law}, seed {seed}: the platoon's lane")
+    drops = [traced.metadata["mixed_traffic"][f"speed_drop_{i}_mps"] for i in range(study.STREAM_CARS + 1)]
+    return SECTION.format(
+        headline=headline(summary, table),
+        table=summary_rows(summary),
+        seeds=SEEDS,
+        seeds_last=SEEDS - 1,
+        runs=table.attrs.get("computed", len(table)),
+        rows=len(table),
+        wall_min=wall_s / 60.0,
+        workers=WORKERS,
+        duration=study.DURATION_S,
+        cars=study.STREAM_CARS,
+        speed_kmh=3.6 * study.STREAM_SPEED_MPS,
+        brake_at=study.BRAKE_AT_S,
+        brake=study.BRAKE_MPS2,
+        brake_to_kmh=3.6 * study.BRAKE_TO_MPS,
+        hold=study.HOLD_S,
+        recover=study.RECOVER_MPS2,
+        main=study.MAIN_FLOW_VEH_H,
+        ramp=study.RAMP_FLOW_VEH_H,
+        window=study.THROUGHPUT_FROM_S,
+        trailer=study.TRAILER_GAP_M,
+        merge=study.STUDY_ROAD.merge_at_m,
+        drop=study.STUDY_ROAD.merge_at_m + study.STUDY_ROAD.merge_length_m,
+        fig_rate=rate,
+        fig_law=law,
+        fig_seed=seed,
+        fig_drops=" ".join(f"{d:.1f}" for d in drops),
+        study_png=FIGURES[0],
+        space_png=FIGURES[1],
+    )
+
+
+SECTION = """## Mixed traffic: our cars among SUMO's drivers
+
+Module `cacc_mpc.cosim.study`, run by `cacc-mpc cosim-study --out DIR` or
+`cosim.study.run_study(...)` through `studies.sweep` (`sweep(run=MixedTrafficRun())`).
+A three-lane motorway with an on-ramp joining at {merge:.0f} m (acceleration lane to
+{drop:.0f} m); SUMO's human drivers (Krauss, LC2013 lane changes) enter the main road at
+{main:.0f} veh/h and the ramp at {ramp:.0f} veh/h. In the rightmost lane, a lead car at
+{speed_kmh:.0f} km/h and a stream of {cars} followers, of which round(p·{cars}/100) are our
+cars running the law, spread evenly, the rest SUMO's drivers (an equipped car behind a
+human has radar only: a human sends no V2V); the stream's humans keep their lane, everyone
+else changes lanes as SUMO's model says (the cut-ins). 0 % is the all-human stream, one
+scenario for every law. One more car of ours (radar ACC) {trailer:.0f} m behind the
+stream closes the platoon (the harness needs a follower of ours at 0 %) and is counted
+nowhere. At {brake_at:.0f} s the lead car brakes at {brake:g} m/s² to {brake_to_kmh:.0f}
+km/h, holds {hold:g} s and accelerates back at {recover:g} m/s². SUMO's drivers see our cars
+brake as they do (`apparentDecel`, their own 4.5 m/s²: else Krauss's safe speed keeps a
+~68 m gap behind a car that can brake at 12 m/s²). SUMO's `--seed` is drawn from the run's
+seed (stream `SUMO_SEED` of `cacc_mpc.streams`).
+
+Measures (`cosim.study` docstring): the stream's lane flow (vehicles entering the rightmost
+lane at the end of the acceleration lane between the lead car and the last stream car, per
+hour of that interval: the capacity the law gives the lane); the road throughput (all lanes,
+from {window:.0f} s to the end: the road had filled by then; a {duration:.0f} s run leaves
+a short window, so it is a noisy, demand-bound number); collisions, ours and SUMO's
+(`simulation.getCollisions`); the smallest TTC and RSS margin of any stream follower, humans
+included, to whatever is ahead; cut-ins (cars not of the stream ever directly ahead of a
+stream car); the wave amplification, the last stream car's speed drop over the lead car's.
+
+{seeds} seeds (0 … {seeds_last}) per rate and law, {duration:.0f} s runs: {rows} rows,
+{runs} runs computed on {workers} processes in {wall_min:.1f} min when this page was
+written. Means with their 95 % Student interval over the seeds; min TTC and RSS margin are
+the smallest over the seeds; collisions with the exact Clopper–Pearson interval.
+
+{headline}
+
+{table}
+
+![the measures against the penetration rate]({study_png})
+
+Space–time diagram of one run ({fig_rate:g} % {fig_law}, seed {fig_seed}): every vehicle
+of the rightmost lane every 0.5 s, coloured by speed; the lead car's braking at
+{brake_at:.0f} s runs back through the stream. Speed drops of the stream's cars, lead car
+first [m/s]: {fig_drops}.
+
+![space-time diagram]({space_png})
+
+What is worse than hoped, or not measured: the road throughput is bound by the demand
+({main:.0f} + {ramp:.0f} veh/h) and counted over a short window, so it cannot separate the
+laws; the TTC and RSS columns mix SUMO's drivers and ours (the CSV of `cosim-study` has
+`min_ttc_equipped_s` and `min_ttc_human_s` apart); the stream is one stream of {cars} cars in one lane, the other lanes carry
+humans only; the MPC, the CACC and Ploeg's law behind a human run on their radar-only
+fallbacks, so their V2V advantage shows only between neighbouring equipped cars.
+"""
