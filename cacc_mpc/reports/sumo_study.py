@@ -196,7 +196,8 @@ first [m/s]: {fig_drops}.
 What is worse than hoped, or not measured: the road throughput is bound by the demand
 ({main:.0f} + {ramp:.0f} veh/h) and counted over a short window, so it cannot separate the
 laws; the TTC and RSS columns mix SUMO's drivers and ours (the CSV of `cosim-study` has
-`min_ttc_equipped_s` and `min_ttc_human_s` apart); the stream is one stream of {cars} cars in one lane, the other lanes carry
-humans only; the MPC, the CACC and Ploeg's law behind a human run on their radar-only
-fallbacks, so their V2V advantage shows only between neighbouring equipped cars.
+`min_ttc_equipped_s` and `min_ttc_human_s` apart); the stream is one stream of {cars}
+cars in one lane, the other lanes carry humans only; the MPC, the CACC and Ploeg's law
+behind a human run on their radar-only fallbacks, so their V2V advantage shows only
+between neighbouring equipped cars.
 """
