@@ -66,7 +66,7 @@ from typing import Any
 import numpy as np
 
 from ..constants import kmh_to_mps
-from ..errors import ConfigError, check_int, check_positive, check_range
+from ..errors import ConfigError, check_int, check_nonnegative, check_positive, check_range
 from ..leader import PiecewiseSpeed, SpeedChange
 from ..result import Result
 from ..safety import rss_min_distance_m, ttc_of_s
@@ -149,9 +149,7 @@ def mixed_stream(
     At 0 % the scenario names no law (so a sweep runs it once for every law)."""
     split = penetration_split(rate_pct, n_cars)
     law = _law(law)
-    check_positive("duration_s", duration_s)
-    if duration_s < BRAKE_AT_S:
-        raise ConfigError(f"duration_s must be >= the braking time {BRAKE_AT_S} s, got {duration_s!r}")
+    check_positive("duration_s", duration_s)  # shorter than BRAKE_AT_S: no wave (its measures NaN)
     controllers = (*(law if on else HUMAN_DRIVER for on in split), TRAILER_LAW)
     label = f"{rate_pct:g} % {law}" if any(split) else "0 % (all human)"
     base = mixed_platoon(
@@ -314,7 +312,7 @@ class MixedTrafficRun:
         followers = scenario.followers
         if is_human(followers[-1]):
             raise ConfigError(f"MixedTrafficRun: the last follower of {scenario.name!r} (the trailer) must be ours")
-        check_range("MixedTrafficRun.throughput_from_s", self.throughput_from_s, 0.0, scenario.duration_s)
+        check_nonnegative("MixedTrafficRun.throughput_from_s", self.throughput_from_s)  # ≥ the run: NaN
         x0 = initial_positions_m(scenario)
         stream: list[str] = [sumo_id(0)]
         placed: list[tuple[float, float]] = []

@@ -1,0 +1,181 @@
+"""The mixed-traffic study (cacc_mpc.cosim.study): the penetration split, the measures worked
+out by hand on a scripted SUMO, SUMO's seed, the sweep over it and the bad inputs."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from cacc_mpc.cli import main
+from cacc_mpc.cosim import HumanTraffic, cosimulate
+from cacc_mpc.cosim.loop import draw_sumo_seed
+from cacc_mpc.cosim.study import (
+    BRAKE_AT_S,
+    MixedTrafficRun,
+    _Monitor,
+    is_human,
+    mixed_stream,
+    penetration_split,
+    run_study,
+)
+from cacc_mpc.errors import ConfigError
+from cacc_mpc.scenarios import stop_and_go
+
+# --- no SUMO needed ------------------------------------------------------------------------
+
+
+def test_penetration_split_is_exact_and_even():
+    assert penetration_split(50.0, 8) == (False, True, False, True, False, True, False, True)
+    assert sum(penetration_split(50.0, 8)) == 4
+    assert sum(penetration_split(25.0, 8)) == 2
+    assert sum(penetration_split(75.0, 8)) == 6
+    assert penetration_split(0.0, 8) == (False,) * 8
+    assert penetration_split(100.0, 8) == (True,) * 8
+    assert sum(penetration_split(6.25, 8)) == 1  # 0.5 car: halves round up
+
+
+def test_mixed_stream_marks_the_humans_and_keeps_the_trailer_ours():
+    sc = mixed_stream(50.0, "ploeg")
+    humans = [is_human(f) for f in sc.followers]
+    assert humans == [True, False, True, False, True, False, True, False, False]  # 8 + the trailer
+    assert all(not f.connected for f, h in zip(sc.followers, humans, strict=True) if h)
+    assert sc.followers[-1].controller.name == "acc"
+    # 0 %: one scenario whatever the law (a sweep runs it once)
+    assert repr(mixed_stream(0.0, "mpc")) == repr(mixed_stream(0.0, "acc"))
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "words"),
+    [
+        ({"rate_pct": 120.0}, ("rate_pct", "120")),
+        ({"rate_pct": -1.0}, ("rate_pct", "-1")),
+        ({"law": "idm"}, ("law", "'idm'")),
+        ({"duration_s": 0.0}, ("duration_s", "0")),
+    ],
+)
+def test_bad_stream_inputs_name_field_and_value(kwargs, words):
+    with pytest.raises(ConfigError) as err:
+        mixed_stream(**kwargs)
+    assert all(w in str(err.value) for w in words)
+
+
+def test_run_study_rejects_bad_rates_and_laws_before_any_run():
+    with pytest.raises(ConfigError, match=r"rates_pct.*101"):
+        run_study([0.0, 101.0], ["cacc"], 1, executor="serial")
+    with pytest.raises(ConfigError, match=r"law.*'lqr'"):
+        run_study([0.0], ["cacc", "lqr"], 1, executor="serial")
+
+
+def test_cli_rejects_a_bad_rate(tmp_path, capsys):
+    assert main(["cosim-study", "--rates", "0,150", "--out", str(tmp_path / "s")]) == 2
+    assert "150" in capsys.readouterr().err
+    assert not (tmp_path / "s").exists() or not any((tmp_path / "s").iterdir())
+
+
+class _ScriptedSumo:
+    """A libsumo stand-in for the monitor: a lead car p0 at 15 m/s and a follower s0 at
+    20 m/s 10 m behind it all run; on the detector edge, vehicle k appears at t = 30 + 3k s
+    (k = 0 … 9) and the stream's two cars at 10 s and 12 s, three cars in lane 0 between."""
+
+    def __init__(self, step_s: float) -> None:
+        self.t = 0.0
+        self.step_s = step_s
+        schedule = {f"h{k}": (30.0 + 3.0 * k, "down_1") for k in range(10)}
+        schedule |= {"p0": (10.0, "down_0"), "x1": (11.0, "down_0"), "x2": (11.5, "down_0"), "s0": (12.0, "down_0")}
+        self.schedule = schedule
+        speeds = {"p0": 15.0, "s0": 20.0}
+        self.lane_change_modes: dict[str, int] = {}
+        self.vehicle = SimpleNamespace(
+            setLaneChangeMode=self.lane_change_modes.__setitem__,
+            getSpeed=lambda vid: speeds[vid],
+            getLeader=lambda vid, dist: ("p0", 7.5) if vid == "s0" else None,
+            getMinGap=lambda vid: 2.5,
+            getLaneID=lambda vid: self.schedule[vid][1],
+            getIDList=lambda: [],
+        )
+        self.edge = SimpleNamespace(
+            getLastStepVehicleIDs=lambda edge: [v for v, (tc, _) in self.schedule.items() if tc <= self.t + 1e-9]
+        )
+        self.simulation = SimpleNamespace(getTime=lambda: self.t + self.step_s, getCollisions=lambda: [])
+
+
+def test_monitor_measures_worked_out_by_hand():
+    step_s = 0.5
+    ls = _ScriptedSumo(step_s)
+    monitor = _Monitor(
+        stream=["p0", "s0"], humans=["s0"], ours={"p0"}, detector_edge="down", detector_lane="down_0",
+        platoon_lanes={"down_0"}, step_s=step_s, traces=False,
+    )  # fmt: skip
+    for k in range(121):  # t = 0 … 60 s
+        ls.t = k * step_s
+        monitor(ls)
+    m = monitor.summary(duration_s=60.0, throughput_from_s=30.0)
+    assert ls.lane_change_modes == {"s0": 0}  # the stream's human keeps its lane
+    # 10 vehicles cross in [30, 60] s: 10 / 30 s = 1200 veh/h
+    assert m["road_throughput_veh_h"] == pytest.approx(1200.0)
+    # after the lead car (10 s) up to s0 (12 s) three enter lane 0 (x1, x2, s0): 3 / 2 s
+    assert m["stream_flow_veh_h"] == pytest.approx(5400.0)
+    # gap 7.5 + minGap 2.5 = 10 m closing at 5 m/s: TTC 2 s
+    assert m["min_ttc_s"] == pytest.approx(2.0)
+    assert m["min_ttc_human_s"] == pytest.approx(2.0)
+    assert math.isnan(m["min_ttc_equipped_s"])
+    # RSS (ρ 0.5 s, a 2, b_min 4, b_max 8): 20·0.5 + 0.25 + 21²/8 − 15²/16 = 51.3125 m
+    assert m["min_rss_margin_m"] == pytest.approx(10.0 - 51.3125)
+    assert m["cut_ins"] == 0.0
+    # nobody brakes: no speed drop, amplification undefined (0 / 0)
+    assert m["speed_drop_0_mps"] == 0.0
+    assert math.isnan(m["wave_amplification"])
+    assert BRAKE_AT_S < 60.0
+
+
+# --- with SUMO -----------------------------------------------------------------------------
+
+
+def test_sumo_seed_comes_from_our_seed():
+    assert draw_sumo_seed(3) == draw_sumo_seed(3)
+    assert len({draw_sumo_seed(s) for s in range(20)}) == 20
+    assert all(0 <= draw_sumo_seed(s) < 2**31 - 1 for s in range(20))
+
+
+libsumo = pytest.importorskip("libsumo", reason="SUMO is not installed (pip install 'cacc-mpc[sumo]')")
+
+SHORT_S = 8.0
+"""Runs long enough for the ramp's first cars and every SUMO draw to show (fast tests)."""
+
+
+def _traced(seed: int):
+    scenario = dataclasses.replace(mixed_stream(50.0, "acc", duration_s=SHORT_S), seed=seed)
+    return MixedTrafficRun(traces=True)(scenario)
+
+
+def test_same_seed_same_run_other_seed_other_traffic():
+    a, b, c = _traced(1), _traced(1), _traced(2)
+    ma, mb, mc = (r.metadata["mixed_traffic"] for r in (a, b, c))
+    np.testing.assert_array_equal(ma["stream_speed_mps"], mb["stream_speed_mps"])
+    np.testing.assert_array_equal(ma["space_time"], mb["space_time"])
+    np.testing.assert_array_equal(a.position_m, b.position_m)
+    # another seed: other SUMO drivers (dawdling, flows), so other speeds of the stream's humans
+    assert not np.array_equal(ma["stream_speed_mps"], mc["stream_speed_mps"])
+    assert ma["equipped_cars"] == 4.0
+
+
+def test_study_through_sweep_runs_the_all_human_case_once():
+    table = run_study([0.0, 50.0], ["cacc", "acc"], [0], duration_s=5.0, executor="serial", progress=False)
+    assert len(table) == 4
+    assert table.attrs["computed"] == 3  # 0 % is one scenario for both laws
+    assert (table["status"] == "ok").all(), table["error"].tolist()
+    human = table[table["rate_pct"] == 0.0]
+    assert human["stream_flow_veh_h"].nunique(dropna=False) == 1
+    assert set(table["equipped_cars"]) == {0.0, 4.0}
+
+
+def test_placed_humans_need_traffic_and_sane_values():
+    scenario = stop_and_go(controller="acc", n_vehicles=2)
+    with pytest.raises(ConfigError, match="needs traffic"):
+        cosimulate(scenario, placed_humans=[(-100.0, 20.0)], fcd=False)
+    with pytest.raises(ConfigError, match=r"placed_humans\[0\].*-1"):
+        cosimulate(scenario, traffic=HumanTraffic(), placed_humans=[(-100.0, -1.0)], fcd=False)
