@@ -56,6 +56,9 @@ from .backend import close, first_line, load_libsumo, start
 from .network import Network, OnRamp, RingRoad, StraightRoad, build_network
 from .traffic import HumanTraffic, traffic_xml
 
+OUR_DECEL_MPS2 = 12.0
+"""decel and emergencyDecel of our vehicles' SUMO types [m/s²]: above any braking of ours, so
+that SUMO never limits a car we move (speed mode 0 and ``moveToXY`` bypass it anyway)."""
 OUR_MIN_GAP_M = 2.5
 """minGap of our vehicles' SUMO types [m] (SUMO's default; getLeader's offset, added back)."""
 UPSTREAM_M = 200.0
@@ -275,14 +278,15 @@ def _routes_xml(
     v0 += [float(f.initial_speed_mps) for f in scenario.followers]
     lines = ["<routes>"]
     # SUMO's drivers behind one of ours expect it to brake at its apparentDecel (Krauss's safe
-    # speed takes the leader's; default: decel, here 12 m/s² so that SUMO never limits ours):
+    # speed takes the leader's; default: decel, here OUR_DECEL_MPS2 so that SUMO never limits ours):
     # they are told it brakes as one of them does, so they follow it as they follow each other
     apparent = f' apparentDecel="{traffic.decel_mps2!r}"' if traffic is not None else ""
     for i, (length, _) in enumerate(vehicles):
         colour = "1,0,0" if i == 0 else "0,0.4,1"
         lines.append(
             f'  <vType id="{sumo_id(i)}" length="{length!r}" minGap="{OUR_MIN_GAP_M!r}" maxSpeed="100" '
-            f'accel="10" decel="12" emergencyDecel="12"{apparent} speedFactor="1" sigma="0" color="{colour}"/>'
+            f'accel="10" decel="{OUR_DECEL_MPS2!r}" emergencyDecel="{OUR_DECEL_MPS2!r}"{apparent} speedFactor="1" '
+            f'sigma="0" color="{colour}"/>'
         )
     lines.append(f'  <route id="platoon" edges="{" ".join(path.edges)}"/>')
     if traffic is not None:

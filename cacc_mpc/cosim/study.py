@@ -111,6 +111,8 @@ THROUGHPUT_FROM_S = 30.0
 STUDY_ROAD = OnRamp(n_lanes=3, length_m=3000.0, merge_at_m=900.0, merge_length_m=250.0, ramp_length_m=300.0)
 """The study's road: three lanes, the ramp joining at 900 m, the acceleration lane to 1150 m."""
 STUDY_TRAFFIC = HumanTraffic({"main": MAIN_FLOW_VEH_H, "ramp": RAMP_FLOW_VEH_H})
+SPACE_TIME_PERIOD_S = 0.5
+"""How often [s] a traced run samples every vehicle of the platoon's lane (the space–time figure)."""
 STREAM_LANE_CHANGE_MODE = 0
 """SUMO lane-change mode of the stream's human drivers: no lane change of their own."""
 
@@ -192,7 +194,7 @@ class _Monitor:
     step_s: float
     traces: bool
     lookahead_m: float = 250.0
-    space_time_period_s: float = 0.5
+    space_time_period_s: float = SPACE_TIME_PERIOD_S
     started: bool = False
     time_s: list[float] = field(default_factory=list)
     speed: list[list[float]] = field(default_factory=list)

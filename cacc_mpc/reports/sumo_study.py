@@ -16,7 +16,10 @@ from pathlib import Path
 from typing import Any
 
 from ..cosim import study
+from ..cosim.loop import OUR_DECEL_MPS2
+from ..cosim.study import SPACE_TIME_PERIOD_S
 from ..cosim.study_figures import space_time_figure, study_figure
+from ..safety import DEFAULT_RSS
 from .markdown import markdown_rows
 
 SEEDS = 5
@@ -37,22 +40,26 @@ def _interval(row: Any, column: str, digits: int = 0) -> str:
     return f"{_fmt(mean, digits)} ± {_fmt(half, digits)}" if math.isfinite(mean) else "–"
 
 
+HEADER = (
+    "rate [%]", "law", "runs", "stream lane flow [veh/h]", "road throughput [veh/h]", "min TTC [s]",
+    "min RSS margin [m]", "runs with a collision [95 % CI of p]", "cut-ins", "wave amplification",
+)  # fmt: skip
+"""The columns of the section's table."""
+
+
+def _cells(r: Any) -> list[str]:
+    collided = f"{int(r['runs_with_collision'])} [{r['collision_p_low']:.2f}, {r['collision_p_high']:.2f}]"
+    return [
+        f"{r['rate_pct']:g}", r["law"], str(int(r["runs"] - r["errors"])),
+        _interval(r, "stream_flow_veh_h"), _interval(r, "road_throughput_veh_h"),
+        _fmt(r["min_ttc_s"], 2), _fmt(r["min_rss_margin_m"], 1), collided,
+        _interval(r, "cut_ins", 1), _interval(r, "wave_amplification", 2),
+    ]  # fmt: skip
+
+
 def summary_rows(summary: Any) -> str:
     """The per rate and law table of the section."""
-    body = []
-    for _, r in summary.iterrows():
-        body.append([
-            f"{r['rate_pct']:g}", r["law"], str(int(r["runs"] - r["errors"])),
-            _interval(r, "stream_flow_veh_h"), _interval(r, "road_throughput_veh_h"),
-            _fmt(r["min_ttc_s"], 2), _fmt(r["min_rss_margin_m"], 1),
-            f"{int(r['runs_with_collision'])} [{r['collision_p_low']:.2f}, {r['collision_p_high']:.2f}]",
-            _interval(r, "cut_ins", 1), _interval(r, "wave_amplification", 2),
-        ])  # fmt: skip
-    header = [
-        "rate [%]", "law", "runs", "stream lane flow [veh/h]", "road throughput [veh/h]", "min TTC [s]",
-        "min RSS margin [m]", "runs with a collision [95 % CI of p]", "cut-ins", "wave amplification",
-    ]  # fmt: skip
-    return markdown_rows(header, body)
+    return markdown_rows(list(HEADER), [_cells(r) for _, r in summary.iterrows()])
 
 
 def headline(summary: Any, table: Any) -> str:
@@ -90,13 +97,24 @@ def headline(summary: Any, table: Any) -> str:
     if margins.size and (margins < 0).all():
         lines.append(
             "Every setting's smallest RSS margin is negative (largest of them "
-            f"{_fmt(float(margins.max()), 1)} m): RSS's worst case (the front car braking at 8 m/s², ρ = 0.5 s) "
-            "asks for more than any law's gap or SUMO's drivers' at 90 km/h."
+            f"{_fmt(float(margins.max()), 1)} m): RSS's worst case (the front car braking at "
+            f"{DEFAULT_RSS.brake_max_mps2:g} m/s², ρ = {DEFAULT_RSS.response_time_s:g} s) asks for more than "
+            f"any law's gap or SUMO's drivers' at {3.6 * study.STREAM_SPEED_MPS:.0f} km/h."
         )
     errors = int(summary["errors"].sum())
     if errors:
         lines.append(f"{errors} run(s) raised (an error row each, left out of every statistic).")
     return "\n".join(f"- {line}" for line in lines)
+
+
+def krauss_gap_m(speed_mps: float, leader_decel_mps2: float) -> float:
+    """The gap [m] behind a leader that may brake at ``leader_decel_mps2`` at which Krauss's
+    safe speed lets one of :data:`~cacc_mpc.cosim.study.STUDY_TRAFFIC`'s drivers (τ, its
+    decel b) keep ``speed_mps``: minGap + v·τ + v²/(2b) − v²/(2 b_leader) (Krauß 1998,
+    the safe speed's steady state; SUMO's ``MSCFModel_Krauss``)."""
+    t = study.STUDY_TRAFFIC
+    v = speed_mps
+    return t.min_gap_m + v * t.tau_s + v * v / (2.0 * t.decel_mps2) - v * v / (2.0 * leader_decel_mps2)
 
 
 def section(out_dir: Path, progress: Callable[[str], None] | None = None) -> str:
@@ -116,6 +134,7 @@ def section(out_dir: Path, progress: Callable[[str], None] | None = None) -> str
     space_time_figure(traced, Path(out_dir) / FIGURES[1], f"{rate:g} % {law}, seed {seed}: the platoon's lane")
     drops = [traced.metadata["mixed_traffic"][f"speed_drop_{i}_mps"] for i in range(study.STREAM_CARS + 1)]
     return SECTION.format(
+        s=study,
         headline=headline(summary, table),
         table=summary_rows(summary),
         seeds=SEEDS,
@@ -124,23 +143,13 @@ def section(out_dir: Path, progress: Callable[[str], None] | None = None) -> str
         rows=len(table),
         wall_min=wall_s / 60.0,
         workers=WORKERS,
-        duration=study.DURATION_S,
-        cars=study.STREAM_CARS,
         speed_kmh=3.6 * study.STREAM_SPEED_MPS,
-        brake_at=study.BRAKE_AT_S,
-        brake=study.BRAKE_MPS2,
+        unseen_gap=krauss_gap_m(study.STREAM_SPEED_MPS, OUR_DECEL_MPS2),
+        our_decel=OUR_DECEL_MPS2,
+        sample_s=SPACE_TIME_PERIOD_S,
         brake_to_kmh=3.6 * study.BRAKE_TO_MPS,
-        hold=study.HOLD_S,
-        recover=study.RECOVER_MPS2,
-        main=study.MAIN_FLOW_VEH_H,
-        ramp=study.RAMP_FLOW_VEH_H,
-        window=study.THROUGHPUT_FROM_S,
-        trailer=study.TRAILER_GAP_M,
-        merge=study.STUDY_ROAD.merge_at_m,
         drop=study.STUDY_ROAD.merge_at_m + study.STUDY_ROAD.merge_length_m,
-        fig_rate=rate,
-        fig_law=law,
-        fig_seed=seed,
+        figure=f"{rate:g} % {law}, seed {seed}",
         fig_drops=" ".join(f"{d:.1f}" for d in drops),
         study_png=FIGURES[0],
         space_png=FIGURES[1],
@@ -151,31 +160,33 @@ SECTION = """## Mixed traffic: our cars among SUMO's drivers
 
 Module `cacc_mpc.cosim.study`, run by `cacc-mpc cosim-study --out DIR` or
 `cosim.study.run_study(...)` through `studies.sweep` (`sweep(run=MixedTrafficRun())`).
-A three-lane motorway with an on-ramp joining at {merge:.0f} m (acceleration lane to
+A three-lane motorway with an on-ramp joining at {s.STUDY_ROAD.merge_at_m:.0f} m (acceleration lane to
 {drop:.0f} m); SUMO's human drivers (Krauss, LC2013 lane changes) enter the main road at
-{main:.0f} veh/h and the ramp at {ramp:.0f} veh/h. In the rightmost lane, a lead car at
-{speed_kmh:.0f} km/h and a stream of {cars} followers, of which round(p·{cars}/100) are our
+{s.MAIN_FLOW_VEH_H:.0f} veh/h and the ramp at {s.RAMP_FLOW_VEH_H:.0f} veh/h. In the rightmost lane, a lead car at
+{speed_kmh:.0f} km/h and a stream of {s.STREAM_CARS} followers, of which round(p·{s.STREAM_CARS}/100) are our
 cars running the law, spread evenly, the rest SUMO's drivers (an equipped car behind a
 human has radar only: a human sends no V2V); the stream's humans keep their lane, everyone
 else changes lanes as SUMO's model says (the cut-ins). 0 % is the all-human stream, one
-scenario for every law. One more car of ours (radar ACC) {trailer:.0f} m behind the
+scenario for every law. One more car of ours (radar ACC) {s.TRAILER_GAP_M:.0f} m behind the
 stream closes the platoon (the harness needs a follower of ours at 0 %) and is counted
-nowhere. At {brake_at:.0f} s the lead car brakes at {brake:g} m/s² to {brake_to_kmh:.0f}
-km/h, holds {hold:g} s and accelerates back at {recover:g} m/s². SUMO's drivers see our cars
-brake as they do (`apparentDecel`, their own 4.5 m/s²: else Krauss's safe speed keeps a
-~68 m gap behind a car that can brake at 12 m/s²). SUMO's `--seed` is drawn from the run's
+nowhere. At {s.BRAKE_AT_S:.0f} s the lead car brakes at {s.BRAKE_MPS2:g} m/s² to {brake_to_kmh:.0f}
+km/h, holds {s.HOLD_S:g} s and accelerates back at {s.RECOVER_MPS2:g} m/s². SUMO's drivers see our cars
+brake as they do (`apparentDecel`, their own {s.STUDY_TRAFFIC.decel_mps2:g} m/s²: else
+Krauss's safe speed, which assumes the car ahead may brake at its full decel, keeps
+{unseen_gap:.0f} m at {speed_kmh:.0f} km/h behind a car of ours, whose SUMO type brakes at
+{our_decel:g} m/s²). SUMO's `--seed` is drawn from the run's
 seed (stream `SUMO_SEED` of `cacc_mpc.streams`).
 
 Measures (`cosim.study` docstring): the stream's lane flow (vehicles entering the rightmost
 lane at the end of the acceleration lane between the lead car and the last stream car, per
 hour of that interval: the capacity the law gives the lane); the road throughput (all lanes,
-from {window:.0f} s to the end: the road had filled by then; a {duration:.0f} s run leaves
+from {s.THROUGHPUT_FROM_S:.0f} s to the end: the road had filled by then; a {s.DURATION_S:.0f} s run leaves
 a short window, so it is a noisy, demand-bound number); collisions, ours and SUMO's
 (`simulation.getCollisions`); the smallest TTC and RSS margin of any stream follower, humans
 included, to whatever is ahead; cut-ins (cars not of the stream ever directly ahead of a
 stream car); the wave amplification, the last stream car's speed drop over the lead car's.
 
-{seeds} seeds (0 … {seeds_last}) per rate and law, {duration:.0f} s runs: {rows} rows,
+{seeds} seeds (0 … {seeds_last}) per rate and law, {s.DURATION_S:.0f} s runs: {rows} rows,
 {runs} runs computed on {workers} processes in {wall_min:.1f} min when this page was
 written. Means with their 95 % Student interval over the seeds; min TTC and RSS margin are
 the smallest over the seeds; collisions with the exact Clopper–Pearson interval.
@@ -186,17 +197,17 @@ the smallest over the seeds; collisions with the exact Clopper–Pearson interva
 
 ![the measures against the penetration rate]({study_png})
 
-Space–time diagram of one run ({fig_rate:g} % {fig_law}, seed {fig_seed}): every vehicle
-of the rightmost lane every 0.5 s, coloured by speed; the lead car's braking at
-{brake_at:.0f} s runs back through the stream. Speed drops of the stream's cars, lead car
+Space–time diagram of one run ({figure}): every vehicle
+of the rightmost lane every {sample_s:g} s, coloured by speed; the lead car's braking at
+{s.BRAKE_AT_S:.0f} s runs back through the stream. Speed drops of the stream's cars, lead car
 first [m/s]: {fig_drops}.
 
 ![space-time diagram]({space_png})
 
 What is worse than hoped, or not measured: the road throughput is bound by the demand
-({main:.0f} + {ramp:.0f} veh/h) and counted over a short window, so it cannot separate the
-laws; the TTC and RSS columns mix SUMO's drivers and ours (the CSV of `cosim-study` has
-`min_ttc_equipped_s` and `min_ttc_human_s` apart); the stream is one stream of {cars}
+({s.MAIN_FLOW_VEH_H:.0f} + {s.RAMP_FLOW_VEH_H:.0f} veh/h) and counted over a short window, so its intervals are
+wide; the TTC and RSS columns mix SUMO's drivers and ours (the CSV of `cosim-study` has
+`min_ttc_equipped_s` and `min_ttc_human_s` apart); the stream is one stream of {s.STREAM_CARS}
 cars in one lane, the other lanes carry humans only; the MPC, the CACC and Ploeg's law
 behind a human run on their radar-only fallbacks, so their V2V advantage shows only
 between neighbouring equipped cars.
