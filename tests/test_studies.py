@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -537,3 +538,42 @@ def test_an_unknown_grid_name_gets_a_short_line(tmp_path, capsys):
     n_controller = sum(name.startswith("controller.") for name in names)
     assert f"valid names ({len(names)}):" in err
     assert f"controller.* ({n_controller})" in err and "controller.time_gap_s" not in err
+
+
+# --- another engine: sweep(run=...) ---------------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class _Stamped:
+    """A runner: simulate, and stamp the result (module level: picklable)."""
+
+    stamp: float = 7.0
+
+    def __call__(self, scenario: cacc_mpc.Scenario) -> cacc_mpc.Result:
+        result = cacc_mpc.simulate(scenario)
+        return dataclasses.replace(result, metadata={**result.metadata, "stamp": self.stamp})
+
+
+def stamp_of(result: cacc_mpc.Result) -> dict[str, float]:
+    return {"stamp": float(result.metadata.get("stamp", -1.0))}
+
+
+def test_sweep_runs_each_scenario_with_the_given_runner_and_caches_it_apart(tmp_path):
+    base = scenarios.stop_and_go(controller="acc", n_vehicles=2, duration_s=SHORT)
+    grid = {"controller.time_gap_s": [1.0, 1.2]}
+    for executor in ("serial", "processes"):
+        ran = sweep(base, grid, metrics=[stamp_of], run=_Stamped(), executor=executor, workers=2, progress=False)
+        assert ran["stamp"].tolist() == [7.0, 7.0]
+    plain = sweep(base, grid, metrics=[stamp_of], executor="serial", cache_dir=tmp_path, progress=False)
+    assert plain["stamp"].tolist() == [-1.0, -1.0]
+    # the runner is part of the cache key: neither another runner nor simulate() reads its records
+    other = sweep(
+        base, grid, metrics=[stamp_of], run=_Stamped(3.0), executor="serial", cache_dir=tmp_path, progress=False
+    )
+    assert other["stamp"].tolist() == [3.0, 3.0] and other.attrs["computed"] == 2
+    again = sweep(
+        base, grid, metrics=[stamp_of], run=_Stamped(3.0), executor="serial", cache_dir=tmp_path, progress=False
+    )
+    assert again.attrs["cached"] == 2
+    with pytest.raises(ConfigError, match="run must be a callable"):
+        sweep(base, grid, run=5, executor="serial")
