@@ -24,7 +24,7 @@
   the partial result and ``incomplete.txt``.
 - ``cacc-mpc cosim-study --out DIR [--seeds N] [--rates 0,25,50,75,100] [--laws mpc,cacc,ploeg,acc]``
   runs the mixed-traffic study in SUMO (:mod:`cacc_mpc.cosim.study`) and writes its per-run
-  and summary tables and its figures (:mod:`cacc_mpc.cosim.cli`).
+  and summary tables and its figures (:mod:`cacc_mpc.cli_cosim`).
 - ``cacc-mpc controllers`` lists the controller names ``--controller`` accepts.
 
 Every input is checked before anything runs: output folders and files (writable, UTF-8
@@ -730,9 +730,9 @@ def build_parser() -> argparse.ArgumentParser:
     from .studies.cli import add_study_commands
 
     add_study_commands(sub)  # sweep, study: cacc_mpc/studies/cli.py
-    from .cosim.cli import add_cosim_study_command
+    from .cli_cosim import add_cosim_study_command
 
-    add_cosim_study_command(sub)  # cosim-study: cacc_mpc/cosim/cli.py
+    add_cosim_study_command(sub)  # cosim-study: cacc_mpc/cli_cosim.py
     return parser
 
 

@@ -5,7 +5,10 @@
 - :mod:`~cacc_mpc.cosim.traffic` — SUMO's human drivers around the platoon;
 - :mod:`~cacc_mpc.cosim.loop` — :func:`cosimulate`, our harness's loop with SUMO answering
   who is ahead;
-- :mod:`~cacc_mpc.cosim.reference` — Plexe's and SUMO's own CACC models as references.
+- :mod:`~cacc_mpc.cosim.reference` — Plexe's and SUMO's own CACC models as references;
+- :mod:`~cacc_mpc.cosim.study` — the mixed-traffic study (our cars among SUMO's drivers by
+  penetration rate and law, over seeds) and :mod:`~cacc_mpc.cosim.study_figures` its figures
+  (``cacc-mpc cosim-study``, :mod:`cacc_mpc.cli_cosim`).
 
 Importing this package does not import SUMO: that happens when a run starts, and a missing or
 wrong SUMO is a one-line :class:`~cacc_mpc.errors.SimulationError`.
