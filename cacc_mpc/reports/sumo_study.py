@@ -15,6 +15,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from ..cosim import study
 from ..cosim.loop import OUR_DECEL_MPS2
 from ..cosim.study import SPACE_TIME_PERIOD_S
@@ -83,14 +85,22 @@ def headline(summary: Any, table: Any) -> str:
         where = sorted({f"{r.rate_pct:g} % {r.law} (seed {r.seed})" for r in collided.itertuples()})
         lines.append(f"Runs with a collision ({len(where)}): {', '.join(where)}.")
     low = summary.loc[summary["min_ttc_s"].idxmin()]
+    whose = []
+    for column, who in (("min_ttc_equipped_s", "of ours"), ("min_ttc_human_s", "of SUMO's drivers")):
+        runs = table[np.isfinite(table[column].to_numpy(dtype=float))] if column in table else table.iloc[:0]
+        if len(runs):
+            r = runs.loc[runs[column].idxmin()]
+            law = "human" if r["rate_pct"] == 0.0 else r["law"]
+            whose.append(f"a car {who} {_fmt(r[column], 2)} s ({r['rate_pct']:g} % {law}, seed {r['seed']})")
     lines.append(
         f"The smallest TTC of any stream car over all runs: {_fmt(low['min_ttc_s'], 2)} s "
-        f"({low['rate_pct']:g} % {low['law']})."
+        f"({low['rate_pct']:g} % {low['law']}); the smallest of " + "; of ".join(whose) + "."
     )
     amp = summary.loc[summary["wave_amplification"].idxmax()]
     lines.append(
         f"The braking wave grows most along the stream at {amp['rate_pct']:g} % {amp['law']} "
-        f"(last car's speed drop {_fmt(amp['wave_amplification'], 2)}× the lead car's)"
+        f"(last car's speed drop {_fmt(amp['wave_amplification'], 2)} ± "
+        f"{_fmt(amp['wave_amplification_ci'], 2)}× the lead car's)"
         + (f"; the all-human stream: {_fmt(human.iloc[0]['wave_amplification'], 2)}×." if not human.empty else ".")
     )
     margins = summary["min_rss_margin_m"].to_numpy(dtype=float)
