@@ -179,3 +179,17 @@ def test_placed_humans_need_traffic_and_sane_values():
         cosimulate(scenario, placed_humans=[(-100.0, 20.0)], fcd=False)
     with pytest.raises(ConfigError, match=r"placed_humans\[0\].*-1"):
         cosimulate(scenario, traffic=HumanTraffic(), placed_humans=[(-100.0, -1.0)], fcd=False)
+
+
+def test_cli_writes_the_tables_and_figures(tmp_path, capsys):
+    out = tmp_path / "study"
+    argv = ["cosim-study", "--rates", "0,100", "--laws", "acc", "--seeds", "1", "--duration-s", "5", "--quiet"]
+    assert main([*argv, "--figure-rate", "100", "--figure-law", "acc", "--out", str(out)]) == 0
+    assert sorted(p.name for p in out.iterdir() if not p.name.startswith(".")) == [
+        "cosim_study.csv", "cosim_study.png", "cosim_study_summary.csv", "space_time.png",
+    ]  # fmt: skip
+    import pandas as pd
+
+    rows = pd.read_csv(out / "cosim_study.csv")
+    assert rows["rate_pct"].tolist() == [0.0, 100.0] and (rows["status"] == "ok").all()
+    assert "wrote" in capsys.readouterr().out

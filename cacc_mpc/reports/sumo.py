@@ -5,7 +5,7 @@ cross-checks against Plexe's and SUMO's own models on Plexe's scenarios, and the
 
 About two minutes on two cores (needs the ``sumo`` extra): 9 exactness runs, 12 reference
 runs in SUMO and 6 of our harness, and 3 timed runs of the 8-car paper oscillation (300 s);
-then the mixed-traffic study (:mod:`cacc_mpc.reports.sumo_study`), about 8 minutes more.
+then the mixed-traffic study (:mod:`cacc_mpc.reports.sumo_study`), 6 to 11 minutes more.
 """
 
 from __future__ import annotations

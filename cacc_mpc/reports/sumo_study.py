@@ -3,8 +3,8 @@
 computed here (:func:`section`, called by :mod:`cacc_mpc.reports.sumo`).
 
 Cost: 1 + 4·4 settings (0 % is one scenario for every law) × :data:`SEEDS` runs of 60 s,
-about 4 CPU-seconds each (the MPC's no slower in a 60 s run), on :data:`WORKERS` processes;
-about 8 minutes on two shared cores.
+3–4 CPU-seconds each, on :data:`WORKERS` processes: 6.4 to 11.3 minutes measured on two
+cores shared with other work (the page states its own).
 """
 
 from __future__ import annotations
