@@ -78,9 +78,7 @@ def headline(summary: Any, table: Any) -> str:
         )
     collided = table[(table.get("collisions_ours", 0) > 0) | (table.get("collisions_sumo", 0) > 0)]
     if collided.empty:
-        lines.append(
-            f"No run collided (ours or SUMO's), in {len(table.drop_duplicates(['rate_pct', 'law', 'seed']))} rows."
-        )
+        lines.append(f"No run collided (ours or SUMO's), in {int(summary['runs'].sum())} runs.")
     else:
         where = sorted({f"{r.rate_pct:g} % {r.law} (seed {r.seed})" for r in collided.itertuples()})
         lines.append(f"Runs with a collision ({len(where)}): {', '.join(where)}.")
@@ -103,6 +101,14 @@ def headline(summary: Any, table: Any) -> str:
         f"{_fmt(amp['wave_amplification_ci'], 2)}× the lead car's)"
         + (f"; the all-human stream: {_fmt(human.iloc[0]['wave_amplification'], 2)}×." if not human.empty else ".")
     )
+    steady = summary[(summary["runs"] > 1) & (summary["stream_flow_veh_h_ci"] == 0.0) & (summary["rate_pct"] == 100.0)]
+    if not steady.empty:
+        where = ", ".join(f"{r['rate_pct']:g} % {r['law']}" for _, r in steady.iterrows())
+        lines.append(
+            f"The stream's lane flow is the same in every seed at {where} (± 0): there the stream holds no "
+            "SUMO driver, and the seed (SUMO's traffic around it, our channel's draws) did not move its "
+            "crossings of the line."
+        )
     margins = summary["min_rss_margin_m"].to_numpy(dtype=float)
     if margins.size and (margins < 0).all():
         lines.append(
