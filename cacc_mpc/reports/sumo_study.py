@@ -84,15 +84,15 @@ def headline(summary: Any, table: Any) -> str:
         lines.append(f"Runs with a collision ({len(where)}): {', '.join(where)}.")
     low = summary.loc[summary["min_ttc_s"].idxmin()]
     whose = []
-    for column, who in (("min_ttc_equipped_s", "of ours"), ("min_ttc_human_s", "of SUMO's drivers")):
+    for column, who in (("min_ttc_equipped_s", "our cars'"), ("min_ttc_human_s", "SUMO's drivers'")):
         runs = table[np.isfinite(table[column].to_numpy(dtype=float))] if column in table else table.iloc[:0]
         if len(runs):
             r = runs.loc[runs[column].idxmin()]
             law = "human" if r["rate_pct"] == 0.0 else r["law"]
-            whose.append(f"a car {who} {_fmt(r[column], 2)} s ({r['rate_pct']:g} % {law}, seed {r['seed']})")
+            whose.append(f"{who} {_fmt(r[column], 2)} s ({r['rate_pct']:g} % {law}, seed {r['seed']})")
     lines.append(
         f"The smallest TTC of any stream car over all runs: {_fmt(low['min_ttc_s'], 2)} s "
-        f"({low['rate_pct']:g} % {low['law']}); the smallest of " + "; of ".join(whose) + "."
+        f"({low['rate_pct']:g} % {low['law']}); the smallest of " + ", of ".join(whose) + "."
     )
     amp = summary.loc[summary["wave_amplification"].idxmax()]
     lines.append(
@@ -103,9 +103,9 @@ def headline(summary: Any, table: Any) -> str:
     )
     steady = summary[(summary["runs"] > 1) & (summary["stream_flow_veh_h_ci"] == 0.0) & (summary["rate_pct"] == 100.0)]
     if not steady.empty:
-        where = ", ".join(f"{r['rate_pct']:g} % {r['law']}" for _, r in steady.iterrows())
+        settings = ", ".join(f"{r['rate_pct']:g} % {r['law']}" for _, r in steady.iterrows())
         lines.append(
-            f"The stream's lane flow is the same in every seed at {where} (± 0): there the stream holds no "
+            f"The stream's lane flow is the same in every seed at {settings} (± 0): there the stream holds no "
             "SUMO driver, and the seed (SUMO's traffic around it, our channel's draws) did not move its "
             "crossings of the line."
         )
