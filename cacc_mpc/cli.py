@@ -155,6 +155,12 @@ def _run_scenario(args: argparse.Namespace) -> Scenario:
     return make_scenario(args.scenario, **kwargs)
 
 
+LEADER_LAG_HELP = (
+    "the leader's lag [s], declared over V2V; none: it follows its profile exactly and declares nothing "
+    "(default: none in the paper's runs, the followers' plant lag in the others)"
+)
+
+
 def _leader_lag(text: str) -> float | None:
     """``--leader-lag-s``: ``none`` (a lag-free leader), ``plant`` (the followers' plant lag) or seconds."""
     from .scenarios import PLANT_LAG
@@ -658,11 +664,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     run.add_argument("--plant", default=None, help="vehicle plant: lag (default) or detailed")
     run.add_argument("--n-vehicles", type=int, default=None, help="cars in all, leader included")
-    run.add_argument(
-        "--leader-lag-s", default=None, metavar="S|none|plant",
-        help="the leader's lag [s], declared over V2V; none: it follows its profile exactly and declares nothing "
-        "(default: none in the paper's runs, the followers' plant lag in the others)",
-    )  # fmt: skip
+    run.add_argument("--leader-lag-s", default=None, metavar="S|none|plant", help=LEADER_LAG_HELP)
     run.add_argument(
         "--latency-s", type=float, default=None,
         help="mean V2V latency [s], its spread scaled with it (ChannelConfig.with_latency; default 0.02)",
@@ -696,6 +698,7 @@ def build_parser() -> argparse.ArgumentParser:
     cos.add_argument("--seed", type=int, default=None, help="random seed (SUMO's seed is drawn from it)")
     cos.add_argument("--n-vehicles", type=int, default=None, help="cars of the platoon, leader included")
     cos.add_argument("--period-s", type=float, default=None, help="period of the leader's oscillation [s]")
+    cos.add_argument("--leader-lag-s", default=None, metavar="S|none|plant", help=LEADER_LAG_HELP)
     cos.add_argument(
         "--network", choices=("straight", "on_ramp"), default="straight", help="the road (default straight)"
     )
