@@ -6,15 +6,24 @@ of 2 worker processes started outside the timing); ``extra_info["runs_per_s"]`` 
 throughput. In the default test run each body runs once, untimed, on 5 s runs (and Dask on
 an in-process cluster). ``scripts/sweep_throughput.py`` measures the 200-run sweep of
 ``docs/studies.md``.
+
+``test_bench_dask_own_cluster_vs_processes`` puts a 16-run sweep on Dask's own
+``LocalCluster`` (started inside the sweep, as ``sweep(executor="dask")`` does) beside the
+same sweep on 2 processes, in interleaved repeats, and records the wall and CPU times of each
+(CPU: this process and every process it started, from /proc), the 1-minute load and the
+ratios in ``extra_info``; nothing is asserted of them.
 """
 
 from __future__ import annotations
 
 import functools
+import os
+import time
 
 import pytest
 
 from cacc_mpc import scenarios
+from cacc_mpc.reports.studies_throughput import cpu_seconds
 from cacc_mpc.studies import sweep
 
 GRID = {"time_gap_s": [0.6, 0.7, 0.8, 0.9, 1.0, 1.1, 1.2, 1.3, 1.4, 1.5], "mu": [0.5, 0.8]}
@@ -87,3 +96,42 @@ def test_bench_sweep_from_cache(benchmark, braking, tmp_path):
     )
     assert table.attrs["computed"] == 0 and table.equals(first)
     _runs_per_s(benchmark, len(table))
+
+
+SIXTEEN = {"time_gap_s": [0.6, 0.7, 0.8, 0.9, 1.0, 1.1, 1.2, 1.3], "mu": [0.5, 0.8]}
+
+
+def _interleaved(braking, repeats: int) -> dict[str, list[dict[str, float]]]:
+    """The 16-run sweep on 2 processes and on a Dask cluster of its own, ``repeats`` times each,
+    the order alternating: per sweep its wall time [s], the CPU time [s] of this process and
+    its descendants, the CPU time [s] other processes took meanwhile and the 1-minute load."""
+    measured: dict[str, list[dict[str, float]]] = {"processes": [], "dask": []}
+    for k in range(repeats):
+        for executor in ("processes", "dask") if k % 2 == 0 else ("dask", "processes"):
+            load = os.getloadavg()[0]
+            busy0, own0 = cpu_seconds()
+            start = time.perf_counter()
+            table = sweep(braking, SIXTEEN, executor=executor, workers=2, progress=False)
+            wall = time.perf_counter() - start
+            busy1, own1 = cpu_seconds()
+            assert len(table) == 16 and (table["status"] == "ok").all()
+            measured[executor].append(
+                {
+                    "wall_s": wall,
+                    "cpu_s": own1 - own0,
+                    "others_cpu_s": (busy1 - busy0) - (own1 - own0),
+                    "load_1min": load,
+                }
+            )
+    return measured
+
+
+def test_bench_dask_own_cluster_vs_processes(benchmark, braking, untimed):
+    repeats = 1 if untimed else 3
+    measured = benchmark.pedantic(_interleaved, args=(braking, repeats), rounds=1, iterations=1)
+    for executor, sweeps in measured.items():
+        benchmark.extra_info[executor] = sweeps
+    pairs = list(zip(measured["processes"], measured["dask"], strict=True))
+    # speed of Dask relative to the processes: >1 means Dask is faster
+    benchmark.extra_info["dask_speed_ratio_wall"] = [p["wall_s"] / d["wall_s"] for p, d in pairs]
+    benchmark.extra_info["dask_extra_cpu_s"] = [d["cpu_s"] - p["cpu_s"] for p, d in pairs]

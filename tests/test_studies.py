@@ -10,6 +10,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -239,6 +240,83 @@ def test_dask_local_cluster_of_its_own():
     assert own["scheduler"].str.startswith("tls://127.0.0.1:").all()
     serial = sweep(base, grid, executor="serial", progress=False)
     pd.testing.assert_frame_equal(own.drop(columns=["wall_time_s", "scheduler"]), serial.drop(columns="wall_time_s"))
+
+
+def worker_settings(result: cacc_mpc.Result) -> dict[str, Any]:
+    """Whether Dask's stack sampler is on in the worker that ran this metric."""
+    import dask
+
+    return {"profiled": bool(dask.config.get("distributed.worker.profile.enabled"))}
+
+
+def test_dask_sweep_starts_one_cluster_and_gives_the_process_table(monkeypatch):
+    distributed = pytest.importorskip("distributed")
+    started = []
+
+    class CountedCluster(distributed.LocalCluster):
+        def __init__(self, *args, **kwargs):
+            started.append(kwargs)
+            super().__init__(*args, **kwargs)
+
+    monkeypatch.setattr(distributed, "LocalCluster", CountedCluster)
+    base = scenarios.paper_oscillation(controller="acc", n_vehicles=3, duration_s=SHORT)
+    grid = {"controller.time_gap_s": [0.6, 0.8, 1.0, 1.2], "road.mu": [0.5, 0.8]}
+    on_dask = sweep(
+        base, grid, metrics=["min_gap_m", "rms_accel_mps2", worker_settings], executor="dask", workers=2, progress=False
+    )
+    assert len(started) == 1  # one cluster for all 8 runs
+    processes = sweep(
+        base, grid, metrics=["min_gap_m", "rms_accel_mps2"], executor="processes", workers=2, progress=False
+    )
+    pd.testing.assert_frame_equal(
+        on_dask.drop(columns=["wall_time_s", "profiled"]), processes.drop(columns="wall_time_s")
+    )
+    # the cluster of its own runs without Dask's 10 ms stack sampler (it has no dashboard)
+    assert not on_dask["profiled"].any()
+
+
+def test_dask_sweep_submits_batches_and_leaves_a_given_client_open(monkeypatch):
+    distributed = pytest.importorskip("distributed")
+    from cacc_mpc.studies import runner
+
+    base = scenarios.paper_oscillation(controller="acc", n_vehicles=3, duration_s=SHORT)
+    grid = {"controller.time_gap_s": [0.6, 0.7, 0.8, 0.9, 1.0, 1.1, 1.2, 1.3]}
+    with (
+        distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None) as cluster,
+        distributed.Client(cluster) as client,
+    ):
+        submitted = []
+        real_submit = client.submit
+
+        def counting_submit(*args, **kwargs):
+            submitted.append(args[2] if len(args) > 2 else None)
+            return real_submit(*args, **kwargs)
+
+        monkeypatch.setattr(client, "submit", counting_submit)
+        first = sweep(base, grid, executor="dask", address=client, progress=False)
+        # 8 runs on 1 worker thread: 4 batches of 2 runs, not 8 tasks
+        assert [len(batch) for batch in submitted] == [2, 2, 2, 2]
+        assert client.status == "running"  # the caller's client is not closed by the sweep
+        again = sweep(base, grid, executor="dask", address=client, progress=False)  # and serves another sweep
+        assert client.status == "running"
+    serial = sweep(base, grid, executor="serial", progress=False)
+    for table in (first, again):
+        pd.testing.assert_frame_equal(table.drop(columns="wall_time_s"), serial.drop(columns="wall_time_s"))
+    assert runner.batches([], 2) == []
+
+
+def test_batches_cover_every_run_once_in_order():
+    from cacc_mpc.studies.runner import BATCHES_PER_WORKER, batches
+
+    keys = [f"k{n}" for n in range(37)]
+    for threads in (1, 2, 3, 16):
+        cut = batches(keys, threads)
+        assert [k for batch in cut for k in batch] == keys
+        assert len(cut) <= BATCHES_PER_WORKER * threads
+        assert len({len(batch) for batch in cut[:-1]}) <= 1  # equal sizes but the last
+    assert batches(keys[:3], 2) == [["k0"], ["k1"], ["k2"]]  # fewer runs than batches: one run each
+    with pytest.raises(ConfigError, match="threads must be an integer >= 1, got 0"):
+        batches(keys, 0)
 
 
 def test_bad_executor_options():

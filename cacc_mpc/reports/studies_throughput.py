@@ -59,7 +59,7 @@ def _factory(duration_s: float) -> Callable[..., Scenario]:
     return functools.partial(scenarios.paper_braking, controller="acc", duration_s=duration_s)
 
 
-def _cpu_seconds() -> tuple[float, float]:
+def cpu_seconds() -> tuple[float, float]:
     """(CPU seconds the whole machine has been busy, CPU seconds of this process and its live
     and reaped descendants), from /proc (Linux); NaN elsewhere. Their differences over a block
     give the CPU time that other work took from it."""
@@ -94,9 +94,9 @@ def _wait_for_quiet(max_others: float, probe_s: float = 3.0, max_wait_s: float =
     (this script idle meanwhile), at most ``max_wait_s``; returns the time waited [s]."""
     start = time.perf_counter()
     while time.perf_counter() - start < max_wait_s:
-        busy0, own0 = _cpu_seconds()
+        busy0, own0 = cpu_seconds()
         time.sleep(probe_s)
-        busy1, own1 = _cpu_seconds()
+        busy1, own1 = cpu_seconds()
         if ((busy1 - busy0) - (own1 - own0)) / (probe_s * (os.cpu_count() or 1)) <= max_others:
             break
     return time.perf_counter() - start
@@ -146,11 +146,11 @@ def measure(
                 for attempt in range(1, tries + 1):
                     _wait_for_quiet(max_others)
                     load = os.getloadavg()[0]
-                    busy0, own0 = _cpu_seconds()
+                    busy0, own0 = cpu_seconds()
                     start = time.perf_counter()
                     table = sweep(factory, block, seeds=SEEDS, executor=name, workers=workers, address=address)
                     elapsed = time.perf_counter() - start
-                    busy1, own1 = _cpu_seconds()
+                    busy1, own1 = cpu_seconds()
                     taken = max((busy1 - busy0) - (own1 - own0), 0.0)
                     share = taken / (elapsed * (os.cpu_count() or 1))
                     print(f"block mu={mu} {name} try {attempt}: {elapsed:.1f} s, others {share:.0%}", file=sys.stderr)

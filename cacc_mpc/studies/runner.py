@@ -251,23 +251,59 @@ def _lost(err: BaseException) -> Record:
     }
 
 
+BATCHES_PER_WORKER = 4
+"""How many batches of runs a Dask sweep gives each worker thread (:func:`batches`)."""
+
+
+def batches(keys: Sequence[str], threads: int) -> list[list[str]]:
+    """``keys`` cut into consecutive batches, about :data:`BATCHES_PER_WORKER` per worker
+    thread of the cluster (``threads``, at least 1): the unit a Dask sweep submits.
+
+    One task per run costs the scheduler a task's bookkeeping and the client a round trip per
+    run, which matter for short runs; one batch per worker would leave a worker idle while the
+    last, slower batch of another runs. Four per worker keeps that tail to about a quarter of
+    a worker's share. A run of the paper's 200 s scenarios lasts about a second, so a 16-run
+    sweep on 2 workers sends 8 batches of 2 runs.
+    """
+    if threads < 1:
+        raise ConfigError(f"threads must be an integer >= 1, got {threads!r}")
+    size = max(1, math.ceil(len(keys) / (BATCHES_PER_WORKER * threads)))
+    return [list(keys[k : k + size]) for k in range(0, len(keys), size)]
+
+
+def _run_batch(work: Callable[[Any], Any], batch: list[Any]) -> list[Any]:
+    """What a Dask worker runs: ``work`` on every task of ``batch``, the results in order."""
+    return [work(task) for task in batch]
+
+
+def _cluster_threads(client: Any) -> int:
+    """Worker threads the scheduler of ``client`` has now (at least 1: a cluster still
+    scaling up gets batches for one)."""
+    try:
+        return max(1, sum(client.nthreads().values()))
+    except Exception:  # a scheduler that does not say: batch as for one thread
+        return 1
+
+
 def _dask(tasks: dict[str, Task], options: Options) -> Iterator[tuple[str, Record]]:
     from distributed import as_completed
 
     client, close = dask_client(options["address"], options["workers"], options["connect_timeout_s"])
-    futures: dict[Any, str] = {}
+    futures: dict[Any, list[str]] = {}
     try:
         work = options.get("work", run_task)
-        futures = {client.submit(work, task, pure=False): key for key, task in tasks.items()}
+        for batch in batches(list(tasks), _cluster_threads(client)):
+            futures[client.submit(_run_batch, work, [tasks[key] for key in batch], pure=False)] = batch
         for future in as_completed(list(futures)):
+            keys = futures[future]
             try:
-                record = future.result()
+                records = future.result()
             except MetricContractError:
                 raise
-            except Exception as err:  # KilledWorker and the like: not the run's fault
-                record = _lost(err)
+            except Exception as err:  # KilledWorker and the like: not the runs' fault
+                records = [_lost(err) for _ in keys]
             future.release()
-            yield futures[future], record
+            yield from zip(keys, records, strict=True)
     finally:
         if futures:
             client.cancel(list(futures))

@@ -163,9 +163,48 @@ def probe(address: str, timeout_s: float, connection_args: dict[str, Any] | None
     return identity
 
 
+OWN_CLUSTER_CONFIG: dict[str, Any] = {
+    "distributed.worker.profile.enabled": False,
+    "distributed.admin.tick.interval": "1s",
+    "distributed.admin.system-monitor.interval": "1s",
+    "distributed.worker.memory.monitor-interval": "1s",
+}
+"""Dask settings of the cluster a sweep starts itself, and why.
+
+- ``worker.profile.enabled``: off. Each worker otherwise samples the stack of its running
+  task every 10 ms for the dashboard's profile; this cluster has no dashboard
+  (``dashboard_address=None``), so nobody can look at it.
+- ``admin.tick.interval`` (20 ms by default), ``admin.system-monitor.interval`` (500 ms) and
+  ``worker.memory.monitor-interval`` (100 ms): 1 s. Event-loop health checks and CPU/memory
+  polls, on the loop thread of every worker and of the scheduler in the sweep's process; they
+  take the GIL from the run that works beside them. A run lasts about a second, so a poll a
+  second still sees a worker that outgrows its memory (Dask's limits stay on).
+
+Measured on 16 runs of 200 s (2 workers, 2 cores): these four settings take about 3 s of CPU
+off a sweep of about 19 s of simulation (the workers' loop threads 2.2 s, the scheduler 1.1 s).
+"""
+
+
+def worker_start_method() -> str:
+    """How Dask's nannies start the worker processes of a sweep's own cluster: as the process
+    executor's pool does (:func:`multiprocessing.get_start_method`, ``fork`` on Linux).
+
+    Dask's default is ``spawn``: every worker is a fresh interpreter that imports
+    dask.distributed, NumPy and this package again, about 0.7 s of CPU and 1 s of wall time per
+    worker before its first run (measured: a 2-worker cluster starts in 2.2 s with ``spawn``,
+    1.0 s with ``fork``). A forked worker inherits the imports of the sweep's process. Where
+    the interpreter's method is ``spawn`` (macOS, Windows) the workers are spawned there too.
+    """
+    import multiprocessing
+
+    return multiprocessing.get_start_method(allow_none=True) or multiprocessing.get_context().get_start_method()
+
+
 def own_cluster(workers: int | None) -> tuple[Any, Any]:
     """A ``LocalCluster`` of ``workers`` single-threaded worker processes on 127.0.0.1 with
-    mutual TLS of temporary credentials, and a client of it: (cluster, client)."""
+    mutual TLS of temporary credentials, and a client of it: (cluster, client). The workers
+    start by :func:`worker_start_method` and run under :data:`OWN_CLUSTER_CONFIG`."""
+    import dask
     from distributed import Client, LocalCluster
     from distributed.security import Security
 
@@ -176,21 +215,23 @@ def own_cluster(workers: int | None) -> tuple[Any, Any]:
             "executor='dask' without an address starts a TLS-secured LocalCluster, which needs the "
             "'cryptography' package: pip install 'cacc-mpc[dask]'"
         ) from None
-    cluster = LocalCluster(
-        n_workers=workers or os.cpu_count() or 1,
-        threads_per_worker=1,
-        processes=True,
-        host="127.0.0.1",
-        protocol="tls://",
-        security=security,
-        dashboard_address=None,
-        silence_logs=logging.ERROR,
-    )
-    try:
-        client = Client(cluster)
-    except BaseException:
-        cluster.close()
-        raise
+    settings = {**OWN_CLUSTER_CONFIG, "distributed.worker.multiprocessing-method": worker_start_method()}
+    with dask.config.set(settings):  # read by the scheduler, the nannies and the workers as they start
+        cluster = LocalCluster(
+            n_workers=workers or os.cpu_count() or 1,
+            threads_per_worker=1,
+            processes=True,
+            host="127.0.0.1",
+            protocol="tls://",
+            security=security,
+            dashboard_address=None,
+            silence_logs=logging.ERROR,
+        )
+        try:
+            client = Client(cluster)
+        except BaseException:
+            cluster.close()
+            raise
     return cluster, client
 
 
