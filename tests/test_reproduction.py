@@ -133,6 +133,31 @@ def test_every_figure_of_the_main_job_is_written(short_job, tmp_path):
     assert all(p.stat().st_size > 10_000 for p in paths)
 
 
+def test_a_cached_mpc_run_keeps_its_measured_step_times(tmp_path, monkeypatch):
+    # the MPC runs are simulated again to time their steps; with the result cache that is done
+    # once per scenario and code, and the figure shows the measurement's own load
+    from cacc_mpc import bench
+
+    mpc_braking = [j for j in main_job.main_jobs(duration_s=SHORT_S)[0] if j[2] == "mpc"][:1]
+    runs = paper_runs.run_jobs(mpc_braking, cache_dir=tmp_path)
+    monkeypatch.setattr(bench, "load_text", lambda: "load average 1.5 on 2 CPUs")
+    first, first_load = main_job.mpc_cpu_step_times(runs)
+    assert first_load == "load average 1.5 on 2 CPUs"
+    assert sorted(p.name.split("-")[0] for p in tmp_path.iterdir()) == ["mpc", "result"]
+
+    def no_rerun(scenario):
+        raise AssertionError("an MPC run was simulated again")
+
+    monkeypatch.setattr(bench, "timed_run", no_rerun)
+    monkeypatch.setattr(bench, "load_text", lambda: "load average 9.0 on 2 CPUs")
+    again, again_load = main_job.mpc_cpu_step_times(paper_runs.run_jobs(mpc_braking, cache_dir=tmp_path))
+    assert again_load == first_load
+    assert list(again) == list(first) and all(np.array_equal(again[k], first[k]) for k in first)
+    # a run held in memory has nowhere to keep it: measured every time
+    with pytest.raises(AssertionError, match="simulated again"):
+        main_job.mpc_cpu_step_times(paper_runs.run_jobs(mpc_braking))
+
+
 def test_the_report_keeps_to_the_papers_controllers():
     assert paper.is_reference("acc", 1.1) and paper.is_reference("acc_spacing_to_parabolic", 0.6)
     assert not paper.is_reference("mpc", 0.6) and not paper.is_reference("ctg", 1.1)

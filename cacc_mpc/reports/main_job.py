@@ -15,6 +15,7 @@ window, and the paper's published value where it has one.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 from collections.abc import Callable, Sequence
@@ -31,6 +32,7 @@ from ..controllers.base import controller_config
 from ..result import Result
 from ..scenario import VEHICLE_LENGTH_M
 from ..studies import paper_runs
+from ..studies.cache import RESULT_PREFIX
 from ..studies.paper_runs import Job, Run
 from . import paper_reproduction
 from .degraded_modes import command_floor_mps2
@@ -105,11 +107,12 @@ def run_main_job(
     return MainJob(runs[: len(lag)], runs[len(lag) :])
 
 
-def label(run: Run) -> str:
+def label(run: Run, result: Result | None = None) -> str:
     """The run's controller label with the nominal h and the gap the run kept,
     "mpc h=0.6 s (eff. 0.99 s)" (:func:`cacc_mpc.plotting.result_label`: gap/v in steady
-    following, :func:`cacc_mpc.metrics.effective_time_gap_s`)."""
-    return plotting.result_label(run.controller, run.time_gap_s, run.result)
+    following, :func:`cacc_mpc.metrics.effective_time_gap_s`). ``result``: the run's result
+    if taken already (a stored run's is otherwise read from its file again)."""
+    return plotting.result_label(run.controller, run.time_gap_s, run.result if result is None else result)
 
 
 def comfort_window_s(run_name: str) -> tuple[float, float]:
@@ -263,7 +266,12 @@ def metrics_markdown(table: pd.DataFrame) -> str:
 
 def _pick(runs: Sequence[Run], run_name: str) -> dict[str, Any]:
     main = {(c[0], c[2]) for c in _main_controllers()}
-    return {label(r): _figure_result(r) for r in runs if r.run == run_name and (r.controller, r.time_gap_s) in main}
+    chosen: dict[str, Any] = {}
+    for r in runs:
+        if r.run == run_name and (r.controller, r.time_gap_s) in main:
+            res = _figure_result(r)  # read once: the label and the figure both want it
+            chosen[label(r, res)] = res
+    return chosen
 
 
 def _figure_result(run: Run) -> Any:
@@ -378,25 +386,27 @@ def pedal_figure(detailed: Sequence[Run]) -> Any:
     return fig
 
 
-def kept_time_gaps(runs: Sequence[Run]) -> dict[tuple[str, float], float]:
+def kept_time_gaps(runs: Sequence[Run], measured_s: Sequence[float] | None = None) -> dict[tuple[str, float], float]:
     """(controller, nominal h) → the h it kept [s], the median over its runs of
-    :func:`cacc_mpc.metrics.kept_time_gap_s` ((gap − d₀)/v in steady following)."""
+    :func:`cacc_mpc.metrics.kept_time_gap_s` ((gap − d₀)/v in steady following).
+    ``measured_s``: those values of ``runs``, in their order, taken already (by
+    :func:`write_outputs`' one pass over the results), so that no result is read again."""
     kept: dict[tuple[str, float], list[float]] = {}
-    for r in runs:
-        value = metrics.kept_time_gap_s(r.result)
+    for k, r in enumerate(runs):
+        value = metrics.kept_time_gap_s(r.result) if measured_s is None else measured_s[k]
         if math.isfinite(value):
             kept.setdefault((r.controller, r.time_gap_s), []).append(value)
     return {key: float(pd.Series(values).median()) for key, values in kept.items()}
 
 
-def tfc_figure(runs: Sequence[Run]) -> Any:
+def tfc_figure(runs: Sequence[Run], kept_s: Sequence[float] | None = None) -> Any:
     """Traffic-flow capacity against speed of each main controller at the time gap it kept
     (:func:`kept_time_gaps`, not the nominal h: the MPC plans on a larger gap), the
-    nominal time gaps thin grey for reference."""
+    nominal time gaps thin grey for reference. ``kept_s`` as ``measured_s`` of :func:`kept_time_gaps`."""
     import matplotlib.pyplot as plt
 
     main = {(c[0], c[2]): c[1] for c in _main_controllers()}
-    kept = {key: h for key, h in kept_time_gaps(runs).items() if key in main}
+    kept = {key: h for key, h in kept_time_gaps(runs, kept_s).items() if key in main}
     fig, ax = plt.subplots(figsize=(9, 7.5))
     speeds = np.linspace(0.0, 150.0, 301)
     for k, h in enumerate(sorted({h for _, h in main})):  # thin grey, each its own dots
@@ -448,9 +458,11 @@ def range_plane_figure(runs: Sequence[Run], names: Sequence[str] = ("braking_mu0
 
     fig, axes = plt.subplots(1, len(names), figsize=(13, 6), squeeze=False)
     for ax, name in zip(axes[0], names, strict=True):
-        chosen = {
-            label(r): r.result for r in runs if r.run == name and r.time_gap_s == 1.1 and r.controller in _RANGE_PLANE
-        }
+        chosen = {}
+        for r in runs:
+            if r.run == name and r.time_gap_s == 1.1 and r.controller in _RANGE_PLANE:
+                res = r.result  # read once: the label and the figure both want it
+                chosen[label(r, res)] = res
         plotting.plot_range_plane(chosen, 1, ax)
         ax.set_title(
             f"μ = {paper.PAPER_RUNS[name].mu:g}: {', '.join(_RANGE_PLANE)} h = 1.1 s, car 1", fontsize="medium"
@@ -463,52 +475,109 @@ def range_plane_figure(runs: Sequence[Run], names: Sequence[str] = ("braking_mu0
     return fig
 
 
-def mpc_cpu_step_times(runs: Sequence[Run]) -> dict[str, Any] | None:
+STEP_TIMES_PREFIX = "mpc-step-cpu-"
+"""File name prefix of an MPC run's measured per-step QP CPU times beside its cached result."""
+
+
+def _step_times_file(run: Run) -> Path | None:
+    """Where the step times of a stored run are kept: ``mpc-step-cpu-<key>.npz`` beside its
+    ``result-<key>.npz`` in the result cache (the same key: the scenario and the package's
+    code); None for a run held in memory."""
+    if not isinstance(run, paper_runs.StoredRun):
+        return None
+    name = run.path.name
+    return (
+        run.path.with_name(STEP_TIMES_PREFIX + name[len(RESULT_PREFIX) :]) if name.startswith(RESULT_PREFIX) else None
+    )
+
+
+def _load_step_times(path: Path | None) -> tuple[np.ndarray, str] | None:
+    """(per-step CPU times [s], load text when measured) from ``path``; None if absent or unreadable."""
+    if path is None or not path.is_file():
+        return None
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            return np.array(data["cpu_s"], dtype=float), str(data["load"])
+    except (OSError, ValueError, KeyError):
+        return None
+
+
+def _store_step_times(path: Path | None, cpu_s: np.ndarray, load: str) -> None:
+    """Write the measurement whole (a temporary file renamed into place); a cache that cannot
+    be written only means measuring again next time."""
+    if path is None:
+        return
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        with open(tmp, "wb") as fh:
+            np.savez(fh, cpu_s=cpu_s, load=np.array(load))
+        os.replace(tmp, path)
+    except OSError:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+
+
+def mpc_cpu_step_times(runs: Sequence[Run]) -> tuple[dict[str, Any], str] | None:
     """Per MPC run of ``runs``: the per-step QP time (``qp.update`` and solver calls) on the
     thread's CPU clock [s], from the run simulated again here with the bench's clock on it
-    (:func:`cacc_mpc.bench.timed_run`; the runs record only wall-clock solve times). None when
-    a run so repeated is not the run given (its positions differ), as for a run with fields
-    the paper's scenario does not have."""
-    import numpy as np
+    (:func:`cacc_mpc.bench.timed_run`; the runs record only wall-clock solve times), and the
+    machine's load (:func:`cacc_mpc.bench.load_text`) when they were measured. None when a run
+    so repeated is not the run given (its positions differ), as for a run with fields the
+    paper's scenario does not have.
 
+    A stored run's measurement is kept beside its cached result (:func:`_step_times_file`,
+    keyed as the result: the same scenario and the same code) and reused: repeating the four
+    MPC runs cost 40 s of CPU in every ``cacc-mpc reproduce``, cached or not (profiled). The
+    figure then shows the times and the load of that measurement. The load reported is the
+    one at the last run measured here, or of the measurements reused when none was.
+    """
     from .. import bench
     from ..controllers import controller_config
 
     out: dict[str, Any] = {}
+    loads: list[str] = []
     for r in runs:
         if r.controller != "mpc":
             continue
+        where = _step_times_file(r)
+        kept = _load_step_times(where)
+        if kept is not None:
+            out[r.run], load = kept
+            loads.append(load)
+            continue
+        result = r.result
         config = controller_config("mpc", time_gap_s=r.time_gap_s)
-        scenario = paper_runs.paper_scenario(r.run, config, duration_s=float(r.result.time_s[-1]))
+        scenario = paper_runs.paper_scenario(r.run, config, duration_s=float(result.time_s[-1]))
         again, steps = bench.timed_run(scenario)
-        if again.position_m.shape != r.result.position_m.shape or not np.array_equal(
-            again.position_m, r.result.position_m
-        ):
+        if again.position_m.shape != result.position_m.shape or not np.array_equal(again.position_m, result.position_m):
             return None
         out[r.run] = np.array([s.cpu_ns for s in steps]) * 1e-9
-    return out
+        loads.append(bench.load_text())
+        _store_step_times(where, out[r.run], loads[-1])
+    return out, (loads[-1] if loads else bench.load_text())
 
 
 def solve_time_figure(runs: Sequence[Run], cpu: bool = True) -> Any:
     """The MPC's per-step times in each run against the budget, on the thread's CPU clock
     (``cpu``, :func:`mpc_cpu_step_times`: the per-step QP time) or the wall clock (the runs'
     recorded solve times; also where the runs cannot be repeated), with the machine's load
-    (:func:`os.getloadavg`) in the axis label and the clock in the title."""
+    (:func:`os.getloadavg`, when the times were measured) in the axis label and the clock in
+    the title."""
     import matplotlib.pyplot as plt
 
     from .. import bench
 
-    chosen = {r.run: r.result for r in runs if r.controller == "mpc"}
-    times = mpc_cpu_step_times(runs) if cpu else None
+    measured = mpc_cpu_step_times(runs) if cpu else None
     fig, ax = plt.subplots(figsize=(9, 5.5))
-    load = bench.load_text()
-    if times is not None:
+    if measured is not None:
+        times, load = measured
         plotting.plot_step_times(
             times, ax, budget_s=SOLVE_TIME_BUDGET_S, clock="thread CPU time", what="QP time", load=load
         )
         clock = "thread CPU time (time.thread_time_ns) of qp.update and the solver calls"
     else:
-        plotting.plot_solve_time(chosen, ax, budget_s=SOLVE_TIME_BUDGET_S, load=load)
+        chosen = {r.run: r.result for r in runs if r.controller == "mpc"}  # read only on this path
+        plotting.plot_solve_time(chosen, ax, budget_s=SOLVE_TIME_BUDGET_S, load=bench.load_text())
         clock = "wall-clock solve time as recorded"
     ax.legend(fontsize="small", loc="lower right")
     ax.set_title(f"MPC h = 0.6 s, every follower, each paper run\nclock: {clock}", fontsize="medium")
@@ -516,8 +585,9 @@ def solve_time_figure(runs: Sequence[Run], cpu: bool = True) -> Any:
     return fig
 
 
-def save_figures(job: MainJob, out: Path) -> list[Path]:
-    """Write :data:`FIGURES` into ``out`` (those whose runs ``job`` has); returns the paths."""
+def save_figures(job: MainJob, out: Path, kept_s: Sequence[float] | None = None) -> list[Path]:
+    """Write :data:`FIGURES` into ``out`` (those whose runs ``job`` has); returns the paths.
+    ``kept_s``: the kept time gap of each of ``job.runs`` if known (:func:`tfc_figure`)."""
     out.mkdir(parents=True, exist_ok=True)
     present = [n for n in paper.PAPER_RUNS if _pick(job.runs, n)]
     brakings = [n for n in present if n.startswith("braking")]
@@ -526,7 +596,7 @@ def save_figures(job: MainJob, out: Path) -> list[Path]:
     paths += [_save(oscillation_figure(job.runs, n), out / f"{n}.png") for n in oscillations]
     if _pick(job.detailed, DETAILED_RUN):
         paths.append(_save(pedal_figure(job.detailed), out / "pedals_detailed.png"))
-    paths.append(_save(tfc_figure(job.runs), out / "tfc.png"))
+    paths.append(_save(tfc_figure(job.runs, kept_s), out / "tfc.png"))
     if oscillations:
         paths.append(_save(string_figure(job.runs, oscillations), out / "rms_along_string.png"))
     if any(r.run in brakings and r.time_gap_s == 1.1 and r.controller in _RANGE_PLANE for r in job.runs):
@@ -541,13 +611,20 @@ def run_tables(runs: Sequence[Run]) -> tuple[pd.DataFrame, pd.DataFrame, pd.Data
     :func:`~cacc_mpc.reports.paper_reproduction.follower_table`, :func:`metrics_table`) of
     ``runs``, the same tables in one pass: each result is taken once (read once from its file
     for a stored run) and dropped before the next."""
-    reproduction, followers, rows = [], [], []
+    return _one_pass(runs)[:3]
+
+
+def _one_pass(runs: Sequence[Run]) -> tuple[pd.DataFrame, pd.DataFrame, pd.DataFrame, list[float]]:
+    """:func:`run_tables` and the kept time gap of each run
+    (:func:`cacc_mpc.metrics.kept_time_gap_s`, for :func:`tfc_figure`), every result read once."""
+    reproduction, followers, rows, kept = [], [], [], []
     for run in runs:
         one = Run(run.run, run.controller, run.time_gap_s, run.result)
         reproduction.append(paper_reproduction.reproduction_row(one))
         followers += paper_reproduction.follower_rows(one)
         rows.append(metrics_row(one))
-    return pd.DataFrame(reproduction), pd.DataFrame(followers), pd.DataFrame(rows)
+        kept.append(metrics.kept_time_gap_s(one.result))
+    return pd.DataFrame(reproduction), pd.DataFrame(followers), pd.DataFrame(rows), kept
 
 
 def write_outputs(job: MainJob, out: Path) -> tuple[pd.DataFrame, list[Path]]:
@@ -555,11 +632,11 @@ def write_outputs(job: MainJob, out: Path) -> tuple[pd.DataFrame, list[Path]]:
     ``metrics.csv``/``metrics.md`` (:func:`metrics_table`) and the figures. Returns the
     metrics table and the figure paths."""
     out.mkdir(parents=True, exist_ok=True)
-    reproduction, followers, table = run_tables(job.runs)
+    reproduction, followers, table, kept_s = _one_pass(job.runs)
     reproduction.to_csv(out / "reproduction.csv", index=False)
     followers.to_csv(out / "followers.csv", index=False)
     if job.detailed:
         table = pd.concat([table, metrics_table((), job.detailed)], ignore_index=True)
     table.to_csv(out / "metrics.csv", index=False)
     (out / "metrics.md").write_text(metrics_markdown(table), encoding="utf-8")
-    return table, save_figures(job, out)
+    return table, save_figures(job, out, kept_s)
