@@ -158,6 +158,28 @@ def test_a_cached_mpc_run_keeps_its_measured_step_times(tmp_path, monkeypatch):
         main_job.mpc_cpu_step_times(paper_runs.run_jobs(mpc_braking))
 
 
+def test_figures_of_unchanged_cached_runs_are_copied_not_drawn(tmp_path, monkeypatch):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    cached = main_job.run_main_job(workers=1, duration_s=SHORT_S, cache_dir=tmp_path / "cache")
+    first = main_job.save_figures(cached, tmp_path / "first")
+    assert sorted(p.name for p in first) == sorted(main_job.FIGURES)
+
+    def no_drawing(*args):
+        raise AssertionError("a figure was drawn again")
+
+    monkeypatch.setattr(main_job, "_draw_figures", no_drawing)
+    again = main_job.run_main_job(workers=1, duration_s=SHORT_S, cache_dir=tmp_path / "cache")
+    copied = main_job.save_figures(again, tmp_path / "second")
+    assert [p.name for p in copied] == [p.name for p in first]
+    assert all(a.read_bytes() == b.read_bytes() for a, b in zip(first, copied, strict=True))
+    # other runs (here: another duration, so other results) are drawn
+    other = main_job.run_main_job(workers=1, duration_s=SHORT_S + 1.0, cache_dir=tmp_path / "cache")
+    with pytest.raises(AssertionError, match="drawn again"):
+        main_job.save_figures(other, tmp_path / "third")
+
+
 def test_the_report_keeps_to_the_papers_controllers():
     assert paper.is_reference("acc", 1.1) and paper.is_reference("acc_spacing_to_parabolic", 0.6)
     assert not paper.is_reference("mpc", 0.6) and not paper.is_reference("ctg", 1.1)

@@ -34,7 +34,7 @@ from ..scenario import VEHICLE_LENGTH_M
 from ..studies import paper_runs
 from ..studies.cache import RESULT_PREFIX
 from ..studies.paper_runs import Job, Run
-from . import paper_reproduction
+from . import figure_cache, paper_reproduction
 from .degraded_modes import command_floor_mps2
 from .markdown import markdown_table
 
@@ -265,10 +265,9 @@ def metrics_markdown(table: pd.DataFrame) -> str:
 
 
 def _pick(runs: Sequence[Run], run_name: str) -> dict[str, Any]:
-    main = {(c[0], c[2]) for c in _main_controllers()}
     chosen: dict[str, Any] = {}
     for r in runs:
-        if r.run == run_name and (r.controller, r.time_gap_s) in main:
+        if _main_run(r, run_name):
             res = _figure_result(r)  # read once: the label and the figure both want it
             chosen[label(r, res)] = res
     return chosen
@@ -587,14 +586,37 @@ def solve_time_figure(runs: Sequence[Run], cpu: bool = True) -> Any:
 
 def save_figures(job: MainJob, out: Path, kept_s: Sequence[float] | None = None) -> list[Path]:
     """Write :data:`FIGURES` into ``out`` (those whose runs ``job`` has); returns the paths.
-    ``kept_s``: the kept time gap of each of ``job.runs`` if known (:func:`tfc_figure`)."""
+    ``kept_s``: the kept time gap of each of ``job.runs`` if known (:func:`tfc_figure`).
+    Figures drawn before from the same cached results under the same code are copied
+    (:mod:`cacc_mpc.reports.figure_cache`)."""
+    key = figure_cache.figure_key([*job.runs, *job.detailed])
+    kept = figure_cache.restore(key, out)
+    if kept is not None:
+        return kept
+    paths = _draw_figures(job, out, kept_s)
+    figure_cache.keep(key, paths)
+    return paths
+
+
+def _main_run(run: Run, run_name: str) -> bool:
+    """Whether ``run`` is one of the figures' runs of ``run_name``: a main controller's."""
+    return run.run == run_name and (run.controller, run.time_gap_s) in {(c[0], c[2]) for c in _main_controllers()}
+
+
+def _picked(runs: Sequence[Run], run_name: str) -> bool:
+    """Whether :func:`_pick` finds runs of ``run_name`` (without reading a result)."""
+    return any(_main_run(r, run_name) for r in runs)
+
+
+def _draw_figures(job: MainJob, out: Path, kept_s: Sequence[float] | None) -> list[Path]:
+    """Draw the figures of :func:`save_figures` into ``out``."""
     out.mkdir(parents=True, exist_ok=True)
-    present = [n for n in paper.PAPER_RUNS if _pick(job.runs, n)]
+    present = [n for n in paper.PAPER_RUNS if _picked(job.runs, n)]
     brakings = [n for n in present if n.startswith("braking")]
     oscillations = [n for n in present if n.startswith("oscillation")]
     paths = [_save(braking_figure(job.runs, n), out / f"{n}.png") for n in brakings]
     paths += [_save(oscillation_figure(job.runs, n), out / f"{n}.png") for n in oscillations]
-    if _pick(job.detailed, DETAILED_RUN):
+    if _picked(job.detailed, DETAILED_RUN):
         paths.append(_save(pedal_figure(job.detailed), out / "pedals_detailed.png"))
     paths.append(_save(tfc_figure(job.runs, kept_s), out / "tfc.png"))
     if oscillations:
