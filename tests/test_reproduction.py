@@ -133,16 +133,14 @@ def test_every_figure_of_the_main_job_is_written(short_job, tmp_path):
     assert all(p.stat().st_size > 10_000 for p in paths)
 
 
-def test_a_cached_mpc_run_keeps_its_measured_step_times(tmp_path, monkeypatch):
-    # the MPC runs are simulated again to time their steps; with the result cache that is done
-    # once per scenario and code, and the figure shows the measurement's own load
+def test_a_cached_mpc_run_is_timed_in_its_own_run_and_never_simulated_again(tmp_path, monkeypatch):
+    # the solve-time figure's step times are taken in the run that fills the result cache,
+    # kept beside its result (once per scenario and code), and shown with that run's load
     from cacc_mpc import bench
 
     mpc_braking = [j for j in main_job.main_jobs(duration_s=SHORT_S)[0] if j[2] == "mpc"][:1]
-    runs = paper_runs.run_jobs(mpc_braking, cache_dir=tmp_path)
     monkeypatch.setattr(bench, "load_text", lambda: "load average 1.5 on 2 CPUs")
-    first, first_load = main_job.mpc_cpu_step_times(runs)
-    assert first_load == "load average 1.5 on 2 CPUs"
+    runs = paper_runs.run_jobs(mpc_braking, cache_dir=tmp_path)  # serial: in this process
     assert sorted(p.name.split("-")[0] for p in tmp_path.iterdir()) == ["mpc", "result"]
 
     def no_rerun(scenario):
@@ -150,10 +148,12 @@ def test_a_cached_mpc_run_keeps_its_measured_step_times(tmp_path, monkeypatch):
 
     monkeypatch.setattr(bench, "timed_run", no_rerun)
     monkeypatch.setattr(bench, "load_text", lambda: "load average 9.0 on 2 CPUs")
-    again, again_load = main_job.mpc_cpu_step_times(paper_runs.run_jobs(mpc_braking, cache_dir=tmp_path))
-    assert again_load == first_load
-    assert list(again) == list(first) and all(np.array_equal(again[k], first[k]) for k in first)
-    # a run held in memory has nowhere to keep it: measured every time
+    first, first_load = main_job.mpc_cpu_step_times(runs)
+    assert first_load == "load average 1.5 on 2 CPUs"
+    assert list(first) == ["braking_mu0.8"] and len(first["braking_mu0.8"]) > 0
+    again, _ = main_job.mpc_cpu_step_times(paper_runs.run_jobs(mpc_braking, cache_dir=tmp_path))
+    assert all(np.array_equal(again[k], first[k]) for k in first)
+    # a run held in memory has nowhere to keep them: measured again every time
     with pytest.raises(AssertionError, match="simulated again"):
         main_job.mpc_cpu_step_times(paper_runs.run_jobs(mpc_braking))
 

@@ -15,7 +15,6 @@ window, and the paper's published value where it has one.
 
 from __future__ import annotations
 
-import contextlib
 import math
 import os
 from collections.abc import Callable, Sequence
@@ -32,7 +31,7 @@ from ..controllers.base import controller_config
 from ..result import Result
 from ..scenario import VEHICLE_LENGTH_M
 from ..studies import paper_runs
-from ..studies.cache import RESULT_PREFIX
+from ..studies.cache import load_step_times, step_times_file, store_step_times
 from ..studies.paper_runs import Job, Run
 from . import figure_cache, paper_reproduction
 from .degraded_modes import command_floor_mps2
@@ -474,46 +473,10 @@ def range_plane_figure(runs: Sequence[Run], names: Sequence[str] = ("braking_mu0
     return fig
 
 
-STEP_TIMES_PREFIX = "mpc-step-cpu-"
-"""File name prefix of an MPC run's measured per-step QP CPU times beside its cached result."""
-
-
 def _step_times_file(run: Run) -> Path | None:
-    """Where the step times of a stored run are kept: ``mpc-step-cpu-<key>.npz`` beside its
-    ``result-<key>.npz`` in the result cache (the same key: the scenario and the package's
-    code); None for a run held in memory."""
-    if not isinstance(run, paper_runs.StoredRun):
-        return None
-    name = run.path.name
-    return (
-        run.path.with_name(STEP_TIMES_PREFIX + name[len(RESULT_PREFIX) :]) if name.startswith(RESULT_PREFIX) else None
-    )
-
-
-def _load_step_times(path: Path | None) -> tuple[np.ndarray, str] | None:
-    """(per-step CPU times [s], load text when measured) from ``path``; None if absent or unreadable."""
-    if path is None or not path.is_file():
-        return None
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            return np.array(data["cpu_s"], dtype=float), str(data["load"])
-    except (OSError, ValueError, KeyError):
-        return None
-
-
-def _store_step_times(path: Path | None, cpu_s: np.ndarray, load: str) -> None:
-    """Write the measurement whole (a temporary file renamed into place); a cache that cannot
-    be written only means measuring again next time."""
-    if path is None:
-        return
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        with open(tmp, "wb") as fh:
-            np.savez(fh, cpu_s=cpu_s, load=np.array(load))
-        os.replace(tmp, path)
-    except OSError:
-        with contextlib.suppress(OSError):
-            tmp.unlink()
+    """Where the step times of a stored run are kept (:func:`~cacc_mpc.studies.cache.step_times_file`);
+    None for a run held in memory."""
+    return step_times_file(run.path) if isinstance(run, paper_runs.StoredRun) else None
 
 
 def mpc_cpu_step_times(runs: Sequence[Run]) -> tuple[dict[str, Any], str] | None:
@@ -525,10 +488,13 @@ def mpc_cpu_step_times(runs: Sequence[Run]) -> tuple[dict[str, Any], str] | None
     paper's scenario does not have.
 
     A stored run's measurement is kept beside its cached result (:func:`_step_times_file`,
-    keyed as the result: the same scenario and the same code) and reused: repeating the four
-    MPC runs cost 40 s of CPU in every ``cacc-mpc reproduce``, cached or not (profiled). The
-    figure then shows the times and the load of that measurement. The load reported is the
-    one at the last run measured here, or of the measurements reused when none was.
+    keyed as the result: the same scenario and the same code) and reused. The main job's runs
+    (:func:`cacc_mpc.studies.paper_runs.run_jobs` with a cache) take it in the run itself, in
+    the worker that simulates it (:func:`cacc_mpc.studies.runner.simulate_to_files` with
+    ``time_mpc_steps``); a run is simulated again here only when no measurement is kept.
+    Repeating the four MPC runs cost 40 s of CPU in every ``cacc-mpc reproduce``, cached or not
+    (profiled). The figure shows the times and the load of the measurement: the load at the
+    last run measured here, or of the last measurement reused when none was.
     """
     from .. import bench
     from ..controllers import controller_config
@@ -539,7 +505,7 @@ def mpc_cpu_step_times(runs: Sequence[Run]) -> tuple[dict[str, Any], str] | None
         if r.controller != "mpc":
             continue
         where = _step_times_file(r)
-        kept = _load_step_times(where)
+        kept = load_step_times(where)
         if kept is not None:
             out[r.run], load = kept
             loads.append(load)
@@ -552,7 +518,7 @@ def mpc_cpu_step_times(runs: Sequence[Run]) -> tuple[dict[str, Any], str] | None
             return None
         out[r.run] = np.array([s.cpu_ns for s in steps]) * 1e-9
         loads.append(bench.load_text())
-        _store_step_times(where, out[r.run], loads[-1])
+        store_step_times(where, out[r.run], loads[-1])
     return out, (loads[-1] if loads else bench.load_text())
 
 

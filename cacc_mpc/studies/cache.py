@@ -30,6 +30,7 @@ missing and is computed again.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import hashlib
 import json
@@ -164,6 +165,8 @@ CACHE_COMPRESSLEVEL = 1
 level for an 8-car, 300 s MPC run (40 MB in memory), 8.2 MB against 8.0 MB on disk."""
 RESULT_PREFIX = "result-"
 RESULT_SUFFIX = ".npz"
+STEP_TIMES_PREFIX = "mpc-step-cpu-"
+"""File name prefix of a run's measured per-step MPC QP CPU times beside its result file."""
 
 
 def code_hash(package_dir: str | os.PathLike[str] | None = None) -> str:
@@ -243,3 +246,45 @@ class ResultCache:
     def store(self, key: str, result: Result) -> Path:
         """Save ``result`` as the file of ``key`` (written whole, renamed into place); returns it."""
         return result.save(self.file(key), compresslevel=CACHE_COMPRESSLEVEL)
+
+
+def step_times_file(result_file: str | os.PathLike[str]) -> Path | None:
+    """Where the MPC step times of the result file ``result_file`` are kept:
+    ``mpc-step-cpu-<key>.npz`` beside ``result-<key>.npz`` (the same key: the scenario and the
+    package's code); None for a file not named as a cached result."""
+    path = Path(result_file)
+    if not path.name.startswith(RESULT_PREFIX):
+        return None
+    return path.with_name(STEP_TIMES_PREFIX + path.name[len(RESULT_PREFIX) :])
+
+
+def store_step_times(path: Path | None, cpu_s: Any, load: str) -> None:
+    """Write per-step CPU times [s] and the load text of their measurement to ``path`` (whole:
+    a temporary file renamed into place); a file that cannot be written only means measuring
+    again next time."""
+    import numpy as np
+
+    if path is None:
+        return
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        with open(tmp, "wb") as fh:
+            np.savez(fh, cpu_s=np.asarray(cpu_s, dtype=float), load=np.array(load))
+        os.replace(tmp, path)
+    except OSError:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+
+
+def load_step_times(path: Path | None) -> tuple[Any, str] | None:
+    """(per-step CPU times [s], load text when measured) from ``path`` (no pickles); None if
+    absent or unreadable."""
+    import numpy as np
+
+    if path is None or not path.is_file():
+        return None
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            return np.array(data["cpu_s"], dtype=float), str(data["load"])
+    except (OSError, ValueError, KeyError):
+        return None

@@ -181,6 +181,7 @@ def run_jobs(
         executor=chosen,
         workers=None if chosen == "serial" else workers,
         progress=saved,
+        time_mpc_steps=True,  # the solve-time figure's clock, read in the run itself
     )
     kept = {k: res for k, res in zip(missing, outcomes, strict=True) if isinstance(res, Result)}
     if kept:

@@ -50,7 +50,7 @@ from ..errors import CaccError, ConfigError, check_bool
 from ..result import Result
 from ..scenario import Scenario
 from ..simulation import simulate
-from .cache import CACHE_COMPRESSLEVEL, STATUSES, CacheWarning, RunCache, run_key
+from .cache import CACHE_COMPRESSLEVEL, STATUSES, CacheWarning, RunCache, run_key, step_times_file, store_step_times
 from .grid import GridSpec, ScenarioSource
 from .measures import MetricContractError, MetricSpec, Window
 from .scheduler import DEFAULT_CONNECT_TIMEOUT_S, check_address, check_timeout, dask_client
@@ -643,11 +643,31 @@ def _simulate_and_save_task(task: tuple[Scenario, str]) -> str | Result:
     """What a worker runs for :func:`simulate_to_files`: simulate, save the result to the
     task's file (compressed, in the worker, so the parent never holds it) and return the path;
     the result itself when the file cannot be written (a full disk, a file-size limit)."""
-    result = simulate(task[0])
+    return _saved(simulate(task[0]), task[1])
+
+
+def _saved(result: Result, path: str) -> str | Result:
+    """``result`` saved to ``path`` and the path, or the result itself if it cannot be written."""
     try:
-        return str(result.save(task[1], compresslevel=CACHE_COMPRESSLEVEL))
+        return str(result.save(path, compresslevel=CACHE_COMPRESSLEVEL))
     except OSError:  # Result.save leaves no partial file
         return result
+
+
+def _simulate_time_and_save_task(task: tuple[Scenario, str]) -> str | Result:
+    """:func:`_simulate_and_save_task` with the MPC followers' per-step QP CPU time measured
+    in the same run (:func:`cacc_mpc.bench.timed_run`, the clock of the solve-time figure) and
+    kept beside the result file (:func:`~.cache.step_times_file`) with the machine's load. The
+    timed run's result equals the plain run's (the clock only reads ``time.thread_time_ns``
+    around the solver calls; checked position for position when a figure repeats a run), so
+    the MPC run is not simulated a second time to time it."""
+    from .. import bench
+
+    result, steps = bench.timed_run(task[0])
+    saved = _saved(result, task[1])
+    if isinstance(saved, str) and steps:  # a run without MPC followers has none
+        store_step_times(step_times_file(saved), np.array([s.cpu_ns for s in steps]) * 1e-9, bench.load_text())
+    return saved
 
 
 def _checked_options(
@@ -725,6 +745,7 @@ def simulate_to_files(
     address: Any = None,
     connect_timeout_s: float = DEFAULT_CONNECT_TIMEOUT_S,
     progress: Callable[[int, int, int], None] | None = None,
+    time_mpc_steps: bool = False,
 ) -> list[Path | Result]:
     """Simulate every scenario once, as :func:`simulate_all` does, and save its result to the
     path of the same index (:meth:`Result.save <cacc_mpc.result.Result.save>`, by the process
@@ -732,12 +753,15 @@ def simulate_to_files(
     computes: the memory of a call does not grow with the number of runs (a result of the
     paper's 8-car, 300 s runs is 40 MB). Returns, in the order of ``scenarios``, the path
     written, or the result itself where its file could not be written (a full disk, a
-    file-size limit: the run is not lost). The options as in :func:`simulate_all`."""
+    file-size limit: the run is not lost). The options as in :func:`simulate_all`.
+    ``time_mpc_steps``: measure the MPC followers' per-step QP CPU time in the same runs and
+    keep it beside each file (:func:`_simulate_time_and_save_task`)."""
     if len(paths) != len(scenarios):
         raise ConfigError(f"simulate_to_files needs one path per scenario, got {len(paths)} for {len(scenarios)}")
     options = _checked_options(scenarios, executor, workers, address, connect_timeout_s)
     tasks: dict[str, Any] = {
         str(k): (sc, os.fspath(path)) for k, (sc, path) in enumerate(zip(scenarios, paths, strict=True))
     }
-    done = dict(_each_run(tasks, executor, {**options, "work": _simulate_and_save_task}, progress))
+    work = _simulate_time_and_save_task if check_bool("time_mpc_steps", time_mpc_steps) else _simulate_and_save_task
+    done = dict(_each_run(tasks, executor, {**options, "work": work}, progress))
     return [Path(done[k]) if isinstance(done[k], str) else done[k] for k in range(len(tasks))]
