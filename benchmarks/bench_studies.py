@@ -17,6 +17,7 @@ ratios in ``extra_info``; nothing is asserted of them.
 from __future__ import annotations
 
 import functools
+import multiprocessing
 import os
 import time
 
@@ -101,6 +102,16 @@ def test_bench_sweep_from_cache(benchmark, braking, tmp_path):
 SIXTEEN = {"time_gap_s": [0.6, 0.7, 0.8, 0.9, 1.0, 1.1, 1.2, 1.3], "mu": [0.5, 0.8]}
 
 
+def _settle(limit_s: float = 30.0) -> None:
+    """Wait until every child process of the previous sweep has ended and been reaped: a
+    process pool shut down without waiting ends its workers later, and their CPU time would
+    move from the live processes to this process's reaped children inside the next sweep's
+    measurement, counted twice (seen: 20 s of CPU too many on the first Dask sweep)."""
+    deadline = time.perf_counter() + limit_s
+    while multiprocessing.active_children() and time.perf_counter() < deadline:
+        time.sleep(0.1)
+
+
 def _interleaved(braking, repeats: int) -> dict[str, list[dict[str, float]]]:
     """The 16-run sweep on 2 processes and on a Dask cluster of its own, ``repeats`` times each,
     the order alternating: per sweep its wall time [s], the CPU time [s] of this process and
@@ -108,6 +119,7 @@ def _interleaved(braking, repeats: int) -> dict[str, list[dict[str, float]]]:
     measured: dict[str, list[dict[str, float]]] = {"processes": [], "dask": []}
     for k in range(repeats):
         for executor in ("processes", "dask") if k % 2 == 0 else ("dask", "processes"):
+            _settle()
             load = os.getloadavg()[0]
             busy0, own0 = cpu_seconds()
             start = time.perf_counter()

@@ -140,7 +140,7 @@ def test_a_cached_mpc_run_is_timed_in_its_own_run_and_never_simulated_again(tmp_
 
     mpc_braking = [j for j in main_job.main_jobs(duration_s=SHORT_S)[0] if j[2] == "mpc"][:1]
     monkeypatch.setattr(bench, "load_text", lambda: "load average 1.5 on 2 CPUs")
-    runs = paper_runs.run_jobs(mpc_braking, cache_dir=tmp_path)  # serial: in this process
+    runs = paper_runs.run_jobs(mpc_braking, cache_dir=tmp_path, timed=main_job.timed_mpc_run)  # serial: here
     assert sorted(p.name.split("-")[0] for p in tmp_path.iterdir()) == ["mpc", "result"]
 
     def no_rerun(scenario):
@@ -151,7 +151,7 @@ def test_a_cached_mpc_run_is_timed_in_its_own_run_and_never_simulated_again(tmp_
     first, first_load = main_job.mpc_cpu_step_times(runs)
     assert first_load == "load average 1.5 on 2 CPUs"
     assert list(first) == ["braking_mu0.8"] and len(first["braking_mu0.8"]) > 0
-    again, _ = main_job.mpc_cpu_step_times(paper_runs.run_jobs(mpc_braking, cache_dir=tmp_path))
+    again, _ = main_job.mpc_cpu_step_times(paper_runs.run_jobs(mpc_braking, cache_dir=tmp_path))  # all cached
     assert all(np.array_equal(again[k], first[k]) for k in first)
     # a run held in memory has nowhere to keep them: measured again every time
     with pytest.raises(AssertionError, match="simulated again"):

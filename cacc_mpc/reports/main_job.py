@@ -29,7 +29,7 @@ from .. import metrics, paper, plotting, scenarios
 from ..constants import GRAVITY_MPS2, KMH_PER_MPS
 from ..controllers.base import controller_config
 from ..result import Result
-from ..scenario import VEHICLE_LENGTH_M
+from ..scenario import VEHICLE_LENGTH_M, Scenario
 from ..studies import paper_runs
 from ..studies.cache import load_step_times, step_times_file, store_step_times
 from ..studies.paper_runs import Job, Run
@@ -102,7 +102,7 @@ def run_main_job(
     :class:`~cacc_mpc.studies.paper_runs.StoredRun` runs, their results read when a table or
     figure needs them); None keeps them in memory."""
     lag, detailed = main_jobs(**scenario_fields)
-    runs = paper_runs.run_jobs(lag + detailed, progress, workers, cache_dir=cache_dir)
+    runs = paper_runs.run_jobs(lag + detailed, progress, workers, cache_dir=cache_dir, timed=timed_mpc_run)
     return MainJob(runs[: len(lag)], runs[len(lag) :])
 
 
@@ -473,6 +473,19 @@ def range_plane_figure(runs: Sequence[Run], names: Sequence[str] = ("braking_mu0
     return fig
 
 
+def timed_mpc_run(scenario: Scenario) -> tuple[Result, np.ndarray, str]:
+    """``scenario`` run with its MPC followers' solver steps timed (:func:`cacc_mpc.bench.timed_run`):
+    (result, per-step QP CPU time [s] of every MPC follower in the loop's order, the machine's
+    load). The clock only reads ``time.thread_time_ns`` around ``qp.update`` and the solver
+    calls: the result is the plain run's (:func:`mpc_cpu_step_times` checks it position for
+    position where it repeats a run). What the main job's runs are made with, so that the
+    solve-time figure need not simulate the MPC runs a second time."""
+    from .. import bench
+
+    result, steps = bench.timed_run(scenario)
+    return result, np.array([s.cpu_ns for s in steps]) * 1e-9, bench.load_text()
+
+
 def _step_times_file(run: Run) -> Path | None:
     """Where the step times of a stored run are kept (:func:`~cacc_mpc.studies.cache.step_times_file`);
     None for a run held in memory."""
@@ -513,12 +526,11 @@ def mpc_cpu_step_times(runs: Sequence[Run]) -> tuple[dict[str, Any], str] | None
         result = r.result
         config = controller_config("mpc", time_gap_s=r.time_gap_s)
         scenario = paper_runs.paper_scenario(r.run, config, duration_s=float(result.time_s[-1]))
-        again, steps = bench.timed_run(scenario)
+        again, out[r.run], load = timed_mpc_run(scenario)
         if again.position_m.shape != result.position_m.shape or not np.array_equal(again.position_m, result.position_m):
             return None
-        out[r.run] = np.array([s.cpu_ns for s in steps]) * 1e-9
-        loads.append(bench.load_text())
-        store_step_times(where, out[r.run], loads[-1])
+        loads.append(load)
+        store_step_times(where, out[r.run], load)
     return out, (loads[-1] if loads else bench.load_text())
 
 

@@ -29,7 +29,7 @@ from ..errors import ConfigError
 from ..result import Result
 from ..scenario import Scenario
 from .cache import ResultCache, default_cache_dir, result_key
-from .runner import simulate_all, simulate_to_files
+from .runner import TimedSimulation, simulate_all, simulate_to_files
 
 __all__ = [
     "RUNS",
@@ -135,6 +135,7 @@ def run_jobs(
     workers: int = 1,
     executor: str | None = None,
     cache_dir: str | os.PathLike[str] | None = None,
+    timed: TimedSimulation | None = None,
 ) -> list[Run]:
     """Simulate ``jobs`` and return their runs in the same order.
 
@@ -148,6 +149,8 @@ def run_jobs(
     (:class:`~cacc_mpc.studies.cache.ResultCache`, keyed by the scenario and the package's
     code) and the runs returned are :class:`StoredRun` runs; a job whose result is there
     already is not run again ("[3/26] cached ..."). None: the results are kept in memory.
+    ``timed`` (with a cache): how each missing run is made, with its MPC steps timed
+    (:func:`~cacc_mpc.studies.runner.simulate_to_files`).
     """
     say = progress or (lambda line: None)
     chosen = executor or ("serial" if workers <= 1 else "processes")
@@ -181,7 +184,7 @@ def run_jobs(
         executor=chosen,
         workers=None if chosen == "serial" else workers,
         progress=saved,
-        time_mpc_steps=True,  # the solve-time figure's clock, read in the run itself
+        timed=timed,
     )
     kept = {k: res for k, res in zip(missing, outcomes, strict=True) if isinstance(res, Result)}
     if kept:

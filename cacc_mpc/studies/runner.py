@@ -654,19 +654,21 @@ def _saved(result: Result, path: str) -> str | Result:
         return result
 
 
-def _simulate_time_and_save_task(task: tuple[Scenario, str]) -> str | Result:
-    """:func:`_simulate_and_save_task` with the MPC followers' per-step QP CPU time measured
-    in the same run (:func:`cacc_mpc.bench.timed_run`, the clock of the solve-time figure) and
-    kept beside the result file (:func:`~.cache.step_times_file`) with the machine's load. The
-    timed run's result equals the plain run's (the clock only reads ``time.thread_time_ns``
-    around the solver calls; checked position for position when a figure repeats a run), so
-    the MPC run is not simulated a second time to time it."""
-    from .. import bench
+TimedSimulation = Callable[[Scenario], tuple[Result, Any, str]]
+"""``scenario → (result, per-step CPU times [s] of its MPC followers, load text)``: a run with
+a clock on its solver steps (the reports' :func:`cacc_mpc.reports.main_job.timed_mpc_run`; a
+module-level function, so that it reaches a worker process)."""
 
-    result, steps = bench.timed_run(task[0])
+
+def _simulate_time_and_save_task(task: tuple[Scenario, str, TimedSimulation]) -> str | Result:
+    """:func:`_simulate_and_save_task` with the run made by ``task[2]``, which also measures
+    the MPC followers' per-step QP CPU time in the same run; the times are kept beside the
+    result file (:func:`~.cache.step_times_file`) with the machine's load, so the run need not
+    be simulated a second time to time it."""
+    result, cpu_s, load = task[2](task[0])
     saved = _saved(result, task[1])
-    if isinstance(saved, str) and steps:  # a run without MPC followers has none
-        store_step_times(step_times_file(saved), np.array([s.cpu_ns for s in steps]) * 1e-9, bench.load_text())
+    if isinstance(saved, str) and len(cpu_s):  # a run without MPC followers has none
+        store_step_times(step_times_file(saved), cpu_s, load)
     return saved
 
 
@@ -745,7 +747,7 @@ def simulate_to_files(
     address: Any = None,
     connect_timeout_s: float = DEFAULT_CONNECT_TIMEOUT_S,
     progress: Callable[[int, int, int], None] | None = None,
-    time_mpc_steps: bool = False,
+    timed: TimedSimulation | None = None,
 ) -> list[Path | Result]:
     """Simulate every scenario once, as :func:`simulate_all` does, and save its result to the
     path of the same index (:meth:`Result.save <cacc_mpc.result.Result.save>`, by the process
@@ -754,14 +756,19 @@ def simulate_to_files(
     paper's 8-car, 300 s runs is 40 MB). Returns, in the order of ``scenarios``, the path
     written, or the result itself where its file could not be written (a full disk, a
     file-size limit: the run is not lost). The options as in :func:`simulate_all`.
-    ``time_mpc_steps``: measure the MPC followers' per-step QP CPU time in the same runs and
-    keep it beside each file (:func:`_simulate_time_and_save_task`)."""
+    ``timed``: make each run with it instead, which also measures its MPC followers' per-step
+    QP CPU time, kept beside each file (:func:`_simulate_time_and_save_task`)."""
     if len(paths) != len(scenarios):
         raise ConfigError(f"simulate_to_files needs one path per scenario, got {len(paths)} for {len(scenarios)}")
     options = _checked_options(scenarios, executor, workers, address, connect_timeout_s)
-    tasks: dict[str, Any] = {
-        str(k): (sc, os.fspath(path)) for k, (sc, path) in enumerate(zip(scenarios, paths, strict=True))
-    }
-    work = _simulate_time_and_save_task if check_bool("time_mpc_steps", time_mpc_steps) else _simulate_and_save_task
+    if timed is not None and not callable(timed):
+        raise ConfigError(f"timed must be a function scenario -> (result, cpu_s, load), got {timed!r}")
+    pairs = enumerate(zip(scenarios, paths, strict=True))
+    if timed is None:
+        tasks: dict[str, Any] = {str(k): (sc, os.fspath(path)) for k, (sc, path) in pairs}
+        work: Callable[[Any], Any] = _simulate_and_save_task
+    else:
+        tasks = {str(k): (sc, os.fspath(path), timed) for k, (sc, path) in pairs}
+        work = _simulate_time_and_save_task
     done = dict(_each_run(tasks, executor, {**options, "work": work}, progress))
     return [Path(done[k]) if isinstance(done[k], str) else done[k] for k in range(len(tasks))]
