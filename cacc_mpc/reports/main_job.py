@@ -502,11 +502,11 @@ def mpc_cpu_step_times(runs: Sequence[Run]) -> tuple[dict[str, Any], str] | None
 
     A stored run's measurement is kept beside its cached result (:func:`_step_times_file`,
     keyed as the result: the same scenario and the same code) and reused. The main job's runs
-    (:func:`cacc_mpc.studies.paper_runs.run_jobs` with a cache) take it in the run itself, in
-    the worker that simulates it (:func:`cacc_mpc.studies.runner.simulate_to_files` with
-    ``time_mpc_steps``); a run is simulated again here only when no measurement is kept.
-    Repeating the four MPC runs cost 40 s of CPU in every ``cacc-mpc reproduce``, cached or not
-    (profiled). The figure shows the times and the load of the measurement: the load at the
+    (:func:`run_main_job`, with a cache) take it in the run itself, in the worker that
+    simulates it (:func:`timed_mpc_run` as ``timed`` of
+    :func:`cacc_mpc.studies.runner.simulate_to_files`); a run is simulated again here only when
+    no measurement is kept. Repeating the four MPC runs cost about 40 s of CPU under cProfile
+    (about 20 s without) in every ``cacc-mpc reproduce``, cached or not. The figure shows the times and the load of the measurement: the load at the
     last run measured here, or of the last measurement reused when none was.
     """
     from .. import bench
