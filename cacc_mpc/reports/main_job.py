@@ -506,8 +506,9 @@ def mpc_cpu_step_times(runs: Sequence[Run]) -> tuple[dict[str, Any], str] | None
     simulates it (:func:`timed_mpc_run` as ``timed`` of
     :func:`cacc_mpc.studies.runner.simulate_to_files`); a run is simulated again here only when
     no measurement is kept. Repeating the four MPC runs cost about 40 s of CPU under cProfile
-    (about 20 s without) in every ``cacc-mpc reproduce``, cached or not. The figure shows the times and the load of the measurement: the load at the
-    last run measured here, or of the last measurement reused when none was.
+    (about 20 s without) in every ``cacc-mpc reproduce``, cached or not. The figure shows the
+    times and the load of the measurement: the load at the last run measured here, or of the
+    last measurement reused when none was.
     """
     from .. import bench
     from ..controllers import controller_config
