@@ -133,6 +133,53 @@ def test_every_figure_of_the_main_job_is_written(short_job, tmp_path):
     assert all(p.stat().st_size > 10_000 for p in paths)
 
 
+def test_a_cached_mpc_run_is_timed_in_its_own_run_and_never_simulated_again(tmp_path, monkeypatch):
+    # the solve-time figure's step times are taken in the run that fills the result cache,
+    # kept beside its result (once per scenario and code), and shown with that run's load
+    from cacc_mpc import bench
+
+    mpc_braking = [j for j in main_job.main_jobs(duration_s=SHORT_S)[0] if j[2] == "mpc"][:1]
+    monkeypatch.setattr(bench, "load_text", lambda: "load average 1.5 on 2 CPUs")
+    runs = paper_runs.run_jobs(mpc_braking, cache_dir=tmp_path, timed=main_job.timed_mpc_run)  # serial: here
+    assert sorted(p.name.split("-")[0] for p in tmp_path.iterdir()) == ["mpc", "result"]
+
+    def no_rerun(scenario):
+        raise AssertionError("an MPC run was simulated again")
+
+    monkeypatch.setattr(bench, "timed_run", no_rerun)
+    monkeypatch.setattr(bench, "load_text", lambda: "load average 9.0 on 2 CPUs")
+    first, first_load = main_job.mpc_cpu_step_times(runs)
+    assert first_load == "load average 1.5 on 2 CPUs"
+    assert list(first) == ["braking_mu0.8"] and len(first["braking_mu0.8"]) > 0
+    again, _ = main_job.mpc_cpu_step_times(paper_runs.run_jobs(mpc_braking, cache_dir=tmp_path))  # all cached
+    assert all(np.array_equal(again[k], first[k]) for k in first)
+    # a run held in memory has nowhere to keep them: measured again every time
+    with pytest.raises(AssertionError, match="simulated again"):
+        main_job.mpc_cpu_step_times(paper_runs.run_jobs(mpc_braking))
+
+
+def test_figures_of_unchanged_cached_runs_are_copied_not_drawn(tmp_path, monkeypatch):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    cached = main_job.run_main_job(workers=1, duration_s=SHORT_S, cache_dir=tmp_path / "cache")
+    first = main_job.save_figures(cached, tmp_path / "first")
+    assert sorted(p.name for p in first) == sorted(main_job.FIGURES)
+
+    def no_drawing(*args):
+        raise AssertionError("a figure was drawn again")
+
+    monkeypatch.setattr(main_job, "_draw_figures", no_drawing)
+    again = main_job.run_main_job(workers=1, duration_s=SHORT_S, cache_dir=tmp_path / "cache")
+    copied = main_job.save_figures(again, tmp_path / "second")
+    assert [p.name for p in copied] == [p.name for p in first]
+    assert all(a.read_bytes() == b.read_bytes() for a, b in zip(first, copied, strict=True))
+    # other runs (here: another duration, so other results) are drawn
+    other = main_job.run_main_job(workers=1, duration_s=SHORT_S + 1.0, cache_dir=tmp_path / "cache")
+    with pytest.raises(AssertionError, match="drawn again"):
+        main_job.save_figures(other, tmp_path / "third")
+
+
 def test_the_report_keeps_to_the_papers_controllers():
     assert paper.is_reference("acc", 1.1) and paper.is_reference("acc_spacing_to_parabolic", 0.6)
     assert not paper.is_reference("mpc", 0.6) and not paper.is_reference("ctg", 1.1)

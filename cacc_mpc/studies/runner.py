@@ -50,7 +50,7 @@ from ..errors import CaccError, ConfigError, check_bool
 from ..result import Result
 from ..scenario import Scenario
 from ..simulation import simulate
-from .cache import CACHE_COMPRESSLEVEL, STATUSES, CacheWarning, RunCache, run_key
+from .cache import CACHE_COMPRESSLEVEL, STATUSES, CacheWarning, RunCache, run_key, step_times_file, store_step_times
 from .grid import GridSpec, ScenarioSource
 from .measures import MetricContractError, MetricSpec, Window
 from .scheduler import DEFAULT_CONNECT_TIMEOUT_S, check_address, check_timeout, dask_client
@@ -258,23 +258,59 @@ def _lost(err: BaseException) -> Record:
     }
 
 
+BATCHES_PER_WORKER = 4
+"""How many batches of runs a Dask sweep gives each worker thread (:func:`batches`)."""
+
+
+def batches(keys: Sequence[str], threads: int) -> list[list[str]]:
+    """``keys`` cut into consecutive batches, about :data:`BATCHES_PER_WORKER` per worker
+    thread of the cluster (``threads``, at least 1): the unit a Dask sweep submits.
+
+    One task per run costs the scheduler a task's bookkeeping and the client a round trip per
+    run, which matter for short runs; one batch per worker would leave a worker idle while the
+    last, slower batch of another runs. Four per worker keeps that tail to about a quarter of
+    a worker's share. A run of the paper's 200 s scenarios lasts about a second, so a 16-run
+    sweep on 2 workers sends 8 batches of 2 runs.
+    """
+    if threads < 1:
+        raise ConfigError(f"threads must be an integer >= 1, got {threads!r}")
+    size = max(1, math.ceil(len(keys) / (BATCHES_PER_WORKER * threads)))
+    return [list(keys[k : k + size]) for k in range(0, len(keys), size)]
+
+
+def _run_batch(work: Callable[[Any], Any], batch: list[Any]) -> list[Any]:
+    """What a Dask worker runs: ``work`` on every task of ``batch``, the results in order."""
+    return [work(task) for task in batch]
+
+
+def _cluster_threads(client: Any) -> int:
+    """Worker threads the scheduler of ``client`` has now (at least 1: a cluster still
+    scaling up gets batches for one)."""
+    try:
+        return max(1, sum(client.nthreads().values()))
+    except Exception:  # a scheduler that does not say: batch as for one thread
+        return 1
+
+
 def _dask(tasks: dict[str, Task], options: Options) -> Iterator[tuple[str, Record]]:
     from distributed import as_completed
 
     client, close = dask_client(options["address"], options["workers"], options["connect_timeout_s"])
-    futures: dict[Any, str] = {}
+    futures: dict[Any, list[str]] = {}
     try:
         work = options.get("work", run_task)
-        futures = {client.submit(work, task, pure=False): key for key, task in tasks.items()}
+        for batch in batches(list(tasks), _cluster_threads(client)):
+            futures[client.submit(_run_batch, work, [tasks[key] for key in batch], pure=False)] = batch
         for future in as_completed(list(futures)):
+            keys = futures[future]
             try:
-                record = future.result()
+                records = future.result()
             except MetricContractError:
                 raise
-            except Exception as err:  # KilledWorker and the like: not the run's fault
-                record = _lost(err)
+            except Exception as err:  # KilledWorker and the like: not the runs' fault
+                records = [_lost(err) for _ in keys]
             future.release()
-            yield futures[future], record
+            yield from zip(keys, records, strict=True)
     finally:
         if futures:
             client.cancel(list(futures))
@@ -625,11 +661,33 @@ def _simulate_and_save_task(task: tuple[Scenario, str]) -> str | Result:
     """What a worker runs for :func:`simulate_to_files`: simulate, save the result to the
     task's file (compressed, in the worker, so the parent never holds it) and return the path;
     the result itself when the file cannot be written (a full disk, a file-size limit)."""
-    result = simulate(task[0])
+    return _saved(simulate(task[0]), task[1])
+
+
+def _saved(result: Result, path: str) -> str | Result:
+    """``result`` saved to ``path`` and the path, or the result itself if it cannot be written."""
     try:
-        return str(result.save(task[1], compresslevel=CACHE_COMPRESSLEVEL))
+        return str(result.save(path, compresslevel=CACHE_COMPRESSLEVEL))
     except OSError:  # Result.save leaves no partial file
         return result
+
+
+TimedSimulation = Callable[[Scenario], tuple[Result, Any, str]]
+"""``scenario → (result, per-step CPU times [s] of its MPC followers, load text)``: a run with
+a clock on its solver steps (the reports' :func:`cacc_mpc.reports.main_job.timed_mpc_run`; a
+module-level function, so that it reaches a worker process)."""
+
+
+def _simulate_time_and_save_task(task: tuple[Scenario, str, TimedSimulation]) -> str | Result:
+    """:func:`_simulate_and_save_task` with the run made by ``task[2]``, which also measures
+    the MPC followers' per-step QP CPU time in the same run; the times are kept beside the
+    result file (:func:`~.cache.step_times_file`) with the machine's load, so the run need not
+    be simulated a second time to time it."""
+    result, cpu_s, load = task[2](task[0])
+    saved = _saved(result, task[1])
+    if isinstance(saved, str) and len(cpu_s):  # a run without MPC followers has none
+        store_step_times(step_times_file(saved), cpu_s, load)
+    return saved
 
 
 def _checked_options(
@@ -707,6 +765,7 @@ def simulate_to_files(
     address: Any = None,
     connect_timeout_s: float = DEFAULT_CONNECT_TIMEOUT_S,
     progress: Callable[[int, int, int], None] | None = None,
+    timed: TimedSimulation | None = None,
 ) -> list[Path | Result]:
     """Simulate every scenario once, as :func:`simulate_all` does, and save its result to the
     path of the same index (:meth:`Result.save <cacc_mpc.result.Result.save>`, by the process
@@ -714,12 +773,20 @@ def simulate_to_files(
     computes: the memory of a call does not grow with the number of runs (a result of the
     paper's 8-car, 300 s runs is 40 MB). Returns, in the order of ``scenarios``, the path
     written, or the result itself where its file could not be written (a full disk, a
-    file-size limit: the run is not lost). The options as in :func:`simulate_all`."""
+    file-size limit: the run is not lost). The options as in :func:`simulate_all`.
+    ``timed``: make each run with it instead, which also measures its MPC followers' per-step
+    QP CPU time, kept beside each file (:func:`_simulate_time_and_save_task`)."""
     if len(paths) != len(scenarios):
         raise ConfigError(f"simulate_to_files needs one path per scenario, got {len(paths)} for {len(scenarios)}")
     options = _checked_options(scenarios, executor, workers, address, connect_timeout_s)
-    tasks: dict[str, Any] = {
-        str(k): (sc, os.fspath(path)) for k, (sc, path) in enumerate(zip(scenarios, paths, strict=True))
-    }
-    done = dict(_each_run(tasks, executor, {**options, "work": _simulate_and_save_task}, progress))
+    if timed is not None and not callable(timed):
+        raise ConfigError(f"timed must be a function scenario -> (result, cpu_s, load), got {timed!r}")
+    pairs = enumerate(zip(scenarios, paths, strict=True))
+    if timed is None:
+        tasks: dict[str, Any] = {str(k): (sc, os.fspath(path)) for k, (sc, path) in pairs}
+        work: Callable[[Any], Any] = _simulate_and_save_task
+    else:
+        tasks = {str(k): (sc, os.fspath(path), timed) for k, (sc, path) in pairs}
+        work = _simulate_time_and_save_task
+    done = dict(_each_run(tasks, executor, {**options, "work": work}, progress))
     return [Path(done[k]) if isinstance(done[k], str) else done[k] for k in range(len(tasks))]
