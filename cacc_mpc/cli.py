@@ -161,7 +161,7 @@ LEADER_LAG_HELP = (
 )
 
 
-def _leader_lag(text: str) -> float | None:
+def _leader_lag(text: str) -> float | str | None:
     """``--leader-lag-s``: ``none`` (a lag-free leader), ``plant`` (the followers' plant lag) or seconds."""
     from .scenarios import PLANT_LAG
 

@@ -121,29 +121,31 @@ def _honest_gaps(leader: LeaderSpec, followers: list[VehicleSpec], linked: bool)
     return tuple(out)
 
 
-PLANT_LAG: Any = "plant"
+PLANT_LAG = "plant"
 """``leader_lag_s`` default of the factories whose leader is a car: its imposed profile passes
 through the first-order lag of the followers' plant (:attr:`PlantConfig.lag_s`, 0.5 s on the
 lag plant) and its messages declare that lag (:attr:`LeaderSpec.lag_s`)."""
 
 
-def _leader_as_car(
-    leader: LeaderSpec, plant: PlantConfig, fields: dict[str, Any], default: Any = PLANT_LAG
-) -> LeaderSpec:
-    """``leader`` with the lag a factory's ``leader_lag_s`` asks for (popped from ``fields``).
+def _leader_as_car(leader: LeaderSpec, plant: PlantConfig, leader_lag_s: Any) -> LeaderSpec:
+    """``leader`` with the lag a factory's ``leader_lag_s`` asks for.
 
     A real leader is a car: its acceleration cannot step, its lower level follows a demand
     through a lag τ (Rajamani, *Vehicle Dynamics and Control*, 2nd ed., 2012, §5.3), and what
     it declares over V2V is that τ, which lets a follower credit the time its braking takes to
-    build up. ``leader_lag_s`` absent: ``default`` (:data:`PLANT_LAG`, the followers' plant lag;
-    the paper's own runs pass None: the paper imposes the leader's motion exactly). None: a
-    lag-free leader that declares no lag (then no follower gets a credit behind it). A number:
-    that lag [s], checked by :class:`LeaderSpec`.
+    build up. :data:`PLANT_LAG` (the default of every factory but the paper's two): the
+    followers' plant lag. None (the paper's own runs: the paper imposes the leader's motion
+    exactly): a lag-free leader that declares no lag (then no follower gets a credit behind
+    it). A number: that lag [s].
     """
-    lag = fields.pop("leader_lag_s", default)
-    if lag is PLANT_LAG or (isinstance(lag, str) and lag == PLANT_LAG):
-        lag = plant.lag_s
-    return leader.replace(lag_s=lag)
+    if isinstance(leader_lag_s, str) and leader_lag_s == PLANT_LAG:
+        return leader.replace(lag_s=plant.lag_s)
+    if leader_lag_s is not None and (isinstance(leader_lag_s, bool) or not isinstance(leader_lag_s, int | float)):
+        raise ConfigError(f"leader_lag_s must be None, {PLANT_LAG!r} or a lag in seconds, got {leader_lag_s!r}")
+    try:
+        return leader.replace(lag_s=leader_lag_s)
+    except ConfigError as err:
+        raise ConfigError(f"leader_lag_s={leader_lag_s!r}: {err}") from None
 
 
 def _controller(controller: str | ControllerConfig, time_gap_s: float | None) -> ControllerConfig:
@@ -200,6 +202,7 @@ def paper_braking(
     *,
     plant: str | PlantConfig = "lag",
     leader_decel_mps2: float = 4.5,
+    leader_lag_s: float | str | None = None,
     **scenario_fields: Any,
 ) -> Scenario:
     """The paper's approach and hard-braking run (section "Vehicle Approaching and Sudden
@@ -218,7 +221,7 @@ def paper_braking(
         PiecewiseSpeed(kmh_to_mps(90.0), (SpeedChange(BRAKING_START_S, kmh_to_mps(30.0), leader_decel_mps2),)),
         initial_position_m=2 * 140.0 + 2 * 4.1,
     )
-    leader = _leader_as_car(leader, _plant(plant), scenario_fields, default=None)
+    leader = _leader_as_car(leader, _plant(plant), leader_lag_s)
     followers = [
         VehicleSpec(config, 140.0, PAPER_SET_SPEED_MPS, PAPER_SET_SPEED_MPS, plant=_plant(plant)) for _ in range(2)
     ]
@@ -240,6 +243,7 @@ def paper_oscillation(
     plant: str | PlantConfig = "lag",
     amplitude_mps: float = kmh_to_mps(4.0),
     last_plant: str | PlantConfig | None = None,
+    leader_lag_s: float | str | None = None,
     **scenario_fields: Any,
 ) -> Scenario:
     """The paper's oscillatory runs ("Oscillatory 1": T = 40 s, "Oscillatory 2": T = 20 s).
@@ -256,7 +260,7 @@ def paper_oscillation(
     config = _controller(controller, time_gap_s)
     speed = kmh_to_mps(80.0)
     leader = LeaderSpec(SineSpeed(speed, amplitude_mps, period_s, OSCILLATION_WINDOW_S[0]))
-    leader = _leader_as_car(leader, _plant(plant), scenario_fields, default=None)
+    leader = _leader_as_car(leader, _plant(plant), leader_lag_s)
     gap = equilibrium_gap_m(config, speed, PAPER_SET_SPEED_MPS)
     plants = [_plant(plant)] * (n_vehicles - 2) + [_plant(plant if last_plant is None else last_plant)]
     followers = [VehicleSpec(config, gap, speed, PAPER_SET_SPEED_MPS, plant=p) for p in plants]
@@ -278,6 +282,7 @@ def cut_in(
     cut_in_time_s: float = 10.0,
     n_vehicles: int = 3,
     plant: str | PlantConfig = "lag",
+    leader_lag_s: float | str | None = PLANT_LAG,
     **scenario_fields: Any,
 ) -> Scenario:
     """A slower car cuts in ``cut_in_gap_m`` ahead of the first follower.
@@ -298,7 +303,7 @@ def cut_in(
     # leader position at t = 0 such that its gap to follower 1 at the cut-in is cut_in_gap_m
     initial_gap = cut_in_gap_m + (v0 - cut_in_speed_mps) * cut_in_time_s
     leader = LeaderSpec(ConstantSpeed(cut_in_speed_mps), visible_from_s=cut_in_time_s)
-    leader = _leader_as_car(leader, _plant(plant), scenario_fields)
+    leader = _leader_as_car(leader, _plant(plant), leader_lag_s)
     followers = [VehicleSpec(config, initial_gap, v0, v0, plant=_plant(plant))]
     followers += [
         VehicleSpec(config, equilibrium_gap_m(config, v0, v0), v0, v0, plant=_plant(plant))
@@ -316,6 +321,7 @@ def stop_and_go(
     n_vehicles: int = 5,
     plant: str | PlantConfig = "lag",
     cycles: int = 1,
+    leader_lag_s: float | str | None = PLANT_LAG,
     **scenario_fields: Any,
 ) -> Scenario:
     """Urban stop and go: the leader drives 50 km/h, brakes at 2 m/s² to a stop at t = 20 s,
@@ -329,7 +335,7 @@ def stop_and_go(
     changes = []
     for k in range(cycles):
         changes += [SpeedChange(20.0 + 120.0 * k, 0.0, 2.0), SpeedChange(50.0 + 120.0 * k, v0, 1.5)]
-    leader = _leader_as_car(LeaderSpec(PiecewiseSpeed(v0, tuple(changes))), _plant(plant), scenario_fields)
+    leader = _leader_as_car(LeaderSpec(PiecewiseSpeed(v0, tuple(changes))), _plant(plant), leader_lag_s)
     gap = equilibrium_gap_m(config, v0, kmh_to_mps(60.0))
     followers = [VehicleSpec(config, gap, v0, kmh_to_mps(60.0), plant=_plant(plant)) for _ in range(n_vehicles - 1)]
     return _scenario(
@@ -350,6 +356,7 @@ def wet_patch(
     patch_length_m: float = 600.0,
     n_vehicles: int = 3,
     plant: str | PlantConfig = "lag",
+    leader_lag_s: float | str | None = PLANT_LAG,
     **scenario_fields: Any,
 ) -> Scenario:
     """μ drops to ``patch_mu`` on a road section while the leader brakes.
@@ -374,7 +381,7 @@ def wet_patch(
         PiecewiseSpeed(v0, (SpeedChange(brake_time_s, kmh_to_mps(40.0), 0.9 * patch_mu * 9.81),)),
         initial_position_m=patch_start_m - v0 * brake_time_s,
     )
-    leader = _leader_as_car(leader, _plant(plant), scenario_fields)
+    leader = _leader_as_car(leader, _plant(plant), leader_lag_s)
     gap = equilibrium_gap_m(config, v0, PAPER_SET_SPEED_MPS)
     followers = [VehicleSpec(config, gap, v0, PAPER_SET_SPEED_MPS, plant=_plant(plant)) for _ in range(n_vehicles - 1)]
     road = RoadFriction(mu=MU_DRY, patches=(FrictionPatch(patch_start_m, patch_start_m + patch_length_m, patch_mu),))
@@ -402,6 +409,7 @@ def braking_to_standstill(
     decel_fraction: float = 1.0,
     initial_speed_kmh: float = 90.0,
     plant: str | PlantConfig = "lag",
+    leader_lag_s: float | str | None = PLANT_LAG,
     **scenario_fields: Any,
 ) -> Scenario:
     """The leader brakes from ``initial_speed_kmh`` to a standstill at ``decel_fraction``·μ·g
@@ -414,9 +422,11 @@ def braking_to_standstill(
     speed until :data:`STANDSTILL_BRAKING_START_S` (60 s: any start-up transient of the
     controllers and the channel has died out), then brakes at a = ``decel_fraction``·μ·g
     (``decel_fraction`` in (0, 1]: a tyre cannot carry more than μg) for v₀/a seconds, a
-    stopping distance of v₀²/(2a), and stands still. The run ends
-    :data:`STANDSTILL_SETTLE_S` after the leader's stop, so every follower has settled at its
-    standstill gap (or collided).
+    stopping distance of v₀²/(2a), and stands still. As a car (the default ``leader_lag_s``)
+    its deceleration builds up through τ: it stops v₀·τ further (12.5 m from 90 km/h at
+    τ = 0.5 s) and creeps the last centimetres per second to a standstill over a few τ. The
+    run ends :data:`STANDSTILL_SETTLE_S` after the profile's stop, so every follower has
+    settled at its standstill gap (or collided).
     """
     check_mu("mu", mu)
     fraction = check_range(
@@ -429,7 +439,7 @@ def braking_to_standstill(
     decel = fraction * mu * GRAVITY_MPS2
     stop_s = STANDSTILL_BRAKING_START_S + v0 / decel
     leader = LeaderSpec(PiecewiseSpeed(v0, (SpeedChange(STANDSTILL_BRAKING_START_S, 0.0, decel),)))
-    leader = _leader_as_car(leader, _plant(plant), scenario_fields)
+    leader = _leader_as_car(leader, _plant(plant), leader_lag_s)
     set_speed = v0 + kmh_to_mps(10.0)
     gap = equilibrium_gap_m(config, v0, set_speed)
     followers = [VehicleSpec(config, gap, v0, set_speed, plant=_plant(plant)) for _ in range(n_vehicles - 1)]
@@ -461,6 +471,7 @@ def cut_out(
     speed_mps: float = TRAFFIC_SPEED_MPS,
     n_vehicles: int = 4,
     plant: str | PlantConfig = "lag",
+    leader_lag_s: float | str | None = PLANT_LAG,
     **scenario_fields: Any,
 ) -> Scenario:
     """The car ahead changes lanes and reveals a stopped (or slower) car.
@@ -503,7 +514,7 @@ def cut_out(
     leader = LeaderSpec(
         ConstantSpeed(revealed_speed_mps), connected=check_bool("revealed_connected", revealed_connected)
     )
-    leader = _leader_as_car(leader, _plant(plant), scenario_fields)
+    leader = _leader_as_car(leader, _plant(plant), leader_lag_s)
     leaving = VehicleSpec(
         CruiseConfig(), free + (v - revealed_speed_mps) * cut_out_time_s, v, v, plant=_plant(plant),
         in_lane_until_s=cut_out_time_s, connected=False,
@@ -536,6 +547,7 @@ def merge(
     merger: str | ControllerConfig | None = None,
     speed_mps: float = TRAFFIC_SPEED_MPS,
     plant: str | PlantConfig = "lag",
+    leader_lag_s: float | str | None = PLANT_LAG,
     **scenario_fields: Any,
 ) -> Scenario:
     """A car from an on-ramp enters the lane between two members of the platoon.
@@ -572,7 +584,7 @@ def merge(
             f"merge_speed_mps={merge_speed_mps!r} above the platoon's {v:g} m/s with a merger on cruise control (it "
             "sees nothing ahead) would drive into the car it merges behind; give merger= a following law"
         )
-    leader = _leader_as_car(LeaderSpec(ConstantSpeed(v)), _plant(plant), scenario_fields)
+    leader = _leader_as_car(LeaderSpec(ConstantSpeed(v)), _plant(plant), leader_lag_s)
     policy_gap = equilibrium_gap_m(config, v, PAPER_SET_SPEED_MPS)
     members = [
         VehicleSpec(config, policy_gap, v, PAPER_SET_SPEED_MPS, plant=_plant(plant)) for _ in range(n_vehicles - 2)
@@ -623,6 +635,7 @@ def join_tail(
     join_speed_mps: float = PAPER_SET_SPEED_MPS,
     speed_mps: float = TRAFFIC_SPEED_MPS,
     plant: str | PlantConfig = "lag",
+    leader_lag_s: float | str | None = PLANT_LAG,
     **scenario_fields: Any,
 ) -> Scenario:
     """A connected car changes into the lane behind the platoon's last car and closes up.
@@ -650,7 +663,7 @@ def join_tail(
     joining = VehicleSpec(config, start, v_join, v_join, plant=_plant(plant), in_lane_from_s=t_join)
     return _scenario(
         "join_tail",
-        _leader_as_car(LeaderSpec(ConstantSpeed(v)), _plant(plant), scenario_fields),
+        _leader_as_car(LeaderSpec(ConstantSpeed(v)), _plant(plant), leader_lag_s),
         [*members, joining],
         {"duration_s": t_join + 60.0, "description": f"a car joins {join_gap_m:g} m behind the tail"},
         scenario_fields,
@@ -666,6 +679,7 @@ def leave_middle(
     leave_time_s: float = 10.0,
     speed_mps: float = TRAFFIC_SPEED_MPS,
     plant: str | PlantConfig = "lag",
+    leader_lag_s: float | str | None = PLANT_LAG,
     **scenario_fields: Any,
 ) -> Scenario:
     """A member of the platoon changes lanes; its follower closes up.
@@ -690,7 +704,7 @@ def leave_middle(
     followers[m - 1] = VehicleSpec(config, gap, v, PAPER_SET_SPEED_MPS, plant=_plant(plant), in_lane_until_s=t_leave)
     return _scenario(
         "leave_middle",
-        _leader_as_car(LeaderSpec(ConstantSpeed(v)), _plant(plant), scenario_fields),
+        _leader_as_car(LeaderSpec(ConstantSpeed(v)), _plant(plant), leader_lag_s),
         followers,
         {"duration_s": t_leave + 60.0, "description": f"vehicle {m} leaves the lane at {t_leave:g} s"},
         scenario_fields,
@@ -713,6 +727,7 @@ def mixed_platoon(
     speed_mps: float = TRAFFIC_SPEED_MPS,
     braking_mps2: float = 3.0,
     braking_to_mps: float = kmh_to_mps(50.0),
+    leader_lag_s: float | str | None = PLANT_LAG,
     **scenario_fields: Any,
 ) -> Scenario:
     """A platoon of different cars: per-car controller, plant, lag and V2V.
@@ -754,7 +769,7 @@ def mixed_platoon(
         for c, p, on in zip(configs, plant_list, connected, strict=True)
     ]
     leader = LeaderSpec(PiecewiseSpeed(v, (SpeedChange(20.0, braking_to_mps, braking_mps2),)))
-    leader = _leader_as_car(leader, plant_list[0], scenario_fields)
+    leader = _leader_as_car(leader, plant_list[0], leader_lag_s)
     return _scenario(
         "mixed_platoon",
         leader,

@@ -78,6 +78,27 @@ def test_controller_time_gap_reaches_every_follower():
     assert (table["status"] == "ok").all() and table["error"].isna().all()
 
 
+def _leader_and_first_gap(result):
+    return {"leader_lag": result.metadata["leader_lag_s"], "gap0_m": float(result.gap_m[1, 0])}
+
+
+def test_the_leader_lag_is_a_factory_parameter_so_the_cars_are_placed_behind_that_leader():
+    # leader_lag_s goes to the factory (not a field set afterwards), which places the MPC's
+    # car 1 at its credited gap behind a car that declares its lag (17.0 m at 90 km/h,
+    # h = 0.6 s) and at its radar-only gap behind the lag-free leader
+    from cacc_mpc.controllers import MPCConfig
+
+    table = sweep(
+        scenarios.braking_to_standstill, {"controller": ["mpc"], "n_vehicles": [2], "duration_s": [SHORT],
+                                          "leader_lag_s": [None, 0.5]},
+        metrics=_leader_and_first_gap, executor="serial", progress=False,
+    )  # fmt: skip
+    v = kmh_to_mps(90.0)
+    honest = MPCConfig().equilibrium_gap_m(v, predecessor_declares_lag=False)
+    assert table["leader_lag"].isna().tolist() == [True, False]
+    assert table["gap0_m"].tolist() == pytest.approx([honest, MPCConfig().equilibrium_gap_m(v)])
+
+
 def test_factory_time_gap_gives_the_equilibrium_gap():
     # a factory parameter goes to the factory: the initial gap is d_min + h·v of that h
     table = sweep(

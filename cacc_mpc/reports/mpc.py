@@ -235,8 +235,9 @@ def radar_only_stops(degraded_time_gaps_s: Sequence[float | None] = (None, 1.2))
         for mu in (0.3, 0.5, 0.8, 1.0):
             for speed in (90.0, 130.0):
                 sc = scenarios.braking_to_standstill(
-                    config, mu=mu, decel_fraction=1.0, initial_speed_kmh=speed, channel=ChannelConfig(enabled=False)
-                )
+                    config, mu=mu, decel_fraction=1.0, initial_speed_kmh=speed, channel=ChannelConfig(enabled=False),
+                    leader_lag_s=None,  # a lag-free leader: its braking steps to μg, the radar's hardest case
+                )  # fmt: skip
                 result = simulate(sc)
                 rows.append(
                     {

@@ -199,6 +199,35 @@ def outage_runs() -> dict[tuple[str, float | None], Scenario]:
     return out
 
 
+POOR_RADARS = {
+    "ideal": RadarConfig(),
+    "30 % dropouts": RadarConfig(dropout_probability=0.3),
+    "σ_Ṙ 0.3 m/s": RadarConfig(range_rate_noise_std_mps=0.3, range_noise_std_m=0.1),
+}
+"""The radars of the slippery-road outage runs: ideal, one sample in three missing, a poor radar."""
+SLIPPERY_MU = 0.3
+SLIPPERY_SPEED_KMH = 130.0
+SLIPPERY_PHASES_S = (None, -0.5, 0.0, 0.2)
+SLIPPERY_SEEDS = (1, 2, 3)
+
+
+def slippery_outage_runs() -> dict[tuple[str, str, float | None, int], Scenario]:
+    """(law, radar, phase [s] or None, seed) → 4 cars at h = 0.6 s behind the factory's
+    default leader (a car declaring its lag, the MPC placed at its credited gap), which stops
+    at μ g from :data:`SLIPPERY_SPEED_KMH` on μ = :data:`SLIPPERY_MU`: the grip limit, where
+    no follower can brake harder than the leader and a late reaction is never made up; every
+    link lost from the stop's start + phase on."""
+    start = scenarios.STANDSTILL_BRAKING_START_S
+    out = {}
+    for law, radar, phase, seed in itertools.product(("mpc", "cacc"), POOR_RADARS, SLIPPERY_PHASES_S, SLIPPERY_SEEDS):
+        faults = () if phase is None else tuple(V2VOutage(s, start + phase, math.inf) for s in range(3))
+        out[(law, radar, phase, seed)] = scenarios.braking_to_standstill(
+            law, TIME_GAP_S, n_vehicles=4, mu=SLIPPERY_MU, decel_fraction=1.0,
+            initial_speed_kmh=SLIPPERY_SPEED_KMH, faults=faults, radar=POOR_RADARS[radar], seed=seed,
+        )  # fmt: skip
+    return out
+
+
 STABILITY_SEEDS = tuple(range(20))
 """Seeds of the string-stability ensemble (the channel's latency and loss draws; the random
 leader's steps)."""
@@ -286,12 +315,13 @@ def write(out_dir: Path, progress: Callable[[str], None] | None = None, workers:
     osc, stops, pulses = oscillation_runs(), stop_runs(), pulse_runs()
     steady = {v: steady_run(v) for v in (50.0, 90.0, 130.0)}
     grips, lies, outages, stability = grip_runs(), lie_runs(), outage_runs(), stability_runs()
-    groups: list[dict[Any, Scenario]] = [osc, stops, pulses, steady, grips, lies, outages, stability]
+    slippery = slippery_outage_runs()
+    groups: list[dict[Any, Scenario]] = [osc, stops, pulses, steady, grips, lies, outages, stability, slippery]
     named = [sc for group in groups for sc in group.values()]
     say(f"{len(named)} runs")
     results = simulate_all(named, executor="processes" if workers > 1 else "serial", workers=workers)
     it = iter(results)
-    osc_r, stop_r, pulse_r, steady_r, grip_r, lie_r, outage_r, stability_r = (
+    osc_r, stop_r, pulse_r, steady_r, grip_r, lie_r, outage_r, stability_r, slippery_r = (
         {k: next(it) for k in group} for group in groups
     )
 
@@ -366,6 +396,16 @@ def write(out_dir: Path, progress: Callable[[str], None] | None = None, workers:
             _fmt(float(np.nanmin(mpc_r.gap_m[1:])), 2), "yes" if mpc_r.collided else "no", _fmt(exposure, 2),
             _fmt(float(np.nanmin(cacc_r.gap_m[1:])), 2), "yes" if cacc_r.collided else "no",
         ])  # fmt: skip
+    slippery_rows, slippery_collisions, slippery_clean = [], {"mpc": 0, "cacc": 0}, {"mpc": 0, "cacc": 0}
+    for radar, phase in itertools.product(POOR_RADARS, SLIPPERY_PHASES_S):
+        row = [radar, "none" if phase is None else f"{phase:+.1f}"]
+        for law in ("mpc", "cacc"):
+            runs = [slippery_r[(law, radar, phase, seed)] for seed in SLIPPERY_SEEDS]
+            hits = sum(bool(r.collided) for r in runs)
+            (slippery_collisions if phase is not None else slippery_clean)[law] += hits
+            row += [f"{hits} of {len(runs)}", _fmt(min(float(np.nanmin(r.gap_m[1:])) for r in runs), 2)]
+        slippery_rows.append(row)
+    slippery_total = (len(SLIPPERY_PHASES_S) - 1) * len(POOR_RADARS) * len(SLIPPERY_SEEDS)
     stability_rows, stability_all_below = [], True
     for case in dict.fromkeys(case for case, _ in stability_r):
         worst: dict[str, list[tuple[float, int, int]]] = {"l2": [], "linf": []}
@@ -491,5 +531,23 @@ smallest gap is over every follower. Over the phases the MPC's smallest gap is
 {outage_none["mpc"]:.2f} and {outage_none["cacc"]:.2f} m).
 
 {markdown_rows(["outage from [s]", "MPC smallest gap [m]", "MPC collision", "MPC largest exposure [m]", "CACC smallest gap [m]", "CACC collision"], outage_rows)}
+
+## An outage at the grip limit with a poorer radar
+
+The same outage of every link, now where the credit is most exposed: the leader (the
+factories' default, a car declaring its lag; the MPC starts at its credited gap) stops at
+μ g from {SLIPPERY_SPEED_KMH:g} km/h on μ = {SLIPPERY_MU:g}, where no follower can brake harder than
+the leader and a late reaction is never made up, with the radars an outage leaves the cars
+with, seeds {", ".join(str(s) for s in SLIPPERY_SEEDS)} (the channel's and the radar's draws). The MPC's credit stands
+for the leader's lag only while messages come; after an outage it is exposed until it has
+opened its radar-only gap at the comfort rate, and in that time only the radar can reveal the
+stop. Collisions over the outage phases: MPC {slippery_collisions["mpc"]} of {slippery_total},
+CACC {slippery_collisions["cacc"]} of {slippery_total}; smallest gap over every follower and the seeds.
+This is exposure the credit cannot remove: a follower that keeps the credit's gap relies
+on hearing of a braking, and on this road a radar that needs a few tenths of a second more
+to be sure of it is too late. Without an outage: MPC {slippery_clean["mpc"]} and CACC
+{slippery_clean["cacc"]} collisions in {len(POOR_RADARS) * len(SLIPPERY_SEEDS)} runs each.
+
+{markdown_rows(["radar", "outage from [s]", "MPC collisions", "MPC smallest gap [m]", "CACC collisions", "CACC smallest gap [m]"], slippery_rows)}
 """  # noqa: E501
     return write_text(Path(out_dir) / NAME, text)

@@ -34,10 +34,12 @@ CASES = {
     "paper_braking mu=0.5": lambda c, p: scenarios.paper_braking(0.5, c, plant=p),
     "paper_oscillation T=40 s": lambda c, p: scenarios.paper_oscillation(40.0, c, plant=p),
     "paper_oscillation T=20 s": lambda c, p: scenarios.paper_oscillation(20.0, c, plant=p),
-    "cut_in": lambda c, p: scenarios.cut_in(c, plant=p),
-    "stop_and_go": lambda c, p: scenarios.stop_and_go(c, plant=p),
-    "wet_patch": lambda c, p: scenarios.wet_patch(c, plant=p),
+    "cut_in": lambda c, p: scenarios.cut_in(c, plant=p, leader_lag_s=None),
+    "stop_and_go": lambda c, p: scenarios.stop_and_go(c, plant=p, leader_lag_s=None),
+    "wet_patch": lambda c, p: scenarios.wet_patch(c, plant=p, leader_lag_s=None),
 }
+"""The runs of each comparison; the leader lag-free in every one (the paper's imposed leader),
+so that only the followers' plant differs between the columns."""
 
 
 PLANTS = ("lag", "detailed")

@@ -70,13 +70,18 @@ class NamedRun:
     def scenario(
         self, controller: str | ControllerConfig = "mpc", time_gap_s: float | None = None, **scenario_fields: Any
     ) -> Scenario:
-        """The run's scenario with ``controller`` at ``time_gap_s`` (None: its default)."""
+        """The run's scenario with ``controller`` at ``time_gap_s`` (None: its default).
+
+        The leader is lag-free (``leader_lag_s=None``) unless ``scenario_fields`` say
+        otherwise: the sets were defined behind the paper's imposed leader, whose braking
+        steps (the hardest case for the radar and for a follower without a credit)."""
         config = controller_config(controller, time_gap_s=time_gap_s)
         if self.model_lag_s is not None and isinstance(config, MPCConfig):
             config = config.replace(model_lag_s=self.model_lag_s)
         kwargs: dict[str, Any] = dict(self.params)
         if self.plant_lag_s is not None:
             kwargs["plant"] = LagPlantConfig(lag_s=self.plant_lag_s)
+        scenario_fields.setdefault("leader_lag_s", None)
         return scenarios.SCENARIOS[self.factory](controller=config, **kwargs, **scenario_fields)
 
     def param(self, name: str, default: Any = None) -> Any:
