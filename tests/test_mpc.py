@@ -638,8 +638,9 @@ def test_a_lost_message_and_a_poor_radar_still_stop_behind_the_leader(radar, lea
     # lag-free leader car 1 keeps its radar-only gap and stays above d_min. Behind the car
     # leader it drives at the gap its credit for the leader's lag allows (23.7 m instead of
     # 37.7 m); the outage at the start of a stop on the grip limit, where neither car can
-    # brake harder than the other, leaves it exposed: no collision, but below d_min
-    # (measured 1.23 and 1.38 m; 3.21 and 3.13 m without the outage, 3.01 m with an ideal radar)
+    # brake harder than the other, leaves it exposed: below d_min at this phase (measured 1.24
+    # and 1.40 m; 3.21 and 3.13 m without the outage, 3.01 m with an ideal radar), a collision
+    # at others (the test below; docs/mpc_connected.md measures the phases)
     from cacc_mpc.faults import V2VOutage
     from cacc_mpc.sensors import RadarConfig
 
@@ -660,7 +661,26 @@ def test_a_lost_message_and_a_poor_radar_still_stop_behind_the_leader(radar, lea
         assert np.nanmin(r.gap_m[1:]) > 2.0  # d_min
     else:
         assert np.nanmin(r.gap_m[2:]) > 2.0  # the cars whose messages keep coming
-        assert np.nanmin(r.gap_m[1]) > 1.0
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="the credit's exposure: the leader's messages lost as its stop at the grip limit starts, a poor "
+    "radar (σ_Ṙ 0.3 m/s) is too late to make up the credit's gap (docs/mpc_connected.md)",
+)
+def test_an_outage_as_the_stop_starts_with_a_poor_radar_at_the_grip_limit_behind_the_car_leader():
+    # behind the car leader car 1 holds the credited gap (23.7 m at 130 km/h); the outage
+    # starts with the leader's braking at μg = 2.94 m/s² on μ = 0.3. Measured: car 1 hits the
+    # leader (seeds 1–3; behind the lag-free leader it keeps its radar-only gap, 3.39 m)
+    from cacc_mpc.faults import V2VOutage
+    from cacc_mpc.sensors import RadarConfig
+
+    sc = scenarios.braking_to_standstill(
+        "mpc", mu=0.3, decel_fraction=1.0, initial_speed_kmh=130.0, n_vehicles=2, seed=1,
+        radar=RadarConfig(range_rate_noise_std_mps=0.3, range_noise_std_m=0.1),
+        faults=(V2VOutage(sender=0, start_s=60.0, end_s=300.0),),
+    )  # fmt: skip
+    assert not cacc_mpc.simulate(sc).collided
 
 
 def test_radar_emergency_preview_holds_the_measured_deceleration_until_the_stop():

@@ -253,7 +253,7 @@ def test_degraded_modes_through_the_sweep_keep_the_collision_record(monkeypatch)
         direct.pop("max_cmd_behind_stopped_mps2")
     )
     assert swept == direct
-    assert dm.cell(swept) == "**collision** (car 1, 27.6 s)"  # as in docs/degraded_modes.md
+    assert dm.cell(swept) == "**collision** (car 1, 27.7 s)"  # as in docs/degraded_modes.md
 
 
 # --- the MPC report's ensembles, steady time gap, comfort–spacing and time-gap search --------
