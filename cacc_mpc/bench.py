@@ -570,7 +570,7 @@ class StepClock:
         self.cpu_ns = 0
         self.wall_ns = 0
         self.updates: list[Any] = []
-        """The :class:`~cacc_mpc.controllers.mpc.model.StepData` of each update of the open step."""
+        """The :class:`~cacc_mpc.controllers.mpc.condensed.StepData` of each update of the open step."""
         self.outcomes: list[Any] = []
         """The solver's outcome of each solve of the open step."""
 
@@ -625,7 +625,7 @@ class RunStep:
     time_s: float
     vehicle: int
     data: Any
-    """The step's first :class:`~cacc_mpc.controllers.mpc.model.StepData` (before a re-solve)."""
+    """The step's first :class:`~cacc_mpc.controllers.mpc.condensed.StepData` (before a re-solve)."""
     config: MPCConfig
     """The QP's config (the controller's planning config for the gap in use)."""
     lag_s: float
@@ -815,7 +815,7 @@ class LoadedFloor:
         self.kx, self.ku, self.kd = law.state_gain, law.previous_cmd_gain, law.preview_gain
 
     def solve(self, qp: Any, matrices_changed: bool) -> Any:
-        from .controllers.mpc.model import QPOutcome
+        from .controllers.mpc.condensed import QPOutcome
 
         step = qp.step
         u0 = float(self.kx @ step.state + self.ku * step.previous_cmd_mps2 + self.kd @ step.preview_mps2)

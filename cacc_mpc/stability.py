@@ -27,7 +27,7 @@ Three time gaps are easily confused; the toolbox names them so:
   :func:`cacc_mpc.studies.min_stable_time_gap_vs_latency`: the smallest h of a grid from
   which every larger one runs the paper's oscillation without a collision and with every L2
   acceleration string gain of followers 2 … n ≤ 1 (the first follower drives behind the
-  imposed leader, which has no lag);
+  paper's imposed leader, which has no lag);
 - the *smallest passing time gap in simulation (strict)*,
   :func:`cacc_mpc.reports.mpc.smallest_passing_time_gap`: every follower, the first one
   included, with L2 and L∞ gains ≤ 1 in both of the paper's oscillations.

@@ -881,7 +881,7 @@ def test_numpy_scalars_are_accepted_and_stored_as_python_numbers():
 
 
 def _step(qp, state, preview, u_prev=0.3, accel=(-4.0, 2.0), jerk=(-2.5, 2.5), v_bar=None, decel=4.0):
-    from cacc_mpc.controllers.mpc.model import StepData
+    from cacc_mpc.controllers.mpc.condensed import StepData
 
     return StepData(np.asarray(state, dtype=float), np.asarray(preview, dtype=float), u_prev, accel, jerk,
                     state[2] if v_bar is None else v_bar, decel)  # fmt: skip
@@ -1097,8 +1097,8 @@ def test_each_soft_row_class_has_its_own_slack():
     # 25 m/s behind a car at 25 m/s: R ≥ d_min holds; a stop with t_d = 0.1 s, τ = 0.5 s,
     # b = 7.848 m/s² needs 2 + 0.1·25 + 0.5·25 + ½·7.848·0.25 = 17.98 m plus the secant's
     # β²/(2b) = 0.25 m): only ε_brake is positive, in metres
+    from cacc_mpc.controllers.mpc.condensed import BRAKE_SLACK, GAP_SLACK, STAND_SLACK, StepData
     from cacc_mpc.controllers.mpc.config import build_qp
-    from cacc_mpc.controllers.mpc.model import BRAKE_SLACK, GAP_SLACK, STAND_SLACK, StepData
     from cacc_mpc.controllers.mpc.solvers import DaqpSolver
 
     qp = build_qp(MPCConfig(keep_safe_gap=False, model_lag_max_s=0.5), 0.5)  # rows at τ = 0.5 s
@@ -1184,8 +1184,8 @@ def test_the_secant_never_states_more_margin_than_the_exact_braking_condition():
     # a closing at 25 m/s on a car at 20 m/s (braking rows active): the plan DAQP returns, with
     # its speeds inside the rows' ±β bands, keeps the exact condition R − D_e + v_p²/(2b) − d_min
     # at least −ε_brake at every horizon step
+    from cacc_mpc.controllers.mpc.condensed import BRAKE_SLACK, StepData
     from cacc_mpc.controllers.mpc.config import build_qp
-    from cacc_mpc.controllers.mpc.model import BRAKE_SLACK, StepData
     from cacc_mpc.controllers.mpc.solvers import DaqpSolver
 
     qp = build_qp(MPCConfig(keep_safe_gap=False), 0.5)

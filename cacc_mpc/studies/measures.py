@@ -19,9 +19,9 @@ followers of one run (the leader is left out) in the study's window (None: the w
 ``string_gain_l2_max``              largest L2 acceleration string gain over the followers [–]
 ``string_gain_linf_max``            largest L∞ acceleration string gain over the followers [–]
 ``string_gain_l2_max_from_car2``    the same as ``string_gain_l2_max`` over followers 2 … n (NaN
-                                    with one follower): the first follows the imposed leader,
-                                    which has no lag, so its gain is not that of a string of
-                                    identical vehicles
+                                    with one follower): in the paper's runs the first follows
+                                    a lag-free imposed leader, so its gain is not that of a
+                                    string of identical vehicles
 ``string_gain_linf_max_from_car2``  the same for the L∞ gain
 ``tfc_vph``                         traffic-flow capacity 3600·v/(h·v + d_min + L) of the first
                                     follower's h, d_min and length at the leader's mean speed in the

@@ -17,31 +17,14 @@ U = (u_0 … u_{N−1}) (condensed form): X = Φ x_0 + Γ U + Ψ D.
 
 The quadratic program on this model (cost, constraints, the per-step update and the
 unconstrained check, built once per run) is :mod:`.condensed`; its names (:class:`CondensedQP`,
-:class:`StepData`, :class:`Weights`, :class:`QPOutcome`, …) stay importable from here.
+:class:`StepData`, :class:`Weights`, :class:`QPOutcome`, …).
 """
 
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, Any
 
 import numpy as np
-
-if TYPE_CHECKING:  # the QP's names, re-exported (module __getattr__ below)
-    from .condensed import BRAKE_SLACK as BRAKE_SLACK
-    from .condensed import FAILED_SLACKS as FAILED_SLACKS
-    from .condensed import FEASIBILITY_TOL as FEASIBILITY_TOL
-    from .condensed import GAP_SLACK as GAP_SLACK
-    from .condensed import INF as INF
-    from .condensed import N_SLACKS as N_SLACKS
-    from .condensed import STAND_SLACK as STAND_SLACK
-    from .condensed import CondensedQP as CondensedQP
-    from .condensed import QPOutcome as QPOutcome
-    from .condensed import QPSolver as QPSolver
-    from .condensed import StepData as StepData
-    from .condensed import Weights as Weights
-    from .condensed import outcome_from as outcome_from
-    from .condensed import terminal_weight as terminal_weight
 
 N_STATES = 4
 E_, DV_, V_, A_ = range(N_STATES)
@@ -142,34 +125,3 @@ def sight_speed_mps(
     if room <= 0.0:
         return 0.0
     return decel_mps2 * (math.sqrt(reach * reach + 2.0 * room / decel_mps2) - reach)
-
-
-_CONDENSED_NAMES = frozenset(
-    {
-        "BRAKE_SLACK",
-        "FAILED_SLACKS",
-        "FEASIBILITY_TOL",
-        "GAP_SLACK",
-        "INF",
-        "N_SLACKS",
-        "STAND_SLACK",
-        "CondensedQP",
-        "QPOutcome",
-        "QPSolver",
-        "StepData",
-        "Weights",
-        "outcome_from",
-        "terminal_weight",
-    }
-)
-"""The QP's names, defined here before :mod:`.condensed` had them: still importable from here."""
-
-
-def __getattr__(name: str) -> Any:
-    """The QP's names from :mod:`.condensed`, read when first asked for (it imports this
-    module, so this one cannot import it at its top)."""
-    if name in _CONDENSED_NAMES:
-        from . import condensed
-
-        return getattr(condensed, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
