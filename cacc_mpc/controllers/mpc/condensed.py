@@ -54,7 +54,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import NamedTuple, Protocol, TypeGuard
+from typing import NamedTuple, Protocol, TypeGuard, cast
 
 import numpy as np
 
@@ -576,7 +576,8 @@ class CondensedQP:
             gap += self._gap_shift
         jerk = np.subtract(inputs, extended[:n])  # u*_k − u*_{k−1}
         tol = -FEASIBILITY_TOL
-        (accel_lo, accel_hi), (jerk_lo, jerk_hi) = self._accel, self._jerk_step  # type: ignore[misc]
+        # the limits in force: set by the update before every check
+        (accel_lo, accel_hi), (jerk_lo, jerk_hi) = cast("tuple[float, float]", self._accel), self._jerk_step
         lowest, highest = np.minimum.reduce, np.maximum.reduce  # ndarray.min and .max without their wrapper
         if not (
             lowest(inputs) - accel_lo >= tol
