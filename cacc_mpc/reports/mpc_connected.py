@@ -401,9 +401,9 @@ def write(out_dir: Path, progress: Callable[[str], None] | None = None, workers:
         row = [radar, "none" if phase is None else f"{phase:+.1f}"]
         for law in ("mpc", "cacc"):
             runs = [slippery_r[(law, radar, phase, seed)] for seed in SLIPPERY_SEEDS]
-            hits = sum(bool(r.collided) for r in runs)
-            (slippery_collisions if phase is not None else slippery_clean)[law] += hits
-            row += [f"{hits} of {len(runs)}", _fmt(min(float(np.nanmin(r.gap_m[1:])) for r in runs), 2)]
+            slippery_hits = sum(bool(r.collided) for r in runs)
+            (slippery_collisions if phase is not None else slippery_clean)[law] += slippery_hits
+            row += [f"{slippery_hits} of {len(runs)}", _fmt(min(float(np.nanmin(r.gap_m[1:])) for r in runs), 2)]
         slippery_rows.append(row)
     slippery_total = (len(SLIPPERY_PHASES_S) - 1) * len(POOR_RADARS) * len(SLIPPERY_SEEDS)
     stability_rows, stability_all_below = [], True
