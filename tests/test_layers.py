@@ -210,7 +210,7 @@ def test_moved_names_keep_their_old_homes() -> None:
     from cacc_mpc._version import __version__ as version
     from cacc_mpc.controllers import prediction
     from cacc_mpc.controllers.base import ControllerContext
-    from cacc_mpc.controllers.mpc import config, controller, linear, model, solvers
+    from cacc_mpc.controllers.mpc import condensed, config, controller, linear, solvers
     from cacc_mpc.result import INTEGER_SIGNALS, SIGNALS
 
     assert __version__ == version
@@ -220,7 +220,8 @@ def test_moved_names_keep_their_old_homes() -> None:
     assert prediction.Plan is channel.Plan
     assert (SIGNALS, INTEGER_SIGNALS) == (signals.SIGNALS, signals.INTEGER_SIGNALS)
     assert (controller.build_qp, controller.weights_of) == (config.build_qp, config.weights_of)
-    assert (solvers.QPOutcome, solvers.QPSolver) == (model.QPOutcome, model.QPSolver)
+    # the QP's names left the prediction model for condensed (CHANGELOG): one home, no cycle
+    assert (solvers.QPOutcome, solvers.QPSolver) == (condensed.QPOutcome, condensed.QPSolver)
     # the config builds what sits above it without importing it
     mpc = config.MPCConfig()
     assert isinstance(mpc.build(ControllerContext(1, 4.1, 0.5, 0.01)), controller.MPCController)
