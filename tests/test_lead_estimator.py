@@ -166,3 +166,34 @@ def test_radar_only_stop_with_an_ordinary_radar_keeps_every_car_apart():
     )
     assert not r.collided
     assert np.nanmin(r.gap_m[1:]) > 2.0
+
+
+def _connected_steady(std_mps, seed):
+    import dataclasses
+
+    import cacc_mpc
+    from cacc_mpc.reports.mpc import noisy_steady_following
+
+    return cacc_mpc.simulate(dataclasses.replace(noisy_steady_following("mpc", std_mps, True), seed=seed))
+
+
+def test_connected_steady_following_with_a_good_radar_raises_no_false_emergency():
+    # V2V on, σ_Ṙ = 0.1 m/s, 150 s at 100 km/h behind the car leader, 3 MPC followers at the
+    # credited gap (h = 0.6 s): no emergency, no command below −0.5 m/s² (measured −0.39)
+    r = _connected_steady(0.1, seed=0)
+    assert np.nansum(r.diagnostics["emergency"][1:]) == 0.0
+    assert np.nanmin(r.accel_cmd_mps2[1:]) > -0.5
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_connected_steady_following_with_an_ordinary_radar_does_not_brake_on_its_noise(seed):
+    # V2V on, σ_Ṙ = 0.2 m/s. With the raw reading, seed 0: car 1's credit withdrawn at 115.4 s on
+    # a 0.90 m/s speed disagreement (tolerance 0.8 m/s = 4σ), an emergency at −9.81 m/s² that
+    # cars 2 and 3 followed, 3.4 s of emergency, car 1 down to 21.8 from 27.8 m/s; seed 1: a
+    # reading of Ṙ = −0.7 m/s (3.5σ) made the stopping margin −0.26 m. With the filter's v̂_p:
+    # no command below −1 m/s² (measured −0.68 / −0.86 / −0.73), seed 0 no emergency at all
+    r = _connected_steady(0.2, seed=seed)
+    if seed == 0:
+        assert np.nansum(r.diagnostics["emergency"][1:]) == 0.0
+    assert np.nanmin(r.accel_cmd_mps2[1:]) > -1.0
+    assert np.nanmin(r.speed_mps[1:]) > 27.0

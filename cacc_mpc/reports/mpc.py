@@ -48,8 +48,16 @@ from .. import metrics, plotting, scenarios, stability
 from ..channel import ChannelConfig
 from ..constants import grip_accel_limits_mps2
 from ..controllers import MPCConfig, SolverStatus, controller_config
-from ..controllers.mpc.config import build_qp, planning_config
+from ..controllers.mpc.config import (
+    build_qp,
+    connected_config,
+    connected_rows_gap_m,
+    connected_time_gap_s,
+    model_lag_max_of,
+    planning_config,
+)
 from ..controllers.mpc.linear import SampledStringResponse
+from ..controllers.settings import SpacingSettings
 from ..leader import ConstantSpeed
 from ..paper import (
     GAIN_WINDOW_S,
@@ -129,8 +137,9 @@ def braking_table(config: MPCConfig | None = None) -> pd.DataFrame:
 
 
 def oscillation_table(config: MPCConfig | None = None) -> tuple[pd.DataFrame, dict[float, Result]]:
-    """Per follower: L2 and L∞ string gains in [130, 300] s, RMS acceleration and RMS spacing
-    error in [130, 210] s, for T = 40 s and 20 s (and the results)."""
+    """Per follower: L2 and L∞ string gains in [130, 300] s, RMS acceleration, RMS spacing
+    error and the time gap kept (the mean of (gap − d_min)/v) in [130, 210] s, for T = 40 s and
+    20 s (and the results)."""
     config = MPCConfig() if config is None else config
     rows, results = [], {}
     for period in (40.0, 20.0):
@@ -143,6 +152,7 @@ def oscillation_table(config: MPCConfig | None = None) -> tuple[pd.DataFrame, di
         summary = metrics.summarize(result, window_s=PAPER_WINDOW_S).set_index("vehicle")
         mask = result.window_mask(PAPER_WINDOW_S)
         error = metrics.spacing_error_m(result)
+        kept_h = (result.gap_m[:, mask] - result.standstill_gap_m[:, None]) / result.speed_mps[:, mask]
         for car in range(1, result.n_vehicles):
             rows.append(
                 {
@@ -152,6 +162,7 @@ def oscillation_table(config: MPCConfig | None = None) -> tuple[pd.DataFrame, di
                     "linf_gain": linf[car - 1],
                     "rms_accel_mps2": summary.loc[car, "rms_accel_mps2"],
                     "rms_spacing_error_m": float(np.sqrt(np.nanmean(error[car, mask] ** 2))),
+                    "kept_h_s": float(np.mean(kept_h[car])),
                     "wall_time_s": wall,
                 }
             )
@@ -251,32 +262,86 @@ def radar_only_stops(degraded_time_gaps_s: Sequence[float | None] = (None, 1.2))
     return pd.DataFrame(rows)
 
 
-def radar_noise_table(noise_stds_mps: Sequence[float] = (0.0, 0.1, 0.3)) -> pd.DataFrame:
-    """Steady following at 80 km/h (the first 120 s of the paper's oscillation, 4 cars) with
-    the radar's range-rate noise σ, V2V on and off: the time any follower spends in an
-    emergency, its lowest command and its lowest speed. Without V2V the emergency test reads
-    the predecessor's braking from the noisy radar, so this is where false emergencies show."""
+NOISE_SPEED_KMH = 100.0
+NOISE_DURATION_S = 150.0
+NOISE_STEADY_FROM_S = 30.0
+"""Steady following of the radar-noise table: the speed [km/h], the run [s] and the time from
+which it is steady [s] (the run starts at the connected gap; without V2V the MPC first opens
+it to its radar-only planning gap at the comfort rate)."""
+
+
+def noisy_steady_following(controller: str, noise_std_mps: float, v2v: bool) -> Scenario:
+    """4 cars behind a leader at a constant :data:`NOISE_SPEED_KMH` for
+    :data:`NOISE_DURATION_S`, every follower's radar with range-rate noise ``noise_std_mps``,
+    V2V on or off."""
+    sc = scenarios.braking_to_standstill(
+        controller,
+        n_vehicles=4,
+        initial_speed_kmh=NOISE_SPEED_KMH,
+        radar=RadarConfig(range_rate_noise_std_mps=noise_std_mps),
+        channel=ChannelConfig(enabled=v2v),
+    )
+    leader = dataclasses.replace(sc.leader, profile=ConstantSpeed(NOISE_SPEED_KMH / 3.6))
+    return dataclasses.replace(sc, leader=leader, duration_s=NOISE_DURATION_S)
+
+
+NOISE_SEEDS = 5
+"""Seeds of the radar-noise table (the radar's and the channel's draws)."""
+
+
+def _noise_metrics(result: Result) -> dict[str, float]:
+    """Of every follower: the longest time in an emergency [s] (0 for a law without the
+    diagnostic), the lowest command and speed, and the largest RMS acceleration from
+    :data:`NOISE_STEADY_FROM_S` on."""
+    emergency = result.diagnostics.get("emergency")
+    step_s = float(result.time_s[1] - result.time_s[0])
+    steady = result.time_s >= NOISE_STEADY_FROM_S
+    return {
+        "emergency_s": 0.0 if emergency is None else float(np.nansum(emergency[1:], axis=1).max() * step_s),
+        "min_cmd_mps2": float(np.nanmin(result.accel_cmd_mps2[1:])),
+        "min_speed_mps": float(np.nanmin(result.speed_mps[1:])),
+        "rms_accel_mps2": float(np.sqrt(np.nanmean(result.accel_mps2[1:, steady] ** 2, axis=1)).max()),
+    }
+
+
+def radar_noise_table(
+    noise_stds_mps: Sequence[float] = (0.0, 0.1, 0.2, 0.3), seeds: int = NOISE_SEEDS, **sweep_options: Any
+) -> pd.DataFrame:
+    """Steady following (:func:`noisy_steady_following`) with the radar's range-rate noise σ,
+    V2V on and off, the MPC beside the CACC with Add-Ons, seeds 0 … ``seeds`` − 1: the seeds
+    in which an MPC follower was in an emergency, the longest such time, the MPC's lowest
+    command and speed (over the seeds), and the largest RMS acceleration of any follower from
+    :data:`NOISE_STEADY_FROM_S` on, both laws' mean over the seeds and the largest ratio of a
+    seed. Without V2V the emergency test reads the predecessor's braking from the noisy radar,
+    so this is where false emergencies show (an ordinary automotive radar: σ ≈ 0.2 m/s)."""
+    cases = [(v2v, std, law) for v2v in (True, False) for std in noise_stds_mps for law in ("mpc", "cacc")]
+    table = run_scenarios(
+        [noisy_steady_following(law, std, v2v) for v2v, std, law in cases],
+        seeds=range(seeds),
+        metrics=["collided", _noise_metrics],
+        **sweep_options,
+    )
+    table["v2v"] = [cases[k][0] for k in table["case"]]
+    table["std"] = [cases[k][1] for k in table["case"]]
+    table["law"] = [cases[k][2] for k in table["case"]]
     rows = []
     for v2v in (True, False):
         for std in noise_stds_mps:
-            sc = scenarios.paper_oscillation(
-                period_s=20.0,
-                controller="mpc",
-                n_vehicles=4,
-                duration_s=120.0,
-                radar=RadarConfig(range_rate_noise_std_mps=std),
-                channel=ChannelConfig(enabled=v2v),
-            )
-            r = simulate(sc)
-            emergency_s = np.nansum(r.diagnostics["emergency"][1:], axis=1) * float(r.time_s[1] - r.time_s[0])
+            mpc = table[(table["v2v"] == v2v) & (table["std"] == std) & (table["law"] == "mpc")].sort_values("seed")
+            cacc = table[(table["v2v"] == v2v) & (table["std"] == std) & (table["law"] == "cacc")].sort_values("seed")
+            ratio = mpc["rms_accel_mps2"].to_numpy(float) / cacc["rms_accel_mps2"].to_numpy(float)
             rows.append(
                 {
                     "v2v": "on" if v2v else "off",
                     "range_rate_noise_mps": std,
-                    "max_emergency_s": float(emergency_s.max()),
-                    "min_cmd_mps2": float(np.nanmin(r.accel_cmd_mps2[1:])),
-                    "min_speed_mps": float(np.nanmin(r.speed_mps[1:])),
-                    "collided": r.collided,
+                    "seeds_with_emergency": f"{int((mpc['emergency_s'] > 0).sum())} of {len(mpc)}",
+                    "max_emergency_s": float(mpc["emergency_s"].max()),
+                    "min_cmd_mps2": float(mpc["min_cmd_mps2"].min()),
+                    "min_speed_mps": float(mpc["min_speed_mps"].min()),
+                    "mpc_rms_accel_mps2": float(mpc["rms_accel_mps2"].mean()),
+                    "cacc_rms_accel_mps2": float(cacc["rms_accel_mps2"].mean()),
+                    "max_rms_ratio": float(np.max(ratio)),
+                    "collided": bool(mpc["collided"].any() or cacc["collided"].any()),
                 }
             )
     return pd.DataFrame(rows)
@@ -560,6 +625,73 @@ def string_table(runs: pd.DataFrame) -> pd.DataFrame:
     )
 
 
+# --- at equal braking authority ----------------------------------------------------------------
+
+AUTHORITY_SEEDS = 5
+"""Seeds of the equal-authority table (the first of the ensemble's)."""
+AUTHORITY_CONTROLLERS = ("cacc", "ploeg")
+"""The reference laws run again with their emergency brake at the MPC's authority."""
+
+
+def equal_authority_runs(
+    runs: Mapping[str, NamedRun],
+    seeds: int = AUTHORITY_SEEDS,
+    *,
+    time_gap_s: float = ENSEMBLE_TIME_GAP_S,
+    authority_mps2: float | None = None,
+    **sweep_options: Any,
+) -> pd.DataFrame:
+    """Every braking run of ``runs`` with the reference laws of :data:`AUTHORITY_CONTROLLERS`
+    at ``time_gap_s`` and their emergency brake (:mod:`cacc_mpc.controllers.aeb`) at
+    ``authority_mps2`` (None: the MPC's ``emergency_accel_min_mps2``), seeds 0 … ``seeds``
+    − 1: one row per run, controller (named ``"<law>+aeb"``) and seed, columns as
+    :func:`ensemble_runs`."""
+    authority = MPCConfig().emergency_accel_min_mps2 if authority_mps2 is None else authority_mps2
+    cases = [(n, r, c) for n, r in runs.items() if r.kind == "braking" for c in AUTHORITY_CONTROLLERS]
+    built = [
+        r.scenario(controller_config(c, time_gap_s=time_gap_s).replace(emergency_accel_min_mps2=authority))
+        for _, r, c in cases
+    ]
+    table = run_scenarios(built, seeds=range(seeds), metrics=list(BRAKING_METRICS), **sweep_options)
+    labels = pd.DataFrame(
+        {
+            "run": [n for n, _, _ in cases],
+            "set": ["tuning" if n in TUNING_RUNS else "validation" for n, _, _ in cases],
+            "kind": "braking",
+            "controller": [f"{c}+aeb" for _, _, c in cases],
+        }
+    )
+    return labels.iloc[table.pop("case").to_numpy()].reset_index(drop=True).join(table)
+
+
+def authority_table(ensemble: pd.DataFrame, aeb: pd.DataFrame, seeds: int = AUTHORITY_SEEDS) -> pd.DataFrame:
+    """Per controller over the braking runs of both sets and seeds 0 … ``seeds`` − 1: its
+    braking authority, the runs with a collision on some seed, the collided runs of all
+    run × seed, and the smallest gap of any follower; the ensemble's controllers (the
+    reference laws at the paper's −5 m/s²) beside ``aeb``'s (at the MPC's authority)."""
+    mpc_authority = MPCConfig().emergency_accel_min_mps2
+    brk = ensemble[(ensemble["kind"] == "braking") & (ensemble["seed"] < seeds)]
+    both = pd.concat([brk, aeb[aeb["seed"] < seeds]], ignore_index=True)
+    rows = []
+    for name, group in both.groupby("controller", sort=False):
+        law = str(name).removesuffix("+aeb")
+        at_mpc_authority = name == "mpc" or str(name).endswith("+aeb")
+        config = controller_config(law)
+        own = config.accel_min_mps2 if isinstance(config, SpacingSettings) else math.nan
+        authority = mpc_authority if at_mpc_authority else own
+        hit = group.groupby("run")["collided"].any()
+        rows.append(
+            {
+                "controller": name,
+                "authority_mps2": authority,
+                "runs_with_a_collision": f"{int(hit.sum())} of {len(hit)}",
+                "collided_runs": f"{int(group['collided'].sum())} of {len(group)}",
+                "min_gap_m": float(group["min_gap_m"].min()),
+            }
+        )
+    return pd.DataFrame(rows)
+
+
 # --- the effective time gap in steady following ------------------------------------------------
 
 STEADY_SPEEDS_KMH = (50.0, 90.0, 130.0)
@@ -570,18 +702,25 @@ STEADY_WINDOW_S = 20.0
 
 
 def steady_following(
-    controller: str | Any = "mpc", time_gap_s: float | None = None, *, speed_kmh: float = 90.0, mu: float = 0.8
+    controller: str | Any = "mpc",
+    time_gap_s: float | None = None,
+    *,
+    speed_kmh: float = 90.0,
+    mu: float = 0.8,
+    leader_lag_s: float | None = None,
 ) -> Scenario:
     """Two followers behind a leader at a constant ``speed_kmh`` on a road of friction ``mu``,
     started at their controller's equilibrium gap d_min + h·v, run :data:`STEADY_DURATION_S`:
-    where a controller keeps a larger gap than its time gap asks for, it drifts back to it."""
+    where a controller keeps a larger gap than its time gap asks for, it drifts back to it.
+    ``leader_lag_s``: the lag the leader declares over V2V (a car: the followers' plant lag,
+    0.5 s); None: a lag-free leader that declares none (no credit for follower 1)."""
     config = controller_config(controller, time_gap_s=time_gap_s)
     v = speed_kmh / 3.6
     gap = scenarios.equilibrium_gap_m(config, v)
     followers = tuple(VehicleSpec(config, gap, v, v + 10.0 / 3.6) for _ in range(2))
     return Scenario(
         "steady_following",
-        LeaderSpec(ConstantSpeed(v)),
+        LeaderSpec(ConstantSpeed(v), lag_s=leader_lag_s),
         followers,
         STEADY_DURATION_S,
         road=RoadFriction(mu=mu),
@@ -590,37 +729,54 @@ def steady_following(
 
 
 def _steady_gap(result: Result) -> dict[str, float]:
-    """Follower 1's (gap − d_min)/v and its gap − (d_min + h·v), averaged over the last
-    :data:`STEADY_WINDOW_S` of the run."""
+    """Each follower's (gap − d_min)/v and its gap − (d_min + h·v), averaged over the last
+    :data:`STEADY_WINDOW_S` of the run: follower 1's, and the largest over the followers."""
     mask = result.time_s >= result.time_s[-1] - STEADY_WINDOW_S
-    gap, v = result.gap_m[1, mask], result.speed_mps[1, mask]
-    d_min = float(result.standstill_gap_m[1])
+    gap, v = result.gap_m[1:, mask], result.speed_mps[1:, mask]
+    d_min = result.standstill_gap_m[1:, None]
+    h = result.time_gap_s[1:, None]
+    effective = np.mean((gap - d_min) / v, axis=1)
+    offset = np.mean(gap - d_min - h * v, axis=1)
     return {
-        "effective_time_gap_s": float(np.mean((gap - d_min) / v)),
-        "spacing_offset_m": float(np.mean(gap - d_min - result.time_gap_s[1] * v)),
+        "effective_time_gap_s": float(effective[0]),
+        "spacing_offset_m": float(offset[0]),
+        "largest_effective_time_gap_s": float(effective.max()),
     }
+
+
+STEADY_LEADERS: dict[str, float | None] = {"declared 0.5 s": 0.5, "lag-free": None}
+"""The leaders of the steady-following table: a car declaring the plant's lag, and the paper's
+lag-free imposed motion (which declares none)."""
 
 
 def effective_time_gap_table(
     speeds_kmh: Sequence[float] = STEADY_SPEEDS_KMH,
     mus: Sequence[float] = STEADY_MUS,
     controller: str | Any = "mpc",
+    leaders: Mapping[str, float | None] | None = None,
     **sweep_options: Any,
 ) -> pd.DataFrame:
     """The time gap (gap − d_min)/v [s] a controller keeps in :func:`steady_following` at each
-    speed and μ (its nominal h beside it), and the offset of the gap over d_min + h·v [m]."""
-    cases = [(v, mu) for v in speeds_kmh for mu in mus]
+    speed and μ behind each leader of ``leaders`` (label → declared lag; default
+    :data:`STEADY_LEADERS`), its nominal h beside it: follower 1's, its offset over
+    d_min + h·v [m], and the largest over both followers."""
+    leaders = dict(STEADY_LEADERS if leaders is None else leaders)
+    cases = [(name, v, mu) for name in leaders for v in speeds_kmh for mu in mus]
     table = run_scenarios(
-        [steady_following(controller, speed_kmh=v, mu=mu) for v, mu in cases], metrics=[_steady_gap], **sweep_options
+        [steady_following(controller, speed_kmh=v, mu=mu, leader_lag_s=leaders[name]) for name, v, mu in cases],
+        metrics=[_steady_gap],
+        **sweep_options,
     )
     h = controller_config(controller).time_gap_s
     return pd.DataFrame(
         {
-            "speed_kmh": [v for v, _ in cases],
-            "mu": [mu for _, mu in cases],
+            "leader": [name for name, _, _ in cases],
+            "speed_kmh": [v for _, v, _ in cases],
+            "mu": [mu for _, _, mu in cases],
             "nominal_h_s": h,
             "effective_h_s": table["effective_time_gap_s"].to_numpy(float),
             "offset_m": table["spacing_offset_m"].to_numpy(float),
+            "largest_effective_h_s": table["largest_effective_time_gap_s"].to_numpy(float),
         }
     )
 
@@ -633,15 +789,18 @@ RELATIVE_SPEED_WEIGHTS = (1.0, 3.0, 10.0)
 
 
 def _last_car(result: Result) -> dict[str, float]:
-    """The last car's RMS acceleration, RMS spacing error about its mean and mean spacing
-    error in the paper's window [130, 210] s."""
+    """The last car's RMS acceleration, RMS spacing error about its mean, mean spacing error
+    and the time gap it kept, the mean of (gap − d_min)/v, in the paper's window [130, 210] s."""
     mask = result.window_mask(PAPER_WINDOW_S)
     accel = result.accel_mps2[-1, mask]
     error = metrics.spacing_error_m(result)[-1, mask]
+    d_min = np.nan_to_num(result.standstill_gap_m[-1], nan=0.0)
+    kept = (result.gap_m[-1, mask] - d_min) / result.speed_mps[-1, mask]
     return {
         "rms_accel_mps2": float(np.sqrt(np.mean(accel**2))),
         "rms_spacing_error_m": float(np.std(error)),
         "mean_spacing_error_m": float(np.mean(error)),
+        "kept_h_s": float(np.mean(kept)),
     }
 
 
@@ -674,7 +833,7 @@ def comfort_spacing_table(
             cases.append(scenarios.paper_oscillation(period, name, time_gap_s, **fields))
     table = run_scenarios(cases, metrics=[_last_car], **sweep_options)
     out = pd.DataFrame(rows)
-    for col in ("rms_accel_mps2", "rms_spacing_error_m", "mean_spacing_error_m"):
+    for col in ("rms_accel_mps2", "rms_spacing_error_m", "mean_spacing_error_m", "kept_h_s"):
         out[col] = table[col].to_numpy(float)
     out["default"] = (out["accel_weight"] == base.accel_weight) & (
         out["relative_speed_weight"] == base.relative_speed_weight
@@ -788,30 +947,46 @@ def run_count(seeds: int = DEFAULT_SEEDS, controllers: Sequence[str] = STUDY_CON
     return {
         "ensemble": named * len(controllers) * seeds,
         "comfort_spacing": 2 * (len(ACCEL_WEIGHTS) * len(RELATIVE_SPEED_WEIGHTS) + 2),
-        "effective_time_gap": len(STEADY_SPEEDS_KMH) * len(STEADY_MUS),
+        "equal_authority": sum(r.kind == "braking" for r in (*TUNING_RUNS.values(), *VALIDATION_RUNS.values()))
+        * len(AUTHORITY_CONTROLLERS)
+        * AUTHORITY_SEEDS,
+        "effective_time_gap": len(STEADY_LEADERS) * len(STEADY_SPEEDS_KMH) * len(STEADY_MUS),
         "time_gap_study_at_most": 4 * searches * rounds,
         "single_runs": 2 + 2 + 2,
         "radar_only_stops": 2 * 4 * 2,
-        "radar_noise": 2 * 3,
+        "radar_noise": 2 * 4 * 2 * NOISE_SEEDS,
         "cpu_time": 2 * CPU_ROUNDS + 1,
     }
 
 
 def _design_values(config: MPCConfig, lag_s: float = 0.5) -> dict[str, str]:
-    """The planning gap, the planning standstill offsets, the dead time and the eigenvalues of
-    the nominal closed loop of ``config``'s unconstrained law (lag ``lag_s``, no preview)."""
-    planned = planning_config(config, lag_s)
+    """The connected and the radar-only planning gaps, the planning standstill offsets, the
+    dead time, the lag interval, the connected rows' gap at 80 km/h and the eigenvalues of the
+    nominal closed loop of ``config``'s unconstrained law with a credited message (lag
+    ``lag_s``, no preview)."""
+    planned, connected = planning_config(config, lag_s), connected_config(config, lag_s)
     qp = build_qp(planned, lag_s)
     b_dry, b_wet = (
         grip_accel_limits_mps2(0.8, config.emergency_accel_min_mps2),
         grip_accel_limits_mps2(0.3, config.emergency_accel_min_mps2),
     )
     ramp_s = config.brake_rise_time_s * (1.0 + config.accel_max_mps2 / abs(config.emergency_accel_min_mps2))
-    eigen = np.linalg.eigvals(SampledStringResponse(planned, lag_s, 0.0).closed_loop_matrix())
+    eigen = np.linalg.eigvals(SampledStringResponse(connected, lag_s, 0.0).closed_loop_matrix())
     eigen = eigen[np.argsort(-np.abs(eigen))]
     text = ", ".join(f"{z.real:.3f}{z.imag:+.3f}j" if abs(z.imag) > 5e-4 else f"{z.real:.3f}" for z in eigen)
+    v80 = 80.0 / 3.6
     return {
         "planning_time_gap_s": f"{planned.time_gap_s:.2f}",
+        "connected_time_gap_s": f"{connected_time_gap_s(config, lag_s):.2f}",
+        "connected_floor_s": f"{connected_time_gap_s(config.replace(time_gap_s=1e-3), lag_s):.2f}",
+        "connected_age_allowance_s": f"{config.connected_age_allowance_s:g}",
+        "connected_rows_gap_80_m": f"{connected_rows_gap_m(config, v80, lag_s):.1f}",
+        "policy_gap_80_m": f"{config.standstill_gap_m + config.time_gap_s * v80:.1f}",
+        "lag_max_s": f"{model_lag_max_of(config, lag_s):.2f}",
+        "credit_release_rate_mps": f"{config.credit_release_rate_mps:g}",
+        "v2v_accel_tolerance_mps2": f"{config.v2v_accel_tolerance_mps2:g}",
+        "confidence_sigmas": f"{config.lead_accel_confidence_sigmas:g}",
+        "emergency_accel_min_mps2": f"{config.emergency_accel_min_mps2:g}",
         "planning_offset_08_m": f"{qp.reference_offset_m(-b_dry[0]):.2f}",
         "planning_offset_03_m": f"{qp.reference_offset_m(-b_wet[0]):.2f}",
         "dead_time_s": f"{config.reaction_time_s + 0.5 * ramp_s:.2f}",
@@ -859,10 +1034,13 @@ def write_report(
     osqp_loop = osqp_closed_loop(0.5)
     degraded = degraded_table(config)
     radar_only = radar_only_stops()
-    radar_noise = radar_noise_table()
+    radar_noise = radar_noise_table(**sweep_options)
     say(f"ensembles: {counts['ensemble']} runs")
     ensemble = ensemble_runs({**TUNING_RUNS, **VALIDATION_RUNS}, seeds=seeds, **sweep_options)
     safety, string = safety_table(ensemble), string_table(ensemble)
+    say(f"equal authority: {counts['equal_authority']} runs")
+    aeb = equal_authority_runs({**TUNING_RUNS, **VALIDATION_RUNS}, **sweep_options)
+    authority = authority_table(ensemble, aeb)
     say("effective time gap")
     effective = effective_time_gap_table(**sweep_options)
     say("comfort against spacing")
@@ -900,7 +1078,19 @@ def write_report(
         "radar_only_runs": len(radar_only),
         "radar_only_below_dmin": int((radar_only["min_gap_m"] < config.standstill_gap_m).sum()),
         "radar_only_min_gap_m": f"{radar_only['min_gap_m'].min():.2f}",
-        "radar_noise_table": markdown_table(radar_noise.round(2)),
+        "radar_noise_table": markdown_table(radar_noise.round(3)),
+        "noise_02_off_emergency_s": f"{_noise_row(radar_noise, 0.2, 'off')['max_emergency_s']:.1f}",
+        "noise_02_off_seeds": _noise_row(radar_noise, 0.2, "off")["seeds_with_emergency"],
+        "noise_02_off_ratio": f"{_noise_row(radar_noise, 0.2, 'off')['max_rms_ratio']:.2f}",
+        "noise_02_on_emergency_s": f"{_noise_row(radar_noise, 0.2, 'on')['max_emergency_s']:.1f}",
+        "noise_02_on_seeds": _noise_row(radar_noise, 0.2, "on")["seeds_with_emergency"],
+        "noise_02_on_min_cmd": f"{_noise_row(radar_noise, 0.2, 'on')['min_cmd_mps2']:.2f}",
+        "noise_02_on_ratio": f"{_noise_row(radar_noise, 0.2, 'on')['max_rms_ratio']:.2f}",
+        "noise_seeds": NOISE_SEEDS,
+        "noise_speed_mps": f"{NOISE_SPEED_KMH / 3.6:.1f}",
+        "noise_speed_kmh": f"{NOISE_SPEED_KMH:g}",
+        "noise_duration_s": f"{NOISE_DURATION_S:g}",
+        "noise_steady_from_s": f"{NOISE_STEADY_FROM_S:g}",
         "standstill_gap_m": f"{config.standstill_gap_m:g}",
         "osqp_failed": int(solvers.loc[solvers["solver"].str.startswith("osqp"), "failed"].iloc[0]),
         "osqp_solves": int(solvers.loc[solvers["solver"].str.startswith("osqp"), "solves"].iloc[0]),
@@ -919,10 +1109,12 @@ def write_report(
         "n_validation": len(VALIDATION_RUNS),
         "safety_table": _safety_markdown(safety),
         "string_table": _string_markdown(string),
+        "authority_table": markdown_table(authority.round(2)),
+        "authority_seeds": AUTHORITY_SEEDS,
         "effective_table": markdown_table(effective.round(3) + 0.0),  # + 0.0: no "-0" of a tiny negative
         "comfort_table": markdown_table(
             comfort.drop(columns="default").round(
-                {"rms_accel_mps2": 4, "rms_spacing_error_m": 3, "mean_spacing_error_m": 3}
+                {"rms_accel_mps2": 4, "rms_spacing_error_m": 3, "mean_spacing_error_m": 3, "kept_h_s": 3}
             )
         ),
         "figure": FIGURE,
@@ -957,6 +1149,15 @@ def write_report(
     return write_text(Path(doc_path), fill(read_template(NAME), values, NAME))
 
 
+def _noise_row(table: pd.DataFrame, std_mps: float, v2v: str) -> pd.Series:
+    """The row of :func:`radar_noise_table` at range-rate noise ``std_mps`` and V2V ``v2v``."""
+    rows = table[(table["range_rate_noise_mps"] == std_mps) & (table["v2v"] == v2v)]
+    if len(rows):
+        return rows.iloc[0]
+    missing = {"max_emergency_s": math.nan, "seeds_with_emergency": "n/a", "min_cmd_mps2": math.nan}
+    return pd.Series({**missing, "max_rms_ratio": math.nan})
+
+
 def _ensemble_values(
     safety: pd.DataFrame, string: pd.DataFrame, effective: pd.DataFrame, comfort: pd.DataFrame, seeds: int
 ) -> dict[str, Any]:
@@ -979,8 +1180,15 @@ def _ensemble_values(
     values["mpc_radar_only_collision_runs"] = int((~radar["collisions [95 % CI]"].str.startswith("0/")).sum())
     values["mpc_radar_only_min_gap_m"] = _num(float(radar["min_gap_min_m"].min())) if len(radar) else "n/a"
     values["ci_zero"] = f"{clopper_pearson(0, seeds)[1]:.3f}"
-    values["effective_min"] = _num(float(effective["effective_h_s"].min()), 3)
-    values["effective_max"] = _num(float(effective["effective_h_s"].max()), 3)
+    lag_free = effective[effective["leader"] == "lag-free"]
+    declared = effective[effective["leader"] != "lag-free"]
+    values["effective_min"] = _num(float(lag_free["effective_h_s"].min()), 3)
+    values["effective_max"] = _num(float(lag_free["effective_h_s"].max()), 3)
+    every = np.concatenate(
+        [declared["effective_h_s"].to_numpy(float), declared["largest_effective_h_s"].to_numpy(float)]
+    )
+    values["effective_declared_min"] = _num(float(every.min()), 3)
+    values["effective_declared_max"] = _num(float(every.max()), 3)
     mpc = comfort[(comfort["controller"] == "mpc") & comfort["default"]].set_index("period_s")
     for period, tag in ((40.0, "40"), (20.0, "20")):
         if period in mpc.index:

@@ -430,7 +430,7 @@ def connected_time_gap_s(config: MPCConfig, plant_lag_s: float) -> float:
     following (:mod:`.connected`: the lag delays the predecessor's stop as it delays the ego's,
     and a message δ old shrinks that credit by about δ·v); the constant ≈ 3 m is left to the
     rows (they hold the car back below ≈ 10 m/s at h = 0.6 s), so that the gap follows h
-    where h is enough (0.42 s at the defaults). ``v2v_credit`` False: the radar-only gap."""
+    where h is enough (0.52 s at the defaults). ``v2v_credit`` False: the radar-only gap."""
     if not config.v2v_credit or not config.keep_safe_gap:
         return planning_time_gap_s(config, plant_lag_s)
     brake = abs(config.emergency_accel_min_mps2)

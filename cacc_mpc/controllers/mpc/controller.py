@@ -12,8 +12,10 @@ the step's diagnostics a :class:`MPCDiagnostics`:
    emergency flag (:class:`~cacc_mpc.controllers.mpc.config.MPCConfig`). The jerk rows start
    from the command applied last; where no first move fits both the jerk and the input
    bounds, :func:`first_move_bounds` relaxes the least (recorded as ``jerk_relaxation_mps3``).
-2. **state** x_0 = [e, Δv, v, a] from the radar (R, Ṙ) and the INS (v, a), e measured from
-   the planning policy d_q + h_q v (:attr:`MPCConfig.keep_safe_gap`); without a radar
+2. **state** x_0 = [e, Δv, v, a] from the radar (R, Ṙ; with a noisy radar Ṙ is the lead
+   filter's v̂_p − v, :meth:`MPCController._sense`) and the INS (v, a), e measured from the
+   policy of the QP in use (the connected gap, or the radar-only planning policy d_q + h_q v,
+   :attr:`MPCConfig.keep_safe_gap`); without a radar
    target the MPC has nothing to follow and a speed controller u = k(v_set − v) runs
    (``Mode.SPEED``, jerk-limited). Dropouts go through the radar hold the other laws use
    (:class:`~cacc_mpc.controllers.degraded.RadarHold`, with ``hold_predecessor_speed``: the
@@ -48,9 +50,9 @@ the step's diagnostics a :class:`MPCDiagnostics`:
    older than ``max_message_age_s`` still feeds the preview but is not trusted: the step is
    recorded as ``Mode.SPACING_DEGRADED`` and uses the radar-only QP; as without any message,
    the braking ahead for the emergency test is the predecessor's acceleration the radar
-   measures (the slope of v + Ṙ over :data:`RADAR_ACCEL_SAMPLES` samples), and in an
-   emergency its hardest value since the emergency began is held until the predecessor stops
-   (:func:`radar_emergency_preview`).
+   is sure of (the lead filter's estimate â_p where â_p + k σ_a < 0,
+   :mod:`cacc_mpc.controllers.lead_estimator`), and in an emergency its hardest value since
+   the emergency began is held until the predecessor stops (:func:`radar_emergency_preview`).
    **Connected credit** (:mod:`.connected`): from the predecessor's newest message young
    enough for the preview, its declared lag τ_p credits the braking rows with the distance
    its fastest stop covers beyond v_p²/(2 b_p), shrinking with the message's age; the radar
@@ -129,7 +131,7 @@ import numpy as np
 from ...constants import GRAVITY_MPS2, grip_accel_limits_mps2
 from ..base import Command, ControllerContext, Mode, Observation, SolverStatus, clip
 from ..degraded import RADAR_HELD, RADAR_MEASURED, TARGET_LOST_COAST_S, RadarHold
-from ..lead_estimator import LeadEstimator
+from ..lead_estimator import LeadEstimate, LeadEstimator
 from ..prediction import Plan, message_is_fresh, preview_accel_mps2, stop_at_standstill
 from .condensed import FAILED_SLACKS, CondensedQP, QPOutcome, StepData, all_finite, max_abs_difference
 from .config import MPCConfig, build_qp, connected_config, model_lag_max_of, model_lag_of, planning_config
@@ -267,17 +269,12 @@ def emergency_preview(preview_mps2: np.ndarray, pred_speed_mps: float, step_s: f
     return stop_at_standstill(np.minimum(preview_mps2, now), max(pred_speed_mps, 0.0), step_s)
 
 
-RADAR_ACCEL_SAMPLES = 3
-"""Measured radar samples whose v + Ṙ slope is the predecessor's acceleration in an untrusted
-emergency (0.2 s at 10 Hz: a range-rate noise σ becomes about 7σ/s of acceleration noise)."""
-
-
 def radar_emergency_preview(horizon: int, pred_speed_mps: float, pred_accel_mps2: float, step_s: float) -> np.ndarray:
     """The preview in an emergency without a trusted message: the predecessor keeps braking
     at ``pred_accel_mps2`` until it stops (0 when it is not braking: a slower car cut in, a
     closing at constant speed). The controller passes the hardest braking the radar has
-    measured since the emergency began (the slope of v + Ṙ over the last
-    :data:`RADAR_ACCEL_SAMPLES` samples; a dropout's held estimate adds none), bounded by
+    measured since the emergency began (the lead filter's confident estimate,
+    :meth:`MPCController._radar_pred_accel_mps2`; a dropout's prediction adds none), bounded by
     −μ̂ g: a noisy or missing reading never relaxes it within the emergency.
 
     Without it the constant-speed preview of radar-only following credits the predecessor at
@@ -327,8 +324,11 @@ class _Limits(NamedTuple):
 class _Sensed(NamedTuple):
     range_m: float
     range_rate_mps: float
+    """Ṙ [m/s]: the reading, or with a noisy radar the lead filter's v̂_p − v."""
     held: bool
     """The radar hold's estimate, not a reading."""
+    lead: LeadEstimate
+    """The lead filter's estimate after this sample."""
 
 
 class _Predecessor(NamedTuple):
@@ -410,6 +410,8 @@ class MPCController:
         noise = 0.0 if context.radar is None else context.radar.range_rate_noise_std_mps
         self._speed_tolerance_mps = max(config.v2v_speed_tolerance_mps, TRUST_NOISE_SIGMAS * noise)
         """The speed tolerance of the trust check [m/s] for this vehicle's radar."""
+        self._tracked_range_rate = noise > 0.0
+        """A noisy radar: the step reads the lead filter's v̂_p − v for Ṙ (:meth:`_sense`)."""
         """The Kalman filter of the radar target (the braking ahead without a trusted message)."""
         self.reset()
 
@@ -571,19 +573,16 @@ class MPCController:
                 np.minimum(preview[m:], lead_preview[: n - m], out=preview[m:])
         return preview, True, max(t - msg.send_time_s, 0.0)
 
-    def _radar_pred_accel_mps2(self, time_s: float, pred_speed_mps: float, target_id: int, radar_held: bool) -> float:
+    def _radar_pred_accel_mps2(self, estimate: LeadEstimate) -> float:
         """The predecessor's braking the radar measures with confidence [m/s²]: from the
         Kalman filter of v + Ṙ (:class:`~cacc_mpc.controllers.lead_estimator.LeadEstimator`,
-        the radar's noise, a new track on a new target), its estimate â_p where â_p + k σ_a
-        < 0 with k = ``lead_accel_confidence_sigmas``, else 0
+        the radar's noise, a new track on a new target; stepped in :meth:`_sense`), its
+        estimate â_p where â_p + k σ_a < 0 with k = ``lead_accel_confidence_sigmas``, else 0
         (:meth:`~cacc_mpc.controllers.lead_estimator.LeadEstimate.confident_braking_mps2`);
         a held estimate is a prediction only (no reading).
         NaN before the track's second reading (one reading says nothing of an acceleration).
         Sets :attr:`_radar_accel_bound_mps2`, â_p + k σ_a: the radar is sure at k σ that the
         predecessor's acceleration is below it (the trust check's braking test)."""
-        speed = math.nan if radar_held else pred_speed_mps  # a held step's target id is the dropout's
-        target = self._lead_estimator.target_id if radar_held else target_id
-        estimate = self._lead_estimator.step(time_s, target, math.nan, speed)
         if estimate.n_updates < 2:
             self._radar_accel_bound_mps2 = math.nan
             return math.nan
@@ -672,14 +671,29 @@ class MPCController:
     def _sense(self, observation: Observation) -> _Sensed | None:
         """Stage *sense*: the radar's range and range rate through the radar hold (None: no
         target for longer than the hold); a measured target other than the last one is a new
-        predecessor (:meth:`_new_predecessor`)."""
+        predecessor (:meth:`_new_predecessor`). The lead filter
+        (:class:`~cacc_mpc.controllers.lead_estimator.LeadEstimator`) takes the reading v + Ṙ
+        (a held step: a prediction only).
+
+        With a noisy radar (range-rate noise σ > 0) the step reads the filter's v̂_p − v for Ṙ
+        once the track has two readings: the margin of the credited gap in steady following is
+        well under a metre, and the stopping margin moves by v_p/b_p per m/s of the
+        predecessor's speed (2.8 m per m/s at 100 km/h and 1 g), so a single reading 3σ low
+        (0.6 m/s at σ = 0.2 m/s) made it negative, raised an emergency and braked the car at its
+        full authority (measured: 100 km/h, V2V on, car 1 down to 21.8 m/s), and a reading
+        4.5σ off withdrew the credit. An ideal radar's reading is the truth and is used as it is."""
         hold = self._radar_hold
         radar = hold.update(observation)
         if radar is RADAR_MEASURED:
             self._new_predecessor(observation.target_id)
-            return _Sensed(observation.range_m, observation.range_rate_mps, False)
+            v, rdot = observation.speed_mps, observation.range_rate_mps
+            lead = self._lead_estimator.step(observation.time_s, observation.target_id, math.nan, v + rdot)
+            if self._tracked_range_rate and lead.n_updates >= 2:
+                rdot = lead.speed_mps - v
+            return _Sensed(observation.range_m, rdot, False, lead)
         if radar is RADAR_HELD:
-            return _Sensed(hold.range_m, hold.range_rate_mps, True)
+            lead = self._lead_estimator.step(observation.time_s, self._lead_estimator.target_id, math.nan, math.nan)
+            return _Sensed(hold.range_m, hold.range_rate_mps, True, lead)
         return None
 
     def _predecessor_stage(self, observation: Observation, sensed: _Sensed, limits: _Limits) -> _Predecessor:
@@ -689,7 +703,7 @@ class MPCController:
         v, rdot = observation.speed_mps, sensed.range_rate_mps
         preview, connected, message_age = self._preview(observation)
         trusted = connected and message_age <= c.max_message_age_s  # else a degraded link: radar decides
-        pred_accel = self._radar_pred_accel_mps2(observation.time_s, v + rdot, observation.target_id, sensed.held)
+        pred_accel = self._radar_pred_accel_mps2(sensed.lead)
         # the predecessor's braking: the largest of μ̂ g, the ego's own limit, its declared one and
         # what it is doing (broadcast in a trusted message, or measured by the radar): a grip
         # under-estimated by μ̂ does not make a predecessor braking harder than μ̂ g look slower
