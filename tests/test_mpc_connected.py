@@ -557,3 +557,22 @@ def test_the_step_records_its_diagnostics_by_name():
     command = ctrl.step(Obs(time_s=0.0, speed_mps=20.0, range_m=30.0, range_rate_mps=0.0, target_id=0))
     assert isinstance(command.diagnostics, MPCDiagnostics)
     assert command.diagnostics.lag_credit_m == 0.0 and command.diagnostics.emergency == 0.0
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="false emergencies at the credited gap's thin margin: a message older than the connected gap's age "
+    "allowance makes the stopping margin slightly negative, the command is cut at the emergency jerk "
+    "(docs/mpc_connected.md, the random leader)",
+)
+def test_behind_a_random_leader_no_follower_amplifies_the_acceleration_peak():
+    # every 15 s a speed in 80 ± 10 km/h at 1 m/s², seed 15. Measured: car 3's L∞ gain 1.061,
+    # 0.7 s of emergency in car 3 (at margins of −0.02 m with messages 0.11 s old) while no car
+    # brakes; with a 0.5 m tolerance on that margin no emergency and L∞ ≤ 0.987 (not adopted:
+    # it moves the paper's brakings)
+    from cacc_mpc import metrics
+    from cacc_mpc.reports.mpc_connected import _random_steps
+
+    r = simulate(_random_steps(15))
+    assert np.nansum(r.diagnostics["emergency"][1:]) == 0.0
+    assert np.nanmax(metrics.string_gain(r, norm="linf", window_s=(20.0, 300.0))) <= 1.0

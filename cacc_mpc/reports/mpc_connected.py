@@ -409,14 +409,15 @@ def write(out_dir: Path, progress: Callable[[str], None] | None = None, workers:
     stability_rows, stability_all_below = [], True
     for case in dict.fromkeys(case for case, _ in stability_r):
         worst: dict[str, list[tuple[float, int, int]]] = {"l2": [], "linf": []}
-        collided = 0
+        collided = alarmed = 0
         for seed in STABILITY_SEEDS:
             res = stability_r[(case, seed)]
             collided += bool(res.collided)
+            alarmed += bool(np.nansum(res.diagnostics["emergency"][1:]) > 0)
             for norm in worst:
                 gains = metrics.string_gain(res, norm=norm, window_s=stability_window_s(case))
                 worst[norm].append((float(np.nanmax(gains)), int(np.nanargmax(gains)) + 1, seed))
-        cells = [case, str(len(STABILITY_SEEDS)), str(collided)]
+        cells = [case, str(len(STABILITY_SEEDS)), str(collided), str(alarmed)]
         for norm in worst:
             value, car, seed = max(worst[norm])
             mean, half = mean_interval(np.array([w for w, _, _ in worst[norm]]))
@@ -475,7 +476,18 @@ the plant at the lag interval's upper end ({SLOW_PLANT_LAG_S:g} s against the mo
 {STEP_ACCEL_MPS2:g} m/s², gains over 20–300 s) are held out. Every worst gain ≤ 1:
 {"yes" if stability_all_below else "**no**"}.
 
-{markdown_rows(["case", "seeds", "collisions", "worst L2", "L2 per seed", "worst L∞", "L∞ per seed"], stability_rows)}
+{markdown_rows(["case", "seeds", "collisions", "seeds with an emergency", "worst L2", "L2 per seed", "worst L∞", "L∞ per seed"], stability_rows)}
+
+None of these runs brakes harder than the leader's {STEP_ACCEL_MPS2:g} m/s², so an emergency in them is a
+false one. Where one shows, it comes from the credited gap's thin margin: in steady following
+the rows hold the car where the stopping margin is close to zero, the credit shrinks with the
+message's age, and a message older than the connected gap allows for
+({MPCConfig().connected_age_allowance_s:g} s, while the channel's latency spreads the newest
+message's age beyond it) makes the margin now slightly negative; the step raises an emergency
+and cuts its command at the emergency jerk, the car ahead's acceleration is followed in jolts,
+and the L∞ gain rises above 1 behind the random leader. Not fixed here: a tolerance on that
+margin, or an allowance that covers the channel's spread of ages, changes the paper's brakings
+too and needs the full validation sweep.
 
 ## Standstill stops it was not tuned on
 
