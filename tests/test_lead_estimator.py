@@ -190,10 +190,11 @@ def test_connected_steady_following_with_an_ordinary_radar_does_not_brake_on_its
     # V2V on, σ_Ṙ = 0.2 m/s. With the raw reading, seed 0: car 1's credit withdrawn at 115.4 s on
     # a 0.90 m/s speed disagreement (tolerance 0.8 m/s = 4σ), an emergency at −9.81 m/s² that
     # cars 2 and 3 followed, 3.4 s of emergency, car 1 down to 21.8 from 27.8 m/s; seed 1: a
-    # reading of Ṙ = −0.7 m/s (3.5σ) made the stopping margin −0.26 m. With the filter's v̂_p:
-    # no command below −1 m/s² (measured −0.68 / −0.86 / −0.73), seed 0 no emergency at all
+    # reading of Ṙ = −0.7 m/s (3.5σ) made the stopping margin −0.26 m, 0.4 s of emergency. With
+    # the filter's v̂_p: no command below −1 m/s² (measured −0.68 / −0.86 / −0.73), seed 0 no
+    # emergency at all, seed 1 one sample of it (0.1 s)
     r = _connected_steady(0.2, seed=seed)
-    if seed == 0:
-        assert np.nansum(r.diagnostics["emergency"][1:]) == 0.0
+    emergency_s = np.nansum(r.diagnostics["emergency"][1:], axis=1).max() * r.step_s
+    assert emergency_s <= (0.0 if seed == 0 else 0.1 + 1e-9)
     assert np.nanmin(r.accel_cmd_mps2[1:]) > -1.0
     assert np.nanmin(r.speed_mps[1:]) > 27.0

@@ -561,6 +561,7 @@ def test_the_step_records_its_diagnostics_by_name():
 
 @pytest.mark.xfail(
     strict=True,
+    raises=AssertionError,
     reason="false emergencies at the credited gap's thin margin: a message older than the connected gap's age "
     "allowance makes the stopping margin slightly negative, the command is cut at the emergency jerk "
     "(docs/mpc_connected.md, the random leader)",
@@ -574,5 +575,5 @@ def test_behind_a_random_leader_no_follower_amplifies_the_acceleration_peak():
     from cacc_mpc.reports.mpc_connected import _random_steps
 
     r = simulate(_random_steps(15))
-    assert np.nansum(r.diagnostics["emergency"][1:]) == 0.0
     assert np.nanmax(metrics.string_gain(r, norm="linf", window_s=(20.0, 300.0))) <= 1.0
+    assert np.nansum(r.diagnostics["emergency"][1:]) == 0.0

@@ -730,7 +730,8 @@ def steady_following(
 
 def _steady_gap(result: Result) -> dict[str, float]:
     """Each follower's (gap − d_min)/v and its gap − (d_min + h·v), averaged over the last
-    :data:`STEADY_WINDOW_S` of the run: follower 1's, and the largest over the followers."""
+    :data:`STEADY_WINDOW_S` of the run: follower 1's, and the largest and smallest over the
+    followers."""
     mask = result.time_s >= result.time_s[-1] - STEADY_WINDOW_S
     gap, v = result.gap_m[1:, mask], result.speed_mps[1:, mask]
     d_min = result.standstill_gap_m[1:, None]
@@ -741,6 +742,7 @@ def _steady_gap(result: Result) -> dict[str, float]:
         "effective_time_gap_s": float(effective[0]),
         "spacing_offset_m": float(offset[0]),
         "largest_effective_time_gap_s": float(effective.max()),
+        "smallest_effective_time_gap_s": float(effective.min()),
     }
 
 
@@ -759,7 +761,7 @@ def effective_time_gap_table(
     """The time gap (gap − d_min)/v [s] a controller keeps in :func:`steady_following` at each
     speed and μ behind each leader of ``leaders`` (label → declared lag; default
     :data:`STEADY_LEADERS`), its nominal h beside it: follower 1's, its offset over
-    d_min + h·v [m], and the largest over both followers."""
+    d_min + h·v [m], and the largest and smallest over both followers."""
     leaders = dict(STEADY_LEADERS if leaders is None else leaders)
     cases = [(name, v, mu) for name in leaders for v in speeds_kmh for mu in mus]
     table = run_scenarios(
@@ -777,6 +779,7 @@ def effective_time_gap_table(
             "effective_h_s": table["effective_time_gap_s"].to_numpy(float),
             "offset_m": table["spacing_offset_m"].to_numpy(float),
             "largest_effective_h_s": table["largest_effective_time_gap_s"].to_numpy(float),
+            "smallest_effective_h_s": table["smallest_effective_time_gap_s"].to_numpy(float),
         }
     )
 
@@ -1184,11 +1187,8 @@ def _ensemble_values(
     declared = effective[effective["leader"] != "lag-free"]
     values["effective_min"] = _num(float(lag_free["effective_h_s"].min()), 3)
     values["effective_max"] = _num(float(lag_free["effective_h_s"].max()), 3)
-    every = np.concatenate(
-        [declared["effective_h_s"].to_numpy(float), declared["largest_effective_h_s"].to_numpy(float)]
-    )
-    values["effective_declared_min"] = _num(float(every.min()), 3)
-    values["effective_declared_max"] = _num(float(every.max()), 3)
+    values["effective_declared_min"] = _num(float(declared["smallest_effective_h_s"].min()), 3)
+    values["effective_declared_max"] = _num(float(declared["largest_effective_h_s"].max()), 3)
     mpc = comfort[(comfort["controller"] == "mpc") & comfort["default"]].set_index("period_s")
     for period, tag in ((40.0, "40"), (20.0, "20")):
         if period in mpc.index:

@@ -405,6 +405,7 @@ class MPCController:
         """A V2V link from the car ahead at the start exists (else no start credit is assumed)."""
         self._lead_shift = max(0, round(context.lag_s / config.sample_period_s))
         self._lead_estimator = LeadEstimator.for_radar(context.radar, config.lead_jerk_psd_m2ps5)
+        """The Kalman filter of the radar target (the braking ahead without a trusted message)."""
         self._sight_m = math.inf if context.radar is None else float(context.radar.range_m)
         """How far the radar sees [m]: the speed without a target stays one it can stop from."""
         noise = 0.0 if context.radar is None else context.radar.range_rate_noise_std_mps
@@ -412,7 +413,6 @@ class MPCController:
         """The speed tolerance of the trust check [m/s] for this vehicle's radar."""
         self._tracked_range_rate = noise > 0.0
         """A noisy radar: the step reads the lead filter's v̂_p − v for Ṙ (:meth:`_sense`)."""
-        """The Kalman filter of the radar target (the braking ahead without a trusted message)."""
         self.reset()
 
     def reset(self) -> None:
@@ -681,7 +681,10 @@ class MPCController:
         predecessor's speed (2.8 m per m/s at 100 km/h and 1 g), so a single reading 3σ low
         (0.6 m/s at σ = 0.2 m/s) made it negative, raised an emergency and braked the car at its
         full authority (measured: 100 km/h, V2V on, car 1 down to 21.8 m/s), and a reading
-        4.5σ off withdrew the credit. An ideal radar's reading is the truth and is used as it is."""
+        4.5σ off withdrew the credit. An ideal radar's reading is the truth and is used as it is.
+        A held step (a dropout) keeps the radar hold's estimate, whose Ṙ is the last reading's:
+        the filter's own prediction through a dropout drifts with its noisy â_p (tried: at
+        σ = 0.2 m/s with one dropout in five, commands down to −7.3 m/s² in steady following)."""
         hold = self._radar_hold
         radar = hold.update(observation)
         if radar is RADAR_MEASURED:
