@@ -11,18 +11,22 @@ import numpy as np
 import pytest
 
 from cacc_mpc.cli import main
+from cacc_mpc.controllers import controller_config
 from cacc_mpc.cosim import HumanTraffic, cosimulate
-from cacc_mpc.cosim.loop import draw_sumo_seed
+from cacc_mpc.cosim.loop import draw_sumo_seed, sumo_id
 from cacc_mpc.cosim.study import (
     BRAKE_AT_S,
     MixedTrafficRun,
     _Monitor,
+    _with_sumo_range_rate,
     is_human,
     mixed_stream,
     penetration_split,
     run_study,
+    time_gap_measures,
 )
 from cacc_mpc.errors import ConfigError
+from cacc_mpc.result import Result
 from cacc_mpc.scenarios import stop_and_go
 
 # --- no SUMO needed ------------------------------------------------------------------------
@@ -132,6 +136,63 @@ def test_monitor_measures_worked_out_by_hand():
     assert BRAKE_AT_S < 60.0
 
 
+def _platoon(gap: np.ndarray, speed_mps: float = 20.0, dt: float = 1.0) -> Result:
+    """Lead car, followers (rows 1 …, the last the trailer) at ``speed_mps`` with ``gap``,
+    in spacing control at Ṙ = 0, d₀ = 2 m."""
+    n, m = gap.shape
+    nan = np.full((n, m), math.nan)
+    mode = np.full((n, m), 4, dtype=np.int8)  # Mode.SPACING
+    mode[0] = 0  # the lead car: imposed
+    return Result(
+        scenario_name="synthetic", time_s=np.arange(m) * dt, position_m=nan.copy(),
+        speed_mps=np.full((n, m), speed_mps), accel_mps2=np.zeros((n, m)), accel_cmd_mps2=np.zeros((n, m)),
+        gap_m=gap, range_rate_mps=np.where(np.isfinite(gap), 0.0, math.nan), ttc_inv_1ps=nan.copy(), mode=mode,
+        msg_age_s=nan.copy(), solve_time_s=nan.copy(), solver_status=np.zeros((n, m), dtype=np.int8),
+        mu=nan.copy(), mu_estimate=nan.copy(), vehicle_length_m=np.full(n, 4.5),
+        controller_names=("imposed",) + ("x",) * (n - 1),
+        metadata={"time_gap_s": [math.nan] + [0.6] * (n - 1), "standstill_gap_m": [math.nan] + [2.0] * (n - 1)},
+    )  # fmt: skip
+
+
+def test_time_gap_measures_worked_out_by_hand():
+    # 0 … 40 s at 20 m/s; car 1 at d0 + 0.6·v = 14 m, car 2 at d0 + 1.0·v = 22 m, the trailer at
+    # d0 + 0.2·v = 6 m; before 10 s and after the braking (32 s) every gap is 100 m
+    t = np.arange(41.0)
+    gap = np.vstack([np.full(41, math.nan), np.full(41, 14.0), np.full(41, 22.0), np.full(41, 6.0)])
+    gap[1:, (t < 10.0) | (t > BRAKE_AT_S)] = 100.0
+    m = time_gap_measures(_platoon(gap))
+    # kept h: median of 0.6 and 1.0 (the trailer's 0.2 left out: with it, the median would be 0.6)
+    assert m["kept_time_gap_s"] == pytest.approx(0.8)
+    # gap/v: 14/20 = 0.7 and 22/20 = 1.1, median 0.9
+    assert m["effective_time_gap_s"] == pytest.approx(0.9)
+    # the lead car and the trailer only (0 %), or a run that ends before the window: NaN
+    assert all(math.isnan(v) for v in time_gap_measures(_platoon(gap[[0, 3]])).values())
+    assert all(math.isnan(v) for v in time_gap_measures(_platoon(gap[:, :6])).values())
+
+
+def test_a_car_behind_a_sumo_driver_is_measured_to_that_driver():
+    # car 1 (ours) behind SUMO's s0 (the stream p0, s0, p1; p2 the trailer): the result's range
+    # rate is to the lead car and says 0, but car 1 closes on s0 at 1 m/s over 10 … 25 s
+    gap = np.vstack([np.full(41, math.nan), np.full(41, 14.0), np.full(41, 30.0)])
+    result = _platoon(gap)
+    t = result.time_s[:-1]
+    closing = (t >= 10.0) & (t < 25.0)
+    monitor = SimpleNamespace(
+        stream=["p0", "s0", sumo_id(1)], ours={"p0", "p1", "p2"}, time_s=list(t),
+        speed=[[20.0, 20.0 - c, 20.0] for c in closing], front_speed=[[math.nan, 20.0, 20.0 - c] for c in closing],
+    )  # fmt: skip
+    fixed = _with_sumo_range_rate(result, monitor)
+    assert fixed.range_rate_mps[1, :-1] == pytest.approx(np.where(closing, -1.0, 0.0))
+    assert fixed.range_rate_mps[1, -1] == 0.0  # not sampled: the recorded one kept
+    np.testing.assert_array_equal(fixed.range_rate_mps[2], result.range_rate_mps[2])  # not in the stream
+    # car 1's gap to s0 while closing, 8 m: (8 − 2)/20 = 0.3 s, at most samples of 10 … 32 s;
+    # measured to s0 those samples are no steady following and the kept h is the 0.6 s of the rest
+    closer = gap.copy()
+    closer[1, :-1][closing] = 8.0
+    assert time_gap_measures(dataclasses.replace(fixed, gap_m=closer))["kept_time_gap_s"] == pytest.approx(0.6)
+    assert time_gap_measures(dataclasses.replace(result, gap_m=closer))["kept_time_gap_s"] == pytest.approx(0.3)
+
+
 # --- with SUMO -----------------------------------------------------------------------------
 
 
@@ -193,3 +254,18 @@ def test_cli_writes_the_tables_and_figures(tmp_path, capsys):
     rows = pd.read_csv(out / "cosim_study.csv")
     assert rows["rate_pct"].tolist() == [0.0, 100.0] and (rows["status"] == "ok").all()
     assert "wrote" in capsys.readouterr().out
+
+
+def test_kept_time_gap_is_the_laws_h_at_100_pct_and_nan_at_0():
+    # 20 s: the stream follows steadily from 10 s on (the braking comes at 32 s)
+    runs = {
+        rate: MixedTrafficRun()(dataclasses.replace(mixed_stream(rate, "cacc", duration_s=20.0), seed=0))
+        for rate in (0.0, 100.0)
+    }
+    full = runs[100.0].metadata["mixed_traffic"]
+    h, d0 = controller_config("cacc").time_gap_s, controller_config("cacc").standstill_gap_m
+    # a constant-time-gap law at steady state keeps (gap − d0)/v = h and gap/v = h + d0/v
+    assert abs(full["kept_time_gap_s"] - h) < 0.05
+    assert abs(full["effective_time_gap_s"] - (h + d0 / runs[100.0].speed_mps[1, -1])) < 0.05
+    none = runs[0.0].metadata["mixed_traffic"]
+    assert math.isnan(none["kept_time_gap_s"]) and math.isnan(none["effective_time_gap_s"])

@@ -49,6 +49,14 @@ records every SUMO step through ``cosimulate(step_hook=...)``):
 - ``min_rss_margin_m`` — the smallest gap − RSS safe distance
   (:func:`cacc_mpc.safety.rss_min_distance_m`, its default parameters);
 - ``cut_ins`` — vehicles not of the stream that were ever directly ahead of a stream car;
+- the time gap our equipped stream cars kept before the braking (:func:`time_gap_measures`,
+  over :data:`GAP_WINDOW_S`; the lead car and the trailer left out): ``effective_time_gap_s``,
+  the median over them of each one's median gap/v over its steady-following samples
+  (:func:`cacc_mpc.metrics.effective_time_gaps_s`), and ``kept_time_gap_s``, the same of
+  (gap − d₀)/v (:func:`cacc_mpc.metrics.kept_time_gap_s`: the h the law kept, comparable with
+  the h it was given); NaN at 0 % (no equipped car) or when none follows steadily. A car behind
+  a SUMO driver is measured to that driver (the gap SUMO reports, the range rate of the
+  steady-following test to that driver's speed, :func:`_with_sumo_range_rate`);
 - the wave: ``speed_drop_<i>_mps`` = v₀(t_b) − min v_i over t ≥ t_b of stream car i (0 the
   lead car; v₀(t_b) its speed as it starts braking), and ``wave_amplification`` = drop of
   the last stream car / drop of the lead car (> 1: the wave grows along the stream).
@@ -65,6 +73,7 @@ from typing import Any
 
 import numpy as np
 
+from .. import metrics
 from ..constants import kmh_to_mps
 from ..errors import ConfigError, check_int, check_nonnegative, check_positive, check_range
 from ..leader import PiecewiseSpeed, SpeedChange
@@ -100,6 +109,9 @@ DURATION_S = 60.0
 TRAILER_GAP_M = 150.0
 """The trailer's gap behind the stream's last car at t = 0 [m]."""
 TRAILER_LAW = "acc"
+GAP_WINDOW_S = (10.0, BRAKE_AT_S)
+"""Where the kept time gap is measured [s] (:func:`time_gap_measures`): from 10 s, the stream
+settled after its start, to the lead car's braking; cut at the run's end."""
 MAIN_FLOW_VEH_H = 3600.0
 """Human drivers entering the main road [veh/h] (1200 a lane, about half of a motorway
 lane's capacity of ~2200 pc/h, Highway Capacity Manual 2010, exh. 11-17)."""
@@ -341,6 +353,7 @@ class MixedTrafficRun:
         co = cosimulate(reduced, self.network, traffic=self.traffic, placed_humans=placed, fcd=False, step_hook=monitor)
         measures = monitor.summary(scenario.duration_s, self.throughput_from_s)
         measures["collisions_ours"] = float(co.result.collided)
+        measures.update(time_gap_measures(_with_sumo_range_rate(co.result, monitor)))
         return dataclasses.replace(co.result, metadata={**co.result.metadata, "mixed_traffic": measures})
 
 
@@ -355,6 +368,51 @@ def _ours_only(scenario: Scenario, x0: list[float]) -> tuple[Any, ...]:
         kept.append(dataclasses.replace(f, initial_gap_m=front_x - front_length - x0[k + 1]))
         front_x, front_length = x0[k + 1], f.length_m
     return tuple(kept)
+
+
+def time_gap_measures(result: Result, window_s: tuple[float, float] = GAP_WINDOW_S) -> dict[str, float]:
+    """The time gaps the equipped cars of a :class:`MixedTrafficRun` kept in ``window_s``
+    (module docstring), rows 1 … n − 2 of ``result`` (row 0 the lead car, the last row the
+    trailer, which no measure counts); the window is cut at the run's end:
+
+    - ``effective_time_gap_s`` = median over those cars of
+      :func:`cacc_mpc.metrics.effective_time_gaps_s` (each the median of gap/v over its
+      steady-following samples: h + d₀/v for a constant-time-gap law at steady state);
+    - ``kept_time_gap_s`` = :func:`cacc_mpc.metrics.kept_time_gap_s` over them (the median of
+      (gap − d₀)/v: h at steady state).
+
+    Both NaN when there is no such car (0 %: only the trailer) or none follows steadily, or
+    when the window is empty."""
+    nan = {"effective_time_gap_s": math.nan, "kept_time_gap_s": math.nan}
+    start, end = float(window_s[0]), min(float(window_s[1]), float(result.time_s[-1]))
+    if result.n_vehicles < 3 or not start < end:
+        return nan
+    gap = result.gap_m.copy()
+    gap[-1] = math.nan  # the trailer: never following steadily, so counted by neither metric
+    equipped = dataclasses.replace(result, gap_m=gap)
+    return {
+        "effective_time_gap_s": metrics.effective_time_gap_s(equipped, (start, end)),
+        "kept_time_gap_s": metrics.kept_time_gap_s(equipped, (start, end)),
+    }
+
+
+def _with_sumo_range_rate(result: Result, monitor: _Monitor) -> Result:
+    """``result`` with each stream car's range rate to the vehicle SUMO says is ahead of it
+    (the monitor's front speed − its speed), where the monitor sampled it. The co-simulation's
+    result has the gap SUMO reported but the range rate to the row ahead (our car beyond a
+    SUMO driver: :func:`cacc_mpc.cosim.loop._with_sumo_gaps`), which would make the
+    steady-following test of :func:`time_gap_measures` look past the driver."""
+    if not monitor.time_s:
+        return result
+    rate = result.range_rate_mps.copy()
+    steps = np.rint(np.array(monitor.time_s) / result.step_s).astype(int)
+    ok = (steps >= 0) & (steps < rate.shape[1])
+    speed, front = np.array(monitor.speed), np.array(monitor.front_speed)
+    rows = {sumo_id(i): i for i in range(1, result.n_vehicles)}
+    for j, sid in enumerate(monitor.stream):
+        if sid in rows:
+            rate[rows[sid], steps[ok]] = front[ok, j] - speed[ok, j]
+    return dataclasses.replace(result, range_rate_mps=rate)
 
 
 def mixed_traffic_metrics(result: Result) -> dict[str, float]:
@@ -403,7 +461,8 @@ def run_study(
 
 def summarize(table: Any) -> Any:
     """Per rate and law: runs, mean and 95 % interval over seeds of the throughput, stream
-    flow, wave amplification; the smallest TTC and RSS margin over seeds; runs with a
+    flow, wave amplification, cut-ins and the time gaps kept (effective and kept h; the
+    seeds where it is NaN left out); the smallest TTC and RSS margin over seeds; runs with a
     collision (ours or SUMO's) and its Clopper–Pearson interval. The 0 % rows of every law,
     one scenario, are one row ``law = "human"``."""
     import pandas as pd
@@ -418,7 +477,10 @@ def summarize(table: Any) -> Any:
     for (rate, law), group in frame.groupby(["rate_pct", "law"], sort=False):
         ok = group[group["status"] != "error"]
         row: dict[str, Any] = {"rate_pct": rate, "law": law, "runs": len(group), "errors": len(group) - len(ok)}
-        for column in ("road_throughput_veh_h", "stream_flow_veh_h", "wave_amplification", "cut_ins"):
+        for column in (
+            "road_throughput_veh_h", "stream_flow_veh_h", "wave_amplification", "cut_ins",
+            "effective_time_gap_s", "kept_time_gap_s",
+        ):  # fmt: skip
             mean, half = mean_interval(ok[column].to_numpy()) if column in ok else (math.nan, math.nan)
             row[column], row[f"{column}_ci"] = mean, half
         for column in ("min_ttc_s", "min_rss_margin_m"):
@@ -438,6 +500,7 @@ def figure_run(rate_pct: float = 50.0, law: str = "cacc", seed: int = 0, duratio
 
 
 __all__ = [
+    "GAP_WINDOW_S",
     "LAWS",
     "RATES_PCT",
     "MixedTrafficRun",
@@ -448,4 +511,5 @@ __all__ = [
     "penetration_split",
     "run_study",
     "summarize",
+    "time_gap_measures",
 ]

@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from ..controllers import controller_config
 from ..cosim import study
 from ..cosim.loop import OUR_DECEL_MPS2
 from ..cosim.study import SPACE_TIME_PERIOD_S
@@ -43,7 +44,8 @@ def _interval(row: Any, column: str, digits: int = 0) -> str:
 
 
 HEADER = (
-    "rate [%]", "law", "runs", "stream lane flow [veh/h]", "road throughput [veh/h]", "min TTC [s]",
+    "rate [%]", "law", "runs", "stream lane flow [veh/h]", "kept time gap h [s]", "road throughput [veh/h]",
+    "min TTC [s]",
     "min RSS margin [m]", "runs with a collision [95 % CI of p]", "cut-ins", "wave amplification",
 )  # fmt: skip
 """The columns of the section's table."""
@@ -53,7 +55,7 @@ def _cells(r: Any) -> list[str]:
     collided = f"{int(r['runs_with_collision'])} [{r['collision_p_low']:.2f}, {r['collision_p_high']:.2f}]"
     return [
         f"{r['rate_pct']:g}", r["law"], str(int(r["runs"] - r["errors"])),
-        _interval(r, "stream_flow_veh_h"), _interval(r, "road_throughput_veh_h"),
+        _interval(r, "stream_flow_veh_h"), _interval(r, "kept_time_gap_s", 2), _interval(r, "road_throughput_veh_h"),
         _fmt(r["min_ttc_s"], 2), _fmt(r["min_rss_margin_m"], 1), collided,
         _interval(r, "cut_ins", 1), _interval(r, "wave_amplification", 2),
     ]  # fmt: skip
@@ -64,6 +66,28 @@ def summary_rows(summary: Any) -> str:
     return markdown_rows(list(HEADER), [_cells(r) for _, r in summary.iterrows()])
 
 
+def braking_authority_mps2(law: str) -> float:
+    """The lowest acceleration [m/s²] ``law``'s default config may command: its emergency
+    authority where it has one set (the MPC's ``emergency_accel_min_mps2``), else its
+    ``accel_min_mps2`` (the others' emergency brake is off by default)."""
+    config = controller_config(law)
+    emergency = getattr(config, "emergency_accel_min_mps2", None)
+    return float(emergency if emergency is not None else getattr(config, "accel_min_mps2", math.nan))
+
+
+def authority_line(laws: Any = study.LAWS) -> str:
+    """The braking authority of each law, from its config, grouped by value."""
+    groups: dict[float, list[str]] = {}
+    for law in laws:
+        groups.setdefault(braking_authority_mps2(law), []).append(law)
+    parts = [f"{', '.join(names)} {value:g} m/s²" for value, names in sorted(groups.items())]
+    return (
+        "Braking authority (the lowest command each law may give, from its default config: the MPC's "
+        "emergency authority `emergency_accel_min_mps2`, the others' `accel_min_mps2`, their emergency brake "
+        f"off by default): {'; '.join(parts)}."
+    )
+
+
 def headline(summary: Any, table: Any) -> str:
     """The section's findings in words, from the numbers."""
     full = summary[summary["rate_pct"] == summary["rate_pct"].max()]
@@ -71,11 +95,19 @@ def headline(summary: Any, table: Any) -> str:
     lines = []
     if not full.empty:
         ranked = full.sort_values("stream_flow_veh_h", ascending=False)
-        flows = ", ".join(f"{r['law']} {_fmt(r['stream_flow_veh_h'])}" for _, r in ranked.iterrows())
-        lines.append(
-            f"The stream's lane flow at {ranked.iloc[0]['rate_pct']:g} % [veh/h], highest first: {flows}"
-            + (f"; all human (0 %): {_fmt(human.iloc[0]['stream_flow_veh_h'])}." if not human.empty else ".")
+        flows = ", ".join(
+            f"{r['law']} {_fmt(r['stream_flow_veh_h'])} (kept h {_fmt(r['kept_time_gap_s'], 2)} s, "
+            f"given {controller_config(r['law']).time_gap_s:g} s)"
+            for _, r in ranked.iterrows()
         )
+        lines.append(
+            f"The stream's lane flow at {ranked.iloc[0]['rate_pct']:g} % [veh/h], highest first, with the time "
+            f"gap h each law kept before the braking ({study.GAP_WINDOW_S[0]:g}–{study.GAP_WINDOW_S[1]:g} s, the "
+            f"median over the equipped cars of (gap − d₀)/v): {flows}"
+            + (f"; all human (0 %): {_fmt(human.iloc[0]['stream_flow_veh_h'])}." if not human.empty else ".")
+            + " The flows come at these different gaps, not at one gap for every law."
+        )
+    lines.append(authority_line())
     collided = table[(table.get("collisions_ours", 0) > 0) | (table.get("collisions_sumo", 0) > 0)]
     if collided.empty:
         lines.append(f"No run collided (ours or SUMO's), in {int(summary['runs'].sum())} runs.")
@@ -200,7 +232,11 @@ from {s.THROUGHPUT_FROM_S:.0f} s to the end: the road had filled by then; a {s.D
 a short window, so it is a noisy, demand-bound number); collisions, ours and SUMO's
 (`simulation.getCollisions`); the smallest TTC and RSS margin of any stream follower, humans
 included, to whatever is ahead; cut-ins (cars not of the stream ever directly ahead of a
-stream car); the wave amplification, the last stream car's speed drop over the lead car's.
+stream car); the wave amplification, the last stream car's speed drop over the lead car's;
+the time gap our equipped cars kept from {s.GAP_WINDOW_S[0]:.0f} s to the braking (`kept_time_gap_s`: the
+median over them, trailer and lead car left out, of each one's median (gap − d₀)/v over its
+steady-following samples, `metrics.kept_time_gap_s`; to whatever SUMO says is ahead, a
+human driver included; `effective_time_gap_s`, gap/v, is in the CSV).
 
 {seeds} seeds (0 … {seeds_last}) per rate and law, {s.DURATION_S:.0f} s runs: {rows} rows,
 {runs} runs computed on {workers} processes in {wall_min:.1f} min when this page was
