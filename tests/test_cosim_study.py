@@ -269,3 +269,17 @@ def test_kept_time_gap_is_the_laws_h_at_100_pct_and_nan_at_0():
     assert abs(full["effective_time_gap_s"] - (h + d0 / runs[100.0].speed_mps[1, -1])) < 0.05
     none = runs[0.0].metadata["mixed_traffic"]
     assert math.isnan(none["kept_time_gap_s"]) and math.isnan(none["effective_time_gap_s"])
+
+
+def test_the_stream_starts_in_steady_following_behind_a_lead_car_declaring_its_lag():
+    # the harness alone (no SUMO): 100 % MPC at 90 km/h, every car at the CACC's 2 + 0.6·25 = 17 m.
+    # Behind a lag-free lead car (declaring no lag) car 1 got no credit, needed its radar-only
+    # 27.5 m and braked from 25 to 12.2 m/s within 4 s; behind the lead car declaring the plant's
+    # 0.5 s lag every car keeps its 17 m and 25 m/s until the braking
+    from cacc_mpc.simulation import simulate
+
+    sc = mixed_stream(100.0, "mpc", duration_s=20.0)
+    assert sc.leader.lag_s == pytest.approx(0.5)
+    r = simulate(sc)
+    assert np.nanmin(r.speed_mps[1:-1]) > 24.9
+    assert np.nanmax(np.abs(r.gap_m[1:-1] - 17.0)) < 0.1

@@ -77,6 +77,7 @@ from .. import metrics
 from ..constants import kmh_to_mps
 from ..errors import ConfigError, check_int, check_nonnegative, check_positive, check_range
 from ..leader import PiecewiseSpeed, SpeedChange
+from ..plants import LagPlantConfig
 from ..result import Result
 from ..safety import rss_min_distance_m, ttc_of_s
 from ..scenario import LeaderSpec, Scenario, initial_positions_m
@@ -109,6 +110,11 @@ DURATION_S = 60.0
 TRAILER_GAP_M = 150.0
 """The trailer's gap behind the stream's last car at t = 0 [m]."""
 TRAILER_LAW = "acc"
+STUDY_LEADER_LAG_S = LagPlantConfig().lag_s
+"""The lead car's lag [s]: the stream's lag plant's. A lag-free lead car declares none, so the
+first MPC behind it gets no credit and needs its radar-only gap (27.5 m at 90 km/h, not the
+17 m it starts at): it braked from 25 to 12 m/s within 4 s of the start and fell 90 m back
+(measured), splitting the stream before the braking the study is about."""
 GAP_WINDOW_S = (10.0, BRAKE_AT_S)
 """Where the kept time gap is measured [s] (:func:`time_gap_measures`): from 10 s, the stream
 settled after its start, to the lead car's braking; cut at the run's end."""
@@ -144,14 +150,18 @@ def _law(law: str) -> str:
     return law
 
 
-def study_leader(speed_mps: float = STREAM_SPEED_MPS) -> LeaderSpec:
-    """The lead car: :data:`STREAM_SPEED_MPS`, the braking wave of the module docstring."""
+def study_leader(speed_mps: float = STREAM_SPEED_MPS, lag_s: float | None = STUDY_LEADER_LAG_S) -> LeaderSpec:
+    """The lead car: :data:`STREAM_SPEED_MPS`, the braking wave of the module docstring, a car
+    whose profile passes through its lower level's lag ``lag_s`` and declares it over V2V (as
+    every scenario factory's leader but the paper's two; None: the lag-free imposed motion,
+    behind which the first follower gets no connected credit)."""
     back_at_s = BRAKE_AT_S + (speed_mps - BRAKE_TO_MPS) / BRAKE_MPS2 + HOLD_S
     return LeaderSpec(
         PiecewiseSpeed(
             speed_mps,
             (SpeedChange(BRAKE_AT_S, BRAKE_TO_MPS, BRAKE_MPS2), SpeedChange(back_at_s, speed_mps, RECOVER_MPS2)),
-        )
+        ),
+        lag_s=lag_s,
     )
 
 
@@ -181,7 +191,7 @@ def mixed_stream(
     followers.append(dataclasses.replace(base.followers[-1], initial_gap_m=TRAILER_GAP_M))
     return dataclasses.replace(
         base,
-        leader=study_leader(),
+        leader=study_leader(lag_s=base.leader.lag_s),  # the factory's car leader: the stream's plant lag
         followers=tuple(followers),
         description=f"mixed traffic {label}: {n_cars} followers behind a braking lead car, SUMO traffic around",
     )
