@@ -93,6 +93,11 @@ ENSEMBLE_TIME_GAP_S = 0.6
 DEFAULT_SEEDS = 20
 """Seeds of the ensemble tables: 0 collisions in 20 runs bound the collision probability by
 0.168 at 95 % (Clopper–Pearson)."""
+DEFAULT_OSCILLATION_SEEDS = 5
+"""Seeds of the oscillation ensemble: a 300 s MPC oscillation of 8 or 20 cars costs 3–5 s of CPU,
+so 20 seeds of its 18 runs × 3 laws would take about an hour on two cores; the MPC's string
+gains over 20 seeds (more periods, 20 cars, a slower plant, a random leader) are in
+``docs/mpc_connected.md`` (:mod:`cacc_mpc.reports.mpc_connected`)."""
 LOSS_MODELS = ("delay", "gilbert_elliott")
 """The time-gap study's loss models: the paper's (a lost message arrives one broadcast period
 late) and Gilbert–Elliott bursts (mean burst length ``ChannelConfig.burst_mean_length``)."""
@@ -555,12 +560,14 @@ def ensemble_runs(
     controllers: Sequence[str] = STUDY_CONTROLLERS,
     seeds: int = DEFAULT_SEEDS,
     *,
+    oscillation_seeds: int | None = None,
     time_gap_s: float = ENSEMBLE_TIME_GAP_S,
     scenario_fields: Mapping[str, Any] | None = None,
     window_s: tuple[float, float] | None = GAIN_WINDOW_S,
     **sweep_options: Any,
 ) -> pd.DataFrame:
-    """Every named run × controller (at ``time_gap_s``) × seed 0 … ``seeds`` − 1 through the
+    """Every named run × controller (at ``time_gap_s``) × seed 0 … ``seeds`` − 1 (an
+    oscillation's: 0 … ``oscillation_seeds`` − 1, None: ``seeds``) through the
     sweep: one row per run with columns run, set ("tuning" or "validation"), kind,
     controller, seed and the metrics (a braking's over the whole run, an oscillation's in
     ``window_s``, the paper's gain window). ``scenario_fields`` go to every scenario (the
@@ -572,7 +579,8 @@ def ensemble_runs(
         if not cases:
             continue
         built = [r.scenario(c, time_gap_s, **fields) for _, r, c in cases]
-        table = run_scenarios(built, seeds=range(seeds), metrics=list(names), window_s=window, **sweep_options)
+        n_seeds = seeds if kind == "braking" or oscillation_seeds is None else oscillation_seeds
+        table = run_scenarios(built, seeds=range(n_seeds), metrics=list(names), window_s=window, **sweep_options)
         labels = pd.DataFrame(
             {
                 "run": [n for n, _, _ in cases],
@@ -941,14 +949,19 @@ def _study(csv: Path | None, say: Callable[[str], None], **options: Any) -> pd.D
     return study
 
 
-def run_count(seeds: int = DEFAULT_SEEDS, controllers: Sequence[str] = STUDY_CONTROLLERS) -> dict[str, int]:
+def run_count(
+    seeds: int = DEFAULT_SEEDS,
+    controllers: Sequence[str] = STUDY_CONTROLLERS,
+    oscillation_seeds: int = DEFAULT_OSCILLATION_SEEDS,
+) -> dict[str, int]:
     """How many simulations each part of the report runs (the time-gap study's bisection:
     at most ⌈log₂(n + 1)⌉ + 1 rounds of 4 runs per search, n the grid's size)."""
-    named = len(TUNING_RUNS) + len(VALIDATION_RUNS)
+    named = [*TUNING_RUNS.values(), *VALIDATION_RUNS.values()]
+    brakings = sum(r.kind == "braking" for r in named)
     searches = len(STUDY_CONTROLLERS) * len(LATENCIES_S) * len(LOSSES) * len(LOSS_MODELS)
     rounds = math.ceil(math.log2(len(TIME_GAP_GRID_S) + 1)) + 1
     return {
-        "ensemble": named * len(controllers) * seeds,
+        "ensemble": len(controllers) * (brakings * seeds + (len(named) - brakings) * oscillation_seeds),
         "comfort_spacing": 2 * (len(ACCEL_WEIGHTS) * len(RELATIVE_SPEED_WEIGHTS) + 2),
         "equal_authority": sum(r.kind == "braking" for r in (*TUNING_RUNS.values(), *VALIDATION_RUNS.values()))
         * len(AUTHORITY_CONTROLLERS)
@@ -1004,6 +1017,7 @@ def write_report(
     study_csv: str | Path | None = None,
     progress: Callable[[str], None] | None = None,
     seeds: int = DEFAULT_SEEDS,
+    oscillation_seeds: int = DEFAULT_OSCILLATION_SEEDS,
     workers: int = 2,
     cache_dir: str | Path | None = None,
     executor: str = "processes",
@@ -1012,7 +1026,8 @@ def write_report(
     ``doc_path``) and fill the template into ``doc_path``.
 
     ``study_csv``: where the time-gap study is cached (read if it exists, else computed and
-    written); None computes it without caching. ``seeds``: seeds of the ensemble tables.
+    written); None computes it without caching. ``seeds``: seeds of the braking ensemble,
+    ``oscillation_seeds`` of the oscillation ensemble.
     ``cache_dir``: the sweeps' run cache (:func:`cacc_mpc.studies.sweep`; None: no cache),
     ``workers`` and ``executor`` their processes.
     """
@@ -1023,7 +1038,7 @@ def write_report(
         "cache_dir": cache_dir,
         "progress": progress is not None,
     }
-    counts = run_count(seeds)
+    counts = run_count(seeds, oscillation_seeds=oscillation_seeds)
     say(f"runs: {counts}")
     config = MPCConfig()
     say("braking runs")
@@ -1039,7 +1054,9 @@ def write_report(
     radar_only = radar_only_stops()
     radar_noise = radar_noise_table(**sweep_options)
     say(f"ensembles: {counts['ensemble']} runs")
-    ensemble = ensemble_runs({**TUNING_RUNS, **VALIDATION_RUNS}, seeds=seeds, **sweep_options)
+    ensemble = ensemble_runs(
+        {**TUNING_RUNS, **VALIDATION_RUNS}, seeds=seeds, oscillation_seeds=oscillation_seeds, **sweep_options
+    )
     safety, string = safety_table(ensemble), string_table(ensemble)
     say(f"equal authority: {counts['equal_authority']} runs")
     aeb = equal_authority_runs({**TUNING_RUNS, **VALIDATION_RUNS}, **sweep_options)
@@ -1107,6 +1124,7 @@ def write_report(
         "braking_worst_mu": braking.loc[braking["min_gap_m"].idxmin(), "mu"],
         "any_collision": "a collision" if braking["collided"].any() else "no collision",
         "seeds": seeds,
+        "oscillation_seeds": oscillation_seeds,
         "tuning_runs": ", ".join(f"`{n}`" for n in TUNING_RUNS),
         "validation_runs": ", ".join(f"`{n}`" for n in VALIDATION_RUNS),
         "n_validation": len(VALIDATION_RUNS),
@@ -1203,6 +1221,7 @@ def write(
     progress: Callable[[str], None] | None = None,
     *,
     seeds: int = DEFAULT_SEEDS,
+    oscillation_seeds: int = DEFAULT_OSCILLATION_SEEDS,
     workers: int = 2,
     cache_dir: str | Path | None = None,
 ) -> Path:
@@ -1222,6 +1241,7 @@ def write(
         study_csv=out_dir / "mpc_time_gap_study.csv",
         progress=progress,
         seeds=seeds,
+        oscillation_seeds=oscillation_seeds,
         workers=workers,
         cache_dir=cache,
     )
