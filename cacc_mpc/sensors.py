@@ -146,7 +146,10 @@ class SensorSuite:
         self._road = road
         self._grip = grip
         self.mu = np.full(n_vehicles, road.mu)
-        """Road friction μ under each vehicle now."""
+        """Road friction μ under each vehicle now (a new array when it changes; a uniform
+        road's is read-only, so that a plant may keep what it worked out of it)."""
+        if road.is_uniform:
+            self.mu.flags.writeable = False
         self._estimator = np.full(n_vehicles, grip.reference_mu)
         self.mu_estimate = self._estimator
         """Grip estimate μ̂ of each vehicle now (as reported, faults included)."""

@@ -96,3 +96,46 @@ def test_plant_never_reverses_and_respects_the_tyre(commands, mu, v0):
         assert v[0] >= 0.0
         assert x[0] >= x_before - 1e-12
         assert abs(a[0]) <= mu * GRAVITY_MPS2 + 1e-12
+
+
+def _two_banks(n: int, seed: int) -> tuple[list[LagPlantBank], np.random.Generator]:
+    rng = np.random.default_rng(seed)
+    configs = [
+        LagPlantConfig(lag_s=float(rng.uniform(0.1, 1.0)), accel_max_mps2=float(rng.uniform(1.0, 4.0)))
+        for _ in range(n)
+    ]
+    return [LagPlantBank(configs, 0.01) for _ in range(2)], rng
+
+
+@pytest.mark.parametrize("read_only", [True, False])
+def test_float_path_matches_the_arrays_to_the_bit(read_only):
+    """A small bank steps in Python floats (a stop within the step falls back to the arrays):
+    the same states, bit for bit, as the same bank in arrays, on a road whose μ changes and
+    commands that saturate, stop cars and set them off again."""
+    n = 5
+    (floats, arrays), rng = _two_banks(n, 7)
+    arrays._float_path = False
+    states = [[np.zeros(n), rng.uniform(0.0, 3.0, n), np.zeros(n)] for _ in range(2)]
+    states[1] = [s.copy() for s in states[0]]
+    mu = np.full(n, 0.8)
+    for k in range(3000):
+        if k % 500 == 0:
+            mu = np.full(n, float(rng.uniform(0.2, 1.2)))
+            mu.flags.writeable = not read_only
+        cmd = rng.uniform(-12.0, 5.0, n)
+        for bank, (x, v, a) in zip((floats, arrays), states, strict=True):
+            bank.step(x, v, a, cmd, mu)
+        for mine, theirs in zip(*states, strict=True):
+            assert mine.tobytes() == theirs.tobytes()
+    assert floats._float_limits is not None and arrays._float_limits is None
+
+
+def test_tyre_limits_follow_a_writable_mu_changed_in_place():
+    (bank, _), _ = _two_banks(2, 1)
+    x, v, a = np.zeros(2), np.full(2, 20.0), np.zeros(2)
+    mu = np.full(2, 0.8)
+    bank.step(x, v, a, np.full(2, -20.0), mu)
+    mu[:] = 0.2  # the same array, changed in place: the limits are worked out again
+    for _ in range(100):
+        bank.step(x, v, a, np.full(2, -20.0), mu)
+    assert a.min() >= -0.2 * GRAVITY_MPS2

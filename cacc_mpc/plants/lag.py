@@ -24,7 +24,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import ClassVar, cast
 
 import numpy as np
 
@@ -62,8 +62,36 @@ class LagPlantConfig(PlantConfig):
         return LagPlantBank(configs_of(cls, configs), step_s)
 
 
+FLOAT_PATH_MAX_VEHICLES = 16
+"""Most vehicles a :class:`LagPlantBank` steps in Python floats rather than NumPy arrays: a
+step in arrays is a fixed dozen NumPy calls whatever the number of vehicles, one in floats
+costs per vehicle, and the floats win up to about sixteen vehicles (measured side by side in
+one process)."""
+
+
+def _max(a: float, b: float) -> float:
+    """``np.maximum`` of two floats: the first if it is not smaller, NaN if either is NaN."""
+    return a if a >= b or a != a else b
+
+
+def _min(a: float, b: float) -> float:
+    """``np.minimum`` of two floats: the first if it is not larger, NaN if either is NaN."""
+    return a if a <= b or a != a else b
+
+
 class LagPlantBank:
-    """Integrates many lag-plant vehicles at once (vectorised over vehicles)."""
+    """Integrates many lag-plant vehicles at once (vectorised over vehicles).
+
+    A step in arrays is a fixed dozen NumPy calls whatever the number of vehicles, which is
+    most of its cost in a platoon of a few cars; so the speed and position updates share
+    their calls (rows of one array, the same operations element by element), the tyre
+    limits ±μg are kept from the last step while ``mu`` is the same read-only array (a road
+    whose μ cannot have changed in place, as :class:`~cacc_mpc.sensors.SensorSuite` hands
+    out a uniform road's), and a bank of at most :data:`FLOAT_PATH_MAX_VEHICLES` vehicles
+    does the same operations in Python floats, which give the same values to the last bit
+    (IEEE double arithmetic, in the same order; a step in which a vehicle stops, or a value
+    is NaN, is left to the arrays).
+    """
 
     def __init__(self, configs: list[LagPlantConfig], step_s: float) -> None:
         lag = np.array([c.lag_s for c in configs])
@@ -74,6 +102,32 @@ class LagPlantBank:
         self._c_pos = lag * (step_s - lag * (1.0 - decay))
         self._act_max = np.array([c.accel_max_mps2 for c in configs])
         self._act_min = np.array([c.accel_min_mps2 for c in configs])
+        # rows (new speed, displacement, acceleration − u): v·(1, Δt), u·(Δt, Δt²/2) and
+        # (a − u)·(τ(1 − E), τ(Δt − τ(1 − E)), E), the factors of the exact discretisation
+        self._of_speed = np.array([[1.0], [step_s]])
+        self._of_command = np.array([[step_s], [0.5 * step_s * step_s]])
+        self._of_lag = np.stack([self._c_speed, self._c_pos, decay])
+        self._float_path = len(configs) <= FLOAT_PATH_MAX_VEHICLES
+        self._factors = list(zip(self._c_speed.tolist(), self._c_pos.tolist(), decay.tolist(), strict=True))
+        """Per vehicle (τ(1 − E), τ(Δt − τ(1 − E)), E) as floats, for the float path."""
+        self._mu: np.ndarray | None = None
+        self._limits: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] = (np.empty(0),) * 4
+        self._float_limits: list[tuple[float, float, float, float]] | None = None
+
+    def _tyre_limits(self, mu: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(−μg, μg, lowest input, highest input) for ``mu``: worked out again unless ``mu``
+        is the read-only array of the last step (nothing can have changed it)."""
+        if mu is not self._mu or mu.flags.writeable:
+            tyre = mu * GRAVITY_MPS2
+            neg_tyre = -tyre
+            self._limits = limits = (
+                neg_tyre, tyre, np.maximum(self._act_min, neg_tyre), np.minimum(self._act_max, tyre)
+            )  # fmt: skip
+            self._mu = mu
+            # the float path where no limit is zero or NaN (a tie of ±0 would need NumPy's own choice)
+            rows = list(zip(*(limit.tolist() for limit in limits), strict=True))
+            self._float_limits = rows if self._float_path and all(t > 0.0 for _, t, _, _ in rows) else None
+        return self._limits
 
     def step(
         self,
@@ -85,20 +139,26 @@ class LagPlantBank:
     ) -> tuple[np.ndarray, ...]:
         """Advance the states one step in place under the held commands and road μ (the lag
         plant records no extra signals: returns ``()``)."""
+        limits = self._tyre_limits(mu)
+        if self._float_limits is not None and self._step_floats(position_m, speed_mps, accel_mps2, accel_cmd_mps2):
+            return ()
         dt = self.step_s
-        tyre = mu * GRAVITY_MPS2
-        neg_tyre = -tyre
-        u = np.minimum(np.maximum(accel_cmd_mps2, np.maximum(self._act_min, neg_tyre)), np.minimum(self._act_max, tyre))
+        neg_tyre, tyre, u_min, u_max = limits
+        u = np.minimum(np.maximum(accel_cmd_mps2, u_min), u_max)
         da = accel_mps2 - u
-        new_speed = speed_mps + u * dt + da * self._c_speed
-        displacement = speed_mps * dt + (0.5 * dt * dt) * u + da * self._c_pos
+        # new speed v + uΔt + (a − u)τ(1 − E) and displacement vΔt + uΔt²/2 + (a − u)τ(Δt − τ(1 − E)),
+        # each the same three products and two sums, in this order, as written out by hand
+        lag_terms = self._of_lag * da
+        moved = self._of_speed * speed_mps + self._of_command * u
+        moved += lag_terms[:2]
+        new_speed, displacement = moved
         # clip to ±μg (np.minimum/np.maximum: the same values as np.clip, at a fraction of its call cost)
-        np.minimum(np.maximum(u + da * self._decay, neg_tyre, out=accel_mps2), tyre, out=accel_mps2)
-        stopped = new_speed < 0.0
-        if stopped.any():
+        np.minimum(np.maximum(u + lag_terms[2], neg_tyre, out=accel_mps2), tyre, out=accel_mps2)
+        if not np.minimum.reduce(new_speed) >= 0.0:  # some vehicle stops within the step (or a NaN)
             # Stop within the step: the speed falls linearly to zero at the fraction
             # v0/(v0 − v1) of the step, the vehicle covers v0²/(v0 − v1)·Δt/2 and stays;
             # a braking acceleration is released (brakes hold a standing car).
+            stopped = new_speed < 0.0
             v0 = speed_mps[stopped]
             v1 = new_speed[stopped]
             displacement[stopped] = 0.5 * dt * v0 * v0 / (v0 - v1)
@@ -107,6 +167,33 @@ class LagPlantBank:
         position_m += displacement
         speed_mps[:] = new_speed
         return ()
+
+    def _step_floats(
+        self, position_m: np.ndarray, speed_mps: np.ndarray, accel_mps2: np.ndarray, accel_cmd_mps2: np.ndarray
+    ) -> bool:
+        """:meth:`step` in Python floats, the same operations in the same order; False (and
+        nothing changed) when a vehicle would stop within the step or a speed is NaN, which
+        the arrays handle."""
+        dt = self.step_s
+        half_dt2 = 0.5 * dt * dt
+        xs, vs, accs = [], [], []
+        rows = zip(
+            position_m.tolist(), speed_mps.tolist(), accel_mps2.tolist(), accel_cmd_mps2.tolist(),
+            self._factors, cast(list, self._float_limits), strict=True,
+        )  # fmt: skip
+        for x, v, a, cmd, (c_speed, c_pos, decay), (neg_tyre, tyre, u_min, u_max) in rows:
+            u = _min(_max(cmd, u_min), u_max)
+            da = a - u
+            new_speed = v + u * dt + da * c_speed
+            if not new_speed >= 0.0:
+                return False
+            xs.append(x + (v * dt + half_dt2 * u + da * c_pos))
+            vs.append(new_speed)
+            accs.append(_min(_max(u + da * decay, neg_tyre), tyre))
+        position_m[:] = xs
+        speed_mps[:] = vs
+        accel_mps2[:] = accs
+        return True
 
 
 class LagPlant:
