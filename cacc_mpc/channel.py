@@ -34,9 +34,11 @@ changes no draw of a link; all are made before the run, one vectorised draw per 
 
 from __future__ import annotations
 
+import bisect
 import dataclasses
 import functools
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, ClassVar, NamedTuple
 
@@ -274,13 +276,30 @@ class ChannelConfig(Settings):
         m latencies never depend on ``count`` (no rejection step, whatever scipy's sampler
         does), and the same uniforms under another latency setting give latencies in the
         same order (common random numbers). No draw is made when the latency is fixed."""
-        if self.latency_std_s == 0.0 or self.latency_min_s == self.latency_max_s:
+        if self.fixed_latency:
             return np.full(count, self.latency_mean_s)
+        return self.latencies_s(rng.random(count))
+
+    @property
+    def fixed_latency(self) -> bool:
+        """Whether every message takes ``latency_mean_s`` (no latency is drawn)."""
+        return self.latency_std_s == 0.0 or self.latency_min_s == self.latency_max_s
+
+    @property
+    def latency_setting(self) -> tuple[float, float, float, float]:
+        """(mean, std, min, max) [s]: what :meth:`latencies_s` depends on."""
+        return self.latency_mean_s, self.latency_std_s, self.latency_min_s, self.latency_max_s
+
+    def latencies_s(self, uniforms: np.ndarray) -> np.ndarray:
+        """The latencies [s] of :meth:`draw_latencies_s` for its ``uniforms``, element by
+        element (so one call serves the uniforms of many links of one :attr:`latency_setting`:
+        scipy's per-call cost, not the elements, dominates for a run's few hundred messages
+        a link)."""
         from scipy.stats import truncnorm  # 0.8 s of import: only where a latency is drawn
 
         a = (self.latency_min_s - self.latency_mean_s) / self.latency_std_s
         b = (self.latency_max_s - self.latency_mean_s) / self.latency_std_s
-        latency = self.latency_mean_s + self.latency_std_s * truncnorm.ppf(rng.random(count), a, b)
+        latency = self.latency_mean_s + self.latency_std_s * truncnorm.ppf(uniforms, a, b)
         return np.clip(latency, self.latency_min_s, self.latency_max_s)  # rounding never leaves [min, max]
 
     def draw_losses(self, count: int, rng: np.random.Generator) -> np.ndarray:
@@ -319,9 +338,13 @@ class ChannelConfig(Settings):
         Latencies are drawn from ``rng``, losses from ``loss_rng`` (None: ``rng`` too, after
         the latencies); a link of a run has one stream for each
         (:class:`DeliverySchedule`)."""
-        count = len(send_times_s)
-        arrival = send_times_s + self.draw_latencies_s(count, rng)
-        lost = self.draw_losses(count, rng if loss_rng is None else loss_rng)
+        latency_s = self.draw_latencies_s(len(send_times_s), rng)
+        return self.arrivals_s(send_times_s, latency_s, rng if loss_rng is None else loss_rng)
+
+    def arrivals_s(self, send_times_s: np.ndarray, latency_s: np.ndarray, loss_rng: np.random.Generator) -> np.ndarray:
+        """:meth:`arrival_times_s` for latencies already drawn, the losses from ``loss_rng``."""
+        arrival = send_times_s + latency_s
+        lost = self.draw_losses(len(send_times_s), loss_rng)
         if self.loss_model == "delay":
             arrival[lost] += self.effective_loss_delay_s
         else:
@@ -430,13 +453,14 @@ class DeliverySchedule:
         arrival_steps: list[np.ndarray] = []
         link_ids: list[np.ndarray] = []
         bcast_ids: list[np.ndarray] = []
+        sends = [np.arange(self.phase_steps[sender], n_steps, period_steps) for sender, _ in links]
+        latencies = _link_latencies_s(links, link_configs, [len(steps) for steps in sends], streams)
         for link_id, (sender, receiver) in enumerate(links):
-            send_steps = np.arange(self.phase_steps[sender], n_steps, period_steps)
+            send_steps = sends[link_id]
             link_config = link_configs[link_id]
             if link_config.enabled:
-                latency_rng = streams.generator(Stream.LINK_LATENCY, sender, receiver)
                 loss_rng = streams.generator(Stream.LINK_LOSS, sender, receiver)
-                arrival_s = link_config.arrival_times_s(send_steps * step_s, latency_rng, loss_rng)
+                arrival_s = link_config.arrivals_s(send_steps * step_s, latencies[link_id], loss_rng)
             else:  # a link switched off: nothing arrives (and nothing is drawn for it)
                 arrival_s = np.full(len(send_steps), np.inf)
             for start_s, end_s in link_outages_s[link_id] if link_outages_s else ():
@@ -461,6 +485,31 @@ class DeliverySchedule:
             self.broadcast = np.concatenate(bcast_ids)[order].tolist()
         else:
             self.arrival_step, self.link, self.broadcast = [], [], []
+
+
+def _link_latencies_s(
+    links: list[tuple[int, int]], configs: list[ChannelConfig], counts: list[int], streams: RandomStreams
+) -> list[np.ndarray]:
+    """The latency [s] of each of ``counts[k]`` messages on every enabled link k (empty for
+    a disabled one), each from the link's own stream (:meth:`ChannelConfig.draw_latencies_s`):
+    the uniforms of all links of one latency setting go through one
+    :meth:`ChannelConfig.latencies_s` call (the same values, element by element)."""
+    out = [np.empty(0)] * len(links)
+    groups: dict[tuple[float, float, float, float], list[tuple[int, np.ndarray]]] = {}
+    for k, ((sender, receiver), config, count) in enumerate(zip(links, configs, counts, strict=True)):
+        if not config.enabled:
+            continue
+        if config.fixed_latency:
+            out[k] = np.full(count, config.latency_mean_s)
+            continue
+        uniforms = streams.generator(Stream.LINK_LATENCY, sender, receiver).random(count)
+        groups.setdefault(config.latency_setting, []).append((k, uniforms))
+    for members in groups.values():
+        latency_s = configs[members[0][0]].latencies_s(np.concatenate([u for _, u in members]))
+        ends = np.cumsum([len(u) for _, u in members]).tolist()
+        for (k, _), start, end in zip(members, [0, *ends[:-1]], ends, strict=True):
+            out[k] = latency_s[start:end]
+    return out
 
 
 class V2VNetwork:
@@ -555,17 +604,16 @@ class V2VNetwork:
         inbox of the role its sender has for the receiver now (the car ahead, the car two
         ahead, the platoon's leader)."""
         arrival, nxt = self._arrival_step, self._next
-        n = len(arrival)
-        if nxt >= n or arrival[nxt] > step:  # most steps: nothing arrives
+        if nxt >= len(arrival) or arrival[nxt] > step:  # most steps: nothing arrives
             return
+        end = bisect.bisect_right(arrival, step, nxt)  # the deliveries nxt ≤ m < end are due
         links, link_of, bcast_of, pending = self.links, self._link_of, self._bcast_of, self._pending
         deliveries_left, newest, ahead = self._deliveries_left, self._newest, self._ahead
         preceding, send_time_s = self.preceding_inbox, self.preceding_send_time_s
         two, to_leader = self.topology == "two_predecessors", self.topology == "predecessor_leader"
-        while nxt < n and arrival[nxt] <= step:
-            sender, receiver = links[link_of[nxt]]
-            bcast = bcast_of[nxt]
-            nxt += 1
+        for m in range(nxt, end):
+            sender, receiver = links[link_of[m]]
+            bcast = bcast_of[m]
             left = deliveries_left[sender]
             left[bcast] -= 1
             msg = pending[(sender, bcast)] if left[bcast] else pending.pop((sender, bcast))
@@ -584,7 +632,7 @@ class V2VNetwork:
                 self.leading_inbox[receiver] = msg
             if to_leader and sender == 0:
                 self.platoon_leader_inbox[receiver] = msg
-        self._next = nxt
+        self._next = end
 
     def broadcasting(self, step: int) -> list[int]:
         """The senders whose broadcast instant ``step`` is."""
@@ -592,10 +640,16 @@ class V2VNetwork:
 
     def send(self, sender: int, message: V2VMessage | None) -> None:
         """Broadcast ``message`` (None: the sender is silent this period, e.g. not in the lane)."""
-        bcast = self._n_sent[sender]
-        self._n_sent[sender] += 1
-        if self._deliveries_left[sender][bcast]:
-            self._pending[(sender, bcast)] = message
+        self.send_all((sender,), (message,))
+
+    def send_all(self, senders: Sequence[int], messages: Sequence[V2VMessage | None]) -> None:
+        """Broadcast ``messages[m]`` of ``senders[m]`` for every m (as :meth:`send` each)."""
+        n_sent, deliveries_left, pending = self._n_sent, self._deliveries_left, self._pending
+        for sender, message in zip(senders, messages, strict=True):
+            bcast = n_sent[sender]
+            n_sent[sender] = bcast + 1
+            if deliveries_left[sender][bcast]:
+                pending[(sender, bcast)] = message
 
     def preceding_ages_s(self, time_s: float) -> list[float]:
         """Age [s] of the newest message each vehicle holds from the vehicle ahead (NaN: none)."""

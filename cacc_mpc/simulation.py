@@ -514,32 +514,45 @@ class _Run:
         is (the leader's command: its acceleration if it is lag-free, what its lower level
         follows if it is a car, :func:`~cacc_mpc.leader.leader_command_mps2`; a vehicle is
         silent until it enters the lane and keeps sending after it has left it)."""
-        for s in self.network.broadcasting(k):
-            self.network.send(s, self._message(s, k, t))
+        senders = self.network.broadcasting(k)
+        if senders:
+            self.network.send_all(senders, self._messages(senders, k, t))
 
-    def _message(self, s: int, k: int, t: float) -> V2VMessage | None:
-        """What vehicle ``s`` broadcasts at step ``k`` (None: silent, not yet in the lane):
-        the one place a message is built, with what the sender declares it may still do
-        (:attr:`declared`: its braking limit on this road, within −μ̂ g where its controller's
-        limit follows the grip, and its lag)."""
-        if k < self.lane.entry_step[s]:
-            return None
+    def _messages(self, senders: list[int], k: int, t: float) -> list[V2VMessage | None]:
+        """What each of ``senders`` broadcasts at step ``k`` (None: silent, not yet in the
+        lane): the one place a message is built, with what the sender declares it may still
+        do (:attr:`declared`: its braking limit on this road, within −μ̂ g where its
+        controller's limit follows the grip, and its lag)."""
         xl, vl, al, cl = self.lists
-        if s == 0:
-            msg = V2VMessage(0, t, xl[0], vl[0], al[0], cl[0], self.length_list[0], None, NAN, self.declared[0][1])
-        else:
-            if self.batched[s]:
-                accel_cmd, plan = float(self.cmd[s]), None
+        entry_step, batched, cmd, held = self.lane.entry_step, self.batched, self.cmd, self.held
+        declared, length, lies = self.declared, self.length_list, self.lies
+        muh: list[float] | None = None
+        out: list[V2VMessage | None] = []
+        for s in senders:
+            if k < entry_step[s]:
+                out.append(None)
+                continue
+            if s == 0:
+                msg = V2VMessage(0, t, xl[0], vl[0], al[0], cl[0], length[0], None, NAN, declared[0][1])
             else:
-                held = self.held[s - 1]
-                accel_cmd, plan = held.accel_mps2, held.plan
-            floor, lag, road_limited = self.declared[s]
-            limit = max(floor, -GRAVITY_MPS2 * self.sensors.mu_estimate_list()[s]) if road_limited else floor
-            msg = V2VMessage(s, t, xl[s], vl[s], al[s], accel_cmd, self.length_list[s], plan, limit, lag)
-        for lie in self.lies[s]:  # a LyingMessages fault of this sender
-            if lie.start_s <= t < lie.end_s:
-                msg = lying_message(msg, lie)
-        return msg
+                if batched[s]:
+                    accel_cmd, plan = float(cmd[s]), None
+                else:
+                    command = held[s - 1]
+                    accel_cmd, plan = command.accel_mps2, command.plan
+                floor, lag, road_limited = declared[s]
+                if road_limited:
+                    if muh is None:
+                        muh = self.sensors.mu_estimate_list()
+                    limit = max(floor, -GRAVITY_MPS2 * muh[s])
+                else:
+                    limit = floor
+                msg = V2VMessage(s, t, xl[s], vl[s], al[s], accel_cmd, length[s], plan, limit, lag)
+            for lie in lies[s]:  # a LyingMessages fault of this sender
+                if lie.start_s <= t < lie.end_s:
+                    msg = lying_message(msg, lie)
+            out.append(msg)
+        return out
 
     @functools.cached_property
     def declared(self) -> list[tuple[float, float, bool]]:
