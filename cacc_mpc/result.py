@@ -980,22 +980,31 @@ class Recorder:
         gap = np.full((n, n_steps), np.nan)
         rate = np.full((n, n_steps), np.nan)
         for start, end, ahead in segments:
-            rows = [i for i, a in enumerate(ahead) if a >= 0]
+            rows: list[int] | slice = [i for i, a in enumerate(ahead) if a >= 0]
             if not rows:
                 continue
-            front = [ahead[i] for i in rows]
+            front: list[int] | slice = [ahead[i] for i in rows]
+            if front == [i - 1 for i in rows] and rows == list(range(rows[0], rows[-1] + 1)):
+                # each behind the row before it (a platoon in order): slices, the same values without copies
+                rows, front = slice(rows[0], rows[-1] + 1), slice(rows[0] - 1, rows[-1])
             gap[rows, start:end] = (x[start:end, front] - length_m[front] - x[start:end, rows]).T
             rate[rows, start:end] = (v[start:end, front] - v[start:end, rows]).T
         if self._stop_step >= 0:
             rate[:, self._stop_step] = np.nan
         out["gap_m"], out["range_rate_mps"], out["ttc_inv_1ps"] = gap, rate, -rate / gap
+        # one transposing copy of the four rows (each signal a vehicle × step block of it)
+        # reads the step-major buffer in order, where four copies would each stride through it
+        rows_of_state = np.ascontiguousarray(state.transpose(1, 2, 0))
         for k, name in enumerate(("position_m", "speed_mps", "accel_mps2", "accel_cmd_mps2")):
-            out[name] = np.ascontiguousarray(state[:, k, :].T)
-        if self.constant_grip is not None:
+            out[name] = rows_of_state[k]
+        if self.constant_grip is None:
+            out["mu"] = np.ascontiguousarray(self.mu_rows.T)
+            out["mu_estimate"] = np.ascontiguousarray(self.mu_estimate_rows.T)
+        else:  # the same values in every sampled column, NaN after
             sampled = self.last_step + 1 if self._stop_step < 0 else self._stop_step
-            self.mu_rows[:sampled], self.mu_estimate_rows[:sampled] = self.constant_grip
-        out["mu"] = np.ascontiguousarray(self.mu_rows.T)
-        out["mu_estimate"] = np.ascontiguousarray(self.mu_estimate_rows.T)
+            for name, values in zip(("mu", "mu_estimate"), self.constant_grip, strict=True):
+                out[name] = np.full((n, n_steps), np.nan)
+                out[name][:, :sampled] = values[:, None]
         out["solve_time_s"] = self.solve_time_s
         return out
 

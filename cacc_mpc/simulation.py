@@ -133,6 +133,14 @@ def _valid_codes(command: Command) -> bool:
     return mode in MODE_CODES and status in STATUS_CODES and iterations >= 0
 
 
+def _outside(codes: np.ndarray, allowed: frozenset[int]) -> np.ndarray:
+    """Where the int8 ``codes`` are not in ``allowed``: a lookup in a table of the 256 byte
+    values (what ``~np.isin`` gives, without its sort)."""
+    table = np.ones(256, dtype=bool)
+    table[[code % 256 for code in allowed]] = False  # -1 is byte 255, as the uint8 view reads it
+    return table[codes.view(np.uint8)]
+
+
 def _check_recorded_codes(scenario: Scenario, recorder: Recorder, controllers: list, step_s: float) -> None:
     """After the run, once for all samples (the loop stays free of per-command checks): every
     recorded mode is a :class:`Mode` code, every status a :class:`SolverStatus` code and no
@@ -143,7 +151,7 @@ def _check_recorded_codes(scenario: Scenario, recorder: Recorder, controllers: l
         ("status", recorder.solver_status[1:], STATUS_CODES),
         ("iterations", recorder.iterations[1:], None),
     ):
-        bad = values < 0 if allowed is None else ~np.isin(values, sorted(allowed))
+        bad = values < 0 if allowed is None else _outside(values, allowed)
         if bad.any():
             rows, steps = np.nonzero(bad)
             first = int(np.argmin(steps))
