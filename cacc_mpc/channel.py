@@ -568,7 +568,8 @@ class V2VNetwork:
             sender_of = np.array([s for s, _ in links])[np.asarray(self._link_of, dtype=np.int64)]
             np.add.at(count, (sender_of, np.asarray(self._bcast_of, dtype=np.int64)), 1)
         self._deliveries_left: list[list[int]] = count.tolist()
-        self._pending: dict[tuple[int, int], V2VMessage | None] = {}
+        self._pending: list[list[V2VMessage | None]] = [[None] * len(row) for row in self._deliveries_left]
+        """sender → broadcast number → the message until its last delivery (None: silent or done)."""
         self._n_sent = [0] * n_vehicles
         self._next = 0
         self._period = schedule.period_steps
@@ -582,21 +583,29 @@ class V2VNetwork:
         self.preceding_send_time_s = np.full(n_vehicles, np.nan)
         """Send time [s] of each ``preceding_inbox`` message (NaN: none), for recording ages."""
         self._ahead = [-1, *range(n_vehicles - 1)] if ahead is None else ahead
-        self._newest: dict[tuple[int, int], V2VMessage] = {}
-        """(receiver, sender) → the newest message delivered on that link."""
+        self._pair: dict[tuple[int, int], int] = {}
+        """(sender, receiver) → its place in :attr:`_newest`."""
+        self._place_of_link = [self._pair.setdefault(link, len(self._pair)) for link in links]
+        self._newest: list[V2VMessage | None] = [None] * len(self._pair)
+        """The newest message delivered from each sender to each receiver (by :attr:`_pair`)."""
         self.retarget(self._ahead)
+
+    def _newest_from(self, sender: int, receiver: int) -> V2VMessage | None:
+        """The newest message ``receiver`` has had from ``sender`` (None: none, or no link)."""
+        place = self._pair.get((sender, receiver))
+        return None if place is None else self._newest[place]
 
     def retarget(self, ahead: list[int]) -> None:
         """The cars ahead changed (``ahead[i]``: vehicle ahead of i, −1 none): refill the
         inboxes from the newest message of each receiver's new car ahead and car two ahead."""
         self._ahead = ahead
-        newest, two = self._newest, self.topology == "two_predecessors"
+        newest, two = self._newest_from, self.topology == "two_predecessors"
         for r, front in enumerate(ahead):
-            msg = newest.get((r, front)) if front >= 0 else None
+            msg = newest(front, r) if front >= 0 else None
             self.preceding_inbox[r] = msg
             self.preceding_send_time_s[r] = math.nan if msg is None else msg.send_time_s
             second = ahead[front] if two and front >= 0 else -1
-            self.leading_inbox[r] = newest.get((r, second)) if second >= 0 else None
+            self.leading_inbox[r] = newest(second, r) if second >= 0 else None
 
     def deliver(self, step: int) -> None:
         """Put every message whose arrival step has come into its receiver's inbox: each is
@@ -608,22 +617,31 @@ class V2VNetwork:
             return
         end = bisect.bisect_right(arrival, step, nxt)  # the deliveries nxt ≤ m < end are due
         links, link_of, bcast_of, pending = self.links, self._link_of, self._bcast_of, self._pending
-        deliveries_left, newest, ahead = self._deliveries_left, self._newest, self._ahead
+        deliveries_left, newest, place_of_link, ahead = (
+            self._deliveries_left,
+            self._newest,
+            self._place_of_link,
+            self._ahead,
+        )
         preceding, send_time_s = self.preceding_inbox, self.preceding_send_time_s
         two, to_leader = self.topology == "two_predecessors", self.topology == "predecessor_leader"
         for m in range(nxt, end):
-            sender, receiver = links[link_of[m]]
+            link = link_of[m]
+            sender, receiver = links[link]
             bcast = bcast_of[m]
             left = deliveries_left[sender]
             left[bcast] -= 1
-            msg = pending[(sender, bcast)] if left[bcast] else pending.pop((sender, bcast))
+            kept = pending[sender]
+            msg = kept[bcast]
+            if not left[bcast]:  # its last delivery: forget it
+                kept[bcast] = None
             if msg is None:
                 continue
-            key = (receiver, sender)
-            old = newest.get(key)
+            place = place_of_link[link]
+            old = newest[place]
             if old is not None and msg.send_time_s <= old.send_time_s:
                 continue
-            newest[key] = msg
+            newest[place] = msg
             front = ahead[receiver]
             if sender == front:
                 preceding[receiver] = msg
@@ -649,7 +667,7 @@ class V2VNetwork:
             bcast = n_sent[sender]
             n_sent[sender] = bcast + 1
             if deliveries_left[sender][bcast]:
-                pending[(sender, bcast)] = message
+                pending[sender][bcast] = message
 
     def preceding_ages_s(self, time_s: float) -> list[float]:
         """Age [s] of the newest message each vehicle holds from the vehicle ahead (NaN: none)."""
