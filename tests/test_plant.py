@@ -139,3 +139,16 @@ def test_tyre_limits_follow_a_writable_mu_changed_in_place():
     for _ in range(100):
         bank.step(x, v, a, np.full(2, -20.0), mu)
     assert a.min() >= -0.2 * GRAVITY_MPS2
+
+
+def test_tyre_limits_follow_a_read_only_view_of_a_writable_road():
+    (bank, _), _ = _two_banks(2, 2)
+    x, v, a = np.zeros(2), np.full(2, 20.0), np.zeros(2)
+    road = np.full(3, 0.8)
+    mu = road[1:]
+    mu.flags.writeable = False  # read-only, but its base is not: it may change under the bank
+    bank.step(x, v, a, np.full(2, -20.0), mu)
+    road[:] = 0.2
+    for _ in range(100):
+        bank.step(x, v, a, np.full(2, -20.0), mu)
+    assert a.min() >= -0.2 * GRAVITY_MPS2

@@ -79,6 +79,12 @@ def _min(a: float, b: float) -> float:
     return a if a <= b or a != a else b
 
 
+def _frozen(values: np.ndarray) -> bool:
+    """Whether ``values`` and the array owning its memory (if it is a view) are read-only."""
+    base = values.base
+    return not values.flags.writeable and (base is None or (isinstance(base, np.ndarray) and not base.flags.writeable))
+
+
 class LagPlantBank:
     """Integrates many lag-plant vehicles at once (vectorised over vehicles).
 
@@ -116,17 +122,19 @@ class LagPlantBank:
 
     def _tyre_limits(self, mu: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(−μg, μg, lowest input, highest input) for ``mu``: worked out again unless ``mu``
-        is the read-only array of the last step (nothing can have changed it)."""
-        if mu is not self._mu or mu.flags.writeable:
+        is the array of the last step and frozen (read-only, and so is the array whose memory
+        it views: nothing can have changed it, short of making it writeable again)."""
+        if mu is not self._mu or not _frozen(mu):
             tyre = mu * GRAVITY_MPS2
             neg_tyre = -tyre
             self._limits = limits = (
                 neg_tyre, tyre, np.maximum(self._act_min, neg_tyre), np.minimum(self._act_max, tyre)
             )  # fmt: skip
             self._mu = mu
-            # the float path where no limit is zero or NaN (a tie of ±0 would need NumPy's own choice)
-            rows = list(zip(*(limit.tolist() for limit in limits), strict=True))
-            self._float_limits = rows if self._float_path and all(t > 0.0 for _, t, _, _ in rows) else None
+            self._float_limits = None
+            if self._float_path:  # where no limit is zero or NaN (a tie of ±0 would need NumPy's own choice)
+                rows = list(zip(*(limit.tolist() for limit in limits), strict=True))
+                self._float_limits = rows if all(t > 0.0 for _, t, _, _ in rows) else None
         return self._limits
 
     def step(
