@@ -980,15 +980,17 @@ class Recorder:
         gap = np.full((n, n_steps), np.nan)
         rate = np.full((n, n_steps), np.nan)
         for start, end, ahead in segments:
-            rows: list[int] | slice = [i for i, a in enumerate(ahead) if a >= 0]
+            rows = [i for i, a in enumerate(ahead) if a >= 0]
             if not rows:
                 continue
-            front: list[int] | slice = [ahead[i] for i in rows]
+            front = [ahead[i] for i in rows]
+            behind_of: list[int] | slice = rows
+            ahead_of: list[int] | slice = front
             if front == [i - 1 for i in rows] and rows == list(range(rows[0], rows[-1] + 1)):
                 # each behind the row before it (a platoon in order): slices, the same values without copies
-                rows, front = slice(rows[0], rows[-1] + 1), slice(rows[0] - 1, rows[-1])
-            gap[rows, start:end] = (x[start:end, front] - length_m[front] - x[start:end, rows]).T
-            rate[rows, start:end] = (v[start:end, front] - v[start:end, rows]).T
+                behind_of, ahead_of = slice(rows[0], rows[-1] + 1), slice(rows[0] - 1, rows[-1])
+            gap[behind_of, start:end] = (x[start:end, ahead_of] - length_m[ahead_of] - x[start:end, behind_of]).T
+            rate[behind_of, start:end] = (v[start:end, ahead_of] - v[start:end, behind_of]).T
         if self._stop_step >= 0:
             rate[:, self._stop_step] = np.nan
         out["gap_m"], out["range_rate_mps"], out["ttc_inv_1ps"] = gap, rate, -rate / gap
