@@ -185,16 +185,37 @@ def test_connected_steady_following_with_a_good_radar_raises_no_false_emergency(
     assert np.nanmin(r.accel_cmd_mps2[1:]) > -0.5
 
 
-@pytest.mark.parametrize("seed", [0, 1, 2])
-def test_connected_steady_following_with_an_ordinary_radar_does_not_brake_on_its_noise(seed):
-    # V2V on, σ_Ṙ = 0.2 m/s. With the raw reading, seed 0: car 1's credit withdrawn at 115.4 s on
-    # a 0.90 m/s speed disagreement (tolerance 0.8 m/s = 4σ), an emergency at −9.81 m/s² that
-    # cars 2 and 3 followed, 3.4 s of emergency, car 1 down to 21.8 from 27.8 m/s; seed 1: a
-    # reading of Ṙ = −0.7 m/s (3.5σ) made the stopping margin −0.26 m, 0.4 s of emergency. With
-    # the filter's v̂_p: no command below −1 m/s² (measured −0.68 / −0.86 / −0.73), seed 0 no
-    # emergency at all, seed 1 one sample of it (0.1 s)
-    r = _connected_steady(0.2, seed=seed)
+_NOISE_BRAKES = pytest.mark.xfail(
+    strict=True,
+    raises=AssertionError,
+    reason="at the credited gap one raw range-rate reading 3σ low makes the stopping margin negative and the "
+    "car brakes at its full authority; reading the lead filter instead (TRACK_NOISY_RANGE_RATE) fixes this "
+    "but lets a hidden braking be seen later (controller.TRACK_NOISY_RANGE_RATE)",
+)
+
+
+def _no_brake_on_noise(r, seed):
     emergency_s = np.nansum(r.diagnostics["emergency"][1:], axis=1).max() * r.step_s
     assert emergency_s <= (0.0 if seed == 0 else 0.1 + 1e-9)
     assert np.nanmin(r.accel_cmd_mps2[1:]) > -1.0
     assert np.nanmin(r.speed_mps[1:]) > 27.0
+
+
+@pytest.mark.parametrize("seed", [pytest.param(0, marks=_NOISE_BRAKES), pytest.param(1, marks=_NOISE_BRAKES)])
+def test_connected_steady_following_with_an_ordinary_radar_does_not_brake_on_its_noise(seed):
+    # V2V on, σ_Ṙ = 0.2 m/s. Measured with the raw reading, seed 0: car 1's credit withdrawn at
+    # 115.4 s on a 0.90 m/s speed disagreement (tolerance 0.8 m/s = 4σ), an emergency at
+    # −9.81 m/s² that cars 2 and 3 followed, 3.4 s of emergency, car 1 down to 21.8 from
+    # 27.8 m/s; seed 1: a reading of Ṙ = −0.7 m/s (3.5σ) made the stopping margin −0.26 m,
+    # 0.4 s of emergency
+    _no_brake_on_noise(_connected_steady(0.2, seed=seed), seed)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_reading_the_lead_filter_removes_the_false_emergencies(seed, monkeypatch):
+    # the same runs with Ṙ = v̂_p − v of the lead filter: no command below −1 m/s² (measured
+    # −0.68 / −0.86 / −0.73), seed 0 no emergency at all, seed 1 one sample of it (0.1 s)
+    from cacc_mpc.controllers.mpc import controller
+
+    monkeypatch.setattr(controller, "TRACK_NOISY_RANGE_RATE", True)
+    _no_brake_on_noise(_connected_steady(0.2, seed=seed), seed)

@@ -12,8 +12,8 @@ the step's diagnostics a :class:`MPCDiagnostics`:
    emergency flag (:class:`~cacc_mpc.controllers.mpc.config.MPCConfig`). The jerk rows start
    from the command applied last; where no first move fits both the jerk and the input
    bounds, :func:`first_move_bounds` relaxes the least (recorded as ``jerk_relaxation_mps3``).
-2. **state** x_0 = [e, Δv, v, a] from the radar (R, Ṙ; with a noisy radar Ṙ is the lead
-   filter's v̂_p − v, :meth:`MPCController._sense`) and the INS (v, a), e measured from the
+2. **state** x_0 = [e, Δv, v, a] from the radar (R, Ṙ; optionally the lead filter's
+   v̂_p − v, :data:`TRACK_NOISY_RANGE_RATE`) and the INS (v, a), e measured from the
    policy of the QP in use (the connected gap, or the radar-only planning policy d_q + h_q v,
    :attr:`MPCConfig.keep_safe_gap`); without a radar
    target the MPC has nothing to follow and a speed controller u = k(v_set − v) runs
@@ -172,6 +172,18 @@ credit (``MPCConfig.v2v_speed_tolerance_mps``)."""
 DISTRUST_HOLD_S = 1.0
 """After the radar contradicted the predecessor's message, its messages get no credit for this
 long [s] (ten messages at 10 Hz): a lying sender is not trusted again at its next message."""
+TRACK_NOISY_RANGE_RATE = False
+"""With a noisy radar, read the lead filter's v̂_p − v for Ṙ instead of the reading (:meth:`MPCController._sense`).
+
+Off: a trade measured both ways. At the credited gap the stopping margin in steady following is
+well under a metre, and a single range-rate reading 3σ low makes it negative: with V2V on and an
+ordinary radar (σ_Ṙ = 0.2 m/s, 100 km/h) the car braked at its full authority for a braking
+that was not there (seed 0: 3.4 s of emergency, car 1 from 27.8 down to 21.8 m/s; with the
+filter, 0.1 s of emergency over five seeds and no command below −0.9 m/s²). But the filter lags
+a real braking the messages hide: behind a leader whose messages lie, with the same radar, 5 of
+40 stops collided with the filter against 1 of 40 with the reading (the lying-message runs of
+:mod:`cacc_mpc.reports.mpc_connected`, whose page shows the reading's). Neither is safe in both;
+a gap that covers the speed reading's noise is the fix, not built."""
 RELEASE_MARGIN_MPS2 = 0.5
 """The ego's command must lie this far below the predecessor's broadcast acceleration for the
 fast release of its brake [m/s²] (the oscillations' small differences keep the comfort jerk)."""
@@ -411,8 +423,8 @@ class MPCController:
         noise = 0.0 if context.radar is None else context.radar.range_rate_noise_std_mps
         self._speed_tolerance_mps = max(config.v2v_speed_tolerance_mps, TRUST_NOISE_SIGMAS * noise)
         """The speed tolerance of the trust check [m/s] for this vehicle's radar."""
-        self._tracked_range_rate = noise > 0.0
-        """A noisy radar: the step reads the lead filter's v̂_p − v for Ṙ (:meth:`_sense`)."""
+        self._tracked_range_rate = TRACK_NOISY_RANGE_RATE and noise > 0.0
+        """Read the lead filter's v̂_p − v for Ṙ (:meth:`_sense`, :data:`TRACK_NOISY_RANGE_RATE`)."""
         self.reset()
 
     def reset(self) -> None:
@@ -675,16 +687,15 @@ class MPCController:
         (:class:`~cacc_mpc.controllers.lead_estimator.LeadEstimator`) takes the reading v + Ṙ
         (a held step: a prediction only).
 
-        With a noisy radar (range-rate noise σ > 0) the step reads the filter's v̂_p − v for Ṙ
-        once the track has two readings: the margin of the credited gap in steady following is
-        well under a metre, and the stopping margin moves by v_p/b_p per m/s of the
-        predecessor's speed (2.8 m per m/s at 100 km/h and 1 g), so a single reading 3σ low
-        (0.6 m/s at σ = 0.2 m/s) made it negative, raised an emergency and braked the car at its
-        full authority (measured: 100 km/h, V2V on, car 1 down to 21.8 m/s), and a reading
-        4.5σ off withdrew the credit. An ideal radar's reading is the truth and is used as it is.
-        A held step (a dropout) keeps the radar hold's estimate, whose Ṙ is the last reading's:
-        the filter's own prediction through a dropout drifts with its noisy â_p (tried: at
-        σ = 0.2 m/s with one dropout in five, commands down to −7.3 m/s² in steady following)."""
+        With :data:`TRACK_NOISY_RANGE_RATE` and a noisy radar (range-rate noise σ > 0) the step
+        reads the filter's v̂_p − v for Ṙ once the track has two readings (the stopping margin
+        moves by v_p/b_p per m/s of the predecessor's speed, 2.8 m per m/s at 100 km/h and 1 g,
+        so a single reading 3σ low can make the credited gap's margin negative); off by default,
+        see the constant for the trade. An ideal radar's reading is the truth and is used as it
+        is. A held step (a dropout) keeps the radar hold's estimate, whose Ṙ is the last
+        reading's: the filter's own prediction through a dropout drifts with its noisy â_p
+        (tried: at σ = 0.2 m/s with one dropout in five, commands down to −7.3 m/s² in steady
+        following)."""
         hold = self._radar_hold
         radar = hold.update(observation)
         if radar is RADAR_MEASURED:
