@@ -372,20 +372,23 @@ def test_mpc_report_counts_its_runs():
     from cacc_mpc.reports import mpc
 
     counts = mpc.run_count(20)
-    # (4 tuning + 57 validation runs) × 3 controllers × 20 seeds; the weight grid 3 × 3 and two
-    # other laws in two oscillations; 3 speeds × 4 μ; 3 controllers × 4 latencies × 3 losses ×
-    # 2 loss models = 72 searches of at most ⌈log2(19 + 1)⌉ + 1 = 6 rounds of 4 runs
+    # (4 tuning + 57 validation runs: 43 brakings, 18 oscillations) × 3 controllers, the
+    # brakings × 20 seeds, the oscillations × 5 (its default); the weight grid 3 × 3 and two
+    # other laws in two oscillations; 43 brakings × 2 reference laws with their AEB × 5 seeds;
+    # 2 leaders × 3 speeds × 4 μ; 3 controllers × 4 latencies × 3 losses × 2 loss models = 72
+    # searches of at most ⌈log2(19 + 1)⌉ + 1 = 6 rounds of 4 runs
     assert counts == {
-        "ensemble": 3660,
+        "ensemble": 3 * (43 * 20 + 18 * 5),
         "comfort_spacing": 22,
-        "effective_time_gap": 12,
+        "equal_authority": 43 * 2 * 5,
+        "effective_time_gap": 24,
         "time_gap_study_at_most": 1728,
         "single_runs": 6,
         "radar_only_stops": 16,  # 2 radar-only gaps × 4 μ × 2 speeds
-        "radar_noise": 6,  # V2V on/off × 3 range-rate noises
+        "radar_noise": 80,  # V2V on/off × 4 range-rate noises × 2 laws × 5 seeds
         "cpu_time": 7,  # 3 rounds of the MPC and the CTG run, one warm-up
     }
-    assert mpc.run_count(2)["ensemble"] == 366
+    assert mpc.run_count(2, oscillation_seeds=2)["ensemble"] == 3 * 61 * 2
 
 
 def test_mpc_passes_batch_gives_the_reasons_of_passes_in_its_order(monkeypatch):
