@@ -290,6 +290,9 @@ def noisy_steady_following(controller: str, noise_std_mps: float, v2v: bool) -> 
     return dataclasses.replace(sc, leader=leader, duration_s=NOISE_DURATION_S)
 
 
+RMS_FLOOR_MPS2 = 1.0e-3
+"""Below this RMS acceleration [m/s²] a follower in steady following is still: no ratio is
+formed with it."""
 NOISE_SEEDS = 5
 """Seeds of the radar-noise table (the radar's and the channel's draws)."""
 
@@ -334,7 +337,9 @@ def radar_noise_table(
         for std in noise_stds_mps:
             mpc = table[(table["v2v"] == v2v) & (table["std"] == std) & (table["law"] == "mpc")].sort_values("seed")
             cacc = table[(table["v2v"] == v2v) & (table["std"] == std) & (table["law"] == "cacc")].sort_values("seed")
-            ratio = mpc["rms_accel_mps2"].to_numpy(float) / cacc["rms_accel_mps2"].to_numpy(float)
+            cacc_rms = cacc["rms_accel_mps2"].to_numpy(float)
+            # a ratio of two RMS values of rounding noise (steady following without any noise) says nothing
+            ratio = np.where(cacc_rms > RMS_FLOOR_MPS2, mpc["rms_accel_mps2"].to_numpy(float) / cacc_rms, math.nan)
             rows.append(
                 {
                     "v2v": "on" if v2v else "off",
@@ -345,7 +350,7 @@ def radar_noise_table(
                     "min_speed_mps": float(mpc["min_speed_mps"].min()),
                     "mpc_rms_accel_mps2": float(mpc["rms_accel_mps2"].mean()),
                     "cacc_rms_accel_mps2": float(cacc["rms_accel_mps2"].mean()),
-                    "max_rms_ratio": float(np.max(ratio)),
+                    "max_rms_ratio": float(np.max(ratio)) if np.isfinite(ratio).all() else math.nan,
                     "collided": bool(mpc["collided"].any() or cacc["collided"].any()),
                 }
             )
@@ -1132,7 +1137,7 @@ def write_report(
         "string_table": _string_markdown(string),
         "authority_table": markdown_table(authority.round(2)),
         "authority_seeds": AUTHORITY_SEEDS,
-        "effective_table": markdown_table(effective.round(3) + 0.0),  # + 0.0: no "-0" of a tiny negative
+        "effective_table": markdown_table(_no_negative_zero(effective.round(3))),
         "comfort_table": markdown_table(
             comfort.drop(columns="default").round(
                 {"rms_accel_mps2": 4, "rms_spacing_error_m": 3, "mean_spacing_error_m": 3, "kept_h_s": 3}
@@ -1168,6 +1173,12 @@ def write_report(
         values[f"solve_max_us_{tag}"] = f"{np.max(solve_us[period]):.0f}"
         values[f"setup_max_us_{tag}"] = f"{setup_us[period]:.0f}"
     return write_text(Path(doc_path), fill(read_template(NAME), values, NAME))
+
+
+def _no_negative_zero(table: pd.DataFrame) -> pd.DataFrame:
+    """``table`` with + 0.0 added to its numeric columns: a tiny negative rounded to −0 prints as 0."""
+    numeric = table.select_dtypes("number").columns
+    return table.assign(**{c: table[c] + 0.0 for c in numeric})
 
 
 def _noise_row(table: pd.DataFrame, std_mps: float, v2v: str) -> pd.Series:

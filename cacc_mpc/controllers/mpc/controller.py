@@ -336,7 +336,7 @@ class _Limits(NamedTuple):
 class _Sensed(NamedTuple):
     range_m: float
     range_rate_mps: float
-    """Ṙ [m/s]: the reading, or with a noisy radar the lead filter's v̂_p − v."""
+    """Ṙ [m/s]: the reading, or the lead filter's v̂_p − v (:data:`TRACK_NOISY_RANGE_RATE`)."""
     held: bool
     """The radar hold's estimate, not a reading."""
     lead: LeadEstimate
